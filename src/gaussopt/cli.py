@@ -1,0 +1,142 @@
+"""The ``gaussopt`` command. Thin: it parses, loads, calls the library and writes.
+
+Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_FAILURE = 3
+EXIT_INTERRUPTED = 130
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors exit with the bad-input code."""
+
+    def error(self, message):  # pragma: no cover - exercised through main()
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="gaussopt", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sim = sub.add_parser("simulate", help="simulate a problem's voltage schedule")
+    sim.add_argument("problem", nargs="?", default=None,
+                     help="problem file, or the name of a shipped problem (default: seed_turn)")
+    sim.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    sim.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    val = sub.add_parser("validate", help="check problem files without running them")
+    val.add_argument("problems", nargs="+", help="problem files or shipped problem names")
+    return ap
+
+
+def _progress_printer(quiet: bool):
+    if quiet or not sys.stderr.isatty():
+        return None
+
+    def show(frac: float) -> None:
+        sys.stderr.write(f"\r  simulating {100 * frac:5.1f} %")
+        if frac >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+    return show
+
+
+def _simulate(args) -> int:
+    from .io import write_csv, write_json
+    from .problem import load_problem, resolve_problem
+    from .simulate import Simulator, summary
+
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.voltages is None:
+        raise _BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    sim = Simulator(problem.robot)
+    setup_s = time.perf_counter() - t0
+    result = sim.run(
+        problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+        name=problem.name, progress=_progress_printer(args.quiet),
+    )
+    write_csv(out / "trajectory.csv", result.columns())
+    info = summary(problem, result, sim)
+    info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s}
+    if not args.no_plots and len(result.t) > 1:
+        t1 = time.perf_counter()
+        result.plot(out)
+        info["timings_s"]["plots"] = time.perf_counter() - t1
+    write_json(out / "summary.json", info)
+    if not args.quiet:
+        f = info["final_state"]
+        print(
+            f"{problem.name}: {result.steps} steps in {result.wall_time_s:.2f} s; "
+            f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
+            f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
+        )
+    if result.status == "interrupted":
+        print(f"gaussopt: interrupted at t = {result.t[-1]:.6g} s; partial results in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not result.success:
+        print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def _validate(args) -> int:
+    from .problem import DESCRIBE_UNITS, ProblemError, describe, load_problem, resolve_problem
+
+    code = EXIT_OK
+    for name in args.problems:
+        try:
+            problem = load_problem(resolve_problem(name))
+        except ProblemError as exc:
+            print(f"gaussopt: {exc}", file=sys.stderr)
+            code = EXIT_BAD_INPUT
+            continue
+        print(f"{problem.source}: ok")
+        for key, value in describe(problem).items():
+            if key in ("source",):
+                continue
+            unit = DESCRIBE_UNITS.get(key, "")
+            text = f"{value:.6g}" if isinstance(value, float) else str(value)
+            print(f"  {key:26s} {text} {unit}".rstrip())
+    return code
+
+
+class _BadInput(Exception):
+    pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (without the program name); return the exit code."""
+    from .problem import ProblemError
+
+    args = _parser().parse_args(argv)
+    try:
+        if args.command == "simulate":
+            return _simulate(args)
+        if args.command == "validate":
+            return _validate(args)
+    except (ProblemError, _BadInput) as exc:
+        print(f"gaussopt: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("gaussopt: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_BAD_INPUT
+
+
+def run() -> None:  # pragma: no cover - the console-script entry point
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,369 @@
+"""The robot as bodies and constraints in CasADi, and Gauss's measure of constraint Z.
+
+This is the only module, with :mod:`gaussopt.gauss` and the collocation, that creates
+CasADi symbols. Everything numeric calls the named ``casadi.Function`` objects of
+:class:`Model`.
+
+Bodies and coordinates
+----------------------
+The QP is written over the Cartesian accelerations of the bodies, ``Xdd`` (11,):
+
+====  =========================  ==================================================
+idx   symbol                     meaning
+====  =========================  ==================================================
+0-1   xC, yC                     platform centre of mass C1 (world frame) [m]
+2     psi                        platform heading [rad]
+3-4   xw1, yw1                   centre of wheel 1 (the wheel at y1 = -l) [m]
+5     theta1                     yaw of wheel 1 [rad]
+6     phi1                       spin of wheel 1 about its axle [rad]
+7-10  xw2, yw2, theta2, phi2     the same for wheel 2 (at y1 = +l)
+====  =========================  ==================================================
+
+The generalized coordinates of the paper are ``q = (x, y, psi, phi1, phi2)`` (eq. 3-4),
+with (x, y) the axle midpoint A. The bodies' positions are functions of q
+(:attr:`Model.kinematics`), so their velocities and the velocity-product terms follow
+by automatic differentiation.
+
+Constraints (rows of ``G Xdd + gamma = 0``, multipliers ``lam`` (9,)):
+
+- rows 0-2, 3-5: the platform-wheel joints of wheels 1 and 2 (wheel centre fixed at
+  (0, y_k) in the platform frame; wheel yaw = platform yaw). Holonomic, differentiated
+  twice.
+- rows 6, 7: rolling without slip along the heading, wheel 1 and wheel 2 (eq. 2, rows 2-3).
+- row 8: no lateral slip of the axle (eq. 2, row 1). Each wheel has its own lateral
+  no-slip condition, but once the joints hold the two are the same condition (both wheel
+  centres move sideways with A), so keeping both makes the KKT matrix singular. We keep
+  one row, ``w1 lat1 + w2 lat2 = 0`` with ``w_k = N_k / (N1 + N2)``: its multiplier is the
+  total lateral force, and the row shares it between the wheels in proportion to their
+  normal loads (see the README).
+
+Stick rows (multipliers ``lam_f`` (2,)): ``sigma_k * phi_k'' = 0`` for a stuck wheel; for a
+rolling wheel (``sigma_k = 0``) the row reads ``lam_f,k = 0`` and the rolling friction
+``-delta N_k s_k`` (eq. 16) is an applied moment instead.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from .params import PARAM_NAMES
+
+NQ = 5
+"""Generalized coordinates q = (x, y, psi, phi1, phi2)."""
+NX = 2 * NQ + 2
+"""Simulation state x = (q, qdot, i1, i2)."""
+NB = 11
+"""Body coordinates (see the module docstring)."""
+NC = 9
+"""Equality constraint rows: 6 joint rows, 2 longitudinal and 1 lateral rolling row."""
+NP = len(PARAM_NAMES)
+
+BODY_NAMES = ("xC", "yC", "psi", "xw1", "yw1", "theta1", "phi1", "xw2", "yw2", "theta2", "phi2")
+SPIN = (6, 10)
+"""Indices of the wheels' spin coordinates in the body vector."""
+ROW_JOINT1 = slice(0, 3)
+ROW_JOINT2 = slice(3, 6)
+ROW_LONG = (6, 7)
+ROW_LAT = 8
+STATE_NAMES = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "psidot", "phi1dot", "phi2dot", "i1", "i2")
+
+
+def _rot(psi):
+    """Unit vectors of the platform frame: e_x (heading) and e_y (left)."""
+    ex = ca.vertcat(ca.cos(psi), ca.sin(psi))
+    ey = ca.vertcat(-ca.sin(psi), ca.cos(psi))
+    return ex, ey
+
+
+@dataclass(frozen=True)
+class Model:
+    """The symbolic model, compiled into named CasADi Functions (built once).
+
+    Common inputs: ``x`` (12,) state (q, qdot, i1, i2); ``U`` (2,) voltages [V];
+    ``p`` (17,) parameters (:meth:`gaussopt.params.Robot.vector`); ``N`` (2,) normal loads of
+    the driving wheels [N]; ``sigma`` (2,) stuck flags (1 stuck, 0 rolling); ``s`` (2,) the
+    sign of a rolling wheel's spin (friction is ``-delta N_k s_k``).
+    """
+
+    kinematics: ca.Function
+    """(q, qdot, p) -> (X (11,), Xdot (11,)): positions and velocities of the bodies."""
+    qp: ca.Function
+    """(x, p, N, sigma, s) -> (H (11x11), g (11,), G (9x11), gamma (9,), Ef (2x11), Z0):
+    Z(Xdd) = 1/2 Xdd' H Xdd + g' Xdd + Z0 (eq. 5), subject to G Xdd + gamma = 0 and the
+    stick rows Ef Xdd = 0 of the stuck wheels."""
+    kkt: ca.Function
+    """(x, p, N, sigma, s) -> (Xdd (11,), lam (9,), lam_f (2,), Z (1,), F (11,)): the
+    closed-form KKT solve of the step QP; F are the applied generalized forces."""
+    accel: ca.Function
+    """(x, U, p, N, sigma, s) -> xdot (12,): the state derivative."""
+    project: ca.Function
+    """(x, p, sigma) -> x: velocities projected onto the constraints (eq. 2 and the stuck
+    wheels) in the kinetic-energy metric, the stuck wheels' spin rates set exactly to 0."""
+    step: ca.Function
+    """(x, U, p, N, sigma, s, h) -> x_next: one classical RK4 step of length h [s],
+    followed by :attr:`project`."""
+    constraint_residual: ca.Function
+    """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]."""
+    mass_matrix: ca.Function
+    """(q, p) -> Mbar (5x5): the generalized mass matrix in q."""
+
+
+def _symbols():
+    q = ca.SX.sym("q", NQ)
+    qd = ca.SX.sym("qd", NQ)
+    cur = ca.SX.sym("i", 2)
+    U = ca.SX.sym("U", 2)
+    p = ca.SX.sym("p", NP)
+    N = ca.SX.sym("N", 2)
+    sigma = ca.SX.sym("sigma", 2)
+    s = ca.SX.sym("s", 2)
+    return q, qd, cur, U, p, N, sigma, s
+
+
+def _params(p):
+    return {name: p[k] for k, name in enumerate(PARAM_NAMES)}
+
+
+def body_positions(q, P):
+    """Positions of the bodies (11,) as functions of q: the platform-wheel joints hold
+    identically at position level."""
+    x, y, psi, phi1, phi2 = (q[k] for k in range(NQ))
+    ex, ey = _rot(psi)
+    A = ca.vertcat(x, y)
+    C1 = A + P["a"] * ex
+    w1 = A - P["l"] * ey
+    w2 = A + P["l"] * ey
+    return ca.vertcat(C1, psi, w1, psi, phi1, w2, psi, phi2)
+
+
+def _constraints(X, Xd, P, N):
+    """Acceleration-level constraint data (G, gamma) in the body coordinates."""
+    psi = X[2]
+    ex, ey = _rot(psi)
+    C1 = X[0:2]
+    rows = []
+    for k, yk in ((0, -P["l"]), (1, P["l"])):
+        base = 3 + 4 * k
+        # wheel centre = A + y_k e_y with A = C1 - a e_x; wheel yaw = platform yaw
+        rows.append(X[base : base + 2] - (C1 - P["a"] * ex + yk * ey))
+        rows.append(X[base + 2] - psi)
+    joint = ca.vertcat(*rows)  # holonomic, (6,)
+    Gj = ca.jacobian(joint, X)
+    gam_j = ca.mtimes(ca.jacobian(ca.mtimes(Gj, Xd), X), Xd)
+
+    wsum = N[0] + N[1]
+    w = (N[0] / wsum, N[1] / wsum)
+    longi, lat = [], []
+    for k in range(2):
+        base = 3 + 4 * k
+        exk, eyk = _rot(X[base + 2])
+        v = Xd[base : base + 2]
+        longi.append(ca.dot(exk, v) - P["r"] * Xd[base + 3])
+        lat.append(ca.dot(eyk, v))
+    roll = ca.vertcat(longi[0], longi[1], w[0] * lat[0] + w[1] * lat[1])  # A(X) Xd, (3,)
+    Ga = ca.jacobian(roll, Xd)
+    gam_a = ca.mtimes(ca.jacobian(roll, X), Xd)
+    return ca.vertcat(Gj, Ga), ca.vertcat(gam_j, gam_a)
+
+
+def _masses(P):
+    """Diagonal of the bodies' mass matrix (11,)."""
+    m1, J1, mk, Jy, Jz = P["m1"], P["J1"], P["mk"], P["Jy"], P["Jz"]
+    return ca.vertcat(m1, m1, J1, mk, mk, Jz, Jy, mk, mk, Jz, Jy)
+
+
+def _forces(q, qd, cur, P, N, sigma, s):
+    """Applied generalized forces on the bodies (11,): road resistance on the platform,
+    drive torque n c i_k (eq. 14) and rolling friction of a rolling wheel (eq. 16)."""
+    psi = q[2]
+    ex, _ = _rot(psi)
+    V = ca.dot(ex, qd[0:2])
+    Omega = qd[2]
+    F = [ca.SX(0)] * NB
+    fres = -P["mu_n"] * V * ex  # at A, along the heading: no moment about C1
+    F[0], F[1] = fres[0], fres[1]
+    F[2] = -P["mu_b"] * Omega
+    for k in range(2):
+        friction = -(1 - sigma[k]) * P["delta"] * N[k] * s[k]
+        F[SPIN[k]] = P["n"] * P["c"] * cur[k] + friction
+    return ca.vertcat(*F)
+
+
+def gauss_Z(Xdd, Mdiag, F):
+    """Gauss's measure of constraint, eq. 5, literally:
+    Z = 1/2 sum_j m_j (Xdd_j - F_j / m_j)^2 over the bodies' coordinates.
+
+    A coordinate with no applied force contributes 1/2 m_j Xdd_j^2, so that massless
+    coordinates (a wheel's yaw with Jz = 0) need no division by zero."""
+    terms = []
+    for j in range(Xdd.numel()):
+        if F[j].is_zero():
+            terms.append(Mdiag[j] * Xdd[j] ** 2)
+        else:
+            terms.append(Mdiag[j] * (Xdd[j] - F[j] / Mdiag[j]) ** 2)
+    return 0.5 * ca.sum1(ca.vertcat(*terms))
+
+
+def build_model() -> Model:
+    """Build the symbolic model and its Functions. Call once; reuse the result."""
+    q, qd, cur, U, p, N, sigma, s = _symbols()
+    P = _params(p)
+    x = ca.vertcat(q, qd, cur)
+
+    # bodies: positions and velocities from q
+    Xq = body_positions(q, P)
+    Jb = ca.jacobian(Xq, q)
+    Xdq = ca.mtimes(Jb, qd)
+    kinematics = ca.Function("kinematics", [q, qd, p], [Xq, Xdq], ["q", "qdot", "p"], ["X", "Xdot"])
+
+    # constraints written in free body coordinates, then evaluated on the state
+    Xs = ca.SX.sym("X", NB)
+    Xds = ca.SX.sym("Xd", NB)
+    G_s, gam_s = _constraints(Xs, Xds, P, N)
+    G = ca.substitute(G_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
+    gam = ca.substitute(gam_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
+
+    # Z over the bodies' accelerations
+    Mdiag = _masses(P)
+    F = _forces(q, qd, cur, P, N, sigma, s)
+    Xdd = ca.SX.sym("Xdd", NB)
+    Z = gauss_Z(Xdd, Mdiag, F)
+    H, g = ca.hessian(Z, Xdd)
+    H = ca.densify(H)
+    g0 = ca.substitute(g, Xdd, ca.DM.zeros(NB))
+    Z0 = ca.substitute(Z, Xdd, ca.DM.zeros(NB))
+    Ef = ca.SX.zeros(2, NB)
+    for k in range(2):
+        Ef[k, SPIN[k]] = 1
+    qp = ca.Function(
+        "qp", [x, p, N, sigma, s], [H, g0, G, gam, Ef, Z0],
+        ["x", "p", "N", "sigma", "s"], ["H", "g", "G", "gamma", "Ef", "Z0"],
+    )
+
+    # closed-form KKT solve of
+    #   H Xdd + g = G' lam + Ef' lam_f,  G Xdd = -gamma,  sigma_k Ef_k Xdd + (1 - sigma_k) lam_f,k = 0
+    Xdd_sol, lam, lam_f = _kkt_solve(H, g0, G, gam, Ef, sigma)
+    Z_sol = ca.substitute(Z, Xdd, Xdd_sol)
+    kkt = ca.Function(
+        "kkt", [x, p, N, sigma, s], [Xdd_sol, lam, lam_f, Z_sol, -g0],
+        ["x", "p", "N", "sigma", "s"], ["Xdd", "lam", "lam_f", "Z", "F"],
+    )
+
+    # generalized accelerations: A is the midpoint of the wheel centres
+    qdd = ca.vertcat(
+        0.5 * (Xdd_sol[3] + Xdd_sol[7]),
+        0.5 * (Xdd_sol[4] + Xdd_sol[8]),
+        Xdd_sol[2],
+        Xdd_sol[SPIN[0]],
+        Xdd_sol[SPIN[1]],
+    )
+    didt = (U - P["R"] * cur - P["n"] * P["c"] * qd[3:5]) / P["L"]  # eq. 14, rows 3-4
+    xdot = ca.vertcat(qd, qdd, didt)
+    accel = ca.Function(
+        "accel", [x, U, p, N, sigma, s], [xdot], ["x", "U", "p", "N", "sigma", "s"], ["xdot"]
+    )
+
+    # velocity constraints of eq. 2 in q, and the generalized mass matrix
+    psi = q[2]
+    Aq = ca.vertcat(
+        ca.horzcat(-ca.sin(psi), ca.cos(psi), 0, 0, 0),
+        ca.horzcat(ca.cos(psi), ca.sin(psi), P["l"], -P["r"], 0),
+        ca.horzcat(ca.cos(psi), ca.sin(psi), -P["l"], 0, -P["r"]),
+    )
+    Mbar = ca.mtimes([Jb.T, ca.diag(Mdiag), Jb])
+    constraint_residual = ca.Function("constraint_residual", [x, p], [ca.mtimes(Aq, qd)], ["x", "p"], ["res"])
+    mass_matrix = ca.Function("mass_matrix", [q, p], [Mbar], ["q", "p"], ["Mbar"])
+
+    # projection: min 1/2 |qd' - qd|_Mbar s.t. A qd' = 0 and qd'_phi_k = 0 for stuck wheels
+    Sel = ca.SX.zeros(2, NQ)
+    Sel[0, 3] = 1
+    Sel[1, 4] = 1
+    Aaug = ca.vertcat(Aq, ca.diag(sigma) @ Sel)
+    Minv_At = ca.solve(Mbar, Aaug.T)
+    S = ca.mtimes(Aaug, Minv_At) + ca.diag(ca.vertcat(0, 0, 0, 1 - sigma))
+    nu = ca.solve(S, ca.mtimes(Aaug, qd))
+    qd_proj = qd - ca.mtimes(Minv_At, nu)
+    keep = ca.vertcat(1, 1, 1, 1 - sigma)
+    qd_proj = qd_proj * keep
+    project = ca.Function("project", [x, p, sigma], [ca.vertcat(q, qd_proj, cur)], ["x", "p", "sigma"], ["x_proj"])
+
+    # RK4 step + projection; stuck wheels keep their angle exactly
+    h = ca.SX.sym("h")
+    f = lambda xx: accel(xx, U, p, N, sigma, s)  # noqa: E731
+    k1 = f(x)
+    k2 = f(x + 0.5 * h * k1)
+    k3 = f(x + 0.5 * h * k2)
+    k4 = f(x + h * k3)
+    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    hold = ca.vertcat(ca.DM.zeros(3), sigma, ca.DM.zeros(NQ + 2))
+    xn = hold * x + (1 - hold) * xn
+    xn = project(xn, p, sigma)
+    step = ca.Function(
+        "step", [x, U, p, N, sigma, s, h], [xn], ["x", "U", "p", "N", "sigma", "s", "h"], ["x_next"]
+    )
+    return Model(
+        kinematics=kinematics, qp=qp, kkt=kkt, accel=accel, project=project, step=step,
+        constraint_residual=constraint_residual, mass_matrix=mass_matrix,
+    )
+
+
+PRIMARY = (0, 1, 2, 6, 10)
+"""Body coordinates not fixed by the joints: the platform (xC, yC, psi) and the spins."""
+JOINED = (3, 4, 5, 7, 8, 9)
+"""Body coordinates fixed by the joint rows 0-5 (wheel centres and yaws), in row order."""
+
+
+def _kkt_solve(H, g, G, gam, Ef, sigma):
+    """Solve the KKT system of the step QP by block elimination of the joint rows.
+
+    The joint rows read ``Xdd_D = -Gj_P Xdd_P - gamma_j`` (their block on the joined
+    coordinates D is the identity), so ``Xdd = S Xdd_P + s0``. The reduced KKT system in
+    the 5 primary coordinates, with the 3 rolling rows and the 2 stick rows, is solved in
+    closed form, and the joint multipliers follow from the joined rows of the stationarity
+    condition: ``lam_j = (H Xdd + g - Gr' lam_r - Ef' lam_f)_D``. The result is the exact
+    solution of the full system (no regularisation); it only avoids a symbolic
+    factorisation of the full 22 x 22 matrix.
+    """
+    P, D = list(PRIMARY), list(JOINED)
+    Gj, Gr = G[0:6, :], G[6:NC, :]
+    gj, gr = gam[0:6], gam[6:NC]
+    if not ca.SX(Gj[:, D]).is_eye() and not _is_identity(Gj[:, D]):
+        raise RuntimeError("joint rows are not in the expected explicit form")
+    S = ca.SX.zeros(NB, len(P))
+    s0 = ca.SX.zeros(NB)
+    for a, j in enumerate(P):
+        S[j, a] = 1
+    S[D, :] = -Gj[:, P]
+    s0[D] = -gj
+    Hr = ca.mtimes([S.T, H, S])
+    gred = ca.mtimes(S.T, ca.mtimes(H, s0) + g)
+    Grr = ca.mtimes(Gr, S)
+    grr = gr + ca.mtimes(Gr, s0)
+    Efr = ca.mtimes(Ef, S)
+    nr = NC - 6
+    K = ca.blockcat(
+        [
+            [Hr, -Grr.T, -Efr.T],
+            [Grr, ca.SX.zeros(nr, nr), ca.SX.zeros(nr, 2)],
+            [ca.diag(sigma) @ Efr, ca.SX.zeros(2, nr), ca.diag(1 - sigma)],
+        ]
+    )
+    sol = ca.solve(K, ca.vertcat(-gred, -grr, ca.SX.zeros(2)))
+    XP, lam_r, lam_f = sol[: len(P)], sol[len(P) : len(P) + nr], sol[len(P) + nr :]
+    Xdd = ca.mtimes(S, XP) + s0
+    resid = ca.mtimes(H, Xdd) + g - ca.mtimes(Gr.T, lam_r) - ca.mtimes(Ef.T, lam_f)
+    lam_j = resid[D]
+    return Xdd, ca.vertcat(lam_j, lam_r), lam_f
+
+
+def _is_identity(M) -> bool:
+    M = ca.simplify(ca.SX(M))
+    if M.size1() != M.size2():
+        return False
+    n = M.size1()
+    return all(
+        M[i, j].is_constant() and float(ca.DM(M[i, j])) == (1.0 if i == j else 0.0)
+        for i in range(n) for j in range(n)
+    )

@@ -1,0 +1,177 @@
+"""Robot parameters: frozen dataclasses with the unit of each field.
+
+The seed's symbols are kept in the formulas (``m1, J1, a, b, l, r, mk, Jy, n, c, R, L,
+mu_n, mu_b, delta, g``); the problem files use the long names given in each field's
+docstring. Derived quantities (the reduced mass ``m`` and yaw inertia ``J`` of eq. 14,
+the static normal loads, the motor constant of eq. 15) are computed here from the bodies
+and never hard-coded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Platform:
+    """The platform (body 1) without its driving wheels."""
+
+    mass: float
+    """m1 [kg]: platform mass."""
+    yaw_inertia: float
+    """J1 [kg m^2]: platform yaw inertia about its centre of mass C1."""
+    com_offset: float
+    """a [m]: distance from A (axle midpoint) to C1, along the heading."""
+    wheelbase: float
+    """b [m]: distance from A to the front casters' axle."""
+
+
+@dataclass(frozen=True)
+class Wheels:
+    """The two driving wheels (identical)."""
+
+    half_track: float
+    """l [m]: half the distance between the driving wheels."""
+    radius: float
+    """r [m]: wheel radius."""
+    mass: float
+    """mk [kg]: mass of one driving wheel."""
+    spin_inertia: float
+    """Jy [kg m^2]: inertia of one wheel about its axle."""
+    yaw_inertia: float = 0.0
+    """Jz [kg m^2]: inertia of one wheel about the vertical axis through its centre."""
+
+
+@dataclass(frozen=True)
+class Motors:
+    """The two DC motors (identical), eq. 14-15."""
+
+    gear_ratio: float
+    """n [-]: gear ratio, wheel torque = n c i."""
+    constant: float
+    """c [V s/rad] = [N m/A]: motor constant (given, or from the datasheet by eq. 15)."""
+    resistance: float
+    """R [ohm]: armature resistance."""
+    inductance: float
+    """L [H]: armature inductance."""
+
+
+def motor_constant_from_datasheet(
+    starting_torque: float, rated_torque: float, rated_speed: float, rated_voltage: float
+) -> float:
+    """Motor constant c by eq. 15: ``c = (M1 - M2) U_H / (gamma_H M1)``.
+
+    Parameters
+    ----------
+    starting_torque : float
+        M1 [N m], the stall torque at the rated voltage.
+    rated_torque : float
+        M2 [N m], the torque at the rated point.
+    rated_speed : float
+        gamma_H [rad/s], the motor shaft speed at the rated point.
+    rated_voltage : float
+        U_H [V].
+
+    Returns
+    -------
+    float
+        c [V s/rad].
+    """
+    return (starting_torque - rated_torque) * rated_voltage / (rated_speed * starting_torque)
+
+
+@dataclass(frozen=True)
+class Robot:
+    """The whole robot of the seed paper: platform, two driving wheels, two DC motors,
+    two massless casters, road resistance and rolling friction."""
+
+    platform: Platform
+    wheels: Wheels
+    motors: Motors
+    resistance_linear: float = 0.0
+    """mu_n [N s/m]: linear road resistance, force -mu_n V at A."""
+    resistance_angular: float = 0.0
+    """mu_b [N m s]: angular road resistance, moment -mu_b Omega on the platform."""
+    rolling_friction: float = 0.0
+    """delta [m]: rolling friction coefficient of eq. 16; |M_fr,k| <= delta N_k."""
+    gravity: float = 9.81
+    """g [m/s^2]."""
+
+    # ---- derived quantities -------------------------------------------------------
+    @property
+    def m(self) -> float:
+        """Reduced translational mass of eq. 14 [kg]: m1 + 2 (Jy + mk r^2) / r^2."""
+        w = self.wheels
+        return self.platform.mass + 2.0 * (w.spin_inertia + w.mass * w.radius**2) / w.radius**2
+
+    @property
+    def J(self) -> float:
+        """Reduced yaw inertia about A of eq. 14 [kg m^2]:
+        J1 + m1 a^2 + 2 (Jy + mk r^2) l^2 / r^2 + 2 Jz."""
+        p, w = self.platform, self.wheels
+        return (
+            p.yaw_inertia
+            + p.mass * p.com_offset**2
+            + 2.0 * (w.spin_inertia + w.mass * w.radius**2) * w.half_track**2 / w.radius**2
+            + 2.0 * w.yaw_inertia
+        )
+
+    @property
+    def electrical_time_constant(self) -> float:
+        """L/R [s]."""
+        return self.motors.inductance / self.motors.resistance
+
+    def static_loads(self) -> tuple[float, float, float]:
+        """Static normal loads [N]: (N1, N2, N_casters).
+
+        The platform's weight m1 g acts at C1, a ahead of the axle; the casters' axle is b
+        ahead of it. Moments about the driving axle give the casters m1 g a / b, and the
+        driving axle the rest of the platform's weight plus both wheels' own weight, split
+        equally (C1 lies on the axis of symmetry).
+        """
+        p, w, g = self.platform, self.wheels, self.gravity
+        casters = p.mass * g * p.com_offset / p.wheelbase
+        axle = p.mass * g * (p.wheelbase - p.com_offset) / p.wheelbase + 2.0 * w.mass * g
+        return 0.5 * axle, 0.5 * axle, casters
+
+    def friction_bounds(self) -> np.ndarray:
+        """delta N_k [N m] for k = 1, 2 under the static loads (eq. 16)."""
+        n1, n2, _ = self.static_loads()
+        return self.rolling_friction * np.array([n1, n2])
+
+    def vector(self) -> np.ndarray:
+        """The parameter vector p fed to the CasADi Functions, in the order of
+        :data:`PARAM_NAMES`."""
+        p, w, mo = self.platform, self.wheels, self.motors
+        return np.array(
+            [
+                p.mass, p.yaw_inertia, p.com_offset, p.wheelbase,
+                w.half_track, w.radius, w.mass, w.spin_inertia, w.yaw_inertia,
+                mo.gear_ratio, mo.constant, mo.resistance, mo.inductance,
+                self.resistance_linear, self.resistance_angular,
+                self.rolling_friction, self.gravity,
+            ],
+            dtype=float,
+        )
+
+
+PARAM_NAMES = (
+    "m1", "J1", "a", "b", "l", "r", "mk", "Jy", "Jz",
+    "n", "c", "R", "L", "mu_n", "mu_b", "delta", "g",
+)
+"""Order of the entries of :meth:`Robot.vector`."""
+
+
+def default_robot() -> Robot:
+    """The default robot of the seed's reading notes (SI units)."""
+    return Robot(
+        platform=Platform(mass=60.0, yaw_inertia=4.0, com_offset=0.15, wheelbase=0.60),
+        wheels=Wheels(half_track=0.25, radius=0.08, mass=1.5, spin_inertia=0.005, yaw_inertia=0.0),
+        motors=Motors(gear_ratio=20.0, constant=0.05, resistance=1.0, inductance=0.005),
+        resistance_linear=5.0,
+        resistance_angular=1.0,
+        rolling_friction=0.001,
+        gravity=9.81,
+    )

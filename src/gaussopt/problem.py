@@ -1,0 +1,677 @@
+"""Problem files (YAML): loading, validation and the :class:`Problem` they describe.
+
+The loader validates at the edge: every error is a :class:`ProblemError` whose message
+names the file, the key path and what was expected. Nothing downstream re-checks user input.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .params import Motors, Platform, Robot, Wheels, motor_constant_from_datasheet
+
+
+class ProblemError(ValueError):
+    """A problem file is malformed: the message names the file, the key path and what was
+    expected, on one line."""
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial state, SI units and radians."""
+
+    x: float = 0.0
+    """x [m]: world x of A."""
+    y: float = 0.0
+    """y [m]: world y of A."""
+    psi: float = 0.0
+    """psi [rad]: heading, counter-clockwise from the world x axis."""
+    V: float = 0.0
+    """V [m/s]: speed of A along the heading."""
+    Omega: float = 0.0
+    """Omega [rad/s]: yaw rate."""
+    i1: float = 0.0
+    """i1 [A]: armature current of motor 1 (the wheel at y1 = -l)."""
+    i2: float = 0.0
+    """i2 [A]: armature current of motor 2 (the wheel at y1 = +l)."""
+    phi1: float = 0.0
+    """phi1 [rad]: spin angle of wheel 1."""
+    phi2: float = 0.0
+    """phi2 [rad]: spin angle of wheel 2."""
+
+
+@dataclass(frozen=True)
+class VoltageSchedule:
+    """Piecewise-constant motor voltages: ``(U1[k], U2[k])`` holds from ``times[k]`` until
+    ``times[k+1]`` (the last one until the end). ``times[0] == 0`` and ``times`` increases
+    strictly."""
+
+    times: tuple[float, ...]
+    """Switching times [s]."""
+    U1: tuple[float, ...]
+    """Voltage of motor 1 [V] from each switching time."""
+    U2: tuple[float, ...]
+    """Voltage of motor 2 [V] from each switching time."""
+
+    def at(self, t: float) -> tuple[float, float]:
+        """The voltages (U1, U2) [V] in force at time t [s] (right-continuous)."""
+        k = int(np.searchsorted(self.times, t, side="right")) - 1
+        k = max(k, 0)
+        return self.U1[k], self.U2[k]
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times [s] at which the voltages jump (all but the first)."""
+        return tuple(self.times[1:])
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    duration: float
+    """Simulated time [s]."""
+    dt: float = 1e-3
+    """Fixed output/integration step [s]."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem file, validated."""
+
+    name: str
+    robot: Robot
+    initial: InitialState
+    voltages: VoltageSchedule | None
+    simulation: SimulationSettings | None
+    source: str = "<memory>"
+    """The file it came from (for messages)."""
+    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """The parsed YAML mapping, for sections that later stages interpret."""
+
+
+# =======================================================================================
+# Loading and validation
+# =======================================================================================
+#
+# Every check raises ProblemError with a one-line message
+#     "<file>: <key.path>: expected <what>, got <repr of what was found>"
+# The top-level sections are a table (_SECTIONS: key -> parser); adding a section such as
+# `target` or `optimize` is one parser function and one table entry (plus, if it must come
+# with another section, one entry in _REQUIRED_TOGETHER).
+
+MAX_MAGNITUDE = 1e9
+"""Any number with a larger absolute value is rejected as implausible."""
+MAX_STEPS = 1e8
+"""duration / dt above this is rejected."""
+MAX_FILE_BYTES = 10_000_000
+"""Problem files larger than this are rejected before parsing."""
+
+_MAX_REPR = 80
+
+
+def _got(value: Any) -> str:
+    """A short one-line repr of a found value."""
+    text = repr(value)
+    text = text.replace("\n", "\\n").replace("\r", "\\r")
+    if len(text) > _MAX_REPR:
+        text = text[: _MAX_REPR - 3] + "..."
+    return text
+
+
+def _one_line(text: str) -> str:
+    """Guarantee a one-line message (reprs are already escaped; this is a safety net)."""
+    return " ".join(str(text).splitlines())
+
+
+def _where(src: str, path: str) -> str:
+    return f"{src}: {path}: " if path else f"{src}: "
+
+
+def _expected(src: str, path: str, what: str, got: Any) -> ProblemError:
+    return ProblemError(_one_line(f"{_where(src, path)}expected {what}, got {_got(got)}"))
+
+
+def _missing(src: str, path: str, note: str = "") -> ProblemError:
+    return ProblemError(_one_line(f"{_where(src, path)}missing required key{note}"))
+
+
+def _key_text(key: Any) -> str:
+    if isinstance(key, str) and key and key.isprintable() and len(key) <= _MAX_REPR:
+        return key
+    return _got(key)
+
+
+def _join(path: str, key: Any) -> str:
+    return f"{path}.{_key_text(key)}" if path else _key_text(key)
+
+
+def _mapping(
+    node: Any, src: str, path: str, required: tuple[str, ...], optional: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """Check that ``node`` is a mapping with only the allowed keys and all required ones
+    (unknown keys are reported first: a misspelt key is both unknown and missing)."""
+    if not isinstance(node, dict):
+        raise _expected(src, path, "a mapping", node)
+    allowed = set(required) | set(optional)
+    for key in node:
+        if not isinstance(key, str) or key not in allowed:
+            raise ProblemError(
+                _one_line(
+                    f"{_where(src, _join(path, key))}unknown key "
+                    f"(expected one of: {', '.join(sorted(allowed))})"
+                )
+            )
+    for key in required:
+        if key not in node:
+            raise _missing(src, _join(path, key))
+    return node
+
+
+
+
+def _number(value: Any, src: str, path: str, adjective: str = "", meaning: str = "") -> float:
+    """A finite number of plausible magnitude (int accepted, bool rejected) as float.
+
+    ``adjective`` ("positive", ...) and ``meaning`` ("m1 [kg]") only shape the message."""
+    adj = f"{adjective} " if adjective else ""
+    tail = f" ({meaning})" if meaning else ""
+    what = f"a {adj}number{tail}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _expected(src, path, what, value)
+    if isinstance(value, float) and not math.isfinite(value):
+        raise _expected(src, path, f"a finite {adj}number{tail}", value)
+    if abs(value) > MAX_MAGNITUDE:
+        raise _expected(
+            src, path, f"a number of plausible magnitude (|value| <= {MAX_MAGNITUDE:g}){tail}",
+            value,
+        )
+    return float(value)
+
+
+# ---- field specifications ------------------------------------------------------------
+# kind: "positive" (> 0), "nonnegative" (>= 0) or "any" (finite).
+
+
+@dataclass(frozen=True)
+class _Field:
+    kind: str
+    meaning: str
+    """Symbol and unit, used in messages."""
+    default: float | None = None
+    """None: required."""
+
+
+def _check_field(value: Any, src: str, path: str, spec: _Field) -> float:
+    adjective = {"positive": "positive", "nonnegative": "non-negative", "any": ""}[spec.kind]
+    x = _number(value, src, path, adjective, spec.meaning)
+    what = f"a {adjective} number ({spec.meaning})"
+    if spec.kind == "positive" and not x > 0.0:
+        raise _expected(src, path, what, value)
+    if spec.kind == "nonnegative" and not x >= 0.0:
+        raise _expected(src, path, what, value)
+    return x
+
+
+def _fields(node: Any, src: str, path: str, spec: dict[str, _Field]) -> dict[str, float]:
+    """Validate a flat mapping of numbers against ``spec``; fill in defaults."""
+    required = tuple(k for k, f in spec.items() if f.default is None)
+    optional = tuple(k for k, f in spec.items() if f.default is not None)
+    _mapping(node, src, path, required, optional)
+    out: dict[str, float] = {}
+    for key, f in spec.items():
+        if key in node:
+            out[key] = _check_field(node[key], src, _join(path, key), f)
+        else:
+            out[key] = float(f.default)  # type: ignore[arg-type]
+    return out
+
+
+_PLATFORM = {
+    "mass": _Field("positive", "m1 [kg]"),
+    "yaw_inertia": _Field("positive", "J1 [kg m^2]"),
+    "com_offset": _Field("nonnegative", "a [m]"),
+    "wheelbase": _Field("positive", "b [m]"),
+}
+_WHEELS = {
+    "half_track": _Field("positive", "l [m]"),
+    "radius": _Field("positive", "r [m]"),
+    "mass": _Field("nonnegative", "mk [kg]"),
+    "spin_inertia": _Field("positive", "Jy [kg m^2]"),
+    "yaw_inertia": _Field("nonnegative", "Jz [kg m^2]", default=0.0),
+}
+_MOTORS = {
+    "gear_ratio": _Field("positive", "n [-]"),
+    "resistance": _Field("positive", "R [ohm]"),
+    "inductance": _Field("positive", "L [H]"),
+}
+_MOTOR_CONSTANT = _Field("positive", "c [V s/rad]")
+_DATASHEET = {
+    "starting_torque": _Field("positive", "M1 [N m]"),
+    "rated_torque": _Field("positive", "M2 [N m]"),
+    "rated_speed": _Field("positive", "gamma_H [rad/s]"),
+    "rated_voltage": _Field("positive", "U_H [V]"),
+}
+_ROAD_RESISTANCE = {
+    "linear": _Field("nonnegative", "mu_n [N s/m]", default=0.0),
+    "angular": _Field("nonnegative", "mu_b [N m s]", default=0.0),
+}
+_ROBOT_SCALARS = {
+    "rolling_friction": _Field("nonnegative", "delta [m]", default=0.0),
+    "gravity": _Field("nonnegative", "g [m/s^2]", default=9.81),
+}
+_INITIAL = {
+    "x": _Field("any", "x [m]", 0.0),
+    "y": _Field("any", "y [m]", 0.0),
+    "psi": _Field("any", "psi [rad]", 0.0),
+    "V": _Field("any", "V [m/s]", 0.0),
+    "Omega": _Field("any", "Omega [rad/s]", 0.0),
+    "i1": _Field("any", "i1 [A]", 0.0),
+    "i2": _Field("any", "i2 [A]", 0.0),
+    "phi1": _Field("any", "phi1 [rad]", 0.0),
+    "phi2": _Field("any", "phi2 [rad]", 0.0),
+}
+_SIMULATION = {
+    "duration": _Field("positive", "duration [s]"),
+    "dt": _Field("positive", "dt [s]", default=1e-3),
+}
+_VOLTAGE_ENTRY = {
+    "t": _Field("nonnegative", "t [s]"),
+    "U1": _Field("any", "U1 [V]"),
+    "U2": _Field("any", "U2 [V]"),
+}
+
+
+# ---- section parsers: (node, src, path) -> value ---------------------------------------
+
+
+def _parse_name(node: Any, src: str, path: str) -> str:
+    if not isinstance(node, str) or not node.strip() or not node.isprintable():
+        raise _expected(src, path, "a non-empty one-line string", node)
+    return node.strip()
+
+
+def _parse_platform(node: Any, src: str, path: str) -> Platform:
+    v = _fields(node, src, path, _PLATFORM)
+    if not v["com_offset"] < v["wheelbase"]:
+        raise _expected(
+            src, _join(path, "com_offset"),
+            f"a value in [0, wheelbase = {v['wheelbase']!r}) (with a >= b the casters carry "
+            "no or negative load and the robot tips over the driving axle)",
+            node["com_offset"],
+        )
+    return Platform(**v)
+
+
+def _parse_wheels(node: Any, src: str, path: str) -> Wheels:
+    return Wheels(**_fields(node, src, path, _WHEELS))
+
+
+def _parse_motors(node: Any, src: str, path: str) -> Motors:
+    spec_keys = tuple(_MOTORS)
+    _mapping(node, src, path, spec_keys, ("constant", "datasheet"))
+    v = {k: _check_field(node[k], src, _join(path, k), f) for k, f in _MOTORS.items()}
+    has_c, has_ds = "constant" in node, "datasheet" in node
+    if has_c and has_ds:
+        raise ProblemError(
+            f"{src}: {path}: expected exactly one of 'constant' or 'datasheet', got both"
+        )
+    if not has_c and not has_ds:
+        raise _missing(src, _join(path, "constant"), " (give either 'constant' or 'datasheet')")
+    if has_c:
+        c = _check_field(node["constant"], src, _join(path, "constant"), _MOTOR_CONSTANT)
+    else:
+        dpath = _join(path, "datasheet")
+        ds = _fields(node["datasheet"], src, dpath, _DATASHEET)
+        if not ds["starting_torque"] > ds["rated_torque"]:
+            raise _expected(
+                src, _join(dpath, "starting_torque"),
+                f"a value greater than rated_torque = {ds['rated_torque']!r} "
+                "(else the motor constant of eq. 15 is <= 0)",
+                node["datasheet"]["starting_torque"],
+            )
+        c = motor_constant_from_datasheet(**ds)
+        if not (math.isfinite(c) and c > 0.0):  # pragma: no cover - guarded above
+            raise _expected(src, dpath, "a datasheet giving a positive motor constant", c)
+    return Motors(constant=c, **v)
+
+
+def _parse_robot(node: Any, src: str, path: str) -> Robot:
+    _mapping(
+        node, src, path, ("platform", "wheels", "motors"),
+        ("resistance", *_ROBOT_SCALARS),
+    )
+    platform = _parse_platform(node["platform"], src, _join(path, "platform"))
+    wheels = _parse_wheels(node["wheels"], src, _join(path, "wheels"))
+    motors = _parse_motors(node["motors"], src, _join(path, "motors"))
+    road = _fields(node.get("resistance", {}), src, _join(path, "resistance"), _ROAD_RESISTANCE)
+    scalars = _fields(
+        {k: node[k] for k in _ROBOT_SCALARS if k in node}, src, path, _ROBOT_SCALARS
+    )
+    return Robot(
+        platform=platform,
+        wheels=wheels,
+        motors=motors,
+        resistance_linear=road["linear"],
+        resistance_angular=road["angular"],
+        rolling_friction=scalars["rolling_friction"],
+        gravity=scalars["gravity"],
+    )
+
+
+def _parse_initial(node: Any, src: str, path: str) -> InitialState:
+    return InitialState(**_fields(node, src, path, _INITIAL))
+
+
+def _parse_voltages(node: Any, src: str, path: str) -> VoltageSchedule:
+    if not isinstance(node, list) or not node:
+        raise _expected(src, path, "a non-empty list of {t, U1, U2} mappings", node)
+    times: list[float] = []
+    u1: list[float] = []
+    u2: list[float] = []
+    for k, entry in enumerate(node):
+        epath = f"{path}[{k}]"
+        v = _fields(entry, src, epath, _VOLTAGE_ENTRY)
+        if k == 0 and v["t"] != 0.0:
+            raise _expected(src, f"{epath}.t", "0 (the schedule starts at t = 0)", entry["t"])
+        if k > 0 and not v["t"] > times[-1]:
+            raise _expected(
+                src, f"{epath}.t",
+                f"a time greater than {path}[{k - 1}].t = {times[-1]!r}", entry["t"],
+            )
+        times.append(v["t"])
+        u1.append(v["U1"])
+        u2.append(v["U2"])
+    return VoltageSchedule(times=tuple(times), U1=tuple(u1), U2=tuple(u2))
+
+
+def _parse_simulation(node: Any, src: str, path: str) -> SimulationSettings:
+    v = _fields(node, src, path, _SIMULATION)
+    if v["dt"] > v["duration"]:
+        raise _expected(
+            src, _join(path, "dt"), f"a step no longer than duration = {v['duration']!r}",
+            node["dt"],
+        )
+    if v["duration"] / v["dt"] > MAX_STEPS:
+        raise _expected(
+            src, _join(path, "dt"),
+            f"at most {MAX_STEPS:g} steps (duration / dt = {v['duration'] / v['dt']:.3g})",
+            node["dt"],
+        )
+    return SimulationSettings(**v)
+
+
+@dataclass(frozen=True)
+class _Section:
+    parse: Callable[[Any, str, str], Any]
+    required: bool = False
+
+
+_SECTIONS: dict[str, _Section] = {
+    "name": _Section(_parse_name),
+    "robot": _Section(_parse_robot, required=True),
+    "initial": _Section(_parse_initial),
+    "voltages": _Section(_parse_voltages),
+    "simulation": _Section(_parse_simulation),
+}
+"""The allowed top-level sections and their parsers. To add a section: write a parser
+``(node, src, path) -> value`` and add an entry here; its value is then available to
+:func:`parse_problem` as ``parsed[key]`` (the node itself stays in ``Problem.raw``)."""
+
+_REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
+    ("voltages", "simulation"),
+    ("simulation", "voltages"),
+)
+"""(a, b): if section a is present, section b must be too."""
+
+
+def parse_problem(data: Any, source: str) -> Problem:
+    """Validate an already-parsed YAML object and build the :class:`Problem`.
+
+    Parameters
+    ----------
+    data : Any
+        The result of parsing the file (must be a mapping of sections).
+    source : str
+        Name of the file, used in messages and as ``Problem.source``; its stem is the
+        default ``name``.
+
+    Raises
+    ------
+    ProblemError
+        On any malformed, missing, unknown, non-finite or non-physical entry.
+    """
+    src = str(source)
+    if data is None:
+        raise ProblemError(f"{src}: expected a mapping of sections (robot, ...), got an empty file")
+    if not isinstance(data, dict):
+        raise _expected(src, "", "a mapping of sections (robot, ...) at top level", data)
+    required = tuple(k for k, s in _SECTIONS.items() if s.required)
+    optional = tuple(k for k, s in _SECTIONS.items() if not s.required)
+    _mapping(data, src, "", required, optional)
+    for a, b in _REQUIRED_TOGETHER:
+        if a in data and b not in data:
+            raise _missing(src, b, f" (required when '{a}' is given)")
+    parsed = {key: _SECTIONS[key].parse(data[key], src, key) for key in _SECTIONS if key in data}
+    return Problem(
+        name=parsed.get("name", Path(src).stem),
+        robot=parsed["robot"],
+        initial=parsed.get("initial", InitialState()),
+        voltages=parsed.get("voltages"),
+        simulation=parsed.get("simulation"),
+        source=src,
+        raw=data,
+    )
+
+
+# ---- YAML reading --------------------------------------------------------------------
+
+
+class _StrictSafeLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that also rejects duplicate keys in a mapping (plain safe_load
+    silently keeps the last one, which would hide a mistyped file)."""
+
+
+def _construct_mapping_no_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> Any:
+    seen: set[tuple[str, str]] = set()
+    for key_node, _ in node.value:
+        if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+            ident = (key_node.tag, key_node.value)
+            if ident in seen:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark,
+                    f"found duplicate key {key_node.value!r}", key_node.start_mark,
+                )
+            seen.add(ident)
+    return loader.construct_yaml_map(node)
+
+
+_StrictSafeLoader.add_constructor(
+    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping_no_duplicates
+)
+
+
+# YAML 1.1 reads "1e-3" (no dot) as a string; accept it as a number, as YAML 1.2 does.
+_StrictSafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
+    """One line: the first line of the YAML problem plus line and column."""
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None)
+    if not problem:
+        lines = str(err).splitlines()
+        problem = lines[0] if lines else "a syntax error"
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return ProblemError(_one_line(f"{src}: {where}invalid YAML: {problem}"))
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read, parse (safe YAML) and validate a problem file.
+
+    Raises
+    ------
+    ProblemError
+        If the file is missing, a directory, unreadable, not UTF-8, not YAML, not a mapping,
+        or fails any check of :func:`parse_problem`. The message is one line.
+    """
+    p = Path(path)
+    src = str(path)
+    if p.is_dir():
+        raise ProblemError(f"{src}: expected a problem file, got a directory")
+    if not p.exists():
+        raise ProblemError(f"{src}: expected an existing problem file, got no such file")
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ProblemError(
+                f"{src}: expected a problem file of at most {MAX_FILE_BYTES} bytes, "
+                f"got {size} bytes"
+            )
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ProblemError(
+            f"{src}: expected a UTF-8 text file, got an undecodable byte at offset {err.start}"
+        ) from None
+    except OSError as err:
+        reason = err.strerror or str(err)
+        raise ProblemError(_one_line(f"{src}: expected a readable file, got {reason}")) from None
+    try:
+        data = yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise _yaml_error(src, err) from None
+    except RecursionError:
+        raise ProblemError(
+            f"{src}: expected valid YAML, got a structure nested too deeply"
+        ) from None
+    return parse_problem(data, src)
+
+
+# ---- shipped problems ----------------------------------------------------------------
+
+
+def _problems_dir() -> Path:
+    """The package-data directory ``gaussopt/problems``."""
+    try:
+        res = resources.files(__package__ or "gaussopt") / "problems"
+        d = Path(str(res))
+        if d.is_dir():
+            return d
+    except (ModuleNotFoundError, TypeError, ValueError):  # pragma: no cover
+        pass
+    return Path(__file__).resolve().parent / "problems"  # pragma: no cover
+
+
+def shipped_problems() -> list[Path]:
+    """The problem files shipped with the package, sorted by name."""
+    return sorted(_problems_dir().glob("*.yaml"))
+
+
+def default_problem_path() -> Path:
+    """The shipped ``seed_turn.yaml`` (the seed paper's scenario)."""
+    return _problems_dir() / "seed_turn.yaml"
+
+
+def resolve_problem(arg: str | Path | None) -> Path:
+    """Map a command-line argument to a problem file.
+
+    ``None`` gives :func:`default_problem_path`; an existing path is returned as is;
+    otherwise a bare name (``seed_turn`` or ``seed_turn.yaml``) names a shipped problem.
+
+    Raises
+    ------
+    ProblemError
+        If ``arg`` is neither an existing path nor the name of a shipped problem.
+    """
+    if arg is None:
+        return default_problem_path()
+    p = Path(arg)
+    if p.exists():
+        return p
+    text = str(arg)
+    shipped = {q.stem: q for q in shipped_problems()}
+    if "/" not in text and "\\" not in text:
+        stem = text[: -len(".yaml")] if text.endswith(".yaml") else text
+        if stem in shipped:
+            return shipped[stem]
+    raise ProblemError(
+        _one_line(
+            f"{text}: expected an existing problem file or a shipped problem name "
+            f"(one of: {', '.join(sorted(shipped))}), got no such file"
+        )
+    )
+
+
+# ---- what was understood ---------------------------------------------------------------
+
+DESCRIBE_UNITS: dict[str, str] = {
+    "m": "kg",
+    "J": "kg m^2",
+    "c": "V s/rad",
+    "electrical_time_constant": "s",
+    "N1": "N",
+    "N2": "N",
+    "N_casters": "N",
+    "friction_bound_1": "N m",
+    "friction_bound_2": "N m",
+    "breakaway_voltage_1": "V",
+    "breakaway_voltage_2": "V",
+    "duration": "s",
+    "dt": "s",
+}
+"""Units of the numeric entries of :func:`describe`."""
+
+
+def describe(problem: Problem) -> dict[str, Any]:
+    """What was understood from a problem: derived quantities, for a ``validate`` command.
+
+    Returns a flat dict: ``name``, ``source``, ``m``, ``J`` (eq. 14), ``c`` and
+    ``c_from_datasheet`` (eq. 15), ``electrical_time_constant`` (L/R), the static loads
+    ``N1``, ``N2``, ``N_casters``, ``friction_bound_k`` = delta N_k, the stall voltage
+    ``breakaway_voltage_k`` = R delta N_k / (n c) that a stuck wheel k needs to start
+    turning, and ``voltage_segments``, ``duration``, ``dt``, ``steps`` (None without a
+    simulation section). Units in :data:`DESCRIBE_UNITS`.
+    """
+    rb = problem.robot
+    mo = rb.motors
+    n1, n2, nc = rb.static_loads()
+    fb = rb.friction_bounds()
+    robot_raw = problem.raw.get("robot") if isinstance(problem.raw, dict) else None
+    motors_raw = robot_raw.get("motors") if isinstance(robot_raw, dict) else None
+    sim = problem.simulation
+    steps: int | None = None
+    if sim is not None:
+        ratio = sim.duration / sim.dt
+        # duration / dt, rounded when it is an integer up to round-off (5.0 / 0.001)
+        near = round(ratio)
+        steps = int(near) if abs(ratio - near) <= 1e-9 * max(1.0, ratio) else math.ceil(ratio)
+    return {
+        "name": problem.name,
+        "source": problem.source,
+        "m": rb.m,
+        "J": rb.J,
+        "c": mo.constant,
+        "c_from_datasheet": isinstance(motors_raw, dict) and "datasheet" in motors_raw,
+        "electrical_time_constant": rb.electrical_time_constant,
+        "N1": n1,
+        "N2": n2,
+        "N_casters": nc,
+        "friction_bound_1": float(fb[0]),
+        "friction_bound_2": float(fb[1]),
+        "breakaway_voltage_1": mo.resistance * float(fb[0]) / (mo.gear_ratio * mo.constant),
+        "breakaway_voltage_2": mo.resistance * float(fb[1]) / (mo.gear_ratio * mo.constant),
+        "voltage_segments": None if problem.voltages is None else len(problem.voltages.times),
+        "duration": None if sim is None else sim.duration,
+        "dt": None if sim is None else sim.dt,
+        "steps": steps,
+    }
