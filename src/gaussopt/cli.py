@@ -56,6 +56,7 @@ def _progress_printer(quiet: bool):
 def _simulate(args) -> int:
     from .io import write_csv, write_json
     from .problem import load_problem, resolve_problem
+    from .reactions import energy_balance, reaction_columns
     from .simulate import Simulator, summary
 
     problem = load_problem(resolve_problem(args.problem))
@@ -71,8 +72,12 @@ def _simulate(args) -> int:
         name=problem.name, progress=_progress_printer(args.quiet),
     )
     write_csv(out / "trajectory.csv", result.columns())
+    t1 = time.perf_counter()
+    reactions = reaction_columns(sim, result)
+    write_csv(out / "reactions.csv", reactions)
     info = summary(problem, result, sim)
-    info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s}
+    info["energy_balance"] = energy_balance(reactions) if len(result.t) > 1 else {}
+    info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s, "reactions": time.perf_counter() - t1}
     if not args.no_plots and len(result.t) > 1:
         t1 = time.perf_counter()
         result.plot(out)

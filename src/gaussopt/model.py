@@ -102,12 +102,20 @@ class Model:
     """(x, p, sigma) -> x: velocities projected onto the constraints (eq. 2 and the stuck
     wheels) in the kinetic-energy metric, the stuck wheels' spin rates set exactly to 0."""
     step: ca.Function
-    """(x, U, p, N, sigma, s, h) -> x_next: one classical RK4 step of length h [s],
-    followed by :attr:`project`."""
+    """(x, U, p, N, sigma, s, h) -> (x_next, dE (4,)): one classical RK4 step of length
+    h [s], followed by :attr:`project`; dE are the energies [J] of :attr:`power` over the
+    step, integrated on the same RK4 stages."""
     constraint_residual: ca.Function
     """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]."""
     mass_matrix: ca.Function
     """(q, p) -> Mbar (5x5): the generalized mass matrix in q."""
+    power: ca.Function
+    """(x, U, p, N, sigma, s) -> P (4,) [W]: electrical input U1 i1 + U2 i2, copper loss
+    R (i1^2 + i2^2), road resistance mu_n V^2 + mu_b Omega^2, rolling friction
+    sum_k delta N_k |phi_k'| of the rolling wheels."""
+    energy: ca.Function
+    """(x, p) -> E (2,) [J]: kinetic energy 1/2 qdot' Mbar qdot and magnetic energy
+    1/2 L (i1^2 + i2^2)."""
 
 
 def _symbols():
@@ -289,23 +297,47 @@ def build_model() -> Model:
     qd_proj = qd_proj * keep
     project = ca.Function("project", [x, p, sigma], [ca.vertcat(q, qd_proj, cur)], ["x", "p", "sigma"], ["x_proj"])
 
-    # RK4 step + projection; stuck wheels keep their angle exactly
+    # powers [W]: electrical input, copper loss, road resistance, rolling friction
+    psi = q[2]
+    V = ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1]
+    powers = ca.vertcat(
+        ca.dot(U, cur),
+        P["R"] * ca.dot(cur, cur),
+        P["mu_n"] * V**2 + P["mu_b"] * qd[2] ** 2,
+        ca.sum1((1 - sigma) * P["delta"] * N * s * qd[3:5]),
+    )
+    power = ca.Function("power", [x, U, p, N, sigma, s], [powers], ["x", "U", "p", "N", "sigma", "s"], ["P"])
+
+    # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
+    # quadratures of the powers on the same stages.
     h = ca.SX.sym("h")
     f = lambda xx: accel(xx, U, p, N, sigma, s)  # noqa: E731
+    pw = lambda xx: power(xx, U, p, N, sigma, s)  # noqa: E731
     k1 = f(x)
-    k2 = f(x + 0.5 * h * k1)
-    k3 = f(x + 0.5 * h * k2)
-    k4 = f(x + h * k3)
+    x2 = x + 0.5 * h * k1
+    k2 = f(x2)
+    x3 = x + 0.5 * h * k2
+    k3 = f(x3)
+    x4 = x + h * k3
+    k4 = f(x4)
     xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    dE = h / 6 * (pw(x) + 2 * pw(x2) + 2 * pw(x3) + pw(x4))
     hold = ca.vertcat(ca.DM.zeros(3), sigma, ca.DM.zeros(NQ + 2))
     xn = hold * x + (1 - hold) * xn
     xn = project(xn, p, sigma)
     step = ca.Function(
-        "step", [x, U, p, N, sigma, s, h], [xn], ["x", "U", "p", "N", "sigma", "s", "h"], ["x_next"]
+        "step", [x, U, p, N, sigma, s, h], [xn, dE],
+        ["x", "U", "p", "N", "sigma", "s", "h"], ["x_next", "dE"],
+    )
+    Mbar_x = ca.Function("Mbar_x", [x, p], [Mbar])
+    energy = ca.Function(
+        "energy", [x, p], [ca.vertcat(0.5 * ca.mtimes([qd.T, Mbar_x(x, p), qd]), 0.5 * P["L"] * ca.dot(cur, cur))],
+        ["x", "p"], ["E"],
     )
     return Model(
         kinematics=kinematics, qp=qp, kkt=kkt, accel=accel, project=project, step=step,
         constraint_residual=constraint_residual, mass_matrix=mass_matrix,
+        power=power, energy=energy,
     )
 
 

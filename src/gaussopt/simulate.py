@@ -62,7 +62,10 @@ class SimulationResult:
     """The outcome of :func:`simulate`.
 
     ``t`` (n,) [s]; ``x`` (n, 12) states; ``U`` (n, 2) the voltages in force from each
-    ``t``; ``stuck`` (n, 2) bool. Rows after a failure are not included.
+    ``t``; ``stuck`` (n, 2) bool; ``sign`` (n, 2) the friction sign s_k of each wheel (the
+    direction it rolls in, or last rolled in); ``energy`` (n, 4) [J] the energies of
+    :attr:`gaussopt.model.Model.power` accumulated from t = 0. Rows after a failure are not
+    included.
     """
 
     name: str
@@ -70,6 +73,8 @@ class SimulationResult:
     x: np.ndarray
     U: np.ndarray
     stuck: np.ndarray
+    sign: np.ndarray
+    energy: np.ndarray
     success: bool = True
     status: str = "completed"
     message: str = ""
@@ -82,7 +87,7 @@ class SimulationResult:
 
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`)."""
-        x = self.x
+        x = self.x + 0.0  # no negative zeros in the output
         psi = x[:, 2]
         V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
         return {
@@ -136,7 +141,11 @@ class Simulator:
 
     # ---- low-level pieces -------------------------------------------------------------
     def _step(self, x, U, sigma, s, h):
-        return np.array(self.model.step(x, U, self.p, self.N, sigma, s, h)).ravel()
+        return np.array(self.model.step(x, U, self.p, self.N, sigma, s, h)[0]).ravel()
+
+    def _step_energy(self, x, U, sigma, s, h):
+        xn, dE = self.model.step(x, U, self.p, self.N, sigma, s, h)
+        return np.array(xn).ravel(), np.array(dE).ravel()
 
     def _lam_f(self, x, sigma, s):
         return np.array(self.model.kkt(x, self.p, self.N, sigma, s)[2]).ravel()
@@ -215,18 +224,21 @@ class Simulator:
     def advance(self, x, U, h, sigma, s, t0, events):
         """Integrate over [t0, t0 + h] with fixed voltages, splitting at friction events.
 
-        Returns the new (x, sigma, s)."""
+        Returns the new (x, sigma, s) and the energies (4,) [J] of
+        :attr:`gaussopt.model.Model.power` over the interval."""
         remaining = h
         t = t0
+        energy = np.zeros(4)
         for _ in range(MAX_EVENTS_PER_STEP):
-            xn = self._step(x, U, sigma, s, remaining)
+            xn, dE = self._step_energy(x, U, sigma, s, remaining)
             pending = self._pending(x, xn, sigma, s)
             if not pending:
-                return xn, sigma, s
+                return xn, sigma, s, energy + dE
             located = [(self._locate(kind, k, x, U, sigma, s, remaining), kind, k) for kind, k in pending]
             h_ev, kind, k = min(located)
             if h_ev > 0.0:
-                x = self._step(x, U, sigma, s, h_ev)
+                x, dE = self._step_energy(x, U, sigma, s, h_ev)
+                energy += dE
             remaining -= h_ev
             t += h_ev
             sigma = sigma.copy()
@@ -244,7 +256,7 @@ class Simulator:
                 sigma, s = self.decide(x, sigma, s, forced=(k,))
             events.extend(_transitions(t, before, (sigma, s), stopped=k if kind == "stop" else None))
             if remaining <= 0.0:
-                return x, sigma, s
+                return x, sigma, s, energy
         raise SimulationError(
             f"t = {t0:.6g} s: more than {MAX_EVENTS_PER_STEP} friction events in one step "
             "(stick-slip chatter); reduce dt"
@@ -273,6 +285,9 @@ class Simulator:
         X = np.empty((nsteps + 1, 12))
         Ug = np.empty((nsteps + 1, 2))
         stuck = np.zeros((nsteps + 1, 2), dtype=bool)
+        sign = np.ones((nsteps + 1, 2))
+        energy = np.zeros((nsteps + 1, 4))
+        E = np.zeros(4)
         events: list[Event] = []
 
         x = initial_vector(initial, self.robot)
@@ -283,7 +298,7 @@ class Simulator:
         try:
             sigma, s = self.decide(x, sigma, s)
             events.extend(_transitions(0.0, (np.zeros(2), s), (sigma, s)))
-            X[0], Ug[0], stuck[0] = x, schedule.at(0.0), sigma > 0
+            X[0], Ug[0], stuck[0], sign[0] = x, schedule.at(0.0), sigma > 0, s
             n_done = 1
             breaks = np.array(schedule.breakpoints(), dtype=float)
             tau = self.robot.electrical_time_constant
@@ -294,14 +309,16 @@ class Simulator:
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
                     U = np.array(schedule.at(a + tol), dtype=float)
-                    x, sigma, s = self.advance(x, U, b - a, sigma, s, a, events)
+                    x, sigma, s, dE = self.advance(x, U, b - a, sigma, s, a, events)
+                    E += dE
                 if not np.all(np.isfinite(x)):
                     bad = [n for n, v in zip(_STATE_LABELS, x) if not np.isfinite(v)]
                     raise SimulationError(
                         f"t = {t1:.6g} s: non-finite {', '.join(bad)}; "
                         + (f"dt = {dt:g} s is large against L/R = {tau:g} s" if dt > 0.5 * tau else "check the parameters")
                     )
-                X[k + 1], Ug[k + 1], stuck[k + 1] = x, schedule.at(t1 + tol), sigma > 0
+                X[k + 1], Ug[k + 1], stuck[k + 1], sign[k + 1] = x, schedule.at(t1 + tol), sigma > 0, s
+                energy[k + 1] = E
                 n_done = k + 2
                 if progress is not None and (k % 1000 == 0 or k == nsteps - 1):
                     progress((k + 1) / nsteps)
@@ -311,6 +328,7 @@ class Simulator:
             success, status, message = False, "interrupted", "interrupted by the user"
         return SimulationResult(
             name=name, t=t_grid[:n_done], x=X[:n_done], U=Ug[:n_done], stuck=stuck[:n_done],
+            sign=sign[:n_done], energy=energy[:n_done],
             success=success, status=status, message=message,
             wall_time_s=time.perf_counter() - wall0, events=events,
         )
@@ -358,9 +376,13 @@ def constraint_drift(sim: Simulator, result: SimulationResult) -> float:
 
 def summary(problem: Problem, result: SimulationResult, sim: Simulator) -> dict:
     """The content of ``summary.json``."""
+    from .problem import describe
+
     return {
         "name": problem.name,
         "source": problem.source,
+        "problem": problem.raw,
+        "derived": describe(problem),
         "success": result.success,
         "status": result.status,
         "message": result.message,
