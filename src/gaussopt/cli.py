@@ -126,7 +126,9 @@ class _BadInput(Exception):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (without the program name); return the exit code."""
+    from .gauss import QPError
     from .problem import ProblemError
+    from .simulate import SimulationError
 
     args = _parser().parse_args(argv)
     try:
@@ -137,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ProblemError, _BadInput) as exc:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except (SimulationError, QPError) as exc:
+        print(f"gaussopt: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         print("gaussopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
