@@ -1,0 +1,194 @@
+"""Reactions from the multipliers against independent references (issue: reactions).
+
+References used here, none taken from the code under test:
+- Newton-Euler for the whole robot (lateral force) and for each wheel's spin (traction);
+- ideal constraints do no work on the motion they allow;
+- the energy balance of the electromechanical system over a run;
+- eq. 18, Z_min = 1/2 sum R_i^2 / m_i, with R from the multipliers;
+- the conic route gives the same reactions as the KKT route.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from gaussopt.problem import load_problem, resolve_problem, shipped_problems
+from gaussopt.reactions import REACTION_COLUMNS, energy_balance, reaction_columns
+from gaussopt.simulate import Simulator
+
+# Newton-Euler vs multipliers: both are exact at a state; the only error is rounding in the
+# accelerations (the closed forms use V', Omega' recovered from the state derivative).
+NEWTON_EULER_TOL = 1e-8
+# Constraint power: G' lam . Xdot, with Xdot on the constraint manifold to rounding.
+NO_WORK_REL_TOL = 1e-9
+# RK4 energy quadrature at dt = 1 ms: the residual is the global truncation error, O(dt^4);
+# measured 2.9e-7 on seed_turn.
+ENERGY_REL_TOL = 1e-6
+# eq. 18: an identity between two computations of the same number.
+EQ18_REL_TOL = 1e-10
+
+
+@pytest.fixture(scope="module")
+def seed_run():
+    problem = load_problem(resolve_problem("seed_turn"))
+    sim = Simulator(problem.robot)
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt)
+    assert res.success
+    return problem, sim, res, reaction_columns(sim, res)
+
+
+def _pseudo_accelerations(sim, res):
+    """V' and Omega' at each row, from the state derivative (eq. 4 differentiated)."""
+    n = len(res.t)
+    P = np.tile(sim.p[:, None], (1, n))
+    N = np.tile(sim.N[:, None], (1, n))
+    xdot = np.array(
+        sim.model.accel.map(n)(res.x.T, res.U.T, P, N, res.stuck.T.astype(float), res.sign.T)
+    )
+    psi = res.x[:, 2]
+    # V = xdot cos psi + ydot sin psi; lateral velocity is zero, so V' = xddot cos + yddot sin
+    Vd = xdot[5] * np.cos(psi) + xdot[6] * np.sin(psi)
+    return Vd, xdot[7]
+
+
+def test_lateral_force_newton_euler(seed_run):
+    """Sum of lateral forces on the robot = (m1 + 2 mk) V Omega + m1 a Omega'.
+
+    Derivation: A has no lateral velocity, so its lateral acceleration is V Omega; C1 is a
+    ahead of A, adding a Omega'; the wheel centres at +-l add -+Omega^2 l, which cancel in
+    the sum. No applied force has a lateral component.
+    """
+    _, sim, res, rc = seed_run
+    rob = sim.robot
+    m1, a, mk = rob.platform.mass, rob.platform.com_offset, rob.wheels.mass
+    c = res.columns()
+    _, Od = _pseudo_accelerations(sim, res)
+    expected = (m1 + 2 * mk) * c["V"] * c["Omega"] + m1 * a * Od
+    scale = np.abs(expected).max()
+    assert scale > 10.0  # the turn loads the axle
+    assert np.abs(rc["F_lat"] - expected).max() <= NEWTON_EULER_TOL * scale
+    assert np.allclose(rc["F_lat1"] + rc["F_lat2"], rc["F_lat"], rtol=0, atol=1e-12 * scale)
+    # split rule: proportional to the normal loads (equal here)
+    assert np.allclose(rc["F_lat1"], rc["F_lat"] * rc["N1"] / (rc["N1"] + rc["N2"]), rtol=1e-14, atol=1e-12)
+
+
+def test_traction_newton_euler(seed_run):
+    """Wheel spin balance: Jy phi_k'' = n c i_k + M_fr,k - r F_trac,k."""
+    _, sim, res, rc = seed_run
+    rob = sim.robot
+    r, l, Jy = rob.wheels.radius, rob.wheels.half_track, rob.wheels.spin_inertia
+    n, cm = rob.motors.gear_ratio, rob.motors.constant
+    c = res.columns()
+    Vd, Od = _pseudo_accelerations(sim, res)
+    for k, sgn in ((1, 1.0), (2, -1.0)):
+        phidd = (Vd + sgn * l * Od) / r
+        # rolling friction (eq. 16) opposes the spin of a rolling wheel
+        Mfr = np.where(c[f"stuck{k}"] == 1, rc[f"M_fr{k}"], -rob.rolling_friction * rc[f"N{k}"] * np.sign(c[f"phi{k}dot"]))
+        expected = (n * cm * c[f"i{k}"] + Mfr - Jy * phidd) / r
+        rows = c[f"stuck{k}"] == 0
+        scale = np.abs(expected).max()
+        assert np.abs(rc[f"F_trac{k}"][rows] - expected[rows]).max() <= NEWTON_EULER_TOL * scale
+
+
+def test_longitudinal_balance_whole_robot(seed_run):
+    """Sum of longitudinal forces: F_trac1 + F_trac2 - mu_n V = (m1 + 2 mk) V' - m1 a Omega^2."""
+    _, sim, res, rc = seed_run
+    rob = sim.robot
+    m1, a, mk = rob.platform.mass, rob.platform.com_offset, rob.wheels.mass
+    c = res.columns()
+    Vd, _ = _pseudo_accelerations(sim, res)
+    lhs = rc["F_trac1"] + rc["F_trac2"] - rob.resistance_linear * c["V"]
+    rhs = (m1 + 2 * mk) * Vd - m1 * a * c["Omega"] ** 2
+    assert np.abs(lhs - rhs).max() <= NEWTON_EULER_TOL * np.abs(rhs).max()
+
+
+def test_platform_reaction_is_platform_newton_euler(seed_run):
+    """R12 (wheels on platform) = m1 a_C1 - applied forces on the platform (platform frame)."""
+    _, sim, res, rc = seed_run
+    rob = sim.robot
+    m1, a, mu_n = rob.platform.mass, rob.platform.com_offset, rob.resistance_linear
+    c = res.columns()
+    Vd, Od = _pseudo_accelerations(sim, res)
+    # C1 acceleration in the platform frame: (V' - a Omega^2, V Omega + a Omega')
+    ax = Vd - a * c["Omega"] ** 2
+    ay = c["V"] * c["Omega"] + a * Od
+    scale = max(np.abs(rc["R12_x"]).max(), np.abs(rc["R12_y"]).max())
+    assert np.abs(rc["R12_x"] - (m1 * ax + mu_n * c["V"])).max() <= NEWTON_EULER_TOL * scale
+    assert np.abs(rc["R12_y"] - m1 * ay).max() <= NEWTON_EULER_TOL * scale
+    # moment about A: J1 Omega' + m1 a (a_C1 . e_y) = M12 - mu_b Omega  (moments about A)
+    J1, mu_b = rob.platform.yaw_inertia, rob.resistance_angular
+    mom = J1 * Od + m1 * a * ay + mu_b * c["Omega"]
+    assert np.abs(rc["M12"] - mom).max() <= NEWTON_EULER_TOL * np.abs(mom).max()
+
+
+def test_ideal_constraints_do_no_work(seed_run):
+    _, _, _, rc = seed_run
+    scale = np.abs(rc["P_el1"]).max() + np.abs(rc["P_el2"]).max()
+    assert np.abs(rc["P_constraint"]).max() <= NO_WORK_REL_TOL * scale
+
+
+@pytest.mark.parametrize("path", shipped_problems(), ids=lambda p: p.stem)
+def test_energy_balance_and_eq18(path):
+    problem = load_problem(path)
+    if problem.voltages is None:
+        pytest.skip("optimisation problem: no voltage schedule to simulate")
+    sim = Simulator(problem.robot)
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt)
+    assert res.success
+    rc = reaction_columns(sim, res)
+    assert tuple(rc) == REACTION_COLUMNS
+    eb = energy_balance(rc)
+    assert eb["electrical_in"] != 0.0
+    assert eb["relative_residual"] <= ENERGY_REL_TOL, eb
+    Z = rc["Z"]
+    assert np.all(np.abs(Z - rc["Z_eq18"]) <= EQ18_REL_TOL * np.maximum(np.abs(Z), 1e-300) + 1e-300)
+
+
+def test_energy_balance_converges_at_fourth_order():
+    """Halving dt divides the energy residual by about 2^4 (RK4 on the same stages)."""
+    problem = load_problem(resolve_problem("seed_turn"))
+    sim = Simulator(problem.robot)
+    resid = []
+    for dt in (4e-3, 2e-3):
+        res = sim.run(problem.initial, problem.voltages, 3.0, dt)
+        resid.append(abs(energy_balance(reaction_columns(sim, res))["residual"]))
+    assert 10.0 < resid[0] / resid[1] < 24.0
+
+
+def test_reactions_do_not_depend_on_the_qp_route(seed_run):
+    """The conic QP (no bound active) gives the same multipliers as the KKT solve."""
+    _, sim, res, _ = seed_run
+    qp = sim.qp
+    for k in range(100, len(res.t), 400):
+        x = res.x[k]
+        a = qp.kkt(x, sim.p, sim.N, res.stuck[k].astype(float), res.sign[k])
+        b = qp.conic(x, sim.p, sim.N, [False, False], res.sign[k])
+        scale = np.abs(a.lam).max()
+        assert np.abs(a.lam - b.lam).max() <= 1e-9 * scale
+        assert abs(a.Z - b.Z) <= 1e-9 * abs(a.Z)
+
+
+def test_stuck_wheel_friction_reaction_matches_eq16():
+    """Both wheels stuck at rest: the friction moment is -n c i_k (eq. 16, second case)."""
+    problem = load_problem(resolve_problem("stick_breakaway"))
+    rob = problem.robot
+    sim = Simulator(rob)
+    res = sim.run(problem.initial, problem.voltages, 0.5, problem.simulation.dt)
+    rc = reaction_columns(sim, res)
+    c = res.columns()
+    nc = rob.motors.gear_ratio * rob.motors.constant
+    assert np.all(c["stuck1"] == 1)
+    assert np.allclose(rc["M_fr1"], -nc * c["i1"], rtol=1e-12, atol=1e-15)
+    assert np.all(np.abs(rc["M_fr1"]) <= rob.rolling_friction * rc["N1"])
+
+
+def test_no_friction_means_no_friction_reaction():
+    problem = load_problem(resolve_problem("seed_turn"))
+    rob = dataclasses.replace(problem.robot, rolling_friction=0.0)
+    sim = Simulator(rob)
+    res = sim.run(problem.initial, problem.voltages, 0.5, 1e-3)
+    rc = reaction_columns(sim, res)
+    assert np.all(rc["M_fr1"] == 0.0) and np.all(rc["P_fric"] == 0.0)
