@@ -102,9 +102,10 @@ class Model:
     """(x, p, sigma) -> x: velocities projected onto the constraints (eq. 2 and the stuck
     wheels) in the kinetic-energy metric, the stuck wheels' spin rates set exactly to 0."""
     step: ca.Function
-    """(x, U, p, N, sigma, s, h) -> (x_next, dE (4,)): one classical RK4 step of length
-    h [s], followed by :attr:`project`; dE are the energies [J] of :attr:`power` over the
-    step, integrated on the same RK4 stages."""
+    """(x, U, p, N, sigma, s, h, dU) -> (x_next, dE (4,)): one classical RK4 step of
+    length h [s] with the voltages U + tau dU at time tau into the step (dU [V/s], zero for
+    piecewise-constant voltages), followed by :attr:`project`; dE are the energies [J] of
+    :attr:`power` over the step, integrated on the same RK4 stages."""
     constraint_residual: ca.Function
     """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]."""
     mass_matrix: ca.Function
@@ -310,24 +311,28 @@ def build_model() -> Model:
 
     # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
     # quadratures of the powers on the same stages.
+    # The voltages may ramp within the step: U(t0 + tau) = U + tau dU (dU [V/s]).
     h = ca.SX.sym("h")
-    f = lambda xx: accel(xx, U, p, N, sigma, s)  # noqa: E731
-    pw = lambda xx: power(xx, U, p, N, sigma, s)  # noqa: E731
-    k1 = f(x)
+    dU = ca.SX.sym("dU", 2)
+    Um, Ue = U + 0.5 * h * dU, U + h * dU
+    k1 = accel(x, U, p, N, sigma, s)
     x2 = x + 0.5 * h * k1
-    k2 = f(x2)
+    k2 = accel(x2, Um, p, N, sigma, s)
     x3 = x + 0.5 * h * k2
-    k3 = f(x3)
+    k3 = accel(x3, Um, p, N, sigma, s)
     x4 = x + h * k3
-    k4 = f(x4)
+    k4 = accel(x4, Ue, p, N, sigma, s)
     xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    dE = h / 6 * (pw(x) + 2 * pw(x2) + 2 * pw(x3) + pw(x4))
+    dE = h / 6 * (
+        power(x, U, p, N, sigma, s) + 2 * power(x2, Um, p, N, sigma, s)
+        + 2 * power(x3, Um, p, N, sigma, s) + power(x4, Ue, p, N, sigma, s)
+    )
     hold = ca.vertcat(ca.DM.zeros(3), sigma, ca.DM.zeros(NQ + 2))
     xn = hold * x + (1 - hold) * xn
     xn = project(xn, p, sigma)
     step = ca.Function(
-        "step", [x, U, p, N, sigma, s, h], [xn, dE],
-        ["x", "U", "p", "N", "sigma", "s", "h"], ["x_next", "dE"],
+        "step", [x, U, p, N, sigma, s, h, dU], [xn, dE],
+        ["x", "U", "p", "N", "sigma", "s", "h", "dU"], ["x_next", "dE"],
     )
     Mbar_x = ca.Function("Mbar_x", [x, p], [Mbar])
     energy = ca.Function(

@@ -51,25 +51,46 @@ class InitialState:
 
 @dataclass(frozen=True)
 class VoltageSchedule:
-    """Piecewise-constant motor voltages: ``(U1[k], U2[k])`` holds from ``times[k]`` until
-    ``times[k+1]`` (the last one until the end). ``times[0] == 0`` and ``times`` increases
-    strictly."""
+    """Motor voltages through time, from knots ``(times[k], U1[k], U2[k])``.
+
+    ``hold = "zero_order"`` (problem files): each knot's voltages hold from ``times[k]``
+    until ``times[k+1]``, the last one until the end. ``hold = "linear"`` (optimised
+    voltages): the voltages are interpolated linearly between the knots and hold the last
+    knot's value after it. ``times[0] == 0`` and ``times`` increases strictly."""
 
     times: tuple[float, ...]
-    """Switching times [s]."""
+    """Knot times [s]."""
     U1: tuple[float, ...]
-    """Voltage of motor 1 [V] from each switching time."""
+    """Voltage of motor 1 [V] at each knot."""
     U2: tuple[float, ...]
-    """Voltage of motor 2 [V] from each switching time."""
+    """Voltage of motor 2 [V] at each knot."""
+    hold: str = "zero_order"
+    """``zero_order`` or ``linear``."""
+
+    def _segment(self, t: float) -> int:
+        return max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
 
     def at(self, t: float) -> tuple[float, float]:
-        """The voltages (U1, U2) [V] in force at time t [s] (right-continuous)."""
-        k = int(np.searchsorted(self.times, t, side="right")) - 1
-        k = max(k, 0)
+        """The voltages (U1, U2) [V] at time t [s] (right-continuous at the knots)."""
+        k = self._segment(t)
+        if self.hold == "linear" and k + 1 < len(self.times):
+            w = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+            return (
+                self.U1[k] + w * (self.U1[k + 1] - self.U1[k]),
+                self.U2[k] + w * (self.U2[k + 1] - self.U2[k]),
+            )
         return self.U1[k], self.U2[k]
 
+    def slope(self, t: float) -> tuple[float, float]:
+        """dU/dt [V/s] on the segment that starts at or before t (zero for zero-order hold)."""
+        k = self._segment(t)
+        if self.hold != "linear" or k + 1 >= len(self.times):
+            return 0.0, 0.0
+        dt = self.times[k + 1] - self.times[k]
+        return (self.U1[k + 1] - self.U1[k]) / dt, (self.U2[k + 1] - self.U2[k]) / dt
+
     def breakpoints(self) -> tuple[float, ...]:
-        """Times [s] at which the voltages jump (all but the first)."""
+        """Times [s] at which the voltages (or their slopes) jump: all knots but the first."""
         return tuple(self.times[1:])
 
 

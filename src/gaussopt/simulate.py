@@ -141,10 +141,11 @@ class Simulator:
 
     # ---- low-level pieces -------------------------------------------------------------
     def _step(self, x, U, sigma, s, h):
-        return np.array(self.model.step(x, U, self.p, self.N, sigma, s, h)[0]).ravel()
+        return self._step_energy(x, U, sigma, s, h)[0]
 
     def _step_energy(self, x, U, sigma, s, h):
-        xn, dE = self.model.step(x, U, self.p, self.N, sigma, s, h)
+        """U is (U at the start of the step (2,), its slope dU/dt (2,))."""
+        xn, dE = self.model.step(x, U[0], self.p, self.N, sigma, s, h, U[1])
         return np.array(xn).ravel(), np.array(dE).ravel()
 
     def _lam_f(self, x, sigma, s):
@@ -222,7 +223,8 @@ class Simulator:
         return out
 
     def advance(self, x, U, h, sigma, s, t0, events):
-        """Integrate over [t0, t0 + h] with fixed voltages, splitting at friction events.
+        """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
+        (voltages at t0 (2,), their slope (2,)) [V, V/s]: the voltages are linear in t here.
 
         Returns the new (x, sigma, s) and the energies (4,) [J] of
         :attr:`gaussopt.model.Model.power` over the interval."""
@@ -239,6 +241,7 @@ class Simulator:
             if h_ev > 0.0:
                 x, dE = self._step_energy(x, U, sigma, s, h_ev)
                 energy += dE
+                U = (U[0] + h_ev * U[1], U[1])
             remaining -= h_ev
             t += h_ev
             sigma = sigma.copy()
@@ -305,10 +308,11 @@ class Simulator:
             for k in range(nsteps):
                 t0, t1 = t_grid[k], t_grid[k + 1]
                 tol = 1e-9 * dt
+                nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
                 inner = breaks[(breaks > t0 + tol) & (breaks < t1 - tol)]
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
-                    U = np.array(schedule.at(a + tol), dtype=float)
+                    U = (np.array(schedule.at(a + nudge), dtype=float), np.array(schedule.slope(a + tol), dtype=float))
                     x, sigma, s, dE = self.advance(x, U, b - a, sigma, s, a, events)
                     E += dE
                 if not np.all(np.isfinite(x)):
@@ -317,7 +321,7 @@ class Simulator:
                         f"t = {t1:.6g} s: non-finite {', '.join(bad)}; "
                         + (f"dt = {dt:g} s is large against L/R = {tau:g} s" if dt > 0.5 * tau else "check the parameters")
                     )
-                X[k + 1], Ug[k + 1], stuck[k + 1], sign[k + 1] = x, schedule.at(t1 + tol), sigma > 0, s
+                X[k + 1], Ug[k + 1], stuck[k + 1], sign[k + 1] = x, schedule.at(t1 + nudge), sigma > 0, s
                 energy[k + 1] = E
                 n_done = k + 2
                 if progress is not None and (k % 1000 == 0 or k == nsteps - 1):
