@@ -296,6 +296,11 @@ def build_model() -> Model:
     qd_proj = qd - ca.mtimes(Minv_At, nu)
     keep = ca.vertcat(1, 1, 1, 1 - sigma)
     qd_proj = qd_proj * keep
+    # Once on the constraints, the platform's velocity follows from the spin rates (eq. 4);
+    # taking it from there makes a robot whose wheels are both stuck exactly still.
+    Vp = 0.5 * P["r"] * (qd_proj[3] + qd_proj[4])
+    Om = 0.5 * P["r"] * (qd_proj[3] - qd_proj[4]) / P["l"]
+    qd_proj = ca.vertcat(Vp * ca.cos(psi), Vp * ca.sin(psi), Om, qd_proj[3], qd_proj[4])
     project = ca.Function("project", [x, p, sigma], [ca.vertcat(q, qd_proj, cur)], ["x", "p", "sigma"], ["x_proj"])
 
     # powers [W]: electrical input, copper loss, road resistance, rolling friction
@@ -327,7 +332,8 @@ def build_model() -> Model:
         power(x, U, p, N, sigma, s) + 2 * power(x2, Um, p, N, sigma, s)
         + 2 * power(x3, Um, p, N, sigma, s) + power(x4, Ue, p, N, sigma, s)
     )
-    hold = ca.vertcat(ca.DM.zeros(3), sigma, ca.DM.zeros(NQ + 2))
+    both = sigma[0] * sigma[1]  # both wheels stuck: the whole robot is held
+    hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
     xn = hold * x + (1 - hold) * xn
     xn = project(xn, p, sigma)
     step = ca.Function(

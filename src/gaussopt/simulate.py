@@ -40,6 +40,8 @@ TRAJECTORY_COLUMNS = (
 held by static rolling friction)."""
 
 MAX_EVENTS_PER_STEP = 50
+CHUNK = 64
+"""Steps per call of the compiled step loop (``mapaccum``) on the fast path."""
 
 
 class SimulationError(RuntimeError):
@@ -138,6 +140,29 @@ class Simulator:
         self.N = np.array(robot.static_loads()[:2])
         self.bound = robot.rolling_friction * self.N
         self.has_friction = robot.rolling_friction > 0.0
+        self._chunk = _compiled_chunk(self.model)
+
+    def _fast_steps(self, k, nsteps, split, sigma):
+        """How many steps from k the compiled loop may take: none while a wheel is stuck
+        (breakaway is watched step by step), and never across a split step."""
+        if np.any(sigma > 0):
+            return 0
+        stop = min(k + CHUNK, nsteps)
+        nxt = np.flatnonzero(split[k:stop])
+        return int(nxt[0]) if len(nxt) else stop - k
+
+    def _accepted(self, x, Xc, s):
+        """How many leading steps of a compiled chunk are valid: up to (not including) the
+        first step that ends non-finite or in which a rolling wheel's spin reaches zero (a
+        friction event, handled on the slow path)."""
+        m = Xc.shape[1]
+        bad = ~np.all(np.isfinite(Xc), axis=0)
+        if self.has_friction:
+            prev = np.column_stack([x[8:10], Xc[8:10, :-1]])
+            crossed = (s[:, None] * Xc[8:10] <= 0.0) & (Xc[8:10] != prev)
+            bad |= crossed.any(axis=0)
+        idx = np.flatnonzero(bad)
+        return int(idx[0]) if len(idx) else m
 
     # ---- low-level pieces -------------------------------------------------------------
     def _step(self, x, U, sigma, s, h):
@@ -305,10 +330,40 @@ class Simulator:
             n_done = 1
             breaks = np.array(schedule.breakpoints(), dtype=float)
             tau = self.robot.electrical_time_constant
-            for k in range(nsteps):
+            tol = 1e-9 * dt
+            nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
+            # steps with a voltage switch strictly inside must be split: slow path
+            split = np.zeros(nsteps + 1, dtype=bool)
+            for tb in breaks:
+                j = int(math.floor(tb / dt))
+                if 0 <= j < nsteps and t_grid[j] + tol < tb < t_grid[j + 1] - tol:
+                    split[j] = True
+            k = 0
+            next_report = 0
+            while k < nsteps:
+                m = self._fast_steps(k, nsteps, split, sigma)
+                if m > 0:
+                    tj = t_grid[k : k + CHUNK]
+                    if len(tj) < CHUNK:
+                        tj = np.concatenate([tj, np.full(CHUNK - len(tj), tj[-1])])
+                    Useq = np.array([schedule.at(t + nudge) for t in tj]).T
+                    dUseq = np.array([schedule.slope(t + tol) for t in tj]).T
+                    Xc, dEc = self._chunk(x, Useq, self.p, self.N, sigma, s, dt, dUseq)
+                    Xc, dEc = np.array(Xc), np.array(dEc)
+                    ok = self._accepted(x, Xc[:, :m], s)
+                    for j in range(ok):
+                        E = E + dEc[:, j]
+                        X[k + 1 + j], energy[k + 1 + j] = Xc[:, j], E
+                        Ug[k + 1 + j] = schedule.at(t_grid[k + 1 + j] + nudge)
+                        stuck[k + 1 + j], sign[k + 1 + j] = False, s
+                    if ok:
+                        x = Xc[:, ok - 1].copy()
+                        k += ok
+                        n_done = k + 1
+                    if ok == m:
+                        continue
+                # one step on the slow path: switches and friction events located exactly
                 t0, t1 = t_grid[k], t_grid[k + 1]
-                tol = 1e-9 * dt
-                nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
                 inner = breaks[(breaks > t0 + tol) & (breaks < t1 - tol)]
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
@@ -323,9 +378,11 @@ class Simulator:
                     )
                 X[k + 1], Ug[k + 1], stuck[k + 1], sign[k + 1] = x, schedule.at(t1 + nudge), sigma > 0, s
                 energy[k + 1] = E
-                n_done = k + 2
-                if progress is not None and (k % 1000 == 0 or k == nsteps - 1):
-                    progress((k + 1) / nsteps)
+                k += 1
+                n_done = k + 1
+                if progress is not None and (k >= next_report or k == nsteps):
+                    progress(k / nsteps)
+                    next_report = k + max(nsteps // 50, 1)
         except (SimulationError, QPError) as exc:
             success, status, message = False, "failed", str(exc)
         except KeyboardInterrupt:
@@ -336,6 +393,22 @@ class Simulator:
             success=success, status=status, message=message,
             wall_time_s=time.perf_counter() - wall0, events=events,
         )
+
+
+_CHUNKS: dict = {}
+
+
+def _compiled_chunk(model: Model):
+    """The model's step, mapped over CHUNK steps with ``mapaccum`` and compiled (cached per
+    model object in this process, and on disk across processes)."""
+    key = id(model)
+    if key not in _CHUNKS:
+        from .compiled import compiled
+
+        chunk = model.step.mapaccum("step_chunk", CHUNK, [0], [0])
+        _CHUNKS.clear()
+        _CHUNKS[key] = compiled([chunk], "gaussopt_step")["step_chunk"]
+    return _CHUNKS[key]
 
 
 def _transitions(t, before, after, stopped=None):

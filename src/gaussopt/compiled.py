@@ -1,0 +1,82 @@
+"""Compile CasADi Functions to C once and load them from an on-disk cache.
+
+The parameters of the robot are inputs of the model's Functions, so one compiled library
+serves every robot: compilation is paid once per model structure (and CasADi version), not
+once per run. The cache key is a hash of the generated C source.
+
+The cache folder is ``$GAUSSOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/gaussopt``, else
+``~/.cache/gaussopt``. Set ``GAUSSOPT_JIT=0`` to use CasADi's virtual machine instead (no C
+compiler needed). Without a working C compiler the virtual machine is used as well, with
+one warning.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+import warnings
+from pathlib import Path
+
+import casadi as ca
+
+_WARNED = False
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("GAUSSOPT_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "gaussopt"
+
+
+def _compiler() -> str | None:
+    for name in (os.environ.get("CC"), "cc", "gcc", "clang"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+def jit_enabled() -> bool:
+    return os.environ.get("GAUSSOPT_JIT", "1") not in ("0", "false", "no", "off")
+
+
+def compiled(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
+    """Compiled versions of ``functions`` (by their names), or the originals when JIT is
+    disabled or no C compiler works."""
+    global _WARNED
+    originals = {f.name(): f for f in functions}
+    if not jit_enabled():
+        return originals
+    cc = _compiler()
+    if cc is None:
+        if not _WARNED:
+            warnings.warn("gaussopt: no C compiler found; using CasADi's virtual machine (slower)")
+            _WARNED = True
+        return originals
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+            for f in functions:
+                cg.add(f)
+            cg.generate(tmp + os.sep)
+            source = Path(tmp, f"{name}.c").read_bytes()
+            key = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:16]
+            target = cache_dir() / f"{name}-{key}.so"
+            if not target.exists():
+                target.parent.mkdir(parents=True, exist_ok=True)
+                partial = target.with_suffix(f".{os.getpid()}.tmp")
+                subprocess.run(
+                    [cc, "-O2", "-shared", "-fPIC", "-o", str(partial), str(Path(tmp, f"{name}.c"))],
+                    check=True, capture_output=True,
+                )
+                os.replace(partial, target)  # another process may race us: both are whole
+        return {fname: ca.external(fname, str(target)) for fname in originals}
+    except (OSError, subprocess.CalledProcessError, RuntimeError) as exc:
+        if not _WARNED:
+            warnings.warn(f"gaussopt: compiling the model failed ({exc}); using CasADi's virtual machine")
+            _WARNED = True
+        return originals
