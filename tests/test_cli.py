@@ -28,6 +28,12 @@ SEED = resolve_problem("seed_turn")
 SUBPROCESS_TIMEOUT_S = 300
 """Generous wall-clock cap for one command in a subprocess (import of casadi + a 5 s
 simulation take ~3 s here); only there so that a hang fails instead of blocking CI."""
+SAME_RUN_TOL = 1e-9
+"""Max difference, relative to each column's scale, between the CSV of the same problem
+written by a child process and in-process. Normally bit-identical; the tolerance only
+admits last-bit differences should one process run JIT-compiled code and the other
+CasADi's virtual machine (e.g. while the compile cache is being filled), which can grow
+to ~1e-12 over 5000 steps; any real difference (wrong problem, wrong data) is >= 1e-3."""
 VALIDATE_REL_TOL = 5e-6
 """`validate` prints m and J with 6 significant digits (``%.6g``): half a unit in the
 6th digit is at most 5e-6 relative."""
@@ -249,15 +255,20 @@ def test_validate_by_name_and_bad_file(tmp_path, capsys):
 
 def test_python_m_gaussopt_from_another_directory(tmp_path, seed_out):
     """``python -m gaussopt`` from a cwd without the sources: the shipped problem is found
-    as package data, and the numbers are the same as in-process (byte-identical CSV)."""
+    as package data, and the numbers are those of the in-process run."""
     cwd = tmp_path / "elsewhere"
     cwd.mkdir()
     proc = run_cmd([sys.executable, "-m", "gaussopt", "simulate", "seed_turn", "--out", "out", "--no-plots"], cwd)
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     assert "seed_turn" in proc.stdout
-    csv_path = cwd / "out" / "trajectory.csv"
-    assert csv_path.read_bytes() == (seed_out / "trajectory.csv").read_bytes()
+    header, rows = read_table(cwd / "out" / "trajectory.csv")
+    header0, rows0 = read_table(seed_out / "trajectory.csv")
+    assert header == header0 and len(rows) == len(rows0)
+    a = np.array(rows, dtype=float)
+    b = np.array(rows0, dtype=float)
+    scale = np.maximum(np.max(np.abs(b), axis=0), 1.0)
+    assert np.all(np.abs(a - b) <= SAME_RUN_TOL * scale)
     assert json.loads((cwd / "out" / "summary.json").read_text(encoding="utf-8"))["name"] == "seed_turn"
 
 
@@ -275,9 +286,23 @@ def test_python_m_gaussopt_bad_input(tmp_path):
     assert _printed_value(proc.stdout, "m") > 0
 
 
-@pytest.mark.skipif(shutil.which("gaussopt") is None, reason="the gaussopt console script is not installed")
+def _console_script():
+    """The installed `gaussopt` script: beside this interpreter (a venv's bin/, which CI
+    does not put on PATH) or on PATH."""
+    beside = Path(sys.executable).parent / "gaussopt"
+    return str(beside) if beside.exists() else shutil.which("gaussopt")
+
+
 def test_console_script(tmp_path):
-    exe = shutil.which("gaussopt")
+    from importlib import metadata
+
+    exe = _console_script()
+    if exe is None:
+        try:
+            metadata.distribution("gaussopt")
+        except metadata.PackageNotFoundError:
+            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
+        pytest.fail("gaussopt is installed but its console script is missing")
     proc = run_cmd([exe, "validate", "seed_turn", "stick_breakaway"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "seed_turn.yaml: ok" in proc.stdout and "stick_breakaway.yaml: ok" in proc.stdout

@@ -74,9 +74,27 @@ SHIPPED_BREAKAWAY_T_TOL = 1e-6
 DRIFT_TOL = 1e-9
 """max |A(q) qdot| [m/s] over a 60 s run: the velocity projection after each step keeps
 it at rounding level (~1e-15); 1e-9 is the acceptance bar of the brief."""
-REST_POSITION_TOL = 1e-15
-"""|x|, |y|, |psi| of a robot held at rest by friction: ideally exactly 0, see
-test_stuck_robot_platform_exactly_at_rest (xfail) for the exact check."""
+
+ROUNDING_TOL = 1e-14
+"""Relative difference of two evaluations of the same closed formula in a different order
+(m, J, N_k, the applied forces, k dt): a few ulps."""
+RANK_TOL = 1e-12
+"""Singular values of the constraint rows below this fraction of the largest count as
+zero: the rows are well conditioned (smallest/largest singular value ~0.08), rounding
+gives ~1e-16."""
+ROLLING_LAM_F_TOL = 1e-12
+"""|lam_f| [N m] of a rolling wheel: 0 by the row (1 - sigma) lam_f = 0; the KKT solve
+gives ~1e-15 (rounding of the 22x22 solve), qrqp exactly 0."""
+HOLDING_TOL = 1e-12
+"""Relative: a held wheel's friction moment is -n c i_k (statics of the wheel at rest)."""
+STALL_CURRENT_TOL_COARSE = 1e-5
+"""Stall current vs U/R (1 - exp(-t R/L)), relative to U/R, at dt = 1e-3: RK4's error on
+exp(-h/tau) at h/tau = 0.2 is 3e-6 relative per step, at most ~1e-5 at the peak."""
+STALL_CURRENT_TOL_FINE = 1e-9
+"""The same at dt = 1e-4 (h/tau = 0.02): ~3e-11 per step, ~1e-10 over the transient."""
+PIVOT_TOL = 1e-12
+"""|V - l Omega| [m/s] while wheel 2 is stuck (its centre still): its spin rate is held at
+exactly 0 and the projection enforces eq. 2 to rounding."""
 
 
 # ---- fixtures --------------------------------------------------------------------------
@@ -307,9 +325,9 @@ def test_reduced_mass_and_inertia_match_robot(robot):
     """The m, J coded in the oracle equal the library's derived ones (the oracle would be
     pointless if it silently used the same numbers; this only pins the definitions)."""
     e = Eq14.of(robot)
-    assert math.isclose(e.m, robot.m, rel_tol=1e-15)
-    assert math.isclose(e.J, robot.J, rel_tol=1e-15)
-    assert math.isclose(e.N1, robot.static_loads()[0], rel_tol=1e-15)
+    assert math.isclose(e.m, robot.m, rel_tol=ROUNDING_TOL)
+    assert math.isclose(e.J, robot.J, rel_tol=ROUNDING_TOL)
+    assert math.isclose(e.N1, robot.static_loads()[0], rel_tol=ROUNDING_TOL)
 
 
 # ---- 2. the principle itself -------------------------------------------------------------
@@ -351,14 +369,14 @@ def test_gauss_principle_minimum(model, psi, V, Om, i1, i2, sigma, Jz, log_kappa
     # eq. 5 coded here agrees with the model's Z and applied forces
     Md = masses(e)
     F = applied_forces(e, x, sigma, s)
-    assert np.allclose(Fm, F, rtol=1e-14, atol=1e-14 * np.max(np.abs(F)))
+    assert np.allclose(Fm, F, rtol=ROUNDING_TOL, atol=ROUNDING_TOL * np.max(np.abs(F)))
     Z_star = gauss_Z(Xs, Md, F)
     assert abs(Z_star - float(Zs[0])) <= Z_MATCH_TOL * max(Z_star, 1e-300)
 
     # null space of the constraint rows (incl. the stick rows of stuck wheels), by SVD
     A = np.vstack([G, Ef[stuck, :]]) if stuck else G
     _, sv, Vt = np.linalg.svd(A)
-    rank = int(np.sum(sv > 1e-12 * sv[0]))
+    rank = int(np.sum(sv > RANK_TOL * sv[0]))
     assert rank == A.shape[0]  # independent rows
     Nmat = Vt[rank:].T
     assert Nmat.shape[1] == 2 - len(stuck)  # the robot's degrees of freedom: V, Omega
@@ -437,7 +455,7 @@ def test_conic_equals_kkt_when_rolling(sim, psi, V, Om, i1, i2):
     assert rel_err(a.lam, b.lam) <= CONIC_TOL
     assert abs(a.Z - b.Z) <= CONIC_TOL * max(abs(b.Z), 1e-300)
     # a rolling wheel has no friction multiplier (kkt gives it at rounding level, ~1e-15)
-    assert np.max(np.abs(a.lam_f)) <= 1e-12 and np.max(np.abs(b.lam_f)) <= 1e-12
+    assert np.max(np.abs(a.lam_f)) <= ROLLING_LAM_F_TOL and np.max(np.abs(b.lam_f)) <= ROLLING_LAM_F_TOL
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -465,7 +483,7 @@ def test_conic_equals_kkt_when_held(sim, psi, frac1, frac2):
     assert rel_err(a.lam_f, b.lam_f) <= CONIC_TOL
     assert abs(a.Z - b.Z) <= CONIC_TOL * max(abs(b.Z), 1e-300)
     # the holding moment is the drive torque, reversed
-    assert np.allclose(b.lam_f, -e.n * e.c * np.array([i1, i2]), rtol=1e-12, atol=1e-15)
+    assert np.allclose(b.lam_f, -e.n * e.c * np.array([i1, i2]), rtol=HOLDING_TOL, atol=0.0)
 
 
 # ---- 5. stick and breakaway -----------------------------------------------------------------
@@ -485,20 +503,15 @@ def test_held_below_breakaway(sim):
     assert np.all(c["phi1dot"] == 0.0) and np.all(c["phi2dot"] == 0.0)
     assert np.all(c["phi1"] == 0.0) and np.all(c["phi2"] == 0.0)
     assert np.all(c["stuck1"] == 1) and np.all(c["stuck2"] == 1)
+    # held by friction, the whole robot is exactly still (not merely at rounding level)
     for k in ("x", "y", "psi", "V", "Omega"):
-        assert np.max(np.abs(c[k])) <= REST_POSITION_TOL, k
+        assert np.all(c[k] == 0.0), (k, np.max(np.abs(c[k])))
+    assert np.all(res.x[:, 5:10] == 0.0)
     # the current is the stall current U/R (1 - exp(-t R/L)), no back-EMF
     e = Eq14.of(sim.robot)
     i_exact = Us / e.R * (1 - np.exp(-c["t"] * e.R / e.L))
-    assert np.max(np.abs(c["i1"] - i_exact)) <= 1e-5 * Us / e.R  # RK4 at h/tau = 0.2
+    assert np.max(np.abs(c["i1"] - i_exact)) <= STALL_CURRENT_TOL_COARSE * Us / e.R
     assert not [ev for ev in res.events if ev.kind == "breakaway"]
-
-
-def test_stuck_robot_platform_exactly_at_rest(sim):
-    Us = 0.9 * breakaway_voltage(sim.robot)
-    res = sim.run(InitialState(), VoltageSchedule((0.0,), (Us,), (Us,)), 1.0, 1e-3)
-    c = res.columns()
-    assert np.all(c["x"] == 0.0) and np.all(c["y"] == 0.0) and np.all(c["psi"] == 0.0)
 
 
 @pytest.fixture(scope="module")
@@ -527,7 +540,7 @@ def test_breakaway_time(sim, breakaway_run):
     assert np.all(c["phi1dot"][first:] > 0.0)  # it turns forwards and does not stop again
     # stall current before the breakaway
     i_exact = U / e.R * (1 - np.exp(-t[before] * e.R / e.L))
-    assert np.max(np.abs(c["i1"][before] - i_exact)) <= 1e-9 * U / e.R
+    assert np.max(np.abs(c["i1"][before] - i_exact)) <= STALL_CURRENT_TOL_FINE * U / e.R
     brk = [ev for ev in res.events if ev.kind == "breakaway"]
     assert [ev.wheel for ev in brk] == [1]
     print(f"breakaway t_event - t_b = {brk[0].t - tb:.3e} s")
@@ -543,7 +556,7 @@ def test_pivot_wheel_stays_held_within_bound(sim, breakaway_run):
     assert np.all(c["stuck2"] == 1) and np.all(c["phi2dot"] == 0.0)
     # wheel 2's centre does not move: V - l Omega = 0 while pivoting
     e = Eq14.of(sim.robot)
-    assert np.max(np.abs(c["V"] - e.l * c["Omega"])) <= 1e-12
+    assert np.max(np.abs(c["V"] - e.l * c["Omega"])) <= PIVOT_TOL
     assert c["Omega"][-1] > 0.0  # wheel 1 (right) pushes: the robot turns left
     bound2 = sim.bound[1]
     worst = 0.0
@@ -609,7 +622,7 @@ def test_shipped_problem_runs(path, model, qp):
     assert res.success, res.message
     assert res.status == "completed"
     assert res.steps == round(problem.simulation.duration / problem.simulation.dt)
-    assert math.isclose(res.t[-1], problem.simulation.duration, rel_tol=1e-12)
+    assert math.isclose(res.t[-1], problem.simulation.duration, rel_tol=ROUNDING_TOL)
     assert np.all(np.isfinite(res.x))
     for name, col in res.columns().items():
         assert np.all(np.isfinite(col)), name

@@ -398,7 +398,7 @@ def _kkt_solve(H, g, G, gam, Ef, sigma):
     Xdd = ca.mtimes(S, XP) + s0
     resid = ca.mtimes(H, Xdd) + g - ca.mtimes(Gr.T, lam_r) - ca.mtimes(Ef.T, lam_f)
     lam_j = resid[D]
-    return Xdd, ca.vertcat(lam_j, lam_r), lam_f
+    return Xdd, ca.vertcat(lam_j, lam_r), sigma * lam_f  # exactly 0 for a rolling wheel
 
 
 def _is_identity(M) -> bool:
