@@ -34,9 +34,15 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
     sim.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
     sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    sim.add_argument("--report", action="store_true",
+                     help="then write report.html and report.md into the output folder")
 
     val = sub.add_parser("validate", help="check problem files without running them")
     val.add_argument("problems", nargs="+", help="problem files or shipped problem names")
+
+    rep = sub.add_parser("report", help="write report.html and report.md for a run folder")
+    rep.add_argument("run", help="a run folder written by `gaussopt simulate --out`")
+    rep.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return ap
 
 
@@ -90,6 +96,8 @@ def _simulate(args) -> int:
             f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
             f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
         )
+    if args.report and len(result.t) > 1:
+        _write_report(out, args.quiet)
     if result.status == "interrupted":
         print(f"gaussopt: interrupted at t = {result.t[-1]:.6g} s; partial results in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -120,6 +128,22 @@ def _validate(args) -> int:
     return code
 
 
+def _write_report(run_dir: Path, quiet: bool) -> None:
+    from .report import ReportError, write_report
+
+    try:
+        rep = write_report(run_dir)
+    except ReportError as exc:
+        raise _BadInput(str(exc)) from None
+    if not quiet:
+        print(f"report: {rep.html} and {rep.markdown.name} ({rep.wall_time_s:.2f} s)")
+
+
+def _report(args) -> int:
+    _write_report(Path(args.run), args.quiet)
+    return EXIT_OK
+
+
 class _BadInput(Exception):
     pass
 
@@ -136,6 +160,8 @@ def main(argv: list[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "validate":
             return _validate(args)
+        if args.command == "report":
+            return _report(args)
     except (ProblemError, _BadInput) as exc:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
