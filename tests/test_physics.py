@@ -618,6 +618,8 @@ def test_constraint_drift_60s(sim):
 @pytest.mark.parametrize("path", shipped_problems(), ids=lambda p: p.stem)
 def test_shipped_problem_runs(path, model, qp):
     problem = load_problem(path)
+    if problem.voltages is None:
+        pytest.skip("an optimisation problem (no voltage schedule): it runs in test_optimize.py")
     res = simulate(problem, Simulator(problem.robot, model=model, qp=qp))
     assert res.success, res.message
     assert res.status == "completed"

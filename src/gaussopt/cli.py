@@ -43,6 +43,17 @@ def _parser() -> argparse.ArgumentParser:
     rep = sub.add_parser("report", help="write report.html and report.md for a run folder")
     rep.add_argument("run", help="a run folder written by `gaussopt simulate --out`")
     rep.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+    ani = sub.add_parser("animate", help="write an animation of a run folder (animation.gif)")
+    ani.add_argument("run", help="a run folder written by `gaussopt simulate --out`")
+    ani.add_argument("--fps", type=float, default=20.0, help="frames per second (default: 20)")
+    ani.add_argument("--duration", type=float, default=None,
+                     help="length of the video [s] (default: real time, sped up to fit --max-frames)")
+    ani.add_argument("--max-frames", type=int, default=200, help="most frames (default: 200)")
+    ani.add_argument("--format", choices=("gif", "mp4"), default=None,
+                     help="gif (Pillow) or mp4 (needs ffmpeg); default: from --out, else gif")
+    ani.add_argument("--out", default=None, help="output file (default: RUN/animation.FORMAT)")
+    ani.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return ap
 
 
@@ -82,7 +93,7 @@ def _simulate(args) -> int:
     reactions = reaction_columns(sim, result)
     write_csv(out / "reactions.csv", reactions)
     info = summary(problem, result, sim)
-    info["energy_balance"] = energy_balance(reactions) if len(result.t) > 1 else {}
+    info["energy_balance"] = energy_balance(reactions, result.load_energy) if len(result.t) > 1 else {}
     info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s, "reactions": time.perf_counter() - t1}
     if not args.no_plots and len(result.t) > 1:
         t1 = time.perf_counter()
@@ -144,6 +155,31 @@ def _report(args) -> int:
     return EXIT_OK
 
 
+def _animate(args) -> int:
+    from .animate import AnimationError, load_run
+
+    fmt = args.format
+    if fmt is None:
+        fmt = "mp4" if args.out and Path(args.out).suffix.lower() == ".mp4" else "gif"
+    try:
+        from .animation import write_animation
+
+        run = load_run(args.run)
+        res = write_animation(run, args.out, fps=args.fps, duration=args.duration,
+                              max_frames=args.max_frames, fmt=fmt)
+    except AnimationError as exc:
+        raise _BadInput(str(exc)) from None
+    if not args.quiet:
+        for note in run.notes:
+            print(f"animate: note: {note}", file=sys.stderr)
+        print(
+            f"animation: {res.path} ({res.n_frames} frames at {res.fps:.3g} fps, "
+            f"{res.video_duration_s:.3g} s, {res.speedup:.2g}x real time, "
+            f"{res.bytes / 1e6:.2f} MB, {res.wall_time_s:.2f} s)"
+        )
+    return EXIT_OK
+
+
 class _BadInput(Exception):
     pass
 
@@ -162,6 +198,8 @@ def main(argv: list[str] | None = None) -> int:
             return _validate(args)
         if args.command == "report":
             return _report(args)
+        if args.command == "animate":
+            return _animate(args)
     except (ProblemError, _BadInput) as exc:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

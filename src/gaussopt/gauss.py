@@ -4,7 +4,8 @@
   fixed friction state: each wheel either rolls (friction an applied moment) or is stuck
   (``phi_k'' = 0`` a constraint).
 - :meth:`GaussQP.conic`: a ``casadi.conic`` QP in which the rolling friction of a wheel at
-  rest is a constraint force bounded by ``delta N_k`` (eq. 16). With ``u_k >= |phi_k''|``
+  rest is a constraint force bounded by ``delta N_k`` (eq. 16), and, with wheel slip, the
+  contact forces of the contacts that do not slide are bounded by ``mu N``. With ``u_k >= |phi_k''|``
   the problem ``min Z + sum_k delta N_k u_k`` is the Gauss principle with Coulomb-type
   rolling friction (maximal dissipation): the wheel stays stuck while the torque that holds
   it is within the bound, and otherwise turns with the friction at the bound opposing it.
@@ -21,6 +22,11 @@ import casadi as ca
 import numpy as np
 
 from .model import NB, NC, Model
+from .params import PARAM_NAMES
+
+NELEM = 5
+"""Friction elements: the spins of wheels 1 and 2, then the contacts long1, long2, lat."""
+PARAM_MU = PARAM_NAMES.index("mu")
 
 
 class QPError(RuntimeError):
@@ -59,7 +65,7 @@ class GaussQP:
 
     def __init__(self, model: Model, plugin: str = "qrqp"):
         self.model = model
-        nx = NB + 2
+        nx = NB + NELEM
         self._nx = nx
         opts: dict = {"error_on_fail": False}
         if plugin == "qrqp":
@@ -68,7 +74,7 @@ class GaussQP:
             opts.update(printLevel="none")
         self._solver = ca.conic(
             "gauss_conic", plugin,
-            {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(NC + 4, nx)}, opts,
+            {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(6 + 2 * NELEM, nx)}, opts,
         )
 
     def kkt(self, x, p, N, sigma, s) -> QPSolution:
@@ -79,9 +85,21 @@ class GaussQP:
             Z=float(Z), F=np.array(F).ravel(), status="kkt",
         )
 
-    def conic(self, x, p, N, candidates, s) -> QPSolution:
-        """Solve the step QP with the friction of the wheels in ``candidates`` (2,) bool
-        (wheels at rest) as a constraint force bounded by ``delta N_k``.
+    def conic(self, x, p, N, candidates, s, contacts=None, slip=None, vs=None) -> QPSolution:
+        """Solve the step QP with friction bounds.
+
+        Parameters
+        ----------
+        candidates : (2,) bool
+            Wheels at rest whose rolling friction is a constraint force bounded by
+            ``delta N_k``; the others roll with the applied friction ``-delta N_k s_k``.
+        contacts : (3,) bool, optional
+            With wheel slip: the contacts (long1, long2, lat) that do not slide, whose
+            force is bounded by ``mu N_1``, ``mu N_2``, ``mu (N1 + N2)``. Without (the
+            default) every contact rolls without slip: an equality, unbounded.
+        slip, vs : (3,), optional
+            Sliding flags and slip-velocity signs of the contacts that do slide (their
+            Coulomb force is applied).
 
         Raises
         ------
@@ -89,24 +107,41 @@ class GaussQP:
             If the conic solver does not report success.
         """
         cand = np.asarray(candidates, dtype=float)
-        H, g, G, gam, Ef, Z0 = (np.array(v) for v in self.model.qp(x, p, N, cand, s))
+        zero3 = np.zeros(3)
+        slip = zero3 if slip is None else np.asarray(slip, dtype=float)
+        vs = zero3 if vs is None else np.asarray(vs, dtype=float)
+        held = np.ones(3) if contacts is None else np.asarray(contacts, dtype=float)
+        bounded = contacts is not None
+        H, g, G, gam, Ef, Z0 = (np.array(v) for v in self.model.qp_slip(x, p, N, cand, s, slip, vs))
         nx = self._nx
-        bound = p[15] * np.asarray(N, dtype=float)  # delta N_k
+        N = np.asarray(N, dtype=float)
+        spin_bound = p[15] * N  # delta N_k
+        contact_bound = p[PARAM_MU] * np.array([N[0], N[1], N[0] + N[1]])
+        # friction elements: spin1, spin2, long1, long2, lat
+        J = np.vstack([Ef, G[6:NC]])
+        gam_e = np.concatenate([np.zeros(2), gam.ravel()[6:NC]])
+        bound = np.concatenate([spin_bound, contact_bound])
+        is_cand = np.concatenate([cand > 0, (held > 0) & bounded])
+        is_eq = np.concatenate([np.zeros(2, dtype=bool), (held > 0) & (not bounded)])
         Hq = np.zeros((nx, nx))
         Hq[:NB, :NB] = H
-        gq = np.concatenate([g.ravel(), cand * bound])
-        A = np.zeros((NC + 4, nx))
-        A[:NC, :NB] = G
-        A[NC : NC + 2, :NB] = Ef
-        A[NC : NC + 2, NB:] = -np.eye(2)
-        A[NC + 2 :, :NB] = -Ef
-        A[NC + 2 :, NB:] = -np.eye(2)
+        gq = np.concatenate([g.ravel(), np.where(is_cand, bound, 0.0)])
+        ne = NELEM
+        A = np.zeros((6 + 2 * ne, nx))
+        A[:6, :NB] = G[:6]
+        A[6 : 6 + ne, :NB] = J
+        A[6 : 6 + ne, NB:] = -np.diag(is_cand.astype(float))
+        A[6 + ne :, :NB] = -J
+        A[6 + ne :, NB:] = -np.diag(is_cand.astype(float))
         inf = np.inf
-        on = np.where(cand > 0, 0.0, inf)
-        lba = np.concatenate([-gam.ravel(), -inf * np.ones(4)])
-        uba = np.concatenate([-gam.ravel(), on, on])
-        lbx = np.concatenate([-inf * np.ones(NB), np.zeros(2)])
-        ubx = np.concatenate([inf * np.ones(NB), np.where(cand > 0, inf, 0.0)])
+        lba = np.concatenate([-gam.ravel()[:6], np.where(is_eq, -gam_e, -inf), -inf * np.ones(ne)])
+        uba = np.concatenate([
+            -gam.ravel()[:6],
+            np.where(is_eq, -gam_e, np.where(is_cand, -gam_e, inf)),
+            np.where(is_cand, gam_e, inf),
+        ])
+        lbx = np.concatenate([-inf * np.ones(NB), np.zeros(ne)])
+        ubx = np.concatenate([inf * np.ones(NB), np.where(is_cand, inf, 0.0)])
         sol = self._solver(h=Hq, g=gq, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
         stats = self._solver.stats()
         if not stats.get("success", False):
@@ -114,8 +149,10 @@ class GaussQP:
         xs = np.array(sol["x"]).ravel()
         la = np.array(sol["lam_a"]).ravel()
         Xdd = xs[:NB]
-        lam = -la[:NC]
-        lam_f = la[NC + 2 :] - la[NC : NC + 2]
+        plus, minus = la[6 : 6 + ne], la[6 + ne :]
+        lam_e = np.where(is_eq, -plus, minus - plus)  # force of each friction element
+        lam = np.concatenate([-la[:6], lam_e[2:]])
+        lam_f = lam_e[:2]
         F = -g.ravel()
         Z = 0.5 * float(Xdd @ H @ Xdd) + float(g.ravel() @ Xdd) + float(np.asarray(Z0).ravel()[0])
         return QPSolution(Xdd=Xdd, lam=lam, lam_f=lam_f, Z=Z, F=F, status=str(stats.get("return_status", "success")))

@@ -40,6 +40,18 @@ Constraints (rows of ``G Xdd + gamma = 0``, multipliers ``lam`` (9,)):
 Stick rows (multipliers ``lam_f`` (2,)): ``sigma_k * phi_k'' = 0`` for a stuck wheel; for a
 rolling wheel (``sigma_k = 0``) the row reads ``lam_f,k = 0`` and the rolling friction
 ``-delta N_k s_k`` (eq. 16) is an applied moment instead.
+
+Wheel slip (``slip_friction`` mu > 0): the three rolling rows 6-8 become friction elements
+like the stick rows. A row whose contact does not slide (``slip_e = 0``) is a constraint
+whose multiplier must stay within ``mu N_1``, ``mu N_2`` and ``mu (N1 + N2)``; a sliding
+contact (``slip_e = 1``) drops its row and feels the Coulomb force ``-bound_e v_e`` along it
+instead (``v_e``, the sign of its slip velocity). The simulator decides the states.
+
+Road (eq. 17): the body's vertical displacement z on the suspension (stiffness ks,
+damping cs) is driven by the road height h(s) at the distance travelled s. The suspension
+force ``F_b = -ks (z - h) - cs (z' - h')`` changes the normal loads to
+``N_k = N_k,static (1 + F_b / W)`` with W the robot's weight: the friction bounds and the
+lateral split follow.
 """
 
 from __future__ import annotations
@@ -48,7 +60,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from .params import PARAM_NAMES
+from .params import PARAM_NAMES, static_loads
 
 NQ = 5
 """Generalized coordinates q = (x, y, psi, phi1, phi2)."""
@@ -68,6 +80,10 @@ ROW_JOINT2 = slice(3, 6)
 ROW_LONG = (6, 7)
 ROW_LAT = 8
 STATE_NAMES = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "psidot", "phi1dot", "phi2dot", "i1", "i2")
+ROAD_STATE_NAMES = ("z", "zdot", "s")
+"""Road state xr (3,): vertical displacement of the body z [m] and its rate [m/s] (eq. 17),
+and the distance travelled s [m] (signed, along the heading)."""
+CONTACT_NAMES = ("long1", "long2", "lat")
 
 
 def _rot(psi):
@@ -82,53 +98,63 @@ class Model:
     """The symbolic model, compiled into named CasADi Functions (built once).
 
     Common inputs: ``x`` (12,) state (q, qdot, i1, i2); ``U`` (2,) voltages [V];
-    ``p`` (17,) parameters (:meth:`gaussopt.params.Robot.vector`); ``N`` (2,) normal loads of
+    ``p`` (NP,) parameters (:meth:`gaussopt.params.Robot.vector`); ``N`` (2,) normal loads of
     the driving wheels [N]; ``sigma`` (2,) stuck flags (1 stuck, 0 rolling); ``s`` (2,) the
-    sign of a rolling wheel's spin (friction is ``-delta N_k s_k``).
+    sign of a rolling wheel's spin (friction is ``-delta N_k s_k``). The ``*_slip``
+    Functions take two more inputs: ``slip`` (3,) the sliding flags of the contacts
+    (long1, long2, lat) and ``vs`` (3,) the signs of their slip velocities. The plain
+    Functions are the same with ``slip = 0`` (rolling without slip, eq. 2).
     """
 
+    road_points: int
+    """Size of the road table that :attr:`step` takes (grid and heights)."""
     kinematics: ca.Function
     """(q, qdot, p) -> (X (11,), Xdot (11,)): positions and velocities of the bodies."""
     qp: ca.Function
     """(x, p, N, sigma, s) -> (H (11x11), g (11,), G (9x11), gamma (9,), Ef (2x11), Z0):
     Z(Xdd) = 1/2 Xdd' H Xdd + g' Xdd + Z0 (eq. 5), subject to G Xdd + gamma = 0 and the
     stick rows Ef Xdd = 0 of the stuck wheels."""
+    qp_slip: ca.Function
+    """(x, p, N, sigma, s, slip, vs) -> the same as :attr:`qp`, with the Coulomb forces of
+    the sliding contacts in g."""
     kkt: ca.Function
     """(x, p, N, sigma, s) -> (Xdd (11,), lam (9,), lam_f (2,), Z (1,), F (11,)): the
     closed-form KKT solve of the step QP; F are the applied generalized forces."""
+    kkt_slip: ca.Function
+    """(x, p, N, sigma, s, slip, vs) -> as :attr:`kkt`; lam[6:9] of a sliding contact is 0."""
     accel: ca.Function
     """(x, U, p, N, sigma, s) -> xdot (12,): the state derivative."""
     project: ca.Function
     """(x, p, sigma) -> x: velocities projected onto the constraints (eq. 2 and the stuck
     wheels) in the kinetic-energy metric, the stuck wheels' spin rates set exactly to 0."""
+    project_slip: ca.Function
+    """(x, p, sigma, slip) -> x: the same, onto the contacts that do not slide."""
     step: ca.Function
-    """(x, U, p, N, sigma, s, h, dU) -> (x_next, dE (4,)): one classical RK4 step of
-    length h [s] with the voltages U + tau dU at time tau into the step (dU [V/s], zero for
-    piecewise-constant voltages), followed by :attr:`project`; dE are the energies [J] of
-    :attr:`power` over the step, integrated on the same RK4 stages."""
+    """(x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU) -> (x_next, xr_next, dE (5,)):
+    one classical RK4 step of length h [s] of the robot and its road state ``xr`` (z, z',
+    s), with the voltages U + tau dU at time tau into the step (dU [V/s]), followed by
+    :attr:`project_slip`. The road is the table (grid, heights) (``road_points`` each),
+    linear in between; the normal loads follow the suspension force at every stage. dE are
+    the energies [J] of :attr:`power_slip` over the step, on the same stages."""
+    loads: ca.Function
+    """(x, xr, p, grid, heights) -> (N (2,), F_b, h, hdot): normal loads of the driving
+    wheels [N], the suspension force on the body [N] (eq. 17), the road height [m] and its
+    rate [m/s] under the robot."""
     constraint_residual: ca.Function
-    """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]."""
+    """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]: the axle's lateral
+    slip velocity, then the longitudinal slip velocities of wheels 1 and 2."""
     mass_matrix: ca.Function
     """(q, p) -> Mbar (5x5): the generalized mass matrix in q."""
     power: ca.Function
-    """(x, U, p, N, sigma, s) -> P (4,) [W]: electrical input U1 i1 + U2 i2, copper loss
+    """(x, U, p, N, sigma, s) -> P (5,) [W]: electrical input U1 i1 + U2 i2, copper loss
     R (i1^2 + i2^2), road resistance mu_n V^2 + mu_b Omega^2, rolling friction
-    sum_k delta N_k |phi_k'| of the rolling wheels."""
+    sum_k delta N_k |phi_k'| of the rolling wheels, and slip friction (0 here)."""
+    power_slip: ca.Function
+    """(x, U, p, N, sigma, s, slip, vs) -> P (5,) [W]: as :attr:`power`, the last entry the
+    dissipation by the sliding contacts."""
     energy: ca.Function
     """(x, p) -> E (2,) [J]: kinetic energy 1/2 qdot' Mbar qdot and magnetic energy
     1/2 L (i1^2 + i2^2)."""
-
-
-def _symbols():
-    q = ca.SX.sym("q", NQ)
-    qd = ca.SX.sym("qd", NQ)
-    cur = ca.SX.sym("i", 2)
-    U = ca.SX.sym("U", 2)
-    p = ca.SX.sym("p", NP)
-    N = ca.SX.sym("N", 2)
-    sigma = ca.SX.sym("sigma", 2)
-    s = ca.SX.sym("s", 2)
-    return q, qd, cur, U, p, N, sigma, s
 
 
 def _params(p):
@@ -141,7 +167,7 @@ def body_positions(q, P):
     x, y, psi, phi1, phi2 = (q[k] for k in range(NQ))
     ex, ey = _rot(psi)
     A = ca.vertcat(x, y)
-    C1 = A + P["a"] * ex
+    C1 = A + P["a"] * ex + P["e"] * ey
     w1 = A - P["l"] * ey
     w2 = A + P["l"] * ey
     return ca.vertcat(C1, psi, w1, psi, phi1, w2, psi, phi2)
@@ -155,8 +181,8 @@ def _constraints(X, Xd, P, N):
     rows = []
     for k, yk in ((0, -P["l"]), (1, P["l"])):
         base = 3 + 4 * k
-        # wheel centre = A + y_k e_y with A = C1 - a e_x; wheel yaw = platform yaw
-        rows.append(X[base : base + 2] - (C1 - P["a"] * ex + yk * ey))
+        # wheel centre = A + y_k e_y with A = C1 - a e_x - e e_y; wheel yaw = platform yaw
+        rows.append(X[base : base + 2] - (C1 - P["a"] * ex - P["e"] * ey + yk * ey))
         rows.append(X[base + 2] - psi)
     joint = ca.vertcat(*rows)  # holonomic, (6,)
     Gj = ca.jacobian(joint, X)
@@ -183,6 +209,11 @@ def _masses(P):
     return ca.vertcat(m1, m1, J1, mk, mk, Jz, Jy, mk, mk, Jz, Jy)
 
 
+def contact_bounds(P, N):
+    """Friction bounds of the contacts (long1, long2, lat) [N]: mu N_1, mu N_2, mu (N1+N2)."""
+    return P["mu"] * ca.vertcat(N[0], N[1], N[0] + N[1])
+
+
 def _forces(q, qd, cur, P, N, sigma, s):
     """Applied generalized forces on the bodies (11,): road resistance on the platform,
     drive torque n c i_k (eq. 14) and rolling friction of a rolling wheel (eq. 16)."""
@@ -191,9 +222,10 @@ def _forces(q, qd, cur, P, N, sigma, s):
     V = ca.dot(ex, qd[0:2])
     Omega = qd[2]
     F = [ca.SX(0)] * NB
-    fres = -P["mu_n"] * V * ex  # at A, along the heading: no moment about C1
+    fres = -P["mu_n"] * V * ex  # at A, along the heading
     F[0], F[1] = fres[0], fres[1]
-    F[2] = -P["mu_b"] * Omega
+    # moment of that force about C1: (A - C1) x f = -e mu_n V (zero when e = 0)
+    F[2] = -P["mu_b"] * Omega - P["e"] * P["mu_n"] * V
     for k in range(2):
         friction = -(1 - sigma[k]) * P["delta"] * N[k] * s[k]
         F[SPIN[k]] = P["n"] * P["c"] * cur[k] + friction
@@ -215,11 +247,37 @@ def gauss_Z(Xdd, Mdiag, F):
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
-def build_model() -> Model:
-    """Build the symbolic model and its Functions. Call once; reuse the result."""
-    q, qd, cur, U, p, N, sigma, s = _symbols()
+def road_loads(x, xr, P, grid, heights, table):
+    """Suspension force (eq. 17) and normal loads at a state; see :attr:`Model.loads`."""
+    q, qd = x[0:NQ], x[NQ : 2 * NQ]
+    V = ca.cos(q[2]) * qd[0] + ca.sin(q[2]) * qd[1]
+    z, zd, sr = xr[0], xr[1], xr[2]
+    h = table(sr, grid, heights)
+    hdot = ca.jacobian(h, sr) * V
+    Fb = -P["ks"] * (z - h) - P["cs"] * (zd - hdot)
+    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES])
+    W = (P["m1"] + 2 * P["mk"]) * P["g"]
+    scale = 1 + Fb / W
+    N = ca.vertcat(ca.fmax(n1 * scale, 0), ca.fmax(n2 * scale, 0))
+    return N, Fb, h, hdot, V
+
+
+def build_model(road_points: int = 2) -> Model:
+    """Build the symbolic model and its Functions. Call once per road-table size; reuse the
+    result (it does not depend on the parameter values)."""
+    q = ca.SX.sym("q", NQ)
+    qd = ca.SX.sym("qd", NQ)
+    cur = ca.SX.sym("i", 2)
+    U = ca.SX.sym("U", 2)
+    p = ca.SX.sym("p", NP)
+    N = ca.SX.sym("N", 2)
+    sigma = ca.SX.sym("sigma", 2)
+    s = ca.SX.sym("s", 2)
+    slip = ca.SX.sym("slip", 3)
+    vs = ca.SX.sym("vs", 3)
     P = _params(p)
     x = ca.vertcat(q, qd, cur)
+    zero3 = ca.DM.zeros(3)
 
     # bodies: positions and velocities from q
     Xq = body_positions(q, P)
@@ -234,9 +292,10 @@ def build_model() -> Model:
     G = ca.substitute(G_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
     gam = ca.substitute(gam_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
 
-    # Z over the bodies' accelerations
+    # Z over the bodies' accelerations; a sliding contact adds its Coulomb force along its row
     Mdiag = _masses(P)
-    F = _forces(q, qd, cur, P, N, sigma, s)
+    bounds = contact_bounds(P, N)
+    F = _forces(q, qd, cur, P, N, sigma, s) - ca.mtimes(G[6:NC, :].T, slip * bounds * vs)
     Xdd = ca.SX.sym("Xdd", NB)
     Z = gauss_Z(Xdd, Mdiag, F)
     H, g = ca.hessian(Z, Xdd)
@@ -246,19 +305,25 @@ def build_model() -> Model:
     Ef = ca.SX.zeros(2, NB)
     for k in range(2):
         Ef[k, SPIN[k]] = 1
-    qp = ca.Function(
-        "qp", [x, p, N, sigma, s], [H, g0, G, gam, Ef, Z0],
-        ["x", "p", "N", "sigma", "s"], ["H", "g", "G", "gamma", "Ef", "Z0"],
+    io = ["x", "p", "N", "sigma", "s"]
+    qp_slip = ca.Function(
+        "qp_slip", [x, p, N, sigma, s, slip, vs], [H, g0, G, gam, Ef, Z0],
+        io + ["slip", "vs"], ["H", "g", "G", "gamma", "Ef", "Z0"],
     )
+    qp = ca.Function("qp", [x, p, N, sigma, s], qp_slip(x, p, N, sigma, s, zero3, zero3), io,
+                     ["H", "g", "G", "gamma", "Ef", "Z0"])
 
     # closed-form KKT solve of
-    #   H Xdd + g = G' lam + Ef' lam_f,  G Xdd = -gamma,  sigma_k Ef_k Xdd + (1 - sigma_k) lam_f,k = 0
-    Xdd_sol, lam, lam_f = _kkt_solve(H, g0, G, gam, Ef, sigma)
+    #   H Xdd + g = G' lam + Ef' lam_f,  G Xdd = -gamma (held rows),
+    #   sigma_k Ef_k Xdd + (1 - sigma_k) lam_f,k = 0
+    Xdd_sol, lam, lam_f = _kkt_solve(H, g0, G, gam, Ef, sigma, 1 - slip)
     Z_sol = ca.substitute(Z, Xdd, Xdd_sol)
-    kkt = ca.Function(
-        "kkt", [x, p, N, sigma, s], [Xdd_sol, lam, lam_f, Z_sol, -g0],
-        ["x", "p", "N", "sigma", "s"], ["Xdd", "lam", "lam_f", "Z", "F"],
+    kkt_slip = ca.Function(
+        "kkt_slip", [x, p, N, sigma, s, slip, vs], [Xdd_sol, lam, lam_f, Z_sol, -g0],
+        io + ["slip", "vs"], ["Xdd", "lam", "lam_f", "Z", "F"],
     )
+    kkt = ca.Function("kkt", [x, p, N, sigma, s], kkt_slip(x, p, N, sigma, s, zero3, zero3), io,
+                      ["Xdd", "lam", "lam_f", "Z", "F"])
 
     # generalized accelerations: A is the midpoint of the wheel centres
     qdd = ca.vertcat(
@@ -270,8 +335,10 @@ def build_model() -> Model:
     )
     didt = (U - P["R"] * cur - P["n"] * P["c"] * qd[3:5]) / P["L"]  # eq. 14, rows 3-4
     xdot = ca.vertcat(qd, qdd, didt)
+    accel_slip = ca.Function("accel_slip", [x, U, p, N, sigma, s, slip, vs], [xdot])
     accel = ca.Function(
-        "accel", [x, U, p, N, sigma, s], [xdot], ["x", "U", "p", "N", "sigma", "s"], ["xdot"]
+        "accel", [x, U, p, N, sigma, s], [accel_slip(x, U, p, N, sigma, s, zero3, zero3)],
+        ["x", "U", "p", "N", "sigma", "s"], ["xdot"],
     )
 
     # velocity constraints of eq. 2 in q, and the generalized mass matrix
@@ -285,13 +352,15 @@ def build_model() -> Model:
     constraint_residual = ca.Function("constraint_residual", [x, p], [ca.mtimes(Aq, qd)], ["x", "p"], ["res"])
     mass_matrix = ca.Function("mass_matrix", [q, p], [Mbar], ["q", "p"], ["Mbar"])
 
-    # projection: min 1/2 |qd' - qd|_Mbar s.t. A qd' = 0 and qd'_phi_k = 0 for stuck wheels
+    # projection: min 1/2 |qd' - qd|_Mbar s.t. the held contact rows of eq. 2 and
+    # qd'_phi_k = 0 for stuck wheels (rows of sliding contacts / rolling wheels are off)
+    held = 1 - ca.vertcat(slip[2], slip[0], slip[1])  # in the order of Aq: lat, long1, long2
     Sel = ca.SX.zeros(2, NQ)
     Sel[0, 3] = 1
     Sel[1, 4] = 1
-    Aaug = ca.vertcat(Aq, ca.diag(sigma) @ Sel)
+    Aaug = ca.vertcat(ca.diag(held) @ Aq, ca.diag(sigma) @ Sel)
     Minv_At = ca.solve(Mbar, Aaug.T)
-    S = ca.mtimes(Aaug, Minv_At) + ca.diag(ca.vertcat(0, 0, 0, 1 - sigma))
+    S = ca.mtimes(Aaug, Minv_At) + ca.diag(ca.vertcat(1 - held, 1 - sigma))
     nu = ca.solve(S, ca.mtimes(Aaug, qd))
     qd_proj = qd - ca.mtimes(Minv_At, nu)
     keep = ca.vertcat(1, 1, 1, 1 - sigma)
@@ -300,19 +369,38 @@ def build_model() -> Model:
     # taking it from there makes a robot whose wheels are both stuck exactly still.
     Vp = 0.5 * P["r"] * (qd_proj[3] + qd_proj[4])
     Om = 0.5 * P["r"] * (qd_proj[3] - qd_proj[4]) / P["l"]
-    qd_proj = ca.vertcat(Vp * ca.cos(psi), Vp * ca.sin(psi), Om, qd_proj[3], qd_proj[4])
-    project = ca.Function("project", [x, p, sigma], [ca.vertcat(q, qd_proj, cur)], ["x", "p", "sigma"], ["x_proj"])
+    all_held = held[0] * held[1] * held[2]
+    rolling = ca.vertcat(Vp * ca.cos(psi), Vp * ca.sin(psi), Om)
+    qd_proj = ca.vertcat(all_held * rolling + (1 - all_held) * qd_proj[0:3], qd_proj[3], qd_proj[4])
+    project_slip = ca.Function("project_slip", [x, p, sigma, slip], [ca.vertcat(q, qd_proj, cur)],
+                               ["x", "p", "sigma", "slip"], ["x_proj"])
+    project = ca.Function("project", [x, p, sigma], [project_slip(x, p, sigma, zero3)],
+                          ["x", "p", "sigma"], ["x_proj"])
 
-    # powers [W]: electrical input, copper loss, road resistance, rolling friction
-    psi = q[2]
+    # powers [W]: electrical input, copper loss, road resistance, rolling friction, slip
     V = ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1]
+    vslip = ca.mtimes(Aq, qd)  # lat, long1, long2
     powers = ca.vertcat(
         ca.dot(U, cur),
         P["R"] * ca.dot(cur, cur),
         P["mu_n"] * V**2 + P["mu_b"] * qd[2] ** 2,
         ca.sum1((1 - sigma) * P["delta"] * N * s * qd[3:5]),
+        ca.dot(slip * bounds * vs, ca.vertcat(vslip[1], vslip[2], vslip[0])),
     )
-    power = ca.Function("power", [x, U, p, N, sigma, s], [powers], ["x", "U", "p", "N", "sigma", "s"], ["P"])
+    power_slip = ca.Function("power_slip", [x, U, p, N, sigma, s, slip, vs], [powers],
+                             ["x", "U", "p", "N", "sigma", "s", "slip", "vs"], ["P"])
+    power = ca.Function("power", [x, U, p, N, sigma, s], [power_slip(x, U, p, N, sigma, s, zero3, zero3)],
+                        ["x", "U", "p", "N", "sigma", "s"], ["P"])
+
+    # the road (eq. 17): vertical dynamics of the body and the loads they make
+    xr = ca.SX.sym("xr", 3)
+    grid = ca.SX.sym("grid", road_points)
+    heights = ca.SX.sym("heights", road_points)
+    table = ca.interpolant("road", "linear", [road_points], 1)
+    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table)
+    loads = ca.Function("loads", [x, xr, p, grid, heights], [Nr, Fb, hr, hdr],
+                        ["x", "xr", "p", "grid", "heights"], ["N", "F_b", "h", "hdot"])
+    xrdot = ca.vertcat(xr[1], Fb / P["m1"], Vr)  # eq. 17 with the platform as sprung mass
 
     # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
     # quadratures of the powers on the same stages.
@@ -320,25 +408,30 @@ def build_model() -> Model:
     h = ca.SX.sym("h")
     dU = ca.SX.sym("dU", 2)
     Um, Ue = U + 0.5 * h * dU, U + h * dU
-    k1 = accel(x, U, p, N, sigma, s)
-    x2 = x + 0.5 * h * k1
-    k2 = accel(x2, Um, p, N, sigma, s)
-    x3 = x + 0.5 * h * k2
-    k3 = accel(x3, Um, p, N, sigma, s)
-    x4 = x + h * k3
-    k4 = accel(x4, Ue, p, N, sigma, s)
+
+    def rates(xx, rr, uu):
+        n_k = loads(xx, rr, p, grid, heights)[0]
+        xd_ = accel_slip(xx, uu, p, n_k, sigma, s, slip, vs)
+        zr_ = ca.substitute(xrdot, ca.vertcat(x, xr), ca.vertcat(xx, rr))
+        pw_ = power_slip(xx, uu, p, n_k, sigma, s, slip, vs)
+        return xd_, zr_, pw_
+
+    k1, r1, p1 = rates(x, xr, U)
+    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um)
+    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um)
+    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue)
     xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    dE = h / 6 * (
-        power(x, U, p, N, sigma, s) + 2 * power(x2, Um, p, N, sigma, s)
-        + 2 * power(x3, Um, p, N, sigma, s) + power(x4, Ue, p, N, sigma, s)
-    )
-    both = sigma[0] * sigma[1]  # both wheels stuck: the whole robot is held
+    xrn = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
+    dE = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+    # both wheels stuck and no contact sliding: the whole robot is held
+    both = sigma[0] * sigma[1] * all_held
     hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
     xn = hold * x + (1 - hold) * xn
-    xn = project(xn, p, sigma)
+    xn = project_slip(xn, p, sigma, slip)
     step = ca.Function(
-        "step", [x, U, p, N, sigma, s, h, dU], [xn, dE],
-        ["x", "U", "p", "N", "sigma", "s", "h", "dU"], ["x_next", "dE"],
+        "step", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU], [xn, xrn, dE],
+        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU"],
+        ["x_next", "xr_next", "dE"],
     )
     Mbar_x = ca.Function("Mbar_x", [x, p], [Mbar])
     energy = ca.Function(
@@ -346,9 +439,10 @@ def build_model() -> Model:
         ["x", "p"], ["E"],
     )
     return Model(
-        kinematics=kinematics, qp=qp, kkt=kkt, accel=accel, project=project, step=step,
-        constraint_residual=constraint_residual, mass_matrix=mass_matrix,
-        power=power, energy=energy,
+        road_points=road_points, kinematics=kinematics, qp=qp, qp_slip=qp_slip, kkt=kkt,
+        kkt_slip=kkt_slip, accel=accel, project=project, project_slip=project_slip, step=step,
+        loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
+        power=power, power_slip=power_slip, energy=energy,
     )
 
 
@@ -358,14 +452,15 @@ JOINED = (3, 4, 5, 7, 8, 9)
 """Body coordinates fixed by the joint rows 0-5 (wheel centres and yaws), in row order."""
 
 
-def _kkt_solve(H, g, G, gam, Ef, sigma):
+def _kkt_solve(H, g, G, gam, Ef, sigma, held):
     """Solve the KKT system of the step QP by block elimination of the joint rows.
 
     The joint rows read ``Xdd_D = -Gj_P Xdd_P - gamma_j`` (their block on the joined
     coordinates D is the identity), so ``Xdd = S Xdd_P + s0``. The reduced KKT system in
     the 5 primary coordinates, with the 3 rolling rows and the 2 stick rows, is solved in
     closed form, and the joint multipliers follow from the joined rows of the stationarity
-    condition: ``lam_j = (H Xdd + g - Gr' lam_r - Ef' lam_f)_D``. The result is the exact
+    condition: ``lam_j = (H Xdd + g - Gr' lam_r - Ef' lam_f)_D``. A rolling row whose
+    contact slides (``held = 0``) reads ``lam_r = 0`` instead, like the stick rows. The result is the exact
     solution of the full system (no regularisation); it only avoids a symbolic
     factorisation of the full 22 x 22 matrix.
     """
@@ -389,16 +484,17 @@ def _kkt_solve(H, g, G, gam, Ef, sigma):
     K = ca.blockcat(
         [
             [Hr, -Grr.T, -Efr.T],
-            [Grr, ca.SX.zeros(nr, nr), ca.SX.zeros(nr, 2)],
+            [ca.diag(held) @ Grr, ca.diag(1 - held), ca.SX.zeros(nr, 2)],
             [ca.diag(sigma) @ Efr, ca.SX.zeros(2, nr), ca.diag(1 - sigma)],
         ]
     )
-    sol = ca.solve(K, ca.vertcat(-gred, -grr, ca.SX.zeros(2)))
+    sol = ca.solve(K, ca.vertcat(-gred, -held * grr, ca.SX.zeros(2)))
     XP, lam_r, lam_f = sol[: len(P)], sol[len(P) : len(P) + nr], sol[len(P) + nr :]
     Xdd = ca.mtimes(S, XP) + s0
     resid = ca.mtimes(H, Xdd) + g - ca.mtimes(Gr.T, lam_r) - ca.mtimes(Ef.T, lam_f)
     lam_j = resid[D]
-    return Xdd, ca.vertcat(lam_j, lam_r), sigma * lam_f  # exactly 0 for a rolling wheel
+    # exactly 0 for a rolling wheel and a sliding contact
+    return Xdd, ca.vertcat(lam_j, held * lam_r), sigma * lam_f
 
 
 def _is_identity(M) -> bool:

@@ -26,6 +26,9 @@ class Platform:
     """a [m]: distance from A (axle midpoint) to C1, along the heading."""
     wheelbase: float
     """b [m]: distance from A to the front casters' axle."""
+    com_lateral: float = 0.0
+    """e [m]: lateral offset of C1 from the x1 axis (to the left); 0 for the seed's robot,
+    nonzero once an off-centre payload is on board."""
 
 
 @dataclass(frozen=True)
@@ -98,6 +101,14 @@ class Robot:
     """delta [m]: rolling friction coefficient of eq. 16; |M_fr,k| <= delta N_k."""
     gravity: float = 9.81
     """g [m/s^2]."""
+    slip_friction: float = 0.0
+    """mu [-]: tyre-road friction coefficient for wheel slip; 0 means rolling without slip
+    (the constraints of eq. 2 hold exactly). With mu > 0, |traction_k| <= mu N_k and
+    |lateral| <= mu (N1 + N2), and the wheels slide when the demand exceeds them."""
+    suspension_stiffness: float = 0.0
+    """c of eq. 17 [N/m] (named apart from the motor constant); 0 without a rough road."""
+    suspension_damping: float = 0.0
+    """alpha of eq. 17 [N s/m]."""
 
     # ---- derived quantities -------------------------------------------------------
     @property
@@ -124,17 +135,8 @@ class Robot:
         return self.motors.inductance / self.motors.resistance
 
     def static_loads(self) -> tuple[float, float, float]:
-        """Static normal loads [N]: (N1, N2, N_casters).
-
-        The platform's weight m1 g acts at C1, a ahead of the axle; the casters' axle is b
-        ahead of it. Moments about the driving axle give the casters m1 g a / b, and the
-        driving axle the rest of the platform's weight plus both wheels' own weight, split
-        equally (C1 lies on the axis of symmetry).
-        """
-        p, w, g = self.platform, self.wheels, self.gravity
-        casters = p.mass * g * p.com_offset / p.wheelbase
-        axle = p.mass * g * (p.wheelbase - p.com_offset) / p.wheelbase + 2.0 * w.mass * g
-        return 0.5 * axle, 0.5 * axle, casters
+        """Static normal loads [N]: (N1, N2, N_casters). See :func:`static_loads`."""
+        return tuple(float(v) for v in static_loads(self.vector()))
 
     def friction_bounds(self) -> np.ndarray:
         """delta N_k [N m] for k = 1, 2 under the static loads (eq. 16)."""
@@ -152,6 +154,8 @@ class Robot:
                 mo.gear_ratio, mo.constant, mo.resistance, mo.inductance,
                 self.resistance_linear, self.resistance_angular,
                 self.rolling_friction, self.gravity,
+                p.com_lateral, self.slip_friction,
+                self.suspension_stiffness, self.suspension_damping,
             ],
             dtype=float,
         )
@@ -160,8 +164,25 @@ class Robot:
 PARAM_NAMES = (
     "m1", "J1", "a", "b", "l", "r", "mk", "Jy", "Jz",
     "n", "c", "R", "L", "mu_n", "mu_b", "delta", "g",
+    "e", "mu", "ks", "cs",
 )
 """Order of the entries of :meth:`Robot.vector`."""
+
+
+def static_loads(p):
+    """Static normal loads (N1, N2, N_casters) [N] from a parameter vector (numbers or CasADi
+    symbols alike: the same formula serves the loader and the model).
+
+    The platform's weight m1 g acts at C1 = (a, e) in the platform frame. The driving axle
+    and the casters' axle (b ahead) share it by the lever rule along x1: the casters carry
+    m1 g a / b. Each axle's load is shared between its left and right by the lever rule
+    along y1 over the track 2 l: wheel 1 (at y1 = -l) carries (l - e) / (2 l) of the axle's
+    share, wheel 2 (at +l) the rest. Each wheel also carries its own weight mk g.
+    """
+    m1, a, b, l, mk, g, e = (p[PARAM_NAMES.index(k)] for k in ("m1", "a", "b", "l", "mk", "g", "e"))
+    casters = m1 * g * a / b
+    axle = m1 * g * (b - a) / b
+    return axle * (l - e) / (2 * l) + mk * g, axle * (l + e) / (2 * l) + mk * g, casters
 
 
 def default_robot() -> Robot:

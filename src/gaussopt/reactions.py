@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from .model import NB, NC
+from .params import PARAM_NAMES, static_loads
 
 REACTION_COLUMNS = (
     "t", "Z", "Z_eq18", "Z_platform",
@@ -28,8 +29,8 @@ REACTION_COLUMNS = (
     "Rw1_x", "Rw1_y", "Mw1", "Rw2_x", "Rw2_y", "Mw2",
     "Fg1_wx", "Fg1_wy", "Fg2_wx", "Fg2_wy",
     "N1", "N2", "N_casters", "M_fr1", "M_fr2", "stuck1", "stuck2",
-    "P_el1", "P_el2", "P_cu1", "P_cu2", "P_road", "P_fric", "P_constraint",
-    "E_el", "E_cu", "E_road", "E_fric", "E_kin", "E_mag",
+    "P_el1", "P_el2", "P_cu1", "P_cu2", "P_road", "P_fric", "P_slip", "P_constraint",
+    "E_el", "E_cu", "E_road", "E_fric", "E_slip", "E_kin", "E_mag",
 )
 """Columns of ``reactions.csv`` (units in :data:`REACTION_UNITS`)."""
 
@@ -42,8 +43,8 @@ REACTION_UNITS = {
     "N1": "N", "N2": "N", "N_casters": "N", "M_fr1": "N m", "M_fr2": "N m",
     "stuck1": "-", "stuck2": "-",
     "P_el1": "W", "P_el2": "W", "P_cu1": "W", "P_cu2": "W", "P_road": "W", "P_fric": "W",
-    "P_constraint": "W",
-    "E_el": "J", "E_cu": "J", "E_road": "J", "E_fric": "J", "E_kin": "J", "E_mag": "J",
+    "P_slip": "W", "P_constraint": "W",
+    "E_el": "J", "E_cu": "J", "E_road": "J", "E_fric": "J", "E_slip": "J", "E_kin": "J", "E_mag": "J",
 }
 
 
@@ -64,23 +65,28 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     -------
     dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS`.
     """
-    model, p, Nw = sim.model, sim.p, sim.N
+    model = sim.model
     n = len(result.t)
     X = result.x.T
     sigma = result.stuck.T.astype(float)
     s = result.sign.T
-    P = np.tile(p[:, None], (1, n))
-    N = np.tile(Nw[:, None], (1, n))
-    kkt = model.kkt.map(n)
-    Xdd, lam, lam_f, Z, F = (np.array(v) for v in kkt(X, P, N, sigma, s))
-    _, _, G, _, Ef, _ = (np.array(v) for v in _qp_map(model, n)(X, P, N, sigma, s))
+    slip = result.slip.T.astype(float)
+    vs = result.slip_sign.T
+    P = result.params.T
+    grid = np.tile(sim.grid[:, None], (1, n))
+    heights = np.tile(sim.heights[:, None], (1, n))
+    N = np.array(model.loads.map(n)(X, result.xr.T, P, grid, heights)[0])
+    kkt = model.kkt_slip.map(n)
+    Xdd, lam, lam_f, Z, F = (np.array(v) for v in kkt(X, P, N, sigma, s, slip, vs))
+    _, _, G, _, Ef, _ = (np.array(v) for v in model.qp_slip.map(n)(X, P, N, sigma, s, slip, vs))
     _, Xdot = (np.array(v) for v in model.kinematics.map(n)(X[:5], X[5:10], P))
     U = result.U.T
-    powers = np.array(model.power.map(n)(X, U, P, N, sigma, s))
+    powers = np.array(model.power_slip.map(n)(X, U, P, N, sigma, s, slip, vs))
     energies = np.array(model.energy.map(n)(X, P))
 
     rob = sim.robot
-    l, delta = rob.wheels.half_track, rob.rolling_friction
+    l = P[PARAM_NAMES.index("l")]
+    delta = P[PARAM_NAMES.index("delta")]
     psi = result.x[:, 2]
     c, sn = np.cos(psi), np.sin(psi)
 
@@ -103,7 +109,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     Rw2_x, Rw2_y = to_platform(f2x, f2y)
 
     F_trac1, F_trac2, F_lat = lam[6], lam[7], lam[8]
-    w1, w2 = Nw[0] / Nw.sum(), Nw[1] / Nw.sum()
+    w1, w2 = N[0] / (N[0] + N[1]), N[1] / (N[0] + N[1])
     F_lat1, F_lat2 = w1 * F_lat, w2 * F_lat
 
     # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck
@@ -111,15 +117,17 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
 
     # the total constraint force on each body coordinate and eq. 18
     R = _gen_force(G, lam, n) + _gen_force(Ef, lam_f, n)
-    mass = np.array([p[0], p[0], p[1], p[6], p[6], p[8], p[7], p[6], p[6], p[8], p[7]])
+    mass = P[[0, 0, 1, 6, 6, 8, 7, 6, 6, 8, 7]]  # (11, n): m1 m1 J1 mk mk Jz Jy ...
     pos = mass > 0
-    Z_eq18 = 0.5 * np.sum(R[pos] ** 2 / mass[pos, None], axis=0)
-    Z_platform = 0.5 * np.sum(R[:3] ** 2 / mass[:3, None], axis=0)
+    Z_eq18 = 0.5 * np.sum(np.where(pos, R**2 / np.where(pos, mass, 1.0), 0.0), axis=0)
+    Z_platform = 0.5 * np.sum(R[:3] ** 2 / mass[:3], axis=0)
     P_constraint = np.sum(R * Xdot, axis=0)
 
     cur = result.x[:, 10:12]
-    Rm = rob.motors.resistance
-    _, N_c = rob.static_loads()[1:]
+    Rm = P[PARAM_NAMES.index("R")]
+    N_c = static_loads(P)[2]
+    # the casters' share follows the suspension force like the wheels'
+    N_c = N_c * (N[0] + N[1]) / (static_loads(P)[0] + static_loads(P)[1])
     return {
         "t": result.t, "Z": Z.ravel(), "Z_eq18": Z_eq18, "Z_platform": Z_platform,
         "F_lat": F_lat, "F_lat1": F_lat1, "F_lat2": F_lat2, "F_trac1": F_trac1, "F_trac2": F_trac2,
@@ -127,14 +135,14 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         "Rw1_x": Rw1_x, "Rw1_y": Rw1_y, "Mw1": tau1, "Rw2_x": Rw2_x, "Rw2_y": Rw2_y, "Mw2": tau2,
         "Fg1_wx": c * F_trac1 - sn * F_lat1, "Fg1_wy": sn * F_trac1 + c * F_lat1,
         "Fg2_wx": c * F_trac2 - sn * F_lat2, "Fg2_wy": sn * F_trac2 + c * F_lat2,
-        "N1": N[0], "N2": N[1], "N_casters": np.full(n, N_c),
+        "N1": N[0], "N2": N[1], "N_casters": N_c,
         "M_fr1": M_fr[0], "M_fr2": M_fr[1],
         "stuck1": result.stuck[:, 0].astype(int), "stuck2": result.stuck[:, 1].astype(int),
         "P_el1": result.U[:, 0] * cur[:, 0], "P_el2": result.U[:, 1] * cur[:, 1],
         "P_cu1": Rm * cur[:, 0] ** 2, "P_cu2": Rm * cur[:, 1] ** 2,
-        "P_road": powers[2], "P_fric": powers[3], "P_constraint": P_constraint,
+        "P_road": powers[2], "P_fric": powers[3], "P_slip": powers[4], "P_constraint": P_constraint,
         "E_el": result.energy[:, 0], "E_cu": result.energy[:, 1],
-        "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3],
+        "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3], "E_slip": result.energy[:, 4],
         "E_kin": energies[0], "E_mag": energies[1],
     }
 
@@ -146,30 +154,28 @@ def _gen_force(G, lam, n):
     return np.einsum("rbn,rn->bn", Gb, lam)
 
 
-_QP_MAPS: dict = {}
+def energy_balance(columns: dict[str, np.ndarray], load_change: float = 0.0) -> dict[str, float]:
+    """Energy balance over a run [J]: electrical energy in against copper loss, road,
+    rolling-friction and slip dissipation and the change of kinetic and magnetic energy.
 
-
-def _qp_map(model, n):
-    key = (id(model), n)
-    if key not in _QP_MAPS:
-        _QP_MAPS.clear()
-        _QP_MAPS[key] = model.qp.map(n)
-    return _QP_MAPS[key]
-
-
-def energy_balance(columns: dict[str, np.ndarray]) -> dict[str, float]:
-    """Energy balance over a run [J]: electrical energy in against copper loss, road and
-    friction dissipation and the change of kinetic and magnetic energy."""
+    ``load_change`` is the kinetic energy that a load change added at once (negative for
+    the plastic impact of a dropped payload), which the stored energies include but no
+    power accounts for."""
     E_in = float(columns["E_el"][-1])
     out = {
         "electrical_in": E_in,
         "copper_loss": float(columns["E_cu"][-1]),
         "road_resistance": float(columns["E_road"][-1]),
         "rolling_friction": float(columns["E_fric"][-1]),
+        "slip_friction": float(columns["E_slip"][-1]) if "E_slip" in columns else 0.0,
         "kinetic_change": float(columns["E_kin"][-1] - columns["E_kin"][0]),
         "magnetic_change": float(columns["E_mag"][-1] - columns["E_mag"][0]),
+        "load_change": float(load_change),
     }
-    spent = sum(v for k, v in out.items() if k != "electrical_in")
+    spent = (
+        out["copper_loss"] + out["road_resistance"] + out["rolling_friction"] + out["slip_friction"]
+        + out["kinetic_change"] + out["magnetic_change"] - out["load_change"]
+    )
     out["residual"] = E_in - spent
     out["relative_residual"] = abs(E_in - spent) / max(abs(E_in), 1e-300)
     return out

@@ -29,7 +29,7 @@ import numpy as np
 
 from .gauss import GaussQP, QPError
 from .model import Model, build_model
-from .params import Robot
+from .params import PARAM_NAMES, Robot
 from .problem import InitialState, Problem, VoltageSchedule
 
 TRAJECTORY_COLUMNS = (
@@ -48,26 +48,63 @@ class SimulationError(RuntimeError):
     """The simulation stopped: the message says when, which quantity and the likely cause."""
 
 
+ELEMENTS = ("spin1", "spin2", "long1", "long2", "lat")
+"""Friction elements: the wheels' rolling friction (eq. 16), then, with wheel slip, the
+contacts' longitudinal (wheels 1, 2) and lateral (axle) friction."""
+
+
 @dataclass(frozen=True)
 class Event:
     t: float
     """Time [s]."""
     wheel: int
-    """1 or 2."""
+    """1 or 2 (0 for the axle's lateral contact)."""
     kind: str
-    """``stick`` (the wheel stops and is held), ``reverse`` (it stops and turns the other
-    way), ``breakaway`` (a stuck wheel starts to turn)."""
+    """``stick`` (it stops and is held), ``reverse`` (it stops and moves the other way),
+    ``breakaway`` (a held element starts to move)."""
+    element: str = "spin"
+    """``spin`` (rolling friction of the wheel), ``long`` (its longitudinal contact) or
+    ``lat`` (the axle's lateral contact), the last two only with wheel slip."""
+
+
+@dataclass(frozen=True)
+class Road:
+    """A road profile under the robot (eq. 17): heights at the distance travelled, linear
+    in between and constant beyond the ends."""
+
+    s: np.ndarray
+    """Distance travelled [m], strictly increasing (the robot starts at s = 0)."""
+    h: np.ndarray
+    """Road height [m] at each s."""
+
+
+@dataclass(frozen=True)
+class LoadChange:
+    """A payload that lands on the platform at time t (Fig. 4b)."""
+
+    time: float
+    """t [s]."""
+    robot: Robot
+    """The robot with the payload on board (mass, centre of mass and inertia changed)."""
+    mode: str = "continuous"
+    """``continuous`` (velocities continuous) or ``drop`` (a plastic impact of a payload
+    with no horizontal velocity: the generalized momentum along the motions the
+    constraints allow is conserved)."""
+    payload_mass: float = 0.0
+    """[kg], for the report."""
 
 
 @dataclass
 class SimulationResult:
     """The outcome of :func:`simulate`.
 
-    ``t`` (n,) [s]; ``x`` (n, 12) states; ``U`` (n, 2) the voltages in force from each
-    ``t``; ``stuck`` (n, 2) bool; ``sign`` (n, 2) the friction sign s_k of each wheel (the
-    direction it rolls in, or last rolled in); ``energy`` (n, 4) [J] the energies of
-    :attr:`gaussopt.model.Model.power` accumulated from t = 0. Rows after a failure are not
-    included.
+    ``t`` (n,) [s]; ``x`` (n, 12) states; ``xr`` (n, 3) road states (z, z', s); ``U`` (n, 2)
+    the voltages in force from each ``t``; ``stuck`` (n, 2) bool; ``sign`` (n, 2) the
+    friction sign s_k of each wheel (the direction it rolls in, or last rolled in);
+    ``slip`` (n, 3) bool, the contacts (long1, long2, lat) that slide; ``slip_sign`` (n, 3);
+    ``params`` (n, NP) the parameter vector in force (it changes when a load lands);
+    ``energy`` (n, 5) [J] the energies of :attr:`gaussopt.model.Model.power_slip`
+    accumulated from t = 0. Rows after a failure are not included.
     """
 
     name: str
@@ -77,28 +114,55 @@ class SimulationResult:
     stuck: np.ndarray
     sign: np.ndarray
     energy: np.ndarray
+    xr: np.ndarray | None = None
+    slip: np.ndarray | None = None
+    slip_sign: np.ndarray | None = None
+    params: np.ndarray | None = None
+    road: Road | None = None
     success: bool = True
     status: str = "completed"
     message: str = ""
     wall_time_s: float = 0.0
     events: list[Event] = field(default_factory=list)
+    slip_model: bool = False
+    load_energy: float = 0.0
+    """Kinetic energy [J] added at once by a load change (negative: lost in a drop)."""
 
     @property
     def steps(self) -> int:
         return max(len(self.t) - 1, 0)
 
     def columns(self) -> dict[str, np.ndarray]:
-        """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`)."""
+        """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`; with a road also
+        ``s, h, z, zdot``; with wheel slip the slip velocities and states)."""
         x = self.x + 0.0  # no negative zeros in the output
         psi = x[:, 2]
-        V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
-        return {
+        c, sn = np.cos(psi), np.sin(psi)
+        V = x[:, 5] * c + x[:, 6] * sn
+        out = {
             "t": self.t, "x": x[:, 0], "y": x[:, 1], "psi": psi, "V": V, "Omega": x[:, 7],
             "phi1": x[:, 3], "phi2": x[:, 4], "i1": x[:, 10], "i2": x[:, 11],
             "U1": self.U[:, 0], "U2": self.U[:, 1],
             "phi1dot": x[:, 8], "phi2dot": x[:, 9],
             "stuck1": self.stuck[:, 0].astype(int), "stuck2": self.stuck[:, 1].astype(int),
         }
+        if self.road is not None and self.xr is not None:
+            xr = self.xr + 0.0
+            out["s"] = xr[:, 2]
+            out["h"] = np.interp(xr[:, 2], self.road.s, self.road.h)
+            out["z"] = xr[:, 0]
+            out["zdot"] = xr[:, 1]
+        if self.slip_model and self.slip is not None and self.params is not None:
+            l = self.params[:, PARAM_NAMES.index("l")]
+            r = self.params[:, PARAM_NAMES.index("r")]
+            lat = -sn * x[:, 5] + c * x[:, 6]
+            out["v_slip_lat"] = lat + 0.0
+            out["v_slip1"] = V + l * x[:, 7] - r * x[:, 8] + 0.0
+            out["v_slip2"] = V - l * x[:, 7] - r * x[:, 9] + 0.0
+            out["sliding1"] = self.slip[:, 0].astype(int)
+            out["sliding2"] = self.slip[:, 1].astype(int)
+            out["sliding_lat"] = self.slip[:, 2].astype(int)
+        return out
 
     def final_state(self) -> dict[str, float]:
         c = self.columns()
@@ -121,6 +185,26 @@ def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
 
 
+_MODELS: dict[int, Model] = {}
+
+
+def get_model(road_points: int = 2) -> Model:
+    """The model for a road table of ``road_points`` entries, built once per process."""
+    if road_points not in _MODELS:
+        _MODELS[road_points] = build_model(road_points)
+    return _MODELS[road_points]
+
+
+def road_table(road: Road | None) -> tuple[np.ndarray, np.ndarray]:
+    """The (grid, heights) inputs of the model's step for a road (a flat two-point table
+    without one), extended flat far beyond both ends."""
+    if road is None:
+        return np.array([-1e9, 1e9]), np.zeros(2)
+    s = np.asarray(road.s, dtype=float)
+    h = np.asarray(road.h, dtype=float)
+    return np.concatenate([[-1e9], s, [1e9]]), np.concatenate([[h[0]], h, [h[-1]]])
+
+
 class Simulator:
     """Step the robot through time. Build once (the CasADi Functions and the conic solver
     are made here), run many times.
@@ -129,23 +213,214 @@ class Simulator:
     ----------
     robot : Robot
     model : Model, optional
-        Reuse an already built model (it does not depend on the parameter values).
+        Reuse an already built model (it does not depend on the parameter values); it must
+        take a road table of the size the road needs.
+    road : Road, optional
+        The road profile (eq. 17). Its suspension is the robot's ``suspension_*``.
     """
 
-    def __init__(self, robot: Robot, model: Model | None = None, qp: GaussQP | None = None):
+    def __init__(self, robot: Robot, model: Model | None = None, qp: GaussQP | None = None,
+                 road: Road | None = None):
         self.robot = robot
-        self.model = model if model is not None else build_model()
+        self.road = road
+        self.grid, self.heights = road_table(road)
+        self.model = model if model is not None else get_model(len(self.grid))
+        if self.model.road_points != len(self.grid):
+            raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
         self.qp = qp if qp is not None else GaussQP(self.model)
-        self.p = robot.vector()
-        self.N = np.array(robot.static_loads()[:2])
-        self.bound = robot.rolling_friction * self.N
-        self.has_friction = robot.rolling_friction > 0.0
+        self._set_robot(robot)
         self._chunk = _compiled_chunk(self.model)
 
-    def _fast_steps(self, k, nsteps, split, sigma):
+    def _set_robot(self, robot: Robot) -> None:
+        self.robot = robot
+        self.p = robot.vector()
+        self.N = np.array(robot.static_loads()[:2])
+        """Static normal loads [N] (the loads in force follow the road: :meth:`loads`)."""
+        self.bound = robot.rolling_friction * self.N
+        self.has_friction = robot.rolling_friction > 0.0
+        self.slip_model = robot.slip_friction > 0.0
+
+    # ---- low-level pieces -------------------------------------------------------------
+    def loads(self, x, xr) -> np.ndarray:
+        """Normal loads (N1, N2) [N] at a state (static without a road)."""
+        return np.array(self.model.loads(x, xr, self.p, self.grid, self.heights)[0]).ravel()
+
+    def _bounds(self, x, xr) -> np.ndarray:
+        """Friction bounds of the five elements at a state."""
+        N = self.loads(x, xr)
+        mu = self.robot.slip_friction
+        return np.concatenate([self.robot.rolling_friction * N, mu * np.array([N[0], N[1], N[0] + N[1]])])
+
+    def _step_energy(self, x, xr, U, mode, h):
+        """One RK4 step; U is (U at the start of the step (2,), its slope dU/dt (2,));
+        mode is (held (5,), sign (5,))."""
+        held, sg = mode
+        xn, xrn, dE = self.model.step(
+            x, xr, U[0], self.p, self.grid, self.heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1]
+        )
+        return np.array(xn).ravel(), np.array(xrn).ravel(), np.array(dE).ravel()
+
+    def _step(self, x, xr, U, mode, h):
+        return self._step_energy(x, xr, U, mode, h)[:2]
+
+    def _forces(self, x, xr, mode) -> np.ndarray:
+        """Forces of the five friction elements from the KKT solve: the friction moments of
+        stuck wheels and the contact forces (long1, long2, lat)."""
+        held, sg = mode
+        N = self.loads(x, xr)
+        _, lam, lam_f, _, _ = self.model.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:])
+        return np.concatenate([np.array(lam_f).ravel(), np.array(lam).ravel()[6:]])
+
+    def _velocities(self, x) -> np.ndarray:
+        """Velocities of the five friction elements: spin rates and slip velocities."""
+        res = np.array(self.model.constraint_residual(x, self.p)).ravel()  # lat, long1, long2
+        return np.array([x[8], x[9], res[1], res[2], res[0]])
+
+    def _lam_f(self, x, sigma, s):
+        return np.array(self.model.kkt(x, self.p, self.N, sigma, s)[2]).ravel()
+
+    def decide(self, x, xr, mode, forced=()):
+        """Friction state of the elements that can change it here, from the conic QP.
+
+        Candidates are the wheels whose spin rate is exactly zero and, with wheel slip, the
+        contacts that do not slide (and not those in ``forced``, indices whose state the
+        caller fixes). A candidate stays held if the force that holds it is inside its
+        bound, and otherwise moves in the direction in which the bounded friction lets it.
+        """
+        held, sg = (np.array(m, dtype=float) for m in mode)
+        if not self.has_friction and not self.slip_model:
+            return held, sg
+        cand = np.zeros(5, dtype=bool)
+        if self.has_friction:
+            cand[:2] = [x[8 + k] == 0.0 and k not in forced for k in range(2)]
+        if self.slip_model:
+            cand[2:] = [(held[2 + j] == 1.0 or False) and (2 + j) not in forced for j in range(3)]
+        if not cand.any():
+            return held, sg
+        N = self.loads(x, xr)
+        bound = self._bounds(x, xr)
+        contacts = (held[2:] == 1.0) if self.slip_model else None
+        sol = self.qp.conic(
+            x, self.p, N, cand[:2], sg[:2],
+            contacts=contacts, slip=(1 - held[2:]) if self.slip_model else None, vs=sg[2:],
+        )
+        force = np.concatenate([sol.lam_f, sol.lam[6:]])
+        for e in np.flatnonzero(cand):
+            if abs(force[e]) < bound[e] * (1.0 - 1e-9):
+                held[e] = 1.0
+            else:
+                held[e] = 0.0
+                sg[e] = -math.copysign(1.0, force[e])
+        return held, sg
+
+    def _event_value(self, kind, e, x, xr, mode):
+        """Signed event function: positive before the event, negative after."""
+        if kind == "stop":
+            return mode[1][e] * self._velocities(x)[e]
+        return self._bounds(x, xr)[e] - abs(self._forces(x, xr, mode)[e])
+
+    def _locate(self, kind, e, x0, xr0, U, mode, h):
+        """Step length in (0, h] at which the event function crosses zero (Illinois)."""
+        a, b = 0.0, h
+        fa = self._event_value(kind, e, x0, xr0, mode)
+        fb = self._event_value(kind, e, *self._step(x0, xr0, U, mode, h), mode)
+        if fa <= 0.0:
+            return 0.0
+        side = 0
+        for _ in range(100):
+            c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
+            if not (a < c < b):
+                c = 0.5 * (a + b)
+            fc = self._event_value(kind, e, *self._step(x0, xr0, U, mode, c), mode)
+            if fc > 0.0:
+                a, fa = c, fc
+                if side == 1:
+                    fb *= 0.5
+                side = 1
+            else:
+                b, fb = c, fc
+                if side == -1:
+                    fa *= 0.5
+                side = -1
+            if b - a <= 1e-15 * max(h, 1e-300) + 1e-18 or fc == 0.0:
+                break
+        return b
+
+    def _pending(self, x, xn, xrn, mode):
+        """Events that happen within the step x -> xn."""
+        held, sg = mode
+        active = np.zeros(5, dtype=bool)
+        active[:2] = self.has_friction
+        active[2:] = self.slip_model
+        if not active.any():
+            return []
+        out = []
+        v0, v1 = self._velocities(x), self._velocities(xn)
+        force = None
+        for e in np.flatnonzero(active):
+            if held[e] == 0.0:
+                if sg[e] * v1[e] <= 0.0 and v1[e] != v0[e]:
+                    out.append(("stop", e))
+            else:
+                if force is None:
+                    force, bound = self._forces(xn, xrn, mode), self._bounds(xn, xrn)
+                if abs(force[e]) > bound[e]:
+                    out.append(("break", e))
+        return out
+
+    def _hold_element(self, x, mode, e):
+        """Set an element's velocity to exactly zero (projection with it held)."""
+        held = mode[0].copy()
+        held[e] = 1.0
+        return np.array(self.model.project_slip(x, self.p, held[:2], 1 - held[2:])).ravel()
+
+    def advance(self, x, xr, U, h, mode, t0, events):
+        """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
+        (voltages at t0 (2,), their slope (2,)) [V, V/s]: the voltages are linear in t here.
+
+        Returns the new (x, xr, mode) and the energies (5,) [J] of
+        :attr:`gaussopt.model.Model.power_slip` over the interval."""
+        remaining = h
+        t = t0
+        energy = np.zeros(5)
+        for _ in range(MAX_EVENTS_PER_STEP):
+            xn, xrn, dE = self._step_energy(x, xr, U, mode, remaining)
+            pending = self._pending(x, xn, xrn, mode)
+            if not pending:
+                return xn, xrn, mode, energy + dE
+            located = [(self._locate(kind, e, x, xr, U, mode, remaining), kind, e) for kind, e in pending]
+            h_ev, kind, e = min(located)
+            if h_ev > 0.0:
+                x, xr, dE = self._step_energy(x, xr, U, mode, h_ev)
+                energy += dE
+                U = (U[0] + h_ev * U[1], U[1])
+            remaining -= h_ev
+            t += h_ev
+            before = (mode[0].copy(), mode[1].copy())
+            if kind == "stop":
+                x = self._hold_element(x, mode, e)  # its velocity := 0
+                held = mode[0].copy()
+                held[e] = 1.0  # a candidate to stay held: the conic QP decides
+                mode = self.decide(x, xr, (held, mode[1].copy()))
+            else:
+                held, sg = mode[0].copy(), mode[1].copy()
+                force = self._forces(x, xr, mode)[e]
+                held[e] = 0.0
+                sg[e] = -math.copysign(1.0, force)
+                mode = self.decide(x, xr, (held, sg), forced=(e,))
+            events.extend(_transitions(t, before, mode, stopped=e if kind == "stop" else None))
+            if remaining <= 0.0:
+                return x, xr, mode, energy
+        raise SimulationError(
+            f"t = {t0:.6g} s: more than {MAX_EVENTS_PER_STEP} friction events in one step "
+            "(stick-slip chatter); reduce dt"
+        )
+
+    def _fast_steps(self, k, nsteps, split, held):
         """How many steps from k the compiled loop may take: none while a wheel is stuck
-        (breakaway is watched step by step), and never across a split step."""
-        if np.any(sigma > 0):
+        or with wheel slip (breakaway is watched step by step), and never across a split
+        step."""
+        if np.any(held[:2] > 0) or self.slip_model:
             return 0
         stop = min(k + CHUNK, nsteps)
         nxt = np.flatnonzero(split[k:stop])
@@ -164,131 +439,28 @@ class Simulator:
         idx = np.flatnonzero(bad)
         return int(idx[0]) if len(idx) else m
 
-    # ---- low-level pieces -------------------------------------------------------------
-    def _step(self, x, U, sigma, s, h):
-        return self._step_energy(x, U, sigma, s, h)[0]
-
-    def _step_energy(self, x, U, sigma, s, h):
-        """U is (U at the start of the step (2,), its slope dU/dt (2,))."""
-        xn, dE = self.model.step(x, U[0], self.p, self.N, sigma, s, h, U[1])
-        return np.array(xn).ravel(), np.array(dE).ravel()
-
-    def _lam_f(self, x, sigma, s):
-        return np.array(self.model.kkt(x, self.p, self.N, sigma, s)[2]).ravel()
-
-    def decide(self, x, sigma, s, forced=()):
-        """Friction state of the wheels at rest, from the conic QP with the friction bound.
-
-        Wheels whose spin rate is exactly zero (and not in ``forced``, a tuple of wheel
-        indices whose state the caller fixes) are candidates: a candidate stays stuck if the
-        moment that holds it is inside the bound, and otherwise rolls in the direction in
-        which the bounded friction lets it accelerate.
-        """
-        sigma = np.array(sigma, dtype=float)
-        s = np.array(s, dtype=float)
-        if not self.has_friction:
-            return np.zeros(2), np.where(x[8:10] >= 0, 1.0, -1.0)
-        cand = np.array([x[8 + k] == 0.0 and k not in forced for k in range(2)])
-        if not cand.any():
-            return sigma, s
-        sol = self.qp.conic(x, self.p, self.N, cand, s)
-        for k in range(2):
-            if not cand[k]:
-                continue
-            if abs(sol.lam_f[k]) < self.bound[k] * (1.0 - 1e-9):
-                sigma[k] = 1.0
-            else:
-                sigma[k] = 0.0
-                s[k] = -math.copysign(1.0, sol.lam_f[k])
-        return sigma, s
-
-    def _event_value(self, kind, k, x, s, sigma):
-        """Signed event function: positive before the event, negative after."""
-        if kind == "stop":
-            return s[k] * x[8 + k]
-        return self.bound[k] - abs(self._lam_f(x, sigma, s)[k])
-
-    def _locate(self, kind, k, x0, U, sigma, s, h):
-        """Step length in (0, h] at which the event function crosses zero (Illinois)."""
-        a, b = 0.0, h
-        fa = self._event_value(kind, k, x0, s, sigma)
-        fb = self._event_value(kind, k, self._step(x0, U, sigma, s, h), s, sigma)
-        if fa <= 0.0:
-            return 0.0
-        side = 0
-        for _ in range(100):
-            c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
-            if not (a < c < b):
-                c = 0.5 * (a + b)
-            fc = self._event_value(kind, k, self._step(x0, U, sigma, s, c), s, sigma)
-            if fc > 0.0:
-                a, fa = c, fc
-                if side == 1:
-                    fb *= 0.5
-                side = 1
-            else:
-                b, fb = c, fc
-                if side == -1:
-                    fa *= 0.5
-                side = -1
-            if b - a <= 1e-15 * max(h, 1e-300) + 1e-18 or fc == 0.0:
-                break
-        return b
-
-    def _pending(self, x, xn, sigma, s):
-        """Events that happen within the step x -> xn."""
-        if not self.has_friction:
-            return []
-        out = []
-        for k in range(2):
-            if sigma[k] == 0.0 and s[k] * xn[8 + k] <= 0.0 and xn[8 + k] != x[8 + k]:
-                out.append(("stop", k))
-            elif sigma[k] == 1.0 and abs(self._lam_f(xn, sigma, s)[k]) > self.bound[k]:
-                out.append(("break", k))
-        return out
-
-    def advance(self, x, U, h, sigma, s, t0, events):
-        """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
-        (voltages at t0 (2,), their slope (2,)) [V, V/s]: the voltages are linear in t here.
-
-        Returns the new (x, sigma, s) and the energies (4,) [J] of
-        :attr:`gaussopt.model.Model.power` over the interval."""
-        remaining = h
-        t = t0
-        energy = np.zeros(4)
-        for _ in range(MAX_EVENTS_PER_STEP):
-            xn, dE = self._step_energy(x, U, sigma, s, remaining)
-            pending = self._pending(x, xn, sigma, s)
-            if not pending:
-                return xn, sigma, s, energy + dE
-            located = [(self._locate(kind, k, x, U, sigma, s, remaining), kind, k) for kind, k in pending]
-            h_ev, kind, k = min(located)
-            if h_ev > 0.0:
-                x, dE = self._step_energy(x, U, sigma, s, h_ev)
-                energy += dE
-                U = (U[0] + h_ev * U[1], U[1])
-            remaining -= h_ev
-            t += h_ev
-            sigma = sigma.copy()
-            s = s.copy()
-            before = (sigma.copy(), s.copy())
-            if kind == "stop":
-                sig_k = sigma.copy()
-                sig_k[k] = 1.0
-                x = np.array(self.model.project(x, self.p, sig_k)).ravel()  # phi_k' := 0
-                sigma, s = self.decide(x, sigma, s)
-            else:
-                lam = self._lam_f(x, sigma, s)[k]
-                sigma[k] = 0.0
-                s[k] = -math.copysign(1.0, lam)
-                sigma, s = self.decide(x, sigma, s, forced=(k,))
-            events.extend(_transitions(t, before, (sigma, s), stopped=k if kind == "stop" else None))
-            if remaining <= 0.0:
-                return x, sigma, s, energy
-        raise SimulationError(
-            f"t = {t0:.6g} s: more than {MAX_EVENTS_PER_STEP} friction events in one step "
-            "(stick-slip chatter); reduce dt"
-        )
+    def _load_change(self, x, change: LoadChange) -> np.ndarray:
+        """Switch to the robot with the payload; with ``drop``, the velocity jump of a
+        plastic impact by the impulsive Gauss principle: Mbar' qd+ = Mbar qd- along the
+        motions the constraints allow (qd = H(q) pi, eq. 3)."""
+        old_p = self.p
+        T_before = float(np.array(self.model.energy(x, old_p))[0, 0])
+        self._set_robot(change.robot)
+        if change.mode != "drop":
+            self.load_energy = float(np.array(self.model.energy(x, self.p))[0, 0]) - T_before
+            return x
+        q, qd = x[:5], x[5:10]
+        l, r = change.robot.wheels.half_track, change.robot.wheels.radius
+        c, s = math.cos(q[2]), math.sin(q[2])
+        Hm = np.array([[c, 0.0], [s, 0.0], [0.0, 1.0], [1 / r, l / r], [1 / r, -l / r]])
+        M_old = np.array(self.model.mass_matrix(q, old_p))
+        M_new = np.array(self.model.mass_matrix(q, self.p))
+        # the payload arrives with no horizontal velocity: its momentum adds nothing
+        pi = np.linalg.solve(Hm.T @ M_new @ Hm, Hm.T @ M_old @ qd)
+        x = x.copy()
+        x[5:10] = Hm @ pi
+        self.load_energy = float(np.array(self.model.energy(x, self.p))[0, 0]) - T_before
+        return x
 
     # ---- the run ----------------------------------------------------------------------
     def run(
@@ -299,6 +471,7 @@ class Simulator:
         dt: float = 1e-3,
         name: str = "run",
         progress: Callable[[float], None] | None = None,
+        load_change: LoadChange | None = None,
     ) -> SimulationResult:
         """Simulate from ``initial`` under ``schedule`` for ``duration`` [s] in steps ``dt``.
 
@@ -306,58 +479,83 @@ class Simulator:
         the rows computed so far and a message naming the time, quantity and likely cause.
         """
         wall0 = time.perf_counter()
+        robot0 = self.robot
+        self.load_energy = 0.0
         nsteps = int(round(duration / dt))
         if abs(nsteps * dt - duration) > 1e-9 * max(duration, 1.0):
             nsteps = int(math.ceil(duration / dt))
         t_grid = np.arange(nsteps + 1) * dt
         X = np.empty((nsteps + 1, 12))
+        XR = np.zeros((nsteps + 1, 3))
         Ug = np.empty((nsteps + 1, 2))
-        stuck = np.zeros((nsteps + 1, 2), dtype=bool)
-        sign = np.ones((nsteps + 1, 2))
-        energy = np.zeros((nsteps + 1, 4))
-        E = np.zeros(4)
+        HELD = np.zeros((nsteps + 1, 5))
+        SGN = np.ones((nsteps + 1, 5))
+        PAR = np.empty((nsteps + 1, len(self.p)))
+        energy = np.zeros((nsteps + 1, 5))
+        E = np.zeros(5)
         events: list[Event] = []
 
         x = initial_vector(initial, self.robot)
-        sigma = np.zeros(2)
-        s = np.where(x[8:10] >= 0, 1.0, -1.0)
+        xr = np.zeros(3)
+        held = np.array([0.0, 0.0, 1.0, 1.0, 1.0])
+        sg = np.concatenate([np.where(x[8:10] >= 0, 1.0, -1.0), np.ones(3)])
+        mode = (held, sg)
         status, message, success = "completed", "", True
         n_done = 0
+
+        def record(j, x, xr, mode, t_row):
+            X[j], XR[j], HELD[j], SGN[j], PAR[j] = x, xr, mode[0], mode[1], self.p
+            Ug[j] = schedule.at(t_row + nudge)
+            energy[j] = E
+
+        tol = 1e-9 * dt
+        nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
         try:
-            sigma, s = self.decide(x, sigma, s)
-            events.extend(_transitions(0.0, (np.zeros(2), s), (sigma, s)))
-            X[0], Ug[0], stuck[0], sign[0] = x, schedule.at(0.0), sigma > 0, s
+            mode = self.decide(x, xr, mode)
+            events.extend(_transitions(0.0, (np.array([0.0, 0.0, 1, 1, 1]), mode[1]), mode))
+            record(0, x, xr, mode, 0.0)
             n_done = 1
-            breaks = np.array(schedule.breakpoints(), dtype=float)
+            breaks = list(schedule.breakpoints())
+            if load_change is not None and 0.0 < load_change.time < duration:
+                breaks.append(load_change.time)
+            breaks = np.array(sorted(breaks), dtype=float)
             tau = self.robot.electrical_time_constant
-            tol = 1e-9 * dt
-            nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
-            # steps with a voltage switch strictly inside must be split: slow path
+            # steps with a switch strictly inside must be split: slow path
             split = np.zeros(nsteps + 1, dtype=bool)
             for tb in breaks:
                 j = int(math.floor(tb / dt))
                 if 0 <= j < nsteps and t_grid[j] + tol < tb < t_grid[j + 1] - tol:
                     split[j] = True
+            pending_load = load_change if (load_change is not None and load_change.time < duration) else None
             k = 0
             next_report = 0
             while k < nsteps:
-                m = self._fast_steps(k, nsteps, split, sigma)
+                if pending_load is not None and pending_load.time <= t_grid[k] + tol:
+                    x = self._load_change(x, pending_load)
+                    mode = self.decide(x, xr, mode)
+                    pending_load = None
+                limit = nsteps
+                if pending_load is not None:
+                    limit = min(nsteps, int(math.floor((pending_load.time + tol) / dt)))
+                m = min(self._fast_steps(k, nsteps, split, mode[0]), max(limit - k, 0))
                 if m > 0:
                     tj = t_grid[k : k + CHUNK]
                     if len(tj) < CHUNK:
                         tj = np.concatenate([tj, np.full(CHUNK - len(tj), tj[-1])])
                     Useq = np.array([schedule.at(t + nudge) for t in tj]).T
                     dUseq = np.array([schedule.slope(t + tol) for t in tj]).T
-                    Xc, dEc = self._chunk(x, Useq, self.p, self.N, sigma, s, dt, dUseq)
-                    Xc, dEc = np.array(Xc), np.array(dEc)
-                    ok = self._accepted(x, Xc[:, :m], s)
+                    held, sg = mode
+                    Xc, XRc, dEc = self._chunk(
+                        x, xr, Useq, self.p, self.grid, self.heights, held[:2], sg[:2],
+                        1 - held[2:], sg[2:], dt, dUseq,
+                    )
+                    Xc, XRc, dEc = np.array(Xc), np.array(XRc), np.array(dEc)
+                    ok = self._accepted(x, Xc[:, :m], sg[:2])
                     for j in range(ok):
                         E = E + dEc[:, j]
-                        X[k + 1 + j], energy[k + 1 + j] = Xc[:, j], E
-                        Ug[k + 1 + j] = schedule.at(t_grid[k + 1 + j] + nudge)
-                        stuck[k + 1 + j], sign[k + 1 + j] = False, s
+                        record(k + 1 + j, Xc[:, j], XRc[:, j], mode, t_grid[k + 1 + j])
                     if ok:
-                        x = Xc[:, ok - 1].copy()
+                        x, xr = Xc[:, ok - 1].copy(), XRc[:, ok - 1].copy()
                         k += ok
                         n_done = k + 1
                     if ok == m:
@@ -367,18 +565,21 @@ class Simulator:
                 inner = breaks[(breaks > t0 + tol) & (breaks < t1 - tol)]
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
+                    if pending_load is not None and abs(a - pending_load.time) <= tol:
+                        x = self._load_change(x, pending_load)
+                        mode = self.decide(x, xr, mode)
+                        pending_load = None
                     U = (np.array(schedule.at(a + nudge), dtype=float), np.array(schedule.slope(a + tol), dtype=float))
-                    x, sigma, s, dE = self.advance(x, U, b - a, sigma, s, a, events)
+                    x, xr, mode, dE = self.advance(x, xr, U, b - a, mode, a, events)
                     E += dE
-                if not np.all(np.isfinite(x)):
-                    bad = [n for n, v in zip(_STATE_LABELS, x) if not np.isfinite(v)]
+                if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xr))):
+                    bad = [n for n, v in zip(_STATE_LABELS, np.concatenate([x, xr])) if not np.isfinite(v)]
                     raise SimulationError(
                         f"t = {t1:.6g} s: non-finite {', '.join(bad)}; "
                         + (f"dt = {dt:g} s is large against L/R = {tau:g} s" if dt > 0.5 * tau else "check the parameters")
                     )
-                X[k + 1], Ug[k + 1], stuck[k + 1], sign[k + 1] = x, schedule.at(t1 + nudge), sigma > 0, s
-                energy[k + 1] = E
                 k += 1
+                record(k, x, xr, mode, t1)
                 n_done = k + 1
                 if progress is not None and (k >= next_report or k == nsteps):
                     progress(k / nsteps)
@@ -387,11 +588,17 @@ class Simulator:
             success, status, message = False, "failed", str(exc)
         except KeyboardInterrupt:
             success, status, message = False, "interrupted", "interrupted by the user"
+        finally:
+            slip_model = self.slip_model
+            self._set_robot(robot0)
+        n = n_done
         return SimulationResult(
-            name=name, t=t_grid[:n_done], x=X[:n_done], U=Ug[:n_done], stuck=stuck[:n_done],
-            sign=sign[:n_done], energy=energy[:n_done],
+            name=name, t=t_grid[:n], x=X[:n], U=Ug[:n], stuck=HELD[:n, :2] > 0,
+            sign=SGN[:n, :2], energy=energy[:n], xr=XR[:n], slip=HELD[:n, 2:] == 0,
+            slip_sign=SGN[:n, 2:], params=PAR[:n], road=self.road,
             success=success, status=status, message=message,
-            wall_time_s=time.perf_counter() - wall0, events=events,
+            wall_time_s=time.perf_counter() - wall0, events=events, slip_model=slip_model,
+            load_energy=self.load_energy,
         )
 
 
@@ -405,29 +612,30 @@ def _compiled_chunk(model: Model):
     if key not in _CHUNKS:
         from .compiled import compiled
 
-        chunk = model.step.mapaccum("step_chunk", CHUNK, [0], [0])
-        _CHUNKS.clear()
-        _CHUNKS[key] = compiled([chunk], "gaussopt_step")["step_chunk"]
+        chunk = model.step.mapaccum("step_chunk", CHUNK, [0, 1], [0, 1])
+        _CHUNKS[key] = compiled([chunk], f"gaussopt_step{model.road_points}")["step_chunk"]
     return _CHUNKS[key]
 
 
 def _transitions(t, before, after, stopped=None):
-    """The friction-state changes between two (sigma, s) pairs, as events."""
+    """The friction-state changes between two (held, sign) pairs, as events."""
     out = []
-    for k in range(2):
-        (sb, db), (sa, da) = (before[0][k], before[1][k]), (after[0][k], after[1][k])
-        if sb == 0.0 and sa == 1.0:
-            out.append(Event(t, k + 1, "stick"))
-        elif sb == 1.0 and sa == 0.0:
-            out.append(Event(t, k + 1, "breakaway"))
-        elif sa == 0.0 and da != db:
-            out.append(Event(t, k + 1, "reverse"))
-        elif k == stopped:
-            out.append(Event(t, k + 1, "roll"))
+    for e in range(5):
+        (hb, sb), (ha, sa) = (before[0][e], before[1][e]), (after[0][e], after[1][e])
+        wheel = (1, 2, 1, 2, 0)[e]
+        element = ("spin", "spin", "long", "long", "lat")[e]
+        if hb == 0.0 and ha == 1.0:
+            out.append(Event(t, wheel, "stick", element))
+        elif hb == 1.0 and ha == 0.0:
+            out.append(Event(t, wheel, "breakaway", element))
+        elif ha == 0.0 and sa != sb:
+            out.append(Event(t, wheel, "reverse", element))
+        elif e == stopped:
+            out.append(Event(t, wheel, "roll", element))
     return out
 
 
-_STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1dot", "phi2dot", "i1", "i2")
+_STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1dot", "phi2dot", "i1", "i2", "z", "zdot", "s")
 
 
 def simulate(problem: Problem, simulator: Simulator | None = None, progress=None) -> SimulationResult:
