@@ -17,7 +17,7 @@ import pytest
 
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 from gaussopt.reactions import REACTION_COLUMNS, energy_balance, reaction_columns
-from gaussopt.simulate import Simulator
+from gaussopt.simulate import Simulator, make_simulator
 
 # Newton-Euler vs multipliers: both are exact at a state; the only error is rounding in the
 # accelerations (the closed forms use V', Omega' recovered from the state derivative).
@@ -135,12 +135,13 @@ def test_energy_balance_and_eq18(path):
     problem = load_problem(path)
     if problem.voltages is None:
         pytest.skip("optimisation problem: no voltage schedule to simulate")
-    sim = Simulator(problem.robot)
-    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt)
+    sim, change = make_simulator(problem)  # with the problem's road and payload
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration,
+                  problem.simulation.dt, load_change=change)
     assert res.success
     rc = reaction_columns(sim, res)
     assert tuple(rc) == REACTION_COLUMNS
-    eb = energy_balance(rc)
+    eb = energy_balance(rc, res.load_energy)
     assert eb["electrical_in"] != 0.0
     assert eb["relative_residual"] <= ENERGY_REL_TOL, eb
     Z = rc["Z"]

@@ -37,6 +37,19 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--report", action="store_true",
                      help="then write report.html and report.md into the output folder")
 
+    opt = sub.add_parser("optimize", help="optimise the voltages that follow a problem's target")
+    opt.add_argument("problem", help="problem file with a target section, or a shipped problem name")
+    opt.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    opt.add_argument("--intervals", type=int, default=None, help="override optimize.intervals")
+    opt.add_argument("--scheme", choices=("legendre", "radau", "hermite_simpson"), default=None,
+                     help="override optimize.scheme")
+    opt.add_argument("--degree", type=int, default=None, help="override optimize.degree")
+    opt.add_argument("--warm-start", default=None,
+                     help="start from a previous output folder (its trajectory.csv and voltages.csv)")
+    opt.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    opt.add_argument("--verbose", action="store_true", help="one line per IPOPT iteration")
+    opt.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
     val = sub.add_parser("validate", help="check problem files without running them")
     val.add_argument("problems", nargs="+", help="problem files or shipped problem names")
 
@@ -74,7 +87,7 @@ def _simulate(args) -> int:
     from .io import write_csv, write_json
     from .problem import load_problem, resolve_problem
     from .reactions import energy_balance, reaction_columns
-    from .simulate import Simulator, summary
+    from .simulate import make_simulator, summary
 
     problem = load_problem(resolve_problem(args.problem))
     if problem.voltages is None:
@@ -82,11 +95,11 @@ def _simulate(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / problem.name
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    sim = Simulator(problem.robot)
+    sim, change = make_simulator(problem)
     setup_s = time.perf_counter() - t0
     result = sim.run(
         problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
-        name=problem.name, progress=_progress_printer(args.quiet),
+        name=problem.name, progress=_progress_printer(args.quiet), load_change=change,
     )
     write_csv(out / "trajectory.csv", result.columns())
     t1 = time.perf_counter()
@@ -180,6 +193,49 @@ def _animate(args) -> int:
     return EXIT_OK
 
 
+def _optimize(args) -> int:
+    from .optimize import OptimizeError, Optimizer, read_warm_start, write_outputs
+    from .problem import load_problem, resolve_problem
+
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.target is None:
+        raise _BadInput(f"{problem.source}: target: missing: `optimize` needs a target section")
+    overrides = {k: v for k, v in (("intervals", args.intervals), ("scheme", args.scheme),
+                                   ("degree", args.degree)) if v is not None}
+    if "intervals" in overrides and overrides["intervals"] < 1:
+        raise _BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
+    if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
+        raise _BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    progress = (lambda line: print(line, file=sys.stderr, flush=True)) if args.verbose else None
+    try:
+        warm = read_warm_start(args.warm_start) if args.warm_start else None
+        opt = Optimizer(problem, overrides=overrides, progress=progress)
+        w0 = opt.guess_from_run(warm) if warm is not None else None
+        result = opt.solve(w0=w0)
+    except OptimizeError as exc:
+        raise _BadInput(str(exc)) from None
+    write_outputs(result, problem, out, plots=not args.no_plots)
+    info = result.summary()
+    if not args.quiet:
+        rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
+        print(
+            f"{problem.name}: {result.status} in {result.iterations} iterations, "
+            f"{result.solve_time_s:.2f} s; objective {result.objective:.6g}; tracking max "
+            f"{1e3 * info['max_tracking_error_m']:.3g} mm, rms {1e3 * info['rms_tracking_error_m']:.3g} mm; "
+            f"replay {rp} -> {out}"
+        )
+    if not result.success:
+        mv = result.most_violated
+        where = (f"{mv.get('group')} of {mv.get('component')} in interval {mv.get('interval')} "
+                 f"(t = {mv.get('t_s', float('nan')):.4g} s), violation {mv.get('violation', float('nan')):.3g}"
+                 if "interval" in mv else f"{mv.get('group', 'none')}")
+        print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
+              f"the best iterate is in {out}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
 class _BadInput(Exception):
     pass
 
@@ -196,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
             return _simulate(args)
         if args.command == "validate":
             return _validate(args)
+        if args.command == "optimize":
+            return _optimize(args)
         if args.command == "report":
             return _report(args)
         if args.command == "animate":

@@ -33,9 +33,9 @@ Constraints (rows of ``G Xdd + gamma = 0``, multipliers ``lam`` (9,)):
 - row 8: no lateral slip of the axle (eq. 2, row 1). Each wheel has its own lateral
   no-slip condition, but once the joints hold the two are the same condition (both wheel
   centres move sideways with A), so keeping both makes the KKT matrix singular. We keep
-  one row, ``w1 lat1 + w2 lat2 = 0`` with ``w_k = N_k / (N1 + N2)``: its multiplier is the
-  total lateral force, and the row shares it between the wheels in proportion to their
-  normal loads (see the README).
+  one row, ``w1 lat1 + w2 lat2 = 0`` with ``w_k = N_k / (N1 + N2)`` (static loads; a road
+  scales both alike): its multiplier is the total lateral force, and the row shares it
+  between the wheels in proportion to their normal loads (see the README).
 
 Stick rows (multipliers ``lam_f`` (2,)): ``sigma_k * phi_k'' = 0`` for a stuck wheel; for a
 rolling wheel (``sigma_k = 0``) the row reads ``lam_f,k = 0`` and the rolling friction
@@ -188,8 +188,10 @@ def _constraints(X, Xd, P, N):
     Gj = ca.jacobian(joint, X)
     gam_j = ca.mtimes(ca.jacobian(ca.mtimes(Gj, Xd), X), Xd)
 
-    wsum = N[0] + N[1]
-    w = (N[0] / wsum, N[1] / wsum)
+    # the lateral split follows the static loads: the same ratio as the loads in force
+    # (a road scales both alike), and well defined even if a wheel unloads
+    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES])
+    w = (n1 / (n1 + n2), n2 / (n1 + n2))
     longi, lat = [], []
     for k in range(2):
         base = 3 + 4 * k

@@ -285,11 +285,63 @@ def plot_run(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list
         ``[outdir/path.png, outdir/speeds.png, outdir/electrical.png]``.
     """
     out = Path(outdir)
-    return [
+    paths = [
         plot_path(columns, out / "path.png"),
         plot_speeds(columns, out / "speeds.png"),
         plot_electrical(columns, out / "electrical.png"),
     ]
+    if "z" in columns:
+        paths.append(plot_road(columns, out / "road.png"))
+    if "v_slip_lat" in columns:
+        paths.append(plot_slip(columns, out / "slip.png"))
+    return paths
+
+
+def road_figure(columns: Mapping[str, Any]) -> Figure:
+    """The road under the robot and the body's response (the seed's Fig. 4a): h(s) over
+    the distance travelled, and z(t) with h(t) against time (eq. 17)."""
+    c = _columns(columns, ("t", "s", "h", "z"), "road figure")
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    ax1, ax2 = fig.subplots(2, 1)  # different x axes: distance, then time
+    order = np.argsort(c["s"], kind="stable")
+    ax1.plot(c["s"][order], 1e3 * c["h"][order], color="0.35", lw=1.2, label="road height h(s)")
+    ax1.set_xlabel("distance travelled s [m]")
+    ax1.set_ylabel("h [mm]")
+    ax1.set_title("Road profile under the robot")
+    ax1.grid(True, alpha=0.4)
+    ax2.plot(c["t"], 1e3 * c["h"], color="0.6", lw=1.0, label="h(t) under the robot")
+    ax2.plot(c["t"], 1e3 * c["z"], color="C0", lw=1.4, label="body z(t) (eq. 17)")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("[mm]")
+    ax2.set_title("Vertical motion of the body")
+    ax2.grid(True, alpha=0.4)
+    ax2.legend(loc="upper right", fontsize=8)
+    return fig
+
+
+def plot_road(columns: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Write :func:`road_figure` to ``path``."""
+    return save_figure(road_figure(columns), path)
+
+
+def slip_figure(columns: Mapping[str, Any]) -> Figure:
+    """Slip velocities of the contacts (wheel slip): longitudinal per wheel and lateral."""
+    c = _columns(columns, ("t", "v_slip1", "v_slip2", "v_slip_lat"), "slip figure")
+    fig, ax = _figure(1)
+    ax.plot(c["t"], c["v_slip1"], color="C0", label=f"longitudinal ({WHEEL_LABELS[0]})")
+    ax.plot(c["t"], c["v_slip2"], color="C1", ls="--", label=f"longitudinal ({WHEEL_LABELS[1]})")
+    ax.plot(c["t"], c["v_slip_lat"], color="C3", lw=1.6, label="lateral (axle, + left)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("slip velocity [m/s]")
+    ax.set_title("Wheel slip: contact-point velocities")
+    ax.grid(True, alpha=0.4)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_slip(columns: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
+    """Write :func:`slip_figure` to ``path``."""
+    return save_figure(slip_figure(columns), path)
 
 
 # ---- reactions and Gauss's measure of constraint (reactions.csv) --------------------
@@ -498,3 +550,164 @@ def plot_gauss(reac_columns: Mapping[str, Any], path: str | os.PathLike[str]) ->
         ``path``.
     """
     return save_figure(gauss_figure(reac_columns), path, dpi=DPI)
+
+
+# ---- voltage optimisation (gaussopt optimize) -----------------------------------------
+
+
+def optimization_path_figure(
+    columns: Mapping[str, Any],
+    target_xy: np.ndarray | None = None,
+    replay: Mapping[str, Any] | None = None,
+) -> Figure:
+    """The optimised path of A against the target, with the exact simulator's replay.
+
+    Parameters
+    ----------
+    columns : Mapping[str, array_like]
+        The collocation trajectory: ``x, y`` [m], ``psi`` [rad] and ``x_ref, y_ref`` [m]
+        (the target at the same times), each of shape ``(n,)``.
+    target_xy : (m, 2) array, optional
+        The whole target path, densely sampled [m] (drawn instead of ``x_ref, y_ref``).
+    replay : Mapping[str, array_like], optional
+        The replay's columns (``x, y`` [m]).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    c = _columns(columns, ("x", "y", "psi"), "plot_optimization_path")
+    fig, ax = _figure()
+    if target_xy is not None:
+        txy = np.asarray(target_xy, dtype=float)
+        ax.plot(txy[:, 0], txy[:, 1], color="0.6", lw=4.0, alpha=0.6, label="target")
+    elif "x_ref" in columns:
+        ax.plot(columns["x_ref"], columns["y_ref"], color="0.6", lw=4.0, alpha=0.6, label="target")
+    ax.plot(c["x"], c["y"], color="C0", lw=1.6, label="optimised (collocation)")
+    if replay is not None:
+        r = _columns(replay, ("x", "y"), "plot_optimization_path")
+        ax.plot(r["x"], r["y"], color="C3", lw=1.0, ls="--", label="replay (simulator, dt = 1 ms)")
+    x, y, psi = c["x"], c["y"], c["psi"]
+    extent = float(max(np.ptp(x), np.ptp(y))) if x.size > 1 else 0.0
+    idx = heading_mark_indices(x.size)
+    ax.add_collection(PolyCollection(
+        _triangles(x[idx], y[idx], psi[idx], 0.04 * extent if extent > 0 else 0.05),
+        facecolors="C1", edgecolors="k", linewidths=0.5, alpha=0.8, label="heading", zorder=3,
+    ))
+    ax.plot(x[0], y[0], "o", color="C2", ms=11, mfc="none", mew=2.0, label="start", zorder=5)
+    ax.plot(x[-1], y[-1], "s", color="C3", ms=6, label="end", zorder=4)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title("Optimised path of A against the target")
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def voltages_figure(
+    knots: Mapping[str, Any], hold: str = "linear", bound: float | None = None
+) -> Figure:
+    """The optimised voltage knots U1, U2 against time.
+
+    Parameters
+    ----------
+    knots : Mapping[str, array_like]
+        ``t`` [s], ``U1, U2`` [V] (the rows of ``voltages.csv``), shape ``(m,)``.
+    hold : ``linear`` (straight lines between the knots) or ``zero_order`` (steps).
+    bound : float, optional
+        The voltage bound [V], drawn as dotted lines.
+    """
+    c = _columns(knots, ("t", "U1", "U2"), "plot_voltages")
+    fig, ax = _figure()
+    style = "default" if hold == "linear" else "steps-post"
+    for k, (color, ls) in enumerate((("C0", "-"), ("C1", "--")), start=1):
+        ax.plot(c["t"], c[f"U{k}"], color=color, ls=ls, drawstyle=style, marker=".", ms=3,
+                label=f"U{k} ({WHEEL_LABELS[k - 1]})")
+    if bound is not None:
+        for b in (bound, -bound):
+            ax.axhline(b, color="0.4", ls=":", lw=1.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("voltage [V]")
+    ax.set_title(f"Optimised motor voltages ({hold.replace('_', '-')} hold)")
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def currents_figure(columns: Mapping[str, Any], bound: float | None = None) -> Figure:
+    """The armature currents i1, i2 on the collocation grid.
+
+    Parameters
+    ----------
+    columns : Mapping[str, array_like]
+        ``t`` [s], ``i1, i2`` [A], shape ``(n,)``.
+    bound : float, optional
+        The current bound [A], drawn as dotted lines.
+    """
+    c = _columns(columns, ("t", "i1", "i2"), "plot_currents")
+    fig, ax = _figure()
+    for k, (color, ls) in enumerate((("C0", "-"), ("C1", "--")), start=1):
+        ax.plot(c["t"], c[f"i{k}"], color=color, ls=ls, label=f"i{k} ({WHEEL_LABELS[k - 1]})")
+    if bound is not None:
+        for b in (bound, -bound):
+            ax.axhline(b, color="0.4", ls=":", lw=1.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("current [A]")
+    ax.set_title("Motor currents (collocation grid)")
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def lateral_force_figure(t: np.ndarray, F_lat: np.ndarray, limit: float) -> Figure:
+    """The ground's lateral force on the axle at the collocated points, with the no-skid
+    limit mu (N1 + N2).
+
+    Parameters
+    ----------
+    t : (n,) [s]; F_lat : (n,) [N] (+ to the left); limit : [N]
+    """
+    fig, ax = _figure()
+    ax.plot(t, F_lat, ".-", color="C2", ms=3, label="F_lat (from the QP multipliers)")
+    for b in (limit, -limit):
+        ax.axhline(b, color="C3", ls=":", lw=1.2)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("lateral force [N]")
+    ax.set_title(f"Lateral force and the no-skid limit +-{limit:.4g} N")
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="best", fontsize="small")
+    return fig
+
+
+def plot_optimization(
+    columns: Mapping[str, Any],
+    knots: Mapping[str, Any],
+    outdir: str | os.PathLike[str],
+    *,
+    hold: str = "linear",
+    target_xy: np.ndarray | None = None,
+    replay: Mapping[str, Any] | None = None,
+    voltage_bound: float | None = None,
+    current_bound: float | None = None,
+    lateral: Mapping[str, Any] | None = None,
+) -> list[Path]:
+    """Write the figures of an optimisation into ``outdir``: ``path.png`` (against the
+    target), ``voltages.png``, ``currents.png`` and, with ``lateral`` (``t, F_lat,
+    limit``), ``lateral_force.png``.
+
+    Returns
+    -------
+    list[pathlib.Path]
+    """
+    out = Path(outdir)
+    paths = [
+        save_figure(optimization_path_figure(columns, target_xy, replay), out / "path.png", dpi=DPI),
+        save_figure(voltages_figure(knots, hold, voltage_bound), out / "voltages.png", dpi=DPI),
+        save_figure(currents_figure(columns, current_bound), out / "currents.png", dpi=DPI),
+    ]
+    if lateral is not None:
+        fig = lateral_force_figure(np.asarray(lateral["t"]), np.asarray(lateral["F_lat"]), float(lateral["limit"]))
+        paths.append(save_figure(fig, out / "lateral_force.png", dpi=DPI))
+    return paths

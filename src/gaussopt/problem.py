@@ -115,6 +115,15 @@ class Problem:
     """The file it came from (for messages)."""
     raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
     """The parsed YAML mapping, for sections that later stages interpret."""
+    target: Any = None
+    """:class:`gaussopt.targets.Target` of the ``target`` section, or None."""
+    optimize: Any = None
+    """:class:`gaussopt.optimize.OptimizeSettings` of the ``optimize`` section, or None
+    (an optimisation with a target but no ``optimize`` section uses the defaults)."""
+    disturbances: Any = None
+    """:class:`gaussopt.disturbances.Disturbances` of the ``disturbances`` section, or None."""
+    seed: int | None = None
+    """Seed of the random disturbances (None: fresh entropy)."""
 
 
 # =======================================================================================
@@ -286,6 +295,7 @@ _ROAD_RESISTANCE = {
 _ROBOT_SCALARS = {
     "rolling_friction": _Field("nonnegative", "delta [m]", default=0.0),
     "gravity": _Field("nonnegative", "g [m/s^2]", default=9.81),
+    "slip_friction": _Field("nonnegative", "mu [-], 0 for no slip", default=0.0),
 }
 _INITIAL = {
     "x": _Field("any", "x [m]", 0.0),
@@ -383,6 +393,7 @@ def _parse_robot(node: Any, src: str, path: str) -> Robot:
         resistance_angular=road["angular"],
         rolling_friction=scalars["rolling_friction"],
         gravity=scalars["gravity"],
+        slip_friction=scalars["slip_friction"],
     )
 
 
@@ -428,6 +439,146 @@ def _parse_simulation(node: Any, src: str, path: str) -> SimulationSettings:
     return SimulationSettings(**v)
 
 
+def _parse_target(node: Any, src: str, path: str) -> Any:
+    from .targets import parse_target  # imported here: targets imports this module
+
+    return parse_target(node, src, path)
+
+
+def _parse_optimize(node: Any, src: str, path: str) -> Any:
+    from .optimize import parse_optimize  # imported here: optimize imports this module
+
+    return parse_optimize(node, src, path)
+
+
+_SUSPENSION = {
+    "stiffness": _Field("positive", "c of eq. 17 [N/m]"),
+    "damping": _Field("nonnegative", "alpha of eq. 17 [N s/m]"),
+}
+_MEAN_STD = {"mean": _Field("any", "[m]"), "std": _Field("nonnegative", "[m]", default=0.0)}
+_ROAD_KEYS = {
+    "bumps": ("amplitude", "spacing", "width", "length", "start"),
+    "table": ("s", "h"),
+    "iso8608": ("class", "wavelength", "length", "step"),
+}
+
+
+def _number_list(node: Any, src: str, path: str, what: str) -> tuple[float, ...]:
+    if not isinstance(node, list) or len(node) < 2:
+        raise _expected(src, path, f"a list of at least two numbers ({what})", node)
+    return tuple(_number(v, src, f"{path}[{k}]", "", what) for k, v in enumerate(node))
+
+
+def _parse_road(node: Any, src: str, path: str):
+    from . import disturbances as d
+
+    if not isinstance(node, dict):
+        raise _expected(src, path, "a mapping", node)
+    kind = node.get("kind")
+    if kind not in _ROAD_KEYS:
+        if "kind" not in node:
+            raise _missing(src, _join(path, "kind"), " (bumps, table or iso8608)")
+        raise _expected(src, _join(path, "kind"), "one of bumps, table, iso8608", kind)
+    keys = _ROAD_KEYS[kind]
+    required = {"bumps": ("amplitude", "spacing", "width"), "table": ("s", "h"), "iso8608": ("class",)}[kind]
+    _mapping(node, src, path, ("suspension", "kind", *required), tuple(k for k in keys if k not in required))
+    susp = _fields(node["suspension"], src, _join(path, "suspension"), _SUSPENSION)
+    length = _check_field(node.get("length", 100.0), src, _join(path, "length"), _Field("positive", "[m]"))
+    if kind == "bumps":
+        amp = _fields(node["amplitude"], src, _join(path, "amplitude"), _MEAN_STD)
+        spc = _fields(node["spacing"], src, _join(path, "spacing"), {"mean": _Field("positive", "[m]"), "std": _MEAN_STD["std"]})
+        width = _check_field(node["width"], src, _join(path, "width"), _Field("positive", "[m]"))
+        start = node.get("start")
+        if start is not None:
+            start = _check_field(start, src, _join(path, "start"), _Field("nonnegative", "[m]"))
+        if abs(amp["mean"]) + 3 * amp["std"] > 1.0:
+            raise _expected(src, _join(path, "amplitude"), "bump heights below 1 m", node["amplitude"])
+        if length / max(spc["mean"], width) > 1e5:
+            raise _expected(src, _join(path, "spacing"), "at most 1e5 bumps over the length", node["spacing"])
+        prof = d.BumpsSpec(amp["mean"], amp["std"], spc["mean"], spc["std"], width, length, start)
+    elif kind == "table":
+        ss = _number_list(node["s"], src, _join(path, "s"), "distance travelled [m]")
+        hh = _number_list(node["h"], src, _join(path, "h"), "road height [m]")
+        if len(ss) != len(hh):
+            raise _expected(src, _join(path, "h"), f"as many heights as distances ({len(ss)})", len(hh))
+        for k in range(1, len(ss)):
+            if not ss[k] > ss[k - 1]:
+                raise _expected(src, f"{_join(path, 's')}[{k}]", f"a distance greater than {ss[k - 1]:g}", ss[k])
+        prof = d.TableSpec(ss, hh)
+    else:
+        cls = node["class"]
+        if not isinstance(cls, str) or cls.upper() not in d.ISO8608_GD0:
+            raise _expected(src, _join(path, "class"), "an ISO 8608 road class A ... H", cls)
+        wl = node.get("wavelength", {})
+        wl = _fields(wl, src, _join(path, "wavelength"), {"min": _Field("positive", "[m]", 0.35), "max": _Field("positive", "[m]", 90.0)})
+        if not wl["min"] < wl["max"]:
+            raise _expected(src, _join(path, "wavelength.max"), f"a wavelength above min = {wl['min']:g}", wl["max"])
+        step = _check_field(node.get("step", 0.05), src, _join(path, "step"), _Field("positive", "[m]"))
+        if step > wl["min"] / 2:
+            raise _expected(src, _join(path, "step"), f"a step at most half the shortest wavelength ({wl['min'] / 2:g} m)", step)
+        if length / step > 2e6:
+            raise _expected(src, _join(path, "step"), "at most 2e6 table points over the length", step)
+        prof = d.Iso8608Spec(cls.upper(), wl["min"], wl["max"], length, step)
+    return d.RoadSpec(susp["stiffness"], susp["damping"], prof)
+
+
+_PAYLOAD = {
+    "mass": _Field("positive", "payload mass [kg]"),
+    "time": _Field("nonnegative", "landing time [s]"),
+    "yaw_inertia": _Field("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
+}
+
+
+def _parse_payload(node: Any, src: str, path: str):
+    from .disturbances import PayloadSpec
+
+    _mapping(node, src, path, ("mass", "time", "position"), ("mode", "yaw_inertia"))
+    v = _fields({k: node[k] for k in _PAYLOAD if k in node}, src, path, _PAYLOAD)
+    pos = node["position"]
+    if not isinstance(pos, list) or len(pos) != 2:
+        raise _expected(src, _join(path, "position"), "[x1, y1] in the platform frame [m]", pos)
+    pos = tuple(_number(c, src, f"{_join(path, 'position')}[{k}]", "", "[m]") for k, c in enumerate(pos))
+    mode = node.get("mode", "continuous")
+    if mode not in ("continuous", "drop"):
+        raise _expected(src, _join(path, "mode"), "continuous or drop", mode)
+    return PayloadSpec(v["mass"], v["time"], pos, mode, v["yaw_inertia"])
+
+
+def _parse_disturbances(node: Any, src: str, path: str):
+    from .disturbances import Disturbances
+
+    _mapping(node, src, path, (), ("road", "payload"))
+    road = _parse_road(node["road"], src, _join(path, "road")) if "road" in node else None
+    payload = _parse_payload(node["payload"], src, _join(path, "payload")) if "payload" in node else None
+    return Disturbances(road=road, payload=payload)
+
+
+def _parse_seed(node: Any, src: str, path: str) -> int:
+    if isinstance(node, bool) or not isinstance(node, int) or node < 0 or node >= 2**63:
+        raise _expected(src, path, "a non-negative integer seed", node)
+    return int(node)
+
+
+def _check_disturbances(parsed: dict[str, Any], src: str) -> None:
+    dist = parsed.get("disturbances")
+    if dist is None or dist.payload is None:
+        return
+    from .disturbances import check_platform, with_payload
+
+    loaded = with_payload(parsed["robot"], dist.payload)
+    why = check_platform(loaded.platform, loaded.wheels.half_track)
+    if why:
+        raise _expected(src, "disturbances.payload.position", f"a position where the robot stands ({why})",
+                        list(dist.payload.position))
+
+
+def _check_optimization(parsed: dict[str, Any], src: str) -> None:
+    if "target" in parsed:
+        from .optimize import check_problem
+
+        check_problem(parsed, src)
+
+
 @dataclass(frozen=True)
 class _Section:
     parse: Callable[[Any, str, str], Any]
@@ -440,6 +591,10 @@ _SECTIONS: dict[str, _Section] = {
     "initial": _Section(_parse_initial),
     "voltages": _Section(_parse_voltages),
     "simulation": _Section(_parse_simulation),
+    "target": _Section(_parse_target),
+    "optimize": _Section(_parse_optimize),
+    "disturbances": _Section(_parse_disturbances),
+    "seed": _Section(_parse_seed),
 }
 """The allowed top-level sections and their parsers. To add a section: write a parser
 ``(node, src, path) -> value`` and add an entry here; its value is then available to
@@ -448,8 +603,12 @@ _SECTIONS: dict[str, _Section] = {
 _REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
     ("voltages", "simulation"),
     ("simulation", "voltages"),
+    ("optimize", "target"),
 )
 """(a, b): if section a is present, section b must be too."""
+
+_CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (_check_optimization, _check_disturbances)
+"""Checks across parsed sections, ``(parsed, src) -> None``, raising ProblemError."""
 
 
 def parse_problem(data: Any, source: str) -> Problem:
@@ -480,6 +639,8 @@ def parse_problem(data: Any, source: str) -> Problem:
         if a in data and b not in data:
             raise _missing(src, b, f" (required when '{a}' is given)")
     parsed = {key: _SECTIONS[key].parse(data[key], src, key) for key in _SECTIONS if key in data}
+    for check in _CROSS_CHECKS:
+        check(parsed, src)
     return Problem(
         name=parsed.get("name", Path(src).stem),
         robot=parsed["robot"],
@@ -488,6 +649,10 @@ def parse_problem(data: Any, source: str) -> Problem:
         simulation=parsed.get("simulation"),
         source=src,
         raw=data,
+        target=parsed.get("target"),
+        optimize=parsed.get("optimize"),
+        disturbances=parsed.get("disturbances"),
+        seed=parsed.get("seed"),
     )
 
 

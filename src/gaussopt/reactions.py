@@ -109,7 +109,8 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     Rw2_x, Rw2_y = to_platform(f2x, f2y)
 
     F_trac1, F_trac2, F_lat = lam[6], lam[7], lam[8]
-    w1, w2 = N[0] / (N[0] + N[1]), N[1] / (N[0] + N[1])
+    n1s, n2s, _ = static_loads(P)
+    w1, w2 = n1s / (n1s + n2s), n2s / (n1s + n2s)  # the split rule of the lateral row
     F_lat1, F_lat2 = w1 * F_lat, w2 * F_lat
 
     # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck

@@ -638,16 +638,37 @@ def _transitions(t, before, after, stopped=None):
 _STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1dot", "phi2dot", "i1", "i2", "z", "zdot", "s")
 
 
-def simulate(problem: Problem, simulator: Simulator | None = None, progress=None) -> SimulationResult:
-    """Run a problem's voltage schedule. ``problem.voltages`` and ``problem.simulation``
-    must be present (the loader guarantees they come together)."""
+def simulate(problem: Problem, simulator: Simulator | None = None, progress=None,
+             seed: int | None = None) -> SimulationResult:
+    """Run a problem's voltage schedule, with its disturbances drawn from ``seed`` (default:
+    the problem's ``seed``, else 0). ``problem.voltages`` and ``problem.simulation`` must be
+    present (the loader guarantees they come together)."""
     if problem.voltages is None or problem.simulation is None:
         raise ValueError(f"{problem.source}: the problem has no voltages/simulation section")
-    sim = simulator if simulator is not None else Simulator(problem.robot)
+    sim = simulator if simulator is not None else make_simulator(problem, seed)[0]
+    change = None
+    if problem.disturbances is not None and problem.disturbances.payload is not None:
+        from .disturbances import realise
+
+        _, _, change = realise(problem.disturbances, problem.robot, _seed(problem, seed))
     return sim.run(
         problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
-        name=problem.name, progress=progress,
+        name=problem.name, progress=progress, load_change=change,
     )
+
+
+def _seed(problem: Problem, seed: int | None) -> int:
+    if seed is not None:
+        return seed
+    return problem.seed if problem.seed is not None else 0
+
+
+def make_simulator(problem: Problem, seed: int | None = None) -> tuple[Simulator, LoadChange | None]:
+    """The simulator for one realisation of a problem's disturbances (road and payload)."""
+    from .disturbances import realise
+
+    robot, road, change = realise(problem.disturbances, problem.robot, _seed(problem, seed))
+    return Simulator(robot, road=road), change
 
 
 def constraint_drift(sim: Simulator, result: SimulationResult) -> float:
