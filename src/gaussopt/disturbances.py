@@ -117,13 +117,17 @@ def bumps_road(spec: BumpsSpec, rng: np.random.Generator) -> Road:
 
 
 def iso8608_road(spec: Iso8608Spec, rng: np.random.Generator) -> Road:
-    """A profile of the ISO 8608 class by the sum of harmonics with random phases:
-    h(s) = sum_i sqrt(2 Gd(n_i) dn) cos(2 pi n_i s + phi_i), n_i spaced by dn = 1/length
-    between 1/wavelength_max and 1/wavelength_min."""
+    """A profile of the ISO 8608 class as a sum of harmonics with random phases,
+    h(s) = sum_i A_i cos(2 pi n_i s + phi_i). The band 1/wavelength_max ... 1/wavelength_min
+    is cut into bins of width 1/length; each harmonic sits at its bin's centre and carries
+    the PSD's integral over the bin, A_i^2 / 2 = int Gd(n) dn with Gd(n) = Gd(n0) (n/n0)^-2,
+    so that the profile's variance is the standard's."""
     gd0 = ISO8608_GD0[spec.road_class]
-    dn = 1.0 / spec.length
-    n = np.arange(1.0 / spec.wavelength_max, 1.0 / spec.wavelength_min + 0.5 * dn, dn)
-    amp = np.sqrt(2.0 * gd0 * (n / ISO8608_N0) ** -2 * dn)
+    n_lo, n_hi = 1.0 / spec.wavelength_max, 1.0 / spec.wavelength_min
+    bins = max(int(round((n_hi - n_lo) * spec.length)), 1)
+    edges = np.linspace(n_lo, n_hi, bins + 1)
+    n = 0.5 * (edges[:-1] + edges[1:])
+    amp = np.sqrt(2.0 * gd0 * ISO8608_N0**2 * (1.0 / edges[:-1] - 1.0 / edges[1:]))
     phase = rng.uniform(0.0, 2.0 * np.pi, size=n.size)
     s = np.arange(0.0, spec.length + 0.5 * spec.step, spec.step)
     h = np.zeros_like(s)

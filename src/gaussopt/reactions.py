@@ -108,7 +108,12 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     Rw1_x, Rw1_y = to_platform(f1x, f1y)
     Rw2_x, Rw2_y = to_platform(f2x, f2y)
 
-    F_trac1, F_trac2, F_lat = lam[6], lam[7], lam[8]
+    # contact forces: the multipliers of the rolling rows; a sliding contact (wheel slip)
+    # has no row, and the ground's force on it is the Coulomb force against its slip
+    mu = P[PARAM_NAMES.index("mu")]
+    cbound = mu * np.vstack([N[0], N[1], N[0] + N[1]])
+    contact = np.where(slip > 0, -cbound * vs, lam[6:9])
+    F_trac1, F_trac2, F_lat = contact[0], contact[1], contact[2]
     n1s, n2s, _ = static_loads(P)
     w1, w2 = n1s / (n1s + n2s), n2s / (n1s + n2s)  # the split rule of the lateral row
     F_lat1, F_lat2 = w1 * F_lat, w2 * F_lat
