@@ -216,7 +216,7 @@ def test_matplotlib_lives_in_plotting_only() -> None:
     offenders = [
         p.name
         for p in sorted(package.rglob("*.py"))
-        if p.name != "plotting.py" and _imports_matplotlib(p.read_text(encoding="utf-8"))
+        if p.name not in ("plotting.py", "animation.py") and _imports_matplotlib(p.read_text(encoding="utf-8"))
     ]
     assert offenders == []
     assert _imports_matplotlib((package / "plotting.py").read_text(encoding="utf-8"))

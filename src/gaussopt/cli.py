@@ -36,6 +36,17 @@ def _parser() -> argparse.ArgumentParser:
     sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
     sim.add_argument("--report", action="store_true",
                      help="then write report.html and report.md into the output folder")
+    sim.add_argument("--runs", type=int, default=None, metavar="N",
+                     help="run an ensemble of N seeded realisations of the disturbances "
+                          "(writes runs.csv, ensemble.csv, ensemble.json and band plots)")
+    sim.add_argument("--seed", type=int, default=None, metavar="S",
+                     help="with --runs: the ensemble's seed (default: the problem's seed, else 0); "
+                          "run k draws from a seed derived from (S, k)")
+    sim.add_argument("--workers", type=int, default=None, metavar="W",
+                     help="with --runs: parallel processes (default: the number of CPUs)")
+    sim.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="with --runs: run on the Dask cluster at ADDRESS (tcp://host:port); "
+                          "needs the dask extra")
 
     opt = sub.add_parser("optimize", help="optimise the voltages that follow a problem's target")
     opt.add_argument("problem", help="problem file with a target section, or a shipped problem name")
@@ -84,35 +95,22 @@ def _progress_printer(quiet: bool):
 
 
 def _simulate(args) -> int:
-    from .io import write_csv, write_json
+    if args.runs is not None:
+        return _ensemble(args)
+    if args.seed is not None or args.workers is not None or args.scheduler is not None:
+        raise _BadInput("--seed, --workers and --scheduler go with --runs N (an ensemble)")
     from .problem import load_problem, resolve_problem
-    from .reactions import energy_balance, reaction_columns
-    from .simulate import make_simulator, summary
+    from .runner import run_problem
 
     problem = load_problem(resolve_problem(args.problem))
     if problem.voltages is None:
         raise _BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
     out = Path(args.out) if args.out else Path("runs") / problem.name
     out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    sim, change = make_simulator(problem)
-    setup_s = time.perf_counter() - t0
-    result = sim.run(
-        problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
-        name=problem.name, progress=_progress_printer(args.quiet), load_change=change,
-    )
-    write_csv(out / "trajectory.csv", result.columns())
-    t1 = time.perf_counter()
-    reactions = reaction_columns(sim, result)
-    write_csv(out / "reactions.csv", reactions)
-    info = summary(problem, result, sim)
-    info["energy_balance"] = energy_balance(reactions, result.load_energy) if len(result.t) > 1 else {}
-    info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s, "reactions": time.perf_counter() - t1}
-    if not args.no_plots and len(result.t) > 1:
-        t1 = time.perf_counter()
-        result.plot(out)
-        info["timings_s"]["plots"] = time.perf_counter() - t1
-    write_json(out / "summary.json", info)
+    with _StopOnSignal() as stop:
+        outcome = run_problem(problem, out, plots=not args.no_plots,
+                              progress=_progress_printer(args.quiet), should_stop=stop)
+    result, info = outcome.result, outcome.summary
     if not args.quiet:
         f = info["final_state"]
         print(
@@ -120,13 +118,44 @@ def _simulate(args) -> int:
             f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
             f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
         )
-    if args.report and len(result.t) > 1:
+    if args.report and result.rows_total > 1:
         _write_report(out, args.quiet)
     if result.status == "interrupted":
-        print(f"gaussopt: interrupted at t = {result.t[-1]:.6g} s; partial results in {out}", file=sys.stderr)
+        print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.success:
         print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def _ensemble(args) -> int:
+    """``simulate --runs N``: an ensemble of seeded realisations (gaussopt.ensemble)."""
+    from .ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
+    from .problem import resolve_problem
+
+    if args.report:
+        raise _BadInput("--report: a report is of one run; it does not go with --runs")
+    try:
+        ens = run_ensemble(resolve_problem(args.problem), args.runs, seed=args.seed, workers=args.workers,
+                           scheduler=args.scheduler, progress=None if args.quiet else TextProgress())
+    except EnsembleError as exc:
+        raise _BadInput(str(exc)) from None
+    out = Path(args.out) if args.out else Path("runs") / ens.name
+    write_outputs(ens, out, plots=not args.no_plots)
+    failed = [r for r in ens.runs if not r.success]
+    if not args.quiet:
+        where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler
+                 else f"{ens.workers} worker processes" if ens.workers > 1 else "1 process")
+        print(
+            f"{ens.name}: {len(ens.runs)} runs (seed {ens.seed}) on {where} in "
+            f"{ens.wall_time_s:.2f} s ({len(ens.runs) / max(ens.wall_time_s, 1e-9):.3g} runs/s), "
+            f"{len(failed)} failed -> {out}"
+        )
+    if failed:
+        r = failed[0]
+        print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
+              f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
 
@@ -228,7 +257,8 @@ def _optimize(args) -> int:
     if not result.success:
         mv = result.most_violated
         where = (f"{mv.get('group')} of {mv.get('component')} in interval {mv.get('interval')} "
-                 f"(t = {mv.get('t_s', float('nan')):.4g} s), violation {mv.get('violation', float('nan')):.3g}"
+                 f"(t = {mv.get('t_s', float('nan')):.4g} s), violation {mv.get('violation_si', float('nan')):.3g} "
+                 f"{mv.get('unit', '')}"
                  if "interval" in mv else f"{mv.get('group', 'none')}")
         print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
               f"the best iterate is in {out}", file=sys.stderr)
@@ -238,6 +268,39 @@ def _optimize(args) -> int:
 
 class _BadInput(Exception):
     pass
+
+
+class _StopOnSignal:
+    """While active, SIGINT and SIGTERM ask the run to stop between steps (it then keeps
+    its rows and ends as interrupted) instead of raising inside a write."""
+
+    def __init__(self):
+        self.flag = False
+        self._old = {}
+
+    def __call__(self) -> bool:
+        return self.flag
+
+    def _handler(self, signum, frame):  # noqa: ARG002
+        if self.flag:  # a second signal: stop at once
+            raise KeyboardInterrupt
+        self.flag = True
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
 
 
 def main(argv: list[str] | None = None) -> int:

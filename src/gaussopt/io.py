@@ -169,6 +169,82 @@ def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray
     return names, arrays, int(nrows or 0)
 
 
+def _csv_table(columns: Mapping[str, Any]) -> tuple[str, np.ndarray, list[str], int]:
+    """(header line, table of rows, savetxt formats, row count) of validated columns."""
+    names, arrays, nrows = _csv_columns(columns)
+    fields: list[tuple[str, Any]] = []
+    fmts: list[str] = []
+    for k, arr in enumerate(arrays):
+        kind = arr.dtype.kind
+        if kind == "f":
+            fields.append((f"f{k}", np.float64))
+            fmts.append(FLOAT_FORMAT)
+        elif kind == "u":
+            fields.append((f"f{k}", np.uint64))
+            fmts.append("%d")
+        else:  # bool or signed integer
+            fields.append((f"f{k}", np.int64))
+            fmts.append("%d")
+    header = ",".join(names) + "\n"
+    if all(arr.dtype.kind == "f" for arr in arrays):
+        table: np.ndarray = np.empty((nrows, len(arrays)), dtype=np.float64)
+        for k, arr in enumerate(arrays):
+            table[:, k] = arr
+    else:
+        table = np.empty(nrows, dtype=fields)
+        for k, arr in enumerate(arrays):
+            table[f"f{k}"] = arr
+    return header, table, fmts, nrows
+
+
+class CsvStream:
+    """A CSV file written in blocks of rows, for runs too long to hold in memory.
+
+    Rows go to a hidden temporary file beside the target; :meth:`close` renames it onto the
+    target (so a reader never sees half a file) and :meth:`discard` removes it. The format
+    is :func:`write_csv`'s; the header comes from the first block, and later blocks must
+    have the same columns.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        self._tmp = Path(tmp)
+        self._fh: IO[str] | None = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
+        self._header: str | None = None
+        self.rows = 0
+
+    def append(self, columns: Mapping[str, Any]) -> None:
+        header, table, fmts, nrows = _csv_table(columns)
+        if self._fh is None:
+            raise RuntimeError(f"CsvStream {self.path}: append after close")
+        if self._header is None:
+            self._header = header
+            self._fh.write(header)
+        elif header != self._header:
+            raise ValueError(f"CsvStream {self.path}: a block with other columns ({header.strip()})")
+        if nrows:
+            np.savetxt(self._fh, table, fmt=fmts, delimiter=",", newline="\n")
+        self.rows += nrows
+
+    def close(self) -> Path:
+        if self._fh is not None:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            self._fh = None
+            os.chmod(self._tmp, 0o666 & ~_umask())
+            os.replace(self._tmp, self.path)
+        return self.path
+
+    def discard(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+        self._tmp.unlink(missing_ok=True)
+
+
 def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
     """Write a table of columns to a CSV file, atomically, at full double precision.
 
@@ -198,30 +274,7 @@ def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
     TypeError
         On a column that is not bool, integer or float.
     """
-    names, arrays, nrows = _csv_columns(columns)
-    fields: list[tuple[str, Any]] = []
-    fmts: list[str] = []
-    for k, arr in enumerate(arrays):
-        kind = arr.dtype.kind
-        if kind == "f":
-            fields.append((f"f{k}", np.float64))
-            fmts.append(FLOAT_FORMAT)
-        elif kind == "u":
-            fields.append((f"f{k}", np.uint64))
-            fmts.append("%d")
-        else:  # bool or signed integer
-            fields.append((f"f{k}", np.int64))
-            fmts.append("%d")
-    header = ",".join(names) + "\n"
-
-    if all(arr.dtype.kind == "f" for arr in arrays):
-        table: np.ndarray = np.empty((nrows, len(arrays)), dtype=np.float64)
-        for k, arr in enumerate(arrays):
-            table[:, k] = arr
-    else:
-        table = np.empty(nrows, dtype=fields)
-        for k, arr in enumerate(arrays):
-            table[f"f{k}"] = arr
+    header, table, fmts, nrows = _csv_table(columns)
 
     def _write(fh: IO[str]) -> None:
         fh.write(header)

@@ -711,3 +711,88 @@ def plot_optimization(
         fig = lateral_force_figure(np.asarray(lateral["t"]), np.asarray(lateral["F_lat"]), float(lateral["limit"]))
         paths.append(save_figure(fig, out / "lateral_force.png", dpi=DPI))
     return paths
+
+
+# ---- ensembles (gaussopt simulate --runs) ---------------------------------------------
+
+ENSEMBLE_BANDS = (
+    ("V", "V [m/s]"),
+    ("Omega", "Omega [rad/s]"),
+    ("F_lat", "F_lat [N]"),
+    ("R12", "|R12| [N]"),
+)
+"""The band panels of :func:`ensemble_bands_figure`: quantity and axis label."""
+
+
+def ensemble_bands_figure(band_columns: Mapping[str, Any], title: str = "", runs: int | None = None) -> Figure:
+    """Percentile bands of an ensemble against t: the 5-95 % and 25-75 % bands, the median
+    and the mean of V, Omega, the lateral force F_lat (+ to the left) and |R12| (eq. 19).
+
+    Parameters
+    ----------
+    band_columns : mapping
+        The columns of ``ensemble.csv``: ``t`` (m,) [s] and, for each quantity q of
+        :data:`ENSEMBLE_BANDS`, ``q_mean``, ``q_p5``, ``q_p25``, ``q_p50``, ``q_p75``,
+        ``q_p95`` (m,).
+    title, runs : the problem's name and the number of runs, for the title.
+    """
+    keys = ["t"] + [f"{q}_{s}" for q, _ in ENSEMBLE_BANDS for s in ("mean", "p5", "p25", "p50", "p75", "p95")]
+    c = _columns(band_columns, keys, "ensemble_bands_figure")
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True).ravel()
+    t = c["t"]
+    for ax, (q, label) in zip(axes, ENSEMBLE_BANDS):
+        ax.fill_between(t, c[f"{q}_p5"], c[f"{q}_p95"], color="C0", alpha=0.2, lw=0, label="5-95 %")
+        ax.fill_between(t, c[f"{q}_p25"], c[f"{q}_p75"], color="C0", alpha=0.45, lw=0, label="25-75 %")
+        ax.plot(t, c[f"{q}_p50"], color="C0", lw=1.2, label="median")
+        ax.plot(t, c[f"{q}_mean"], color="C3", lw=1.0, ls="--", label="mean")
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.4)
+    for ax in axes[2:]:
+        ax.set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize="x-small")
+    head = f"{title}: " if title else ""
+    count = f" of {runs} runs" if runs is not None else ""
+    fig.suptitle(f"{head}ensemble bands{count}", fontsize="medium")
+    return fig
+
+
+def ensemble_peaks_figure(peaks: Mapping[str, Any], title: str = "") -> Figure:
+    """Histograms of the runs' peak lateral force max |F_lat| and peak max |R12| [N].
+
+    Parameters
+    ----------
+    peaks : mapping
+        ``F_lat`` and ``R12``: (runs,) peak values [N]; non-finite values are left out.
+    """
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    axes = fig.subplots(1, 2)
+    for ax, (q, label, color) in zip(axes, (("F_lat", "peak |F_lat| [N]", "C2"), ("R12", "peak |R12| [N]", "C1"))):
+        v = np.asarray(peaks.get(q, []), dtype=float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            ax.hist(v, bins=min(max(int(np.sqrt(v.size)), 5), 50), color=color, alpha=0.8)
+            ax.axvline(float(v.mean()), color="k", ls="--", lw=1.0, label=f"mean {v.mean():.4g}")
+            ax.legend(loc="best", fontsize="x-small")
+        ax.set_xlabel(label)
+        ax.set_ylabel("runs")
+        ax.grid(True, alpha=0.4)
+    head = f"{title}: " if title else ""
+    fig.suptitle(f"{head}distribution of peak reactions", fontsize="medium")
+    return fig
+
+
+def plot_ensemble(
+    band_columns: Mapping[str, Any],
+    peaks: Mapping[str, Any],
+    outdir: str | os.PathLike[str],
+    title: str = "",
+    runs: int | None = None,
+) -> list[Path]:
+    """Write ``ensemble_bands.png`` (:func:`ensemble_bands_figure`) and
+    ``ensemble_peaks.png`` (:func:`ensemble_peaks_figure`) into ``outdir``, atomically."""
+    out = Path(outdir)
+    return [
+        save_figure(ensemble_bands_figure(band_columns, title, runs), out / "ensemble_bands.png", dpi=DPI),
+        save_figure(ensemble_peaks_figure(peaks, title), out / "ensemble_peaks.png", dpi=DPI),
+    ]

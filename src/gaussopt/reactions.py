@@ -134,7 +134,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     N_c = static_loads(P)[2]
     # the casters' share follows the suspension force like the wheels'
     N_c = N_c * (N[0] + N[1]) / (static_loads(P)[0] + static_loads(P)[1])
-    return {
+    out = {
         "t": result.t, "Z": Z.ravel(), "Z_eq18": Z_eq18, "Z_platform": Z_platform,
         "F_lat": F_lat, "F_lat1": F_lat1, "F_lat2": F_lat2, "F_trac1": F_trac1, "F_trac2": F_trac2,
         "R12_x": R12_x, "R12_y": R12_y, "M12": M12, "R12_wx": R12_wx, "R12_wy": R12_wy,
@@ -151,6 +151,8 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3], "E_slip": result.energy[:, 4],
         "E_kin": energies[0], "E_mag": energies[1],
     }
+    # no negative zeros in the output (they are equal to 0, but read oddly)
+    return {k: (v + 0.0 if np.asarray(v).dtype.kind == "f" else v) for k, v in out.items()}
 
 
 def _gen_force(G, lam, n):

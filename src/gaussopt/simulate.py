@@ -127,10 +127,12 @@ class SimulationResult:
     slip_model: bool = False
     load_energy: float = 0.0
     """Kinetic energy [J] added at once by a load change (negative: lost in a drop)."""
+    rows_total: int = 0
+    """Rows the run produced (more than ``len(t)`` when they were streamed in blocks)."""
 
     @property
     def steps(self) -> int:
-        return max(len(self.t) - 1, 0)
+        return max(max(self.rows_total, len(self.t)) - 1, 0)
 
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`; with a road also
@@ -416,15 +418,17 @@ class Simulator:
             "(stick-slip chatter); reduce dt"
         )
 
-    def _fast_steps(self, k, nsteps, split, held):
+    def _fast_steps(self, k, nsteps, split_steps, held):
         """How many steps from k the compiled loop may take: none while a wheel is stuck
         or with wheel slip (breakaway is watched step by step), and never across a split
-        step."""
+        step (``split_steps``, sorted step indices)."""
         if np.any(held[:2] > 0) or self.slip_model:
             return 0
         stop = min(k + CHUNK, nsteps)
-        nxt = np.flatnonzero(split[k:stop])
-        return int(nxt[0]) if len(nxt) else stop - k
+        j = int(np.searchsorted(split_steps, k))
+        if j < len(split_steps) and split_steps[j] < stop:
+            return int(split_steps[j]) - k
+        return stop - k
 
     def _accepted(self, x, Xc, s):
         """How many leading steps of a compiled chunk are valid: up to (not including) the
@@ -472,11 +476,22 @@ class Simulator:
         name: str = "run",
         progress: Callable[[float], None] | None = None,
         load_change: LoadChange | None = None,
+        on_block: Callable[[SimulationResult], None] | None = None,
+        block_rows: int = 8192,
+        should_stop: Callable[[], bool] | None = None,
     ) -> SimulationResult:
         """Simulate from ``initial`` under ``schedule`` for ``duration`` [s] in steps ``dt``.
 
         Never raises for a failure inside the run: the result then has ``success=False``,
         the rows computed so far and a message naming the time, quantity and likely cause.
+
+        With ``on_block``, the rows are handed over in blocks of at most ``block_rows``
+        (each a :class:`SimulationResult` of consecutive rows) as they are computed, and
+        memory stays flat however long the run; the returned result then holds the last
+        block's rows and the run's status, events and ``rows_total``.
+
+        ``should_stop`` is polled between steps; when it returns True the run ends with the
+        status ``interrupted`` (as it does on KeyboardInterrupt), keeping its rows.
         """
         wall0 = time.perf_counter()
         robot0 = self.robot
@@ -484,16 +499,13 @@ class Simulator:
         nsteps = int(round(duration / dt))
         if abs(nsteps * dt - duration) > 1e-9 * max(duration, 1.0):
             nsteps = int(math.ceil(duration / dt))
-        t_grid = np.arange(nsteps + 1) * dt
-        X = np.empty((nsteps + 1, 12))
-        XR = np.zeros((nsteps + 1, 3))
-        Ug = np.empty((nsteps + 1, 2))
-        HELD = np.zeros((nsteps + 1, 5))
-        SGN = np.ones((nsteps + 1, 5))
-        PAR = np.empty((nsteps + 1, len(self.p)))
-        energy = np.zeros((nsteps + 1, 5))
-        E = np.zeros(5)
         events: list[Event] = []
+        rows = _Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(self.p))
+
+        def emit(final: bool = False):
+            if on_block is not None and (rows.n == rows.capacity or (final and rows.n)):
+                on_block(rows.block(self, name, events))
+                rows.clear()
 
         x = initial_vector(initial, self.robot)
         xr = np.zeros(3)
@@ -501,47 +513,47 @@ class Simulator:
         sg = np.concatenate([np.where(x[8:10] >= 0, 1.0, -1.0), np.ones(3)])
         mode = (held, sg)
         status, message, success = "completed", "", True
-        n_done = 0
+        E = np.zeros(5)
 
-        def record(j, x, xr, mode, t_row):
-            X[j], XR[j], HELD[j], SGN[j], PAR[j] = x, xr, mode[0], mode[1], self.p
-            Ug[j] = schedule.at(t_row + nudge)
-            energy[j] = E
+        def record(x, xr, mode, t_row):
+            rows.add(t_row, x, xr, mode, self.p, schedule.at(t_row + nudge), E)
+            emit()
 
         tol = 1e-9 * dt
         nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
+        watch = _Watch(self.robot, schedule, dt)
         try:
             mode = self.decide(x, xr, mode)
             events.extend(_transitions(0.0, (np.array([0.0, 0.0, 1, 1, 1]), mode[1]), mode))
-            record(0, x, xr, mode, 0.0)
-            n_done = 1
+            record(x, xr, mode, 0.0)
             breaks = list(schedule.breakpoints())
             if load_change is not None and 0.0 < load_change.time < duration:
                 breaks.append(load_change.time)
             breaks = np.array(sorted(breaks), dtype=float)
-            tau = self.robot.electrical_time_constant
             # steps with a switch strictly inside must be split: slow path
-            split = np.zeros(nsteps + 1, dtype=bool)
+            split = set()
             for tb in breaks:
                 j = int(math.floor(tb / dt))
-                if 0 <= j < nsteps and t_grid[j] + tol < tb < t_grid[j + 1] - tol:
-                    split[j] = True
+                if 0 <= j < nsteps and j * dt + tol < tb < (j + 1) * dt - tol:
+                    split.add(j)
+            split_steps = np.array(sorted(split), dtype=int)
             pending_load = load_change if (load_change is not None and load_change.time < duration) else None
             k = 0
             next_report = 0
             while k < nsteps:
-                if pending_load is not None and pending_load.time <= t_grid[k] + tol:
+                if should_stop is not None and should_stop():
+                    raise KeyboardInterrupt
+                if pending_load is not None and pending_load.time <= k * dt + tol:
                     x = self._load_change(x, pending_load)
                     mode = self.decide(x, xr, mode)
+                    watch = _Watch(self.robot, schedule, dt)
                     pending_load = None
                 limit = nsteps
                 if pending_load is not None:
                     limit = min(nsteps, int(math.floor((pending_load.time + tol) / dt)))
-                m = min(self._fast_steps(k, nsteps, split, mode[0]), max(limit - k, 0))
+                m = min(self._fast_steps(k, nsteps, split_steps, mode[0]), max(limit - k, 0))
                 if m > 0:
-                    tj = t_grid[k : k + CHUNK]
-                    if len(tj) < CHUNK:
-                        tj = np.concatenate([tj, np.full(CHUNK - len(tj), tj[-1])])
+                    tj = (k + np.arange(CHUNK)) * dt
                     Useq = np.array([schedule.at(t + nudge) for t in tj]).T
                     dUseq = np.array([schedule.slope(t + tol) for t in tj]).T
                     held, sg = mode
@@ -551,36 +563,31 @@ class Simulator:
                     )
                     Xc, XRc, dEc = np.array(Xc), np.array(XRc), np.array(dEc)
                     ok = self._accepted(x, Xc[:, :m], sg[:2])
+                    ok = min(ok, watch.first_bad(Xc[:, :ok]))
                     for j in range(ok):
                         E = E + dEc[:, j]
-                        record(k + 1 + j, Xc[:, j], XRc[:, j], mode, t_grid[k + 1 + j])
+                        record(Xc[:, j], XRc[:, j], mode, (k + 1 + j) * dt)
                     if ok:
                         x, xr = Xc[:, ok - 1].copy(), XRc[:, ok - 1].copy()
                         k += ok
-                        n_done = k + 1
                     if ok == m:
                         continue
                 # one step on the slow path: switches and friction events located exactly
-                t0, t1 = t_grid[k], t_grid[k + 1]
+                t0, t1 = k * dt, (k + 1) * dt
                 inner = breaks[(breaks > t0 + tol) & (breaks < t1 - tol)]
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
                     if pending_load is not None and abs(a - pending_load.time) <= tol:
                         x = self._load_change(x, pending_load)
                         mode = self.decide(x, xr, mode)
+                        watch = _Watch(self.robot, schedule, dt)
                         pending_load = None
                     U = (np.array(schedule.at(a + nudge), dtype=float), np.array(schedule.slope(a + tol), dtype=float))
                     x, xr, mode, dE = self.advance(x, xr, U, b - a, mode, a, events)
                     E += dE
-                if not (np.all(np.isfinite(x)) and np.all(np.isfinite(xr))):
-                    bad = [n for n, v in zip(_STATE_LABELS, np.concatenate([x, xr])) if not np.isfinite(v)]
-                    raise SimulationError(
-                        f"t = {t1:.6g} s: non-finite {', '.join(bad)}; "
-                        + (f"dt = {dt:g} s is large against L/R = {tau:g} s" if dt > 0.5 * tau else "check the parameters")
-                    )
+                watch.check(t1, x, xr)
                 k += 1
-                record(k, x, xr, mode, t1)
-                n_done = k + 1
+                record(x, xr, mode, t1)
                 if progress is not None and (k >= next_report or k == nsteps):
                     progress(k / nsteps)
                     next_report = k + max(nsteps // 50, 1)
@@ -590,15 +597,100 @@ class Simulator:
             success, status, message = False, "interrupted", "interrupted by the user"
         finally:
             slip_model = self.slip_model
+            load_energy = self.load_energy
             self._set_robot(robot0)
-        n = n_done
+        total = rows.total
+        last = rows.block(self, name, events)  # all rows, or the last (partial) block
+        emit(final=True)
+        last.success, last.status, last.message = success, status, message
+        last.wall_time_s = time.perf_counter() - wall0
+        last.events = events
+        last.slip_model = slip_model
+        last.load_energy = load_energy
+        last.rows_total = total
+        return last
+
+
+class _Watch:
+    """Watches a run for divergence: non-finite values, and states far beyond what the
+    motors can produce (a current 100 times the stall current of the largest voltage, a
+    speed 100 times the no-load speed), which mean the integration has blown up."""
+
+    def __init__(self, robot: Robot, schedule: VoltageSchedule, dt: float):
+        U = max(max(abs(u) for u in schedule.U1), max(abs(u) for u in schedule.U2), 1.0)
+        mo, r = robot.motors, robot.wheels.radius
+        self.i_max = 100.0 * U / mo.resistance
+        self.w_max = 100.0 * U / (mo.gear_ratio * mo.constant)  # wheel spin rate [rad/s]
+        self.dt, self.tau = dt, robot.electrical_time_constant
+        self.v_max = self.w_max * r
+
+    def _cause(self) -> str:
+        if self.dt > 0.5 * self.tau:
+            return f"likely cause: dt = {self.dt:g} s is large against L/R = {self.tau:g} s; reduce dt"
+        return "likely cause: a parameter far out of range (check the masses and inertias), or dt too large"
+
+    def first_bad(self, Xc: np.ndarray) -> int:
+        """Index of the first column of a chunk that is non-finite or exploding."""
+        if Xc.shape[1] == 0:
+            return 0
+        bad = ~np.all(np.isfinite(Xc), axis=0)
+        bad |= np.abs(Xc[10:12]).max(axis=0) > self.i_max
+        bad |= np.abs(Xc[8:10]).max(axis=0) > self.w_max
+        idx = np.flatnonzero(bad)
+        return int(idx[0]) if len(idx) else Xc.shape[1]
+
+    def check(self, t: float, x: np.ndarray, xr: np.ndarray) -> None:
+        full = np.concatenate([x, xr])
+        if not np.all(np.isfinite(full)):
+            bad = [n for n, v in zip(_STATE_LABELS, full) if not np.isfinite(v)]
+            raise SimulationError(f"t = {t:.6g} s: non-finite {', '.join(bad)}; {self._cause()}")
+        for k in range(2):
+            if abs(x[10 + k]) > self.i_max:
+                raise SimulationError(
+                    f"t = {t:.6g} s: current i{k + 1} = {x[10 + k]:.3g} A is exploding "
+                    f"(over {self.i_max:.3g} A, 100 x the stall current); {self._cause()}"
+                )
+            if abs(x[8 + k]) > self.w_max:
+                raise SimulationError(
+                    f"t = {t:.6g} s: spin rate phi{k + 1}dot = {x[8 + k]:.3g} rad/s is exploding "
+                    f"(over 100 x the no-load speed); {self._cause()}"
+                )
+
+
+class _Rows:
+    """The rows of a run, kept in preallocated arrays of a fixed capacity."""
+
+    def __init__(self, capacity: int, npar: int):
+        self.capacity = capacity
+        self.t = np.empty(capacity)
+        self.x = np.empty((capacity, 12))
+        self.xr = np.empty((capacity, 3))
+        self.U = np.empty((capacity, 2))
+        self.held = np.empty((capacity, 5))
+        self.sgn = np.empty((capacity, 5))
+        self.par = np.empty((capacity, npar))
+        self.energy = np.empty((capacity, 5))
+        self.n = 0
+        self.total = 0
+
+    def add(self, t, x, xr, mode, p, U, E) -> None:
+        j = self.n
+        self.t[j], self.x[j], self.xr[j], self.U[j] = t, x, xr, U
+        self.held[j], self.sgn[j], self.par[j], self.energy[j] = mode[0], mode[1], p, E
+        self.n += 1
+        self.total += 1
+
+    def clear(self) -> None:
+        self.n = 0
+
+    def block(self, sim: "Simulator", name: str, events) -> SimulationResult:
+        n = self.n
         return SimulationResult(
-            name=name, t=t_grid[:n], x=X[:n], U=Ug[:n], stuck=HELD[:n, :2] > 0,
-            sign=SGN[:n, :2], energy=energy[:n], xr=XR[:n], slip=HELD[:n, 2:] == 0,
-            slip_sign=SGN[:n, 2:], params=PAR[:n], road=self.road,
-            success=success, status=status, message=message,
-            wall_time_s=time.perf_counter() - wall0, events=events, slip_model=slip_model,
-            load_energy=self.load_energy,
+            name=name, t=self.t[:n].copy(), x=self.x[:n].copy(), U=self.U[:n].copy(),
+            stuck=self.held[:n, :2] > 0, sign=self.sgn[:n, :2].copy(), energy=self.energy[:n].copy(),
+            xr=self.xr[:n].copy(), slip=self.held[:n, 2:] == 0, slip_sign=self.sgn[:n, 2:].copy(),
+            params=self.par[:n].copy(), road=sim.road, events=list(events), slip_model=sim.slip_model,
+            rows_total=self.total,
         )
 
 
@@ -693,6 +785,7 @@ def summary(problem: Problem, result: SimulationResult, sim: Simulator) -> dict:
         "status": result.status,
         "message": result.message,
         "complete": result.status == "completed",
+        "rows": max(result.rows_total, len(result.t)),
         "steps": result.steps,
         "dt": problem.simulation.dt,
         "duration": problem.simulation.duration,
