@@ -142,7 +142,14 @@ class GaussQP:
         ])
         lbx = np.concatenate([-inf * np.ones(NB), np.zeros(ne)])
         ubx = np.concatenate([inf * np.ones(NB), np.where(is_cand, inf, 0.0)])
-        sol = self._solver(h=Hq, g=gq, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        for name, arr in (("Hessian", Hq), ("gradient", gq), ("constraint matrix", A)):
+            if not np.all(np.isfinite(arr)):
+                raise QPError(f"conic step QP failed: non-finite {name} (the state holds NaN or Inf)")
+        try:
+            sol = self._solver(h=Hq, g=gq, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        except RuntimeError as exc:  # CasADi's checks on the data
+            last = [ln for ln in str(exc).splitlines() if ln.strip()][-1]
+            raise QPError(f"conic step QP failed: {last.strip()}") from None
         stats = self._solver.stats()
         if not stats.get("success", False):
             raise QPError(f"conic step QP failed: {stats.get('return_status', 'unknown status')}")

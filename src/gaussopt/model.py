@@ -238,14 +238,19 @@ def gauss_Z(Xdd, Mdiag, F):
     """Gauss's measure of constraint, eq. 5, literally:
     Z = 1/2 sum_j m_j (Xdd_j - F_j / m_j)^2 over the bodies' coordinates.
 
-    A coordinate with no applied force contributes 1/2 m_j Xdd_j^2, so that massless
-    coordinates (a wheel's yaw with Jz = 0) need no division by zero."""
+    A coordinate with no applied force contributes 1/2 m_j Xdd_j^2. A massless coordinate
+    (a wheel's yaw with Jz = 0, a wheel's translation with mk = 0) contributes
+    -F_j Xdd_j, the limit of the expanded term 1/2 (m_j Xdd_j^2 - 2 F_j Xdd_j + F_j^2/m_j)
+    without its constant: its applied force is balanced by its constraint force, and no
+    division by zero occurs."""
     terms = []
     for j in range(Xdd.numel()):
+        m = Mdiag[j]
         if F[j].is_zero():
-            terms.append(Mdiag[j] * Xdd[j] ** 2)
+            terms.append(m * Xdd[j] ** 2)
         else:
-            terms.append(Mdiag[j] * (Xdd[j] - F[j] / Mdiag[j]) ** 2)
+            m_safe = ca.if_else(m > 0, m, 1)
+            terms.append(ca.if_else(m > 0, m * (Xdd[j] - F[j] / m_safe) ** 2, -2 * F[j] * Xdd[j]))
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
