@@ -76,7 +76,7 @@ def mutated(tmp_path: Path, edit, name: str = "case.yaml") -> Path:
 
 def test_shipped_list_and_default():
     names = sorted(p.stem for p in shipped_problems())
-    assert names == sorted(SHIPPED)
+    assert set(SHIPPED) <= set(names)  # the core problems (others come with later features)
     assert default_problem_path().name == "seed_turn.yaml"
     assert default_problem_path().is_file()
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
-from gaussopt.reactions import REACTION_COLUMNS, energy_balance, reaction_columns
+from gaussopt.reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns
 from gaussopt.simulate import Simulator, make_simulator
 
 # Newton-Euler vs multipliers: both are exact at a state; the only error is rounding in the
@@ -140,7 +140,8 @@ def test_energy_balance_and_eq18(path):
                   problem.simulation.dt, load_change=change)
     assert res.success
     rc = reaction_columns(sim, res)
-    assert tuple(rc) == REACTION_COLUMNS
+    extra = PAYLOAD_COLUMNS if problem.disturbances and problem.disturbances.moving_payload else ()
+    assert tuple(rc) == REACTION_COLUMNS + extra
     eb = energy_balance(rc, res.load_energy)
     assert eb["electrical_in"] != 0.0
     assert eb["relative_residual"] <= ENERGY_REL_TOL, eb

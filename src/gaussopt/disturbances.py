@@ -93,9 +93,39 @@ class PayloadSpec:
 
 
 @dataclass(frozen=True)
+class MovingPayloadSpec:
+    """A payload that moves on the platform along a prescribed path: a body of the QP whose
+    position in the platform frame is r(t) (a rheonomic constraint). The path goes from
+    ``start_at`` to ``end_at`` and back, r(t) = r0 + (r1 - r0) (1 - cos(2 pi t / T)) / 2."""
+
+    mass: float
+    """[kg]"""
+    start_at: tuple[float, float]
+    """r0: platform frame from A (x1 forward, y1 left) [m]."""
+    end_at: tuple[float, float]
+    """r1 [m]"""
+    period: float
+    """T [s]"""
+    yaw_inertia: float = 0.0
+    """[kg m^2] about its centre."""
+
+    def __call__(self, t: float) -> np.ndarray:
+        """(r, r', r'') (6,) at time t [m, m/s, m/s^2]."""
+        r0, r1 = np.asarray(self.start_at, dtype=float), np.asarray(self.end_at, dtype=float)
+        w = 2.0 * np.pi / self.period
+        d = r1 - r0
+        return np.concatenate([
+            r0 + d * 0.5 * (1.0 - np.cos(w * t)),
+            d * 0.5 * w * np.sin(w * t),
+            d * 0.5 * w * w * np.cos(w * t),
+        ])
+
+
+@dataclass(frozen=True)
 class Disturbances:
     road: RoadSpec | None = None
     payload: PayloadSpec | None = None
+    moving_payload: MovingPayloadSpec | None = None
 
 
 def bumps_road(spec: BumpsSpec, rng: np.random.Generator) -> Road:
@@ -187,6 +217,9 @@ def realise(dist: Disturbances | None, robot: Robot, seed: int | None):
     if dist.road is not None:
         robot = replace(robot, suspension_stiffness=dist.road.stiffness, suspension_damping=dist.road.damping)
         road = make_road(dist.road, rng)
+    if dist.moving_payload is not None:
+        mp = dist.moving_payload
+        robot = replace(robot, moving_payload_mass=mp.mass, moving_payload_yaw_inertia=mp.yaw_inertia)
     change = None
     if dist.payload is not None:
         pl = dist.payload

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import NB, NC, Model
+from .model import Model
 from .params import PARAM_NAMES
 
 NELEM = 5
@@ -65,8 +65,12 @@ class GaussQP:
 
     def __init__(self, model: Model, plugin: str = "qrqp"):
         self.model = model
-        nx = NB + NELEM
+        nb = model.nb
+        self._nb = nb
+        self._joint_rows = list(range(6)) + (list(range(9, 12)) if model.payload else [])
+        nx = nb + NELEM
         self._nx = nx
+        nj = len(self._joint_rows)
         opts: dict = {"error_on_fail": False}
         if plugin == "qrqp":
             opts.update(print_iter=False, print_header=False, print_info=False)
@@ -74,7 +78,7 @@ class GaussQP:
             opts.update(printLevel="none")
         self._solver = ca.conic(
             "gauss_conic", plugin,
-            {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(6 + 2 * NELEM, nx)}, opts,
+            {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nj + 2 * NELEM, nx)}, opts,
         )
 
     def kkt(self, x, p, N, sigma, s) -> QPSolution:
@@ -85,7 +89,7 @@ class GaussQP:
             Z=float(Z), F=np.array(F).ravel(), status="kkt",
         )
 
-    def conic(self, x, p, N, candidates, s, contacts=None, slip=None, vs=None) -> QPSolution:
+    def conic(self, x, p, N, candidates, s, contacts=None, slip=None, vs=None, rp=None) -> QPSolution:
         """Solve the step QP with friction bounds.
 
         Parameters
@@ -100,6 +104,8 @@ class GaussQP:
         slip, vs : (3,), optional
             Sliding flags and slip-velocity signs of the contacts that do slide (their
             Coulomb force is applied).
+        rp : (6,), optional
+            The moving payload's (r, r', r'') in the platform frame, with a payload model.
 
         Raises
         ------
@@ -112,36 +118,38 @@ class GaussQP:
         vs = zero3 if vs is None else np.asarray(vs, dtype=float)
         held = np.ones(3) if contacts is None else np.asarray(contacts, dtype=float)
         bounded = contacts is not None
-        H, g, G, gam, Ef, Z0 = (np.array(v) for v in self.model.qp_slip(x, p, N, cand, s, slip, vs))
-        nx = self._nx
+        rp = np.zeros(6) if rp is None else np.asarray(rp, dtype=float)
+        H, g, G, gam, Ef, Z0 = (np.array(v) for v in self.model.qp_slip(x, p, N, cand, s, slip, vs, rp))
+        nx, nb, jr = self._nx, self._nb, self._joint_rows
         N = np.asarray(N, dtype=float)
         spin_bound = p[15] * N  # delta N_k
         contact_bound = p[PARAM_MU] * np.array([N[0], N[1], N[0] + N[1]])
         # friction elements: spin1, spin2, long1, long2, lat
-        J = np.vstack([Ef, G[6:NC]])
-        gam_e = np.concatenate([np.zeros(2), gam.ravel()[6:NC]])
+        J = np.vstack([Ef, G[6:9]])
+        gam_e = np.concatenate([np.zeros(2), gam.ravel()[6:9]])
         bound = np.concatenate([spin_bound, contact_bound])
         is_cand = np.concatenate([cand > 0, (held > 0) & bounded])
         is_eq = np.concatenate([np.zeros(2, dtype=bool), (held > 0) & (not bounded)])
         Hq = np.zeros((nx, nx))
-        Hq[:NB, :NB] = H
+        Hq[:nb, :nb] = H
         gq = np.concatenate([g.ravel(), np.where(is_cand, bound, 0.0)])
         ne = NELEM
-        A = np.zeros((6 + 2 * ne, nx))
-        A[:6, :NB] = G[:6]
-        A[6 : 6 + ne, :NB] = J
-        A[6 : 6 + ne, NB:] = -np.diag(is_cand.astype(float))
-        A[6 + ne :, :NB] = -J
-        A[6 + ne :, NB:] = -np.diag(is_cand.astype(float))
+        nj = len(jr)
+        A = np.zeros((nj + 2 * ne, nx))
+        A[:nj, :nb] = G[jr]
+        A[nj : nj + ne, :nb] = J
+        A[nj : nj + ne, nb:] = -np.diag(is_cand.astype(float))
+        A[nj + ne :, :nb] = -J
+        A[nj + ne :, nb:] = -np.diag(is_cand.astype(float))
         inf = np.inf
-        lba = np.concatenate([-gam.ravel()[:6], np.where(is_eq, -gam_e, -inf), -inf * np.ones(ne)])
+        lba = np.concatenate([-gam.ravel()[jr], np.where(is_eq, -gam_e, -inf), -inf * np.ones(ne)])
         uba = np.concatenate([
-            -gam.ravel()[:6],
+            -gam.ravel()[jr],
             np.where(is_eq, -gam_e, np.where(is_cand, -gam_e, inf)),
             np.where(is_cand, gam_e, inf),
         ])
-        lbx = np.concatenate([-inf * np.ones(NB), np.zeros(ne)])
-        ubx = np.concatenate([inf * np.ones(NB), np.where(is_cand, inf, 0.0)])
+        lbx = np.concatenate([-inf * np.ones(nb), np.zeros(ne)])
+        ubx = np.concatenate([inf * np.ones(nb), np.where(is_cand, inf, 0.0)])
         for name, arr in (("Hessian", Hq), ("gradient", gq), ("constraint matrix", A)):
             if not np.all(np.isfinite(arr)):
                 raise QPError(f"conic step QP failed: non-finite {name} (the state holds NaN or Inf)")
@@ -155,10 +163,12 @@ class GaussQP:
             raise QPError(f"conic step QP failed: {stats.get('return_status', 'unknown status')}")
         xs = np.array(sol["x"]).ravel()
         la = np.array(sol["lam_a"]).ravel()
-        Xdd = xs[:NB]
-        plus, minus = la[6 : 6 + ne], la[6 + ne :]
+        Xdd = xs[:nb]
+        plus, minus = la[nj : nj + ne], la[nj + ne :]
         lam_e = np.where(is_eq, -plus, minus - plus)  # force of each friction element
-        lam = np.concatenate([-la[:6], lam_e[2:]])
+        lam = np.zeros(G.shape[0])
+        lam[jr] = -la[:nj]
+        lam[6:9] = lam_e[2:]
         lam_f = lam_e[:2]
         F = -g.ravel()
         Z = 0.5 * float(Xdd @ H @ Xdd) + float(g.ravel() @ Xdd) + float(np.asarray(Z0).ravel()[0])

@@ -108,6 +108,22 @@ class Model:
 
     road_points: int
     """Size of the road table that :attr:`step` takes (grid and heights)."""
+    payload: bool
+    """Whether the model has a moving payload body (coordinates 11-13, rows 9-11)."""
+    nb: int
+    """Body coordinates (11, or 14 with a moving payload)."""
+    nc: int
+    """Constraint rows (9, or 12 with a moving payload)."""
+    kinematics_rp: ca.Function
+    """(q, qdot, p, rp) -> (X, Xdot), with the moving payload's prescribed motion rp."""
+    mass_matrix_rp: ca.Function
+    """(q, p, rp) -> Mbar (5x5), with the moving payload at rp."""
+    energy_rp: ca.Function
+    """(x, p, rp) -> E (2,) [J]: kinetic energy of all the bodies, magnetic energy."""
+    report_row: ca.Function
+    """(x, xr, U, p, grid, heights, sigma, s, slip, vs, rp) -> (N, lam, lam_f, Z, R, Xdot,
+    P, E): the loads, multipliers, Z, total constraint force on each body coordinate
+    (G' lam + Ef' lam_f), body velocities, powers and energies at one row."""
     kinematics: ca.Function
     """(q, qdot, p) -> (X (11,), Xdot (11,)): positions and velocities of the bodies."""
     qp: ca.Function
@@ -161,28 +177,36 @@ def _params(p):
     return {name: p[k] for k, name in enumerate(PARAM_NAMES)}
 
 
-def body_positions(q, P):
-    """Positions of the bodies (11,) as functions of q: the platform-wheel joints hold
-    identically at position level."""
+def body_positions(q, P, r=None):
+    """Positions of the bodies as functions of q (and of the moving payload's position r
+    (2,) in the platform frame from A, if there is one): the joints hold identically."""
     x, y, psi, phi1, phi2 = (q[k] for k in range(NQ))
     ex, ey = _rot(psi)
     A = ca.vertcat(x, y)
     C1 = A + P["a"] * ex + P["e"] * ey
     w1 = A - P["l"] * ey
     w2 = A + P["l"] * ey
-    return ca.vertcat(C1, psi, w1, psi, phi1, w2, psi, phi2)
+    X = [C1, psi, w1, psi, phi1, w2, psi, phi2]
+    if r is not None:
+        X += [A + r[0] * ex + r[1] * ey, psi]
+    return ca.vertcat(*X)
 
 
-def _constraints(X, Xd, P, N):
-    """Acceleration-level constraint data (G, gamma) in the body coordinates."""
+def _constraints(X, Xd, P, rp=None):
+    """Acceleration-level constraint data (G, gamma) in the body coordinates.
+
+    ``rp`` (6,): the moving payload's position, velocity and acceleration in the platform
+    frame from A (r, r', r''), if the model has one; its rows are rheonomic
+    (time-dependent) and appended after the rolling rows."""
     psi = X[2]
     ex, ey = _rot(psi)
     C1 = X[0:2]
+    A = C1 - P["a"] * ex - P["e"] * ey
     rows = []
     for k, yk in ((0, -P["l"]), (1, P["l"])):
         base = 3 + 4 * k
         # wheel centre = A + y_k e_y with A = C1 - a e_x - e e_y; wheel yaw = platform yaw
-        rows.append(X[base : base + 2] - (C1 - P["a"] * ex - P["e"] * ey + yk * ey))
+        rows.append(X[base : base + 2] - (A + yk * ey))
         rows.append(X[base + 2] - psi)
     joint = ca.vertcat(*rows)  # holonomic, (6,)
     Gj = ca.jacobian(joint, X)
@@ -190,7 +214,8 @@ def _constraints(X, Xd, P, N):
 
     # the lateral split follows the static loads: the same ratio as the loads in force
     # (a road scales both alike), and well defined even if a wheel unloads
-    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES])
+    where = (0.0, 0.0) if rp is None else (rp[0], rp[1])
+    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES], where)
     w = (n1 / (n1 + n2), n2 / (n1 + n2))
     longi, lat = [], []
     for k in range(2):
@@ -202,13 +227,30 @@ def _constraints(X, Xd, P, N):
     roll = ca.vertcat(longi[0], longi[1], w[0] * lat[0] + w[1] * lat[1])  # A(X) Xd, (3,)
     Ga = ca.jacobian(roll, Xd)
     gam_a = ca.mtimes(ca.jacobian(roll, X), Xd)
-    return ca.vertcat(Gj, Ga), ca.vertcat(gam_j, gam_a)
+    if rp is None:
+        return ca.vertcat(Gj, Ga), ca.vertcat(gam_j, gam_a)
+
+    # payload: X_P = A + R(psi) r(t), yaw_P = psi. With C(X, r(t)) = 0,
+    # C'' = G X'' + d(G X')/dX X' + d(G X')/dr r' + d(dC/dr r')/dX X' + dC/dr r''
+    r, rd, rdd = rp[0:2], rp[2:4], rp[4:6]
+    Cp = ca.vertcat(X[11:13] - (A + r[0] * ex + r[1] * ey), X[13] - psi)
+    Gp = ca.jacobian(Cp, X)
+    GXd = ca.mtimes(Gp, Xd)
+    dCdr = ca.jacobian(Cp, r)
+    gam_p = (
+        ca.mtimes(ca.jacobian(GXd, X), Xd) + ca.mtimes(ca.jacobian(GXd, r), rd)
+        + ca.mtimes(ca.jacobian(ca.mtimes(dCdr, rd), X), Xd) + ca.mtimes(dCdr, rdd)
+    )
+    return ca.vertcat(Gj, Ga, Gp), ca.vertcat(gam_j, gam_a, gam_p)
 
 
-def _masses(P):
-    """Diagonal of the bodies' mass matrix (11,)."""
+def _masses(P, payload=False):
+    """Diagonal of the bodies' mass matrix (11,) (14,) with a moving payload."""
     m1, J1, mk, Jy, Jz = P["m1"], P["J1"], P["mk"], P["Jy"], P["Jz"]
-    return ca.vertcat(m1, m1, J1, mk, mk, Jz, Jy, mk, mk, Jz, Jy)
+    m = [m1, m1, J1, mk, mk, Jz, Jy, mk, mk, Jz, Jy]
+    if payload:
+        m += [P["mp"], P["mp"], P["Jp"]]
+    return ca.vertcat(*m)
 
 
 def contact_bounds(P, N):
@@ -216,14 +258,14 @@ def contact_bounds(P, N):
     return P["mu"] * ca.vertcat(N[0], N[1], N[0] + N[1])
 
 
-def _forces(q, qd, cur, P, N, sigma, s):
-    """Applied generalized forces on the bodies (11,): road resistance on the platform,
+def _forces(q, qd, cur, P, N, sigma, s, nb=NB):
+    """Applied generalized forces on the bodies (nb,): road resistance on the platform,
     drive torque n c i_k (eq. 14) and rolling friction of a rolling wheel (eq. 16)."""
     psi = q[2]
     ex, _ = _rot(psi)
     V = ca.dot(ex, qd[0:2])
     Omega = qd[2]
-    F = [ca.SX(0)] * NB
+    F = [ca.SX(0)] * nb
     fres = -P["mu_n"] * V * ex  # at A, along the heading
     F[0], F[1] = fres[0], fres[1]
     # moment of that force about C1: (A - C1) x f = -e mu_n V (zero when e = 0)
@@ -254,24 +296,28 @@ def gauss_Z(Xdd, Mdiag, F):
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
-def road_loads(x, xr, P, grid, heights, table):
-    """Suspension force (eq. 17) and normal loads at a state; see :attr:`Model.loads`."""
+def road_loads(x, xr, P, grid, heights, table, where=(0.0, 0.0)):
+    """Suspension force (eq. 17) and normal loads at a state; see :attr:`Model.loads`.
+    ``where``: the moving payload's position (its weight is part of the static loads)."""
     q, qd = x[0:NQ], x[NQ : 2 * NQ]
     V = ca.cos(q[2]) * qd[0] + ca.sin(q[2]) * qd[1]
     z, zd, sr = xr[0], xr[1], xr[2]
     h = table(sr, grid, heights)
     hdot = ca.jacobian(h, sr) * V
     Fb = -P["ks"] * (z - h) - P["cs"] * (zd - hdot)
-    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES])
-    W = (P["m1"] + 2 * P["mk"]) * P["g"]
+    n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES], where)
+    W = (P["m1"] + 2 * P["mk"] + P["mp"]) * P["g"]
     scale = 1 + Fb / W
     N = ca.vertcat(ca.fmax(n1 * scale, 0), ca.fmax(n2 * scale, 0))
     return N, Fb, h, hdot, V
 
 
-def build_model(road_points: int = 2) -> Model:
-    """Build the symbolic model and its Functions. Call once per road-table size; reuse the
-    result (it does not depend on the parameter values)."""
+def build_model(road_points: int = 2, payload: bool = False) -> Model:
+    """Build the symbolic model and its Functions. Call once per structure (road-table size,
+    with or without a moving payload); reuse the result (it does not depend on the
+    parameter values)."""
+    nb = NB + (3 if payload else 0)
+    nc = NC + (3 if payload else 0)
     q = ca.SX.sym("q", NQ)
     qd = ca.SX.sym("qd", NQ)
     cur = ca.SX.sym("i", 2)
@@ -282,54 +328,62 @@ def build_model(road_points: int = 2) -> Model:
     s = ca.SX.sym("s", 2)
     slip = ca.SX.sym("slip", 3)
     vs = ca.SX.sym("vs", 3)
+    rp = ca.SX.sym("rp", 6)  # moving payload: r, r', r'' in the platform frame from A
     P = _params(p)
     x = ca.vertcat(q, qd, cur)
     zero3 = ca.DM.zeros(3)
+    zero6 = ca.DM.zeros(6)
+    rpl = rp if payload else None
 
-    # bodies: positions and velocities from q
-    Xq = body_positions(q, P)
+    # bodies: positions and velocities from q (and the payload's prescribed motion)
+    Xq = body_positions(q, P, rp[0:2] if payload else None)
     Jb = ca.jacobian(Xq, q)
     Xdq = ca.mtimes(Jb, qd)
-    kinematics = ca.Function("kinematics", [q, qd, p], [Xq, Xdq], ["q", "qdot", "p"], ["X", "Xdot"])
+    if payload:
+        Xdq = Xdq + ca.mtimes(ca.jacobian(Xq, rp[0:2]), rp[2:4])
+    kinematics_rp = ca.Function("kinematics_rp", [q, qd, p, rp], [Xq, Xdq], ["q", "qdot", "p", "rp"], ["X", "Xdot"])
+    kinematics = ca.Function("kinematics", [q, qd, p], kinematics_rp(q, qd, p, zero6), ["q", "qdot", "p"], ["X", "Xdot"])
 
     # constraints written in free body coordinates, then evaluated on the state
-    Xs = ca.SX.sym("X", NB)
-    Xds = ca.SX.sym("Xd", NB)
-    G_s, gam_s = _constraints(Xs, Xds, P, N)
+    Xs = ca.SX.sym("X", nb)
+    Xds = ca.SX.sym("Xd", nb)
+    G_s, gam_s = _constraints(Xs, Xds, P, rpl)
     G = ca.substitute(G_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
     gam = ca.substitute(gam_s, ca.vertcat(Xs, Xds), ca.vertcat(Xq, Xdq))
 
     # Z over the bodies' accelerations; a sliding contact adds its Coulomb force along its row
-    Mdiag = _masses(P)
+    Mdiag = _masses(P, payload)
     bounds = contact_bounds(P, N)
-    F = _forces(q, qd, cur, P, N, sigma, s) - ca.mtimes(G[6:NC, :].T, slip * bounds * vs)
-    Xdd = ca.SX.sym("Xdd", NB)
+    F = _forces(q, qd, cur, P, N, sigma, s, nb) - ca.mtimes(G[6:9, :].T, slip * bounds * vs)
+    Xdd = ca.SX.sym("Xdd", nb)
     Z = gauss_Z(Xdd, Mdiag, F)
     H, g = ca.hessian(Z, Xdd)
     H = ca.densify(H)
-    g0 = ca.substitute(g, Xdd, ca.DM.zeros(NB))
-    Z0 = ca.substitute(Z, Xdd, ca.DM.zeros(NB))
-    Ef = ca.SX.zeros(2, NB)
+    g0 = ca.substitute(g, Xdd, ca.DM.zeros(nb))
+    Z0 = ca.substitute(Z, Xdd, ca.DM.zeros(nb))
+    Ef = ca.SX.zeros(2, nb)
     for k in range(2):
         Ef[k, SPIN[k]] = 1
     io = ["x", "p", "N", "sigma", "s"]
     qp_slip = ca.Function(
-        "qp_slip", [x, p, N, sigma, s, slip, vs], [H, g0, G, gam, Ef, Z0],
-        io + ["slip", "vs"], ["H", "g", "G", "gamma", "Ef", "Z0"],
+        "qp_slip", [x, p, N, sigma, s, slip, vs, rp], [H, g0, G, gam, Ef, Z0],
+        io + ["slip", "vs", "rp"], ["H", "g", "G", "gamma", "Ef", "Z0"],
     )
-    qp = ca.Function("qp", [x, p, N, sigma, s], qp_slip(x, p, N, sigma, s, zero3, zero3), io,
+    qp = ca.Function("qp", [x, p, N, sigma, s], qp_slip(x, p, N, sigma, s, zero3, zero3, zero6), io,
                      ["H", "g", "G", "gamma", "Ef", "Z0"])
 
     # closed-form KKT solve of
     #   H Xdd + g = G' lam + Ef' lam_f,  G Xdd = -gamma (held rows),
     #   sigma_k Ef_k Xdd + (1 - sigma_k) lam_f,k = 0
-    Xdd_sol, lam, lam_f = _kkt_solve(H, g0, G, gam, Ef, sigma, 1 - slip)
+    joint_rows = list(range(6)) + (list(range(9, 12)) if payload else [])
+    joined = list(JOINED) + ([11, 12, 13] if payload else [])
+    Xdd_sol, lam, lam_f = _kkt_solve(H, g0, G, gam, Ef, sigma, 1 - slip, joint_rows, joined)
     Z_sol = ca.substitute(Z, Xdd, Xdd_sol)
     kkt_slip = ca.Function(
-        "kkt_slip", [x, p, N, sigma, s, slip, vs], [Xdd_sol, lam, lam_f, Z_sol, -g0],
-        io + ["slip", "vs"], ["Xdd", "lam", "lam_f", "Z", "F"],
+        "kkt_slip", [x, p, N, sigma, s, slip, vs, rp], [Xdd_sol, lam, lam_f, Z_sol, -g0],
+        io + ["slip", "vs", "rp"], ["Xdd", "lam", "lam_f", "Z", "F"],
     )
-    kkt = ca.Function("kkt", [x, p, N, sigma, s], kkt_slip(x, p, N, sigma, s, zero3, zero3), io,
+    kkt = ca.Function("kkt", [x, p, N, sigma, s], kkt_slip(x, p, N, sigma, s, zero3, zero3, zero6), io,
                       ["Xdd", "lam", "lam_f", "Z", "F"])
 
     # generalized accelerations: A is the midpoint of the wheel centres
@@ -342,9 +396,9 @@ def build_model(road_points: int = 2) -> Model:
     )
     didt = (U - P["R"] * cur - P["n"] * P["c"] * qd[3:5]) / P["L"]  # eq. 14, rows 3-4
     xdot = ca.vertcat(qd, qdd, didt)
-    accel_slip = ca.Function("accel_slip", [x, U, p, N, sigma, s, slip, vs], [xdot])
+    accel_slip = ca.Function("accel_slip", [x, U, p, N, sigma, s, slip, vs, rp], [xdot])
     accel = ca.Function(
-        "accel", [x, U, p, N, sigma, s], [accel_slip(x, U, p, N, sigma, s, zero3, zero3)],
+        "accel", [x, U, p, N, sigma, s], [accel_slip(x, U, p, N, sigma, s, zero3, zero3, zero6)],
         ["x", "U", "p", "N", "sigma", "s"], ["xdot"],
     )
 
@@ -357,7 +411,8 @@ def build_model(road_points: int = 2) -> Model:
     )
     Mbar = ca.mtimes([Jb.T, ca.diag(Mdiag), Jb])
     constraint_residual = ca.Function("constraint_residual", [x, p], [ca.mtimes(Aq, qd)], ["x", "p"], ["res"])
-    mass_matrix = ca.Function("mass_matrix", [q, p], [Mbar], ["q", "p"], ["Mbar"])
+    mass_matrix_rp = ca.Function("mass_matrix_rp", [q, p, rp], [Mbar], ["q", "p", "rp"], ["Mbar"])
+    mass_matrix = ca.Function("mass_matrix", [q, p], [mass_matrix_rp(q, p, zero6)], ["q", "p"], ["Mbar"])
 
     # projection: min 1/2 |qd' - qd|_Mbar s.t. the held contact rows of eq. 2 and
     # qd'_phi_k = 0 for stuck wheels (rows of sliding contacts / rolling wheels are off)
@@ -379,54 +434,70 @@ def build_model(road_points: int = 2) -> Model:
     all_held = held[0] * held[1] * held[2]
     rolling = ca.vertcat(Vp * ca.cos(psi), Vp * ca.sin(psi), Om)
     qd_proj = ca.vertcat(all_held * rolling + (1 - all_held) * qd_proj[0:3], qd_proj[3], qd_proj[4])
-    project_slip = ca.Function("project_slip", [x, p, sigma, slip], [ca.vertcat(q, qd_proj, cur)],
-                               ["x", "p", "sigma", "slip"], ["x_proj"])
-    project = ca.Function("project", [x, p, sigma], [project_slip(x, p, sigma, zero3)],
+    project_slip = ca.Function("project_slip", [x, p, sigma, slip, rp], [ca.vertcat(q, qd_proj, cur)],
+                               ["x", "p", "sigma", "slip", "rp"], ["x_proj"])
+    project = ca.Function("project", [x, p, sigma], [project_slip(x, p, sigma, zero3, zero6)],
                           ["x", "p", "sigma"], ["x_proj"])
 
-    # powers [W]: electrical input, copper loss, road resistance, rolling friction, slip
+    # powers [W]: electrical input, copper loss, road resistance, rolling friction, slip,
+    # and the power that the payload's drive puts in (its constraint is rheonomic)
     V = ca.cos(psi) * qd[0] + ca.sin(psi) * qd[1]
     vslip = ca.mtimes(Aq, qd)  # lat, long1, long2
+    if payload:
+        ex, ey = _rot(psi)
+        lam_p = lam[9:11]  # force of the platform on the payload (world)
+        drive = ca.dot(lam_p, rp[2] * ex + rp[3] * ey)
+    else:
+        drive = ca.SX(0)
     powers = ca.vertcat(
         ca.dot(U, cur),
         P["R"] * ca.dot(cur, cur),
         P["mu_n"] * V**2 + P["mu_b"] * qd[2] ** 2,
         ca.sum1((1 - sigma) * P["delta"] * N * s * qd[3:5]),
         ca.dot(slip * bounds * vs, ca.vertcat(vslip[1], vslip[2], vslip[0])),
+        drive,
     )
-    power_slip = ca.Function("power_slip", [x, U, p, N, sigma, s, slip, vs], [powers],
-                             ["x", "U", "p", "N", "sigma", "s", "slip", "vs"], ["P"])
-    power = ca.Function("power", [x, U, p, N, sigma, s], [power_slip(x, U, p, N, sigma, s, zero3, zero3)],
+    power_slip = ca.Function("power_slip", [x, U, p, N, sigma, s, slip, vs, rp], [powers],
+                             ["x", "U", "p", "N", "sigma", "s", "slip", "vs", "rp"], ["P"])
+    power = ca.Function("power", [x, U, p, N, sigma, s], [power_slip(x, U, p, N, sigma, s, zero3, zero3, zero6)],
                         ["x", "U", "p", "N", "sigma", "s"], ["P"])
 
     # the road (eq. 17): vertical dynamics of the body and the loads they make
     xr = ca.SX.sym("xr", 3)
     grid = ca.SX.sym("grid", road_points)
     heights = ca.SX.sym("heights", road_points)
-    table = ca.interpolant("road", "linear", [road_points], 1)
-    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table)
-    loads = ca.Function("loads", [x, xr, p, grid, heights], [Nr, Fb, hr, hdr],
-                        ["x", "xr", "p", "grid", "heights"], ["N", "F_b", "h", "hdot"])
-    xrdot = ca.vertcat(xr[1], Fb / P["m1"], Vr)  # eq. 17 with the platform as sprung mass
+    if road_points > 2:
+        table = ca.interpolant("road", "linear", [road_points], 1)
+    else:  # a flat road (the two-point table of no road): no lookup at all
+        table = lambda s_, g_, h_: ca.SX(0)  # noqa: E731
+    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, (rp[0], rp[1]))
+    loads = ca.Function("loads", [x, xr, p, grid, heights, rp], [Nr, Fb, hr, hdr],
+                        ["x", "xr", "p", "grid", "heights", "rp"], ["N", "F_b", "h", "hdot"])
+    # eq. 17, the sprung mass being the platform with what it carries
+    xrdot = ca.vertcat(xr[1], Fb / (P["m1"] + P["mp"]), Vr)
+    xrdot_f = ca.Function("xrdot", [x, xr, p, grid, heights, rp], [xrdot])
 
     # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
     # quadratures of the powers on the same stages.
     # The voltages may ramp within the step: U(t0 + tau) = U + tau dU (dU [V/s]).
+    # rp3 (18,): the payload's (r, r', r'') at t0, t0 + h/2 and t0 + h.
     h = ca.SX.sym("h")
     dU = ca.SX.sym("dU", 2)
+    rp3 = ca.SX.sym("rp3", 18)
     Um, Ue = U + 0.5 * h * dU, U + h * dU
 
-    def rates(xx, rr, uu):
-        n_k = loads(xx, rr, p, grid, heights)[0]
-        xd_ = accel_slip(xx, uu, p, n_k, sigma, s, slip, vs)
-        zr_ = ca.substitute(xrdot, ca.vertcat(x, xr), ca.vertcat(xx, rr))
-        pw_ = power_slip(xx, uu, p, n_k, sigma, s, slip, vs)
+    def rates(xx, rr, uu, pp):
+        n_k = loads(xx, rr, p, grid, heights, pp)[0]
+        xd_ = accel_slip(xx, uu, p, n_k, sigma, s, slip, vs, pp)
+        zr_ = xrdot_f(xx, rr, p, grid, heights, pp)
+        pw_ = power_slip(xx, uu, p, n_k, sigma, s, slip, vs, pp)
         return xd_, zr_, pw_
 
-    k1, r1, p1 = rates(x, xr, U)
-    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um)
-    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um)
-    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue)
+    r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
+    k1, r1, p1 = rates(x, xr, U, r0)
+    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
+    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
+    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue, re)
     xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     xrn = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
     dE = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
@@ -434,22 +505,36 @@ def build_model(road_points: int = 2) -> Model:
     both = sigma[0] * sigma[1] * all_held
     hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
     xn = hold * x + (1 - hold) * xn
-    xn = project_slip(xn, p, sigma, slip)
+    xn = project_slip(xn, p, sigma, slip, re)
     step = ca.Function(
-        "step", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU], [xn, xrn, dE],
-        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU"],
+        "step", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3], [xn, xrn, dE],
+        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],
         ["x_next", "xr_next", "dE"],
     )
-    Mbar_x = ca.Function("Mbar_x", [x, p], [Mbar])
-    energy = ca.Function(
-        "energy", [x, p], [ca.vertcat(0.5 * ca.mtimes([qd.T, Mbar_x(x, p), qd]), 0.5 * P["L"] * ca.dot(cur, cur))],
-        ["x", "p"], ["E"],
+    T = 0.5 * ca.dot(Xdq, Mdiag * Xdq)
+    energy_rp = ca.Function(
+        "energy_rp", [x, p, rp], [ca.vertcat(T, 0.5 * P["L"] * ca.dot(cur, cur))], ["x", "p", "rp"], ["E"],
     )
+    # everything the reaction report needs at one row, from the same expressions
+    Nrow = loads(x, xr, p, grid, heights, rp)[0]
+    _, lam_r, lamf_r, Z_r, _ = kkt_slip(x, p, Nrow, sigma, s, slip, vs, rp)
+    _, _, G_r, _, Ef_r, _ = qp_slip(x, p, Nrow, sigma, s, slip, vs, rp)
+    R_r = ca.mtimes(G_r.T, lam_r) + ca.mtimes(Ef_r.T, lamf_r)
+    report_row = ca.Function(
+        "report_row", [x, xr, U, p, grid, heights, sigma, s, slip, vs, rp],
+        [Nrow, lam_r, lamf_r, Z_r, R_r, kinematics_rp(q, qd, p, rp)[1],
+         power_slip(x, U, p, Nrow, sigma, s, slip, vs, rp), energy_rp(x, p, rp)],
+        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "rp"],
+        ["N", "lam", "lam_f", "Z", "R", "Xdot", "P", "E"],
+    )
+    energy = ca.Function("energy", [x, p], [energy_rp(x, p, zero6)], ["x", "p"], ["E"])
     return Model(
-        road_points=road_points, kinematics=kinematics, qp=qp, qp_slip=qp_slip, kkt=kkt,
+        road_points=road_points, payload=payload, nb=nb, nc=nc,
+        kinematics=kinematics, kinematics_rp=kinematics_rp, qp=qp, qp_slip=qp_slip, kkt=kkt,
         kkt_slip=kkt_slip, accel=accel, project=project, project_slip=project_slip, step=step,
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
-        power=power, power_slip=power_slip, energy=energy,
+        mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
+        energy_rp=energy_rp, report_row=report_row,
     )
 
 
@@ -459,7 +544,7 @@ JOINED = (3, 4, 5, 7, 8, 9)
 """Body coordinates fixed by the joint rows 0-5 (wheel centres and yaws), in row order."""
 
 
-def _kkt_solve(H, g, G, gam, Ef, sigma, held):
+def _kkt_solve(H, g, G, gam, Ef, sigma, held, joint_rows, joined):
     """Solve the KKT system of the step QP by block elimination of the joint rows.
 
     The joint rows read ``Xdd_D = -Gj_P Xdd_P - gamma_j`` (their block on the joined
@@ -467,17 +552,19 @@ def _kkt_solve(H, g, G, gam, Ef, sigma, held):
     the 5 primary coordinates, with the 3 rolling rows and the 2 stick rows, is solved in
     closed form, and the joint multipliers follow from the joined rows of the stationarity
     condition: ``lam_j = (H Xdd + g - Gr' lam_r - Ef' lam_f)_D``. A rolling row whose
-    contact slides (``held = 0``) reads ``lam_r = 0`` instead, like the stick rows. The result is the exact
-    solution of the full system (no regularisation); it only avoids a symbolic
-    factorisation of the full 22 x 22 matrix.
+    contact slides (``held = 0``) reads ``lam_r = 0`` instead, like the stick rows. The
+    result is the exact solution of the full system (no regularisation); it only avoids a
+    symbolic factorisation of the full matrix.
     """
-    P, D = list(PRIMARY), list(JOINED)
-    Gj, Gr = G[0:6, :], G[6:NC, :]
-    gj, gr = gam[0:6], gam[6:NC]
-    if not ca.SX(Gj[:, D]).is_eye() and not _is_identity(Gj[:, D]):
+    nb = H.size1()
+    P = [j for j in range(nb) if j not in joined]
+    D = list(joined)
+    Gj, Gr = G[joint_rows, :], G[6:9, :]
+    gj, gr = gam[joint_rows], gam[6:9]
+    if not _is_identity(Gj[:, D]):
         raise RuntimeError("joint rows are not in the expected explicit form")
-    S = ca.SX.zeros(NB, len(P))
-    s0 = ca.SX.zeros(NB)
+    S = ca.SX.zeros(nb, len(P))
+    s0 = ca.SX.zeros(nb)
     for a, j in enumerate(P):
         S[j, a] = 1
     S[D, :] = -Gj[:, P]
@@ -487,7 +574,7 @@ def _kkt_solve(H, g, G, gam, Ef, sigma, held):
     Grr = ca.mtimes(Gr, S)
     grr = gr + ca.mtimes(Gr, s0)
     Efr = ca.mtimes(Ef, S)
-    nr = NC - 6
+    nr = 3
     K = ca.blockcat(
         [
             [Hr, -Grr.T, -Efr.T],
@@ -500,8 +587,10 @@ def _kkt_solve(H, g, G, gam, Ef, sigma, held):
     Xdd = ca.mtimes(S, XP) + s0
     resid = ca.mtimes(H, Xdd) + g - ca.mtimes(Gr.T, lam_r) - ca.mtimes(Ef.T, lam_f)
     lam_j = resid[D]
-    # exactly 0 for a rolling wheel and a sliding contact
-    return Xdd, ca.vertcat(lam_j, held * lam_r), sigma * lam_f
+    lam = ca.SX.zeros(G.size1())
+    lam[joint_rows] = lam_j
+    lam[6:9] = held * lam_r  # exactly 0 for a sliding contact
+    return Xdd, lam, sigma * lam_f  # exactly 0 for a rolling wheel
 
 
 def _is_identity(M) -> bool:

@@ -109,6 +109,11 @@ class Robot:
     """c of eq. 17 [N/m] (named apart from the motor constant); 0 without a rough road."""
     suspension_damping: float = 0.0
     """alpha of eq. 17 [N s/m]."""
+    moving_payload_mass: float = 0.0
+    """mp [kg]: a payload carried along a prescribed path on the platform (a body of the
+    QP with a rheonomic constraint); 0 for none."""
+    moving_payload_yaw_inertia: float = 0.0
+    """Jp [kg m^2]: its yaw inertia about its centre."""
 
     # ---- derived quantities -------------------------------------------------------
     @property
@@ -156,6 +161,7 @@ class Robot:
                 self.rolling_friction, self.gravity,
                 p.com_lateral, self.slip_friction,
                 self.suspension_stiffness, self.suspension_damping,
+                self.moving_payload_mass, self.moving_payload_yaw_inertia,
             ],
             dtype=float,
         )
@@ -164,25 +170,32 @@ class Robot:
 PARAM_NAMES = (
     "m1", "J1", "a", "b", "l", "r", "mk", "Jy", "Jz",
     "n", "c", "R", "L", "mu_n", "mu_b", "delta", "g",
-    "e", "mu", "ks", "cs",
+    "e", "mu", "ks", "cs", "mp", "Jp",
 )
 """Order of the entries of :meth:`Robot.vector`."""
 
 
-def static_loads(p):
+def static_loads(p, payload_at=(0.0, 0.0)):
     """Static normal loads (N1, N2, N_casters) [N] from a parameter vector (numbers or CasADi
     symbols alike: the same formula serves the loader and the model).
 
-    The platform's weight m1 g acts at C1 = (a, e) in the platform frame. The driving axle
-    and the casters' axle (b ahead) share it by the lever rule along x1: the casters carry
-    m1 g a / b. Each axle's load is shared between its left and right by the lever rule
-    along y1 over the track 2 l: wheel 1 (at y1 = -l) carries (l - e) / (2 l) of the axle's
-    share, wheel 2 (at +l) the rest. Each wheel also carries its own weight mk g.
+    The platform's weight m1 g acts at C1 = (a, e) in the platform frame, a moving
+    payload's weight mp g at ``payload_at`` (x1, y1) from A. The driving axle and the
+    casters' axle (b ahead) share each weight by the lever rule along x1: the casters carry
+    m g x / b. Each axle's share is split between its left and right by the lever rule
+    along y1 over the track 2 l: wheel 1 (at y1 = -l) carries (l - y) / (2 l) of it, wheel 2
+    (at +l) the rest. Each wheel also carries its own weight mk g.
     """
-    m1, a, b, l, mk, g, e = (p[PARAM_NAMES.index(k)] for k in ("m1", "a", "b", "l", "mk", "g", "e"))
-    casters = m1 * g * a / b
-    axle = m1 * g * (b - a) / b
-    return axle * (l - e) / (2 * l) + mk * g, axle * (l + e) / (2 * l) + mk * g, casters
+    m1, a, b, l, mk, g, e, mp = (
+        p[PARAM_NAMES.index(k)] for k in ("m1", "a", "b", "l", "mk", "g", "e", "mp")
+    )
+    px, py = payload_at
+    casters = m1 * g * a / b + mp * g * px / b
+    axle1 = m1 * g * (b - a) / b
+    axlep = mp * g * (b - px) / b
+    n1 = axle1 * (l - e) / (2 * l) + axlep * (l - py) / (2 * l) + mk * g
+    n2 = axle1 * (l + e) / (2 * l) + axlep * (l + py) / (2 * l) + mk * g
+    return n1, n2, casters
 
 
 def default_robot() -> Robot:

@@ -6,6 +6,7 @@ names the file, the key path and what was expected. Nothing downstream re-checks
 
 from __future__ import annotations
 
+import bisect
 import math
 import re
 from collections.abc import Callable
@@ -68,7 +69,7 @@ class VoltageSchedule:
     """``zero_order`` or ``linear``."""
 
     def _segment(self, t: float) -> int:
-        return max(int(np.searchsorted(self.times, t, side="right")) - 1, 0)
+        return max(bisect.bisect_right(self.times, t) - 1, 0)
 
     def at(self, t: float) -> tuple[float, float]:
         """The voltages (U1, U2) [V] at time t [s] (right-continuous at the knots)."""
@@ -88,6 +89,33 @@ class VoltageSchedule:
             return 0.0, 0.0
         dt = self.times[k + 1] - self.times[k]
         return (self.U1[k + 1] - self.U1[k]) / dt, (self.U2[k + 1] - self.U2[k]) / dt
+
+    def at_many(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`at` for an array of times: (n, 2) [V]."""
+        times = np.asarray(self.times)
+        k = np.maximum(np.searchsorted(times, t, side="right") - 1, 0)
+        U = np.column_stack([np.asarray(self.U1)[k], np.asarray(self.U2)[k]])
+        if self.hold == "linear" and len(times) > 1:
+            inner = k + 1 < len(times)
+            kk = np.minimum(k + 1, len(times) - 1)
+            w = np.where(inner, (t - times[k]) / np.where(inner, times[kk] - times[k], 1.0), 0.0)
+            U1, U2 = np.asarray(self.U1), np.asarray(self.U2)
+            U = np.column_stack([U1[k] + w * (U1[kk] - U1[k]), U2[k] + w * (U2[kk] - U2[k])])
+        return U
+
+    def slope_many(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`slope` for an array of times: (n, 2) [V/s]."""
+        n = np.size(t)
+        if self.hold != "linear" or len(self.times) < 2:
+            return np.zeros((n, 2))
+        times = np.asarray(self.times)
+        k = np.maximum(np.searchsorted(times, t, side="right") - 1, 0)
+        inner = k + 1 < len(times)
+        kk = np.minimum(k + 1, len(times) - 1)
+        span = np.where(inner, times[kk] - times[k], 1.0)
+        U1, U2 = np.asarray(self.U1), np.asarray(self.U2)
+        return np.column_stack([np.where(inner, (U1[kk] - U1[k]) / span, 0.0),
+                                np.where(inner, (U2[kk] - U2[k]) / span, 0.0)])
 
     def breakpoints(self) -> tuple[float, ...]:
         """Times [s] at which the voltages (or their slopes) jump: all knots but the first."""
@@ -544,13 +572,39 @@ def _parse_payload(node: Any, src: str, path: str):
     return PayloadSpec(v["mass"], v["time"], pos, mode, v["yaw_inertia"])
 
 
+def _point(node: Any, src: str, path: str) -> tuple[float, float]:
+    if not isinstance(node, list) or len(node) != 2:
+        raise _expected(src, path, "[x1, y1] in the platform frame [m]", node)
+    return tuple(_number(c, src, f"{path}[{k}]", "", "[m]") for k, c in enumerate(node))
+
+
+_MOVING = {
+    "mass": _Field("positive", "moving payload mass [kg]"),
+    "period": _Field("positive", "period of the path [s]"),
+    "yaw_inertia": _Field("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
+}
+
+
+def _parse_moving_payload(node: Any, src: str, path: str, robot_node: Any):
+    from .disturbances import MovingPayloadSpec
+
+    _mapping(node, src, path, ("mass", "from", "to", "period"), ("yaw_inertia",))
+    v = _fields({k: node[k] for k in _MOVING if k in node}, src, path, _MOVING)
+    a = _point(node["from"], src, _join(path, "from"))
+    b = _point(node["to"], src, _join(path, "to"))
+    return MovingPayloadSpec(v["mass"], a, b, v["period"], v["yaw_inertia"])
+
+
 def _parse_disturbances(node: Any, src: str, path: str):
     from .disturbances import Disturbances
 
-    _mapping(node, src, path, (), ("road", "payload"))
+    _mapping(node, src, path, (), ("road", "payload", "moving_payload"))
     road = _parse_road(node["road"], src, _join(path, "road")) if "road" in node else None
     payload = _parse_payload(node["payload"], src, _join(path, "payload")) if "payload" in node else None
-    return Disturbances(road=road, payload=payload)
+    moving = None
+    if "moving_payload" in node:
+        moving = _parse_moving_payload(node["moving_payload"], src, _join(path, "moving_payload"), None)
+    return Disturbances(road=road, payload=payload, moving_payload=moving)
 
 
 def _parse_seed(node: Any, src: str, path: str) -> int:
@@ -561,7 +615,16 @@ def _parse_seed(node: Any, src: str, path: str) -> int:
 
 def _check_disturbances(parsed: dict[str, Any], src: str) -> None:
     dist = parsed.get("disturbances")
-    if dist is None or dist.payload is None:
+    if dist is None:
+        return
+    mp = dist.moving_payload
+    if mp is not None:
+        plat, l = parsed["robot"].platform, parsed["robot"].wheels.half_track
+        for key, (px, py) in (("from", mp.start_at), ("to", mp.end_at)):
+            if not (0.0 <= px < plat.wheelbase and abs(py) < l):
+                raise _expected(src, f"disturbances.moving_payload.{key}",
+                                "a point over the platform, 0 <= x1 < wheelbase and |y1| < half_track", [px, py])
+    if dist.payload is None:
         return
     from .disturbances import check_platform, with_payload
 

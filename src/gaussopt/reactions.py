@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .model import NB, NC
 from .params import PARAM_NAMES, static_loads
 
 REACTION_COLUMNS = (
@@ -34,7 +33,12 @@ REACTION_COLUMNS = (
 )
 """Columns of ``reactions.csv`` (units in :data:`REACTION_UNITS`)."""
 
+PAYLOAD_COLUMNS = ("RP_x", "RP_y", "MP", "P_drive", "E_drive")
+"""Columns added with a moving payload: the platform's force (platform frame) and moment on
+it, and the power and work of the drive that moves it along its path."""
+
 REACTION_UNITS = {
+    "RP_x": "N", "RP_y": "N", "MP": "N m", "P_drive": "W", "E_drive": "J",
     "t": "s", "Z": "N^2/kg", "Z_eq18": "N^2/kg", "Z_platform": "N^2/kg",
     "F_lat": "N", "F_lat1": "N", "F_lat2": "N", "F_trac1": "N", "F_trac2": "N",
     "R12_x": "N", "R12_y": "N", "M12": "N m", "R12_wx": "N", "R12_wy": "N",
@@ -67,22 +71,18 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     """
     model = sim.model
     n = len(result.t)
-    X = result.x.T
+    RP = np.zeros((n, 6)) if result.rp is None else result.rp
+    cols = (
+        result.x, result.xr, result.U, result.params, np.tile(sim.grid, (n, 1)),
+        np.tile(sim.heights, (n, 1)), result.stuck.astype(float), result.sign,
+        result.slip.astype(float), result.slip_sign, RP,
+    )
+    N, lam, lam_f, Z, R, Xdot, powers, energies = _report_rows(model, cols)
+    P = result.params.T
     sigma = result.stuck.T.astype(float)
     s = result.sign.T
     slip = result.slip.T.astype(float)
     vs = result.slip_sign.T
-    P = result.params.T
-    grid = np.tile(sim.grid[:, None], (1, n))
-    heights = np.tile(sim.heights[:, None], (1, n))
-    N = np.array(model.loads.map(n)(X, result.xr.T, P, grid, heights)[0])
-    kkt = model.kkt_slip.map(n)
-    Xdd, lam, lam_f, Z, F = (np.array(v) for v in kkt(X, P, N, sigma, s, slip, vs))
-    _, _, G, _, Ef, _ = (np.array(v) for v in model.qp_slip.map(n)(X, P, N, sigma, s, slip, vs))
-    _, Xdot = (np.array(v) for v in model.kinematics.map(n)(X[:5], X[5:10], P))
-    U = result.U.T
-    powers = np.array(model.power_slip.map(n)(X, U, P, N, sigma, s, slip, vs))
-    energies = np.array(model.energy.map(n)(X, P))
 
     rob = sim.robot
     l = P[PARAM_NAMES.index("l")]
@@ -122,8 +122,11 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     M_fr = np.where(sigma > 0, lam_f, -delta * N * s)
 
     # the total constraint force on each body coordinate and eq. 18
-    R = _gen_force(G, lam, n) + _gen_force(Ef, lam_f, n)
-    mass = P[[0, 0, 1, 6, 6, 8, 7, 6, 6, 8, 7]]  # (11, n): m1 m1 J1 mk mk Jz Jy ...
+    im = {k: PARAM_NAMES.index(k) for k in ("m1", "J1", "mk", "Jz", "Jy", "mp", "Jp")}
+    order = ["m1", "m1", "J1", "mk", "mk", "Jz", "Jy", "mk", "mk", "Jz", "Jy"]
+    if model.payload:
+        order += ["mp", "mp", "Jp"]
+    mass = P[[im[k] for k in order]]  # (nb, n): the mass of each body coordinate
     pos = mass > 0
     Z_eq18 = 0.5 * np.sum(np.where(pos, R**2 / np.where(pos, mass, 1.0), 0.0), axis=0)
     Z_platform = 0.5 * np.sum(R[:3] ** 2 / mass[:3], axis=0)
@@ -151,15 +154,46 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3], "E_slip": result.energy[:, 4],
         "E_kin": energies[0], "E_mag": energies[1],
     }
+    if model.payload:
+        # the platform's force on the moving payload (platform frame) and its power
+        fpx, fpy = to_platform(lam[9], lam[10])
+        out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": powers[5],
+                    "E_drive": result.energy[:, 5]})
     # no negative zeros in the output (they are equal to 0, but read oddly)
     return {k: (v + 0.0 if np.asarray(v).dtype.kind == "f" else v) for k, v in out.items()}
 
 
-def _gen_force(G, lam, n):
-    """G' lam per row: G is (rows, NB*n) from a mapped Function (blocks side by side)."""
-    rows = G.shape[0]
-    Gb = G.reshape(rows, n, NB).transpose(0, 2, 1)  # (rows, NB, n)
-    return np.einsum("rbn,rn->bn", Gb, lam)
+REPORT_BLOCK = 1024
+"""Rows per call of the compiled report Function."""
+_REPORT_MAPS: dict = {}
+
+
+def _report_rows(model, cols):
+    """Evaluate :attr:`gaussopt.model.Model.report_row` at every row, in compiled blocks.
+
+    ``cols``: the row-wise inputs (n, k) in the Function's order. Returns its outputs as
+    (k, n) arrays."""
+    from .compiled import compiled
+
+    key = id(model)
+    if key not in _REPORT_MAPS:
+        fmap = model.report_row.map(REPORT_BLOCK)
+        name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
+        _REPORT_MAPS[key] = compiled([fmap], name)[fmap.name()]
+    f = _REPORT_MAPS[key]
+    n = cols[0].shape[0]
+    parts = []
+    for a in range(0, n, REPORT_BLOCK):
+        b = min(a + REPORT_BLOCK, n)
+        block = []
+        for c in cols:
+            cb = c[a:b]
+            if b - a < REPORT_BLOCK:  # pad with the last row
+                cb = np.vstack([cb, np.repeat(cb[-1:], REPORT_BLOCK - (b - a), axis=0)])
+            block.append(cb.T)
+        outs = f(*block)
+        parts.append([np.array(o)[:, : b - a] for o in outs])
+    return [np.concatenate([p[k] for p in parts], axis=1) for k in range(len(parts[0]))]
 
 
 def energy_balance(columns: dict[str, np.ndarray], load_change: float = 0.0) -> dict[str, float]:
@@ -179,11 +213,13 @@ def energy_balance(columns: dict[str, np.ndarray], load_change: float = 0.0) -> 
         "kinetic_change": float(columns["E_kin"][-1] - columns["E_kin"][0]),
         "magnetic_change": float(columns["E_mag"][-1] - columns["E_mag"][0]),
         "load_change": float(load_change),
+        "payload_drive": float(columns["E_drive"][-1]) if "E_drive" in columns else 0.0,
     }
     spent = (
         out["copper_loss"] + out["road_resistance"] + out["rolling_friction"] + out["slip_friction"]
         + out["kinetic_change"] + out["magnetic_change"] - out["load_change"]
     )
+    E_in = E_in + out["payload_drive"]  # the payload's drive does work too
     out["residual"] = E_in - spent
     out["relative_residual"] = abs(E_in - spent) / max(abs(E_in), 1e-300)
     return out

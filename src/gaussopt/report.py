@@ -359,6 +359,7 @@ _ENERGY = (
     ("slip_friction", "sliding contacts (wheel slip)", "J"),
     ("kinetic_change", "change of kinetic energy", "J"),
     ("load_change", "kinetic energy added when the load lands (< 0: lost in the impact)", "J"),
+    ("payload_drive", "work of the moving payload's drive (counted as input)", "J"),
     ("magnetic_change", "change of magnetic energy L i^2 / 2", "J"),
     ("residual", "residual: in - (losses + changes)", "J"),
     ("relative_residual", "relative residual |residual| / in", "-"),

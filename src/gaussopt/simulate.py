@@ -40,7 +40,9 @@ TRAJECTORY_COLUMNS = (
 held by static rolling friction)."""
 
 MAX_EVENTS_PER_STEP = 50
-CHUNK = 64
+NPOWER = 6
+"""Entries of :attr:`gaussopt.model.Model.power_slip` (and of the energies)."""
+CHUNK = 256
 """Steps per call of the compiled step loop (``mapaccum``) on the fast path."""
 
 
@@ -103,7 +105,7 @@ class SimulationResult:
     friction sign s_k of each wheel (the direction it rolls in, or last rolled in);
     ``slip`` (n, 3) bool, the contacts (long1, long2, lat) that slide; ``slip_sign`` (n, 3);
     ``params`` (n, NP) the parameter vector in force (it changes when a load lands);
-    ``energy`` (n, 5) [J] the energies of :attr:`gaussopt.model.Model.power_slip`
+    ``energy`` (n, 6) [J] the energies of :attr:`gaussopt.model.Model.power_slip`
     accumulated from t = 0. Rows after a failure are not included.
     """
 
@@ -129,6 +131,8 @@ class SimulationResult:
     """Kinetic energy [J] added at once by a load change (negative: lost in a drop)."""
     rows_total: int = 0
     """Rows the run produced (more than ``len(t)`` when they were streamed in blocks)."""
+    rp: np.ndarray | None = None
+    """(n, 6): the moving payload's (r, r', r'') in the platform frame, if there is one."""
 
     @property
     def steps(self) -> int:
@@ -164,6 +168,9 @@ class SimulationResult:
             out["sliding1"] = self.slip[:, 0].astype(int)
             out["sliding2"] = self.slip[:, 1].astype(int)
             out["sliding_lat"] = self.slip[:, 2].astype(int)
+        if self.rp is not None:
+            out["payload_x1"] = self.rp[:, 0] + 0.0
+            out["payload_y1"] = self.rp[:, 1] + 0.0
         return out
 
     def final_state(self) -> dict[str, float]:
@@ -187,14 +194,16 @@ def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
 
 
-_MODELS: dict[int, Model] = {}
+_MODELS: dict[tuple[int, bool], Model] = {}
 
 
-def get_model(road_points: int = 2) -> Model:
-    """The model for a road table of ``road_points`` entries, built once per process."""
-    if road_points not in _MODELS:
-        _MODELS[road_points] = build_model(road_points)
-    return _MODELS[road_points]
+def get_model(road_points: int = 2, payload: bool = False) -> Model:
+    """The model for a road table of ``road_points`` entries (and a moving payload or not),
+    built once per process."""
+    key = (road_points, payload)
+    if key not in _MODELS:
+        _MODELS[key] = build_model(road_points, payload)
+    return _MODELS[key]
 
 
 def road_table(road: Road | None) -> tuple[np.ndarray, np.ndarray]:
@@ -219,14 +228,21 @@ class Simulator:
         take a road table of the size the road needs.
     road : Road, optional
         The road profile (eq. 17). Its suspension is the robot's ``suspension_*``.
+    payload_path : callable, optional
+        t -> (r, r', r'') (6,): the prescribed path of the moving payload (mass
+        ``robot.moving_payload_mass``) in the platform frame from A.
     """
 
     def __init__(self, robot: Robot, model: Model | None = None, qp: GaussQP | None = None,
-                 road: Road | None = None):
+                 road: Road | None = None, payload_path: Callable[[float], np.ndarray] | None = None):
         self.robot = robot
         self.road = road
+        self.payload_path = payload_path
         self.grid, self.heights = road_table(road)
-        self.model = model if model is not None else get_model(len(self.grid))
+        with_payload = payload_path is not None
+        self.model = model if model is not None else get_model(len(self.grid), with_payload)
+        if self.model.payload != with_payload:
+            raise ValueError("the model's moving payload does not match the payload path given")
         if self.model.road_points != len(self.grid):
             raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
         self.qp = qp if qp is not None else GaussQP(self.model)
@@ -243,35 +259,58 @@ class Simulator:
         self.slip_model = robot.slip_friction > 0.0
 
     # ---- low-level pieces -------------------------------------------------------------
-    def loads(self, x, xr) -> np.ndarray:
-        """Normal loads (N1, N2) [N] at a state (static without a road)."""
-        return np.array(self.model.loads(x, xr, self.p, self.grid, self.heights)[0]).ravel()
+    def _rp(self, t: float) -> np.ndarray:
+        """The moving payload's (r, r', r'') at t (zeros without one)."""
+        return np.zeros(6) if self.payload_path is None else np.asarray(self.payload_path(t), dtype=float)
 
-    def _bounds(self, x, xr) -> np.ndarray:
+    def _rp_many(self, ts: np.ndarray) -> np.ndarray:
+        if self.payload_path is None:
+            return np.zeros((len(ts), 6))
+        return np.array([self._rp(t) for t in ts])
+
+    def _rp3_many(self, ts: np.ndarray, h: float) -> np.ndarray:
+        """(len(ts), 18): :meth:`_rp3` at each time."""
+        if self.payload_path is None:
+            return np.zeros((len(ts), 18))
+        return np.array([self._rp3(t, h) for t in ts])
+
+    def _rp3(self, t: float, h: float) -> np.ndarray:
+        if self.payload_path is None:
+            return np.zeros(18)
+        return np.concatenate([self._rp(t), self._rp(t + 0.5 * h), self._rp(t + h)])
+
+    def loads(self, x, xr, t: float = 0.0) -> np.ndarray:
+        """Normal loads (N1, N2) [N] at a state (static without a road)."""
+        return np.array(self.model.loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]).ravel()
+
+    def _bounds(self, x, xr, t) -> np.ndarray:
         """Friction bounds of the five elements at a state."""
-        N = self.loads(x, xr)
+        N = self.loads(x, xr, t)
         mu = self.robot.slip_friction
         return np.concatenate([self.robot.rolling_friction * N, mu * np.array([N[0], N[1], N[0] + N[1]])])
 
-    def _step_energy(self, x, xr, U, mode, h):
-        """One RK4 step; U is (U at the start of the step (2,), its slope dU/dt (2,));
-        mode is (held (5,), sign (5,))."""
+    def _step_energy(self, x, xr, U, mode, h, t):
+        """One RK4 step from time t; U is (U at the start of the step (2,), its slope dU/dt
+        (2,)); mode is (held (5,), sign (5,))."""
         held, sg = mode
         xn, xrn, dE = self.model.step(
-            x, xr, U[0], self.p, self.grid, self.heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1]
+            x, xr, U[0], self.p, self.grid, self.heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
+            self._rp3(t, h),
         )
         return np.array(xn).ravel(), np.array(xrn).ravel(), np.array(dE).ravel()
 
-    def _step(self, x, xr, U, mode, h):
-        return self._step_energy(x, xr, U, mode, h)[:2]
+    def _step(self, x, xr, U, mode, h, t):
+        return self._step_energy(x, xr, U, mode, h, t)[:2]
 
-    def _forces(self, x, xr, mode) -> np.ndarray:
+    def _forces(self, x, xr, mode, t) -> np.ndarray:
         """Forces of the five friction elements from the KKT solve: the friction moments of
         stuck wheels and the contact forces (long1, long2, lat)."""
         held, sg = mode
-        N = self.loads(x, xr)
-        _, lam, lam_f, _, _ = self.model.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:])
-        return np.concatenate([np.array(lam_f).ravel(), np.array(lam).ravel()[6:]])
+        N = self.loads(x, xr, t)
+        _, lam, lam_f, _, _ = self.model.kkt_slip(
+            x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t)
+        )
+        return np.concatenate([np.array(lam_f).ravel(), np.array(lam).ravel()[6:9]])
 
     def _velocities(self, x) -> np.ndarray:
         """Velocities of the five friction elements: spin rates and slip velocities."""
@@ -281,7 +320,7 @@ class Simulator:
     def _lam_f(self, x, sigma, s):
         return np.array(self.model.kkt(x, self.p, self.N, sigma, s)[2]).ravel()
 
-    def decide(self, x, xr, mode, forced=()):
+    def decide(self, x, xr, mode, forced=(), t: float = 0.0):
         """Friction state of the elements that can change it here, from the conic QP.
 
         Candidates are the wheels whose spin rate is exactly zero and, with wheel slip, the
@@ -299,12 +338,13 @@ class Simulator:
             cand[2:] = [(held[2 + j] == 1.0 or False) and (2 + j) not in forced for j in range(3)]
         if not cand.any():
             return held, sg
-        N = self.loads(x, xr)
-        bound = self._bounds(x, xr)
+        N = self.loads(x, xr, t)
+        bound = self._bounds(x, xr, t)
         contacts = (held[2:] == 1.0) if self.slip_model else None
         sol = self.qp.conic(
             x, self.p, N, cand[:2], sg[:2],
             contacts=contacts, slip=(1 - held[2:]) if self.slip_model else None, vs=sg[2:],
+            rp=self._rp(t),
         )
         force = np.concatenate([sol.lam_f, sol.lam[6:]])
         for e in np.flatnonzero(cand):
@@ -315,17 +355,17 @@ class Simulator:
                 sg[e] = -math.copysign(1.0, force[e])
         return held, sg
 
-    def _event_value(self, kind, e, x, xr, mode):
+    def _event_value(self, kind, e, x, xr, mode, t):
         """Signed event function: positive before the event, negative after."""
         if kind == "stop":
             return mode[1][e] * self._velocities(x)[e]
-        return self._bounds(x, xr)[e] - abs(self._forces(x, xr, mode)[e])
+        return self._bounds(x, xr, t)[e] - abs(self._forces(x, xr, mode, t)[e])
 
-    def _locate(self, kind, e, x0, xr0, U, mode, h):
+    def _locate(self, kind, e, x0, xr0, U, mode, h, t0):
         """Step length in (0, h] at which the event function crosses zero (Illinois)."""
         a, b = 0.0, h
-        fa = self._event_value(kind, e, x0, xr0, mode)
-        fb = self._event_value(kind, e, *self._step(x0, xr0, U, mode, h), mode)
+        fa = self._event_value(kind, e, x0, xr0, mode, t0)
+        fb = self._event_value(kind, e, *self._step(x0, xr0, U, mode, h, t0), mode, t0 + h)
         if fa <= 0.0:
             return 0.0
         side = 0
@@ -333,7 +373,7 @@ class Simulator:
             c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
             if not (a < c < b):
                 c = 0.5 * (a + b)
-            fc = self._event_value(kind, e, *self._step(x0, xr0, U, mode, c), mode)
+            fc = self._event_value(kind, e, *self._step(x0, xr0, U, mode, c, t0), mode, t0 + c)
             if fc > 0.0:
                 a, fa = c, fc
                 if side == 1:
@@ -348,7 +388,7 @@ class Simulator:
                 break
         return b
 
-    def _pending(self, x, xn, xrn, mode):
+    def _pending(self, x, xn, xrn, mode, t):
         """Events that happen within the step x -> xn."""
         held, sg = mode
         active = np.zeros(5, dtype=bool)
@@ -365,16 +405,16 @@ class Simulator:
                     out.append(("stop", e))
             else:
                 if force is None:
-                    force, bound = self._forces(xn, xrn, mode), self._bounds(xn, xrn)
+                    force, bound = self._forces(xn, xrn, mode, t), self._bounds(xn, xrn, t)
                 if abs(force[e]) > bound[e]:
                     out.append(("break", e))
         return out
 
-    def _hold_element(self, x, mode, e):
+    def _hold_element(self, x, mode, e, t):
         """Set an element's velocity to exactly zero (projection with it held)."""
         held = mode[0].copy()
         held[e] = 1.0
-        return np.array(self.model.project_slip(x, self.p, held[:2], 1 - held[2:])).ravel()
+        return np.array(self.model.project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))).ravel()
 
     def advance(self, x, xr, U, h, mode, t0, events):
         """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
@@ -384,32 +424,32 @@ class Simulator:
         :attr:`gaussopt.model.Model.power_slip` over the interval."""
         remaining = h
         t = t0
-        energy = np.zeros(5)
+        energy = np.zeros(NPOWER)
         for _ in range(MAX_EVENTS_PER_STEP):
-            xn, xrn, dE = self._step_energy(x, xr, U, mode, remaining)
-            pending = self._pending(x, xn, xrn, mode)
+            xn, xrn, dE = self._step_energy(x, xr, U, mode, remaining, t)
+            pending = self._pending(x, xn, xrn, mode, t + remaining)
             if not pending:
                 return xn, xrn, mode, energy + dE
-            located = [(self._locate(kind, e, x, xr, U, mode, remaining), kind, e) for kind, e in pending]
+            located = [(self._locate(kind, e, x, xr, U, mode, remaining, t), kind, e) for kind, e in pending]
             h_ev, kind, e = min(located)
             if h_ev > 0.0:
-                x, xr, dE = self._step_energy(x, xr, U, mode, h_ev)
+                x, xr, dE = self._step_energy(x, xr, U, mode, h_ev, t)
                 energy += dE
                 U = (U[0] + h_ev * U[1], U[1])
             remaining -= h_ev
             t += h_ev
             before = (mode[0].copy(), mode[1].copy())
             if kind == "stop":
-                x = self._hold_element(x, mode, e)  # its velocity := 0
+                x = self._hold_element(x, mode, e, t)  # its velocity := 0
                 held = mode[0].copy()
                 held[e] = 1.0  # a candidate to stay held: the conic QP decides
-                mode = self.decide(x, xr, (held, mode[1].copy()))
+                mode = self.decide(x, xr, (held, mode[1].copy()), t=t)
             else:
                 held, sg = mode[0].copy(), mode[1].copy()
-                force = self._forces(x, xr, mode)[e]
+                force = self._forces(x, xr, mode, t)[e]
                 held[e] = 0.0
                 sg[e] = -math.copysign(1.0, force)
-                mode = self.decide(x, xr, (held, sg), forced=(e,))
+                mode = self.decide(x, xr, (held, sg), forced=(e,), t=t)
             events.extend(_transitions(t, before, mode, stopped=e if kind == "stop" else None))
             if remaining <= 0.0:
                 return x, xr, mode, energy
@@ -443,27 +483,28 @@ class Simulator:
         idx = np.flatnonzero(bad)
         return int(idx[0]) if len(idx) else m
 
-    def _load_change(self, x, change: LoadChange) -> np.ndarray:
+    def _load_change(self, x, change: LoadChange, t: float = 0.0) -> np.ndarray:
         """Switch to the robot with the payload; with ``drop``, the velocity jump of a
         plastic impact by the impulsive Gauss principle: Mbar' qd+ = Mbar qd- along the
         motions the constraints allow (qd = H(q) pi, eq. 3)."""
         old_p = self.p
-        T_before = float(np.array(self.model.energy(x, old_p))[0, 0])
+        rp = self._rp(t)
+        T_before = float(np.array(self.model.energy_rp(x, old_p, rp))[0, 0])
         self._set_robot(change.robot)
         if change.mode != "drop":
-            self.load_energy = float(np.array(self.model.energy(x, self.p))[0, 0]) - T_before
+            self.load_energy = float(np.array(self.model.energy_rp(x, self.p, rp))[0, 0]) - T_before
             return x
         q, qd = x[:5], x[5:10]
         l, r = change.robot.wheels.half_track, change.robot.wheels.radius
         c, s = math.cos(q[2]), math.sin(q[2])
         Hm = np.array([[c, 0.0], [s, 0.0], [0.0, 1.0], [1 / r, l / r], [1 / r, -l / r]])
-        M_old = np.array(self.model.mass_matrix(q, old_p))
-        M_new = np.array(self.model.mass_matrix(q, self.p))
+        M_old = np.array(self.model.mass_matrix_rp(q, old_p, rp))
+        M_new = np.array(self.model.mass_matrix_rp(q, self.p, rp))
         # the payload arrives with no horizontal velocity: its momentum adds nothing
         pi = np.linalg.solve(Hm.T @ M_new @ Hm, Hm.T @ M_old @ qd)
         x = x.copy()
         x[5:10] = Hm @ pi
-        self.load_energy = float(np.array(self.model.energy(x, self.p))[0, 0]) - T_before
+        self.load_energy = float(np.array(self.model.energy_rp(x, self.p, rp))[0, 0]) - T_before
         return x
 
     # ---- the run ----------------------------------------------------------------------
@@ -513,10 +554,10 @@ class Simulator:
         sg = np.concatenate([np.where(x[8:10] >= 0, 1.0, -1.0), np.ones(3)])
         mode = (held, sg)
         status, message, success = "completed", "", True
-        E = np.zeros(5)
+        E = np.zeros(NPOWER)
 
         def record(x, xr, mode, t_row):
-            rows.add(t_row, x, xr, mode, self.p, schedule.at(t_row + nudge), E)
+            rows.add(t_row, x, xr, mode, self.p, schedule.at(t_row + nudge), E, self._rp(t_row))
             emit()
 
         tol = 1e-9 * dt
@@ -544,8 +585,8 @@ class Simulator:
                 if should_stop is not None and should_stop():
                     raise KeyboardInterrupt
                 if pending_load is not None and pending_load.time <= k * dt + tol:
-                    x = self._load_change(x, pending_load)
-                    mode = self.decide(x, xr, mode)
+                    x = self._load_change(x, pending_load, k * dt)
+                    mode = self.decide(x, xr, mode, t=k * dt)
                     watch = _Watch(self.robot, schedule, dt)
                     pending_load = None
                 limit = nsteps
@@ -554,21 +595,21 @@ class Simulator:
                 m = min(self._fast_steps(k, nsteps, split_steps, mode[0]), max(limit - k, 0))
                 if m > 0:
                     tj = (k + np.arange(CHUNK)) * dt
-                    Useq = np.array([schedule.at(t + nudge) for t in tj]).T
-                    dUseq = np.array([schedule.slope(t + tol) for t in tj]).T
                     held, sg = mode
-                    Xc, XRc, dEc = self._chunk(
-                        x, xr, Useq, self.p, self.grid, self.heights, held[:2], sg[:2],
-                        1 - held[2:], sg[2:], dt, dUseq,
+                    Xc, XRc, dEc = self._chunk.call(
+                        x, xr, schedule.at_many(tj + nudge), self.p, self.grid, self.heights,
+                        held[:2], sg[:2], 1 - held[2:], sg[2:], dt, schedule.slope_many(tj + tol),
+                        self._rp3_many(tj, dt),
                     )
-                    Xc, XRc, dEc = np.array(Xc), np.array(XRc), np.array(dEc)
-                    ok = self._accepted(x, Xc[:, :m], sg[:2])
-                    ok = min(ok, watch.first_bad(Xc[:, :ok]))
-                    for j in range(ok):
-                        E = E + dEc[:, j]
-                        record(Xc[:, j], XRc[:, j], mode, (k + 1 + j) * dt)
+                    ok = self._accepted(x, Xc[:m].T, sg[:2])
+                    ok = min(ok, watch.first_bad(Xc[:ok].T))
                     if ok:
-                        x, xr = Xc[:, ok - 1].copy(), XRc[:, ok - 1].copy()
+                        Erows = E + np.cumsum(dEc[:ok], axis=0)
+                        t_rows = (k + 1 + np.arange(ok)) * dt
+                        rows.add_many(t_rows, Xc[:ok], XRc[:ok], mode, self.p,
+                                      schedule.at_many(t_rows + nudge), Erows, self._rp_many(t_rows), emit)
+                        E = Erows[-1].copy()
+                        x, xr = Xc[ok - 1].copy(), XRc[ok - 1].copy()
                         k += ok
                     if ok == m:
                         continue
@@ -578,8 +619,8 @@ class Simulator:
                 cuts = [t0, *inner.tolist(), t1]
                 for a, b in zip(cuts[:-1], cuts[1:]):
                     if pending_load is not None and abs(a - pending_load.time) <= tol:
-                        x = self._load_change(x, pending_load)
-                        mode = self.decide(x, xr, mode)
+                        x = self._load_change(x, pending_load, a)
+                        mode = self.decide(x, xr, mode, t=a)
                         watch = _Watch(self.robot, schedule, dt)
                         pending_load = None
                     U = (np.array(schedule.at(a + nudge), dtype=float), np.array(schedule.slope(a + tol), dtype=float))
@@ -669,16 +710,33 @@ class _Rows:
         self.held = np.empty((capacity, 5))
         self.sgn = np.empty((capacity, 5))
         self.par = np.empty((capacity, npar))
-        self.energy = np.empty((capacity, 5))
+        self.energy = np.empty((capacity, NPOWER))
+        self.rp = np.empty((capacity, 6))
         self.n = 0
         self.total = 0
 
-    def add(self, t, x, xr, mode, p, U, E) -> None:
+    def add(self, t, x, xr, mode, p, U, E, rp) -> None:
         j = self.n
         self.t[j], self.x[j], self.xr[j], self.U[j] = t, x, xr, U
         self.held[j], self.sgn[j], self.par[j], self.energy[j] = mode[0], mode[1], p, E
+        self.rp[j] = rp
         self.n += 1
         self.total += 1
+
+    def add_many(self, t, X, XR, mode, p, U, E, rp, emit) -> None:
+        """Add consecutive rows (arrays with one row per entry), emitting full blocks."""
+        a, n = 0, len(t)
+        while a < n:
+            j = self.n
+            b = min(n, a + self.capacity - j)
+            c = b - a
+            self.t[j : j + c], self.x[j : j + c], self.xr[j : j + c] = t[a:b], X[a:b], XR[a:b]
+            self.U[j : j + c], self.energy[j : j + c], self.rp[j : j + c] = U[a:b], E[a:b], rp[a:b]
+            self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = mode[0], mode[1], p
+            self.n += c
+            self.total += c
+            a = b
+            emit()
 
     def clear(self) -> None:
         self.n = 0
@@ -690,14 +748,39 @@ class _Rows:
             stuck=self.held[:n, :2] > 0, sign=self.sgn[:n, :2].copy(), energy=self.energy[:n].copy(),
             xr=self.xr[:n].copy(), slip=self.held[:n, 2:] == 0, slip_sign=self.sgn[:n, 2:].copy(),
             params=self.par[:n].copy(), road=sim.road, events=list(events), slip_model=sim.slip_model,
-            rows_total=self.total,
+            rows_total=self.total, rp=self.rp[:n].copy() if sim.payload_path is not None else None,
         )
 
 
 _CHUNKS: dict = {}
 
 
-def _compiled_chunk(model: Model):
+class _ChunkCaller:
+    """Calls the compiled step chunk through CasADi's buffer interface: the inputs and
+    outputs are preallocated NumPy arrays (a matrix input (r x CHUNK) is a C-ordered
+    (CHUNK, r) array, the same memory), with no conversion per call."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.buf, self.eval = fn.buffer()
+        sizes_in = [(fn.size1_in(i), fn.size2_in(i)) for i in range(fn.n_in())]
+        sizes_out = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        self.args = [np.zeros((c, r)) for r, c in sizes_in]
+        self.res = [np.zeros((c, r)) for r, c in sizes_out]
+        for i, a in enumerate(self.args):
+            self.buf.set_arg(i, memoryview(a))
+        for i, a in enumerate(self.res):
+            self.buf.set_res(i, memoryview(a))
+
+    def call(self, *inputs):
+        """Outputs (X (CHUNK, 12), XR (CHUNK, 3), dE (CHUNK, 6)), copied."""
+        for a, v in zip(self.args, inputs):
+            a[...] = np.reshape(v, a.shape) if np.ndim(v) and np.size(v) == a.size and np.shape(v) != a.shape else v
+        self.eval()
+        return [r.copy() for r in self.res]
+
+
+def _compiled_chunk(model: Model) -> _ChunkCaller:
     """The model's step, mapped over CHUNK steps with ``mapaccum`` and compiled (cached per
     model object in this process, and on disk across processes)."""
     key = id(model)
@@ -705,7 +788,8 @@ def _compiled_chunk(model: Model):
         from .compiled import compiled
 
         chunk = model.step.mapaccum("step_chunk", CHUNK, [0, 1], [0, 1])
-        _CHUNKS[key] = compiled([chunk], f"gaussopt_step{model.road_points}")["step_chunk"]
+        name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
+        _CHUNKS[key] = _ChunkCaller(compiled([chunk], name)["step_chunk"])
     return _CHUNKS[key]
 
 
@@ -760,7 +844,8 @@ def make_simulator(problem: Problem, seed: int | None = None) -> tuple[Simulator
     from .disturbances import realise
 
     robot, road, change = realise(problem.disturbances, problem.robot, _seed(problem, seed))
-    return Simulator(robot, road=road), change
+    path = problem.disturbances.moving_payload if problem.disturbances is not None else None
+    return Simulator(robot, road=road, payload_path=path), change
 
 
 def constraint_drift(sim: Simulator, result: SimulationResult) -> float:
