@@ -244,3 +244,49 @@ def test_table_road_is_used_as_given(robot):
     road = make_road(spec, np.random.default_rng(0))
     assert np.interp(1.0, road.s, road.h) == 0.01
     assert np.interp(1.5, road.s, road.h) == pytest.approx(0.005)
+
+
+def test_moving_payload_reaction_is_its_mass_times_acceleration():
+    """The platform's force on the moving payload is the only horizontal force on it, so
+    RP = mp a_P (Newton), with a_P = a_A + R(psi) (r'' + 2 Omega S r' + Omega' S r - Omega^2 r)
+    computed here from the trajectory; and the energy balance counts the drive's work."""
+    problem = load_problem(resolve_problem("moving_payload"))
+    sim, _ = make_simulator(problem)
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt)
+    assert res.success
+    rc = reaction_columns(sim, res)
+    c = res.columns()
+    mp = problem.disturbances.moving_payload.mass
+    xd = np.array(sim.model.accel_slip.map(len(res.t))(
+        res.x.T, res.U.T, res.params.T,
+        np.array(sim.model.loads.map(len(res.t))(res.x.T, res.xr.T, res.params.T,
+                                                 np.tile(sim.grid[:, None], (1, len(res.t))),
+                                                 np.tile(sim.heights[:, None], (1, len(res.t))), res.rp.T)[0]),
+        res.stuck.T.astype(float), res.sign.T, res.slip.T.astype(float), res.slip_sign.T, res.rp.T))
+    psi, Om, Omd = c["psi"], c["Omega"], xd[7]
+    aA = np.vstack([xd[5], xd[6]])  # world acceleration of A
+    r, rd, rdd = res.rp[:, 0:2].T, res.rp[:, 2:4].T, res.rp[:, 4:6].T
+    S = lambda v: np.vstack([-v[1], v[0]])  # noqa: E731  (rotation by +90 degrees)
+    rel = rdd + 2 * Om * S(rd) + Omd * S(r) - Om**2 * r  # platform frame
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    aP = aA + np.vstack([cpsi * rel[0] - spsi * rel[1], spsi * rel[0] + cpsi * rel[1]])
+    # platform-frame components of mp aP
+    fx = mp * (cpsi * aP[0] + spsi * aP[1])
+    fy = mp * (-spsi * aP[0] + cpsi * aP[1])
+    scale = np.abs(fx).max()
+    assert scale > 10.0
+    assert np.abs(rc["RP_x"] - fx).max() <= 1e-8 * scale
+    assert np.abs(rc["RP_y"] - fy).max() <= 1e-8 * scale
+    eb = energy_balance(rc)
+    assert eb["payload_drive"] != 0.0 and eb["relative_residual"] < 1e-6
+    assert np.abs(rc["Z"] - rc["Z_eq18"]).max() <= 1e-10 * np.abs(rc["Z"]).max()
+
+
+def test_massless_moving_payload_changes_nothing(robot):
+    from gaussopt.disturbances import MovingPayloadSpec
+
+    sched = VoltageSchedule((0.0, 1.0), (12.0, 12.0), (12.0, 6.0))
+    base = Simulator(robot).run(InitialState(), sched, 2.0, 1e-3)
+    path = MovingPayloadSpec(0.0, (0.0, 0.0), (0.3, 0.1), 1.0)
+    with_path = Simulator(robot, payload_path=path).run(InitialState(), sched, 2.0, 1e-3)
+    assert np.abs(base.x - with_path.x).max() < 1e-11

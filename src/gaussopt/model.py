@@ -140,6 +140,8 @@ class Model:
     """(x, p, N, sigma, s, slip, vs) -> as :attr:`kkt`; lam[6:9] of a sliding contact is 0."""
     accel: ca.Function
     """(x, U, p, N, sigma, s) -> xdot (12,): the state derivative."""
+    accel_slip: ca.Function
+    """(x, U, p, N, sigma, s, slip, vs, rp) -> xdot (12,), with contact and payload states."""
     project: ca.Function
     """(x, p, sigma) -> x: velocities projected onto the constraints (eq. 2 and the stuck
     wheels) in the kinetic-energy metric, the stuck wheels' spin rates set exactly to 0."""
@@ -531,7 +533,7 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     return Model(
         road_points=road_points, payload=payload, nb=nb, nc=nc,
         kinematics=kinematics, kinematics_rp=kinematics_rp, qp=qp, qp_slip=qp_slip, kkt=kkt,
-        kkt_slip=kkt_slip, accel=accel, project=project, project_slip=project_slip, step=step,
+        kkt_slip=kkt_slip, accel=accel, accel_slip=accel_slip, project=project, project_slip=project_slip, step=step,
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
         mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
         energy_rp=energy_rp, report_row=report_row,
