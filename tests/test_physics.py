@@ -632,3 +632,34 @@ def test_shipped_problem_runs(path, model, qp):
 
 def test_shipped_problems_exist():
     assert {p.stem for p in shipped_problems()} >= {"seed_turn", "straight", "stop_reverse", "stick_breakaway"}
+
+
+# The null-space solve and the KKT solve are two exact methods for the same step QP; they
+# differ by rounding, amplified by the KKT matrix's conditioning (masses 60 kg against spin
+# inertias of 0.005 kg m^2).
+NULLSPACE_TOL = 1e-10
+
+
+@settings(max_examples=40, deadline=None)
+@given(psi=st.floats(-3, 3), V=st.floats(-2, 2), Om=st.floats(-2, 2), i1=st.floats(-20, 20), i2=st.floats(-20, 20))
+def test_nullspace_step_equals_kkt_step(psi, V, Om, i1, i2):
+    """The compiled fast path (step_rolling: the step QP in the null space of its
+    constraints) takes the same step as the KKT-based step, with and without a moving
+    payload."""
+    from gaussopt.params import PARAM_NAMES
+    from gaussopt.simulate import get_model
+
+    for payload in (False, True):
+        m = get_model(2, payload)
+        p = default_robot().vector()
+        if payload:
+            p[PARAM_NAMES.index("mp")] = 20.0
+        l, r = 0.25, 0.08
+        x = np.array([0.1, -0.2, psi, 0, 0, V * np.cos(psi), V * np.sin(psi), Om, (V + l * Om) / r, (V - l * Om) / r, i1, i2])
+        s = np.where(x[8:10] >= 0, 1.0, -1.0)
+        rp3 = np.tile([0.2, 0.05, 0.3, -0.1, 0.5, 0.2], 3) if payload else np.zeros(18)
+        args = (x, np.zeros(3), [12.0, 6.0], p, [-1e9, 1e9], [0.0, 0.0], [0, 0], s, [0, 0, 0], [1, 1, 1], 1e-3, [0.0, 0.0], rp3)
+        a = [np.array(v).ravel() for v in m.step(*args)]
+        b = [np.array(v).ravel() for v in m.step_rolling(*args)]
+        for va, vb in zip(a, b):
+            assert np.abs(va - vb).max() <= NULLSPACE_TOL * (1 + np.abs(va).max())

@@ -154,8 +154,13 @@ class Model:
     :attr:`project_slip`. The road is the table (grid, heights) (``road_points`` each),
     linear in between; the normal loads follow the suspension force at every stage. dE are
     the energies [J] of :attr:`power_slip` over the step, on the same stages."""
+    step_rolling: ca.Function
+    """The same inputs and outputs as :attr:`step`, for a step in which no wheel is stuck
+    and no contact slides (``sigma``, ``slip`` are then ignored): the step QP is solved in
+    the null space of the constraints (a 2 x 2 system in the spin accelerations) instead of
+    by the KKT solve, to the same accelerations. The simulator's compiled fast path."""
     loads: ca.Function
-    """(x, xr, p, grid, heights) -> (N (2,), F_b, h, hdot): normal loads of the driving
+    """(x, xr, p, grid, heights, rp) -> (N (2,), F_b, h, hdot): normal loads of the driving
     wheels [N], the suspension force on the body [N] (eq. 17), the road height [m] and its
     rate [m/s] under the robot."""
     constraint_residual: ca.Function
@@ -513,6 +518,65 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],
         ["x_next", "xr_next", "dE"],
     )
+    # The same step on the fast path (no wheel stuck, no contact sliding), with the step
+    # QP solved in the null space of its constraints: the motions the joints and eq. 2 allow
+    # are Xdot = Tb(q) w + (the payload's prescribed motion), w = (phi1', phi2'), so
+    # Xdd = Tb w' + c and min Z over w' is the 2 x 2 system (Tb' H Tb) w' = -Tb' (H c + g),
+    # with H and g from the same Z. It gives the KKT solution's accelerations (to rounding)
+    # without the multipliers, which the reactions take from the KKT Function at the rows.
+    w = ca.SX.sym("w", 2)
+    l_, r_ = P["l"], P["r"]
+    Tq = ca.horzcat(
+        ca.vertcat(0.5 * r_ * ca.cos(psi), 0.5 * r_ * ca.sin(psi), 0.5 * r_ / l_, 1, 0),
+        ca.vertcat(0.5 * r_ * ca.cos(psi), 0.5 * r_ * ca.sin(psi), -0.5 * r_ / l_, 0, 1),
+    )  # qdot = Tq w (eq. 4 in the spin rates)
+    qdot_w = ca.mtimes(Tq, w)
+    Xw = body_positions(q, P, rp[0:2] if payload else None)
+    Xd_w = ca.mtimes(ca.jacobian(Xw, q), qdot_w)
+    if payload:
+        Xd_w = Xd_w + ca.mtimes(ca.jacobian(Xw, rp[0:2]), rp[2:4])
+    Tb = ca.jacobian(Xd_w, w)
+    c_w = ca.mtimes(ca.jacobian(Xd_w, q), qdot_w)
+    if payload:
+        c_w = c_w + ca.mtimes(ca.jacobian(Xd_w, rp[0:2]), rp[2:4]) + ca.mtimes(ca.jacobian(Xd_w, rp[2:4]), rp[4:6])
+    cq = ca.mtimes(ca.jacobian(qdot_w, q), qdot_w)
+    null_kin = ca.Function("null_kin", [q, w, p, rp], [Tb, c_w, Tq, cq])
+
+    def _solve2(A, b):
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
+
+    zero2 = ca.DM.zeros(2)
+
+    def rates_rolling(xx, rr, uu, pp):
+        qq, qqd, cc = xx[0:NQ], xx[NQ : 2 * NQ], xx[2 * NQ :]
+        n_k = loads(xx, rr, p, grid, heights, pp)[0]
+        H_, g_ = qp_slip(xx, p, n_k, zero2, s, zero3, vs, pp)[0:2]
+        Tb_, c_, Tq_, cq_ = null_kin(qq, qqd[3:5], p, pp)
+        wd = _solve2(ca.mtimes([Tb_.T, H_, Tb_]), -ca.mtimes(Tb_.T, ca.mtimes(H_, c_) + g_))
+        qdd_ = ca.mtimes(Tq_, wd) + cq_
+        didt_ = (uu - P["R"] * cc - P["n"] * P["c"] * qqd[3:5]) / P["L"]  # eq. 14, rows 3-4
+        return (ca.vertcat(qqd, qdd_, didt_), xrdot_f(xx, rr, p, grid, heights, pp),
+                power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp))
+
+    k1, r1, p1 = rates_rolling(x, xr, U, r0)
+    k2, r2, p2 = rates_rolling(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
+    k3, r3, p3 = rates_rolling(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
+    k4, r4, p4 = rates_rolling(x + h * k3, xr + h * r3, Ue, re)
+    xn_f = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    xrn_f = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
+    dE_f = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+    # projection onto eq. 2 in the kinetic-energy metric: qd' = T (T' M T)^-1 T' M qd
+    qn, qdn = xn_f[0:NQ], xn_f[NQ : 2 * NQ]
+    Tn = null_kin(qn, qdn[3:5], p, re)[2]
+    MT = ca.mtimes(mass_matrix_rp(qn, p, re), Tn)
+    wn = _solve2(ca.mtimes(Tn.T, MT), ca.mtimes(MT.T, qdn))
+    xn_f = ca.vertcat(qn, ca.mtimes(Tn, wn), xn_f[2 * NQ :])
+    step_rolling = ca.Function(
+        "step_rolling", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3], [xn_f, xrn_f, dE_f],
+        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],
+        ["x_next", "xr_next", "dE"],
+    )
     T = 0.5 * ca.dot(Xdq, Mdiag * Xdq)
     energy_rp = ca.Function(
         "energy_rp", [x, p, rp], [ca.vertcat(T, 0.5 * P["L"] * ca.dot(cur, cur))], ["x", "p", "rp"], ["E"],
@@ -533,7 +597,7 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     return Model(
         road_points=road_points, payload=payload, nb=nb, nc=nc,
         kinematics=kinematics, kinematics_rp=kinematics_rp, qp=qp, qp_slip=qp_slip, kkt=kkt,
-        kkt_slip=kkt_slip, accel=accel, accel_slip=accel_slip, project=project, project_slip=project_slip, step=step,
+        kkt_slip=kkt_slip, accel=accel, accel_slip=accel_slip, step_rolling=step_rolling, project=project, project_slip=project_slip, step=step,
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
         mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
         energy_rp=energy_rp, report_row=report_row,

@@ -42,7 +42,7 @@ held by static rolling friction)."""
 MAX_EVENTS_PER_STEP = 50
 NPOWER = 6
 """Entries of :attr:`gaussopt.model.Model.power_slip` (and of the energies)."""
-CHUNK = 256
+CHUNK = 512
 """Steps per call of the compiled step loop (``mapaccum``) on the fast path."""
 
 
@@ -781,13 +781,14 @@ class _ChunkCaller:
 
 
 def _compiled_chunk(model: Model) -> _ChunkCaller:
-    """The model's step, mapped over CHUNK steps with ``mapaccum`` and compiled (cached per
-    model object in this process, and on disk across processes)."""
+    """The model's fast-path step (:attr:`gaussopt.model.Model.step_rolling`), mapped over
+    CHUNK steps with ``mapaccum`` and compiled (cached per model object in this process, and
+    on disk across processes)."""
     key = id(model)
     if key not in _CHUNKS:
         from .compiled import compiled
 
-        chunk = model.step.mapaccum("step_chunk", CHUNK, [0, 1], [0, 1])
+        chunk = model.step_rolling.mapaccum("step_chunk", CHUNK, [0, 1], [0, 1])
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
         _CHUNKS[key] = _ChunkCaller(compiled([chunk], name)["step_chunk"])
     return _CHUNKS[key]
