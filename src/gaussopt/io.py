@@ -12,6 +12,7 @@ This module does not import matplotlib: :func:`save_figure` only calls ``fig.sav
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -169,32 +170,18 @@ def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray
     return names, arrays, int(nrows or 0)
 
 
-def _csv_table(columns: Mapping[str, Any]) -> tuple[str, np.ndarray, list[str], int]:
-    """(header line, table of rows, savetxt formats, row count) of validated columns."""
+def _format_rows(columns: Mapping[str, Any]) -> tuple[str, str, int]:
+    """(header line, the rows as text, row count). Floats are written with ``%.17g`` (they
+    read back as the same double), bool and integer columns as integers."""
     names, arrays, nrows = _csv_columns(columns)
-    fields: list[tuple[str, Any]] = []
-    fmts: list[str] = []
-    for k, arr in enumerate(arrays):
-        kind = arr.dtype.kind
-        if kind == "f":
-            fields.append((f"f{k}", np.float64))
-            fmts.append(FLOAT_FORMAT)
-        elif kind == "u":
-            fields.append((f"f{k}", np.uint64))
-            fmts.append("%d")
-        else:  # bool or signed integer
-            fields.append((f"f{k}", np.int64))
-            fmts.append("%d")
-    header = ",".join(names) + "\n"
-    if all(arr.dtype.kind == "f" for arr in arrays):
-        table: np.ndarray = np.empty((nrows, len(arrays)), dtype=np.float64)
-        for k, arr in enumerate(arrays):
-            table[:, k] = arr
-    else:
-        table = np.empty(nrows, dtype=fields)
-        for k, arr in enumerate(arrays):
-            table[f"f{k}"] = arr
-    return header, table, fmts, nrows
+    cells = []
+    for arr in arrays:
+        if arr.dtype.kind == "f":
+            cells.append(list(map(format, arr.astype(np.float64).tolist(), itertools.repeat(".17g"))))
+        else:
+            cells.append(list(map(str, arr.astype(np.int64 if arr.dtype.kind != "u" else np.uint64).tolist())))
+    body = "".join(",".join(row) + "\n" for row in zip(*cells)) if nrows else ""
+    return ",".join(names) + "\n", body, nrows
 
 
 class CsvStream:
@@ -216,7 +203,7 @@ class CsvStream:
         self.rows = 0
 
     def append(self, columns: Mapping[str, Any]) -> None:
-        header, table, fmts, nrows = _csv_table(columns)
+        header, body, nrows = _format_rows(columns)
         if self._fh is None:
             raise RuntimeError(f"CsvStream {self.path}: append after close")
         if self._header is None:
@@ -224,8 +211,7 @@ class CsvStream:
             self._fh.write(header)
         elif header != self._header:
             raise ValueError(f"CsvStream {self.path}: a block with other columns ({header.strip()})")
-        if nrows:
-            np.savetxt(self._fh, table, fmt=fmts, delimiter=",", newline="\n")
+        self._fh.write(body)
         self.rows += nrows
 
     def close(self) -> Path:
@@ -274,12 +260,11 @@ def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
     TypeError
         On a column that is not bool, integer or float.
     """
-    header, table, fmts, nrows = _csv_table(columns)
+    header, body, nrows = _format_rows(columns)
 
     def _write(fh: IO[str]) -> None:
         fh.write(header)
-        if nrows:
-            np.savetxt(fh, table, fmt=fmts, delimiter=",", newline="\n")
+        fh.write(body)
 
     return atomic_write(path, _write)
 
