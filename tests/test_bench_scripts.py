@@ -1,0 +1,74 @@
+"""Smoke test of the benchmark script (issue 6): ``scripts/bench_step.py --quick`` runs with
+tiny sizes, prints its tables and writes its JSON. Not a timed test: no speed is asserted.
+MuJoCo is an optional extra (``.[bench]``); without it the MuJoCo rows are skipped and the
+script must still run."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "scripts" / "bench_step.py"
+HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
+SUBPROCESS_TIMEOUT_S = 600
+"""Generous cap (a cold compile cache adds a few C compiles of a few seconds each); only there
+so that a hang fails instead of blocking CI."""
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="needs scipy (.[test])")
+
+
+def _run(args, tmp_path):
+    env = dict(os.environ)
+    src = str(ROOT / "src")
+    env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, [env.get("PYTHONPATH")])])
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("MPLBACKEND", "Agg")
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", *args], cwd=tmp_path, env=env,
+        capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout
+
+
+def test_bench_quick_prints_tables_and_json(tmp_path):
+    out_json = tmp_path / "bench.json"
+    args = ["--sections", "step,accuracy,optimizer,ensemble", "--json", str(out_json)]
+    if not HAS_MUJOCO:
+        args.append("--no-mujoco")
+    text = _run(args, tmp_path)
+    assert "## Step rate" in text
+    assert "gaussopt Simulator.run" in text
+    assert "eq. 14 solve_ivp LSODA" in text and "eq. 14 solve_ivp RK45" in text
+    assert "(floor)" in text
+    assert "## Accuracy" in text
+    assert "## Optimiser scaling" in text
+    assert "## Ensembles" in text
+    if HAS_MUJOCO:
+        assert "MuJoCo RK4 rollout" in text and "MuJoCo Euler mj_step loop" in text
+    else:
+        assert "not installed" in text or "skipped" in text
+    data = json.loads(out_json.read_text())
+    rows = data["step"]["rows"]
+    base = [r for r in rows if r["method"] == "gaussopt Simulator.run"]
+    assert base and all(r["ratio_to_gaussopt"] == pytest.approx(1.0) for r in base)
+    assert all(r["steps_per_s"] is None or r["steps_per_s"] > 0 for r in rows)
+    acc = {r["method"]: r for r in data["accuracy"]["rows"]}
+    # gaussopt and the floor are RK4 at 1 ms of the same equations: far below MuJoCo's slip
+    assert acc["gaussopt Simulator.run"]["dV"] < 1e-5
+    assert acc["eq. 14 CasADi RK4 (floor)"]["dV"] < 1e-5
+
+
+def test_bench_quick_startup_and_profile(tmp_path):
+    text = _run(["--sections", "profile,startup", "--no-mujoco", "--repeats", "1"], tmp_path)
+    assert "## Where Simulator.run spends its time" in text
+    assert "## Per-step cost of the compiled step" in text
+    assert "## Start-up" in text and "simulate, warm cache" in text
+    assert "graph build (build_model)" in text
