@@ -179,7 +179,8 @@ def _report_rows(model, cols):
     if key not in _REPORT_MAPS:
         fmap = model.report_row.map(REPORT_BLOCK)
         name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
-        _REPORT_MAPS[key] = compiled([fmap], name)[fmap.name()]
+        # the row Function goes in too: the map's code calls it by name
+        _REPORT_MAPS[key] = compiled([model.report_row, fmap], name)[fmap.name()]
     f = _REPORT_MAPS[key]
     n = cols[0].shape[0]
     parts = []
