@@ -42,7 +42,7 @@ held by static rolling friction)."""
 MAX_EVENTS_PER_STEP = 50
 NPOWER = 6
 """Entries of :attr:`gaussopt.model.Model.power_slip` (and of the energies)."""
-CHUNK = 512
+CHUNK = 1024
 """Steps per call of the compiled step loop (``mapaccum``) on the fast path."""
 
 
