@@ -1,0 +1,290 @@
+"""Ensembles (``gaussopt simulate --runs N``): the same seed gives the same numbers whatever
+the number of workers, the order in which runs finish, or the executor (process pool or a
+Dask cluster); different seeds differ; the statistics converge like 1/sqrt(N); a failed
+run is recorded, not fatal, and makes the exit code 3.
+
+The runs are short: a problem file derived from the shipped ``rough_road.yaml`` with 1 s of
+driving over 3 m of road whose bumps start at once (0.05 m, every 0.25 m), so that every
+realisation meets several random bumps.
+"""
+
+from __future__ import annotations
+
+import csv
+import importlib
+import importlib.util
+import io
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from gaussopt import ensemble as ens
+from gaussopt.cli import main
+from gaussopt.problem import load_problem, resolve_problem
+
+SEED = 5
+RUNS = 6
+
+
+def small_problem(path: Path, **simulation) -> Path:
+    data = yaml.safe_load(resolve_problem("rough_road").read_text())
+    data["name"] = "rough_short"
+    data["simulation"].update({"duration": 1.0, **simulation})
+    data["disturbances"]["road"].update(length=3.0, start=0.05, spacing={"mean": 0.25, "std": 0.08})
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+@pytest.fixture(scope="module")
+def problem_file(tmp_path_factory) -> Path:
+    return small_problem(tmp_path_factory.mktemp("ensemble") / "rough_short.yaml")
+
+
+@pytest.fixture(scope="module")
+def reference(problem_file, tmp_path_factory) -> Path:
+    """The ensemble (SEED, RUNS) run in this process (--workers 1), with plots."""
+    out = tmp_path_factory.mktemp("reference")
+    assert main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
+                 "--workers", "1", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def runs_table(path: Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+def seeded_part(path: Path) -> str:
+    """runs.csv without its last column, wall_time_s (the only one that is not a function
+    of the seed), as text."""
+    header, rows = runs_table(path)
+    assert header[-1] == "wall_time_s"
+    return "\n".join(",".join(r[:-1]) for r in [header, *rows])
+
+
+def assert_same_numbers(a: Path, b: Path) -> None:
+    assert (a / "ensemble.csv").read_bytes() == (b / "ensemble.csv").read_bytes()
+    assert seeded_part(a / "runs.csv") == seeded_part(b / "runs.csv")
+    ja, jb = (json.loads((d / "ensemble.json").read_text()) for d in (a, b))
+    assert ja["peaks"] == jb["peaks"] and ja["final"] == jb["final"]
+
+
+# ---- seeds ------------------------------------------------------------------------------
+
+
+def test_realisation_seeds_depend_on_seed_and_index_only():
+    for N in (3, 40):
+        children = np.random.SeedSequence(SEED).spawn(N)
+        assert [ens.realisation_seed(SEED, k) for k in range(3)] == [
+            int(c.generate_state(1)[0]) for c in children[:3]
+        ]
+    seeds = {ens.realisation_seed(s, k) for s in range(4) for k in range(50)}
+    assert len(seeds) == 200
+
+
+def test_outputs(reference):
+    header, rows = runs_table(reference / "runs.csv")
+    assert header[:4] == ["run", "seed", "success", "status"]
+    assert {"F_lat_peak", "R12_peak", "M12_peak", "i1_peak", "i2_peak",
+            "x_final", "y_final", "psi_final", "V_final", "wall_time_s"} <= set(header)
+    assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
+    assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
+    assert all(r[2:4] == ["1", "completed"] for r in rows)
+    from gaussopt.io import read_csv
+
+    bands = read_csv(reference / "ensemble.csv")
+    for q in ens.BAND_QUANTITIES:
+        lo, p25, mid, p75, hi = (bands[f"{q}_p{p}"] for p in ens.PERCENTILES)
+        assert np.all(lo <= p25) and np.all(p25 <= mid) and np.all(mid <= p75) and np.all(p75 <= hi)
+        assert np.all((lo <= bands[f"{q}_mean"] + 1e-12 * (1 + abs(hi))) & (bands[f"{q}_mean"] <= hi + 1e-12 * (1 + abs(hi))))
+    assert bands["t"][0] == 0.0 and bands["t"][-1] == pytest.approx(1.0)
+    assert len(bands["t"]) <= ens.BAND_POINTS
+    info = json.loads((reference / "ensemble.json").read_text())
+    assert (info["runs"], info["seed"], info["workers"], info["failed"]) == (RUNS, SEED, 1, 0)
+    assert info["name"] == "rough_short" and info["wall_time_s"] > 0
+    for q in ens.PEAK_QUANTITIES:
+        d = info["peaks"][q]
+        assert d["n"] == RUNS and d["min"] <= d["p50"] <= d["max"]
+    for name in ("ensemble_bands.png", "ensemble_peaks.png"):
+        assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seed_same_numbers_with_two_workers(problem_file, reference, tmp_path):
+    assert main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
+                 "--workers", "2", "--out", str(tmp_path), "--quiet", "--no-plots"]) == 0
+    assert_same_numbers(reference, tmp_path)
+    assert json.loads((tmp_path / "ensemble.json").read_text())["workers"] == 2
+
+
+def test_different_seeds_differ(problem_file, reference, tmp_path):
+    assert main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED + 1),
+                 "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"]) == 0
+    (h, a), (_, b) = runs_table(reference / "runs.csv"), runs_table(tmp_path / "runs.csv")
+    col = h.index("V_final")
+    va, vb = (np.array([float(r[col]) for r in rows]) for rows in (a, b))
+    assert np.all(va != vb)
+    # the roads differ, so do the final speeds within one ensemble
+    assert len(set(va)) == RUNS
+
+
+# ---- Dask --------------------------------------------------------------------------------
+
+
+def test_dask_cluster_gives_the_same_numbers(problem_file, reference, tmp_path):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
+                                  dashboard_address=None) as cluster:
+        code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
+                     "--scheduler", cluster.scheduler_address, "--out", str(tmp_path), "--quiet",
+                     "--no-plots"])
+    assert code == 0
+    assert_same_numbers(reference, tmp_path)
+    info = json.loads((tmp_path / "ensemble.json").read_text())
+    assert info["scheduler"].startswith("tcp://") and info["workers"] == 2
+
+
+def test_scheduler_without_dask_is_bad_input(problem_file, tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)  # import fails
+    code = main(["simulate", str(problem_file), "--runs", "2", "--scheduler", "tcp://127.0.0.1:8786",
+                 "--out", str(tmp_path)])
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert code == 2
+    assert len(err) == 1 and "dask" in err[0]
+
+
+# ---- statistics ---------------------------------------------------------------------------
+
+
+def test_statistics_converge_like_one_over_sqrt_n(problem_file):
+    """The final speed V(1 s) of 128 realisations. If the runs are independent draws, the
+    mean of n of them scatters with the standard deviation sigma / sqrt(n): over disjoint
+    blocks of n = 1, 2, ..., 32 runs, the variance of the block means falls like 1/n (a
+    slope of -1 on log-log axes, fitted with the blocks' degrees of freedom as weights;
+    five seeds gave -0.87 ... -1.19, so [-1.4, -0.6] keeps away from both no convergence,
+    0, and 1/N, -2). With seeds that repeated a road, or runs that shared one, it would
+    not. The blocks of 8 alone (16 of them) scatter like sigma / sqrt(8) within a factor
+    1.6 (chi-square with 15 degrees of freedom: a 0.1 % test)."""
+    big = ens.run_ensemble(problem_file, 128, seed=11, workers=2)
+    assert big.success
+    v = np.array([r.final["V"] for r in big.runs])
+    sigma = v.std(ddof=1)
+    assert sigma > 1e-5  # the road matters: ~1e-3 m/s here
+    n = np.array([1, 2, 4, 8, 16, 32])
+    var = np.array([v.reshape(-1, k).mean(axis=1).var(ddof=1) for k in n])
+    slope = np.polyfit(np.log(n), np.log(var), 1, w=np.sqrt(len(v) / n - 1))[0]
+    assert -1.4 < slope < -0.6, slope
+    assert 1 / 1.6 < math.sqrt(var[3]) / (sigma / math.sqrt(8)) < 1.6
+    # N = 8 vs N = 32: the ensembles are the first 8 and 32 runs of the 128; the standard
+    # error of the mean in ensemble.json shrinks about like 1/sqrt(N)
+    small = ens.run_ensemble(problem_file, 8, seed=11, workers=1)
+    assert [r.final["V"] for r in small.runs] == list(v[:8])
+    sem8 = small.summary()["final"]["V"]["sem"]
+    sem32 = ens.distribution(v[:32])["sem"]
+    sem128 = big.summary()["final"]["V"]["sem"]
+    assert sem128 < sem32 < sem8
+    assert 0.5 < (sem32 / sem8) / 0.5 < 2 and 0.5 < (sem128 / sem8) / 0.25 < 2
+
+
+# ---- failures -------------------------------------------------------------------------------
+
+
+def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
+    bad = small_problem(tmp_path / "bad.yaml", dt=0.05)  # 10 L/R: RK4 on the currents diverges
+    out = tmp_path / "out"
+    code = main(["simulate", str(bad), "--runs", "3", "--workers", "1", "--out", str(out), "--quiet"])
+    assert code == 3
+    header, rows = runs_table(out / "runs.csv")
+    assert len(rows) == 3 and all(r[2:4] == ["0", "failed"] for r in rows)
+    info = json.loads((out / "ensemble.json").read_text())
+    assert info["failed"] == 3 and info["succeeded"] == 0
+    assert "dt" in info["failed_runs"][0]["message"]
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "3 of 3 runs failed" in err[0]
+
+
+def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
+    module = importlib.import_module("gaussopt.simulate")  # the package re-exports simulate()
+    real = module.simulate
+    broken = ens.realisation_seed(SEED, 2)
+
+    def simulate(problem, simulator=None, progress=None, seed=None):
+        if seed == broken:
+            raise RuntimeError("injected failure")
+        return real(problem, simulator, progress, seed=seed)
+
+    monkeypatch.setattr(module, "simulate", simulate)
+    code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
+                 "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"])
+    assert code == 3
+    _, rows = runs_table(tmp_path / "runs.csv")
+    assert rows[2][2:4] == ["0", "error"]
+    _, ref_rows = runs_table(reference / "runs.csv")
+    assert [r[:-1] for k, r in enumerate(rows) if k != 2] == [r[:-1] for k, r in enumerate(ref_rows) if k != 2]
+    info = json.loads((tmp_path / "ensemble.json").read_text())
+    assert info["failed_runs"] == [{"run": 2, "seed": broken, "status": "error",
+                                    "message": "RuntimeError: injected failure", "t_final": None}]
+    assert info["peaks"]["R12"]["n"] == RUNS - 1
+
+
+@pytest.mark.parametrize("args", [
+    ["--runs", "0"],
+    ["--runs", "2", "--workers", "0"],
+    ["--runs", "2", "--seed", "-1"],
+    ["--seed", "3"],
+    ["--runs", "2", "--report"],
+])
+def test_bad_arguments(problem_file, tmp_path, capsys, args):
+    assert main(["simulate", str(problem_file), *args, "--out", str(tmp_path)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("gaussopt: ")
+
+
+# ---- pieces ----------------------------------------------------------------------------------
+
+
+def test_band_times():
+    t = ens.band_times(5.0, 1e-3)
+    assert len(t) <= ens.BAND_POINTS and t[0] == 0.0 and t[-1] == 5.0
+    assert np.array_equal(t, np.arange(0, 5001, 10) * 1e-3)  # rows of the run, exactly
+    assert np.array_equal(ens.band_times(0.01, 1e-3), np.arange(11) * 1e-3)
+
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_bar():
+    log = io.StringIO()
+    bar = ens.TextProgress(log)
+    for done in range(1, 101):
+        bar(done, 100)
+    lines = log.getvalue().splitlines()
+    assert len(lines) == 10 and lines[-1].startswith("  100/100 runs (100 %)")
+    tty = _Tty()
+    bar = ens.TextProgress(tty)
+    for done in range(1, 4):
+        bar(done, 3)
+    text = tty.getvalue()
+    assert text.count("\r") == 3 and text.endswith("\n") and "3/3 runs" in text
+
+
+def test_bench_script_smoke(problem_file, tmp_path, capsys):
+    """scripts/bench_ensemble.py --quick on the short problem: it runs, prints its table
+    and finds the same numbers with 1 and 2 workers (no speed is asserted)."""
+    script = Path(__file__).resolve().parent.parent / "scripts" / "bench_ensemble.py"
+    spec = importlib.util.spec_from_file_location("bench_ensemble", script)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    out_json = tmp_path / "bench.json"
+    assert bench.main(["--quick", "--problem", str(problem_file), "--quiet", "--json", str(out_json)]) == 0
+    text = capsys.readouterr().out
+    assert "| workers |" in text and "same numbers with every worker count: yes" in text
+    data = json.loads(out_json.read_text())
+    assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["runs_per_s"] > 0 for r in data["rows"])
