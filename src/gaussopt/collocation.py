@@ -1,0 +1,461 @@
+"""Direct collocation of the Gauss step QP: schemes, the reduced dynamics, the NLP.
+
+The dynamics are :attr:`gaussopt.model.Model.accel`, the closed-form KKT solve of the
+step QP, called symbolically at every collocation point; there is no second model.
+
+Reduced state
+-------------
+The simulator's 12-state carries q, qdot and the currents, but under the rolling
+constraints (eq. 2) only two velocities are independent. The transcription collocates
+the reduced state
+
+    z = (x, y, psi, V, Omega, i1, i2)   (7,)   [m, m, rad, m/s, rad/s, A, A]
+
+(plus the path progress s for free timing) and maps it to the 12-state with
+qdot = H(q) (V, Omega) (eq. 4) before calling ``accel``; it reads back
+Vdot = xddot cos psi + yddot sin psi and Omegadot = psiddot. Why not the 12-state: its
+five velocities carry only two independent ones, the rolling constraints A(q) qdot = 0
+(eq. 2) fix the other three. The exact flow keeps them, a collocation polynomial does
+not (A(q) is nonlinear in psi), so the collocated 12-state drifts off the constraint
+manifold by the discretisation error, and imposing eq. 2 as extra equalities makes them
+redundant with the invariance of the dynamics (a rank-deficient constraint Jacobian that
+the linear solver must pivot around). The reduced state satisfies eq. 2 by construction,
+has 7 instead of 12 collocated states per point and no redundant rows. The wheel angles
+phi1, phi2 do not enter the dynamics and are recovered by quadrature.
+
+Frame invariance. The motion of the robot does not depend on where it stands or which way
+it faces: ``accel`` is evaluated at x = y = psi = 0 (and phi = 0) with the same (V, Omega,
+i), which gives the same Vdot, Omegadot, di/dt as at the true pose (tested to rounding),
+and the pose enters only through the kinematics xdot = V cos psi, ydot = V sin psi,
+psidot = Omega. With the robot's parameters as constants the expression folds from about
+1500 to about 370 operations, and its Hessian has no (psi, V) cross terms; the benchmark
+measures about seven times less time per IPOPT iteration.
+
+Rolling friction. ``accel`` takes the friction sign s_k as an input; the collocation passes
+the smooth sign ``s_k = tanh(phi_k' / eps)`` (``eps`` [rad/s], default 1e-2) with all
+wheels rolling (sigma = 0). The replay with the exact simulator (stick and breakaway)
+measures what the smoothing costs.
+
+Scaling. Decision variables are scaled to order one (positions by the target's extent,
+speeds by 1, currents by half their bound, voltages by half their bound). The collocation
+rows are written as ``sum_j C_jr z~_j - h f~(z_r)`` (in units of each state's scale), and
+the current rows are multiplied by ``tau_e / h`` (tau_e = L/R): they then read as the
+circuit equation ``tau_e di~/dt = (U - R i - n c phi')/(R i_scale)``, a voltage balance of
+order one whose Jacobian entries are O(1) instead of O(h R / L) = O(40).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .model import Model
+
+SCHEMES = ("legendre", "radau", "hermite_simpson")
+
+STATE_NAMES = ("x", "y", "psi", "V", "Omega", "i1", "i2")
+"""The reduced state (see the module docstring)."""
+STATE_UNITS = ("m", "m", "rad", "m/s", "rad/s", "A", "A")
+PROGRESS = "s"
+"""The extra state of a free-timing transcription: the path parameter in [0, 1]."""
+
+
+# ---- schemes -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scheme:
+    """A collocation scheme on the unit interval.
+
+    Each interval has ``npts = len(tau)`` points: the state at ``tau[j]`` is ``z_j``; the
+    state polynomial interpolates them. For Legendre and Radau (degree d) the points are
+    ``0`` and the d collocation points; for Hermite-Simpson they are ``0, 1/2, 1`` (the
+    last is the next interval's start).
+    """
+
+    name: str
+    degree: int
+    tau: np.ndarray
+    """(npts,) points in [0, 1]."""
+    C: np.ndarray
+    """(npts, npts) ``C[j, r] = dl_j/dtau (tau_r)``: the derivative of the interpolating
+    polynomial at point r is ``sum_j C[j, r] z_j``."""
+    D: np.ndarray
+    """(npts,) ``l_j(1)``: the state at the end of the interval."""
+    B: np.ndarray
+    """(npts,) ``int_0^1 l_j``: the quadrature weights."""
+    Lint: np.ndarray
+    """(npts, npts) ``Lint[r, j] = int_0^tau_r l_j``: quadrature to each point."""
+    order: int
+    """Classical order of the state at the interval ends (non-stiff)."""
+
+    @property
+    def npts(self) -> int:
+        return self.tau.size
+
+    @property
+    def interior(self) -> int:
+        """Number of point states that are decision variables of the interval (all but the
+        start, and for Hermite-Simpson all but the start and the end)."""
+        return self.npts - 2 if self.name == "hermite_simpson" else self.npts - 1
+
+    @property
+    def collocated(self) -> tuple[int, ...]:
+        """Indices of the points where the dynamics are evaluated."""
+        return tuple(range(self.npts)) if self.name == "hermite_simpson" else tuple(range(1, self.npts))
+
+
+def _lagrange(tau: np.ndarray):
+    polys = []
+    for j in range(tau.size):
+        p = np.poly1d([1.0])
+        for r in range(tau.size):
+            if r != j:
+                p *= np.poly1d([1.0, -tau[r]]) / (tau[j] - tau[r])
+        polys.append(p)
+    return polys
+
+
+def make_scheme(name: str, degree: int = 3) -> Scheme:
+    """The scheme ``name`` (one of :data:`SCHEMES`) of the given degree (Legendre and
+    Radau; Hermite-Simpson is cubic, its degree is 3)."""
+    if name == "hermite_simpson":
+        tau = np.array([0.0, 0.5, 1.0])
+        order, degree = 4, 3
+    elif name in ("legendre", "radau"):
+        if not 1 <= degree <= 9:
+            raise ValueError(f"degree: expected 1..9, got {degree}")
+        tau = np.array([0.0, *ca.collocation_points(degree, name)])
+        order = 2 * degree if name == "legendre" else 2 * degree - 1
+    else:
+        raise ValueError(f"scheme: expected one of {SCHEMES}, got {name!r}")
+    polys = _lagrange(tau)
+    n = tau.size
+    C = np.array([[polys[j].deriv()(tau[r]) for r in range(n)] for j in range(n)])
+    D = np.array([p(1.0) for p in polys])
+    B = np.array([p.integ()(1.0) for p in polys])
+    Lint = np.array([[polys[j].integ()(tau[r]) for j in range(n)] for r in range(n)])
+    return Scheme(name=name, degree=degree, tau=tau, C=C, D=D, B=B, Lint=Lint, order=order)
+
+
+# ---- reduced dynamics ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReducedDynamics:
+    """The dynamics of the reduced state, built from :attr:`Model.accel` (and
+    :attr:`Model.kkt` for the lateral force) with the robot's parameters as constants."""
+
+    f: ca.Function
+    """(z (7,), U (2,)) -> zdot (7,) [SI]."""
+    lateral: ca.Function
+    """(z (7,), U (2,)) -> lam[8], the ground's total lateral force on the axle [N]."""
+    power: ca.Function
+    """(z (7,), U (2,)) -> U1 i1 + U2 i2 [W] (from :attr:`Model.power`)."""
+    full_state: ca.Function
+    """(z (7,), phi (2,)) -> x (12,): the simulator's state, qdot = H(q) (V, Omega)."""
+
+
+def reduced_state_12(z, phi, l: float, r: float, at_origin: bool):
+    """The 12-state (q, qdot, i) of a reduced state z (eq. 4). With ``at_origin`` the pose
+    is replaced by x = y = psi = phi = 0 (frame invariance)."""
+    V, Om = z[3], z[4]
+    if at_origin:
+        pose = [0, 0, 0, 0, 0]
+        c, s = 1, 0
+    else:
+        pose = [z[0], z[1], z[2], phi[0], phi[1]]
+        c, s = ca.cos(z[2]), ca.sin(z[2])
+    return ca.vertcat(*pose, V * c, V * s, Om, (V + l * Om) / r, (V - l * Om) / r, z[5], z[6])
+
+
+def build_reduced_dynamics(model: Model, robot, eps: float, at_origin: bool = True) -> ReducedDynamics:
+    """Compile :class:`ReducedDynamics` for one robot. ``eps`` [rad/s] is the width of the
+    smooth friction sign ``tanh(phi'/eps)``."""
+    p = ca.DM(robot.vector())
+    N = ca.DM(np.array(robot.static_loads()[:2]))
+    l, r = robot.wheels.half_track, robot.wheels.radius
+    z = ca.SX.sym("z", 7)
+    U = ca.SX.sym("U", 2)
+    phi = ca.SX.sym("phi", 2)
+    x12 = reduced_state_12(z, phi, l, r, at_origin)
+    sigma = ca.DM.zeros(2)
+    sgn = ca.tanh(x12[8:10] / eps)
+    xd = model.accel(x12, U, p, N, sigma, sgn)
+    if at_origin:
+        Vdot, Omdot = xd[5], xd[7]
+    else:
+        Vdot = xd[5] * ca.cos(z[2]) + xd[6] * ca.sin(z[2])
+        Omdot = xd[7]
+    zdot = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[4], Vdot, Omdot, xd[10], xd[11])
+    f = ca.Function("f_reduced", [z, U], [zdot], ["z", "U"], ["zdot"])
+    lam = model.kkt(x12, p, N, sigma, sgn)[1]
+    lateral = ca.Function("lateral", [z, U], [lam[8]], ["z", "U"], ["F_lat"])
+    P = model.power(x12, U, p, N, sigma, sgn)
+    power = ca.Function("power_el", [z, U], [P[0]], ["z", "U"], ["P_el"])
+    full = ca.Function("full_state", [z, phi], [reduced_state_12(z, phi, l, r, False)], ["z", "phi"], ["x"])
+    return ReducedDynamics(f=f, lateral=lateral, power=power, full_state=full)
+
+
+# ---- the transcription -----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where things are in the decision vector w and the constraint vector g."""
+
+    N: int
+    nz: int
+    nu: int
+    nint: int
+    """Interior point states per interval."""
+    nknots: int
+    """Number of control knots (N + 1 for linear hold, N for zero-order hold)."""
+    free: bool
+    n_path: int
+    """Path-constraint rows per interval (lateral force at the collocated points)."""
+    n_defect: int
+    """Equality rows per interval."""
+
+    @property
+    def block(self) -> int:
+        return self.nz * (1 + self.nint) + self.nu
+
+    @property
+    def nw(self) -> int:
+        tail = self.nz + (self.nu if self.nknots == self.N + 1 else 0)
+        return self.block * self.N + tail + (1 if self.free else 0)
+
+    @property
+    def rows(self) -> int:
+        return self.n_defect + self.n_path
+
+    def split(self, w):
+        """(Zstart (nz, N+1), Zint (nz*nint, N), Uk (nu, nknots), T or None) from w
+        (numpy or CasADi)."""
+        N, nz, nu, nb = self.N, self.nz, self.nu, self.block
+        body = ca.reshape(w[: nb * N], nb, N) if not isinstance(w, np.ndarray) else w[: nb * N].reshape(N, nb).T
+        tail = w[nb * N:]
+        cat = ca.horzcat if not isinstance(w, np.ndarray) else (lambda *a: np.column_stack(a))
+        Zs = cat(body[:nz, :], tail[:nz])
+        Zi = body[nz: nz * (1 + self.nint), :]
+        if self.nknots == N + 1:
+            Uk = cat(body[nz * (1 + self.nint):, :], tail[nz: nz + nu])
+        else:
+            Uk = body[nz * (1 + self.nint):, :]
+        T = tail[-1] if self.free else None
+        return Zs, Zi, Uk, T
+
+    def join(self, Zs: np.ndarray, Zi: np.ndarray, Uk: np.ndarray, T: float | None) -> np.ndarray:
+        """Inverse of :meth:`split` (numpy)."""
+        N = self.N
+        body = np.vstack([Zs[:, :N], Zi, Uk[:, :N]])
+        parts = [body.T.ravel(), Zs[:, N]]
+        if self.nknots == N + 1:
+            parts.append(Uk[:, N])
+        if self.free:
+            parts.append([T])
+        return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """Scales [SI units] of the decision variables: physical = scale * scaled."""
+
+    z: np.ndarray
+    """(nz,)"""
+    u: np.ndarray
+    """(nu,)"""
+    T: float
+    """[s] (free timing)"""
+    tau_e: float | None
+    """L/R [s]: the current rows are multiplied by min(1, tau_e / h); None: rows unscaled."""
+
+
+class Transcription:
+    """The NLP of one optimisation: built once for a robot, a scheme, N and the options
+    that change its structure; the target references, weights, bounds and the initial
+    guess are inputs of each solve.
+
+    Parameters of the NLP (``p``): the weights (tracking, effort, energy, final_time), then
+    for fixed timing the duration T and the reference positions (2, npts, N) (scaled).
+    """
+
+    def __init__(self, dyn: ReducedDynamics, scheme: Scheme, N: int, *, hold: str, free: bool,
+                 scaling: Scaling, path: ca.Function | None, lateral_bound: float | None,
+                 expand: bool = False, map_mode: str = "serial"):
+        self.dyn, self.scheme, self.N, self.hold, self.free = dyn, scheme, N, hold, free
+        self.scaling = scaling
+        nz = 8 if free else 7
+        nu = 3 if free else 2
+        self.lateral_bound = lateral_bound
+        ncol = len(scheme.collocated)
+        n_defect = nz * 2 if scheme.name == "hermite_simpson" else nz * (scheme.npts)
+        self.layout = Layout(
+            N=N, nz=nz, nu=nu, nint=scheme.interior, nknots=N + 1 if hold == "linear" else N,
+            free=free, n_path=ncol if lateral_bound is not None else 0, n_defect=n_defect,
+        )
+        self.interval = self._interval_function(path)
+        self._build_nlp(expand, map_mode)
+
+    # ---- one interval ------------------------------------------------------------------
+    def _interval_function(self, path) -> ca.Function:
+        sc, lay, S = self.scaling, self.layout, self.scheme
+        nz, nu = lay.nz, lay.nu
+        zs = ca.DM(sc.z)
+        us = ca.DM(sc.u)
+        z0 = ca.SX.sym("z0", nz)
+        Zi = ca.SX.sym("Zi", nz, lay.nint)
+        z1 = ca.SX.sym("z1", nz)
+        ua = ca.SX.sym("ua", nu)
+        ub = ca.SX.sym("ub", nu)
+        h = ca.SX.sym("h")
+        ref = ca.SX.sym("ref", 2, S.npts)
+        wts = ca.SX.sym("w", 4)  # tracking, effort, energy (final time is outside)
+        # the point states, scaled and physical
+        if S.name == "hermite_simpson":
+            Zt = ca.horzcat(z0, Zi, z1)
+        else:
+            Zt = ca.horzcat(z0, Zi)
+        Z = ca.diag(zs) @ Zt
+        # controls at the points
+        U = []
+        for j in range(S.npts):
+            tj = float(S.tau[j])
+            u = ua if self.hold == "zero_order" else ua + tj * (ub - ua)
+            U.append(ca.diag(us) @ u)
+        # dynamics at the collocated points
+        F = {}
+        for r in S.collocated:
+            zr = Z[:, r]
+            fr = self.dyn.f(zr[:7], U[r][:2])
+            if self.free:
+                fr = ca.vertcat(fr, U[r][2])
+            F[r] = fr / zs  # scaled derivative
+        # row scales: 1 for the mechanical rows, tau_e / h for the current rows
+        if sc.tau_e is None:  # unscaled rows (benchmark only)
+            rho = ca.DM.ones(nz)
+        else:
+            cur = ca.DM([1.0 if k in (5, 6) else 0.0 for k in range(nz)])
+            rho = (1 - cur) + cur * ca.fmin(1.0, sc.tau_e / h)
+        rows = []
+        if S.name == "hermite_simpson":
+            fk, fm, fn = F[0], F[1], F[2]
+            mid = Zt[:, 1] - 0.5 * (Zt[:, 0] + Zt[:, 2]) - h / 8 * (fk - fn)
+            simpson = Zt[:, 2] - Zt[:, 0] - h / 6 * (fk + 4 * fm + fn)
+            rows += [rho * mid, rho * simpson]
+        else:
+            for r in S.collocated:
+                dz = Zt @ ca.DM(S.C[:, r])
+                rows.append(rho * (dz - h * F[r]))
+            rows.append(z1 - Zt @ ca.DM(S.D))
+        path_rows = []
+        if self.lateral_bound is not None:
+            for r in S.collocated:
+                path_rows.append(self.dyn.lateral(Z[:7, r], U[r][:2]) / self.lateral_bound)
+        # objective: quadrature over the points
+        J = 0
+        for j in range(S.npts):
+            if S.B[j] == 0.0:
+                continue
+            pos = Z[0:2, j]
+            if self.free:
+                pref = path(Z[7, j])
+            else:
+                pref = ca.diag(zs[0:2]) @ ref[:, j]
+            e = pos - pref
+            Uj = U[j][:2]
+            integrand = (wts[0] * ca.sumsqr(e) + wts[1] * ca.sumsqr(Uj)
+                         + wts[2] * self.dyn.power(Z[:7, j], Uj))
+            J += h * float(S.B[j]) * integrand
+        g = ca.vertcat(*rows, *path_rows)
+        return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts], [g, J],
+                           ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w"], ["g", "J"])
+
+    # ---- the NLP -----------------------------------------------------------------------
+    def _build_nlp(self, expand: bool, map_mode: str) -> None:
+        lay, S, N = self.layout, self.scheme, self.N
+        w = ca.MX.sym("w", lay.nw)
+        npar = 4 + (0 if self.free else 1 + 2 * S.npts * N)
+        par = ca.MX.sym("p", npar)
+        Zs, Zi, Uk, Tv = lay.split(w)
+        if self.free:
+            T = Tv * self.scaling.T
+            ref = ca.MX.zeros(2, S.npts * N)
+        else:
+            T = par[4]
+            ref = ca.reshape(par[5:], 2, S.npts * N)
+        h = T / N
+        if self.hold == "linear":
+            ua, ub = Uk[:, :N], Uk[:, 1:]
+        else:
+            ua = ub = Uk
+        fmap = self.interval.map(N, map_mode) if map_mode == "serial" else self.interval.map(N, map_mode, 2)
+        wts = ca.repmat(par[0:3], 1, N)
+        wts = ca.vertcat(wts, ca.MX.zeros(1, N))
+        Zi = ca.reshape(Zi, lay.nz, lay.nint * N)  # the map takes the (nz, nint) blocks side by side
+        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts)
+        f = ca.sum2(J) + par[3] * T
+        self.nlp = {"x": w, "p": par, "f": f, "g": ca.vec(g)}
+        self.npar = npar
+        self._expand = expand
+        # the functions used after the solve
+        self.eval_g = ca.Function("eval_g", [w, par], [ca.vec(g)])
+        self.eval_f = ca.Function("eval_f", [w, par], [f, ca.sum2(J)])
+
+    def solver(self, options: dict) -> ca.Function:
+        """An IPOPT solver for this NLP (build once, solve many)."""
+        opts = dict(options)
+        opts.setdefault("expand", self._expand)
+        return ca.nlpsol("collocation", "ipopt", self.nlp, opts)
+
+    # ---- bounds ------------------------------------------------------------------------
+    def g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lay = self.layout
+        lo = np.zeros((lay.rows, lay.N))
+        hi = np.zeros((lay.rows, lay.N))
+        if lay.n_path:
+            lo[lay.n_defect:] = -1.0
+            hi[lay.n_defect:] = 1.0
+        return lo.T.ravel(), hi.T.ravel()
+
+    def row_names(self) -> list[tuple[str, int, str]]:
+        """For every row of g: (constraint group, interval, component)."""
+        lay, S = self.layout, self.scheme
+        names = list(STATE_NAMES) + ([PROGRESS] if self.free else [])
+        per: list[tuple[str, str]] = []
+        if S.name == "hermite_simpson":
+            per += [("collocation (Hermite midpoint)", n) for n in names]
+            per += [("collocation (Simpson)", n) for n in names]
+        else:
+            for r in S.collocated:
+                per += [(f"collocation (point {r})", n) for n in names]
+            per += [("continuity", n) for n in names]
+        for r in S.collocated[: lay.n_path]:
+            per.append(("lateral force |F_lat| <= mu (N1 + N2)", f"point {r}"))
+        out = []
+        for k in range(lay.N):
+            out += [(grp, k, comp) for grp, comp in per]
+        return out
+
+    def row_scale(self, h: float) -> tuple[np.ndarray, list[str]]:
+        """Factors that turn each row of g (one interval's worth, repeated over the
+        intervals) back into SI units, and the units: a state defect [state unit] for the
+        collocation and continuity rows, a force [N] for the lateral-force rows."""
+        lay, sc = self.layout, self.scaling
+        units = list(STATE_UNITS) + (["-"] if self.free else [])
+        fac = sc.z.astype(float).copy()
+        rho = np.ones(lay.nz)
+        if sc.tau_e is not None:
+            rho[5:7] = min(1.0, sc.tau_e / h)
+        n_blocks = lay.n_defect // lay.nz
+        f_row, u_row = [], []
+        for b in range(n_blocks):
+            last = b == n_blocks - 1 and self.scheme.name != "hermite_simpson"
+            f_row += list(fac if last else fac / rho)
+            u_row += units
+        f_row += [self.lateral_bound or 1.0] * lay.n_path
+        u_row += ["N"] * lay.n_path
+        return np.tile(np.array(f_row), lay.N), u_row * lay.N
