@@ -394,7 +394,7 @@ def test_nan_in_voltages_and_initial(tmp_path):
         (lambda d: d["initial"].__setitem__("z", 0.0), "initial.z"),
         (lambda d: d["simulation"].__setitem__("method", "rk4"), "simulation.method"),
         (lambda d: d["voltages"][1].__setitem__("U3", 1.0), "voltages[1].U3"),
-        (lambda d: d.__setitem__("target", {"x": 1.0}), "target.x"),
+        (lambda d: d.__setitem__("target", {"kind": "line", "zz": 1.0}), "target.zz"),
         (lambda d: d.__setitem__("zz_section", {}), "zz_section"),
         (lambda d: d.__setitem__(7, 1), "7"),
     ],
