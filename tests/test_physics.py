@@ -32,6 +32,10 @@ from gaussopt.params import Robot, default_robot
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, shipped_problems
 from gaussopt.simulate import Simulator, simulate
 
+# the shipped problems with a voltage schedule (the others are optimisation problems,
+# which run in test_optimize.py)
+SIMULATION_PROBLEMS = [p for p in shipped_problems() if load_problem(p).voltages is not None]
+
 # ---- tolerances ------------------------------------------------------------------------
 
 EQ14_TRAJ_TOL = 1e-8
@@ -615,11 +619,9 @@ def test_constraint_drift_60s(sim):
 # ---- 7. every shipped problem runs --------------------------------------------------------
 
 
-@pytest.mark.parametrize("path", shipped_problems(), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", SIMULATION_PROBLEMS, ids=lambda p: p.stem)
 def test_shipped_problem_runs(path, model, qp):
     problem = load_problem(path)
-    if problem.voltages is None:
-        pytest.skip("an optimisation problem (no voltage schedule): it runs in test_optimize.py")
     res = simulate(problem, Simulator(problem.robot, model=model, qp=qp))
     assert res.success, res.message
     assert res.status == "completed"

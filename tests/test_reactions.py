@@ -19,6 +19,10 @@ from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 from gaussopt.reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns
 from gaussopt.simulate import Simulator, make_simulator
 
+# the shipped problems with a voltage schedule (the others are optimisation problems,
+# which run in test_optimize.py)
+SIMULATION_PROBLEMS = [p for p in shipped_problems() if load_problem(p).voltages is not None]
+
 # Newton-Euler vs multipliers: both are exact at a state; the only error is rounding in the
 # accelerations (the closed forms use V', Omega' recovered from the state derivative).
 NEWTON_EULER_TOL = 1e-8
@@ -130,11 +134,9 @@ def test_ideal_constraints_do_no_work(seed_run):
     assert np.abs(rc["P_constraint"]).max() <= NO_WORK_REL_TOL * scale
 
 
-@pytest.mark.parametrize("path", shipped_problems(), ids=lambda p: p.stem)
+@pytest.mark.parametrize("path", SIMULATION_PROBLEMS, ids=lambda p: p.stem)
 def test_energy_balance_and_eq18(path):
     problem = load_problem(path)
-    if problem.voltages is None:
-        pytest.skip("optimisation problem: no voltage schedule to simulate")
     sim, change = make_simulator(problem)  # with the problem's road and payload
     res = sim.run(problem.initial, problem.voltages, problem.simulation.duration,
                   problem.simulation.dt, load_change=change)
