@@ -641,7 +641,8 @@ class Simulator:
             load_energy = self.load_energy
             self._set_robot(robot0)
         total = rows.total
-        last = rows.block(self, name, events)  # all rows, or the last (partial) block
+        # all rows (the buffer is not reused: views), or the last (partial) block
+        last = rows.block(self, name, events, copy=on_block is not None)
         emit(final=True)
         last.success, last.status, last.message = success, status, message
         last.wall_time_s = time.perf_counter() - wall0
@@ -741,14 +742,16 @@ class _Rows:
     def clear(self) -> None:
         self.n = 0
 
-    def block(self, sim: "Simulator", name: str, events) -> SimulationResult:
+    def block(self, sim: "Simulator", name: str, events, copy: bool = True) -> SimulationResult:
+        """The rows held, as a result (copies, or views when the buffer is not reused)."""
         n = self.n
+        c = (lambda a: a.copy()) if copy else (lambda a: a)  # noqa: E731
         return SimulationResult(
-            name=name, t=self.t[:n].copy(), x=self.x[:n].copy(), U=self.U[:n].copy(),
-            stuck=self.held[:n, :2] > 0, sign=self.sgn[:n, :2].copy(), energy=self.energy[:n].copy(),
-            xr=self.xr[:n].copy(), slip=self.held[:n, 2:] == 0, slip_sign=self.sgn[:n, 2:].copy(),
-            params=self.par[:n].copy(), road=sim.road, events=list(events), slip_model=sim.slip_model,
-            rows_total=self.total, rp=self.rp[:n].copy() if sim.payload_path is not None else None,
+            name=name, t=c(self.t[:n]), x=c(self.x[:n]), U=c(self.U[:n]),
+            stuck=self.held[:n, :2] > 0, sign=c(self.sgn[:n, :2]), energy=c(self.energy[:n]),
+            xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
+            params=c(self.par[:n]), road=sim.road, events=list(events), slip_model=sim.slip_model,
+            rows_total=self.total, rp=c(self.rp[:n]) if sim.payload_path is not None else None,
         )
 
 
@@ -773,11 +776,12 @@ class _ChunkCaller:
             self.buf.set_res(i, memoryview(a))
 
     def call(self, *inputs):
-        """Outputs (X (CHUNK, 12), XR (CHUNK, 3), dE (CHUNK, 6)), copied."""
+        """Outputs (X (CHUNK, 12), XR (CHUNK, 3), dE (CHUNK, 6)): views of the output
+        buffers, valid until the next call."""
         for a, v in zip(self.args, inputs):
             a[...] = np.reshape(v, a.shape) if np.ndim(v) and np.size(v) == a.size and np.shape(v) != a.shape else v
         self.eval()
-        return [r.copy() for r in self.res]
+        return self.res
 
 
 def _compiled_chunk(model: Model) -> _ChunkCaller:
