@@ -221,7 +221,7 @@ def _constraints(X, Xd, P, rp=None):
 
     # the lateral split follows the static loads: the same ratio as the loads in force
     # (a road scales both alike), and well defined even if a wheel unloads
-    where = (0.0, 0.0) if rp is None else (rp[0], rp[1])
+    where = None if rp is None else (rp[0], rp[1])
     n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES], where)
     w = (n1 / (n1 + n2), n2 / (n1 + n2))
     longi, lat = [], []
@@ -303,7 +303,7 @@ def gauss_Z(Xdd, Mdiag, F):
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
-def road_loads(x, xr, P, grid, heights, table, where=(0.0, 0.0)):
+def road_loads(x, xr, P, grid, heights, table, where=None):
     """Suspension force (eq. 17) and normal loads at a state; see :attr:`Model.loads`.
     ``where``: the moving payload's position (its weight is part of the static loads)."""
     q, qd = x[0:NQ], x[NQ : 2 * NQ]
@@ -477,12 +477,9 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         table = ca.interpolant("road", "linear", [road_points], 1)
     else:  # a flat road (the two-point table of no road): no lookup at all
         table = lambda s_, g_, h_: ca.SX(0)  # noqa: E731
-    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, (rp[0], rp[1]))
+    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, (rp[0], rp[1]) if payload else None)
     loads = ca.Function("loads", [x, xr, p, grid, heights, rp], [Nr, Fb, hr, hdr],
                         ["x", "xr", "p", "grid", "heights", "rp"], ["N", "F_b", "h", "hdot"])
-    # eq. 17, the sprung mass being the platform with what it carries
-    xrdot = ca.vertcat(xr[1], Fb / (P["m1"] + P["mp"]), Vr)
-    xrdot_f = ca.Function("xrdot", [x, xr, p, grid, heights, rp], [xrdot])
 
     # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
     # quadratures of the powers on the same stages.
@@ -493,10 +490,16 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     rp3 = ca.SX.sym("rp3", 18)
     Um, Ue = U + 0.5 * h * dU, U + h * dU
 
+    def road_rates(xx, rr, pp):
+        """Normal loads and the road state's rates (eq. 17, the sprung mass being the
+        platform with what it carries) from one evaluation of the suspension force."""
+        n_k, fb_ = loads(xx, rr, p, grid, heights, pp)[0:2]
+        v_ = ca.cos(xx[2]) * xx[NQ] + ca.sin(xx[2]) * xx[NQ + 1]
+        return n_k, ca.vertcat(rr[1], fb_ / (P["m1"] + P["mp"]), v_)
+
     def rates(xx, rr, uu, pp):
-        n_k = loads(xx, rr, p, grid, heights, pp)[0]
+        n_k, zr_ = road_rates(xx, rr, pp)
         xd_ = accel_slip(xx, uu, p, n_k, sigma, s, slip, vs, pp)
-        zr_ = xrdot_f(xx, rr, p, grid, heights, pp)
         pw_ = power_slip(xx, uu, p, n_k, sigma, s, slip, vs, pp)
         return xd_, zr_, pw_
 
@@ -550,14 +553,13 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
 
     def rates_rolling(xx, rr, uu, pp):
         qq, qqd, cc = xx[0:NQ], xx[NQ : 2 * NQ], xx[2 * NQ :]
-        n_k = loads(xx, rr, p, grid, heights, pp)[0]
+        n_k, zr_ = road_rates(xx, rr, pp)
         H_, g_ = qp_slip(xx, p, n_k, zero2, s, zero3, vs, pp)[0:2]
         Tb_, c_, Tq_, cq_ = null_kin(qq, qqd[3:5], p, pp)
         wd = _solve2(ca.mtimes([Tb_.T, H_, Tb_]), -ca.mtimes(Tb_.T, ca.mtimes(H_, c_) + g_))
         qdd_ = ca.mtimes(Tq_, wd) + cq_
         didt_ = (uu - P["R"] * cc - P["n"] * P["c"] * qqd[3:5]) / P["L"]  # eq. 14, rows 3-4
-        return (ca.vertcat(qqd, qdd_, didt_), xrdot_f(xx, rr, p, grid, heights, pp),
-                power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp))
+        return ca.vertcat(qqd, qdd_, didt_), zr_, power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp)
 
     k1, r1, p1 = rates_rolling(x, xr, U, r0)
     k2, r2, p2 = rates_rolling(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)

@@ -175,12 +175,12 @@ PARAM_NAMES = (
 """Order of the entries of :meth:`Robot.vector`."""
 
 
-def static_loads(p, payload_at=(0.0, 0.0)):
+def static_loads(p, payload_at=None):
     """Static normal loads (N1, N2, N_casters) [N] from a parameter vector (numbers or CasADi
     symbols alike: the same formula serves the loader and the model).
 
     The platform's weight m1 g acts at C1 = (a, e) in the platform frame, a moving
-    payload's weight mp g at ``payload_at`` (x1, y1) from A. The driving axle and the
+    payload's weight mp g at ``payload_at`` (x1, y1) from A (None: no moving payload). The driving axle and the
     casters' axle (b ahead) share each weight by the lever rule along x1: the casters carry
     m g x / b. Each axle's share is split between its left and right by the lever rule
     along y1 over the track 2 l: wheel 1 (at y1 = -l) carries (l - y) / (2 l) of it, wheel 2
@@ -189,12 +189,16 @@ def static_loads(p, payload_at=(0.0, 0.0)):
     m1, a, b, l, mk, g, e, mp = (
         p[PARAM_NAMES.index(k)] for k in ("m1", "a", "b", "l", "mk", "g", "e", "mp")
     )
-    px, py = payload_at
-    casters = m1 * g * a / b + mp * g * px / b
+    casters = m1 * g * a / b
     axle1 = m1 * g * (b - a) / b
-    axlep = mp * g * (b - px) / b
-    n1 = axle1 * (l - e) / (2 * l) + axlep * (l - py) / (2 * l) + mk * g
-    n2 = axle1 * (l + e) / (2 * l) + axlep * (l + py) / (2 * l) + mk * g
+    n1 = axle1 * (l - e) / (2 * l) + mk * g
+    n2 = axle1 * (l + e) / (2 * l) + mk * g
+    if payload_at is not None:  # a model with a moving payload
+        px, py = payload_at
+        casters = casters + mp * g * px / b
+        axlep = mp * g * (b - px) / b
+        n1 = n1 + axlep * (l - py) / (2 * l)
+        n2 = n2 + axlep * (l + py) / (2 * l)
     return n1, n2, casters
 
 

@@ -503,7 +503,7 @@ def _parse_road(node: Any, src: str, path: str):
     if not isinstance(node, dict):
         raise _expected(src, path, "a mapping", node)
     kind = node.get("kind")
-    if kind not in _ROAD_KEYS:
+    if not isinstance(kind, str) or kind not in _ROAD_KEYS:
         if "kind" not in node:
             raise _missing(src, _join(path, "kind"), " (bumps, table or iso8608)")
         raise _expected(src, _join(path, "kind"), "one of bumps, table, iso8608", kind)
