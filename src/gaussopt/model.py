@@ -568,12 +568,11 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     xn_f = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
     xrn_f = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
     dE_f = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
-    # projection onto eq. 2 in the kinetic-energy metric: qd' = T (T' M T)^-1 T' M qd
+    # back onto eq. 2: the spin rates are the independent velocities, qd' = T(q) (phi1', phi2')
+    # (RK4 leaves the other velocities off the constraints by O(h^5) as psi turns)
     qn, qdn = xn_f[0:NQ], xn_f[NQ : 2 * NQ]
     Tn = null_kin(qn, qdn[3:5], p, re)[2]
-    MT = ca.mtimes(mass_matrix_rp(qn, p, re), Tn)
-    wn = _solve2(ca.mtimes(Tn.T, MT), ca.mtimes(MT.T, qdn))
-    xn_f = ca.vertcat(qn, ca.mtimes(Tn, wn), xn_f[2 * NQ :])
+    xn_f = ca.vertcat(qn, ca.mtimes(Tn, qdn[3:5]), xn_f[2 * NQ :])
     step_rolling = ca.Function(
         "step_rolling", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3], [xn_f, xrn_f, dE_f],
         ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],

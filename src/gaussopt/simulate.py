@@ -472,10 +472,10 @@ class Simulator:
 
     def _accepted(self, x, Xc, s):
         """How many leading steps of a compiled chunk are valid: up to (not including) the
-        first step that ends non-finite or in which a rolling wheel's spin reaches zero (a
-        friction event, handled on the slow path)."""
+        first step in which a rolling wheel's spin reaches zero (a friction event, handled
+        on the slow path). Non-finite and exploding states are :class:`_Watch`'s."""
         m = Xc.shape[1]
-        bad = ~np.all(np.isfinite(Xc), axis=0)
+        bad = np.zeros(m, dtype=bool)  # non-finite states are the watch's (first_bad)
         if self.has_friction:
             prev = np.column_stack([x[8:10], Xc[8:10, :-1]])
             crossed = (s[:, None] * Xc[8:10] <= 0.0) & (Xc[8:10] != prev)
@@ -675,6 +675,11 @@ class _Watch:
         """Index of the first column of a chunk that is non-finite or exploding."""
         if Xc.shape[1] == 0:
             return 0
+        # cheap test first: NaN and Inf never go away, so a finite last state and bounded
+        # maxima mean the whole chunk is fine
+        if (np.all(np.isfinite(Xc[:, -1])) and np.abs(Xc[10:12]).max() <= self.i_max
+                and np.abs(Xc[8:10]).max() <= self.w_max):
+            return Xc.shape[1]
         bad = ~np.all(np.isfinite(Xc), axis=0)
         bad |= np.abs(Xc[10:12]).max(axis=0) > self.i_max
         bad |= np.abs(Xc[8:10]).max(axis=0) > self.w_max
