@@ -73,8 +73,8 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     n = len(result.t)
     RP = np.zeros((n, 6)) if result.rp is None else result.rp
     cols = (
-        result.x, result.xr, result.U, result.params, np.tile(sim.grid, (n, 1)),
-        np.tile(sim.heights, (n, 1)), result.stuck.astype(float), result.sign,
+        result.x, result.xr, result.U, result.params, sim.grid, sim.heights,
+        result.stuck.astype(float), result.sign,
         result.slip.astype(float), result.slip_sign, RP,
     )
     N, lam, lam_f, Z, R, Xdot, powers, energies = _report_rows(model, cols)
@@ -171,23 +171,27 @@ _REPORT_MAPS: dict = {}
 def _report_rows(model, cols):
     """Evaluate :attr:`gaussopt.model.Model.report_row` at every row, in compiled blocks.
 
-    ``cols``: the row-wise inputs (n, k) in the Function's order. Returns its outputs as
-    (k, n) arrays."""
+    ``cols``: the row-wise inputs (n, k) in the Function's order, but the road table (grid,
+    heights), which is one vector for all rows. Returns its outputs as (k, n) arrays."""
     from .compiled import compiled
 
     key = id(model)
     if key not in _REPORT_MAPS:
-        fmap = model.report_row.map(REPORT_BLOCK)
+        shared = [model.report_row.index_in("grid"), model.report_row.index_in("heights")]
+        fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
         name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
         # the row Function goes in too: the map's code calls it by name
-        _REPORT_MAPS[key] = compiled([model.report_row, fmap], name)[fmap.name()]
-    f = _REPORT_MAPS[key]
+        _REPORT_MAPS[key] = (compiled([model.report_row, fmap], name)[fmap.name()], shared)
+    f, shared = _REPORT_MAPS[key]
     n = cols[0].shape[0]
     parts = []
     for a in range(0, n, REPORT_BLOCK):
         b = min(a + REPORT_BLOCK, n)
         block = []
-        for c in cols:
+        for i, c in enumerate(cols):
+            if i in shared:  # the road table: one column for all the rows
+                block.append(np.asarray(c))
+                continue
             cb = c[a:b]
             if b - a < REPORT_BLOCK:  # pad with the last row
                 cb = np.vstack([cb, np.repeat(cb[-1:], REPORT_BLOCK - (b - a), axis=0)])
