@@ -236,13 +236,25 @@ def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_pat
     ["--runs", "0"],
     ["--runs", "2", "--workers", "0"],
     ["--runs", "2", "--seed", "-1"],
-    ["--seed", "3"],
+    ["--workers", "2"],
+    ["--seed", "-1"],
     ["--runs", "2", "--report"],
 ])
 def test_bad_arguments(problem_file, tmp_path, capsys, args):
     assert main(["simulate", str(problem_file), *args, "--out", str(tmp_path)]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and err[0].startswith("gaussopt: ")
+
+
+def test_single_run_takes_the_seed(problem_file, tmp_path):
+    from gaussopt.io import read_csv
+
+    assert main(["simulate", str(problem_file), "--out", str(tmp_path / "a"), "--no-plots", "--quiet"]) == 0
+    assert main(["simulate", str(problem_file), "--seed", "12345", "--out", str(tmp_path / "b"),
+                 "--no-plots", "--quiet"]) == 0
+    a, b = read_csv(tmp_path / "a" / "trajectory.csv"), read_csv(tmp_path / "b" / "trajectory.csv")
+    assert not np.array_equal(a["h"], b["h"])  # another road
+    assert json.loads((tmp_path / "b" / "summary.json").read_text())["seed"] == 12345
 
 
 # ---- pieces ----------------------------------------------------------------------------------

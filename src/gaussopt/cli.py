@@ -40,8 +40,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="run an ensemble of N seeded realisations of the disturbances "
                           "(writes runs.csv, ensemble.csv, ensemble.json and band plots)")
     sim.add_argument("--seed", type=int, default=None, metavar="S",
-                     help="with --runs: the ensemble's seed (default: the problem's seed, else 0); "
-                          "run k draws from a seed derived from (S, k)")
+                     help="the seed of the random disturbances (default: the problem's seed, else "
+                          "0); with --runs, run k draws from a seed derived from (S, k)")
     sim.add_argument("--workers", type=int, default=None, metavar="W",
                      help="with --runs: parallel processes (default: the number of CPUs)")
     sim.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -97,8 +97,10 @@ def _progress_printer(quiet: bool):
 def _simulate(args) -> int:
     if args.runs is not None:
         return _ensemble(args)
-    if args.seed is not None or args.workers is not None or args.scheduler is not None:
-        raise _BadInput("--seed, --workers and --scheduler go with --runs N (an ensemble)")
+    if args.workers is not None or args.scheduler is not None:
+        raise _BadInput("--workers and --scheduler go with --runs N (an ensemble)")
+    if args.seed is not None and args.seed < 0:
+        raise _BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
     from .problem import load_problem, resolve_problem
     from .runner import run_problem
 
@@ -108,7 +110,7 @@ def _simulate(args) -> int:
     out = Path(args.out) if args.out else Path("runs") / problem.name
     out.mkdir(parents=True, exist_ok=True)
     with _StopOnSignal() as stop:
-        outcome = run_problem(problem, out, plots=not args.no_plots,
+        outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed,
                               progress=_progress_printer(args.quiet), should_stop=stop)
     result, info = outcome.result, outcome.summary
     if not args.quiet:

@@ -123,6 +123,7 @@ def run_problem(
         raise
     files = [traj.close(), reac.close()]
     info = summary(problem, result, sim)
+    info["seed"] = seed if seed is not None else (problem.seed if problem.seed is not None else 0)
     info["steps"] = result.steps
     info["t_end"] = keep_t.last["t"] if keep_t.last else 0.0
     if keep_t.last:
