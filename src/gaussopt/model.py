@@ -504,13 +504,7 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         return xd_, zr_, pw_
 
     r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
-    k1, r1, p1 = rates(x, xr, U, r0)
-    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
-    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
-    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue, re)
-    xn = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    xrn = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
-    dE = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+    xn, xrn, dE = _rk4(rates, x, xr, h, (U, Um, Ue), (r0, rm, re))
     # both wheels stuck and no contact sliding: the whole robot is held
     both = sigma[0] * sigma[1] * all_held
     hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
@@ -561,13 +555,7 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         didt_ = (uu - P["R"] * cc - P["n"] * P["c"] * qqd[3:5]) / P["L"]  # eq. 14, rows 3-4
         return ca.vertcat(qqd, qdd_, didt_), zr_, power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp)
 
-    k1, r1, p1 = rates_rolling(x, xr, U, r0)
-    k2, r2, p2 = rates_rolling(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
-    k3, r3, p3 = rates_rolling(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
-    k4, r4, p4 = rates_rolling(x + h * k3, xr + h * r3, Ue, re)
-    xn_f = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    xrn_f = xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4)
-    dE_f = h / 6 * (p1 + 2 * p2 + 2 * p3 + p4)
+    xn_f, xrn_f, dE_f = _rk4(rates_rolling, x, xr, h, (U, Um, Ue), (r0, rm, re))
     # back onto eq. 2: the spin rates are the independent velocities, qd' = T(q) (phi1', phi2')
     # (RK4 leaves the other velocities off the constraints by O(h^5) as psi turns)
     qn, qdn = xn_f[0:NQ], xn_f[NQ : 2 * NQ]
@@ -602,6 +590,22 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
         mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
         energy_rp=energy_rp, report_row=report_row,
+    )
+
+
+def _rk4(rates, x, xr, h, U3, rp3):
+    """One classical RK4 step of (x, xr) with ``rates(x, xr, U, rp) -> (x', xr', P)``, the
+    inputs at the start, middle and end of the step; the powers P are integrated on the
+    same stages. Returns (x_next, xr_next, energies)."""
+    (Ua, Um, Ue), (ra, rm, re) = U3, rp3
+    k1, r1, p1 = rates(x, xr, Ua, ra)
+    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
+    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
+    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue, re)
+    return (
+        x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
+        xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4),
+        h / 6 * (p1 + 2 * p2 + 2 * p3 + p4),
     )
 
 
