@@ -609,8 +609,6 @@ def _rk4(rates, x, xr, h, U3, rp3):
     )
 
 
-PRIMARY = (0, 1, 2, 6, 10)
-"""Body coordinates not fixed by the joints: the platform (xC, yC, psi) and the spins."""
 JOINED = (3, 4, 5, 7, 8, 9)
 """Body coordinates fixed by the joint rows 0-5 (wheel centres and yaws), in row order."""
 
