@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .disturbances import PayloadSpec as Payload  # a load put on the platform
 from .io import read_csv
 
 __all__ = [
@@ -136,19 +137,6 @@ class Geometry:
 
 
 @dataclass(frozen=True)
-class Payload:
-    """A load put on the platform (``disturbances.payload`` of a problem, when present)."""
-
-    mass: float
-    """[kg]"""
-    time: float
-    """When it is on the platform from [s]."""
-    position: tuple[float, float]
-    """Where it sits, platform frame, measured from A: (x1, y1) [m]."""
-    mode: str = ""
-
-
-@dataclass(frozen=True)
 class Run:
     """A run folder read back for drawing.
 
@@ -205,7 +193,7 @@ def _payloads(problem: Mapping[str, Any]) -> tuple[Payload, ...]:
                     mass=float(item.get("mass", 0.0)),
                     time=float(item.get("time", 0.0)),
                     position=(float(pos[0]), float(pos[1])),
-                    mode=str(item.get("mode", "")),
+                    mode=str(item.get("mode", "continuous")),
                 )
             )
         except (TypeError, ValueError, IndexError, KeyError):
