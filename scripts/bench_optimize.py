@@ -8,8 +8,10 @@ Sections (``--sections``, default all):
                iterations, wall time (NLP build + solve, and the whole ``Optimizer`` from
                the problem), replay deviation. The targets: Solve_Succeeded in <= 100
                iterations and <= 2 s.
-- ``scaling``  N = 25 ... 800: setup and solve time, iterations, time per iteration, and
-               the log-log slope of the solve time in N (<= 1 means no worse than linear).
+- ``scaling``  N = 25 ... 800 for each scheme (``--schemes``): setup and solve time,
+               iterations (per stage of the friction-smoothing continuation), time per
+               iteration, and the log-log slope of the solve time in N (<= 1 means no
+               worse than linear).
 - ``options``  at N = 100, one change at a time against the defaults: IPOPT's own
                defaults, each of ``mu_strategy``, ``nlp_scaling_method``, ``tol``, the MUMPS
                options, the hand scaling of the transcription, the first guess, the
@@ -17,8 +19,12 @@ Sections (``--sections``, default all):
                the objective against the default solution's.
 - ``schemes``  Legendre and Radau of degree 1 to 5 and Hermite-Simpson at N = 100:
                iterations, time, replay deviation.
+- ``problems`` every shipped optimisation problem as it is, with the friction-smoothing
+               continuation (the default) and without it (one solve at eps): iterations,
+               time, objective, replay deviation.
 
-Times are the best of ``--repeats`` runs. Run from the repository root::
+Times are the best of ``--repeats`` runs. The solve's CPU time (IPOPT runs in one thread) is
+printed beside its wall time: on a shared machine it is the steadier measure of the two. Run from the repository root::
 
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_optimize.py            # ~2 min
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_optimize.py --quick
@@ -44,10 +50,11 @@ from gaussopt.model import build_model  # noqa: E402
 from gaussopt.optimize import DEFAULT_IPOPT, Optimizer  # noqa: E402
 from gaussopt.problem import load_problem, resolve_problem  # noqa: E402
 
-SECTIONS = ("target", "scaling", "options", "schemes")
+SECTIONS = ("target", "scaling", "options", "schemes", "problems")
+SHIPPED = ("figure_eight", "lane_change", "waypoints", "free_timing")
 
 IPOPT_DEFAULTS = {"mu_strategy": "monotone", "nlp_scaling_method": "gradient-based", "tol": 1e-8,
-                  "acceptable_tol": 1e-6}
+                  "acceptable_tol": 1e-6, "mumps_permuting_scaling": 7, "mumps_pivot_order": 7}
 """IPOPT's own defaults for the options :data:`DEFAULT_IPOPT` sets."""
 
 OPTION_CASES = [
@@ -57,7 +64,12 @@ OPTION_CASES = [
     ("nlp_scaling_method gradient-based", {"ipopt": {"nlp_scaling_method": "gradient-based"}}, {}),
     ("tol 1e-8 (IPOPT's default)", {"ipopt": {"tol": 1e-8}}, {}),
     ("tol 1e-10", {"ipopt": {"tol": 1e-10}}, {}),
-    ("mumps_permuting_scaling 0, mumps_scaling 0", {"ipopt": {"mumps_permuting_scaling": 0, "mumps_scaling": 0}}, {}),
+    ("no continuation (one solve at eps = 0.01)", {}, {"friction_smoothing_start": 0.01}),
+    ("continuation from eps = 0.03", {}, {"friction_smoothing_start": 0.03}),
+    ("continuation from eps = 0.3", {}, {"friction_smoothing_start": 0.3}),
+    ("mumps_permuting_scaling 7 (MUMPS's automatic choice)", {"ipopt": {"mumps_permuting_scaling": 7}}, {}),
+    ("mumps_pivot_order 7 (MUMPS's automatic choice)", {"ipopt": {"mumps_pivot_order": 7}}, {}),
+    ("mumps_scaling 0 (no MUMPS scaling)", {"ipopt": {"mumps_scaling": 0}}, {}),
     ("mumps_pivtol 0 (no pivoting)", {"ipopt": {"mumps_pivtol": 0.0}}, {}),
     ("hessian_approximation limited-memory", {"ipopt": {"hessian_approximation": "limited-memory"}}, {}),
     ("first guess: simulation of the feedforward", {}, {"guess": "simulation"}),
@@ -91,8 +103,9 @@ def run_case(problem, model, overrides, kwargs, replay=False, max_iter=None):
     setup = time.perf_counter() - t0
     r = opt.solve(replay=replay)
     wall = time.perf_counter() - t0
-    out = {"setup_s": setup, "solve_s": r.solve_time_s, "wall_s": wall, "iterations": r.iterations,
-           "status": r.status, "success": r.success, "objective": r.objective,
+    out = {"setup_s": setup, "solve_s": r.solve_time_s, "solve_cpu_s": r.timings["solve_cpu"], "wall_s": wall,
+           "iterations": r.iterations,
+           "stages": "+".join(str(s["iterations"]) for s in r.stages), "status": r.status, "success": r.success, "objective": r.objective,
            "max_tracking_error_m": r.tracking_errors()[0]}
     if replay and r.replay is not None:
         out["replay_m"] = r.replay.max_position_deviation_m
@@ -145,25 +158,33 @@ def section_target(args, problem, model, results):
 
 def section_scaling(args, problem, model, results):
     Ns = (25, 50, 100) if args.quick else (25, 50, 100, 200, 400, 800)
-    rows, recs = [], []
-    for N in Ns:
-        b = best_of(args.repeats, lambda: run_case(problem, model, {"intervals": N}, {}, replay=N <= 200))
-        b["N"] = N
-        recs.append(b)
-        rows.append([N, b["setup_s"], b["solve_s"], b["iterations"], b["solve_s"] / max(b["iterations"], 1),
-                     b["status"], 1e3 * b["replay_m"] if "replay_m" in b else "-"])
-    n = np.array([r["N"] for r in recs], dtype=float)
-    ts = np.array([r["solve_s"] for r in recs])
-    tpi = ts / np.array([max(r["iterations"], 1) for r in recs])
-    slope = float(np.polyfit(np.log(n), np.log(ts), 1)[0])
-    slope_it = float(np.polyfit(np.log(n), np.log(tpi), 1)[0])
-    setup_slope = float(np.polyfit(np.log(n), np.log([r["setup_s"] for r in recs]), 1)[0])
-    table("Scaling in N (figure-eight, Legendre 3)",
-          ["N", "NLP build s", "solve s", "iterations", "s/iteration", "status", "replay mm"], rows)
-    print(f"\nlog-log slope in N: solve time {slope:.2f}, time per iteration {slope_it:.2f}, "
-          f"NLP build {setup_slope:.2f} (1 = linear)")
-    results["scaling"] = {"rows": recs, "slope_solve": slope, "slope_per_iteration": slope_it,
-                          "slope_setup": setup_slope}
+    results["scaling"] = {}
+    for scheme in args.schemes.split(","):
+        rows, recs = [], []
+        for N in Ns:
+            b = best_of(args.repeats, lambda: run_case(problem, model, {"intervals": N, "scheme": scheme}, {},
+                                                       replay=N <= 200))
+            b["N"] = N
+            recs.append(b)
+            rows.append([N, b["setup_s"], b["solve_s"], b["solve_cpu_s"], b["iterations"], b["stages"],
+                         b["solve_s"] / max(b["iterations"], 1), b["status"],
+                         1e3 * b["replay_m"] if "replay_m" in b else "-"])
+        n = np.log([r["N"] for r in recs])
+
+        def slope(v):
+            return float(np.polyfit(n, np.log(v), 1)[0])
+
+        its = np.array([max(r["iterations"], 1) for r in recs])
+        ts = np.array([r["solve_s"] for r in recs])
+        cpu = np.array([r["solve_cpu_s"] for r in recs])
+        fit = {"slope_solve": slope(ts), "slope_solve_cpu": slope(cpu), "slope_per_iteration": slope(ts / its),
+               "slope_setup": slope([r["setup_s"] for r in recs])}
+        table(f"Scaling in N (figure-eight, {scheme}{'' if scheme == 'hermite_simpson' else ' 3'})",
+              ["N", "NLP build s", "solve s", "solve CPU s", "iterations", "per stage", "s/iteration", "status",
+               "replay mm"], rows)
+        print(f"\nlog-log slope in N: solve time {fit['slope_solve']:.2f} (CPU time {fit['slope_solve_cpu']:.2f}), "
+              f"time per iteration {fit['slope_per_iteration']:.2f}, NLP build {fit['slope_setup']:.2f} (1 = linear)")
+        results["scaling"][scheme] = {"rows": recs, **fit}
 
 
 def section_options(args, problem, model, results):
@@ -180,11 +201,11 @@ def section_options(args, problem, model, results):
             ref = b["objective"]
         dobj = (b["objective"] - ref) / abs(ref) if np.isfinite(b.get("objective", math.nan)) else math.nan
         recs.append({"case": label, **b, "relative_objective_change": dobj})
-        rows.append([label, b["status"], b["iterations"], b["setup_s"], b["solve_s"],
+        rows.append([label, b["status"], b["iterations"], b.get("stages", "-"), b["setup_s"], b["solve_s"],
                      b["solve_s"] / b["iterations"] if isinstance(b["iterations"], int) and b["iterations"] else "-",
                      f"{dobj:+.1e}"])
     table(f"IPOPT options and formulation, figure-eight N = 100 (max_iter {args.max_iter}; one change at a time)",
-          ["case", "status", "iterations", "NLP build s", "solve s", "s/iteration", "objective vs default"], rows)
+          ["case", "status", "iterations", "per stage", "NLP build s", "solve s", "s/iteration", "objective vs default"], rows)
     results["options"] = recs
 
 
@@ -203,12 +224,29 @@ def section_schemes(args, problem, model, results):
     results["schemes"] = recs
 
 
+def section_problems(args, problem, model, results):
+    rows, recs = [], []
+    for name in SHIPPED:
+        prob = load_problem(resolve_problem(name))
+        eps = prob.optimize.friction_smoothing if getattr(prob, "optimize", None) else 0.01
+        for label, ov in (("continuation (default)", {}), ("one solve", {"friction_smoothing_start": eps})):
+            b = best_of(args.repeats, lambda: run_case(prob, model, ov, {}, replay=True))
+            recs.append({"problem": name, "case": label, **b})
+            rows.append([name, label, b["status"], b["iterations"], b["stages"], b["solve_s"], b["objective"],
+                         1e3 * b["replay_m"], 1e3 * b["replay_rad"]])
+    table("Shipped problems, with and without the friction-smoothing continuation",
+          ["problem", "case", "status", "iterations", "per stage", "solve s", "objective", "replay mm", "replay mrad"],
+          rows)
+    results["problems"] = recs
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sections", default=",".join(SECTIONS))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--max-iter", type=int, default=500, help="IPOPT max_iter in the options table")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--schemes", default="legendre,radau,hermite_simpson", help="schemes of the scaling table")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     if args.quick:
@@ -221,7 +259,7 @@ def main(argv=None):
     results = {}
     for name in args.sections.split(","):
         {"target": section_target, "scaling": section_scaling, "options": section_options,
-         "schemes": section_schemes}[name](args, problem, model, results)
+         "schemes": section_schemes, "problems": section_problems}[name](args, problem, model, results)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(results, fh, indent=1, default=str)

@@ -101,7 +101,7 @@ def test_reduced_dynamics_are_model_accel(model):
     pose, with the exact friction sign (the wheels spin far from zero: tanh = sign)."""
     problem = _problem("figure_eight")
     robot = problem.robot
-    dyn = build_reduced_dynamics(model, robot, eps=1e-2)
+    dyn = build_reduced_dynamics(model, robot)
     rng = np.random.default_rng(4)
     p, N = robot.vector(), np.array(robot.static_loads()[:2])
     for _ in range(20):
@@ -113,22 +113,22 @@ def test_reduced_dynamics_are_model_accel(model):
         xd = np.array(model.accel(x12, U, p, N, np.zeros(2), sgn)).ravel()
         psi = z[2]
         want = [xd[5] * math.cos(psi) + xd[6] * math.sin(psi), xd[7], xd[10], xd[11]]
-        got = np.array(dyn.f(z, U)).ravel()
+        got = np.array(dyn.f(z, U, 0.01)).ravel()
         assert np.allclose(got[3:], want, rtol=SAME_MODEL_TOL, atol=SAME_MODEL_TOL * 1e3)
         assert np.allclose(got[:3], [z[3] * math.cos(psi), z[3] * math.sin(psi), z[4]], rtol=1e-14)
 
 
 def test_frame_invariance(model):
     robot = _problem("figure_eight").robot
-    at0 = build_reduced_dynamics(model, robot, eps=1e-2, at_origin=True)
-    pose = build_reduced_dynamics(model, robot, eps=1e-2, at_origin=False)
+    at0 = build_reduced_dynamics(model, robot, at_origin=True)
+    pose = build_reduced_dynamics(model, robot, at_origin=False)
     rng = np.random.default_rng(1)
     for _ in range(20):
         z = np.concatenate([rng.uniform(-5, 5, 3), rng.uniform(-1, 1, 2), rng.uniform(-10, 10, 2)])
         U = rng.uniform(-24, 24, 2)
-        a, b = np.array(at0.f(z, U)).ravel(), np.array(pose.f(z, U)).ravel()
+        a, b = np.array(at0.f(z, U, 1e-2)).ravel(), np.array(pose.f(z, U, 1e-2)).ravel()
         assert np.allclose(a, b, rtol=FRAME_TOL, atol=FRAME_TOL * np.abs(b).max())
-        assert math.isclose(float(at0.lateral(z, U)), float(pose.lateral(z, U)), rel_tol=1e-9, abs_tol=1e-9)
+        assert math.isclose(float(at0.lateral(z, U, 1e-2)), float(pose.lateral(z, U, 1e-2)), rel_tol=1e-9, abs_tol=1e-9)
 
 
 # ---- targets --------------------------------------------------------------------------------
@@ -217,6 +217,31 @@ def test_figure_eight_solves_and_replays(figure_eight):
     assert np.all(np.abs(g["i1"]) <= opt.settings.current_bound + 1e-6)
     assert g["t"][0] == 0.0 and math.isclose(g["t"][-1], 20.0) and np.all(np.diff(g["t"]) > 0)
     assert abs(g["V"][-1]) < 1e-8 and abs(g["Omega"][-1]) < 1e-8  # the final-state constraint
+
+
+def test_continuation_ends_on_the_problem_at_eps(figure_eight, model):
+    """The continuation's last solve is at friction_smoothing: its solution satisfies the
+    collocation equations there (not those of the wider first stage), and it is the optimum
+    that one solve at eps finds, to the solver's tolerance."""
+    opt, r = figure_eight
+    eps = opt.settings.friction_smoothing
+    assert [s["friction_smoothing"] for s in r.stages] == [10 * eps, eps]
+    assert r.stages[1]["start"].startswith("warm") and r.iterations == sum(s["iterations"] for s in r.stages)
+    g_eps = np.array(opt.tr.eval_g(r.w, opt.parameters(eps))).ravel()
+    g_wide = np.array(opt.tr.eval_g(r.w, opt.parameters(10 * eps))).ravel()
+    assert np.abs(g_eps).max() < 1e-6 < np.abs(g_wide).max()
+    one = Optimizer(_problem("figure_eight"), model=model, overrides={"friction_smoothing_start": eps}).solve(replay=False)
+    assert [s["friction_smoothing"] for s in one.stages] == [eps]
+    assert one.objective == pytest.approx(r.objective, rel=1e-6)
+    assert np.max(np.hypot(one.grid["x"] - r.grid["x"], one.grid["y"] - r.grid["y"])) < 1e-5
+
+
+def test_failed_first_stage_falls_back_to_one_solve(model):
+    r = Optimizer(_problem("waypoints"), model=model, overrides={"intervals": 20, "max_iterations": 2}).solve(replay=False)
+    assert [(s["start"], s["status"]) for s in r.stages] == [
+        ("guess", "Maximum_Iterations_Exceeded"), ("plain", "Maximum_Iterations_Exceeded")]
+    assert [s["friction_smoothing"] for s in r.stages] == [0.1, 0.01]
+    assert not r.success and r.status == "Maximum_Iterations_Exceeded" and r.iterations == 4
 
 
 def test_initial_guess_is_nearly_feasible(figure_eight):
@@ -355,6 +380,7 @@ def _with(edit):
     (lambda d: d["optimize"]["weights"].update(final_time=1.0), ("optimize.weights.final_time", "fixed timing")),
     (lambda d: d["optimize"].update(ipopt={"tol": [1]}), ("optimize.ipopt.tol", "IPOPT option")),
     (lambda d: d["optimize"].update(lateral_friction=-0.1), ("optimize.lateral_friction",)),
+    (lambda d: d["optimize"].update(friction_smoothing_start=0.0), ("optimize.friction_smoothing_start", "positive")),
     (lambda d: d["initial"].update(i1=30.0), ("initial.i1", "current_bound")),
     (lambda d: d.pop("target"), ("target", "required when 'optimize' is given")),
     (lambda d: d.update(disturbances={"payload": {"mass": 30.0, "time": 2.0, "position": [0.15, 0.0],
@@ -416,7 +442,8 @@ def test_cli_verbose_prints_one_line_per_iteration(tmp_path, capsys):
                  "--no-plots", "--verbose"]) == 0
     err = capsys.readouterr().err
     info = json.loads((tmp_path / "summary.json").read_text())
-    assert len([ln for ln in err.splitlines() if ln.strip().startswith("iter")]) == info["iterations"] + 1
+    # one line per iteration, and one for the start point of each IPOPT solve
+    assert len([ln for ln in err.splitlines() if ln.strip().startswith("iter")]) == info["iterations"] + len(info["stages"])
 
 
 def test_cli_failure_names_the_constraint_and_writes_the_iterate(tmp_path, capsys):

@@ -149,11 +149,12 @@ class ReducedDynamics:
     :attr:`Model.kkt` for the lateral force) with the robot's parameters as constants."""
 
     f: ca.Function
-    """(z (7,), U (2,)) -> zdot (7,) [SI]."""
+    """(z (7,), U (2,), eps) -> zdot (7,) [SI]; eps [rad/s] is the width of the smooth
+    friction sign tanh(phi'/eps)."""
     lateral: ca.Function
-    """(z (7,), U (2,)) -> lam[8], the ground's total lateral force on the axle [N]."""
+    """(z (7,), U (2,), eps) -> lam[8], the ground's total lateral force on the axle [N]."""
     power: ca.Function
-    """(z (7,), U (2,)) -> U1 i1 + U2 i2 [W] (from :attr:`Model.power`)."""
+    """(z (7,), U (2,), eps) -> U1 i1 + U2 i2 [W] (from :attr:`Model.power`)."""
     full_state: ca.Function
     """(z (7,), phi (2,)) -> x (12,): the simulator's state, qdot = H(q) (V, Omega)."""
 
@@ -171,15 +172,16 @@ def reduced_state_12(z, phi, l: float, r: float, at_origin: bool):
     return ca.vertcat(*pose, V * c, V * s, Om, (V + l * Om) / r, (V - l * Om) / r, z[5], z[6])
 
 
-def build_reduced_dynamics(model: Model, robot, eps: float, at_origin: bool = True) -> ReducedDynamics:
-    """Compile :class:`ReducedDynamics` for one robot. ``eps`` [rad/s] is the width of the
-    smooth friction sign ``tanh(phi'/eps)``."""
+def build_reduced_dynamics(model: Model, robot, at_origin: bool = True) -> ReducedDynamics:
+    """Build :class:`ReducedDynamics` for one robot (its parameters become constants; the
+    friction-sign width eps stays an input, so that one NLP serves a continuation in it)."""
     p = ca.DM(robot.vector())
     N = ca.DM(np.array(robot.static_loads()[:2]))
     l, r = robot.wheels.half_track, robot.wheels.radius
     z = ca.SX.sym("z", 7)
     U = ca.SX.sym("U", 2)
     phi = ca.SX.sym("phi", 2)
+    eps = ca.SX.sym("eps")
     x12 = reduced_state_12(z, phi, l, r, at_origin)
     sigma = ca.DM.zeros(2)
     sgn = ca.tanh(x12[8:10] / eps)
@@ -190,11 +192,11 @@ def build_reduced_dynamics(model: Model, robot, eps: float, at_origin: bool = Tr
         Vdot = xd[5] * ca.cos(z[2]) + xd[6] * ca.sin(z[2])
         Omdot = xd[7]
     zdot = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[4], Vdot, Omdot, xd[10], xd[11])
-    f = ca.Function("f_reduced", [z, U], [zdot], ["z", "U"], ["zdot"])
+    f = ca.Function("f_reduced", [z, U, eps], [zdot], ["z", "U", "eps"], ["zdot"])
     lam = model.kkt(x12, p, N, sigma, sgn)[1]
-    lateral = ca.Function("lateral", [z, U], [lam[8]], ["z", "U"], ["F_lat"])
+    lateral = ca.Function("lateral", [z, U, eps], [lam[8]], ["z", "U", "eps"], ["F_lat"])
     P = model.power(x12, U, p, N, sigma, sgn)
-    power = ca.Function("power_el", [z, U], [P[0]], ["z", "U"], ["P_el"])
+    power = ca.Function("power_el", [z, U, eps], [P[0]], ["z", "U", "eps"], ["P_el"])
     full = ca.Function("full_state", [z, phi], [reduced_state_12(z, phi, l, r, False)], ["z", "phi"], ["x"])
     return ReducedDynamics(f=f, lateral=lateral, power=power, full_state=full)
 
@@ -279,8 +281,9 @@ class Transcription:
     that change its structure; the target references, weights, bounds and the initial
     guess are inputs of each solve.
 
-    Parameters of the NLP (``p``): the weights (tracking, effort, energy, final_time), then
-    for fixed timing the duration T and the reference positions (2, npts, N) (scaled).
+    Parameters of the NLP (``p``): the weights (tracking, effort, energy, final_time), the
+    friction-sign width eps [rad/s], then for fixed timing the duration T and the reference
+    positions (2, npts, N) (scaled).
     """
 
     def __init__(self, dyn: ReducedDynamics, scheme: Scheme, N: int, *, hold: str, free: bool,
@@ -314,6 +317,7 @@ class Transcription:
         h = ca.SX.sym("h")
         ref = ca.SX.sym("ref", 2, S.npts)
         wts = ca.SX.sym("w", 4)  # tracking, effort, energy (final time is outside)
+        eps = ca.SX.sym("eps")  # the friction-sign width [rad/s]
         # the point states, scaled and physical
         if S.name == "hermite_simpson":
             Zt = ca.horzcat(z0, Zi, z1)
@@ -330,7 +334,7 @@ class Transcription:
         F = {}
         for r in S.collocated:
             zr = Z[:, r]
-            fr = self.dyn.f(zr[:7], U[r][:2])
+            fr = self.dyn.f(zr[:7], U[r][:2], eps)
             if self.free:
                 fr = ca.vertcat(fr, U[r][2])
             F[r] = fr / zs  # scaled derivative
@@ -354,7 +358,7 @@ class Transcription:
         path_rows = []
         if self.lateral_bound is not None:
             for r in S.collocated:
-                path_rows.append(self.dyn.lateral(Z[:7, r], U[r][:2]) / self.lateral_bound)
+                path_rows.append(self.dyn.lateral(Z[:7, r], U[r][:2], eps) / self.lateral_bound)
         # objective: quadrature over the points
         J = 0
         for j in range(S.npts):
@@ -368,25 +372,25 @@ class Transcription:
             e = pos - pref
             Uj = U[j][:2]
             integrand = (wts[0] * ca.sumsqr(e) + wts[1] * ca.sumsqr(Uj)
-                         + wts[2] * self.dyn.power(Z[:7, j], Uj))
+                         + wts[2] * self.dyn.power(Z[:7, j], Uj, eps))
             J += h * float(S.B[j]) * integrand
         g = ca.vertcat(*rows, *path_rows)
-        return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts], [g, J],
-                           ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w"], ["g", "J"])
+        return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts, eps], [g, J],
+                           ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps"], ["g", "J"])
 
     # ---- the NLP -----------------------------------------------------------------------
     def _build_nlp(self, expand: bool, map_mode: str) -> None:
         lay, S, N = self.layout, self.scheme, self.N
         w = ca.MX.sym("w", lay.nw)
-        npar = 4 + (0 if self.free else 1 + 2 * S.npts * N)
+        npar = 5 + (0 if self.free else 1 + 2 * S.npts * N)
         par = ca.MX.sym("p", npar)
         Zs, Zi, Uk, Tv = lay.split(w)
         if self.free:
             T = Tv * self.scaling.T
             ref = ca.MX.zeros(2, S.npts * N)
         else:
-            T = par[4]
-            ref = ca.reshape(par[5:], 2, S.npts * N)
+            T = par[5]
+            ref = ca.reshape(par[6:], 2, S.npts * N)
         h = T / N
         if self.hold == "linear":
             ua, ub = Uk[:, :N], Uk[:, 1:]
@@ -396,7 +400,7 @@ class Transcription:
         wts = ca.repmat(par[0:3], 1, N)
         wts = ca.vertcat(wts, ca.MX.zeros(1, N))
         Zi = ca.reshape(Zi, lay.nz, lay.nint * N)  # the map takes the (nz, nint) blocks side by side
-        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts)
+        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts, ca.repmat(par[4], 1, N))
         f = ca.sum2(J) + par[3] * T
         self.nlp = {"x": w, "p": par, "f": f, "g": ca.vec(g)}
         self.npar = npar

@@ -82,6 +82,9 @@ final                 final-state equalities, a subset of x, y, psi, V,       {}
 lateral_friction      mu: |F_lat| <= mu (N1 + N2) at every collocated point   none
                       (no skid; F_lat is lam[8] of the step QP)
 friction_smoothing    eps [rad/s] of the friction sign tanh(phi'/eps)         0.01
+friction_smoothing_   eps [rad/s] of a first solve (continuation): the solve  10 x
+start                 at friction_smoothing starts from its solution and      friction_
+                      multipliers; not above friction_smoothing: one solve    smoothing
 guess                 target (kinematic inverse) or simulation                target
 max_iterations        IPOPT max_iter                                          500
 tolerance             IPOPT tol                                               1e-6
@@ -127,6 +130,8 @@ GUESSES = ("target", "simulation")
 
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
+    "mumps_permuting_scaling": 0,
+    "mumps_pivot_order": 2,
     "mu_strategy": "adaptive",
     "nlp_scaling_method": "none",
     "tol": 1e-6,
@@ -138,6 +143,11 @@ DEFAULT_IPOPT: dict[str, Any] = {
 """IPOPT options (chosen and measured in ``scripts/bench_optimize.py``):
 
 - ``linear_solver mumps``: the one bundled with CasADi;
+- ``mumps_permuting_scaling 0``: no MC64 permutation in MUMPS's analysis. Its automatic
+  choice makes the analysis superlinear in N (figure eight, N = 800: 1.17 s of a 2.8 s
+  solve, against 0.18 s without); the KKT matrices here need no such permutation, and the
+  optima do not change (turning MUMPS's scaling off as well, ``mumps_scaling 0``, moves the
+  free-timing example to another local optimum, 0.5 % worse);
 - ``mu_strategy adaptive``: the barrier parameter follows the progress (fewer iterations
   than the monotone default from a good first guess);
 - ``nlp_scaling_method none``: the transcription is scaled by hand; IPOPT's gradient-based
@@ -148,6 +158,26 @@ DEFAULT_IPOPT: dict[str, Any] = {
   only polish the creeping start and stop, where the smooth friction sign is steep).
   The convergence-order tests use 1e-12.
 """
+
+WARM_START_IPOPT: dict[str, Any] = {
+    "warm_start_init_point": "yes",
+    "mu_strategy": "monotone",
+    "mu_init": 1e-9,
+    "warm_start_bound_push": 1e-9,
+    "warm_start_mult_bound_push": 1e-9,
+}
+"""IPOPT options of the second stage of the friction-smoothing continuation (on top of
+the others), which starts from the first stage's solution and multipliers: a barrier
+parameter already at its end value, and no push of the start away from the bounds.
+
+Why a continuation (measured in ``scripts/bench_optimize.py``): at eps = 0.01 rad/s the
+friction sign tanh(phi'/eps) is steep where the robot starts and stops, the Hessian is
+indefinite there, and the iterations grow with N as the mesh resolves the layer (figure
+eight: 5 at N = 25, 13 at N = 400). At 10 eps they stay at 4 for every N, and the warm
+solve at eps then takes 5 or 6, so the solve time is linear in N. It also takes the shipped
+free-timing and lane-change problems from 63 and 44 iterations to 19 and 18. The
+second stage needs these options: from the same solution with IPOPT's adaptive barrier it
+takes 10 to 20 iterations (the barrier restarts at mu = 0.1 and leaves the solution)."""
 
 REPLAY_DT = 1e-3
 """Time step of the replay in the exact simulator [s]."""
@@ -203,6 +233,9 @@ class OptimizeSettings:
     """mu: |F_lat| <= mu (N1 + N2) at every collocated point (no skid), or None."""
     friction_smoothing: float = 1e-2
     """eps [rad/s] of the smooth friction sign tanh(phi'/eps)."""
+    friction_smoothing_start: float | None = None
+    """eps [rad/s] of a first solve that the solve at ``friction_smoothing`` is warm-started
+    from (continuation); None: 10 x ``friction_smoothing``. Not above it: one solve."""
     guess: str = "target"
     max_iterations: int = 500
     tolerance: float = 1e-6
@@ -221,7 +254,7 @@ def parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
     from .problem import _expected, _Field, _fields, _join, _mapping, _number
 
     keys = ("intervals", "degree", "scheme", "voltage_hold", "voltage_bound", "current_bound",
-            "weights", "final", "lateral_friction", "friction_smoothing", "guess",
+            "weights", "final", "lateral_friction", "friction_smoothing", "friction_smoothing_start", "guess",
             "max_iterations", "tolerance", "ipopt")
     _mapping(node, src, path, (), keys)
 
@@ -240,10 +273,12 @@ def parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
         return v
 
     num = _fields(
-        {k: node[k] for k in ("voltage_bound", "current_bound", "friction_smoothing", "tolerance") if k in node},
+        {k: node[k] for k in ("voltage_bound", "current_bound", "friction_smoothing", "friction_smoothing_start",
+                              "tolerance") if k in node},
         src, path,
         {"voltage_bound": _Field("positive", "[V]", 24.0), "current_bound": _Field("positive", "[A]", 20.0),
          "friction_smoothing": _Field("positive", "eps [rad/s]", 1e-2),
+         "friction_smoothing_start": _Field("positive", "eps [rad/s]", -1.0),
          "tolerance": _Field("positive", "IPOPT tol [-]", 1e-6)},
     )
     scheme = choice("scheme", SCHEMES, "legendre")
@@ -286,6 +321,7 @@ def parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
         final=final,
         lateral_friction=mu,
         friction_smoothing=num["friction_smoothing"],
+        friction_smoothing_start=num["friction_smoothing_start"] if num["friction_smoothing_start"] > 0 else None,
         guess=choice("guess", GUESSES, "target"),
         max_iterations=integer("max_iterations", 1, 100_000, 500),
         tolerance=num["tolerance"],
@@ -399,6 +435,9 @@ class OptimizeResult:
     lateral_limit: float | None = None
     ipopt_options: dict[str, Any] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    stages: list[dict[str, Any]] = field(default_factory=list)
+    """The IPOPT solves of the friction-smoothing continuation, in order: width, start,
+    status and iterations of each (``iterations`` is their sum)."""
 
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
@@ -453,6 +492,7 @@ class OptimizeResult:
             "hint": self.hint,
             "final_state": {k: float(g[k][-1]) for k in ("t", "x", "y", "psi", "V", "Omega", "i1", "i2")},
             "friction_smoothing_rad_s": self.settings.friction_smoothing,
+            "stages": self.stages,
             "ipopt_options": self.ipopt_options,
             "timings_s": self.timings,
         }
@@ -568,7 +608,7 @@ class Optimizer:
         self.robot = problem.robot
         self.model = model if model is not None else build_model()
         self.scheme = make_scheme(st.scheme, st.degree)
-        self.dyn = build_reduced_dynamics(self.model, self.robot, st.friction_smoothing, at_origin=at_origin)
+        self.dyn = build_reduced_dynamics(self.model, self.robot, at_origin=at_origin)
         N = st.intervals
         extent = max(1.0, float(np.abs(target.sample_path(np.linspace(0, 1, 201))).max()))
         nz = 8 if target.free else 7
@@ -598,6 +638,9 @@ class Optimizer:
             nlp_opts["iteration_callback"] = self._progress
         try:
             self.solver = self.tr.solver(nlp_opts)
+            self.warm_solver = None
+            if self.continuation_start() is not None:
+                self.warm_solver = self.tr.solver({**nlp_opts, "ipopt": {**opts, **WARM_START_IPOPT}})
         except RuntimeError as exc:
             raise OptimizeError(f"{problem.source}: optimize.ipopt: the solver rejected the options "
                                 f"({' '.join(str(exc).split())[:200]})") from None
@@ -629,13 +672,14 @@ class Optimizer:
             z = ca.SX.sym("z", 7)
             acc = ca.SX.sym("acc", 2)
             U = ca.SX.sym("U", 2)
-            f = self.dyn.f(z, U)
+            eps = self.settings.friction_smoothing
+            f = self.dyn.f(z, U, eps)
             Bi = ca.jacobian(f[3:5], z[5:7])
             zi0 = ca.vertcat(z[:5], 0, 0)
-            i = ca.solve(Bi, acc - self.dyn.f(zi0, U)[3:5])
+            i = ca.solve(Bi, acc - self.dyn.f(zi0, U, eps)[3:5])
             i = ca.substitute(i, U, ca.DM.zeros(2))
             Bu = ca.jacobian(f[5:7], U)
-            u = ca.solve(Bu, acc - self.dyn.f(z, ca.DM.zeros(2))[5:7])
+            u = ca.solve(Bu, acc - self.dyn.f(z, ca.DM.zeros(2), eps)[5:7])
             self._inv = (ca.Function("inv_i", [z, acc], [i]), ca.Function("inv_U", [z, acc], [u]))
         return self._inv
 
@@ -811,12 +855,14 @@ class Optimizer:
             Tlo, Thi = lo / sc.T, hi / sc.T
         return lay.join(Zs_lo, Zi_lo, U_lo, Tlo), lay.join(Zs_hi, Zi_hi, U_hi, Thi)
 
-    def parameters(self) -> np.ndarray:
-        """The NLP parameters: the weights, then (fixed timing) T and the target positions
-        at the interval points (scaled)."""
+    def parameters(self, eps: float | None = None) -> np.ndarray:
+        """The NLP parameters: the weights, the friction-sign width (default: the setting's
+        ``friction_smoothing``), then (fixed timing) T and the target positions at the
+        interval points (scaled)."""
         st = self.settings
         w = st.weights
-        head = [w.tracking, w.effort, w.energy, w.effective_final_time(self.target.free)]
+        eps = st.friction_smoothing if eps is None else eps
+        head = [w.tracking, w.effort, w.energy, w.effective_final_time(self.target.free), eps]
         if self.target.free:
             return np.array(head)
         T = self.target.nominal_duration()
@@ -825,9 +871,23 @@ class Optimizer:
         return np.concatenate([head, [T], P.T.ravel()])
 
     # ---- solve -------------------------------------------------------------------------
+    def continuation_start(self) -> float | None:
+        """The friction-sign width [rad/s] of the first solve of the continuation, or None
+        for a single solve (see :data:`WARM_START_IPOPT`)."""
+        st = self.settings
+        start = st.friction_smoothing_start
+        start = 10.0 * st.friction_smoothing if start is None else start
+        return start if start > st.friction_smoothing else None
+
     def solve(self, w0: np.ndarray | None = None, replay: bool = True) -> OptimizeResult:
         """Solve from the first guess (or ``w0``, a scaled decision vector, e.g. a previous
-        result's ``w``), then replay in the exact simulator."""
+        result's ``w``), then replay in the exact simulator.
+
+        With a continuation (:meth:`continuation_start`) the NLP is solved first with the
+        wider friction sign, then at ``friction_smoothing`` from that solution and its
+        multipliers. If the first stage fails, the second is a plain solve from ``w0``; if
+        the warm-started stage fails, it is solved again plainly from the first stage's
+        solution. ``result.stages`` lists every solve."""
         t0 = time.perf_counter()
         if w0 is None:
             w0 = self.initial_guess()
@@ -840,33 +900,66 @@ class Optimizer:
             self._progress.lbg, self._progress.ubg = lbg, ubg
             self._progress.k = 0
             self._progress.t0 = time.perf_counter()
-        t1 = time.perf_counter()
-        sol = self.solver(x0=w0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=par)
-        solve_time = time.perf_counter() - t1
-        stats = self.solver.stats()
+        bounds = {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+        stages: list[dict[str, Any]] = []
+
+        def run(solver, eps, how, **start):
+            if self._progress is not None and eps0 is not None:
+                self._progress.write(f"  stage {len(stages) + 1}: friction sign width {eps:g} rad/s, start: {how}")
+            sol = solver(**bounds, **start, p=self.parameters(eps))
+            stats = solver.stats()
+            ok = bool(stats.get("success", False))
+            stages.append({"friction_smoothing": eps, "start": how, "status": str(stats.get("return_status")),
+                           "iterations": int(stats.get("iter_count", 0))})
+            return sol, stats, ok
+
+        t1, c1 = time.perf_counter(), time.process_time()
+        eps, eps0 = self.settings.friction_smoothing, self.continuation_start()
+        sol = None
+        if eps0 is not None:
+            first, _, ok = run(self.solver, eps0, "guess", x0=w0)
+            if ok:
+                sol, stats, ok = run(self.warm_solver, eps, "warm (primal and dual)", x0=first["x"],
+                                     lam_x0=first["lam_x"], lam_g0=first["lam_g"])
+                if not ok:
+                    sol = None
+                    w0 = np.array(first["x"]).ravel()
+        if sol is None:
+            sol, stats, _ = run(self.solver, eps, "guess" if not stages else "plain", x0=w0)
+        solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
+        stats = dict(stats)
+        stats["iter_count"] = sum(s["iterations"] for s in stages)
         w = np.array(sol["x"]).ravel()
         result = self._result(w, par, stats, solve_time, lbg, ubg, lbx, ubx)
-        result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time}
+        result.stages = stages
+        result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time, "solve_cpu": solve_cpu}
         if replay:
             t2 = time.perf_counter()
             result.replay = self.replay(result)
             result.timings["replay"] = time.perf_counter() - t2
         return result
 
-    def _result(self, w, par, stats, solve_time, lbg, ubg, lbx, ubx) -> OptimizeResult:
-        st, lay, sc, S, N = self.settings, self.tr.layout, self.scaling, self.scheme, self.settings.intervals
+    def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Physical (point states (nz, N, npts), interval-start states (nz, N + 1), knots
+        (nu, nknots), T) of a scaled decision vector: the inverse of :meth:`_pack`."""
+        lay, sc, S, N = self.tr.layout, self.scaling, self.scheme, self.settings.intervals
         Zs, Zi, Uk, Tv = lay.split(w)
         T = float(Tv * sc.T) if self.target.free else self.target.nominal_duration()
-        h = T / N
-        nz = lay.nz
         Zs = Zs * sc.z[:, None]
         Uk = Uk * sc.u[:, None]
-        # point states (nz, N, npts)
         if S.name == "hermite_simpson":
             Zp = np.stack([Zs[:, :N], Zi * sc.z[:, None], Zs[:, 1:]], axis=2)
         else:
-            Zi3 = Zi.reshape(S.npts - 1, nz, N)
+            Zi3 = Zi.reshape(S.npts - 1, lay.nz, N)
             Zp = np.concatenate([Zs[:, :N, None], (Zi3 * sc.z[None, :, None]).transpose(1, 2, 0)], axis=2)
+        return Zp, Zs, Uk, T
+
+    def _result(self, w, par, stats, solve_time, lbg, ubg, lbx, ubx) -> OptimizeResult:
+        st, lay, sc, S, N = self.settings, self.tr.layout, self.scaling, self.scheme, self.settings.intervals
+        Zp, Zs, Uk, T = self._unpack(w)
+        h = T / N
+        nz = lay.nz
+        # point states (nz, N, npts)
         tp = (np.arange(N)[:, None] + S.tau[None, :]) * h  # (N, npts)
         # voltages at the points
         if st.voltage_hold == "linear":
@@ -952,7 +1045,7 @@ class Optimizer:
             idx = list(S.collocated)
             zc = Zp[:7][:, :, idx].reshape(7, -1)
             uc = Up[:, :, idx].reshape(2, -1)
-            lat = np.array(self.dyn.lateral.map(zc.shape[1])(zc, uc)).ravel()
+            lat = np.array(self.dyn.lateral.map(zc.shape[1])(zc, uc, st.friction_smoothing)).ravel()
             lat_t = tp[:, idx].ravel()
         res = OptimizeResult(
             name=self.problem.name, success=success, status=status,
