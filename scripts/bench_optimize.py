@@ -232,7 +232,7 @@ def section_problems(args, problem, model, results):
         for label, ov in (("continuation (default)", {}), ("one solve", {"friction_smoothing_start": eps})):
             b = best_of(args.repeats, lambda: run_case(prob, model, ov, {}, replay=True))
             recs.append({"problem": name, "case": label, **b})
-            rows.append([name, label, b["status"], b["iterations"], b["stages"], b["solve_s"], b["objective"],
+            rows.append([name, label, b["status"], b["iterations"], b["stages"], b["solve_s"], f"{b['objective']:.7g}",
                          1e3 * b["replay_m"], 1e3 * b["replay_rad"]])
     table("Shipped problems, with and without the friction-smoothing continuation",
           ["problem", "case", "status", "iterations", "per stage", "solve s", "objective", "replay mm", "replay mrad"],

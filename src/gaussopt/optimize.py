@@ -9,7 +9,8 @@ The way through::
 
 :class:`Optimizer` builds a :class:`gaussopt.collocation.Transcription` of the problem
 (the dynamics are the step QP's closed-form KKT solve, :attr:`gaussopt.model.Model.accel`)
-and an IPOPT solver; :meth:`Optimizer.solve` makes the first guess, solves and replays
+and an IPOPT solver; :meth:`Optimizer.solve` makes the first guess, solves (twice by
+default: first with a wider friction sign, see :data:`WARM_START_IPOPT`) and replays
 the optimised voltages in the exact simulator (:class:`gaussopt.simulate.Simulator`,
 dt = 1 ms, stick and breakaway included) from the same initial state.
 
