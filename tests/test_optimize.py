@@ -318,6 +318,20 @@ def test_shipped_optimization_problem_runs(model, path):
         assert np.abs(r.lateral).max() >= 0.99 * r.lateral_limit  # the constraint is active
 
 
+def test_free_timing_with_the_no_skid_constraint(model):
+    """The lateral force of a free-timing solution (whose knots carry the progress rate as
+    a third control) is the replay's F_lat at the collocated points."""
+    data = _mapping("free_timing")
+    data["optimize"].update(intervals=30, lateral_friction=0.3)
+    opt = Optimizer(parse_problem(data, "free_no_skid.yaml"), model=model)
+    r = opt.solve()
+    assert r.success, r.status
+    assert r.lateral.shape == r.lateral_t.shape == (30 * len(opt.scheme.collocated),)
+    assert np.all(np.abs(r.lateral) <= r.lateral_limit * (1 + 1e-6))
+    rc = reaction_columns(opt.simulator, r.replay.simulation)
+    assert np.abs(np.interp(r.lateral_t, rc["t"], rc["F_lat"]) - r.lateral).max() <= LATERAL_REL_TOL * r.lateral_limit
+
+
 def test_zero_order_hold_and_other_schemes(model):
     problem = _problem("waypoints")
     for ov in ({"voltage_hold": "zero_order"}, {"scheme": "radau"}, {"scheme": "hermite_simpson"}):

@@ -1045,7 +1045,7 @@ class Optimizer:
         if self.lateral_limit is not None:
             idx = list(S.collocated)
             zc = Zp[:7][:, :, idx].reshape(7, -1)
-            uc = Up[:, :, idx].reshape(2, -1)
+            uc = Up[:2, :, idx].reshape(2, -1)  # (free timing: row 2 is the progress rate)
             lat = np.array(self.dyn.lateral.map(zc.shape[1])(zc, uc, st.friction_smoothing)).ravel()
             lat_t = tp[:, idx].ravel()
         res = OptimizeResult(
