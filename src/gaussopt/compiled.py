@@ -24,6 +24,15 @@ import casadi as ca
 
 _WARNED = False
 
+FLAGS = ("-O3", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
+"""C compiler flags. With hidden visibility (only the Functions' entry points are exported)
+the generated helpers (``casadi_copy``, ``casadi_sq``, ...) are called directly or inlined
+instead of through the procedure linkage table. Nothing here changes floating-point
+semantics (no -ffast-math, no -march), so the library gives the same numbers as CasADi's
+virtual machine evaluates them and is portable between machines sharing a cache."""
+FALLBACK_FLAGS = ("-O2",)
+"""Flags for a compiler that rejects :data:`FLAGS`."""
+
 
 def cache_dir() -> Path:
     env = os.environ.get("GAUSSOPT_CACHE_DIR")
@@ -64,15 +73,18 @@ def compiled(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
                 cg.add(f)
             cg.generate(tmp + os.sep)
             source = Path(tmp, f"{name}.c").read_bytes()
-            key = hashlib.sha256(source + ca.__version__.encode()).hexdigest()[:16]
+            key = hashlib.sha256(source + ca.__version__.encode() + " ".join(FLAGS).encode()).hexdigest()[:16]
             target = cache_dir() / f"{name}-{key}.so"
             if not target.exists():
                 target.parent.mkdir(parents=True, exist_ok=True)
                 partial = target.with_suffix(f".{os.getpid()}.tmp")
-                subprocess.run(
-                    [cc, "-O2", "-shared", "-fPIC", "-o", str(partial), str(Path(tmp, f"{name}.c"))],
-                    check=True, capture_output=True,
-                )
+                src = str(Path(tmp, f"{name}.c"))
+                try:
+                    subprocess.run([cc, *FLAGS, "-shared", "-fPIC", "-o", str(partial), src],
+                                   check=True, capture_output=True)
+                except subprocess.CalledProcessError:
+                    subprocess.run([cc, *FALLBACK_FLAGS, "-shared", "-fPIC", "-o", str(partial), src],
+                                   check=True, capture_output=True)
                 os.replace(partial, target)  # another process may race us: both are whole
         return {fname: ca.external(fname, str(target)) for fname in originals}
     except (OSError, subprocess.CalledProcessError, RuntimeError) as exc:
