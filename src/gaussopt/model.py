@@ -671,3 +671,31 @@ def _is_identity(M) -> bool:
         M[i, j].is_constant() and float(ca.DM(M[i, j])) == (1.0 if i == j else 0.0)
         for i in range(n) for j in range(n)
     )
+
+
+def loop_step(model: Model) -> ca.Function:
+    """:attr:`Model.step_rolling` as the body of the simulator's compiled step loop.
+
+    ``(x, xr, E, U, dU, [rp3,] c) -> (x_next, xr_next, E_next)``: the energies are carried
+    (``E_next = E + dE``) so that a ``mapaccum`` over it returns them accumulated, and the
+    inputs that stay the same over a run of steps are one vector
+    ``c = (p, grid, heights, s, h)``. ``rp3`` is an input only with a moving payload. The
+    stuck and sliding flags are 0 (what the fast path requires); the expressions are those
+    of :attr:`Model.step_rolling` with common subexpressions merged, so the numbers are the
+    same.
+    """
+    n = model.road_points
+    x, xr = ca.SX.sym("x", NX), ca.SX.sym("xr", 3)
+    E = ca.SX.sym("E", model.step_rolling.size1_out(2))
+    U, dU = ca.SX.sym("U", 2), ca.SX.sym("dU", 2)
+    rp3 = ca.SX.sym("rp3", 18)
+    c = ca.SX.sym("c", NP + 2 * n + 3)
+    p, grid, heights = c[0:NP], c[NP : NP + n], c[NP + n : NP + 2 * n]
+    s, h = c[NP + 2 * n : NP + 2 * n + 2], c[NP + 2 * n + 2]
+    rp = rp3 if model.payload else ca.DM.zeros(18)
+    xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
+                                     ca.DM.zeros(3), h, dU, rp)
+    inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c]
+    names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
+    return ca.Function("loop_step", inputs, ca.cse([xn, xrn, E + dE]), names, ["x_next", "xr_next", "E_next"])
+

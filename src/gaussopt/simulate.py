@@ -20,6 +20,7 @@ the bound (breakaway).
 
 from __future__ import annotations
 
+import bisect
 import math
 import time
 from dataclasses import dataclass, field
@@ -471,17 +472,18 @@ class Simulator:
         return stop - k
 
     def _accepted(self, x, Xc, s):
-        """How many leading steps of a compiled chunk are valid: up to (not including) the
-        first step in which a rolling wheel's spin reaches zero (a friction event, handled
-        on the slow path). Non-finite and exploding states are :class:`_Watch`'s."""
-        m = Xc.shape[1]
-        bad = np.zeros(m, dtype=bool)  # non-finite states are the watch's (first_bad)
-        if self.has_friction:
-            prev = np.column_stack([x[8:10], Xc[8:10, :-1]])
-            crossed = (s[:, None] * Xc[8:10] <= 0.0) & (Xc[8:10] != prev)
-            bad |= crossed.any(axis=0)
-        idx = np.flatnonzero(bad)
-        return int(idx[0]) if len(idx) else m
+        """How many leading steps of a compiled chunk (rows of states ``Xc`` (m, 12)) are
+        valid: up to (not including) the first step in which a rolling wheel's spin reaches
+        zero (a friction event, handled on the slow path). Non-finite and exploding states
+        are :class:`_Watch`'s."""
+        m = Xc.shape[0]
+        if not self.has_friction or m == 0:
+            return m
+        w = Xc[:, 8:10]
+        prev = np.vstack([x[8:10], w[:-1]])
+        crossed = ((s * w <= 0.0) & (w != prev)).any(axis=1)
+        first = int(np.argmax(crossed))
+        return first if crossed[first] else m
 
     def _load_change(self, x, change: LoadChange, t: float = 0.0) -> np.ndarray:
         """Switch to the robot with the payload; with ``drop``, the velocity jump of a
@@ -541,7 +543,8 @@ class Simulator:
         if abs(nsteps * dt - duration) > 1e-9 * max(duration, 1.0):
             nsteps = int(math.ceil(duration / dt))
         events: list[Event] = []
-        rows = _Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(self.p))
+        rows = _Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(self.p),
+                     self.payload_path is not None)
 
         def emit(final: bool = False):
             if on_block is not None and (rows.n == rows.capacity or (final and rows.n)):
@@ -594,22 +597,21 @@ class Simulator:
                     limit = min(nsteps, int(math.floor((pending_load.time + tol) / dt)))
                 m = min(self._fast_steps(k, nsteps, split_steps, mode[0]), max(limit - k, 0))
                 if m > 0:
-                    tj = (k + np.arange(CHUNK)) * dt
-                    held, sg = mode
-                    Xc, XRc, dEc = self._chunk.call(
-                        x, xr, schedule.at_many(tj + nudge), self.p, self.grid, self.heights,
-                        held[:2], sg[:2], 1 - held[2:], sg[2:], dt, schedule.slope_many(tj + tol),
-                        self._rp3_many(tj, dt),
-                    )
-                    ok = self._accepted(x, Xc[:m].T, sg[:2])
-                    ok = min(ok, watch.first_bad(Xc[:ok].T))
+                    # CHUNK steps by the compiled loop, written straight into the rows from
+                    # rows.n on; the first ok of them are kept
+                    loop, j = self._chunk, rows.n
+                    tj = loop.voltages(schedule, k, dt, nudge, tol)
+                    if self.payload_path is not None:
+                        loop.rp3[...] = self._rp3_many(tj[:CHUNK], dt)
+                    loop.run(x, xr, E, self.p, self.grid, self.heights, mode[1][:2], dt,
+                             rows.x[j:j + CHUNK], rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK])
+                    Xc = rows.x[j:j + m]
+                    ok = self._accepted(x, Xc, mode[1][:2])
+                    ok = min(ok, watch.first_bad(Xc[:ok]))
                     if ok:
-                        Erows = E + np.cumsum(dEc[:ok], axis=0)
-                        t_rows = (k + 1 + np.arange(ok)) * dt
-                        rows.add_many(t_rows, Xc[:ok], XRc[:ok], mode, self.p,
-                                      schedule.at_many(t_rows + nudge), Erows, self._rp_many(t_rows), emit)
-                        E = Erows[-1].copy()
-                        x, xr = Xc[ok - 1].copy(), XRc[ok - 1].copy()
+                        x, xr, E = Xc[ok - 1].copy(), rows.xr[j + ok - 1].copy(), rows.energy[j + ok - 1].copy()
+                        rp = self._rp_many(tj[1:ok + 1]) if self.payload_path is not None else None
+                        rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, self.p, rp, emit)
                         k += ok
                     if ok == m:
                         continue
@@ -637,6 +639,7 @@ class Simulator:
         except KeyboardInterrupt:
             success, status, message = False, "interrupted", "interrupted by the user"
         finally:
+            self._chunk.release()
             slip_model = self.slip_model
             load_energy = self.load_energy
             self._set_robot(robot0)
@@ -672,19 +675,21 @@ class _Watch:
         return "likely cause: a parameter far out of range (check the masses and inertias), or dt too large"
 
     def first_bad(self, Xc: np.ndarray) -> int:
-        """Index of the first column of a chunk that is non-finite or exploding."""
-        if Xc.shape[1] == 0:
+        """Index of the first row of a chunk of states (m, 12) that is non-finite or
+        exploding (m if none is)."""
+        m = Xc.shape[0]
+        if m == 0:
             return 0
         # cheap test first: NaN and Inf never go away, so a finite last state and bounded
-        # maxima mean the whole chunk is fine
-        if (np.all(np.isfinite(Xc[:, -1])) and np.abs(Xc[10:12]).max() <= self.i_max
-                and np.abs(Xc[8:10]).max() <= self.w_max):
-            return Xc.shape[1]
-        bad = ~np.all(np.isfinite(Xc), axis=0)
-        bad |= np.abs(Xc[10:12]).max(axis=0) > self.i_max
-        bad |= np.abs(Xc[8:10]).max(axis=0) > self.w_max
+        # maxima mean the whole chunk is fine (a NaN fails the comparisons)
+        if (np.isfinite(Xc[-1]).all() and np.abs(Xc[:, 10:12]).max() <= self.i_max
+                and np.abs(Xc[:, 8:10]).max() <= self.w_max):
+            return m
+        bad = ~np.isfinite(Xc).all(axis=1)
+        bad |= np.abs(Xc[:, 10:12]).max(axis=1) > self.i_max
+        bad |= np.abs(Xc[:, 8:10]).max(axis=1) > self.w_max
         idx = np.flatnonzero(bad)
-        return int(idx[0]) if len(idx) else Xc.shape[1]
+        return int(idx[0]) if len(idx) else m
 
     def check(self, t: float, x: np.ndarray, xr: np.ndarray) -> None:
         full = np.concatenate([x, xr])
@@ -705,19 +710,29 @@ class _Watch:
 
 
 class _Rows:
-    """The rows of a run, kept in preallocated arrays of a fixed capacity."""
+    """The rows of a run, kept in preallocated arrays of a fixed capacity.
 
-    def __init__(self, capacity: int, npar: int):
+    The arrays have CHUNK rows more than the capacity: the compiled step loop writes its
+    states, road states and energies straight into ``x[n:n + CHUNK]``, ``xr[...]`` and
+    ``energy[...]``, and :meth:`commit` then keeps the leading rows that are valid."""
+
+    def __init__(self, capacity: int, npar: int, payload: bool = False):
         self.capacity = capacity
-        self.t = np.empty(capacity)
-        self.x = np.empty((capacity, 12))
-        self.xr = np.empty((capacity, 3))
-        self.U = np.empty((capacity, 2))
-        self.held = np.empty((capacity, 5))
-        self.sgn = np.empty((capacity, 5))
-        self.par = np.empty((capacity, npar))
-        self.energy = np.empty((capacity, NPOWER))
-        self.rp = np.empty((capacity, 6))
+        size = capacity + CHUNK
+        widths = {"t": 1, "x": 12, "xr": 3, "U": 2, "held": 5, "sgn": 5, "par": npar, "energy": NPOWER}
+        if payload:
+            widths["rp"] = 6
+        # one allocation, carved into contiguous arrays: one large block is reused by the
+        # allocator from run to run (or backed by huge pages) where many are not
+        buf = np.empty(size * sum(widths.values()))
+        a = 0
+        for name, w in widths.items():
+            view = buf[a : a + size * w]
+            setattr(self, name, view if name == "t" else view.reshape(size, w))
+            a += size * w
+        if not payload:
+            self.rp = None
+        self._key = self._tiled = None
         self.n = 0
         self.total = 0
 
@@ -725,24 +740,40 @@ class _Rows:
         j = self.n
         self.t[j], self.x[j], self.xr[j], self.U[j] = t, x, xr, U
         self.held[j], self.sgn[j], self.par[j], self.energy[j] = mode[0], mode[1], p, E
-        self.rp[j] = rp
+        if self.rp is not None:
+            self.rp[j] = rp
         self.n += 1
         self.total += 1
 
-    def add_many(self, t, X, XR, mode, p, U, E, rp, emit) -> None:
-        """Add consecutive rows (arrays with one row per entry), emitting full blocks."""
-        a, n = 0, len(t)
-        while a < n:
-            j = self.n
-            b = min(n, a + self.capacity - j)
-            c = b - a
-            self.t[j : j + c], self.x[j : j + c], self.xr[j : j + c] = t[a:b], X[a:b], XR[a:b]
-            self.U[j : j + c], self.energy[j : j + c], self.rp[j : j + c] = U[a:b], E[a:b], rp[a:b]
-            self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = mode[0], mode[1], p
-            self.n += c
-            self.total += c
-            a = b
-            emit()
+    def commit(self, t, U, mode, p, rp, emit) -> None:
+        """Keep ``len(t)`` rows from ``n`` on whose x, xr and energy are already in place,
+        with their times, voltages, friction state, parameters (and payload states),
+        emitting full blocks."""
+        j, c = self.n, len(t)
+        self.t[j : j + c], self.U[j : j + c] = t, U
+        key = np.concatenate([mode[0], mode[1], p])
+        if self._key is None or not np.array_equal(key, self._key):  # tiled once: memcpy below
+            self._key = key
+            self._tiled = tuple(np.tile(v, (CHUNK, 1)) for v in (mode[0], mode[1], p))
+        held, sgn, par = self._tiled
+        self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = held[:c], sgn[:c], par[:c]
+        if self.rp is not None:
+            self.rp[j : j + c] = rp
+        end = j + c
+        while end > self.capacity:  # streamed blocks are full: hand them over
+            self.total += self.capacity - self.n
+            self.n = self.capacity
+            emit()  # clears
+            for a in self._arrays():
+                a[: end - self.capacity] = a[self.capacity : end]
+            end -= self.capacity
+        self.total += end - self.n
+        self.n = end
+        emit()
+
+    def _arrays(self):
+        out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy]
+        return out + ([self.rp] if self.rp is not None else [])
 
     def clear(self) -> None:
         self.n = 0
@@ -756,50 +787,92 @@ class _Rows:
             stuck=self.held[:n, :2] > 0, sign=c(self.sgn[:n, :2]), energy=c(self.energy[:n]),
             xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
             params=c(self.par[:n]), road=sim.road, events=list(events), slip_model=sim.slip_model,
-            rows_total=self.total, rp=c(self.rp[:n]) if sim.payload_path is not None else None,
+            rows_total=self.total, rp=c(self.rp[:n]) if self.rp is not None else None,
         )
 
 
 _CHUNKS: dict = {}
 
 
-class _ChunkCaller:
-    """Calls the compiled step chunk through CasADi's buffer interface: the inputs and
-    outputs are preallocated NumPy arrays (a matrix input (r x CHUNK) is a C-ordered
-    (CHUNK, r) array, the same memory), with no conversion per call."""
+class _StepLoop:
+    """The compiled step loop (:func:`gaussopt.model.loop_step` mapped over CHUNK steps by
+    ``mapaccum``), called through CasADi's buffer interface: its inputs are preallocated
+    NumPy arrays (a matrix input (r x CHUNK) is a C-ordered (CHUNK, r) array, the same
+    memory) and its outputs are written into arrays the caller gives, with no conversion
+    per call. The inputs that stay the same over a run of steps are refilled only when
+    they change."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, payload: bool):
         self.fn = fn
         self.buf, self.eval = fn.buffer()
-        sizes_in = [(fn.size1_in(i), fn.size2_in(i)) for i in range(fn.n_in())]
-        sizes_out = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
-        self.args = [np.zeros((c, r)) for r, c in sizes_in]
-        self.res = [np.zeros((c, r)) for r, c in sizes_out]
-        for i, a in enumerate(self.args):
+        self.payload = payload
+        self.x, self.xr, self.E = np.zeros(12), np.zeros(3), np.zeros(NPOWER)
+        self.U = np.zeros((CHUNK + 1, 2))
+        """Voltages at the start of each step and, last, at the end of the chunk."""
+        self.dU = np.zeros((CHUNK, 2))
+        self.rp3 = np.zeros((CHUNK, 18)) if payload else None
+        self.c = np.zeros((CHUNK, fn.size1_in(fn.n_in() - 1)))
+        self._c = None
+        self._linear = False
+        args = [self.x, self.xr, self.E, self.U[:CHUNK], self.dU] + ([self.rp3] if payload else []) + [self.c]
+        for i, a in enumerate(args):
             self.buf.set_arg(i, memoryview(a))
-        for i, a in enumerate(self.res):
+        self._ar = np.arange(CHUNK + 1, dtype=float)
+        self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)))
+        self.release()
+
+    def release(self) -> None:
+        """Point the outputs back at buffers of its own (the buffer interface holds bare
+        pointers: the arrays of a finished run may be freed)."""
+        for i, a in enumerate(self._own):
             self.buf.set_res(i, memoryview(a))
 
-    def call(self, *inputs):
-        """Outputs (X (CHUNK, 12), XR (CHUNK, 3), dE (CHUNK, 6)): views of the output
-        buffers, valid until the next call."""
-        for a, v in zip(self.args, inputs):
-            a[...] = np.reshape(v, a.shape) if np.ndim(v) and np.size(v) == a.size and np.shape(v) != a.shape else v
+    def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float) -> np.ndarray:
+        """Fill the voltages (and their slopes) of steps k ... k + CHUNK - 1 (U also at the
+        end of the last); return the times (k + j) dt, j = 0 ... CHUNK."""
+        tj = (k + self._ar) * dt
+        times = schedule.times
+        linear = schedule.hold == "linear" and len(times) > 1
+        seg0 = bisect.bisect_right(times, tj[0] + nudge)
+        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):
+            self.U[:] = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])  # one segment
+        else:
+            self.U[:] = schedule.at_many(tj + nudge)
+        if linear:
+            self.dU[:] = schedule.slope_many(tj[:CHUNK] + tol)
+            self._linear = True
+        elif self._linear:
+            self.dU[:] = 0.0
+            self._linear = False
+        return tj
+
+    def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE) -> None:
+        """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
+        s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
+        XR (CHUNK, 3) and EE (CHUNK, NPOWER)."""
+        c = np.concatenate([p, grid, heights, s, [h]])
+        if self._c is None or not np.array_equal(c, self._c):
+            self.c[:] = c
+            self._c = c
+        self.x[:], self.xr[:], self.E[:] = x, xr, E
+        self.buf.set_res(0, memoryview(X))
+        self.buf.set_res(1, memoryview(XR))
+        self.buf.set_res(2, memoryview(EE))
         self.eval()
-        return self.res
 
 
-def _compiled_chunk(model: Model) -> _ChunkCaller:
-    """The model's fast-path step (:attr:`gaussopt.model.Model.step_rolling`), mapped over
-    CHUNK steps with ``mapaccum`` and compiled (cached per model object in this process, and
-    on disk across processes)."""
+def _compiled_chunk(model: Model) -> _StepLoop:
+    """The model's fast-path step loop (:func:`gaussopt.model.loop_step` mapped over CHUNK
+    steps with ``mapaccum``), compiled (cached per model object in this process, and on
+    disk across processes)."""
     key = id(model)
     if key not in _CHUNKS:
         from .compiled import compiled
+        from .model import loop_step
 
-        chunk = model.step_rolling.mapaccum("step_chunk", CHUNK, [0, 1], [0, 1])
+        chunk = loop_step(model).mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        _CHUNKS[key] = _ChunkCaller(compiled([chunk], name)["step_chunk"])
+        _CHUNKS[key] = _StepLoop(compiled([chunk], name)["step_chunk"], model.payload)
     return _CHUNKS[key]
 
 
