@@ -892,19 +892,15 @@ def instrumented_run(sim, sched, duration):
     """Simulator.run with its chunk calls, slow-path steps and schedule lookups timed."""
     stats = {"chunk_calls": 0, "chunk_s": 0.0, "advance_calls": 0, "advance_s": 0.0}
     chunk, advance = sim._chunk, sim.advance
-    call = chunk.call if hasattr(chunk, "call") else chunk
+    name = "run" if hasattr(chunk, "run") else "call"  # the compiled loop's entry (older: call)
+    call = getattr(chunk, name)
 
-    class _Timed:
-        def call(self, *a):
-            t0 = time.perf_counter()
-            out = call(*a)
-            stats["chunk_s"] += time.perf_counter() - t0
-            stats["chunk_calls"] += 1
-            return out
-
-        __call__ = call
-
-    tchunk = _Timed()
+    def timed_call(*a):
+        t0 = time.perf_counter()
+        out = call(*a)
+        stats["chunk_s"] += time.perf_counter() - t0
+        stats["chunk_calls"] += 1
+        return out
 
     def tadvance(*a, **k):
         t0 = time.perf_counter()
@@ -914,14 +910,15 @@ def instrumented_run(sim, sched, duration):
         return out
 
     ts = _TimedSchedule(sched)
-    sim._chunk, sim.advance = tchunk, tadvance
+    setattr(chunk, name, timed_call)
+    sim.advance = tadvance
     try:
         t0 = time.perf_counter()
         res = sim.run(InitialState(), ts, duration, DT)
         stats["total_s"] = time.perf_counter() - t0
     finally:
-        sim._chunk = chunk
-        del sim.advance  # back to the bound method
+        delattr(chunk, name)  # back to the bound methods
+        del sim.advance
     stats["schedule_calls"], stats["schedule_s"] = ts.calls, ts.wall
     return stats, res
 
@@ -954,7 +951,7 @@ def section_profile(ctx, results):
         f"Where Simulator.run spends its time ({duration:g} s, {nsteps} steps, CHUNK = {gs.CHUNK})",
         ["run", "total s", "chunk calls", "chunk s", "slow steps", "slow s", "U lookups", "lookup s", "Python s"],
         rows, ["g", "s", "g", "s", "g", "s", "g", "s", "s"],
-        note="chunk: compiled mapaccum calls (incl. the NumPy<->DM conversion); slow: Simulator.advance\n"
+        note="chunk: the compiled loop's calls (Function.buffer, written into the rows); slow: Simulator.advance\n"
              "(friction events, conic QP, root finding); U lookups: schedule.at/slope from the loop;\n"
              f"Python: the rest of run(). reaction_columns on the same run: {out['reactions_s']:.3f} s "
              "(CasADi virtual machine, map over all rows).",
@@ -1075,8 +1072,8 @@ def section_profile(ctx, results):
         ["CHUNK", "compile/load s", "Simulator.run steps/s", "library call us", "library us/step",
          "null-space us/step", "proto loop steps/s"],
         rows, ["g", "s", "rate", "g", "g", "g", "rate"],
-        note="library call: one call of the library's compiled chunk from Python as Simulator.run makes it\n"
-             "(NumPy -> DM -> NumPy); us/step: compiled cost per step, called through Function.buffer() (no\n"
+        note="library call: one normal call of the library's compiled chunk from Python (NumPy -> DM ->\n"
+             "NumPy); us/step: compiled cost per step, called through Function.buffer() as Simulator.run does (no\n"
              "conversion); proto loop: the null-space step in the vectorised loop with buffer calls.\n"
              f"A 1-step call of model.step: {out['call_overhead_us']['normal']:.1f} us as a normal call, "
              f"{out['call_overhead_us']['buffer']:.2f} us through Function.buffer().",
@@ -1154,7 +1151,9 @@ def _point(sim, n):
     """Named inputs for one call of a chunk of n steps from a rolling state (V = 0.5 m/s)."""
     return {"x": initial_vector(InitialState(V=0.5), sim.robot), "xr": np.zeros(3), "U": np.full((2, n), 12.0),
             "p": sim.p, "grid": sim.grid, "heights": sim.heights, "sigma": np.zeros(2), "s": np.ones(2),
-            "slip": np.zeros(3), "vs": np.ones(3), "h": DT, "dU": np.zeros((2, n)), "rp3": np.zeros((18, n))}
+            "slip": np.zeros(3), "vs": np.ones(3), "h": DT, "dU": np.zeros((2, n)), "rp3": np.zeros((18, n)),
+            # the library's loop (gaussopt.model.loop_step): energies carried, constants in one vector
+            "E": np.zeros(6), "c": np.concatenate([sim.p, sim.grid, sim.heights, np.ones(2), [DT]])}
 
 
 def _call_cost(fn, args, batches=5):
