@@ -248,7 +248,6 @@ class Simulator:
             raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
         self.qp = qp if qp is not None else GaussQP(self.model)
         self._set_robot(robot)
-        self._chunk = _compiled_chunk(self.model)
 
     def _set_robot(self, robot: Robot) -> None:
         self.robot = robot
@@ -258,6 +257,7 @@ class Simulator:
         self.bound = robot.rolling_friction * self.N
         self.has_friction = robot.rolling_friction > 0.0
         self.slip_model = robot.slip_friction > 0.0
+        self._chunk = _compiled_chunk(self.model, self.p)
 
     # ---- low-level pieces -------------------------------------------------------------
     def _rp(self, t: float) -> np.ndarray:
@@ -639,7 +639,6 @@ class Simulator:
         except KeyboardInterrupt:
             success, status, message = False, "interrupted", "interrupted by the user"
         finally:
-            self._chunk.release()
             slip_model = self.slip_model
             load_energy = self.load_energy
             self._set_robot(robot0)
@@ -859,20 +858,28 @@ class _StepLoop:
         self.buf.set_res(1, memoryview(XR))
         self.buf.set_res(2, memoryview(EE))
         self.eval()
+        self.release()
 
 
-def _compiled_chunk(model: Model) -> _StepLoop:
-    """The model's fast-path step loop (:func:`gaussopt.model.loop_step` mapped over CHUNK
-    steps with ``mapaccum``), compiled (cached per model object in this process, and on
-    disk across processes)."""
-    key = id(model)
+def _compiled_chunk(model: Model, p: np.ndarray) -> _StepLoop:
+    """The model's fast-path step loop for parameters p (:func:`gaussopt.model.loop_step`,
+    specialised to p's tests such as which masses are positive, mapped over CHUNK steps
+    with ``mapaccum``), compiled (cached per model object, CHUNK and tests in this
+    process, and on disk across processes)."""
+    pkey = (id(model), CHUNK, p.tobytes())
+    if pkey in _CHUNKS:
+        return _CHUNKS[pkey]
+    from .model import loop_step, parameter_tests
+
+    tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
+    key = (id(model), CHUNK, tests)
     if key not in _CHUNKS:
         from .compiled import compiled
-        from .model import loop_step
 
-        chunk = loop_step(model).mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+        chunk = loop_step(model, p).mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
         _CHUNKS[key] = _StepLoop(compiled([chunk], name)["step_chunk"], model.payload)
+    _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
 
