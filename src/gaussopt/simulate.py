@@ -463,12 +463,13 @@ class Simulator:
         """How many steps from k the compiled loop may take: none while a wheel is stuck
         or with wheel slip (breakaway is watched step by step), and never across a split
         step (``split_steps``, sorted step indices)."""
-        if np.any(held[:2] > 0) or self.slip_model:
+        if held[0] > 0 or held[1] > 0 or self.slip_model:
             return 0
         stop = min(k + CHUNK, nsteps)
-        j = int(np.searchsorted(split_steps, k))
-        if j < len(split_steps) and split_steps[j] < stop:
-            return int(split_steps[j]) - k
+        if len(split_steps):
+            j = int(np.searchsorted(split_steps, k))
+            if j < len(split_steps) and split_steps[j] < stop:
+                return int(split_steps[j]) - k
         return stop - k
 
     def _accepted(self, x, Xc, s):
@@ -731,7 +732,6 @@ class _Rows:
             a += size * w
         if not payload:
             self.rp = None
-        self._key = self._tiled = None
         self.n = 0
         self.total = 0
 
@@ -750,11 +750,7 @@ class _Rows:
         emitting full blocks."""
         j, c = self.n, len(t)
         self.t[j : j + c], self.U[j : j + c] = t, U
-        key = np.concatenate([mode[0], mode[1], p])
-        if self._key is None or not np.array_equal(key, self._key):  # tiled once: memcpy below
-            self._key = key
-            self._tiled = tuple(np.tile(v, (CHUNK, 1)) for v in (mode[0], mode[1], p))
-        held, sgn, par = self._tiled
+        held, sgn, par = _tiled(mode[0], mode[1], p)
         self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = held[:c], sgn[:c], par[:c]
         if self.rp is not None:
             self.rp[j : j + c] = rp
@@ -791,6 +787,16 @@ class _Rows:
 
 
 _CHUNKS: dict = {}
+_TILED: list = [None, None]
+
+
+def _tiled(*rows):
+    """Each row repeated CHUNK times (the last call's result is kept: the rows of a
+    chunk's constant columns are then filled by a copy)."""
+    key = b"".join(np.ascontiguousarray(r, dtype=float).tobytes() for r in rows)
+    if _TILED[0] != key or len(_TILED[1][0]) != CHUNK:
+        _TILED[0], _TILED[1] = key, tuple(np.tile(r, (CHUNK, 1)) for r in rows)
+    return _TILED[1]
 
 
 class _StepLoop:
