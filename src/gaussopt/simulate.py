@@ -682,8 +682,8 @@ class _Watch:
             return 0
         # cheap test first: NaN and Inf never go away, so a finite last state and bounded
         # maxima mean the whole chunk is fine (a NaN fails the comparisons)
-        if (np.isfinite(Xc[-1]).all() and np.abs(Xc[:, 10:12]).max() <= self.i_max
-                and np.abs(Xc[:, 8:10]).max() <= self.w_max):
+        w = np.abs(Xc[:, 8:12])  # spin rates, currents
+        if np.isfinite(Xc[-1]).all() and w[:, 2:].max() <= self.i_max and w[:, :2].max() <= self.w_max:
             return m
         bad = ~np.isfinite(Xc).all(axis=1)
         bad |= np.abs(Xc[:, 10:12]).max(axis=1) > self.i_max
