@@ -7,7 +7,8 @@ Sections (``--sections``, default all):
                 (60 s repeats the seed's 5 s voltage pattern): gaussopt ``Simulator.run``,
                 MuJoCo (``mj_step`` loop and ``mujoco.rollout``; RK4, Euler, implicitfast),
                 eq. 14 by ``scipy.integrate.solve_ivp`` (LSODA, RK45 at rtol 1e-8) and as a
-                compiled CasADi RK4 (the floor). Ratios are against gaussopt in the same run.
+                compiled CasADi RK4 (the floor). Ratios are against gaussopt in the same run; "cost x
+                floor" is the floor's rate over the row's (the issue's target: <= 3 for Simulator.run).
 - ``accuracy``  for the 5 s seed runs, the largest deviation of V, Omega and heading from eq. 14
                 integrated by DOP853 at rtol 1e-12; MuJoCo's slip velocities.
 - ``profile``   where ``Simulator.run`` spends its time: compiled chunk calls, Python
@@ -755,13 +756,16 @@ def section_step(ctx, durations, repeats, results):
                          "steps_per_s": None, "note": "skipped (--no-mujoco)" if ctx.args.no_mujoco
                          else "not installed (pip install .[bench])"})
         base = rows[0]["steps_per_s"]
+        floor_rate = next(r["steps_per_s"] for r in rows if r["method"].endswith("(floor)"))
         for r in rows:
             r["ratio_to_gaussopt"] = r["steps_per_s"] / base if r["steps_per_s"] else None
+            r["cost_x_floor"] = floor_rate / r["steps_per_s"] if r["steps_per_s"] else None
         print_table(
             f"Step rate, seed_turn robot, RK4 dt = 1 ms, {duration:g} s ({nsteps} steps)",
-            ["method", "steps/s", "x gaussopt", "wall s", "note"],
-            [[r["method"], r["steps_per_s"], r["ratio_to_gaussopt"], r["wall_s"], r["note"]] for r in rows],
-            ["g", "rate", "ratio", "s", "g"],
+            ["method", "steps/s", "x gaussopt", "cost x floor", "wall s", "note"],
+            [[r["method"], r["steps_per_s"], r["ratio_to_gaussopt"], r["cost_x_floor"], r["wall_s"], r["note"]]
+             for r in rows],
+            ["g", "rate", "ratio", "ratio", "s", "g"],
         )
         rows_all.extend(rows)
         _targets(rows, duration)
@@ -777,7 +781,7 @@ def _targets(rows, duration):
     rolls = {k: v for k, v in by.items() if k.startswith("MuJoCo") and k.endswith("rollout") and v}
     best_roll = max(rolls.items(), key=lambda kv: kv[1]) if rolls else None
     ns = [k for k in by if k.startswith("proto: null-space") and "chunk" in k and by[k]]
-    for who in ["gaussopt Simulator.run", *ns]:
+    for who in ["gaussopt Simulator.run", "gaussopt Simulator.run, seed delta=1mm", *ns]:
         g = by.get(who)
         if not g:
             continue
@@ -785,7 +789,9 @@ def _targets(rows, duration):
         if best_roll:
             parts.append(f"{g / best_roll[1]:.2f}x the fastest MuJoCo rollout ({best_roll[0][7:]}; target >= 4)")
         if fl:
-            parts.append(f"floor / this = {fl / g:.1f} (target <= 3)")
+            parts.append(f"cost per step {fl / g:.2f}x the floor's (target <= 3: {'met' if fl / g <= 3 else 'not met'})")
+        if who.endswith("delta=1mm"):
+            parts.append("friction events on the slow path; MuJoCo and the floor have none")
         print(f"   targets, {duration:g} s, {who}: " + "; ".join(parts))
 
 
