@@ -668,6 +668,7 @@ class _Watch:
         self.w_max = 100.0 * U / (mo.gear_ratio * mo.constant)  # wheel spin rate [rad/s]
         self.dt, self.tau = dt, robot.electrical_time_constant
         self.v_max = self.w_max * r
+        self._bounds = np.array([self.w_max, self.w_max, self.i_max, self.i_max])  # spin rates, currents
 
     def _cause(self) -> str:
         if self.dt > 0.5 * self.tau:
@@ -682,8 +683,7 @@ class _Watch:
             return 0
         # cheap test first: NaN and Inf never go away, so a finite last state and bounded
         # maxima mean the whole chunk is fine (a NaN fails the comparisons)
-        w = np.abs(Xc[:, 8:12])  # spin rates, currents
-        if np.isfinite(Xc[-1]).all() and w[:, 2:].max() <= self.i_max and w[:, :2].max() <= self.w_max:
+        if np.isfinite(Xc[-1]).all() and (np.abs(Xc[:, 8:12]) <= self._bounds).all():
             return m
         bad = ~np.isfinite(Xc).all(axis=1)
         bad |= np.abs(Xc[:, 10:12]).max(axis=1) > self.i_max
@@ -823,6 +823,8 @@ class _StepLoop:
         for i, a in enumerate(args):
             self.buf.set_arg(i, memoryview(a))
         self._ar = np.arange(CHUNK + 1, dtype=float)
+        self._tj = np.empty(CHUNK + 1)
+        self._u = None
         self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)))
         self.release()
 
@@ -834,15 +836,20 @@ class _StepLoop:
 
     def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float) -> np.ndarray:
         """Fill the voltages (and their slopes) of steps k ... k + CHUNK - 1 (U also at the
-        end of the last); return the times (k + j) dt, j = 0 ... CHUNK."""
-        tj = (k + self._ar) * dt
+        end of the last); return the times (k + j) dt, j = 0 ... CHUNK (a buffer of its own,
+        valid until the next call)."""
+        tj = np.multiply(np.add(self._ar, k, out=self._tj), dt, out=self._tj)  # (k + j) dt
         times = schedule.times
         linear = schedule.hold == "linear" and len(times) > 1
         seg0 = bisect.bisect_right(times, tj[0] + nudge)
-        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):
-            self.U[:] = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])  # one segment
+        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):  # one segment
+            u = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])
+            if u != self._u:
+                self.U[:] = u
+                self._u = u
         else:
             self.U[:] = schedule.at_many(tj + nudge)
+            self._u = None
         if linear:
             self.dU[:] = schedule.slope_many(tj[:CHUNK] + tol)
             self._linear = True
@@ -855,10 +862,10 @@ class _StepLoop:
         """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
         s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
         XR (CHUNK, 3) and EE (CHUNK, NPOWER)."""
-        c = np.concatenate([p, grid, heights, s, [h]])
-        if self._c is None or not np.array_equal(c, self._c):
-            self.c[:] = c
-            self._c = c
+        key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
+        if key != self._c:
+            self.c[:] = np.concatenate([p, grid, heights, s, [h]])
+            self._c = key
         self.x[:], self.xr[:], self.E[:] = x, xr, E
         self.buf.set_res(0, memoryview(X))
         self.buf.set_res(1, memoryview(XR))
