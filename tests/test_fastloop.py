@@ -87,7 +87,7 @@ def test_simulator_runs_each_robot_on_its_own_specialisation():
     from gaussopt.compiled import compiled
 
     fn = loop_step(b.model).mapaccum("step_chunk", gs.CHUNK, [0, 1, 2], [0, 1, 2])
-    b._chunk = gs._StepLoop(compiled([fn], "test_general_step")["step_chunk"], False)  # not fixed
+    b._chunk = gs._StepLoop(compiled([fn], "test_general_step")[fn.name()], False)  # not fixed
     ref = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)
     assert res.success and ref.success
     for k in ("t", "x", "xr", "U", "energy", "params"):

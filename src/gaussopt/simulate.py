@@ -43,8 +43,10 @@ held by static rolling friction)."""
 MAX_EVENTS_PER_STEP = 50
 NPOWER = 6
 """Entries of :attr:`gaussopt.model.Model.power_slip` (and of the energies)."""
-CHUNK = 1024
-"""Steps per call of the compiled step loop (``mapaccum``) on the fast path."""
+CHUNK = 1000
+"""Steps per call of the compiled step loop (``mapaccum``) on the fast path (1 s at the
+usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed past its
+end)."""
 
 
 class SimulationError(RuntimeError):
@@ -891,7 +893,8 @@ def _compiled_chunk(model: Model, p: np.ndarray) -> _StepLoop:
 
         chunk = loop_step(model, p).mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        _CHUNKS[key] = _StepLoop(compiled([chunk], name)["step_chunk"], model.payload)
+        # (by chunk.name(): mapaccum names a power of its base after the nesting)
+        _CHUNKS[key] = _StepLoop(compiled([chunk], name)[chunk.name()], model.payload)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
