@@ -59,6 +59,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from .params import PARAM_NAMES, static_loads
 
@@ -759,20 +760,27 @@ def _replace(outs, new: dict) -> list:
     return [ca.vertcat(*[rebuild(o[k]) for k in range(o.numel())]) if o.numel() else o for o in outs]
 
 
-_PARAMETER_TESTS: dict[int, tuple[Model, ca.Function]] = {}
+_LOOP_GRAPHS: dict[int, tuple] = {}
+
+
+def _loop_graph_and_tests(model: Model):
+    """(inputs, names, outputs, p, tests, tests Function) of :func:`loop_step`'s general
+    graph, built once per model (SX graphs are immutable: specialisations rebuild from it)."""
+    key = id(model)
+    if key not in _LOOP_GRAPHS:
+        inputs, names, outs, p = _loop_graph(model)
+        tests = _parameter_tests(outs, p)
+        psym = ca.SX.sym("p", NP)
+        out = ca.substitute(ca.vertcat(*tests), p, psym) if tests else ca.DM.zeros(0, 1)
+        fn = ca.Function("parameter_tests", [psym], [out], ["p"], ["tests"])
+        _LOOP_GRAPHS[key] = (model, inputs, names, outs, p, tests, fn)
+    return _LOOP_GRAPHS[key][1:]
 
 
 def parameter_tests(model: Model) -> ca.Function:
     """p -> the truth values (0/1) of the tests on the parameters alone in
     :func:`loop_step` (which masses are positive, ...): the key of its specialisations."""
-    key = id(model)
-    if key not in _PARAMETER_TESTS:
-        _, _, outs, p = _loop_graph(model)
-        tests = _parameter_tests(outs, p)
-        psym = ca.SX.sym("p", NP)
-        out = ca.substitute(ca.vertcat(*tests), p, psym) if tests else ca.DM.zeros(0, 1)
-        _PARAMETER_TESTS[key] = (model, ca.Function("parameter_tests", [psym], [out], ["p"], ["tests"]))
-    return _PARAMETER_TESTS[key][1]
+    return _loop_graph_and_tests(model)[-1]
 
 
 def loop_step(model: Model, p=None) -> ca.Function:
@@ -792,13 +800,11 @@ def loop_step(model: Model, p=None) -> ca.Function:
     same numbers (up to the sign of a zero). A graph that cannot be rebuilt so (the road's
     table lookup, a call of another Function, depends on a test) stays general.
     """
-    inputs, names, outs, psym = _loop_graph(model)
-    if p is not None:
-        tests = _parameter_tests(outs, psym)
-        if tests:
-            truth = ca.Function("t", [psym], [ca.vertcat(*tests)])(p)
-            try:
-                outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
-            except ValueError:  # a call (the road's lookup) above a test: kept general
-                pass
+    inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model)
+    if p is not None and tests:
+        truth = np.array(tests_fn(p)).ravel()
+        try:
+            outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
+        except ValueError:  # a call (the road's lookup) above a test: kept general
+            pass
     return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next"])
