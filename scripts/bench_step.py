@@ -1001,6 +1001,16 @@ def section_profile(ctx, results):
             ins.append([label, st.n_instructions(), costs[label] * 1e6, None])
         except NotAvailable as exc:
             print(f"   ({label} not available: {exc})")
+    try:  # the library's own loop body, as Simulator.run compiles it for this robot
+        from gaussopt.model import loop_step
+
+        st = loop_step(m, ctx.sim.p)
+        fn, _ = compile_chunk(st, n, "bench_loop_step", carried=(0, 1, 2))
+        costs["library loop_step"] = _call_cost(Buffered(fn), [kw[k] for k in fn.name_in()]) / n
+        ins.append(["library loop_step (Simulator.run's compiled step, energies carried)", st.n_instructions(),
+                    costs["library loop_step"] * 1e6, None])
+    except ImportError:
+        print("   (gaussopt.model.loop_step not available: an older gaussopt)")
     fl = Eq14.casadi_rk4()
     fn, _ = compile_chunk(fl, n, "bench_eq14_rk4", carried=(0,))
     floor = _call_cost(Buffered(fn), [np.zeros(9), np.full((2, n), 12.0), ctx.eq14.p, np.ones(2), DT]) / n
