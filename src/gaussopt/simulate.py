@@ -789,16 +789,18 @@ class _Rows:
 
 
 _CHUNKS: dict = {}
-_TILED: list = [None, None]
+_TILED: list = [None]
 
 
 def _tiled(*rows):
     """Each row repeated CHUNK times (the last call's result is kept: the rows of a
     chunk's constant columns are then filled by a copy)."""
     key = b"".join(np.ascontiguousarray(r, dtype=float).tobytes() for r in rows)
-    if _TILED[0] != key or len(_TILED[1][0]) != CHUNK:
-        _TILED[0], _TILED[1] = key, tuple(np.tile(r, (CHUNK, 1)) for r in rows)
-    return _TILED[1]
+    cached = _TILED[0]  # (key, tiles), replaced whole
+    if cached is None or cached[0] != key or len(cached[1][0]) != CHUNK:
+        cached = (key, tuple(np.tile(r, (CHUNK, 1)) for r in rows))
+        _TILED[0] = cached
+    return cached[1]
 
 
 class _StepLoop:
