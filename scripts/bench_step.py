@@ -7,7 +7,8 @@ Sections (``--sections``, default all):
                 (60 s repeats the seed's 5 s voltage pattern): gaussopt ``Simulator.run``,
                 MuJoCo (``mj_step`` loop and ``mujoco.rollout``; RK4, Euler, implicitfast),
                 eq. 14 by ``scipy.integrate.solve_ivp`` (LSODA, RK45 at rtol 1e-8) and as a
-                compiled CasADi RK4 (the floor). Ratios are against gaussopt in the same run.
+                compiled CasADi RK4 (the floor). Ratios are against gaussopt in the same run; "cost x
+                floor" is the floor's rate over the row's (the issue's target: <= 3 for Simulator.run).
 - ``accuracy``  for the 5 s seed runs, the largest deviation of V, Omega and heading from eq. 14
                 integrated by DOP853 at rtol 1e-12; MuJoCo's slip velocities.
 - ``profile``   where ``Simulator.run`` spends its time: compiled chunk calls, Python
@@ -755,13 +756,16 @@ def section_step(ctx, durations, repeats, results):
                          "steps_per_s": None, "note": "skipped (--no-mujoco)" if ctx.args.no_mujoco
                          else "not installed (pip install .[bench])"})
         base = rows[0]["steps_per_s"]
+        floor_rate = next(r["steps_per_s"] for r in rows if r["method"].endswith("(floor)"))
         for r in rows:
             r["ratio_to_gaussopt"] = r["steps_per_s"] / base if r["steps_per_s"] else None
+            r["cost_x_floor"] = floor_rate / r["steps_per_s"] if r["steps_per_s"] else None
         print_table(
             f"Step rate, seed_turn robot, RK4 dt = 1 ms, {duration:g} s ({nsteps} steps)",
-            ["method", "steps/s", "x gaussopt", "wall s", "note"],
-            [[r["method"], r["steps_per_s"], r["ratio_to_gaussopt"], r["wall_s"], r["note"]] for r in rows],
-            ["g", "rate", "ratio", "s", "g"],
+            ["method", "steps/s", "x gaussopt", "cost x floor", "wall s", "note"],
+            [[r["method"], r["steps_per_s"], r["ratio_to_gaussopt"], r["cost_x_floor"], r["wall_s"], r["note"]]
+             for r in rows],
+            ["g", "rate", "ratio", "ratio", "s", "g"],
         )
         rows_all.extend(rows)
         _targets(rows, duration)
@@ -777,7 +781,7 @@ def _targets(rows, duration):
     rolls = {k: v for k, v in by.items() if k.startswith("MuJoCo") and k.endswith("rollout") and v}
     best_roll = max(rolls.items(), key=lambda kv: kv[1]) if rolls else None
     ns = [k for k in by if k.startswith("proto: null-space") and "chunk" in k and by[k]]
-    for who in ["gaussopt Simulator.run", *ns]:
+    for who in ["gaussopt Simulator.run", "gaussopt Simulator.run, seed delta=1mm", *ns]:
         g = by.get(who)
         if not g:
             continue
@@ -785,7 +789,9 @@ def _targets(rows, duration):
         if best_roll:
             parts.append(f"{g / best_roll[1]:.2f}x the fastest MuJoCo rollout ({best_roll[0][7:]}; target >= 4)")
         if fl:
-            parts.append(f"floor / this = {fl / g:.1f} (target <= 3)")
+            parts.append(f"cost per step {fl / g:.2f}x the floor's (target <= 3: {'met' if fl / g <= 3 else 'not met'})")
+        if who.endswith("delta=1mm"):
+            parts.append("friction events on the slow path; MuJoCo and the floor have none")
         print(f"   targets, {duration:g} s, {who}: " + "; ".join(parts))
 
 
@@ -892,19 +898,15 @@ def instrumented_run(sim, sched, duration):
     """Simulator.run with its chunk calls, slow-path steps and schedule lookups timed."""
     stats = {"chunk_calls": 0, "chunk_s": 0.0, "advance_calls": 0, "advance_s": 0.0}
     chunk, advance = sim._chunk, sim.advance
-    call = chunk.call if hasattr(chunk, "call") else chunk
+    name = "run" if hasattr(chunk, "run") else "call"  # the compiled loop's entry (older: call)
+    call = getattr(chunk, name)
 
-    class _Timed:
-        def call(self, *a):
-            t0 = time.perf_counter()
-            out = call(*a)
-            stats["chunk_s"] += time.perf_counter() - t0
-            stats["chunk_calls"] += 1
-            return out
-
-        __call__ = call
-
-    tchunk = _Timed()
+    def timed_call(*a):
+        t0 = time.perf_counter()
+        out = call(*a)
+        stats["chunk_s"] += time.perf_counter() - t0
+        stats["chunk_calls"] += 1
+        return out
 
     def tadvance(*a, **k):
         t0 = time.perf_counter()
@@ -914,14 +916,15 @@ def instrumented_run(sim, sched, duration):
         return out
 
     ts = _TimedSchedule(sched)
-    sim._chunk, sim.advance = tchunk, tadvance
+    setattr(chunk, name, timed_call)
+    sim.advance = tadvance
     try:
         t0 = time.perf_counter()
         res = sim.run(InitialState(), ts, duration, DT)
         stats["total_s"] = time.perf_counter() - t0
     finally:
-        sim._chunk = chunk
-        del sim.advance  # back to the bound method
+        delattr(chunk, name)  # back to the bound methods
+        del sim.advance
     stats["schedule_calls"], stats["schedule_s"] = ts.calls, ts.wall
     return stats, res
 
@@ -954,7 +957,7 @@ def section_profile(ctx, results):
         f"Where Simulator.run spends its time ({duration:g} s, {nsteps} steps, CHUNK = {gs.CHUNK})",
         ["run", "total s", "chunk calls", "chunk s", "slow steps", "slow s", "U lookups", "lookup s", "Python s"],
         rows, ["g", "s", "g", "s", "g", "s", "g", "s", "s"],
-        note="chunk: compiled mapaccum calls (incl. the NumPy<->DM conversion); slow: Simulator.advance\n"
+        note="chunk: the compiled loop's calls (Function.buffer, written into the rows); slow: Simulator.advance\n"
              "(friction events, conic QP, root finding); U lookups: schedule.at/slope from the loop;\n"
              f"Python: the rest of run(). reaction_columns on the same run: {out['reactions_s']:.3f} s "
              "(CasADi virtual machine, map over all rows).",
@@ -998,6 +1001,16 @@ def section_profile(ctx, results):
             ins.append([label, st.n_instructions(), costs[label] * 1e6, None])
         except NotAvailable as exc:
             print(f"   ({label} not available: {exc})")
+    try:  # the library's own loop body, as Simulator.run compiles it for this robot
+        from gaussopt.model import loop_step
+
+        st = loop_step(m, ctx.sim.p)
+        fn, _ = compile_chunk(st, n, "bench_loop_step", carried=(0, 1, 2))
+        costs["library loop_step"] = _call_cost(Buffered(fn), [kw[k] for k in fn.name_in()]) / n
+        ins.append(["library loop_step (Simulator.run's compiled step, energies carried)", st.n_instructions(),
+                    costs["library loop_step"] * 1e6, None])
+    except ImportError:
+        print("   (gaussopt.model.loop_step not available: an older gaussopt)")
     fl = Eq14.casadi_rk4()
     fn, _ = compile_chunk(fl, n, "bench_eq14_rk4", carried=(0,))
     floor = _call_cost(Buffered(fn), [np.zeros(9), np.full((2, n), 12.0), ctx.eq14.p, np.ones(2), DT]) / n
@@ -1075,8 +1088,8 @@ def section_profile(ctx, results):
         ["CHUNK", "compile/load s", "Simulator.run steps/s", "library call us", "library us/step",
          "null-space us/step", "proto loop steps/s"],
         rows, ["g", "s", "rate", "g", "g", "g", "rate"],
-        note="library call: one call of the library's compiled chunk from Python as Simulator.run makes it\n"
-             "(NumPy -> DM -> NumPy); us/step: compiled cost per step, called through Function.buffer() (no\n"
+        note="library call: one normal call of the library's compiled chunk from Python (NumPy -> DM ->\n"
+             "NumPy); us/step: compiled cost per step, called through Function.buffer() as Simulator.run does (no\n"
              "conversion); proto loop: the null-space step in the vectorised loop with buffer calls.\n"
              f"A 1-step call of model.step: {out['call_overhead_us']['normal']:.1f} us as a normal call, "
              f"{out['call_overhead_us']['buffer']:.2f} us through Function.buffer().",
@@ -1154,7 +1167,9 @@ def _point(sim, n):
     """Named inputs for one call of a chunk of n steps from a rolling state (V = 0.5 m/s)."""
     return {"x": initial_vector(InitialState(V=0.5), sim.robot), "xr": np.zeros(3), "U": np.full((2, n), 12.0),
             "p": sim.p, "grid": sim.grid, "heights": sim.heights, "sigma": np.zeros(2), "s": np.ones(2),
-            "slip": np.zeros(3), "vs": np.ones(3), "h": DT, "dU": np.zeros((2, n)), "rp3": np.zeros((18, n))}
+            "slip": np.zeros(3), "vs": np.ones(3), "h": DT, "dU": np.zeros((2, n)), "rp3": np.zeros((18, n)),
+            # the library's loop (gaussopt.model.loop_step): energies carried, constants in one vector
+            "E": np.zeros(6), "c": np.concatenate([sim.p, sim.grid, sim.heights, np.ones(2), [DT]])}
 
 
 def _call_cost(fn, args, batches=5):
