@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .calls import BufferedFunction
 from .model import Model
 from .params import PARAM_NAMES
 
@@ -80,14 +81,15 @@ class GaussQP:
             "gauss_conic", plugin,
             {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nj + 2 * NELEM, nx)}, opts,
         )
+        # called through their buffers: no DM conversions (see gaussopt.calls)
+        self._conic = BufferedFunction(self._solver)
+        self._kkt = BufferedFunction(model.kkt)
+        self._qp_slip = BufferedFunction(model.qp_slip)
 
     def kkt(self, x, p, N, sigma, s) -> QPSolution:
         """Closed-form KKT solve for the friction state (sigma, s)."""
-        Xdd, lam, lam_f, Z, F = self.model.kkt(x, p, N, sigma, s)
-        return QPSolution(
-            Xdd=np.array(Xdd).ravel(), lam=np.array(lam).ravel(), lam_f=np.array(lam_f).ravel(),
-            Z=float(Z), F=np.array(F).ravel(), status="kkt",
-        )
+        Xdd, lam, lam_f, Z, F = self._kkt(x, p, N, sigma, s)
+        return QPSolution(Xdd=Xdd, lam=lam, lam_f=lam_f, Z=float(Z[0]), F=F, status="kkt")
 
     def conic(self, x, p, N, candidates, s, contacts=None, slip=None, vs=None, rp=None) -> QPSolution:
         """Solve the step QP with friction bounds.
@@ -119,7 +121,7 @@ class GaussQP:
         held = np.ones(3) if contacts is None else np.asarray(contacts, dtype=float)
         bounded = contacts is not None
         rp = np.zeros(6) if rp is None else np.asarray(rp, dtype=float)
-        H, g, G, gam, Ef, Z0 = (np.array(v) for v in self.model.qp_slip(x, p, N, cand, s, slip, vs, rp))
+        H, g, G, gam, Ef, Z0 = self._qp_slip(x, p, N, cand, s, slip, vs, rp)
         nx, nb, jr = self._nx, self._nb, self._joint_rows
         N = np.asarray(N, dtype=float)
         spin_bound = p[15] * N  # delta N_k
@@ -154,11 +156,11 @@ class GaussQP:
             if not np.all(np.isfinite(arr)):
                 raise QPError(f"conic step QP failed: non-finite {name} (the state holds NaN or Inf)")
         try:
-            sol = self._solver(h=Hq, g=gq, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+            sol = self._conic.named(h=Hq, g=gq, a=A, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
         except RuntimeError as exc:  # CasADi's checks on the data
             last = [ln for ln in str(exc).splitlines() if ln.strip()][-1]
             raise QPError(f"conic step QP failed: {last.strip()}") from None
-        stats = self._solver.stats()
+        stats = self._conic.stats()
         if not stats.get("success", False):
             raise QPError(f"conic step QP failed: {stats.get('return_status', 'unknown status')}")
         xs = np.array(sol["x"]).ravel()

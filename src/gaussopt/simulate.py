@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from .calls import BufferedFunction
 from .gauss import GaussQP, QPError
 from .model import Model, build_model
 from .params import PARAM_NAMES, Robot
@@ -249,6 +250,10 @@ class Simulator:
         if self.model.road_points != len(self.grid):
             raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
         self.qp = qp if qp is not None else GaussQP(self.model)
+        # the event path's Functions, called through their buffers (see gaussopt.calls)
+        m = self.model
+        self._loads, self._stepf, self._kkt_slip = (BufferedFunction(f) for f in (m.loads, m.step, m.kkt_slip))
+        self._residual, self._project_slip = BufferedFunction(m.constraint_residual), BufferedFunction(m.project_slip)
         self._set_robot(robot)
 
     def _set_robot(self, robot: Robot) -> None:
@@ -284,7 +289,7 @@ class Simulator:
 
     def loads(self, x, xr, t: float = 0.0) -> np.ndarray:
         """Normal loads (N1, N2) [N] at a state (static without a road)."""
-        return np.array(self.model.loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]).ravel()
+        return self._loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]
 
     def _bounds(self, x, xr, t) -> np.ndarray:
         """Friction bounds of the five elements at a state."""
@@ -296,11 +301,11 @@ class Simulator:
         """One RK4 step from time t; U is (U at the start of the step (2,), its slope dU/dt
         (2,)); mode is (held (5,), sign (5,))."""
         held, sg = mode
-        xn, xrn, dE = self.model.step(
+        xn, xrn, dE = self._stepf(
             x, xr, U[0], self.p, self.grid, self.heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
             self._rp3(t, h),
         )
-        return np.array(xn).ravel(), np.array(xrn).ravel(), np.array(dE).ravel()
+        return xn, xrn, dE
 
     def _step(self, x, xr, U, mode, h, t):
         return self._step_energy(x, xr, U, mode, h, t)[:2]
@@ -310,18 +315,13 @@ class Simulator:
         stuck wheels and the contact forces (long1, long2, lat)."""
         held, sg = mode
         N = self.loads(x, xr, t)
-        _, lam, lam_f, _, _ = self.model.kkt_slip(
-            x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t)
-        )
-        return np.concatenate([np.array(lam_f).ravel(), np.array(lam).ravel()[6:9]])
+        _, lam, lam_f, _, _ = self._kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
+        return np.concatenate([lam_f, lam[6:9]])
 
     def _velocities(self, x) -> np.ndarray:
         """Velocities of the five friction elements: spin rates and slip velocities."""
-        res = np.array(self.model.constraint_residual(x, self.p)).ravel()  # lat, long1, long2
+        res = self._residual(x, self.p)[0]  # lat, long1, long2
         return np.array([x[8], x[9], res[1], res[2], res[0]])
-
-    def _lam_f(self, x, sigma, s):
-        return np.array(self.model.kkt(x, self.p, self.N, sigma, s)[2]).ravel()
 
     def decide(self, x, xr, mode, forced=(), t: float = 0.0):
         """Friction state of the elements that can change it here, from the conic QP.
@@ -417,7 +417,7 @@ class Simulator:
         """Set an element's velocity to exactly zero (projection with it held)."""
         held = mode[0].copy()
         held[e] = 1.0
-        return np.array(self.model.project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))).ravel()
+        return self._project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))[0]
 
     def advance(self, x, xr, U, h, mode, t0, events):
         """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
