@@ -174,8 +174,8 @@ parameter already at its end value, and no push of the start away from the bound
 Why a continuation (measured in ``scripts/bench_optimize.py``): at eps = 0.01 rad/s the
 friction sign tanh(phi'/eps) is steep where the robot starts and stops, the Hessian is
 indefinite there, and the iterations grow with N as the mesh resolves the layer (figure
-eight: 5 at N = 25, 13 at N = 400). At 10 eps they stay at 4 for every N, and the warm
-solve at eps then takes 5 or 6, so the solve time is linear in N. It also takes the shipped
+eight: 5 at N = 25, 13 at N = 400). At 10 eps they stay at 4 to 6 for every N, and the
+warm solve at eps then takes 2 to 7 (13 at N = 50), so the solve time is linear in N. It also takes the shipped
 free-timing and lane-change problems from 58 and 44 iterations to 19 and 18. The
 second stage needs these options: from the same solution with IPOPT's adaptive barrier it
 takes 10 to 20 iterations (the barrier restarts at mu = 0.1 and leaves the solution)."""
