@@ -136,3 +136,14 @@ def test_streamed_blocks_are_the_rows_of_the_whole_run(block_rows):
     for k in ("t", "x", "xr", "U", "energy", "params", "sign", "stuck"):
         assert _same(np.concatenate([getattr(b, k) for b in blocks]), getattr(whole, k)), k
     assert [(e.t, e.kind) for e in last.events] == [(e.t, e.kind) for e in whole.events]
+
+
+@pytest.mark.parametrize("delta", [0.0, 1e-3])
+def test_progress_is_reported_on_the_fast_path_too(delta):
+    """A run on the compiled loop reports its progress as it goes, ending at 1."""
+    robot = replace(default_robot(), rolling_friction=delta)
+    seen = []
+    sched = VoltageSchedule((0.0, 2.0), (12.0, 12.0), (12.0, 6.0))
+    res = Simulator(robot).run(InitialState(), sched, 5.0, 1e-3, progress=seen.append)
+    assert res.success
+    assert len(seen) >= 5 and seen[-1] == 1.0 and np.all(np.diff(seen) > 0)

@@ -587,6 +587,13 @@ class Simulator:
             pending_load = load_change if (load_change is not None and load_change.time < duration) else None
             k = 0
             next_report = 0
+
+            def report(k):
+                nonlocal next_report
+                if progress is not None and (k >= next_report or k == nsteps):
+                    progress(k / nsteps)
+                    next_report = k + max(nsteps // 50, 1)
+
             while k < nsteps:
                 if should_stop is not None and should_stop():
                     raise KeyboardInterrupt
@@ -616,6 +623,7 @@ class Simulator:
                         rp = self._rp_many(tj[1:ok + 1]) if self.payload_path is not None else None
                         rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, self.p, rp, emit)
                         k += ok
+                        report(k)
                     if ok == m:
                         continue
                 # one step on the slow path: switches and friction events located exactly
@@ -634,9 +642,7 @@ class Simulator:
                 watch.check(t1, x, xr)
                 k += 1
                 record(x, xr, mode, t1)
-                if progress is not None and (k >= next_report or k == nsteps):
-                    progress(k / nsteps)
-                    next_report = k + max(nsteps // 50, 1)
+                report(k)
         except (SimulationError, QPError) as exc:
             success, status, message = False, "failed", str(exc)
         except KeyboardInterrupt:
