@@ -59,3 +59,30 @@ def test_conic_solution_and_stats():
     assert b.stats()["success"]
     with pytest.raises(TypeError, match="unknown"):
         b.named(hessian=np.eye(2))
+
+
+def test_compiled_by_key_builds_once(tmp_path, monkeypatch):
+    """A library found under its key is loaded without building its Functions again, and
+    gives what the Function built gives."""
+    from gaussopt import compiled as comp
+
+    monkeypatch.setenv("GAUSSOPT_CACHE_DIR", str(tmp_path))
+    x = ca.SX.sym("x", 2)
+    made = []
+
+    def build():
+        made.append(1)
+        return [ca.Function("twice_sin", [x], [2 * ca.sin(x)])]
+
+    want = np.array(build()[0]([0.3, -1.2])).ravel()
+    made.clear()
+    first = comp.compiled_by_key("test_lib", b"twice_sin v1", ["twice_sin"], build)
+    second = comp.compiled_by_key("test_lib", b"twice_sin v1", ["twice_sin"], build)
+    for lib in (first, second):
+        assert np.array_equal(np.array(lib["twice_sin"]([0.3, -1.2])).ravel(), want)
+    if comp.jit_enabled() and comp._compiler() is not None:
+        assert made == [1] and len(list(tmp_path.glob("test_lib-k*.so"))) == 1
+    else:  # no C compiler: the built Functions every time
+        assert made == [1, 1]
+    with pytest.raises(ValueError, match="no Function named"):
+        comp.compiled_by_key("test_lib", b"other key", ["missing"], build)

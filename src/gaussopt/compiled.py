@@ -2,7 +2,8 @@
 
 The parameters of the robot are inputs of the model's Functions, so one compiled library
 serves every robot: compilation is paid once per model structure (and CasADi version), not
-once per run. The cache key is a hash of the generated C source.
+once per run. The cache key is a hash of the generated C source, or, for Functions that
+are costly to build (:func:`compiled_by_key`), of what determines that source.
 
 The cache folder is ``$GAUSSOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/gaussopt``, else
 ``~/.cache/gaussopt``. Set ``GAUSSOPT_JIT=0`` to use CasADi's virtual machine instead (no C
@@ -19,6 +20,7 @@ import subprocess
 import tempfile
 import warnings
 from pathlib import Path
+from typing import Callable
 
 import casadi as ca
 
@@ -53,9 +55,34 @@ def jit_enabled() -> bool:
     return os.environ.get("GAUSSOPT_JIT", "1") not in ("0", "false", "no", "off")
 
 
-def compiled(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
+def compiled_by_key(name: str, key: bytes, names: list[str],
+                    build: Callable[[], list[ca.Function]]) -> dict[str, ca.Function]:
+    """Like :func:`compiled`, for Functions that are costly to build: ``key`` (bytes that
+    determine the generated code, e.g. a serialised base Function and the build's options)
+    names the library, so that when it is in the cache the Functions ``names`` are loaded
+    from it and ``build`` is not called. Otherwise ``build()`` makes them (with those
+    names) and they are compiled as by :func:`compiled`."""
+    if jit_enabled() and _compiler() is not None:
+        digest = hashlib.sha256(b"by-key 1\0" + key + ca.__version__.encode() + " ".join(FLAGS).encode())
+        target = cache_dir() / f"{name}-k{digest.hexdigest()[:16]}.so"
+        if target.exists():
+            try:
+                return {n: ca.external(n, str(target)) for n in names}
+            except RuntimeError:
+                pass  # unreadable: rebuilt below
+        out = compiled(build(), name, target=target)
+    else:
+        out = compiled(build(), name)
+    missing = set(names) - set(out)
+    if missing:
+        raise ValueError(f"compiled_by_key: build() made no Function named {sorted(missing)}")
+    return out
+
+
+def compiled(functions: list[ca.Function], name: str, target: Path | None = None) -> dict[str, ca.Function]:
     """Compiled versions of ``functions`` (by their names), or the originals when JIT is
-    disabled or no C compiler works."""
+    disabled or no C compiler works. The library is cached under a hash of its C source
+    (or at ``target``)."""
     global _WARNED
     originals = {f.name(): f for f in functions}
     if not jit_enabled():
@@ -73,8 +100,9 @@ def compiled(functions: list[ca.Function], name: str) -> dict[str, ca.Function]:
                 cg.add(f)
             cg.generate(tmp + os.sep)
             source = Path(tmp, f"{name}.c").read_bytes()
-            key = hashlib.sha256(source + ca.__version__.encode() + " ".join(FLAGS).encode()).hexdigest()[:16]
-            target = cache_dir() / f"{name}-{key}.so"
+            if target is None:
+                key = hashlib.sha256(source + ca.__version__.encode() + " ".join(FLAGS).encode()).hexdigest()[:16]
+                target = cache_dir() / f"{name}-{key}.so"
             if not target.exists():
                 target.parent.mkdir(parents=True, exist_ok=True)
                 partial = target.with_suffix(f".{os.getpid()}.tmp")

@@ -897,12 +897,23 @@ def _compiled_chunk(model: Model, p: np.ndarray) -> _StepLoop:
     tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
     key = (id(model), CHUNK, tests)
     if key not in _CHUNKS:
-        from .compiled import compiled
+        import casadi as ca
 
-        chunk = loop_step(model, p).mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+        from .compiled import compiled_by_key
+
+        body = loop_step(model, p)
+
+        def build():
+            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
+            acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+            args = acc.mx_in()
+            return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
+
+        # keyed by the loop body: with a road table mapaccum alone takes a second to build
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        # (by chunk.name(): mapaccum names a power of its base after the nesting)
-        _CHUNKS[key] = _StepLoop(compiled([chunk], name)[chunk.name()], model.payload)
+        lib = compiled_by_key(name, body.serialize().encode() + f"mapaccum {CHUNK} 0,1,2".encode(),
+                              ["step_chunk"], build)
+        _CHUNKS[key] = _StepLoop(lib["step_chunk"], model.payload)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
