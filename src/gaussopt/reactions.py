@@ -173,6 +173,7 @@ def _report_rows(model, cols):
 
     ``cols``: the row-wise inputs (n, k) in the Function's order, but the road table (grid,
     heights), which is one vector for all rows. Returns its outputs as (k, n) arrays."""
+    from .calls import BufferedFunction
     from .compiled import compiled
 
     key = id(model)
@@ -180,8 +181,9 @@ def _report_rows(model, cols):
         shared = [model.report_row.index_in("grid"), model.report_row.index_in("heights")]
         fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
         name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
-        # the row Function goes in too: the map's code calls it by name
-        _REPORT_MAPS[key] = (compiled([model.report_row, fmap], name)[fmap.name()], shared)
+        # the row Function goes in too: the map's code calls it by name. Called through its
+        # buffers: the DM conversions of __call__ took 80 % of the time (gaussopt.calls)
+        _REPORT_MAPS[key] = (BufferedFunction(compiled([model.report_row, fmap], name)[fmap.name()]), shared)
     f, shared = _REPORT_MAPS[key]
     n = cols[0].shape[0]
     parts = []
@@ -196,8 +198,7 @@ def _report_rows(model, cols):
             if b - a < REPORT_BLOCK:  # pad with the last row
                 cb = np.vstack([cb, np.repeat(cb[-1:], REPORT_BLOCK - (b - a), axis=0)])
             block.append(cb.T)
-        outs = f(*block)
-        parts.append([np.array(o)[:, : b - a] for o in outs])
+        parts.append([o[:, : b - a] for o in f(*block)])
     return [np.concatenate([p[k] for p in parts], axis=1) for k in range(len(parts[0]))]
 
 
