@@ -909,9 +909,10 @@ def _compiled_chunk(model: Model, p: np.ndarray) -> _StepLoop:
             args = acc.mx_in()
             return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
 
-        # keyed by the loop body: with a road table mapaccum alone takes a second to build
+        # keyed by the loop body: with a road table mapaccum alone takes a second to build.
+        # The key's text describes build(): change its version when build() changes.
         name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        lib = compiled_by_key(name, body.serialize().encode() + f"mapaccum {CHUNK} 0,1,2".encode(),
+        lib = compiled_by_key(name, body.serialize().encode() + f"step_chunk v1: mapaccum {CHUNK} 0,1,2".encode(),
                               ["step_chunk"], build)
         _CHUNKS[key] = _StepLoop(lib["step_chunk"], model.payload)
     _CHUNKS[pkey] = _CHUNKS[key]
