@@ -18,6 +18,7 @@ References and tolerances (each with its reason):
 from __future__ import annotations
 
 import copy
+import io
 import json
 import math
 
@@ -483,3 +484,19 @@ def test_cli_bad_inputs_exit_2(tmp_path, capsys):
 
 def test_state_names_match_the_trajectory_columns():
     assert STATE_NAMES == ("x", "y", "psi", "V", "Omega", "i1", "i2")
+
+
+def test_progress_on_a_terminal_is_one_line_redrawn():
+    from gaussopt.cli import LineInPlace
+
+    out = io.StringIO()
+    show = LineInPlace(out)
+    for line in ("  stage 1: friction sign width 0.1 rad/s, start: guess",
+                 "  iter    0  objective  1.0e-01  max violation 5.5e-01     0.02 s",
+                 "  iter    1  objective  1.1e-01  max violation 1.9e-02     0.03 s"):
+        show(line)
+    show.close()
+    text = out.getvalue()
+    assert text.count("\r") == 3 and text.count("\n") == 1 and text.endswith("\n")
+    last = text.split("\r")[-1]
+    assert last.startswith("  optimizing: stage 1, iter 1 objective") and len(last.rstrip("\n")) >= len(text.split("\r")[1])

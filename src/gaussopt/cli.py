@@ -238,7 +238,11 @@ def _optimize(args) -> int:
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise _BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
     out = Path(args.out) if args.out else Path("runs") / problem.name
-    progress = (lambda line: print(line, file=sys.stderr, flush=True)) if args.verbose else None
+    progress = None
+    if args.verbose:
+        progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    elif not args.quiet and sys.stderr.isatty():
+        progress = LineInPlace(sys.stderr)
     try:
         warm = read_warm_start(args.warm_start) if args.warm_start else None
         opt = Optimizer(problem, overrides=overrides, progress=progress)
@@ -246,6 +250,9 @@ def _optimize(args) -> int:
         result = opt.solve(w0=w0)
     except OptimizeError as exc:
         raise _BadInput(str(exc)) from None
+    finally:
+        if isinstance(progress, LineInPlace):
+            progress.close()
     write_outputs(result, problem, out, plots=not args.no_plots)
     info = result.summary()
     if not args.quiet:
@@ -266,6 +273,31 @@ def _optimize(args) -> int:
               f"the best iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+class LineInPlace:
+    """The optimiser's progress on a terminal: each line (a stage, an IPOPT iteration)
+    redrawn in place of the last one, and a newline at the end."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.width = 0
+        self.stage = ""
+
+    def __call__(self, line: str) -> None:
+        words = line.split()
+        if words and words[0] == "stage":  # kept in front of the iterations that follow
+            self.stage = " ".join(words[:2]).rstrip(":") + ", "
+        text = "optimizing: " + self.stage + " ".join(words)
+        self.stream.write("\r  " + text.ljust(self.width))
+        self.width = max(self.width, len(text))
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.width:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.width = 0
 
 
 class _BadInput(Exception):

@@ -905,8 +905,10 @@ class Optimizer:
         stages: list[dict[str, Any]] = []
 
         def run(solver, eps, how, **start):
-            if self._progress is not None and eps0 is not None:
-                self._progress.write(f"  stage {len(stages) + 1}: friction sign width {eps:g} rad/s, start: {how}")
+            if self._progress is not None:
+                self._progress.k = 0  # IPOPT's own iteration numbers, per solve
+                if eps0 is not None:
+                    self._progress.write(f"  stage {len(stages) + 1}: friction sign width {eps:g} rad/s, start: {how}")
             sol = solver(**bounds, **start, p=self.parameters(eps))
             stats = solver.stats()
             ok = bool(stats.get("success", False))
