@@ -86,3 +86,12 @@ def test_compiled_by_key_builds_once(tmp_path, monkeypatch):
         assert made == [1, 1]
     with pytest.raises(ValueError, match="no Function named"):
         comp.compiled_by_key("test_lib", b"other key", ["missing"], build)
+
+
+def test_shared_is_one_per_function_and_gives_the_same_bits():
+    from gaussopt.calls import shared
+
+    m = get_model()
+    assert shared(m.loads) is shared(m.loads) and shared(m.loads) is not shared(m.kkt)
+    args = _random_inputs(m.loads, np.random.default_rng(8))
+    assert all(np.array_equal(a, b) for a, b in zip(shared(m.loads)(*args), BufferedFunction(m.loads)(*args)))

@@ -81,3 +81,18 @@ class BufferedFunction:
                     full[rows] = r
                 out.append(full)
         return out
+
+
+_SHARED: dict[int, tuple[ca.Function, BufferedFunction]] = {}
+
+
+def shared(fn: ca.Function) -> BufferedFunction:
+    """The :class:`BufferedFunction` of ``fn``, made once per Function object in this
+    process (a model's Functions are shared by every Simulator of the model, so an ensemble
+    does not set up their buffers again for each run). Its buffers are reused: not for
+    calls from several threads at once."""
+    entry = _SHARED.get(id(fn))
+    if entry is None or entry[0] is not fn:  # (the Function is kept: its id stays its own)
+        entry = (fn, BufferedFunction(fn))
+        _SHARED[id(fn)] = entry
+    return entry[1]

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .calls import BufferedFunction
+from .calls import BufferedFunction, shared
 from .model import Model
 from .params import PARAM_NAMES
 
@@ -83,8 +83,8 @@ class GaussQP:
         )
         # called through their buffers: no DM conversions (see gaussopt.calls)
         self._conic = BufferedFunction(self._solver)
-        self._kkt = BufferedFunction(model.kkt)
-        self._qp_slip = BufferedFunction(model.qp_slip)
+        self._kkt = shared(model.kkt)
+        self._qp_slip = shared(model.qp_slip)
 
     def kkt(self, x, p, N, sigma, s) -> QPSolution:
         """Closed-form KKT solve for the friction state (sigma, s)."""

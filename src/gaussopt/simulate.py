@@ -28,7 +28,7 @@ from typing import Callable
 
 import numpy as np
 
-from .calls import BufferedFunction
+from .calls import shared
 from .gauss import GaussQP, QPError
 from .model import Model, build_model
 from .params import PARAM_NAMES, Robot
@@ -252,8 +252,8 @@ class Simulator:
         self.qp = qp if qp is not None else GaussQP(self.model)
         # the event path's Functions, called through their buffers (see gaussopt.calls)
         m = self.model
-        self._loads, self._stepf, self._kkt_slip = (BufferedFunction(f) for f in (m.loads, m.step, m.kkt_slip))
-        self._residual, self._project_slip = BufferedFunction(m.constraint_residual), BufferedFunction(m.project_slip)
+        self._loads, self._stepf, self._kkt_slip = (shared(f) for f in (m.loads, m.step, m.kkt_slip))
+        self._residual, self._project_slip = shared(m.constraint_residual), shared(m.project_slip)
         self._set_robot(robot)
 
     def _set_robot(self, robot: Robot) -> None:
