@@ -3,7 +3,7 @@
 shipped rough_road problem (5 s at dt = 1 ms, a random bumpy road per run), with 1 worker and
 with 2 (or ``--workers``), and the speed-up.
 
-The clock covers the whole :func:`gaussopt.ensemble.run_ensemble` call as a user sees it:
+The clock covers the whole :func:`gaussopt.simulation.ensemble.run_ensemble` call as a user sees it:
 starting the worker processes, each worker's one-time set-up (loading the model and the
 compiled step from the disk cache, building its reaction maps), the runs, and collecting
 the results; not the writing of the output files. With 1 worker the runs go in this
@@ -38,7 +38,7 @@ except ImportError:  # run from a checkout without installing
 
 import numpy as np
 
-from gaussopt import ensemble
+from gaussopt.simulation import ensemble
 from gaussopt.problem import resolve_problem
 
 

@@ -46,8 +46,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "src"))
 
-from gaussopt.model import build_model  # noqa: E402
-from gaussopt.optimize import DEFAULT_IPOPT, Optimizer  # noqa: E402
+from gaussopt.model.graph import build_model  # noqa: E402
+from gaussopt.optimal.optimizer import DEFAULT_IPOPT, Optimizer  # noqa: E402
 from gaussopt.problem import load_problem, resolve_problem  # noqa: E402
 
 SECTIONS = ("target", "scaling", "options", "schemes", "problems")

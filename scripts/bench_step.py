@@ -16,7 +16,7 @@ Sections (``--sections``, default all):
                 chunk size; a null-space step QP and a vectorised run loop written here as
                 prototypes of what the library could do.
 - ``optimizer`` figure-eight solve time and iterations for N = 25 ... 800 per scheme (needs
-                ``gaussopt.optimize``).
+                ``gaussopt.optimal``).
 - ``ensemble``  a pointer: ``scripts/bench_ensemble.py`` measures the 1000 rough-road runs.
 - ``startup``   ``gaussopt simulate seed_turn`` as a whole process, cold and warm compile
                 cache, and its breakdown: import, graph build, compile, stepping, writing.
@@ -70,7 +70,7 @@ import casadi as ca
 
 import mjcf
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
-from gaussopt.simulate import Simulator, initial_vector
+from gaussopt.simulation.simulator import Simulator, initial_vector
 
 DT = 1e-3
 SECTIONS = ("step", "accuracy", "profile", "optimizer", "ensemble", "startup")
@@ -150,7 +150,7 @@ class Context:
         """Run loops written here as prototypes of library changes, label -> (FastLoop, note).
         Built and compiled once."""
         if getattr(self, "_protos", None) is None:
-            gs = importlib.import_module("gaussopt.simulate")
+            gs = importlib.import_module("gaussopt.simulation.steploop")
             big = self.args.proto_chunk
             self._protos, self.proto_compile_s = {}, {}
             specs = [("lib", gs.CHUNK, False, {}), ("lib", big, True, {}), ("ns", big, True, {}),
@@ -284,7 +284,7 @@ def compile_chunk(step: ca.Function, n: int, name: str, carried=(0, 1)) -> tuple
     """``step`` mapped over n steps with mapaccum (inputs/outputs ``carried`` accumulated) and
     compiled with gaussopt's on-disk cache. Returns the compiled Function and the seconds it
     took (C compile, or load from the cache)."""
-    from gaussopt.compiled import compiled
+    from gaussopt.model.compiled import compiled
 
     t0 = time.perf_counter()
     chunk = step.mapaccum(f"{name}_chunk", n, list(carried), list(carried))
@@ -389,13 +389,13 @@ def nullspace_step(model, cse: bool = True, road: bool = True, energy: bool = Tr
     projection: only to measure what each costs.
     Returns a Function with inputs CHUNK_IN, or raises NotAvailable.
     """
-    from gaussopt.model import body_positions
-    from gaussopt.params import PARAM_NAMES
+    from gaussopt.model.graph import body_positions
+    from gaussopt.problem.robot import PARAM_NAMES
 
     try:
-        from gaussopt.params import static_loads
+        from gaussopt.problem.robot import static_loads
     except ImportError as exc:
-        raise NotAvailable("gaussopt.params.static_loads missing (an older gaussopt)") from exc
+        raise NotAvailable("gaussopt.problem.robot.static_loads missing (an older gaussopt)") from exc
     x = ca.SX.sym("x", 12)
     xr = ca.SX.sym("xr", 3)
     U = ca.SX.sym("U", 2)
@@ -526,7 +526,7 @@ def model_step_rolling(model, **given):
 
 
 def accepted(x, Xc, s, has_friction):
-    """As gaussopt.simulate.Simulator._accepted: leading steps that are finite and in which no
+    """As gaussopt.simulation.simulator.Simulator._accepted: leading steps that are finite and in which no
     rolling wheel's spin rate reaches zero."""
     bad = ~np.all(np.isfinite(Xc), axis=0)
     if has_friction:
@@ -930,7 +930,8 @@ def instrumented_run(sim, sched, duration):
 
 
 def section_profile(ctx, results):
-    gs = importlib.import_module("gaussopt.simulate")  # not gaussopt.simulate: the package exports a function of that name
+    gs = importlib.import_module("gaussopt.simulation.steploop")
+    gsim = importlib.import_module("gaussopt.simulation.simulator")  # reads CHUNK too
 
     out = {}
     duration = ctx.args.durations[0]
@@ -949,7 +950,7 @@ def section_profile(ctx, results):
         rows.append([label, st["total_s"], st["chunk_calls"], st["chunk_s"], st["advance_calls"], st["advance_s"],
                      st["schedule_calls"], st["schedule_s"], other])
         out[label] = st
-    from gaussopt.reactions import reaction_columns
+    from gaussopt.simulation.reactions import reaction_columns
 
     res = ctx.sim_seed.run(InitialState(), sched, duration, DT)
     out["reactions_s"], rc = timed(lambda: reaction_columns(ctx.sim_seed, res), ctx.args.repeats)
@@ -1002,7 +1003,7 @@ def section_profile(ctx, results):
         except NotAvailable as exc:
             print(f"   ({label} not available: {exc})")
     try:  # the library's own loop body, as Simulator.run compiles it for this robot
-        from gaussopt.model import loop_step
+        from gaussopt.model.loop import loop_step
 
         st = loop_step(m, ctx.sim.p)
         fn, _ = compile_chunk(st, n, "bench_loop_step", carried=(0, 1, 2))
@@ -1010,7 +1011,7 @@ def section_profile(ctx, results):
         ins.append(["library loop_step (Simulator.run's compiled step, energies carried)", st.n_instructions(),
                     costs["library loop_step"] * 1e6, None])
     except ImportError:
-        print("   (gaussopt.model.loop_step not available: an older gaussopt)")
+        print("   (gaussopt.model.loop.loop_step not available: an older gaussopt)")
     fl = Eq14.casadi_rk4()
     fn, _ = compile_chunk(fl, n, "bench_eq14_rk4", carried=(0,))
     floor = _call_cost(Buffered(fn), [np.zeros(9), np.full((2, n), 12.0), ctx.eq14.p, np.ones(2), DT]) / n
@@ -1052,7 +1053,7 @@ def section_profile(ctx, results):
     out["chunks"] = []
     try:
         for n in chunks:
-            gs.CHUNK = n
+            gs.CHUNK = gsim.CHUNK = n
             gs._CHUNKS.clear()
             t0 = time.perf_counter()
             sim = Simulator(ctx.robot, model=ctx.model, qp=ctx.sim.qp)
@@ -1076,7 +1077,7 @@ def section_profile(ctx, results):
             rows.append([n, comp, row["run_steps_per_s"], row["lib_call_us"], row["lib_step_us_buffered"],
                          row.get("ns_step_us_buffered"), row.get("ns_loop_steps_per_s")])
     finally:
-        gs.CHUNK = saved
+        gs.CHUNK = gsim.CHUNK = saved
         gs._CHUNKS.clear()
         Simulator(ctx.robot, model=ctx.model, qp=ctx.sim.qp)  # restore the cached chunk
     one = compile_chunk(rolling_step(ctx.model), 1, "bench_lib_step")[0]
@@ -1084,7 +1085,7 @@ def section_profile(ctx, results):
     a1 = [kw[k] for k in CHUNK_IN]
     out["call_overhead_us"] = {"normal": _call_cost(one, a1) * 1e6, "buffer": _call_cost(Buffered(one), a1) * 1e6}
     print_table(
-        f"Chunk size (gaussopt.simulate.CHUNK monkeypatched; {duration:g} s, delta = 0)",
+        f"Chunk size (gaussopt.simulation CHUNK monkeypatched; {duration:g} s, delta = 0)",
         ["CHUNK", "compile/load s", "Simulator.run steps/s", "library call us", "library us/step",
          "null-space us/step", "proto loop steps/s"],
         rows, ["g", "s", "rate", "g", "g", "g", "rate"],
@@ -1103,9 +1104,9 @@ def _output_side(ctx, res, rc, out):
     virtual machine, and CSV cells by repr (shortest round-trip) instead of np.savetxt %.17g."""
     import copy
 
-    from gaussopt.compiled import compiled
-    from gaussopt.io import write_csv
-    from gaussopt.reactions import reaction_columns
+    from gaussopt.model.compiled import compiled
+    from gaussopt.output.files import write_csv
+    from gaussopt.simulation.reactions import reaction_columns
 
     import dataclasses
 
@@ -1168,7 +1169,7 @@ def _point(sim, n):
     return {"x": initial_vector(InitialState(V=0.5), sim.robot), "xr": np.zeros(3), "U": np.full((2, n), 12.0),
             "p": sim.p, "grid": sim.grid, "heights": sim.heights, "sigma": np.zeros(2), "s": np.ones(2),
             "slip": np.zeros(3), "vs": np.ones(3), "h": DT, "dU": np.zeros((2, n)), "rp3": np.zeros((18, n)),
-            # the library's loop (gaussopt.model.loop_step): energies carried, constants in one vector
+            # the library's loop (gaussopt.model.loop.loop_step): energies carried, constants in one vector
             "E": np.zeros(6), "c": np.concatenate([sim.p, sim.grid, sim.heights, np.ones(2), [DT]])}
 
 
@@ -1195,14 +1196,14 @@ def _call_cost(fn, args, batches=5):
 
 def section_optimizer(ctx, results):
     """Figure-eight solve time and iterations for N = 25 ... 800 per collocation scheme, through
-    ``gaussopt.optimize.Optimizer(problem, overrides={"intervals": N, "scheme": ...}).solve()``
+    ``gaussopt.optimal.Optimizer(problem, overrides={"intervals": N, "scheme": ...}).solve()``
     (no replay). ``scripts/bench_optimize.py``, where present, is the optimiser's own, fuller
     benchmark (IPOPT options, scaling)."""
     title = "Optimiser scaling, figure-eight (IPOPT; solve = the solver call, setup = NLP build)"
     try:
-        go = importlib.import_module("gaussopt.optimize")
+        go = importlib.import_module("gaussopt.optimal.optimizer")
         Optimizer = go.Optimizer
-        schemes = tuple(getattr(importlib.import_module("gaussopt.collocation"), "SCHEMES",
+        schemes = tuple(getattr(importlib.import_module("gaussopt.problem.specs"), "SCHEMES",
                                 ("legendre", "radau", "hermite_simpson")))
         problem = load_problem(resolve_problem("figure_eight"))
     except Exception as exc:  # ImportError, a half-written module, no figure_eight problem
@@ -1237,7 +1238,7 @@ def section_ensemble(ctx, results):
     ``scripts/bench_ensemble.py`` where the ensemble runner exists."""
     other = HERE / "bench_ensemble.py"
     try:
-        importlib.import_module("gaussopt.ensemble")
+        importlib.import_module("gaussopt.simulation.ensemble")
         have = True
     except Exception:
         have = False
@@ -1245,7 +1246,7 @@ def section_ensemble(ctx, results):
     if have and other.exists():
         print(f"   not measured here: run scripts/{other.name} (its own table)")
     else:
-        print("   not available (needs gaussopt.ensemble and scripts/bench_ensemble.py)")
+        print("   not available (needs gaussopt.simulation.ensemble and scripts/bench_ensemble.py)")
     results["ensemble"] = {"available": False, "see": other.name if other.exists() else None}
 
 
@@ -1264,14 +1265,15 @@ t0 = time.perf_counter()
 import casadi
 T["import casadi"] = time.perf_counter() - t0
 t0 = time.perf_counter()
-import gaussopt.cli, gaussopt.simulate, gaussopt.io, gaussopt.reactions, gaussopt.problem
-T["import gaussopt (cli, simulate, io, reactions)"] = time.perf_counter() - t0
+import gaussopt.cli, gaussopt.simulation, gaussopt.output.files, gaussopt.problem
+T["import gaussopt (cli, simulation, output)"] = time.perf_counter() - t0
 from gaussopt.problem import load_problem, resolve_problem
-from gaussopt.simulate import Simulator, summary
-from gaussopt.model import build_model
-from gaussopt.gauss import GaussQP
-from gaussopt.io import write_csv, write_json
-from gaussopt.reactions import reaction_columns, energy_balance
+from gaussopt.simulation.simulator import Simulator
+from gaussopt.simulation.result import summary
+from gaussopt.model.graph import build_model
+from gaussopt.model.qp import GaussQP
+from gaussopt.output.files import write_csv, write_json
+from gaussopt.simulation.reactions import reaction_columns, energy_balance
 t0 = time.perf_counter()
 pr = load_problem(resolve_problem("seed_turn"))
 T["load problem"] = time.perf_counter() - t0

@@ -74,7 +74,7 @@ def robot_mjcf(
 
     Parameters
     ----------
-    robot : gaussopt.params.Robot
+    robot : gaussopt.problem.robot.Robot
     wheels : {"sphere", "cylinder"}
         Wheel contact geometry (see the module docstring; "sphere" is the fair model).
     integrator : {"RK4", "Euler", "implicitfast"}

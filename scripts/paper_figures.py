@@ -14,7 +14,7 @@ Fig. 4 needs the shipped problems ``load_jump`` and a rough-road problem (a prob
 ``disturbances.road``). Until they exist the script says so and writes Figs. 2-3 only; that
 is not a failure.
 
-The runs come from the library (:func:`gaussopt.simulate.simulate`); there is no physics
+The runs come from the library (:func:`gaussopt.simulation.simulate`); there is no physics
 here, only the layout of the figures. Figures use :class:`matplotlib.figure.Figure`
 directly, never pyplot, so the script runs headless.
 
@@ -43,19 +43,14 @@ from matplotlib import colormaps
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from gaussopt.animate import make_run
-from gaussopt.animation import snapshots_figure
-from gaussopt.io import atomic_write, save_figure
-from gaussopt.plotting import DPI, FIGSIZE, path_figure
+from gaussopt.output.scene import make_run
+from gaussopt.output.animation import snapshots_figure
+from gaussopt.output.files import atomic_write, save_figure
+from gaussopt.output.plotting import DPI, FIGSIZE, path_figure
 from gaussopt.problem import (
-    Problem,
-    ProblemError,
-    load_problem,
-    parse_problem,
-    resolve_problem,
-    shipped_problems,
+    Problem, ProblemError, load_problem, parse_problem, resolve_problem, shipped_problems,
 )
-from gaussopt.simulate import simulate
+from gaussopt.simulation.simulator import simulate
 
 SNAPSHOT_EVERY = 0.5
 """Time between the outlines of Fig. 2b [s]."""

@@ -19,19 +19,11 @@ import pytest
 from PIL import Image
 
 import gaussopt
-from gaussopt.animate import (
-    FORCE_ARROW_MAX,
-    AnimationError,
-    Geometry,
-    force_scale,
-    frame_schedule,
-    load_run,
-    make_run,
-    platform_parts,
-    to_world,
+from gaussopt.output.scene import (
+    FORCE_ARROW_MAX, AnimationError, Geometry, force_scale, frame_schedule, load_run, make_run, platform_parts, to_world,
 )
 from gaussopt.cli import main
-from gaussopt.io import read_csv, write_csv
+from gaussopt.output.files import read_csv, write_csv
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 
 REPO = Path(__file__).resolve().parents[1]
@@ -308,7 +300,7 @@ def test_force_arrows_point_as_the_signs_say() -> None:
     assert force_scale(run.reactions, "traction") == pytest.approx(FORCE_ARROW_MAX / 40.0)
     assert force_scale(run.reactions, "lateral") == pytest.approx(FORCE_ARROW_MAX / 5.0)
 
-    from gaussopt.animation import frame_figure
+    from gaussopt.output.animation import frame_figure
 
     fig = frame_figure(run, 1)
     traction, lateral = quivers(fig)
@@ -325,7 +317,7 @@ def test_force_arrows_point_as_the_signs_say() -> None:
 def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
     """In seed_turn after t = 2 s the robot turns left (Omega > 0); the drawn lateral
     arrows point from the axle towards the centre of curvature A + (V/Omega) y1_hat."""
-    from gaussopt.animation import frame_figure
+    from gaussopt.output.animation import frame_figure
 
     run = load_run(runs["seed_turn"])
     tr = run.traj
@@ -364,7 +356,7 @@ def test_road_and_payload_are_drawn_when_present(runs, tmp_path: Path) -> None:
 
     from matplotlib.patches import Polygon
 
-    from gaussopt.animation import frame_figure
+    from gaussopt.output.animation import frame_figure
 
     orange = (1.0, 127 / 255, 14 / 255)
     for t_probe, visible in ((1.0, False), (3.0, True)):
@@ -382,8 +374,8 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
     """In a fresh interpreter without a display: animating loads matplotlib, not pyplot."""
     code = (
         "import sys\n"
-        "from gaussopt.animate import load_run\n"
-        "from gaussopt.animation import write_animation\n"
+        "from gaussopt.output.scene import load_run\n"
+        "from gaussopt.output.animation import write_animation\n"
         f"write_animation(load_run({str(runs['straight'])!r}), {str(tmp_path / 'a.gif')!r}, max_frames=2)\n"
         "print('PYPLOT' if 'matplotlib.pyplot' in sys.modules else 'CLEAN')\n"
     )
@@ -455,7 +447,7 @@ def test_paper_figure_4_panels_draw(tmp_path: Path) -> None:
     s = 0.8 * t
     cols = {"t": t, "s": s, "h": 0.01 * np.sin(3 * s), "z": 0.004 * np.sin(3 * s - 0.3),
             "V": 0.8 * (1 - np.exp(-t)), "Omega": np.zeros_like(t)}
-    from gaussopt.io import save_figure
+    from gaussopt.output.files import save_figure
 
     for fig, name in ((mod.fig4a(problem, cols), "a.png"), (mod.fig4b(problem, cols, 2.0), "b.png")):
         save_figure(fig, tmp_path / name, dpi=80)

@@ -6,8 +6,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from gaussopt.calls import BufferedFunction
-from gaussopt.simulate import get_model
+from gaussopt.model.calls import BufferedFunction
+from gaussopt.simulation.simulator import get_model
 
 
 def _random_inputs(fn: ca.Function, rng) -> list[np.ndarray]:
@@ -64,7 +64,7 @@ def test_conic_solution_and_stats():
 def test_compiled_by_key_builds_once(tmp_path, monkeypatch):
     """A library found under its key is loaded without building its Functions again, and
     gives what the Function built gives."""
-    from gaussopt import compiled as comp
+    from gaussopt.model import compiled as comp
 
     monkeypatch.setenv("GAUSSOPT_CACHE_DIR", str(tmp_path))
     x = ca.SX.sym("x", 2)
@@ -89,7 +89,7 @@ def test_compiled_by_key_builds_once(tmp_path, monkeypatch):
 
 
 def test_shared_is_one_per_function_and_gives_the_same_bits():
-    from gaussopt.calls import shared
+    from gaussopt.model.calls import shared
 
     m = get_model()
     assert shared(m.loads) is shared(m.loads) and shared(m.loads) is not shared(m.kkt)

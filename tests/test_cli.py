@@ -21,7 +21,7 @@ import pytest
 import gaussopt
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
-from gaussopt.simulate import Simulator
+from gaussopt.simulation.simulator import Simulator
 
 HEADER_PREFIX = "t,x,y,psi,V,Omega,phi1,phi2,i1,i2,U1,U2"
 SEED = resolve_problem("seed_turn")
@@ -145,9 +145,7 @@ def test_simulate_defaults_to_seed_turn(tmp_path, capsys):
     assert "seed_turn" in capsys.readouterr().out
 
 
-@pytest.mark.skipif(importlib.util.find_spec("gaussopt.plotting") is None, reason="no plotting module yet")
 def test_simulate_writes_plots(tmp_path):
-    pytest.importorskip("gaussopt.plotting")
     # a short custom problem (also shows that a problem given by path works)
     text = SEED.read_text(encoding="utf-8").replace("duration: 5.0", "duration: 2.5")
     assert "duration: 2.5" in text

@@ -17,13 +17,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gaussopt.disturbances import (
-    ISO8608_GD0, ISO8608_N0, BumpsSpec, Disturbances, Iso8608Spec, PayloadSpec, RoadSpec,
-    TableSpec, iso8608_road, make_road, realise, with_payload,
+from gaussopt.simulation.disturbances import (
+    ISO8608_GD0, ISO8608_N0, BumpsSpec, Disturbances, Iso8608Spec, RoadSpec, iso8608_road, make_road, realise, with_payload,
 )
+from gaussopt.problem.specs import PayloadSpec, TableSpec
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
-from gaussopt.reactions import energy_balance, reaction_columns
-from gaussopt.simulate import LoadChange, Road, Simulator, make_simulator, simulate
+from gaussopt.simulation.reactions import energy_balance, reaction_columns
+from gaussopt.simulation.simulator import LoadChange, Road, Simulator, make_simulator, simulate
 
 signal = pytest.importorskip("scipy.signal")
 
@@ -119,7 +119,7 @@ def test_drop_conserves_generalized_momentum_turning(robot):
     spec = PayloadSpec(mass=20.0, time=0.0, position=(0.3, 0.1), mode="drop")
     new = with_payload(rob, spec)
     sim = Simulator(rob)
-    from gaussopt.simulate import initial_vector
+    from gaussopt.simulation.simulator import initial_vector
 
     x = initial_vector(InitialState(psi=0.4, V=0.8, Omega=0.6, i1=1.0, i2=0.5), rob)
     xp = sim._load_change(x, LoadChange(0.0, new, "drop", 20.0))
@@ -283,7 +283,7 @@ def test_moving_payload_reaction_is_its_mass_times_acceleration():
 
 
 def test_massless_moving_payload_changes_nothing(robot):
-    from gaussopt.disturbances import MovingPayloadSpec
+    from gaussopt.problem.specs import MovingPayloadSpec
 
     sched = VoltageSchedule((0.0, 1.0), (12.0, 12.0), (12.0, 6.0))
     base = Simulator(robot).run(InitialState(), sched, 2.0, 1e-3)

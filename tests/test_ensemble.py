@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 import yaml
 
-from gaussopt import ensemble as ens
+from gaussopt.simulation import ensemble as ens
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
 
@@ -96,7 +96,7 @@ def test_outputs(reference):
     assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
     assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
     assert all(r[2:4] == ["1", "completed"] for r in rows)
-    from gaussopt.io import read_csv
+    from gaussopt.output.files import read_csv
 
     bands = read_csv(reference / "ensemble.csv")
     for q in ens.BAND_QUANTITIES:
@@ -209,7 +209,7 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
-    module = importlib.import_module("gaussopt.simulate")  # the package re-exports simulate()
+    module = importlib.import_module("gaussopt.simulation.ensemble")  # where the runs call simulate()
     real = module.simulate
     broken = ens.realisation_seed(SEED, 2)
 
@@ -247,7 +247,7 @@ def test_bad_arguments(problem_file, tmp_path, capsys, args):
 
 
 def test_single_run_takes_the_seed(problem_file, tmp_path):
-    from gaussopt.io import read_csv
+    from gaussopt.output.files import read_csv
 
     assert main(["simulate", str(problem_file), "--out", str(tmp_path / "a"), "--no-plots", "--quiet"]) == 0
     assert main(["simulate", str(problem_file), "--seed", "12345", "--out", str(tmp_path / "b"),

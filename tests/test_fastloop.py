@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussopt.model import loop_step, parameter_tests
-from gaussopt.params import PARAM_NAMES, default_robot
+from gaussopt.model.loop import loop_step, parameter_tests
+from gaussopt.problem.robot import PARAM_NAMES, default_robot
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
-from gaussopt.simulate import Simulator, get_model
+from gaussopt.simulation.simulator import Simulator, get_model
 
-gs = importlib.import_module("gaussopt.simulate")  # the package exports a function of that name
+gs = importlib.import_module("gaussopt.simulation.steploop")
 
 
 def _same(a, b) -> bool:
@@ -84,10 +84,10 @@ def test_simulator_runs_each_robot_on_its_own_specialisation():
     a, b = Simulator(robot), Simulator(massless, model=None)
     assert a._chunk is not b._chunk
     res = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)
-    from gaussopt.compiled import compiled
+    from gaussopt.model.compiled import compiled
 
     fn = loop_step(b.model).mapaccum("step_chunk", gs.CHUNK, [0, 1, 2], [0, 1, 2])
-    b._chunk = gs._StepLoop(compiled([fn], "test_general_step")[fn.name()], False)  # not fixed
+    b._chunk = gs.StepLoop(compiled([fn], "test_general_step")[fn.name()], False)  # not fixed
     ref = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)
     assert res.success and ref.success
     for k in ("t", "x", "xr", "U", "energy", "params"):
@@ -109,7 +109,7 @@ def test_chunk_voltages_equal_the_schedule(knots, linear, on_steps, k):
     rng = np.random.default_rng(len(times) + k)
     sched = VoltageSchedule(tuple(times), tuple(rng.uniform(-12, 12, len(times))),
                             tuple(rng.uniform(-12, 12, len(times))), "linear" if linear else "zero_order")
-    loop = gs._compiled_chunk(get_model(2, False), default_robot().vector())
+    loop = gs.compiled_chunk(get_model(2, False), default_robot().vector())
     tol = 1e-9 * dt
     nudge = 0.0 if linear else tol
     tj = loop.voltages(sched, k, dt, nudge, tol)

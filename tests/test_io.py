@@ -14,7 +14,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussopt.io import atomic_path, atomic_write, read_csv, save_figure, write_csv, write_json
+from gaussopt.output.files import (
+    atomic_path, atomic_write, read_csv, save_figure, write_csv, write_json,
+)
 
 TRICKY_FLOATS = np.array(
     [0.1 + 0.2, 1e-300, math.pi, -math.e, 5e-324, 1.7976931348623157e308, -0.0, 0.0, 1 / 3, 12.0]

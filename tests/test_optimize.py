@@ -27,13 +27,16 @@ import pytest
 import yaml
 
 from gaussopt.cli import main
-from gaussopt.collocation import STATE_NAMES, build_reduced_dynamics, make_scheme
-from gaussopt.io import read_csv
-from gaussopt.model import build_model
-from gaussopt.optimize import Optimizer, OptimizeSettings
-from gaussopt.problem import ProblemError, load_problem, parse_problem, resolve_problem, shipped_problems
-from gaussopt.reactions import reaction_columns
-from gaussopt.targets import TimeLaw, cubic_spline, parse_target
+from gaussopt.optimal.collocation import STATE_NAMES, build_reduced_dynamics, make_scheme
+from gaussopt.output.files import read_csv
+from gaussopt.model.graph import build_model
+from gaussopt.optimal.optimizer import Optimizer, OptimizeSettings
+from gaussopt.problem import (
+    ProblemError, load_problem, parse_problem, resolve_problem, shipped_problems,
+)
+from gaussopt.simulation.reactions import reaction_columns
+from gaussopt.optimal.targets import Target, TimeLaw, cubic_spline
+from gaussopt.problem.sections import parse_target as parse_target_spec
 
 SAME_MODEL_TOL = 1e-10
 """Relative agreement of the reduced dynamics with ``accel`` (rounding of two evaluation
@@ -50,6 +53,12 @@ LATERAL_REL_TOL = 0.02
 limit: the two trajectories differ by the replay deviation (well under a millimetre)."""
 
 SHIPPED_OPT = [p for p in shipped_problems() if "target" in (yaml.safe_load(p.read_text()) or {})]
+
+
+
+def parse_target(node, src, path):
+    """The target of a ``target`` section: its spec (the loader's) made into paths."""
+    return Target(parse_target_spec(node, src, path))
 
 
 @pytest.fixture(scope="module")
@@ -302,11 +311,12 @@ def test_shipped_optimization_problem_runs(model, path):
     for name, value in st.final.items():
         assert abs(r.grid[name][-1] - value) < 1e-6
     if problem.target.free:
-        lo, hi = problem.target.duration_bounds()
+        target = Target(problem.target)
+        lo, hi = target.duration_bounds()
         assert lo <= r.duration <= hi
         s = r.grid["s"]
         assert s[0] == 0.0 and math.isclose(s[-1], 1.0) and np.all(np.diff(s) >= -1e-9)
-        end = problem.target.sample_path(np.array([1.0]))[0]
+        end = target.sample_path(np.array([1.0]))[0]
         assert np.allclose([r.grid["x"][-1], r.grid["y"][-1]], end, atol=1e-6)
         assert r.objective_terms["final_time"] == pytest.approx(r.duration)
     if st.lateral_friction is not None:

@@ -26,11 +26,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from gaussopt.gauss import GaussQP
-from gaussopt.model import NB, SPIN, build_model
-from gaussopt.params import Robot, default_robot
+from gaussopt.model.qp import GaussQP
+from gaussopt.model.graph import NB, SPIN, build_model
+from gaussopt.problem.robot import Robot, default_robot
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, shipped_problems
-from gaussopt.simulate import Simulator, simulate
+from gaussopt.simulation.simulator import Simulator, simulate
 
 # the shipped problems with a voltage schedule (the others are optimisation problems,
 # which run in test_optimize.py)
@@ -648,8 +648,8 @@ def test_nullspace_step_equals_kkt_step(psi, V, Om, i1, i2):
     """The compiled fast path (step_rolling: the step QP in the null space of its
     constraints) takes the same step as the KKT-based step, with and without a moving
     payload."""
-    from gaussopt.params import PARAM_NAMES
-    from gaussopt.simulate import get_model
+    from gaussopt.problem.robot import PARAM_NAMES
+    from gaussopt.simulation.simulator import get_model
 
     for payload in (False, True):
         m = get_model(2, payload)

@@ -14,20 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import gaussopt.plotting as plotting
-from gaussopt.plotting import (
-    DPI,
-    FIGSIZE,
-    heading_mark_indices,
-    path_figure,
-    plot_electrical,
-    plot_path,
-    plot_run,
-    plot_speeds,
+import gaussopt.output.plotting as plotting
+from gaussopt.output.plotting import (
+    DPI, FIGSIZE, heading_mark_indices, path_figure, plot_electrical, plot_path, plot_run, plot_speeds,
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SRC_DIR = Path(plotting.__file__).resolve().parents[1]
+SRC_DIR = Path(plotting.__file__).resolve().parents[2]
 """The directory holding the gaussopt package (src/, or site-packages when installed)."""
 
 
@@ -177,7 +170,7 @@ def test_plotting_never_imports_pyplot(tmp_path: Path) -> None:
         f"""
         import sys
         import numpy as np
-        import gaussopt.plotting as plotting
+        import gaussopt.output.plotting as plotting
         assert "matplotlib" in sys.modules
         t = np.linspace(0.0, 1.0, 11)
         cols = {{k: t.copy() for k in
@@ -219,4 +212,4 @@ def test_matplotlib_lives_in_plotting_only() -> None:
         if p.name not in ("plotting.py", "animation.py") and _imports_matplotlib(p.read_text(encoding="utf-8"))
     ]
     assert offenders == []
-    assert _imports_matplotlib((package / "plotting.py").read_text(encoding="utf-8"))
+    assert _imports_matplotlib((package / "output" / "plotting.py").read_text(encoding="utf-8"))

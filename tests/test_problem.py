@@ -13,19 +13,9 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from gaussopt.params import default_robot
+from gaussopt.problem.robot import default_robot
 from gaussopt.problem import (
-    InitialState,
-    Problem,
-    ProblemError,
-    SimulationSettings,
-    VoltageSchedule,
-    default_problem_path,
-    describe,
-    load_problem,
-    parse_problem,
-    resolve_problem,
-    shipped_problems,
+    InitialState, Problem, ProblemError, SimulationSettings, VoltageSchedule, default_problem_path, describe, load_problem, parse_problem, resolve_problem, shipped_problems,
 )
 
 SHIPPED = ("seed_turn", "straight", "stop_reverse", "stick_breakaway")

@@ -16,8 +16,10 @@ import numpy as np
 import pytest
 
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
-from gaussopt.reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns
-from gaussopt.simulate import Simulator, make_simulator
+from gaussopt.simulation.reactions import (
+    PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns,
+)
+from gaussopt.simulation.simulator import Simulator, make_simulator
 
 # the shipped problems with a voltage schedule (the others are optimisation problems,
 # which run in test_optimize.py)

@@ -24,8 +24,8 @@ import numpy as np
 import pytest
 
 from gaussopt.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from gaussopt.io import read_csv
-from gaussopt.report import ReportError, load_run, write_report
+from gaussopt.output.files import read_csv
+from gaussopt.output.report import ReportError, load_run, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 GIF_MAGICS = (b"GIF87a", b"GIF89a")
@@ -228,7 +228,7 @@ def test_write_report_result(run_dir: Path) -> None:
 
 
 def test_stuck_intervals() -> None:
-    from gaussopt.plotting import stuck_intervals
+    from gaussopt.output.plotting import stuck_intervals
 
     t = np.arange(8) * 0.5
     assert stuck_intervals(t, np.zeros(8)) == []
@@ -237,7 +237,7 @@ def test_stuck_intervals() -> None:
 
 
 def test_reaction_figures_have_labelled_axes(run_dir: Path) -> None:
-    from gaussopt.plotting import gauss_figure, reactions_figure
+    from gaussopt.output.plotting import gauss_figure, reactions_figure
 
     traj, reac = read_csv(run_dir / "trajectory.csv"), read_csv(run_dir / "reactions.csv")
     fig = reactions_figure(traj, reac)

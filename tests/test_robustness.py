@@ -23,13 +23,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from gaussopt.cli import main
-from gaussopt.gauss import QPError
-from gaussopt.io import read_csv
+from gaussopt.model.qp import QPError
+from gaussopt.output.files import read_csv
 from gaussopt.problem import (
-    InitialState, ProblemError, VoltageSchedule, load_problem, parse_problem, resolve_problem,
-    shipped_problems,
+    InitialState, ProblemError, VoltageSchedule, load_problem, parse_problem, resolve_problem, shipped_problems,
 )
-from gaussopt.simulate import Simulator
+from gaussopt.simulation.simulator import Simulator
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -256,7 +255,7 @@ def test_streamed_run_keeps_memory_bounded_and_writes_every_row(tmp_path):
     sim = Simulator(problem.robot)
     sched = VoltageSchedule((0.0, 5.0, 10.0, 20.0), (12.0, 12.0, -12.0, 6.0), (12.0, 6.0, -12.0, 12.0))
     sizes, drift = [], []
-    from gaussopt.simulate import constraint_drift
+    from gaussopt.simulation.result import constraint_drift
 
     def on_block(block):
         sizes.append(len(block.t))

@@ -2,19 +2,27 @@
 
 The way from a problem file to a result::
 
-    from gaussopt import load_problem, simulate
-    problem = load_problem("problems/seed_turn.yaml")
-    result = simulate(problem)          # SimulationResult
-    result.columns()["V"]               # speed of A [m/s] at every step
+    >>> import gaussopt
+    >>> problem = gaussopt.load_problem("seed_turn")   # a shipped name or a path
+    >>> result = gaussopt.simulate(problem)            # SimulationResult
+    >>> round(float(result.columns()["V"][-1]), 3)     # speed of A [m/s] at the end
+    0.704
+
+The stages, each a subpackage (see ARCHITECTURE.md): :mod:`gaussopt.problem` (problem
+files as plain data), :mod:`gaussopt.model` (the CasADi graph and the step QP),
+:mod:`gaussopt.simulation`, :mod:`gaussopt.optimal` and :mod:`gaussopt.output`.
 """
 
-from .params import Motors, Platform, Robot, Wheels, default_robot
-from .problem import Problem, ProblemError, load_problem, resolve_problem
-from .simulate import SimulationError, SimulationResult, Simulator, simulate
+from .optimal import OptimizeResult, optimize
+from .problem import (
+    Motors, Platform, Problem, ProblemError, Robot, Wheels, default_robot, load_problem,
+    resolve_problem, shipped_problems,
+)
+from .simulation import SimulationError, SimulationResult, Simulator, simulate
 
 __all__ = [
-    "Motors", "Platform", "Robot", "Wheels", "default_robot",
-    "Problem", "ProblemError", "load_problem", "resolve_problem",
-    "SimulationError", "SimulationResult", "Simulator", "simulate",
+    "Motors", "OptimizeResult", "Platform", "Problem", "ProblemError", "Robot",
+    "SimulationError", "SimulationResult", "Simulator", "Wheels", "default_robot",
+    "load_problem", "optimize", "resolve_problem", "shipped_problems", "simulate",
 ]
 __version__ = "0.1.0"

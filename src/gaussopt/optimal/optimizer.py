@@ -2,132 +2,55 @@
 
 The way through::
 
-    problem = load_problem("problems/figure_eight.yaml")
-    opt = Optimizer(problem)            # builds the NLP and the IPOPT solver once
-    result = opt.solve()                # OptimizeResult: IPOPT status, arrays, replay
-    result.summary()["replay_max_deviation_m"]
+    >>> from gaussopt import load_problem
+    >>> from gaussopt.optimal import Optimizer
+    >>> opt = Optimizer(load_problem("figure_eight"))   # the NLP and IPOPT, built once
+    >>> result = opt.solve()                            # OptimizeResult: status, arrays, replay
+    >>> result.success
+    True
 
-:class:`Optimizer` builds a :class:`gaussopt.collocation.Transcription` of the problem
-(the dynamics are the step QP's closed-form KKT solve, :attr:`gaussopt.model.Model.accel`)
-and an IPOPT solver; :meth:`Optimizer.solve` makes the first guess, solves (twice by
-default: first with a wider friction sign, see :data:`WARM_START_IPOPT`) and replays
-the optimised voltages in the exact simulator (:class:`gaussopt.simulate.Simulator`,
-dt = 1 ms, stick and breakaway included) from the same initial state.
+:class:`Optimizer` builds a :class:`gaussopt.optimal.collocation.Transcription` of the
+problem (the dynamics are the step QP's closed-form KKT solve,
+:attr:`gaussopt.model.graph.Model.accel`) and an IPOPT solver; :meth:`Optimizer.solve` makes
+the first guess, solves (twice by default: first with a wider friction sign, see
+:data:`WARM_START_IPOPT`) and replays the optimised voltages in the exact simulator
+(:class:`gaussopt.simulation.simulator.Simulator`, dt = 1 ms, stick and breakaway included)
+from the same initial state.
 
 The first guess is a kinematic inverse of the target: the speed, yaw rate and their rates
-along the target (:meth:`gaussopt.targets.Target.reference`); the currents that give those
-accelerations and the voltages that give those currents are solved from the same reduced
-dynamics (they are affine in the currents and in the voltages). It is dynamically
+along the target (:meth:`gaussopt.optimal.targets.Target.reference`); the currents that give
+those accelerations and the voltages that give those currents are solved from the same
+reduced dynamics (they are affine in the currents and in the voltages). It is dynamically
 consistent up to the discretisation, which is what lets IPOPT converge in a few
 iterations. ``guess: simulation`` instead simulates these feedforward voltages open loop
 and starts from the simulated states.
-
-Problem file
-------------
-A problem with a ``target`` section (and optionally ``optimize``; ``robot`` and
-``initial`` as for ``simulate``; no ``voltages``/``simulation`` needed)::
-
-    target:
-      kind: figure_eight        # line | circle | figure_eight | lane_change | waypoints
-      amplitude: 2.0            # [m]
-      duration: 20.0            # [s]
-      ramp_up: 2.0              # [s] optional, C3 start from rest (ramp_down: stop)
-    optimize:
-      intervals: 100
-      degree: 3
-      scheme: legendre          # legendre | radau | hermite_simpson
-      voltage_bound: 24.0
-      current_bound: 20.0
-      weights: {tracking: 100.0, effort: 0.0001}
-
-``target`` keys (see :mod:`gaussopt.targets` for the paths):
-
-====================  ======================================================  ============
-key                   meaning                                                 default
-====================  ======================================================  ============
-kind                  line, circle, figure_eight, lane_change, waypoints      waypoints if
-                                                                              given
-timing                fixed (a time law) or free (the solver picks s(t), T)   fixed
-duration              T [s] (fixed: required for shapes; free: first guess)   -
-ramp_up, ramp_down    C3 ramps of the progress at the start / end [s]         0
-origin, rotation      rigid placement of a shape: [x, y] [m], angle [rad]     [0, 0], 0
-length                line, lane_change: length along x [m]                   required
-radius, direction     circle: radius [m], left or right                       -, left
-turns                 circle, figure_eight: number of turns / loops           1
-amplitude             figure_eight: A [m]                                     required
-offset, transition    lane_change: lateral offset [m] (+ left), length of     required
-                      the move [m]
-waypoints             fixed: [[t, x, y], ...] (t from 0, increasing);         -
-                      free: [[x, y], ...]
-min_duration,         free timing: bounds of T [s]                            T/20, 20 T
-max_duration
-====================  ======================================================  ============
-
-``optimize`` keys:
-
-====================  ======================================================  ============
-key                   meaning                                                 default
-====================  ======================================================  ============
-intervals             N                                                       100
-degree                collocation degree (Legendre, Radau; HS is cubic)       3
-scheme                legendre, radau, hermite_simpson                        legendre
-voltage_hold          linear (continuous, piecewise linear) or zero_order     linear
-voltage_bound         |U_k| <= [V] at every knot                            24
-current_bound         |i_k| <= [A] at every collocation point               20
-weights.tracking      int |p - p_ref|^2 dt  [1/(m^2 s)]                      100
-weights.effort        int |U|^2 dt  [1/(V^2 s)]                               1e-4
-weights.energy        int (U1 i1 + U2 i2) dt  [1/J]                           0
-weights.final_time    T [1/s] (free timing only)                              1 if free
-final                 final-state equalities, a subset of x, y, psi, V,       {}
-                      Omega, i1, i2 (free timing also ends at the path's end)
-lateral_friction      mu: |F_lat| <= mu (N1 + N2) at every collocated point   none
-                      (no skid; F_lat is lam[8] of the step QP)
-friction_smoothing    eps [rad/s] of the friction sign tanh(phi'/eps)         0.01
-friction_smoothing_   eps [rad/s] of a first solve (continuation): the solve  10 x
-start                 at friction_smoothing starts from its solution and      friction_
-                      multipliers; not above friction_smoothing: one solve    smoothing
-guess                 target (kinematic inverse) or simulation                target
-max_iterations        IPOPT max_iter                                          500
-tolerance             IPOPT tol                                               1e-6
-ipopt                 further IPOPT options, passed as they are               {}
-====================  ======================================================  ============
 
 With a linear hold the first voltage knot is fixed to the value that keeps the currents
 steady at t = 0 (di/dt = 0 from the initial state); any other value would start a 5 ms
 current transient that the collocation cannot represent. The caster load is static in
 this model (m1 g a / b > 0 whenever a < b, which the loader checks), so it needs no
-constraint.
-
-Outputs (``gaussopt optimize PROBLEM --out DIR``): ``voltages.csv`` (``t, U1, U2``, the
-knots, full precision), ``trajectory.csv`` (the simulate columns on the collocation grid,
-plus ``phi1dot, phi2dot``, the target ``x_ref, y_ref`` and, for free timing, ``s``),
-``summary.json`` (:meth:`OptimizeResult.summary`) and the figures ``path.png``,
-``voltages.png``, ``currents.png`` (``lateral_force.png`` with a no-skid constraint).
+constraint. The keys of the ``target`` and ``optimize`` sections are in the README.
 """
 
 from __future__ import annotations
 
-import json
 import math
+import os
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
 
-from .collocation import (
-    PROGRESS, SCHEMES, STATE_NAMES, Scaling, Transcription, build_reduced_dynamics,
-    make_scheme,
-)
-from .model import Model, build_model
-from .problem import Problem, VoltageSchedule
-from .simulate import Simulator
+from ..model.graph import Model, build_model
+from ..output.folders import read_warm_start
+from ..problem.files import load_problem
+from ..problem.specs import OptimizeSettings, Problem, VoltageSchedule
+from ..simulation.simulator import Simulator
+from .collocation import PROGRESS, STATE_NAMES, Scaling, Transcription, build_reduced_dynamics, make_scheme
+from .progress import IpoptProgress
+from .result import OptimizeResult, Replay
 from .targets import Target
-
-HOLDS = ("linear", "zero_order")
-GUESSES = ("target", "simulation")
 
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
@@ -189,382 +112,9 @@ class OptimizeError(RuntimeError):
     the result)."""
 
 
-# ---- settings: the `optimize` section of a problem file -----------------------------------
-
-
-@dataclass(frozen=True)
-class Weights:
-    """Objective weights. J = tracking * int |p - p_ref|^2 dt + effort * int |U|^2 dt
-    + energy * int (U1 i1 + U2 i2) dt + final_time * T."""
-
-    tracking: float = 100.0
-    """[1/(m^2 s)]"""
-    effort: float = 1e-4
-    """[1/(V^2 s)]"""
-    energy: float = 0.0
-    """[1/J]"""
-    final_time: float | None = None
-    """[1/s]; None: 1 for free timing, 0 for fixed timing."""
-
-    def effective_final_time(self, free: bool) -> float:
-        if self.final_time is None:
-            return 1.0 if free else 0.0
-        return self.final_time
-
-
-FINAL_KEYS = ("x", "y", "psi", "V", "Omega", "i1", "i2")
-
-
-@dataclass(frozen=True)
-class OptimizeSettings:
-    """The ``optimize`` section (see the README for each key)."""
-
-    intervals: int = 100
-    degree: int = 3
-    scheme: str = "legendre"
-    voltage_hold: str = "linear"
-    voltage_bound: float = 24.0
-    """|U_k| <= this [V]."""
-    current_bound: float = 20.0
-    """|i_k| <= this [A] at every point."""
-    weights: Weights = field(default_factory=Weights)
-    final: dict[str, float] = field(default_factory=dict)
-    """Final-state equalities (a subset of :data:`FINAL_KEYS`) [SI]."""
-    lateral_friction: float | None = None
-    """mu: |F_lat| <= mu (N1 + N2) at every collocated point (no skid), or None."""
-    friction_smoothing: float = 1e-2
-    """eps [rad/s] of the smooth friction sign tanh(phi'/eps)."""
-    friction_smoothing_start: float | None = None
-    """eps [rad/s] of a first solve that the solve at ``friction_smoothing`` is warm-started
-    from (continuation); None: 10 x ``friction_smoothing``. Not above it: one solve."""
-    guess: str = "target"
-    max_iterations: int = 500
-    tolerance: float = 1e-6
-    ipopt: dict[str, Any] = field(default_factory=dict)
-    """Further IPOPT options, passed as they are."""
-
-
-def parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
-    """Validate the ``optimize`` section of a problem file.
-
-    Raises
-    ------
-    gaussopt.problem.ProblemError
-        One line naming the file, the key and what was expected.
-    """
-    from .problem import _expected, _Field, _fields, _join, _mapping, _number
-
-    keys = ("intervals", "degree", "scheme", "voltage_hold", "voltage_bound", "current_bound",
-            "weights", "final", "lateral_friction", "friction_smoothing", "friction_smoothing_start", "guess",
-            "max_iterations", "tolerance", "ipopt")
-    _mapping(node, src, path, (), keys)
-
-    def integer(key, lo, hi, default):
-        if key not in node:
-            return default
-        v = node[key]
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise _expected(src, _join(path, key), f"an integer in [{lo}, {hi}]", v)
-        return v
-
-    def choice(key, options, default):
-        v = node.get(key, default)
-        if v not in options:
-            raise _expected(src, _join(path, key), f"one of: {', '.join(options)}", v)
-        return v
-
-    num = _fields(
-        {k: node[k] for k in ("voltage_bound", "current_bound", "friction_smoothing", "friction_smoothing_start",
-                              "tolerance") if k in node},
-        src, path,
-        {"voltage_bound": _Field("positive", "[V]", 24.0), "current_bound": _Field("positive", "[A]", 20.0),
-         "friction_smoothing": _Field("positive", "eps [rad/s]", 1e-2),
-         "friction_smoothing_start": _Field("positive", "eps [rad/s]", -1.0),
-         "tolerance": _Field("positive", "IPOPT tol [-]", 1e-6)},
-    )
-    scheme = choice("scheme", SCHEMES, "legendre")
-    degree = integer("degree", 1, 9, 3)
-    if scheme == "hermite_simpson" and "degree" in node and degree != 3:
-        raise _expected(src, _join(path, "degree"), "3 or no degree (Hermite-Simpson is cubic)", node["degree"])
-    w = _fields(node.get("weights", {}), src, _join(path, "weights"), {
-        "tracking": _Field("nonnegative", "[1/(m^2 s)]", 100.0),
-        "effort": _Field("nonnegative", "[1/(V^2 s)]", 1e-4),
-        "energy": _Field("nonnegative", "[1/J]", 0.0),
-        "final_time": _Field("nonnegative", "[1/s]", -1.0),
-    })
-    if w["final_time"] < 0.0:  # not given
-        w["final_time"] = None
-    final: dict[str, float] = {}
-    if "final" in node:
-        fpath = _join(path, "final")
-        _mapping(node["final"], src, fpath, (), FINAL_KEYS)
-        final = {k: _number(v, src, _join(fpath, k)) for k, v in node["final"].items()}
-    mu = None
-    if "lateral_friction" in node:
-        mu = _fields({"lateral_friction": node["lateral_friction"]}, src, path,
-                     {"lateral_friction": _Field("positive", "mu [-]")})["lateral_friction"]
-    ipopt: dict[str, Any] = {}
-    if "ipopt" in node:
-        ipath = _join(path, "ipopt")
-        _mapping(node["ipopt"], src, ipath, (), tuple(node["ipopt"]) if isinstance(node["ipopt"], dict) else ())
-        for k, v in node["ipopt"].items():
-            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-                raise _expected(src, _join(ipath, k), "a number or a string (an IPOPT option)", v)
-            ipopt[k] = v
-    return OptimizeSettings(
-        intervals=integer("intervals", 1, 100_000, 100),
-        degree=degree if scheme != "hermite_simpson" else 3,
-        scheme=scheme,
-        voltage_hold=choice("voltage_hold", HOLDS, "linear"),
-        voltage_bound=num["voltage_bound"],
-        current_bound=num["current_bound"],
-        weights=Weights(**w),
-        final=final,
-        lateral_friction=mu,
-        friction_smoothing=num["friction_smoothing"],
-        friction_smoothing_start=num["friction_smoothing_start"] if num["friction_smoothing_start"] > 0 else None,
-        guess=choice("guess", GUESSES, "target"),
-        max_iterations=integer("max_iterations", 1, 100_000, 500),
-        tolerance=num["tolerance"],
-        ipopt=ipopt,
-    )
-
-
-def check_problem(parsed: dict[str, Any], src: str) -> None:
-    """Checks across the ``target``, ``optimize`` and ``initial`` sections."""
-    from .problem import ProblemError
-
-    target: Target | None = parsed.get("target")
-    settings: OptimizeSettings | None = parsed.get("optimize")
-    if target is None:
-        return
-    if parsed.get("disturbances") is not None:
-        raise ProblemError(
-            f"{src}: disturbances: expected no disturbances in a problem with a target (the "
-            "optimiser plans for the nominal robot on a flat road), got a disturbances section"
-        )
-    robot = parsed.get("robot")
-    if robot is not None and getattr(robot, "slip_friction", 0.0) > 0.0:
-        raise ProblemError(
-            f"{src}: robot.slip_friction: expected 0 in a problem with a target (the optimiser "
-            f"assumes rolling without slip, eq. 2), got {robot.slip_friction!r}"
-        )
-    if settings is None:
-        settings = OptimizeSettings()
-    if (settings.weights.final_time or 0.0) > 0.0 and not target.free:
-        raise ProblemError(
-            f"{src}: optimize.weights.final_time: expected 0 for a target with fixed timing "
-            f"(the final time is fixed), got {settings.weights.final_time!r}"
-        )
-    init = parsed.get("initial")
-    for name, value in (("i1", getattr(init, "i1", 0.0)), ("i2", getattr(init, "i2", 0.0))):
-        if abs(value) > settings.current_bound:
-            raise ProblemError(
-                f"{src}: initial.{name}: expected |{name}| <= optimize.current_bound = "
-                f"{settings.current_bound!r}, got {value!r}"
-            )
-    for name in ("i1", "i2"):
-        if name in settings.final and abs(settings.final[name]) > settings.current_bound:
-            raise ProblemError(
-                f"{src}: optimize.final.{name}: expected |{name}| <= optimize.current_bound = "
-                f"{settings.current_bound!r}, got {settings.final[name]!r}"
-            )
-
-
 def settings_of(problem: Problem) -> OptimizeSettings:
-    return getattr(problem, "optimize", None) or OptimizeSettings()
-
-
-# ---- the result --------------------------------------------------------------------------
-
-
-@dataclass
-class Replay:
-    """The optimised voltages run through the exact simulator."""
-
-    success: bool
-    message: str
-    max_position_deviation_m: float
-    max_heading_deviation_rad: float
-    columns: dict[str, np.ndarray]
-    """The simulator's columns (every REPLAY_DT)."""
-    position_deviation: np.ndarray
-    """(npts,) |p_sim - p_colloc| [m] on the collocation grid."""
-    heading_deviation: np.ndarray
-    """(npts,) |psi_sim - psi_colloc| [rad] on the collocation grid."""
-    wall_time_s: float
-    simulation: Any = None
-    """The :class:`gaussopt.simulate.SimulationResult` of the replay."""
-
-
-@dataclass
-class OptimizeResult:
-    """The outcome of :meth:`Optimizer.solve`.
-
-    ``grid`` holds the collocation trajectory: ``t`` (n,) and the reduced state, wheel
-    angles, voltages and the target at every point (see :meth:`columns`); ``knots`` the
-    voltage knots ``t, U1, U2``. ``success`` is IPOPT's (Solve_Succeeded or
-    Solved_To_Acceptable_Level).
-    """
-
-    name: str
-    success: bool
-    status: str
-    iterations: int
-    solve_time_s: float
-    setup_time_s: float
-    objective: float
-    objective_terms: dict[str, float]
-    grid: dict[str, np.ndarray]
-    knots: dict[str, np.ndarray]
-    hold: str
-    duration: float
-    settings: OptimizeSettings
-    scheme: str
-    degree: int
-    intervals: int
-    w: np.ndarray
-    """The scaled decision vector (the best iterate)."""
-    max_violation: float
-    """Largest constraint violation at the returned point (scaled units)."""
-    most_violated: dict[str, Any]
-    hint: str = ""
-    replay: Replay | None = None
-    lateral: np.ndarray | None = None
-    """F_lat [N] at the collocated points (when constrained)."""
-    lateral_t: np.ndarray | None = None
-    lateral_limit: float | None = None
-    ipopt_options: dict[str, Any] = field(default_factory=dict)
-    timings: dict[str, float] = field(default_factory=dict)
-    stages: list[dict[str, Any]] = field(default_factory=list)
-    """The IPOPT solves of the friction-smoothing continuation, in order: width, start,
-    status and iterations of each (``iterations`` is their sum)."""
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
-        keys = ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
-                "phi1dot", "phi2dot", "x_ref", "y_ref")
-        return {k: self.grid[k] for k in keys}
-
-    def schedule(self) -> VoltageSchedule:
-        k = self.knots
-        return VoltageSchedule(tuple(k["t"]), tuple(k["U1"]), tuple(k["U2"]), hold=self.hold)
-
-    def tracking_errors(self) -> tuple[float, float]:
-        """(max, rms) position error from the target [m] on the collocation grid; the rms is
-        the time average by the scheme's quadrature, sqrt(int |e|^2 dt / T)."""
-        e = np.hypot(self.grid["x"] - self.grid["x_ref"], self.grid["y"] - self.grid["y_ref"])
-        q = self.grid["quad_weight"]
-        return float(e.max()), float(math.sqrt(np.sum(q * e**2) / max(np.sum(q), 1e-300)))
-
-    def summary(self) -> dict[str, Any]:
-        """The content of ``summary.json``."""
-        emax, erms = self.tracking_errors()
-        g = self.grid
-        rp = self.replay
-        out = {
-            "name": self.name,
-            "status": self.status,
-            "success": self.success,
-            "iterations": self.iterations,
-            "solve_time_s": self.solve_time_s,
-            "setup_time_s": self.setup_time_s,
-            "objective": self.objective,
-            "objective_terms": self.objective_terms,
-            "max_tracking_error_m": emax,
-            "rms_tracking_error_m": erms,
-            "replay_max_deviation_m": rp.max_position_deviation_m if rp else None,
-            "replay_max_heading_deviation_rad": rp.max_heading_deviation_rad if rp else None,
-            "replay_success": rp.success if rp else None,
-            "replay_message": rp.message if rp else None,
-            "voltage_hold": self.hold,
-            "scheme": self.scheme,
-            "degree": self.degree,
-            "intervals": self.intervals,
-            "duration_s": self.duration,
-            "voltage_knots": int(self.knots["t"].size),
-            "max_abs_voltage_V": float(max(np.abs(self.knots["U1"]).max(), np.abs(self.knots["U2"]).max())),
-            "max_abs_current_A": float(max(np.abs(g["i1"]).max(), np.abs(g["i2"]).max())),
-            "voltage_bound_V": self.settings.voltage_bound,
-            "current_bound_A": self.settings.current_bound,
-            "electrical_energy_J": float(np.sum(g["quad_weight"] * (g["U1"] * g["i1"] + g["U2"] * g["i2"]))),
-            "max_constraint_violation": self.max_violation,
-            "most_violated_constraint": self.most_violated,
-            "hint": self.hint,
-            "final_state": {k: float(g[k][-1]) for k in ("t", "x", "y", "psi", "V", "Omega", "i1", "i2")},
-            "friction_smoothing_rad_s": self.settings.friction_smoothing,
-            "stages": self.stages,
-            "ipopt_options": self.ipopt_options,
-            "timings_s": self.timings,
-        }
-        if self.lateral is not None:
-            out["max_abs_lateral_force_N"] = float(np.abs(self.lateral).max())
-            out["lateral_force_limit_N"] = self.lateral_limit
-        return out
-
-    def plot(self, outdir, target_xy: np.ndarray | None = None) -> list:
-        """Write the figures (path against target, voltages, currents, lateral force if
-        constrained) into ``outdir``."""
-        from . import plotting
-
-        replay = self.replay.columns if self.replay is not None and self.replay.success else None
-        lateral = None
-        if self.lateral is not None:
-            lateral = {"t": self.lateral_t, "F_lat": self.lateral, "limit": self.lateral_limit}
-        return plotting.plot_optimization(
-            self.columns(), self.knots, outdir, hold=self.hold, target_xy=target_xy,
-            replay=replay, voltage_bound=self.settings.voltage_bound,
-            current_bound=self.settings.current_bound, lateral=lateral,
-        )
-
-
-# ---- the optimiser -----------------------------------------------------------------------
-
-
-class _Progress(ca.Callback):
-    """IPOPT iteration callback: one short line per iteration."""
-
-    def __init__(self, nx: int, ng: int, np_: int, write: Callable[[str], None]):
-        ca.Callback.__init__(self)
-        self.nx, self.ng, self.np_ = nx, ng, np_
-        self.write = write
-        self.k = 0
-        self.t0 = time.perf_counter()
-        self.lbg = self.ubg = None
-        self.construct("progress", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n = ca.nlpsol_out(i)
-        if n in ("f",):
-            return ca.Sparsity.scalar()
-        if n in ("x", "lam_x"):
-            return ca.Sparsity.dense(self.nx)
-        if n in ("g", "lam_g"):
-            return ca.Sparsity.dense(self.ng)
-        return ca.Sparsity.dense(self.np_) if self.np_ else ca.Sparsity(0, 0)
-
-    def eval(self, arg):
-        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
-        viol = 0.0
-        if self.lbg is not None and g.size:
-            viol = float(np.max(np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)))
-        f = float(arg[ca.nlpsol_out().index("f")])
-        self.write(f"  iter {self.k:4d}  objective {f: .6e}  max violation {viol:.2e}  "
-                   f"{time.perf_counter() - self.t0:7.2f} s")
-        self.k += 1
-        return [0]
+    """The problem's ``optimize`` section, or the defaults."""
+    return problem.optimize or OptimizeSettings()
 
 
 class Optimizer:
@@ -594,7 +144,7 @@ class Optimizer:
                  progress: Callable[[str], None] | None = None, scaled: bool = True,
                  at_origin: bool = True):
         t0 = time.perf_counter()
-        target = getattr(problem, "target", None)
+        target = Target(problem.target) if problem.target is not None else None
         if target is None:
             raise OptimizeError(f"{problem.source}: target: missing: `optimize` needs a target section")
         self.problem, self.target = problem, target
@@ -635,7 +185,7 @@ class Optimizer:
         self._progress = None
         if progress is not None:
             lay = self.tr.layout
-            self._progress = _Progress(lay.nw, lay.rows * lay.N, self.tr.npar, progress)
+            self._progress = IpoptProgress(lay.nw, lay.rows * lay.N, self.tr.npar, progress)
             nlp_opts["iteration_callback"] = self._progress
         try:
             self.solver = self.tr.solver(nlp_opts)
@@ -1057,7 +607,8 @@ class Optimizer:
             objective_terms=terms, grid=grid, knots=knots, hold=st.voltage_hold, duration=T,
             settings=st, scheme=S.name, degree=S.degree, intervals=N, w=w, max_violation=max_v,
             most_violated=most, lateral=lat, lateral_t=lat_t, lateral_limit=self.lateral_limit,
-            ipopt_options=dict(self.ipopt_options),
+            ipopt_options=dict(self.ipopt_options), source=self.problem.source,
+            target=self.target.describe(), target_path=self.target.sample_path(np.linspace(0.0, 1.0, 2001)),
         )
         if not success:
             res.hint = failure_hint(status, most, st)
@@ -1119,65 +670,31 @@ def failure_hint(status: str, most: dict[str, Any], st: OptimizeSettings) -> str
     return "check the bounds and the target; try more intervals or a warm start"
 
 
-# ---- files -------------------------------------------------------------------------------
+def optimize(problem: Problem | str | os.PathLike, *, overrides: dict | None = None,
+             warm_start: str | os.PathLike | None = None,
+             progress: Callable[[str], None] | None = None) -> OptimizeResult:
+    """The voltages that make the robot follow the problem's target: build the
+    :class:`Optimizer`, solve, replay in the exact simulator.
 
+    Parameters
+    ----------
+    problem : Problem, or a problem file or the name of a shipped problem
+        With a ``target`` section (``optimize`` is optional).
+    overrides : dict, optional
+        Fields of :class:`gaussopt.problem.specs.OptimizeSettings` to replace.
+    warm_start : path, optional
+        A previous optimisation's folder to start from.
+    progress : callable, optional
+        Called with a line of text per IPOPT iteration.
 
-def write_outputs(result: OptimizeResult, problem: Problem, outdir: str | Path, plots: bool = True) -> list[Path]:
-    """Write ``voltages.csv``, ``trajectory.csv``, ``summary.json`` and (with ``plots``) the
-    figures into ``outdir``. Returns the paths written."""
-    from .io import write_csv, write_json
-
-    out = Path(outdir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [
-        write_csv(out / "voltages.csv", result.knots),
-        write_csv(out / "trajectory.csv", {**result.columns(), **({"s": result.grid["s"]} if "s" in result.grid else {})}),
-    ]
-    info = result.summary()
-    info = {"name": problem.name, "source": problem.source, **info,
-            "target": problem.target.describe() if problem.target is not None else None}
-    if plots:
-        t0 = time.perf_counter()
-        target = problem.target
-        s = np.linspace(0.0, 1.0, 2001)
-        paths += result.plot(out, target_xy=target.sample_path(s))
-        info["timings_s"]["plots"] = time.perf_counter() - t0
-    paths.append(write_json(out / "summary.json", info))
-    return paths
-
-
-def read_warm_start(path: str | Path) -> dict[str, Any]:
-    """Read a previous ``gaussopt optimize`` output folder (or its ``voltages.csv``) for a
-    warm start: ``knots`` (t, U1, U2), ``hold``, and ``trajectory`` if present.
-
-    Raises
-    ------
-    OptimizeError
-        If the files are missing or malformed.
+    Returns
+    -------
+    OptimizeResult
+        ``success`` and ``status`` are IPOPT's; :meth:`OptimizeResult.save` writes the
+        folder that ``gaussopt optimize --out`` writes.
     """
-    from .io import read_csv
-
-    p = Path(path)
-    folder = p if p.is_dir() else p.parent
-    vfile = p if p.is_file() else folder / "voltages.csv"
-    try:
-        knots = read_csv(vfile)
-    except (OSError, ValueError) as exc:
-        raise OptimizeError(f"{vfile}: expected a voltages.csv of a previous run ({exc})") from None
-    if not {"t", "U1", "U2"} <= set(knots) or knots["t"].size < 1:
-        raise OptimizeError(f"{vfile}: expected columns t, U1, U2 and at least one row")
-    hold = "linear"
-    summary = folder / "summary.json"
-    if summary.is_file():
-        try:
-            hold = json.loads(summary.read_text(encoding="utf-8")).get("voltage_hold", "linear")
-        except (OSError, ValueError):
-            pass
-    traj = None
-    tfile = folder / "trajectory.csv"
-    if tfile.is_file():
-        try:
-            traj = read_csv(tfile)
-        except (OSError, ValueError):
-            traj = None
-    return {"knots": knots, "hold": hold if hold in HOLDS else "linear", "trajectory": traj}
+    if not isinstance(problem, Problem):
+        problem = load_problem(problem)
+    opt = Optimizer(problem, overrides=overrides, progress=progress)
+    w0 = opt.guess_from_run(read_warm_start(warm_start)) if warm_start is not None else None
+    return opt.solve(w0=w0)

@@ -43,6 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
+from ..problem.files import load_problem
+from .reactions import reaction_columns
+from .simulator import make_simulator, simulate
+
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12")
 """Time series of which the ensemble reports bands."""
 BAND_UNITS = {"V": "m/s", "Omega": "rad/s", "F_lat": "N", "R12": "N"}
@@ -144,8 +149,6 @@ _PROBLEMS: dict[tuple[str, str], object] = {}
 def _problem(pf: ProblemFile):
     """The parsed problem, cached per process by (name, content). A worker that cannot
     see the file (another machine) loads a private copy of its content."""
-    from .problem import load_problem
-
     key = (pf.path, pf.digest)
     if key not in _PROBLEMS:
         p = Path(pf.path)
@@ -170,8 +173,6 @@ def reaction_series(sim, result) -> dict[str, np.ndarray]:
     -------
     dict of (n,) arrays.
     """
-    from .reactions import reaction_columns
-
     c = reaction_columns(sim, result)
     return {"F_lat": c["F_lat"], "R12": np.hypot(c["R12_x"], c["R12_y"]), "M12": c["M12"]}
 
@@ -192,8 +193,6 @@ def _on_grid(t_band: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarra
 def run_realisation(job: RunJob) -> RunOutcome:
     """Simulate realisation ``job.index`` (seed ``job.seed``) and reduce it to a
     :class:`RunOutcome`. Never raises for a failed run: it is reported in the outcome."""
-    from .simulate import make_simulator, simulate
-
     wall0, cpu0 = time.perf_counter(), time.process_time()
     out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error")
     try:
@@ -370,7 +369,7 @@ class EnsembleResult:
 
     def plot(self, outdir) -> list:
         """Write ``ensemble_bands.png`` and ``ensemble_peaks.png`` into ``outdir``."""
-        from . import plotting
+        from ..output import plotting  # matplotlib only when plotting
 
         return plotting.plot_ensemble(self.band_columns(), self.peaks(), outdir, title=self.name,
                                       runs=len(self.succeeded))
@@ -432,8 +431,6 @@ def run_ensemble(
     KeyboardInterrupt
         When interrupted (the outstanding runs are cancelled).
     """
-    from .problem import load_problem
-
     if runs < 1:
         raise EnsembleError(f"--runs: expected a positive integer, got {runs}")
     problem = load_problem(problem_path)
@@ -487,8 +484,6 @@ def run_ensemble(
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
     figures into ``outdir``, each atomically."""
-    from .io import FLOAT_FORMAT, atomic_write, write_csv, write_json
-
     out = Path(outdir)
     cols = ens.runs_columns()
     names = list(cols)

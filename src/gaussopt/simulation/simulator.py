@@ -20,36 +20,24 @@ the bound (breakaway).
 
 from __future__ import annotations
 
-import bisect
 import math
+import os
 import time
-from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
-from .calls import shared
-from .gauss import GaussQP, QPError
-from .model import Model, build_model
-from .params import PARAM_NAMES, Robot
-from .problem import InitialState, Problem, VoltageSchedule
-
-TRAJECTORY_COLUMNS = (
-    "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
-    "phi1dot", "phi2dot", "stuck1", "stuck2",
-)
-"""Columns of ``trajectory.csv`` (SI units, radians; ``stuck_k`` is 1 while wheel k is
-held by static rolling friction)."""
+from ..model.calls import shared
+from ..model.graph import NPOWER, Model, build_model
+from ..model.qp import GaussQP, QPError
+from ..problem.files import load_problem
+from ..problem.robot import Robot
+from ..problem.specs import InitialState, Problem, VoltageSchedule
+from .disturbances import LoadChange, Road, realise
+from .result import Event, SimulationResult
+from .steploop import CHUNK, compiled_chunk, tiled
 
 MAX_EVENTS_PER_STEP = 50
-NPOWER = 6
-"""Entries of :attr:`gaussopt.model.Model.power_slip` (and of the energies)."""
-CHUNK = 1000
-"""Steps per call of the compiled step loop (``mapaccum``) on the fast path (1 s at the
-usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed past its
-end)."""
-
-
 class SimulationError(RuntimeError):
     """The simulation stopped: the message says when, which quantity and the likely cause."""
 
@@ -57,136 +45,6 @@ class SimulationError(RuntimeError):
 ELEMENTS = ("spin1", "spin2", "long1", "long2", "lat")
 """Friction elements: the wheels' rolling friction (eq. 16), then, with wheel slip, the
 contacts' longitudinal (wheels 1, 2) and lateral (axle) friction."""
-
-
-@dataclass(frozen=True)
-class Event:
-    t: float
-    """Time [s]."""
-    wheel: int
-    """1 or 2 (0 for the axle's lateral contact)."""
-    kind: str
-    """``stick`` (it stops and is held), ``reverse`` (it stops and moves the other way),
-    ``breakaway`` (a held element starts to move)."""
-    element: str = "spin"
-    """``spin`` (rolling friction of the wheel), ``long`` (its longitudinal contact) or
-    ``lat`` (the axle's lateral contact), the last two only with wheel slip."""
-
-
-@dataclass(frozen=True)
-class Road:
-    """A road profile under the robot (eq. 17): heights at the distance travelled, linear
-    in between and constant beyond the ends."""
-
-    s: np.ndarray
-    """Distance travelled [m], strictly increasing (the robot starts at s = 0)."""
-    h: np.ndarray
-    """Road height [m] at each s."""
-
-
-@dataclass(frozen=True)
-class LoadChange:
-    """A payload that lands on the platform at time t (Fig. 4b)."""
-
-    time: float
-    """t [s]."""
-    robot: Robot
-    """The robot with the payload on board (mass, centre of mass and inertia changed)."""
-    mode: str = "continuous"
-    """``continuous`` (velocities continuous) or ``drop`` (a plastic impact of a payload
-    with no horizontal velocity: the generalized momentum along the motions the
-    constraints allow is conserved)."""
-    payload_mass: float = 0.0
-    """[kg], for the report."""
-
-
-@dataclass
-class SimulationResult:
-    """The outcome of :func:`simulate`.
-
-    ``t`` (n,) [s]; ``x`` (n, 12) states; ``xr`` (n, 3) road states (z, z', s); ``U`` (n, 2)
-    the voltages in force from each ``t``; ``stuck`` (n, 2) bool; ``sign`` (n, 2) the
-    friction sign s_k of each wheel (the direction it rolls in, or last rolled in);
-    ``slip`` (n, 3) bool, the contacts (long1, long2, lat) that slide; ``slip_sign`` (n, 3);
-    ``params`` (n, NP) the parameter vector in force (it changes when a load lands);
-    ``energy`` (n, 6) [J] the energies of :attr:`gaussopt.model.Model.power_slip`
-    accumulated from t = 0. Rows after a failure are not included.
-    """
-
-    name: str
-    t: np.ndarray
-    x: np.ndarray
-    U: np.ndarray
-    stuck: np.ndarray
-    sign: np.ndarray
-    energy: np.ndarray
-    xr: np.ndarray | None = None
-    slip: np.ndarray | None = None
-    slip_sign: np.ndarray | None = None
-    params: np.ndarray | None = None
-    road: Road | None = None
-    success: bool = True
-    status: str = "completed"
-    message: str = ""
-    wall_time_s: float = 0.0
-    events: list[Event] = field(default_factory=list)
-    slip_model: bool = False
-    load_energy: float = 0.0
-    """Kinetic energy [J] added at once by a load change (negative: lost in a drop)."""
-    rows_total: int = 0
-    """Rows the run produced (more than ``len(t)`` when they were streamed in blocks)."""
-    rp: np.ndarray | None = None
-    """(n, 6): the moving payload's (r, r', r'') in the platform frame, if there is one."""
-
-    @property
-    def steps(self) -> int:
-        return max(max(self.rows_total, len(self.t)) - 1, 0)
-
-    def columns(self) -> dict[str, np.ndarray]:
-        """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`; with a road also
-        ``s, h, z, zdot``; with wheel slip the slip velocities and states)."""
-        x = self.x + 0.0  # no negative zeros in the output
-        psi = x[:, 2]
-        c, sn = np.cos(psi), np.sin(psi)
-        V = x[:, 5] * c + x[:, 6] * sn
-        out = {
-            "t": self.t, "x": x[:, 0], "y": x[:, 1], "psi": psi, "V": V, "Omega": x[:, 7],
-            "phi1": x[:, 3], "phi2": x[:, 4], "i1": x[:, 10], "i2": x[:, 11],
-            "U1": self.U[:, 0], "U2": self.U[:, 1],
-            "phi1dot": x[:, 8], "phi2dot": x[:, 9],
-            "stuck1": self.stuck[:, 0].astype(int), "stuck2": self.stuck[:, 1].astype(int),
-        }
-        if self.road is not None and self.xr is not None:
-            xr = self.xr + 0.0
-            out["s"] = xr[:, 2]
-            out["h"] = np.interp(xr[:, 2], self.road.s, self.road.h)
-            out["z"] = xr[:, 0]
-            out["zdot"] = xr[:, 1]
-        if self.slip_model and self.slip is not None and self.params is not None:
-            l = self.params[:, PARAM_NAMES.index("l")]
-            r = self.params[:, PARAM_NAMES.index("r")]
-            lat = -sn * x[:, 5] + c * x[:, 6]
-            out["v_slip_lat"] = lat + 0.0
-            out["v_slip1"] = V + l * x[:, 7] - r * x[:, 8] + 0.0
-            out["v_slip2"] = V - l * x[:, 7] - r * x[:, 9] + 0.0
-            out["sliding1"] = self.slip[:, 0].astype(int)
-            out["sliding2"] = self.slip[:, 1].astype(int)
-            out["sliding_lat"] = self.slip[:, 2].astype(int)
-        if self.rp is not None:
-            out["payload_x1"] = self.rp[:, 0] + 0.0
-            out["payload_y1"] = self.rp[:, 1] + 0.0
-        return out
-
-    def final_state(self) -> dict[str, float]:
-        c = self.columns()
-        keys = ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2")
-        return {k: float(c[k][-1]) for k in keys} if len(self.t) else {}
-
-    def plot(self, outdir) -> list:
-        """Write the standard plots (path, speeds, electrical) into ``outdir``."""
-        from . import plotting
-
-        return plotting.plot_run(self.columns(), outdir)
 
 
 def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
@@ -264,7 +122,7 @@ class Simulator:
         self.bound = robot.rolling_friction * self.N
         self.has_friction = robot.rolling_friction > 0.0
         self.slip_model = robot.slip_friction > 0.0
-        self._chunk = _compiled_chunk(self.model, self.p)
+        self._chunk = compiled_chunk(self.model, self.p)
 
     # ---- low-level pieces -------------------------------------------------------------
     def _rp(self, t: float) -> np.ndarray:
@@ -758,7 +616,7 @@ class _Rows:
         emitting full blocks."""
         j, c = self.n, len(t)
         self.t[j : j + c], self.U[j : j + c] = t, U
-        held, sgn, par = _tiled(mode[0], mode[1], p)
+        held, sgn, par = tiled(mode[0], mode[1], p)
         self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = held[:c], sgn[:c], par[:c]
         if self.rp is not None:
             self.rp[j : j + c] = rp
@@ -794,131 +652,6 @@ class _Rows:
         )
 
 
-_CHUNKS: dict = {}
-_TILED: list = [None]
-
-
-def _tiled(*rows):
-    """Each row repeated CHUNK times (the last call's result is kept: the rows of a
-    chunk's constant columns are then filled by a copy)."""
-    key = b"".join(np.ascontiguousarray(r, dtype=float).tobytes() for r in rows)
-    cached = _TILED[0]  # (key, tiles), replaced whole
-    if cached is None or cached[0] != key or len(cached[1][0]) != CHUNK:
-        cached = (key, tuple(np.tile(r, (CHUNK, 1)) for r in rows))
-        _TILED[0] = cached
-    return cached[1]
-
-
-class _StepLoop:
-    """The compiled step loop (:func:`gaussopt.model.loop_step` mapped over CHUNK steps by
-    ``mapaccum``), called through CasADi's buffer interface: its inputs are preallocated
-    NumPy arrays (a matrix input (r x CHUNK) is a C-ordered (CHUNK, r) array, the same
-    memory) and its outputs are written into arrays the caller gives, with no conversion
-    per call. The inputs that stay the same over a run of steps are refilled only when
-    they change."""
-
-    def __init__(self, fn, payload: bool):
-        self.fn = fn
-        self.buf, self.eval = fn.buffer()
-        self.payload = payload
-        self.x, self.xr, self.E = np.zeros(12), np.zeros(3), np.zeros(NPOWER)
-        self.U = np.zeros((CHUNK + 1, 2))
-        """Voltages at the start of each step and, last, at the end of the chunk."""
-        self.dU = np.zeros((CHUNK, 2))
-        self.rp3 = np.zeros((CHUNK, 18)) if payload else None
-        self.c = np.zeros((CHUNK, fn.size1_in(fn.n_in() - 1)))
-        self._c = None
-        self._linear = False
-        args = [self.x, self.xr, self.E, self.U[:CHUNK], self.dU] + ([self.rp3] if payload else []) + [self.c]
-        for i, a in enumerate(args):
-            self.buf.set_arg(i, memoryview(a))
-        self._ar = np.arange(CHUNK + 1, dtype=float)
-        self._tj = np.empty(CHUNK + 1)
-        self._u = None
-        self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)))
-        self.release()
-
-    def release(self) -> None:
-        """Point the outputs back at buffers of its own (the buffer interface holds bare
-        pointers: the arrays of a finished run may be freed)."""
-        for i, a in enumerate(self._own):
-            self.buf.set_res(i, memoryview(a))
-
-    def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float) -> np.ndarray:
-        """Fill the voltages (and their slopes) of steps k ... k + CHUNK - 1 (U also at the
-        end of the last); return the times (k + j) dt, j = 0 ... CHUNK (a buffer of its own,
-        valid until the next call)."""
-        tj = np.multiply(np.add(self._ar, k, out=self._tj), dt, out=self._tj)  # (k + j) dt
-        times = schedule.times
-        linear = schedule.hold == "linear" and len(times) > 1
-        seg0 = bisect.bisect_right(times, tj[0] + nudge)
-        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):  # one segment
-            u = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])
-            if u != self._u:
-                self.U[:] = u
-                self._u = u
-        else:
-            self.U[:] = schedule.at_many(tj + nudge)
-            self._u = None
-        if linear:
-            self.dU[:] = schedule.slope_many(tj[:CHUNK] + tol)
-            self._linear = True
-        elif self._linear:
-            self.dU[:] = 0.0
-            self._linear = False
-        return tj
-
-    def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE) -> None:
-        """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
-        s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
-        XR (CHUNK, 3) and EE (CHUNK, NPOWER)."""
-        key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
-        if key != self._c:
-            self.c[:] = np.concatenate([p, grid, heights, s, [h]])
-            self._c = key
-        self.x[:], self.xr[:], self.E[:] = x, xr, E
-        self.buf.set_res(0, memoryview(X))
-        self.buf.set_res(1, memoryview(XR))
-        self.buf.set_res(2, memoryview(EE))
-        self.eval()
-        self.release()
-
-
-def _compiled_chunk(model: Model, p: np.ndarray) -> _StepLoop:
-    """The model's fast-path step loop for parameters p (:func:`gaussopt.model.loop_step`,
-    specialised to p's tests such as which masses are positive, mapped over CHUNK steps
-    with ``mapaccum``), compiled (cached per model object, CHUNK and tests in this
-    process, and on disk across processes)."""
-    pkey = (id(model), CHUNK, p.tobytes())
-    if pkey in _CHUNKS:
-        return _CHUNKS[pkey]
-    from .model import loop_step, parameter_tests
-
-    tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
-    key = (id(model), CHUNK, tests)
-    if key not in _CHUNKS:
-        import casadi as ca
-
-        from .compiled import compiled_by_key
-
-        body = loop_step(model, p)
-
-        def build():
-            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
-            acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
-            args = acc.mx_in()
-            return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
-
-        # keyed by the loop body: with a road table mapaccum alone takes a second to build.
-        # The key's text describes build(): change its version when build() changes.
-        name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        lib = compiled_by_key(name, body.serialize().encode() + f"step_chunk v1: mapaccum {CHUNK} 0,1,2".encode(),
-                              ["step_chunk"], build)
-        _CHUNKS[key] = _StepLoop(lib["step_chunk"], model.payload)
-    _CHUNKS[pkey] = _CHUNKS[key]
-    return _CHUNKS[key]
-
-
 def _transitions(t, before, after, stopped=None):
     """The friction-state changes between two (held, sign) pairs, as events."""
     out = []
@@ -940,23 +673,31 @@ def _transitions(t, before, after, stopped=None):
 _STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1dot", "phi2dot", "i1", "i2", "z", "zdot", "s")
 
 
-def simulate(problem: Problem, simulator: Simulator | None = None, progress=None,
+def simulate(problem: Problem | str | os.PathLike, simulator: Simulator | None = None, progress=None,
              seed: int | None = None) -> SimulationResult:
     """Run a problem's voltage schedule, with its disturbances drawn from ``seed`` (default:
-    the problem's ``seed``, else 0). ``problem.voltages`` and ``problem.simulation`` must be
-    present (the loader guarantees they come together)."""
+    the problem's ``seed``, else 0).
+
+    ``problem`` is a :class:`gaussopt.problem.Problem`, or a problem file or the name of a
+    shipped problem (:func:`gaussopt.problem.load_problem`). It needs ``voltages`` and
+    ``simulation`` sections. The result keeps its rows in memory; it computes its
+    reactions (:meth:`SimulationResult.reactions`) and saves itself to a folder
+    (:meth:`SimulationResult.save`)."""
+    if not isinstance(problem, Problem):
+        problem = load_problem(problem)
     if problem.voltages is None or problem.simulation is None:
         raise ValueError(f"{problem.source}: the problem has no voltages/simulation section")
+    used = _seed(problem, seed)
     sim = simulator if simulator is not None else make_simulator(problem, seed)[0]
     change = None
     if problem.disturbances is not None and problem.disturbances.payload is not None:
-        from .disturbances import realise
-
-        _, _, change = realise(problem.disturbances, problem.robot, _seed(problem, seed))
-    return sim.run(
+        _, _, change = realise(problem.disturbances, problem.robot, used)
+    result = sim.run(
         problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
         name=problem.name, progress=progress, load_change=change,
     )
+    result.simulator, result.problem, result.seed = sim, problem, used
+    return result
 
 
 def _seed(problem: Problem, seed: int | None) -> int:
@@ -967,42 +708,8 @@ def _seed(problem: Problem, seed: int | None) -> int:
 
 def make_simulator(problem: Problem, seed: int | None = None) -> tuple[Simulator, LoadChange | None]:
     """The simulator for one realisation of a problem's disturbances (road and payload)."""
-    from .disturbances import realise
-
     robot, road, change = realise(problem.disturbances, problem.robot, _seed(problem, seed))
     path = problem.disturbances.moving_payload if problem.disturbances is not None else None
     return Simulator(robot, road=road, payload_path=path), change
 
 
-def constraint_drift(sim: Simulator, result: SimulationResult) -> float:
-    """max over the rows of |A(q) qdot| (eq. 2) [m/s]."""
-    if len(result.t) == 0:
-        return 0.0
-    n = len(result.t)
-    res = sim.model.constraint_residual.map(n)(result.x.T, np.tile(sim.p[:, None], (1, n)))
-    return float(np.abs(np.array(res)).max())
-
-
-def summary(problem: Problem, result: SimulationResult, sim: Simulator) -> dict:
-    """The content of ``summary.json``."""
-    from .problem import describe
-
-    return {
-        "name": problem.name,
-        "source": problem.source,
-        "problem": problem.raw,
-        "derived": describe(problem),
-        "success": result.success,
-        "status": result.status,
-        "message": result.message,
-        "complete": result.status == "completed",
-        "rows": max(result.rows_total, len(result.t)),
-        "steps": result.steps,
-        "dt": problem.simulation.dt,
-        "duration": problem.simulation.duration,
-        "t_end": float(result.t[-1]) if len(result.t) else 0.0,
-        "wall_time_s": result.wall_time_s,
-        "final_state": result.final_state(),
-        "max_constraint_residual": constraint_drift(sim, result),
-        "events": [{"t": float(e.t), "wheel": e.wheel, "kind": e.kind} for e in result.events],
-    }

@@ -38,14 +38,14 @@ starts or ends at rest.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import casadi as ca
 import numpy as np
 
-KINDS = ("line", "circle", "figure_eight", "lane_change", "waypoints")
-TIMINGS = ("fixed", "free")
+from ..problem.specs import TargetSpec
+
 
 FREE_SPEED_GUESS = 0.5
 """Nominal speed [m/s] that sets the first guess of the final time of a free-timing
@@ -192,28 +192,24 @@ def _piecewise_cubic(s, knots: np.ndarray, coef: np.ndarray):
 # ---- the target ------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
 class Target:
-    """A validated target (see the module docstring). Build it with :func:`parse_target`
-    or the constructor; the CasADi path Functions are made on first use."""
+    """The paths and time laws of a :class:`gaussopt.problem.specs.TargetSpec` (see the
+    module docstring); the CasADi path Functions are made on first use."""
 
-    kind: str
-    params: dict[str, Any]
-    """The kind's parameters (lengths [m], angles [rad]); for waypoints ``points`` (n rows
-    of (x, y)) and, with fixed timing, ``times`` (n,), as tuples."""
-    duration: float | None
-    """T [s] of a fixed time law; for free timing the first guess, or None (then
-    :data:`FREE_SPEED_GUESS` sets it)."""
-    timing: str = "fixed"
-    ramp_up: float = 0.0
-    ramp_down: float = 0.0
-    origin: tuple[float, float] = (0.0, 0.0)
-    rotation: float = 0.0
-    min_duration: float | None = None
-    """Lower bound of the final time [s] (free timing)."""
-    max_duration: float | None = None
-    """Upper bound of the final time [s] (free timing)."""
-    _cache: dict = field(default_factory=dict, repr=False, compare=False)
+    def __init__(self, spec: TargetSpec):
+        self.spec = spec
+        self.kind = spec.kind
+        self.params = spec.params
+        """The kind's parameters (lengths [m], angles [rad]); for waypoints ``points`` (n
+        rows of (x, y)) and, with fixed timing, ``times`` (n,), as tuples."""
+        self.duration = spec.duration
+        """T [s] of a fixed time law; for free timing the first guess, or None (then
+        :data:`FREE_SPEED_GUESS` sets it)."""
+        self.timing = spec.timing
+        self.ramp_up, self.ramp_down = spec.ramp_up, spec.ramp_down
+        self.origin, self.rotation = spec.origin, spec.rotation
+        self.min_duration, self.max_duration = spec.min_duration, spec.max_duration
+        self._cache: dict = {}
 
     # ---- geometry ----------------------------------------------------------------------
     def path_expr(self, s):
@@ -352,146 +348,5 @@ class Target:
         return float(self.reference(np.array([0.0]))["psi"][0])
 
     def describe(self) -> dict[str, Any]:
-        """A JSON-friendly description."""
-        params = {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
-                  for k, v in self.params.items()}
-        return {"kind": self.kind, "timing": self.timing, "duration": self.duration,
-                "ramp_up": self.ramp_up, "ramp_down": self.ramp_down,
-                "origin": list(self.origin), "rotation": self.rotation, **params}
-
-
-# ---- the `target` section of a problem file -----------------------------------------------
-
-# kind -> {key: (field kind, meaning, default)}; "required" defaults are None
-_SHAPE_KEYS: dict[str, dict[str, tuple[str, str, Any]]] = {
-    "line": {"length": ("positive", "length [m]", None)},
-    "circle": {
-        "radius": ("positive", "radius [m]", None),
-        "turns": ("positive", "turns [-]", 1.0),
-    },
-    "figure_eight": {
-        "amplitude": ("positive", "amplitude A [m]", None),
-        "turns": ("positive", "turns [-]", 1.0),
-    },
-    "lane_change": {
-        "offset": ("any", "lateral offset [m], + to the left", None),
-        "length": ("positive", "length of the run along x [m]", None),
-        "transition": ("positive", "length of the lateral move [m]", None),
-    },
-}
-_COMMON_KEYS = ("kind", "timing", "duration", "ramp_up", "ramp_down", "min_duration", "max_duration")
-_SHAPE_ONLY = ("origin", "rotation")
-
-
-def parse_target(node: Any, src: str, path: str) -> Target:
-    """Validate the ``target`` section of a problem file (see the README).
-
-    Raises
-    ------
-    gaussopt.problem.ProblemError
-        One line naming the file, the key and what was expected.
-    """
-    from .problem import ProblemError, _expected, _join, _mapping, _number
-
-    if not isinstance(node, dict):
-        raise _expected(src, path, "a mapping (kind: figure_eight, ... or waypoints: [...])", node)
-    kind = node.get("kind", "waypoints" if "waypoints" in node else None)
-    if kind is None:
-        raise ProblemError(f"{src}: {_join(path, 'kind')}: missing required key (one of: {', '.join(KINDS)})")
-    if kind not in KINDS:
-        raise _expected(src, _join(path, "kind"), f"one of: {', '.join(KINDS)}", kind)
-    timing = node.get("timing", "fixed")
-    if timing not in TIMINGS:
-        raise _expected(src, _join(path, "timing"), "fixed or free", timing)
-    free = timing == "free"
-
-    def num(key, adjective="positive", meaning="[s]"):
-        x = _number(node[key], src, _join(path, key), adjective, meaning)
-        if adjective == "positive" and not x > 0.0:
-            raise _expected(src, _join(path, key), f"a positive number ({meaning})", node[key])
-        if adjective == "non-negative" and not x >= 0.0:
-            raise _expected(src, _join(path, key), f"a non-negative number ({meaning})", node[key])
-        return x
-
-    params: dict[str, Any] = {}
-    if kind == "waypoints":
-        # no ramps (the times are given); the duration of timed waypoints is their last t
-        allowed = ("kind", "timing", "duration") + (("min_duration", "max_duration") if free else ())
-        _mapping(node, src, path, ("waypoints",), allowed)
-        if not free and "duration" in node:
-            raise _expected(src, _join(path, "duration"), "no duration (it is the last waypoint's t)", node["duration"])
-        wp = node["waypoints"]
-        wpath = _join(path, "waypoints")
-        width = 2 if free else 3
-        form = "[x, y]" if free else "[t, x, y]"
-        if not isinstance(wp, list) or len(wp) < 2:
-            raise _expected(src, wpath, f"a list of at least two {form} rows", wp)
-        rows = []
-        for k, row in enumerate(wp):
-            rpath = f"{wpath}[{k}]"
-            if not isinstance(row, list) or len(row) != width:
-                hint = " (timing: free takes [x, y] rows, timed waypoints [t, x, y])"
-                raise _expected(src, rpath, f"a row {form}{hint}", row)
-            rows.append([_number(v, src, f"{rpath}[{j}]") for j, v in enumerate(row)])
-        rows_a = np.array(rows)
-        if free:
-            points = rows_a
-            seg = np.hypot(*np.diff(points, axis=0).T)
-            bad = np.flatnonzero(seg <= 0.0)
-            if bad.size:
-                raise _expected(src, f"{wpath}[{bad[0] + 1}]", f"a point different from {wpath}[{bad[0]}]", wp[bad[0] + 1])
-            params = {"points": tuple(map(tuple, points.tolist()))}
-            duration = num("duration") if "duration" in node else None
-        else:
-            times, points = rows_a[:, 0], rows_a[:, 1:]
-            if times[0] != 0.0:
-                raise _expected(src, f"{wpath}[0][0]", "t = 0 (the target starts at t = 0)", wp[0][0])
-            for k in range(1, len(times)):
-                if not times[k] > times[k - 1]:
-                    raise _expected(src, f"{wpath}[{k}][0]", f"a time greater than {wpath}[{k - 1}][0] = {times[k - 1]!r}", wp[k][0])
-            params = {"points": tuple(map(tuple, points.tolist())), "times": tuple(times.tolist())}
-            duration = float(times[-1])
-        origin, rotation, ramp_up, ramp_down = (0.0, 0.0), 0.0, 0.0, 0.0
-    else:
-        spec = _SHAPE_KEYS[kind]
-        required = tuple(k for k, v in spec.items() if v[2] is None)
-        optional = tuple(k for k, v in spec.items() if v[2] is not None)
-        common = _COMMON_KEYS if free else tuple(k for k in _COMMON_KEYS if not k.endswith("_duration"))
-        allowed = optional + common + _SHAPE_ONLY + (("direction",) if kind == "circle" else ())
-        _mapping(node, src, path, required + (() if free else ("duration",)), allowed)
-        for key, (adj, meaning, default) in spec.items():
-            if key in node:
-                adjective = {"positive": "positive", "any": ""}[adj]
-                params[key] = num(key, adjective, meaning)
-            else:
-                params[key] = default
-        if kind == "circle":
-            direction = node.get("direction", "left")
-            if direction not in ("left", "right"):
-                raise _expected(src, _join(path, "direction"), "left or right", direction)
-            params["direction"] = direction
-        if kind == "lane_change" and "transition" in params and not params["transition"] <= params["length"]:
-            raise _expected(src, _join(path, "transition"), f"at most length = {params['length']!r}", node["transition"])
-        duration = num("duration") if "duration" in node else None
-        ramp_up = num("ramp_up", "non-negative") if "ramp_up" in node else 0.0
-        ramp_down = num("ramp_down", "non-negative") if "ramp_down" in node else 0.0
-        if duration is not None and not ramp_up + ramp_down < duration:
-            raise _expected(src, _join(path, "ramp_up"), f"ramp_up + ramp_down < duration = {duration!r}", node.get("ramp_up", 0.0))
-        origin = (0.0, 0.0)
-        if "origin" in node:
-            o = node["origin"]
-            if not isinstance(o, list) or len(o) != 2:
-                raise _expected(src, _join(path, "origin"), "a pair [x, y] [m]", o)
-            origin = tuple(_number(v, src, f"{_join(path, 'origin')}[{j}]") for j, v in enumerate(o))
-        rotation = num("rotation", "", "[rad]") if "rotation" in node else 0.0
-    lo = num("min_duration") if "min_duration" in node else None
-    hi = num("max_duration") if "max_duration" in node else None
-    if lo is not None and hi is not None and not lo < hi:
-        raise _expected(src, _join(path, "max_duration"), f"a value greater than min_duration = {lo!r}", node["max_duration"])
-    if free and duration is not None:
-        if (lo is not None and duration < lo) or (hi is not None and duration > hi):
-            raise _expected(src, _join(path, "duration"), "a first guess within [min_duration, max_duration]", node["duration"])
-    return Target(
-        kind=kind, params=params, duration=duration, timing=timing, ramp_up=ramp_up,
-        ramp_down=ramp_down, origin=origin, rotation=rotation, min_duration=lo, max_duration=hi,
-    )
+        """A JSON-friendly description (:meth:`TargetSpec.describe`)."""
+        return self.spec.describe()

@@ -9,7 +9,7 @@ and never hard-coded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -213,3 +213,30 @@ def default_robot() -> Robot:
         rolling_friction=0.001,
         gravity=9.81,
     )
+
+
+def with_payload(robot: Robot, spec) -> Robot:
+    """The robot with a payload fixed on the platform: the platform's mass, centre of
+    mass (a, e) and yaw inertia about the new centre of mass (parallel-axis theorem).
+
+    ``spec`` is a :class:`gaussopt.problem.specs.PayloadSpec` (its ``mass`` [kg],
+    ``position`` (x1, y1) [m] from A and ``yaw_inertia`` [kg m^2])."""
+    p = robot.platform
+    m = p.mass + spec.mass
+    px, py = spec.position
+    a = (p.mass * p.com_offset + spec.mass * px) / m
+    e = (p.mass * p.com_lateral + spec.mass * py) / m
+    J = (
+        p.yaw_inertia + p.mass * ((p.com_offset - a) ** 2 + (p.com_lateral - e) ** 2)
+        + spec.yaw_inertia + spec.mass * ((px - a) ** 2 + (py - e) ** 2)
+    )
+    return replace(robot, platform=replace(p, mass=m, com_offset=a, com_lateral=e, yaw_inertia=J))
+
+
+def check_platform(platform: Platform, half_track: float) -> str | None:
+    """Why a platform (with payload) would tip, or None if it stands."""
+    if not (0.0 <= platform.com_offset < platform.wheelbase):
+        return f"the centre of mass lands at x1 = {platform.com_offset:.4g} m, outside [0, wheelbase)"
+    if abs(platform.com_lateral) >= half_track:
+        return f"the centre of mass lands at y1 = {platform.com_lateral:.4g} m, outside the track"
+    return None

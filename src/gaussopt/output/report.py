@@ -38,9 +38,9 @@ from typing import Any, Union
 
 import numpy as np
 
+from ..problem import DESCRIBE_UNITS, Problem, ProblemError, parse_problem
 from . import plotting
-from .io import atomic_write, read_csv
-from .problem import DESCRIBE_UNITS, Problem, ProblemError, parse_problem
+from .files import atomic_write, read_csv
 
 __all__ = [
     "Heading",
@@ -229,18 +229,10 @@ def peak_values(run: RunFolder) -> list[Peak]:
 
 
 def _energy_balance(run: RunFolder) -> dict[str, float]:
+    """The run's energy balance as ``summary.json`` records it (empty if it does not: the
+    table then shows no values)."""
     eb = run.summary.get("energy_balance")
-    if isinstance(eb, dict) and eb:
-        return eb
-    from .reactions import energy_balance  # imports CasADi: only when summary.json lacks it
-
-    try:
-        return energy_balance(run.reactions)
-    except KeyError as exc:
-        raise ReportError(
-            f"{run.path / 'summary.json'}: no energy_balance, and reactions.csv lacks "
-            f"column {exc} to compute it"
-        ) from None
+    return eb if isinstance(eb, dict) else {}
 
 
 # =======================================================================================

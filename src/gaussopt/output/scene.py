@@ -28,8 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from .disturbances import PayloadSpec as Payload  # a load put on the platform
-from .io import read_csv
+from ..problem.files import load_problem
+from ..problem.schema import ProblemError
+from ..problem.specs import PayloadSpec as Payload  # a load put on the platform
+from .files import read_csv
 
 __all__ = [
     "AnimationError",
@@ -306,8 +308,6 @@ def make_run(
 def _problem_from_source(summary: Any, summary_path: Path) -> Mapping[str, Any]:
     """The raw problem mapping from the problem file a summary names in ``source`` (the
     summaries of ``gaussopt optimize`` carry no ``problem`` mapping)."""
-    from .problem import ProblemError, load_problem
-
     source = summary.get("source") if isinstance(summary, dict) else None
     if not isinstance(source, str) or not Path(source).is_file():
         raise AnimationError(

@@ -51,9 +51,10 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from .model import Model
+from ..model.graph import Model
+from ..problem.specs import SCHEMES
 
-SCHEMES = ("legendre", "radau", "hermite_simpson")
+
 
 STATE_NAMES = ("x", "y", "psi", "V", "Omega", "i1", "i2")
 """The reduced state (see the module docstring)."""

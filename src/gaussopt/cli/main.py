@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 EXIT_OK = 0
@@ -101,8 +100,8 @@ def _simulate(args) -> int:
         raise _BadInput("--workers and --scheduler go with --runs N (an ensemble)")
     if args.seed is not None and args.seed < 0:
         raise _BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
-    from .problem import load_problem, resolve_problem
-    from .runner import run_problem
+    from ..problem import load_problem, resolve_problem
+    from ..simulation.run import run_problem
 
     problem = load_problem(resolve_problem(args.problem))
     if problem.voltages is None:
@@ -133,8 +132,8 @@ def _simulate(args) -> int:
 
 def _ensemble(args) -> int:
     """``simulate --runs N``: an ensemble of seeded realisations (gaussopt.ensemble)."""
-    from .ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
-    from .problem import resolve_problem
+    from ..problem import resolve_problem
+    from ..simulation.ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
 
     if args.report:
         raise _BadInput("--report: a report is of one run; it does not go with --runs")
@@ -163,7 +162,7 @@ def _ensemble(args) -> int:
 
 
 def _validate(args) -> int:
-    from .problem import DESCRIBE_UNITS, ProblemError, describe, load_problem, resolve_problem
+    from ..problem import DESCRIBE_UNITS, ProblemError, describe, load_problem, resolve_problem
 
     code = EXIT_OK
     for name in args.problems:
@@ -184,7 +183,7 @@ def _validate(args) -> int:
 
 
 def _write_report(run_dir: Path, quiet: bool) -> None:
-    from .report import ReportError, write_report
+    from ..output.report import ReportError, write_report
 
     try:
         rep = write_report(run_dir)
@@ -200,13 +199,13 @@ def _report(args) -> int:
 
 
 def _animate(args) -> int:
-    from .animate import AnimationError, load_run
+    from ..output.scene import AnimationError, load_run
 
     fmt = args.format
     if fmt is None:
         fmt = "mp4" if args.out and Path(args.out).suffix.lower() == ".mp4" else "gif"
     try:
-        from .animation import write_animation
+        from ..output.animation import write_animation
 
         run = load_run(args.run)
         res = write_animation(run, args.out, fps=args.fps, duration=args.duration,
@@ -225,8 +224,9 @@ def _animate(args) -> int:
 
 
 def _optimize(args) -> int:
-    from .optimize import OptimizeError, Optimizer, read_warm_start, write_outputs
-    from .problem import load_problem, resolve_problem
+    from ..optimal import OptimizeError, Optimizer
+    from ..output.folders import FolderError, read_warm_start
+    from ..problem import load_problem, resolve_problem
 
     problem = load_problem(resolve_problem(args.problem))
     if problem.target is None:
@@ -248,12 +248,12 @@ def _optimize(args) -> int:
         opt = Optimizer(problem, overrides=overrides, progress=progress)
         w0 = opt.guess_from_run(warm) if warm is not None else None
         result = opt.solve(w0=w0)
-    except OptimizeError as exc:
+    except (OptimizeError, FolderError) as exc:
         raise _BadInput(str(exc)) from None
     finally:
         if isinstance(progress, LineInPlace):
             progress.close()
-    write_outputs(result, problem, out, plots=not args.no_plots)
+    result.save(out, plots=not args.no_plots)
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
@@ -339,9 +339,9 @@ class _StopOnSignal:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (without the program name); return the exit code."""
-    from .gauss import QPError
-    from .problem import ProblemError
-    from .simulate import SimulationError
+    from ..model.qp import QPError
+    from ..problem import ProblemError
+    from ..simulation.simulator import SimulationError
 
     args = _parser().parse_args(argv)
     try:

@@ -22,8 +22,8 @@ import casadi as ca
 import numpy as np
 
 from .calls import BufferedFunction, shared
-from .model import Model
-from .params import PARAM_NAMES
+from .graph import Model
+from ..problem.robot import PARAM_NAMES
 
 NELEM = 5
 """Friction elements: the spins of wheels 1 and 2, then the contacts long1, long2, lat."""

@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .params import PARAM_NAMES, static_loads
+from ..model.calls import BufferedFunction
+from ..model.compiled import compiled
+from ..problem.robot import PARAM_NAMES, static_loads
 
 REACTION_COLUMNS = (
     "t", "Z", "Z_eq18", "Z_platform",
@@ -173,9 +175,6 @@ def _report_rows(model, cols):
 
     ``cols``: the row-wise inputs (n, k) in the Function's order, but the road table (grid,
     heights), which is one vector for all rows. Returns its outputs as (k, n) arrays."""
-    from .calls import BufferedFunction
-    from .compiled import compiled
-
     key = id(model)
     if key not in _REPORT_MAPS:
         shared = [model.report_row.index_in("grid"), model.report_row.index_in("heights")]

@@ -33,7 +33,7 @@ import numpy as np
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
-from .io import save_figure
+from .files import save_figure
 
 __all__ = [
     "FIGSIZE",

@@ -42,7 +42,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, FancyArrow, Patch, Polygon
 
-from .animate import (
+from .scene import (
     DEFAULT_FPS,
     DEFAULT_MAX_FRAMES,
     FORCE_ARROW_MAX,
@@ -56,7 +56,7 @@ from .animate import (
     resample_run,
     to_world,
 )
-from .io import atomic_path
+from .files import atomic_path
 
 __all__ = [
     "ANIMATION_DPI",

@@ -1,0 +1,151 @@
+"""The body of the simulator's compiled step loop: :attr:`Model.step_rolling` with the
+energies carried, and its specialisation to a robot's parameter tests.
+
+The tests on the parameters alone (which masses are positive: the massless-coordinate
+branch of Gauss's Z, eq. 5) decide branches that do not depend on the state. Fixing them to
+a robot's values drops about 15 % of the operations with the same numbers; one compiled
+loop serves every robot that passes the same tests (see :func:`parameter_tests`).
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .graph import NP, NX, Model
+
+
+def loop_graph(model: Model):
+    """Symbols and outputs of :func:`loop_step` (common subexpressions merged)."""
+    n = model.road_points
+    x, xr = ca.SX.sym("x", NX), ca.SX.sym("xr", 3)
+    E = ca.SX.sym("E", model.step_rolling.size1_out(2))
+    U, dU = ca.SX.sym("U", 2), ca.SX.sym("dU", 2)
+    rp3 = ca.SX.sym("rp3", 18)
+    c = ca.SX.sym("c", NP + 2 * n + 3)
+    p, grid, heights = c[0:NP], c[NP : NP + n], c[NP + n : NP + 2 * n]
+    s, h = c[NP + 2 * n : NP + 2 * n + 2], c[NP + 2 * n + 2]
+    rp = rp3 if model.payload else ca.DM.zeros(18)
+    xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
+                                     ca.DM.zeros(3), h, dU, rp)
+    inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c]
+    names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
+    return inputs, names, ca.cse([xn, xrn, E + dE]), p
+
+
+_TESTS = frozenset(getattr(ca, f"OP_{k}") for k in ("LT", "LE", "EQ", "NE", "NOT", "AND", "OR"))
+
+
+def _parameter_tests(outs, p) -> list:
+    """The comparisons in a graph that depend on the parameters p alone and decide
+    something that does not (e.g. ``mk > 0`` choosing a massless coordinate's branch of
+    Gauss's Z), in the order of a walk of the graph from its outputs."""
+    params = {p[k].element_hash() for k in range(p.numel())}
+    only_p: dict[int, bool] = {}
+    found: dict[int, ca.SX] = {}
+    todo = [o[k] for o in reversed(outs) for k in reversed(range(o.numel()))]
+    while todo:  # post-order
+        e = todo.pop()
+        h = e.element_hash()
+        if h in only_p:
+            continue
+        if e.is_constant() or e.is_symbolic():
+            only_p[h] = e.is_constant() or h in params
+            continue
+        deps = [e.dep(j) for j in range(e.n_dep())]
+        pending = [d for d in deps if d.element_hash() not in only_p]
+        if pending:
+            todo.append(e)
+            todo.extend(reversed(pending))
+            continue
+        only_p[h] = all(only_p[d.element_hash()] for d in deps)
+        if not (only_p[h] and e.op() in _TESTS):
+            for d in deps:
+                if only_p[d.element_hash()] and not d.is_constant() and d.op() in _TESTS:
+                    found.setdefault(d.element_hash(), d)
+    return list(found.values())
+
+
+def _replace(outs, new: dict) -> list:
+    """The graph of ``outs`` rebuilt with the nodes ``new`` (hash -> SX) replaced; nodes
+    with nothing replaced below are kept as they are."""
+    done = dict(new)
+
+    def rebuild(e):
+        todo = [e]
+        while todo:
+            n = todo.pop()
+            h = n.element_hash()
+            if h in done:
+                continue
+            if n.is_symbolic() or n.is_constant():
+                done[h] = n
+                continue
+            deps = [n.dep(j) for j in range(n.n_dep())]
+            pending = [d for d in deps if d.element_hash() not in done]
+            if pending:
+                todo.append(n)
+                todo.extend(pending)
+                continue
+            nd = [done[d.element_hash()] for d in deps]
+            if all(a.element_hash() == d.element_hash() for a, d in zip(nd, deps)):
+                done[h] = n
+            elif len(nd) == 2:
+                done[h] = ca.SX.binary(n.op(), nd[0], nd[1])
+            elif len(nd) == 1:
+                done[h] = ca.SX.unary(n.op(), nd[0])
+            else:
+                raise ValueError(f"cannot rebuild operation {n.op()}")
+        return done[e.element_hash()]
+
+    return [ca.vertcat(*[rebuild(o[k]) for k in range(o.numel())]) if o.numel() else o for o in outs]
+
+
+_LOOP_GRAPHS: dict[int, tuple] = {}
+
+
+def _loop_graph_and_tests(model: Model):
+    """(inputs, names, outputs, p, tests, tests Function) of :func:`loop_step`'s general
+    graph, built once per model (SX graphs are immutable: specialisations rebuild from it)."""
+    key = id(model)
+    if key not in _LOOP_GRAPHS:
+        inputs, names, outs, p = loop_graph(model)
+        tests = _parameter_tests(outs, p)
+        psym = ca.SX.sym("p", NP)
+        out = ca.substitute(ca.vertcat(*tests), p, psym) if tests else ca.DM.zeros(0, 1)
+        fn = ca.Function("parameter_tests", [psym], [out], ["p"], ["tests"])
+        _LOOP_GRAPHS[key] = (model, inputs, names, outs, p, tests, fn)
+    return _LOOP_GRAPHS[key][1:]
+
+
+def parameter_tests(model: Model) -> ca.Function:
+    """p -> the truth values (0/1) of the tests on the parameters alone in
+    :func:`loop_step` (which masses are positive, ...): the key of its specialisations."""
+    return _loop_graph_and_tests(model)[-1]
+
+
+def loop_step(model: Model, p=None) -> ca.Function:
+    """:attr:`Model.step_rolling` as the body of the simulator's compiled step loop.
+
+    ``(x, xr, E, U, dU, [rp3,] c) -> (x_next, xr_next, E_next)``: the energies are carried
+    (``E_next = E + dE``) so that a ``mapaccum`` over it returns them accumulated, and the
+    inputs that stay the same over a run of steps are one vector
+    ``c = (p, grid, heights, s, h)``. ``rp3`` is an input only with a moving payload. The
+    stuck and sliding flags are 0 (what the fast path requires); the expressions are those
+    of :attr:`Model.step_rolling` with common subexpressions merged, so the numbers are the
+    same.
+
+    With parameter values ``p``, the tests on the parameters alone (see
+    :func:`parameter_tests`) are fixed to their values at p: the branches not taken are
+    dropped. The result is then valid for parameters that pass the same tests, with the
+    same numbers (up to the sign of a zero). A graph that cannot be rebuilt so (the road's
+    table lookup, a call of another Function, depends on a test) stays general.
+    """
+    inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model)
+    if p is not None and tests:
+        truth = np.array(tests_fn(p)).ravel()
+        try:
+            outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
+        except ValueError:  # a call (the road's lookup) above a test: kept general
+            pass
+    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next"])

@@ -1,0 +1,56 @@
+"""The optimiser's progress: an IPOPT iteration callback that reports each iteration."""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import casadi as ca
+import numpy as np
+
+
+class IpoptProgress(ca.Callback):
+    """IPOPT iteration callback: one short line per iteration, written through ``write``
+    (the objective, the largest constraint violation and the time since the solve began)."""
+
+    def __init__(self, nx: int, ng: int, np_: int, write: Callable[[str], None]):
+        ca.Callback.__init__(self)
+        self.nx, self.ng, self.np_ = nx, ng, np_
+        self.write = write
+        self.k = 0
+        self.t0 = time.perf_counter()
+        self.lbg = self.ubg = None
+        self.construct("progress", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n in ("f",):
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity.dense(self.np_) if self.np_ else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
+        viol = 0.0
+        if self.lbg is not None and g.size:
+            viol = float(np.max(np.maximum(self.lbg - g, 0.0) + np.maximum(g - self.ubg, 0.0)))
+        f = float(arg[ca.nlpsol_out().index("f")])
+        self.write(f"  iter {self.k:4d}  objective {f: .6e}  max violation {viol:.2e}  "
+                   f"{time.perf_counter() - self.t0:7.2f} s")
+        self.k += 1
+        return [0]

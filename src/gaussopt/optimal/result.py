@@ -1,0 +1,182 @@
+"""The outcome of a voltage optimisation: the collocation trajectory, the voltage knots,
+IPOPT's status and the replay in the exact simulator; it saves itself to a folder."""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..output.files import write_csv, write_json
+from ..problem.specs import OptimizeSettings, VoltageSchedule
+
+
+@dataclass
+class Replay:
+    """The optimised voltages run through the exact simulator."""
+
+    success: bool
+    message: str
+    max_position_deviation_m: float
+    max_heading_deviation_rad: float
+    columns: dict[str, np.ndarray]
+    """The simulator's columns (every REPLAY_DT)."""
+    position_deviation: np.ndarray
+    """(npts,) |p_sim - p_colloc| [m] on the collocation grid."""
+    heading_deviation: np.ndarray
+    """(npts,) |psi_sim - psi_colloc| [rad] on the collocation grid."""
+    wall_time_s: float
+    simulation: Any = None
+    """The :class:`gaussopt.simulate.SimulationResult` of the replay."""
+
+
+@dataclass
+class OptimizeResult:
+    """The outcome of :meth:`Optimizer.solve`.
+
+    ``grid`` holds the collocation trajectory: ``t`` (n,) and the reduced state, wheel
+    angles, voltages and the target at every point (see :meth:`columns`); ``knots`` the
+    voltage knots ``t, U1, U2``. ``success`` is IPOPT's (Solve_Succeeded or
+    Solved_To_Acceptable_Level).
+    """
+
+    name: str
+    success: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+    setup_time_s: float
+    objective: float
+    objective_terms: dict[str, float]
+    grid: dict[str, np.ndarray]
+    knots: dict[str, np.ndarray]
+    hold: str
+    duration: float
+    settings: OptimizeSettings
+    scheme: str
+    degree: int
+    intervals: int
+    w: np.ndarray
+    """The scaled decision vector (the best iterate)."""
+    max_violation: float
+    """Largest constraint violation at the returned point (scaled units)."""
+    most_violated: dict[str, Any]
+    hint: str = ""
+    replay: Replay | None = None
+    lateral: np.ndarray | None = None
+    """F_lat [N] at the collocated points (when constrained)."""
+    lateral_t: np.ndarray | None = None
+    lateral_limit: float | None = None
+    ipopt_options: dict[str, Any] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    stages: list[dict[str, Any]] = field(default_factory=list)
+    """The IPOPT solves of the friction-smoothing continuation, in order: width, start,
+    status and iterations of each (``iterations`` is their sum)."""
+    source: str = ""
+    """The problem file it solved."""
+    target: dict[str, Any] | None = None
+    """The target section, described (:meth:`gaussopt.problem.specs.TargetSpec.describe`)."""
+    target_path: np.ndarray | None = None
+    """(n, 2) [m]: the target path P(s) sampled at evenly spaced s, for the figures."""
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
+        keys = ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
+                "phi1dot", "phi2dot", "x_ref", "y_ref")
+        return {k: self.grid[k] for k in keys}
+
+    def schedule(self) -> VoltageSchedule:
+        k = self.knots
+        return VoltageSchedule(tuple(k["t"]), tuple(k["U1"]), tuple(k["U2"]), hold=self.hold)
+
+    def tracking_errors(self) -> tuple[float, float]:
+        """(max, rms) position error from the target [m] on the collocation grid; the rms is
+        the time average by the scheme's quadrature, sqrt(int |e|^2 dt / T)."""
+        e = np.hypot(self.grid["x"] - self.grid["x_ref"], self.grid["y"] - self.grid["y_ref"])
+        q = self.grid["quad_weight"]
+        return float(e.max()), float(math.sqrt(np.sum(q * e**2) / max(np.sum(q), 1e-300)))
+
+    def summary(self) -> dict[str, Any]:
+        """The content of ``summary.json``."""
+        emax, erms = self.tracking_errors()
+        g = self.grid
+        rp = self.replay
+        out = {
+            "name": self.name,
+            "status": self.status,
+            "success": self.success,
+            "iterations": self.iterations,
+            "solve_time_s": self.solve_time_s,
+            "setup_time_s": self.setup_time_s,
+            "objective": self.objective,
+            "objective_terms": self.objective_terms,
+            "max_tracking_error_m": emax,
+            "rms_tracking_error_m": erms,
+            "replay_max_deviation_m": rp.max_position_deviation_m if rp else None,
+            "replay_max_heading_deviation_rad": rp.max_heading_deviation_rad if rp else None,
+            "replay_success": rp.success if rp else None,
+            "replay_message": rp.message if rp else None,
+            "voltage_hold": self.hold,
+            "scheme": self.scheme,
+            "degree": self.degree,
+            "intervals": self.intervals,
+            "duration_s": self.duration,
+            "voltage_knots": int(self.knots["t"].size),
+            "max_abs_voltage_V": float(max(np.abs(self.knots["U1"]).max(), np.abs(self.knots["U2"]).max())),
+            "max_abs_current_A": float(max(np.abs(g["i1"]).max(), np.abs(g["i2"]).max())),
+            "voltage_bound_V": self.settings.voltage_bound,
+            "current_bound_A": self.settings.current_bound,
+            "electrical_energy_J": float(np.sum(g["quad_weight"] * (g["U1"] * g["i1"] + g["U2"] * g["i2"]))),
+            "max_constraint_violation": self.max_violation,
+            "most_violated_constraint": self.most_violated,
+            "hint": self.hint,
+            "final_state": {k: float(g[k][-1]) for k in ("t", "x", "y", "psi", "V", "Omega", "i1", "i2")},
+            "friction_smoothing_rad_s": self.settings.friction_smoothing,
+            "stages": self.stages,
+            "ipopt_options": self.ipopt_options,
+            "timings_s": self.timings,
+        }
+        if self.lateral is not None:
+            out["max_abs_lateral_force_N"] = float(np.abs(self.lateral).max())
+            out["lateral_force_limit_N"] = self.lateral_limit
+        return out
+
+    def plot(self, outdir, target_xy: np.ndarray | None = None) -> list:
+        """Write the figures (path against target, voltages, currents, lateral force if
+        constrained) into ``outdir``."""
+        from ..output import plotting  # matplotlib only when plotting
+
+        if target_xy is None:
+            target_xy = self.target_path
+
+        replay = self.replay.columns if self.replay is not None and self.replay.success else None
+        lateral = None
+        if self.lateral is not None:
+            lateral = {"t": self.lateral_t, "F_lat": self.lateral, "limit": self.lateral_limit}
+        return plotting.plot_optimization(
+            self.columns(), self.knots, outdir, hold=self.hold, target_xy=target_xy,
+            replay=replay, voltage_bound=self.settings.voltage_bound,
+            current_bound=self.settings.current_bound, lateral=lateral,
+        )
+
+    def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
+        """Write ``voltages.csv``, ``trajectory.csv``, ``summary.json`` and (with ``plots``)
+        the figures into ``outdir``. Returns the paths written."""
+        out = Path(outdir)
+        out.mkdir(parents=True, exist_ok=True)
+        paths = [
+            write_csv(out / "voltages.csv", self.knots),
+            write_csv(out / "trajectory.csv", {**self.columns(), **({"s": self.grid["s"]} if "s" in self.grid else {})}),
+        ]
+        info = self.summary()
+        info = {"name": self.name, "source": self.source, **info, "target": self.target}
+        if plots:
+            t0 = time.perf_counter()
+            paths += self.plot(out)
+            info["timings_s"]["plots"] = time.perf_counter() - t0
+        paths.append(write_json(out / "summary.json", info))
+        return paths

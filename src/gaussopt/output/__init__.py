@@ -1,0 +1,11 @@
+"""The output stage: files written whole or not at all, figures, reports and animations.
+
+- :mod:`.files`: atomic CSV, JSON and figure files, streamed CSV, :func:`read_csv`;
+- :mod:`.folders`: reading back the folders this tool writes;
+- :mod:`.plotting`: the figures (with :mod:`.animation`, the only modules that import
+  matplotlib);
+- :mod:`.report`: the HTML and Markdown report of a folder;
+- :mod:`.scene`: what an animation shows (pure numpy), drawn by :mod:`.animation`.
+
+It depends on the problem layer only: the computing stages call it, never the reverse.
+"""

@@ -1,0 +1,170 @@
+"""Problem files on disk: reading YAML safely, :func:`load_problem`, the shipped problems
+and the name resolution of the command line.
+
+The loader validates at the edge (:mod:`gaussopt.problem.sections`): every error is a
+:class:`ProblemError` whose message names the file, the key path and what was expected.
+Nothing downstream re-checks user input.
+"""
+
+from __future__ import annotations
+
+import re
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from .schema import MAX_FILE_BYTES, ProblemError, one_line
+from .sections import parse_problem
+from .specs import Problem
+
+
+# ---- YAML reading --------------------------------------------------------------------
+
+
+class _StrictSafeLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that also rejects duplicate keys in a mapping (plain safe_load
+    silently keeps the last one, which would hide a mistyped file)."""
+
+
+def _construct_mapping_no_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> Any:
+    seen: set[tuple[str, str]] = set()
+    for key_node, _ in node.value:
+        if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+            ident = (key_node.tag, key_node.value)
+            if ident in seen:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark,
+                    f"found duplicate key {key_node.value!r}", key_node.start_mark,
+                )
+            seen.add(ident)
+    return loader.construct_yaml_map(node)
+
+
+_StrictSafeLoader.add_constructor(
+    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping_no_duplicates
+)
+
+
+# YAML 1.1 reads "1e-3" (no dot) as a string; accept it as a number, as YAML 1.2 does.
+_StrictSafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
+    """One line: the first line of the YAML problem plus line and column."""
+    mark = getattr(err, "problem_mark", None)
+    problem = getattr(err, "problem", None)
+    if not problem:
+        lines = str(err).splitlines()
+        problem = lines[0] if lines else "a syntax error"
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    return ProblemError(one_line(f"{src}: {where}invalid YAML: {problem}"))
+
+
+def load_problem(path: str | Path) -> Problem:
+    """Read, parse (safe YAML) and validate a problem file: a path, or the name of a shipped
+    problem (``load_problem("seed_turn")`` works from any folder; see
+    :func:`resolve_problem`).
+
+    Raises
+    ------
+    ProblemError
+        If the file is missing, a directory, unreadable, not UTF-8, not YAML, not a mapping,
+        or fails any check of :func:`parse_problem`. The message is one line.
+    """
+    p = resolve_problem(path)
+    src = str(p) if p != Path(path) else str(path)
+    if p.is_dir():
+        raise ProblemError(f"{src}: expected a problem file, got a directory")
+    if not p.exists():
+        raise ProblemError(f"{src}: expected an existing problem file, got no such file")
+    try:
+        size = p.stat().st_size
+        if size > MAX_FILE_BYTES:
+            raise ProblemError(
+                f"{src}: expected a problem file of at most {MAX_FILE_BYTES} bytes, "
+                f"got {size} bytes"
+            )
+        text = p.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ProblemError(
+            f"{src}: expected a UTF-8 text file, got an undecodable byte at offset {err.start}"
+        ) from None
+    except OSError as err:
+        reason = err.strerror or str(err)
+        raise ProblemError(one_line(f"{src}: expected a readable file, got {reason}")) from None
+    try:
+        data = yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as err:
+        raise _yaml_error(src, err) from None
+    except RecursionError:
+        raise ProblemError(
+            f"{src}: expected valid YAML, got a structure nested too deeply"
+        ) from None
+    return parse_problem(data, src)
+
+
+# ---- shipped problems ----------------------------------------------------------------
+
+
+def _problems_dir() -> Path:
+    """The package-data directory ``gaussopt/problems``."""
+    try:
+        res = resources.files("gaussopt") / "problems"
+        d = Path(str(res))
+        if d.is_dir():
+            return d
+    except (ModuleNotFoundError, TypeError, ValueError):  # pragma: no cover
+        pass
+    return Path(__file__).resolve().parent.parent / "problems"  # pragma: no cover
+
+
+def shipped_problems() -> list[Path]:
+    """The problem files shipped with the package, sorted by name."""
+    return sorted(_problems_dir().glob("*.yaml"))
+
+
+def default_problem_path() -> Path:
+    """The shipped ``seed_turn.yaml`` (the seed paper's scenario)."""
+    return _problems_dir() / "seed_turn.yaml"
+
+
+def resolve_problem(arg: str | Path | None) -> Path:
+    """Map a command-line argument to a problem file.
+
+    ``None`` gives :func:`default_problem_path`; an existing file is returned as is; a bare
+    name (``seed_turn`` or ``seed_turn.yaml``, no folder in it) names a shipped problem, even
+    when a folder of that name stands in the working directory (a run's output folder often
+    does); anything else that exists is returned for :func:`load_problem` to refuse.
+
+    Raises
+    ------
+    ProblemError
+        If ``arg`` is neither an existing path nor the name of a shipped problem.
+    """
+    if arg is None:
+        return default_problem_path()
+    p = Path(arg)
+    if p.is_file():
+        return p
+    text = str(arg)
+    shipped = {q.stem: q for q in shipped_problems()}
+    if "/" not in text and "\\" not in text:
+        stem = text[: -len(".yaml")] if text.endswith(".yaml") else text
+        if stem in shipped:
+            return shipped[stem]
+    if p.exists():
+        return p
+    raise ProblemError(
+        one_line(
+            f"{text}: expected an existing problem file or a shipped problem name "
+            f"(one of: {', '.join(sorted(shipped))}), got no such file"
+        )
+    )
+
+

@@ -1,0 +1,432 @@
+"""The problem as plain data: frozen dataclasses that the loader builds and the computing
+stages consume (the robot's own parameters are in :mod:`gaussopt.problem.robot`).
+
+Nothing here computes a motion or builds a CasADi graph: a spec is what a problem file says,
+validated (:mod:`gaussopt.problem.sections`), with the units of every field. The stages turn
+specs into their own objects: :mod:`gaussopt.simulation.disturbances` draws a road from a
+:class:`RoadSpec`, :mod:`gaussopt.optimal.targets` builds the path Functions of a
+:class:`TargetSpec`, :mod:`gaussopt.optimal.optimizer` reads :class:`OptimizeSettings`.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .robot import Robot
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """Initial state, SI units and radians."""
+
+    x: float = 0.0
+    """x [m]: world x of A."""
+    y: float = 0.0
+    """y [m]: world y of A."""
+    psi: float = 0.0
+    """psi [rad]: heading, counter-clockwise from the world x axis."""
+    V: float = 0.0
+    """V [m/s]: speed of A along the heading."""
+    Omega: float = 0.0
+    """Omega [rad/s]: yaw rate."""
+    i1: float = 0.0
+    """i1 [A]: armature current of motor 1 (the wheel at y1 = -l)."""
+    i2: float = 0.0
+    """i2 [A]: armature current of motor 2 (the wheel at y1 = +l)."""
+    phi1: float = 0.0
+    """phi1 [rad]: spin angle of wheel 1."""
+    phi2: float = 0.0
+    """phi2 [rad]: spin angle of wheel 2."""
+
+
+@dataclass(frozen=True)
+class VoltageSchedule:
+    """Motor voltages through time, from knots ``(times[k], U1[k], U2[k])``.
+
+    ``hold = "zero_order"`` (problem files): each knot's voltages hold from ``times[k]``
+    until ``times[k+1]``, the last one until the end. ``hold = "linear"`` (optimised
+    voltages): the voltages are interpolated linearly between the knots and hold the last
+    knot's value after it. ``times[0] == 0`` and ``times`` increases strictly."""
+
+    times: tuple[float, ...]
+    """Knot times [s]."""
+    U1: tuple[float, ...]
+    """Voltage of motor 1 [V] at each knot."""
+    U2: tuple[float, ...]
+    """Voltage of motor 2 [V] at each knot."""
+    hold: str = "zero_order"
+    """``zero_order`` or ``linear``."""
+
+    def _segment(self, t: float) -> int:
+        return max(bisect.bisect_right(self.times, t) - 1, 0)
+
+    def at(self, t: float) -> tuple[float, float]:
+        """The voltages (U1, U2) [V] at time t [s] (right-continuous at the knots)."""
+        k = self._segment(t)
+        if self.hold == "linear" and k + 1 < len(self.times):
+            w = (t - self.times[k]) / (self.times[k + 1] - self.times[k])
+            return (
+                self.U1[k] + w * (self.U1[k + 1] - self.U1[k]),
+                self.U2[k] + w * (self.U2[k + 1] - self.U2[k]),
+            )
+        return self.U1[k], self.U2[k]
+
+    def slope(self, t: float) -> tuple[float, float]:
+        """dU/dt [V/s] on the segment that starts at or before t (zero for zero-order hold)."""
+        k = self._segment(t)
+        if self.hold != "linear" or k + 1 >= len(self.times):
+            return 0.0, 0.0
+        dt = self.times[k + 1] - self.times[k]
+        return (self.U1[k + 1] - self.U1[k]) / dt, (self.U2[k + 1] - self.U2[k]) / dt
+
+    def at_many(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`at` for an array of times: (n, 2) [V]."""
+        times = np.asarray(self.times)
+        k = np.maximum(np.searchsorted(times, t, side="right") - 1, 0)
+        U = np.column_stack([np.asarray(self.U1)[k], np.asarray(self.U2)[k]])
+        if self.hold == "linear" and len(times) > 1:
+            inner = k + 1 < len(times)
+            kk = np.minimum(k + 1, len(times) - 1)
+            w = np.where(inner, (t - times[k]) / np.where(inner, times[kk] - times[k], 1.0), 0.0)
+            U1, U2 = np.asarray(self.U1), np.asarray(self.U2)
+            U = np.column_stack([U1[k] + w * (U1[kk] - U1[k]), U2[k] + w * (U2[kk] - U2[k])])
+        return U
+
+    def slope_many(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`slope` for an array of times: (n, 2) [V/s]."""
+        n = np.size(t)
+        if self.hold != "linear" or len(self.times) < 2:
+            return np.zeros((n, 2))
+        times = np.asarray(self.times)
+        k = np.maximum(np.searchsorted(times, t, side="right") - 1, 0)
+        inner = k + 1 < len(times)
+        kk = np.minimum(k + 1, len(times) - 1)
+        span = np.where(inner, times[kk] - times[k], 1.0)
+        U1, U2 = np.asarray(self.U1), np.asarray(self.U2)
+        return np.column_stack([np.where(inner, (U1[kk] - U1[k]) / span, 0.0),
+                                np.where(inner, (U2[kk] - U2[k]) / span, 0.0)])
+
+    def breakpoints(self) -> tuple[float, ...]:
+        """Times [s] at which the voltages (or their slopes) jump: all knots but the first."""
+        return tuple(self.times[1:])
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    duration: float
+    """Simulated time [s]."""
+    dt: float = 1e-3
+    """Fixed output/integration step [s]."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem file, validated."""
+
+    name: str
+    robot: Robot
+    initial: InitialState
+    voltages: VoltageSchedule | None
+    simulation: SimulationSettings | None
+    source: str = "<memory>"
+    """The file it came from (for messages)."""
+    raw: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    """The parsed YAML mapping, for sections that later stages interpret."""
+    target: TargetSpec | None = None
+    """The ``target`` section, or None."""
+    optimize: OptimizeSettings | None = None
+    """The ``optimize`` section, or None (an optimisation with a target but no ``optimize``
+    section uses the defaults)."""
+    disturbances: Disturbances | None = None
+    """The ``disturbances`` section, or None."""
+    seed: int | None = None
+    """Seed of the random disturbances (None: fresh entropy)."""
+
+
+# ---- disturbances (eq. 17, Fig. 4) -------------------------------------------------------
+
+ISO8608_GD0 = {c: 16e-6 * 4**k for k, c in enumerate("ABCDEFGH")}
+"""ISO 8608 road classes: the geometric mean of the displacement PSD Gd(n0) [m^3] at the
+reference spatial frequency n0 = 0.1 cycles/m (class A 16e-6 ... class H 262144e-6)."""
+ISO8608_N0 = 0.1
+"""Reference spatial frequency [cycles/m]."""
+
+
+@dataclass(frozen=True)
+class BumpsSpec:
+    """Bumps of random height and spacing (the paper's case): raised-cosine bumps
+    h = A (1 - cos(2 pi (s - s0) / w)) / 2 over s0 <= s <= s0 + w."""
+
+    amplitude_mean: float
+    """[m]"""
+    amplitude_std: float
+    """[m]"""
+    spacing_mean: float
+    """Distance from one bump's start to the next [m]."""
+    spacing_std: float
+    """[m]"""
+    width: float
+    """Length of one bump [m]."""
+    length: float = 100.0
+    """Length of road generated [m]; beyond it the road is flat."""
+    start: float | None = None
+    """Start of the first bump [m] (default: one mean spacing)."""
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    s: tuple[float, ...]
+    """Distance travelled [m], strictly increasing."""
+    h: tuple[float, ...]
+    """Road height [m]."""
+
+
+@dataclass(frozen=True)
+class Iso8608Spec:
+    """A random profile with the displacement PSD Gd(n) = Gd(n0) (n / n0)^-2 of ISO 8608."""
+
+    road_class: str
+    """A ... H."""
+    wavelength_min: float = 0.35
+    """Shortest wavelength [m] (the standard's range is 0.35 ... 90 m: n up to 2.83 /m)."""
+    wavelength_max: float = 90.0
+    """Longest wavelength [m]."""
+    length: float = 100.0
+    """[m]"""
+    step: float = 0.05
+    """Spacing of the table [m]."""
+
+
+@dataclass(frozen=True)
+class RoadSpec:
+    stiffness: float
+    """Suspension stiffness (eq. 17's c) [N/m]."""
+    damping: float
+    """Suspension damping (eq. 17's alpha) [N s/m]."""
+    profile: BumpsSpec | TableSpec | Iso8608Spec
+
+
+@dataclass(frozen=True)
+class PayloadSpec:
+    mass: float
+    """[kg]"""
+    time: float
+    """When it lands [s]."""
+    position: tuple[float, float]
+    """Where it lands, platform frame from A (x1 forward, y1 left) [m]."""
+    mode: str = "continuous"
+    """``continuous`` or ``drop``."""
+    yaw_inertia: float = 0.0
+    """The payload's own yaw inertia about its centre [kg m^2]."""
+
+
+@dataclass(frozen=True)
+class MovingPayloadSpec:
+    """A payload that moves on the platform along a prescribed path: a body of the QP whose
+    position in the platform frame is r(t) (a rheonomic constraint). The path goes from
+    ``start_at`` to ``end_at`` and back, r(t) = r0 + (r1 - r0) (1 - cos(2 pi t / T)) / 2."""
+
+    mass: float
+    """[kg]"""
+    start_at: tuple[float, float]
+    """r0: platform frame from A (x1 forward, y1 left) [m]."""
+    end_at: tuple[float, float]
+    """r1 [m]"""
+    period: float
+    """T [s]"""
+    yaw_inertia: float = 0.0
+    """[kg m^2] about its centre."""
+
+    def __call__(self, t: float) -> np.ndarray:
+        """(r, r', r'') (6,) at time t [m, m/s, m/s^2]."""
+        r0, r1 = np.asarray(self.start_at, dtype=float), np.asarray(self.end_at, dtype=float)
+        w = 2.0 * np.pi / self.period
+        d = r1 - r0
+        return np.concatenate([
+            r0 + d * 0.5 * (1.0 - np.cos(w * t)),
+            d * 0.5 * w * np.sin(w * t),
+            d * 0.5 * w * w * np.cos(w * t),
+        ])
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    road: RoadSpec | None = None
+    payload: PayloadSpec | None = None
+    moving_payload: MovingPayloadSpec | None = None
+
+
+# ---- targets of the voltage optimiser -------------------------------------------------------
+
+TARGET_KINDS = ("line", "circle", "figure_eight", "lane_change", "waypoints")
+TIMINGS = ("fixed", "free")
+
+
+@dataclass(frozen=True)
+class TargetSpec:
+    """The ``target`` section: a planar path P(s), s in [0, 1], of the axle midpoint A, and
+    a time law (see :mod:`gaussopt.optimal.targets`, which builds the path Functions)."""
+
+    kind: str
+    """One of :data:`TARGET_KINDS`."""
+    params: dict[str, Any]
+    """The kind's parameters (lengths [m], angles [rad]); for waypoints ``points`` (n rows
+    of (x, y)) and, with fixed timing, ``times`` (n,), as tuples."""
+    duration: float | None
+    """T [s] of a fixed time law; for free timing the first guess, or None."""
+    timing: str = "fixed"
+    """``fixed`` (a time law) or ``free`` (the optimiser picks s(t) and T)."""
+    ramp_up: float = 0.0
+    """[s]"""
+    ramp_down: float = 0.0
+    """[s]"""
+    origin: tuple[float, float] = (0.0, 0.0)
+    """[m]"""
+    rotation: float = 0.0
+    """[rad]"""
+    min_duration: float | None = None
+    """Lower bound of the final time [s] (free timing)."""
+    max_duration: float | None = None
+    """Upper bound of the final time [s] (free timing)."""
+
+    @property
+    def free(self) -> bool:
+        return self.timing == "free"
+
+    def describe(self) -> dict[str, Any]:
+        """A JSON-friendly description."""
+        params = {k: (np.asarray(v).tolist() if isinstance(v, (list, tuple, np.ndarray)) else v)
+                  for k, v in self.params.items()}
+        return {"kind": self.kind, "timing": self.timing, "duration": self.duration,
+                "ramp_up": self.ramp_up, "ramp_down": self.ramp_down,
+                "origin": list(self.origin), "rotation": self.rotation, **params}
+
+
+# ---- settings of the voltage optimiser ------------------------------------------------------
+
+SCHEMES = ("legendre", "radau", "hermite_simpson")
+"""Collocation schemes (:mod:`gaussopt.optimal.collocation`)."""
+HOLDS = ("linear", "zero_order")
+GUESSES = ("target", "simulation")
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Objective weights. J = tracking * int |p - p_ref|^2 dt + effort * int |U|^2 dt
+    + energy * int (U1 i1 + U2 i2) dt + final_time * T."""
+
+    tracking: float = 100.0
+    """[1/(m^2 s)]"""
+    effort: float = 1e-4
+    """[1/(V^2 s)]"""
+    energy: float = 0.0
+    """[1/J]"""
+    final_time: float | None = None
+    """[1/s]; None: 1 for free timing, 0 for fixed timing."""
+
+    def effective_final_time(self, free: bool) -> float:
+        if self.final_time is None:
+            return 1.0 if free else 0.0
+        return self.final_time
+
+
+FINAL_KEYS = ("x", "y", "psi", "V", "Omega", "i1", "i2")
+
+
+@dataclass(frozen=True)
+class OptimizeSettings:
+    """The ``optimize`` section (see the README for each key)."""
+
+    intervals: int = 100
+    degree: int = 3
+    scheme: str = "legendre"
+    voltage_hold: str = "linear"
+    voltage_bound: float = 24.0
+    """|U_k| <= this [V]."""
+    current_bound: float = 20.0
+    """|i_k| <= this [A] at every point."""
+    weights: Weights = field(default_factory=Weights)
+    final: dict[str, float] = field(default_factory=dict)
+    """Final-state equalities (a subset of :data:`FINAL_KEYS`) [SI]."""
+    lateral_friction: float | None = None
+    """mu: |F_lat| <= mu (N1 + N2) at every collocated point (no skid), or None."""
+    friction_smoothing: float = 1e-2
+    """eps [rad/s] of the smooth friction sign tanh(phi'/eps)."""
+    friction_smoothing_start: float | None = None
+    """eps [rad/s] of a first solve that the solve at ``friction_smoothing`` is warm-started
+    from (continuation); None: 10 x ``friction_smoothing``. Not above it: one solve."""
+    guess: str = "target"
+    max_iterations: int = 500
+    tolerance: float = 1e-6
+    ipopt: dict[str, Any] = field(default_factory=dict)
+    """Further IPOPT options, passed as they are."""
+
+
+# ---- what was understood ---------------------------------------------------------------
+
+DESCRIBE_UNITS: dict[str, str] = {
+    "m": "kg",
+    "J": "kg m^2",
+    "c": "V s/rad",
+    "electrical_time_constant": "s",
+    "N1": "N",
+    "N2": "N",
+    "N_casters": "N",
+    "friction_bound_1": "N m",
+    "friction_bound_2": "N m",
+    "breakaway_voltage_1": "V",
+    "breakaway_voltage_2": "V",
+    "duration": "s",
+    "dt": "s",
+}
+"""Units of the numeric entries of :func:`describe`."""
+
+
+def describe(problem: Problem) -> dict[str, Any]:
+    """What was understood from a problem: derived quantities, for a ``validate`` command.
+
+    Returns a flat dict: ``name``, ``source``, ``m``, ``J`` (eq. 14), ``c`` and
+    ``c_from_datasheet`` (eq. 15), ``electrical_time_constant`` (L/R), the static loads
+    ``N1``, ``N2``, ``N_casters``, ``friction_bound_k`` = delta N_k, the stall voltage
+    ``breakaway_voltage_k`` = R delta N_k / (n c) that a stuck wheel k needs to start
+    turning, and ``voltage_segments``, ``duration``, ``dt``, ``steps`` (None without a
+    simulation section). Units in :data:`DESCRIBE_UNITS`.
+    """
+    rb = problem.robot
+    mo = rb.motors
+    n1, n2, nc = rb.static_loads()
+    fb = rb.friction_bounds()
+    robot_raw = problem.raw.get("robot") if isinstance(problem.raw, dict) else None
+    motors_raw = robot_raw.get("motors") if isinstance(robot_raw, dict) else None
+    sim = problem.simulation
+    steps: int | None = None
+    if sim is not None:
+        ratio = sim.duration / sim.dt
+        # duration / dt, rounded when it is an integer up to round-off (5.0 / 0.001)
+        near = round(ratio)
+        steps = int(near) if abs(ratio - near) <= 1e-9 * max(1.0, ratio) else math.ceil(ratio)
+    return {
+        "name": problem.name,
+        "source": problem.source,
+        "m": rb.m,
+        "J": rb.J,
+        "c": mo.constant,
+        "c_from_datasheet": isinstance(motors_raw, dict) and "datasheet" in motors_raw,
+        "electrical_time_constant": rb.electrical_time_constant,
+        "N1": n1,
+        "N2": n2,
+        "N_casters": nc,
+        "friction_bound_1": float(fb[0]),
+        "friction_bound_2": float(fb[1]),
+        "breakaway_voltage_1": mo.resistance * float(fb[0]) / (mo.gear_ratio * mo.constant),
+        "breakaway_voltage_2": mo.resistance * float(fb[1]) / (mo.gear_ratio * mo.constant),
+        "voltage_segments": None if problem.voltages is None else len(problem.voltages.times),
+        "duration": None if sim is None else sim.duration,
+        "dt": None if sim is None else sim.dt,
+        "steps": steps,
+    }

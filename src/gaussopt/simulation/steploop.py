@@ -1,0 +1,138 @@
+"""The simulator's compiled fast path: the step loop over CHUNK steps (``mapaccum`` of
+:func:`gaussopt.model.loop.loop_step`), compiled once per model structure and parameter
+tests, and called through CasADi's buffer interface with no conversion per call."""
+
+from __future__ import annotations
+
+import bisect
+
+import casadi as ca
+import numpy as np
+
+from ..model.compiled import compiled_by_key
+from ..model.graph import NPOWER, Model
+from ..model.loop import loop_step, parameter_tests
+from ..problem.specs import VoltageSchedule
+
+CHUNK = 1000
+"""Steps per call of the compiled step loop (``mapaccum``) on the fast path (1 s at the
+usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed past its
+end)."""
+
+_CHUNKS: dict = {}
+_TILED: list = [None]
+
+
+def tiled(*rows):
+    """Each row repeated CHUNK times (the last call's result is kept: the rows of a
+    chunk's constant columns are then filled by a copy)."""
+    key = b"".join(np.ascontiguousarray(r, dtype=float).tobytes() for r in rows)
+    cached = _TILED[0]  # (key, tiles), replaced whole
+    if cached is None or cached[0] != key or len(cached[1][0]) != CHUNK:
+        cached = (key, tuple(np.tile(r, (CHUNK, 1)) for r in rows))
+        _TILED[0] = cached
+    return cached[1]
+
+
+class StepLoop:
+    """The compiled step loop (:func:`gaussopt.model.loop.loop_step` mapped over CHUNK steps by
+    ``mapaccum``), called through CasADi's buffer interface: its inputs are preallocated
+    NumPy arrays (a matrix input (r x CHUNK) is a C-ordered (CHUNK, r) array, the same
+    memory) and its outputs are written into arrays the caller gives, with no conversion
+    per call. The inputs that stay the same over a run of steps are refilled only when
+    they change."""
+
+    def __init__(self, fn, payload: bool):
+        self.fn = fn
+        self.buf, self.eval = fn.buffer()
+        self.payload = payload
+        self.x, self.xr, self.E = np.zeros(12), np.zeros(3), np.zeros(NPOWER)
+        self.U = np.zeros((CHUNK + 1, 2))
+        """Voltages at the start of each step and, last, at the end of the chunk."""
+        self.dU = np.zeros((CHUNK, 2))
+        self.rp3 = np.zeros((CHUNK, 18)) if payload else None
+        self.c = np.zeros((CHUNK, fn.size1_in(fn.n_in() - 1)))
+        self._c = None
+        self._linear = False
+        args = [self.x, self.xr, self.E, self.U[:CHUNK], self.dU] + ([self.rp3] if payload else []) + [self.c]
+        for i, a in enumerate(args):
+            self.buf.set_arg(i, memoryview(a))
+        self._ar = np.arange(CHUNK + 1, dtype=float)
+        self._tj = np.empty(CHUNK + 1)
+        self._u = None
+        self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)))
+        self.release()
+
+    def release(self) -> None:
+        """Point the outputs back at buffers of its own (the buffer interface holds bare
+        pointers: the arrays of a finished run may be freed)."""
+        for i, a in enumerate(self._own):
+            self.buf.set_res(i, memoryview(a))
+
+    def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float) -> np.ndarray:
+        """Fill the voltages (and their slopes) of steps k ... k + CHUNK - 1 (U also at the
+        end of the last); return the times (k + j) dt, j = 0 ... CHUNK (a buffer of its own,
+        valid until the next call)."""
+        tj = np.multiply(np.add(self._ar, k, out=self._tj), dt, out=self._tj)  # (k + j) dt
+        times = schedule.times
+        linear = schedule.hold == "linear" and len(times) > 1
+        seg0 = bisect.bisect_right(times, tj[0] + nudge)
+        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):  # one segment
+            u = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])
+            if u != self._u:
+                self.U[:] = u
+                self._u = u
+        else:
+            self.U[:] = schedule.at_many(tj + nudge)
+            self._u = None
+        if linear:
+            self.dU[:] = schedule.slope_many(tj[:CHUNK] + tol)
+            self._linear = True
+        elif self._linear:
+            self.dU[:] = 0.0
+            self._linear = False
+        return tj
+
+    def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE) -> None:
+        """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
+        s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
+        XR (CHUNK, 3) and EE (CHUNK, NPOWER)."""
+        key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
+        if key != self._c:
+            self.c[:] = np.concatenate([p, grid, heights, s, [h]])
+            self._c = key
+        self.x[:], self.xr[:], self.E[:] = x, xr, E
+        self.buf.set_res(0, memoryview(X))
+        self.buf.set_res(1, memoryview(XR))
+        self.buf.set_res(2, memoryview(EE))
+        self.eval()
+        self.release()
+
+
+def compiled_chunk(model: Model, p: np.ndarray) -> StepLoop:
+    """The model's fast-path step loop for parameters p (:func:`gaussopt.model.loop.loop_step`,
+    specialised to p's tests such as which masses are positive, mapped over CHUNK steps
+    with ``mapaccum``), compiled (cached per model object, CHUNK and tests in this
+    process, and on disk across processes)."""
+    pkey = (id(model), CHUNK, p.tobytes())
+    if pkey in _CHUNKS:
+        return _CHUNKS[pkey]
+    tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
+    key = (id(model), CHUNK, tests)
+    if key not in _CHUNKS:
+        body = loop_step(model, p)
+
+        def build():
+            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
+            acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+            args = acc.mx_in()
+            return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
+
+        # keyed by the loop body: with a road table mapaccum alone takes a second to build.
+        # The key's text describes build(): change its version when build() changes.
+        name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
+        lib = compiled_by_key(name, body.serialize().encode() + f"step_chunk v1: mapaccum {CHUNK} 0,1,2".encode(),
+                              ["step_chunk"], build)
+        _CHUNKS[key] = StepLoop(lib["step_chunk"], model.payload)
+    _CHUNKS[pkey] = _CHUNKS[key]
+    return _CHUNKS[key]
