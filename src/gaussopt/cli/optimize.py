@@ -1,0 +1,76 @@
+"""``gaussopt optimize``: the motor voltages that follow a problem's target."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import EXIT_FAILURE, EXIT_OK, BadInput, LineInPlace
+
+
+def add_parser(sub) -> None:
+    opt = sub.add_parser("optimize", help="optimise the voltages that follow a problem's target")
+    opt.add_argument("problem", help="problem file with a target section, or a shipped problem name")
+    opt.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    opt.add_argument("--intervals", type=int, default=None, help="override optimize.intervals")
+    opt.add_argument("--scheme", choices=("legendre", "radau", "hermite_simpson"), default=None,
+                     help="override optimize.scheme")
+    opt.add_argument("--degree", type=int, default=None, help="override optimize.degree")
+    opt.add_argument("--warm-start", default=None,
+                     help="start from a previous output folder (its trajectory.csv and voltages.csv)")
+    opt.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    opt.add_argument("--verbose", action="store_true", help="one line per IPOPT iteration")
+    opt.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    opt.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..optimal import OptimizeError, Optimizer
+    from ..output.folders import FolderError, read_warm_start
+    from ..problem import load_problem, resolve_problem
+
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.target is None:
+        raise BadInput(f"{problem.source}: target: missing: `optimize` needs a target section")
+    overrides = {k: v for k, v in (("intervals", args.intervals), ("scheme", args.scheme),
+                                   ("degree", args.degree)) if v is not None}
+    if "intervals" in overrides and overrides["intervals"] < 1:
+        raise BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
+    if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
+        raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    progress = None
+    if args.verbose:
+        progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    elif not args.quiet and sys.stderr.isatty():
+        progress = LineInPlace(sys.stderr)
+    try:
+        warm = read_warm_start(args.warm_start) if args.warm_start else None
+        opt = Optimizer(problem, overrides=overrides, progress=progress)
+        w0 = opt.guess_from_run(warm) if warm is not None else None
+        result = opt.solve(w0=w0)
+    except (OptimizeError, FolderError) as exc:
+        raise BadInput(str(exc)) from None
+    finally:
+        if isinstance(progress, LineInPlace):
+            progress.close()
+    result.save(out, plots=not args.no_plots)
+    info = result.summary()
+    if not args.quiet:
+        rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
+        print(
+            f"{problem.name}: {result.status} in {result.iterations} iterations, "
+            f"{result.solve_time_s:.2f} s; objective {result.objective:.6g}; tracking max "
+            f"{1e3 * info['max_tracking_error_m']:.3g} mm, rms {1e3 * info['rms_tracking_error_m']:.3g} mm; "
+            f"replay {rp} -> {out}"
+        )
+    if not result.success:
+        mv = result.most_violated
+        where = (f"{mv.get('group')} of {mv.get('component')} in interval {mv.get('interval')} "
+                 f"(t = {mv.get('t_s', float('nan')):.4g} s), violation {mv.get('violation_si', float('nan')):.3g} "
+                 f"{mv.get('unit', '')}"
+                 if "interval" in mv else f"{mv.get('group', 'none')}")
+        print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
+              f"the best iterate is in {out}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK

@@ -1,0 +1,115 @@
+"""``gaussopt simulate``: one run of a problem's voltage schedule, or an ensemble of
+seeded realisations of its disturbances (``--runs N``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    BadInput,
+    StopOnSignal,
+    progress_printer,
+)
+from .folders import write_report_of
+
+
+def add_parser(sub) -> None:
+    sim = sub.add_parser("simulate", help="simulate a problem's voltage schedule")
+    sim.add_argument("problem", nargs="?", default=None,
+                     help="problem file, or the name of a shipped problem (default: seed_turn)")
+    sim.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    sim.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    sim.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    sim.add_argument("--report", action="store_true",
+                     help="then write report.html and report.md into the output folder")
+    sim.add_argument("--runs", type=int, default=None, metavar="N",
+                     help="run an ensemble of N seeded realisations of the disturbances "
+                          "(writes runs.csv, ensemble.csv, ensemble.json and band plots)")
+    sim.add_argument("--seed", type=int, default=None, metavar="S",
+                     help="the seed of the random disturbances (default: the problem's seed, else "
+                          "0); with --runs, run k draws from a seed derived from (S, k)")
+    sim.add_argument("--workers", type=int, default=None, metavar="W",
+                     help="with --runs: parallel processes (default: the number of CPUs)")
+    sim.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                     help="with --runs: run on the Dask cluster at ADDRESS (tcp://host:port); "
+                          "needs the dask extra")
+    sim.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    if args.runs is not None:
+        return _ensemble(args)
+    if args.workers is not None or args.scheduler is not None:
+        raise BadInput("--workers and --scheduler go with --runs N (an ensemble)")
+    if args.seed is not None and args.seed < 0:
+        raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
+    from ..problem import load_problem, resolve_problem
+    from ..simulation.run import run_problem
+
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.voltages is None:
+        raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out.mkdir(parents=True, exist_ok=True)
+    with StopOnSignal() as stop:
+        outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed,
+                              progress=progress_printer(args.quiet), should_stop=stop)
+    result, info = outcome.result, outcome.summary
+    if not args.quiet:
+        f = info["final_state"]
+        print(
+            f"{problem.name}: {result.steps} steps in {result.wall_time_s:.2f} s; "
+            f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
+            f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
+        )
+    if args.report and result.rows_total > 1:
+        write_report_of(out, args.quiet)
+    if result.status == "interrupted":
+        print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not result.success:
+        print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+
+
+def _ensemble(args) -> int:
+    """``simulate --runs N``: an ensemble of seeded realisations (gaussopt.ensemble)."""
+    from ..problem import resolve_problem
+    from ..simulation.ensemble import (
+        EnsembleError,
+        TextProgress,
+        run_ensemble,
+        write_outputs,
+    )
+
+    if args.report:
+        raise BadInput("--report: a report is of one run; it does not go with --runs")
+    try:
+        ens = run_ensemble(resolve_problem(args.problem), args.runs, seed=args.seed, workers=args.workers,
+                           scheduler=args.scheduler, progress=None if args.quiet else TextProgress())
+    except EnsembleError as exc:
+        raise BadInput(str(exc)) from None
+    out = Path(args.out) if args.out else Path("runs") / ens.name
+    write_outputs(ens, out, plots=not args.no_plots)
+    failed = [r for r in ens.runs if not r.success]
+    if not args.quiet:
+        where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler
+                 else f"{ens.workers} worker processes" if ens.workers > 1 else "1 process")
+        print(
+            f"{ens.name}: {len(ens.runs)} runs (seed {ens.seed}) on {where} in "
+            f"{ens.wall_time_s:.2f} s ({len(ens.runs) / max(ens.wall_time_s, 1e-9):.3g} runs/s), "
+            f"{len(failed)} failed -> {out}"
+        )
+    if failed:
+        r = failed[0]
+        print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
+              f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
