@@ -302,3 +302,25 @@ def test_json_rejects_unserialisable_and_keeps_old_file(tmp_path: Path) -> None:
             write_json(target, bad)
     assert target.read_bytes() == old
     assert _leftovers(tmp_path, {"s.json"}) == []
+
+
+# ---- output folders, checked before the work -----------------------------------------------
+
+
+def test_prepare_output_dir_creates_and_refuses(tmp_path):
+    from gaussopt.output.files import OutputError, prepare_output_dir
+
+    made = prepare_output_dir(tmp_path / "a" / "b")
+    assert made.is_dir() and list(made.iterdir()) == []  # the probe file is gone
+    afile = tmp_path / "file.txt"
+    afile.write_text("x")
+    cases = {
+        afile: "existing file",
+        afile / "sub": "existing file",
+        Path("/proc/gaussopt-cannot-be-here"): "cannot write",
+    }
+    for path, fragment in cases.items():
+        with pytest.raises(OutputError) as info:
+            prepare_output_dir(path)
+        msg = str(info.value)
+        assert len(msg.splitlines()) == 1 and str(path) in msg and fragment in msg, msg

@@ -27,12 +27,14 @@ from typing import IO, Any
 import numpy as np
 
 __all__ = [
+    "OutputError",
     "atomic_path",
     "atomic_write",
     "read_csv",
     "save_figure",
     "write_csv",
     "write_json",
+    "prepare_output_dir",
 ]
 
 FLOAT_FORMAT = "%.17g"
@@ -40,6 +42,38 @@ FLOAT_FORMAT = "%.17g"
 exactly (``float(text) == value`` bit for bit)."""
 
 _UMASK_LOCK = threading.Lock()
+
+
+class OutputError(OSError):
+    """An output folder or file cannot be written: the message names it and says why, on
+    one line."""
+
+
+def prepare_output_dir(path: str | os.PathLike[str]) -> Path:
+    """Make sure ``path`` can take a command's outputs, before any work is done: create it
+    (with its parents) if needed, and check that it is a folder that a file can be written
+    into (a probe file is created and removed).
+
+    Raises
+    ------
+    OutputError
+        One line naming the folder: a file in the way, a parent that is a file, no
+        permission, a read-only file system, no such place (``/proc/...``), ...
+    """
+    target = Path(path)
+    if target.exists() and not target.is_dir():
+        raise OutputError(f"{target}: expected a folder to write the outputs into, got an existing file")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=target, prefix=".write-probe.", suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        if isinstance(err, (NotADirectoryError, FileExistsError)):
+            reason = "a part of the path is an existing file"
+        raise OutputError(f"{target}: cannot write the outputs there ({reason})") from None
+    return target
 
 
 def _umask() -> int:

@@ -383,6 +383,8 @@ class Simulator:
         on_block: Callable[[SimulationResult], None] | None = None,
         block_rows: int = 8192,
         should_stop: Callable[[], bool] | None = None,
+        controller: Callable[[float, np.ndarray, np.ndarray], VoltageSchedule] | None = None,
+        control_steps: int = 0,
     ) -> SimulationResult:
         """Simulate from ``initial`` under ``schedule`` for ``duration`` [s] in steps ``dt``.
 
@@ -396,6 +398,13 @@ class Simulator:
 
         ``should_stop`` is polled between steps; when it returns True the run ends with the
         status ``interrupted`` (as it does on KeyboardInterrupt), keeping its rows.
+
+        With a ``controller``, the voltages are decided in closed loop: every
+        ``control_steps`` steps (from t = 0 on) the run pauses and calls
+        ``controller(t, x, xr)`` with the time [s], the state (12,) and the road state (3,)
+        (copies), which returns the schedule in force from t on (``schedule`` is then only
+        the one before the first call). The compiled chunks stop at those times; a knot of
+        the returned schedule inside a step splits it, as any voltage switch does.
         """
         wall0 = time.perf_counter()
         robot0 = self.robot
@@ -425,12 +434,11 @@ class Simulator:
             emit()
 
         tol = 1e-9 * dt
-        nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
-        watch = _Watch(self.robot, schedule, dt)
-        try:
-            mode = self.decide(x, xr, mode)
-            events.extend(_transitions(0.0, (np.array([0.0, 0.0, 1, 1, 1]), mode[1]), mode))
-            record(x, xr, mode, 0.0)
+        if controller is not None and control_steps < 1:
+            raise ValueError("run: a controller needs control_steps >= 1")
+
+        def switches(schedule):
+            """Breakpoints, the steps they split, the nudge of right-continuous knots."""
             breaks = list(schedule.breakpoints())
             if load_change is not None and 0.0 < load_change.time < duration:
                 breaks.append(load_change.time)
@@ -441,7 +449,28 @@ class Simulator:
                 j = int(math.floor(tb / dt))
                 if 0 <= j < nsteps and j * dt + tol < tb < (j + 1) * dt - tol:
                     split.add(j)
-            split_steps = np.array(sorted(split), dtype=int)
+            nudge = 0.0 if schedule.hold == "linear" else tol  # right-continuous switches
+            return breaks, np.array(sorted(split), dtype=int), nudge
+
+        breaks, split_steps, nudge = switches(schedule)
+        watch = _Watch(self.robot, schedule, dt)
+        u_seen = watch.u_max
+
+        def control(k):
+            """At a control instant: the controller's schedule from k dt on."""
+            nonlocal schedule, breaks, split_steps, nudge, watch, u_seen
+            if controller is None or k % control_steps or k >= nsteps:
+                return
+            schedule = controller(k * dt, x.copy(), xr.copy())
+            breaks, split_steps, nudge = switches(schedule)
+            watch = _Watch(self.robot, schedule, dt, u_seen)
+            u_seen = watch.u_max
+
+        try:
+            mode = self.decide(x, xr, mode)
+            events.extend(_transitions(0.0, (np.array([0.0, 0.0, 1, 1, 1]), mode[1]), mode))
+            control(0)
+            record(x, xr, mode, 0.0)
             pending_load = load_change if (load_change is not None and load_change.time < duration) else None
             k = 0
             next_report = 0
@@ -458,11 +487,13 @@ class Simulator:
                 if pending_load is not None and pending_load.time <= k * dt + tol:
                     x = self._load_change(x, pending_load, k * dt)
                     mode = self.decide(x, xr, mode, t=k * dt)
-                    watch = _Watch(self.robot, schedule, dt)
+                    watch = _Watch(self.robot, schedule, dt, u_seen)
                     pending_load = None
                 limit = nsteps
                 if pending_load is not None:
                     limit = min(nsteps, int(math.floor((pending_load.time + tol) / dt)))
+                if controller is not None:
+                    limit = min(limit, (k // control_steps + 1) * control_steps)
                 m = min(self._fast_steps(k, nsteps, split_steps, mode[0]), max(limit - k, 0))
                 if m > 0:
                     # CHUNK steps by the compiled loop, written straight into the rows from
@@ -478,6 +509,9 @@ class Simulator:
                     ok = min(ok, watch.first_bad(Xc[:ok]))
                     if ok:
                         x, xr, E = Xc[ok - 1].copy(), rows.xr[j + ok - 1].copy(), rows.energy[j + ok - 1].copy()
+                        if controller is not None and (k + ok) % control_steps == 0:
+                            control(k + ok)  # before the row is kept: its U is the new one's
+                            loop.U[ok] = schedule.at(tj[ok] + nudge)
                         rp = self._rp_many(tj[1:ok + 1]) if self.payload_path is not None else None
                         rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, self.p, rp, emit)
                         k += ok
@@ -492,13 +526,14 @@ class Simulator:
                     if pending_load is not None and abs(a - pending_load.time) <= tol:
                         x = self._load_change(x, pending_load, a)
                         mode = self.decide(x, xr, mode, t=a)
-                        watch = _Watch(self.robot, schedule, dt)
+                        watch = _Watch(self.robot, schedule, dt, u_seen)
                         pending_load = None
                     U = (np.array(schedule.at(a + nudge), dtype=float), np.array(schedule.slope(a + tol), dtype=float))
                     x, xr, mode, dE = self.advance(x, xr, U, b - a, mode, a, events)
                     E += dE
                 watch.check(t1, x, xr)
                 k += 1
+                control(k)
                 record(x, xr, mode, t1)
                 report(k)
         except (SimulationError, QPError) as exc:
@@ -527,8 +562,11 @@ class _Watch:
     motors can produce (a current 100 times the stall current of the largest voltage, a
     speed 100 times the no-load speed), which mean the integration has blown up."""
 
-    def __init__(self, robot: Robot, schedule: VoltageSchedule, dt: float):
-        U = max(max(abs(u) for u in schedule.U1), max(abs(u) for u in schedule.U2), 1.0)
+    def __init__(self, robot: Robot, schedule: VoltageSchedule, dt: float, u_floor: float = 1.0):
+        U = max(max(abs(u) for u in schedule.U1), max(abs(u) for u in schedule.U2), u_floor)
+        self.u_max = U
+        """The largest |U| [V] the thresholds are made for (a closed-loop run keeps the
+        largest so far: its schedules cover one control period each)."""
         mo, r = robot.motors, robot.wheels.radius
         self.i_max = 100.0 * U / mo.resistance
         self.w_max = 100.0 * U / (mo.gear_ratio * mo.constant)  # wheel spin rate [rad/s]
