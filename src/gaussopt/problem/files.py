@@ -98,15 +98,26 @@ def load_problem(path: str | Path) -> Problem:
     except OSError as err:
         reason = err.strerror or str(err)
         raise ProblemError(one_line(f"{src}: expected a readable file, got {reason}")) from None
+    return parse_problem(parse_yaml(text, src), src)
+
+
+def parse_yaml(text: str, src: str = "<text>") -> Any:
+    """The YAML document in ``text`` as the loader reads it: safe (no tags run), duplicate
+    keys refused, ``1e-3`` a number as in YAML 1.2.
+
+    Raises
+    ------
+    ProblemError
+        One line with the line and column of a syntax error.
+    """
     try:
-        data = yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         raise _yaml_error(src, err) from None
     except RecursionError:
         raise ProblemError(
             f"{src}: expected valid YAML, got a structure nested too deeply"
         ) from None
-    return parse_problem(data, src)
 
 
 # ---- shipped problems ----------------------------------------------------------------

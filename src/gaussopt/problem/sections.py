@@ -1,11 +1,15 @@
-"""The sections of a problem file: one parser per top-level key, each ``(node, src, path)
--> spec``, and the checks across sections. Every error is a one-line :class:`ProblemError`
-naming the file and the key path (:mod:`gaussopt.problem.schema`).
+"""The sections of a problem file, declared as schema nodes (:mod:`gaussopt.problem.schema`)
+that validate each key and build the specs, and the checks across sections.
+
+:data:`PROBLEM` is the whole file: :func:`parse_problem` validates with it, and
+:func:`json_schema` exports it for editors (``gaussopt schema``). Every error is a one-line
+:class:`ProblemError` naming the file and the key path.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +19,9 @@ import numpy as np
 
 from .robot import Motors, Platform, Robot, Wheels, check_platform, motor_constant_from_datasheet, with_payload
 from .schema import (
-    MAX_STEPS, Field, ProblemError, check_field, expected, fields, join, mapping, missing, number,
+    ABSENT, EMPTY, MAX_STEPS, Choice, Ctx, Custom, Field, Integer, ListOf, Node, Number, Options,
+    Pair, ProblemError, Record, Seed, Text, Variant, check_field, expected, fields, join, mapping,
+    missing, number,
 )
 from .specs import (
     FINAL_KEYS, GUESSES, HOLDS, ISO8608_GD0, SCHEMES, TARGET_KINDS, TIMINGS, BumpsSpec, Disturbances,
@@ -23,190 +29,200 @@ from .specs import (
     SimulationSettings, TableSpec, TargetSpec, VoltageSchedule, Weights,
 )
 
-
-_PLATFORM = {
-    "mass": Field("positive", "m1 [kg]"),
-    "yaw_inertia": Field("positive", "J1 [kg m^2]"),
-    "com_offset": Field("nonnegative", "a [m]"),
-    "wheelbase": Field("positive", "b [m]"),
-}
-_WHEELS = {
-    "half_track": Field("positive", "l [m]"),
-    "radius": Field("positive", "r [m]"),
-    "mass": Field("nonnegative", "mk [kg]"),
-    "spin_inertia": Field("positive", "Jy [kg m^2]"),
-    "yaw_inertia": Field("nonnegative", "Jz [kg m^2]", default=0.0),
-}
-_MOTORS = {
-    "gear_ratio": Field("positive", "n [-]"),
-    "resistance": Field("positive", "R [ohm]"),
-    "inductance": Field("positive", "L [H]"),
-}
-_MOTOR_CONSTANT = Field("positive", "c [V s/rad]")
-_DATASHEET = {
-    "starting_torque": Field("positive", "M1 [N m]"),
-    "rated_torque": Field("positive", "M2 [N m]"),
-    "rated_speed": Field("positive", "gamma_H [rad/s]"),
-    "rated_voltage": Field("positive", "U_H [V]"),
-}
-_ROAD_RESISTANCE = {
-    "linear": Field("nonnegative", "mu_n [N s/m]", default=0.0),
-    "angular": Field("nonnegative", "mu_b [N m s]", default=0.0),
-}
-_ROBOT_SCALARS = {
-    "rolling_friction": Field("nonnegative", "delta [m]", default=0.0),
-    "gravity": Field("nonnegative", "g [m/s^2]", default=9.81),
-    "slip_friction": Field("nonnegative", "mu [-], 0 for no slip", default=0.0),
-}
-_INITIAL = {
-    "x": Field("any", "x [m]", 0.0),
-    "y": Field("any", "y [m]", 0.0),
-    "psi": Field("any", "psi [rad]", 0.0),
-    "V": Field("any", "V [m/s]", 0.0),
-    "Omega": Field("any", "Omega [rad/s]", 0.0),
-    "i1": Field("any", "i1 [A]", 0.0),
-    "i2": Field("any", "i2 [A]", 0.0),
-    "phi1": Field("any", "phi1 [rad]", 0.0),
-    "phi2": Field("any", "phi2 [rad]", 0.0),
-}
-_SIMULATION = {
-    "duration": Field("positive", "duration [s]"),
-    "dt": Field("positive", "dt [s]", default=1e-3),
-}
-_VOLTAGE_ENTRY = {
-    "t": Field("nonnegative", "t [s]"),
-    "U1": Field("any", "U1 [V]"),
-    "U2": Field("any", "U2 [V]"),
-}
+# =========================================================================================
+# robot
+# =========================================================================================
 
 
-# ---- section parsers: (node, src, path) -> value ---------------------------------------
-
-
-def _parse_name(node: Any, src: str, path: str) -> str:
-    if not isinstance(node, str) or not node.strip() or not node.isprintable():
-        raise expected(src, path, "a non-empty one-line string", node)
-    return node.strip()
-
-
-def _parse_platform(node: Any, src: str, path: str) -> Platform:
-    v = fields(node, src, path, _PLATFORM)
+def _platform(v: dict[str, Any], ctx: Ctx) -> Platform:
     if not v["com_offset"] < v["wheelbase"]:
-        raise expected(
-            src, join(path, "com_offset"),
+        raise ctx.expected(
+            "com_offset",
             f"a value in [0, wheelbase = {v['wheelbase']!r}) (with a >= b the casters carry "
             "no or negative load and the robot tips over the driving axle)",
-            node["com_offset"],
         )
     return Platform(**v)
 
 
-def _parse_wheels(node: Any, src: str, path: str) -> Wheels:
-    return Wheels(**fields(node, src, path, _WHEELS))
+PLATFORM = Record({
+    "mass": Number("positive", "m1 [kg]", doc="platform mass, without the driving wheels"),
+    "yaw_inertia": Number("positive", "J1 [kg m^2]", doc="platform yaw inertia about its centre of mass C1"),
+    "com_offset": Number("nonnegative", "a [m]", doc="distance from A (axle midpoint) to C1, along the heading; below the wheelbase"),
+    "wheelbase": Number("positive", "b [m]", doc="distance from A to the front casters' axle"),
+}, build=_platform, doc="the platform (body 1) without its driving wheels")
+
+WHEELS = Record({
+    "half_track": Number("positive", "l [m]", doc="half the distance between the driving wheels"),
+    "radius": Number("positive", "r [m]", doc="wheel radius"),
+    "mass": Number("nonnegative", "mk [kg]", doc="mass of one driving wheel"),
+    "spin_inertia": Number("positive", "Jy [kg m^2]", doc="inertia of one wheel about its axle"),
+    "yaw_inertia": Number("nonnegative", "Jz [kg m^2]", default=0.0, doc="inertia of one wheel about the vertical"),
+}, build=lambda v, ctx: Wheels(**v), doc="the two driving wheels (identical)")
 
 
-def _parse_motors(node: Any, src: str, path: str) -> Motors:
-    spec_keys = tuple(_MOTORS)
-    mapping(node, src, path, spec_keys, ("constant", "datasheet"))
-    v = {k: check_field(node[k], src, join(path, k), f) for k, f in _MOTORS.items()}
-    has_c, has_ds = "constant" in node, "datasheet" in node
+def _datasheet(v: dict[str, Any], ctx: Ctx) -> float:
+    if not v["starting_torque"] > v["rated_torque"]:
+        raise ctx.expected(
+            "starting_torque",
+            f"a value greater than rated_torque = {v['rated_torque']!r} "
+            "(else the motor constant of eq. 15 is <= 0)",
+        )
+    c = motor_constant_from_datasheet(**v)
+    if not (math.isfinite(c) and c > 0.0):
+        raise ctx.expected("", "a datasheet giving a positive, finite motor constant (eq. 15)", c)
+    return c
+
+
+DATASHEET = Record({
+    "starting_torque": Number("positive", "M1 [N m]", doc="stall torque at the rated voltage"),
+    "rated_torque": Number("positive", "M2 [N m]", doc="torque at the rated point"),
+    "rated_speed": Number("positive", "gamma_H [rad/s]", doc="motor shaft speed at the rated point"),
+    "rated_voltage": Number("positive", "U_H [V]", doc="rated voltage"),
+}, build=_datasheet, default=ABSENT, doc="datasheet values giving the motor constant by eq. 15: "
+   "c = (M1 - M2) U_H / (gamma_H M1); give either this or 'constant'")
+
+
+def _motors(v: dict[str, Any], ctx: Ctx) -> Motors:
+    has_c, has_ds = "constant" in ctx.node, "datasheet" in ctx.node
     if has_c and has_ds:
-        raise ProblemError(
-            f"{src}: {path}: expected exactly one of 'constant' or 'datasheet', got both"
-        )
+        raise ProblemError(f"{ctx.src}: {ctx.path}: expected exactly one of 'constant' or 'datasheet', got both")
     if not has_c and not has_ds:
-        raise missing(src, join(path, "constant"), " (give either 'constant' or 'datasheet')")
-    if has_c:
-        c = check_field(node["constant"], src, join(path, "constant"), _MOTOR_CONSTANT)
-    else:
-        dpath = join(path, "datasheet")
-        ds = fields(node["datasheet"], src, dpath, _DATASHEET)
-        if not ds["starting_torque"] > ds["rated_torque"]:
-            raise expected(
-                src, join(dpath, "starting_torque"),
-                f"a value greater than rated_torque = {ds['rated_torque']!r} "
-                "(else the motor constant of eq. 15 is <= 0)",
-                node["datasheet"]["starting_torque"],
-            )
-        c = motor_constant_from_datasheet(**ds)
-        if not (math.isfinite(c) and c > 0.0):  # pragma: no cover - guarded above
-            raise expected(src, dpath, "a datasheet giving a positive motor constant", c)
-    return Motors(constant=c, **v)
+        raise missing(ctx.src, ctx.at("constant"), " (give either 'constant' or 'datasheet')")
+    c = v["constant"] if has_c else v["datasheet"]
+    return Motors(gear_ratio=v["gear_ratio"], constant=c, resistance=v["resistance"], inductance=v["inductance"])
 
 
-def _parse_robot(node: Any, src: str, path: str) -> Robot:
-    mapping(
-        node, src, path, ("platform", "wheels", "motors"),
-        ("resistance", *_ROBOT_SCALARS),
+MOTORS = Record({
+    "gear_ratio": Number("positive", "n [-]", doc="gear ratio: the wheel torque is n c i"),
+    "constant": Number("positive", "c [V s/rad]", default=ABSENT,
+                       doc="motor constant (eq. 14-16), V s/rad = N m/A; give either this or 'datasheet'"),
+    "datasheet": DATASHEET,
+    "resistance": Number("positive", "R [ohm]", doc="armature resistance"),
+    "inductance": Number("positive", "L [H]", doc="armature inductance"),
+}, build=_motors, doc="the two DC motors (identical), eq. 14-15")
+
+ROAD_RESISTANCE = Record({
+    "linear": Number("nonnegative", "mu_n [N s/m]", default=0.0, doc="linear road resistance: force -mu_n V at A"),
+    "angular": Number("nonnegative", "mu_b [N m s]", default=0.0, doc="angular road resistance: moment -mu_b Omega"),
+}, default=EMPTY, doc="road resistance")
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, float) and math.isfinite(value)
+
+
+def _check_derived(robot: Robot, ctx: Ctx) -> None:
+    """The quantities that follow from the parameters (eq. 14's m and J, the static loads,
+    the friction bounds and breakaway voltages, n c and L/R) must be finite, and those the
+    model divides by must be normal positive numbers: values each plausible on its own can
+    still underflow or overflow together (a radius of 1e-170 squares to 0)."""
+    w, mo = robot.wheels, robot.motors
+    checks: list[tuple[str, str, Callable[[], float], bool]] = [
+        ("wheels.radius", "r^2", lambda: w.radius * w.radius, True),
+        ("wheels.half_track", "l^2", lambda: w.half_track * w.half_track, True),
+        ("motors.gear_ratio", "n c", lambda: mo.gear_ratio * mo.constant, True),
+        ("motors.inductance", "L/R", lambda: mo.inductance / mo.resistance, True),
+        ("platform.mass", "m (eq. 14)", lambda: robot.m, True),
+        ("platform.yaw_inertia", "J (eq. 14)", lambda: robot.J, True),
+        ("platform.mass", "the static loads", lambda: sum(robot.static_loads()), False),
+        ("rolling_friction", "the friction bounds delta N_k", lambda: float(robot.friction_bounds().sum()), False),
+        ("motors.resistance", "the breakaway voltage R delta N / (n c)",
+         lambda: mo.resistance * float(robot.friction_bounds().max()) / (mo.gear_ratio * mo.constant), False),
+    ]
+    with np.errstate(all="ignore"):
+        for key, name, fn, positive in checks:
+            try:
+                value = float(fn())
+            except (ZeroDivisionError, OverflowError):
+                value = math.nan
+            if not math.isfinite(value) or (positive and not value >= sys.float_info.min):
+                raw = ctx.node
+                for part in key.split("."):
+                    raw = raw.get(part) if isinstance(raw, dict) else None
+                raise ctx.expected(key, f"a value that keeps the derived quantities finite (with it {name} = "
+                                   f"{value:.3g})", raw)
+
+
+def _robot(v: dict[str, Any], ctx: Ctx) -> Robot:
+    robot = Robot(
+        platform=v["platform"], wheels=v["wheels"], motors=v["motors"],
+        resistance_linear=v["resistance"]["linear"], resistance_angular=v["resistance"]["angular"],
+        rolling_friction=v["rolling_friction"], gravity=v["gravity"], slip_friction=v["slip_friction"],
     )
-    platform = _parse_platform(node["platform"], src, join(path, "platform"))
-    wheels = _parse_wheels(node["wheels"], src, join(path, "wheels"))
-    motors = _parse_motors(node["motors"], src, join(path, "motors"))
-    road = fields(node.get("resistance", {}), src, join(path, "resistance"), _ROAD_RESISTANCE)
-    scalars = fields(
-        {k: node[k] for k in _ROBOT_SCALARS if k in node}, src, path, _ROBOT_SCALARS
-    )
-    return Robot(
-        platform=platform,
-        wheels=wheels,
-        motors=motors,
-        resistance_linear=road["linear"],
-        resistance_angular=road["angular"],
-        rolling_friction=scalars["rolling_friction"],
-        gravity=scalars["gravity"],
-        slip_friction=scalars["slip_friction"],
-    )
+    _check_derived(robot, ctx)
+    return robot
 
 
-def _parse_initial(node: Any, src: str, path: str) -> InitialState:
-    return InitialState(**fields(node, src, path, _INITIAL))
+ROBOT = Record({
+    "platform": PLATFORM,
+    "wheels": WHEELS,
+    "motors": MOTORS,
+    "resistance": ROAD_RESISTANCE,
+    "rolling_friction": Number("nonnegative", "delta [m]", default=0.0,
+                               doc="rolling friction coefficient of eq. 16: |M_fr,k| <= delta N_k"),
+    "gravity": Number("nonnegative", "g [m/s^2]", default=9.81, doc="gravitational acceleration"),
+    "slip_friction": Number("nonnegative", "mu [-], 0 for no slip", default=0.0,
+                            doc="tyre-road friction coefficient; 0: rolling without slip (eq. 2)"),
+}, build=_robot, doc="the robot: platform, two driving wheels, two DC motors, massless casters")
+
+# =========================================================================================
+# initial state, voltages, simulation, seed, name
+# =========================================================================================
+
+INITIAL = Record({
+    "x": Number("any", "x [m]", 0.0, doc="world x of A, the axle midpoint"),
+    "y": Number("any", "y [m]", 0.0, doc="world y of A"),
+    "psi": Number("any", "psi [rad]", 0.0, doc="heading, counter-clockwise from the world x axis"),
+    "V": Number("any", "V [m/s]", 0.0, doc="speed of A along the heading (eq. 4)"),
+    "Omega": Number("any", "Omega [rad/s]", 0.0, doc="yaw rate (eq. 4)"),
+    "i1": Number("any", "i1 [A]", 0.0, doc="armature current of motor 1 (the right-hand wheel)"),
+    "i2": Number("any", "i2 [A]", 0.0, doc="armature current of motor 2 (the left-hand wheel)"),
+    "phi1": Number("any", "phi1 [rad]", 0.0, doc="spin angle of wheel 1"),
+    "phi2": Number("any", "phi2 [rad]", 0.0, doc="spin angle of wheel 2"),
+}, build=lambda v, ctx: InitialState(**v), default=ABSENT, doc="the initial state (at rest at the origin by default)")
+
+VOLTAGE_KNOT = Record({
+    "t": Number("nonnegative", "t [s]", doc="from this time on (the first is 0, then increasing)"),
+    "U1": Number("any", "U1 [V]", doc="voltage of motor 1"),
+    "U2": Number("any", "U2 [V]", doc="voltage of motor 2"),
+})
 
 
-def _parse_voltages(node: Any, src: str, path: str) -> VoltageSchedule:
-    if not isinstance(node, list) or not node:
-        raise expected(src, path, "a non-empty list of {t, U1, U2} mappings", node)
+def _voltages(knots: list[dict[str, float]], ctx: Ctx) -> VoltageSchedule:
     times: list[float] = []
-    u1: list[float] = []
-    u2: list[float] = []
-    for k, entry in enumerate(node):
-        epath = f"{path}[{k}]"
-        v = fields(entry, src, epath, _VOLTAGE_ENTRY)
+    for k, v in enumerate(knots):
         if k == 0 and v["t"] != 0.0:
-            raise expected(src, f"{epath}.t", "0 (the schedule starts at t = 0)", entry["t"])
+            raise expected(ctx.src, f"{ctx.path}[0].t", "0 (the schedule starts at t = 0)", ctx.node[0]["t"])
         if k > 0 and not v["t"] > times[-1]:
-            raise expected(
-                src, f"{epath}.t",
-                f"a time greater than {path}[{k - 1}].t = {times[-1]!r}", entry["t"],
-            )
+            raise expected(ctx.src, f"{ctx.path}[{k}].t",
+                           f"a time greater than {ctx.path}[{k - 1}].t = {times[-1]!r}", ctx.node[k]["t"])
         times.append(v["t"])
-        u1.append(v["U1"])
-        u2.append(v["U2"])
-    return VoltageSchedule(times=tuple(times), U1=tuple(u1), U2=tuple(u2))
+    return VoltageSchedule(times=tuple(times), U1=tuple(v["U1"] for v in knots), U2=tuple(v["U2"] for v in knots))
 
 
-def _parse_simulation(node: Any, src: str, path: str) -> SimulationSettings:
-    v = fields(node, src, path, _SIMULATION)
+VOLTAGES = ListOf(VOLTAGE_KNOT, what="a non-empty list of {t, U1, U2} mappings", build=_voltages,
+                  default=ABSENT, doc="the voltage schedule: each knot holds from its t until the next")
+
+
+def _simulation(v: dict[str, float], ctx: Ctx) -> SimulationSettings:
     if v["dt"] > v["duration"]:
-        raise expected(
-            src, join(path, "dt"), f"a step no longer than duration = {v['duration']!r}",
-            node["dt"],
-        )
+        raise ctx.expected("dt", f"a step no longer than duration = {v['duration']!r}")
     if v["duration"] / v["dt"] > MAX_STEPS:
-        raise expected(
-            src, join(path, "dt"),
-            f"at most {MAX_STEPS:g} steps (duration / dt = {v['duration'] / v['dt']:.3g})",
-            node["dt"],
-        )
+        raise ctx.expected("dt", f"at most {MAX_STEPS:g} steps (duration / dt = {v['duration'] / v['dt']:.3g})")
     return SimulationSettings(**v)
 
 
-def _parse_target(node: Any, src: str, path: str) -> TargetSpec:
-    return parse_target(node, src, path)
+SIMULATION = Record({
+    "duration": Number("positive", "duration [s]", doc="simulated time"),
+    "dt": Number("positive", "dt [s]", default=1e-3, doc="fixed step of the integration and the output"),
+}, build=_simulation, default=ABSENT, doc="the simulated time and step (with 'voltages')")
 
+NAME = Text(default=ABSENT, doc="the problem's name (default: the file name without .yaml)")
+SEED = Seed(default=ABSENT, doc="seed of the random disturbances (default 0)")
 
-def _parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
-    return parse_optimize(node, src, path)
-
+# =========================================================================================
+# disturbances (eq. 17, Fig. 4)
+# =========================================================================================
 
 _SUSPENSION = {
     "stiffness": Field("positive", "c of eq. 17 [N/m]"),
@@ -284,54 +300,71 @@ _PAYLOAD = {
 }
 
 
-def _parse_payload(node: Any, src: str, path: str):
-    mapping(node, src, path, ("mass", "time", "position"), ("mode", "yaw_inertia"))
-    v = fields({k: node[k] for k in _PAYLOAD if k in node}, src, path, _PAYLOAD)
-    pos = node["position"]
-    if not isinstance(pos, list) or len(pos) != 2:
-        raise expected(src, join(path, "position"), "[x1, y1] in the platform frame [m]", pos)
-    pos = tuple(number(c, src, f"{join(path, 'position')}[{k}]", "", "[m]") for k, c in enumerate(pos))
-    mode = node.get("mode", "continuous")
-    if mode not in ("continuous", "drop"):
-        raise expected(src, join(path, "mode"), "continuous or drop", mode)
-    return PayloadSpec(v["mass"], v["time"], pos, mode, v["yaw_inertia"])
 
 
-def _point(node: Any, src: str, path: str) -> tuple[float, float]:
-    if not isinstance(node, list) or len(node) != 2:
-        raise expected(src, path, "[x1, y1] in the platform frame [m]", node)
-    return tuple(number(c, src, f"{path}[{k}]", "", "[m]") for k, c in enumerate(node))
+_ROAD_SCHEMA_NODE = Variant("kind", {
+    "bumps": Record({
+        "kind": Choice(("bumps",)),
+        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
+                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
+        "amplitude": Record({"mean": Number("any", "[m]"), "std": Number("nonnegative", "[m]", 0.0)},
+                            doc="height of each bump, normal distribution"),
+        "spacing": Record({"mean": Number("positive", "[m]"), "std": Number("nonnegative", "[m]", 0.0)},
+                          doc="start-to-start distance of the bumps (at least one width)"),
+        "width": Number("positive", "[m]", doc="length of one raised-cosine bump"),
+        "length": Number("positive", "[m]", 100.0, doc="length of road generated; flat beyond it"),
+        "start": Number("nonnegative", "[m]", ABSENT, doc="first bump (default: one mean spacing)"),
+    }),
+    "table": Record({
+        "kind": Choice(("table",)),
+        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
+                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
+        "s": Custom(schema={"type": "array", "items": {"type": "number"}, "minItems": 2},
+                    doc="distance travelled [m], increasing"),
+        "h": Custom(schema={"type": "array", "items": {"type": "number"}, "minItems": 2},
+                    doc="road height [m] at each s, linear in between"),
+    }),
+    "iso8608": Record({
+        "kind": Choice(("iso8608",)),
+        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
+                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
+        "class": Choice(tuple(ISO8608_GD0), doc="ISO 8608 road class"),
+        "wavelength": Record({"min": Number("positive", "[m]", 0.35), "max": Number("positive", "[m]", 90.0)},
+                             default=EMPTY, doc="the band of the profile"),
+        "length": Number("positive", "[m]", 100.0, doc="length of road generated; flat beyond it"),
+        "step": Number("positive", "[m]", 0.05, doc="spacing of the table"),
+    }),
+}, doc="a rough road under the body (eq. 17)")
+"""The road section's shape, for the exported JSON Schema (validation is :func:`_parse_road`)."""
 
+ROAD = Custom(parse_fn=_parse_road, schema=_ROAD_SCHEMA_NODE.json_schema(), default=ABSENT,
+              doc="a rough road under the body (eq. 17): bumps, a table or an ISO 8608 profile")
 
-_MOVING = {
-    "mass": Field("positive", "moving payload mass [kg]"),
-    "period": Field("positive", "period of the path [s]"),
-    "yaw_inertia": Field("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
-}
+PAYLOAD = Record({
+    "mass": Number("positive", "payload mass [kg]"),
+    "time": Number("nonnegative", "landing time [s]"),
+    "position": Pair(doc="where it lands, [x1, y1] in the platform frame from A [m]"),
+    "mode": Choice(("continuous", "drop"), default="continuous", what="continuous or drop",
+                   doc="continuous: velocities continuous (Fig. 4b); drop: a plastic impact"),
+    "yaw_inertia": Number("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
+}, build=lambda v, ctx: PayloadSpec(v["mass"], v["time"], v["position"], v["mode"], v["yaw_inertia"]),
+   default=ABSENT, doc="a payload that lands on the platform at a given time (Fig. 4b)")
 
+MOVING_PAYLOAD = Record({
+    "mass": Number("positive", "moving payload mass [kg]"),
+    "from": Pair(doc="r0: one end of its path, platform frame from A [m]"),
+    "to": Pair(doc="r1: the other end [m]"),
+    "period": Number("positive", "period of the path [s]"),
+    "yaw_inertia": Number("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
+}, build=lambda v, ctx: MovingPayloadSpec(v["mass"], v["from"], v["to"], v["period"], v["yaw_inertia"]),
+   default=ABSENT, doc="a payload moving on the platform along r(t) = r0 + (r1 - r0)(1 - cos(2 pi t / T))/2")
 
-def _parse_moving_payload(node: Any, src: str, path: str, robot_node: Any):
-    mapping(node, src, path, ("mass", "from", "to", "period"), ("yaw_inertia",))
-    v = fields({k: node[k] for k in _MOVING if k in node}, src, path, _MOVING)
-    a = _point(node["from"], src, join(path, "from"))
-    b = _point(node["to"], src, join(path, "to"))
-    return MovingPayloadSpec(v["mass"], a, b, v["period"], v["yaw_inertia"])
-
-
-def _parse_disturbances(node: Any, src: str, path: str):
-    mapping(node, src, path, (), ("road", "payload", "moving_payload"))
-    road = _parse_road(node["road"], src, join(path, "road")) if "road" in node else None
-    payload = _parse_payload(node["payload"], src, join(path, "payload")) if "payload" in node else None
-    moving = None
-    if "moving_payload" in node:
-        moving = _parse_moving_payload(node["moving_payload"], src, join(path, "moving_payload"), None)
-    return Disturbances(road=road, payload=payload, moving_payload=moving)
-
-
-def _parse_seed(node: Any, src: str, path: str) -> int:
-    if isinstance(node, bool) or not isinstance(node, int) or node < 0 or node >= 2**63:
-        raise expected(src, path, "a non-negative integer seed", node)
-    return int(node)
+DISTURBANCES = Record({
+    "road": ROAD,
+    "payload": PAYLOAD,
+    "moving_payload": MOVING_PAYLOAD,
+}, build=lambda v, ctx: Disturbances(road=v["road"], payload=v["payload"], moving_payload=v["moving_payload"]),
+   default=ABSENT, doc="random and abrupt disturbing forces")
 
 
 def _check_disturbances(parsed: dict[str, Any], src: str) -> None:
@@ -344,240 +377,202 @@ def _check_disturbances(parsed: dict[str, Any], src: str) -> None:
         for key, (px, py) in (("from", mp.start_at), ("to", mp.end_at)):
             if not (0.0 <= px < plat.wheelbase and abs(py) < l):
                 raise expected(src, f"disturbances.moving_payload.{key}",
-                                "a point over the platform, 0 <= x1 < wheelbase and |y1| < half_track", [px, py])
+                               "a point over the platform, 0 <= x1 < wheelbase and |y1| < half_track", [px, py])
     if dist.payload is None:
         return
     loaded = with_payload(parsed["robot"], dist.payload)
     why = check_platform(loaded.platform, loaded.wheels.half_track)
     if why:
         raise expected(src, "disturbances.payload.position", f"a position where the robot stands ({why})",
-                        list(dist.payload.position))
+                       list(dist.payload.position))
 
+# =========================================================================================
+# target
+# =========================================================================================
 
-def _check_optimization(parsed: dict[str, Any], src: str) -> None:
-    if "target" in parsed:
-        check_problem(parsed, src)
-
-
-# ---- target ---------------------------------------------------------------------------
-
-# kind -> {key: (field kind, meaning, default)}; "required" defaults are None
-_SHAPE_KEYS: dict[str, dict[str, tuple[str, str, Any]]] = {
-    "line": {"length": ("positive", "length [m]", None)},
-    "circle": {
-        "radius": ("positive", "radius [m]", None),
-        "turns": ("positive", "turns [-]", 1.0),
-    },
-    "figure_eight": {
-        "amplitude": ("positive", "amplitude A [m]", None),
-        "turns": ("positive", "turns [-]", 1.0),
-    },
-    "lane_change": {
-        "offset": ("any", "lateral offset [m], + to the left", None),
-        "length": ("positive", "length of the run along x [m]", None),
-        "transition": ("positive", "length of the lateral move [m]", None),
-    },
+_TIMING = Choice(TIMINGS, default="fixed", what="fixed or free",
+                 doc="fixed: a time law over 'duration'; free: the optimiser picks s(t) and T")
+_BOUNDS_T = {
+    "min_duration": Number("positive", "[s]", ABSENT, doc="free timing: lower bound of T (default T/20)"),
+    "max_duration": Number("positive", "[s]", ABSENT, doc="free timing: upper bound of T (default 20 T)"),
 }
-_COMMON_KEYS = ("kind", "timing", "duration", "ramp_up", "ramp_down", "min_duration", "max_duration")
-_SHAPE_ONLY = ("origin", "rotation")
+_SHAPE_COMMON = {
+    "timing": _TIMING,
+    "duration": Number("positive", "[s]", ABSENT, doc="T (fixed timing: required; free: the first guess)"),
+    "ramp_up": Number("nonnegative", "[s]", 0.0, doc="C3 ramp of the progress at the start"),
+    "ramp_down": Number("nonnegative", "[s]", 0.0, doc="C3 ramp of the progress at the end"),
+    "origin": Pair(what="a pair [x, y] [m]", meaning="", default=(0.0, 0.0), doc="placement of the shape [m]"),
+    "rotation": Number("any", "[rad]", 0.0, doc="rotation of the shape [rad]"),
+    **_BOUNDS_T,
+}
+_SHAPES: dict[str, dict[str, Node]] = {
+    "line": {"length": Number("positive", "length [m]")},
+    "circle": {"radius": Number("positive", "radius [m]"), "turns": Number("positive", "turns [-]", 1.0),
+               "direction": Choice(("left", "right"), default="left", what="left or right")},
+    "figure_eight": {"amplitude": Number("positive", "amplitude A [m]"), "turns": Number("positive", "turns [-]", 1.0)},
+    "lane_change": {"offset": Number("any", "lateral offset [m], + to the left"),
+                    "length": Number("positive", "length of the run along x [m]"),
+                    "transition": Number("positive", "length of the lateral move [m]")},
+}
+
+
+def _timing_keys(v: dict[str, Any], ctx: Ctx, allowed_fixed: tuple[str, ...]) -> None:
+    """With fixed timing the bounds of T are not keys of the section."""
+    if v["timing"] == "fixed":
+        for key in ("min_duration", "max_duration"):
+            if key in ctx.node:
+                raise ProblemError(f"{ctx.src}: {ctx.at(key)}: unknown key (expected one of: "
+                                   f"{', '.join(sorted(allowed_fixed))})")
+
+
+def _duration_bounds(v: dict[str, Any], ctx: Ctx, duration: float | None) -> None:
+    lo, hi = v["min_duration"], v["max_duration"]
+    if lo is not None and hi is not None and not lo < hi:
+        raise ctx.expected("max_duration", f"a value greater than min_duration = {lo!r}")
+    if v["timing"] == "free" and duration is not None:
+        if (lo is not None and duration < lo) or (hi is not None and duration > hi):
+            raise ctx.expected("duration", "a first guess within [min_duration, max_duration]")
+
+
+def _shape(kind: str) -> Callable[[dict[str, Any], Ctx], TargetSpec]:
+    def build(v: dict[str, Any], ctx: Ctx) -> TargetSpec:
+        allowed = tuple(k for k in ("kind", *_SHAPES[kind], *_SHAPE_COMMON) if not k.endswith("_duration"))
+        _timing_keys(v, ctx, allowed)
+        if v["timing"] == "fixed" and v["duration"] is None:
+            raise missing(ctx.src, ctx.at("duration"))
+        params = {k: v[k] for k in _SHAPES[kind]}
+        if kind == "lane_change" and not params["transition"] <= params["length"]:
+            raise ctx.expected("transition", f"at most length = {params['length']!r}")
+        duration = v["duration"]
+        if duration is not None and not v["ramp_up"] + v["ramp_down"] < duration:
+            raise ctx.expected("ramp_up", f"ramp_up + ramp_down < duration = {duration!r}", ctx.node.get("ramp_up", 0.0))
+        _duration_bounds(v, ctx, duration)
+        return TargetSpec(kind=kind, params=params, duration=duration, timing=v["timing"], ramp_up=v["ramp_up"],
+                          ramp_down=v["ramp_down"], origin=v["origin"], rotation=v["rotation"],
+                          min_duration=v["min_duration"], max_duration=v["max_duration"])
+    return build
+
+
+def _waypoint_rows(value: Any, src: str, path: str) -> list:
+    """The rows as given (their width is checked with the timing, in the build)."""
+    if not isinstance(value, list) or len(value) < 2:
+        raise expected(src, path, "a list of at least two [t, x, y] (or, free timing, [x, y]) rows", value)
+    return value
+
+
+def _waypoints(v: dict[str, Any], ctx: Ctx) -> TargetSpec:
+    free = v["timing"] == "free"
+    _timing_keys(v, ctx, ("kind", "timing", "duration", "waypoints"))
+    src, wpath, wp = ctx.src, ctx.at("waypoints"), v["waypoints"]
+    if not free and v["duration"] is not None:
+        raise ctx.expected("duration", "no duration (it is the last waypoint's t)")
+    width, form = (2, "[x, y]") if free else (3, "[t, x, y]")
+    rows = []
+    for k, row in enumerate(wp):
+        rpath = f"{wpath}[{k}]"
+        if not isinstance(row, list) or len(row) != width:
+            hint = " (timing: free takes [x, y] rows, timed waypoints [t, x, y])"
+            raise expected(src, rpath, f"a row {form}{hint}", row)
+        rows.append([number(c, src, f"{rpath}[{j}]") for j, c in enumerate(row)])
+    rows_a = np.array(rows)
+    if free:
+        seg = np.hypot(*np.diff(rows_a, axis=0).T)
+        bad = np.flatnonzero(seg <= 0.0)
+        if bad.size:
+            raise expected(src, f"{wpath}[{bad[0] + 1}]", f"a point different from {wpath}[{bad[0]}]", wp[bad[0] + 1])
+        params = {"points": tuple(map(tuple, rows_a.tolist()))}
+        duration = v["duration"]
+    else:
+        times, points = rows_a[:, 0], rows_a[:, 1:]
+        if times[0] != 0.0:
+            raise expected(src, f"{wpath}[0][0]", "t = 0 (the target starts at t = 0)", wp[0][0])
+        for k in range(1, len(times)):
+            if not times[k] > times[k - 1]:
+                raise expected(src, f"{wpath}[{k}][0]", f"a time greater than {wpath}[{k - 1}][0] = {times[k - 1]!r}", wp[k][0])
+        params = {"points": tuple(map(tuple, points.tolist())), "times": tuple(times.tolist())}
+        duration = float(times[-1])
+    _duration_bounds(v, ctx, duration)
+    return TargetSpec(kind="waypoints", params=params, duration=duration, timing=v["timing"],
+                      min_duration=v["min_duration"], max_duration=v["max_duration"])
+
+
+TARGET = Variant("kind", {
+    **{kind: Record({"kind": Choice((kind,)), **keys, **_SHAPE_COMMON}, build=_shape(kind))
+       for kind, keys in _SHAPES.items()},
+    "waypoints": Record({
+        "kind": Choice(("waypoints",), default="waypoints"),
+        "timing": _TIMING,
+        "duration": Number("positive", "[s]", ABSENT, doc="free timing: the first guess of T"),
+        "waypoints": Custom(parse_fn=_waypoint_rows, schema={
+            "type": "array", "minItems": 2,
+            "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 3}},
+            doc="fixed timing: [[t, x, y], ...] (t from 0, increasing); free: [[x, y], ...]"),
+        **_BOUNDS_T,
+    }, build=_waypoints),
+}, what=f"one of: {', '.join(TARGET_KINDS)}", missing_note=f" (one of: {', '.join(TARGET_KINDS)})",
+   infer=lambda node: "waypoints" if "waypoints" in node else None,
+   infer_schema=("waypoints", {"required": ["waypoints"]}), default=ABSENT,
+   doc="the target path of the voltage optimiser: a shape with a time law, or waypoints")
 
 
 def parse_target(node: Any, src: str, path: str) -> TargetSpec:
-    """Validate the ``target`` section of a problem file (see the README).
-
-    Raises
-    ------
-    gaussopt.problem.ProblemError
-        One line naming the file, the key and what was expected.
-    """
+    """Validate a ``target`` section (:data:`TARGET`)."""
     if not isinstance(node, dict):
         raise expected(src, path, "a mapping (kind: figure_eight, ... or waypoints: [...])", node)
-    kind = node.get("kind", "waypoints" if "waypoints" in node else None)
-    if kind is None:
-        raise ProblemError(f"{src}: {join(path, 'kind')}: missing required key (one of: {', '.join(TARGET_KINDS)})")
-    if kind not in TARGET_KINDS:
-        raise expected(src, join(path, "kind"), f"one of: {', '.join(TARGET_KINDS)}", kind)
-    timing = node.get("timing", "fixed")
-    if timing not in TIMINGS:
-        raise expected(src, join(path, "timing"), "fixed or free", timing)
-    free = timing == "free"
+    return TARGET.parse(node, src, path)
 
-    def num(key, adjective="positive", meaning="[s]"):
-        x = number(node[key], src, join(path, key), adjective, meaning)
-        if adjective == "positive" and not x > 0.0:
-            raise expected(src, join(path, key), f"a positive number ({meaning})", node[key])
-        if adjective == "non-negative" and not x >= 0.0:
-            raise expected(src, join(path, key), f"a non-negative number ({meaning})", node[key])
-        return x
+# =========================================================================================
+# optimize
+# =========================================================================================
 
-    params: dict[str, Any] = {}
-    if kind == "waypoints":
-        # no ramps (the times are given); the duration of timed waypoints is their last t
-        allowed = ("kind", "timing", "duration") + (("min_duration", "max_duration") if free else ())
-        mapping(node, src, path, ("waypoints",), allowed)
-        if not free and "duration" in node:
-            raise expected(src, join(path, "duration"), "no duration (it is the last waypoint's t)", node["duration"])
-        wp = node["waypoints"]
-        wpath = join(path, "waypoints")
-        width = 2 if free else 3
-        form = "[x, y]" if free else "[t, x, y]"
-        if not isinstance(wp, list) or len(wp) < 2:
-            raise expected(src, wpath, f"a list of at least two {form} rows", wp)
-        rows = []
-        for k, row in enumerate(wp):
-            rpath = f"{wpath}[{k}]"
-            if not isinstance(row, list) or len(row) != width:
-                hint = " (timing: free takes [x, y] rows, timed waypoints [t, x, y])"
-                raise expected(src, rpath, f"a row {form}{hint}", row)
-            rows.append([number(v, src, f"{rpath}[{j}]") for j, v in enumerate(row)])
-        rows_a = np.array(rows)
-        if free:
-            points = rows_a
-            seg = np.hypot(*np.diff(points, axis=0).T)
-            bad = np.flatnonzero(seg <= 0.0)
-            if bad.size:
-                raise expected(src, f"{wpath}[{bad[0] + 1}]", f"a point different from {wpath}[{bad[0]}]", wp[bad[0] + 1])
-            params = {"points": tuple(map(tuple, points.tolist()))}
-            duration = num("duration") if "duration" in node else None
-        else:
-            times, points = rows_a[:, 0], rows_a[:, 1:]
-            if times[0] != 0.0:
-                raise expected(src, f"{wpath}[0][0]", "t = 0 (the target starts at t = 0)", wp[0][0])
-            for k in range(1, len(times)):
-                if not times[k] > times[k - 1]:
-                    raise expected(src, f"{wpath}[{k}][0]", f"a time greater than {wpath}[{k - 1}][0] = {times[k - 1]!r}", wp[k][0])
-            params = {"points": tuple(map(tuple, points.tolist())), "times": tuple(times.tolist())}
-            duration = float(times[-1])
-        origin, rotation, ramp_up, ramp_down = (0.0, 0.0), 0.0, 0.0, 0.0
-    else:
-        spec = _SHAPE_KEYS[kind]
-        required = tuple(k for k, v in spec.items() if v[2] is None)
-        optional = tuple(k for k, v in spec.items() if v[2] is not None)
-        common = _COMMON_KEYS if free else tuple(k for k in _COMMON_KEYS if not k.endswith("_duration"))
-        allowed = optional + common + _SHAPE_ONLY + (("direction",) if kind == "circle" else ())
-        mapping(node, src, path, required + (() if free else ("duration",)), allowed)
-        for key, (adj, meaning, default) in spec.items():
-            if key in node:
-                adjective = {"positive": "positive", "any": ""}[adj]
-                params[key] = num(key, adjective, meaning)
-            else:
-                params[key] = default
-        if kind == "circle":
-            direction = node.get("direction", "left")
-            if direction not in ("left", "right"):
-                raise expected(src, join(path, "direction"), "left or right", direction)
-            params["direction"] = direction
-        if kind == "lane_change" and "transition" in params and not params["transition"] <= params["length"]:
-            raise expected(src, join(path, "transition"), f"at most length = {params['length']!r}", node["transition"])
-        duration = num("duration") if "duration" in node else None
-        ramp_up = num("ramp_up", "non-negative") if "ramp_up" in node else 0.0
-        ramp_down = num("ramp_down", "non-negative") if "ramp_down" in node else 0.0
-        if duration is not None and not ramp_up + ramp_down < duration:
-            raise expected(src, join(path, "ramp_up"), f"ramp_up + ramp_down < duration = {duration!r}", node.get("ramp_up", 0.0))
-        origin = (0.0, 0.0)
-        if "origin" in node:
-            o = node["origin"]
-            if not isinstance(o, list) or len(o) != 2:
-                raise expected(src, join(path, "origin"), "a pair [x, y] [m]", o)
-            origin = tuple(number(v, src, f"{join(path, 'origin')}[{j}]") for j, v in enumerate(o))
-        rotation = num("rotation", "", "[rad]") if "rotation" in node else 0.0
-    lo = num("min_duration") if "min_duration" in node else None
-    hi = num("max_duration") if "max_duration" in node else None
-    if lo is not None and hi is not None and not lo < hi:
-        raise expected(src, join(path, "max_duration"), f"a value greater than min_duration = {lo!r}", node["max_duration"])
-    if free and duration is not None:
-        if (lo is not None and duration < lo) or (hi is not None and duration > hi):
-            raise expected(src, join(path, "duration"), "a first guess within [min_duration, max_duration]", node["duration"])
-    return TargetSpec(
-        kind=kind, params=params, duration=duration, timing=timing, ramp_up=ramp_up,
-        ramp_down=ramp_down, origin=origin, rotation=rotation, min_duration=lo, max_duration=hi,
+
+def _optimize(v: dict[str, Any], ctx: Ctx) -> OptimizeSettings:
+    if v["scheme"] == "hermite_simpson" and "degree" in ctx.node and v["degree"] != 3:
+        raise ctx.expected("degree", "3 or no degree (Hermite-Simpson is cubic)")
+    return OptimizeSettings(
+        intervals=v["intervals"], degree=v["degree"] if v["scheme"] != "hermite_simpson" else 3,
+        scheme=v["scheme"], voltage_hold=v["voltage_hold"], voltage_bound=v["voltage_bound"],
+        current_bound=v["current_bound"], weights=v["weights"], final=v["final"],
+        lateral_friction=v["lateral_friction"], friction_smoothing=v["friction_smoothing"],
+        friction_smoothing_start=v["friction_smoothing_start"], guess=v["guess"],
+        max_iterations=v["max_iterations"], tolerance=v["tolerance"], ipopt=v["ipopt"],
     )
 
 
-# ---- optimize -------------------------------------------------------------------------
+WEIGHTS = Record({
+    "tracking": Number("nonnegative", "[1/(m^2 s)]", 100.0, doc="weight of int |p - p_ref|^2 dt"),
+    "effort": Number("nonnegative", "[1/(V^2 s)]", 1e-4, doc="weight of int |U|^2 dt"),
+    "energy": Number("nonnegative", "[1/J]", 0.0, doc="weight of int (U1 i1 + U2 i2) dt"),
+    "final_time": Number("nonnegative", "[1/s]", ABSENT, doc="weight of T (free timing only; default 1 if free)"),
+}, build=lambda v, ctx: Weights(**v), default=EMPTY, doc="objective weights")
+
+FINAL = Record({k: Number("any", "", ABSENT) for k in FINAL_KEYS},
+               build=lambda v, ctx: {k: x for k, x in v.items() if x is not None}, default=EMPTY,
+               doc="final-state equalities, a subset of x, y, psi, V, Omega, i1, i2 [SI]")
+
+OPTIMIZE = Record({
+    "intervals": Integer(1, 100_000, 100, doc="N, the collocation intervals"),
+    "degree": Integer(1, 9, 3, doc="collocation degree (Legendre, Radau; Hermite-Simpson is cubic)"),
+    "scheme": Choice(SCHEMES, default="legendre"),
+    "voltage_hold": Choice(HOLDS, default="linear", doc="linear (piecewise linear, continuous) or zero_order"),
+    "voltage_bound": Number("positive", "[V]", 24.0, doc="|U_k| <= bound at every knot"),
+    "current_bound": Number("positive", "[A]", 20.0, doc="|i_k| <= bound at every collocation point"),
+    "weights": WEIGHTS,
+    "final": FINAL,
+    "lateral_friction": Number("positive", "mu [-]", ABSENT, doc="no skid: |F_lat| <= mu (N1 + N2) at every point"),
+    "friction_smoothing": Number("positive", "eps [rad/s]", 1e-2, doc="width of the friction sign tanh(phi'/eps)"),
+    "friction_smoothing_start": Number("positive", "eps [rad/s]", ABSENT,
+                                       doc="width of a first solve of the continuation (default 10 x friction_smoothing)"),
+    "guess": Choice(GUESSES, default="target", doc="target (kinematic inverse) or simulation"),
+    "max_iterations": Integer(1, 100_000, 500, doc="IPOPT max_iter"),
+    "tolerance": Number("positive", "IPOPT tol [-]", 1e-6, doc="IPOPT tol"),
+    "ipopt": Options(doc="further IPOPT options, passed as they are"),
+}, build=_optimize, default=ABSENT, doc="settings of the voltage optimiser (with 'target')")
+
 
 def parse_optimize(node: Any, src: str, path: str) -> OptimizeSettings:
-    """Validate the ``optimize`` section of a problem file.
-
-    Raises
-    ------
-    gaussopt.problem.ProblemError
-        One line naming the file, the key and what was expected.
-    """
-    keys = ("intervals", "degree", "scheme", "voltage_hold", "voltage_bound", "current_bound",
-            "weights", "final", "lateral_friction", "friction_smoothing", "friction_smoothing_start", "guess",
-            "max_iterations", "tolerance", "ipopt")
-    mapping(node, src, path, (), keys)
-
-    def integer(key, lo, hi, default):
-        if key not in node:
-            return default
-        v = node[key]
-        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-            raise expected(src, join(path, key), f"an integer in [{lo}, {hi}]", v)
-        return v
-
-    def choice(key, options, default):
-        v = node.get(key, default)
-        if v not in options:
-            raise expected(src, join(path, key), f"one of: {', '.join(options)}", v)
-        return v
-
-    num = fields(
-        {k: node[k] for k in ("voltage_bound", "current_bound", "friction_smoothing", "friction_smoothing_start",
-                              "tolerance") if k in node},
-        src, path,
-        {"voltage_bound": Field("positive", "[V]", 24.0), "current_bound": Field("positive", "[A]", 20.0),
-         "friction_smoothing": Field("positive", "eps [rad/s]", 1e-2),
-         "friction_smoothing_start": Field("positive", "eps [rad/s]", -1.0),
-         "tolerance": Field("positive", "IPOPT tol [-]", 1e-6)},
-    )
-    scheme = choice("scheme", SCHEMES, "legendre")
-    degree = integer("degree", 1, 9, 3)
-    if scheme == "hermite_simpson" and "degree" in node and degree != 3:
-        raise expected(src, join(path, "degree"), "3 or no degree (Hermite-Simpson is cubic)", node["degree"])
-    w = fields(node.get("weights", {}), src, join(path, "weights"), {
-        "tracking": Field("nonnegative", "[1/(m^2 s)]", 100.0),
-        "effort": Field("nonnegative", "[1/(V^2 s)]", 1e-4),
-        "energy": Field("nonnegative", "[1/J]", 0.0),
-        "final_time": Field("nonnegative", "[1/s]", -1.0),
-    })
-    if w["final_time"] < 0.0:  # not given
-        w["final_time"] = None
-    final: dict[str, float] = {}
-    if "final" in node:
-        fpath = join(path, "final")
-        mapping(node["final"], src, fpath, (), FINAL_KEYS)
-        final = {k: number(v, src, join(fpath, k)) for k, v in node["final"].items()}
-    mu = None
-    if "lateral_friction" in node:
-        mu = fields({"lateral_friction": node["lateral_friction"]}, src, path,
-                     {"lateral_friction": Field("positive", "mu [-]")})["lateral_friction"]
-    ipopt: dict[str, Any] = {}
-    if "ipopt" in node:
-        ipath = join(path, "ipopt")
-        mapping(node["ipopt"], src, ipath, (), tuple(node["ipopt"]) if isinstance(node["ipopt"], dict) else ())
-        for k, v in node["ipopt"].items():
-            if isinstance(v, bool) or not isinstance(v, (int, float, str)):
-                raise expected(src, join(ipath, k), "a number or a string (an IPOPT option)", v)
-            ipopt[k] = v
-    return OptimizeSettings(
-        intervals=integer("intervals", 1, 100_000, 100),
-        degree=degree if scheme != "hermite_simpson" else 3,
-        scheme=scheme,
-        voltage_hold=choice("voltage_hold", HOLDS, "linear"),
-        voltage_bound=num["voltage_bound"],
-        current_bound=num["current_bound"],
-        weights=Weights(**w),
-        final=final,
-        lateral_friction=mu,
-        friction_smoothing=num["friction_smoothing"],
-        friction_smoothing_start=num["friction_smoothing_start"] if num["friction_smoothing_start"] > 0 else None,
-        guess=choice("guess", GUESSES, "target"),
-        max_iterations=integer("max_iterations", 1, 100_000, 500),
-        tolerance=num["tolerance"],
-        ipopt=ipopt,
-    )
+    """Validate an ``optimize`` section (:data:`OPTIMIZE`)."""
+    return OPTIMIZE.parse(node, src, path)
 
 
 def check_problem(parsed: dict[str, Any], src: str) -> None:
@@ -620,28 +615,43 @@ def check_problem(parsed: dict[str, Any], src: str) -> None:
 
 
 
-# ---- the whole file -----------------------------------------------------------------------
+
+def _check_optimization(parsed: dict[str, Any], src: str) -> None:
+    if "target" in parsed:
+        check_problem(parsed, src)
+
+# =========================================================================================
+# the whole file
+# =========================================================================================
 
 
 @dataclass(frozen=True)
 class _Section:
-    parse: Callable[[Any, str, str], Any]
+    """A top-level section: its node (or a parser ``(node, src, path) -> value``)."""
+
+    parse: Node | Callable[[Any, str, str], Any]
     required: bool = False
+
+    @property
+    def node(self) -> Node:
+        if isinstance(self.parse, Node):
+            return self.parse
+        return Custom(parse_fn=self.parse, schema={}, default=ABSENT)
 
 
 _SECTIONS: dict[str, _Section] = {
-    "name": _Section(_parse_name),
-    "robot": _Section(_parse_robot, required=True),
-    "initial": _Section(_parse_initial),
-    "voltages": _Section(_parse_voltages),
-    "simulation": _Section(_parse_simulation),
-    "target": _Section(_parse_target),
-    "optimize": _Section(_parse_optimize),
-    "disturbances": _Section(_parse_disturbances),
-    "seed": _Section(_parse_seed),
+    "name": _Section(NAME),
+    "robot": _Section(ROBOT, required=True),
+    "initial": _Section(INITIAL),
+    "voltages": _Section(VOLTAGES),
+    "simulation": _Section(SIMULATION),
+    "target": _Section(TARGET),
+    "optimize": _Section(OPTIMIZE),
+    "disturbances": _Section(DISTURBANCES),
+    "seed": _Section(SEED),
 }
-"""The allowed top-level sections and their parsers. To add a section: write a parser
-``(node, src, path) -> value`` and add an entry here; its value is then available to
+"""The top-level sections and their nodes. To add a section: declare its node (or write a
+parser ``(node, src, path) -> value``) and add an entry here; its value is then available to
 :func:`parse_problem` as ``parsed[key]`` (the node itself stays in ``Problem.raw``)."""
 
 _REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
@@ -653,6 +663,30 @@ _REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
 
 _CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (_check_optimization, _check_disturbances)
 """Checks across parsed sections, ``(parsed, src) -> None``, raising ProblemError."""
+
+JSON_SCHEMA_ID = "https://gaussopt.invalid/problem.schema.json"
+
+
+def json_schema() -> dict[str, Any]:
+    """The JSON Schema (draft 2020-12) of a problem file, from the same nodes that validate
+    it: types, ranges, required and unknown keys, choices, defaults and a description of
+    every key. The checks across keys (a < b, increasing times, ...) are the loader's."""
+    props = {key: sec.node.json_schema() for key, sec in _SECTIONS.items()}
+    deps = {}
+    for a, b in _REQUIRED_TOGETHER:
+        deps.setdefault(a, []).append(b)
+    return {
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "$id": JSON_SCHEMA_ID,
+        "title": "gaussopt problem file",
+        "description": "A wheeled mobile robot, its initial state, and what to do with it: a "
+                       "voltage schedule to simulate, a target to optimise for, disturbances.",
+        "type": "object",
+        "properties": props,
+        "required": [k for k, s in _SECTIONS.items() if s.required],
+        "additionalProperties": False,
+        "dependentRequired": deps,
+    }
 
 
 def parse_problem(data: Any, source: str) -> Problem:
@@ -682,13 +716,13 @@ def parse_problem(data: Any, source: str) -> Problem:
     for a, b in _REQUIRED_TOGETHER:
         if a in data and b not in data:
             raise missing(src, b, f" (required when '{a}' is given)")
-    parsed = {key: _SECTIONS[key].parse(data[key], src, key) for key in _SECTIONS if key in data}
+    parsed = {key: _SECTIONS[key].node.parse(data[key], src, key) for key in _SECTIONS if key in data}
     for check in _CROSS_CHECKS:
         check(parsed, src)
     return Problem(
-        name=parsed.get("name", Path(src).stem),
+        name=parsed.get("name") or Path(src).stem,
         robot=parsed["robot"],
-        initial=parsed.get("initial", InitialState()),
+        initial=parsed.get("initial") or InitialState(),
         voltages=parsed.get("voltages"),
         simulation=parsed.get("simulation"),
         source=src,
@@ -698,5 +732,3 @@ def parse_problem(data: Any, source: str) -> Problem:
         disturbances=parsed.get("disturbances"),
         seed=parsed.get("seed"),
     )
-
-
