@@ -83,6 +83,11 @@ class OptimizeResult:
     target_path: np.ndarray | None = None
     """(n, 2) [m]: the target path P(s) sampled at evenly spaced s, for the figures."""
 
+    def __repr__(self) -> str:
+        return (f"OptimizeResult(name={self.name!r}, success={self.success}, status={self.status!r}, "
+                f"iterations={self.iterations}, objective={self.objective:.6g}, intervals={self.intervals}, "
+                f"scheme={self.scheme!r})")
+
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
         keys = ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",

@@ -89,6 +89,11 @@ class SimulationResult:
     def steps(self) -> int:
         return max(max(self.rows_total, len(self.t)) - 1, 0)
 
+    def __repr__(self) -> str:
+        t_end = float(self.t[-1]) if len(self.t) else 0.0
+        return (f"SimulationResult(name={self.name!r}, success={self.success}, status={self.status!r}, "
+                f"steps={self.steps}, t_end={t_end:g} s, events={len(self.events)})")
+
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory as named columns (see :data:`TRAJECTORY_COLUMNS`; with a road also
         ``s, h, z, zdot``; with wheel slip the slip velocities and states)."""
