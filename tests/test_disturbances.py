@@ -1,7 +1,8 @@
 """Random disturbances, each against something independent (issue: disturbances).
 
 - eq. 17 for a single bump at constant speed against the linear ODE's solution computed
-  separately (scipy.signal.lsim of the transfer function (alpha s + c)/(m s^2 + alpha s + c));
+  separately (scipy.signal.lsim of the transfer function (alpha s + c)/(m s^2 + alpha s + c)),
+  with RK4's fourth order kept across the table's kinks (the steps are split there);
 - the plastic drop of a payload conserves the generalized momentum along the allowed
   motions (closed form for a straight run: (m + mp) V+ = m V-);
 - wheel slip starts when the traction reaches mu N, and a sharp turn skids where a gentle
@@ -23,7 +24,8 @@ from gaussopt.simulation.disturbances import (
 from gaussopt.problem.specs import PayloadSpec, TableSpec
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
 from gaussopt.simulation.reactions import energy_balance, reaction_columns
-from gaussopt.simulation.simulator import LoadChange, Road, Simulator, make_simulator, simulate
+from gaussopt.simulation.disturbances import TableRoad
+from gaussopt.simulation.simulator import LoadChange, Simulator, make_simulator, simulate
 
 signal = pytest.importorskip("scipy.signal")
 
@@ -43,10 +45,13 @@ def cruise(robot, V):
     return InitialState(V=V, i1=i, i2=i), VoltageSchedule((0.0,), (U,), (U,))
 
 
-# The road table is piecewise linear, so h' jumps at its kinks, and an RK4 step across a
-# kink is only first-order accurate there (measured: 1.2e-3 of the bump at dt = 1 ms, 6.9e-4
-# at 0.5 ms). Bound the error at 1 ms and check that it converges when dt is halved.
-QUARTER_CAR_TOL = 3e-3
+# The road table is piecewise linear, so h' jumps at its kinks. A step across a kink is
+# split there (as at a voltage switch), so RK4 keeps its fourth order: measured 5.6e-7, 3.5e-8,
+# 2.2e-9 of the bump at dt = 2, 1, 0.5 ms (before the split: 1.2e-3 at 1 ms, first order).
+# The bound is RK4's truncation error at 1 ms with a margin of 6.
+QUARTER_CAR_TOL = 2e-7
+QUARTER_CAR_ORDER = 3.7
+"""log2 of the error ratio when dt is halved: RK4's 4 (measured 4.01, 4.01), less a margin."""
 
 
 def test_quarter_car_single_bump_against_linear_ode(robot):
@@ -55,11 +60,11 @@ def test_quarter_car_single_bump_against_linear_ode(robot):
     # a triangular bump 5 mm high from s = 0.5 to 0.7 m
     s = np.array([0.0, 0.5, 0.6, 0.7, 5.0])
     h = np.array([0.0, 0.0, 0.005, 0.0, 0.0])
-    sim = Simulator(rob, road=Road(s, h))
+    sim = Simulator(rob, road=TableRoad(s, h))
     init, sched = cruise(rob, V)
     m = rob.platform.mass
     errors = []
-    for dt in (1e-3, 5e-4):
+    for dt in (2e-3, 1e-3, 5e-4):
         res = sim.run(init, sched, 1.5, dt)
         assert res.success
         c = res.columns()
@@ -74,8 +79,9 @@ def test_quarter_car_single_bump_against_linear_ode(robot):
         errors.append(np.abs(c["z"] - z_ref).max())
         if dt == 1e-3:
             res1, c1, h1, t1 = res, c, h_t, t
-    assert errors[0] <= QUARTER_CAR_TOL * h.max(), errors
-    assert errors[0] / errors[1] > 1.6, errors  # converges (first order at the kinks)
+    assert errors[1] <= QUARTER_CAR_TOL * h.max(), errors
+    order = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
+    assert np.all(order > QUARTER_CAR_ORDER), (errors, order)
     res, c, h_t, t = res1, c1, h1, t1
     # the suspension force shows up in the normal loads and the friction bounds
     rc = reaction_columns(sim, res)
@@ -215,13 +221,15 @@ def test_iso8608_variance_matches_the_psd():
     the lowest harmonic the sample variance is exactly sum(amp^2)/2, the Riemann sum."""
     spec = Iso8608Spec("C", wavelength_min=0.5, wavelength_max=50.0, length=200.0, step=0.05)
     road = iso8608_road(spec, np.random.default_rng(3))
-    var = np.var(road.h[:-1])
+    h = road.samples(0, road.n_samples)
+    assert road.n_samples == 4001 and h[0] == 0.0
+    var = np.var(h[:-1])
     n_min, n_max = 1 / 50.0, 1 / 0.5
     expected = ISO8608_GD0["C"] * ISO8608_N0**2 * (1 / n_min - 1 / n_max)
     assert var == pytest.approx(expected, rel=0.05)
     # a class up multiplies the PSD by 4
     road_d = iso8608_road(dataclasses.replace(spec, road_class="D"), np.random.default_rng(3))
-    assert np.var(road_d.h[:-1]) == pytest.approx(4 * var, rel=1e-9)
+    assert np.var(road_d.samples(0, road.n_samples - 1)) == pytest.approx(4 * var, rel=1e-9)
 
 
 def test_seeds_reproduce_and_differ(robot):
@@ -230,8 +238,10 @@ def test_seeds_reproduce_and_differ(robot):
     _, r1, _ = realise(dist, robot, 7)
     _, r2, _ = realise(dist, robot, 7)
     _, r3, _ = realise(dist, robot, 8)
-    assert np.array_equal(r1.h, r2.h) and np.array_equal(r1.s, r2.s)
-    assert not np.array_equal(r1.h, r3.h)
+    n = r1.n_samples
+    assert n == r2.n_samples == r3.n_samples and r1.ds == r2.ds == r3.ds
+    assert np.array_equal(r1.samples(0, n), r2.samples(0, n))
+    assert not np.array_equal(r1.samples(0, n), r3.samples(0, n))
     problem = load_problem(resolve_problem("rough_road"))
     a, b = simulate(problem), simulate(problem)
     assert np.array_equal(a.x, b.x) and np.array_equal(a.xr, b.xr)
@@ -242,8 +252,11 @@ def test_seeds_reproduce_and_differ(robot):
 def test_table_road_is_used_as_given(robot):
     spec = RoadSpec(1e5, 1e3, TableSpec((0.0, 1.0, 2.0), (0.0, 0.01, 0.0)))
     road = make_road(spec, np.random.default_rng(0))
-    assert np.interp(1.0, road.s, road.h) == 0.01
-    assert np.interp(1.5, road.s, road.h) == pytest.approx(0.005)
+    assert road.height([1.0])[0] == 0.01
+    assert road.height([1.5])[0] == pytest.approx(0.005)
+    # constant beyond both ends, with its kinks at the table's points
+    assert np.array_equal(road.height([-3.0, 7.0]), [0.0, 0.0]) and np.array_equal(road.kinks, [0.0, 1.0, 2.0])
+    assert np.array_equal(road.slope([0.5, 1.5, 2.5]), [0.01, -0.01, 0.0])
 
 
 def test_moving_payload_reaction_is_its_mass_times_acceleration():

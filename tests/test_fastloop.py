@@ -11,9 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussopt.model.loop import loop_step, parameter_tests
+from gaussopt.model.graph import ROAD_WINDOW
+from gaussopt.model.loop import LOOP_WINDOW, loop_step, parameter_tests
 from gaussopt.problem.robot import PARAM_NAMES, default_robot
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
+from gaussopt.problem.specs import BumpsSpec
+from gaussopt.simulation.disturbances import TableRoad, bumps_road
 from gaussopt.simulation.simulator import Simulator, get_model
 
 gs = importlib.import_module("gaussopt.simulation.steploop")
@@ -38,16 +41,24 @@ def _robots():
     return out
 
 
-@pytest.mark.parametrize("road_points,payload", [(2, False), (4, False), (2, True)])
-def test_loop_step_is_step_rolling_with_energies_carried(road_points, payload):
+def _roads():
+    """A flat road, a sampled road (bumps every 0.3 m, sampled every 5 mm) and a table."""
+    bumps = BumpsSpec(0.01, 0.003, 0.3, 0.1, 0.05, length=20.0, start=0.0)
+    table = TableRoad([-0.2, -0.05, 0.0, 0.01, 0.3, 0.31], [0.0, 0.002, -0.001, 0.004, 0.0, 0.01])
+    return {"flat": None, "sampled": bumps_road(bumps, np.random.default_rng(4)), "table": table}
+
+
+@pytest.mark.parametrize("road,payload", [("flat", False), ("sampled", False), ("table", False), ("flat", True),
+                                          ("sampled", True)])
+def test_loop_step_is_step_rolling_with_energies_carried(road, payload):
     """loop_step (general and specialised to a robot's tests) gives step_rolling's numbers:
-    x_next, xr_next and E + dE, for robots with and without massless coordinates."""
-    m = get_model(road_points, payload)
+    x_next, xr_next and E + dE, for robots with and without massless coordinates; on a road,
+    with the loop's window (LOOP_WINDOW pieces) against the model's (ROAD_WINDOW pieces) around
+    the same distance."""
+    rd = _roads()[road]
+    m = get_model(2, payload) if rd is None else get_model(ROAD_WINDOW, payload, rd.uniform)
     general = loop_step(m)
     rng = np.random.default_rng(3)
-    n = road_points
-    grid = np.concatenate([[-1e9], np.sort(rng.uniform(-2, 2, n - 2)), [1e9]]) if n > 2 else np.array([-1e9, 1e9])
-    heights = rng.uniform(-0.02, 0.02, n)
     for name, p in _robots().items():
         special = loop_step(m, p)
         for _ in range(10):
@@ -58,10 +69,15 @@ def test_loop_step_is_step_rolling_with_energies_carried(road_points, payload):
             rp3 = rng.normal(size=18) * 0.1 if payload else np.zeros(18)
             s = np.sign(rng.normal(size=2))
             h = 1e-3
-            ref = m.step_rolling(x, xr, U, p, grid, heights, np.zeros(2), s, np.zeros(3), np.ones(3), h, dU, rp3)
+            if rd is None:
+                table, window = (np.array([-1e9, 1e9]), rng.uniform(-0.02, 0.02, 2)), []
+            else:
+                w, wl = rd.window(xr[2], ROAD_WINDOW), rd.window(xr[2], LOOP_WINDOW, 0.875)
+                table, window = (w.grid, w.pieces), [wl.grid, wl.pieces]
+            ref = m.step_rolling(x, xr, U, p, *table, np.zeros(2), s, np.zeros(3), np.ones(3), h, dU, rp3)
             want = [np.array(ref[0]), np.array(ref[1]), E[:, None] + np.array(ref[2])]
-            c = np.concatenate([p, grid, heights, s, [h]])
-            args = [x, xr, E, U, dU] + ([rp3] if payload else []) + [c]
+            c = np.concatenate([p, *(table if rd is None else ()), s, [h]])
+            args = [x, xr, E, U, dU] + ([rp3] if payload else []) + [c] + window
             for f in (general, special):
                 got = [np.array(v) for v in f(*args)]
                 assert all(_same(g, w) for g, w in zip(got, want)), name

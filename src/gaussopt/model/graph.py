@@ -52,6 +52,16 @@ damping cs) is driven by the road height h(s) at the distance travelled s. The s
 force ``F_b = -ks (z - h) - cs (z' - h')`` changes the normal loads to
 ``N_k = N_k,static (1 + F_b / W)`` with W the robot's weight: the friction bounds and the
 lateral split follow.
+
+A model for a road (``build_model(ROAD_WINDOW)``) reads the road as a piecewise polynomial
+(:data:`PIECE` numbers per piece: its origin and six coefficients, see :func:`piece_height`)
+from a *window* of a fixed number of pieces that the simulator moves with the robot: a
+window is a shared input, looked up by binary search in the grid of its breakpoints at
+every RK4 stage (:func:`window_piece`, an MX operation), so that neither the graph nor
+its evaluation grows with the road's length or resolution. ``step`` and ``step_rolling``
+are then MX Functions that call the SX Functions ``stage``/``finish`` (and their rolling
+twins) around those lookups; ``loads`` and ``report_row`` take the one piece under the
+robot. The flat model (``build_model(2)``, no road) has none of this.
 """
 
 from __future__ import annotations
@@ -84,6 +94,16 @@ ROAD_STATE_NAMES = ("z", "zdot", "s")
 """Road state xr (3,): vertical displacement of the body z [m] and its rate [m/s] (eq. 17),
 and the distance travelled s [m] (signed, along the heading)."""
 CONTACT_NAMES = ("long1", "long2", "lat")
+PIECE = 7
+"""Numbers per piece of a road window: its origin s_k [m] and the coefficients a_0 ... a_5 of
+h(s) = sum_j a_j (s - s_k)^j [m^(1-j)] (:func:`piece_height`)."""
+ROAD_WINDOW = 256
+"""Pieces in the road window of a road model's :attr:`Model.step` and :attr:`Model.step_rolling`
+(the event path's steps; the compiled loop reads a larger one, see
+:data:`gaussopt.model.loop.LOOP_WINDOW`)."""
+FAR = 1e15
+"""A distance [m] beyond any the robot travels: the outer breakpoints of a window whose end
+pieces reach to infinity."""
 NPOWER = 6
 """Entries of :attr:`Model.power_slip` (and of the energies accumulated from them): electrical
 input, copper loss, road resistance, rolling friction, slip friction, the payload drive."""
@@ -110,9 +130,15 @@ class Model:
     """
 
     road_points: int
-    """Size of the road table that :attr:`step` takes (grid and heights)."""
+    """2 for the flat model (no road: :attr:`step` takes the two-point table ``grid``,
+    ``heights`` of no road and ignores it), else the pieces of the road window that
+    :attr:`step` and :attr:`step_rolling` take: ``grid`` (road_points + 1,) breakpoints [m],
+    strictly increasing, and ``pieces`` (PIECE * road_points,) (see :func:`window_piece`)."""
     payload: bool
     """Whether the model has a moving payload body (coordinates 11-13, rows 9-11)."""
+    road_uniform: bool
+    """Whether its road windows have equally spaced breakpoints (a sampled road: the piece
+    is found by arithmetic), else they are searched (a table). False for the flat model."""
     nb: int
     """Body coordinates (11, or 14 with a moving payload)."""
     nc: int
@@ -181,6 +207,26 @@ class Model:
     energy: ca.Function
     """(x, p) -> E (2,) [J]: kinetic energy 1/2 qdot' Mbar qdot and magnetic energy
     1/2 L (i1^2 + i2^2)."""
+    stage: ca.Function | None = None
+    """Road models only: (x, xr, kx, kr, a, U, p, piece, sigma, s, slip, vs, rp) -> (xdot (12,),
+    xrdot (3,), P (NPOWER,)): the rates of eq. 14 and eq. 17 and the powers at the RK4 stage
+    (x + a kx, xr + a kr), with the road piece under it (``piece`` (PIECE,)). None for the
+    flat model."""
+    stage_rolling: ca.Function | None = None
+    """Road models only: :attr:`stage` on the fast path (the null-space solve of
+    :attr:`step_rolling`; ``sigma`` and ``slip`` are ignored)."""
+    finish: ca.Function | None = None
+    """Road models only: (x, xr, K (12x4), R (3x4), Pw (NPOWER x4), h, p, sigma, slip, re) ->
+    (x_next, xr_next, dE): the RK4 combination of the four stages' rates (columns), the
+    stuck wheels held and :attr:`project_slip` at the payload state ``re`` of the step's end."""
+    finish_rolling: ca.Function | None = None
+    """Road models only: :attr:`finish` on the fast path (back onto eq. 2 through the spin
+    rates, as :attr:`step_rolling`)."""
+
+    @property
+    def has_road(self) -> bool:
+        """Whether the model reads a road window (``road_points > 2``)."""
+        return self.road_points > 2
 
 
 def _params(p):
@@ -306,14 +352,20 @@ def gauss_Z(Xdd, Mdiag, F):
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
-def road_loads(x, xr, P, grid, heights, table, where=None):
+def road_loads(x, xr, P, grid, heights, table, where=None, height=None):
     """Suspension force (eq. 17) and normal loads at a state; see :attr:`Model.loads`.
-    ``where``: the moving payload's position (its weight is part of the static loads)."""
+    ``where``: the moving payload's position (its weight is part of the static loads).
+    The road height is ``table(s, grid, heights)`` (its slope by differentiation), or, with
+    ``height``, ``height(s) -> (h, dh/ds)``."""
     q, qd = x[0:NQ], x[NQ : 2 * NQ]
     V = ca.cos(q[2]) * qd[0] + ca.sin(q[2]) * qd[1]
     z, zd, sr = xr[0], xr[1], xr[2]
-    h = table(sr, grid, heights)
-    hdot = ca.jacobian(h, sr) * V
+    if height is None:
+        h = table(sr, grid, heights)
+        hdot = ca.jacobian(h, sr) * V
+    else:
+        h, dh = height(sr)
+        hdot = dh * V
     Fb = -P["ks"] * (z - h) - P["cs"] * (zd - hdot)
     n1, n2, _ = static_loads([P[k] for k in PARAM_NAMES], where)
     W = (P["m1"] + 2 * P["mk"] + P["mp"]) * P["g"]
@@ -322,10 +374,74 @@ def road_loads(x, xr, P, grid, heights, table, where=None):
     return N, Fb, h, hdot, V
 
 
-def build_model(road_points: int = 2, payload: bool = False) -> Model:
-    """Build the symbolic model and its Functions. Call once per structure (road-table size,
-    with or without a moving payload); reuse the result (it does not depend on the
-    parameter values)."""
+def piece_height(piece, s):
+    """The road height h [m] and its slope dh/ds [-] at s [m] on one piece
+    ``(s_k, a_0, ..., a_5)``: h = sum_j a_j (s - s_k)^j, by Horner's rule."""
+    t = s - piece[0]
+    h = piece[6]
+    for j in (5, 4, 3, 2, 1):
+        h = piece[j] + t * h
+    dh = 5 * piece[6]
+    for j in (4, 3, 2, 1):
+        dh = j * piece[j + 1] + t * dh
+    return h, dh
+
+
+def window_piece(grid, pieces, s, uniform: bool = False):
+    """The piece of a road window under s (MX): ``pieces[PIECE k : PIECE (k + 1)]`` with k the
+    interval of the breakpoints ``grid`` (n + 1,) that holds s (``casadi.low``; a compiled
+    Function reads the window in place). With ``uniform`` (equally spaced breakpoints) k is
+    computed from s, grid[0] and grid[n], else found by binary search. Below ``grid[1]`` this
+    is piece 0, from ``grid[n - 1]`` on piece n - 1: a window is valid for
+    ``grid[0] <= s < grid[n]``. (At a breakpoint, rounding may give either neighbour: the
+    pieces of a smooth road agree there, and a table's steps are split at its kinks.)"""
+    k = ca.low(grid, s, {"lookup_mode": "exact" if uniform else "binary"})
+    return pieces[PIECE * k + ca.DM(list(range(PIECE)))]
+
+
+def piece_loads(x, xr, P, piece, where=None):
+    """:func:`road_loads` with the road height and slope from one road piece."""
+    return road_loads(x, xr, P, None, None, None, where, lambda s_: piece_height(piece, s_))
+
+
+def road_step(stage, finish, x, xr, U, p, grid, pieces, sigma, s, slip, vs, h, dU, rp3, uniform=False):
+    """One classical RK4 step on a road window (MX expressions): ``stage`` at the four
+    stages, each with the window's piece under the stage's distance s, then ``finish``.
+    The stages' states, voltages and payload states are those of :func:`_rk4`."""
+    half = 0.5 * h
+    Um, Ue = U + half * dU, U + h * dU
+    r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
+    kx, kr = ca.MX.zeros(NX), ca.MX.zeros(3)
+    K, R, Pw = [], [], []
+    for a, uu, rr in ((0.0, U, r0), (half, Um, rm), (half, Um, rm), (h, Ue, re)):
+        piece = window_piece(grid, pieces, xr[2] + a * kr[2], uniform)
+        kx, kr, pw = stage(x, xr, kx, kr, a, uu, p, piece, sigma, s, slip, vs, rr)
+        K.append(kx)
+        R.append(kr)
+        Pw.append(pw)
+    return finish(x, xr, ca.horzcat(*K), ca.horzcat(*R), ca.horzcat(*Pw), h, p, sigma, slip, re)
+
+
+STEP_IN = ("x", "xr", "U", "p", "grid", "pieces", "sigma", "s", "slip", "vs", "h", "dU", "rp3")
+"""Inputs of a road model's :attr:`Model.step` and :attr:`Model.step_rolling`."""
+
+
+def road_step_function(name: str, stage: ca.Function, finish: ca.Function, window: int,
+                       uniform: bool) -> ca.Function:
+    """:func:`road_step` as a Function with the inputs :data:`STEP_IN` and a window of
+    ``window`` pieces, outputs (x_next, xr_next, dE)."""
+    sizes = {"x": NX, "xr": 3, "U": 2, "p": NP, "grid": window + 1, "pieces": PIECE * window, "sigma": 2,
+             "s": 2, "slip": 3, "vs": 3, "h": 1, "dU": 2, "rp3": 18}
+    sym = {k: ca.MX.sym(k, sizes[k]) for k in STEP_IN}
+    out = road_step(stage, finish, *(sym[k] for k in STEP_IN), uniform)
+    return ca.Function(name, [sym[k] for k in STEP_IN], list(out), list(STEP_IN), ["x_next", "xr_next", "dE"])
+
+
+def build_model(road_points: int = 2, payload: bool = False, uniform: bool = True) -> Model:
+    """Build the symbolic model and its Functions. Call once per structure (flat or with a
+    road window of ``road_points`` pieces, with or without a moving payload, windows with
+    equally spaced breakpoints or not: ``uniform``); reuse the result (it does not depend on
+    the parameter values)."""
     nb = NB + (3 if payload else 0)
     nc = NC + (3 if payload else 0)
     q = ca.SX.sym("q", NQ)
@@ -474,15 +590,21 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
 
     # the road (eq. 17): vertical dynamics of the body and the loads they make
     xr = ca.SX.sym("xr", 3)
-    grid = ca.SX.sym("grid", road_points)
-    heights = ca.SX.sym("heights", road_points)
-    if road_points > 2:
-        table = ca.interpolant("road", "linear", [road_points], 1)
-    else:  # a flat road (the two-point table of no road): no lookup at all
+    where = (rp[0], rp[1]) if payload else None
+    if road_points == 2:  # a flat road (the two-point table of no road): no lookup at all
+        grid = ca.SX.sym("grid", road_points)
+        heights = ca.SX.sym("heights", road_points)
         table = lambda s_, g_, h_: ca.SX(0)  # noqa: E731
-    Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, (rp[0], rp[1]) if payload else None)
-    loads = ca.Function("loads", [x, xr, p, grid, heights, rp], [Nr, Fb, hr, hdr],
-                        ["x", "xr", "p", "grid", "heights", "rp"], ["N", "F_b", "h", "hdot"])
+        Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, where)
+        road_in, road_names = [grid, heights], ["grid", "heights"]
+    elif road_points > 2:  # the piece of the road window under the robot (see window_piece)
+        piece = ca.SX.sym("piece", PIECE)
+        Nr, Fb, hr, hdr, Vr = piece_loads(x, xr, P, piece, where)
+        road_in, road_names = [piece], ["piece"]
+    else:
+        raise ValueError(f"build_model: road_points is 2 (flat) or a window of more pieces, got {road_points}")
+    loads = ca.Function("loads", [x, xr, p, *road_in, rp], [Nr, Fb, hr, hdr],
+                        ["x", "xr", "p", *road_names, "rp"], ["N", "F_b", "h", "hdot"])
 
     # RK4 step + projection; stuck wheels keep their angle exactly. The energies are RK4
     # quadratures of the powers on the same stages.
@@ -496,7 +618,7 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     def road_rates(xx, rr, pp):
         """Normal loads and the road state's rates (eq. 17, the sprung mass being the
         platform with what it carries) from one evaluation of the suspension force."""
-        n_k, fb_ = loads(xx, rr, p, grid, heights, pp)[0:2]
+        n_k, fb_ = loads(xx, rr, p, *road_in, pp)[0:2]
         v_ = ca.cos(xx[2]) * xx[NQ] + ca.sin(xx[2]) * xx[NQ + 1]
         return n_k, ca.vertcat(rr[1], fb_ / (P["m1"] + P["mp"]), v_)
 
@@ -506,18 +628,19 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         pw_ = power_slip(xx, uu, p, n_k, sigma, s, slip, vs, pp)
         return xd_, zr_, pw_
 
+    def held_and_projected(xn_, re_):
+        # both wheels stuck and no contact sliding: the whole robot is held
+        both = sigma[0] * sigma[1] * all_held
+        hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
+        return project_slip(hold * x + (1 - hold) * xn_, p, sigma, slip, re_)
+
     r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
-    xn, xrn, dE = _rk4(rates, x, xr, h, (U, Um, Ue), (r0, rm, re))
-    # both wheels stuck and no contact sliding: the whole robot is held
-    both = sigma[0] * sigma[1] * all_held
-    hold = ca.vertcat(both, both, both, sigma, ca.DM.zeros(NQ + 2))
-    xn = hold * x + (1 - hold) * xn
-    xn = project_slip(xn, p, sigma, slip, re)
-    step = ca.Function(
-        "step", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3], [xn, xrn, dE],
-        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],
-        ["x_next", "xr_next", "dE"],
-    )
+    step_io = [x, xr, U, p, *road_in, sigma, s, slip, vs, h, dU, rp3]
+    step_names = ["x", "xr", "U", "p", *road_names, "sigma", "s", "slip", "vs", "h", "dU", "rp3"]
+    if not road_points > 2:
+        xn, xrn, dE = _rk4(rates, x, xr, h, (U, Um, Ue), (r0, rm, re))
+        xn = held_and_projected(xn, re)
+        step = ca.Function("step", step_io, [xn, xrn, dE], step_names, ["x_next", "xr_next", "dE"])
     # The same step on the fast path (no wheel stuck, no contact sliding), with the step
     # QP solved in the null space of its constraints: the motions the joints and eq. 2 allow
     # are Xdot = Tb(q) w + (the payload's prescribed motion), w = (phi1', phi2'), so
@@ -558,41 +681,70 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
         didt_ = (uu - P["R"] * cc - P["n"] * P["c"] * qqd[3:5]) / P["L"]  # eq. 14, rows 3-4
         return ca.vertcat(qqd, qdd_, didt_), zr_, power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp)
 
-    xn_f, xrn_f, dE_f = _rk4(rates_rolling, x, xr, h, (U, Um, Ue), (r0, rm, re))
-    # back onto eq. 2: the spin rates are the independent velocities, qd' = T(q) (phi1', phi2')
-    # (RK4 leaves the other velocities off the constraints by O(h^5) as psi turns)
-    qn, qdn = xn_f[0:NQ], xn_f[NQ : 2 * NQ]
-    Tn = null_kin(qn, qdn[3:5], p, re)[2]
-    xn_f = ca.vertcat(qn, ca.mtimes(Tn, qdn[3:5]), xn_f[2 * NQ :])
-    step_rolling = ca.Function(
-        "step_rolling", [x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3], [xn_f, xrn_f, dE_f],
-        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "h", "dU", "rp3"],
-        ["x_next", "xr_next", "dE"],
-    )
+    def onto_rolling(xn_, re_):
+        # back onto eq. 2: the spin rates are the independent velocities, qd' = T(q) (phi1', phi2')
+        # (RK4 leaves the other velocities off the constraints by O(h^5) as psi turns)
+        qn, qdn = xn_[0:NQ], xn_[NQ : 2 * NQ]
+        Tn = null_kin(qn, qdn[3:5], p, re_)[2]
+        return ca.vertcat(qn, ca.mtimes(Tn, qdn[3:5]), xn_[2 * NQ :])
+
+    road_fns = {}
+    if not road_points > 2:
+        xn_f, xrn_f, dE_f = _rk4(rates_rolling, x, xr, h, (U, Um, Ue), (r0, rm, re))
+        xn_f = onto_rolling(xn_f, re)
+        step_rolling = ca.Function("step_rolling", step_io, [xn_f, xrn_f, dE_f], step_names,
+                                   ["x_next", "xr_next", "dE"])
+    else:
+        # a road window: the stages are SX Functions, and the MX step looks up the piece
+        # under each stage's distance s in the window (road_step)
+        kx, kr, a = ca.SX.sym("kx", NX), ca.SX.sym("kr", 3), ca.SX.sym("a")
+        stage_io = [x, xr, kx, kr, a, U, p, piece, sigma, s, slip, vs, rp]
+        stage_names = ["x", "xr", "kx", "kr", "a", "U", "p", "piece", "sigma", "s", "slip", "vs", "rp"]
+        K, R, Pw = ca.SX.sym("K", NX, 4), ca.SX.sym("R", 3, 4), ca.SX.sym("Pw", NPOWER, 4)
+        finish_io = [x, xr, K, R, Pw, h, p, sigma, slip, rp]
+        finish_names = ["x", "xr", "K", "R", "Pw", "h", "p", "sigma", "slip", "re"]
+
+        def combined():
+            # RK4's combination of the stages, as in _rk4
+            return (x + h / 6 * (K[:, 0] + 2 * K[:, 1] + 2 * K[:, 2] + K[:, 3]),
+                    xr + h / 6 * (R[:, 0] + 2 * R[:, 1] + 2 * R[:, 2] + R[:, 3]),
+                    h / 6 * (Pw[:, 0] + 2 * Pw[:, 1] + 2 * Pw[:, 2] + Pw[:, 3]))
+
+        for suffix, rate_fn, after in (("", rates, held_and_projected), ("_rolling", rates_rolling, onto_rolling)):
+            road_fns["stage" + suffix] = ca.Function(
+                "stage" + suffix, stage_io, list(rate_fn(x + a * kx, xr + a * kr, U, rp)), stage_names,
+                ["xdot", "xrdot", "P"])
+            xn_c, xrn_c, dE_c = combined()
+            road_fns["finish" + suffix] = ca.Function(
+                "finish" + suffix, finish_io, [after(xn_c, rp), xrn_c, dE_c], finish_names,
+                ["x_next", "xr_next", "dE"])
+        step = road_step_function("step", road_fns["stage"], road_fns["finish"], road_points, uniform)
+        step_rolling = road_step_function("step_rolling", road_fns["stage_rolling"], road_fns["finish_rolling"],
+                                          road_points, uniform)
     T = 0.5 * ca.dot(Xdq, Mdiag * Xdq)
     energy_rp = ca.Function(
         "energy_rp", [x, p, rp], [ca.vertcat(T, 0.5 * P["L"] * ca.dot(cur, cur))], ["x", "p", "rp"], ["E"],
     )
     # everything the reaction report needs at one row, from the same expressions
-    Nrow = loads(x, xr, p, grid, heights, rp)[0]
+    Nrow = loads(x, xr, p, *road_in, rp)[0]
     _, lam_r, lamf_r, Z_r, _ = kkt_slip(x, p, Nrow, sigma, s, slip, vs, rp)
     _, _, G_r, _, Ef_r, _ = qp_slip(x, p, Nrow, sigma, s, slip, vs, rp)
     R_r = ca.mtimes(G_r.T, lam_r) + ca.mtimes(Ef_r.T, lamf_r)
     report_row = ca.Function(
-        "report_row", [x, xr, U, p, grid, heights, sigma, s, slip, vs, rp],
+        "report_row", [x, xr, U, p, *road_in, sigma, s, slip, vs, rp],
         [Nrow, lam_r, lamf_r, Z_r, R_r, kinematics_rp(q, qd, p, rp)[1],
          power_slip(x, U, p, Nrow, sigma, s, slip, vs, rp), energy_rp(x, p, rp)],
-        ["x", "xr", "U", "p", "grid", "heights", "sigma", "s", "slip", "vs", "rp"],
+        ["x", "xr", "U", "p", *road_names, "sigma", "s", "slip", "vs", "rp"],
         ["N", "lam", "lam_f", "Z", "R", "Xdot", "P", "E"],
     )
     energy = ca.Function("energy", [x, p], [energy_rp(x, p, zero6)], ["x", "p"], ["E"])
     return Model(
-        road_points=road_points, payload=payload, nb=nb, nc=nc,
+        road_points=road_points, payload=payload, road_uniform=road_points > 2 and uniform, nb=nb, nc=nc,
         kinematics=kinematics, kinematics_rp=kinematics_rp, qp=qp, qp_slip=qp_slip, kkt=kkt,
         kkt_slip=kkt_slip, accel=accel, accel_slip=accel_slip, step_rolling=step_rolling, project=project, project_slip=project_slip, step=step,
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
         mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
-        energy_rp=energy_rp, report_row=report_row,
+        energy_rp=energy_rp, report_row=report_row, **road_fns,
     )
 
 

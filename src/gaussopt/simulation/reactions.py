@@ -74,8 +74,10 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     model = sim.model
     n = len(result.t)
     RP = np.zeros((n, 6)) if result.rp is None else result.rp
+    # the road: the flat table (one for all rows), or the piece under each row's s
+    road = [sim.grid, sim.heights] if sim.road is None else [sim.road.pieces_at(result.xr[:, 2])]
     cols = (
-        result.x, result.xr, result.U, result.params, sim.grid, sim.heights,
+        result.x, result.xr, result.U, result.params, *road,
         result.stuck.astype(float), result.sign,
         result.slip.astype(float), result.slip_sign, RP,
     )
@@ -173,11 +175,14 @@ _REPORT_MAPS: dict = {}
 def _report_rows(model, cols):
     """Evaluate :attr:`gaussopt.model.Model.report_row` at every row, in compiled blocks.
 
-    ``cols``: the row-wise inputs (n, k) in the Function's order, but the road table (grid,
-    heights), which is one vector for all rows. Returns its outputs as (k, n) arrays."""
+    ``cols``: the row-wise inputs (n, k) in the Function's order, but the flat model's road
+    table (grid, heights), which is one vector for all rows (a road model takes the road
+    piece under each row, (n, PIECE), a row-wise input: the report's size does not depend on
+    the road's). Returns its outputs as (k, n) arrays."""
     key = id(model)
     if key not in _REPORT_MAPS:
-        shared = [model.report_row.index_in("grid"), model.report_row.index_in("heights")]
+        names = model.report_row.name_in()
+        shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
         fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
         name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
         # the row Function goes in too: the map's code calls it by name. Called through its

@@ -106,7 +106,7 @@ class SimulationResult:
         if self.road is not None and self.xr is not None:
             xr = self.xr + 0.0
             out["s"] = xr[:, 2]
-            out["h"] = np.interp(xr[:, 2], self.road.s, self.road.h)
+            out["h"] = self.road.height(xr[:, 2])
             out["z"] = xr[:, 0]
             out["zdot"] = xr[:, 1]
         if self.slip_model and self.slip is not None and self.params is not None:

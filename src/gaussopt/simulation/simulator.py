@@ -14,8 +14,14 @@ Rolling friction (eq. 16) is a hybrid state per wheel:
 
 Events split a step so that RK4 keeps its order between them: a voltage switch, a rolling
 wheel whose spin rate reaches zero (located by root finding, then held or reversed as the
-conic QP with the friction bound decides), and a stuck wheel whose holding moment reaches
-the bound (breakaway).
+conic QP with the friction bound decides), a stuck wheel whose holding moment reaches
+the bound (breakaway), and a kink of a road table (the distance travelled reaching one of
+its points: each part of the step is taken on its own linear piece).
+
+On a road the model reads a window of the road's pieces (:class:`gaussopt.simulation.
+disturbances.RoadWindow`) that moves with the robot: the compiled loop's steps are kept up
+to the first whose RK4 stages could leave its window (then the window moves), or come near
+a table's kink (then the step is taken here, split at the kink).
 """
 
 from __future__ import annotations
@@ -28,12 +34,13 @@ from typing import Callable
 import numpy as np
 
 from ..model.calls import shared
-from ..model.graph import NPOWER, Model, build_model
+from ..model.graph import NPOWER, ROAD_WINDOW, Model, build_model
+from ..model.loop import LOOP_WINDOW
 from ..model.qp import GaussQP, QPError
 from ..problem.files import load_problem
 from ..problem.robot import Robot
 from ..problem.specs import InitialState, Problem, VoltageSchedule
-from .disturbances import LoadChange, Road, realise
+from .disturbances import LoadChange, Road, RoadWindow, TableRoad, realise
 from .result import Event, SimulationResult
 from .steploop import CHUNK, compiled_chunk, tiled
 
@@ -56,26 +63,22 @@ def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
 
 
-_MODELS: dict[tuple[int, bool], Model] = {}
+_MODELS: dict[tuple[int, bool, bool], Model] = {}
 
 
-def get_model(road_points: int = 2, payload: bool = False) -> Model:
-    """The model for a road table of ``road_points`` entries (and a moving payload or not),
-    built once per process."""
-    key = (road_points, payload)
+def get_model(road_points: int = 2, payload: bool = False, uniform: bool = True) -> Model:
+    """The model, built once per process: flat (``road_points = 2``) or reading road windows
+    of ``road_points`` pieces (:data:`gaussopt.model.graph.ROAD_WINDOW` for the simulator),
+    with equally spaced breakpoints (``uniform``, a sampled road) or not (a table); with a
+    moving payload or not."""
+    key = (road_points, payload, bool(uniform) and road_points > 2)
     if key not in _MODELS:
-        _MODELS[key] = build_model(road_points, payload)
+        _MODELS[key] = build_model(road_points, payload, key[2])
     return _MODELS[key]
 
 
-def road_table(road: Road | None) -> tuple[np.ndarray, np.ndarray]:
-    """The (grid, heights) inputs of the model's step for a road (a flat two-point table
-    without one), extended flat far beyond both ends."""
-    if road is None:
-        return np.array([-1e9, 1e9]), np.zeros(2)
-    s = np.asarray(road.s, dtype=float)
-    h = np.asarray(road.h, dtype=float)
-    return np.concatenate([[-1e9], s, [1e9]]), np.concatenate([[h[0]], h, [h[-1]]])
+FLAT_TABLE = (np.array([-1e9, 1e9]), np.zeros(2))
+"""The (grid, heights) inputs of the flat model: the two-point table of no road (ignored)."""
 
 
 class Simulator:
@@ -100,13 +103,27 @@ class Simulator:
         self.robot = robot
         self.road = road
         self.payload_path = payload_path
-        self.grid, self.heights = road_table(road)
         with_payload = payload_path is not None
-        self.model = model if model is not None else get_model(len(self.grid), with_payload)
+        if road is None:
+            self.grid, self.heights = FLAT_TABLE
+            want = (2, False)
+        else:
+            self.grid = self.heights = None
+            want = (ROAD_WINDOW, road.uniform)
+        self.model = model if model is not None else get_model(want[0], with_payload, want[1])
         if self.model.payload != with_payload:
             raise ValueError("the model's moving payload does not match the payload path given")
-        if self.model.road_points != len(self.grid):
-            raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
+        if (self.model.road_points, self.model.road_uniform) != want:
+            raise ValueError(f"the model reads road windows of {self.model.road_points} pieces "
+                             f"(uniform: {self.model.road_uniform}), the road needs {want[0]} (uniform: {want[1]})")
+        self._table = road if isinstance(road, TableRoad) else None
+        self._win: RoadWindow | None = None
+        """The road window of the event path's steps (a sampled road)."""
+        self._loop_win: RoadWindow | None = None
+        """The road window of the compiled loop."""
+        self._lock: int | None = None
+        """The table piece that the event path's steps read, between two kinks."""
+        self._dt = 1e-3
         self.qp = qp if qp is not None else GaussQP(self.model)
         # the event path's Functions, called through their buffers (see gaussopt.calls)
         m = self.model
@@ -145,8 +162,77 @@ class Simulator:
             return np.zeros(18)
         return np.concatenate([self._rp(t), self._rp(t + 0.5 * h), self._rp(t + h)])
 
+    # ---- the road under the robot -------------------------------------------------------
+    def _piece(self, s: float) -> np.ndarray:
+        """The road piece under s (PIECE,): the locked table piece on the event path, else
+        the road's."""
+        if self._lock is not None:
+            return self._table.piece(self._lock)
+        if self._table is not None:
+            return self._table.pieces_at(np.array([s]))[0]
+        return self._event_window(s).piece(s)
+
+    def _event_window(self, s: float) -> RoadWindow:
+        """The window of ROAD_WINDOW pieces for the event path's steps at s (a sampled road):
+        kept while s is in its middle half, else made anew around s."""
+        w = self._win
+        if w is None or not w.holds(s - 0.25 * (w.hi - w.lo), s + 0.25 * (w.hi - w.lo)):
+            w = self._win = self.road.window(s, ROAD_WINDOW)
+        return w
+
+    def _step_window(self, x, xr) -> RoadWindow:
+        if self._table is not None:
+            if self._lock is None:
+                self._lock_piece(x, xr, None)
+            return self._table.locked(self._lock, ROAD_WINDOW)
+        return self._event_window(xr[2])
+
+    def _lock_piece(self, x, xr, direction) -> None:
+        """Lock the table piece of the next step from s: the one the robot moves into
+        (``direction`` +1 or -1; None: the sign of V, forward at rest)."""
+        if direction is None:
+            V = math.cos(x[2]) * x[5] + math.sin(x[2]) * x[6]
+            direction = -1 if V < 0.0 else 1
+        self._lock = int(self._table.index(xr[2], "right" if direction > 0 else "left"))
+
+    def _loop_window(self, x, xr) -> tuple[RoadWindow, bool]:
+        """The compiled loop's road window at the state, and whether it is new: made anew
+        (7/8 of it ahead of the robot) when the robot is within one step's travel of
+        its edge, or when :meth:`run` dropped it."""
+        s = xr[2]
+        w = self._loop_win
+        reach = 4.0 * abs(x[5]) + 4.0 * abs(x[6])  # [m/s]: a bound of |V| with a margin
+        if w is not None and w.holds(s - reach * self._dt, s + reach * self._dt):
+            return w, False
+        V = math.cos(x[2]) * x[5] + math.sin(x[2]) * x[6]
+        self._loop_win = self.road.window(s, LOOP_WINDOW, 0.875 if V >= 0 else 0.125)
+        return self._loop_win, True
+
+    def _road_accepted(self, xr, XRc, win: RoadWindow) -> tuple[int, int]:
+        """Of the road states after the steps of a compiled chunk (m, 3): how many leading
+        steps keep their RK4 stages in the loop's window, and how many come nowhere near a
+        kink of a table. The stages of a step from s_a to s_b lie within |s_b - s_a| of
+        [s_a, s_b] (their speeds are the step's to O(h)); a step is kept if that range, widened
+        once more, is inside the window (and holds no kink)."""
+        m = XRc.shape[0]
+        if m == 0:
+            return 0, 0
+        s = np.concatenate([[xr[2]], XRc[:, 2]])
+        a, b = s[:-1], s[1:]
+        d = 2.0 * np.abs(b - a)
+        lo, hi = np.minimum(a, b) - d, np.maximum(a, b) + d
+        out = (lo < win.lo) | ~(hi < win.hi)  # NaN: not kept
+        first = int(np.argmax(out)) if out.any() else m
+        kinks = self.road.kinks
+        if not len(kinks):
+            return first, m
+        near = np.searchsorted(kinks, hi, side="right") > np.searchsorted(kinks, lo, side="left")
+        return first, int(np.argmax(near)) if near.any() else m
+
     def loads(self, x, xr, t: float = 0.0) -> np.ndarray:
         """Normal loads (N1, N2) [N] at a state (static without a road)."""
+        if self.road is not None:
+            return self._loads(x, xr, self.p, self._piece(xr[2]), self._rp(t))[0]
         return self._loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]
 
     def _bounds(self, x, xr, t) -> np.ndarray:
@@ -159,10 +245,24 @@ class Simulator:
         """One RK4 step from time t; U is (U at the start of the step (2,), its slope dU/dt
         (2,)); mode is (held (5,), sign (5,))."""
         held, sg = mode
+        if self.road is None:
+            grid, heights = self.grid, self.heights
+        else:
+            win = self._step_window(x, xr)
+            grid, heights = win.grid, win.pieces
         xn, xrn, dE = self._stepf(
-            x, xr, U[0], self.p, self.grid, self.heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
+            x, xr, U[0], self.p, grid, heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
             self._rp3(t, h),
         )
+        if self.road is not None:
+            s0, s1 = xr[2], xrn[2]
+            d = 2.0 * abs(s1 - s0)
+            if not win.holds(min(s0, s1) - d, max(s0, s1) + d) and np.isfinite(s1):
+                raise SimulationError(
+                    f"t = {t:.6g} s: the robot travels {abs(s1 - s0):.3g} m in one step, too far for the "
+                    f"road window of a step ({ROAD_WINDOW} of the road's intervals of "
+                    f"{getattr(self.road, 'ds', float('nan')):.3g} m); reduce dt"
+                )
         return xn, xrn, dE
 
     def _step(self, x, xr, U, mode, h, t):
@@ -218,6 +318,8 @@ class Simulator:
 
     def _event_value(self, kind, e, x, xr, mode, t):
         """Signed event function: positive before the event, negative after."""
+        if kind == "kink":  # e = (the kink's distance, +1 crossing it forward, -1 backward)
+            return e[1] * (e[0] - xr[2])
         if kind == "stop":
             return mode[1][e] * self._velocities(x)[e]
         return self._bounds(x, xr, t)[e] - abs(self._forces(x, xr, mode, t)[e])
@@ -250,14 +352,20 @@ class Simulator:
         return b
 
     def _pending(self, x, xn, xrn, mode, t):
-        """Events that happen within the step x -> xn."""
+        """Events that happen within the step x -> xn (and xr -> xrn)."""
         held, sg = mode
+        out = []
+        if self._lock is not None:  # a table: the step left its piece through a kink
+            lo, hi = self._table.piece_range(self._lock)
+            if xrn[2] > hi:
+                out.append(("kink", (hi, 1)))
+            elif xrn[2] < lo:
+                out.append(("kink", (lo, -1)))
         active = np.zeros(5, dtype=bool)
         active[:2] = self.has_friction
         active[2:] = self.slip_model
         if not active.any():
-            return []
-        out = []
+            return out
         v0, v1 = self._velocities(x), self._velocities(xn)
         force = None
         for e in np.flatnonzero(active):
@@ -278,15 +386,25 @@ class Simulator:
         return self._project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))[0]
 
     def advance(self, x, xr, U, h, mode, t0, events):
-        """Integrate over [t0, t0 + h], splitting at friction events. ``U`` is the pair
-        (voltages at t0 (2,), their slope (2,)) [V, V/s]: the voltages are linear in t here.
+        """Integrate over [t0, t0 + h], splitting at friction events and at the kinks of a
+        road table. ``U`` is the pair (voltages at t0 (2,), their slope (2,)) [V, V/s]: the
+        voltages are linear in t here.
 
         Returns the new (x, xr, mode) and the energies (5,) [J] of
         :attr:`gaussopt.model.Model.power_slip` over the interval."""
+        try:
+            return self._advance(x, xr, U, h, mode, t0, events)
+        finally:
+            self._lock = None
+
+    def _advance(self, x, xr, U, h, mode, t0, events):
         remaining = h
         t = t0
         energy = np.zeros(NPOWER)
+        direction = None  # the side of a table's kink to go on with (None: from V)
         for _ in range(MAX_EVENTS_PER_STEP):
+            if self._table is not None:
+                self._lock_piece(x, xr, direction)
             xn, xrn, dE = self._step_energy(x, xr, U, mode, remaining, t)
             pending = self._pending(x, xn, xrn, mode, t + remaining)
             if not pending:
@@ -299,6 +417,12 @@ class Simulator:
                 U = (U[0] + h_ev * U[1], U[1])
             remaining -= h_ev
             t += h_ev
+            if kind == "kink":  # on at the kink, on the piece beyond it
+                direction = e[1]
+                if remaining <= 0.0:
+                    return x, xr, mode, energy
+                continue
+            direction = None
             before = (mode[0].copy(), mode[1].copy())
             if kind == "stop":
                 x = self._hold_element(x, mode, e, t)  # its velocity := 0
@@ -315,8 +439,8 @@ class Simulator:
             if remaining <= 0.0:
                 return x, xr, mode, energy
         raise SimulationError(
-            f"t = {t0:.6g} s: more than {MAX_EVENTS_PER_STEP} friction events in one step "
-            "(stick-slip chatter); reduce dt"
+            f"t = {t0:.6g} s: more than {MAX_EVENTS_PER_STEP} events in one step "
+            "(friction: stick-slip chatter; or kinks of a road table); reduce dt"
         )
 
     def _fast_steps(self, k, nsteps, split_steps, held):
@@ -409,6 +533,7 @@ class Simulator:
         wall0 = time.perf_counter()
         robot0 = self.robot
         self.load_energy = 0.0
+        self._dt, self._lock = dt, None
         nsteps = int(round(duration / dt))
         if abs(nsteps * dt - duration) > 1e-9 * max(duration, 1.0):
             nsteps = int(math.ceil(duration / dt))
@@ -502,11 +627,21 @@ class Simulator:
                     tj = loop.voltages(schedule, k, dt, nudge, tol)
                     if self.payload_path is not None:
                         loop.rp3[...] = self._rp3_many(tj[:CHUNK], dt)
-                    loop.run(x, xr, E, self.p, self.grid, self.heights, mode[1][:2], dt,
+                    if self.road is None:
+                        grid, heights, win, fresh = self.grid, self.heights, None, False
+                    else:
+                        win, fresh = self._loop_window(x, xr)
+                        grid, heights = win.grid, win.pieces
+                    loop.run(x, xr, E, self.p, grid, heights, mode[1][:2], dt,
                              rows.x[j:j + CHUNK], rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK])
                     Xc = rows.x[j:j + m]
                     ok = self._accepted(x, Xc, mode[1][:2])
                     ok = min(ok, watch.first_bad(Xc[:ok]))
+                    road_cut = False
+                    if win is not None:  # steps whose stages stay in the window, away from kinks
+                        in_window, off_kinks = self._road_accepted(xr, rows.xr[j:j + ok], win)
+                        road_cut = in_window < min(ok, off_kinks)
+                        ok = min(ok, in_window, off_kinks)
                     if ok:
                         x, xr, E = Xc[ok - 1].copy(), rows.xr[j + ok - 1].copy(), rows.energy[j + ok - 1].copy()
                         if controller is not None and (k + ok) % control_steps == 0:
@@ -517,6 +652,9 @@ class Simulator:
                         k += ok
                         report(k)
                     if ok == m:
+                        continue
+                    if road_cut and (ok or not fresh):  # the window moves with the robot
+                        self._loop_win = None
                         continue
                 # one step on the slow path: switches and friction events located exactly
                 t0, t1 = k * dt, (k + 1) * dt

@@ -1,6 +1,10 @@
 """The simulator's compiled fast path: the step loop over CHUNK steps (``mapaccum`` of
 :func:`gaussopt.model.loop.loop_step`), compiled once per model structure and parameter
-tests, and called through CasADi's buffer interface with no conversion per call."""
+tests, and called through CasADi's buffer interface with no conversion per call.
+
+On a road the loop's body reads a road window of :data:`gaussopt.model.loop.LOOP_WINDOW`
+pieces shared by all the steps of a chunk (:func:`gaussopt.model.loop.accumulate`): the
+loop is the same, and costs the same to build, whatever the road's length or resolution."""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ import numpy as np
 
 from ..model.compiled import compiled_by_key
 from ..model.graph import NPOWER, Model
-from ..model.loop import loop_step, parameter_tests
+from ..model.loop import LOOP_WINDOW, accumulate, loop_step, parameter_tests
 from ..problem.specs import VoltageSchedule
 
 CHUNK = 1000
@@ -40,21 +44,31 @@ class StepLoop:
     NumPy arrays (a matrix input (r x CHUNK) is a C-ordered (CHUNK, r) array, the same
     memory) and its outputs are written into arrays the caller gives, with no conversion
     per call. The inputs that stay the same over a run of steps are refilled only when
-    they change."""
+    they change.
 
-    def __init__(self, fn, payload: bool):
+    With ``road`` (a road model's loop), the last two inputs are the road window (``grid``
+    (LOOP_WINDOW + 1,), ``pieces`` (PIECE LOOP_WINDOW,)), shared by all the steps: see
+    :meth:`run`. Without, the flat road's two-point table is part of ``c``."""
+
+    def __init__(self, fn, payload: bool, road: bool = False):
         self.fn = fn
         self.buf, self.eval = fn.buffer()
         self.payload = payload
+        self.road = road
         self.x, self.xr, self.E = np.zeros(12), np.zeros(3), np.zeros(NPOWER)
         self.U = np.zeros((CHUNK + 1, 2))
         """Voltages at the start of each step and, last, at the end of the chunk."""
         self.dU = np.zeros((CHUNK, 2))
         self.rp3 = np.zeros((CHUNK, 18)) if payload else None
-        self.c = np.zeros((CHUNK, fn.size1_in(fn.n_in() - 1)))
+        nc = fn.n_in() - (3 if road else 1)
+        self.c = np.zeros((CHUNK, fn.size1_in(nc)))
         self._c = None
         self._linear = False
         args = [self.x, self.xr, self.E, self.U[:CHUNK], self.dU] + ([self.rp3] if payload else []) + [self.c]
+        if road:
+            self.grid, self.pieces = np.zeros(fn.size1_in(nc + 1)), np.zeros(fn.size1_in(nc + 2))
+            self._window = None
+            args += [self.grid, self.pieces]
         for i, a in enumerate(args):
             self.buf.set_arg(i, memoryview(a))
         self._ar = np.arange(CHUNK + 1, dtype=float)
@@ -96,11 +110,26 @@ class StepLoop:
     def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE) -> None:
         """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
         s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
-        XR (CHUNK, 3) and EE (CHUNK, NPOWER)."""
-        key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
-        if key != self._c:
-            self.c[:] = np.concatenate([p, grid, heights, s, [h]])
-            self._c = key
+        XR (CHUNK, 3) and EE (CHUNK, NPOWER).
+
+        ``grid``, ``heights``: the flat road's two-point table, or for a road loop the road
+        window's ``grid`` and ``pieces`` (a :class:`gaussopt.simulation.disturbances.RoadWindow`'s
+        read-only arrays: they are copied in when they are other arrays than the last call's).
+        The steps are valid while every RK4 stage stays in the window's valid range; the
+        caller checks that on the states returned."""
+        if self.road:
+            if self._window is None or self._window[0] is not grid or self._window[1] is not heights:
+                self.grid[:], self.pieces[:] = grid, heights
+                self._window = (grid, heights)
+            key = b"".join((p.tobytes(), s.tobytes(), np.float64(h).tobytes()))
+            if key != self._c:
+                self.c[:] = np.concatenate([p, s, [h]])
+                self._c = key
+        else:
+            key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
+            if key != self._c:
+                self.c[:] = np.concatenate([p, grid, heights, s, [h]])
+                self._c = key
         self.x[:], self.xr[:], self.E[:] = x, xr, E
         self.buf.set_res(0, memoryview(X))
         self.buf.set_res(1, memoryview(XR))
@@ -121,18 +150,25 @@ def compiled_chunk(model: Model, p: np.ndarray) -> StepLoop:
     key = (id(model), CHUNK, tests)
     if key not in _CHUNKS:
         body = loop_step(model, p)
+        if model.has_road:
+            # the road window is shared by the steps (never a mapped input: see accumulate)
+            def build():
+                return [accumulate("step_chunk", body, CHUNK, 3, 2)]
 
-        def build():
-            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
-            acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
-            args = acc.mx_in()
-            return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
+            name = f"gaussopt_road{LOOP_WINDOW}" + ("u" if model.road_uniform else "t") + ("p" if model.payload else "")
+            text = f"step_chunk v1: accumulate {CHUNK} 3 2"
+        else:
+            def build():
+                # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
+                acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+                args = acc.mx_in()
+                return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
 
-        # keyed by the loop body: with a road table mapaccum alone takes a second to build.
-        # The key's text describes build(): change its version when build() changes.
-        name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-        lib = compiled_by_key(name, body.serialize().encode() + f"step_chunk v1: mapaccum {CHUNK} 0,1,2".encode(),
-                              ["step_chunk"], build)
-        _CHUNKS[key] = StepLoop(lib["step_chunk"], model.payload)
+            name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
+            text = f"step_chunk v1: mapaccum {CHUNK} 0,1,2"
+        # keyed by the loop body and what build() does with it (change its text's version
+        # when build() changes)
+        lib = compiled_by_key(name, body.serialize().encode() + text.encode(), ["step_chunk"], build)
+        _CHUNKS[key] = StepLoop(lib["step_chunk"], model.payload, model.has_road)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
