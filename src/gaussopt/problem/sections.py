@@ -226,6 +226,16 @@ def _number_list(node: Any, src: str, path: str, what: str) -> tuple[float, ...]
     return tuple(number(v, src, f"{path}[{k}]", "", what) for k, v in enumerate(node))
 
 
+ROAD_MIN_STEP = 1e-4
+"""The finest table spacing of a generated road [m] (a bump's width / 10, an ISO 8608 road's
+step): the simulator's road windows then cover at least 2.5 cm around the robot in a step."""
+ROAD_MAX_BUMPS = 1e7
+"""Most bumps over a bumps road's length (drawn as the robot reaches them, 16 bytes each)."""
+ROAD_MAX_HARMONICS = 1e6
+"""Most harmonics of an ISO 8608 road, (1/wavelength.min - 1/wavelength.max) x length: its
+spectrum and the transform that samples it hold a few times as many complex numbers."""
+
+
 def _parse_road(node: Any, src: str, path: str):
     if not isinstance(node, dict):
         raise expected(src, path, "a mapping", node)
@@ -243,13 +253,18 @@ def _parse_road(node: Any, src: str, path: str):
         amp = fields(node["amplitude"], src, join(path, "amplitude"), _MEAN_STD)
         spc = fields(node["spacing"], src, join(path, "spacing"), {"mean": Field("positive", "[m]"), "std": _MEAN_STD["std"]})
         width = check_field(node["width"], src, join(path, "width"), Field("positive", "[m]"))
+        if width / 10.0 < ROAD_MIN_STEP:
+            raise expected(src, join(path, "width"),
+                           f"a bump width of at least {10 * ROAD_MIN_STEP:g} m (the road is sampled at width / 10)",
+                           node["width"])
         start = node.get("start")
         if start is not None:
             start = check_field(start, src, join(path, "start"), Field("nonnegative", "[m]"))
         if abs(amp["mean"]) + 3 * amp["std"] > 1.0:
             raise expected(src, join(path, "amplitude"), "bump heights below 1 m", node["amplitude"])
-        if length / max(spc["mean"], width) > 1e5:
-            raise expected(src, join(path, "spacing"), "at most 1e5 bumps over the length", node["spacing"])
+        if length / max(spc["mean"], width) > ROAD_MAX_BUMPS:
+            raise expected(src, join(path, "spacing"), f"at most {ROAD_MAX_BUMPS:g} bumps over the length "
+                           f"(length / spacing.mean = {length / max(spc['mean'], width):.3g})", node["spacing"])
         prof = BumpsSpec(amp["mean"], amp["std"], spc["mean"], spc["std"], width, length, start)
     elif kind == "table":
         ss = _number_list(node["s"], src, join(path, "s"), "distance travelled [m]")
@@ -271,8 +286,13 @@ def _parse_road(node: Any, src: str, path: str):
         step = check_field(node.get("step", 0.05), src, join(path, "step"), Field("positive", "[m]"))
         if step > wl["min"] / 2:
             raise expected(src, join(path, "step"), f"a step at most half the shortest wavelength ({wl['min'] / 2:g} m)", step)
-        if length / step > 2e6:
-            raise expected(src, join(path, "step"), "at most 2e6 table points over the length", step)
+        if step < ROAD_MIN_STEP:
+            raise expected(src, join(path, "step"), f"a step of at least {ROAD_MIN_STEP:g} m", step)
+        harmonics = (1.0 / wl["min"] - 1.0 / wl["max"]) * length
+        if harmonics > ROAD_MAX_HARMONICS:
+            raise expected(src, join(path, "length"),
+                           f"at most {ROAD_MAX_HARMONICS:g} harmonics, (1/wavelength.min - 1/wavelength.max) x length "
+                           f"(here {harmonics:.3g})", length)
         prof = Iso8608Spec(cls.upper(), wl["min"], wl["max"], length, step)
     return RoadSpec(susp["stiffness"], susp["damping"], prof)
 

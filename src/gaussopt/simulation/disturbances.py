@@ -305,35 +305,50 @@ def _arange_count(stop: float, step: float) -> int:
 
 class _BumpsSource:
     """The samples of a bumps road (:func:`bumps_road`), its bumps drawn in order as far as
-    they are needed; each sample is the sum, in the order of the bumps, of the bumps that
-    cover it."""
+    they are needed (and 256 more at a time); each sample is the sum, in the order of the
+    bumps, of the bumps that cover it."""
+
+    AHEAD = 256
 
     def __init__(self, spec: BumpsSpec, rng: np.random.Generator, ds: float):
         self.spec, self.rng, self.ds = spec, rng, ds
-        self.starts, self.amps = [], []
+        self._starts, self._amps = np.zeros(64), np.zeros(64)
+        self.count = 0
+        """Bumps drawn so far."""
         self._next = spec.spacing_mean if spec.start is None else spec.start
         self._done = False
-        self._arrays = (np.zeros(0), np.zeros(0))
+
+    @property
+    def starts(self) -> np.ndarray:
+        """Where the bumps drawn so far start [m]."""
+        return self._starts[: self.count]
+
+    @property
+    def amps(self) -> np.ndarray:
+        """Their heights [m]."""
+        return self._amps[: self.count]
 
     def _draw_until(self, s: float) -> None:
-        spec = self.spec
-        grew = False
-        while not self._done and self._next <= s:
+        spec, rng = self.spec, self.rng
+        want = self.count + self.AHEAD
+        while not self._done and (self._next <= s or self.count < want):
             if not self._next + spec.width <= spec.length:
                 self._done = True
                 break
-            self.starts.append(self._next)
-            self.amps.append(self.rng.normal(spec.amplitude_mean, spec.amplitude_std))
-            self._next += max(self.rng.normal(spec.spacing_mean, spec.spacing_std), spec.width)
-            grew = True
-        if grew:
-            self._arrays = (np.array(self.starts), np.array(self.amps))
+            if self.count == len(self._starts):
+                self._starts = np.concatenate([self._starts, np.zeros(len(self._starts))])
+                self._amps = np.concatenate([self._amps, np.zeros(len(self._amps))])
+            self._starts[self.count] = self._next
+            self._amps[self.count] = rng.normal(spec.amplitude_mean, spec.amplitude_std)
+            self._next += max(rng.normal(spec.spacing_mean, spec.spacing_std), spec.width)
+            self.count += 1
 
     def __call__(self, j_lo: int, j_hi: int) -> np.ndarray:
         spec, ds = self.spec, self.ds
         s_hi = (j_hi - 1) * ds
-        self._draw_until(s_hi)
-        starts, amps = self._arrays
+        if not self._done and self._next <= s_hi:
+            self._draw_until(s_hi)
+        starts, amps = self.starts, self.amps
         h = np.zeros(j_hi - j_lo)
         first = int(np.searchsorted(starts, j_lo * ds - spec.width, side="left"))
         last = int(np.searchsorted(starts, s_hi, side="right"))
