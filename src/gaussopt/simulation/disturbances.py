@@ -254,6 +254,23 @@ class SampledRoad(Road):
 
     def pieces(self, j0: int, n: int) -> np.ndarray:
         """Pieces j0 ... j0 + n - 1 (n, PIECE): piece j on [j ds, (j + 1) ds)."""
+        # beyond the reach of the samples, every piece is the same function of the same end
+        # value: computed once, to the same bits as the general case
+        R, last = SPLINE_REACH, self.n_samples - 1
+        lo_flat, hi_flat = -(R + 3), last + R + 2  # pieces j < lo_flat, j > hi_flat see one value only
+        a, b = max(j0, lo_flat), min(j0 + n, hi_flat + 1)
+        if a > j0 or b < j0 + n:
+            out = np.empty((n, PIECE))
+            if b > a:
+                out[a - j0 : b - j0] = self._pieces(a, b - a)
+            for lo, hi, at in ((j0, min(a, j0 + n), lo_flat - 1), (max(b, j0), j0 + n, hi_flat + 1)):
+                if hi > lo:
+                    out[lo - j0 : hi - j0] = self._pieces(at, 1)[0]
+                    out[lo - j0 : hi - j0, 0] = np.arange(lo, hi) * self.ds
+            return out
+        return self._pieces(j0, n)
+
+    def _pieces(self, j0: int, n: int) -> np.ndarray:
         R = SPLINE_REACH
         h = self.samples(j0 - 2 - R, j0 + n + 3 + R)
         L = n + 5  # coefficients c_(j0-2) ... c_(j0+n+2)

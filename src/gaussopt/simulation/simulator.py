@@ -254,14 +254,14 @@ class Simulator:
             x, xr, U[0], self.p, grid, heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
             self._rp3(t, h),
         )
-        if self.road is not None:
+        if self.road is not None and self._table is None:  # (a table's step reads one piece)
             s0, s1 = xr[2], xrn[2]
-            d = 2.0 * abs(s1 - s0)
+            d = 2.0 * abs(s1 - s0)  # the stages' reach, as in _road_accepted
             if not win.holds(min(s0, s1) - d, max(s0, s1) + d) and np.isfinite(s1):
                 raise SimulationError(
                     f"t = {t:.6g} s: the robot travels {abs(s1 - s0):.3g} m in one step, too far for the "
-                    f"road window of a step ({ROAD_WINDOW} of the road's intervals of "
-                    f"{getattr(self.road, 'ds', float('nan')):.3g} m); reduce dt"
+                    f"road window of a step ({ROAD_WINDOW} of the road's intervals of {self.road.ds:.3g} m); "
+                    "reduce dt"
                 )
         return xn, xrn, dE
 

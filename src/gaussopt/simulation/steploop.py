@@ -141,34 +141,47 @@ class StepLoop:
 def compiled_chunk(model: Model, p: np.ndarray) -> StepLoop:
     """The model's fast-path step loop for parameters p (:func:`gaussopt.model.loop.loop_step`,
     specialised to p's tests such as which masses are positive, mapped over CHUNK steps
-    with ``mapaccum``), compiled (cached per model object, CHUNK and tests in this
-    process, and on disk across processes)."""
+    with ``mapaccum``, or :func:`gaussopt.model.loop.accumulate` on a road), compiled
+    (cached per model object, CHUNK and tests in this process, and on disk across
+    processes)."""
     pkey = (id(model), CHUNK, p.tobytes())
     if pkey in _CHUNKS:
         return _CHUNKS[pkey]
     tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
     key = (id(model), CHUNK, tests)
     if key not in _CHUNKS:
-        body = loop_step(model, p)
-        if model.has_road:
-            # the road window is shared by the steps (never a mapped input: see accumulate)
-            def build():
-                return [accumulate("step_chunk", body, CHUNK, 3, 2)]
-
-            name = f"gaussopt_road{LOOP_WINDOW}" + ("u" if model.road_uniform else "t") + ("p" if model.payload else "")
-            text = f"step_chunk v1: accumulate {CHUNK} 3 2"
-        else:
-            def build():
-                # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
-                acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
-                args = acc.mx_in()
-                return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
-
-            name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-            text = f"step_chunk v1: mapaccum {CHUNK} 0,1,2"
-        # keyed by the loop body and what build() does with it (change its text's version
-        # when build() changes)
-        lib = compiled_by_key(name, body.serialize().encode() + text.encode(), ["step_chunk"], build)
-        _CHUNKS[key] = StepLoop(lib["step_chunk"], model.payload, model.has_road)
+        fn = _road_chunk(model, p, tests) if model.has_road else _flat_chunk(model, p)
+        _CHUNKS[key] = StepLoop(fn, model.payload, model.has_road)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
+
+
+def _flat_chunk(model: Model, p: np.ndarray):
+    body = loop_step(model, p)
+
+    def build():
+        # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
+        acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
+        args = acc.mx_in()
+        return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
+
+    # keyed by the loop body and what build() does with it (change the text's version when
+    # build() changes)
+    name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
+    text = f"step_chunk v1: mapaccum {CHUNK} 0,1,2"
+    return compiled_by_key(name, body.serialize().encode() + text.encode(), ["step_chunk"], build)["step_chunk"]
+
+
+def _road_chunk(model: Model, p: np.ndarray, tests: tuple):
+    # the road window is shared by the steps (never a mapped input: see accumulate). Keyed
+    # by what makes the body (its SX stages, the tests fixed in them, the window; change the
+    # text's versions when road_loop_step or build() change): a cached library is loaded
+    # without building the body.
+    def build():
+        return [accumulate("step_chunk", loop_step(model, p), CHUNK, 3, 2)]
+
+    name = f"gaussopt_road{LOOP_WINDOW}" + ("u" if model.road_uniform else "t") + ("p" if model.payload else "")
+    made_of = (model.stage_rolling.serialize() + model.finish_rolling.serialize()).encode()
+    text = (f"road_loop_step v1: window {LOOP_WINDOW} uniform {model.road_uniform} payload {model.payload} "
+            f"tests {tests}; step_chunk v1: accumulate {CHUNK} 3 2")
+    return compiled_by_key(name, made_of + text.encode(), ["step_chunk"], build)["step_chunk"]
