@@ -16,7 +16,8 @@ Sections (``--sections``, comma-separated; all by default):
   and 40 km, per km; and, at 1 km, the former dense generation written out here (each bump
   masking the whole grid; every harmonic summed at every sample) in the same run.
 - ``scale``: 10x and 100x: runs on 10 km and 100 km roads (bumps at 5 mm, ISO at 1 cm) for
-  100 s and 300 s, ``--no-plots``, each under a virtual-memory limit (``--ulimit-mb``, the
+  100 s and 300 s, and 10 s on the longest ISO road the loader takes (350 km: 1e6
+  harmonics), ``--no-plots``, each under a virtual-memory limit (``--ulimit-mb``, the
   shell's ``ulimit -v``): wall time, peak RSS, exit code.
 
     python scripts/bench_road.py                          # everything (about 5 min)
@@ -274,7 +275,8 @@ def main(argv=None) -> int:
             results["generate"] = section_generate([0.02, 0.08] if args.quick else [1, 4, 40], dense=True)
         if "scale" in sections:
             cases = ([("bumps", 0.1, 0.5)] if args.quick else
-                     [("bumps", 10, 100.0), ("iso8608", 10, 100.0), ("bumps", 100, 300.0), ("iso8608", 100, 300.0)])
+                     [("bumps", 10, 100.0), ("iso8608", 10, 100.0), ("bumps", 100, 300.0), ("iso8608", 100, 300.0),
+                      ("iso8608", 350, 10.0)])  # the most harmonics the loader takes (1e6)
             results["scale"] = section_scale(tmp, cases, args.ulimit_mb, warm)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1), encoding="utf-8")
