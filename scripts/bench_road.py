@@ -15,6 +15,9 @@ Sections (``--sections``, comma-separated; all by default):
   spline's pieces of every window the compiled loop would read over its length) at 1, 4
   and 40 km, per km; and, at 1 km, the former dense generation written out here (each bump
   masking the whole grid; every harmonic summed at every sample) in the same run.
+- ``step``: the compiled loop's cost per step on a road (its window read at every RK4
+  stage) against the flat loop's, in one process, CHUNK steps per call, the minimum of
+  many calls taken in turn.
 - ``scale``: 10x and 100x: runs on 10 km and 100 km roads (bumps at 5 mm, ISO at 1 cm) for
   100 s and 300 s, and 10 s on the longest ISO road the loader takes (350 km: 1e6
   harmonics), ``--no-plots``, each under a virtual-memory limit (``--ulimit-mb``, the
@@ -226,6 +229,43 @@ def section_generate(lengths_km, dense: bool) -> dict:
     return {"rows": rows}
 
 
+# ---- the step ----------------------------------------------------------------------------------
+
+
+def section_step(rounds: int) -> dict:
+    from gaussopt.model.graph import ROAD_WINDOW
+    from gaussopt.model.loop import LOOP_WINDOW
+    from gaussopt.problem.robot import default_robot
+    from gaussopt.problem.specs import BumpsSpec
+    from gaussopt.simulation.disturbances import bumps_road
+    from gaussopt.simulation.simulator import FLAT_TABLE, get_model, initial_vector
+    from gaussopt.simulation.steploop import CHUNK, compiled_chunk
+    from gaussopt.problem import InitialState
+
+    p = default_robot().vector()
+    road = bumps_road(BumpsSpec(0.01, 0.003, 0.3, 0.1, 0.05, length=1000.0), np.random.default_rng(7))
+    win = road.window(0.0, LOOP_WINDOW, 0.875)
+    loops = {"flat road": (compiled_chunk(get_model(2), p), FLAT_TABLE),
+             "bumps, 5 mm": (compiled_chunk(get_model(ROAD_WINDOW, False, True), p), (win.grid, win.pieces))}
+    x = initial_vector(InitialState(V=0.5, i1=1.0, i2=1.0), default_robot())
+    out = {k: (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, 6))) for k in loops}
+    for loop, _ in loops.values():
+        loop.U[:] = 12.0
+    best = {k: np.inf for k in loops}
+    for _ in range(rounds):
+        for k, (loop, (grid, heights)) in loops.items():
+            t0 = time.perf_counter()
+            for _ in range(10):
+                loop.run(x, np.zeros(3), np.zeros(6), p, grid, heights, np.ones(2), 1e-3, *out[k])
+            best[k] = min(best[k], (time.perf_counter() - t0) / (10 * CHUNK))
+    print(f"\n## The compiled step: {CHUNK} steps per call, the minimum of {rounds} rounds of 10 calls\n")
+    print("| loop | per step [us] | x flat |")
+    print("| --- | --- | --- |")
+    for k in loops:
+        print(f"| {k} | {best[k] * 1e6:.3f} | {best[k] / best['flat road']:.2f} |")
+    return {"per_step_s": best}
+
+
 # ---- 10x and 100x -----------------------------------------------------------------------------
 
 
@@ -248,7 +288,7 @@ def section_scale(tmp: Path, cases, limit_mb: float, cache: Path) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sections", default="whole,generate,scale")
+    ap.add_argument("--sections", default="whole,generate,step,scale")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--ulimit-mb", type=float, default=1024.0, help="virtual-memory limit of the scale runs [MB]")
     ap.add_argument("--json", help="write the results to this file")
@@ -273,6 +313,8 @@ def main(argv=None) -> int:
                 results["whole"] = section_whole(tmp, args.repeats, 1000.0, 10.0, modes, warm)
         if "generate" in sections:
             results["generate"] = section_generate([0.02, 0.08] if args.quick else [1, 4, 40], dense=True)
+        if "step" in sections:
+            results["step"] = section_step(3 if args.quick else 40)
         if "scale" in sections:
             cases = ([("bumps", 0.1, 0.5)] if args.quick else
                      [("bumps", 10, 100.0), ("iso8608", 10, 100.0), ("bumps", 100, 300.0), ("iso8608", 100, 300.0),

@@ -375,8 +375,22 @@ def road_loads(x, xr, P, grid, heights, table, where=None, height=None):
 
 
 def piece_height(piece, s):
-    """The road height h [m] and its slope dh/ds [-] at s [m] on one piece
-    ``(s_k, a_0, ..., a_5)``: h = sum_j a_j (s - s_k)^j, by Horner's rule."""
+    """The road height of eq. 17 and its slope on one piece of a road window.
+
+    Parameters
+    ----------
+    piece : SX or MX (PIECE,)
+        ``(s_k, a_0, ..., a_5)``: h(s) = sum_j a_j (s - s_k)^j [m], s_k [m], a_j [m^(1-j)].
+    s : SX or MX scalar
+        Distance travelled [m].
+
+    Returns
+    -------
+    h : scalar
+        Road height [m] (Horner's rule).
+    dh : scalar
+        Slope dh/ds [-].
+    """
     t = s - piece[0]
     h = piece[6]
     for j in (5, 4, 3, 2, 1):
@@ -388,13 +402,30 @@ def piece_height(piece, s):
 
 
 def window_piece(grid, pieces, s, uniform: bool = False):
-    """The piece of a road window under s (MX): ``pieces[PIECE k : PIECE (k + 1)]`` with k the
-    interval of the breakpoints ``grid`` (n + 1,) that holds s (``casadi.low``; a compiled
-    Function reads the window in place). With ``uniform`` (equally spaced breakpoints) k is
-    computed from s, grid[0] and grid[n], else found by binary search. Below ``grid[1]`` this
-    is piece 0, from ``grid[n - 1]`` on piece n - 1: a window is valid for
-    ``grid[0] <= s < grid[n]``. (At a breakpoint, rounding may give either neighbour: the
-    pieces of a smooth road agree there, and a table's steps are split at its kinks.)"""
+    """The piece of a road window under s (an MX lookup: a compiled Function reads the window
+    in place, whatever its size).
+
+    Parameters
+    ----------
+    grid : MX (n + 1,)
+        The window's breakpoints [m], strictly increasing: piece k holds
+        ``grid[k] <= s < grid[k + 1]``.
+    pieces : MX (PIECE n,)
+        Piece k is ``pieces[PIECE k : PIECE (k + 1)]`` (see :func:`piece_height`).
+    s : MX scalar
+        Distance travelled [m].
+    uniform : bool
+        Equally spaced breakpoints: k is computed from s, grid[0] and grid[n]; else found by
+        binary search (``casadi.low``).
+
+    Returns
+    -------
+    MX (PIECE,)
+        The piece. Below ``grid[1]`` it is piece 0 and from ``grid[n - 1]`` on piece n - 1,
+        so a window is valid for ``grid[0] <= s < grid[n]``. At a breakpoint rounding may
+        give either neighbour: the pieces of a smooth road agree there, and a table's steps
+        are split at its kinks.
+    """
     k = ca.low(grid, s, {"lookup_mode": "exact" if uniform else "binary"})
     return pieces[PIECE * k + ca.DM(list(range(PIECE)))]
 

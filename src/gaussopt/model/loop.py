@@ -201,15 +201,29 @@ def road_loop_step(model: Model, p=None) -> ca.Function:
 
 def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int, base: int = 10) -> ca.Function:
     """``body.mapaccum(name, n, ...)`` for a body whose last ``n_shared`` inputs are the same
-    for every step (shared, not mapped: a compiled loop passes them to each step by pointer,
-    where ``mapaccum`` would take them once per step).
+    for every step: shared, not mapped (a compiled loop passes them to each step by pointer,
+    where ``mapaccum`` would take them once per step and copy them n times).
 
-    ``body``: (acc_1 ... acc_a, mapped_1 ... mapped_m, shared_1 ... shared_k) -> (acc_1 ...
-    acc_a), with ``a = n_accum`` column vectors carried from step to step. The result takes
-    the accumulators' initial values, each mapped input as a matrix of n columns (one per
-    step) and the shared inputs, and returns each accumulator after every step (n columns).
-    The steps are nested in calls of ``base`` steps (as ``mapaccum`` does), so the graph
-    stays small for any n.
+    Parameters
+    ----------
+    name : str
+        The result's name.
+    body : casadi.Function
+        (acc_1 ... acc_a, mapped_1 ... mapped_m, shared_1 ... shared_k) -> (acc_1 ... acc_a),
+        with ``a = n_accum`` column vectors carried from step to step.
+    n : int
+        Steps.
+    n_accum, n_shared : int
+        a and k.
+    base : int
+        The steps are nested in calls of ``base`` steps (as ``mapaccum`` does), so that the
+        graph stays small for any n.
+
+    Returns
+    -------
+    casadi.Function
+        (acc_1 ... acc_a initial values, mapped inputs as (r_j x n) matrices, one column per
+        step, shared inputs) -> each accumulator after every step, (size_i x n).
     """
     n_in = body.n_in()
     if body.n_out() != n_accum or not 0 < n_accum + n_shared <= n_in:

@@ -96,12 +96,39 @@ class Road:
     there. Empty for a smooth road."""
 
     def window(self, s: float, n: int, ahead: float = 0.5) -> RoadWindow:
-        """A window of n pieces valid at s, with about ``ahead`` of it beyond s (0.5: s in
-        the middle; 7/8 for a robot moving forward)."""
+        """The model's road input around s.
+
+        Parameters
+        ----------
+        s : float
+            Distance travelled [m].
+        n : int
+            Pieces (the model's window size).
+        ahead : float
+            About this fraction of the window lies beyond s (0.5: s in the middle; 7/8 for a
+            robot moving forward).
+
+        Returns
+        -------
+        RoadWindow
+            Valid at s.
+        """
         raise NotImplementedError
 
     def pieces_at(self, s: np.ndarray) -> np.ndarray:
-        """The piece (PIECE,) under each distance s (m,) [m]: an (m, PIECE) array."""
+        """The road's pieces under distances.
+
+        Parameters
+        ----------
+        s : ndarray (m,)
+            Distances travelled [m].
+
+        Returns
+        -------
+        ndarray (m, PIECE)
+            The piece under each, ``(s_k, a_0, ..., a_5)`` (see
+            :func:`gaussopt.model.graph.piece_height`).
+        """
         raise NotImplementedError
 
     def height(self, s) -> np.ndarray:

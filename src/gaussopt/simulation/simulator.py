@@ -177,7 +177,9 @@ class Simulator:
         kept while s is in its middle half, else made anew around s."""
         w = self._win
         if w is None or not w.holds(s - 0.25 * (w.hi - w.lo), s + 0.25 * (w.hi - w.lo)):
-            w = self._win = self.road.window(s, ROAD_WINDOW)
+            if w is not None and not math.isfinite(s):
+                return w  # a diverged state: its numbers are NaN whatever the window
+            w = self._win = self.road.window(s if math.isfinite(s) else 0.0, ROAD_WINDOW)
         return w
 
     def _step_window(self, x, xr) -> RoadWindow:
