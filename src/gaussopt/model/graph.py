@@ -152,7 +152,8 @@ class Model:
     report_row: ca.Function
     """(x, xr, U, p, grid, heights, sigma, s, slip, vs, rp) -> (N, lam, lam_f, Z, R, Xdot,
     P, E): the loads, multipliers, Z, total constraint force on each body coordinate
-    (G' lam + Ef' lam_f), body velocities, powers and energies at one row."""
+    (G' lam + Ef' lam_f), body velocities, powers and energies at one row. A road model
+    takes the road piece under the row, ``piece`` (PIECE,), instead of ``grid, heights``."""
     kinematics: ca.Function
     """(q, qdot, p) -> (X (11,), Xdot (11,)): positions and velocities of the bodies."""
     qp: ca.Function
@@ -177,12 +178,15 @@ class Model:
     project_slip: ca.Function
     """(x, p, sigma, slip) -> x: the same, onto the contacts that do not slide."""
     step: ca.Function
-    """(x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU) -> (x_next, xr_next, dE (5,)):
-    one classical RK4 step of length h [s] of the robot and its road state ``xr`` (z, z',
-    s), with the voltages U + tau dU at time tau into the step (dU [V/s]), followed by
-    :attr:`project_slip`. The road is the table (grid, heights) (``road_points`` each),
-    linear in between; the normal loads follow the suspension force at every stage. dE are
-    the energies [J] of :attr:`power_slip` over the step, on the same stages."""
+    """(x, xr, U, p, grid, heights, sigma, s, slip, vs, h, dU, rp3) -> (x_next, xr_next,
+    dE (NPOWER,)): one classical RK4 step of length h [s] of the robot and its road state
+    ``xr`` (z, z', s), with the voltages U + tau dU at time tau into the step (dU [V/s]),
+    followed by :attr:`project_slip`; the normal loads follow the suspension force at every
+    stage. dE are the energies [J] of :attr:`power_slip` over the step, on the same stages.
+    The flat model's ``grid, heights`` are the two-point table of no road (ignored); a road
+    model's are a road window, ``grid`` (road_points + 1,) and ``pieces`` (PIECE
+    road_points,), read at every stage (:func:`road_step`: an MX Function around
+    :attr:`stage` and :attr:`finish`)."""
     step_rolling: ca.Function
     """The same inputs and outputs as :attr:`step`, for a step in which no wheel is stuck
     and no contact slides (``sigma``, ``slip`` are then ignored): the step QP is solved in
@@ -191,7 +195,8 @@ class Model:
     loads: ca.Function
     """(x, xr, p, grid, heights, rp) -> (N (2,), F_b, h, hdot): normal loads of the driving
     wheels [N], the suspension force on the body [N] (eq. 17), the road height [m] and its
-    rate [m/s] under the robot."""
+    rate [m/s] under the robot. A road model takes the road piece under the robot,
+    ``piece`` (PIECE,), instead of ``grid, heights``."""
     constraint_residual: ca.Function
     """(x, p) -> A(q) qdot (3,): the velocity residual of eq. 2 [m/s]: the axle's lateral
     slip velocity, then the longitudinal slip velocities of wheels 1 and 2."""
