@@ -19,9 +19,8 @@ import numpy as np
 
 from .robot import Motors, Platform, Robot, Wheels, check_platform, motor_constant_from_datasheet, with_payload
 from .schema import (
-    ABSENT, EMPTY, MAX_STEPS, Choice, Ctx, Custom, Field, Integer, ListOf, Node, Number, Options,
-    Pair, ProblemError, Record, Seed, Text, Variant, check_field, expected, fields, join, mapping,
-    missing, number,
+    ABSENT, EMPTY, MAX_STEPS, Build, Choice, Ctx, Custom, Integer, ListOf, Node, Number, Numbers,
+    Options, Pair, ProblemError, Record, Seed, Text, Variant, expected, mapping, missing, number,
 )
 from .specs import (
     FINAL_KEYS, GUESSES, HOLDS, ISO8608_GD0, SCHEMES, TARGET_KINDS, TIMINGS, BumpsSpec, Disturbances,
@@ -224,24 +223,6 @@ SEED = Seed(default=ABSENT, doc="seed of the random disturbances (default 0)")
 # disturbances (eq. 17, Fig. 4)
 # =========================================================================================
 
-_SUSPENSION = {
-    "stiffness": Field("positive", "c of eq. 17 [N/m]"),
-    "damping": Field("nonnegative", "alpha of eq. 17 [N s/m]"),
-}
-_MEAN_STD = {"mean": Field("any", "[m]"), "std": Field("nonnegative", "[m]", default=0.0)}
-_ROAD_KEYS = {
-    "bumps": ("amplitude", "spacing", "width", "length", "start"),
-    "table": ("s", "h"),
-    "iso8608": ("class", "wavelength", "length", "step"),
-}
-
-
-def _number_list(node: Any, src: str, path: str, what: str) -> tuple[float, ...]:
-    if not isinstance(node, list) or len(node) < 2:
-        raise expected(src, path, f"a list of at least two numbers ({what})", node)
-    return tuple(number(v, src, f"{path}[{k}]", "", what) for k, v in enumerate(node))
-
-
 ROAD_MIN_STEP = 1e-4
 """The finest table spacing of a generated road [m] (a bump's width / 10, an ISO 8608 road's
 step): the simulator's road windows then cover at least 2.5 cm around the robot in a step."""
@@ -252,113 +233,95 @@ ROAD_MAX_HARMONICS = 1e6
 spectrum and the transform that samples it hold a few times as many complex numbers."""
 
 
-def _parse_road(node: Any, src: str, path: str):
-    if not isinstance(node, dict):
-        raise expected(src, path, "a mapping", node)
-    kind = node.get("kind")
-    if not isinstance(kind, str) or kind not in _ROAD_KEYS:
-        if "kind" not in node:
-            raise missing(src, join(path, "kind"), " (bumps, table or iso8608)")
-        raise expected(src, join(path, "kind"), "one of bumps, table, iso8608", kind)
-    keys = _ROAD_KEYS[kind]
-    required = {"bumps": ("amplitude", "spacing", "width"), "table": ("s", "h"), "iso8608": ("class",)}[kind]
-    mapping(node, src, path, ("suspension", "kind", *required), tuple(k for k in keys if k not in required))
-    susp = fields(node["suspension"], src, join(path, "suspension"), _SUSPENSION)
-    length = check_field(node.get("length", 100.0), src, join(path, "length"), Field("positive", "[m]"))
-    if kind == "bumps":
-        amp = fields(node["amplitude"], src, join(path, "amplitude"), _MEAN_STD)
-        spc = fields(node["spacing"], src, join(path, "spacing"), {"mean": Field("positive", "[m]"), "std": _MEAN_STD["std"]})
-        width = check_field(node["width"], src, join(path, "width"), Field("positive", "[m]"))
-        if width / 10.0 < ROAD_MIN_STEP:
-            raise expected(src, join(path, "width"),
-                           f"a bump width of at least {10 * ROAD_MIN_STEP:g} m (the road is sampled at width / 10)",
-                           node["width"])
-        start = node.get("start")
-        if start is not None:
-            start = check_field(start, src, join(path, "start"), Field("nonnegative", "[m]"))
-        if abs(amp["mean"]) + 3 * amp["std"] > 1.0:
-            raise expected(src, join(path, "amplitude"), "bump heights below 1 m", node["amplitude"])
-        if length / max(spc["mean"], width) > ROAD_MAX_BUMPS:
-            raise expected(src, join(path, "spacing"), f"at most {ROAD_MAX_BUMPS:g} bumps over the length "
-                           f"(length / spacing.mean = {length / max(spc['mean'], width):.3g})", node["spacing"])
-        prof = BumpsSpec(amp["mean"], amp["std"], spc["mean"], spc["std"], width, length, start)
-    elif kind == "table":
-        ss = _number_list(node["s"], src, join(path, "s"), "distance travelled [m]")
-        hh = _number_list(node["h"], src, join(path, "h"), "road height [m]")
-        if len(ss) != len(hh):
-            raise expected(src, join(path, "h"), f"as many heights as distances ({len(ss)})", len(hh))
-        for k in range(1, len(ss)):
-            if not ss[k] > ss[k - 1]:
-                raise expected(src, f"{join(path, 's')}[{k}]", f"a distance greater than {ss[k - 1]:g}", ss[k])
-        prof = TableSpec(ss, hh)
-    else:
-        cls = node["class"]
-        if not isinstance(cls, str) or cls.upper() not in ISO8608_GD0:
-            raise expected(src, join(path, "class"), "an ISO 8608 road class A ... H", cls)
-        wl = node.get("wavelength", {})
-        wl = fields(wl, src, join(path, "wavelength"), {"min": Field("positive", "[m]", 0.35), "max": Field("positive", "[m]", 90.0)})
-        if not wl["min"] < wl["max"]:
-            raise expected(src, join(path, "wavelength.max"), f"a wavelength above min = {wl['min']:g}", wl["max"])
-        step = check_field(node.get("step", 0.05), src, join(path, "step"), Field("positive", "[m]"))
-        if step > wl["min"] / 2:
-            raise expected(src, join(path, "step"), f"a step at most half the shortest wavelength ({wl['min'] / 2:g} m)", step)
-        if step < ROAD_MIN_STEP:
-            raise expected(src, join(path, "step"), f"a step of at least {ROAD_MIN_STEP:g} m", step)
-        harmonics = (1.0 / wl["min"] - 1.0 / wl["max"]) * length
-        if harmonics > ROAD_MAX_HARMONICS:
-            raise expected(src, join(path, "length"),
-                           f"at most {ROAD_MAX_HARMONICS:g} harmonics, (1/wavelength.min - 1/wavelength.max) x length "
-                           f"(here {harmonics:.3g})", length)
-        prof = Iso8608Spec(cls.upper(), wl["min"], wl["max"], length, step)
-    return RoadSpec(susp["stiffness"], susp["damping"], prof)
+SUSPENSION = Record({
+    "stiffness": Number("positive", "c of eq. 17 [N/m]", doc="vertical stiffness under the body (not the motor constant)"),
+    "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]", doc="vertical damping"),
+}, doc="the body's suspension on the road (eq. 17)")
+_LENGTH = Number("positive", "[m]", 100.0, doc="length of road generated; flat beyond it")
 
 
-_PAYLOAD = {
-    "mass": Field("positive", "payload mass [kg]"),
-    "time": Field("nonnegative", "landing time [s]"),
-    "yaw_inertia": Field("nonnegative", "payload yaw inertia [kg m^2]", default=0.0),
-}
+def _road(profile: Callable[[dict[str, Any], Ctx], Any]) -> Build:
+    def build(v: dict[str, Any], ctx: Ctx) -> RoadSpec:
+        susp = v["suspension"]
+        return RoadSpec(susp["stiffness"], susp["damping"], profile(v, ctx))
+    return build
 
 
+def _bumps(v: dict[str, Any], ctx: Ctx) -> BumpsSpec:
+    amp, spc, width, length = v["amplitude"], v["spacing"], v["width"], v["length"]
+    if width / 10.0 < ROAD_MIN_STEP:
+        raise ctx.expected("width", f"a bump width of at least {10 * ROAD_MIN_STEP:g} m (the road is sampled at width / 10)")
+    if abs(amp["mean"]) + 3 * amp["std"] > 1.0:
+        raise ctx.expected("amplitude", "bump heights below 1 m")
+    if length / max(spc["mean"], width) > ROAD_MAX_BUMPS:
+        raise ctx.expected("spacing", f"at most {ROAD_MAX_BUMPS:g} bumps over the length "
+                           f"(length / spacing.mean = {length / max(spc['mean'], width):.3g})")
+    return BumpsSpec(amp["mean"], amp["std"], spc["mean"], spc["std"], width, length, v["start"])
 
 
-_ROAD_SCHEMA_NODE = Variant("kind", {
+def _table(v: dict[str, Any], ctx: Ctx) -> TableSpec:
+    ss, hh = v["s"], v["h"]
+    if len(ss) != len(hh):
+        raise ctx.expected("h", f"as many heights as distances ({len(ss)})", len(hh))
+    for k in range(1, len(ss)):
+        if not ss[k] > ss[k - 1]:
+            raise expected(ctx.src, f"{ctx.at('s')}[{k}]", f"a distance greater than {ss[k - 1]:g}", ss[k])
+    return TableSpec(ss, hh)
+
+
+def _iso8608(v: dict[str, Any], ctx: Ctx) -> Iso8608Spec:
+    wl, step, length = v["wavelength"], v["step"], v["length"]
+    if not wl["min"] < wl["max"]:
+        raise expected(ctx.src, ctx.at("wavelength.max"), f"a wavelength above min = {wl['min']:g}", wl["max"])
+    if step > wl["min"] / 2:
+        raise ctx.expected("step", f"a step at most half the shortest wavelength ({wl['min'] / 2:g} m)", step)
+    if step < ROAD_MIN_STEP:
+        raise ctx.expected("step", f"a step of at least {ROAD_MIN_STEP:g} m", step)
+    harmonics = (1.0 / wl["min"] - 1.0 / wl["max"]) * length
+    if harmonics > ROAD_MAX_HARMONICS:
+        raise ctx.expected("length", f"at most {ROAD_MAX_HARMONICS:g} harmonics, (1/wavelength.min - "
+                           f"1/wavelength.max) x length (here {harmonics:.3g})", length)
+    return Iso8608Spec(v["class"], wl["min"], wl["max"], length, step)
+
+
+def _road_class(value: Any, src: str, path: str) -> str:
+    if not isinstance(value, str) or value.upper() not in ISO8608_GD0:
+        raise expected(src, path, "an ISO 8608 road class A ... H", value)
+    return value.upper()
+
+
+_MEAN_STD = {"std": Number("nonnegative", "[m]", 0.0, doc="standard deviation")}
+
+ROAD = Variant("kind", {
     "bumps": Record({
         "kind": Choice(("bumps",)),
-        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
-                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
-        "amplitude": Record({"mean": Number("any", "[m]"), "std": Number("nonnegative", "[m]", 0.0)},
-                            doc="height of each bump, normal distribution"),
-        "spacing": Record({"mean": Number("positive", "[m]"), "std": Number("nonnegative", "[m]", 0.0)},
-                          doc="start-to-start distance of the bumps (at least one width)"),
+        "suspension": SUSPENSION,
+        "length": _LENGTH,
+        "amplitude": Record({"mean": Number("any", "[m]", doc="mean height"), **_MEAN_STD},
+                            doc="height of each bump [m], normal distribution"),
+        "spacing": Record({"mean": Number("positive", "[m]", doc="mean distance"), **_MEAN_STD},
+                          doc="distance from one bump's start to the next [m] (at least one width)"),
         "width": Number("positive", "[m]", doc="length of one raised-cosine bump"),
-        "length": Number("positive", "[m]", 100.0, doc="length of road generated; flat beyond it"),
-        "start": Number("nonnegative", "[m]", ABSENT, doc="first bump (default: one mean spacing)"),
-    }),
+        "start": Number("nonnegative", "[m]", ABSENT, doc="start of the first bump (default: one mean spacing)"),
+    }, build=_road(_bumps), doc="raised-cosine bumps of random height and spacing"),
     "table": Record({
         "kind": Choice(("table",)),
-        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
-                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
-        "s": Custom(schema={"type": "array", "items": {"type": "number"}, "minItems": 2},
-                    doc="distance travelled [m], increasing"),
-        "h": Custom(schema={"type": "array", "items": {"type": "number"}, "minItems": 2},
-                    doc="road height [m] at each s, linear in between"),
-    }),
+        "suspension": SUSPENSION,
+        "s": Numbers("distance travelled [m]", doc="distance travelled [m], increasing"),
+        "h": Numbers("road height [m]", doc="road height [m] at each s, linear in between"),
+    }, build=_road(_table), doc="a road given as a table"),
     "iso8608": Record({
         "kind": Choice(("iso8608",)),
-        "suspension": Record({"stiffness": Number("positive", "c of eq. 17 [N/m]"),
-                              "damping": Number("nonnegative", "alpha of eq. 17 [N s/m]")}),
-        "class": Choice(tuple(ISO8608_GD0), doc="ISO 8608 road class"),
+        "suspension": SUSPENSION,
+        "length": _LENGTH,
+        "class": Custom(parse_fn=_road_class, schema={"type": "string", "pattern": "^[A-Ha-h]$"},
+                        doc="ISO 8608 road class A ... H: displacement PSD Gd(n0) = 16e-6 m^3 (A) ... 262144e-6 m^3 (H)"),
         "wavelength": Record({"min": Number("positive", "[m]", 0.35), "max": Number("positive", "[m]", 90.0)},
-                             default=EMPTY, doc="the band of the profile"),
-        "length": Number("positive", "[m]", 100.0, doc="length of road generated; flat beyond it"),
-        "step": Number("positive", "[m]", 0.05, doc="spacing of the table"),
-    }),
-}, doc="a rough road under the body (eq. 17)")
-"""The road section's shape, for the exported JSON Schema (validation is :func:`_parse_road`)."""
-
-ROAD = Custom(parse_fn=_parse_road, schema=_ROAD_SCHEMA_NODE.json_schema(), default=ABSENT,
-              doc="a rough road under the body (eq. 17): bumps, a table or an ISO 8608 profile")
+                             default=EMPTY, doc="the band of the profile [m]"),
+        "step": Number("positive", "[m]", 0.05, doc="spacing of the profile's samples"),
+    }, build=_road(_iso8608), doc="a random profile of an ISO 8608 road class"),
+}, what="one of bumps, table, iso8608", missing_note=" (bumps, table or iso8608)", default=ABSENT,
+   doc="a rough road under the body (eq. 17)")
 
 PAYLOAD = Record({
     "mass": Number("positive", "payload mass [kg]"),
