@@ -46,6 +46,8 @@ from ..model.graph import Model, build_model
 from ..output.folders import read_warm_start
 from ..problem.files import load_problem
 from ..problem.specs import OptimizeSettings, Problem, VoltageSchedule
+from ..simulation.reactions import reaction_columns
+from ..simulation.result import SimulationResult
 from ..simulation.simulator import Simulator
 from .collocation import PROGRESS, STATE_NAMES, Scaling, Transcription, build_reduced_dynamics, make_scheme
 from .progress import IpoptProgress
@@ -103,6 +105,10 @@ free-timing and lane-change problems from 58 and 44 iterations to 19 and 18. The
 second stage needs these options: from the same solution with IPOPT's adaptive barrier it
 takes 10 to 20 iterations (the barrier restarts at mu = 0.1 and leaves the solution)."""
 
+STOPPED_STATUSES = ("User_Requested_Stop", "NonIpopt_Exception_Thrown")
+"""IPOPT's return statuses of a solve that a stop request (or an exception raised by a
+signal inside it) ended."""
+
 REPLAY_DT = 1e-3
 """Time step of the replay in the exact simulator [s]."""
 
@@ -134,6 +140,9 @@ class Optimizer:
     expand, map_mode : transcription options (see :class:`Transcription`).
     progress : callable, optional
         Called with one line of text per IPOPT iteration.
+    should_stop : callable, optional
+        Polled at every IPOPT iteration, between the solves and during the replay; when it
+        returns True the optimisation stops (see :meth:`solve`).
     scaled, at_origin : bool
         For the benchmark only: ``scaled=False`` uses SI decision variables and unscaled
         rows; ``at_origin=False`` evaluates ``accel`` at the true pose.
@@ -142,7 +151,7 @@ class Optimizer:
     def __init__(self, problem: Problem, model: Model | None = None, overrides: dict | None = None,
                  ipopt: dict | None = None, expand: bool = False, map_mode: str = "serial",
                  progress: Callable[[str], None] | None = None, scaled: bool = True,
-                 at_origin: bool = True):
+                 at_origin: bool = True, should_stop: Callable[[], bool] | None = None):
         t0 = time.perf_counter()
         target = Target(problem.target) if problem.target is not None else None
         if target is None:
@@ -182,10 +191,11 @@ class Optimizer:
         opts.update(ipopt or {})
         self.ipopt_options = opts
         nlp_opts: dict[str, Any] = {"ipopt": opts, "print_time": False, "error_on_fail": False}
+        self.should_stop = should_stop
         self._progress = None
-        if progress is not None:
+        if progress is not None or should_stop is not None:  # the callback is also the stop
             lay = self.tr.layout
-            self._progress = IpoptProgress(lay.nw, lay.rows * lay.N, self.tr.npar, progress)
+            self._progress = IpoptProgress(lay.nw, lay.rows * lay.N, self.tr.npar, progress, should_stop)
             nlp_opts["iteration_callback"] = self._progress
         try:
             self.solver = self.tr.solver(nlp_opts)
@@ -438,7 +448,13 @@ class Optimizer:
         wider friction sign, then at ``friction_smoothing`` from that solution and its
         multipliers. If the first stage fails, the second is a plain solve from ``w0``; if
         the warm-started stage fails, it is solved again plainly from the first stage's
-        solution. ``result.stages`` lists every solve."""
+        solution. ``result.stages`` lists every solve.
+
+        When ``should_stop`` (see :class:`Optimizer`) becomes true, IPOPT is asked to stop
+        at its next iteration and no further solve starts; the result then holds the last
+        iterate, with ``interrupted`` set, ``status == "interrupted"`` and no replay (a
+        replay under way is stopped too, and the result is marked the same way)."""
+        stop = self.should_stop if self.should_stop is not None else (lambda: False)
         t0 = time.perf_counter()
         if w0 is None:
             w0 = self.initial_guess()
@@ -457,28 +473,41 @@ class Optimizer:
         def run(solver, eps, how, **start):
             if self._progress is not None:
                 self._progress.k = 0  # IPOPT's own iteration numbers, per solve
-                if eps0 is not None:
+                self._progress.stopped = False
+                if eps0 is not None and self._progress.write is not None:
                     self._progress.write(f"  stage {len(stages) + 1}: friction sign width {eps:g} rad/s, start: {how}")
             sol = solver(**bounds, **start, p=self.parameters(eps))
             stats = solver.stats()
             ok = bool(stats.get("success", False))
-            stages.append({"friction_smoothing": eps, "start": how, "status": str(stats.get("return_status")),
-                           "iterations": int(stats.get("iter_count", 0))})
+            status = str(stats.get("return_status"))
+            stage = {"friction_smoothing": eps, "start": how, "status": status,
+                     "iterations": int(stats.get("iter_count", 0))}
+            # stopped by the callback, or by a second signal that raised inside IPOPT or the
+            # callback (CasADi catches it: NonIpopt_Exception_Thrown, User_Requested_Stop)
+            if (self._progress is not None and self._progress.stopped) or (
+                    not ok and status in STOPPED_STATUSES and stop()):
+                stage["status"], stage["ipopt_status"] = "interrupted", status
+            stages.append(stage)
             return sol, stats, ok
 
         t1, c1 = time.perf_counter(), time.process_time()
         eps, eps0 = self.settings.friction_smoothing, self.continuation_start()
-        sol = None
+        sol = stats = None
         if eps0 is not None:
-            first, _, ok = run(self.solver, eps0, "guess", x0=w0)
-            if ok:
-                sol, stats, ok = run(self.warm_solver, eps, "warm (primal and dual)", x0=first["x"],
-                                     lam_x0=first["lam_x"], lam_g0=first["lam_g"])
-                if not ok:
+            sol, stats, ok = run(self.solver, eps0, "guess", x0=w0)
+            if not stop():
+                if ok:
+                    first = sol
+                    sol, stats, ok = run(self.warm_solver, eps, "warm (primal and dual)", x0=first["x"],
+                                         lam_x0=first["lam_x"], lam_g0=first["lam_g"])
+                    if not ok and not stop():
+                        sol = None
+                        w0 = np.array(first["x"]).ravel()
+                else:
                     sol = None
-                    w0 = np.array(first["x"]).ravel()
-        if sol is None:
+        if sol is None:  # no stop was asked for (a stop keeps the last iterate)
             sol, stats, _ = run(self.solver, eps, "guess" if not stages else "plain", x0=w0)
+        interrupted = stop()
         solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
         stats = dict(stats)
         stats["iter_count"] = sum(s["iterations"] for s in stages)
@@ -486,10 +515,14 @@ class Optimizer:
         result = self._result(w, par, stats, solve_time, lbg, ubg, lbx, ubx)
         result.stages = stages
         result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time, "solve_cpu": solve_cpu}
-        if replay:
+        result.reactions = self.grid_reactions(result)
+        if replay and not interrupted:
             t2 = time.perf_counter()
-            result.replay = self.replay(result)
+            result.replay = self.replay(result, should_stop=stop)
             result.timings["replay"] = time.perf_counter() - t2
+            interrupted = result.replay.simulation is not None and result.replay.simulation.status == "interrupted"
+        if interrupted:
+            result.mark_interrupted()
         return result
 
     def _unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -608,6 +641,7 @@ class Optimizer:
             settings=st, scheme=S.name, degree=S.degree, intervals=N, w=w, max_violation=max_v,
             most_violated=most, lateral=lat, lateral_t=lat_t, lateral_limit=self.lateral_limit,
             ipopt_options=dict(self.ipopt_options), source=self.problem.source,
+            problem=self.problem.raw, ipopt_status=status,
             target=self.target.describe(), target_path=self.target.sample_path(np.linspace(0.0, 1.0, 2001)),
         )
         if not success:
@@ -615,11 +649,14 @@ class Optimizer:
         return res
 
     # ---- replay ------------------------------------------------------------------------
-    def replay(self, result: OptimizeResult, dt: float = REPLAY_DT) -> Replay:
+    def replay(self, result: OptimizeResult, dt: float = REPLAY_DT,
+               should_stop: Callable[[], bool] | None = None) -> Replay:
         """Run the optimised voltages in the exact simulator from the same initial state and
-        compare with the collocation trajectory on its grid."""
+        compare with the collocation trajectory on its grid (``should_stop`` is polled
+        between the steps)."""
         t0 = time.perf_counter()
-        res = self.simulator.run(self.problem.initial, result.schedule(), result.duration, dt, name=self.problem.name)
+        res = self.simulator.run(self.problem.initial, result.schedule(), result.duration, dt, name=self.problem.name,
+                                 should_stop=should_stop)
         c = res.columns()
         g = result.grid
         if len(res.t) < 2 or c["t"][-1] < g["t"][-1] - 1e-9:
@@ -630,6 +667,46 @@ class Optimizer:
         dpsi = np.abs(ps - g["psi"])
         return Replay(res.success, res.message, float(dp.max()), float(dpsi.max()), c, dp, dpsi,
                       time.perf_counter() - t0, res)
+
+
+    # ---- reactions on the grid ------------------------------------------------------------
+    def grid_reactions(self, result: OptimizeResult) -> dict[str, np.ndarray]:
+        """The constraint reactions (eq. 18-19), loads and powers at the rows of the
+        collocation grid, from the model's report Function at the collocation states.
+
+        Each row's state is the reduced state (x, y, psi, V, Omega, i1, i2) and the wheel
+        angles mapped to the simulator's state by eq. 4 (:attr:`ReducedDynamics.full_state`),
+        with the voltages at that point and the friction sign the optimiser uses,
+        tanh(phi_k' / eps) (eps = ``friction_smoothing``; no wheel is held). The columns are
+        those of a simulation's ``reactions.csv`` (:func:`gaussopt.simulation.reactions.
+        reaction_columns`) less the ones that only a time-stepped run has: ``stuck1``,
+        ``stuck2`` and the energies integrated from t = 0 (``E_el``, ``E_cu``, ``E_road``,
+        ``E_fric``, ``E_slip``; ``E_kin`` and ``E_mag`` are functions of the state and kept).
+
+        Returns
+        -------
+        dict of (n,) arrays, n = ``len(result.grid["t"])``.
+        """
+        g = result.grid
+        n = int(g["t"].size)
+        z = np.vstack([g[k] for k in STATE_NAMES])  # (7, n)
+        phi = np.vstack([g["phi1"], g["phi2"]])  # (2, n)
+        x = np.array(self.dyn.full_state.map(n)(z, phi)).T  # (n, 12)
+        sim = self.simulator
+        block = SimulationResult(
+            name=self.problem.name, t=np.asarray(g["t"], dtype=float), x=x,
+            U=np.column_stack([g["U1"], g["U2"]]), stuck=np.zeros((n, 2), dtype=bool),
+            sign=np.tanh(x[:, 8:10] / self.settings.friction_smoothing),
+            energy=np.full((n, 6), math.nan), xr=np.zeros((n, 3)), slip=np.zeros((n, 3), dtype=bool),
+            slip_sign=np.zeros((n, 3)), params=np.tile(sim.p, (n, 1)),
+        )
+        cols = reaction_columns(sim, block)
+        return {k: v for k, v in cols.items() if k not in GRID_REACTIONS_LEFT_OUT}
+
+
+GRID_REACTIONS_LEFT_OUT = ("stuck1", "stuck2", "E_el", "E_cu", "E_road", "E_fric", "E_slip")
+"""Columns of a simulation's ``reactions.csv`` that the collocation grid's has not (see
+:meth:`Optimizer.grid_reactions`)."""
 
 
 def _hermite_sample(c: dict[str, np.ndarray], t: np.ndarray):
@@ -672,7 +749,8 @@ def failure_hint(status: str, most: dict[str, Any], st: OptimizeSettings) -> str
 
 def optimize(problem: Problem | str | os.PathLike, *, overrides: dict | None = None,
              warm_start: str | os.PathLike | None = None,
-             progress: Callable[[str], None] | None = None) -> OptimizeResult:
+             progress: Callable[[str], None] | None = None,
+             should_stop: Callable[[], bool] | None = None) -> OptimizeResult:
     """The voltages that make the robot follow the problem's target: build the
     :class:`Optimizer`, solve, replay in the exact simulator.
 
@@ -686,6 +764,9 @@ def optimize(problem: Problem | str | os.PathLike, *, overrides: dict | None = N
         A previous optimisation's folder to start from.
     progress : callable, optional
         Called with a line of text per IPOPT iteration.
+    should_stop : callable, optional
+        Polled at every IPOPT iteration; True stops the optimisation (the result is then
+        the last iterate, marked interrupted).
 
     Returns
     -------
@@ -695,6 +776,6 @@ def optimize(problem: Problem | str | os.PathLike, *, overrides: dict | None = N
     """
     if not isinstance(problem, Problem):
         problem = load_problem(problem)
-    opt = Optimizer(problem, overrides=overrides, progress=progress)
+    opt = Optimizer(problem, overrides=overrides, progress=progress, should_stop=should_stop)
     w0 = opt.guess_from_run(read_warm_start(warm_start)) if warm_start is not None else None
     return opt.solve(w0=w0)

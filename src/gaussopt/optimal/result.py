@@ -82,6 +82,25 @@ class OptimizeResult:
     """The target section, described (:meth:`gaussopt.problem.specs.TargetSpec.describe`)."""
     target_path: np.ndarray | None = None
     """(n, 2) [m]: the target path P(s) sampled at evenly spaced s, for the figures."""
+    reactions: dict[str, np.ndarray] | None = None
+    """The reactions at the rows of :attr:`grid` (``reactions.csv``; see
+    :meth:`gaussopt.optimal.optimizer.Optimizer.grid_reactions`), each (n,)."""
+    problem: dict[str, Any] = field(default_factory=dict)
+    """The problem file's mapping as it was read (``Problem.raw``), for the report."""
+    ipopt_status: str = ""
+    """IPOPT's return status of the last solve (``status`` unless interrupted)."""
+    interrupted: bool = False
+    """True when the run was stopped (Ctrl-C, SIGTERM) before it finished: the arrays are
+    the last iterate, ``status`` is ``interrupted`` and ``success`` is False."""
+
+    def mark_interrupted(self) -> None:
+        """Record that the run was stopped before it finished (see :attr:`interrupted`)."""
+        if not self.ipopt_status:
+            self.ipopt_status = self.status
+        self.interrupted = True
+        self.status = "interrupted"
+        self.success = False
+        self.hint = ""
 
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
@@ -107,8 +126,11 @@ class OptimizeResult:
         rp = self.replay
         out = {
             "name": self.name,
+            "kind": "optimize",
             "status": self.status,
             "success": self.success,
+            "complete": not self.interrupted,
+            "ipopt_status": self.ipopt_status or self.status,
             "iterations": self.iterations,
             "solve_time_s": self.solve_time_s,
             "setup_time_s": self.setup_time_s,
@@ -164,16 +186,19 @@ class OptimizeResult:
         )
 
     def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
-        """Write ``voltages.csv``, ``trajectory.csv``, ``summary.json`` and (with ``plots``)
-        the figures into ``outdir``. Returns the paths written."""
+        """Write ``voltages.csv``, ``trajectory.csv``, ``reactions.csv`` (the reactions on
+        the collocation grid, when computed), ``summary.json`` and (with ``plots``) the
+        figures into ``outdir``, ``summary.json`` last. Returns the paths written."""
         out = Path(outdir)
         out.mkdir(parents=True, exist_ok=True)
         paths = [
             write_csv(out / "voltages.csv", self.knots),
             write_csv(out / "trajectory.csv", {**self.columns(), **({"s": self.grid["s"]} if "s" in self.grid else {})}),
         ]
+        if self.reactions is not None:
+            paths.append(write_csv(out / "reactions.csv", self.reactions))
         info = self.summary()
-        info = {"name": self.name, "source": self.source, **info, "target": self.target}
+        info = {"name": self.name, "source": self.source, **info, "target": self.target, "problem": self.problem}
         if plots:
             t0 = time.perf_counter()
             paths += self.plot(out)
