@@ -186,7 +186,8 @@ def summary(problem: Problem, result: SimulationResult, sim: Any) -> dict:
         "wall_time_s": result.wall_time_s,
         "final_state": result.final_state(),
         "max_constraint_residual": constraint_drift(sim, result),
-        "events": [{"t": float(e.t), "wheel": e.wheel, "kind": e.kind} for e in result.events],
+        "events": [{"t": float(e.t), "wheel": e.wheel, "kind": e.kind, "element": e.element}
+                   for e in result.events],
     }
 
 
