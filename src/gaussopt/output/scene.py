@@ -61,6 +61,9 @@ DEFAULT_FPS = 20.0
 DEFAULT_MAX_FRAMES = 200
 """Most frames in a video: a 60 s run then plays in 10 s at 20 fps (6x speed)."""
 
+RUN_FOLDER = "a folder written by `gaussopt simulate --out` or `gaussopt optimize --out`"
+"""What :func:`load_run` reads, for its messages."""
+
 TRAJECTORY_NEEDS = ("t", "x", "y", "psi")
 FORCE_COLUMNS = ("F_trac1", "F_trac2", "F_lat1", "F_lat2")
 
@@ -219,9 +222,13 @@ def load_run(folder: str | os.PathLike[str]) -> Run:
     folder = Path(folder)
     traj_path, summary_path = folder / "trajectory.csv", folder / "summary.json"
     if not folder.is_dir():
-        raise AnimationError(f"{folder}: no such run folder (write one with `gaussopt simulate --out {folder}`)")
+        raise AnimationError(f"{folder}: no such run folder (expected {RUN_FOLDER})")
     if not traj_path.is_file():
-        raise AnimationError(f"{traj_path}: no such file (write it with `gaussopt simulate --out {folder}`)")
+        if (folder / "ensemble.json").is_file():
+            raise AnimationError(
+                f"{folder}: an ensemble folder has no single trajectory to animate (run one realisation "
+                f"with `gaussopt simulate PROBLEM --seed S --out DIR` and animate that)")
+        raise AnimationError(f"{traj_path}: no such file (expected {RUN_FOLDER})")
     try:
         traj = read_csv(traj_path)
     except (ValueError, KeyError, OSError) as exc:
