@@ -10,12 +10,19 @@ from .common import EXIT_OK, BadInput
 
 
 def add_parsers(sub) -> None:
-    rep = sub.add_parser("report", help="write report.html and report.md for a run folder")
-    rep.add_argument("run", help="a run folder written by `gaussopt simulate --out`")
+    rep = sub.add_parser(
+        "report", help="write report.html and report.md for a folder gaussopt wrote",
+        description="Write report.html (one self-contained page: figures embedded, no links out) "
+                    "and report.md into a folder written by `gaussopt simulate`, `gaussopt "
+                    "optimize` or `gaussopt simulate --runs N` (an ensemble).")
+    rep.add_argument("run", metavar="FOLDER", help="the folder (a run, an optimisation or an ensemble)")
     rep.add_argument("--quiet", action="store_true", help="print nothing but errors")
     rep.set_defaults(handler=run_report)
-    ani = sub.add_parser("animate", help="write an animation of a run folder (animation.gif)")
-    ani.add_argument("run", help="a run folder written by `gaussopt simulate --out`")
+    ani = sub.add_parser("animate", help="write an animation of a run folder (animation.gif)",
+                         description="Animate a folder written by `gaussopt simulate` or `gaussopt "
+                                     "optimize`: the robot in the plane, its wheel forces, the road, "
+                                     "the payload and the target path when there are.")
+    ani.add_argument("run", metavar="FOLDER", help="a folder written by `gaussopt simulate` or `gaussopt optimize`")
     ani.add_argument("--fps", type=float, default=20.0, help="frames per second (default: 20)")
     ani.add_argument("--duration", type=float, default=None,
                      help="length of the video [s] (default: real time, sped up to fit --max-frames)")
@@ -27,16 +34,25 @@ def add_parsers(sub) -> None:
     ani.set_defaults(handler=run_animate)
 
 
+REPORT_KINDS: dict = {}
+"""Page builders of the kinds of folder that the output stage's own table
+(:data:`gaussopt.output.report.REPORT_KINDS`) does not know, by kind (a module of the
+output stage per kind: ``{"track": report_track.track_page}``)."""
+
+
 def write_report_of(run_dir: Path, quiet: bool) -> None:
     """Write a folder's report; print where (unless quiet)."""
-    from ..output.report import ReportError, write_report
+    from ..output.files import prepare_output_dir
+    from ..output.report import ReportError, folder_kind, write_report
 
     try:
-        rep = write_report(run_dir)
+        folder_kind(run_dir)  # a folder this tool wrote, before checking that it can be written
+        prepare_output_dir(run_dir)  # the report goes into it (OutputError: exit 2)
+        rep = write_report(run_dir, kinds=REPORT_KINDS)
     except ReportError as exc:
         raise BadInput(str(exc)) from None
     if not quiet:
-        print(f"report: {rep.html} and {rep.markdown.name} ({rep.wall_time_s:.2f} s)")
+        print(f"report ({rep.kind}): {rep.html} and {rep.markdown.name} ({rep.wall_time_s:.2f} s)")
 
 
 def run_report(args) -> int:
@@ -44,8 +60,8 @@ def run_report(args) -> int:
     return EXIT_OK
 
 
-
 def run_animate(args) -> int:
+    from ..output.files import prepare_output_dir
     from ..output.scene import AnimationError, load_run
 
     fmt = args.format
@@ -55,6 +71,13 @@ def run_animate(args) -> int:
         from ..output.animation import write_animation
 
         run = load_run(args.run)
+        if args.out is not None:  # a bad --out is found before the frames are drawn
+            out = Path(args.out)
+            if out.is_dir():
+                raise BadInput(f"--out {out}: expected a file name (animation.{fmt}), got a folder")
+            prepare_output_dir(out.parent)
+        else:
+            prepare_output_dir(run.folder)
         res = write_animation(run, args.out, fps=args.fps, duration=args.duration,
                               max_frames=args.max_frames, fmt=fmt)
     except AnimationError as exc:

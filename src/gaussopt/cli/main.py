@@ -1,6 +1,7 @@
 """The ``gaussopt`` command: :func:`main` parses the command line and hands it to the
 command's module (one per command: :mod:`.simulate`, :mod:`.optimize`, :mod:`.validate`,
-:mod:`.folders`). A command parses, loads, calls the library and writes; no physics here.
+:mod:`.folders`, :mod:`.completion`). A command parses, loads, calls the library and
+writes; no physics here.
 
 Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted.
 """
@@ -10,8 +11,43 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import folders, optimize, simulate, validate
-from .common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED, BadInput
+import gaussopt
+
+from . import completion, folders, optimize, simulate, validate
+from .common import (
+    EXIT_BAD_INPUT,
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    BadInput,
+    InterruptOnSigterm,
+    close_open_lines,
+    problem_message,
+)
+
+DESCRIPTION = """\
+gaussopt simulates a differential-drive wheeled robot (a platform, two driven wheels, two
+DC motors, front casters) by Gauss's principle of least constraint: one quadratic program
+per time step over the bodies' accelerations, with exact rolling constraints, rolling
+friction with stick, rough roads, payloads and wheel slip. It reports the constraint
+reactions (eq. 18-19), and it optimises the motor voltages that follow a target path by
+direct collocation on the same model."""
+
+EXAMPLES = (
+    ("gaussopt problems", "the shipped problems"),
+    ("gaussopt simulate seed_turn --report", "the seed's scenario, into runs/seed_turn"),
+    ("gaussopt simulate rough_road --runs 100 --seed 3", "an ensemble of 100 seeded roads"),
+    ("gaussopt optimize figure_eight --out fig8", "voltages that drive a figure eight"),
+    ("gaussopt report fig8", "report.html of a folder gaussopt wrote"),
+    ("gaussopt animate runs/seed_turn", "animation.gif of a run"),
+    ("gaussopt validate my_robot.yaml", "check a problem file"),
+    ('eval "$(gaussopt completion bash)"', "tab completion (bash, zsh)"),
+)
+"""The examples of the top-level help: (command line, what it does)."""
+
+EPILOG_TAIL = """\
+A PROBLEM is a problem file (YAML) or the name of a shipped problem. `gaussopt COMMAND -h`
+shows a command's options. Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure,
+130 interrupted (Ctrl-C or SIGTERM; what was finished is written and marked incomplete)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -22,33 +58,57 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+def _epilog() -> str:
+    width = max(len(cmd) for cmd, _ in EXAMPLES)
+    lines = ["examples:"] + [f"  {cmd.ljust(width)}  {what}" for cmd, what in EXAMPLES]
+    return "\n".join(lines) + "\n\n" + EPILOG_TAIL
+
+
 def parser() -> argparse.ArgumentParser:
     """The command line: one subcommand per command module."""
-    ap = _Parser(prog="gaussopt", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    ap = _Parser(prog="gaussopt", description=DESCRIPTION, epilog=_epilog(),
+                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"gaussopt {gaussopt.__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND",
+                            title="commands")
     simulate.add_parser(sub)
     optimize.add_parser(sub)
     validate.add_parser(sub)
+    validate.add_problems_parser(sub)
     folders.add_parsers(sub)
+    completion.add_parser(sub, ap)
     return ap
+
+
+def _problem_args(args) -> list[str]:
+    """The command's problem arguments (for "did you mean")."""
+    names = getattr(args, "problems", None) or []
+    one = getattr(args, "problem", None)
+    return [str(n) for n in ([one] if one is not None else []) + list(names)]
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (without the program name); return the exit code."""
     from ..model.qp import QPError
+    from ..output.files import OutputError
     from ..problem import ProblemError
     from ..simulation.simulator import SimulationError
 
     args = parser().parse_args(argv)
     try:
-        return args.handler(args)
-    except (ProblemError, BadInput) as exc:
+        with InterruptOnSigterm():  # SIGTERM ends a command as Ctrl-C does (exit 130)
+            return args.handler(args)
+    except ProblemError as exc:
+        print(f"gaussopt: {problem_message(str(exc), _problem_args(args))}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (BadInput, OutputError) as exc:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except (SimulationError, QPError) as exc:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt:
+        close_open_lines("interrupted")
         print("gaussopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
 

@@ -5,11 +5,25 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAILURE, EXIT_OK, BadInput, LineInPlace
+from .common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    BadInput,
+    LineInPlace,
+    StopOnSignal,
+    duration_text,
+)
+from .folders import write_report_of
 
 
 def add_parser(sub) -> None:
-    opt = sub.add_parser("optimize", help="optimise the voltages that follow a problem's target")
+    opt = sub.add_parser(
+        "optimize", help="optimise the voltages that follow a problem's target",
+        description="Compute the motor voltages U1(t), U2(t) that make the robot follow the "
+                    "problem's target path, by direct collocation (IPOPT), and replay them in the "
+                    "exact simulator. Ctrl-C or SIGTERM stops at the next IPOPT iteration and "
+                    "writes the last iterate, marked interrupted (exit code 130).")
     opt.add_argument("problem", help="problem file with a target section, or a shipped problem name")
     opt.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
     opt.add_argument("--intervals", type=int, default=None, help="override optimize.intervals")
@@ -19,6 +33,8 @@ def add_parser(sub) -> None:
     opt.add_argument("--warm-start", default=None,
                      help="start from a previous output folder (its trajectory.csv and voltages.csv)")
     opt.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    opt.add_argument("--report", action="store_true",
+                     help="then write report.html and report.md into the output folder")
     opt.add_argument("--verbose", action="store_true", help="one line per IPOPT iteration")
     opt.add_argument("--quiet", action="store_true", help="print nothing but errors")
     opt.set_defaults(handler=run)
@@ -26,6 +42,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from ..optimal import OptimizeError, Optimizer
+    from ..output.files import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
     from ..problem import load_problem, resolve_problem
 
@@ -39,31 +56,54 @@ def run(args) -> int:
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
     out = Path(args.out) if args.out else Path("runs") / problem.name
+    existed = out.is_dir()
+    prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
     progress = None
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
-    elif not args.quiet and sys.stderr.isatty():
-        progress = LineInPlace(sys.stderr)
-    try:
-        warm = read_warm_start(args.warm_start) if args.warm_start else None
-        opt = Optimizer(problem, overrides=overrides, progress=progress)
-        w0 = opt.guess_from_run(warm) if warm is not None else None
-        result = opt.solve(w0=w0)
-    except (OptimizeError, FolderError) as exc:
-        raise BadInput(str(exc)) from None
-    finally:
-        if isinstance(progress, LineInPlace):
-            progress.close()
-    result.save(out, plots=not args.no_plots)
+    elif not args.quiet:
+        progress = LineInPlace(sys.stderr, tty=None)  # in place on a terminal, else every few seconds
+    with StopOnSignal() as stop:
+        try:
+            warm = read_warm_start(args.warm_start) if args.warm_start else None
+            opt = Optimizer(problem, overrides=overrides, progress=progress, should_stop=stop)
+            w0 = opt.guess_from_run(warm) if warm is not None else None
+            result = None if stop() else opt.solve(w0=w0)
+        except (OptimizeError, FolderError) as exc:
+            _remove_if_empty(out, existed)
+            raise BadInput(str(exc)) from None
+        finally:
+            if isinstance(progress, LineInPlace):
+                progress.close("interrupted" if stop() else None)
+        if result is None:  # stopped while the NLP was being built: no iterate to keep
+            _remove_if_empty(out, existed)
+            print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        result.save(out, plots=not args.no_plots)
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
         print(
-            f"{problem.name}: {result.status} in {result.iterations} iterations, "
+            f"{problem.name}: {result.status} {'after' if result.interrupted else 'in'} {result.iterations} iterations, "
             f"{result.solve_time_s:.2f} s; objective {result.objective:.6g}; tracking max "
             f"{1e3 * info['max_tracking_error_m']:.3g} mm, rms {1e3 * info['rms_tracking_error_m']:.3g} mm; "
             f"replay {rp} -> {out}"
         )
+    if args.report:
+        write_report_of(out, args.quiet)
+    if result.interrupted:
+        where = next((f"in stage {k + 1} of the continuation" for k, s in enumerate(result.stages)
+                      if s.get("status") == "interrupted"), "")
+        if not where:
+            where = "during the replay" if result.replay is not None else "between two solves"
+        print(f"gaussopt: interrupted {where} after {result.iterations} IPOPT iterations "
+              f"({duration_text(result.solve_time_s)} of solving); the last iterate is in {out} "
+              f'(summary.json: "complete": false)', file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if stop():  # a signal came while the finished result was being written
+        print(f"gaussopt: interrupted while writing; the optimisation had finished and its "
+              f"outputs in {out} are complete", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not result.success:
         mv = result.most_violated
         where = (f"{mv.get('group')} of {mv.get('component')} in interval {mv.get('interval')} "
@@ -74,3 +114,12 @@ def run(args) -> int:
               f"the best iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+def _remove_if_empty(out: Path, existed: bool) -> None:
+    """Remove an output folder this command created and wrote nothing into."""
+    if not existed:
+        try:
+            out.rmdir()
+        except OSError:
+            pass

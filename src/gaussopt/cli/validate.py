@@ -1,17 +1,30 @@
 """``gaussopt validate``: check problem files without running them, and say what was
-understood."""
+understood; ``gaussopt problems`` (or ``validate --list``): the shipped problems."""
 
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
-from .common import EXIT_BAD_INPUT, EXIT_OK
+from .common import EXIT_BAD_INPUT, EXIT_OK, BadInput, problem_message
 
 
 def add_parser(sub) -> None:
-    val = sub.add_parser("validate", help="check problem files without running them")
-    val.add_argument("problems", nargs="+", help="problem files or shipped problem names")
+    val = sub.add_parser("validate", help="check problem files without running them",
+                         description="Check problem files without running them, and print what "
+                                     "was understood: m, J, c, L/R, static loads, friction bounds, "
+                                     "breakaway voltages, steps.")
+    val.add_argument("problems", nargs="*", metavar="PROBLEM", help="problem files or shipped problem names")
+    val.add_argument("--list", action="store_true", help="list the shipped problems instead")
     val.set_defaults(handler=run)
+
+
+def add_problems_parser(sub) -> None:
+    lst = sub.add_parser("problems", help="list the shipped problems",
+                         description="List the problems shipped with gaussopt: their names (to "
+                                     "give to simulate, optimize or validate), the command they "
+                                     "are for, and what they show.")
+    lst.set_defaults(handler=run_list)
 
 
 def run(args) -> int:
@@ -23,12 +36,18 @@ def run(args) -> int:
         resolve_problem,
     )
 
+    if args.list:
+        if args.problems:
+            raise BadInput("--list takes no problem names (it lists the shipped problems)")
+        return run_list(args)
+    if not args.problems:
+        raise BadInput("validate: expected one or more problem files or names (or --list)")
     code = EXIT_OK
     for name in args.problems:
         try:
             problem = load_problem(resolve_problem(name))
         except ProblemError as exc:
-            print(f"gaussopt: {exc}", file=sys.stderr)
+            print(f"gaussopt: {problem_message(str(exc), [name])}", file=sys.stderr)
             code = EXIT_BAD_INPUT
             continue
         print(f"{problem.source}: ok")
@@ -39,3 +58,42 @@ def run(args) -> int:
             text = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:26s} {text} {unit}".rstrip())
     return code
+
+
+def header_summary(path: Path, width: int = 72) -> str:
+    """What a shipped problem shows: the first sentence of its file's opening comment, with
+    the ``name:`` it starts with left out."""
+    lines = []
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    text = " ".join(lines)
+    if text.startswith(f"{path.stem}:"):
+        text = text[len(path.stem) + 1:].strip()
+    end = text.find(". ")
+    text = text if end < 0 else text[: end + 1]
+    if len(text) > width:
+        text = text[: width - 3].rsplit(" ", 1)[0] + "..."
+    return text
+
+
+def run_list(args) -> int:  # noqa: ARG001
+    from ..problem import ProblemError, load_problem, shipped_problems
+
+    rows = []
+    for path in shipped_problems():
+        try:
+            problem = load_problem(path)
+        except ProblemError as exc:  # pragma: no cover - every shipped problem is tested
+            rows.append((path.stem, "?", str(exc)))
+            continue
+        uses = [c for c, ok in (("simulate", problem.voltages is not None),
+                                ("optimize", problem.target is not None)) if ok]
+        rows.append((path.stem, ", ".join(uses), header_summary(path)))
+    wn = max(len(r[0]) for r in rows)
+    wc = max(len(r[1]) for r in rows)
+    print(f"{'name'.ljust(wn)}  {'for'.ljust(wc)}  what it shows")
+    for name, uses, what in rows:
+        print(f"{name.ljust(wn)}  {uses.ljust(wc)}  {what}")
+    return EXIT_OK
