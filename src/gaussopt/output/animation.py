@@ -29,6 +29,7 @@ which has no matplotlib in it.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -36,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from matplotlib import rc_context
 from matplotlib.animation import FFMpegWriter, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -504,10 +506,7 @@ def write_animation(
     else:
         writer = FFMpegWriter(fps=schedule.fps, metadata={"title": f"gaussopt: {run.name}"})
     with atomic_path(out) as tmp:
-        with writer.saving(scene.fig, str(tmp), dpi=dpi):
-            for i in schedule.indices:
-                scene.show(int(i))
-                writer.grab_frame()
+        _write_frames(writer, scene, schedule.indices, tmp, dpi)
     return AnimationResult(
         path=out,
         format=fmt,
@@ -518,6 +517,27 @@ def write_animation(
         bytes=out.stat().st_size,
         wall_time_s=time.perf_counter() - t0,
     )
+
+
+def _write_frames(writer, scene: _Scene, indices: np.ndarray, path: Path, dpi: float) -> None:
+    """Grab one frame per index into ``writer`` (set up on ``path``) and finish the file.
+
+    Not ``writer.saving()``: its ``finally`` finishes the file even when a frame raised (an
+    interrupt), and a Pillow writer with no frame yet then raises IndexError instead of the
+    interrupt. Here a failure only ends an ffmpeg process; the caller's temporary file,
+    with whatever was written, is removed."""
+    writer.setup(scene.fig, str(path), dpi=dpi)
+    try:
+        with rc_context({"savefig.bbox": None}):  # as saving() does: frames of one size
+            for i in indices:
+                scene.show(int(i))
+                writer.grab_frame()
+    except BaseException:
+        if isinstance(writer, FFMpegWriter):  # do not leave ffmpeg running
+            with contextlib.suppress(Exception):
+                writer.finish()
+        raise
+    writer.finish()
 
 
 def frame_figure(run: Run, i: int, *, dpi: float = ANIMATION_DPI,
