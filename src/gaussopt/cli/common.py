@@ -6,7 +6,6 @@ from __future__ import annotations
 import difflib
 import sys
 import time
-import weakref
 from typing import Callable
 
 EXIT_OK = 0
@@ -23,13 +22,30 @@ class BadInput(Exception):
 
 PIPE_INTERVAL_S = 5.0
 """On a stderr that is not a terminal (a pipe, a log file), a progress line is written at
-most this often [s] (a terminal gets one line redrawn in place instead)."""
+most this often [s] (a terminal gets one line redrawn in place instead), unless the
+environment variable ``GAUSSOPT_PROGRESS_INTERVAL`` gives another positive number of
+seconds."""
+
+
+def pipe_interval() -> float:
+    """Seconds between progress lines on a pipe (:data:`PIPE_INTERVAL_S`, or
+    ``GAUSSOPT_PROGRESS_INTERVAL`` when it is a positive number)."""
+    import math
+    import os
+
+    try:
+        value = float(os.environ.get("GAUSSOPT_PROGRESS_INTERVAL", ""))
+    except ValueError:
+        return PIPE_INTERVAL_S
+    return value if math.isfinite(value) and value > 0.0 else PIPE_INTERVAL_S
 
 ETA_AFTER = 0.02
 """Fraction done before an ETA is shown (earlier rates mostly measure the start-up)."""
 
-_OPEN: weakref.WeakSet = weakref.WeakSet()
-"""The progress lines that are drawn in place and not yet ended with a newline."""
+_OPEN: set = set()
+"""The progress lines not yet closed that have shown something (drawn in place, or a line
+on a pipe). Held strongly: a command hands its line to the run and keeps no reference, and
+the line must still be closed when the run has ended."""
 
 
 def _isatty(stream) -> bool:
@@ -76,8 +92,8 @@ class Progress:
     stream : text stream, optional
     tty : bool, optional
         Redraw in place (default: whether ``stream`` is a terminal).
-    interval : float
-        Seconds between lines when not redrawing in place.
+    interval : float, optional
+        Seconds between lines when not redrawing in place (default: :func:`pipe_interval`).
     duration : float, optional
         The simulated duration [s] behind a fraction: the line then shows the simulated
         time and the speed against real time.
@@ -86,12 +102,12 @@ class Progress:
     """
 
     def __init__(self, label: str, stream=None, *, tty: bool | None = None,
-                 interval: float = PIPE_INTERVAL_S, duration: float | None = None,
+                 interval: float | None = None, duration: float | None = None,
                  clock: Callable[[], float] = time.monotonic):
         self.stream = stream if stream is not None else sys.stderr
         self.tty = _isatty(self.stream) if tty is None else tty
         self.label = label
-        self.interval = interval
+        self.interval = pipe_interval() if interval is None else interval
         self.duration = duration
         self.clock = clock
         self.t0 = clock()
@@ -129,7 +145,7 @@ class Progress:
         frac = done / total if total > 0 else 1.0
         unit = f" {unit}" if unit else ""
         self._where = f"{done}/{total}{unit}"
-        parts = [f"{done}/{total}{unit} ({100.0 * frac:.0f} %)", f"{duration_text(elapsed)} elapsed"]
+        parts = [f"{done}/{total}{unit} ({int(100.0 * frac)} %)", f"{duration_text(elapsed)} elapsed"]
         if done > 0 and elapsed > 0.0:
             parts.append(f"{done / elapsed:.3g}{unit or ' items'}/s")
             if done < total:
@@ -162,6 +178,7 @@ class Progress:
                 self.stream.write(text + "\n")
                 self.lines += 1
                 self._last_emit = now
+                _OPEN.add(self)  # a run that shows lines is told how it ended
             if final:
                 self._end()
         self.stream.flush()
@@ -191,7 +208,8 @@ class Progress:
 
 
 def close_open_lines(outcome: str | None = None) -> None:
-    """End every progress line still drawn in place (see :meth:`Progress.close`)."""
+    """Close every progress line that has shown something and is not closed yet (see
+    :meth:`Progress.close`)."""
     for line in list(_OPEN):
         line.close(outcome)
 
