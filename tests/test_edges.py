@@ -501,3 +501,16 @@ def test_sigterm_stops_animate_without_a_partial_file(tmp_path):
     assert done.returncode == 130, done.stderr
     assert _lines(done.stderr) == ["gaussopt: interrupted"]
     assert not (run / "animation.gif").exists() and _no_temporaries(run)
+
+
+def test_the_edges_benchmark_runs(tmp_path):
+    """``scripts/bench_edges.py --quick`` runs and writes its rows (no speed is asserted:
+    the figures are in the README, measured by the script)."""
+    out = tmp_path / "edges.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_edges.py"), "--quick", "--sections",
+                           "interrupt", "--json", str(out)], env=_env(), capture_output=True, text=True,
+                          timeout=CHILD_TIMEOUT_S, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = json.loads(out.read_text())["interrupt"]
+    assert [r["intervals"] for r in rows] == [100] and rows[0]["iteration_s"] > 0
+    assert "| N | one iteration [s] | signal to exit [s] |" in proc.stdout

@@ -105,7 +105,7 @@ free-timing and lane-change problems from 58 and 44 iterations to 19 and 18. The
 second stage needs these options: from the same solution with IPOPT's adaptive barrier it
 takes 10 to 20 iterations (the barrier restarts at mu = 0.1 and leaves the solution)."""
 
-STOPPED_STATUSES = ("User_Requested_Stop", "NonIpopt_Exception_Thrown")
+STOPPED_STATUSES = ("User_Requested_Stop", "NonIpopt_Exception_Thrown", "KeyboardInterrupt")
 """IPOPT's return statuses of a solve that a stop request (or an exception raised by a
 signal inside it) ended."""
 
@@ -474,10 +474,21 @@ class Optimizer:
             if self._progress is not None:
                 self._progress.k = 0  # IPOPT's own iteration numbers, per solve
                 self._progress.stopped = False
+                self._progress.last_x = None
                 if eps0 is not None and self._progress.write is not None:
                     self._progress.write(f"  stage {len(stages) + 1}: friction sign width {eps:g} rad/s, start: {how}")
-            sol = solver(**bounds, **start, p=self.parameters(eps))
-            stats = solver.stats()
+            try:
+                sol = solver(**bounds, **start, p=self.parameters(eps))
+                stats = solver.stats()
+            except RuntimeError:
+                # a second signal raised where CasADi passes the error on instead of ending
+                # the solve: keep the last iterate the callback saw (or the start)
+                if not stop() or self._progress is None:
+                    raise
+                last = self._progress.last_x
+                sol = {"x": last if last is not None else start["x0"]}
+                stats = {"return_status": "KeyboardInterrupt", "success": False,
+                         "iter_count": max(self._progress.k - 1, 0)}
             ok = bool(stats.get("success", False))
             status = str(stats.get("return_status"))
             stage = {"friction_smoothing": eps, "start": how, "status": status,

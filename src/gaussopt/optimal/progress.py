@@ -40,6 +40,9 @@ class IpoptProgress(ca.Callback):
         """IPOPT's iteration number in the current solve."""
         self.stopped = False
         """True once this callback has asked IPOPT to stop."""
+        self.last_x: np.ndarray | None = None
+        """The last iterate IPOPT reported (nx,), kept when a stop is possible: a solve that
+        a second signal breaks off returns none."""
         self.t0 = time.perf_counter()
         self.lbg = self.ubg = None
         self.construct("progress", {})
@@ -67,6 +70,8 @@ class IpoptProgress(ca.Callback):
         return ca.Sparsity.dense(self.np_) if self.np_ else ca.Sparsity(0, 0)
 
     def eval(self, arg):
+        if self.should_stop is not None:
+            self.last_x = np.array(arg[ca.nlpsol_out().index("x")]).ravel()
         if self.write is not None:
             g = np.array(arg[ca.nlpsol_out().index("g")]).ravel()
             viol = 0.0

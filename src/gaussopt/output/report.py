@@ -52,6 +52,7 @@ import math
 import os
 import struct
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -246,23 +247,147 @@ def folder_kind(folder: str | os.PathLike[str]) -> str:
                       f"ensemble.json in it (expected {FOLDER_HINT})")
 
 
+REPORT_ROWS = 20000
+"""At most this many rows of a run (evenly spaced, and the last) are kept for the figures.
+The peaks, the slip maxima and the sliding times are taken over every row while the tables
+are read in blocks, so the report's memory does not grow with the run's length."""
+SCAN_BYTES = 8 << 20
+"""Bytes of a table read and parsed at a time."""
+
+
+@dataclass(frozen=True)
+class ColumnStats:
+    """What the report needs of one column over every row of a table."""
+
+    peak: float
+    """Largest absolute finite value (NaN if there is none)."""
+    t: float
+    """Time [s] of the first row where it is reached (NaN with ``peak``)."""
+    nonzero: int
+    """Rows where the value is finite and not 0 (a flag column: the rows it is set)."""
+
+
+@dataclass(frozen=True)
+class ScannedTable:
+    """A table read in blocks (:func:`scan_table`)."""
+
+    columns: dict[str, np.ndarray]
+    """Every ``every``-th row and the last one, each column (nk,)."""
+    rows: int
+    """Rows of the table."""
+    stats: dict[str, ColumnStats]
+    """Every column's (and every derived quantity's) statistics over all the rows."""
+
+
+def _count_rows(path: Path) -> int:
+    n = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(SCAN_BYTES):
+            n += chunk.count(b"\n")
+    return max(n - 1, 0)
+
+
+def scan_table(path: Path, needs: Sequence[str], every: int,
+               derived: Mapping[str, Callable[[Mapping[str, np.ndarray]], np.ndarray]] | None = None,
+               min_rows: int = 2) -> ScannedTable:
+    """Read a numeric table (the format of :func:`gaussopt.output.files.write_csv`) in
+    blocks of :data:`SCAN_BYTES`: keep every ``every``-th row and the last one, and take the
+    :class:`ColumnStats` of every column, and of each ``derived`` quantity (name ->
+    function of a block's columns), over all the rows. The values are parsed exactly as
+    :func:`gaussopt.output.files.read_csv` parses them.
+
+    Raises
+    ------
+    ReportError
+        If the file cannot be read, lacks a column of ``needs`` or a ``t`` column, has a
+        malformed row, or fewer than ``min_rows`` rows.
+    """
+    derived = dict(derived or {})
+    every = max(int(every), 1)
+    best: dict[str, list[float]] = {}
+    nonzero: dict[str, int] = {}
+    parts: list[np.ndarray] = []
+    last = None
+    n = 0
+    try:
+        with open(path, encoding="utf-8", newline="") as fh:
+            names = [c.strip() for c in fh.readline().rstrip("\r\n").split(",")]
+            if not names or names == [""]:
+                raise ReportError(f"{path}: unreadable: expected a header line of column names, got an empty file")
+            if len(set(names)) != len(names):
+                raise ReportError(f"{path}: unreadable: expected distinct column names, got {names!r}")
+            missing = [k for k in (*needs, "t") if k not in names]
+            if missing:
+                raise ReportError(f"{path}: incomplete: missing columns {', '.join(dict.fromkeys(missing))}")
+            ncol, it = len(names), names.index("t")
+            while lines := fh.readlines(SCAN_BYTES):
+                lines = [ln for ln in lines if ln.strip()]
+                if not lines:
+                    continue
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error")  # a cell that is no number ends the parse early
+                    try:
+                        flat = np.fromstring("".join(lines).replace("\n", ","), sep=",")
+                    except (ValueError, DeprecationWarning):
+                        flat = np.empty(0)
+                if flat.size != len(lines) * ncol:
+                    bad = next((k for k, ln in enumerate(lines) if ln.count(",") != ncol - 1), None)
+                    where = f"row {n + bad + 2}" if bad is not None else f"rows {n + 2} to {n + len(lines) + 1}"
+                    raise ReportError(f"{path}: unreadable: {where}: expected {ncol} numbers a row")
+                block = flat.reshape(len(lines), ncol)
+                cols = {name: block[:, j] for j, name in enumerate(names)}
+                cols.update({name: np.asarray(f(cols), dtype=float) for name, f in derived.items()})
+                t = block[:, it]
+                for name, v in cols.items():
+                    mag = np.abs(v)
+                    fin = np.isfinite(mag)
+                    nonzero[name] = nonzero.get(name, 0) + int(np.count_nonzero(fin & (mag != 0)))
+                    if fin.any():
+                        k = int(np.argmax(np.where(fin, mag, -np.inf)))
+                        if name not in best or mag[k] > best[name][0]:
+                            best[name] = [float(mag[k]), float(t[k])]
+                idx = np.flatnonzero((n + np.arange(len(lines))) % every == 0)
+                parts.append(block[idx])
+                last = block[-1]
+                n += len(lines)
+    except OSError as exc:
+        raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
+    except UnicodeDecodeError as exc:
+        raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
+    if n < min_rows:
+        raise ReportError(f"{path}: incomplete: expected at least {min_rows} rows, got {n}")
+    kept = np.concatenate(parts) if parts else np.empty((0, len(names)))
+    if (n - 1) % every:
+        kept = np.vstack([kept, last])
+    columns = {name: kept[:, j].copy() for j, name in enumerate(names)}
+    stats = {name: ColumnStats(*best.get(name, [math.nan, math.nan]), nonzero.get(name, 0))
+             for name in (*names, *derived)}
+    return ScannedTable(columns=columns, rows=n, stats=stats)
+
+
 @dataclass(frozen=True)
 class RunFolder:
     """The content of a simulate folder, read and checked."""
 
     path: Path
     trajectory: dict[str, np.ndarray] = field(repr=False)
-    """Columns of ``trajectory.csv``, each (nt,)."""
+    """Columns of ``trajectory.csv``, each (nk,): every row, or for a long run (more than
+    :data:`REPORT_ROWS` rows) evenly spaced rows and the last one."""
     reactions: dict[str, np.ndarray] = field(repr=False)
-    """Columns of ``reactions.csv``, each (nt,)."""
+    """Columns of ``reactions.csv`` at the same rows, each (nk,)."""
     summary: dict[str, Any] = field(repr=False)
     """``summary.json``."""
     problem: Problem = field(repr=False)
     """The problem that was run, re-validated from ``summary["problem"]``."""
+    rows: int = 0
+    """Rows of the tables (all of them, however many are kept)."""
+    stats: Mapping[str, ColumnStats] = field(default_factory=dict, repr=False)
+    """Statistics over every row: the columns of ``trajectory.csv``, then those of
+    ``reactions.csv`` (and ``R12`` = hypot(R12_x, R12_y)) by name."""
 
 
 def load_run(run_dir: str | os.PathLike[str]) -> RunFolder:
-    """Read and check a simulate folder.
+    """Read and check a simulate folder, in blocks (see :data:`REPORT_ROWS`).
 
     Parameters
     ----------
@@ -288,22 +413,30 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunFolder:
         if "summary.json" in missing and (path / "trajectory.csv").is_file():
             why = " (the run was stopped before it wrote its summary: run it again into a new folder)"
         raise ReportError(f"{path}: not a complete simulate folder: missing {', '.join(missing)}{why}")
-    traj = _read_table(path / "trajectory.csv", TRAJECTORY_NEEDS)
-    reac = _read_table(path / "reactions.csv", REACTIONS_NEEDS)
-    if len(traj["t"]) != len(reac["t"]):
-        raise ReportError(
-            f"{path / 'reactions.csv'}: incomplete: {len(reac['t'])} rows, but "
-            f"trajectory.csv has {len(traj['t'])}"
-        )
     spath = path / "summary.json"
     summary = _read_json(spath)
+    rows = summary.get("rows")
+    if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
+        try:
+            rows = _count_rows(path / "trajectory.csv")
+        except OSError as exc:
+            raise ReportError(f"{path / 'trajectory.csv'}: unreadable: {_one_line(exc)}") from None
+    every = max(math.ceil(rows / REPORT_ROWS), 1)
+    traj = scan_table(path / "trajectory.csv", TRAJECTORY_NEEDS, every)
+    reac = scan_table(path / "reactions.csv", REACTIONS_NEEDS, every,
+                      derived={"R12": lambda c: np.hypot(c["R12_x"], c["R12_y"])})
+    if traj.rows != reac.rows:
+        raise ReportError(
+            f"{path / 'reactions.csv'}: incomplete: {reac.rows} rows, but trajectory.csv has {traj.rows}"
+        )
     for key in ("problem", "source"):
         if key not in summary:
             raise ReportError(f"{spath}: incomplete: missing key {key!r}")
     problem = _problem_of(summary, spath)
     if problem is None:
         raise ReportError(f"{spath}: problem: expected the problem's mapping, got {summary['problem']!r}")
-    return RunFolder(path=path, trajectory=traj, reactions=reac, summary=summary, problem=problem)
+    return RunFolder(path=path, trajectory=traj.columns, reactions=reac.columns, summary=summary,
+                     problem=problem, rows=traj.rows, stats={**traj.stats, **reac.stats})
 
 
 # =======================================================================================
@@ -351,14 +484,18 @@ def reaction_peaks(reactions: Mapping[str, np.ndarray], trajectory: Mapping[str,
 
 def peak_values(run: RunFolder) -> list[Peak]:
     """Peaks of |R12| (eq. 19, ``hypot(R12_x, R12_y)``), |M12|, |F_lat|, |i1| and |i2| of a
-    simulate folder (:func:`reaction_peaks`).
+    simulate folder, over every row (from its :attr:`RunFolder.stats`; without them, of
+    the rows it holds, :func:`reaction_peaks`).
 
     Returns
     -------
     list[Peak]
         In that order.
     """
-    return reaction_peaks(run.reactions, run.trajectory)
+    fallback = reaction_peaks(run.reactions, run.trajectory)
+    if not run.stats:
+        return fallback
+    return [Peak(p.key, p.label, run.stats[p.key].peak, p.unit, run.stats[p.key].t) for p in fallback]
 
 
 def _energy_balance(run: RunFolder) -> dict[str, float]:
@@ -653,7 +790,7 @@ def _run_table(run: RunFolder) -> Table:
         ("dt", s.get("dt"), "s"),
         ("duration", s.get("duration"), "s"),
         ("t_end", s.get("t_end"), "s"),
-        ("rows", len(run.trajectory["t"]), ""),
+        ("rows", run.rows or len(run.trajectory["t"]), ""),
         ("seed of the random disturbances", s.get("seed") if run.problem.disturbances is not None else None, ""),
         ("wall time of the stepping", s.get("wall_time_s"), "s"),
         (SLIP_RESIDUAL_LABEL if slip else RESIDUAL_LABEL, s.get("max_constraint_residual"), "m/s"),
@@ -681,8 +818,12 @@ def _slip_table(run: RunFolder) -> Table:
     for name, meaning, vcol, scol in _CONTACTS:
         if vcol not in tr:
             continue
-        pk = _peak(name, meaning, "m/s", t, tr[vcol])
-        sliding = float(np.count_nonzero(tr[scol]) * dt) if scol in tr else math.nan
+        if vcol in run.stats:  # over every row
+            pk = Peak(name, meaning, run.stats[vcol].peak, "m/s", run.stats[vcol].t)
+            sliding = run.stats[scol].nonzero * dt if scol in run.stats else math.nan
+        else:
+            pk = _peak(name, meaning, "m/s", t, tr[vcol])
+            sliding = float(np.count_nonzero(tr[scol]) * dt) if scol in tr else math.nan
         rows.append((name, meaning, _fmt(pk.value), _fmt(pk.t), _fmt(sliding)))
         data.append({"key": name, "value": repr(pk.value), "t": repr(pk.t)})
     return Table("slip", ("contact", "meaning", "max |slip velocity| [m/s]", "at t [s]", "time sliding [s]"),
