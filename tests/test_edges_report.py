@@ -417,3 +417,62 @@ def test_the_page_reads_on_a_narrow_screen(runs):
         smallest = small_pt / 72.0 * _png_dpi(data) * shown / width
         assert smallest >= MIN_TEXT_PX, (img.get("alt"), smallest)
         assert int(img["width"]) == width  # the page reserves the figure's place
+
+
+# ---- scale: a long run is read in blocks ---------------------------------------------------------
+
+
+def test_a_table_read_in_blocks_is_the_table(runs, monkeypatch):
+    """scan_table in blocks of 4 kB (about 40 rows of reactions.csv) against read_csv of
+    the whole file: the kept rows are every 7th and the last, and the peaks, their times
+    and the nonzero counts are those of every row."""
+    import gaussopt.output.report as report
+
+    monkeypatch.setattr(report, "SCAN_BYTES", 4096)
+    path = runs["slip_turn"] / "reactions.csv"
+    full = read_csv(path)
+    scan = report.scan_table(path, ("F_lat",), every=7, derived={"R12": lambda c: np.hypot(c["R12_x"], c["R12_y"])})
+    n = len(full["t"])
+    assert scan.rows == n
+    keep = np.append(np.arange(0, n, 7), n - 1) if (n - 1) % 7 else np.arange(0, n, 7)
+    for name, col in full.items():
+        assert np.array_equal(scan.columns[name], col[keep], equal_nan=True), name
+        mag = np.abs(col)
+        k = int(np.argmax(np.where(np.isfinite(mag), mag, -np.inf)))
+        assert (scan.stats[name].peak, scan.stats[name].t) == (mag[k], full["t"][k]), name
+        assert scan.stats[name].nonzero == np.count_nonzero(np.isfinite(col) & (col != 0)), name
+    r12 = np.hypot(full["R12_x"], full["R12_y"])
+    assert scan.stats["R12"].peak == r12.max()
+
+
+def test_a_long_run_keeps_exact_peaks_with_fewer_rows(runs, monkeypatch, tmp_path):
+    import gaussopt.output.report as report
+
+    monkeypatch.setattr(report, "REPORT_ROWS", 500)  # slip_turn's 3501 rows: every 8th is kept
+    folder = tmp_path / "slip"
+    shutil.copytree(runs["slip_turn"], folder)
+    run = report.load_run(folder)
+    traj, reac = read_csv(folder / "trajectory.csv"), read_csv(folder / "reactions.csv")
+    assert run.rows == len(traj["t"]) and len(run.trajectory["t"]) <= 501
+    assert run.trajectory["t"][-1] == traj["t"][-1]
+    peaks = {p.key: p for p in report.peak_values(run)}
+    k = int(np.argmax(np.abs(reac["F_lat"])))
+    assert (peaks["F_lat"].value, peaks["F_lat"].t) == (np.abs(reac["F_lat"]).max(), reac["t"][k])
+    assert peaks["R12"].value == np.hypot(reac["R12_x"], reac["R12_y"]).max()
+    assert peaks["i2"].value == np.abs(traj["i2"]).max()
+    assert main(["report", str(folder), "--quiet"]) == 0
+    slip = read_page(folder).data("slip")
+    assert float(slip["long2"]["data-value"]) == np.abs(traj["v_slip2"]).max()
+    sliding = cell_table(read_page(folder), "slip")["long1"][4]
+    assert float(sliding) == pytest.approx(np.count_nonzero(traj["sliding1"]) * 1e-3, rel=1e-12)
+
+
+def test_a_malformed_row_is_named(runs, tmp_path, capsys):
+    folder = tmp_path / "bad"
+    shutil.copytree(runs["seed_turn"], folder)
+    lines = (folder / "reactions.csv").read_text().splitlines(keepends=True)
+    lines[100] = lines[100].replace(",", ",x", 1)
+    (folder / "reactions.csv").write_text("".join(lines))
+    assert main(["report", str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "reactions.csv" in err[0] and "row" in err[0]

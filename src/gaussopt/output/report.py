@@ -287,6 +287,14 @@ def _count_rows(path: Path) -> int:
     return max(n - 1, 0)
 
 
+def _numbers_in(line: str) -> int:
+    """How many numbers a CSV line holds (-1 if a cell is not a number)."""
+    try:
+        return len([float(c) for c in line.strip().split(",")])
+    except ValueError:
+        return -1
+
+
 def scan_table(path: Path, needs: Sequence[str], every: int,
                derived: Mapping[str, Callable[[Mapping[str, np.ndarray]], np.ndarray]] | None = None,
                min_rows: int = 2) -> ScannedTable:
@@ -331,9 +339,9 @@ def scan_table(path: Path, needs: Sequence[str], every: int,
                     except (ValueError, DeprecationWarning):
                         flat = np.empty(0)
                 if flat.size != len(lines) * ncol:
-                    bad = next((k for k, ln in enumerate(lines) if ln.count(",") != ncol - 1), None)
-                    where = f"row {n + bad + 2}" if bad is not None else f"rows {n + 2} to {n + len(lines) + 1}"
-                    raise ReportError(f"{path}: unreadable: {where}: expected {ncol} numbers a row")
+                    bad = next((k for k, ln in enumerate(lines) if _numbers_in(ln) != ncol), 0)
+                    raise ReportError(f"{path}: unreadable: line {n + bad + 2}: expected {ncol} numbers, "
+                                      f"got {lines[bad].strip()[:60]!r}")
                 block = flat.reshape(len(lines), ncol)
                 cols = {name: block[:, j] for j, name in enumerate(names)}
                 cols.update({name: np.asarray(f(cols), dtype=float) for name, f in derived.items()})
