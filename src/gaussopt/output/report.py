@@ -61,6 +61,7 @@ from typing import Any, Union
 import numpy as np
 
 from ..problem import DESCRIBE_UNITS, Problem, ProblemError, describe, parse_problem
+from ..problem.specs import BumpsSpec, Iso8608Spec, TableSpec
 from . import plotting
 from .files import atomic_write, read_csv, save_figure
 
@@ -214,6 +215,21 @@ def _problem_of(summary: Mapping[str, Any], spath: Path) -> Problem | None:
         raise ReportError(f"{spath}: problem: {_one_line(exc)}") from None
 
 
+def _declared_kind(path: Path) -> tuple[str, Path] | None:
+    """The ``kind`` a folder's ``summary.json`` (or ``ensemble.json``) declares, and that
+    file; None if neither declares one."""
+    for name in ("summary.json", "ensemble.json"):
+        doc = path / name
+        if doc.is_file():
+            try:
+                kind = json.loads(doc.read_text(encoding="utf-8")).get("kind")
+            except (OSError, ValueError, AttributeError):
+                kind = None
+            if isinstance(kind, str) and kind:
+                return kind, doc
+    return None
+
+
 def folder_kind(folder: str | os.PathLike[str]) -> str:
     """What wrote a folder: ``summary.json``'s (or ``ensemble.json``'s) ``kind`` when it
     has one; else ``ensemble`` with an ``ensemble.json``, ``optimize`` with a
@@ -228,15 +244,9 @@ def folder_kind(folder: str | os.PathLike[str]) -> str:
     path = Path(folder)
     if not path.is_dir():
         raise ReportError(f"{path}: not a folder to report on: no such directory")
-    for name in ("summary.json", "ensemble.json"):
-        doc = path / name
-        if doc.is_file():
-            try:
-                kind = json.loads(doc.read_text(encoding="utf-8")).get("kind")
-            except (OSError, ValueError, AttributeError):
-                kind = None
-            if isinstance(kind, str) and kind:
-                return kind
+    declared = _declared_kind(path)
+    if declared is not None:
+        return declared[0]
     if (path / "ensemble.json").is_file():
         return "ensemble"
     if (path / "voltages.csv").is_file():
@@ -692,8 +702,8 @@ def _disturbance_rows(problem: Problem, seed: Any) -> list[tuple[str, str, str, 
         return rows
     if d.road is not None:
         road, prof = d.road, d.road.profile
-        kind = {"BumpsSpec": "bumps", "TableSpec": "table", "Iso8608Spec": "iso8608"}.get(
-            type(prof).__name__, type(prof).__name__)
+        kind = ("bumps" if isinstance(prof, BumpsSpec) else "table" if isinstance(prof, TableSpec)
+                else "iso8608" if isinstance(prof, Iso8608Spec) else type(prof).__name__)
         rows += [
             ("disturbances.road.kind", "road profile", kind, ""),
             ("disturbances.road.suspension.stiffness", "suspension stiffness (eq. 17's c, not the motor constant)",
@@ -745,7 +755,7 @@ def _disturbance_rows(problem: Problem, seed: Any) -> list[tuple[str, str, str, 
             ("disturbances.moving_payload.period", "period of its path", _fmt(p.period), "s"),
             ("disturbances.moving_payload.yaw_inertia", "its own yaw inertia", _fmt(p.yaw_inertia), "kg m^2"),
         ]
-    if d.road is not None and type(d.road.profile).__name__ != "TableSpec" and seed is not None:
+    if d.road is not None and not isinstance(d.road.profile, TableSpec) and seed is not None:
         rows.append(("seed", "seed of the random road this run drew", _fmt(seed), ""))
     return rows
 
@@ -1576,7 +1586,9 @@ def write_report(run_dir: str | os.PathLike[str],
     kind = folder_kind(folder)
     builders = {**REPORT_KINDS, **(kinds or {})}
     if kind not in builders:
-        raise ReportError(f"{folder / 'summary.json'}: kind: expected one of {', '.join(sorted(builders))}, "
+        declared = _declared_kind(folder)
+        where = declared[1] if declared is not None else folder
+        raise ReportError(f"{where}: kind: expected one of {', '.join(sorted(builders))}, "
                           f"got {kind!r} (no report for that kind of folder in this version)")
     page = builders[kind](folder)
     blocks = list(page.blocks)
