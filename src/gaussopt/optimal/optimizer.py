@@ -552,10 +552,9 @@ class Optimizer:
         return Zp, Zs, Uk, T
 
     def _result(self, w, par, stats, solve_time, lbg, ubg, lbx, ubx) -> OptimizeResult:
-        st, lay, sc, S, N = self.settings, self.tr.layout, self.scaling, self.scheme, self.settings.intervals
+        st, S, N = self.settings, self.scheme, self.settings.intervals
         Zp, Zs, Uk, T = self._unpack(w)
         h = T / N
-        nz = lay.nz
         # point states (nz, N, npts)
         tp = (np.arange(N)[:, None] + S.tau[None, :]) * h  # (N, npts)
         # voltages at the points
