@@ -4,6 +4,8 @@ progress lines and the "did you mean" of a mistyped problem name."""
 from __future__ import annotations
 
 import difflib
+import math
+import os
 import sys
 import time
 from typing import Callable
@@ -30,14 +32,12 @@ seconds."""
 def pipe_interval() -> float:
     """Seconds between progress lines on a pipe (:data:`PIPE_INTERVAL_S`, or
     ``GAUSSOPT_PROGRESS_INTERVAL`` when it is a positive number)."""
-    import math
-    import os
-
     try:
         value = float(os.environ.get("GAUSSOPT_PROGRESS_INTERVAL", ""))
     except ValueError:
         return PIPE_INTERVAL_S
     return value if math.isfinite(value) and value > 0.0 else PIPE_INTERVAL_S
+
 
 ETA_AFTER = 0.02
 """Fraction done before an ETA is shown (earlier rates mostly measure the start-up)."""
@@ -257,8 +257,8 @@ class LineInPlace:
 class StopOnSignal:
     """While active, SIGINT and SIGTERM ask the run to stop between steps (it then keeps
     its rows and ends as interrupted) instead of raising inside a write; a second signal
-    raises KeyboardInterrupt at once. On exit, a progress line still drawn in place is
-    ended (saying ``interrupted`` if a signal came)."""
+    raises KeyboardInterrupt at once. On exit, a progress line still open is closed
+    (saying ``interrupted`` if a signal came: see :func:`close_open_lines`)."""
 
     def __init__(self):
         self.flag = False
