@@ -131,6 +131,7 @@ def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, caps
     from matplotlib.animation import FFMpegWriter
 
     monkeypatch.setattr(FFMpegWriter, "isAvailable", classmethod(lambda cls: False))
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # nor the video extra's binary
     folder = copy_run(runs["straight"], tmp_path / "straight")
     assert main(["animate", str(folder), "--format", "mp4", "--max-frames", "3"]) == 2
     lines = stderr_lines(capsys.readouterr().err)
@@ -142,14 +143,18 @@ def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, caps
     assert "ffmpeg" in capsys.readouterr().err
 
 
-@pytest.mark.skipif(
-    not importlib.util.find_spec("matplotlib") or not shutil.which("ffmpeg"),
-    reason="ffmpeg is not installed",
-)
-def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:  # pragma: no cover - needs ffmpeg
+def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:
+    """An MP4 through ffmpeg (the system's, or the video extra's, which the test extra
+    installs): an ISO media file (an ``ftyp`` box first) whose frames ffmpeg itself counts."""
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg") if not shutil.which("ffmpeg") else None
     folder = copy_run(runs["straight"], tmp_path / "straight")
     assert main(["animate", str(folder), "--format", "mp4", "--max-frames", "4", "--quiet"]) == 0
-    assert (folder / "animation.mp4").stat().st_size > 0
+    video = folder / "animation.mp4"
+    head = video.read_bytes()[:12]
+    assert head[4:8] == b"ftyp", head
+    if imageio_ffmpeg is not None:
+        frames, _ = imageio_ffmpeg.count_frames_and_secs(str(video))
+        assert frames == 4
 
 
 def test_missing_folder_or_trajectory_is_bad_input(runs, tmp_path: Path, capsys) -> None:

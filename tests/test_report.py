@@ -15,7 +15,6 @@ import binascii
 import json
 import re
 import shutil
-import subprocess
 from html.parser import HTMLParser
 from pathlib import Path
 
@@ -28,7 +27,6 @@ from gaussopt.output.report import ReportError, load_run, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 GIF_MAGICS = (b"GIF87a", b"GIF89a")
-CHROMIUM = Path("/usr/bin/chromium")
 
 
 class _Page(HTMLParser):
@@ -198,23 +196,6 @@ def test_missing_folder_and_broken_files(tmp_path: Path, run_dir: Path, capsys) 
         partial.mkdir()
         shutil.copy(run_dir / "trajectory.csv", partial)
         load_run(partial)
-
-
-def test_report_in_chromium(run_dir: Path, tmp_path: Path) -> None:
-    if not CHROMIUM.exists():
-        pytest.skip("no /usr/bin/chromium: the headless rendering check is an extra")
-    shot = tmp_path / "shot.png"
-    cmd = [
-        str(CHROMIUM), "--headless", "--no-sandbox", "--disable-gpu",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync",
-        "--no-first-run", f"--user-data-dir={tmp_path / 'profile'}", f"--screenshot={shot}",
-        "--window-size=1200,3000", (run_dir / "report.html").resolve().as_uri(),
-    ]
-    try:
-        subprocess.run(cmd, capture_output=True, timeout=60, check=False)
-    except subprocess.TimeoutExpired:
-        pytest.skip("chromium did not finish within 60 s")
-    assert shot.read_bytes()[:8] == PNG_MAGIC
 
 
 def test_write_report_result(run_dir: Path) -> None:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from matplotlib import rc_context
+from matplotlib import rc_context, rcParams
 from matplotlib.animation import FFMpegWriter, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
@@ -446,14 +446,35 @@ def _signed(value: float, digits: int = 2) -> str:
     return f"{round(float(value), digits) + 0.0:+.{digits}f}"
 
 
-def _check_format(fmt: str) -> None:
+def ffmpeg_path() -> str | None:
+    """The ffmpeg that MP4s are written with: matplotlib's (``rcParams['animation.ffmpeg_path']``,
+    by default ``ffmpeg`` on the PATH) if it runs, else the one the ``imageio-ffmpeg`` package
+    ships (the ``video`` extra), else None."""
+    if FFMpegWriter.isAvailable():
+        return str(rcParams["animation.ffmpeg_path"])
+    try:
+        import imageio_ffmpeg  # the video extra: an ffmpeg binary from PyPI
+    except ImportError:
+        return None
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:  # pragma: no cover - a broken install
+        return None
+
+
+def _check_format(fmt: str) -> str | None:
+    """The ffmpeg to use (None for a GIF)."""
     if fmt not in FORMATS:
         raise AnimationError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
-    if fmt == "mp4" and not FFMpegWriter.isAvailable():
+    if fmt != "mp4":
+        return None
+    path = ffmpeg_path()
+    if path is None:
         raise AnimationError(
-            "--format mp4 needs ffmpeg, which was not found (install it, or set "
-            "matplotlib's rcParams['animation.ffmpeg_path']); --format gif needs nothing more"
+            "--format mp4 needs ffmpeg, which was not found (install it, or pip install "
+            "imageio-ffmpeg, the video extra); --format gif needs nothing more"
         )
+    return path
 
 
 def write_animation(
@@ -490,7 +511,7 @@ def write_animation(
         bad schedule.
     """
     t0 = time.perf_counter()
-    _check_format(fmt)
+    ffmpeg = _check_format(fmt)
     out = Path(path) if path is not None else run.folder / f"animation.{fmt}"
     if out.suffix.lower() != f".{fmt}":
         raise AnimationError(f"{out}: expected a file name ending in .{fmt} for --format {fmt}")
@@ -505,7 +526,7 @@ def write_animation(
         writer = PillowWriter(fps=schedule.fps)
     else:
         writer = FFMpegWriter(fps=schedule.fps, metadata={"title": f"gaussopt: {run.name}"})
-    with atomic_path(out) as tmp:
+    with atomic_path(out) as tmp, rc_context({"animation.ffmpeg_path": ffmpeg} if ffmpeg else {}):
         _write_frames(writer, scene, schedule.indices, tmp, dpi)
     return AnimationResult(
         path=out,
