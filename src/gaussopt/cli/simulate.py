@@ -3,6 +3,7 @@ seeded realisations of its disturbances (``--runs N``)."""
 
 from __future__ import annotations
 
+import shutil
 import sys
 from pathlib import Path
 
@@ -34,6 +35,12 @@ def add_parser(sub) -> None:
                           "0); with --runs, run k draws from a seed derived from (S, k)")
     sim.add_argument("--workers", type=int, default=None, metavar="W",
                      help="with --runs: parallel processes (default: the number of CPUs)")
+    sim.add_argument("--format", default=None, choices=("csv", "parquet"),
+                     help="the tables' format: csv (default) or parquet (trajectory.parquet, "
+                          "reactions.parquet: the same columns); default: the problem's output.format")
+    sim.add_argument("--every", type=int, default=None, metavar="K",
+                     help="keep every K-th row (and the last) in the tables; the peaks and the energy "
+                          "balance still come from every step (default: the problem's output.every, else 1)")
     sim.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="with --runs: run on the Dask cluster at ADDRESS (tcp://host:port); "
                           "needs the dask extra")
@@ -42,41 +49,86 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     if args.runs is not None:
+        if args.format is not None or args.every is not None:
+            raise BadInput("--format and --every are for one run: an ensemble writes runs.csv and ensemble.csv")
         return _ensemble(args)
     if args.workers is not None or args.scheduler is not None:
         raise BadInput("--workers and --scheduler go with --runs N (an ensemble)")
     if args.seed is not None and args.seed < 0:
         raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
+    if args.every is not None and args.every < 1:
+        raise BadInput(f"--every: expected a positive integer K (keep every K-th row), got {args.every}")
+    from ..output.files import OutputError, format_bytes, prepare_output_dir
     from ..problem import load_problem, resolve_problem
+    from ..simulation.result import estimate_output
     from ..simulation.run import run_problem
 
     problem = load_problem(resolve_problem(args.problem))
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
     out = Path(args.out) if args.out else Path("runs") / problem.name
-    out.mkdir(parents=True, exist_ok=True)
-    with StopOnSignal() as stop:
-        outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed,
-                              progress=progress_printer(args.quiet), should_stop=stop)
-    result, info = outcome.result, outcome.summary
+    try:  # before any work: a bad --out costs nothing
+        prepare_output_dir(out)
+    except OutputError as exc:
+        raise BadInput(f"--out {exc}") from None
+    size = estimate_output(problem, args.format, args.every)
+    free = shutil.disk_usage(out).free
+    if size.bytes > free:
+        raise BadInput(_too_big(out, size, free, problem))
     if not args.quiet:
-        f = info["final_state"]
+        print(f"{problem.name}: {size.describe()} -> {out}")
+    try:
+        with StopOnSignal() as stop:
+            outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
+                                  every=size.every, progress=progress_printer(args.quiet), should_stop=stop)
+    except OutputError as exc:  # not even the first summary.json could be written
+        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; nothing was written",
+              file=sys.stderr)
+        return EXIT_FAILURE
+    result, info = outcome.result, outcome.summary
+    status = info["status"]
+    if not args.quiet:
+        f = info.get("final_state") or {}
         print(
             f"{problem.name}: {result.steps} steps in {result.wall_time_s:.2f} s; "
             f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
             f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
         )
-    if args.report and result.rows_total > 1:
+    if args.report and status == "completed" and result.rows_total > 1:
         write_report_of(out, args.quiet)
-    if result.status == "interrupted":
-        print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out}", file=sys.stderr)
+    if status == "interrupted":
+        print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out} "
+              f"(summary.json: \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if not result.success:
-        print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+    if status != "completed":
+        if not result.success:
+            print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+        else:
+            print(f"gaussopt: {info['message']}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
 
 
+def _too_big(out: Path, size, free: int, problem) -> str:
+    """The one-line refusal of a run whose tables would not fit, with the way out."""
+    from ..output.files import format_bytes
+    from ..simulation.result import estimate_output
+
+    hint = []
+    k = size.every
+    while True:  # the smallest power-of-ten decimation that fits
+        k *= 10
+        smaller = estimate_output(problem, size.fmt, k)
+        if smaller.bytes <= free or smaller.rows <= 2:
+            break
+    if smaller.bytes <= free:
+        hint.append(f"--every {k} keeps {smaller.rows:,} rows, about {format_bytes(smaller.bytes)}")
+    if size.fmt == "csv":
+        pq = estimate_output(problem, "parquet", size.every)
+        hint.append(f"--format parquet takes about {format_bytes(pq.bytes)}")
+    way_out = f" ({'; '.join(hint)})" if hint else ""
+    return (f"--out {out}: the run would write {size.describe()}, but only {format_bytes(free)} "
+            f"are free there{way_out}")
 
 
 def _ensemble(args) -> int:

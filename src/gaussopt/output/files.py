@@ -1,4 +1,4 @@
-"""Output files, written atomically: CSV tables, JSON documents and figures.
+"""Output files, written atomically: tables (CSV or Parquet), JSON documents and figures.
 
 Every file is first written to a temporary file in the same directory as the target and
 then moved over it with :func:`os.replace`, which is atomic on POSIX and Windows when both
@@ -6,20 +6,24 @@ names are on the same file system. A reader therefore sees either the old file o
 complete new one, never half a file; if writing fails, the old file is left untouched and
 the temporary file is removed.
 
+Tables (a mapping of column names to 1-D arrays) are written by pyarrow's compiled
+writers, as CSV (:func:`write_csv`, :class:`CsvStream`) or Parquet (:func:`write_parquet`,
+:class:`ParquetStream`), whole or in blocks, and read back by :func:`read_table` in either
+format.
+
 This module does not import matplotlib: :func:`save_figure` only calls ``fig.savefig``.
 """
 
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
 import os
 import re
 import tempfile
 import threading
-import warnings
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
@@ -28,25 +32,42 @@ import numpy as np
 
 __all__ = [
     "OutputError",
+    "TABLE_FORMATS",
+    "CsvStream",
+    "ParquetStream",
+    "TableStream",
+    "arrow_table",
     "atomic_path",
     "atomic_write",
+    "format_bytes",
+    "prepare_output_dir",
     "read_csv",
+    "read_parquet",
+    "read_table",
+    "read_table_file",
     "save_figure",
+    "table_path",
+    "table_stream",
     "write_csv",
     "write_json",
-    "prepare_output_dir",
+    "write_parquet",
 ]
 
 FLOAT_FORMAT = "%.17g"
-"""printf format of float cells: 17 significant digits, enough to round-trip any double
-exactly (``float(text) == value`` bit for bit)."""
+"""printf format for a float that Python code writes as text (17 significant digits: it
+reads back as the same double). The tables are not written this way: pyarrow writes their
+floats in the shortest form that reads back exactly (:func:`write_csv`)."""
 
 _UMASK_LOCK = threading.Lock()
 
 
 class OutputError(OSError):
     """An output folder or file cannot be written: the message names it and says why, on
-    one line."""
+    one line. ``path`` is the file (or folder), ``cause_errno`` the errno of the failure
+    (``errno.ENOSPC`` for a full disk), when known."""
+
+    path: Path | None = None
+    cause_errno: int | None = None
 
 
 def prepare_output_dir(path: str | os.PathLike[str]) -> Path:
@@ -74,6 +95,24 @@ def prepare_output_dir(path: str | os.PathLike[str]) -> Path:
             reason = "a part of the path is an existing file"
         raise OutputError(f"{target}: cannot write the outputs there ({reason})") from None
     return target
+
+
+def _cannot_write(target: Path, err: OSError) -> "OutputError":
+    """The one-line error of a file that could not be written (a full disk, ...)."""
+    out = OutputError(f"{target}: cannot write it ({err.strerror or err or type(err).__name__})")
+    out.path = target
+    out.cause_errno = err.errno
+    return out
+
+
+def format_bytes(n: float) -> str:
+    """A size in decimal units, 3 significant digits: ``512 B``, ``4.61 MB``, ``98.4 GB``."""
+    n = float(n)
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if abs(n) < 999.5 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
+        n /= 1000.0
+    return f"{n:.3g} PB"  # pragma: no cover
 
 
 def _umask() -> int:
@@ -111,11 +150,14 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     target = Path(path)
     if target.name in ("", ".", ".."):
         raise ValueError(f"{path}: expected a file name, got a directory-like path")
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(
-        dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}"
-    )
-    os.close(fd)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(
+            dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}"
+        )
+        os.close(fd)
+    except OSError as err:
+        raise _cannot_write(target, err) from err
     tmp = Path(tmp_name)
     try:
         yield tmp
@@ -123,6 +165,12 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         with open(tmp, "rb+") as fh:  # make the content durable before it becomes visible
             os.fsync(fh.fileno())
         os.replace(tmp, target)
+    except OSError as err:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        if isinstance(err, OutputError):
+            raise
+        raise _cannot_write(target, err) from err
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
@@ -164,9 +212,37 @@ def atomic_write(
     return target
 
 
-# ---- CSV ----------------------------------------------------------------------------
+# ---- tables: CSV and Parquet ----------------------------------------------------------
+#
+# A table is a mapping of column names to 1-D arrays of one length. Both formats are
+# written by pyarrow's compiled writers: CSV text (floats in the shortest form that reads
+# back as the same double) or Parquet (binary, columnar, compressed). Python never formats
+# a cell: pyarrow converts a whole block in C++ with the GIL released, so a stream can
+# write in a background thread while the run computes the next block.
+
+TABLE_FORMATS = ("csv", "parquet")
+"""Formats of the run tables: ``csv`` (text, the default) and ``parquet`` (columnar binary;
+the same columns, typed: float64, and int64 for the integer and flag columns)."""
+
+PARQUET_COMPRESSION = "snappy"
+"""Compression of the Parquet column chunks: snappy, which every Parquet reader supports
+and which costs less time than it saves in bytes written."""
+
+MAX_PENDING_BLOCKS = 2
+"""A stream writing in the background holds at most this many blocks that are not yet on
+disk (then :meth:`TableStream.append` waits), so memory stays flat however long the run."""
 
 _BAD_NAME = re.compile(r'[,"\r\n]')
+
+
+def _pyarrow():
+    """pyarrow and its CSV and Parquet modules (imported when a table is first written or
+    read: ``import gaussopt`` does not pay for them)."""
+    import pyarrow
+    import pyarrow.csv
+    import pyarrow.parquet
+
+    return pyarrow
 
 
 def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray], int]:
@@ -204,75 +280,301 @@ def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray
     return names, arrays, int(nrows or 0)
 
 
-def _format_rows(columns: Mapping[str, Any]) -> tuple[str, str, int]:
-    """(header line, the rows as text, row count). Floats are written with ``%.17g`` (they
-    read back as the same double), bool and integer columns as integers."""
-    names, arrays, nrows = _csv_columns(columns)
-    cells = []
+def arrow_table(columns: Mapping[str, Any]) -> Any:
+    """The columns as a ``pyarrow.Table``: floats as float64, bools and signed integers as
+    int64 (a flag is 0 or 1), unsigned integers as uint64.
+
+    Raises
+    ------
+    ValueError, TypeError
+        As :func:`write_csv`: no columns, a bad name, a non-1-D column, columns of
+        different lengths, or a column that is not bool, integer or float.
+    """
+    names, arrays, _ = _csv_columns(columns)
+    pa = _pyarrow()
+    cols = []
     for arr in arrays:
-        if arr.dtype.kind == "f":
-            cells.append(list(map(format, arr.astype(np.float64).tolist(), itertools.repeat(".17g"))))
-        else:
-            cells.append(list(map(str, arr.astype(np.int64 if arr.dtype.kind != "u" else np.uint64).tolist())))
-    body = "".join(",".join(row) + "\n" for row in zip(*cells)) if nrows else ""
-    return ",".join(names) + "\n", body, nrows
+        kind = arr.dtype.kind
+        target = np.float64 if kind == "f" else np.uint64 if kind == "u" else np.int64
+        cols.append(pa.array(np.ascontiguousarray(arr, dtype=target)))
+    return pa.Table.from_arrays(cols, names=names)
 
 
-class CsvStream:
-    """A CSV file written in blocks of rows, for runs too long to hold in memory.
+def _csv_header(table: Any) -> bytes:
+    return (",".join(table.column_names) + "\n").encode("utf-8")
 
-    Rows go to a hidden temporary file beside the target; :meth:`close` renames it onto the
-    target (so a reader never sees half a file) and :meth:`discard` removes it. The format
-    is :func:`write_csv`'s; the header comes from the first block, and later blocks must
-    have the same columns.
+
+def _csv_body(table: Any) -> Any:
+    """The rows of ``table`` as CSV text (a ``pyarrow.Buffer``, UTF-8, ``\\n`` line ends),
+    formatted by pyarrow with the GIL released: floats in the shortest form that reads back
+    as the same double, integers as integers."""
+    pa = _pyarrow()
+    sink = pa.BufferOutputStream()
+    if table.num_rows:
+        pa.csv.write_csv(table, sink, pa.csv.WriteOptions(include_header=False))
+    return sink.getvalue()
+
+
+FORMAT_THREADS = max(1, min(2, os.cpu_count() or 1))
+"""Threads that format the rows of a CSV block in parallel (pyarrow releases the GIL):
+a block is cut into this many slices, formatted at once and written in order."""
+_FORMAT_POOL: Any = None
+_FORMAT_LOCK = threading.Lock()
+
+
+def _csv_bodies(table: Any) -> list[Any]:
+    """:func:`_csv_body` of ``table``, in :data:`FORMAT_THREADS` slices formatted at once
+    (the pieces, in order)."""
+    n = table.num_rows
+    if FORMAT_THREADS < 2 or n < 2048:
+        return [_csv_body(table)]
+    global _FORMAT_POOL
+    with _FORMAT_LOCK:
+        if _FORMAT_POOL is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _FORMAT_POOL = ThreadPoolExecutor(FORMAT_THREADS, thread_name_prefix="csv-format")
+    size = -(-n // FORMAT_THREADS)
+    return list(_FORMAT_POOL.map(_csv_body, [table.slice(a, size) for a in range(0, n, size)]))
+
+
+def _write_all(fd: int, data: Any) -> None:
+    """Write every byte of ``data`` (a buffer) to ``fd`` (``os.write`` may write part)."""
+    view = memoryview(data).cast("B")
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+class TableStream:
+    """A table written in blocks of rows, for runs too long to hold in memory: a CSV file
+    (:class:`CsvStream`) or a Parquet file (:class:`ParquetStream`).
+
+    Rows go to a hidden temporary file beside the target (``.NAME.XXXX.tmp``);
+    :meth:`close` makes it durable and renames it onto the target, so a reader never sees
+    half a file, and :meth:`discard` removes it. The columns come from the first block;
+    later blocks must have the same ones.
+
+    With ``background``, the blocks are converted and written by one thread of their own,
+    in order, while the caller goes on (pyarrow releases the GIL): :meth:`append` returns
+    at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. A write that
+    fails (a full disk) is raised by a later :meth:`append` or by :meth:`close`, as an
+    :class:`OutputError` naming the file.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The final file name; its directory must exist.
+    background : bool, optional
+        Write in a thread of the stream's own.
     """
 
-    def __init__(self, path: str | os.PathLike[str]):
+    suffix = ""
+
+    def __init__(self, path: str | os.PathLike[str], background: bool = False):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         self._tmp = Path(tmp)
-        self._fh: IO[str] | None = os.fdopen(fd, "w", encoding="utf-8", newline="\n")
-        self._header: str | None = None
+        self._fd: int | None = fd
+        self._names: list[str] | None = None
+        self._pending: deque = deque()
+        self._pool = None
+        if background:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"write-{self.path.name}")
         self.rows = 0
+        """Rows appended so far."""
+        self.bytes_written = 0
+        """Bytes in the file so far (the Parquet footer is added by :meth:`close`)."""
+        self.closed = False
+
+    # -- what a format does
+    def _write_block(self, table: Any) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _finish_file(self) -> None:
+        """Whatever the format writes at the end (before the file is made durable)."""
+
+    def _release(self) -> None:
+        """Close what the format holds open (after a failure too)."""
+
+    # -- the stream
+    def _failure(self, err: OSError) -> OutputError:
+        return _cannot_write(self.path, err)
+
+    def _wait(self, future) -> None:
+        try:
+            future.result()
+        except OutputError:
+            raise
+        except OSError as err:
+            raise self._failure(err) from None
 
     def append(self, columns: Mapping[str, Any]) -> None:
-        header, body, nrows = _format_rows(columns)
-        if self._fh is None:
-            raise RuntimeError(f"CsvStream {self.path}: append after close")
-        if self._header is None:
-            self._header = header
-            self._fh.write(header)
-        elif header != self._header:
-            raise ValueError(f"CsvStream {self.path}: a block with other columns ({header.strip()})")
-        self._fh.write(body)
-        self.rows += nrows
+        """Add a block of rows (the columns of :func:`write_csv`).
+
+        Raises
+        ------
+        OutputError
+            If this or an earlier block could not be written (then the stream should be
+            discarded).
+        ValueError, TypeError
+            On bad columns, or columns other than the first block's.
+        """
+        if self.closed or self._fd is None:
+            raise RuntimeError(f"{type(self).__name__} {self.path}: append after close")
+        table = arrow_table(columns)
+        if self._names is None:
+            self._names = list(table.column_names)
+        elif list(table.column_names) != self._names:
+            raise ValueError(f"{type(self).__name__} {self.path}: a block with other columns ({', '.join(table.column_names)})")
+        if self._pool is None:
+            try:
+                self._write_block(table)
+            except OSError as err:
+                raise self._failure(err) from None
+        else:
+            while self._pending and self._pending[0].done():
+                self._wait(self._pending.popleft())
+            self._pending.append(self._pool.submit(self._write_block, table))
+            while len(self._pending) > MAX_PENDING_BLOCKS:
+                self._wait(self._pending.popleft())
+        self.rows += table.num_rows
+
+    def _drain(self) -> None:
+        while self._pending:
+            self._wait(self._pending.popleft())
 
     def close(self) -> Path:
-        if self._fh is not None:
-            self._fh.flush()
-            os.fsync(self._fh.fileno())
-            self._fh.close()
-            self._fh = None
+        """Wait for the blocks still being written, make the file durable (fsync) and
+        rename it onto :attr:`path`. A failure discards the temporary file and raises
+        :class:`OutputError`. Closing twice is harmless."""
+        if self.closed:
+            return self.path
+        try:
+            self._drain()
+            self._finish_file()
+            self._release()
+            os.fsync(self._fd)
+            os.close(self._fd)
+            self._fd = None
             os.chmod(self._tmp, 0o666 & ~_umask())
             os.replace(self._tmp, self.path)
+        except OSError as err:
+            failure = err if isinstance(err, OutputError) else self._failure(err)
+            self.discard()
+            raise failure from None
+        except BaseException:
+            self.discard()
+            raise
+        self.closed = True
+        self._shutdown()
         return self.path
 
     def discard(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
+        """Stop writing and remove the temporary file (the target is left as it was)."""
+        for future in self._pending:
+            future.cancel()
+        for future in self._pending:
+            with contextlib.suppress(BaseException):
+                future.result()
+        self._pending.clear()
+        with contextlib.suppress(Exception):
+            self._release()
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(self._fd)
+            self._fd = None
         self._tmp.unlink(missing_ok=True)
+        self.closed = True
+        self._shutdown()
+
+    def _shutdown(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+
+class CsvStream(TableStream):
+    """A CSV table written in blocks (:class:`TableStream`), in :func:`write_csv`'s format:
+    the header comes from the first block."""
+
+    suffix = ".csv"
+
+    def _write_block(self, table: Any) -> None:
+        if self.bytes_written == 0:
+            head = _csv_header(table)
+            _write_all(self._fd, head)
+            self.bytes_written += len(head)
+        for body in _csv_bodies(table):
+            _write_all(self._fd, body)
+            self.bytes_written += body.size
+
+    def _finish_file(self) -> None:
+        if self.bytes_written == 0 and self._names is not None:  # (a stream of empty blocks)
+            _write_all(self._fd, (",".join(self._names) + "\n").encode("utf-8"))
+
+
+class ParquetStream(TableStream):
+    """A Parquet table written in blocks (:class:`TableStream`): one row group per block,
+    columns compressed with :data:`PARQUET_COMPRESSION`; the schema comes from the first
+    block."""
+
+    suffix = ".parquet"
+
+    def __init__(self, path: str | os.PathLike[str], background: bool = False):
+        super().__init__(path, background)
+        self._writer = None
+
+    def _open(self, schema: Any) -> None:
+        # pyarrow writes the temporary file through a native file of its own (no GIL);
+        # the stream's descriptor stays open on the same file for the fsync
+        self._writer = _pyarrow().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION)
+
+    def _write_block(self, table: Any) -> None:
+        if self._writer is None:
+            self._open(table.schema)
+        self._writer.write_table(table)
+        self.bytes_written = os.fstat(self._fd).st_size
+
+    def _finish_file(self) -> None:
+        if self._writer is None:  # no block: an empty table with no columns
+            self._open(_pyarrow().schema([]))
+        self._writer.close()
+        self.bytes_written = os.fstat(self._fd).st_size
+
+    def _release(self) -> None:
+        writer, self._writer = self._writer, None
+        if writer is not None and writer.is_open:
+            writer.close()
+
+
+def table_stream(folder: str | os.PathLike[str], name: str, fmt: str = "csv",
+                 background: bool = False) -> TableStream:
+    """The stream of table ``name`` in ``folder``: ``NAME.csv`` or ``NAME.parquet``.
+
+    Parameters
+    ----------
+    fmt : str
+        One of :data:`TABLE_FORMATS`.
+    """
+    if fmt not in TABLE_FORMATS:
+        raise ValueError(f"table format: expected one of {', '.join(TABLE_FORMATS)}, got {fmt!r}")
+    cls = ParquetStream if fmt == "parquet" else CsvStream
+    return cls(Path(folder) / f"{name}.{fmt}", background=background)
 
 
 def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
     """Write a table of columns to a CSV file, atomically, at full double precision.
 
     The first line is the header: the column names in the mapping's order, separated by
-    commas. Then one line per row. Float cells are written with ``%.17g`` (so
-    ``float(cell)`` gives back the same double bit for bit; NaN and infinities as ``nan``,
-    ``inf``, ``-inf``); bool and integer columns are written as integers (``0``/``1`` for
-    bools).
+    commas. Then one line per row, written by pyarrow's CSV writer: float cells in the
+    shortest decimal form that reads back as the same double (``float(cell)`` gives the
+    value bit for bit: ``0.1``, ``12``, ``0.30000000000000004``, ``1e-7``, ``-0``; NaN and
+    infinities as ``nan``, ``inf``, ``-inf``); bool and integer columns as integers
+    (``0``/``1`` for bools).
 
     Parameters
     ----------
@@ -294,25 +596,60 @@ def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
     TypeError
         On a column that is not bool, integer or float.
     """
-    header, body, nrows = _format_rows(columns)
+    table = arrow_table(columns)
+    head, bodies = _csv_header(table), _csv_bodies(table)
 
-    def _write(fh: IO[str]) -> None:
-        fh.write(header)
-        fh.write(body)
+    def _write(fh: IO[bytes]) -> None:
+        fh.write(head)
+        for body in bodies:
+            fh.write(memoryview(body))
 
-    return atomic_write(path, _write)
+    return atomic_write(path, _write, binary=True)
+
+
+def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
+    """Write a table of columns to a Parquet file, atomically (the columns and their
+    checks as :func:`write_csv`; types as :func:`arrow_table`).
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    table = arrow_table(columns)
+    pa = _pyarrow()
+    with atomic_path(path) as tmp:
+        pa.parquet.write_table(table, str(tmp), compression=PARQUET_COMPRESSION)
+    return Path(path)
+
+
+def _typed_columns(path: Path, names: list[str], dtypes: Mapping[str, Any]) -> dict[str, np.dtype]:
+    if len(set(names)) != len(names):
+        raise ValueError(f"{path}: expected distinct column names, got {names!r}")
+    unknown = sorted(set(dtypes) - set(names))
+    if unknown:
+        raise KeyError(f"{path}: dtypes given for columns not in the file: {unknown!r}")
+    return {name: np.dtype(dtypes.get(name, np.float64)) for name in names}
+
+
+def _to_numpy(column: Any, want: np.dtype) -> np.ndarray:
+    values = np.ascontiguousarray(column.to_numpy(zero_copy_only=False))
+    if want.kind == "b":
+        return values != 0
+    return values.astype(want, copy=False)
 
 
 def read_csv(
     path: str | os.PathLike[str],
     dtypes: Mapping[str, Any] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Read a CSV file written by :func:`write_csv`.
+    """Read a CSV file written by :func:`write_csv` (or any CSV of numbers with a header).
 
     Every column is returned as ``float64`` (which holds the written floats exactly, and
     integers exactly up to 2**53) unless ``dtypes`` names another dtype for it: columns
     given an integer dtype are parsed as integers (exact at any size), a bool dtype gives
-    ``cell != 0``.
+    ``cell != 0``. The cells are parsed by pyarrow's CSV reader (correctly rounded, so a
+    17-digit or shortest-form cell gives back its double exactly).
 
     Parameters
     ----------
@@ -334,39 +671,100 @@ def read_csv(
         cells or a cell that is not a number.
     """
     path = Path(path)
-    dtypes = dict(dtypes or {})
-    with open(path, encoding="utf-8", newline="") as fh:
-        header = fh.readline()
-        if not header.strip():
-            raise ValueError(f"{path}: expected a header line of column names, got an empty file")
-        names = [name.strip() for name in header.rstrip("\r\n").split(",")]
-        if len(set(names)) != len(names):
-            raise ValueError(f"{path}: expected distinct column names, got {names!r}")
-        unknown = sorted(set(dtypes) - set(names))
-        if unknown:
-            raise KeyError(f"{path}: dtypes given for columns not in the file: {unknown!r}")
-        wanted = {name: np.dtype(dtypes.get(name, np.float64)) for name in names}
-        fields: list[tuple[str, Any]] = []
-        for k, name in enumerate(names):
-            kind = wanted[name].kind
-            parse = np.uint64 if kind == "u" else np.int64 if kind in "bi" else np.float64
-            fields.append((f"f{k}", parse))
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=".*[Ee]mpty input.*")
-            warnings.filterwarnings("ignore", message=".*no data.*")
-            try:
-                table = np.loadtxt(fh, delimiter=",", dtype=fields, ndmin=1)
-            except ValueError as err:
-                raise ValueError(f"{path}: {err}") from None
-    out: dict[str, np.ndarray] = {}
+    with open(path, "rb") as fh:
+        header = fh.readline().decode("utf-8", errors="replace")
+    if not header.strip():
+        raise ValueError(f"{path}: expected a header line of column names, got an empty file")
+    names = [name.strip() for name in header.rstrip("\r\n").split(",")]
+    wanted = _typed_columns(path, names, dict(dtypes or {}))
+    pa = _pyarrow()
+    types = {}
+    for name, dt in wanted.items():
+        types[name] = pa.uint64() if dt.kind == "u" else pa.int64() if dt.kind in "bi" else pa.float64()
+    try:
+        table = pa.csv.read_csv(
+            path,
+            read_options=pa.csv.ReadOptions(column_names=names, skip_rows=1),
+            convert_options=pa.csv.ConvertOptions(
+                column_types=types, null_values=[], strings_can_be_null=False,
+                quoted_strings_can_be_null=False,
+            ),
+        )
+    except pa.ArrowInvalid as err:
+        raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
+    return {name: _to_numpy(table.column(k), wanted[name]) for k, name in enumerate(names)}
+
+
+def read_parquet(
+    path: str | os.PathLike[str],
+    dtypes: Mapping[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
+    """Read a Parquet file written by :func:`write_parquet` or a :class:`ParquetStream`,
+    as :func:`read_csv` reads a CSV file: every column as ``float64`` unless ``dtypes``
+    names another dtype for it.
+
+    Raises
+    ------
+    ValueError
+        If the file is not a Parquet file of numeric columns.
+    """
+    path = Path(path)
+    pa = _pyarrow()
+    try:
+        table = pa.parquet.read_table(path)
+    except pa.ArrowException as err:
+        raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
+    names = list(table.column_names)
+    wanted = _typed_columns(path, names, dict(dtypes or {}))
+    out = {}
     for k, name in enumerate(names):
-        col = np.ascontiguousarray(table[f"f{k}"])
-        if wanted[name].kind == "b":
-            col = col != 0
-        else:
-            col = col.astype(wanted[name], copy=False)
-        out[name] = col
+        column = table.column(k)
+        if not (pa.types.is_integer(column.type) or pa.types.is_floating(column.type)
+                or pa.types.is_boolean(column.type)):
+            raise ValueError(f"{path}: column {name!r}: expected numbers, got {column.type}")
+        out[name] = _to_numpy(column, wanted[name])
     return out
+
+
+def read_table_file(
+    path: str | os.PathLike[str],
+    dtypes: Mapping[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
+    """Read a table file by its extension: ``.parquet`` (:func:`read_parquet`), else CSV
+    (:func:`read_csv`)."""
+    if Path(path).suffix.lower() == ".parquet":
+        return read_parquet(path, dtypes)
+    return read_csv(path, dtypes)
+
+
+def table_path(folder: str | os.PathLike[str], name: str) -> Path | None:
+    """The file of table ``name`` in ``folder``: ``NAME.parquet`` or ``NAME.csv``, the newer
+    if both are there (a run writes one and removes the other); None if neither is."""
+    found = [p for p in (Path(folder) / f"{name}.parquet", Path(folder) / f"{name}.csv") if p.is_file()]
+    if not found:
+        return None
+    return max(found, key=lambda p: p.stat().st_mtime_ns)
+
+
+def read_table(
+    folder: str | os.PathLike[str],
+    name: str,
+    dtypes: Mapping[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
+    """Read table ``name`` (``trajectory``, ``reactions``, ...) of a folder, in whichever
+    format it was written (:func:`table_path`).
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder has neither ``NAME.parquet`` nor ``NAME.csv``.
+    ValueError
+        As :func:`read_csv` and :func:`read_parquet`.
+    """
+    path = table_path(folder, name)
+    if path is None:
+        raise FileNotFoundError(f"{Path(folder) / (name + '.csv')}: no such file (nor {name}.parquet)")
+    return read_table_file(path, dtypes)
 
 
 # ---- JSON ---------------------------------------------------------------------------

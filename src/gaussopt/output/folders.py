@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .files import read_csv
+from .files import read_csv, read_table_file, table_path
 
 HOLDS = ("linear", "zero_order")
 """Voltage holds of an optimisation's knots (``summary.json``'s ``voltage_hold``)."""
@@ -45,10 +45,10 @@ def read_warm_start(path: str | Path) -> dict[str, Any]:
         except (OSError, ValueError):
             pass
     traj = None
-    tfile = folder / "trajectory.csv"
-    if tfile.is_file():
+    tfile = table_path(folder, "trajectory")  # .parquet or .csv
+    if tfile is not None:
         try:
-            traj = read_csv(tfile)
+            traj = read_table_file(tfile)
         except (OSError, ValueError):
             traj = None
     return {"knots": knots, "hold": hold if hold in HOLDS else "linear", "trajectory": traj}

@@ -40,7 +40,7 @@ import numpy as np
 
 from ..problem import DESCRIBE_UNITS, Problem, ProblemError, parse_problem
 from . import plotting
-from .files import atomic_write, read_csv
+from .files import atomic_write, read_table_file, table_path
 
 __all__ = [
     "Heading",
@@ -60,7 +60,8 @@ __all__ = [
 ]
 
 RUN_FILES = ("trajectory.csv", "reactions.csv", "summary.json")
-"""The files a run folder must hold, in the order they are checked."""
+"""The files a run folder must hold, in the order they are checked (each table as
+``.csv`` or ``.parquet``)."""
 
 TRAJECTORY_NEEDS = ("t", "x", "y", "psi", "V", "Omega", "i1", "i2", "U1", "U2", "stuck1", "stuck2")
 """Columns of ``trajectory.csv`` the report reads."""
@@ -113,7 +114,7 @@ class RunFolder:
 
 def _read_table(path: Path, needs: Sequence[str]) -> dict[str, np.ndarray]:
     try:
-        cols = read_csv(path)
+        cols = read_table_file(path)
     except (OSError, ValueError, KeyError) as exc:
         raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
     missing = [k for k in needs if k not in cols]
@@ -150,18 +151,21 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunFolder:
     path = Path(run_dir)
     if not path.is_dir():
         raise ReportError(f"{path}: not a run folder: no such directory")
-    missing = [name for name in RUN_FILES if not (path / name).is_file()]
+    found = {name: table_path(path, Path(name).stem) if name.endswith(".csv") else path / name
+             for name in RUN_FILES}
+    missing = [name for name, p in found.items() if p is None or not p.is_file()]
     if missing:
         raise ReportError(
             f"{path}: not a complete run folder: missing {', '.join(missing)} "
             f"(write one with `gaussopt simulate PROBLEM --out {path}`)"
         )
-    traj = _read_table(path / "trajectory.csv", TRAJECTORY_NEEDS)
-    reac = _read_table(path / "reactions.csv", REACTIONS_NEEDS)
+    traj_path, reac_path = found["trajectory.csv"], found["reactions.csv"]
+    traj = _read_table(traj_path, TRAJECTORY_NEEDS)
+    reac = _read_table(reac_path, REACTIONS_NEEDS)
     if len(traj["t"]) != len(reac["t"]):
         raise ReportError(
-            f"{path / 'reactions.csv'}: incomplete: {len(reac['t'])} rows, but "
-            f"trajectory.csv has {len(traj['t'])}"
+            f"{reac_path}: incomplete: {len(reac['t'])} rows, but "
+            f"{traj_path.name} has {len(traj['t'])}"
         )
     spath = path / "summary.json"
     try:
@@ -218,7 +222,7 @@ def peak_values(run: RunFolder) -> list[Peak]:
     """
     r, tr = run.reactions, run.trajectory
     t = r["t"]
-    return [
+    peaks = [
         _peak("R12", "|R12| = hypot(R12_x, R12_y), wheels on the platform at A", "N",
               t, np.hypot(r["R12_x"], r["R12_y"])),
         _peak("M12", "|M12|, their moment about A", "N m", t, r["M12"]),
@@ -226,6 +230,16 @@ def peak_values(run: RunFolder) -> list[Peak]:
         _peak("i1", "|i1|, current of motor 1 (right)", "A", tr["t"], tr["i1"]),
         _peak("i2", "|i2|, current of motor 2 (left)", "A", tr["t"], tr["i2"]),
     ]
+    # the run's own peaks, taken from every step: the tables may keep only every K-th row
+    recorded = run.summary.get("peaks")
+    if isinstance(recorded, Mapping):
+        for k, p in enumerate(peaks):
+            rec = recorded.get(p.key)
+            if isinstance(rec, Mapping) and isinstance(rec.get("value"), (int, float)):
+                when = rec.get("t")
+                peaks[k] = Peak(p.key, p.label, float(rec["value"]), p.unit,
+                                float(when) if isinstance(when, (int, float)) else math.nan)
+    return peaks
 
 
 def _energy_balance(run: RunFolder) -> dict[str, float]:

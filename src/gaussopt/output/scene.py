@@ -31,7 +31,7 @@ import numpy as np
 from ..problem.files import load_problem
 from ..problem.schema import ProblemError
 from ..problem.specs import PayloadSpec as Payload  # a load put on the platform
-from .files import read_csv
+from .files import read_table_file, table_path
 
 __all__ = [
     "AnimationError",
@@ -217,13 +217,14 @@ def load_run(folder: str | os.PathLike[str]) -> Run:
         is one line naming the file.
     """
     folder = Path(folder)
-    traj_path, summary_path = folder / "trajectory.csv", folder / "summary.json"
+    summary_path = folder / "summary.json"
     if not folder.is_dir():
         raise AnimationError(f"{folder}: no such run folder (write one with `gaussopt simulate --out {folder}`)")
-    if not traj_path.is_file():
-        raise AnimationError(f"{traj_path}: no such file (write it with `gaussopt simulate --out {folder}`)")
+    traj_path = table_path(folder, "trajectory")
+    if traj_path is None:
+        raise AnimationError(f"{folder / 'trajectory.csv'}: no such file (write it with `gaussopt simulate --out {folder}`)")
     try:
-        traj = read_csv(traj_path)
+        traj = read_table_file(traj_path)
     except (ValueError, KeyError, OSError) as exc:
         raise AnimationError(f"{traj_path}: cannot read it: {_one_line(exc)}") from None
     missing = [k for k in TRAJECTORY_NEEDS if k not in traj]
@@ -244,10 +245,10 @@ def load_run(folder: str | os.PathLike[str]) -> Run:
 
     notes: list[str] = []
     reactions = None
-    reac_path = folder / "reactions.csv"
-    if reac_path.is_file():
+    reac_path = table_path(folder, "reactions")
+    if reac_path is not None:
         try:
-            reac = read_csv(reac_path)
+            reac = read_table_file(reac_path)
         except (ValueError, KeyError, OSError) as exc:
             raise AnimationError(f"{reac_path}: cannot read it: {_one_line(exc)}") from None
         absent = [k for k in FORCE_COLUMNS if k not in reac]
@@ -256,7 +257,7 @@ def load_run(folder: str | os.PathLike[str]) -> Run:
         elif reac[FORCE_COLUMNS[0]].shape != traj["t"].shape:
             notes.append(
                 f"{reac_path.name} has {reac[FORCE_COLUMNS[0]].size} rows, "
-                f"trajectory.csv {traj['t'].size}: forces not drawn"
+                f"{traj_path.name} {traj['t'].size}: forces not drawn"
             )
         else:
             reactions = reac

@@ -22,6 +22,7 @@ from .specs import (
     InitialState, Iso8608Spec, MovingPayloadSpec, OptimizeSettings, PayloadSpec, Problem, RoadSpec,
     SimulationSettings, TableSpec, TargetSpec, VoltageSchedule, Weights,
 )
+from .specs import OUTPUT_FORMATS, OutputSpec
 
 
 _PLATFORM = {
@@ -697,6 +698,23 @@ def parse_problem(data: Any, source: str) -> Problem:
         optimize=parsed.get("optimize"),
         disturbances=parsed.get("disturbances"),
         seed=parsed.get("seed"),
+        output=parsed.get("output"),
     )
 
 
+# ---- outputs: the format and decimation of a run's tables ----------------------------------
+
+
+def _parse_output(node: Any, src: str, path: str) -> OutputSpec:
+    """``output: {format: csv | parquet, every: K}``."""
+    mapping(node, src, path, (), ("format", "every"))
+    fmt = node.get("format", "csv")
+    if fmt not in OUTPUT_FORMATS:
+        raise expected(src, join(path, "format"), f"one of: {', '.join(OUTPUT_FORMATS)}", fmt)
+    every = node.get("every", 1)
+    if isinstance(every, bool) or not isinstance(every, int) or not 1 <= every <= MAX_STEPS:
+        raise expected(src, join(path, "every"), f"an integer K in [1, {MAX_STEPS:g}] (keep every K-th row)", every)
+    return OutputSpec(format=fmt, every=int(every))
+
+
+_SECTIONS["output"] = _Section(_parse_output)

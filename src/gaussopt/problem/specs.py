@@ -146,6 +146,8 @@ class Problem:
     """The ``disturbances`` section, or None."""
     seed: int | None = None
     """Seed of the random disturbances (None: fresh entropy)."""
+    output: OutputSpec | None = None
+    """The ``output`` section (table format and decimation), or None (csv, every row)."""
 
 
 # ---- disturbances (eq. 17, Fig. 4) -------------------------------------------------------
@@ -430,3 +432,22 @@ def describe(problem: Problem) -> dict[str, Any]:
         "dt": None if sim is None else sim.dt,
         "steps": steps,
     }
+
+
+# ---- outputs: the format and decimation of a run's tables ----------------------------------
+
+OUTPUT_FORMATS = ("csv", "parquet")
+"""Formats of the run tables (``output.format``)."""
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """The ``output`` section: how a run's ``trajectory`` and ``reactions`` tables are
+    written."""
+
+    format: str = "csv"
+    """``csv`` (text, every double in its shortest round-trip form) or ``parquet``
+    (columnar binary, the same columns)."""
+    every: int = 1
+    """Keep every K-th row (rows 0, K, 2K, ... and the last) [-]. The peaks, the drift and
+    the energy balance of ``summary.json`` still come from every step."""

@@ -5,18 +5,21 @@ status, and the writer that streams rows to a run folder (``trajectory.csv``,
 from __future__ import annotations
 
 import math
+import shutil
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..output.files import CsvStream, write_json
+from ..model.calls import BufferedFunction
+from ..output.files import TABLE_FORMATS, OutputError, format_bytes, table_stream, write_json
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
-from .reactions import energy_balance, reaction_columns
+from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns
 
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
@@ -24,6 +27,13 @@ TRAJECTORY_COLUMNS = (
 )
 """Columns of ``trajectory.csv`` (SI units, radians; ``stuck_k`` is 1 while wheel k is
 held by static rolling friction)."""
+ROAD_COLUMNS = ("s", "h", "z", "zdot")
+"""Added with a road: distance travelled [m], road height [m], the body's vertical
+displacement [m] and rate [m/s] (eq. 17)."""
+SLIP_COLUMNS = ("v_slip_lat", "v_slip1", "v_slip2", "sliding1", "sliding2", "sliding_lat")
+"""Added with wheel slip: slip velocities [m/s] and sliding states (1 while sliding)."""
+PAYLOAD_POSITION_COLUMNS = ("payload_x1", "payload_y1")
+"""Added with a moving payload: its position on the platform [m]."""
 
 
 @dataclass(frozen=True)
@@ -142,29 +152,69 @@ class SimulationResult:
 
         return plotting.plot_run(self.columns(), outdir)
 
-    def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
-        """Write the run folder that ``gaussopt simulate --out`` writes (``trajectory.csv``,
-        ``reactions.csv``, ``summary.json`` and, with ``plots``, the figures) and return
-        the files written."""
+    def save(self, outdir: str | Path, plots: bool = True, fmt: str | None = None,
+             every: int | None = None) -> list[Path]:
+        """Write the run folder that ``gaussopt simulate --out`` writes (the
+        ``trajectory`` and ``reactions`` tables as ``fmt``, csv or parquet, keeping every
+        ``every``-th row; ``summary.json`` and, with ``plots``, the figures) and return
+        the files written (default format and decimation: the problem's ``output``
+        section, else csv and every row)."""
         if self.simulator is None or self.problem is None:
             raise ValueError("save(): the result carries no problem and simulator (use gaussopt.simulate)")
         seed = self.seed if self.seed is not None else (self.problem.seed or 0)
-        writer = RunWriter(self.problem, self.simulator, outdir, seed, self.steps, plots=plots)
+        fmt, every = output_settings(self.problem, fmt, every)
+        writer = RunWriter(self.problem, self.simulator, outdir, seed, self.steps, plots=plots,
+                           fmt=fmt, every=every)
         try:
             writer.add(self)
         except BaseException:
             writer.discard()
             raise
-        return writer.finish(self)[1]
+        info, files = writer.finish(self)
+        if writer.error is not None or (info["status"] == "failed" and self.success):
+            raise OutputError(info["message"])
+        return files
+
+
+DRIFT_BLOCK = 1024
+"""Rows per call of the constraint residual's map (:func:`constraint_drift`)."""
+_DRIFT_MAPS: dict[int, tuple[Any, BufferedFunction]] = {}
+
+
+def _drift_map(model: Any) -> BufferedFunction:
+    """:attr:`gaussopt.model.Model.constraint_residual` mapped over :data:`DRIFT_BLOCK`
+    rows, built once per model and called through its buffers."""
+    entry = _DRIFT_MAPS.get(id(model))
+    if entry is None or entry[0] is not model:  # (the model is kept: its id stays its own)
+        entry = (model, BufferedFunction(model.constraint_residual.map(DRIFT_BLOCK, "serial")))
+        _DRIFT_MAPS[id(model)] = entry
+    return entry[1]
 
 
 def constraint_drift(sim: Any, result: SimulationResult) -> float:
-    """max over the rows of |A(q) qdot| (eq. 2) [m/s]."""
-    if len(result.t) == 0:
-        return 0.0
+    """max over the rows of |A(q) qdot| (eq. 2) [m/s], each row with its own parameters
+    (NaN if a row is not finite).
+
+    One map of the residual over :data:`DRIFT_BLOCK` rows serves every block of every run
+    of the model (a map built for the n rows of each block cost about 1 s per 60,000
+    rows); the last block is padded with its last row."""
     n = len(result.t)
-    res = sim.model.constraint_residual.map(n)(result.x.T, np.tile(sim.p[:, None], (1, n)))
-    return float(np.abs(np.array(res)).max())
+    if n == 0:
+        return 0.0
+    f = _drift_map(sim.model)
+    X = np.asarray(result.x, dtype=float)
+    P = np.asarray(result.params, dtype=float) if result.params is not None else np.tile(sim.p, (n, 1))
+    worst = []
+    for a in range(0, n, DRIFT_BLOCK):
+        b = min(a + DRIFT_BLOCK, n)
+        xb, pb = X[a:b], P[a:b]
+        if b - a < DRIFT_BLOCK:
+            pad = DRIFT_BLOCK - (b - a)
+            xb = np.vstack([xb, np.repeat(xb[-1:], pad, axis=0)])
+            pb = np.vstack([pb, np.repeat(pb[-1:], pad, axis=0)])
+        res = f(xb.T, pb.T)[0]  # (3, DRIFT_BLOCK)
+        worst.append(np.abs(res[:, : b - a]).max())
+    return float(np.max(worst))
 
 
 def summary(problem: Problem, result: SimulationResult, sim: Any) -> dict:
@@ -188,6 +238,135 @@ def summary(problem: Problem, result: SimulationResult, sim: Any) -> dict:
         "max_constraint_residual": constraint_drift(sim, result),
         "events": [{"t": float(e.t), "wheel": e.wheel, "kind": e.kind} for e in result.events],
     }
+
+
+# ---- what a run writes ------------------------------------------------------------------
+
+FLAG_COLUMNS = frozenset({"stuck1", "stuck2", "sliding1", "sliding2", "sliding_lat"})
+"""Integer columns (0 or 1) of the tables; the others are floats."""
+
+
+def table_columns(problem: Problem) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """The columns of the ``trajectory`` and ``reactions`` tables a run of ``problem``
+    writes, in order (:meth:`SimulationResult.columns`, :func:`reaction_columns`)."""
+    dist = problem.disturbances
+    traj = list(TRAJECTORY_COLUMNS)
+    if dist is not None and dist.road is not None:
+        traj += ROAD_COLUMNS
+    if problem.robot.slip_friction > 0.0:
+        traj += SLIP_COLUMNS
+    moving = dist is not None and dist.moving_payload is not None
+    if moving:
+        traj += PAYLOAD_POSITION_COLUMNS
+    reac = list(REACTION_COLUMNS) + (list(PAYLOAD_COLUMNS) if moving else [])
+    return tuple(traj), tuple(reac)
+
+
+CELL_BYTES = {"csv": (20.0, 2.0), "parquet": (8.0, 1.0)}
+"""Bytes per cell of a table (a float cell, a flag cell), separators included, for the
+size estimate (:func:`estimate_output`). CSV: a double in its shortest round-trip form
+takes 1 to 24 characters; the shipped runs average 14 to 17 per float cell, so 20 errs on
+the large side. Parquet: 8 bytes is a double uncompressed; snappy typically brings the
+shipped runs to 3 to 5."""
+
+
+@dataclass(frozen=True)
+class OutputEstimate:
+    """How big a run's tables will be (:func:`estimate_output`)."""
+
+    fmt: str
+    """``csv`` or ``parquet``."""
+    every: int
+    """Every K-th row is written (and the last)."""
+    steps: int
+    """Time steps of the run."""
+    rows: int
+    """Rows of each table."""
+    files: tuple[str, ...]
+    """The table files, e.g. ``("trajectory.csv", "reactions.csv")``."""
+    bytes: int
+    """Estimated size of the tables together [bytes] (see :data:`CELL_BYTES`)."""
+
+    def describe(self) -> str:
+        """One line: rows, files and size, e.g. ``5,001 rows of trajectory.csv and
+        reactions.csv, about 4.6 MB``."""
+        kept = f" (every {self.every}th of {self.steps + 1:,})" if self.every > 1 else ""
+        return f"{self.rows:,} rows{kept} of {' and '.join(self.files)}, about {format_bytes(self.bytes)}"
+
+
+def rows_written(steps: int, every: int) -> int:
+    """Rows of a table that keeps rows 0, K, 2K, ... and the last of ``steps + 1`` rows."""
+    return steps // every + 1 + (1 if steps % every else 0)
+
+
+def output_settings(problem: Problem, fmt: str | None = None, every: int | None = None) -> tuple[str, int]:
+    """The table format and decimation of a run: the given ones, else the problem's
+    ``output`` section, else ``csv`` and 1."""
+    spec = getattr(problem, "output", None)
+    if fmt is None:
+        fmt = spec.format if spec is not None else "csv"
+    if every is None:
+        every = spec.every if spec is not None else 1
+    if fmt not in TABLE_FORMATS:
+        raise ValueError(f"output format: expected one of {', '.join(TABLE_FORMATS)}, got {fmt!r}")
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"output every: expected a positive integer, got {every!r}")
+    return fmt, int(every)
+
+
+def estimate_output(problem: Problem, fmt: str | None = None, every: int | None = None) -> OutputEstimate:
+    """The size of the tables a run of ``problem`` writes (before running it): the rows
+    kept, times the bytes of its columns (:data:`CELL_BYTES`)."""
+    fmt, every = output_settings(problem, fmt, every)
+    steps = int(describe(problem).get("steps") or 0)
+    rows = rows_written(steps, every)
+    traj, reac = table_columns(problem)
+    per_float, per_flag = CELL_BYTES[fmt]
+    row_bytes = sum(per_flag if c in FLAG_COLUMNS else per_float for c in (*traj, *reac))
+    return OutputEstimate(fmt=fmt, every=every, steps=steps, rows=rows,
+                          files=(f"trajectory.{fmt}", f"reactions.{fmt}"),
+                          bytes=int(math.ceil(rows * row_bytes)))
+
+
+PEAKS = (
+    ("R12", "N", "|R12| = hypot(R12_x, R12_y): the wheels' force on the platform at A (eq. 19)"),
+    ("M12", "N m", "|M12|: their moment about A (eq. 19)"),
+    ("F_lat", "N", "|F_lat|: the ground's lateral force on the axle"),
+    ("i1", "A", "|i1|: current of motor 1 (right)"),
+    ("i2", "A", "|i2|: current of motor 2 (left)"),
+)
+"""The peaks ``summary.json`` records: key, unit, meaning."""
+
+
+class PeakTracker:
+    """The peak absolute values of :data:`PEAKS` over every step of a run, block by block,
+    and the time each is first reached (non-finite values are skipped)."""
+
+    def __init__(self):
+        self.value = {key: math.nan for key, _, _ in PEAKS}
+        self.t = {key: math.nan for key, _, _ in PEAKS}
+
+    def add(self, traj: dict[str, np.ndarray], reac: dict[str, np.ndarray]) -> None:
+        t = np.asarray(traj["t"])
+        if t.size == 0:
+            return
+        series = {
+            "R12": np.hypot(reac["R12_x"], reac["R12_y"]), "M12": reac["M12"],
+            "F_lat": reac["F_lat"], "i1": traj["i1"], "i2": traj["i2"],
+        }
+        for key, values in series.items():
+            mag = np.abs(np.asarray(values, dtype=float))
+            finite = np.isfinite(mag)
+            if not finite.any():
+                continue
+            j = int(np.argmax(np.where(finite, mag, -np.inf)))
+            best = self.value[key]
+            if math.isnan(best) or mag[j] > best:  # strictly larger: the first time is kept
+                self.value[key], self.t[key] = float(mag[j]), float(t[j])
+
+    def summary(self) -> dict[str, dict[str, Any]]:
+        return {key: {"value": self.value[key], "t": self.t[key], "unit": unit, "meaning": meaning}
+                for key, unit, meaning in PEAKS}
 
 
 PLOT_ROWS = 20000
@@ -223,66 +402,197 @@ class RowKeeper:
         return out
 
 
+TABLES = ("trajectory", "reactions")
+"""The tables of a run folder."""
+
+INCOMPLETE = (
+    "the run has not finished writing its outputs: it is still running, or it was killed, "
+    "or its disk filled up"
+)
+"""The message of the ``summary.json`` a run writes first, which the final one replaces."""
+
+
 class RunWriter:
-    """Writes a run's rows to its folder as they come, in blocks: ``trajectory.csv`` and
-    ``reactions.csv`` streamed (each to a hidden temporary file, renamed when complete),
-    every k-th row kept for the figures, then ``summary.json`` and the figures.
+    """Writes a run's rows to its folder as they come, in blocks.
+
+    First a ``summary.json`` that says ``"complete": false`` (replaced at the end, so a
+    folder whose run was killed or whose disk filled up is marked incomplete). Then the
+    ``trajectory`` and ``reactions`` tables, streamed (each to a hidden temporary file,
+    renamed when complete; in the background with ``background``), as CSV or Parquet,
+    keeping every ``every``-th row and the last. The peaks, the constraint drift, the
+    energy balance and the rows for the figures are taken from every row. Then the figures
+    and the final ``summary.json``.
 
     ``add(block)`` for each block of rows (a :class:`SimulationResult`); ``finish(result)``
-    once with the run's status; ``discard()`` if the run raised.
+    once with the run's status; ``discard()`` if the run raised. A table that cannot be
+    written (a full disk) sets :attr:`error`; the run should then stop (``add`` ignores
+    further blocks), and ``finish`` removes the tables and records the failure.
     """
 
     def __init__(self, problem: Problem, sim: Any, out: str | Path, seed: int, steps: int,
-                 plots: bool = True):
+                 plots: bool = True, fmt: str = "csv", every: int = 1, background: bool = False):
         self.problem, self.sim, self.seed, self.plots = problem, sim, seed, plots
+        self.fmt, self.every = output_settings(problem, fmt, every)
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
-        self.traj = CsvStream(self.out / "trajectory.csv")
-        self.reac = CsvStream(self.out / "reactions.csv")
+        self.error: OutputError | None = None
+        """The first failure to write a table, if any."""
+        write_json(self.out / "summary.json", self._first_summary())
+        self.traj = table_stream(self.out, "trajectory", self.fmt, background)
+        self.reac = table_stream(self.out, "reactions", self.fmt, background)
         self.keep_t = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
         self.keep_r = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
+        self.peaks = PeakTracker()
         self.drift = 0.0
+        self.seen = 0
+        self.written = 0
+        self.tail: tuple[dict, dict] | None = None
         self.reaction_s = 0.0
+        self.write_s = 0.0
+
+    def _first_summary(self) -> dict:
+        pb = self.problem
+        return {
+            "name": pb.name, "source": pb.source, "problem": pb.raw, "derived": describe(pb),
+            "success": False, "status": "incomplete", "message": INCOMPLETE, "complete": False,
+            "seed": self.seed, "dt": pb.simulation.dt, "duration": pb.simulation.duration,
+            "output": {"format": self.fmt, "every": self.every},
+        }
 
     def add(self, block: SimulationResult) -> None:
+        if self.error is not None:
+            return
         cols = block.columns()
-        self.traj.append(cols)
         t1 = time.perf_counter()
         rc = reaction_columns(self.sim, block)
-        self.reaction_s += time.perf_counter() - t1
-        self.reac.append(rc)
+        t2 = time.perf_counter()
+        self.reaction_s += t2 - t1
+        self.peaks.add(cols, rc)
         self.keep_t.add(cols)
         self.keep_r.add(rc)
-        self.drift = max(self.drift, constraint_drift(self.sim, block))
+        self.drift = float(np.max([self.drift, constraint_drift(self.sim, block)]))
+        n = len(cols["t"])
+        if self.every > 1 and n:
+            idx = np.flatnonzero((self.seen + np.arange(n)) % self.every == 0)
+            last_kept = (self.seen + n - 1) % self.every == 0
+            self.tail = None if last_kept else ({k: v[-1:] for k, v in cols.items()},
+                                                {k: v[-1:] for k, v in rc.items()})
+            cols = {k: v[idx] for k, v in cols.items()}
+            rc = {k: v[idx] for k, v in rc.items()}
+        self.seen += n
+        if len(cols["t"]):
+            self._append(cols, rc)
+        self.write_s += time.perf_counter() - t2
+
+    def _append(self, cols: dict, rc: dict) -> None:
+        try:
+            self.traj.append(cols)
+            self.reac.append(rc)
+            self.written += len(cols["t"])
+        except OutputError as err:
+            self.error = err
 
     def discard(self) -> None:
         self.traj.discard()
         self.reac.discard()
 
-    def finish(self, result: SimulationResult, setup_s: float = 0.0) -> tuple[dict, list[Path]]:
+    def _remove_tables(self, formats) -> None:
+        for name in TABLES:
+            for fmt in formats:
+                (self.out / f"{name}.{fmt}").unlink(missing_ok=True)
+
+    def _close_tables(self) -> list[Path]:
+        if self.error is None and self.tail is not None:
+            self._append(*self.tail)
+            self.tail = None
+        files = []
+        if self.error is None:
+            try:
+                files = [self.traj.close(), self.reac.close()]
+            except OutputError as err:
+                self.error = err
+        if self.error is not None:
+            self.discard()
+            # what a previous run left under these names would not match this summary
+            self._remove_tables(TABLE_FORMATS)
+            return []
+        self._remove_tables([f for f in TABLE_FORMATS if f != self.fmt])
+        return files
+
+    def _write_failure(self, err: OSError, consequence: str) -> str:
+        """One line: the file that could not be written and why, the free space against
+        what the tables need, and what became of the run."""
+        if isinstance(err, OutputError):
+            reason = str(err)
+        else:
+            reason = f"{self.out}: cannot write there ({err.strerror or err})"
+        free = shutil.disk_usage(self.out).free if self.out.is_dir() else 0
+        need = estimate_output(self.problem, self.fmt, self.every).bytes
+        return (f"{reason}; {format_bytes(free)} free there, the tables need about "
+                f"{format_bytes(need)}; {consequence}")
+
+    def finish(self, result: SimulationResult, setup_s: float = 0.0,
+               stopped: Callable[[], bool] | None = None) -> tuple[dict, list[Path]]:
         """Close the tables, write the figures and ``summary.json``; return the summary and
-        the files written."""
-        files = [self.traj.close(), self.reac.close()]
+        the files written.
+
+        ``stopped`` says whether the run was asked to stop (a signal) meanwhile: the run is
+        then recorded as interrupted (``"complete": false``) and the figures not drawn."""
+        asked = stopped if stopped is not None else (lambda: False)
+        t0 = time.perf_counter()
+        files = self._close_tables()
+        write_s = self.write_s + time.perf_counter() - t0
         problem, keep_t, keep_r = self.problem, self.keep_t, self.keep_r
         info = summary(problem, result, self.sim)
         info["seed"] = self.seed
         info["steps"] = result.steps
         info["t_end"] = keep_t.last["t"] if keep_t.last else 0.0
+        info["rows"] = self.written
         if keep_t.last:
             info["final_state"] = {k: keep_t.last[k] for k in ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2")}
         info["max_constraint_residual"] = self.drift
+        info["peaks"] = self.peaks.summary()
         if keep_r.first is not None and keep_r.last is not None and result.rows_total > 1:
             ends = {k: np.array([keep_r.first[k], keep_r.last[k]]) for k in keep_r.first}
             info["energy_balance"] = energy_balance(ends, result.load_energy)
         else:
             info["energy_balance"] = {}
-        info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s - self.reaction_s,
-                             "reactions": self.reaction_s}
-        if self.plots and result.rows_total > 1:
+        info["output"] = {"format": self.fmt, "every": self.every, "rows": self.written,
+                          "files": [p.name for p in files],
+                          "bytes": int(sum(p.stat().st_size for p in files))}
+        info["timings_s"] = {"setup": setup_s, "stepping": result.wall_time_s - self.reaction_s - self.write_s,
+                             "reactions": self.reaction_s, "writing": write_s}
+        if self.error is not None:
+            info["success"], info["status"], info["complete"] = False, "failed", False
+            info["message"] = self._write_failure(
+                self.error, f"the run stopped at t = {info['t_end']:.6g} s and its tables were removed")
+            info["rows"] = info["output"]["rows"] = 0
+        if self.plots and result.rows_total > 1 and self.error is None and not asked():
             t1 = time.perf_counter()
             from ..output import plotting  # matplotlib only when plotting
 
-            files += plotting.plot_run(keep_t.columns(), self.out)
+            try:
+                files += plotting.plot_run(keep_t.columns(), self.out)
+            except OSError as err:
+                info["success"], info["status"], info["complete"] = False, "failed", False
+                info["message"] = self._write_failure(err, "the tables are complete, the figures are not")
             info["timings_s"]["plots"] = time.perf_counter() - t1
-        files.append(write_json(self.out / "summary.json", info))
+        while True:  # a signal during the write below is recorded too: then once more
+            seen = asked()
+            if seen and info["status"] == "completed":
+                info["success"], info["status"], info["complete"] = False, "interrupted", False
+                info["message"] = (f"interrupted by the user while the outputs were written "
+                                   f"(all {result.steps} steps were computed)")
+            try:
+                path = write_json(self.out / "summary.json", info)
+            except OSError as err:
+                info["success"], info["complete"] = False, False
+                before = f" (before that: {info['message']})" if info["status"] == "failed" and info["message"] else ""
+                info["status"] = "failed"
+                info["message"] = self._write_failure(
+                    err, f"the summary.json there is the one written first, which says \"complete\": false{before}")
+                break
+            if asked() == seen:
+                files.append(path)
+                break
         return info, files
