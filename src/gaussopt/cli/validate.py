@@ -38,4 +38,8 @@ def run(args) -> int:
             unit = DESCRIBE_UNITS.get(key, "")
             text = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:26s} {text} {unit}".rstrip())
+        if problem.simulation is not None and problem.voltages is not None:
+            from ..simulation.result import estimate_output
+
+            print(f"  {'output':26s} {estimate_output(problem).describe()}")
     return code

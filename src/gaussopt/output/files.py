@@ -542,12 +542,13 @@ class ParquetStream(TableStream):
     def _finish_file(self) -> None:
         if self._writer is None:  # no block: an empty table with no columns
             self._open(_pyarrow().schema([]))
-        self._writer.close()
+        writer, self._writer = self._writer, None
+        writer.close()
         self.bytes_written = os.fstat(self._fd).st_size
 
     def _release(self) -> None:
         writer, self._writer = self._writer, None
-        if writer is not None and writer.is_open:
+        if writer is not None:
             writer.close()
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "DPI",
     "electrical_figure",
     "gauss_figure",
+    "draw_indices",
     "heading_mark_indices",
     "path_figure",
     "plot_electrical",
@@ -86,6 +87,64 @@ def _figure(nrows: int = 1) -> tuple[Figure, Any]:
     fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
     axes = fig.subplots(nrows, 1, sharex=True, squeeze=True)
     return fig, axes
+
+
+RUN_MARGINS = {"left": 0.125, "right": 0.975, "bottom": 0.095, "top": 0.935, "hspace": 0.08}
+"""Fixed margins of the figures ``simulate`` draws (fractions of the 704 x 528 figure):
+room for the tick labels and axis labels at this size and font. Matplotlib's constrained
+layout measured every text on a first draw and took about 40 % of a figure's time."""
+
+
+def _run_figure(nrows: int = 1) -> tuple[Figure, Any]:
+    """A figure of :func:`plot_run`: stacked axes sharing x, with :data:`RUN_MARGINS`."""
+    fig = Figure(figsize=FIGSIZE, dpi=DPI)
+    fig.subplots_adjust(**RUN_MARGINS)
+    axes = fig.subplots(nrows, 1, sharex=True, squeeze=True)
+    return fig, axes
+
+
+DRAW_BUCKETS = 1000
+"""Buckets of :func:`draw_indices`: a figure 704 pixels wide has about 560 pixel columns of
+axes, so keeping the extremes of 1000 buckets draws what all the samples draw."""
+
+
+def draw_indices(n: int, *series: np.ndarray, steps: Sequence[np.ndarray] = (),
+                 buckets: int = DRAW_BUCKETS) -> np.ndarray:
+    """The samples a line needs to look as it does with all ``n`` samples: the samples cut
+    into ``buckets`` runs of equal length, and of each run the first and last sample and
+    where each of ``series`` is smallest and largest (so no peak is lost), plus the samples
+    on both sides of every change of the ``steps`` series (drawn as steps, their switches
+    stay where they are). NaN counts as an extreme, so gaps stay gaps.
+
+    Parameters
+    ----------
+    n : int
+        Number of samples.
+    *series : numpy.ndarray
+        The drawn values, each of shape ``(n,)``.
+    steps : sequence of numpy.ndarray, optional
+        Series drawn as steps (``drawstyle='steps-post'``), each ``(n,)``.
+
+    Returns
+    -------
+    numpy.ndarray
+        Sorted, distinct indices in ``[0, n)``; all of them when ``n <= 4 * buckets``
+        (at most ``(2 + 2 len(series)) buckets`` plus the switches otherwise).
+    """
+    if n <= 4 * buckets:
+        return np.arange(n)
+    size = -(-n // buckets)
+    rows = -(-n // size)
+    base = np.arange(rows) * size
+    keep = [base, np.minimum(base + size - 1, n - 1), np.array([n - 1])]
+    for v in series:
+        v = np.asarray(v, dtype=float)
+        padded = np.concatenate([v, np.full(rows * size - n, v[-1])]).reshape(rows, size)
+        keep += [base + np.argmin(padded, axis=1), base + np.argmax(padded, axis=1)]
+    for v in steps:
+        change = np.flatnonzero(np.asarray(v)[1:] != np.asarray(v)[:-1])
+        keep += [change, change + 1]
+    return np.unique(np.clip(np.concatenate(keep), 0, n - 1))
 
 
 def heading_mark_indices(n: int, target: int = HEADING_MARKS) -> np.ndarray:
@@ -142,8 +201,9 @@ def path_figure(columns: Mapping[str, Any]) -> Figure:
     """
     c = _columns(columns, ("x", "y", "psi"), "plot_path")
     x, y, psi = c["x"], c["y"], c["psi"]
-    fig, ax = _figure()
-    ax.plot(x, y, color="C0", lw=1.5, label="path of A")
+    fig, ax = _run_figure()
+    drawn = draw_indices(x.size, x, y)
+    ax.plot(x[drawn], y[drawn], color="C0", lw=1.5, label="path of A")
 
     finite = np.isfinite(x) & np.isfinite(y)
     extent = 0.0
@@ -190,11 +250,13 @@ def speeds_figure(columns: Mapping[str, Any]) -> Figure:
     matplotlib.figure.Figure
     """
     c = _columns(columns, ("t", "V", "Omega"), "plot_speeds")
-    fig, (ax_v, ax_w) = _figure(2)
-    ax_v.plot(c["t"], c["V"], color="C0", label="V (speed of A)")
+    fig, (ax_v, ax_w) = _run_figure(2)
+    t = c["t"]
+    dv, dw = draw_indices(t.size, c["V"]), draw_indices(t.size, c["Omega"])
+    ax_v.plot(t[dv], c["V"][dv], color="C0", label="V (speed of A)")
     ax_v.set_ylabel("V [m/s]")
     ax_v.set_title("Speed and yaw rate")
-    ax_w.plot(c["t"], c["Omega"], color="C1", label="Omega (yaw rate)")
+    ax_w.plot(t[dw], c["Omega"][dw], color="C1", label="Omega (yaw rate)")
     ax_w.set_ylabel("Omega [rad/s]")
     ax_w.set_xlabel("t [s]")
     for ax in (ax_v, ax_w):
@@ -218,12 +280,14 @@ def electrical_figure(columns: Mapping[str, Any]) -> Figure:
     matplotlib.figure.Figure
     """
     c = _columns(columns, ("t", "i1", "i2", "U1", "U2"), "plot_electrical")
-    fig, (ax_i, ax_u) = _figure(2)
+    fig, (ax_i, ax_u) = _run_figure(2)
     t = c["t"]
     for k, (color, style) in enumerate((("C0", "-"), ("C1", "--")), start=1):
-        ax_i.plot(t, c[f"i{k}"], color=color, ls=style, label=f"i{k} ({WHEEL_LABELS[k - 1]})")
+        di = draw_indices(t.size, c[f"i{k}"])
+        du = draw_indices(t.size, c[f"U{k}"], steps=(c[f"U{k}"],))
+        ax_i.plot(t[di], c[f"i{k}"][di], color=color, ls=style, label=f"i{k} ({WHEEL_LABELS[k - 1]})")
         ax_u.plot(
-            t, c[f"U{k}"], color=color, ls=style, drawstyle="steps-post",
+            t[du], c[f"U{k}"][du], color=color, ls=style, drawstyle="steps-post",
             label=f"U{k} ({WHEEL_LABELS[k - 1]})",
         )
     ax_i.set_ylabel("current [A]")
@@ -301,16 +365,21 @@ def road_figure(columns: Mapping[str, Any]) -> Figure:
     """The road under the robot and the body's response (the seed's Fig. 4a): h(s) over
     the distance travelled, and z(t) with h(t) against time (eq. 17)."""
     c = _columns(columns, ("t", "s", "h", "z"), "road figure")
-    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    fig = Figure(figsize=FIGSIZE, dpi=DPI)
+    fig.subplots_adjust(**{**RUN_MARGINS, "hspace": 0.45})
     ax1, ax2 = fig.subplots(2, 1)  # different x axes: distance, then time
     order = np.argsort(c["s"], kind="stable")
-    ax1.plot(c["s"][order], 1e3 * c["h"][order], color="0.35", lw=1.2, label="road height h(s)")
+    s_sorted, h_sorted = c["s"][order], c["h"][order]
+    dh = draw_indices(s_sorted.size, h_sorted)
+    ax1.plot(s_sorted[dh], 1e3 * h_sorted[dh], color="0.35", lw=1.2, label="road height h(s)")
     ax1.set_xlabel("distance travelled s [m]")
     ax1.set_ylabel("h [mm]")
     ax1.set_title("Road profile under the robot")
     ax1.grid(True, alpha=0.4)
-    ax2.plot(c["t"], 1e3 * c["h"], color="0.6", lw=1.0, label="h(t) under the robot")
-    ax2.plot(c["t"], 1e3 * c["z"], color="C0", lw=1.4, label="body z(t) (eq. 17)")
+    t = c["t"]
+    dh, dz = draw_indices(t.size, c["h"]), draw_indices(t.size, c["z"])
+    ax2.plot(t[dh], 1e3 * c["h"][dh], color="0.6", lw=1.0, label="h(t) under the robot")
+    ax2.plot(t[dz], 1e3 * c["z"][dz], color="C0", lw=1.4, label="body z(t) (eq. 17)")
     ax2.set_xlabel("t [s]")
     ax2.set_ylabel("[mm]")
     ax2.set_title("Vertical motion of the body")
@@ -327,10 +396,13 @@ def plot_road(columns: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:
 def slip_figure(columns: Mapping[str, Any]) -> Figure:
     """Slip velocities of the contacts (wheel slip): longitudinal per wheel and lateral."""
     c = _columns(columns, ("t", "v_slip1", "v_slip2", "v_slip_lat"), "slip figure")
-    fig, ax = _figure(1)
-    ax.plot(c["t"], c["v_slip1"], color="C0", label=f"longitudinal ({WHEEL_LABELS[0]})")
-    ax.plot(c["t"], c["v_slip2"], color="C1", ls="--", label=f"longitudinal ({WHEEL_LABELS[1]})")
-    ax.plot(c["t"], c["v_slip_lat"], color="C3", lw=1.6, label="lateral (axle, + left)")
+    fig, ax = _run_figure(1)
+    t = c["t"]
+    for key, kw in (("v_slip1", dict(color="C0", label=f"longitudinal ({WHEEL_LABELS[0]})")),
+                    ("v_slip2", dict(color="C1", ls="--", label=f"longitudinal ({WHEEL_LABELS[1]})")),
+                    ("v_slip_lat", dict(color="C3", lw=1.6, label="lateral (axle, + left)"))):
+        d = draw_indices(t.size, c[key])
+        ax.plot(t[d], c[key][d], **kw)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("slip velocity [m/s]")
     ax.set_title("Wheel slip: contact-point velocities")
