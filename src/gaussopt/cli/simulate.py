@@ -85,6 +85,10 @@ def run(args) -> int:
         print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; nothing was written",
               file=sys.stderr)
         return EXIT_FAILURE
+    except MemoryError:
+        print(f"gaussopt: out of memory{_memory_limit()}; the outputs in {out} are incomplete "
+              f"(summary.json says \"complete\": false)", file=sys.stderr)
+        return EXIT_FAILURE
     result, info = outcome.result, outcome.summary
     status = info["status"]
     if not args.quiet:
@@ -107,6 +111,19 @@ def run(args) -> int:
             print(f"gaussopt: {info['message']}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+def _memory_limit() -> str:
+    """`` (the address space is limited to N MB: ulimit -v)`` when it is."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError):  # pragma: no cover
+        return ""
+    if soft == resource.RLIM_INFINITY:
+        return ""
+    return f" (the address space is limited to {soft / 2**20:.0f} MB: ulimit -v)"
 
 
 def _too_big(out: Path, size, free: int, problem) -> str:

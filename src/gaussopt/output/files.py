@@ -21,6 +21,7 @@ import json
 import math
 import os
 import re
+import sys
 import tempfile
 import threading
 from collections import deque
@@ -48,6 +49,7 @@ __all__ = [
     "save_figure",
     "table_path",
     "table_stream",
+    "threads_allowed",
     "write_csv",
     "write_json",
     "write_parquet",
@@ -237,7 +239,13 @@ _BAD_NAME = re.compile(r'[,"\r\n]')
 
 def _pyarrow():
     """pyarrow and its CSV and Parquet modules (imported when a table is first written or
-    read: ``import gaussopt`` does not pay for them)."""
+    read: ``import gaussopt`` does not pay for them).
+
+    Unless the environment chose one (``ARROW_DEFAULT_MEMORY_POOL``), pyarrow then uses the
+    system allocator: its default (mimalloc) reserves about 1 GB of address space more,
+    and a run under a limit of the address space (``ulimit -v``) aborted in it."""
+    if "pyarrow" not in sys.modules:
+        os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     import pyarrow
     import pyarrow.csv
     import pyarrow.parquet
@@ -315,6 +323,25 @@ def _csv_body(table: Any) -> Any:
     return sink.getvalue()
 
 
+ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
+"""Below this limit of the address space (``ulimit -v``) tables are written without
+threads of their own: each thread that allocates reserves a 64 MB arena of address space
+in glibc (and pyarrow itself about 200 MB), and a run under ``ulimit -v 600000`` aborted in
+pyarrow's allocator with its threads."""
+
+
+def threads_allowed() -> bool:
+    """Whether the tables may be written by threads of their own: not when the address
+    space of the process is limited below :data:`ADDRESS_SPACE_FOR_THREADS`."""
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+    except (ImportError, OSError, ValueError):  # pragma: no cover - no such limit here
+        return True
+    return soft == resource.RLIM_INFINITY or soft >= ADDRESS_SPACE_FOR_THREADS
+
+
 FORMAT_THREADS = max(1, min(2, os.cpu_count() or 1))
 """Threads that format the rows of a CSV block in parallel (pyarrow releases the GIL):
 a block is cut into this many slices, formatted at once and written in order."""
@@ -326,7 +353,7 @@ def _csv_bodies(table: Any) -> list[Any]:
     """:func:`_csv_body` of ``table``, in :data:`FORMAT_THREADS` slices formatted at once
     (the pieces, in order)."""
     n = table.num_rows
-    if FORMAT_THREADS < 2 or n < 2048:
+    if FORMAT_THREADS < 2 or n < 2048 or not threads_allowed():
         return [_csv_body(table)]
     global _FORMAT_POOL
     with _FORMAT_LOCK:
@@ -366,7 +393,7 @@ class TableStream:
     path : str or os.PathLike
         The final file name; its directory must exist.
     background : bool, optional
-        Write in a thread of the stream's own.
+        Write in a thread of the stream's own (unless :func:`threads_allowed` says no).
     """
 
     suffix = ""
@@ -380,7 +407,7 @@ class TableStream:
         self._names: list[str] | None = None
         self._pending: deque = deque()
         self._pool = None
-        if background:
+        if background and threads_allowed():
             from concurrent.futures import ThreadPoolExecutor
 
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"write-{self.path.name}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import shutil
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,7 +16,9 @@ from typing import Any
 import numpy as np
 
 from ..model.calls import BufferedFunction
-from ..output.files import TABLE_FORMATS, OutputError, format_bytes, table_stream, write_json
+from ..output.files import (
+    TABLE_FORMATS, OutputError, format_bytes, table_stream, threads_allowed, write_json,
+)
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
@@ -402,6 +405,10 @@ class RowKeeper:
         return out
 
 
+def _import_plotting() -> None:
+    from ..output import plotting  # noqa: F401  (matplotlib only when plotting)
+
+
 TABLES = ("trajectory", "reactions")
 """The tables of a run folder."""
 
@@ -449,6 +456,12 @@ class RunWriter:
         self.tail: tuple[dict, dict] | None = None
         self.reaction_s = 0.0
         self.write_s = 0.0
+        self._preload = None
+        if plots and threads_allowed():
+            # matplotlib is imported while the run steps (its import waits for the GIL when
+            # the run holds it, and runs when the run waits for the tables' writer threads)
+            self._preload = threading.Thread(target=_import_plotting, name="import-matplotlib", daemon=True)
+            self._preload.start()
 
     def _first_summary(self) -> dict:
         pb = self.problem
