@@ -13,8 +13,9 @@ printed with the ratios, all measured in the same run:
   (16 + 46 columns), with Parquet tables, and with CSV and the figures.
 
 The problem is the seed robot with the seed's voltage knots repeated every 5 s, rolling
-friction off (MuJoCo's fair model has none), dt = 1 ms. The compile cache is a fresh
-folder, warmed by one untimed run of each command.
+friction off (MuJoCo's fair model has none), dt = 1 ms. Every command runs once untimed
+first (imports, the compile cache: the environment's, or a fresh folder with
+``--fresh-cache``).
 
     python scripts/bench_simulate.py                    # 60 s runs, 5 repeats
     python scripts/bench_simulate.py --duration 60 --repeats 7 --json out.json
@@ -127,6 +128,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed repeats of each command (default 5)")
     ap.add_argument("--quick", action="store_true", help="a smoke test: 1 s runs, 1 repeat")
     ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo even if installed")
+    ap.add_argument("--fresh-cache", action="store_true", help="compile into a fresh cache folder (default: the environment's)")
     ap.add_argument("--json", metavar="OUT", help="write the numbers to this JSON file")
     args = ap.parse_args(argv)
     if args.quick:
@@ -141,7 +143,8 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="gaussopt-bench-simulate-") as tmp:
         tmp = Path(tmp)
         env = dict(os.environ)
-        env["GAUSSOPT_CACHE_DIR"] = str(tmp / "cache")
+        if args.fresh_cache:
+            env["GAUSSOPT_CACHE_DIR"] = str(tmp / "cache")
         env.setdefault("OMP_NUM_THREADS", "1")
         env.setdefault("MPLBACKEND", "Agg")
         src = str(HERE.parent / "src")
