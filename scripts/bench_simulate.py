@@ -44,6 +44,7 @@ import mjcf  # noqa: E402  (scripts/mjcf.py)
 
 from gaussopt.problem import load_problem, resolve_problem  # noqa: E402
 
+FLOOR = "gaussopt simulate of 1 step (start-up floor)"
 PERIOD = 5.0
 """The seed's knots (12/12 V at 0 s, 12/6 V at 2 s) repeat with this period [s]."""
 
@@ -151,11 +152,16 @@ def main(argv=None) -> int:
         env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, [env.get("PYTHONPATH")])])
         problem = tmp / "bench.yaml"
         problem.write_text(yaml.safe_dump(tree, sort_keys=False), encoding="utf-8")
+        floor = tmp / "floor.yaml"  # one step: what a process costs before it simulates
+        floor.write_text(yaml.safe_dump({**tree, "simulation": {"duration": dt, "dt": dt}}, sort_keys=False),
+                         encoding="utf-8")
         gauss = [sys.executable, "-m", "gaussopt", "simulate", str(problem), "--quiet"]
         cases = {
             "gaussopt simulate, CSV": gauss + ["--no-plots", "--out", str(tmp / "csv")],
             "gaussopt simulate, Parquet": gauss + ["--no-plots", "--format", "parquet", "--out", str(tmp / "parquet")],
             "gaussopt simulate, CSV and figures": gauss + ["--out", str(tmp / "plots")],
+            FLOOR: [sys.executable, "-m", "gaussopt", "simulate", str(floor), "--quiet", "--no-plots",
+                    "--out", str(tmp / "floor")],
         }
         if use_mujoco:
             (tmp / "robot.xml").write_text(mjcf.robot_mjcf(robot, integrator="Euler", motor="dcmotor"), encoding="utf-8")
@@ -188,6 +194,10 @@ def main(argv=None) -> int:
     print(head)
     for label in cases:
         ratio = best[base_label] / best[label] if base_label else float("nan")
+        if label == FLOOR:
+            print(f"{label:42s} {best[label]:7.3f} {med[label]:8.3f} {'':>10s} {'':>9s} {'':>7s}")
+            results["rows"][label] = {"best_s": best[label], "median_s": med[label], "walls_s": walls[label]}
+            continue
         results["rows"][label] = {"best_s": best[label], "median_s": med[label], "walls_s": walls[label],
                                   "steps_per_s": nsteps / best[label], "x_mujoco_best": ratio,
                                   "x_mujoco_median": med[base_label] / med[label] if base_label else None,
@@ -206,6 +216,8 @@ def main(argv=None) -> int:
         for label, target in ((csv, 1.5), (pq, 3.0)):
             r = results["rows"][label]
             print(f"   {label}: {r['x_mujoco_best']:.2f}x MuJoCo's rate (medians: {r['x_mujoco_median']:.2f}x; target >= {target:g}x)")
+        print(f"   the start-up floor alone is {best[base_label] / best[FLOOR]:.2f}x MuJoCo's whole process "
+              f"(medians: {med[base_label] / med[FLOOR]:.2f}x): no run can be faster than that")
     print("   inside gaussopt (summary.json timings_s of the last run):")
     for name, t in timings.items():
         print(f"     {name:8s} " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items()))

@@ -299,6 +299,10 @@ def arrow_table(columns: Mapping[str, Any]) -> Any:
         different lengths, or a column that is not bool, integer or float.
     """
     names, arrays, _ = _csv_columns(columns)
+    return _to_table(names, arrays)
+
+
+def _to_table(names: list[str], arrays: list[np.ndarray]) -> Any:
     pa = _pyarrow()
     cols = []
     for arr in arrays:
@@ -452,23 +456,26 @@ class TableStream:
         """
         if self.closed or self._fd is None:
             raise RuntimeError(f"{type(self).__name__} {self.path}: append after close")
-        table = arrow_table(columns)
+        names, arrays, nrows = _csv_columns(columns)
         if self._names is None:
-            self._names = list(table.column_names)
-        elif list(table.column_names) != self._names:
-            raise ValueError(f"{type(self).__name__} {self.path}: a block with other columns ({', '.join(table.column_names)})")
+            self._names = names
+        elif names != self._names:
+            raise ValueError(f"{type(self).__name__} {self.path}: a block with other columns ({', '.join(names)})")
         if self._pool is None:
             try:
-                self._write_block(table)
+                self._write_block(_to_table(names, arrays))
             except OSError as err:
                 raise self._failure(err) from None
-        else:
+        else:  # the conversion too happens in the stream's thread (numpy copies and pyarrow release the GIL)
             while self._pending and self._pending[0].done():
                 self._wait(self._pending.popleft())
-            self._pending.append(self._pool.submit(self._write_block, table))
+            self._pending.append(self._pool.submit(self._convert_and_write, names, arrays))
             while len(self._pending) > MAX_PENDING_BLOCKS:
                 self._wait(self._pending.popleft())
-        self.rows += table.num_rows
+        self.rows += nrows
+
+    def _convert_and_write(self, names: list[str], arrays: list[np.ndarray]) -> None:
+        self._write_block(_to_table(names, arrays))
 
     def _drain(self) -> None:
         while self._pending:

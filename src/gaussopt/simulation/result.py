@@ -265,12 +265,13 @@ def table_columns(problem: Problem) -> tuple[tuple[str, ...], tuple[str, ...]]:
     return tuple(traj), tuple(reac)
 
 
-CELL_BYTES = {"csv": (20.0, 2.0), "parquet": (8.0, 1.0)}
-"""Bytes per cell of a table (a float cell, a flag cell), separators included, for the
-size estimate (:func:`estimate_output`). CSV: a double in its shortest round-trip form
-takes 1 to 24 characters; the shipped runs average 14 to 17 per float cell, so 20 errs on
-the large side. Parquet: 8 bytes is a double uncompressed; snappy typically brings the
-shipped runs to 3 to 5."""
+CELL_BYTES = {"csv": (20.0, 2.0), "parquet": (9.0, 1.0)}
+"""Bytes per cell of a table (a float cell, a flag cell), separators and pages included,
+for the size estimate (:func:`estimate_output`). CSV: a double in its shortest round-trip
+form takes 1 to 24 characters; the shipped runs average 14 to 17 per float cell, so 20
+errs on the large side (they write 0.83 to 0.86 of the estimate). Parquet: a double is 8
+bytes and snappy hardly shrinks the changing columns of a 5 s run (the shipped runs write
+0.65 to 0.9 of the estimate); a long run with steady stretches compresses 2 to 3 times."""
 
 
 @dataclass(frozen=True)
