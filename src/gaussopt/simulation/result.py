@@ -449,7 +449,7 @@ class RunWriter:
         self.traj = table_stream(self.out, "trajectory", self.fmt, background)
         self.reac = table_stream(self.out, "reactions", self.fmt, background)
         self.keep_t = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
-        self.keep_r = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
+        self.keep_r = RowKeeper(steps + 2)  # its first and last rows (the energy balance)
         self.peaks = PeakTracker()
         self.drift = 0.0
         self.seen = 0
