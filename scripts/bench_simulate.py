@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -109,14 +110,17 @@ def voltage_grid(tree: dict, nsteps: int, dt: float) -> np.ndarray:
     return U[np.clip(np.searchsorted(times, t + 1e-12, side="right") - 1, 0, None)]
 
 
-def timed(cmd: list[str], env: dict, cwd: Path) -> float:
-    """Wall time [s] of a whole process; raises if it fails."""
+def timed(cmd: list[str], env: dict, cwd: Path) -> tuple[float, float]:
+    """Wall time [s] of a whole process and the CPU time [s] it used (user + system, all
+    its threads); raises if it fails."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, env=env, cwd=cwd, capture_output=True, text=True, timeout=900)
     wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd[:6])} ... exit {proc.returncode}: {proc.stderr.strip()[-500:]}")
-    return wall
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
 def folder_bytes(folder: Path) -> int:
@@ -130,6 +134,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a smoke test: 1 s runs, 1 repeat")
     ap.add_argument("--no-mujoco", action="store_true", help="skip MuJoCo even if installed")
     ap.add_argument("--fresh-cache", action="store_true", help="compile into a fresh cache folder (default: the environment's)")
+    ap.add_argument("--baseline-src", metavar="DIR", default=None,
+                    help="also time the CSV commands with the gaussopt package found in DIR (e.g. the "
+                         "src folder of another checkout), side by side")
     ap.add_argument("--json", metavar="OUT", help="write the numbers to this JSON file")
     args = ap.parse_args(argv)
     if args.quick:
@@ -163,6 +170,14 @@ def main(argv=None) -> int:
             FLOOR: [sys.executable, "-m", "gaussopt", "simulate", str(floor), "--quiet", "--no-plots",
                     "--out", str(tmp / "floor")],
         }
+        envs = {label: env for label in cases}
+        if args.baseline_src:
+            base_env = dict(env)
+            base_env["PYTHONPATH"] = os.pathsep.join([str(Path(args.baseline_src).resolve()),
+                                                      *filter(None, [os.environ.get("PYTHONPATH")])])
+            for label, extra in (("baseline: simulate, CSV", ["--no-plots"]), ("baseline: simulate, CSV and figures", [])):
+                cases[label] = gauss + extra + ["--out", str(tmp / label.replace(" ", "_").replace(":", "").replace(",", ""))]
+                envs[label] = base_env
         if use_mujoco:
             (tmp / "robot.xml").write_text(mjcf.robot_mjcf(robot, integrator="Euler", motor="dcmotor"), encoding="utf-8")
             np.save(tmp / "volts.npy", voltage_grid(tree, nsteps, dt))
@@ -171,12 +186,15 @@ def main(argv=None) -> int:
                 sys.executable, "-c", MUJOCO_CHILD, str(tmp / "robot.xml"), str(tmp / "volts.npy"),
                 str(tmp / "mujoco.csv"), repr(robot.resistance_linear), repr(robot.resistance_angular), str(settle),
             ], **cases}
-        for cmd in cases.values():  # warm-up: imports, the compile cache
-            timed(cmd, env, tmp)
+        for label, cmd in cases.items():  # warm-up: imports, the compile cache
+            timed(cmd, envs.get(label, env), tmp)
         walls: dict[str, list[float]] = {label: [] for label in cases}
+        cpus: dict[str, list[float]] = {label: [] for label in cases}
         for _ in range(args.repeats):  # round robin: a change of the machine's load hits all alike
             for label, cmd in cases.items():
-                walls[label].append(timed(cmd, env, tmp))
+                wall, cpu = timed(cmd, envs.get(label, env), tmp)
+                walls[label].append(wall)
+                cpus[label].append(cpu)
         sizes = {"gaussopt simulate, CSV": folder_bytes(tmp / "csv"),
                  "gaussopt simulate, Parquet": folder_bytes(tmp / "parquet"),
                  "gaussopt simulate, CSV and figures": folder_bytes(tmp / "plots")}
@@ -188,22 +206,26 @@ def main(argv=None) -> int:
     base_label = next(iter(cases)) if use_mujoco else None
     best = {k: min(v) for k, v in walls.items()}
     med = {k: statistics.median(v) for k, v in walls.items()}
+    cpu = {k: min(v) for k, v in cpus.items()}
     print(f"# gaussopt simulate as a whole process: {args.duration:g} s run, {nsteps:,} steps, "
-          f"best and median of {args.repeats}")
-    head = f"{'command':42s} {'best s':>7s} {'median s':>8s} {'steps/s':>10s} {'x MuJoCo':>9s} {'MB':>7s}"
+          f"best and median of {args.repeats}; CPU: user + system of all threads, best")
+    head = (f"{'command':46s} {'best s':>7s} {'median s':>8s} {'steps/s':>10s} {'x MuJoCo':>9s} "
+            f"{'CPU s':>6s} {'x MuJoCo':>9s} {'MB':>6s}")
     print(head)
     for label in cases:
         ratio = best[base_label] / best[label] if base_label else float("nan")
+        cpu_ratio = cpu[base_label] / cpu[label] if base_label else float("nan")
+        row = {"best_s": best[label], "median_s": med[label], "walls_s": walls[label], "cpu_s": cpu[label],
+               "cpus_s": cpus[label]}
+        results["rows"][label] = row
         if label == FLOOR:
-            print(f"{label:42s} {best[label]:7.3f} {med[label]:8.3f} {'':>10s} {'':>9s} {'':>7s}")
-            results["rows"][label] = {"best_s": best[label], "median_s": med[label], "walls_s": walls[label]}
+            print(f"{label:46s} {best[label]:7.3f} {med[label]:8.3f} {'':>10s} {'':>9s} {cpu[label]:6.2f}")
             continue
-        results["rows"][label] = {"best_s": best[label], "median_s": med[label], "walls_s": walls[label],
-                                  "steps_per_s": nsteps / best[label], "x_mujoco_best": ratio,
-                                  "x_mujoco_median": med[base_label] / med[label] if base_label else None,
-                                  "bytes": sizes.get(label)}
-        print(f"{label:42s} {best[label]:7.3f} {med[label]:8.3f} {nsteps / best[label]:10,.0f} "
-              f"{ratio:9.2f} {sizes.get(label, 0) / 1e6:7.1f}")
+        row.update({"steps_per_s": nsteps / best[label], "x_mujoco_best": ratio,
+                    "x_mujoco_median": med[base_label] / med[label] if base_label else None,
+                    "x_mujoco_cpu": cpu_ratio, "bytes": sizes.get(label)})
+        print(f"{label:46s} {best[label]:7.3f} {med[label]:8.3f} {nsteps / best[label]:10,.0f} "
+              f"{ratio:9.2f} {cpu[label]:6.2f} {cpu_ratio:9.2f} {sizes.get(label, 0) / 1e6:6.1f}")
     if not base_label:
         print("   MuJoCo: " + ("skipped (--no-mujoco)" if args.no_mujoco else "not installed, or without dcmotor (pip install .[bench])"))
     csv, pq, fig = ("gaussopt simulate, CSV", "gaussopt simulate, Parquet", "gaussopt simulate, CSV and figures")
@@ -218,6 +240,13 @@ def main(argv=None) -> int:
             print(f"   {label}: {r['x_mujoco_best']:.2f}x MuJoCo's rate (medians: {r['x_mujoco_median']:.2f}x; target >= {target:g}x)")
         print(f"   the start-up floor alone is {best[base_label] / best[FLOOR]:.2f}x MuJoCo's whole process "
               f"(medians: {med[base_label] / med[FLOOR]:.2f}x): no run can be faster than that")
+    if args.baseline_src:
+        for label, ref in ((csv, "baseline: simulate, CSV"), (fig, "baseline: simulate, CSV and figures")):
+            print(f"   {label}: {best[ref] / best[label]:.2f}x faster than the baseline "
+                  f"(medians: {med[ref] / med[label]:.2f}x, CPU: {cpu[ref] / cpu[label]:.2f}x)")
+        results["baseline_speedup"] = {
+            label: {"best": best[ref] / best[label], "median": med[ref] / med[label], "cpu": cpu[ref] / cpu[label]}
+            for label, ref in ((csv, "baseline: simulate, CSV"), (fig, "baseline: simulate, CSV and figures"))}
     print("   inside gaussopt (summary.json timings_s of the last run):")
     for name, t in timings.items():
         print(f"     {name:8s} " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items()))

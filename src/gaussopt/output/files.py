@@ -238,8 +238,8 @@ _BAD_NAME = re.compile(r'[,"\r\n]')
 
 
 def _pyarrow():
-    """pyarrow and its CSV and Parquet modules (imported when a table is first written or
-    read: ``import gaussopt`` does not pay for them).
+    """pyarrow and its CSV module (imported when a table is first written or read:
+    ``import gaussopt`` does not pay for them; :func:`_parquet` adds the Parquet module).
 
     Unless the environment chose one (``ARROW_DEFAULT_MEMORY_POOL``), pyarrow then uses the
     system allocator: its default (mimalloc) reserves about 1 GB of address space more,
@@ -248,9 +248,23 @@ def _pyarrow():
         os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     import pyarrow
     import pyarrow.csv
-    import pyarrow.parquet
 
     return pyarrow
+
+
+def _parquet():
+    """pyarrow with its Parquet module (a tenth of a second more to import: only for
+    Parquet tables)."""
+    pa = _pyarrow()
+    import pyarrow.parquet
+
+    return pa
+
+
+def import_writers(fmt: str = "csv") -> None:
+    """Import what writing tables of format ``fmt`` needs (pyarrow takes 0.1 to 0.3 s to
+    import: a run starts this in a thread of its own while it builds its model)."""
+    _parquet() if fmt == "parquet" else _pyarrow()
 
 
 def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray], int]:
@@ -565,7 +579,7 @@ class ParquetStream(TableStream):
     def _open(self, schema: Any) -> None:
         # pyarrow writes the temporary file through a native file of its own (no GIL);
         # the stream's descriptor stays open on the same file for the fsync
-        self._writer = _pyarrow().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION)
+        self._writer = _parquet().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION)
 
     def _write_block(self, table: Any) -> None:
         if self._writer is None:
@@ -652,7 +666,7 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> P
         ``path``.
     """
     table = arrow_table(columns)
-    pa = _pyarrow()
+    pa = _parquet()
     with atomic_path(path) as tmp:
         pa.parquet.write_table(table, str(tmp), compression=PARQUET_COMPRESSION)
     return Path(path)
@@ -744,7 +758,7 @@ def read_parquet(
         If the file is not a Parquet file of numeric columns.
     """
     path = Path(path)
-    pa = _pyarrow()
+    pa = _parquet()
     try:
         table = pa.parquet.read_table(path)
     except pa.ArrowException as err:

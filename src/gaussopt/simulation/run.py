@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from ..output.files import import_writers, threads_allowed
 from ..problem.specs import Problem
 from .result import RunWriter, SimulationResult, output_settings
 from .simulator import make_simulator
@@ -112,6 +113,8 @@ def run_problem(
         (:class:`SignalsDeferred`): they stop it as interrupted, with its files finished.
     """
     fmt, every = output_settings(problem, fmt, every)
+    if threads_allowed():  # pyarrow is imported while the model is built
+        threading.Thread(target=import_writers, args=(fmt,), name="import-pyarrow", daemon=True).start()
     with SignalsDeferred(catch_signals) as signals:
         def asked() -> bool:
             return signals() or (should_stop is not None and bool(should_stop()))
