@@ -195,9 +195,8 @@ def main(argv=None) -> int:
                 wall, cpu = timed(cmd, envs.get(label, env), tmp)
                 walls[label].append(wall)
                 cpus[label].append(cpu)
-        sizes = {"gaussopt simulate, CSV": folder_bytes(tmp / "csv"),
-                 "gaussopt simulate, Parquet": folder_bytes(tmp / "parquet"),
-                 "gaussopt simulate, CSV and figures": folder_bytes(tmp / "plots")}
+        sizes = {label: folder_bytes(Path(cmd[cmd.index("--out") + 1])) for label, cmd in cases.items()
+                 if "--out" in cmd and label != FLOOR}
         if use_mujoco:
             sizes["MuJoCo rollout + np.savetxt (8 columns)"] = (tmp / "mujoco.csv").stat().st_size
         timings = {name: json.loads((tmp / name / "summary.json").read_text())["timings_s"]

@@ -441,3 +441,19 @@ def test_a_run_that_does_not_fit_a_real_tmpfs_is_refused(tmp_path):
     assert proc.returncode == 2, proc.stderr
     err = [line for line in proc.stderr.splitlines() if line.strip()]
     assert len(err) == 1 and "are free there" in err[0] and "--every" in err[0], err
+
+
+def test_a_folder_where_not_even_the_summary_fits(tmp_path, monkeypatch, capsys):
+    """The first summary.json cannot be written (the disk is full from the start): one line,
+    exit 3, no table file made."""
+    from gaussopt.simulation import result as result_mod
+
+    def write_json(path, obj):
+        raise files.OutputError(f"{path}: cannot write it (No space left on device)")
+
+    monkeypatch.setattr(result_mod, "write_json", write_json)
+    out = tmp_path / "o"
+    assert main(["simulate", "seed_turn", "--out", str(out), "--quiet"]) == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "summary.json: cannot write it" in err[0] and "the run did not start" in err[0], err
+    assert list(out.iterdir()) == []

@@ -81,8 +81,8 @@ def run(args) -> int:
         with StopOnSignal() as stop:
             outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
                                   every=size.every, progress=progress_printer(args.quiet), should_stop=stop)
-    except OutputError as exc:  # not even the first summary.json could be written
-        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; nothing was written",
+    except OutputError as exc:  # the first summary.json or a table's file could not be made
+        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; the run did not start",
               file=sys.stderr)
         return EXIT_FAILURE
     except MemoryError:

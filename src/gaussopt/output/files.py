@@ -418,8 +418,11 @@ class TableStream:
 
     def __init__(self, path: str | os.PathLike[str], background: bool = False):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
+        except OSError as err:
+            raise _cannot_write(self.path, err) from err
         self._tmp = Path(tmp)
         self._fd: int | None = fd
         self._names: list[str] | None = None

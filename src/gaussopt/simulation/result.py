@@ -447,7 +447,11 @@ class RunWriter:
         """The first failure to write a table, if any."""
         write_json(self.out / "summary.json", self._first_summary())
         self.traj = table_stream(self.out, "trajectory", self.fmt, background)
-        self.reac = table_stream(self.out, "reactions", self.fmt, background)
+        try:
+            self.reac = table_stream(self.out, "reactions", self.fmt, background)
+        except BaseException:
+            self.traj.discard()
+            raise
         self.keep_t = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
         self.keep_r = RowKeeper(steps + 2)  # its first and last rows (the energy balance)
         self.peaks = PeakTracker()
