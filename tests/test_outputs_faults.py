@@ -196,8 +196,9 @@ def test_sigint_after_the_tables_in_a_real_process(tmp_path):
     deadline = time.time() + TIMEOUT_S
     while time.time() < deadline and proc.poll() is None:
         names = {q.name for q in out.iterdir()} if out.is_dir() else set()
-        if {"trajectory.csv", "reactions.csv"} <= names and not [n for n in names if n.startswith(".")]:
-            break
+        tables_open = [n for n in names if n.startswith((".trajectory.csv.", ".reactions.csv."))]
+        if {"trajectory.csv", "reactions.csv"} <= names and not tables_open:
+            break  # the tables are renamed: the figures are being drawn
         time.sleep(0.005)
     assert proc.poll() is None, "the run ended before the signal could be sent"
     proc.send_signal(signal.SIGINT)
