@@ -45,6 +45,7 @@ The page is built once as a list of blocks (:class:`Heading`, :class:`Paragraph`
 from __future__ import annotations
 
 import base64
+import contextlib
 import csv
 import html
 import json
@@ -63,7 +64,7 @@ import numpy as np
 from ..problem import DESCRIBE_UNITS, Problem, ProblemError, describe, parse_problem
 from ..problem.specs import BumpsSpec, Iso8608Spec, TableSpec
 from . import plotting
-from .files import atomic_write, read_csv, save_figure
+from .files import atomic_write, read_table_file, save_figure, table_path
 
 __all__ = [
     "FOLDER_KINDS",
@@ -90,7 +91,8 @@ __all__ = [
 ]
 
 RUN_FILES = ("trajectory.csv", "reactions.csv", "summary.json")
-"""The files a simulate folder must hold, in the order they are checked."""
+"""The files a simulate folder must hold, in the order they are checked (each table as
+``.csv`` or ``.parquet``)."""
 OPTIMIZE_FILES = ("summary.json", "trajectory.csv", "voltages.csv")
 """The files an optimize folder must hold (``reactions.csv`` is shown when present)."""
 ENSEMBLE_FILES = ("ensemble.json",)
@@ -158,7 +160,7 @@ def _one_line(exc: BaseException) -> str:
 def _read_table(path: Path, needs: Sequence[str], min_rows: int = 2) -> dict[str, np.ndarray]:
     """A numeric table of the folder (every reading of one goes through here)."""
     try:
-        cols = read_csv(path)
+        cols = read_table_file(path)
     except (OSError, ValueError, KeyError) as exc:
         raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
     missing = [k for k in needs if k not in cols]
@@ -251,7 +253,7 @@ def folder_kind(folder: str | os.PathLike[str]) -> str:
         return "ensemble"
     if (path / "voltages.csv").is_file():
         return "optimize"
-    if (path / "summary.json").is_file() or (path / "trajectory.csv").is_file():
+    if (path / "summary.json").is_file() or table_path(path, "trajectory") is not None:
         return "simulate"
     raise ReportError(f"{path}: not a folder gaussopt wrote: no summary.json, trajectory.csv or "
                       f"ensemble.json in it (expected {FOLDER_HINT})")
@@ -290,6 +292,10 @@ class ScannedTable:
 
 
 def _count_rows(path: Path) -> int:
+    if path.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        return int(pq.ParquetFile(path).metadata.num_rows)
     n = 0
     with open(path, "rb") as fh:
         while chunk := fh.read(SCAN_BYTES):
@@ -305,14 +311,54 @@ def _numbers_in(line: str) -> int:
         return -1
 
 
+def _csv_blocks(path: Path, fh) -> Any:
+    """(names, then (first line number, block (m, ncol)) ...) of a CSV table, in blocks of
+    :data:`SCAN_BYTES`; the values parsed as :func:`gaussopt.output.files.read_csv` does."""
+    names = [c.strip() for c in fh.readline().rstrip("\r\n").split(",")]
+    if not names or names == [""]:
+        raise ReportError(f"{path}: unreadable: expected a header line of column names, got an empty file")
+    yield names
+    ncol, n = len(names), 0
+    while lines := fh.readlines(SCAN_BYTES):
+        lines = [ln for ln in lines if ln.strip()]
+        if not lines:
+            continue
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a cell that is no number ends the parse early
+            try:
+                flat = np.fromstring("".join(lines).replace("\n", ","), sep=",")
+            except (ValueError, DeprecationWarning):
+                flat = np.empty(0)
+        if flat.size != len(lines) * ncol:
+            bad = next((k for k, ln in enumerate(lines) if _numbers_in(ln) != ncol), 0)
+            raise ReportError(f"{path}: unreadable: line {n + bad + 2}: expected {ncol} numbers, "
+                              f"got {lines[bad].strip()[:60]!r}")
+        yield flat.reshape(len(lines), ncol)
+        n += len(lines)
+
+
+def _parquet_blocks(path: Path) -> Any:
+    """The same as :func:`_csv_blocks` for a Parquet table, in record batches."""
+    import pyarrow.parquet as pq
+
+    try:
+        pf = pq.ParquetFile(path)
+    except Exception as exc:  # pyarrow raises its own error types for a damaged file
+        raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
+    names = list(pf.schema_arrow.names)
+    yield names
+    for batch in pf.iter_batches(batch_size=65536):
+        yield np.column_stack([batch.column(k).to_numpy(zero_copy_only=False).astype(float)
+                               for k in range(len(names))]) if batch.num_rows else np.empty((0, len(names)))
+
+
 def scan_table(path: Path, needs: Sequence[str], every: int,
                derived: Mapping[str, Callable[[Mapping[str, np.ndarray]], np.ndarray]] | None = None,
                min_rows: int = 2) -> ScannedTable:
-    """Read a numeric table (the format of :func:`gaussopt.output.files.write_csv`) in
-    blocks of :data:`SCAN_BYTES`: keep every ``every``-th row and the last one, and take the
+    """Read a numeric table (CSV as :func:`gaussopt.output.files.write_csv` writes it, or
+    Parquet) in blocks: keep every ``every``-th row and the last one, and take the
     :class:`ColumnStats` of every column, and of each ``derived`` quantity (name ->
-    function of a block's columns), over all the rows. The values are parsed exactly as
-    :func:`gaussopt.output.files.read_csv` parses them.
+    function of a block's columns), over all the rows.
 
     Raises
     ------
@@ -320,6 +366,7 @@ def scan_table(path: Path, needs: Sequence[str], every: int,
         If the file cannot be read, lacks a column of ``needs`` or a ``t`` column, has a
         malformed row, or fewer than ``min_rows`` rows.
     """
+    path = Path(path)
     derived = dict(derived or {})
     every = max(int(every), 1)
     best: dict[str, list[float]] = {}
@@ -328,31 +375,21 @@ def scan_table(path: Path, needs: Sequence[str], every: int,
     last = None
     n = 0
     try:
-        with open(path, encoding="utf-8", newline="") as fh:
-            names = [c.strip() for c in fh.readline().rstrip("\r\n").split(",")]
-            if not names or names == [""]:
-                raise ReportError(f"{path}: unreadable: expected a header line of column names, got an empty file")
+        with contextlib.ExitStack() as stack:
+            if path.suffix.lower() == ".parquet":
+                blocks = _parquet_blocks(path)
+            else:
+                blocks = _csv_blocks(path, stack.enter_context(open(path, encoding="utf-8", newline="")))
+            names = next(blocks)
             if len(set(names)) != len(names):
                 raise ReportError(f"{path}: unreadable: expected distinct column names, got {names!r}")
             missing = [k for k in (*needs, "t") if k not in names]
             if missing:
                 raise ReportError(f"{path}: incomplete: missing columns {', '.join(dict.fromkeys(missing))}")
-            ncol, it = len(names), names.index("t")
-            while lines := fh.readlines(SCAN_BYTES):
-                lines = [ln for ln in lines if ln.strip()]
-                if not lines:
+            it = names.index("t")
+            for block in blocks:
+                if not len(block):
                     continue
-                with warnings.catch_warnings():
-                    warnings.simplefilter("error")  # a cell that is no number ends the parse early
-                    try:
-                        flat = np.fromstring("".join(lines).replace("\n", ","), sep=",")
-                    except (ValueError, DeprecationWarning):
-                        flat = np.empty(0)
-                if flat.size != len(lines) * ncol:
-                    bad = next((k for k, ln in enumerate(lines) if _numbers_in(ln) != ncol), 0)
-                    raise ReportError(f"{path}: unreadable: line {n + bad + 2}: expected {ncol} numbers, "
-                                      f"got {lines[bad].strip()[:60]!r}")
-                block = flat.reshape(len(lines), ncol)
                 cols = {name: block[:, j] for j, name in enumerate(names)}
                 cols.update({name: np.asarray(f(cols), dtype=float) for name, f in derived.items()})
                 t = block[:, it]
@@ -364,10 +401,10 @@ def scan_table(path: Path, needs: Sequence[str], every: int,
                         k = int(np.argmax(np.where(fin, mag, -np.inf)))
                         if name not in best or mag[k] > best[name][0]:
                             best[name] = [float(mag[k]), float(t[k])]
-                idx = np.flatnonzero((n + np.arange(len(lines))) % every == 0)
+                idx = np.flatnonzero((n + np.arange(len(block))) % every == 0)
                 parts.append(block[idx])
                 last = block[-1]
-                n += len(lines)
+                n += len(block)
     except OSError as exc:
         raise ReportError(f"{path}: unreadable: {_one_line(exc)}") from None
     except UnicodeDecodeError as exc:
@@ -425,27 +462,30 @@ def load_run(run_dir: str | os.PathLike[str]) -> RunFolder:
     path = Path(run_dir)
     if not path.is_dir():
         raise ReportError(f"{path}: not a run folder: no such directory")
-    missing = [name for name in RUN_FILES if not (path / name).is_file()]
+    found = {name: table_path(path, Path(name).stem) if name.endswith(".csv") else path / name
+             for name in RUN_FILES}
+    missing = [name for name, p in found.items() if p is None or not p.is_file()]
     if missing:
         why = ""
-        if "summary.json" in missing and (path / "trajectory.csv").is_file():
+        if "summary.json" in missing and found["trajectory.csv"] is not None:
             why = " (the run was stopped before it wrote its summary: run it again into a new folder)"
         raise ReportError(f"{path}: not a complete simulate folder: missing {', '.join(missing)}{why}")
+    traj_path, reac_path = found["trajectory.csv"], found["reactions.csv"]
     spath = path / "summary.json"
     summary = _read_json(spath)
     rows = summary.get("rows")
     if not isinstance(rows, int) or isinstance(rows, bool) or rows < 1:
         try:
-            rows = _count_rows(path / "trajectory.csv")
+            rows = _count_rows(traj_path)
         except OSError as exc:
-            raise ReportError(f"{path / 'trajectory.csv'}: unreadable: {_one_line(exc)}") from None
+            raise ReportError(f"{traj_path}: unreadable: {_one_line(exc)}") from None
     every = max(math.ceil(rows / REPORT_ROWS), 1)
-    traj = scan_table(path / "trajectory.csv", TRAJECTORY_NEEDS, every)
-    reac = scan_table(path / "reactions.csv", REACTIONS_NEEDS, every,
+    traj = scan_table(traj_path, TRAJECTORY_NEEDS, every)
+    reac = scan_table(reac_path, REACTIONS_NEEDS, every,
                       derived={"R12": lambda c: np.hypot(c["R12_x"], c["R12_y"])})
     if traj.rows != reac.rows:
         raise ReportError(
-            f"{path / 'reactions.csv'}: incomplete: {reac.rows} rows, but trajectory.csv has {traj.rows}"
+            f"{reac_path}: incomplete: {reac.rows} rows, but {traj_path.name} has {traj.rows}"
         )
     for key in ("problem", "source"):
         if key not in summary:
@@ -490,7 +530,7 @@ def reaction_peaks(reactions: Mapping[str, np.ndarray], trajectory: Mapping[str,
     of ``reactions.csv``) and |i1|, |i2| (``trajectory.csv``), in that order."""
     r, tr = reactions, trajectory
     t = r["t"]
-    return [
+    peaks = [
         _peak("R12", "|R12| = hypot(R12_x, R12_y), wheels on the platform at A", "N",
               t, np.hypot(r["R12_x"], r["R12_y"])),
         _peak("M12", "|M12|, their moment about A", "N m", t, r["M12"]),
@@ -498,6 +538,7 @@ def reaction_peaks(reactions: Mapping[str, np.ndarray], trajectory: Mapping[str,
         _peak("i1", "|i1|, current of motor 1 (right)", "A", tr["t"], tr["i1"]),
         _peak("i2", "|i2|, current of motor 2 (left)", "A", tr["t"], tr["i2"]),
     ]
+    return peaks
 
 
 def peak_values(run: RunFolder) -> list[Peak]:
@@ -510,10 +551,19 @@ def peak_values(run: RunFolder) -> list[Peak]:
     list[Peak]
         In that order.
     """
-    fallback = reaction_peaks(run.reactions, run.trajectory)
-    if not run.stats:
-        return fallback
-    return [Peak(p.key, p.label, run.stats[p.key].peak, p.unit, run.stats[p.key].t) for p in fallback]
+    peaks = reaction_peaks(run.reactions, run.trajectory)
+    if run.stats:
+        peaks = [Peak(p.key, p.label, run.stats[p.key].peak, p.unit, run.stats[p.key].t) for p in peaks]
+    # the run's own peaks, taken from every step: its tables may keep only every K-th row
+    recorded = run.summary.get("peaks")
+    if isinstance(recorded, Mapping):
+        for k, p in enumerate(peaks):
+            rec = recorded.get(p.key)
+            if isinstance(rec, Mapping) and isinstance(rec.get("value"), (int, float)):
+                when = rec.get("t")
+                peaks[k] = Peak(p.key, p.label, float(rec["value"]), p.unit,
+                                float(when) if isinstance(when, (int, float)) else math.nan)
+    return peaks
 
 
 def _energy_balance(run: RunFolder) -> dict[str, float]:

@@ -27,6 +27,7 @@ from .specs import (
     InitialState, Iso8608Spec, MovingPayloadSpec, OptimizeSettings, PayloadSpec, Problem, RoadSpec,
     SimulationSettings, TableSpec, TargetSpec, VoltageSchedule, Weights,
 )
+from .specs import OUTPUT_FORMATS, OutputSpec
 
 # =========================================================================================
 # robot
@@ -604,6 +605,17 @@ def _check_optimization(parsed: dict[str, Any], src: str) -> None:
         check_problem(parsed, src)
 
 # =========================================================================================
+# outputs: the format and decimation of a run's tables
+# =========================================================================================
+
+OUTPUT = Record({
+    "format": Choice(OUTPUT_FORMATS, default="csv", doc="csv (full precision, shortest round-trip) or parquet"),
+    "every": Integer(1, int(MAX_STEPS), 1, what=f"an integer K in [1, {MAX_STEPS:g}] (keep every K-th row)",
+                     doc="keep every K-th row of the tables (the summary's peaks still come from every step)"),
+}, build=lambda v, ctx: OutputSpec(format=v["format"], every=v["every"]), default=ABSENT,
+   doc="how a run's tables are written")
+
+# =========================================================================================
 # the whole file
 # =========================================================================================
 
@@ -632,6 +644,7 @@ _SECTIONS: dict[str, _Section] = {
     "optimize": _Section(OPTIMIZE),
     "disturbances": _Section(DISTURBANCES),
     "seed": _Section(SEED),
+    "output": _Section(OUTPUT),
 }
 """The top-level sections and their nodes. To add a section: declare its node (or write a
 parser ``(node, src, path) -> value``) and add an entry here; its value is then available to
@@ -714,4 +727,5 @@ def parse_problem(data: Any, source: str) -> Problem:
         optimize=parsed.get("optimize"),
         disturbances=parsed.get("disturbances"),
         seed=parsed.get("seed"),
+        output=parsed.get("output"),
     )
