@@ -697,6 +697,126 @@ def parse_problem(data: Any, source: str) -> Problem:
         optimize=parsed.get("optimize"),
         disturbances=parsed.get("disturbances"),
         seed=parsed.get("seed"),
+        identify=parsed.get("identify"),
     )
 
 
+
+
+# ---- identify: identification from a measured log (issue 16) ------------------------------
+
+from .robot import PARAM_NAMES  # noqa: E402 - kept with the section it serves
+from .specs import IDENTIFIABLE, INITIAL_STATE_MODES, LOG_HOLDS, LOG_MEASURABLE, IdentifySpec  # noqa: E402
+
+_IDENTIFY_KEYS = ("parameters", "measured", "noise", "bounds", "initial_state", "voltage_hold", "log",
+                  "scheme", "degree", "max_step", "friction_smoothing", "max_iterations", "tolerance")
+
+
+def _key_list(node: Any, src: str, path: str, allowed: tuple[str, ...], what: str) -> tuple[str, ...]:
+    """A non-empty list of distinct names, each one of ``allowed``."""
+    if not isinstance(node, list) or not node:
+        raise expected(src, path, f"a non-empty list of {what}", node)
+    out: list[str] = []
+    for k, item in enumerate(node):
+        if not isinstance(item, str) or item not in allowed:
+            raise expected(src, f"{path}[{k}]", f"{what[:-1] if what.endswith('s') else what} (one of: {', '.join(allowed)})", item)
+        if item in out:
+            raise expected(src, f"{path}[{k}]", f"a name not already listed ({path}[{out.index(item)}])", item)
+        out.append(item)
+    return tuple(out)
+
+
+def _parse_identify(node: Any, src: str, path: str) -> IdentifySpec:
+    mapping(node, src, path, ("parameters", "measured", "noise"), tuple(k for k in _IDENTIFY_KEYS))
+    params = _key_list(node["parameters"], src, join(path, "parameters"), tuple(IDENTIFIABLE),
+                       "numeric robot keys")
+    measured = _key_list(node["measured"], src, join(path, "measured"), LOG_MEASURABLE, "log columns")
+    npath = join(path, "noise")
+    mapping(node["noise"], src, npath, measured)
+    noise = {k: check_field(node["noise"][k], src, join(npath, k), Field("positive", f"std of {k}"))
+             for k in measured}
+    bounds: dict[str, tuple[float, float]] = {}
+    if "bounds" in node:
+        bpath = join(path, "bounds")
+        mapping(node["bounds"], src, bpath, (), params)
+        for key, pair in node["bounds"].items():
+            kpath = join(bpath, key)
+            if not isinstance(pair, list) or len(pair) != 2:
+                raise expected(src, kpath, "[lower, upper]", pair)
+            lo = number(pair[0], src, f"{kpath}[0]", "", "lower bound")
+            hi = number(pair[1], src, f"{kpath}[1]", "", "upper bound")
+            if not lo >= 0.0:
+                raise expected(src, f"{kpath}[0]", "a lower bound >= 0 (robot parameters are not negative)", pair[0])
+            if not hi > lo:
+                raise expected(src, f"{kpath}[1]", f"an upper bound above the lower bound {lo!r}", pair[1])
+            bounds[key] = (lo, hi)
+
+    def choice(key, options, default):
+        v = node.get(key, default)
+        if v not in options:
+            raise expected(src, join(path, key), f"one of: {', '.join(options)}", v)
+        return v
+
+    def integer(key, lo, hi, default):
+        v = node.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise expected(src, join(path, key), f"an integer in [{lo}, {hi}]", v)
+        return v
+
+    log = node.get("log")
+    if log is not None and (not isinstance(log, str) or not log.strip() or not log.isprintable()):
+        raise expected(src, join(path, "log"), "a file name (relative to the problem file)", log)
+    scheme = choice("scheme", SCHEMES, "legendre")
+    degree = integer("degree", 1, 9, 3)
+    if scheme == "hermite_simpson" and "degree" in node and degree != 3:
+        raise expected(src, join(path, "degree"), "3 or no degree (Hermite-Simpson is cubic)", node["degree"])
+    num = fields({k: node[k] for k in ("max_step", "friction_smoothing", "tolerance") if k in node}, src, path, {
+        "max_step": Field("positive", "[s]", -1.0),
+        "friction_smoothing": Field("positive", "eps [rad/s]", 1e-2),
+        "tolerance": Field("positive", "IPOPT tol [-]", 1e-8),
+    })
+    return IdentifySpec(
+        parameters=params, measured=measured, noise=noise, bounds=bounds,
+        initial_state=choice("initial_state", INITIAL_STATE_MODES, "free"),
+        voltage_hold=choice("voltage_hold", LOG_HOLDS, "zero_order"),
+        log=log.strip() if isinstance(log, str) else None,
+        scheme=scheme, degree=degree if scheme != "hermite_simpson" else 3,
+        max_step=num["max_step"] if num["max_step"] > 0 else None,
+        friction_smoothing=num["friction_smoothing"],
+        max_iterations=integer("max_iterations", 1, 100_000, 200),
+        tolerance=num["tolerance"],
+    )
+
+
+def robot_value(robot: Robot, key: str) -> float:
+    """The value of a numeric robot key (one of :data:`IDENTIFIABLE`) in ``robot``."""
+    return float(robot.vector()[PARAM_NAMES.index(IDENTIFIABLE[key])])
+
+
+def _check_identify(parsed: dict[str, Any], src: str) -> None:
+    spec: IdentifySpec | None = parsed.get("identify")
+    if spec is None:
+        return
+    if parsed.get("disturbances") is not None:
+        raise ProblemError(
+            f"{src}: disturbances: expected no disturbances in a problem with an identify section "
+            "(the fit models a flat road without payloads), got a disturbances section")
+    robot = parsed["robot"]
+    if robot.slip_friction > 0.0:
+        raise ProblemError(
+            f"{src}: robot.slip_friction: expected 0 in a problem with an identify section (the fit "
+            f"assumes rolling without slip, eq. 2), got {robot.slip_friction!r}")
+    for k, key in enumerate(spec.parameters):
+        value = robot_value(robot, key)
+        if not value > 0.0:
+            raise ProblemError(
+                f"{src}: identify.parameters[{k}]: expected a parameter with a positive initial guess "
+                f"(the fit scales each parameter by its guess), got {key} = {value!r}")
+        lo, hi = spec.bounds.get(key, (0.0, math.inf))
+        if not lo <= value <= hi:
+            raise expected(src, f"identify.bounds.{key}",
+                           f"bounds around the initial guess {key} = {value!r}", [lo, hi])
+
+
+_SECTIONS["identify"] = _Section(_parse_identify)
+_CROSS_CHECKS = _CROSS_CHECKS + (_check_identify,)

@@ -146,6 +146,8 @@ class Problem:
     """The ``disturbances`` section, or None."""
     seed: int | None = None
     """Seed of the random disturbances (None: fresh entropy)."""
+    identify: IdentifySpec | None = None
+    """The ``identify`` section (identification from a measured log), or None."""
 
 
 # ---- disturbances (eq. 17, Fig. 4) -------------------------------------------------------
@@ -430,3 +432,68 @@ def describe(problem: Problem) -> dict[str, Any]:
         "dt": None if sim is None else sim.dt,
         "steps": steps,
     }
+
+
+# ---- identification from a measured log (issue 16) ---------------------------------------
+
+IDENTIFIABLE: dict[str, str] = {
+    "robot.platform.mass": "m1",
+    "robot.platform.yaw_inertia": "J1",
+    "robot.platform.com_offset": "a",
+    "robot.platform.wheelbase": "b",
+    "robot.wheels.half_track": "l",
+    "robot.wheels.radius": "r",
+    "robot.wheels.mass": "mk",
+    "robot.wheels.spin_inertia": "Jy",
+    "robot.wheels.yaw_inertia": "Jz",
+    "robot.motors.gear_ratio": "n",
+    "robot.motors.constant": "c",
+    "robot.motors.resistance": "R",
+    "robot.motors.inductance": "L",
+    "robot.resistance.linear": "mu_n",
+    "robot.resistance.angular": "mu_b",
+    "robot.rolling_friction": "delta",
+    "robot.gravity": "g",
+}
+"""The numeric robot keys that ``identify.parameters`` may name, and their symbols in
+:data:`gaussopt.problem.robot.PARAM_NAMES` (the entries of the parameter vector p)."""
+
+LOG_MEASURABLE = ("x", "y", "psi", "V", "Omega", "phi1", "phi2", "phi1dot", "phi2dot", "i1", "i2")
+"""Columns of a measured log that a fit may use, named as in ``trajectory.csv``."""
+LOG_UNITS = {"x": "m", "y": "m", "psi": "rad", "V": "m/s", "Omega": "rad/s", "phi1": "rad",
+             "phi2": "rad", "phi1dot": "rad/s", "phi2dot": "rad/s", "i1": "A", "i2": "A"}
+INITIAL_STATE_MODES = ("free", "given")
+LOG_HOLDS = ("zero_order", "linear")
+
+
+@dataclass(frozen=True)
+class IdentifySpec:
+    """The ``identify`` section: which robot parameters a measured log is to identify,
+    from which of its columns, weighted how (see the README for each key). The initial
+    guesses of the parameters are the robot's values in the same problem file."""
+
+    parameters: tuple[str, ...]
+    """Keys of :data:`IDENTIFIABLE`, in the order given."""
+    measured: tuple[str, ...]
+    """Columns of the log the fit uses (:data:`LOG_MEASURABLE`)."""
+    noise: dict[str, float]
+    """Standard deviation of each measured column [its unit]: residual r = (model -
+    measured) / std."""
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    """(lower, upper) of some parameters [their unit]; the others are bounded below by 0."""
+    initial_state: str = "free"
+    """``free`` (the initial state is fitted) or ``given`` (the problem's ``initial``)."""
+    voltage_hold: str = "zero_order"
+    """``zero_order`` (each logged voltage holds until the next row) or ``linear``."""
+    log: str | None = None
+    """The log file, relative to the problem file (``--log`` overrides it)."""
+    scheme: str = "legendre"
+    degree: int = 3
+    max_step: float | None = None
+    """Longest collocation interval [s]: longer log intervals are split; None: one
+    interval per log row."""
+    friction_smoothing: float = 1e-2
+    """eps [rad/s] of the smooth friction sign tanh(phi'/eps), as for ``optimize``."""
+    max_iterations: int = 200
+    tolerance: float = 1e-8
+    """IPOPT tol."""
