@@ -796,3 +796,82 @@ def plot_ensemble(
         save_figure(ensemble_bands_figure(band_columns, title, runs), out / "ensemble_bands.png", dpi=DPI),
         save_figure(ensemble_peaks_figure(peaks, title), out / "ensemble_peaks.png", dpi=DPI),
     ]
+
+
+# ---- identification from a measured log (gaussopt identify, issue 16) --------------------
+
+IDENTIFY_LABELS = {
+    "x": "x [m]", "y": "y [m]", "psi": "psi [rad]", "V": "V [m/s]", "Omega": "Omega [rad/s]",
+    "phi1": "phi1 [rad]", "phi2": "phi2 [rad]", "phi1dot": "phi1' [rad/s]", "phi2dot": "phi2' [rad/s]",
+    "i1": "i1 [A]", "i2": "i2 [A]",
+}
+"""Axis labels of the measured columns."""
+IDENTIFY_PANEL_HEIGHT = 1.25
+"""Height of one column's panel [in] (the figures grow with the number of columns)."""
+
+
+def _identify_figure(n: int) -> tuple[Figure, list]:
+    fig = Figure(figsize=(FIGSIZE[0], max(FIGSIZE[1], 0.8 + IDENTIFY_PANEL_HEIGHT * n)), dpi=DPI, layout="constrained")
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    return fig, list(axes)
+
+
+def identify_fit_figure(columns: Mapping[str, Any], measured: Sequence[str]) -> Figure:
+    """Measured against fitted, one panel per measured column.
+
+    ``columns`` are those of an identify folder's ``trajectory.csv``: ``t`` (nt,) [s], the
+    fitted columns and, for each measured column c, ``c_measured`` (NaN: no sample)."""
+    keys = ["t", *measured, *(f"{c}_measured" for c in measured)]
+    col = _columns(columns, keys, "identify_fit_figure")
+    fig, axes = _identify_figure(len(measured))
+    t = col["t"]
+    for ax, c in zip(axes, measured):
+        ax.plot(t, col[f"{c}_measured"], ".", ms=2.0, color="0.55", label="measured")
+        ax.plot(t, col[c], "-", lw=1.1, color="C0", label="fitted model")
+        ax.set_ylabel(IDENTIFY_LABELS.get(c, c))
+        ax.grid(True, alpha=0.4)
+    axes[0].legend(loc="best", fontsize="small")
+    axes[0].set_title("Measured and fitted (the model driven by the logged voltages)")
+    axes[-1].set_xlabel("t [s]")
+    return fig
+
+
+def identify_residuals_figure(columns: Mapping[str, Any], measured: Sequence[str],
+                              noise: Mapping[str, float]) -> Figure:
+    """The residuals (fitted - measured) of each measured column, in its unit, with the
+    band of +-1 noise std that weights it."""
+    keys = ["t", *measured, *(f"{c}_measured" for c in measured)]
+    col = _columns(columns, keys, "identify_residuals_figure")
+    fig, axes = _identify_figure(len(measured))
+    t = col["t"]
+    for ax, c in zip(axes, measured):
+        r = col[c] - col[f"{c}_measured"]
+        sd = float(noise.get(c, np.nan))
+        if np.isfinite(sd):
+            ax.axhspan(-sd, sd, color="C1", alpha=0.15, lw=0, label="+-1 noise std")
+        ax.plot(t, r, ".", ms=2.0, color="C3", label="fitted - measured")
+        ax.axhline(0.0, color="0.3", lw=0.6)
+        ax.set_ylabel(IDENTIFY_LABELS.get(c, c))
+        ax.grid(True, alpha=0.4)
+    axes[0].legend(loc="upper right", fontsize="small", ncols=2)
+    axes[0].set_title("Residuals")
+    axes[-1].set_xlabel("t [s]")
+    return fig
+
+
+def plot_identify(columns: Mapping[str, Any], reac_columns: Mapping[str, Any], measured: Sequence[str],
+                  noise: Mapping[str, float], outdir: str | os.PathLike[str]) -> list[Path]:
+    """Write the figures of an identification into ``outdir``: ``fit.png``
+    (:func:`identify_fit_figure`), ``residuals.png`` (:func:`identify_residuals_figure`) and
+    ``reactions.png`` (:func:`reactions_figure` along the fitted trajectory).
+
+    Returns
+    -------
+    list[pathlib.Path]
+    """
+    out = Path(outdir)
+    return [
+        save_figure(identify_fit_figure(columns, measured), out / "fit.png", dpi=DPI),
+        save_figure(identify_residuals_figure(columns, measured, noise), out / "residuals.png", dpi=DPI),
+        plot_reactions(columns, reac_columns, out / "reactions.png"),
+    ]

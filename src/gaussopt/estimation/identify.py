@@ -1,0 +1,759 @@
+"""Identification from a measured log: a weighted least-squares output-error fit on the
+step QP's graph, and the reactions the robot carried along the fitted motion.
+
+The way through::
+
+    >>> from gaussopt import load_problem
+    >>> from gaussopt.estimation import identify
+    >>> result = identify(load_problem("identify_demo"))          # the log it names
+    >>> result.parameters["robot.motors.constant"]["value"]       # doctest: +SKIP
+
+The model is driven by the logged voltages (zero-order hold by default, or linear between
+the rows); the unknowns are the parameters named in the ``identify`` section and, with
+``initial_state: free``, the initial state. The fit minimises
+
+    1/2 sum_j sum_c ((y_c(t_j) - Y_c,j) / sigma_c)^2
+
+over the log's rows j and measured columns c (sigma_c from ``identify.noise``), subject
+to the dynamics, transcribed by collocation on the log's time grid
+(:class:`gaussopt.optimal.collocation.FitTranscription`: the same reduced dynamics as
+``optimize``, the step QP's closed-form KKT solve with p partly symbolic), and solved by
+IPOPT with exact derivatives.
+
+Standard errors. At the optimum, the collocation equations make the states functions of
+the estimated quantities P (the parameters and the free initial states); the Jacobian of
+the weighted residuals along them is ``J = dr/dP + dr/dS dS/dP`` with
+``dS/dP = -(dg/dS)^-1 dg/dP`` (implicit function theorem on the collocation equations g).
+The covariance is ``s^2 (J' J)^-1`` with the residual variance
+``s^2 = |r|^2 / (n_obs - n_P)``; the standard errors are the square roots of its diagonal
+and the correlations its normalised entries.
+
+Identifiability is reported, not hidden (:func:`identifiability`): a parameter whose
+residual sensitivity is zero (the log carries no information about it), combinations the
+log cannot separate (a singular value of the normalised Jacobian at rounding level, and
+pairs with |correlation| above :data:`CORRELATION_LIMIT`), and parameters that end at a
+bound.
+
+Rolling friction. The fit uses the smooth friction sign tanh(phi'/eps) of ``optimize``
+(no stick): a wheel that the log shows held still for a while is modelled as creeping at
+|phi'| < eps instead. The replay of the fitted parameters in the exact simulator (stick
+and breakaway) measures what that costs (``replay_max_deviation_m``), and the README
+gives the bias it puts on delta.
+
+Reactions along the fit: the step QP's multipliers (:attr:`gaussopt.model.Model.report_row`)
+at the fitted states, with the fitted parameters and the logged voltages, through the
+same :func:`gaussopt.simulation.reactions.reaction_columns` as ``simulate``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+
+from ..model.graph import NPOWER, Model
+from ..optimal.collocation import (
+    FIT_OUTPUTS, STATE_NAMES, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics,
+    make_scheme,
+)
+from ..optimal.progress import IpoptProgress
+from ..problem.files import load_problem
+from ..problem.robot import PARAM_NAMES, Robot
+from ..problem.sections import robot_value
+from ..problem.specs import IDENTIFIABLE, LOG_UNITS, IdentifySpec, InitialState, Problem
+from ..simulation.reactions import reaction_columns
+from ..simulation.result import SimulationResult
+from ..simulation.simulator import Simulator, get_model
+from .log import MeasuredLog, read_log
+from .result import IdentifyResult
+
+DEFAULT_IPOPT: dict[str, Any] = {
+    "linear_solver": "mumps",
+    "mumps_permuting_scaling": 0,
+    "mumps_pivot_order": 6,
+    "mu_strategy": "adaptive",
+    "nlp_scaling_method": "none",
+    "acceptable_tol": 1e-6,
+    "print_level": 0,
+    "sb": "yes",
+}
+"""IPOPT options of the fit (``tol`` and ``max_iter`` come from the ``identify`` section).
+As for ``optimize`` (:data:`gaussopt.optimal.optimizer.DEFAULT_IPOPT`), but with MUMPS's
+QAMD ordering (``mumps_pivot_order 6``, which detects quasi-dense rows): measured on the
+12 s and 60 s logs of ``scripts/bench_identify.py``, it factorises the fit's KKT systems
+in less time than AMF (2) or the automatic choice."""
+
+CORRELATION_LIMIT = 0.99
+"""Pairs of parameters with |correlation| above this are reported as not separable by the
+log (their estimates trade off against each other along the data)."""
+RANK_TOL = 1e-8
+"""A singular value of the column-normalised residual Jacobian below this fraction of the
+largest marks a combination of the estimated quantities the log does not determine."""
+NO_INFORMATION_TOL = 1e-12
+"""A column of the residual Jacobian with a norm below this fraction of the largest: a
+parameter the log carries no information about."""
+BOUND_TOL = 1e-6
+"""A parameter within this fraction of its scale from a bound is reported at the bound."""
+BYTES_PER_UNIT = 3400
+"""Peak memory of the fit [bytes] per collocation interval, per point of the interval
+and per state or parameter (measured by ``scripts/bench_identify.py``: about 150 kB per
+interval for the Legendre degree 3 fit of seven states and four parameters); with
+:data:`MEMORY_BASE` it sizes :func:`memory_estimate`."""
+MEMORY_BASE = 200e6
+"""[bytes] the process before the fit (the model, numpy, casadi)."""
+MEMORY_SHARE = 0.8
+"""A fit is refused when its estimate exceeds this share of the memory available."""
+REPLAY_DT = 1e-3
+"""Time step [s] of the exact simulator in the replay and the first guess (shorter if the
+log's rows are closer)."""
+
+
+class IdentifyError(ValueError):
+    """The fit cannot be set up from this problem and log (bad input: one line naming the
+    file and what is wrong)."""
+
+
+# ---- sizes ---------------------------------------------------------------------------
+
+
+def memory_estimate(intervals: int, npts: int, nz: int, ntheta: int) -> float:
+    """Peak memory [bytes] of a fit with ``intervals`` collocation intervals of ``npts``
+    points, ``nz`` states and ``ntheta`` parameters (see :data:`BYTES_PER_UNIT`)."""
+    return MEMORY_BASE + BYTES_PER_UNIT * intervals * npts * (nz + ntheta)
+
+
+def memory_available() -> float:
+    """Bytes this process may still use: the smaller of the system's available memory and
+    the address-space limit (``ulimit -v``), inf if neither is known."""
+    avail = math.inf
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    avail = float(line.split()[1]) * 1024.0
+                    break
+    except OSError:
+        pass
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft not in (resource.RLIM_INFINITY, -1):
+            with open("/proc/self/statm", encoding="ascii") as fh:
+                used = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+            avail = min(avail, float(soft) - used)
+    except (ImportError, OSError, ValueError):
+        pass
+    return avail
+
+
+# ---- the grid ------------------------------------------------------------------------
+
+
+def _grid(log: MeasuredLog, max_step: float | None):
+    """The collocation grid: node times (N + 1,) on the log's clock, the node of each log
+    row (rows,), and the voltages at the start and end of each interval (2, N) each."""
+    t = log.t
+    dt = np.diff(t)
+    parts = np.ones(dt.size, dtype=int) if max_step is None else np.maximum(1, np.ceil(dt / max_step - 1e-9).astype(int))
+    nodes = [t[:1]]
+    for k in range(dt.size):
+        m = parts[k]
+        nodes.append(t[k] + dt[k] * np.arange(1, m + 1) / m)
+    tn = np.concatenate(nodes)
+    tn[np.concatenate([[0], np.cumsum(parts)])] = t  # the rows exactly
+    row_node = np.concatenate([[0], np.cumsum(parts)])
+    if log.hold == "linear":
+        U = log.voltages_at(tn)
+        Ua, Ub = U[:-1].T, U[1:].T
+    else:
+        k_of = np.repeat(np.arange(dt.size), parts)
+        Ua = log.U[k_of].T
+        Ub = Ua.copy()
+    return tn, row_node, np.ascontiguousarray(Ua), np.ascontiguousarray(Ub)
+
+
+# ---- the parameters --------------------------------------------------------------------
+
+
+def robot_with(robot: Robot, values: dict[str, float]) -> Robot:
+    """``robot`` with some numeric keys (of :data:`IDENTIFIABLE`) replaced."""
+    sections = {"platform": {}, "wheels": {}, "motors": {}}
+    top: dict[str, float] = {}
+    names = {"resistance.linear": "resistance_linear", "resistance.angular": "resistance_angular"}
+    for key, v in values.items():
+        rest = key[len("robot."):]
+        head, _, leaf = rest.partition(".")
+        if head in sections and leaf:
+            sections[head][leaf] = float(v)
+        else:
+            top[names.get(rest, rest)] = float(v)
+    return replace(
+        robot, platform=replace(robot.platform, **sections["platform"]),
+        wheels=replace(robot.wheels, **sections["wheels"]), motors=replace(robot.motors, **sections["motors"]),
+        **top,
+    )
+
+
+class _Progress(IpoptProgress):
+    """The IPOPT iteration callback of the fit: a progress line per iteration (if asked
+    for) and a stop when ``should_stop()`` says so (IPOPT then ends with
+    User_Requested_Stop)."""
+
+    def __init__(self, nx, ng, np_, write, should_stop):
+        self.quiet = write is None
+        self.should_stop = should_stop
+        IpoptProgress.__init__(self, nx, ng, np_, write or (lambda line: None))
+
+    def eval(self, arg):
+        if self.quiet:
+            self.k += 1
+        else:
+            IpoptProgress.eval(self, arg)
+        return [1 if (self.should_stop is not None and self.should_stop()) else 0]
+
+
+# ---- the fit -------------------------------------------------------------------------------
+
+
+class Identifier:
+    """Build once for a problem (with an ``identify`` section) and a log, then :meth:`solve`.
+
+    Parameters
+    ----------
+    problem : Problem
+        The robot with its known values and the initial guesses of the unknowns, and the
+        ``identify`` section.
+    log : MeasuredLog, or a path
+        The measured log; a path is read with :func:`gaussopt.estimation.log.read_log`.
+    model : Model, optional
+        Reuse a built model (flat road, no payload).
+    overrides : dict, optional
+        Fields of :class:`gaussopt.problem.specs.IdentifySpec` to replace.
+    ipopt : dict, optional
+        IPOPT options on top of :data:`DEFAULT_IPOPT`.
+    progress : callable, optional
+        Called with one line of text per IPOPT iteration.
+    should_stop : callable, optional
+        Polled at every IPOPT iteration; True stops the solve (the result is then
+        ``interrupted`` and keeps the last iterate).
+
+    Raises
+    ------
+    IdentifyError
+        The problem has no ``identify`` section, the log has fewer usable samples than
+        unknowns, or the fit would need more memory than there is.
+    """
+
+    def __init__(self, problem: Problem, log: MeasuredLog | str | os.PathLike, *, model: Model | None = None,
+                 overrides: dict | None = None, ipopt: dict | None = None,
+                 progress: Callable[[str], None] | None = None, should_stop: Callable[[], bool] | None = None):
+        t0 = time.perf_counter()
+        spec = problem.identify
+        if spec is None:
+            raise IdentifyError(f"{problem.source}: identify: missing required key (`identify` needs an identify section)")
+        if overrides:
+            spec = replace(spec, **overrides)
+        self.problem, self.spec = problem, spec
+        if not isinstance(log, MeasuredLog):
+            log = read_log(log, spec.measured, spec.voltage_hold)
+        elif log.hold != spec.voltage_hold:
+            log = replace(log, hold=spec.voltage_hold)
+        self.log = log
+        self.model = model if model is not None else get_model()
+        self.keys = spec.parameters
+        self.indices = tuple(PARAM_NAMES.index(IDENTIFIABLE[k]) for k in self.keys)
+        self.initial_values = np.array([robot_value(problem.robot, k) for k in self.keys])
+        self.scheme = make_scheme(spec.scheme, spec.degree)
+        self.t_nodes, self.row_node, self.Ua, self.Ub = _grid(log, spec.max_step)
+        N = self.t_nodes.size - 1
+        self.N = N
+        wheel_angles = any(c in WHEEL_ANGLES for c in spec.measured)
+        nz = 9 if wheel_angles else 7
+        self.state_names = tuple(STATE_NAMES) + (WHEEL_ANGLES if wheel_angles else ())
+        self.free0 = self._free_initial_states(nz)
+        # the measurements at the nodes, and their weights (0: no sample)
+        nm = len(spec.measured)
+        self.Y = np.zeros((nm, N + 1))
+        self.W = np.zeros((nm, N + 1))
+        self.samples: dict[str, int] = {}
+        for a, c in enumerate(spec.measured):
+            v = log.columns[c]
+            ok = np.isfinite(v)
+            self.Y[a, self.row_node[ok]] = v[ok]
+            self.W[a, self.row_node[ok]] = 1.0 / spec.noise[c]
+            self.samples[c] = int(ok.sum())
+        self.n_obs = int(sum(self.samples.values()))
+        n_est = len(self.free0) + len(self.keys)
+        if self.n_obs <= n_est:
+            raise IdentifyError(
+                f"{log.source}: expected more measured samples than unknowns ({n_est}: {len(self.keys)} "
+                f"parameters and {len(self.free0)} initial states), got {self.n_obs}")
+        need = memory_estimate(N, self.scheme.npts, nz, len(self.keys))
+        have = memory_available()
+        if need > MEMORY_SHARE * have:
+            raise IdentifyError(
+                f"{log.source}: {log.rows} rows ({N} collocation intervals): the fit would need about "
+                f"{need / 1e9:.1g} GB, more than the {MEMORY_SHARE * have / 1e9:.1g} GB available; fit a "
+                "shorter part of the log, or one sampled less often")
+        # scaling: the path's extent, order-one speeds, currents by their size, parameters by their guesses
+        sc_z = np.ones(nz)
+        for k, name in enumerate(("x", "y")):
+            if name in log.columns and np.isfinite(log.columns[name]).any():
+                sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
+        for k, name in ((5, "i1"), (6, "i2")):
+            if name in log.columns and np.isfinite(log.columns[name]).any():
+                sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
+        for k, name in ((7, "phi1"), (8, "phi2")):
+            if k < nz:
+                sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
+        self.scaling = FitScaling(z=sc_z, theta=np.abs(self.initial_values),
+                                  tau_e=problem.robot.electrical_time_constant)
+        self.dyn = build_parametric_dynamics(self.model, problem.robot, self.indices, wheel_angles=wheel_angles)
+        measured_idx = [FIT_OUTPUTS.index(c) for c in spec.measured]
+        self.tr = FitTranscription(self.dyn, self.scheme, N, free0=self.free0, measured=measured_idx,
+                                   scaling=self.scaling)
+        opts = dict(DEFAULT_IPOPT)
+        opts.update({"tol": spec.tolerance, "max_iter": spec.max_iterations})
+        opts.update(ipopt or {})
+        self.ipopt_options = opts
+        lay = self.tr.layout
+        self._progress = _Progress(lay.nw, self.tr.ng, self.tr.npar, progress, should_stop)
+        self.solver = self.tr.solver({"ipopt": opts, "print_time": False, "error_on_fail": False,
+                                      "iteration_callback": self._progress})
+        self.setup_time_s = time.perf_counter() - t0
+        self._qp = None
+
+    # ---- set-up helpers ----------------------------------------------------------------
+    def _free_initial_states(self, nz: int) -> tuple[int, ...]:
+        """The initial states that are fitted: with ``initial_state: free``, those that
+        some measured column depends on (V, Omega, i1, i2 always; x, y if measured; psi
+        if psi, x or y is; phi_k if phi_k is); the others keep the problem's ``initial``."""
+        if self.spec.initial_state != "free":
+            return ()
+        m = set(self.spec.measured)
+        free = []
+        for k, name in enumerate(self.state_names[:nz]):
+            if name in ("V", "Omega", "i1", "i2"):
+                free.append(k)
+            elif name in ("x", "y", "phi1", "phi2") and name in m:
+                free.append(k)
+            elif name == "psi" and m & {"psi", "x", "y"}:
+                free.append(k)
+        return tuple(free)
+
+    def _simulator_for(self, robot: Robot) -> Simulator:
+        """A simulator of ``robot`` on the fit's model (the conic step QP built once)."""
+        sim = Simulator(robot, model=self.model, qp=self._qp)
+        self._qp = sim.qp
+        return sim
+
+    def _sim_dt(self) -> float:
+        return float(min(REPLAY_DT, max(np.min(np.diff(self.log.t)), 1e-5)))
+
+    def _initial_guess_state(self) -> np.ndarray:
+        """The physical initial state (nz,): the problem's ``initial``, with the first
+        measured sample of each fitted state."""
+        ini = self.problem.initial
+        z0 = np.array([getattr(ini, n) for n in self.state_names], dtype=float)
+        for k in self.free0:
+            name = self.state_names[k]
+            col = self.log.columns.get(name)
+            if col is not None and name in self.spec.measured and np.isfinite(col[0]):
+                z0[k] = col[0]
+        return z0
+
+    def _simulate(self, robot: Robot, z0: np.ndarray) -> SimulationResult:
+        names = ("x", "y", "psi", "V", "Omega", "i1", "i2")
+        init = InitialState(**{n: float(z0[k]) for k, n in enumerate(names)},
+                            **({"phi1": float(z0[7]), "phi2": float(z0[8])} if z0.size == 9 else {}))
+        sim = self._simulator_for(robot)
+        return sim.run(init, self.log.schedule(), self.log.duration, self._sim_dt(), name=self.problem.name)
+
+    def point_times(self) -> np.ndarray:
+        """(N, npts) times of the collocation points on the log's clock [s]."""
+        h = np.diff(self.t_nodes)
+        return self.t_nodes[:-1, None] + self.scheme.tau[None, :] * h[:, None]
+
+    def initial_guess(self) -> np.ndarray:
+        """The scaled decision vector of the first guess: the parameters at their guesses;
+        each measured state at its measured values (missing samples interpolated), the
+        others from a simulation with the guessed robot driven by the log's voltages."""
+        lay, sc, S = self.tr.layout, self.scaling, self.scheme
+        z0 = self._initial_guess_state()
+        res = self._simulate(self.problem.robot, z0)
+        c = res.columns() if len(res.t) > 1 else None
+        tp = self.point_times()
+        t_log = self.log.t
+        Zp = np.zeros((lay.nz, self.N, S.npts))
+        Zend = np.zeros((lay.nz, self.N))
+        for k, name in enumerate(self.state_names):
+            col = self.log.columns.get(name)
+            if name in self.spec.measured and col is not None:
+                ok = np.isfinite(col)
+                src_t, src_v = t_log[ok], col[ok]
+            elif c is not None:
+                src_t, src_v = c["t"] + t_log[0], c[name]
+            else:
+                src_t, src_v = t_log[:1], np.array([z0[k]])
+            Zp[k] = np.interp(tp, src_t, src_v)
+            Zend[k] = np.interp(self.t_nodes[1:], src_t, src_v)
+        Zp[:, 0, 0] = z0
+        if S.name == "hermite_simpson":
+            Zi = Zp[:, :, 1] / sc.z[:, None]
+        else:
+            Zi = (Zp[:, :, 1:] / sc.z[:, None, None]).transpose(2, 0, 1).reshape(lay.nz * (S.npts - 1), -1)
+        free = np.array([z0[k] / sc.z[k] for k in self.free0])
+        Theta = np.tile((self.initial_values / sc.theta)[:, None], (1, self.N))
+        return lay.join(free, Theta, Zi, Zend / sc.z[:, None])
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(lbx, ubx) of the scaled decision vector, and the physical (lower, upper) of
+        each parameter: ``identify.bounds``, else [0, inf)."""
+        lay, sc = self.tr.layout, self.scaling
+        lo = np.array([self.spec.bounds.get(k, (0.0, math.inf))[0] for k in self.keys])
+        hi = np.array([self.spec.bounds.get(k, (0.0, math.inf))[1] for k in self.keys])
+        lbx = np.full(lay.nw, -np.inf)
+        ubx = np.full(lay.nw, np.inf)
+        free, Th, Zi, Ze = lay.split(lbx)
+        _, Th_hi, _, _ = lay.split(ubx)
+        lbx = lay.join(free, np.tile((lo / sc.theta)[:, None], (1, self.N)), Zi, Ze)
+        ubx = lay.join(lay.split(ubx)[0], np.tile((hi / sc.theta)[:, None], (1, self.N)), *lay.split(ubx)[2:])
+        return lbx, ubx, lo, hi
+
+    def nlp_parameters(self) -> np.ndarray:
+        z0 = np.array([getattr(self.problem.initial, n) for n in self.state_names], dtype=float)
+        return self.tr.parameters(self.spec.friction_smoothing, 1.0 / self.n_obs, z0, self.Ua, self.Ub,
+                                  np.diff(self.t_nodes), self.Y, self.W)
+
+    # ---- solve -------------------------------------------------------------------------
+    def solve(self, w0: np.ndarray | None = None, replay: bool = True) -> IdentifyResult:
+        """Fit from the first guess (or ``w0``), then compute the standard errors, the
+        identifiability notes, the trajectory and reactions on the log's rows and (with
+        ``replay``) the replay of the fitted robot in the exact simulator."""
+        t0 = time.perf_counter()
+        if w0 is None:
+            w0 = self.initial_guess()
+        t_guess = time.perf_counter() - t0
+        lbx, ubx, lo, hi = self.bounds()
+        w0 = np.clip(w0, lbx, ubx)
+        par = self.nlp_parameters()
+        self._progress.k = 0
+        self._progress.t0 = time.perf_counter()
+        self._progress.lbg = self._progress.ubg = np.zeros(self.tr.ng)
+        t1, c1 = time.perf_counter(), time.process_time()
+        sol = self.solver(x0=w0, p=par, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+        solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
+        stats = self.solver.stats()
+        w = np.array(sol["x"]).ravel()
+        status = str(stats.get("return_status", "unknown"))
+        success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
+        t2 = time.perf_counter()
+        fit = self._evaluate(w, par, lo, hi)
+        t_post = time.perf_counter() - t2
+        result = IdentifyResult(
+            name=self.problem.name, source=self.problem.source, log=self.log.source, success=success,
+            status=status, interrupted=status == "User_Requested_Stop",
+            iterations=int(stats.get("iter_count", -1)), settings=self.spec, keys=self.keys,
+            ipopt_options=dict(self.ipopt_options), problem_raw=self.problem.raw,
+            rows=self.log.rows, intervals=self.N, samples=dict(self.samples), **fit,
+        )
+        result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time,
+                          "solve_cpu": solve_cpu, "covariance_and_reactions": t_post}
+        if replay and len(result.trajectory["t"]) > 1:
+            t3 = time.perf_counter()
+            result.replay = self.replay(result)
+            result.timings["replay"] = time.perf_counter() - t3
+        return result
+
+    def _unpack(self, w: np.ndarray):
+        """Physical (theta (ntheta,), z0 (nz,), point states (nz, N, npts), node states
+        (nz, N + 1)) of a scaled decision vector."""
+        lay, sc, S, N = self.tr.layout, self.scaling, self.scheme, self.N
+        free, Theta, Zi, Zend = lay.split(w)
+        theta = Theta[:, 0] * sc.theta
+        z0 = np.array([getattr(self.problem.initial, n) for n in self.state_names], dtype=float)
+        for j, k in enumerate(self.free0):
+            z0[k] = free[j] * sc.z[k]
+        Zs = np.column_stack([z0, Zend * sc.z[:, None]])
+        if S.name == "hermite_simpson":
+            Zp = np.stack([Zs[:, :N], Zi * sc.z[:, None], Zs[:, 1:]], axis=2)
+        else:
+            Zi3 = Zi.reshape(S.npts - 1, lay.nz, N) * sc.z[None, :, None]
+            Zp = np.concatenate([Zs[:, :N, None], Zi3.transpose(1, 2, 0)], axis=2)
+        return theta, z0, Zp, Zs
+
+    def _evaluate(self, w, par, lo, hi) -> dict[str, Any]:
+        """Everything the result holds, from the solution w."""
+        spec, lay, sc = self.spec, self.tr.layout, self.scaling
+        theta, z0, Zp, Zs = self._unpack(w)
+        values = dict(zip(self.keys, theta.tolist()))
+        robot = robot_with(self.problem.robot, values)
+        # residuals, covariance, identifiability
+        r = np.array(self.tr.residuals(w, par)).ravel()
+        dof = self.n_obs - lay.nfree - lay.ntheta
+        s2 = float(r @ r / dof)
+        cov, Jt = self._covariance(w, par, s2)
+        scale_est = np.concatenate([sc.z[list(self.free0)], sc.theta])
+        cov_phys = cov * np.outer(scale_est, scale_est)
+        std = np.sqrt(np.clip(np.diag(cov_phys), 0.0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr_all = cov_phys / np.outer(std, std)
+        nf = lay.nfree
+        std_theta = std[nf:]
+        corr = corr_all[nf:, nf:]
+        notes = identifiability(Jt, self.keys, [self.state_names[k] for k in self.free0], corr, theta, lo, hi,
+                                sc.theta)
+        for note in notes:
+            for name in note.get("undetermined", ()):
+                if name in self.keys:
+                    std_theta[self.keys.index(name)] = math.inf
+        parameters = {}
+        for j, key in enumerate(self.keys):
+            parameters[key] = {
+                "symbol": IDENTIFIABLE[key], "value": float(theta[j]), "std": float(std_theta[j]),
+                "initial": float(self.initial_values[j]), "lower": float(lo[j]), "upper": float(hi[j]),
+                "unit": PARAMETER_UNITS.get(key, ""),
+                "at_bound": any(n["kind"] == "at_bound" and n["parameters"] == [key] for n in notes),
+            }
+        initial_state = {}
+        for k, name in enumerate(self.state_names):
+            fitted = k in self.free0
+            initial_state[name] = {"value": float(z0[k]), "fitted": fitted,
+                                   "std": float(std[self.free0.index(k)]) if fitted else None}
+        # the trajectory on the log's rows
+        rows = self.row_node
+        nodes = {name: Zs[k] for k, name in enumerate(self.state_names)}
+        l, rr = robot.wheels.half_track, robot.wheels.radius
+        phid = np.stack([(Zp[3] + l * Zp[4]) / rr, (Zp[3] - l * Zp[4]) / rr])  # (2, N, npts)
+        h = np.diff(self.t_nodes)
+        if "phi1" not in nodes:  # by quadrature of the collocation polynomial
+            inc = h[None, :] * np.einsum("knj,j->kn", phid, self.scheme.B)
+            start = np.array([self.problem.initial.phi1, self.problem.initial.phi2])
+            phi_nodes = start[:, None] + np.concatenate([np.zeros((2, 1)), np.cumsum(inc, axis=1)], axis=1)
+            nodes["phi1"], nodes["phi2"] = phi_nodes
+        traj = {"t": self.log.t.copy()}
+        for name in ("x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2"):
+            traj[name] = nodes[name][rows] + 0.0
+        traj["U1"], traj["U2"] = self.log.U[:, 0].copy(), self.log.U[:, 1].copy()
+        traj["phi1dot"] = (traj["V"] + l * traj["Omega"]) / rr
+        traj["phi2dot"] = (traj["V"] - l * traj["Omega"]) / rr
+        traj["stuck1"] = np.zeros(self.log.rows, dtype=int)
+        traj["stuck2"] = np.zeros(self.log.rows, dtype=int)
+        measured = {c: self.log.columns[c].copy() for c in spec.measured}
+        residual_rms = {}
+        for c in spec.measured:
+            ok = np.isfinite(measured[c])
+            d = traj[c][ok] - measured[c][ok]
+            residual_rms[c] = float(np.sqrt(np.mean(d**2))) if d.size else math.nan
+        reactions, energies = self._reactions(robot, traj, Zp, h)
+        g = np.array(self.tr.eval_g(w, par)).ravel()
+        return {
+            "parameters": parameters, "correlation": corr, "initial_state": initial_state,
+            "residual_rms": residual_rms, "residual_variance": s2, "degrees_of_freedom": dof,
+            "identifiability": notes, "trajectory": traj, "measured": measured, "reactions": reactions,
+            "robot": robot, "max_constraint_violation": float(np.max(np.abs(g), initial=0.0)),
+            "energies_at_end": energies,
+        }
+
+    def _covariance(self, w, par, s2):
+        """The scaled covariance of the estimated quantities (free initial states, then the
+        parameters) and the residual Jacobian along the collocation equations (n_r, n_P)."""
+        lay = self.tr.layout
+        jac_g = self.solver.get_function("nlp_jac_g")
+        Jg = jac_g(w, par)[1]
+        Jr = self.tr.residual_jacobian(w, par)
+        E = lay.estimated.tolist()
+        keep = np.ones(lay.nw, dtype=bool)
+        keep[E] = False
+        S = np.flatnonzero(keep).tolist()
+        X = ca.solve(Jg[:, S], -Jg[:, E], "csparse")
+        Jt = np.array(Jr[:, E] + ca.mtimes(Jr[:, S], X))
+        norms = np.linalg.norm(Jt, axis=0)
+        safe = np.where(norms > 0, norms, 1.0)
+        U_, sv, Vt = np.linalg.svd(Jt / safe, full_matrices=False)
+        floor = max(sv.max(initial=0.0), 1e-300) * 1e-16
+        inv = (Vt.T / np.maximum(sv, floor) ** 2) @ Vt
+        cov = s2 * inv / np.outer(safe, safe)
+        return cov, Jt
+
+    def _reactions(self, robot: Robot, traj: dict[str, np.ndarray], Zp: np.ndarray, h: np.ndarray):
+        """The reactions at the log's rows (the columns of ``reactions.csv``), with the
+        energies integrated along the collocation polynomial by the scheme's quadrature."""
+        S, N = self.scheme, self.N
+        p = robot.vector()
+        n1, n2, _ = robot.static_loads()
+        eps = self.spec.friction_smoothing
+        l, rr = robot.wheels.half_track, robot.wheels.radius
+        # the powers at the collocation points, integrated over each interval
+        npt = N * S.npts
+        z = Zp.reshape(Zp.shape[0], npt)
+        Upts = (self.Ua[:, :, None] + S.tau[None, None, :] * (self.Ub - self.Ua)[:, :, None]).reshape(2, npt)
+        x12 = _full_state(z, np.zeros((2, npt)), l, rr)
+        sgn = np.tanh(x12[8:10] / eps)
+        P = np.array(self.model.power.map(npt)(x12, Upts, np.tile(p[:, None], (1, npt)),
+                                               np.tile([[n1], [n2]], (1, npt)), np.zeros((2, npt)), sgn))
+        inc = (P.reshape(P.shape[0], N, S.npts) @ S.B) * h[None, :]
+        E_nodes = np.concatenate([np.zeros((P.shape[0], 1)), np.cumsum(inc, axis=1)], axis=1)
+        E_rows = E_nodes[:, self.row_node]
+        n = self.log.rows
+        energy = np.zeros((n, NPOWER))
+        energy[:, :5] = E_rows[:5].T
+        x_rows = np.column_stack([traj[k] for k in ("x", "y", "psi", "phi1", "phi2")] +
+                                 [traj["V"] * np.cos(traj["psi"]), traj["V"] * np.sin(traj["psi"]), traj["Omega"],
+                                  traj["phi1dot"], traj["phi2dot"], traj["i1"], traj["i2"]])
+        res = SimulationResult(
+            name=self.problem.name, t=traj["t"], x=x_rows, U=np.column_stack([traj["U1"], traj["U2"]]),
+            stuck=np.zeros((n, 2), dtype=bool), sign=np.tanh(x_rows[:, 8:10] / eps), energy=energy,
+            xr=np.zeros((n, 3)), slip=np.zeros((n, 3), dtype=bool), slip_sign=np.zeros((n, 3)),
+            params=np.tile(p, (n, 1)),
+        )
+        sim = self._simulator_for(robot)
+        return reaction_columns(sim, res), E_rows[:, -1]
+
+    # ---- replay --------------------------------------------------------------------------
+    def replay(self, result: IdentifyResult):
+        """Run the fitted robot in the exact simulator (stick and breakaway, dt = 1 ms) from
+        the fitted initial state under the logged voltages, and compare with the fit on the
+        log's rows: {success, message, max_position_deviation_m, max_heading_deviation_rad,
+        max_current_deviation_A}."""
+        z0 = np.array([result.initial_state[n]["value"] for n in self.state_names])
+        res = self._simulate(result.robot, z0)
+        c = res.columns()
+        tr = result.trajectory
+        t_rel = tr["t"] - tr["t"][0]
+        if len(res.t) < 2 or c["t"][-1] < t_rel[-1] - 1e-9:
+            return {"success": False, "message": res.message or "replay incomplete",
+                    "max_position_deviation_m": math.inf, "max_heading_deviation_rad": math.inf,
+                    "max_current_deviation_A": math.inf}
+        dev = {k: np.interp(t_rel, c["t"], c[k]) - tr[k] for k in ("x", "y", "psi", "i1", "i2")}
+        return {
+            "success": bool(res.success), "message": res.message,
+            "max_position_deviation_m": float(np.max(np.hypot(dev["x"], dev["y"]))),
+            "max_heading_deviation_rad": float(np.max(np.abs(dev["psi"]))),
+            "max_current_deviation_A": float(max(np.max(np.abs(dev["i1"])), np.max(np.abs(dev["i2"])))),
+        }
+
+
+PARAMETER_UNITS = {
+    "robot.platform.mass": "kg", "robot.platform.yaw_inertia": "kg m^2", "robot.platform.com_offset": "m",
+    "robot.platform.wheelbase": "m", "robot.wheels.half_track": "m", "robot.wheels.radius": "m",
+    "robot.wheels.mass": "kg", "robot.wheels.spin_inertia": "kg m^2", "robot.wheels.yaw_inertia": "kg m^2",
+    "robot.motors.gear_ratio": "-", "robot.motors.constant": "V s/rad", "robot.motors.resistance": "ohm",
+    "robot.motors.inductance": "H", "robot.resistance.linear": "N s/m", "robot.resistance.angular": "N m s",
+    "robot.rolling_friction": "m", "robot.gravity": "m/s^2",
+}
+"""Units of the identifiable keys."""
+
+
+def _full_state(z: np.ndarray, phi: np.ndarray, l: float, r: float) -> np.ndarray:
+    """The 12-state (12, n) of reduced states z (>= 7, n) (eq. 4), numpy."""
+    x, y, psi, V, Om, i1, i2 = z[:7]
+    c, s = np.cos(psi), np.sin(psi)
+    return np.vstack([x, y, psi, phi[0], phi[1], V * c, V * s, Om, (V + l * Om) / r, (V - l * Om) / r, i1, i2])
+
+
+def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, scale: np.ndarray) -> list[dict[str, Any]]:
+    """What the log cannot tell, as notes ``{kind, parameters, message, ...}``:
+
+    - ``no_information``: a parameter whose column of the residual Jacobian ``Jt``
+      (n_r, n_P; the free initial states first, then the parameters) is zero: the log
+      does not depend on it;
+    - ``undetermined``: a combination of the estimated quantities along which the
+      residuals do not change to first order (a singular value of the column-normalised
+      Jacobian below :data:`RANK_TOL` of the largest); its entries are given;
+    - ``inseparable``: a pair of parameters with |correlation| > :data:`CORRELATION_LIMIT`;
+    - ``at_bound``: a parameter that ends at its lower or upper bound.
+    """
+    names = list(free_names) + list(keys)
+    nf = len(free_names)
+    notes: list[dict[str, Any]] = []
+    norms = np.linalg.norm(Jt, axis=0)
+    top = max(float(norms.max(initial=0.0)), 1e-300)
+    silent = [j for j in range(len(names)) if norms[j] <= NO_INFORMATION_TOL * top]
+    for j in silent:
+        if j >= nf:
+            notes.append({"kind": "no_information", "parameters": [names[j]], "undetermined": [names[j]],
+                          "message": f"{names[j]}: the log carries no information about it (the fit's "
+                                     "residuals do not depend on it); its value stays at the initial guess"})
+    live = [j for j in range(len(names)) if j not in silent]
+    if live:
+        A = Jt[:, live] / norms[live]
+        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
+        for m in np.flatnonzero(sv < RANK_TOL * sv.max()):
+            v = Vt[m] / np.max(np.abs(Vt[m]))
+            combo = {names[live[j]]: float(v[j]) for j in range(len(live)) if abs(v[j]) > 0.05}
+            involved = [k for k in combo if k in keys]
+            if not involved:
+                continue
+            text = " + ".join(f"{c:+.3g} d[{k}]" for k, c in combo.items())
+            notes.append({"kind": "undetermined", "parameters": involved, "combination": combo,
+                          "undetermined": involved,
+                          "message": f"the log does not determine the combination {text} (relative changes; "
+                                     f"singular value {sv[m] / sv.max():.2g} of the largest): "
+                                     f"{', '.join(involved)} cannot be separated"})
+    n = len(keys)
+    for a in range(n):
+        for b in range(a + 1, n):
+            rho = corr[a, b]
+            if np.isfinite(rho) and abs(rho) > CORRELATION_LIMIT:
+                notes.append({"kind": "inseparable", "parameters": [keys[a], keys[b]], "correlation": float(rho),
+                              "message": f"{keys[a]} and {keys[b]} are not separated by the log: correlation "
+                                         f"{rho:+.6f} (their estimates trade off against each other)"})
+    for j, key in enumerate(keys):
+        for side, bound in (("lower", lo[j]), ("upper", hi[j])):
+            if math.isfinite(bound) and abs(theta[j] - bound) <= BOUND_TOL * max(abs(bound), scale[j]):
+                notes.append({"kind": "at_bound", "parameters": [key], "bound": side, "value": float(bound),
+                              "message": f"{key} ends at its {side} bound {bound:g}: the log pulls it beyond; its "
+                                         "std is that of a free parameter and does not account for the bound"})
+    return notes
+
+
+def identify(problem: Problem | str | os.PathLike, log: MeasuredLog | str | os.PathLike | None = None, *,
+             overrides: dict | None = None, progress: Callable[[str], None] | None = None,
+             should_stop: Callable[[], bool] | None = None, replay: bool = True) -> IdentifyResult:
+    """Identify the parameters named in a problem's ``identify`` section from a measured
+    log, and estimate the reactions along the fitted motion.
+
+    Parameters
+    ----------
+    problem : Problem, or a problem file or the name of a shipped problem
+    log : MeasuredLog or path, optional
+        Default: the section's ``log``, relative to the problem file.
+    overrides, progress, should_stop : see :class:`Identifier`.
+
+    Returns
+    -------
+    IdentifyResult
+        ``success`` and ``status`` are IPOPT's; :meth:`IdentifyResult.save` writes the folder
+        that ``gaussopt identify --out`` writes.
+    """
+    if not isinstance(problem, Problem):
+        problem = load_problem(problem)
+    if log is None:
+        log = default_log_path(problem)
+    return Identifier(problem, log, overrides=overrides, progress=progress, should_stop=should_stop).solve(replay=replay)
+
+
+def default_log_path(problem: Problem) -> Path:
+    """The log a problem's ``identify.log`` names, relative to the problem file.
+
+    Raises
+    ------
+    IdentifyError
+        Without an ``identify`` section or a ``log`` in it."""
+    spec = problem.identify
+    if spec is None:
+        raise IdentifyError(f"{problem.source}: identify: missing required key (`identify` needs an identify section)")
+    if spec.log is None:
+        raise IdentifyError(f"{problem.source}: identify.log: missing: give the log with --log or as identify.log")
+    p = Path(spec.log)
+    return p if p.is_absolute() else Path(problem.source).parent / p
+
