@@ -278,18 +278,7 @@ class Identifier:
         nz = 9 if wheel_angles else 7
         self.state_names = tuple(STATE_NAMES) + (WHEEL_ANGLES if wheel_angles else ())
         self.free0 = self._free_initial_states(nz)
-        # the measurements at the nodes, and their weights (0: no sample)
-        nm = len(spec.measured)
-        self.Y = np.zeros((nm, N + 1))
-        self.W = np.zeros((nm, N + 1))
-        self.samples: dict[str, int] = {}
-        for a, c in enumerate(spec.measured):
-            v = log.columns[c]
-            ok = np.isfinite(v)
-            self.Y[a, self.row_node[ok]] = v[ok]
-            self.W[a, self.row_node[ok]] = 1.0 / spec.noise[c]
-            self.samples[c] = int(ok.sum())
-        self.n_obs = int(sum(self.samples.values()))
+        self._fill_measurements()
         n_est = len(self.free0) + len(self.keys)
         if self.n_obs <= n_est:
             raise IdentifyError(
@@ -329,6 +318,37 @@ class Identifier:
                                       "iteration_callback": self._progress})
         self.setup_time_s = time.perf_counter() - t0
         self._qp = None
+
+    def set_log(self, log: MeasuredLog) -> None:
+        """Fit another log of the same structure (the same rows and measured columns) with
+        the NLP already built: its voltages and samples become the NLP's parameters.
+
+        Raises
+        ------
+        IdentifyError
+            If the log's times or columns differ from the ones the fit was built for.
+        """
+        if log.rows != self.log.rows or not np.array_equal(log.t, self.log.t):
+            raise IdentifyError(f"{log.source}: expected the rows of {self.log.source} (the fit was built for them)")
+        if any(c not in log.columns for c in self.spec.measured):
+            raise IdentifyError(f"{log.source}: expected the measured columns {', '.join(self.spec.measured)}")
+        self.log = replace(log, hold=self.spec.voltage_hold)
+        _, _, self.Ua, self.Ub = _grid(self.log, self.spec.max_step)
+        self._fill_measurements()
+
+    def _fill_measurements(self) -> None:
+        """The measurements at the nodes, and their weights 1/std (0: no sample)."""
+        nm, N = len(self.spec.measured), self.N
+        self.Y = np.zeros((nm, N + 1))
+        self.W = np.zeros((nm, N + 1))
+        self.samples: dict[str, int] = {}
+        for a, c in enumerate(self.spec.measured):
+            v = self.log.columns[c]
+            ok = np.isfinite(v)
+            self.Y[a, self.row_node[ok]] = v[ok]
+            self.W[a, self.row_node[ok]] = 1.0 / self.spec.noise[c]
+            self.samples[c] = int(ok.sum())
+        self.n_obs = int(sum(self.samples.values()))
 
     # ---- set-up helpers ----------------------------------------------------------------
     def _free_initial_states(self, nz: int) -> tuple[int, ...]:
@@ -454,12 +474,15 @@ class Identifier:
         w = np.array(sol["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
+        interrupted = status == "User_Requested_Stop"
+        if interrupted:
+            status, success = "interrupted", False
         t2 = time.perf_counter()
         fit = self._evaluate(w, par, lo, hi)
         t_post = time.perf_counter() - t2
         result = IdentifyResult(
             name=self.problem.name, source=self.problem.source, log=self.log.source, success=success,
-            status=status, interrupted=status == "User_Requested_Stop",
+            status=status, interrupted=interrupted,
             iterations=int(stats.get("iter_count", -1)), settings=self.spec, keys=self.keys,
             ipopt_options=dict(self.ipopt_options), problem_raw=self.problem.raw,
             rows=self.log.rows, intervals=self.N, samples=dict(self.samples), **fit,
@@ -509,7 +532,7 @@ class Identifier:
         std_theta = std[nf:]
         corr = corr_all[nf:, nf:]
         notes = identifiability(Jt, self.keys, [self.state_names[k] for k in self.free0], corr, theta, lo, hi,
-                                sc.theta)
+                                sc.theta, sc.z[list(self.free0)])
         for note in notes:
             for name in note.get("undetermined", ()):
                 if name in self.keys:
@@ -660,20 +683,37 @@ def _full_state(z: np.ndarray, phi: np.ndarray, l: float, r: float) -> np.ndarra
 
 
 def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: np.ndarray, lo: np.ndarray,
-                    hi: np.ndarray, scale: np.ndarray) -> list[dict[str, Any]]:
-    """What the log cannot tell, as notes ``{kind, parameters, message, ...}``:
+                    hi: np.ndarray, scale: np.ndarray, free_scale: np.ndarray | None = None) -> list[dict[str, Any]]:
+    """What the log cannot tell, as notes ``{kind, parameters, message, ...}``.
 
-    - ``no_information``: a parameter whose column of the residual Jacobian ``Jt``
-      (n_r, n_P; the free initial states first, then the parameters) is zero: the log
-      does not depend on it;
-    - ``undetermined``: a combination of the estimated quantities along which the
-      residuals do not change to first order (a singular value of the column-normalised
-      Jacobian below :data:`RANK_TOL` of the largest); its entries are given;
-    - ``inseparable``: a pair of parameters with |correlation| > :data:`CORRELATION_LIMIT`;
-    - ``at_bound``: a parameter that ends at its lower or upper bound.
+    Parameters
+    ----------
+    Jt : (n_r, n_P)
+        The weighted residuals' Jacobian along the collocation equations, with respect to
+        the scaled estimated quantities: the free initial states (``free_names``), then the
+        parameters (``keys``).
+    corr : (ntheta, ntheta)
+        The parameters' correlation matrix.
+    theta, lo, hi, scale : (ntheta,)
+        The fitted values, bounds and scales (physical = scale * scaled) of the parameters.
+    free_scale : (nfree,), optional
+        The scales of the free initial states (default 1).
+
+    Returns
+    -------
+    list of dict
+        ``no_information``: a parameter whose column of ``Jt`` is zero (the log does not
+        depend on it); ``undetermined``: a combination of the estimated quantities along
+        which the residuals do not change to first order (a singular value of the
+        column-normalised Jacobian below :data:`RANK_TOL` of the largest), given as
+        ``combination``: relative changes d theta / theta of the parameters (absolute
+        changes of the initial states), the largest 1; ``inseparable``: a pair of
+        parameters with |correlation| > :data:`CORRELATION_LIMIT`; ``at_bound``: a parameter
+        that ends at its lower or upper bound.
     """
     names = list(free_names) + list(keys)
     nf = len(free_names)
+    fs = np.ones(nf) if free_scale is None else np.asarray(free_scale, dtype=float)
     notes: list[dict[str, Any]] = []
     norms = np.linalg.norm(Jt, axis=0)
     top = max(float(norms.max(initial=0.0)), 1e-300)
@@ -682,23 +722,35 @@ def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: n
         if j >= nf:
             notes.append({"kind": "no_information", "parameters": [names[j]], "undetermined": [names[j]],
                           "message": f"{names[j]}: the log carries no information about it (the fit's "
-                                     "residuals do not depend on it); its value stays at the initial guess"})
+                                     "residuals do not depend on it); its value is where the solver left it, "
+                                     "not an estimate"})
     live = [j for j in range(len(names)) if j not in silent]
     if live:
         A = Jt[:, live] / norms[live]
         _, sv, Vt = np.linalg.svd(A, full_matrices=False)
         for m in np.flatnonzero(sv < RANK_TOL * sv.max()):
-            v = Vt[m] / np.max(np.abs(Vt[m]))
-            combo = {names[live[j]]: float(v[j]) for j in range(len(live)) if abs(v[j]) > 0.05}
-            involved = [k for k in combo if k in keys]
-            if not involved:
+            d_scaled = Vt[m] / norms[live]
+            change = {}
+            for j, dv in zip(live, d_scaled):
+                if j < nf:
+                    change[names[j]] = dv * fs[j]
+                else:
+                    k = j - nf
+                    change[names[j]] = dv * scale[k] / theta[k] if theta[k] else dv * scale[k]
+            big = max(abs(v) for k, v in change.items() if k in keys) if any(k in keys for k in change) else 0.0
+            if big == 0.0:
                 continue
-            text = " + ".join(f"{c:+.3g} d[{k}]" for k, c in combo.items())
+            combo = {k: float(v / big) for k, v in change.items() if abs(v) > 0.05 * big}
+            involved = [k for k in combo if k in keys]
+            sym = {k: IDENTIFIABLE.get(k, k) for k in combo}
+            lhs = " : ".join(f"d{sym[k]}" + (f"/{sym[k]}" if k in keys else "") for k in combo)
+            rhs = " : ".join(f"{c:+.3g}" for c in combo.values())
             notes.append({"kind": "undetermined", "parameters": involved, "combination": combo,
                           "undetermined": involved,
-                          "message": f"the log does not determine the combination {text} (relative changes; "
-                                     f"singular value {sv[m] / sv.max():.2g} of the largest): "
-                                     f"{', '.join(involved)} cannot be separated"})
+                          "message": f"the log does not determine {', '.join(involved)}: the residuals do not "
+                                     f"change when they move together as {lhs} = {rhs} (singular value "
+                                     f"{sv[m] / sv.max():.2g} of the largest); only what is across that "
+                                     "direction is determined"})
     n = len(keys)
     for a in range(n):
         for b in range(a + 1, n):

@@ -39,7 +39,7 @@ from typing import Any, Union
 import numpy as np
 
 from ..problem import DESCRIBE_UNITS, Problem, ProblemError, parse_problem
-from . import plotting
+from . import plotting, report_identify
 from .files import atomic_write, read_csv
 
 __all__ = [
@@ -680,6 +680,10 @@ def write_report(run_dir: str | os.PathLike[str]) -> Report:
         If the folder is missing, incomplete or unreadable (see :func:`load_run`).
     """
     t0 = time.perf_counter()
+    # ---- identify folders (issue 16): their own blocks (report_identify), the same pages --
+    if report_identify.folder_kind(run_dir) == report_identify.KIND:
+        return _write_identify_report(Path(run_dir), t0)
+    # ---- end of identify folders ----------------------------------------------------------
     run = load_run(run_dir)
     folder = run.path
     drawn = []
@@ -703,3 +707,24 @@ def write_report(run_dir: str | os.PathLike[str]) -> Report:
         html=html_path, markdown=md_path, figures=tuple(drawn),
         images=tuple(folder / name for name in images), wall_time_s=time.perf_counter() - t0,
     )
+
+
+# ---- identify folders (issue 16) ------------------------------------------------------------
+
+
+def _write_identify_report(folder: Path, t0: float) -> Report:
+    """:func:`write_report` for an identify folder: the blocks of
+    :func:`gaussopt.output.report_identify.identify_report`, rendered as for a run."""
+    try:
+        run = report_identify.load_identify(folder)
+        drawn = report_identify.draw_figures(run)
+    except report_identify.IdentifyFolderError as exc:
+        raise ReportError(str(exc)) from None
+    images = [n for n in report_identify.FIGURES if _is_png(folder / n)]
+    kinds = {"Heading": Heading, "Paragraph": Paragraph, "Table": Table, "Image": Image}
+    blocks = report_identify.identify_report(run, images, kinds)
+    page, md = render_html(blocks, folder), render_markdown(blocks)
+    html_path = atomic_write(folder / HTML_NAME, lambda fh: fh.write(page))
+    md_path = atomic_write(folder / MARKDOWN_NAME, lambda fh: fh.write(md))
+    return Report(html=html_path, markdown=md_path, figures=tuple(drawn),
+                  images=tuple(folder / n for n in images), wall_time_s=time.perf_counter() - t0)

@@ -1,0 +1,72 @@
+"""``gaussopt identify``: robot parameters and the reactions along the motion, from a
+measured log."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal
+from .folders import write_report_of
+
+
+def add_parser(sub) -> None:
+    idf = sub.add_parser("identify", help="identify robot parameters and the reactions from a measured log")
+    idf.add_argument("problem", help="problem file with an identify section, or a shipped problem name")
+    idf.add_argument("--log", default=None,
+                     help="the measured log (CSV: t, U1, U2 and measured columns; default: identify.log)")
+    idf.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    idf.add_argument("--no-plots", action="store_true", help="write the CSV, JSON and YAML files only")
+    idf.add_argument("--report", action="store_true", help="then write report.html and report.md into the folder")
+    idf.add_argument("--verbose", action="store_true", help="one line per IPOPT iteration")
+    idf.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    idf.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from ..estimation import IdentifyError, Identifier, LogError
+    from ..estimation.identify import default_log_path
+    from ..output.files import OutputError, prepare_output_dir
+    from ..problem import load_problem, resolve_problem
+
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.identify is None:
+        raise BadInput(f"{problem.source}: identify: missing: `identify` needs an identify section")
+    try:
+        log = Path(args.log) if args.log else default_log_path(problem)
+        out = prepare_output_dir(Path(args.out) if args.out else Path("runs") / problem.name)
+    except (IdentifyError, OutputError) as exc:
+        raise BadInput(str(exc)) from None
+    progress = None
+    if args.verbose:
+        progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
+    elif not args.quiet and sys.stderr.isatty():
+        progress = LineInPlace(sys.stderr)
+    with StopOnSignal() as stop:
+        try:
+            result = Identifier(problem, log, progress=progress, should_stop=stop).solve()
+        except (LogError, IdentifyError) as exc:
+            raise BadInput(str(exc)) from None
+        finally:
+            if isinstance(progress, LineInPlace):
+                progress.close()
+        result.save(out, plots=not args.no_plots)
+    if not args.quiet:
+        est = "; ".join(f"{k.split('.', 1)[1]} = {v['value']:.6g} +- {v['std']:.2g}"
+                        for k, v in result.parameters.items())
+        rms = ", ".join(f"{c} {v:.3g}" for c, v in result.residual_rms.items())
+        print(f"{problem.name}: {result.status} in {result.iterations} iterations, "
+              f"{result.timings.get('solve', 0.0):.2f} s; {est}; residual rms {rms} -> {out}")
+    for note in result.identifiability:
+        print(f"gaussopt: identify: note: {note['message']}", file=sys.stderr)
+    if args.report and not result.interrupted:
+        write_report_of(out, args.quiet)
+    if result.interrupted:
+        print(f"gaussopt: interrupted after {result.iterations} iterations; the last iterate is in {out} "
+              "(summary.json says complete: false)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not result.success:
+        print(f"gaussopt: the fit failed: IPOPT: {result.status} after {result.iterations} iterations; "
+              f"the last iterate is in {out}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK

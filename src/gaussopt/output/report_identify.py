@@ -1,0 +1,261 @@
+"""The report of an identify folder (``gaussopt identify --out``): the fit and the
+estimated reactions, as the blocks of :mod:`gaussopt.output.report`.
+
+:func:`gaussopt.output.report.write_report` hands a folder whose ``summary.json`` says
+``"kind": "identify"`` to :func:`identify_report`, with its block types (``Heading``,
+``Paragraph``, ``Table``, ``Image``) as ``blocks``: this module cannot import them, since
+``report`` imports it (no import circles). It reads the folder, draws the figures that are
+missing and returns the blocks; ``report`` renders them to HTML and Markdown.
+
+The report shows: the fit (IPOPT's status, the residual variance, the replay of the
+fitted robot in the exact simulator), the identified parameters with their standard
+errors, initial guesses and bounds, their correlation matrix, what the log could not tell
+(the identifiability notes), the residuals against the noise, the fitted initial state,
+the figures (measured against fitted, residuals, the reactions along the fit and Gauss's
+Z against eq. 18) and the peaks of the estimated reactions.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import plotting
+from .files import read_csv
+
+KIND = "identify"
+"""The ``kind`` of an identify folder's ``summary.json``."""
+FILES = ("trajectory.csv", "reactions.csv", "summary.json")
+FIGURES = ("fit.png", "residuals.png", "reactions.png", "gauss_Z.png")
+"""The figures the report shows (drawn here when missing; ``gauss_Z.png`` always)."""
+REACTION_PEAKS = (
+    ("R12", "|R12| = hypot(R12_x, R12_y), wheels on the platform at A (eq. 19)", "N"),
+    ("M12", "|M12|, their moment about A", "N m"),
+    ("F_lat", "|F_lat|, ground's lateral force on the axle", "N"),
+    ("F_trac1", "|F_trac1|, traction on wheel 1 (right)", "N"),
+    ("F_trac2", "|F_trac2|, traction on wheel 2 (left)", "N"),
+)
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+class IdentifyFolderError(ValueError):
+    """An identify folder is missing a file or holds a malformed one (one line naming it)."""
+
+
+@dataclass(frozen=True)
+class IdentifyFolder:
+    """The content of an identify folder, read and checked."""
+
+    path: Path
+    trajectory: dict[str, np.ndarray] = field(repr=False)
+    """``trajectory.csv``: the fitted columns and ``<c>_measured`` (nt,) each."""
+    reactions: dict[str, np.ndarray] = field(repr=False)
+    summary: dict[str, Any] = field(repr=False)
+
+    @property
+    def measured(self) -> list[str]:
+        return list(self.summary.get("residual_rms", {}))
+
+
+def folder_kind(folder: str | os.PathLike[str]) -> str | None:
+    """``summary.json``'s ``kind`` in a folder, or None (no such file, no such key)."""
+    try:
+        data = json.loads((Path(folder) / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return data.get("kind") if isinstance(data, dict) else None
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
+    """Read an identify folder.
+
+    Raises
+    ------
+    IdentifyFolderError
+        A missing or unreadable file, a missing column or key, tables of different length.
+    """
+    path = Path(folder)
+    missing = [n for n in FILES if not (path / n).is_file()]
+    if missing:
+        raise IdentifyFolderError(f"{path}: not a complete identify folder: missing {', '.join(missing)} "
+                                  f"(write one with `gaussopt identify PROBLEM --out {path}`)")
+    try:
+        summary = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise IdentifyFolderError(f"{path / 'summary.json'}: unreadable: {_one_line(exc)}") from None
+    for key in ("parameters", "residual_rms", "status", "noise"):
+        if not isinstance(summary, dict) or key not in summary:
+            raise IdentifyFolderError(f"{path / 'summary.json'}: incomplete: missing key {key!r}")
+    tables = {}
+    for name in ("trajectory.csv", "reactions.csv"):
+        try:
+            tables[name] = read_csv(path / name)
+        except (OSError, ValueError, KeyError) as exc:
+            raise IdentifyFolderError(f"{path / name}: unreadable: {_one_line(exc)}") from None
+    traj, reac = tables["trajectory.csv"], tables["reactions.csv"]
+    needs = ["t", "x", "y", "psi", "V", "Omega", "i1", "i2", "U1", "U2", "stuck1", "stuck2"]
+    needs += [c for m in summary["residual_rms"] for c in (m, f"{m}_measured")]
+    lack = [k for k in needs if k not in traj]
+    if lack:
+        raise IdentifyFolderError(f"{path / 'trajectory.csv'}: incomplete: missing columns {', '.join(lack)}")
+    lack = [k for k in ("t", "Z", "Z_eq18", "F_lat", "F_trac1", "F_trac2", "R12_x", "R12_y", "M12",
+                        "M_fr1", "M_fr2") if k not in reac]
+    if lack:
+        raise IdentifyFolderError(f"{path / 'reactions.csv'}: incomplete: missing columns {', '.join(lack)}")
+    if len(traj["t"]) != len(reac["t"]) or len(traj["t"]) < 2:
+        raise IdentifyFolderError(f"{path / 'reactions.csv'}: incomplete: {len(reac['t'])} rows, "
+                                  f"trajectory.csv has {len(traj['t'])} (at least 2 needed)")
+    return IdentifyFolder(path=path, trajectory=traj, reactions=reac, summary=summary)
+
+
+def _is_png(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(8) == _PNG_MAGIC
+    except OSError:
+        return False
+
+
+def draw_figures(run: IdentifyFolder) -> list[Path]:
+    """Draw the figures of :data:`FIGURES` that the folder lacks, and ``gauss_Z.png``."""
+    folder, drawn = run.path, []
+    if not all(_is_png(folder / n) for n in ("fit.png", "residuals.png", "reactions.png")):
+        drawn += plotting.plot_identify(run.trajectory, run.reactions, run.measured, run.summary["noise"], folder)
+    drawn.append(plotting.plot_gauss(run.reactions, folder / "gauss_Z.png"))
+    return drawn
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return "n/a" if not math.isfinite(value) else f"{float(value):.6g}"
+    return str(value)
+
+
+def _num(value: Any) -> float:
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+
+
+def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[str, Any]) -> list:
+    """The report's blocks, in order.
+
+    Parameters
+    ----------
+    run : IdentifyFolder
+    images : the image files present in the folder (names); only these are shown
+    blocks : mapping
+        The block types of :mod:`gaussopt.output.report` under their names ``Heading``,
+        ``Paragraph``, ``Table``, ``Image``.
+    """
+    H, P, T, I = blocks["Heading"], blocks["Paragraph"], blocks["Table"], blocks["Image"]
+    s = run.summary
+    name = s.get("name", run.path.name)
+    params: Mapping[str, Mapping[str, Any]] = s["parameters"]
+    keys = list(params)
+    rp = [("status (IPOPT)", s.get("status"), ""), ("success", s.get("success"), ""),
+          ("complete", s.get("complete"), ""), ("iterations", s.get("iterations"), ""),
+          ("log rows", s.get("rows"), ""), ("collocation intervals", s.get("intervals"), ""),
+          ("duration", s.get("duration"), "s"), ("voltage hold", s.get("voltage_hold"), ""),
+          ("scheme", f"{s.get('scheme')} {s.get('degree')}", ""),
+          ("initial state", s.get("initial_state_mode"), ""),
+          ("residual variance s^2 (1 if the noise stds are right)", s.get("residual_variance"), "-"),
+          ("degrees of freedom", s.get("degrees_of_freedom"), ""),
+          ("friction sign smoothing eps", s.get("friction_smoothing_rad_s"), "rad/s"),
+          ("max collocation defect", s.get("max_constraint_violation"), "(scaled)"),
+          ("replay in the exact simulator: max position deviation", s.get("replay_max_deviation_m"), "m"),
+          ("replay: max heading deviation", s.get("replay_max_heading_deviation_rad"), "rad"),
+          ("solve time", (s.get("timings_s") or {}).get("solve"), "s")]
+    out: list = [
+        H(f"gaussopt report: {name} (identification)", level=1),
+        P(f"Problem file: {s.get('source', '')}. Log: {s.get('log', '')}. Folder: {run.path}."),
+        H("Fit", anchor="fit-section"),
+        T("fit", ("item", "value", "unit"), tuple((k, _fmt(v), u) for k, v, u in rp if v is not None), numeric=(1,)),
+        H("Identified parameters", anchor="parameters-section"),
+    ]
+    rows, data = [], []
+    for k, v in params.items():
+        lo, hi = _num(v.get("lower")), _num(v.get("upper"))
+        bounds = f"[{_fmt(lo)}, {_fmt(hi) if math.isfinite(hi) else 'inf'}]"
+        std = _num(v.get("std"))
+        rel = abs(std / _num(v.get("value"))) if _num(v.get("value")) else math.nan
+        rows.append((k, str(v.get("symbol", "")), _fmt(v.get("initial")), _fmt(v.get("value")),
+                     _fmt(std) if v.get("std") is not None else "inf (undetermined)", _fmt(100 * rel),
+                     str(v.get("unit", "")), bounds, _fmt(bool(v.get("at_bound")))))
+        data.append({"key": k, "value": repr(v.get("value")), "std": repr(v.get("std"))})
+    out.append(T("parameters", ("key", "symbol", "initial guess", "value", "std", "std [%]", "unit", "bounds",
+                                "at bound"), tuple(rows), numeric=(2, 3, 4, 5), row_data=tuple(data),
+                 note="std: the standard error from the fit's Jacobian at the optimum, scaled by the residual "
+                      "variance s^2."))
+    corr = s.get("correlation") or []
+    sym = [str(params[k].get("symbol", k)) for k in keys]
+    crow = tuple((sym[a], *(_fmt(_num(c)) for c in corr[a])) for a in range(min(len(corr), len(keys))))
+    out += [H("Correlation of the parameters", anchor="correlation-section"),
+            T("correlation", ("", *sym), crow, numeric=tuple(range(1, len(sym) + 1)))]
+    notes = s.get("identifiability") or []
+    out.append(H("Identifiability", anchor="identifiability-section"))
+    if notes:
+        out += [P(str(n.get("message", ""))) for n in notes]
+    else:
+        out.append(P("The log determines every identified parameter: no combination is left undetermined, no "
+                     f"pair has |correlation| above 0.99, and none ends at a bound."))
+    rrows = []
+    for c, v in s["residual_rms"].items():
+        sd = _num(s["noise"].get(c))
+        rrows.append((c, _fmt(v), _fmt(sd), _fmt(_num(v) / sd if sd else math.nan),
+                      str((s.get("residual_units") or {}).get(c, "")), _fmt((s.get("samples") or {}).get(c))))
+    out += [H("Residuals", anchor="residuals-section"),
+            T("residuals", ("column", "rms of fitted - measured", "noise std", "rms / std", "unit", "samples"),
+              tuple(rrows), numeric=(1, 2, 3, 5))]
+    irows = tuple((n, _fmt(v.get("value")), _fmt(v.get("std")) if v.get("fitted") else "given",
+                   "yes" if v.get("fitted") else "no") for n, v in (s.get("initial_state") or {}).items())
+    out += [H("Initial state", anchor="initial-section"),
+            T("initial", ("state", "value", "std", "fitted"), irows, numeric=(1, 2))]
+    captions = {
+        "fit.png": ("Measured and fitted", "Each measured column against the fitted model, driven by the logged voltages."),
+        "residuals.png": ("Residuals", "Fitted minus measured, with the band of +-1 noise std that weights each column."),
+        "reactions.png": ("Estimated reactions", "The reactions along the fitted motion, read off the step QP's "
+                          "multipliers at the fitted states: traction, lateral force, R12 and M12 (eq. 19), rolling "
+                          "friction moments."),
+        "gauss_Z.png": ("Gauss's Z and eq. 18", "Z at the minimum against 1/2 sum R_i^2/m_i from the multipliers, "
+                        "along the fit."),
+    }
+    have = set(images)
+    out.append(H("Figures", anchor="figures-section"))
+    for fname in FIGURES:
+        if fname in have:
+            title, cap = captions[fname]
+            out += [H(title, level=3), I(fname, title, cap)]
+    r, t = run.reactions, run.reactions["t"]
+    prow, pdata = [], []
+    for key, label, unit in REACTION_PEAKS:
+        v = np.hypot(r["R12_x"], r["R12_y"]) if key == "R12" else np.abs(r[key])
+        k = int(np.nanargmax(np.where(np.isfinite(v), v, -np.inf)))
+        rms = float(np.sqrt(np.nanmean(v**2)))
+        prow.append((label, _fmt(float(v[k])), _fmt(rms), unit, _fmt(float(t[k]))))
+        pdata.append({"key": key, "value": repr(float(v[k])), "t": repr(float(t[k]))})
+    out += [H("Estimated reactions", anchor="reactions-section"),
+            T("peaks", ("quantity", "peak", "rms", "unit", "at t [s]"), tuple(prow), numeric=(1, 2, 4),
+              row_data=tuple(pdata), note="Along the fitted trajectory on the log's rows.")]
+    eb = s.get("energy_balance") or {}
+    if eb:
+        erows = tuple((k, _fmt(v), "J" if k != "relative_residual" else "-") for k, v in eb.items())
+        out += [H("Energy balance along the fit", anchor="energy-section"),
+                T("energy", ("term", "value", "unit"), erows, numeric=(1,),
+                  note="The powers integrated along the collocation polynomial; the residual is the quadrature's.")]
+    return out
