@@ -41,7 +41,6 @@ import yaml
 
 from gaussopt.cli import main
 from gaussopt.estimation import IdentifyError, Identifier, LogError, MeasuredLog, read_log
-from gaussopt.estimation import identify as identify_mod
 from gaussopt.estimation.identify import identifiability, robot_with
 from gaussopt.output.files import read_csv
 from gaussopt.problem import ProblemError, load_problem, parse_problem, resolve_problem

@@ -1,11 +1,12 @@
 # identify_demo: identify the road resistance (mu_n, mu_b), the motor constant c and the
 # winding resistance R of the default robot from a 12 s log sampled at 100 Hz, and estimate
 # the reactions the robot carried along the logged motion (`gaussopt identify identify_demo`).
-# The log, identify_demo.csv next to this file, was made by scripts/make_identify_log.py: the
-# voltages below driven through the simulator with the true values (mu_n = 5 N s/m,
-# mu_b = 1 N m s, c = 0.05 V s/rad, R = 1 ohm: the seed's default robot), sampled every
-# 10 ms, with seeded Gaussian noise of 1 mm on x, y, 2 mrad on psi and 0.03 A on i1, i2.
-# The robot below holds the known values and, for the four unknowns, the initial guesses.
+# The log, identify_demo.csv next to this file, was made by scripts/make_identify_log.py:
+# the voltages below driven through the simulator (RK4 at 0.5 ms) with the true values
+# mu_n = 5 N s/m, mu_b = 1 N m s, c = 0.05 V s/rad, R = 1 ohm (the seed's default robot),
+# sampled every 10 ms, with seeded Gaussian noise of 1 mm on x, y, 2 mrad on psi and
+# 0.03 A on i1, i2. The robot below holds the known values and, for the four unknowns,
+# the initial guesses.
 # Units (SI): as in seed_turn.yaml; noise stds in the unit of their column.
 
 name: identify_demo
@@ -39,7 +40,7 @@ voltages:   # the excitation that the log records (each row holds until the next
   - {t: 10.3, U1: 8.6, U2: 1.5}
   - {t: 11.0, U1: 9.5, U2: 1.7}
   - {t: 11.5, U1: 11.8, U2: 11.4}
-simulation: {duration: 12.0, dt: 0.001}
+simulation: {duration: 12.0, dt: 0.0005}   # 0.5 ms: 21 voltage steps against L/R = 5 ms
 identify:
   log: identify_demo.csv
   parameters: [robot.resistance.linear, robot.resistance.angular,
