@@ -35,6 +35,10 @@ SUBPROCESS_TIMEOUT_S = 300
 """Only there so that a hang fails instead of blocking CI."""
 Z_MAX = 4.0
 """The demo's estimates lie within this many of their standard errors of the truth."""
+SIMULATE_LOG_REL_TOL = 2e-3
+"""A noise-free log with the demo's rolling friction: the smooth friction sign costs a few
+1e-4 where the robot starts from rest (its wheels are held for the first milliseconds),
+measured 4.7e-4 on mu_n; the simulator's RK4 at 4 ms adds less."""
 
 
 def stderr_lines(text: str) -> list[str]:
@@ -319,3 +323,24 @@ def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     assert s["complete"] is False and s["status"] == "interrupted" and s["success"] is False
     assert (out / "trajectory.csv").is_file() and (out / "reactions.csv").is_file()
     assert "interrupted" in err and "Traceback" not in err
+
+
+def test_a_simulate_folder_is_a_log(tmp_path, capsys):
+    """trajectory.csv of `gaussopt simulate` records the voltages as a zero-order hold on
+    its rows: it is a log as it stands. Simulated with the true robot (no noise), fitted
+    from the demo's guesses: the true values come back, to SIMULATE_LOG_REL_TOL."""
+    data = yaml.safe_load(DEMO.read_text(encoding="utf-8"))
+    data["robot"]["resistance"] = {"linear": 5.0, "angular": 1.0}
+    data["robot"]["motors"].update(constant=0.05, resistance=1.0)
+    data["voltages"] = data["voltages"][:6]
+    data["simulation"] = {"duration": 3.0, "dt": 0.004}
+    truth = tmp_path / "truth.yaml"
+    truth.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    assert main(["simulate", str(truth), "--out", str(tmp_path / "sim"), "--no-plots", "--quiet"]) == 0
+    out = tmp_path / "fit"
+    assert main(["identify", "identify_demo", "--log", str(tmp_path / "sim" / "trajectory.csv"),
+                 "--out", str(out), "--no-plots", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    for key, true in TRUE.items():
+        assert abs(s["parameters"][key]["value"] / true - 1.0) < SIMULATE_LOG_REL_TOL, (key, s["parameters"][key])
+    assert s["samples"]["x"] == 751 and s["rows"] == 751

@@ -77,6 +77,7 @@ DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
     "mumps_permuting_scaling": 0,
     "mumps_pivot_order": 6,
+    "mumps_mem_percent": 50,
     "mu_strategy": "adaptive",
     "nlp_scaling_method": "none",
     "acceptable_tol": 1e-6,
@@ -87,7 +88,11 @@ DEFAULT_IPOPT: dict[str, Any] = {
 As for ``optimize`` (:data:`gaussopt.optimal.optimizer.DEFAULT_IPOPT`), but with MUMPS's
 QAMD ordering (``mumps_pivot_order 6``, which detects quasi-dense rows): measured on the
 12 s and 60 s logs of ``scripts/bench_identify.py``, it factorises the fit's KKT systems
-in less time than AMF (2) or the automatic choice."""
+in less time than AMF (2) or the automatic choice. ``mumps_mem_percent 50`` (IPOPT's
+default is 1000): MUMPS reserves half again its estimated workspace instead of eleven
+times it; on a 30 s log the process's peak virtual memory falls from 1.39 to 0.77 GB,
+with the same resident memory, iterations and time (IPOPT enlarges the workspace if a
+factorisation needs more)."""
 
 CORRELATION_LIMIT = 0.99
 """Pairs of parameters with |correlation| above this are reported as not separable by the
@@ -100,11 +105,12 @@ NO_INFORMATION_TOL = 1e-12
 parameter the log carries no information about."""
 BOUND_TOL = 1e-6
 """A parameter within this fraction of its scale from a bound is reported at the bound."""
-BYTES_PER_UNIT = 3400
+BYTES_PER_UNIT = 4600
 """Peak memory of the fit [bytes] per collocation interval, per point of the interval
-and per state or parameter (measured by ``scripts/bench_identify.py``: about 150 kB per
-interval for the Legendre degree 3 fit of seven states and four parameters); with
-:data:`MEMORY_BASE` it sizes :func:`memory_estimate`."""
+and per state or parameter, with :data:`MEMORY_BASE` the size of :func:`memory_estimate`.
+Measured by ``scripts/bench_identify.py`` for the Legendre degree 3 fit of seven states
+and four parameters: about 150 kB of resident and 200 kB of virtual memory per interval
+(the address space is what ``ulimit -v`` limits), linear in the log's length."""
 MEMORY_BASE = 200e6
 """[bytes] the process before the fit (the model, numpy, casadi)."""
 MEMORY_SHARE = 0.8
@@ -265,6 +271,9 @@ class Identifier:
             log = read_log(log, spec.measured, spec.voltage_hold)
         elif log.hold != spec.voltage_hold:
             log = replace(log, hold=spec.voltage_hold)
+        lacking = [c for c in spec.measured if c not in log.columns]
+        if lacking:
+            raise IdentifyError(f"{log.source}: column {lacking[0]!r}: missing (identify.measured lists it)")
         self.log = log
         self.model = model if model is not None else get_model()
         self.keys = spec.parameters
@@ -289,19 +298,17 @@ class Identifier:
         if need > MEMORY_SHARE * have:
             raise IdentifyError(
                 f"{log.source}: {log.rows} rows ({N} collocation intervals): the fit would need about "
-                f"{need / 1e9:.1g} GB, more than the {MEMORY_SHARE * have / 1e9:.1g} GB available; fit a "
+                f"{need / 1e9:.3g} GB, more than the {MEMORY_SHARE * have / 1e9:.3g} GB available; fit a "
                 "shorter part of the log, or one sampled less often")
         # scaling: the path's extent, order-one speeds, currents by their size, parameters by their guesses
         sc_z = np.ones(nz)
         for k, name in enumerate(("x", "y")):
             if name in log.columns and np.isfinite(log.columns[name]).any():
                 sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
-        for k, name in ((5, "i1"), (6, "i2")):
-            if name in log.columns and np.isfinite(log.columns[name]).any():
-                sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
-        for k, name in ((7, "phi1"), (8, "phi2")):
-            if k < nz:
-                sc_z[k] = max(1.0, float(np.nanmax(np.abs(log.columns[name]))))
+        for k, name in ((5, "i1"), (6, "i2"), (7, "phi1"), (8, "phi2")):
+            col = log.columns.get(name)
+            if k < nz and col is not None and np.isfinite(col).any():
+                sc_z[k] = max(1.0, float(np.nanmax(np.abs(col))))
         self.scaling = FitScaling(z=sc_z, theta=np.abs(self.initial_values),
                                   tau_e=problem.robot.electrical_time_constant)
         self.dyn = build_parametric_dynamics(self.model, problem.robot, self.indices, wheel_angles=wheel_angles)
