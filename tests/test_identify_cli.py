@@ -344,3 +344,18 @@ def test_a_simulate_folder_is_a_log(tmp_path, capsys):
     for key, true in TRUE.items():
         assert abs(s["parameters"][key]["value"] / true - 1.0) < SIMULATE_LOG_REL_TOL, (key, s["parameters"][key])
     assert s["samples"]["x"] == 751 and s["rows"] == 751
+
+
+def test_solver_failure_exit_3_keeps_the_last_iterate(tmp_path, capsys):
+    """Two IPOPT iterations are not enough: exit 3, IPOPT's status on one line, and the
+    folder (with its report) holds the last iterate, marked unsuccessful."""
+    p = _problem_with_log(tmp_path, _log_text(), lambda d: d["identify"].update(max_iterations=2))
+    out = tmp_path / "out"
+    assert main(["identify", str(p), "--out", str(out), "--quiet", "--no-plots", "--report"]) == 3
+    lines = stderr_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and "Maximum_Iterations_Exceeded" in lines[0] and str(out) in lines[0], lines
+    s = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert s["success"] is False and s["status"] == "Maximum_Iterations_Exceeded" and s["iterations"] == 2
+    assert s["complete"] is True  # it ran to its end: the solver failed, nobody stopped it
+    assert (out / "trajectory.csv").is_file() and (out / "identified.yaml").is_file()
+    assert (out / "report.md").is_file()
