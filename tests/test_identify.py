@@ -25,13 +25,7 @@ breakaway), sampled at 100 Hz, with seeded Gaussian noise. References and tolera
 
 from __future__ import annotations
 
-import copy
-import json
 import math
-import os
-import signal
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,11 +33,9 @@ import numpy as np
 import pytest
 import yaml
 
-from gaussopt.cli import main
-from gaussopt.estimation import IdentifyError, Identifier, LogError, MeasuredLog, read_log
+from gaussopt.estimation import Identifier, MeasuredLog
 from gaussopt.estimation.identify import identifiability, robot_with
-from gaussopt.output.files import read_csv
-from gaussopt.problem import ProblemError, load_problem, parse_problem, resolve_problem
+from gaussopt.problem import parse_problem, resolve_problem
 from gaussopt.problem.specs import InitialState, VoltageSchedule
 from gaussopt.simulation.reactions import reaction_columns
 from gaussopt.simulation.simulator import Simulator

@@ -20,9 +20,9 @@ import pytest
 import yaml
 
 from gaussopt.cli import main
-from gaussopt.estimation import LogError, read_log
+from gaussopt.estimation import read_log
 from gaussopt.output.files import read_csv
-from gaussopt.problem import ProblemError, load_problem, parse_problem, resolve_problem
+from gaussopt.problem import load_problem, resolve_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 identify_mod = importlib.import_module("gaussopt.estimation.identify")

@@ -66,7 +66,7 @@ from ..optimal.progress import IpoptProgress
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
 from ..problem.sections import robot_value
-from ..problem.specs import IDENTIFIABLE, LOG_UNITS, IdentifySpec, InitialState, Problem
+from ..problem.specs import IDENTIFIABLE, InitialState, Problem
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..simulation.simulator import Simulator, get_model
@@ -764,8 +764,9 @@ def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: n
             rho = corr[a, b]
             if np.isfinite(rho) and abs(rho) > CORRELATION_LIMIT:
                 notes.append({"kind": "inseparable", "parameters": [keys[a], keys[b]], "correlation": float(rho),
-                              "message": f"{keys[a]} and {keys[b]} are not separated by the log: correlation "
-                                         f"{rho:+.6f} (their estimates trade off against each other)"})
+                              "message": f"{keys[a]} and {keys[b]} are barely separated by the log: correlation "
+                                         f"{rho:+.6f} (their estimates trade off against each other; the stds "
+                                         "include it, and a more varied excitation would separate them)"})
     for j, key in enumerate(keys):
         for side, bound in (("lower", lo[j]), ("upper", hi[j])):
             if math.isfinite(bound) and abs(theta[j] - bound) <= BOUND_TOL * max(abs(bound), scale[j]):

@@ -213,7 +213,7 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
         out += [P(str(n.get("message", ""))) for n in notes]
     else:
         out.append(P("The log determines every identified parameter: no combination is left undetermined, no "
-                     f"pair has |correlation| above 0.99, and none ends at a bound."))
+                     "pair has |correlation| above 0.99, and none ends at a bound."))
     rrows = []
     for c, v in s["residual_rms"].items():
         sd = _num(s["noise"].get(c))
