@@ -10,6 +10,16 @@ from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPla
 from .folders import write_report_of
 
 
+class _FitProgress(LineInPlace):
+    """IPOPT's iterations of the fit, redrawn in place on a terminal."""
+
+    def __call__(self, line: str) -> None:
+        text = "identifying: " + " ".join(line.split())
+        self.stream.write("\r  " + text.ljust(self.width))
+        self.width = max(self.width, len(text))
+        self.stream.flush()
+
+
 def add_parser(sub) -> None:
     idf = sub.add_parser("identify", help="identify robot parameters and the reactions from a measured log")
     idf.add_argument("problem", help="problem file with an identify section, or a shipped problem name")
@@ -41,7 +51,7 @@ def run(args) -> int:
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
     elif not args.quiet and sys.stderr.isatty():
-        progress = LineInPlace(sys.stderr)
+        progress = _FitProgress(sys.stderr)
     with StopOnSignal() as stop:
         try:
             result = Identifier(problem, log, progress=progress, should_stop=stop).solve()
