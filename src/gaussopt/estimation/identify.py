@@ -213,9 +213,9 @@ class _Progress(IpoptProgress):
     User_Requested_Stop)."""
 
     def __init__(self, nx, ng, np_, write, should_stop):
+        IpoptProgress.__init__(self, nx, ng, np_, write or (lambda line: None))
         self.quiet = write is None
         self.should_stop = should_stop
-        IpoptProgress.__init__(self, nx, ng, np_, write or (lambda line: None))
 
     def eval(self, arg):
         if self.quiet:

@@ -705,8 +705,16 @@ def parse_problem(data: Any, source: str) -> Problem:
 
 # ---- identify: identification from a measured log (issue 16) ------------------------------
 
-from .robot import PARAM_NAMES  # noqa: E402 - kept with the section it serves
-from .specs import IDENTIFIABLE, INITIAL_STATE_MODES, LOG_HOLDS, LOG_MEASURABLE, IdentifySpec  # noqa: E402
+# the block's own imports (it is self-contained: the schema rewrite may move the others)
+import math  # noqa: E402
+
+from .robot import PARAM_NAMES, Robot  # noqa: E402
+from .schema import (  # noqa: E402
+    Field, ProblemError, check_field, expected, fields, join, mapping, number,
+)
+from .specs import (  # noqa: E402
+    IDENTIFIABLE, INITIAL_STATE_MODES, LOG_HOLDS, LOG_MEASURABLE, SCHEMES, IdentifySpec,
+)
 
 _IDENTIFY_KEYS = ("parameters", "measured", "noise", "bounds", "initial_state", "voltage_hold", "log",
                   "scheme", "degree", "max_step", "friction_smoothing", "max_iterations", "tolerance")
