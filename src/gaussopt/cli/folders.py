@@ -34,7 +34,13 @@ def add_parsers(sub) -> None:
     ani.set_defaults(handler=run_animate)
 
 
-REPORT_KINDS: dict = {}
+def _identify_page(folder):
+    from ..output.report_identify import identify_page
+
+    return identify_page(folder)
+
+
+REPORT_KINDS: dict = {"identify": _identify_page}
 """Page builders of the kinds of folder that the output stage's own table
 (:data:`gaussopt.output.report.REPORT_KINDS`) does not know, by kind (a module of the
 output stage per kind: ``{"track": report_track.track_page}``)."""

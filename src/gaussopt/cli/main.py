@@ -13,7 +13,7 @@ import sys
 
 import gaussopt
 
-from . import completion, folders, optimize, schema, simulate, validate
+from . import completion, folders, identify, optimize, schema, simulate, validate
 from .common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -76,6 +76,7 @@ def parser() -> argparse.ArgumentParser:
     validate.add_parser(sub)
     validate.add_problems_parser(sub)
     folders.add_parsers(sub)
+    identify.add_parser(sub)
     schema.add_parser(sub)
     completion.add_parser(sub, ap)
     return ap
