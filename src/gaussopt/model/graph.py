@@ -477,7 +477,9 @@ def build_model(road_points: int = 2, payload: bool = False) -> Model:
     grid = ca.SX.sym("grid", road_points)
     heights = ca.SX.sym("heights", road_points)
     if road_points > 2:
-        table = ca.interpolant("road", "linear", [road_points], 1)
+        # a binary search for the segment: CasADi's default scans the table from its start
+        # at every lookup (eight per RK4 step); the segment found is the same, so are the numbers
+        table = ca.interpolant("road", "linear", [road_points], 1, {"lookup_mode": ["binary"]})
     else:  # a flat road (the two-point table of no road): no lookup at all
         table = lambda s_, g_, h_: ca.SX(0)  # noqa: E731
     Nr, Fb, hr, hdr, Vr = road_loads(x, xr, P, grid, heights, table, (rp[0], rp[1]) if payload else None)
