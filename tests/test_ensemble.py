@@ -93,6 +93,9 @@ def test_outputs(reference):
     assert header[:4] == ["run", "seed", "success", "status"]
     assert {"F_lat_peak", "R12_peak", "M12_peak", "i1_peak", "i2_peak",
             "x_final", "y_final", "psi_final", "V_final", "wall_time_s"} <= set(header)
+    # what the road changes, and the window of the peaks
+    assert {"N1_peak", "N2_peak", "z_peak", "F_susp_peak", "N1_min", "N2_min", "peak_from_s",
+            "peak_to_s"} <= set(header)
     assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
     assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
     assert all(r[2:4] == ["1", "completed"] for r in rows)
@@ -105,13 +108,23 @@ def test_outputs(reference):
         assert np.all((lo <= bands[f"{q}_mean"] + 1e-12 * (1 + abs(hi))) & (bands[f"{q}_mean"] <= hi + 1e-12 * (1 + abs(hi))))
     assert bands["t"][0] == 0.0 and bands["t"][-1] == pytest.approx(1.0)
     assert len(bands["t"]) <= ens.BAND_POINTS
+    for q in ("N1", "N2", "z", "F_susp"):
+        assert f"{q}_mean" in bands and np.ptp(bands[f"{q}_p95"]) > 0  # the road moves them
     info = json.loads((reference / "ensemble.json").read_text())
     assert (info["runs"], info["seed"], info["workers"], info["failed"]) == (RUNS, SEED, 1, 0)
+    assert (info["complete"], info["status"], info["requested_runs"]) == (True, "completed", RUNS)
     assert info["name"] == "rough_short" and info["wall_time_s"] > 0
+    assert info["steps_per_run"] == 1000 and info["steps_per_s"] > 0
     for q in ens.PEAK_QUANTITIES:
         d = info["peaks"][q]
         assert d["n"] == RUNS and d["min"] <= d["p50"] <= d["max"]
-    for name in ("ensemble_bands.png", "ensemble_peaks.png"):
+    for q in ens.LEAST_QUANTITIES:
+        d = info["least"][q]
+        assert d["n"] == RUNS and d["max"] <= info["peaks"][q]["min"]
+    # a straight run: no lateral force and no moment about A, but rounding; R12 is real
+    assert info["peaks"]["F_lat"]["zero_to_rounding"] and info["peaks"]["M12"]["zero_to_rounding"]
+    assert not info["peaks"]["R12"]["zero_to_rounding"]
+    for name in ("ensemble_bands.png", "ensemble_loads.png", "ensemble_peaks.png"):
         assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -209,16 +222,15 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
-    module = importlib.import_module("gaussopt.simulation.ensemble")  # where the runs call simulate()
-    real = module.simulate
+    real = ens.simulate_realisation
     broken = ens.realisation_seed(SEED, 2)
 
-    def simulate(problem, simulator=None, progress=None, seed=None):
+    def simulate_realisation(problem, seed, should_stop=None):
         if seed == broken:
             raise RuntimeError("injected failure")
-        return real(problem, simulator, progress, seed=seed)
+        return real(problem, seed, should_stop)
 
-    monkeypatch.setattr(module, "simulate", simulate)
+    monkeypatch.setattr(ens, "simulate_realisation", simulate_realisation)
     code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
                  "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"])
     assert code == 3
@@ -239,6 +251,12 @@ def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_pat
     ["--workers", "2"],
     ["--seed", "-1"],
     ["--runs", "2", "--report"],
+    ["--runs", "2", "--peak-window", "3:2"],
+    ["--runs", "2", "--peak-window=-1:2"],
+    ["--runs", "2", "--peak-window", "soon"],
+    ["--peak-window", "all"],
+    ["--runs", "2", "--worker-timeout", "5"],
+    ["--runs", "2", "--scheduler", "tcp://127.0.0.1:1", "--worker-timeout", "0"],
 ])
 def test_bad_arguments(problem_file, tmp_path, capsys, args):
     assert main(["simulate", str(problem_file), *args, "--out", str(tmp_path)]) == 2
@@ -300,3 +318,111 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
     assert "| workers |" in text and "same numbers with every worker count: yes" in text
     data = json.loads(out_json.read_text())
     assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["runs_per_s"] > 0 for r in data["rows"])
+
+
+# ---- what a run sends back ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["rough_road", "manoeuvres_rough", "slip_turn", "moving_payload"])
+def test_row_reactions_are_those_of_the_full_report(name):
+    """The ensemble's row reactions (the loads and KKT Functions alone, the road table cut
+    into windows of four points around each row) against the full report of
+    reactions.csv (the report Function on the whole table): the same numbers, bit for bit.
+    Rough roads (bumps, ISO 8608), wheel slip (a sliding lateral contact: F_lat is the
+    Coulomb force) and a moving payload (more multipliers)."""
+    from gaussopt.simulation.reactions import reaction_columns
+
+    problem = load_problem(resolve_problem(name))
+    sim, result = ens.simulate_realisation(problem, 3)
+    mine, full = ens.row_reactions(sim, result), reaction_columns(sim, result)
+    for q in ("F_lat", "M12", "N1", "N2"):
+        np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
+    np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
+    if name == "slip_turn":
+        assert result.slip[:, 2].any()  # the lateral contact slides somewhere
+    if problem.disturbances is not None and problem.disturbances.road is not None:
+        assert len(sim.grid) > ens.RowReactions.WINDOW  # the windows were used
+
+
+def test_road_windows_hold_each_rows_segment():
+    """The window of each distance: four consecutive table points, the segment
+    [grid[j], grid[j + 1]) that holds s inside it (at the table's ends, the end segments),
+    also for s exactly on a grid point and beyond both ends."""
+    grid = np.array([-1e9, 0.0, 0.1, 0.2, 0.35, 0.5, 1e9])
+    heights = np.arange(7.0)
+    s = np.array([-5.0, 0.0, 0.05, 0.1, 0.2, 0.3499, 0.35, 0.5, 2.0])
+    g, h = ens.road_windows(grid, heights, s)
+    assert g.shape == h.shape == (len(s), 4)
+    for k, sk in enumerate(s):
+        j = max(i for i in range(len(grid) - 1) if grid[i] <= sk)  # the segment, by definition
+        w = list(g[k])
+        i0 = list(grid).index(w[0])
+        assert w == list(grid[i0 : i0 + 4])  # consecutive points
+        assert grid[j] in w and grid[j + 1] in w
+        assert list(h[k]) == [heights[list(grid).index(v)] for v in w]
+
+
+def test_suspension_force_and_loads_follow_eq_17(problem_file):
+    """F_susp against eq. 17 written out from the trajectory, F = -c (z - h) - alpha (z' - h'),
+    h' = (dh/ds) V, with h and its slope from the road table by numpy; and the loads follow
+    it, N1 + N2 = (N1 + N2)_static (1 + F / W) while no wheel lifts."""
+    problem = load_problem(problem_file)
+    sim, result = ens.simulate_realisation(problem, 9)
+    rows = ens.row_reactions(sim, result)
+    c = result.columns()
+    rob = sim.robot
+    j = np.clip(np.searchsorted(sim.grid, c["s"], side="right") - 1, 0, len(sim.grid) - 2)
+    slope = (sim.heights[j + 1] - sim.heights[j]) / (sim.grid[j + 1] - sim.grid[j])
+    F = -rob.suspension_stiffness * (c["z"] - c["h"]) - rob.suspension_damping * (c["zdot"] - slope * c["V"])
+    scale = np.abs(F).max()
+    assert scale > 100.0  # the bumps push: hundreds of newtons
+    np.testing.assert_allclose(rows["F_susp"], F, rtol=0, atol=1e-9 * scale)
+    n1, n2, _ = rob.static_loads()
+    W = sum(rob.static_loads())
+    up = (rows["N1"] > 0) & (rows["N2"] > 0)
+    np.testing.assert_allclose((rows["N1"] + rows["N2"])[up], ((n1 + n2) * (1 + F / W))[up], rtol=1e-12)
+
+
+def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
+    """Run k's peaks against the single run of its seed (``simulate --seed``, its
+    reactions.csv and trajectory.csv): by default the maxima from the last row before the
+    road first rises, and with --peak-window T0:T1 those over [T0, T1]."""
+    from gaussopt.output.files import read_csv
+
+    k = 3
+    seed = ens.realisation_seed(SEED, k)
+    single = tmp_path / "single"
+    assert main(["simulate", str(problem_file), "--seed", str(seed), "--out", str(single), "--no-plots",
+                 "--quiet"]) == 0
+    traj, reac = read_csv(single / "trajectory.csv"), read_csv(single / "reactions.csv")
+    R12 = np.hypot(reac["R12_x"], reac["R12_y"])
+    first = int(np.flatnonzero(traj["h"] != 0.0)[0]) - 1
+    for window, a, b in ((None, first, len(traj["t"])), ("0.4:0.7", 400, 701), ("all", 0, len(traj["t"]))):
+        out = tmp_path / f"ens{window}"
+        extra = [] if window is None else ["--peak-window", window]
+        assert main(["simulate", str(problem_file), "--runs", str(k + 1), "--seed", str(SEED), "--workers", "1",
+                     "--out", str(out), "--no-plots", "--quiet", *extra]) == 0
+        header, rows = runs_table(out / "runs.csv")
+        row = dict(zip(header, rows[k]))
+        assert float(row["peak_from_s"]) == traj["t"][a] and float(row["peak_to_s"]) == traj["t"][b - 1]
+        assert float(row["R12_peak"]) == R12[a:b].max()
+        assert float(row["N1_peak"]) == reac["N1"][a:b].max() and float(row["N1_min"]) == reac["N1"][a:b].min()
+        assert float(row["z_peak"]) == np.abs(traj["z"][a:b]).max()
+        assert float(row["i1_peak"]) == np.abs(traj["i1"][a:b]).max()
+    assert 0.0 < traj["t"][first] < 0.5  # the first bump (at s = 0.05 m) comes after the start transient
+    assert R12[first:].max() < 0.5 * R12.max()  # which the default window leaves out
+
+
+@pytest.mark.parametrize("case", ["file", "under_file", "proc"])
+def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monkeypatch, case):
+    """A bad --out: one line naming it, exit 2, and not one run started."""
+    def no_work(*args, **kwargs):
+        raise AssertionError("the ensemble ran before the output folder was checked")
+
+    monkeypatch.setattr(ens, "run_ensemble", no_work)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = {"file": blocker, "under_file": blocker / "sub", "proc": Path("/proc/gaussopt-ensemble")}[case]
+    assert main(["simulate", str(problem_file), "--runs", "2", "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and str(out) in err[0]

@@ -37,14 +37,20 @@ def add_parser(sub) -> None:
     sim.add_argument("--scheduler", default=None, metavar="ADDRESS",
                      help="with --runs: run on the Dask cluster at ADDRESS (tcp://host:port); "
                           "needs the dask extra")
+    sim.add_argument("--peak-window", default=None, metavar="WINDOW",
+                     help="with --runs: where in each run the peaks are taken: disturbed (default: from "
+                          "where the run's disturbance first acts), all, or T0:T1 [s]")
+    sim.add_argument("--worker-timeout", type=float, default=None, metavar="SECONDS",
+                     help="with --scheduler: stop (exit 3, keeping the finished runs) when the cluster "
+                          "has had no worker for this long (default: 60)")
     sim.set_defaults(handler=run)
 
 
 def run(args) -> int:
     if args.runs is not None:
         return _ensemble(args)
-    if args.workers is not None or args.scheduler is not None:
-        raise BadInput("--workers and --scheduler go with --runs N (an ensemble)")
+    if any(v is not None for v in (args.workers, args.scheduler, args.peak_window, args.worker_timeout)):
+        raise BadInput("--workers, --scheduler, --peak-window and --worker-timeout go with --runs N (an ensemble)")
     if args.seed is not None and args.seed < 0:
         raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
     from ..problem import load_problem, resolve_problem
@@ -80,36 +86,75 @@ def run(args) -> int:
 
 
 def _ensemble(args) -> int:
-    """``simulate --runs N``: an ensemble of seeded realisations (gaussopt.ensemble)."""
+    """``simulate --runs N``: an ensemble of seeded realisations
+    (:mod:`gaussopt.simulation.ensemble`). The output folder is checked before the work;
+    SIGINT and SIGTERM stop the workers and keep the finished runs (exit 130); a Dask
+    cluster with no worker left for ``--worker-timeout`` seconds ends it the same way, with
+    exit 3."""
+    from ..output.files import OutputError, prepare_output_dir
     from ..problem import resolve_problem
     from ..simulation.ensemble import (
         EnsembleError,
+        PeakWindow,
         TextProgress,
+        load_ensemble_problem,
         run_ensemble,
         write_outputs,
     )
 
     if args.report:
         raise BadInput("--report: a report is of one run; it does not go with --runs")
+    if args.worker_timeout is not None and args.scheduler is None:
+        raise BadInput("--worker-timeout goes with --scheduler (a Dask cluster)")
     try:
-        ens = run_ensemble(resolve_problem(args.problem), args.runs, seed=args.seed, workers=args.workers,
-                           scheduler=args.scheduler, progress=None if args.quiet else TextProgress())
-    except EnsembleError as exc:
+        window = PeakWindow.parse(args.peak_window) if args.peak_window is not None else PeakWindow()
+        path = resolve_problem(args.problem)
+        problem = load_ensemble_problem(path)
+    except (ValueError, EnsembleError) as exc:
         raise BadInput(str(exc)) from None
-    out = Path(args.out) if args.out else Path("runs") / ens.name
-    write_outputs(ens, out, plots=not args.no_plots)
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    try:
+        prepare_output_dir(out)
+    except OutputError as exc:
+        raise BadInput(str(exc)) from None
+    bar = None if args.quiet else TextProgress()
+    with StopOnSignal() as stop:
+        try:
+            ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                               progress=bar, should_stop=stop, window=window,
+                               worker_timeout=60.0 if args.worker_timeout is None else args.worker_timeout)
+        except EnsembleError as exc:
+            raise BadInput(str(exc)) from None
+        finally:
+            if bar is not None:
+                bar.end()
+        try:
+            write_outputs(ens, out, plots=not args.no_plots)
+        except OSError as exc:
+            print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
+            return EXIT_FAILURE
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler
                  else f"{ens.workers} worker processes" if ens.workers > 1 else "1 process")
         print(
-            f"{ens.name}: {len(ens.runs)} runs (seed {ens.seed}) on {where} in "
+            f"{ens.name}: {len(ens.runs)} of {ens.requested} runs (seed {ens.seed}) on {where} in "
             f"{ens.wall_time_s:.2f} s ({len(ens.runs) / max(ens.wall_time_s, 1e-9):.3g} runs/s), "
             f"{len(failed)} failed -> {out}"
         )
+    if ens.status == "interrupted":
+        print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; the finished runs are in "
+              f"{out} (ensemble.json says \"complete\": false)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if ens.status == "no_workers":
+        print(f"gaussopt: {ens.message}; stopped after {len(ens.runs)} of {ens.requested} runs, the finished "
+              f"runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
+        return EXIT_FAILURE
     if failed:
         r = failed[0]
         print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
               f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
         return EXIT_FAILURE
+    if stop():
+        return EXIT_INTERRUPTED
     return EXIT_OK

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from .files import save_figure
 
@@ -722,9 +723,69 @@ ENSEMBLE_BANDS = (
     ("R12", "|R12| [N]"),
 )
 """The band panels of :func:`ensemble_bands_figure`: quantity and axis label."""
+ENSEMBLE_LOAD_BANDS = (
+    ("N1", "N1, wheel 1 [N]"),
+    ("N2", "N2, wheel 2 [N]"),
+    ("z", "z [m]"),
+    ("F_susp", "F_susp [N]"),
+)
+"""The band panels of :func:`ensemble_loads_figure`: what the road changes (eq. 16-17)."""
+ENSEMBLE_PEAKS = (
+    ("F_lat", "peak |F_lat| [N]", "C2"),
+    ("R12", "peak |R12| [N]", "C1"),
+    ("M12", "peak |M12| [N m]", "C4"),
+    ("F_susp", "peak |F_susp| [N]", "C0"),
+    ("N_max", "greatest normal load [N]", "C3"),
+    ("N_min", "least normal load [N]", "C5"),
+)
+"""The histograms of :func:`ensemble_peaks_figure`: quantity, axis label and colour."""
 
 
-def ensemble_bands_figure(band_columns: Mapping[str, Any], title: str = "", runs: int | None = None) -> Figure:
+def _zero_to_rounding(ax, values: np.ndarray, level: float, label: str) -> None:
+    """Say on an axis that its quantity is zero: all |values| below the rounding level."""
+    top = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 0.0
+    ax.axhline(0.0, color="C0", lw=1.2)
+    ax.set_ylim(-1.0, 1.0)
+    ax.set_yticks([0.0])
+    ax.text(0.5, 0.5, f"{label} = 0 to rounding\n(|value| <= {top:.2g}, below {level:.2g})",
+            transform=ax.transAxes, ha="center", va="center", fontsize="x-small")
+
+
+def _bands_figure(c: Mapping[str, np.ndarray], panels, suptitle: str, rounding: Mapping[str, float]) -> Figure:
+    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    axes = fig.subplots(2, 2, sharex=True).ravel()
+    t = c["t"]
+    for ax, (q, label) in zip(axes, panels):
+        values = np.concatenate([c[f"{q}_{s}"] for s in ("mean", "p5", "p95")])
+        level = rounding.get(q)
+        ax.set_ylabel(label)
+        ax.grid(True, alpha=0.4)
+        if level is not None and np.isfinite(values).any() and np.nanmax(np.abs(values)) < level:
+            _zero_to_rounding(ax, values, level, q)
+            continue
+        ax.fill_between(t, c[f"{q}_p5"], c[f"{q}_p95"], color="C0", alpha=0.2, lw=0, label="5-95 %")
+        ax.fill_between(t, c[f"{q}_p25"], c[f"{q}_p75"], color="C0", alpha=0.45, lw=0, label="25-75 %")
+        ax.plot(t, c[f"{q}_p50"], color="C0", lw=1.2, label="median")
+        ax.plot(t, c[f"{q}_mean"], color="C3", lw=1.0, ls="--", label="mean")
+    for ax in axes[2:]:
+        ax.set_xlabel("t [s]")
+    axes[0].legend(loc="best", fontsize="x-small")
+    fig.suptitle(suptitle, fontsize="medium")
+    return fig
+
+
+def _band_keys(panels) -> list[str]:
+    return ["t"] + [f"{q}_{s}" for q, _ in panels for s in ("mean", "p5", "p25", "p50", "p75", "p95")]
+
+
+def _ensemble_title(title: str, what: str, runs: int | None) -> str:
+    head = f"{title}: " if title else ""
+    count = f" of {runs} runs" if runs is not None else ""
+    return f"{head}{what}{count}"
+
+
+def ensemble_bands_figure(band_columns: Mapping[str, Any], title: str = "", runs: int | None = None,
+                          rounding: Mapping[str, float] | None = None) -> Figure:
     """Percentile bands of an ensemble against t: the 5-95 % and 25-75 % bands, the median
     and the mean of V, Omega, the lateral force F_lat (+ to the left) and |R12| (eq. 19).
 
@@ -735,50 +796,75 @@ def ensemble_bands_figure(band_columns: Mapping[str, Any], title: str = "", runs
         :data:`ENSEMBLE_BANDS`, ``q_mean``, ``q_p5``, ``q_p25``, ``q_p50``, ``q_p75``,
         ``q_p95`` (m,).
     title, runs : the problem's name and the number of runs, for the title.
+    rounding : quantity -> the level [its unit] below which it is rounding: a panel whose
+        values all lie below it says that its quantity is zero instead of plotting the noise
+        (F_lat on a straight run is about 1e-14 N).
     """
-    keys = ["t"] + [f"{q}_{s}" for q, _ in ENSEMBLE_BANDS for s in ("mean", "p5", "p25", "p50", "p75", "p95")]
-    c = _columns(band_columns, keys, "ensemble_bands_figure")
-    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    axes = fig.subplots(2, 2, sharex=True).ravel()
-    t = c["t"]
-    for ax, (q, label) in zip(axes, ENSEMBLE_BANDS):
-        ax.fill_between(t, c[f"{q}_p5"], c[f"{q}_p95"], color="C0", alpha=0.2, lw=0, label="5-95 %")
-        ax.fill_between(t, c[f"{q}_p25"], c[f"{q}_p75"], color="C0", alpha=0.45, lw=0, label="25-75 %")
-        ax.plot(t, c[f"{q}_p50"], color="C0", lw=1.2, label="median")
-        ax.plot(t, c[f"{q}_mean"], color="C3", lw=1.0, ls="--", label="mean")
-        ax.set_ylabel(label)
-        ax.grid(True, alpha=0.4)
-    for ax in axes[2:]:
-        ax.set_xlabel("t [s]")
-    axes[0].legend(loc="best", fontsize="x-small")
-    head = f"{title}: " if title else ""
-    count = f" of {runs} runs" if runs is not None else ""
-    fig.suptitle(f"{head}ensemble bands{count}", fontsize="medium")
-    return fig
+    c = _columns(band_columns, _band_keys(ENSEMBLE_BANDS), "ensemble_bands_figure")
+    return _bands_figure(c, ENSEMBLE_BANDS, _ensemble_title(title, "ensemble bands", runs), rounding or {})
 
 
-def ensemble_peaks_figure(peaks: Mapping[str, Any], title: str = "") -> Figure:
-    """Histograms of the runs' peak lateral force max |F_lat| and peak max |R12| [N].
+def ensemble_loads_figure(band_columns: Mapping[str, Any], title: str = "", runs: int | None = None,
+                          rounding: Mapping[str, float] | None = None) -> Figure:
+    """Percentile bands, as in :func:`ensemble_bands_figure`, of what the road changes: the
+    normal loads N1, N2 [N] (eq. 16), the body's vertical displacement z [m] and the
+    suspension force F_susp [N], + up (eq. 17)."""
+    c = _columns(band_columns, _band_keys(ENSEMBLE_LOAD_BANDS), "ensemble_loads_figure")
+    return _bands_figure(c, ENSEMBLE_LOAD_BANDS, _ensemble_title(title, "loads and suspension", runs),
+                         rounding or {})
+
+
+def ensemble_peaks_figure(peaks: Mapping[str, Any], title: str = "", least: Mapping[str, Any] | None = None,
+                          rounding: Mapping[str, float] | None = None, window: str = "") -> Figure:
+    """Histograms of the runs' peak values: max |F_lat|, |R12| [N], |M12| [N m] (eq. 19),
+    |F_susp| [N] (eq. 17), and the greatest and least normal load of either driving wheel
+    [N]. The y axes count runs (whole numbers).
 
     Parameters
     ----------
     peaks : mapping
-        ``F_lat`` and ``R12``: (runs,) peak values [N]; non-finite values are left out.
+        Quantity (``F_lat``, ``R12``, ``M12``, ``F_susp``, ``N1``, ``N2``) -> (runs,) peak
+        values; non-finite values are left out.
+    least : mapping, optional
+        ``N1``, ``N2`` -> (runs,) least values.
+    rounding : as for :func:`ensemble_bands_figure`: a quantity whose peaks all lie below
+        it is said to be zero.
+    window : what the peaks are taken over, for the title.
     """
+    least = least or {}
+    rounding = rounding or {}
+
+    def values(q: str) -> np.ndarray:
+        if q == "N_max":
+            return np.fmax(*(np.asarray(peaks.get(k, []), dtype=float) for k in ("N1", "N2")))
+        if q == "N_min":
+            return np.fmin(*(np.asarray(least.get(k, []), dtype=float) for k in ("N1", "N2")))
+        return np.asarray(peaks.get(q, []), dtype=float)
+
     fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    axes = fig.subplots(1, 2)
-    for ax, (q, label, color) in zip(axes, (("F_lat", "peak |F_lat| [N]", "C2"), ("R12", "peak |R12| [N]", "C1"))):
-        v = np.asarray(peaks.get(q, []), dtype=float)
+    axes = fig.subplots(2, 3).ravel()
+    for ax, (q, label, color) in zip(axes, ENSEMBLE_PEAKS):
+        v = values(q)
         v = v[np.isfinite(v)]
-        if v.size:
+        ax.set_xlabel(label, fontsize="small")
+        ax.grid(True, alpha=0.4)
+        level = rounding.get(q)
+        if v.size and level is not None and v.max() < level:
+            ax.text(0.5, 0.5, f"zero to rounding\n(all below {level:.2g})", transform=ax.transAxes,
+                    ha="center", va="center", fontsize="x-small")
+            ax.set_xticks([])
+            ax.set_yticks([])
+        elif v.size:
             ax.hist(v, bins=min(max(int(np.sqrt(v.size)), 5), 50), color=color, alpha=0.8)
             ax.axvline(float(v.mean()), color="k", ls="--", lw=1.0, label=f"mean {v.mean():.4g}")
-            ax.legend(loc="best", fontsize="x-small")
-        ax.set_xlabel(label)
+            ax.legend(loc="best", fontsize="xx-small")
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.tick_params(labelsize="x-small")
+    for ax in axes[::3]:
         ax.set_ylabel("runs")
-        ax.grid(True, alpha=0.4)
     head = f"{title}: " if title else ""
-    fig.suptitle(f"{head}distribution of peak reactions", fontsize="medium")
+    over = f"\nover each run {window}" if window else ""
+    fig.suptitle(f"{head}distribution of peak reactions{over}", fontsize="small")
     return fig
 
 
@@ -788,11 +874,17 @@ def plot_ensemble(
     outdir: str | os.PathLike[str],
     title: str = "",
     runs: int | None = None,
+    least: Mapping[str, Any] | None = None,
+    rounding: Mapping[str, float] | None = None,
+    window: str = "",
 ) -> list[Path]:
-    """Write ``ensemble_bands.png`` (:func:`ensemble_bands_figure`) and
-    ``ensemble_peaks.png`` (:func:`ensemble_peaks_figure`) into ``outdir``, atomically."""
+    """Write ``ensemble_bands.png`` (:func:`ensemble_bands_figure`), ``ensemble_loads.png``
+    (:func:`ensemble_loads_figure`) and ``ensemble_peaks.png``
+    (:func:`ensemble_peaks_figure`) into ``outdir``, atomically."""
     out = Path(outdir)
     return [
-        save_figure(ensemble_bands_figure(band_columns, title, runs), out / "ensemble_bands.png", dpi=DPI),
-        save_figure(ensemble_peaks_figure(peaks, title), out / "ensemble_peaks.png", dpi=DPI),
+        save_figure(ensemble_bands_figure(band_columns, title, runs, rounding), out / "ensemble_bands.png", dpi=DPI),
+        save_figure(ensemble_loads_figure(band_columns, title, runs, rounding), out / "ensemble_loads.png", dpi=DPI),
+        save_figure(ensemble_peaks_figure(peaks, title, least, rounding, window), out / "ensemble_peaks.png",
+                    dpi=DPI),
     ]

@@ -1,65 +1,103 @@
 """Monte Carlo ensembles: many seeded realisations of a problem's random disturbances.
 
 Realisation k of an ensemble with seed S draws its road and payload (:func:`gaussopt.
-disturbances.realise`) from the seed :func:`realisation_seed` (S, k), so its numbers depend
-on (S, k) alone: not on the number of workers, nor on where or in which order the runs
-finish. The statistics are taken over the runs in index order.
+simulation.disturbances.realise`) from the seed :func:`realisation_seed` (S, k), so its
+numbers depend on (S, k) alone: not on the number of workers, nor on where or in which order
+the runs finish. The statistics are taken over the runs in index order.
 
 Each run is the pure function :func:`run_realisation` of a :class:`RunJob`: it loads the
-problem in the worker (CasADi objects cannot be pickled; the model and its compiled step
-are built once per process, the compiled step cached on disk by :mod:`gaussopt.compiled`),
-simulates, computes the reactions and returns only a small :class:`RunOutcome`: the band
-quantities on the ensemble's common time grid and the run's peak values.
+problem in the worker (CasADi objects cannot be pickled; the model, its compiled step and the
+ensemble's row reactions are built once per process and cached on disk), simulates, and
+returns only a small :class:`RunOutcome`: the band quantities on the ensemble's common time
+grid and the run's peak values. Runs travel in batches (:class:`RunBatch`) sized from the
+measured run time, so that a batch takes about :data:`BATCH_SECONDS`.
 
-Runs go to a pool of processes (``spawn``), or to a Dask cluster when a scheduler address is
-given (Dask is an optional extra, imported only then).
+Runs go to worker processes of this machine (``spawn``, fed over pipes; see
+:class:`ProcessPool`), or to a Dask cluster when a scheduler address is given (Dask is an
+optional extra, imported only then). Either way an ensemble stops cleanly: when asked to
+(``should_stop``, which the command line ties to SIGINT and SIGTERM) it stops its workers and
+returns the runs finished so far, marked ``interrupted``; when a Dask cluster has had no
+worker for ``worker_timeout`` seconds it does the same, marked ``no_workers``.
 
 Band quantities, on the grid :func:`band_times` (at most :data:`BAND_POINTS` instants):
 
 - ``V`` [m/s], ``Omega`` [rad/s]: the pseudo-velocities (eq. 4);
 - ``F_lat`` [N]: the ground's total lateral force on the axle, + to the left;
 - ``R12`` [N]: the magnitude of R_12 (eq. 19), the resultant force of the wheels on the
-  platform, hypot(R12_x, R12_y).
+  platform, hypot(R12_x, R12_y);
+- ``N1``, ``N2`` [N]: the normal loads of the driving wheels, which follow the suspension
+  force (eq. 16-17);
+- ``z`` [m]: the body's vertical displacement (eq. 17);
+- ``F_susp`` [N]: the suspension force on the body, -c (z - h) - alpha (z' - h') (eq. 17),
+  + up.
 
-Peaks per run (over every output step): ``|F_lat|``, ``|R12|`` [N], ``|M12|`` [N m] (eq. 19)
-and the currents ``|i1|``, ``|i2|`` [A]. Names and sign conventions are those of
-:mod:`gaussopt.reactions`.
+Peaks per run, over its peak window (:class:`PeakWindow`; by default the part of the run
+where its disturbance acts): max |.| of ``F_lat``, ``R12``, ``M12`` [N m] (eq. 19), the
+currents ``i1``, ``i2`` [A], ``N1``, ``N2``, ``z`` and ``F_susp``, and the least normal loads
+min ``N1``, min ``N2`` (how near a wheel comes to lifting). Names and sign conventions are
+those of :mod:`gaussopt.simulation.reactions`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
+import queue
+import signal
 import sys
 import tempfile
+import threading
 import time
-from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..model.calls import BufferedFunction
+from ..model.compiled import compiled_by_key
+from ..model.qp import GaussQP
 from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
 from ..problem.files import load_problem
-from .reactions import reaction_columns
-from .simulator import make_simulator, simulate
+from ..problem.robot import PARAM_NAMES, Robot
+from ..problem.specs import Problem
+from .disturbances import realise
+from .simulator import Simulator, get_model
 
-BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12")
+BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
 """Time series of which the ensemble reports bands."""
-BAND_UNITS = {"V": "m/s", "Omega": "rad/s", "F_lat": "N", "R12": "N"}
-PEAK_QUANTITIES = ("F_lat", "R12", "M12", "i1", "i2")
-"""Peak absolute values per run."""
-PEAK_UNITS = {"F_lat": "N", "R12": "N", "M12": "N m", "i1": "A", "i2": "A"}
+BAND_UNITS = {"V": "m/s", "Omega": "rad/s", "F_lat": "N", "R12": "N", "N1": "N", "N2": "N", "z": "m",
+              "F_susp": "N"}
+PEAK_QUANTITIES = ("F_lat", "R12", "M12", "i1", "i2", "N1", "N2", "z", "F_susp")
+"""Peak absolute values per run (over its peak window)."""
+PEAK_UNITS = {"F_lat": "N", "R12": "N", "M12": "N m", "i1": "A", "i2": "A", "N1": "N", "N2": "N", "z": "m",
+              "F_susp": "N"}
+LEAST_QUANTITIES = ("N1", "N2")
+"""Least values per run (over its peak window): the normal loads, whose minimum says how
+near a wheel comes to lifting off."""
 FINAL_QUANTITIES = ("x", "y", "psi", "V")
 """Final state per run (units of ``trajectory.csv``)."""
 PERCENTILES = (5, 25, 50, 75, 95)
 """Percentiles of the bands and of the peak distributions [%]."""
 BAND_POINTS = 501
 """Most instants on the common time grid of the bands."""
+ROUNDING = 1e-9
+"""A force smaller than ROUNDING times the robot's weight (a moment smaller than ROUNDING
+times weight x half track) is rounding, not a signal (:func:`rounding_levels`). The
+multipliers of the step QP carry errors of about 1e-16 of the forces in it (a lateral force
+of 2.5e-14 N on a straight run of the shipped robot, which weighs 618 N); anything physical
+is far above 6e-7 N."""
+BATCH_SECONDS = 0.25
+"""Target wall time of one batch of runs: short enough to stop quickly and to keep the
+workers evenly loaded, long enough to make the cost of sending it negligible."""
+MAX_BATCH = 64
+"""Most runs in one batch."""
 
 
 class EnsembleError(RuntimeError):
@@ -82,6 +120,63 @@ def band_times(duration: float, dt: float, points: int = BAND_POINTS) -> np.ndar
     if k[-1] != nsteps:
         k = np.append(k, nsteps)
     return k * dt
+
+
+def rounding_levels(robot: Robot) -> dict[str, float]:
+    """The level below which a reaction is rounding (:data:`ROUNDING` times the weight
+    (m1 + 2 mk) g [N], and times the half track l for a moment [N m]), per quantity."""
+    force = ROUNDING * float(sum(robot.static_loads()))
+    levels = {q: force for q in ("F_lat", "R12", "N1", "N2", "F_susp")}
+    levels["M12"] = force * robot.wheels.half_track
+    return levels
+
+
+@dataclass(frozen=True)
+class PeakWindow:
+    """The part of each run over which its peaks are taken.
+
+    ``start`` None (the default) is the instant at which the run's disturbance first acts:
+    the last output step before the road height under A first departs from its height at the
+    start, or the landing of a payload (a moving payload acts from t = 0; a problem without
+    disturbances is taken whole). A run that its disturbance never reaches has an empty
+    window and NaN peaks. ``end`` None is the end of the run.
+    """
+
+    start: float | None = None
+    """[s]"""
+    end: float | None = None
+    """[s]"""
+
+    @classmethod
+    def parse(cls, text: str) -> PeakWindow:
+        """``disturbed`` (the default), ``all`` (the whole run) or ``T0:T1`` [s], 0 <= T0 < T1.
+
+        Raises
+        ------
+        ValueError
+            With the message of a one-line error.
+        """
+        word = text.strip()
+        if word == "disturbed":
+            return cls()
+        if word == "all":
+            return cls(0.0, math.inf)
+        parts = word.split(":")
+        try:
+            t0, t1 = (float(v) for v in parts)
+        except ValueError:
+            t0 = t1 = math.nan
+        if len(parts) != 2 or not (math.isfinite(t0) and 0.0 <= t0 < t1):
+            raise ValueError(f"--peak-window: expected disturbed, all or T0:T1 with 0 <= T0 < T1 [s], got {text!r}")
+        return cls(t0, t1)
+
+    def describe(self) -> str:
+        if self.start is None:
+            end = "the end of the run" if self.end is None or math.isinf(self.end) else f"t = {self.end:g} s"
+            return f"from where the run's disturbance first acts to {end}"
+        if math.isinf(self.end if self.end is not None else math.inf):
+            return f"from t = {self.start:g} s to the end of the run"
+        return f"from t = {self.start:g} s to t = {self.end:g} s"
 
 
 # ---- one run (in the worker) ----------------------------------------------------------------
@@ -115,6 +210,21 @@ class RunJob:
     """The realisation's seed (:func:`realisation_seed`)."""
     t_band: np.ndarray
     """The common time grid (m,) [s]."""
+    window: PeakWindow = PeakWindow()
+
+
+@dataclass(frozen=True)
+class RunBatch:
+    """Consecutive runs sent to a worker in one message."""
+
+    problem: ProblemFile
+    runs: tuple[tuple[int, int], ...]
+    """(index, seed) of each run."""
+    t_band: np.ndarray
+    window: PeakWindow = PeakWindow()
+
+    def jobs(self) -> list[RunJob]:
+        return [RunJob(self.problem, k, s, self.t_band, self.window) for k, s in self.runs]
 
 
 @dataclass
@@ -126,16 +236,22 @@ class RunOutcome:
     success: bool
     status: str
     """``completed``, ``failed`` (the simulation stopped), ``error`` (an unexpected
-    exception in the worker) or ``interrupted``."""
+    exception in the worker, or its death) or ``interrupted``."""
     message: str = ""
     t_final: float = math.nan
     """Time of the last computed step [s]."""
     bands: dict[str, np.ndarray] = field(default_factory=dict)
     """Band quantity -> (m,) values on the common grid (NaN after the run's last step)."""
     peaks: dict[str, float] = field(default_factory=dict)
-    """Peak quantity -> max |value| over the run's steps."""
+    """Peak quantity -> max |value| over the run's peak window."""
+    least: dict[str, float] = field(default_factory=dict)
+    """Least quantity -> min value over the run's peak window."""
     final: dict[str, float] = field(default_factory=dict)
     """Final quantity -> value at the last step."""
+    peak_from: float = math.nan
+    """Start of the run's peak window [s] (NaN: empty)."""
+    peak_to: float = math.nan
+    """End of the run's peak window [s] (NaN: empty)."""
     wall_time_s: float = 0.0
     """Wall-clock time of the run in its worker (loading, simulation and reactions) [s]."""
     cpu_time_s: float = 0.0
@@ -143,10 +259,13 @@ class RunOutcome:
     stretched by other processes on the machine)."""
 
 
-_PROBLEMS: dict[tuple[str, str], object] = {}
+_PROBLEMS: dict[tuple[str, str], Problem] = {}
+_LOCK = threading.Lock()
+"""One run at a time per process: the compiled Functions are called through buffers that
+are shared within a process (a Dask worker with several threads runs its runs in turn)."""
 
 
-def _problem(pf: ProblemFile):
+def _problem(pf: ProblemFile) -> Problem:
     """The parsed problem, cached per process by (name, content). A worker that cannot
     see the file (another machine) loads a private copy of its content."""
     key = (pf.path, pf.digest)
@@ -164,21 +283,138 @@ def _problem(pf: ProblemFile):
     return _PROBLEMS[key]
 
 
-def reaction_series(sim, result) -> dict[str, np.ndarray]:
-    """``F_lat``, ``R12`` (= hypot(R12_x, R12_y)) and ``M12`` at every row of a run [N, N,
-    N m], from :func:`gaussopt.reactions.reaction_columns` (compiled, about 0.1 s for a
-    5 s run).
+_QP: list = [None]
 
-    Returns
-    -------
-    dict of (n,) arrays.
+
+def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, object]:
+    """The simulator of one realisation of a problem's disturbances and its load change
+    (:func:`gaussopt.simulation.simulator.make_simulator`), reusing this process's step QP
+    solver when the model is the same (a :class:`gaussopt.model.qp.GaussQP` holds no
+    state of a run; building one costs more than a 5 s run's other set-up)."""
+    robot, road, change = realise(problem.disturbances, problem.robot, seed)
+    path = problem.disturbances.moving_payload if problem.disturbances is not None else None
+    qp = _QP[0]
+    sim = Simulator(robot, road=road, payload_path=path, qp=qp)
+    if qp is None or qp.model is not sim.model:
+        sim.qp = _QP[0] = GaussQP(sim.model)
+    return sim, change
+
+
+def simulate_realisation(problem: Problem, seed: int, should_stop: Callable[[], bool] | None = None):
+    """Simulate realisation ``seed`` of a problem (as :func:`gaussopt.simulation.simulate`
+    does, and polling ``should_stop`` between steps); return (simulator, result)."""
+    sim, change = make_realisation(problem, seed)
+    result = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                     name=problem.name, load_change=change, should_stop=should_stop)
+    return sim, result
+
+
+class RowReactions:
+    """What the ensemble keeps of the reactions, at every row of a run: ``F_lat``, ``R12``
+    (= hypot(R12_x, R12_y)) and ``M12`` (eq. 19), the normal loads ``N1``, ``N2`` and the
+    suspension force ``F_susp`` (eq. 17).
+
+    They come from the model's own Functions, the normal loads
+    (:attr:`gaussopt.model.Model.loads`) and the closed-form KKT solve
+    (:attr:`gaussopt.model.Model.kkt_slip`), mapped over blocks of :data:`BLOCK` rows and
+    compiled (loaded from the disk cache without building the maps); the multipliers are
+    turned into reactions by the formulas of
+    :func:`gaussopt.simulation.reactions.reaction_columns`, so the numbers are the same as
+    in a run's ``reactions.csv`` (tested). Nothing else (Z, eq. 18, powers, energies) is
+    computed.
+
+    The road: a CasADi ``map`` copies a shared input once per row, so a road table of n
+    points would cost 2 n copied numbers at every row (the full report's cost grows so with
+    the table). Each row gets instead the :data:`WINDOW` table points around its segment
+    (:func:`road_windows`), as a mapped input of the loads of a model built for that table
+    size: the segment, and so every number, is the one the whole table gives.
     """
-    c = reaction_columns(sim, result)
-    return {"F_lat": c["F_lat"], "R12": np.hypot(c["R12_x"], c["R12_y"]), "M12": c["M12"]}
+
+    BLOCK = 1024
+    WINDOW = 4
+
+    def __init__(self, model, window_model=None):
+        self.windowed = window_model is not None
+        loads = (window_model if self.windowed else model).loads
+        kkt = model.kkt_slip
+        names = ["ensemble_loads", "ensemble_kkt"]
+        shared = [] if self.windowed else [loads.index_in("grid"), loads.index_in("heights")]
+
+        def build():
+            lm = loads.map(names[0], "serial", self.BLOCK, shared, [])
+            km = kkt.map(names[1], "serial", self.BLOCK, [], [])
+            return [loads, kkt, lm, km]  # the maps' code calls the row Functions by name
+
+        key = (loads.serialize() + kkt.serialize() + f"ensemble rows v1: map {self.BLOCK}, shared {shared}").encode()
+        lib = compiled_by_key(f"gaussopt_ensemble{loads.size1_in(3)}" + ("p" if model.payload else ""), key,
+                              names, build)
+        self._loads, self._kkt = BufferedFunction(lib[names[0]]), BufferedFunction(lib[names[1]])
+
+    def __call__(self, sim: Simulator, result) -> dict[str, np.ndarray]:
+        """The row reactions of ``result`` (made by ``sim``): dict of (n,) arrays [N, N m]."""
+        n, B = len(result.t), self.BLOCK
+        rp = result.rp if result.rp is not None else np.zeros((n, 6))
+        rows = [result.x, result.xr, result.params, rp, result.stuck.astype(float), result.sign,
+                result.slip.astype(float), result.slip_sign]
+        if self.windowed:
+            rows += list(road_windows(sim.grid, sim.heights, result.xr[:, 2], self.WINDOW))
+        N, F_b, lam = np.empty((2, n)), np.empty(n), np.empty((9, n))
+        for a in range(0, n, B):
+            b = min(a + B, n)
+            x, xr, p, r, sigma, s, slip, vs, *road = (_padded(c[a:b], B).T for c in rows)
+            grid, heights = road if road else (sim.grid, sim.heights)
+            Nb, Fb = self._loads(x, xr, p, grid, heights, r)[0:2]
+            lam_b = self._kkt(x, p, Nb, sigma, s, slip, vs, r)[1]
+            N[:, a:b], F_b[a:b], lam[:, a:b] = Nb[:, : b - a], Fb.ravel()[: b - a], lam_b[:9, : b - a]
+        # the formulas of reaction_columns (same order of operations: the same numbers)
+        P = result.params.T
+        l, mu = P[PARAM_NAMES.index("l")], P[PARAM_NAMES.index("mu")]
+        psi = result.x[:, 2]
+        c, sn = np.cos(psi), np.sin(psi)
+        f1x, f1y, tau1, f2x, f2y, tau2 = lam[0], lam[1], lam[2], lam[3], lam[4], lam[5]
+        R12_wx, R12_wy = -(f1x + f2x), -(f1y + f2y)
+        ey_x, ey_y = -sn, c
+        M12 = ((-l * ey_x) * (-f1y) - (-l * ey_y) * (-f1x)) + ((l * ey_x) * (-f2y) - (l * ey_y) * (-f2x)) - tau1 - tau2
+        R12_x, R12_y = c * R12_wx + sn * R12_wy, -sn * R12_wx + c * R12_wy
+        sliding = result.slip[:, 2]
+        F_lat = np.where(sliding, -(mu * (N[0] + N[1])) * result.slip_sign[:, 2], lam[8])
+        out = {"F_lat": F_lat, "R12": np.hypot(R12_x, R12_y), "M12": M12, "N1": N[0], "N2": N[1], "F_susp": F_b}
+        return {k: v + 0.0 for k, v in out.items()}  # no negative zeros
 
 
-def _peak(values: np.ndarray) -> float:
-    return float(np.max(np.abs(values))) if len(values) else math.nan
+def road_windows(grid: np.ndarray, heights: np.ndarray, s: np.ndarray, width: int = 4):
+    """For each distance s_k, the ``width`` consecutive points of the road table (grid,
+    heights) around the segment that holds it, with the segment second (first and last at
+    the table's ends): (n, width) grid and heights.
+
+    The segment is the one CasADi's table lookup picks, the last j <= n - 2 with
+    grid[j] <= s (j = 0 below grid[1]), so the lookup in the window finds the same one."""
+    ng = len(grid)
+    j = np.clip(np.searchsorted(grid, s, side="right") - 1, 0, ng - 2)
+    idx = np.clip(j - 1, 0, ng - width)[:, None] + np.arange(width)
+    return grid[idx], heights[idx]
+
+
+def _padded(a: np.ndarray, rows: int) -> np.ndarray:
+    """``a`` (m, k) with its last row repeated up to ``rows`` rows."""
+    if len(a) == rows:
+        return a
+    return np.concatenate([a, np.repeat(a[-1:], rows - len(a), axis=0)])
+
+
+_ROW_REACTIONS: dict[int, tuple[object, RowReactions]] = {}
+
+
+def row_reactions(sim: Simulator, result) -> dict[str, np.ndarray]:
+    """:class:`RowReactions` of ``result``, with the compiled maps of ``sim``'s model made
+    once per process."""
+    model = sim.model
+    entry = _ROW_REACTIONS.get(id(model))
+    if entry is None or entry[0] is not model:
+        windowed = model.road_points > RowReactions.WINDOW
+        entry = (model, RowReactions(model, get_model(RowReactions.WINDOW, model.payload) if windowed else None))
+        _ROW_REACTIONS[id(model)] = entry
+    return entry[1](sim, result)
 
 
 def _on_grid(t_band: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -190,58 +426,283 @@ def _on_grid(t_band: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarra
     return out
 
 
-def run_realisation(job: RunJob) -> RunOutcome:
+def disturbed_from(problem: Problem, result, columns: dict[str, np.ndarray]) -> float:
+    """Where the run's disturbance first acts [s] (see :class:`PeakWindow`); inf if it never
+    does within the run."""
+    dist, t = problem.disturbances, result.t
+    if dist is None or dist.moving_payload is not None:
+        return float(t[0])
+    starts = []
+    if dist.road is not None and "h" in columns:
+        moved = np.flatnonzero(columns["h"] != columns["h"][0])
+        if len(moved):
+            starts.append(float(t[max(moved[0] - 1, 0)]))
+    if dist.payload is not None and dist.payload.time <= t[-1]:
+        starts.append(float(dist.payload.time))
+    return min(starts) if starts else math.inf
+
+
+def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) -> RunOutcome:
     """Simulate realisation ``job.index`` (seed ``job.seed``) and reduce it to a
-    :class:`RunOutcome`. Never raises for a failed run: it is reported in the outcome."""
+    :class:`RunOutcome`. Never raises for a failed run: it is reported in the outcome (an
+    interrupted run has the status ``interrupted``)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error")
     try:
-        problem = _problem(job.problem)
-        sim, _ = make_simulator(problem, job.seed)
-        result = simulate(problem, sim, seed=job.seed)
-        out.success, out.status, out.message = result.success, result.status, result.message
-        columns = result.columns()
-        reactions = reaction_series(sim, result)
-        t = result.t
+        with _LOCK:
+            problem = _problem(job.problem)
+            sim, result = simulate_realisation(problem, job.seed, should_stop)
+            out.success, out.status, out.message = result.success, result.status, result.message
+            columns = result.columns()
+            t = result.t
+            reactions = row_reactions(sim, result) if len(t) else {}
+        series = {**columns, **reactions}
         out.t_final = float(t[-1]) if len(t) else math.nan
-        out.bands = {q: _on_grid(job.t_band, t, (columns if q in columns else reactions)[q])
-                     for q in BAND_QUANTITIES}
-        out.peaks = {q: _peak((columns if q in columns else reactions)[q]) for q in PEAK_QUANTITIES}
-        out.final = {q: float(columns[q][-1]) if len(t) else math.nan for q in FINAL_QUANTITIES}
+        out.bands = {q: _on_grid(job.t_band, t, series[q]) for q in BAND_QUANTITIES} if len(t) else {}
+        out.final = {q: float(columns[q][-1]) for q in FINAL_QUANTITIES} if len(t) else {}
+        w = job.window
+        t0 = disturbed_from(problem, result, columns) if w.start is None else w.start
+        t1 = math.inf if w.end is None else w.end
+        tol = 1e-9 * problem.simulation.dt
+        inside = np.flatnonzero((t >= t0 - tol) & (t <= t1 + tol))
+        if len(inside):
+            a, b = inside[0], inside[-1] + 1
+            out.peak_from, out.peak_to = float(t[a]), float(t[b - 1])
+            out.peaks = {q: float(np.max(np.abs(series[q][a:b]))) for q in PEAK_QUANTITIES}
+            out.least = {q: float(np.min(series[q][a:b])) for q in LEAST_QUANTITIES}
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
         out.success, out.status = False, "error"
         out.message = f"{type(exc).__name__}: {exc}".splitlines()[0]
-    if not out.bands:
-        out.bands = {q: np.full(len(job.t_band), math.nan) for q in BAND_QUANTITIES}
-    for q in PEAK_QUANTITIES:
-        out.peaks.setdefault(q, math.nan)
-    for q in FINAL_QUANTITIES:
-        out.final.setdefault(q, math.nan)
+    _fill(out, job)
     out.wall_time_s = time.perf_counter() - wall0
     out.cpu_time_s = time.process_time() - cpu0
     return out
 
 
+def _fill(out: RunOutcome, job: RunJob) -> None:
+    """NaN for every value a run did not produce."""
+    if not out.bands:
+        out.bands = {q: np.full(len(job.t_band), math.nan) for q in BAND_QUANTITIES}
+    for q in PEAK_QUANTITIES:
+        out.peaks.setdefault(q, math.nan)
+    for q in LEAST_QUANTITIES:
+        out.least.setdefault(q, math.nan)
+    for q in FINAL_QUANTITIES:
+        out.final.setdefault(q, math.nan)
+
+
+def lost_outcome(job: RunJob, message: str) -> RunOutcome:
+    """The outcome of a run that its worker did not return (the worker died)."""
+    out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error", message=message)
+    _fill(out, job)
+    return out
+
+
+def run_batch(batch: RunBatch) -> list[RunOutcome]:
+    """:func:`run_realisation` of each run of a batch, in order (what a worker does)."""
+    return [run_realisation(job) for job in batch.jobs()]
+
+
 # ---- executors --------------------------------------------------------------------------------
 
 
-def _in_process(jobs: list[RunJob]) -> Iterator[RunOutcome]:
-    for job in jobs:
-        yield run_realisation(job)
+class Stopped(Exception):
+    """An executor stopped before the end: ``status`` is ``interrupted`` or ``no_workers``."""
+
+    def __init__(self, status: str, message: str):
+        super().__init__(message)
+        self.status = status
 
 
-def _process_pool(jobs: list[RunJob], workers: int) -> Iterator[RunOutcome]:
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending = {pool.submit(run_realisation, job) for job in jobs}
+class Batcher:
+    """Hands out the runs in batches, in index order. A batch's size is chosen so that it
+    takes about :data:`BATCH_SECONDS` at the median run time seen so far (one run at a time
+    until a run has been timed)."""
+
+    def __init__(self, problem: ProblemFile, runs: list[tuple[int, int]], t_band: np.ndarray, window: PeakWindow):
+        self.problem, self.t_band, self.window = problem, t_band, window
+        self.todo = deque(runs)
+        self.times: list[float] = []
+
+    def __bool__(self) -> bool:
+        return bool(self.todo)
+
+    def seen(self, outcomes: list[RunOutcome]) -> None:
+        self.times.extend(o.wall_time_s for o in outcomes if o.success)
+
+    def next(self) -> RunBatch:
+        size = 1
+        if self.times:
+            size = int(min(max(BATCH_SECONDS / max(float(np.median(self.times[-200:])), 1e-6), 1), MAX_BATCH))
+        runs = tuple(self.todo.popleft() for _ in range(min(size, len(self.todo))))
+        return RunBatch(self.problem, runs, self.t_band, self.window)
+
+
+def _in_process(batcher: Batcher, should_stop: Callable[[], bool]) -> Iterator[RunOutcome]:
+    """The runs one by one in this process; ``should_stop`` is also polled inside a run."""
+    while batcher:
+        if should_stop():
+            raise Stopped("interrupted", "interrupted")
+        for job in batcher.next().jobs():
+            try:
+                out = run_realisation(job, should_stop)
+            except KeyboardInterrupt:  # a second signal: at once
+                raise Stopped("interrupted", "interrupted") from None
+            if out.status == "interrupted":  # not finished: not kept
+                raise Stopped("interrupted", "interrupted")
+            batcher.seen([out])
+            yield out
+
+
+def _die_with_parent(parent: int) -> None:
+    """Make this worker end when its parent process does, however the parent ends (on
+    Linux: the parent-death signal), so that no worker outlives a killed ensemble."""
+    if sys.platform.startswith("linux"):
         try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    yield fut.result()
-        finally:
-            for fut in pending:
-                fut.cancel()
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent ended before the signal was armed
+        os._exit(0)
+
+
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@contextlib.contextmanager
+def _signals_blocked():
+    """SIGINT and SIGTERM held back (pending, not lost) in this thread while inside."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _worker_main(conn, parent: int) -> None:
+    """A worker process: runs the batches it receives and sends back their outcomes, until
+    it receives None or its pipe closes. SIGINT is ignored (Ctrl-C reaches the whole process
+    group; the parent decides what stops), SIGTERM ends it at once."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):  # started with both blocked (ProcessPool._start)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    _die_with_parent(parent)
+    while True:
+        try:
+            batch = conn.recv()
+        except (EOFError, OSError):
+            return
+        if batch is None:
+            return
+        try:
+            conn.send(run_batch(batch))
+        except (BrokenPipeError, OSError):
+            return
+
+
+@dataclass
+class _Worker:
+    proc: multiprocessing.process.BaseProcess
+    conn: multiprocessing.connection.Connection
+    batches: deque = field(default_factory=deque)
+
+
+class ProcessPool:
+    """Worker processes of this machine (``spawn``: a fresh interpreter each, as CasADi
+    objects and threads do not survive a fork), each fed batches over its own pipe, two at a
+    time so that it never waits for the next one.
+
+    A worker that dies (a crash, the kernel's out-of-memory killer) loses its batches: their
+    runs are recorded as errors and a new worker takes its place. :meth:`close` ends and
+    reaps every worker (terminating those still busy); a worker also ends with its parent."""
+
+    PREFETCH = 2
+
+    def __init__(self, workers: int):
+        self.ctx = multiprocessing.get_context("spawn")
+        self.workers: list[_Worker] = []
+        for _ in range(workers):
+            self.workers.append(self._start())
+
+    def _start(self) -> _Worker:
+        """A new worker. SIGINT and SIGTERM are blocked while it starts: it inherits the
+        mask, so a Ctrl-C before it has set its own handling neither prints a traceback in
+        it nor is lost for this process (it is delivered here once unblocked)."""
+        parent, child = self.ctx.Pipe(duplex=True)
+        proc = self.ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+                                name="gaussopt-ensemble-worker")
+        with _signals_blocked():
+            proc.start()
+        child.close()
+        return _Worker(proc, parent)
+
+    def _feed(self, w: _Worker, batcher: Batcher) -> None:
+        while batcher and len(w.batches) < self.PREFETCH:
+            batch = batcher.next()
+            w.batches.append(batch)
+            w.conn.send(batch)
+
+    def run(self, batcher: Batcher, should_stop: Callable[[], bool]) -> Iterator[RunOutcome]:
+        for w in self.workers:
+            self._feed(w, batcher)
+        while any(w.batches for w in self.workers):
+            busy = [w for w in self.workers if w.batches]
+            ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], 0.1)
+            if should_stop():
+                raise Stopped("interrupted", "interrupted")
+            for k, w in enumerate(list(self.workers)):
+                if not w.batches or (w.conn not in ready and w.proc.sentinel not in ready):
+                    continue
+                try:
+                    outcomes = w.conn.recv() if w.conn.poll() else None
+                except (EOFError, OSError):
+                    outcomes = None
+                if outcomes is not None:
+                    w.batches.popleft()
+                    batcher.seen(outcomes)
+                    yield from outcomes
+                    self._feed(w, batcher)
+                    continue
+                yield from self._replace(k, w, should_stop)
+                self._feed(self.workers[k], batcher)
+
+    def _replace(self, k: int, w: _Worker, should_stop) -> Iterator[RunOutcome]:
+        """A worker died: its batches' runs as errors, and a new worker in its place."""
+        w.proc.join(1.0)
+        code = w.proc.exitcode
+        if code is not None and code < 0 and -code in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            time.sleep(0.2)  # a signal to the whole group reaches the parent too
+            if should_stop():
+                raise Stopped("interrupted", "interrupted")
+        how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+        for batch in w.batches:
+            for job in batch.jobs():
+                yield lost_outcome(job, f"the worker process died ({how})")
+        w.conn.close()
+        self.workers[k] = self._start()
+
+    def close(self) -> None:
+        """End and reap every worker: idle ones are told to stop, busy ones terminated."""
+        for w in self.workers:
+            if w.batches:
+                w.proc.terminate()
+            else:
+                try:
+                    w.conn.send(None)
+                except (OSError, ValueError):
+                    w.proc.terminate()
+        for w in self.workers:
+            w.proc.join(2.0)
+            if w.proc.is_alive():
+                w.proc.kill()
+                w.proc.join()
+            w.conn.close()
 
 
 def _dask_client(address: str):
@@ -257,15 +718,62 @@ def _dask_client(address: str):
         raise EnsembleError(f"--scheduler {address}: cannot connect to a Dask scheduler ({exc})") from None
 
 
-def _dask(jobs: list[RunJob], client) -> Iterator[RunOutcome]:
-    from dask.distributed import as_completed
-
-    futures = [client.submit(run_realisation, job, pure=False) for job in jobs]
+def dask_workers(client) -> int:
+    """Workers the scheduler knows now (0 if it cannot be asked)."""
     try:
-        for fut in as_completed(futures, loop=client.loop):
-            yield fut.result()
+        return len(client.nthreads())
+    except (OSError, TimeoutError):
+        return 0
+
+
+def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_timeout: float,
+          poll: float = 0.25) -> Iterator[RunOutcome]:
+    """The batches as tasks of a Dask cluster, at most two per worker in flight. A task
+    whose worker dies is run again elsewhere by the scheduler (with the same numbers); one
+    that kills several workers is recorded as errors. With no worker for ``worker_timeout``
+    seconds, stop (``no_workers``)."""
+    finished: queue.SimpleQueue = queue.SimpleQueue()  # filled from the client's thread
+    inflight: dict = {}
+    alone_since = None
+    try:
+        while batcher or inflight:
+            if should_stop():
+                raise Stopped("interrupted", "interrupted")
+            nworkers = dask_workers(client)
+            while batcher and len(inflight) < 2 * max(nworkers, 1):
+                batch = batcher.next()
+                fut = client.submit(run_batch, batch, pure=False)
+                inflight[fut] = batch
+                fut.add_done_callback(finished.put)
+            done = []
+            try:
+                done.append(finished.get(timeout=poll))
+                while True:
+                    done.append(finished.get_nowait())
+            except queue.Empty:
+                pass
+            for fut in done:
+                batch = inflight.pop(fut, None)
+                if batch is None:
+                    continue
+                if fut.status == "finished":
+                    outcomes = fut.result()
+                    batcher.seen(outcomes)
+                    yield from outcomes
+                else:
+                    exc = fut.exception()
+                    msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                    for job in batch.jobs():
+                        yield lost_outcome(job, msg)
+            if nworkers == 0 and inflight:
+                alone_since = alone_since if alone_since is not None else time.monotonic()
+                if time.monotonic() - alone_since >= worker_timeout:
+                    raise Stopped("no_workers", f"the Dask cluster has had no worker for {worker_timeout:g} s")
+            else:
+                alone_since = None
     finally:
-        client.cancel([f for f in futures if not f.done()])
+        if inflight:
+            client.cancel(list(inflight))
 
 
 # ---- the ensemble -------------------------------------------------------------------------------
@@ -273,7 +781,8 @@ def _dask(jobs: list[RunJob], client) -> Iterator[RunOutcome]:
 
 @dataclass
 class EnsembleResult:
-    """The outcome of :func:`run_ensemble`: the runs in index order and their statistics."""
+    """The outcome of :func:`run_ensemble`: the runs finished, in index order, and their
+    statistics."""
 
     name: str
     source: str
@@ -283,10 +792,24 @@ class EnsembleResult:
     t: np.ndarray
     """The common time grid (m,) [s]."""
     runs: list[RunOutcome]
-    """Ordered by index."""
+    """The runs that finished (successfully or not), ordered by index."""
     wall_time_s: float = 0.0
     random: bool = True
     """False if the problem has no random disturbances (every run is the same)."""
+    requested: int = 0
+    """N, the runs asked for."""
+    status: str = "completed"
+    """``completed`` (every run finished), ``interrupted`` (a signal, or ``should_stop``) or
+    ``no_workers`` (the Dask cluster lost its workers)."""
+    message: str = ""
+    window: PeakWindow = PeakWindow()
+    rounding: dict[str, float] = field(default_factory=dict)
+    """Quantity -> the level below which it is rounding (:func:`rounding_levels`)."""
+    steps_per_run: int = 0
+
+    @property
+    def complete(self) -> bool:
+        return self.status == "completed" and len(self.runs) == self.requested
 
     @property
     def succeeded(self) -> list[RunOutcome]:
@@ -294,16 +817,18 @@ class EnsembleResult:
 
     @property
     def success(self) -> bool:
-        return all(r.success for r in self.runs)
+        return self.complete and all(r.success for r in self.runs)
 
     def runs_columns(self) -> dict[str, list]:
         """The rows of ``runs.csv`` as columns (``status`` is text)."""
         cols: dict[str, list] = {"run": [], "seed": [], "success": [], "status": []}
         for q in PEAK_QUANTITIES:
             cols[f"{q}_peak"] = []
+        for q in LEAST_QUANTITIES:
+            cols[f"{q}_min"] = []
         for q in FINAL_QUANTITIES:
             cols[f"{q}_final"] = []
-        cols["t_final"] = []
+        cols["t_final"], cols["peak_from_s"], cols["peak_to_s"] = [], [], []
         cols["wall_time_s"] = []
         for r in self.runs:
             cols["run"].append(r.index)
@@ -312,9 +837,13 @@ class EnsembleResult:
             cols["status"].append(r.status)
             for q in PEAK_QUANTITIES:
                 cols[f"{q}_peak"].append(r.peaks[q])
+            for q in LEAST_QUANTITIES:
+                cols[f"{q}_min"].append(r.least[q])
             for q in FINAL_QUANTITIES:
                 cols[f"{q}_final"].append(r.final[q])
             cols["t_final"].append(r.t_final)
+            cols["peak_from_s"].append(r.peak_from)
+            cols["peak_to_s"].append(r.peak_to)
             cols["wall_time_s"].append(r.wall_time_s)
         return cols
 
@@ -339,14 +868,23 @@ class EnsembleResult:
         """Peak quantity -> (runs,) peaks of the successful runs, in index order."""
         return {q: np.array([r.peaks[q] for r in self.succeeded], dtype=float) for q in PEAK_QUANTITIES}
 
+    def least(self) -> dict[str, np.ndarray]:
+        """Least quantity -> (runs,) minima of the successful runs, in index order."""
+        return {q: np.array([r.least[q] for r in self.succeeded], dtype=float) for q in LEAST_QUANTITIES}
+
     def summary(self) -> dict:
         """The content of ``ensemble.json``."""
         peaks = self.peaks()
         finals = {q: np.array([r.final[q] for r in self.succeeded], dtype=float) for q in FINAL_QUANTITIES}
+        wall = self.wall_time_s
         return {
             "name": self.name,
             "source": self.source,
+            "complete": self.complete,
+            "status": self.status,
+            "message": self.message,
             "runs": len(self.runs),
+            "requested_runs": self.requested,
             "seed": self.seed,
             "realisation_seeds": "run k uses numpy.random.SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]",
             "random": self.random,
@@ -358,21 +896,39 @@ class EnsembleResult:
                 {"run": r.index, "seed": r.seed, "status": r.status, "message": r.message, "t_final": r.t_final}
                 for r in self.runs if not r.success
             ],
-            "wall_time_s": self.wall_time_s,
-            "runs_per_s": len(self.runs) / self.wall_time_s if self.wall_time_s > 0 else None,
+            "wall_time_s": wall,
+            "runs_per_s": len(self.runs) / wall if wall > 0 else None,
+            "steps_per_run": self.steps_per_run,
+            "steps_per_s": len(self.runs) * self.steps_per_run / wall if wall > 0 else None,
             "run_wall_time_s": distribution(np.array([r.wall_time_s for r in self.runs])),
             "run_cpu_time_s": distribution(np.array([r.cpu_time_s for r in self.runs])),
             "band_points": len(self.t),
-            "peaks": {q: {"unit": PEAK_UNITS[q], **distribution(v)} for q, v in peaks.items()},
+            "peak_window": {
+                "rule": self.window.describe(),
+                "from_s": self.window.start, "to_s": self.window.end,
+                "empty": sum(1 for r in self.succeeded if not math.isfinite(r.peak_from)),
+            },
+            "rounding_level": dict(self.rounding),
+            "peaks": {q: {"unit": PEAK_UNITS[q], **distribution(v), **self._zero(q, v)} for q, v in peaks.items()},
+            "least": {q: {"unit": PEAK_UNITS[q], **distribution(v)} for q, v in self.least().items()},
             "final": {q: distribution(v) for q, v in finals.items()},
         }
 
+    def _zero(self, q: str, peaks: np.ndarray) -> dict:
+        level = self.rounding.get(q)
+        if level is None:
+            return {}
+        v = peaks[np.isfinite(peaks)]
+        return {"zero_to_rounding": bool(v.size and v.max() < level)}
+
     def plot(self, outdir) -> list:
-        """Write ``ensemble_bands.png`` and ``ensemble_peaks.png`` into ``outdir``."""
+        """Write ``ensemble_bands.png``, ``ensemble_loads.png`` and ``ensemble_peaks.png``
+        into ``outdir``."""
         from ..output import plotting  # matplotlib only when plotting
 
         return plotting.plot_ensemble(self.band_columns(), self.peaks(), outdir, title=self.name,
-                                      runs=len(self.succeeded))
+                                      runs=len(self.succeeded), least=self.least(), rounding=self.rounding,
+                                      window=self.window.describe())
 
 
 def distribution(values: np.ndarray) -> dict[str, float | int]:
@@ -401,6 +957,19 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def load_ensemble_problem(problem_path: str | os.PathLike[str]) -> Problem:
+    """The problem of an ensemble (it must have voltages and a simulation section).
+
+    Raises
+    ------
+    gaussopt.problem.ProblemError, EnsembleError
+    """
+    problem = load_problem(problem_path)
+    if problem.voltages is None or problem.simulation is None:
+        raise EnsembleError(f"{problem.source}: voltages: missing: an ensemble needs a voltage schedule and a simulation section")
+    return problem
+
+
 def run_ensemble(
     problem_path: str | os.PathLike[str],
     runs: int,
@@ -408,6 +977,9 @@ def run_ensemble(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+    window: PeakWindow = PeakWindow(),
+    worker_timeout: float = 60.0,
 ) -> EnsembleResult:
     """Run ``runs`` seeded realisations of a problem file's disturbances.
 
@@ -421,6 +993,18 @@ def run_ensemble(
         Ignored with ``scheduler``.
     scheduler : address of a Dask scheduler (``tcp://host:port``): run there instead.
     progress : called as ``progress(done, total)`` after each run.
+    should_stop : polled while the runs go (about every 0.1 s, and between the steps of a
+        run in this process); when it returns True the workers are stopped and the result
+        holds the runs finished so far, with the status ``interrupted``.
+    window : where in each run the peaks are taken (:class:`PeakWindow`).
+    worker_timeout : with ``scheduler``: after this long [s] with no worker in the cluster,
+        stop with the status ``no_workers`` (the runs finished so far are kept).
+
+    Returns
+    -------
+    EnsembleResult
+        Complete, or with the runs finished before an interruption or the loss of the
+        cluster's workers (see its ``status``).
 
     Raises
     ------
@@ -428,14 +1012,10 @@ def run_ensemble(
         On bad arguments, or when Dask is missing or the scheduler unreachable.
     gaussopt.problem.ProblemError
         On a bad problem file.
-    KeyboardInterrupt
-        When interrupted (the outstanding runs are cancelled).
     """
     if runs < 1:
         raise EnsembleError(f"--runs: expected a positive integer, got {runs}")
-    problem = load_problem(problem_path)
-    if problem.voltages is None or problem.simulation is None:
-        raise EnsembleError(f"{problem.source}: voltages: missing: an ensemble needs a voltage schedule and a simulation section")
+    problem = load_ensemble_problem(problem_path)
     if seed is None:
         seed = problem.seed if problem.seed is not None else 0
     if seed < 0:
@@ -444,46 +1024,58 @@ def run_ensemble(
         workers = available_cpus()
     if workers < 1:
         raise EnsembleError(f"--workers: expected a positive integer, got {workers}")
+    if not worker_timeout > 0:
+        raise EnsembleError(f"--worker-timeout: expected a positive number of seconds, got {worker_timeout}")
     workers = min(workers, runs)
-    pf = ProblemFile.read(problem_path)
-    t_band = band_times(problem.simulation.duration, problem.simulation.dt)
-    jobs = [RunJob(pf, k, realisation_seed(seed, k), t_band) for k in range(runs)]
+    stop = should_stop if should_stop is not None else (lambda: False)
+    sim = problem.simulation
+    t_band = band_times(sim.duration, sim.dt)
+    batcher = Batcher(ProblemFile.read(problem_path), [(k, realisation_seed(seed, k)) for k in range(runs)],
+                      t_band, window)
 
     wall0 = time.perf_counter()
-    client = None
-    if scheduler is not None:
-        client = _dask_client(scheduler)
-        workers = max(len(client.scheduler_info().get("workers", {})), 1)
-        stream: Iterable[RunOutcome] = _dask(jobs, client)
-    elif workers == 1:
-        stream = _in_process(jobs)
-    else:
-        stream = _process_pool(jobs, workers)
+    client = pool = None
     outcomes: list[RunOutcome] = []
+    status, message = "completed", ""
     try:
+        if scheduler is not None:
+            client = _dask_client(scheduler)
+            stream = _dask(batcher, client, stop, worker_timeout)
+        elif workers == 1:
+            stream = _in_process(batcher, stop)
+        else:
+            pool = ProcessPool(workers)
+            stream = pool.run(batcher, stop)
         for outcome in stream:
-            if outcome.status == "interrupted":
-                raise KeyboardInterrupt
             outcomes.append(outcome)
             if progress is not None:
                 progress(len(outcomes), runs)
-    finally:
-        close = getattr(stream, "close", None)
-        if close is not None:
-            close()
         if client is not None:
-            client.close()
+            workers = max(dask_workers(client), 1)
+    except Stopped as stopped:
+        status, message = stopped.status, str(stopped)
+    except KeyboardInterrupt:  # a second signal while stopping
+        status, message = "interrupted", "interrupted"
+    finally:
+        if pool is not None:
+            pool.close()
+        if client is not None:
+            workers = max(dask_workers(client), 1) if status == "completed" else workers
+            client.close(timeout=5)
     outcomes.sort(key=lambda r: r.index)
     return EnsembleResult(
         name=problem.name, source=str(problem_path), seed=seed, workers=workers,
         scheduler=scheduler, t=t_band, runs=outcomes, wall_time_s=time.perf_counter() - wall0,
-        random=problem.disturbances is not None,
+        random=problem.disturbances is not None, requested=runs, status=status, message=message,
+        window=window, rounding=rounding_levels(problem.robot),
+        steps_per_run=int(round(sim.duration / sim.dt)),
     )
 
 
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
-    figures into ``outdir``, each atomically."""
+    figures into ``outdir``, each atomically. An ensemble that did not finish writes the
+    runs it finished, and ``ensemble.json`` says ``"complete": false``."""
     out = Path(outdir)
     cols = ens.runs_columns()
     names = list(cols)
@@ -519,6 +1111,7 @@ class TextProgress:
         self.width = width
         self.t0 = time.perf_counter()
         self._next_decile = 1
+        self.drawn = False
 
     def __call__(self, done: int, total: int) -> None:
         elapsed = time.perf_counter() - self.t0
@@ -527,6 +1120,7 @@ class TextProgress:
             fill = int(self.width * done / total)
             bar = "#" * fill + "." * (self.width - fill)
             self.stream.write(f"\r  [{bar}] {done}/{total} runs, {elapsed:.1f} s, {rate:.2f} runs/s")
+            self.drawn = done < total
             if done >= total:
                 self.stream.write("\n")
         else:
@@ -536,3 +1130,10 @@ class TextProgress:
                 self._next_decile += 1
             self.stream.write(f"  {done}/{total} runs ({100 * done // total} %), {elapsed:.1f} s, {rate:.2f} runs/s\n")
         self.stream.flush()
+
+    def end(self) -> None:
+        """End a bar left half drawn (an interrupted ensemble), so the next line starts clean."""
+        if self.drawn:
+            self.stream.write("\n")
+            self.stream.flush()
+            self.drawn = False
