@@ -1,0 +1,170 @@
+"""Ensembles stopped by a signal, as a user does it: the real command in a subprocess.
+
+Ctrl-C (SIGINT to the whole process group, as a terminal sends it) and SIGTERM (to the
+command alone, as ``kill`` sends it) must both stop the ensemble cleanly: the finished runs
+are written (``runs.csv``, the bands of those runs), ``ensemble.json`` says
+``"complete": false``, no traceback is printed, the exit code is 130, and no process the
+command started (its workers, multiprocessing's resource tracker) outlives it. Killing the
+command outright (SIGKILL, which it cannot handle) must not leave workers behind either.
+
+The runs are the shipped rough_road problem stretched to 20 s, so that an ensemble of 200
+takes several seconds and the signal lands in the middle of it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from gaussopt.problem import resolve_problem
+from gaussopt.simulation import ensemble as ens
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+RUNS = 200
+SEED = 3
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    return env
+
+
+@pytest.fixture(scope="module")
+def long_problem(tmp_path_factory) -> Path:
+    data = yaml.safe_load(resolve_problem("rough_road").read_text())
+    data["name"] = "rough_long"
+    data["simulation"]["duration"] = 20.0
+    path = tmp_path_factory.mktemp("signals") / "rough_long.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
+def descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (children, their children, ...), from /proc."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parents.items() if pp == p]
+        out.update(kids)
+        todo.extend(kids)
+    return out
+
+
+def alive(pid: int) -> bool:
+    """True if ``pid`` runs (a zombie has ended: it waits only to be reaped)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def start(problem: Path, out: Path, workers: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "gaussopt", "simulate", str(problem), "--runs", str(RUNS), "--seed", str(SEED),
+         "--workers", str(workers), "--out", str(out)],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+
+
+def wait_for_progress(proc: subprocess.Popen) -> list[str]:
+    """stderr lines up to the first progress line (the first tenth of the runs done)."""
+    lines = []
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        lines.append(line)
+        if f"/{RUNS} runs (" in line:
+            return lines
+    proc.kill()
+    raise AssertionError(f"no progress line: {lines}")
+
+
+def read_runs(path: Path) -> tuple[list[str], list[list[str]]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], rows[1:]
+
+
+@pytest.mark.parametrize("workers,how", [(2, "ctrl-c"), (2, "sigterm"), (1, "ctrl-c"), (1, "sigterm")])
+def test_a_signal_keeps_the_finished_runs_and_leaves_no_process(long_problem, tmp_path, workers, how):
+    out = tmp_path / "out"
+    proc = start(long_problem, out, workers)
+    before = wait_for_progress(proc)
+    children = descendants(proc.pid)
+    if workers > 1:
+        assert len(children) >= workers  # the workers (and multiprocessing's resource tracker)
+    if how == "ctrl-c":
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal does: the whole group
+    else:
+        proc.send_signal(signal.SIGTERM)  # what kill does: the command alone
+    _, rest = proc.communicate(timeout=120)
+    err = "".join(before) + rest
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err
+    messages = [line for line in err.splitlines() if line.startswith("gaussopt:")]
+    assert len(messages) == 1 and "interrupted after" in messages[0], err
+    assert [line for line in err.splitlines() if line.strip() and not line.startswith(("gaussopt:", "  "))] == []
+    # no process of the command outlives it
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and any(alive(p) for p in children):
+        time.sleep(0.1)
+    assert not [p for p in children if alive(p)]
+
+    info = json.loads((out / "ensemble.json").read_text())
+    assert info["complete"] is False and info["status"] == "interrupted"
+    assert info["requested_runs"] == RUNS and RUNS // 10 <= info["runs"] < RUNS
+    header, rows = read_runs(out / "runs.csv")
+    assert len(rows) == info["runs"]
+    index = [int(r[0]) for r in rows]
+    assert index == sorted(set(index))
+    bands = np.genfromtxt(out / "ensemble.csv", delimiter=",", names=True)
+    assert np.isfinite(bands["V_p50"]).all() and len(bands) == len(ens.band_times(20.0, 1e-3))
+    assert (out / "ensemble_bands.png").exists()
+    # the finished runs are whole and right: the first two, recomputed here
+    pf = ens.ProblemFile.read(long_problem)
+    for r in rows[:2]:
+        k = int(r[0])
+        job = ens.RunJob(pf, k, ens.realisation_seed(SEED, k), ens.band_times(20.0, 1e-3))
+        ref = ens.run_realisation(job)
+        row = dict(zip(header, r))
+        assert int(row["seed"]) == job.seed and row["status"] == "completed"
+        assert [float(row[f"{q}_peak"]) for q in ens.PEAK_QUANTITIES] == [ref.peaks[q] for q in ens.PEAK_QUANTITIES]
+        assert float(row["V_final"]) == ref.final["V"]
+
+
+def test_killing_the_command_takes_its_workers_with_it(long_problem, tmp_path):
+    """SIGKILL cannot be handled: the workers end by themselves (the parent-death signal),
+    and so does multiprocessing's resource tracker."""
+    proc = start(long_problem, tmp_path / "out", 2)
+    wait_for_progress(proc)
+    children = descendants(proc.pid)
+    assert len(children) >= 2
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    deadline = time.monotonic() + 15
+    while time.monotonic() < deadline and any(alive(p) for p in children):
+        time.sleep(0.1)
+    assert not [p for p in children if alive(p)]
