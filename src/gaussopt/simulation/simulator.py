@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from ..model.calls import shared
+from ..model.compiled import compiled_by_key
 from ..model.graph import NPOWER, Model, build_model
 from ..model.qp import GaussQP, QPError
 from ..problem.files import load_problem
@@ -68,6 +69,28 @@ def get_model(road_points: int = 2, payload: bool = False) -> Model:
     return _MODELS[key]
 
 
+def _event_functions(model: Model) -> tuple:
+    return model.loads, model.step, model.kkt_slip, model.constraint_residual, model.project_slip
+
+
+_EVENT_LIBS: dict[int, tuple[Model, tuple]] = {}
+
+
+def event_functions(model: Model) -> tuple:
+    """The event path's Functions of a model (loads, step, kkt_slip, constraint_residual,
+    project_slip), compiled to C once per model and process (keyed on disk by their
+    serialised graphs, so a warm cache loads them without generating code)."""
+    entry = _EVENT_LIBS.get(id(model))
+    if entry is None or entry[0] is not model:
+        fns = _event_functions(model)
+        key = b"".join(f.serialize().encode() for f in fns) + b"event functions v1"
+        name = f"gaussopt_events{model.road_points}" + ("p" if model.payload else "")
+        lib = compiled_by_key(name, key, [f.name() for f in fns], lambda: list(fns))
+        entry = (model, tuple(lib[f.name()] for f in fns))
+        _EVENT_LIBS[id(model)] = entry
+    return entry[1]
+
+
 def road_table(road: Road | None) -> tuple[np.ndarray, np.ndarray]:
     """The (grid, heights) inputs of the model's step for a road (a flat two-point table
     without one), extended flat far beyond both ends."""
@@ -93,10 +116,16 @@ class Simulator:
     payload_path : callable, optional
         t -> (r, r', r'') (6,): the prescribed path of the moving payload (mass
         ``robot.moving_payload_mass``) in the platform frame from A.
+    compile_events : bool
+        Evaluate the event path's Functions (the general RK4 step, the loads, the KKT solve)
+        as compiled C (:func:`event_functions`) instead of in CasADi's virtual machine: the
+        same numbers, about five times faster per call, at a cost of about 0.05 s once per
+        model and process. Worth it when one process makes many runs (an ensemble).
     """
 
     def __init__(self, robot: Robot, model: Model | None = None, qp: GaussQP | None = None,
-                 road: Road | None = None, payload_path: Callable[[float], np.ndarray] | None = None):
+                 road: Road | None = None, payload_path: Callable[[float], np.ndarray] | None = None,
+                 compile_events: bool = False):
         self.robot = robot
         self.road = road
         self.payload_path = payload_path
@@ -109,9 +138,8 @@ class Simulator:
             raise ValueError(f"the model takes a road table of {self.model.road_points} points, the road has {len(self.grid)}")
         self.qp = qp if qp is not None else GaussQP(self.model)
         # the event path's Functions, called through their buffers (see gaussopt.calls)
-        m = self.model
-        self._loads, self._stepf, self._kkt_slip = (shared(f) for f in (m.loads, m.step, m.kkt_slip))
-        self._residual, self._project_slip = shared(m.constraint_residual), shared(m.project_slip)
+        fns = event_functions(self.model) if compile_events else _event_functions(self.model)
+        self._loads, self._stepf, self._kkt_slip, self._residual, self._project_slip = (shared(f) for f in fns)
         self._set_robot(robot)
 
     def _set_robot(self, robot: Robot) -> None:
