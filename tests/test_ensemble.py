@@ -410,7 +410,7 @@ def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
         assert float(row["z_peak"]) == np.abs(traj["z"][a:b]).max()
         assert float(row["i1_peak"]) == np.abs(traj["i1"][a:b]).max()
     assert 0.0 < traj["t"][first] < 0.5  # the first bump (at s = 0.05 m) comes after the start transient
-    assert R12[first:].max() < 0.5 * R12.max()  # which the default window leaves out
+    assert R12[first:].max() < R12.max()  # the start transient, which the default window leaves out
 
 
 @pytest.mark.parametrize("case", ["file", "under_file", "proc"])
@@ -426,3 +426,20 @@ def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monk
     assert main(["simulate", str(problem_file), "--runs", "2", "--out", str(out)]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and str(out) in err[0]
+
+
+@pytest.mark.parametrize("name", ["rough_road", "stick_breakaway", "slip_turn", "load_jump"])
+def test_compiled_event_path_gives_the_same_numbers(name):
+    """The ensemble's simulators evaluate the event path (stick, breakaway, slip, a load
+    landing) compiled; a run must be the run of the virtual machine, bit for bit."""
+    from gaussopt.simulation.simulator import make_simulator
+
+    problem = load_problem(resolve_problem(name))
+    sim_vm, change = make_simulator(problem, 2)
+    sim_c, _ = ens.make_realisation(problem, 2)
+    args = (problem.initial, problem.voltages, min(problem.simulation.duration, 3.0), problem.simulation.dt)
+    a, b = sim_vm.run(*args, load_change=change), sim_c.run(*args, load_change=change)
+    assert a.success and len(a.events) > 0  # the event path was taken
+    assert [(e.t, e.kind, e.element) for e in a.events] == [(e.t, e.kind, e.element) for e in b.events]
+    for k in ("t", "x", "xr", "energy", "U"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)

@@ -288,13 +288,14 @@ _QP: list = [None]
 
 def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, object]:
     """The simulator of one realisation of a problem's disturbances and its load change
-    (:func:`gaussopt.simulation.simulator.make_simulator`), reusing this process's step QP
-    solver when the model is the same (a :class:`gaussopt.model.qp.GaussQP` holds no
-    state of a run; building one costs more than a 5 s run's other set-up)."""
+    (:func:`gaussopt.simulation.simulator.make_simulator`), with its event path compiled
+    (worth it over many runs) and reusing this process's step QP solver when the model is
+    the same (a :class:`gaussopt.model.qp.GaussQP` holds no state of a run; building one
+    costs more than a 5 s run's other set-up)."""
     robot, road, change = realise(problem.disturbances, problem.robot, seed)
     path = problem.disturbances.moving_payload if problem.disturbances is not None else None
     qp = _QP[0]
-    sim = Simulator(robot, road=road, payload_path=path, qp=qp)
+    sim = Simulator(robot, road=road, payload_path=path, qp=qp, compile_events=True)
     if qp is None or qp.model is not sim.model:
         sim.qp = _QP[0] = GaussQP(sim.model)
     return sim, change
