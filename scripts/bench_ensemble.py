@@ -1,23 +1,31 @@
 #!/usr/bin/env python
-"""Ensemble throughput (issue 5): runs per second of ``gaussopt simulate --runs`` on the
-shipped rough_road problem (5 s at dt = 1 ms, a random bumpy road per run), with 1 worker and
-with 2 (or ``--workers``), and the speed-up.
+"""Ensemble throughput (issue 13): aggregate steps per second of the whole command
+``gaussopt simulate rough_road --runs N --workers W`` (1000 seeded rough-road runs of 5 s at
+dt = 1 ms, with their reactions and peaks), for W = 1 and 2, against baselines measured in
+the same run.
 
-The clock covers the whole :func:`gaussopt.simulation.ensemble.run_ensemble` call as a user sees it:
-starting the worker processes, each worker's one-time set-up (loading the model and the
-compiled step from the disk cache, building its reaction maps), the runs, and collecting
-the results; not the writing of the output files. With 1 worker the runs go in this
-process; the compile cache is warmed before the clock starts. The same seed is used for
-every worker count, and the script checks that the numbers agree.
+What is timed:
+
+- ``command``: the whole process as a user starts it (interpreter start, imports, starting
+  the workers, every run, writing runs.csv, ensemble.csv, ensemble.json and the three
+  figures), wall clock, best and median of ``--repeats``;
+- ``stepping floor``: one process calling ``Simulator.run`` on one realisation after another
+  (stepping only: no set-up, no reactions, nothing written); its steps/s times W is what W
+  workers could reach if a run cost nothing but its steps;
+- ``per run``: where a run's time goes in a worker (median over ``--profile-runs`` runs in
+  this process): set-up of the realisation, stepping, the row reactions, the reduction to
+  bands and peaks.
+
+The compile cache is warmed before any clock starts. The script checks that
+``ensemble.csv`` is byte-identical for every worker count. The machine is shared: read the
+ratios, which are measured side by side, rather than the absolute rates; the CPU time per
+run is printed too (other processes stretch wall times, not CPU times).
 
 Run from the repository root::
 
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_ensemble.py              # 1000 runs
-    OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_ensemble.py --runs 100
+    OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_ensemble.py --runs 200 --repeats 3
     ... --workers 1,2,4 --json bench_ensemble.json
-
-The speed-up is bounded by the number of free CPUs (``os.sched_getaffinity``); it is
-printed beside the result.
 """
 
 from __future__ import annotations
@@ -26,7 +34,10 @@ import argparse
 import json
 import os
 import platform
+import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -38,8 +49,8 @@ except ImportError:  # run from a checkout without installing
 
 import numpy as np
 
+from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.simulation import ensemble
-from gaussopt.problem import resolve_problem
 
 
 def _cpus() -> int:
@@ -49,63 +60,153 @@ def _cpus() -> int:
         return os.cpu_count() or 1
 
 
-def bench(problem: str = "rough_road", runs: int = 1000, workers: tuple[int, ...] = (1, 2),
-          seed: int = 0, progress: bool = True) -> dict:
-    """Time ``runs`` realisations for each worker count; return a dict of rows
-    (workers, wall_time_s, runs_per_s, speedup against the first count) and whether every
-    count gave the same numbers."""
-    path = resolve_problem(problem)
-    ensemble.run_ensemble(path, 1, seed=seed, workers=1)  # warm the compile cache
-    rows, reference, same = [], None, True
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    src = str(HERE.parent / "src")
+    env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("MPLBACKEND", "Agg")
+    return env
+
+
+def command(problem: str, runs: int, workers: int, seed: int, out: Path, plots: bool = True) -> float:
+    """Wall time [s] of the whole ``gaussopt simulate PROBLEM --runs ...`` process."""
+    args = [sys.executable, "-m", "gaussopt", "simulate", problem, "--runs", str(runs), "--workers", str(workers),
+            "--seed", str(seed), "--out", str(out), "--quiet"] + ([] if plots else ["--no-plots"])
+    t0 = time.perf_counter()
+    proc = subprocess.run(args, env=_env(), capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(args)}: exit {proc.returncode}: {proc.stderr.strip()}")
+    return wall
+
+
+def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
+    """(steps/s, CPU s per run) of ``Simulator.run`` alone, one realisation after another."""
+    sims = [ensemble.make_realisation(problem, s) for s in seeds]
+    sim0, change0 = sims[0]
+    sim0.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+             load_change=change0)  # warm
+    steps, cpu0, t0 = 0, time.process_time(), time.perf_counter()
+    for sim, change in sims:
+        res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                      load_change=change)
+        steps += res.steps
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    return steps / wall, cpu / len(sims)
+
+
+def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
+    """Median CPU time [s] of each stage of a run in a worker (this process), the stages of
+    :func:`gaussopt.simulation.ensemble.run_realisation` called one by one."""
+    pf = ensemble.ProblemFile.read(path)
+    t_band = ensemble.band_times(problem.simulation.duration, problem.simulation.dt)
+    stages: dict[str, list[float]] = {"set-up": [], "stepping": [], "row reactions": [], "reduction": []}
+    ensemble.run_realisation(ensemble.RunJob(pf, 0, seeds[0], t_band))  # warm
+    for k, seed in enumerate(seeds):
+        c0 = time.process_time()
+        sim, change = ensemble.make_realisation(problem, seed)
+        c1 = time.process_time()
+        res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                      name=problem.name, load_change=change)
+        c2 = time.process_time()
+        reactions = ensemble.row_reactions(sim, res)
+        c3 = time.process_time()
+        job = ensemble.RunJob(pf, k, seed, t_band)
+        ensemble.reduce_run(ensemble.RunOutcome(k, seed, False, "error"), job, problem, res, reactions)
+        c4 = time.process_time()
+        for name, a, b in (("set-up", c0, c1), ("stepping", c1, c2), ("row reactions", c2, c3), ("reduction", c3, c4)):
+            stages[name].append(b - a)
+    out = {k: float(np.median(v)) for k, v in stages.items()}
+    out["whole run"] = sum(out.values())
+    return out
+
+
+def bench(problem_name: str = "rough_road", runs: int = 1000, workers: tuple[int, ...] = (1, 2), seed: int = 0,
+          repeats: int = 2, profile_runs: int = 40, plots: bool = True) -> dict:
+    path = resolve_problem(problem_name)
+    problem = load_problem(path)
+    steps_per_run = int(round(problem.simulation.duration / problem.simulation.dt))
+    seeds = [ensemble.realisation_seed(seed, k) for k in range(profile_runs)]
+    ensemble.run_ensemble(path, 2, seed=seed, workers=1)  # warm the compile cache
+    rows, csvs = [], {}
+    with tempfile.TemporaryDirectory(prefix="bench-ensemble-") as tmp:
+        for rep in range(repeats):  # interleaved, so that a busy spell of the machine hits all counts
+            for w in workers:
+                out = Path(tmp) / f"w{w}-{rep}"
+                wall = command(str(path), runs, w, seed, out, plots)
+                info = json.loads((out / "ensemble.json").read_text())
+                csvs.setdefault(w, (out / "ensemble.csv").read_bytes())
+                rows.append({"workers": w, "repeat": rep, "wall_time_s": wall,
+                             "ensemble_wall_s": info["wall_time_s"],
+                             "run_cpu_median_s": info["run_cpu_time_s"]["p50"], "failed": info["failed"]})
+    floor_rate, floor_cpu = stepping_floor(problem, seeds)
+    profile = per_run_profile(problem, path, seeds)
+    table = []
     for w in workers:
-        bar = ensemble.TextProgress() if progress else None
-        t0 = time.perf_counter()
-        res = ensemble.run_ensemble(path, runs, seed=seed, workers=w, progress=bar)
-        wall = time.perf_counter() - t0
-        numbers = res.band_columns(), [(r.peaks, r.final, r.status) for r in res.runs]
-        if reference is None:
-            reference = numbers
-        else:
-            same &= all(np.array_equal(reference[0][k], numbers[0][k], equal_nan=True) for k in reference[0])
-            same &= repr(reference[1]) == repr(numbers[1])
-        rows.append({
-            "workers": res.workers, "runs": runs, "failed": len(res.runs) - len(res.succeeded),
-            "wall_time_s": wall, "runs_per_s": runs / wall,
-            "run_wall_median_s": float(np.median([r.wall_time_s for r in res.runs])),
-            "run_cpu_median_s": float(np.median([r.cpu_time_s for r in res.runs])),
+        mine = [r for r in rows if r["workers"] == w]
+        best = min(r["wall_time_s"] for r in mine)
+        table.append({
+            "workers": w, "runs": runs, "wall_best_s": best,
+            "wall_median_s": statistics.median(r["wall_time_s"] for r in mine),
+            "steps_per_s": runs * steps_per_run / best,
+            "run_cpu_median_s": statistics.median(r["run_cpu_median_s"] for r in mine),
+            "failed": max(r["failed"] for r in mine),
         })
-    for row in rows:
-        row["speedup"] = row["runs_per_s"] / rows[0]["runs_per_s"]
+    for row in table:
+        row["speedup"] = row["steps_per_s"] / table[0]["steps_per_s"]
+        row["of_floor"] = row["steps_per_s"] / (floor_rate * row["workers"])
+    same = len({csvs[w] for w in workers}) == 1
     return {
-        "problem": problem, "runs": runs, "seed": seed, "cpus": _cpus(),
-        "python": platform.python_version(), "machine": platform.platform(),
-        "rows": rows, "same_numbers": bool(same),
+        "problem": problem_name, "runs": runs, "seed": seed, "steps_per_run": steps_per_run, "cpus": _cpus(),
+        "python": platform.python_version(), "machine": platform.platform(), "repeats": repeats,
+        "plots": plots, "rows": table, "samples": rows, "stepping_floor_steps_per_s": floor_rate,
+        "stepping_floor_cpu_per_run_s": floor_cpu, "per_run_cpu_s": profile, "same_numbers": same,
+        "load_average": os.getloadavg(),
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=1000, help="runs per worker count (default: 1000)")
+    ap.add_argument("--runs", type=int, default=1000, help="runs per ensemble (default: 1000)")
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts (default: 1,2)")
     ap.add_argument("--problem", default="rough_road", help="problem file or shipped name (default: rough_road)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--quick", action="store_true", help="10 runs: a smoke test of the script")
+    ap.add_argument("--repeats", type=int, default=2, help="timings per worker count (default: 2)")
+    ap.add_argument("--profile-runs", type=int, default=40, help="runs of the per-run profile (default: 40)")
+    ap.add_argument("--no-plots", action="store_true", help="time the command with --no-plots")
+    ap.add_argument("--quick", action="store_true", help="10 runs, one repeat: a smoke test of the script")
     ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
-    ap.add_argument("--quiet", action="store_true", help="no progress bars")
+    ap.add_argument("--quiet", action="store_true", help="(kept for compatibility; the script prints tables only)")
     args = ap.parse_args(argv)
     runs = 10 if args.quick else args.runs
+    repeats = 1 if args.quick else args.repeats
+    profile_runs = 5 if args.quick else args.profile_runs
     workers = tuple(int(w) for w in args.workers.split(","))
-    data = bench(args.problem, runs, workers, args.seed, progress=not args.quiet)
-    print(f"## Ensembles: {data['problem']}, {runs} runs, seed {data['seed']}, {data['cpus']} CPUs free")
+    data = bench(args.problem, runs, workers, args.seed, repeats, profile_runs, plots=not args.no_plots)
+    spr = data["steps_per_run"]
+    print(f"## Ensembles: {data['problem']}, {runs} runs of {spr} steps, seed {data['seed']}, "
+          f"{data['cpus']} CPUs free, best of {repeats}")
     print()
-    print("| workers | wall time [s] | runs/s | speed-up | median run, wall [s] | median run, CPU [s] | failed |")
+    print("| workers | whole command [s] (best / median) | steps/s | speed-up | x stepping floor x workers "
+          "| median run, CPU [ms] | failed |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in data["rows"]:
-        print(f"| {r['workers']} | {r['wall_time_s']:.2f} | {r['runs_per_s']:.3g} | {r['speedup']:.2f} | "
-              f"{r['run_wall_median_s']:.3f} | {r['run_cpu_median_s']:.3f} | {r['failed']} |")
+        print(f"| {r['workers']} | {r['wall_best_s']:.2f} / {r['wall_median_s']:.2f} | {r['steps_per_s']:,.0f} | "
+              f"{r['speedup']:.2f} | {r['of_floor']:.2f} | {1e3 * r['run_cpu_median_s']:.1f} | {r['failed']} |")
+    print()
+    print(f"stepping floor (Simulator.run alone, one process): {data['stepping_floor_steps_per_s']:,.0f} steps/s, "
+          f"{1e3 * data['stepping_floor_cpu_per_run_s']:.2f} ms CPU per run")
+    print()
+    print("| a run in a worker | CPU [ms] | share |")
+    print("| --- | ---: | ---: |")
+    prof = data["per_run_cpu_s"]
+    for k in ("set-up", "stepping", "row reactions", "reduction"):
+        print(f"| {k} | {1e3 * prof[k]:.2f} | {prof[k] / prof['whole run']:.0%} |")
+    print(f"| sum | {1e3 * prof['whole run']:.2f} | 100% |")
     print()
     print(f"load average at the end: {', '.join(f'{x:.2f}' for x in os.getloadavg())} "
-          "(other processes on the machine stretch the wall times; the CPU times are not)")
+          "(other processes on the machine stretch the wall times; the CPU times less so)")
     print(f"same numbers with every worker count: {'yes' if data['same_numbers'] else 'NO'}")
     if args.json:
         Path(args.json).write_text(json.dumps(data, indent=2) + "\n")

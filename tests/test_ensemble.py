@@ -317,7 +317,8 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| workers |" in text and "same numbers with every worker count: yes" in text
     data = json.loads(out_json.read_text())
-    assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["runs_per_s"] > 0 for r in data["rows"])
+    assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["steps_per_s"] > 0 for r in data["rows"])
+    assert data["per_run_cpu_s"]["whole run"] > 0 and data["stepping_floor_steps_per_s"] > 0
 
 
 # ---- what a run sends back ---------------------------------------------------------------------

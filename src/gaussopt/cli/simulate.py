@@ -91,12 +91,16 @@ def _ensemble(args) -> int:
     SIGINT and SIGTERM stop the workers and keep the finished runs (exit 130); a Dask
     cluster with no worker left for ``--worker-timeout`` seconds ends it the same way, with
     exit 3."""
+    import importlib
+    import threading
+
     from ..output.files import OutputError, prepare_output_dir
     from ..problem import resolve_problem
     from ..simulation.ensemble import (
         EnsembleError,
         PeakWindow,
         TextProgress,
+        available_cpus,
         load_ensemble_problem,
         run_ensemble,
         write_outputs,
@@ -117,6 +121,9 @@ def _ensemble(args) -> int:
         prepare_output_dir(out)
     except OutputError as exc:
         raise BadInput(str(exc)) from None
+    if not args.no_plots and args.runs > 1 and (args.scheduler is not None or (args.workers or available_cpus()) > 1):
+        # this process waits while the workers run: it imports matplotlib meanwhile
+        threading.Thread(target=importlib.import_module, args=("gaussopt.output.plotting",), daemon=True).start()
     bar = None if args.quiet else TextProgress()
     with StopOnSignal() as stop:
         try:
@@ -146,7 +153,7 @@ def _ensemble(args) -> int:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; the finished runs are in "
               f"{out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if ens.status == "no_workers":
+    if ens.status in ("no_workers", "workers_failed"):
         print(f"gaussopt: {ens.message}; stopped after {len(ens.runs)} of {ens.requested} runs, the finished "
               f"runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_FAILURE

@@ -747,13 +747,22 @@ def _zero_to_rounding(ax, values: np.ndarray, level: float, label: str) -> None:
     ax.axhline(0.0, color="C0", lw=1.2)
     ax.set_ylim(-1.0, 1.0)
     ax.set_yticks([0.0])
-    ax.text(0.5, 0.5, f"{label} = 0 to rounding\n(|value| <= {top:.2g}, below {level:.2g})",
+    ax.text(0.5, 0.75, f"{label}: zero to rounding\n(|values| <= {top:.2g}, below the level {level:.2g})",
             transform=ax.transAxes, ha="center", va="center", fontsize="x-small")
 
 
+def _ensemble_figure(nrows: int, ncols: int, **kw) -> tuple[Figure, np.ndarray]:
+    """A grid of panels with fixed margins: the ensemble's figures are drawn at the end of
+    a command whose whole time counts, and a layout engine costs a third of a figure."""
+    fig = Figure(figsize=FIGSIZE, dpi=DPI)
+    axes = fig.subplots(nrows, ncols, **kw)
+    fig.subplots_adjust(left=0.11, right=0.98, bottom=0.1, top=0.9, wspace=0.42 if ncols == 2 else 0.25,
+                        hspace=0.12 if kw.get("sharex") else 0.4)
+    return fig, axes.ravel()
+
+
 def _bands_figure(c: Mapping[str, np.ndarray], panels, suptitle: str, rounding: Mapping[str, float]) -> Figure:
-    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    axes = fig.subplots(2, 2, sharex=True).ravel()
+    fig, axes = _ensemble_figure(2, 2, sharex=True)
     t = c["t"]
     for ax, (q, label) in zip(axes, panels):
         values = np.concatenate([c[f"{q}_{s}"] for s in ("mean", "p5", "p95")])
@@ -761,7 +770,7 @@ def _bands_figure(c: Mapping[str, np.ndarray], panels, suptitle: str, rounding: 
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.4)
         if level is not None and np.isfinite(values).any() and np.nanmax(np.abs(values)) < level:
-            _zero_to_rounding(ax, values, level, q)
+            _zero_to_rounding(ax, values, level, label)
             continue
         ax.fill_between(t, c[f"{q}_p5"], c[f"{q}_p95"], color="C0", alpha=0.2, lw=0, label="5-95 %")
         ax.fill_between(t, c[f"{q}_p25"], c[f"{q}_p75"], color="C0", alpha=0.45, lw=0, label="25-75 %")
@@ -841,8 +850,8 @@ def ensemble_peaks_figure(peaks: Mapping[str, Any], title: str = "", least: Mapp
             return np.fmin(*(np.asarray(least.get(k, []), dtype=float) for k in ("N1", "N2")))
         return np.asarray(peaks.get(q, []), dtype=float)
 
-    fig = Figure(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    axes = fig.subplots(2, 3).ravel()
+    fig, axes = _ensemble_figure(2, 3)
+    fig.subplots_adjust(top=0.86, left=0.09)
     for ax, (q, label, color) in zip(axes, ENSEMBLE_PEAKS):
         v = values(q)
         v = v[np.isfinite(v)]

@@ -453,24 +453,8 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) 
         with _LOCK:
             problem = _problem(job.problem)
             sim, result = simulate_realisation(problem, job.seed, should_stop)
-            out.success, out.status, out.message = result.success, result.status, result.message
-            columns = result.columns()
-            t = result.t
-            reactions = row_reactions(sim, result) if len(t) else {}
-        series = {**columns, **reactions}
-        out.t_final = float(t[-1]) if len(t) else math.nan
-        out.bands = {q: _on_grid(job.t_band, t, series[q]) for q in BAND_QUANTITIES} if len(t) else {}
-        out.final = {q: float(columns[q][-1]) for q in FINAL_QUANTITIES} if len(t) else {}
-        w = job.window
-        t0 = disturbed_from(problem, result, columns) if w.start is None else w.start
-        t1 = math.inf if w.end is None else w.end
-        tol = 1e-9 * problem.simulation.dt
-        inside = np.flatnonzero((t >= t0 - tol) & (t <= t1 + tol))
-        if len(inside):
-            a, b = inside[0], inside[-1] + 1
-            out.peak_from, out.peak_to = float(t[a]), float(t[b - 1])
-            out.peaks = {q: float(np.max(np.abs(series[q][a:b]))) for q in PEAK_QUANTITIES}
-            out.least = {q: float(np.min(series[q][a:b])) for q in LEAST_QUANTITIES}
+            reactions = row_reactions(sim, result) if len(result.t) else {}
+        reduce_run(out, job, problem, result, reactions)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
         out.success, out.status = False, "error"
         out.message = f"{type(exc).__name__}: {exc}".splitlines()[0]
@@ -478,6 +462,30 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) 
     out.wall_time_s = time.perf_counter() - wall0
     out.cpu_time_s = time.process_time() - cpu0
     return out
+
+
+def reduce_run(out: RunOutcome, job: RunJob, problem: Problem, result, reactions: dict[str, np.ndarray]) -> None:
+    """Fill ``out`` from a run's result and row reactions: its status, the bands on the
+    common grid, the peaks and least values over its peak window, the final state."""
+    out.success, out.status, out.message = result.success, result.status, result.message
+    t = result.t
+    if not len(t):
+        return
+    columns = result.columns()
+    series = {**columns, **reactions}
+    out.t_final = float(t[-1])
+    out.bands = {q: _on_grid(job.t_band, t, series[q]) for q in BAND_QUANTITIES}
+    out.final = {q: float(columns[q][-1]) for q in FINAL_QUANTITIES}
+    w = job.window
+    t0 = disturbed_from(problem, result, columns) if w.start is None else w.start
+    t1 = math.inf if w.end is None else w.end
+    tol = 1e-9 * problem.simulation.dt
+    inside = np.flatnonzero((t >= t0 - tol) & (t <= t1 + tol))
+    if len(inside):
+        a, b = inside[0], inside[-1] + 1
+        out.peak_from, out.peak_to = float(t[a]), float(t[b - 1])
+        out.peaks = {q: float(np.max(np.abs(series[q][a:b]))) for q in PEAK_QUANTITIES}
+        out.least = {q: float(np.min(series[q][a:b])) for q in LEAST_QUANTITIES}
 
 
 def _fill(out: RunOutcome, job: RunJob) -> None:
@@ -524,6 +532,15 @@ class Batcher:
         self.problem, self.t_band, self.window = problem, t_band, window
         self.todo = deque(runs)
         self.times: list[float] = []
+        self.lost: set[int] = set()
+
+    def retry(self, batch: RunBatch) -> list[RunBatch]:
+        """Take back the runs of a batch whose worker died, to be run again (first); return
+        those lost before, which are not (as one-run batches)."""
+        again = [(k, s) for k, s in batch.runs if k not in self.lost]
+        self.lost.update(k for k, _ in again)
+        self.todo.extendleft(reversed(again))
+        return [RunBatch(self.problem, ((k, s),), self.t_band, self.window) for k, s in batch.runs if (k, s) not in again]
 
     def __bool__(self) -> bool:
         return bool(self.todo)
@@ -619,9 +636,11 @@ class ProcessPool:
     objects and threads do not survive a fork), each fed batches over its own pipe, two at a
     time so that it never waits for the next one.
 
-    A worker that dies (a crash, the kernel's out-of-memory killer) loses its batches: their
-    runs are recorded as errors and a new worker takes its place. :meth:`close` ends and
-    reaps every worker (terminating those still busy); a worker also ends with its parent."""
+    A worker that dies (a crash, the kernel's out-of-memory killer) loses its batches: a new
+    worker takes its place and their runs are run again (a run lost twice is recorded as an
+    error); workers that keep dying stop the ensemble (``workers_failed``). :meth:`close`
+    ends and reaps every worker (terminating those still busy); a worker also ends with its
+    parent."""
 
     PREFETCH = 2
 
@@ -650,8 +669,10 @@ class ProcessPool:
             w.conn.send(batch)
 
     def run(self, batcher: Batcher, should_stop: Callable[[], bool]) -> Iterator[RunOutcome]:
+        self.batcher = batcher
         for w in self.workers:
             self._feed(w, batcher)
+        deaths = 0  # since the last batch came back
         while any(w.batches for w in self.workers):
             busy = [w for w in self.workers if w.batches]
             ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], 0.1)
@@ -665,16 +686,22 @@ class ProcessPool:
                 except (EOFError, OSError):
                     outcomes = None
                 if outcomes is not None:
+                    deaths = 0
                     w.batches.popleft()
                     batcher.seen(outcomes)
                     yield from outcomes
                     self._feed(w, batcher)
                     continue
-                yield from self._replace(k, w, should_stop)
-                self._feed(self.workers[k], batcher)
+                deaths += 1
+                how = yield from self._replace(k, w, should_stop)
+                if deaths > 2 * len(self.workers):
+                    raise Stopped("workers_failed", f"the worker processes keep dying ({how})")
+                for other in self.workers:  # the runs taken back go to whoever is free
+                    self._feed(other, batcher)
 
-    def _replace(self, k: int, w: _Worker, should_stop) -> Iterator[RunOutcome]:
-        """A worker died: its batches' runs as errors, and a new worker in its place."""
+    def _replace(self, k: int, w: _Worker, should_stop):
+        """A worker died: its batches' runs as errors, and a new worker in its place.
+        Returns how it died."""
         w.proc.join(1.0)
         code = w.proc.exitcode
         if code is not None and code < 0 and -code in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
@@ -683,10 +710,11 @@ class ProcessPool:
                 raise Stopped("interrupted", "interrupted")
         how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
         for batch in w.batches:
-            for job in batch.jobs():
-                yield lost_outcome(job, f"the worker process died ({how})")
+            for twice in self.batcher.retry(batch):
+                yield lost_outcome(twice.jobs()[0], f"the worker process died twice running it ({how})")
         w.conn.close()
         self.workers[k] = self._start()
+        return how
 
     def close(self) -> None:
         """End and reap every worker: idle ones are told to stop, busy ones terminated."""
@@ -800,8 +828,9 @@ class EnsembleResult:
     requested: int = 0
     """N, the runs asked for."""
     status: str = "completed"
-    """``completed`` (every run finished), ``interrupted`` (a signal, or ``should_stop``) or
-    ``no_workers`` (the Dask cluster lost its workers)."""
+    """``completed`` (every run finished), ``interrupted`` (a signal, or ``should_stop``),
+    ``no_workers`` (the Dask cluster lost its workers) or ``workers_failed`` (the worker
+    processes of this machine kept dying)."""
     message: str = ""
     window: PeakWindow = PeakWindow()
     rounding: dict[str, float] = field(default_factory=dict)
