@@ -168,3 +168,63 @@ def test_killing_the_command_takes_its_workers_with_it(long_problem, tmp_path):
     while time.monotonic() < deadline and any(alive(p) for p in children):
         time.sleep(0.1)
     assert not [p for p in children if alive(p)]
+
+
+def worker_pids(pid: int) -> list[int]:
+    """The ensemble's worker processes below ``pid`` (not multiprocessing's resource tracker)."""
+    out = []
+    for p in descendants(pid):
+        try:
+            cmd = Path(f"/proc/{p}/cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"spawn_main" in cmd and b"resource_tracker" not in cmd:
+            out.append(p)
+    return sorted(out)
+
+
+def test_a_killed_worker_is_replaced_and_its_runs_run_again(long_problem, tmp_path):
+    """SIGKILL to one worker (as the out-of-memory killer sends it): a new worker takes its
+    place, the runs it held are run again, and the ensemble is the one of a single process,
+    byte for byte."""
+    runs = 60
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gaussopt", "simulate", str(long_problem), "--runs", str(runs), "--seed", str(SEED),
+         "--workers", "2", "--out", str(out), "--no-plots"],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    while True:
+        line = proc.stderr.readline()
+        assert line, "the ensemble ended before a tenth of it was done"
+        if f"/{runs} runs (" in line:
+            break
+    victims = worker_pids(proc.pid)
+    assert len(victims) == 2
+    os.kill(victims[0], signal.SIGKILL)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 0, err
+    assert not alive(victims[0])
+    info = json.loads((out / "ensemble.json").read_text())
+    assert info["complete"] and info["succeeded"] == runs
+    ref = ens.run_ensemble(long_problem, runs, seed=SEED, workers=1)
+    ens.write_outputs(ref, tmp_path / "ref", plots=False)
+    assert (out / "ensemble.csv").read_bytes() == (tmp_path / "ref" / "ensemble.csv").read_bytes()
+    strip = lambda p: [r.rsplit(",", 1)[0] for r in p.read_text().splitlines()]  # noqa: E731 - no wall times
+    assert strip(out / "runs.csv") == strip(tmp_path / "ref" / "runs.csv")
+
+
+def test_workers_that_keep_dying_stop_the_ensemble(long_problem, tmp_path):
+    """A script that starts an ensemble without the ``if __name__ == "__main__"`` guard: each
+    worker dies as it starts (multiprocessing's bootstrapping check). The ensemble must give
+    up, not start workers forever."""
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "from gaussopt.simulation import ensemble as ens\n"
+        f"r = ens.run_ensemble({str(long_problem)!r}, 10, workers=2)\n"
+        "print('STATUS', r.status, r.message)\n"
+        "print('LOST', all(o.status == 'error' and 'died twice' in o.message for o in r.runs))\n"
+    )
+    proc = subprocess.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True, timeout=240)
+    assert "STATUS workers_failed the worker processes keep dying (exit code 1)" in proc.stdout, proc.stdout
+    assert "LOST True" in proc.stdout
