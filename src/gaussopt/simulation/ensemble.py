@@ -67,7 +67,7 @@ from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
 from ..problem.specs import Problem
-from .disturbances import realise
+from .disturbances import LoadChange, realise
 from .simulator import Simulator, get_model
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -286,7 +286,7 @@ def _problem(pf: ProblemFile) -> Problem:
 _QP: list = [None]
 
 
-def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, object]:
+def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, LoadChange | None]:
     """The simulator of one realisation of a problem's disturbances and its load change
     (:func:`gaussopt.simulation.simulator.make_simulator`), with its event path compiled
     (worth it over many runs) and reusing this process's step QP solver when the model is
@@ -663,41 +663,43 @@ class ProcessPool:
         return _Worker(proc, parent)
 
     def _feed(self, w: _Worker, batcher: Batcher) -> None:
-        while batcher and len(w.batches) < self.PREFETCH:
+        while batcher and len(w.batches) < self.PREFETCH and w.proc.is_alive():
             batch = batcher.next()
-            w.batches.append(batch)
-            w.conn.send(batch)
+            w.batches.append(batch)  # (a worker that has just died gets it back: _replace)
+            try:
+                w.conn.send(batch)
+            except (OSError, ValueError):
+                return
 
     def run(self, batcher: Batcher, should_stop: Callable[[], bool]) -> Iterator[RunOutcome]:
         self.batcher = batcher
-        for w in self.workers:
-            self._feed(w, batcher)
         deaths = 0  # since the last batch came back
-        while any(w.batches for w in self.workers):
-            busy = [w for w in self.workers if w.batches]
-            ready = multiprocessing.connection.wait([w.conn for w in busy] + [w.proc.sentinel for w in busy], 0.1)
+        while batcher or any(w.batches for w in self.workers):
+            for w in self.workers:
+                self._feed(w, batcher)
+            watch = [w.conn for w in self.workers if w.batches] + [w.proc.sentinel for w in self.workers]
+            ready = multiprocessing.connection.wait(watch, 0.1)
             if should_stop():
                 raise Stopped("interrupted", "interrupted")
             for k, w in enumerate(list(self.workers)):
-                if not w.batches or (w.conn not in ready and w.proc.sentinel not in ready):
+                if w.conn not in ready and w.proc.sentinel not in ready:
                     continue
-                try:
-                    outcomes = w.conn.recv() if w.conn.poll() else None
-                except (EOFError, OSError):
-                    outcomes = None
+                outcomes = None
+                if w.batches:
+                    try:
+                        outcomes = w.conn.recv() if w.conn.poll() else None
+                    except (EOFError, OSError):
+                        outcomes = None
                 if outcomes is not None:
                     deaths = 0
                     w.batches.popleft()
                     batcher.seen(outcomes)
                     yield from outcomes
-                    self._feed(w, batcher)
-                    continue
-                deaths += 1
-                how = yield from self._replace(k, w, should_stop)
-                if deaths > 2 * len(self.workers):
-                    raise Stopped("workers_failed", f"the worker processes keep dying ({how})")
-                for other in self.workers:  # the runs taken back go to whoever is free
-                    self._feed(other, batcher)
+                elif w.proc.sentinel in ready or not w.proc.is_alive():
+                    deaths += 1
+                    how = yield from self._replace(k, w, should_stop)
+                    if deaths > 2 * len(self.workers):
+                        raise Stopped("workers_failed", f"the worker processes keep dying ({how})")
 
     def _replace(self, k: int, w: _Worker, should_stop):
         """A worker died: its batches' runs as errors, and a new worker in its place.
@@ -817,6 +819,7 @@ class EnsembleResult:
     source: str
     seed: int
     workers: int
+    """Worker processes (on a Dask cluster: the workers it had at the start)."""
     scheduler: str | None
     t: np.ndarray
     """The common time grid (m,) [s]."""
@@ -1070,6 +1073,7 @@ def run_ensemble(
     try:
         if scheduler is not None:
             client = _dask_client(scheduler)
+            workers = dask_workers(client)
             stream = _dask(batcher, client, stop, worker_timeout)
         elif workers == 1:
             stream = _in_process(batcher, stop)
@@ -1080,8 +1084,6 @@ def run_ensemble(
             outcomes.append(outcome)
             if progress is not None:
                 progress(len(outcomes), runs)
-        if client is not None:
-            workers = max(dask_workers(client), 1)
     except Stopped as stopped:
         status, message = stopped.status, str(stopped)
     except KeyboardInterrupt:  # a second signal while stopping
@@ -1090,7 +1092,6 @@ def run_ensemble(
         if pool is not None:
             pool.close()
         if client is not None:
-            workers = max(dask_workers(client), 1) if status == "completed" else workers
             client.close(timeout=5)
     outcomes.sort(key=lambda r: r.index)
     return EnsembleResult(
