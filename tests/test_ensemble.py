@@ -259,9 +259,11 @@ def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_pat
     ["--runs", "2", "--scheduler", "tcp://127.0.0.1:1", "--worker-timeout", "0"],
 ])
 def test_bad_arguments(problem_file, tmp_path, capsys, args):
-    assert main(["simulate", str(problem_file), *args, "--out", str(tmp_path)]) == 2
+    out = tmp_path / "out"
+    assert main(["simulate", str(problem_file), *args, "--out", str(out)]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and err[0].startswith("gaussopt: ")
+    assert not out.exists()  # refused before anything was made
 
 
 def test_single_run_takes_the_seed(problem_file, tmp_path):

@@ -101,6 +101,7 @@ def _ensemble(args) -> int:
         PeakWindow,
         TextProgress,
         available_cpus,
+        check_arguments,
         load_ensemble_problem,
         run_ensemble,
         write_outputs,
@@ -110,7 +111,9 @@ def _ensemble(args) -> int:
         raise BadInput("--report: a report is of one run; it does not go with --runs")
     if args.worker_timeout is not None and args.scheduler is None:
         raise BadInput("--worker-timeout goes with --scheduler (a Dask cluster)")
+    timeout = 60.0 if args.worker_timeout is None else args.worker_timeout
     try:
+        check_arguments(args.runs, args.seed, args.workers, timeout)
         window = PeakWindow.parse(args.peak_window) if args.peak_window is not None else PeakWindow()
         path = resolve_problem(args.problem)
         problem = load_ensemble_problem(path)
@@ -128,8 +131,7 @@ def _ensemble(args) -> int:
     with StopOnSignal() as stop:
         try:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                               progress=bar, should_stop=stop, window=window,
-                               worker_timeout=60.0 if args.worker_timeout is None else args.worker_timeout)
+                               progress=bar, should_stop=stop, window=window, worker_timeout=timeout)
         except EnsembleError as exc:
             raise BadInput(str(exc)) from None
         finally:

@@ -1003,6 +1003,20 @@ def load_ensemble_problem(problem_path: str | os.PathLike[str]) -> Problem:
     return problem
 
 
+def check_arguments(runs: int, seed: int | None = None, workers: int | None = None,
+                    worker_timeout: float = 60.0) -> None:
+    """Raise :class:`EnsembleError` (a one-line message naming the option) for arguments
+    of :func:`run_ensemble` that cannot be right."""
+    if runs < 1:
+        raise EnsembleError(f"--runs: expected a positive integer, got {runs}")
+    if seed is not None and seed < 0:
+        raise EnsembleError(f"--seed: expected a non-negative integer, got {seed}")
+    if workers is not None and workers < 1:
+        raise EnsembleError(f"--workers: expected a positive integer, got {workers}")
+    if not worker_timeout > 0:
+        raise EnsembleError(f"--worker-timeout: expected a positive number of seconds, got {worker_timeout}")
+
+
 def run_ensemble(
     problem_path: str | os.PathLike[str],
     runs: int,
@@ -1046,20 +1060,11 @@ def run_ensemble(
     gaussopt.problem.ProblemError
         On a bad problem file.
     """
-    if runs < 1:
-        raise EnsembleError(f"--runs: expected a positive integer, got {runs}")
+    check_arguments(runs, seed, workers, worker_timeout)
     problem = load_ensemble_problem(problem_path)
     if seed is None:
         seed = problem.seed if problem.seed is not None else 0
-    if seed < 0:
-        raise EnsembleError(f"--seed: expected a non-negative integer, got {seed}")
-    if workers is None:
-        workers = available_cpus()
-    if workers < 1:
-        raise EnsembleError(f"--workers: expected a positive integer, got {workers}")
-    if not worker_timeout > 0:
-        raise EnsembleError(f"--worker-timeout: expected a positive number of seconds, got {worker_timeout}")
-    workers = min(workers, runs)
+    workers = min(available_cpus() if workers is None else workers, runs)
     stop = should_stop if should_stop is not None else (lambda: False)
     sim = problem.simulation
     t_band = band_times(sim.duration, sim.dt)
