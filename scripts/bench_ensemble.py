@@ -98,7 +98,8 @@ def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
 
 def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     """Median CPU time [s] of each stage of a run in a worker (this process), the stages of
-    :func:`gaussopt.simulation.ensemble.run_realisation` called one by one."""
+    :func:`gaussopt.simulation.ensemble.run_realisation` called one by one (the run in one
+    block, as a 5 s run is)."""
     pf = ensemble.ProblemFile.read(path)
     t_band = ensemble.band_times(problem.simulation.duration, problem.simulation.dt)
     stages: dict[str, list[float]] = {"set-up": [], "stepping": [], "row reactions": [], "reduction": []}
@@ -112,8 +113,8 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
         c2 = time.process_time()
         reactions = ensemble.row_reactions(sim, res)
         c3 = time.process_time()
-        job = ensemble.RunJob(pf, k, seed, t_band)
-        ensemble.reduce_run(ensemble.RunOutcome(k, seed, False, "error"), job, problem, res, reactions)
+        reducer = ensemble.RunReducer(ensemble.RunJob(pf, k, seed, t_band), problem, sim)
+        reducer.add(res, reactions)
         c4 = time.process_time()
         for name, a, b in (("set-up", c0, c1), ("stepping", c1, c2), ("row reactions", c2, c3), ("reduction", c3, c4)):
             stages[name].append(b - a)

@@ -16,6 +16,8 @@ import importlib.util
 import io
 import json
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -222,15 +224,15 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
-    real = ens.simulate_realisation
+    real = ens.make_realisation
     broken = ens.realisation_seed(SEED, 2)
 
-    def simulate_realisation(problem, seed, should_stop=None):
+    def make_realisation(problem, seed):
         if seed == broken:
             raise RuntimeError("injected failure")
-        return real(problem, seed, should_stop)
+        return real(problem, seed)
 
-    monkeypatch.setattr(ens, "simulate_realisation", simulate_realisation)
+    monkeypatch.setattr(ens, "make_realisation", make_realisation)
     code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
                  "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"])
     assert code == 3
@@ -446,3 +448,59 @@ def test_compiled_event_path_gives_the_same_numbers(name):
     assert [(e.t, e.kind, e.element) for e in a.events] == [(e.t, e.kind, e.element) for e in b.events]
     for k in ("t", "x", "xr", "energy", "U"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+# ---- scale ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("window", [ens.PeakWindow(), ens.PeakWindow(0.3, 0.7)])
+def test_a_run_reduced_in_blocks_is_the_run_reduced_whole(problem_file, monkeypatch, window):
+    """A run hands its rows over in blocks (memory flat in its length); blocks of 97 rows
+    (grid instants, the bumps and the window's ends fall on and across their edges) give
+    the outcome of one block, bit for bit."""
+    pf = ens.ProblemFile.read(problem_file)
+    t_band = ens.band_times(1.0, 1e-3)
+    outcomes = {}
+    for rows in (97, 10**6):
+        monkeypatch.setattr(ens, "BLOCK_ROWS", rows)
+        outcomes[rows] = [ens.run_realisation(ens.RunJob(pf, k, ens.realisation_seed(SEED, k), t_band, window))
+                          for k in range(2)]
+    for a, b in zip(outcomes[97], outcomes[10**6]):
+        assert a.success and (a.peaks, a.least, a.final) == (b.peaks, b.least, b.final)
+        assert (a.peak_from, a.peak_to, a.t_final) == (b.peak_from, b.peak_to, b.t_final)
+        for q in ens.BAND_QUANTITIES:
+            np.testing.assert_array_equal(a.bands[q], b.bands[q], err_msg=q)
+        assert np.isfinite(a.bands["N1"]).all()
+
+
+def test_an_ensemble_that_cannot_fit_in_memory_is_refused(problem_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["simulate", str(problem_file), "--runs", str(10**12), "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "--runs 1000000000000" in err[0] and "at most" in err[0]
+    assert not out.exists()
+
+
+def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
+    """Peak memory of a process making one run of 20 s and one of 2000 s (100 times the
+    rows): the rows go through in blocks, so the long run needs hardly more."""
+    code = (
+        "import resource, sys\n"
+        "from gaussopt.simulation import ensemble as ens\n"
+        "r = ens.run_ensemble(sys.argv[1], 1, workers=1)\n"
+        "assert r.success, r.runs[0].message\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    peaks = {}
+    for duration in (20.0, 2000.0):
+        data = yaml.safe_load(problem_file.read_text())
+        data["simulation"]["duration"] = duration
+        path = tmp_path / f"long{int(duration)}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+        proc = subprocess.run([sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        peaks[duration] = int(proc.stdout.split()[-1]) * 1024
+    # all rows of the long run would be 2e6 x ~60 doubles, about 1 GB
+    assert peaks[2000.0] < peaks[20.0] + 100e6, peaks

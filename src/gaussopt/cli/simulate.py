@@ -101,7 +101,9 @@ def _ensemble(args) -> int:
         PeakWindow,
         TextProgress,
         available_cpus,
+        band_times,
         check_arguments,
+        check_memory,
         load_ensemble_problem,
         run_ensemble,
         write_outputs,
@@ -117,6 +119,7 @@ def _ensemble(args) -> int:
         window = PeakWindow.parse(args.peak_window) if args.peak_window is not None else PeakWindow()
         path = resolve_problem(args.problem)
         problem = load_ensemble_problem(path)
+        check_memory(args.runs, len(band_times(problem.simulation.duration, problem.simulation.dt)))
     except (ValueError, EnsembleError) as exc:
         raise BadInput(str(exc)) from None
     out = Path(args.out) if args.out else Path("runs") / problem.name

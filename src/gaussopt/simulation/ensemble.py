@@ -418,43 +418,110 @@ def row_reactions(sim: Simulator, result) -> dict[str, np.ndarray]:
     return entry[1](sim, result)
 
 
-def _on_grid(t_band: np.ndarray, t: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Values at the grid's instants (linear between steps; NaN after the run's end)."""
-    if len(t) == 0:
-        return np.full(len(t_band), math.nan)
-    out = np.interp(t_band, t, values)
-    out[t_band > t[-1] * (1 + 1e-12) + 1e-12] = math.nan
-    return out
+BLOCK_ROWS = 8192
+"""Rows a run hands over at a time (``Simulator.run(on_block=...)``): a run's memory is
+that of one block, however long the run."""
 
 
-def disturbed_from(problem: Problem, result, columns: dict[str, np.ndarray]) -> float:
-    """Where the run's disturbance first acts [s] (see :class:`PeakWindow`); inf if it never
-    does within the run."""
-    dist, t = problem.disturbances, result.t
-    if dist is None or dist.moving_payload is not None:
-        return float(t[0])
-    starts = []
-    if dist.road is not None and "h" in columns:
-        moved = np.flatnonzero(columns["h"] != columns["h"][0])
-        if len(moved):
-            starts.append(float(t[max(moved[0] - 1, 0)]))
-    if dist.payload is not None and dist.payload.time <= t[-1]:
-        starts.append(float(dist.payload.time))
-    return min(starts) if starts else math.inf
+class RunReducer:
+    """Reduces a run to its :class:`RunOutcome` block by block, as the simulator hands its
+    rows over: the row reactions of each block, the bands on the common grid, and the
+    peaks, least values and final state, kept as the blocks come.
+
+    The last row of each block is kept and put in front of the next one, so that a grid
+    instant or the start of the peak window that falls on it is seen as in one array; a
+    row seen twice changes no maximum or minimum, so the numbers are those of the whole run
+    at once.
+    """
+
+    def __init__(self, job: RunJob, problem: Problem, sim: Simulator):
+        self.job, self.problem, self.sim = job, problem, sim
+        self.bands = {q: np.full(len(job.t_band), math.nan) for q in BAND_QUANTITIES}
+        self.peaks: dict[str, float] = {}
+        self.least: dict[str, float] = {}
+        self.final: dict[str, float] = {}
+        self.t_final = self.peak_from = self.peak_to = math.nan
+        self.start = job.window.start
+        """Start of the peak window [s]; None until the disturbance is found to act."""
+        self.end = math.inf if job.window.end is None else job.window.end
+        self.tol = 1e-9 * problem.simulation.dt
+        self.h0: float | None = None
+        self.tail: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
+
+    def _disturbed(self, t: np.ndarray, series: dict[str, np.ndarray]) -> float | None:
+        """Where the disturbance first acts, if it does in these rows (see
+        :class:`PeakWindow`)."""
+        dist = self.problem.disturbances
+        if dist is None or dist.moving_payload is not None:
+            return float(t[0])
+        found = []
+        if dist.road is not None and "h" in series:
+            h = series["h"]
+            self.h0 = float(h[0]) if self.h0 is None else self.h0
+            moved = np.flatnonzero(h != self.h0)
+            if len(moved):
+                found.append(float(t[max(moved[0] - 1, 0)]))
+        if dist.payload is not None and dist.payload.time <= t[-1] + self.tol:
+            found.append(float(dist.payload.time))
+        return min(found) if found else None
+
+    def add(self, block, reactions: dict[str, np.ndarray] | None = None) -> None:
+        """Take a block of rows (a :class:`gaussopt.simulation.result.SimulationResult`),
+        with its :func:`row_reactions` if they are at hand."""
+        if not len(block.t):
+            return
+        series = {**block.columns(), **(row_reactions(self.sim, block) if reactions is None else reactions)}
+        t = block.t
+        if self.tail is not None:  # the previous block's last row in front
+            t = np.concatenate([self.tail[0], t])
+            series = {q: np.concatenate([self.tail[1][q], v]) for q, v in series.items()}
+        tb, tol = self.job.t_band, self.tol
+        sel = (tb >= t[0] - tol) & (tb <= t[-1] + tol)
+        for q in BAND_QUANTITIES:
+            self.bands[q][sel] = np.interp(tb[sel], t, series[q])
+        if self.start is None:
+            self.start = self._disturbed(t, series)
+        if self.start is not None:
+            inside = np.flatnonzero((t >= self.start - tol) & (t <= self.end + tol))
+            if len(inside):
+                a, b = inside[0], inside[-1] + 1
+                if not math.isfinite(self.peak_from):
+                    self.peak_from = float(t[a])
+                self.peak_to = float(t[b - 1])
+                for q in PEAK_QUANTITIES:
+                    self.peaks[q] = max(self.peaks.get(q, -math.inf), float(np.max(np.abs(series[q][a:b]))))
+                for q in LEAST_QUANTITIES:
+                    self.least[q] = min(self.least.get(q, math.inf), float(np.min(series[q][a:b])))
+        self.final = {q: float(series[q][-1]) for q in FINAL_QUANTITIES}
+        self.t_final = float(t[-1])
+        self.tail = (t[-1:], {q: v[-1:] for q, v in series.items()})
+
+    def outcome(self, out: RunOutcome, result) -> RunOutcome:
+        """Fill ``out`` with the run's status (from its ``result``) and what was kept."""
+        out.success, out.status, out.message = result.success, result.status, result.message
+        out.t_final, out.peak_from, out.peak_to = self.t_final, self.peak_from, self.peak_to
+        if math.isfinite(self.t_final):
+            out.bands = self.bands
+        out.peaks, out.least, out.final = dict(self.peaks), dict(self.least), dict(self.final)
+        return out
 
 
 def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) -> RunOutcome:
     """Simulate realisation ``job.index`` (seed ``job.seed``) and reduce it to a
-    :class:`RunOutcome`. Never raises for a failed run: it is reported in the outcome (an
-    interrupted run has the status ``interrupted``)."""
+    :class:`RunOutcome`, block by block (:class:`RunReducer`). Never raises for a failed
+    run: it is reported in the outcome (an interrupted run has the status ``interrupted``)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error")
     try:
         with _LOCK:
             problem = _problem(job.problem)
-            sim, result = simulate_realisation(problem, job.seed, should_stop)
-            reactions = row_reactions(sim, result) if len(result.t) else {}
-        reduce_run(out, job, problem, result, reactions)
+            sim, change = make_realisation(problem, job.seed)
+            reducer = RunReducer(job, problem, sim)
+            sim_spec = problem.simulation
+            result = sim.run(problem.initial, problem.voltages, sim_spec.duration, sim_spec.dt, name=problem.name,
+                             load_change=change, should_stop=should_stop, on_block=reducer.add,
+                             block_rows=BLOCK_ROWS)
+            reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
         out.success, out.status = False, "error"
         out.message = f"{type(exc).__name__}: {exc}".splitlines()[0]
@@ -462,30 +529,6 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) 
     out.wall_time_s = time.perf_counter() - wall0
     out.cpu_time_s = time.process_time() - cpu0
     return out
-
-
-def reduce_run(out: RunOutcome, job: RunJob, problem: Problem, result, reactions: dict[str, np.ndarray]) -> None:
-    """Fill ``out`` from a run's result and row reactions: its status, the bands on the
-    common grid, the peaks and least values over its peak window, the final state."""
-    out.success, out.status, out.message = result.success, result.status, result.message
-    t = result.t
-    if not len(t):
-        return
-    columns = result.columns()
-    series = {**columns, **reactions}
-    out.t_final = float(t[-1])
-    out.bands = {q: _on_grid(job.t_band, t, series[q]) for q in BAND_QUANTITIES}
-    out.final = {q: float(columns[q][-1]) for q in FINAL_QUANTITIES}
-    w = job.window
-    t0 = disturbed_from(problem, result, columns) if w.start is None else w.start
-    t1 = math.inf if w.end is None else w.end
-    tol = 1e-9 * problem.simulation.dt
-    inside = np.flatnonzero((t >= t0 - tol) & (t <= t1 + tol))
-    if len(inside):
-        a, b = inside[0], inside[-1] + 1
-        out.peak_from, out.peak_to = float(t[a]), float(t[b - 1])
-        out.peaks = {q: float(np.max(np.abs(series[q][a:b]))) for q in PEAK_QUANTITIES}
-        out.least = {q: float(np.min(series[q][a:b])) for q in LEAST_QUANTITIES}
 
 
 def _fill(out: RunOutcome, job: RunJob) -> None:
@@ -1003,6 +1046,50 @@ def load_ensemble_problem(problem_path: str | os.PathLike[str]) -> Problem:
     return problem
 
 
+RUN_BYTES = 4096
+"""Memory [bytes] a finished run takes in the collecting process besides its bands (its
+peaks, final state and record, as Python objects)."""
+
+
+def memory_available() -> int | None:
+    """Bytes this process may still allocate: the least of the memory the system has free
+    (``MemAvailable``) and what its address-space limit (``ulimit -v``) leaves; None if
+    neither is known."""
+    limits = []
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except OSError:
+        pass
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/status") as fh:
+                used = next((int(ln.split()[1]) * 1024 for ln in fh if ln.startswith("VmSize:")), 0)
+            limits.append(max(soft - used, 0))
+    except (ImportError, OSError, ValueError):
+        pass
+    return min(limits) if limits else None
+
+
+def check_memory(runs: int, band_points: int) -> None:
+    """Refuse (:class:`EnsembleError`) an ensemble whose runs this process could not keep:
+    the bands of every run (:data:`BAND_QUANTITIES` x ``band_points`` numbers), twice more
+    for one quantity while its percentiles are taken, and :data:`RUN_BYTES` each."""
+    need = runs * ((len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES)
+    have = memory_available()
+    if have is not None and need > 0.8 * have:
+        most = int(0.8 * have / ((len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES))
+        raise EnsembleError(
+            f"--runs {runs}: keeping {runs} runs' bands takes {need / 1e9:.3g} GB, more than the "
+            f"{have / 1e9:.3g} GB of memory available; at most {most} runs fit here"
+        )
+
+
 def check_arguments(runs: int, seed: int | None = None, workers: int | None = None,
                     worker_timeout: float = 60.0) -> None:
     """Raise :class:`EnsembleError` (a one-line message naming the option) for arguments
@@ -1068,6 +1155,7 @@ def run_ensemble(
     stop = should_stop if should_stop is not None else (lambda: False)
     sim = problem.simulation
     t_band = band_times(sim.duration, sim.dt)
+    check_memory(runs, len(t_band))
     batcher = Batcher(ProblemFile.read(problem_path), [(k, realisation_seed(seed, k)) for k in range(runs)],
                       t_band, window)
 
