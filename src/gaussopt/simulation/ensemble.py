@@ -1076,14 +1076,21 @@ def memory_available() -> int | None:
     return min(limits) if limits else None
 
 
+HEADROOM = 512 * 2**20
+"""Memory [bytes] kept free for the process itself (its libraries, the figures)."""
+
+
 def check_memory(runs: int, band_points: int) -> None:
     """Refuse (:class:`EnsembleError`) an ensemble whose runs this process could not keep:
     the bands of every run (:data:`BAND_QUANTITIES` x ``band_points`` numbers), twice more
-    for one quantity while its percentiles are taken, and :data:`RUN_BYTES` each."""
-    need = runs * ((len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES)
+    for one quantity while its percentiles are taken, and :data:`RUN_BYTES` each, within
+    80 % of the memory available less :data:`HEADROOM`."""
+    per_run = (len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES
+    need = runs * per_run
     have = memory_available()
-    if have is not None and need > 0.8 * have:
-        most = int(0.8 * have / ((len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES))
+    room = None if have is None else 0.8 * max(have - HEADROOM, 0)
+    if room is not None and need > room:
+        most = int(room / per_run)
         raise EnsembleError(
             f"--runs {runs}: keeping {runs} runs' bands takes {need / 1e9:.3g} GB, more than the "
             f"{have / 1e9:.3g} GB of memory available; at most {most} runs fit here"
