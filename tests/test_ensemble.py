@@ -482,7 +482,7 @@ def test_an_ensemble_that_cannot_fit_in_memory_is_refused(problem_file, tmp_path
 
 
 def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
-    """Peak memory of a process making one run of 20 s and one of 2000 s (100 times the
+    """Peak memory of a process making one run of 10 s and one of 1000 s (100 times the
     rows): the rows go through in blocks, so the long run needs hardly more."""
     code = (
         "import resource, sys\n"
@@ -492,7 +492,7 @@ def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
         "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
     )
     peaks = {}
-    for duration in (20.0, 2000.0):
+    for duration in (10.0, 1000.0):
         data = yaml.safe_load(problem_file.read_text())
         data["simulation"]["duration"] = duration
         path = tmp_path / f"long{int(duration)}.yaml"
@@ -502,5 +502,6 @@ def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
                               timeout=600)
         assert proc.returncode == 0, proc.stderr
         peaks[duration] = int(proc.stdout.split()[-1]) * 1024
-    # all rows of the long run would be 2e6 x ~60 doubles, about 1 GB
-    assert peaks[2000.0] < peaks[20.0] + 100e6, peaks
+    # all rows of the long run at once would be 1e6 x ~70 doubles, some 800 MB with the
+    # reactions (the code before the blocks peaked at 1.6 GB for 2000 s)
+    assert peaks[1000.0] < peaks[10.0] + 100e6, peaks

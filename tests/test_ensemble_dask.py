@@ -81,15 +81,12 @@ class Cluster:
         self.workers[k].wait(30)
 
     def close(self) -> None:
+        """Kill every process (a test cluster holds nothing worth a graceful close)."""
         for p in [*self.workers, self.scheduler]:
             if p.poll() is None:
-                p.terminate()
-        for p in [*self.workers, self.scheduler]:
-            try:
-                p.wait(30)
-            except subprocess.TimeoutExpired:
                 p.kill()
-                p.wait()
+        for p in [*self.workers, self.scheduler]:
+            p.wait()
 
 
 @pytest.fixture

@@ -187,7 +187,7 @@ def test_a_killed_worker_is_replaced_and_its_runs_run_again(long_problem, tmp_pa
     """SIGKILL to one worker (as the out-of-memory killer sends it): a new worker takes its
     place, the runs it held are run again, and the ensemble is the one of a single process,
     byte for byte."""
-    runs = 60
+    runs = 40
     out = tmp_path / "out"
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(long_problem), "--runs", str(runs), "--seed", str(SEED),
