@@ -16,6 +16,8 @@ import importlib.util
 import io
 import json
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -93,6 +95,9 @@ def test_outputs(reference):
     assert header[:4] == ["run", "seed", "success", "status"]
     assert {"F_lat_peak", "R12_peak", "M12_peak", "i1_peak", "i2_peak",
             "x_final", "y_final", "psi_final", "V_final", "wall_time_s"} <= set(header)
+    # what the road changes, and the window of the peaks
+    assert {"N1_peak", "N2_peak", "z_peak", "F_susp_peak", "N1_min", "N2_min", "peak_from_s",
+            "peak_to_s"} <= set(header)
     assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
     assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
     assert all(r[2:4] == ["1", "completed"] for r in rows)
@@ -105,13 +110,23 @@ def test_outputs(reference):
         assert np.all((lo <= bands[f"{q}_mean"] + 1e-12 * (1 + abs(hi))) & (bands[f"{q}_mean"] <= hi + 1e-12 * (1 + abs(hi))))
     assert bands["t"][0] == 0.0 and bands["t"][-1] == pytest.approx(1.0)
     assert len(bands["t"]) <= ens.BAND_POINTS
+    for q in ("N1", "N2", "z", "F_susp"):
+        assert f"{q}_mean" in bands and np.ptp(bands[f"{q}_p95"]) > 0  # the road moves them
     info = json.loads((reference / "ensemble.json").read_text())
     assert (info["runs"], info["seed"], info["workers"], info["failed"]) == (RUNS, SEED, 1, 0)
+    assert (info["complete"], info["status"], info["requested_runs"]) == (True, "completed", RUNS)
     assert info["name"] == "rough_short" and info["wall_time_s"] > 0
+    assert info["steps_per_run"] == 1000 and info["steps_per_s"] > 0
     for q in ens.PEAK_QUANTITIES:
         d = info["peaks"][q]
         assert d["n"] == RUNS and d["min"] <= d["p50"] <= d["max"]
-    for name in ("ensemble_bands.png", "ensemble_peaks.png"):
+    for q in ens.LEAST_QUANTITIES:
+        d = info["least"][q]
+        assert d["n"] == RUNS and d["max"] <= info["peaks"][q]["min"]
+    # a straight run: no lateral force and no moment about A, but rounding; R12 is real
+    assert info["peaks"]["F_lat"]["zero_to_rounding"] and info["peaks"]["M12"]["zero_to_rounding"]
+    assert not info["peaks"]["R12"]["zero_to_rounding"]
+    for name in ("ensemble_bands.png", "ensemble_loads.png", "ensemble_peaks.png"):
         assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
@@ -209,16 +224,15 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
-    module = importlib.import_module("gaussopt.simulation.ensemble")  # where the runs call simulate()
-    real = module.simulate
+    real = ens.make_realisation
     broken = ens.realisation_seed(SEED, 2)
 
-    def simulate(problem, simulator=None, progress=None, seed=None):
+    def make_realisation(problem, seed):
         if seed == broken:
             raise RuntimeError("injected failure")
-        return real(problem, simulator, progress, seed=seed)
+        return real(problem, seed)
 
-    monkeypatch.setattr(module, "simulate", simulate)
+    monkeypatch.setattr(ens, "make_realisation", make_realisation)
     code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
                  "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"])
     assert code == 3
@@ -239,11 +253,19 @@ def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_pat
     ["--workers", "2"],
     ["--seed", "-1"],
     ["--runs", "2", "--report"],
+    ["--runs", "2", "--peak-window", "3:2"],
+    ["--runs", "2", "--peak-window=-1:2"],
+    ["--runs", "2", "--peak-window", "soon"],
+    ["--peak-window", "all"],
+    ["--runs", "2", "--worker-timeout", "5"],
+    ["--runs", "2", "--scheduler", "tcp://127.0.0.1:1", "--worker-timeout", "0"],
 ])
 def test_bad_arguments(problem_file, tmp_path, capsys, args):
-    assert main(["simulate", str(problem_file), *args, "--out", str(tmp_path)]) == 2
+    out = tmp_path / "out"
+    assert main(["simulate", str(problem_file), *args, "--out", str(out)]) == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
     assert len(err) == 1 and err[0].startswith("gaussopt: ")
+    assert not out.exists()  # refused before anything was made
 
 
 def test_single_run_takes_the_seed(problem_file, tmp_path):
@@ -299,4 +321,166 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "| workers |" in text and "same numbers with every worker count: yes" in text
     data = json.loads(out_json.read_text())
-    assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["runs_per_s"] > 0 for r in data["rows"])
+    assert [r["workers"] for r in data["rows"]] == [1, 2] and all(r["steps_per_s"] > 0 for r in data["rows"])
+    assert data["per_run_cpu_s"]["whole run"] > 0 and data["stepping_floor_steps_per_s"] > 0
+
+
+# ---- what a run sends back ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["rough_road", "manoeuvres_rough", "slip_turn", "moving_payload"])
+def test_row_reactions_are_those_of_the_full_report(name):
+    """The ensemble's row reactions (the loads and KKT Functions alone, with the road piece
+    under each row) against the full report of reactions.csv (the report Function): the
+    same numbers, bit for bit.
+    Rough roads (bumps, ISO 8608), wheel slip (a sliding lateral contact: F_lat is the
+    Coulomb force) and a moving payload (more multipliers)."""
+    from gaussopt.simulation.reactions import reaction_columns
+
+    problem = load_problem(resolve_problem(name))
+    sim, result = ens.simulate_realisation(problem, 3)
+    mine, full = ens.row_reactions(sim, result), reaction_columns(sim, result)
+    for q in ("F_lat", "M12", "N1", "N2"):
+        np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
+    np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
+    if name == "slip_turn":
+        assert result.slip[:, 2].any()  # the lateral contact slides somewhere
+
+
+def test_suspension_force_and_loads_follow_eq_17(problem_file):
+    """F_susp against eq. 17 written out from the trajectory, F = -c (z - h) - alpha (z' - h'),
+    h' = (dh/ds) V, with h and its slope from the run's road (the spline of its samples);
+    and the loads follow it, N1 + N2 = (N1 + N2)_static (1 + F / W) while no wheel lifts."""
+    problem = load_problem(problem_file)
+    sim, result = ens.simulate_realisation(problem, 9)
+    rows = ens.row_reactions(sim, result)
+    c = result.columns()
+    rob = sim.robot
+    slope = sim.road.slope(c["s"])
+    F = -rob.suspension_stiffness * (c["z"] - c["h"]) - rob.suspension_damping * (c["zdot"] - slope * c["V"])
+    scale = np.abs(F).max()
+    assert scale > 100.0  # the bumps push: hundreds of newtons
+    np.testing.assert_allclose(rows["F_susp"], F, rtol=0, atol=1e-9 * scale)
+    n1, n2, _ = rob.static_loads()
+    W = sum(rob.static_loads())
+    up = (rows["N1"] > 0) & (rows["N2"] > 0)
+    np.testing.assert_allclose((rows["N1"] + rows["N2"])[up], ((n1 + n2) * (1 + F / W))[up], rtol=1e-12)
+
+
+def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
+    """Run k's peaks against the single run of its seed (``simulate --seed``, its
+    reactions.csv and trajectory.csv): by default the maxima from the last row before the
+    road first rises, and with --peak-window T0:T1 those over [T0, T1]."""
+    from gaussopt.output.files import read_csv
+
+    k = 3
+    seed = ens.realisation_seed(SEED, k)
+    single = tmp_path / "single"
+    assert main(["simulate", str(problem_file), "--seed", str(seed), "--out", str(single), "--no-plots",
+                 "--quiet"]) == 0
+    traj, reac = read_csv(single / "trajectory.csv"), read_csv(single / "reactions.csv")
+    R12 = np.hypot(reac["R12_x"], reac["R12_y"])
+    first = int(np.flatnonzero(np.abs(traj["h"] - traj["h"][0]) > 1e-6)[0]) - 1  # a micrometre up
+    for window, a, b in ((None, first, len(traj["t"])), ("0.4:0.7", 400, 701), ("all", 0, len(traj["t"]))):
+        out = tmp_path / f"ens{window}"
+        extra = [] if window is None else ["--peak-window", window]
+        assert main(["simulate", str(problem_file), "--runs", str(k + 1), "--seed", str(SEED), "--workers", "1",
+                     "--out", str(out), "--no-plots", "--quiet", *extra]) == 0
+        header, rows = runs_table(out / "runs.csv")
+        row = dict(zip(header, rows[k]))
+        assert float(row["peak_from_s"]) == traj["t"][a] and float(row["peak_to_s"]) == traj["t"][b - 1]
+        assert float(row["R12_peak"]) == R12[a:b].max()
+        assert float(row["N1_peak"]) == reac["N1"][a:b].max() and float(row["N1_min"]) == reac["N1"][a:b].min()
+        assert float(row["z_peak"]) == np.abs(traj["z"][a:b]).max()
+        assert float(row["i1_peak"]) == np.abs(traj["i1"][a:b]).max()
+    assert 0.0 < traj["t"][first] < 0.5  # the first bump (at s = 0.05 m) comes after the start transient
+    assert R12[first:].max() < R12.max()  # the start transient, which the default window leaves out
+
+
+@pytest.mark.parametrize("case", ["file", "under_file", "proc"])
+def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monkeypatch, case):
+    """A bad --out: one line naming it, exit 2, and not one run started."""
+    def no_work(*args, **kwargs):
+        raise AssertionError("the ensemble ran before the output folder was checked")
+
+    monkeypatch.setattr(ens, "run_ensemble", no_work)
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    out = {"file": blocker, "under_file": blocker / "sub", "proc": Path("/proc/gaussopt-ensemble")}[case]
+    assert main(["simulate", str(problem_file), "--runs", "2", "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and str(out) in err[0]
+
+
+@pytest.mark.parametrize("name", ["rough_road", "stick_breakaway", "slip_turn", "load_jump"])
+def test_compiled_event_path_gives_the_same_numbers(name):
+    """The ensemble's simulators evaluate the event path (stick, breakaway, slip, a load
+    landing) compiled; a run must be the run of the virtual machine, bit for bit."""
+    from gaussopt.simulation.simulator import make_simulator
+
+    problem = load_problem(resolve_problem(name))
+    sim_vm, change = make_simulator(problem, 2)
+    sim_c, _ = ens.make_realisation(problem, 2)
+    args = (problem.initial, problem.voltages, min(problem.simulation.duration, 3.0), problem.simulation.dt)
+    a, b = sim_vm.run(*args, load_change=change), sim_c.run(*args, load_change=change)
+    assert a.success and len(a.events) > 0  # the event path was taken
+    assert [(e.t, e.kind, e.element) for e in a.events] == [(e.t, e.kind, e.element) for e in b.events]
+    for k in ("t", "x", "xr", "energy", "U"):
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+# ---- scale ---------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("window", [ens.PeakWindow(), ens.PeakWindow(0.3, 0.7)])
+def test_a_run_reduced_in_blocks_is_the_run_reduced_whole(problem_file, monkeypatch, window):
+    """A run hands its rows over in blocks (memory flat in its length); blocks of 97 rows
+    (grid instants, the bumps and the window's ends fall on and across their edges) give
+    the outcome of one block, bit for bit."""
+    pf = ens.ProblemFile.read(problem_file)
+    t_band = ens.band_times(1.0, 1e-3)
+    outcomes = {}
+    for rows in (97, 10**6):
+        monkeypatch.setattr(ens, "BLOCK_ROWS", rows)
+        outcomes[rows] = [ens.run_realisation(ens.RunJob(pf, k, ens.realisation_seed(SEED, k), t_band, window))
+                          for k in range(2)]
+    for a, b in zip(outcomes[97], outcomes[10**6]):
+        assert a.success and (a.peaks, a.least, a.final) == (b.peaks, b.least, b.final)
+        assert (a.peak_from, a.peak_to, a.t_final) == (b.peak_from, b.peak_to, b.t_final)
+        for q in ens.BAND_QUANTITIES:
+            np.testing.assert_array_equal(a.bands[q], b.bands[q], err_msg=q)
+        assert np.isfinite(a.bands["N1"]).all()
+
+
+def test_an_ensemble_that_cannot_fit_in_memory_is_refused(problem_file, tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["simulate", str(problem_file), "--runs", str(10**12), "--out", str(out)]) == 2
+    err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(err) == 1 and "--runs 1000000000000" in err[0] and "at most" in err[0]
+    assert not out.exists()
+
+
+def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
+    """Peak memory of a process making one run of 10 s and one of 1000 s (100 times the
+    rows): the rows go through in blocks, so the long run needs hardly more."""
+    code = (
+        "import resource, sys\n"
+        "from gaussopt.simulation import ensemble as ens\n"
+        "r = ens.run_ensemble(sys.argv[1], 1, workers=1)\n"
+        "assert r.success, r.runs[0].message\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
+    peaks = {}
+    for duration in (10.0, 1000.0):
+        data = yaml.safe_load(problem_file.read_text())
+        data["simulation"]["duration"] = duration
+        path = tmp_path / f"long{int(duration)}.yaml"
+        path.write_text(yaml.safe_dump(data))
+        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
+        proc = subprocess.run([sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True,
+                              timeout=600)
+        assert proc.returncode == 0, proc.stderr
+        peaks[duration] = int(proc.stdout.split()[-1]) * 1024
+    # all rows of the long run at once would be 1e6 x ~70 doubles, some 800 MB with the
+    # reactions (the code before the blocks peaked at 1.6 GB for 2000 s)
+    assert peaks[1000.0] < peaks[10.0] + 100e6, peaks
