@@ -29,6 +29,7 @@ def add_parsers(sub) -> None:
 
 def write_report_of(run_dir: Path, quiet: bool) -> None:
     """Write a folder's report; print where (unless quiet)."""
+    from ..output import report_track  # noqa: F401 - registers a track folder's sections
     from ..output.report import ReportError, write_report
 
     try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from . import folders, optimize, simulate, validate
+from . import folders, optimize, simulate, track, validate
 from .common import EXIT_BAD_INPUT, EXIT_FAILURE, EXIT_INTERRUPTED, BadInput
 
 
@@ -30,6 +30,7 @@ def parser() -> argparse.ArgumentParser:
     optimize.add_parser(sub)
     validate.add_parser(sub)
     folders.add_parsers(sub)
+    track.add_parser(sub)
     return ap
 
 

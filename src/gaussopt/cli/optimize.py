@@ -29,9 +29,18 @@ def run(args) -> int:
     from ..output.folders import FolderError, read_warm_start
     from ..problem import load_problem, resolve_problem
 
+    from ..problem.specs import nominal_problem, perturbed_sections
+
     problem = load_problem(resolve_problem(args.problem))
     if problem.target is None:
         raise BadInput(f"{problem.source}: target: missing: `optimize` needs a target section")
+    left_out = perturbed_sections(problem)  # a `gaussopt track` problem: plan for the nominal robot
+    planned_for = f"the nominal robot (without {', '.join(left_out)})" if left_out else None
+    if left_out:
+        problem = nominal_problem(problem)
+        if not args.quiet:
+            print(f"gaussopt: note: {problem.source}: optimize plans for {planned_for}; "
+                  "`gaussopt track` runs the plan against them", file=sys.stderr)
     overrides = {k: v for k, v in (("intervals", args.intervals), ("scheme", args.scheme),
                                    ("degree", args.degree)) if v is not None}
     if "intervals" in overrides and overrides["intervals"] < 1:
@@ -49,6 +58,7 @@ def run(args) -> int:
         opt = Optimizer(problem, overrides=overrides, progress=progress)
         w0 = opt.guess_from_run(warm) if warm is not None else None
         result = opt.solve(w0=w0)
+        result.planned_for = planned_for
     except (OptimizeError, FolderError) as exc:
         raise BadInput(str(exc)) from None
     finally:

@@ -284,13 +284,22 @@ class Transcription:
 
     Parameters of the NLP (``p``): the weights (tracking, effort, energy, final_time), the
     friction-sign width eps [rad/s], then for fixed timing the duration T and the reference
-    positions (2, npts, N) (scaled).
+    positions (2, npts, N) (scaled), and with ``voltage_reference`` the reference voltages
+    (2, npts, N) (scaled).
+
+    ``voltage_reference`` (fixed timing only; the closed-loop MPC of
+    :mod:`gaussopt.control.mpc`): the effort term penalises the voltages' distance from
+    reference voltages, ``effort * int |U - U_ref|^2 dt``, instead of ``|U|^2``, so that a
+    short horizon that tracks a plan has the plan as its optimum.
     """
 
     def __init__(self, dyn: ReducedDynamics, scheme: Scheme, N: int, *, hold: str, free: bool,
                  scaling: Scaling, path: ca.Function | None, lateral_bound: float | None,
-                 expand: bool = False, map_mode: str = "serial"):
+                 expand: bool = False, map_mode: str = "serial", voltage_reference: bool = False):
         self.dyn, self.scheme, self.N, self.hold, self.free = dyn, scheme, N, hold, free
+        if voltage_reference and free:
+            raise ValueError("voltage_reference: a fixed-timing transcription only")
+        self.voltage_reference = voltage_reference
         self.scaling = scaling
         nz = 8 if free else 7
         nu = 3 if free else 2
@@ -319,6 +328,7 @@ class Transcription:
         ref = ca.SX.sym("ref", 2, S.npts)
         wts = ca.SX.sym("w", 4)  # tracking, effort, energy (final time is outside)
         eps = ca.SX.sym("eps")  # the friction-sign width [rad/s]
+        uref = ca.SX.sym("uref", 2, S.npts) if self.voltage_reference else None  # scaled
         # the point states, scaled and physical
         if S.name == "hermite_simpson":
             Zt = ca.horzcat(z0, Zi, z1)
@@ -372,10 +382,14 @@ class Transcription:
                 pref = ca.diag(zs[0:2]) @ ref[:, j]
             e = pos - pref
             Uj = U[j][:2]
-            integrand = (wts[0] * ca.sumsqr(e) + wts[1] * ca.sumsqr(Uj)
+            dU = Uj if uref is None else Uj - ca.diag(us[:2]) @ uref[:, j]
+            integrand = (wts[0] * ca.sumsqr(e) + wts[1] * ca.sumsqr(dU)
                          + wts[2] * self.dyn.power(Z[:7, j], Uj, eps))
             J += h * float(S.B[j]) * integrand
         g = ca.vertcat(*rows, *path_rows)
+        if uref is not None:
+            return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts, eps, uref], [g, J],
+                               ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps", "uref"], ["g", "J"])
         return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts, eps], [g, J],
                            ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps"], ["g", "J"])
 
@@ -384,6 +398,8 @@ class Transcription:
         lay, S, N = self.layout, self.scheme, self.N
         w = ca.MX.sym("w", lay.nw)
         npar = 5 + (0 if self.free else 1 + 2 * S.npts * N)
+        if self.voltage_reference:
+            npar += 2 * S.npts * N
         par = ca.MX.sym("p", npar)
         Zs, Zi, Uk, Tv = lay.split(w)
         if self.free:
@@ -391,7 +407,7 @@ class Transcription:
             ref = ca.MX.zeros(2, S.npts * N)
         else:
             T = par[5]
-            ref = ca.reshape(par[6:], 2, S.npts * N)
+            ref = ca.reshape(par[6: 6 + 2 * S.npts * N], 2, S.npts * N)
         h = T / N
         if self.hold == "linear":
             ua, ub = Uk[:, :N], Uk[:, 1:]
@@ -401,7 +417,10 @@ class Transcription:
         wts = ca.repmat(par[0:3], 1, N)
         wts = ca.vertcat(wts, ca.MX.zeros(1, N))
         Zi = ca.reshape(Zi, lay.nz, lay.nint * N)  # the map takes the (nz, nint) blocks side by side
-        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts, ca.repmat(par[4], 1, N))
+        extra = []
+        if self.voltage_reference:
+            extra = [ca.reshape(par[6 + 2 * S.npts * N:], 2, S.npts * N)]
+        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts, ca.repmat(par[4], 1, N), *extra)
         f = ca.sum2(J) + par[3] * T
         self.nlp = {"x": w, "p": par, "f": f, "g": ca.vec(g)}
         self.npar = npar
@@ -410,11 +429,57 @@ class Transcription:
         self.eval_g = ca.Function("eval_g", [w, par], [ca.vec(g)])
         self.eval_f = ca.Function("eval_f", [w, par], [f, ca.sum2(J)])
 
-    def solver(self, options: dict) -> ca.Function:
-        """An IPOPT solver for this NLP (build once, solve many)."""
+    def solver(self, options: dict, plugin: str = "ipopt") -> ca.Function:
+        """An IPOPT solver for this NLP (build once, solve many); ``plugin`` names another
+        of CasADi's NLP solvers (``sqpmethod`` for the closed-loop MPC)."""
         opts = dict(options)
         opts.setdefault("expand", self._expand)
-        return ca.nlpsol("collocation", "ipopt", self.nlp, opts)
+        return ca.nlpsol("collocation", plugin, self.nlp, opts)
+
+    def qp_functions(self) -> ca.Function:
+        """The pieces of a Gauss-Newton SQP step on this NLP, expanded to SX (the
+        closed-loop MPC's real-time iteration, :mod:`gaussopt.control.mpc`):
+        ``(w, p) -> (g, dg/dw, grad f, H)``, with H the Hessian of the objective alone.
+
+        The objective is quadratic in w without the energy term (tracking and effort are
+        sums of squares of affine functions of w), so H is its exact Hessian there and the
+        constraints' curvature is what the Gauss-Newton step leaves out."""
+        w, par = self.nlp["x"], self.nlp["p"]
+        f, g = self.nlp["f"], self.nlp["g"]
+        H = ca.hessian(f, w)[0]
+        fn = ca.Function("qp_pieces", [w, par], [g, ca.jacobian(g, w), ca.gradient(f, w), H],
+                         ["w", "p"], ["g", "jac_g", "grad_f", "hess_f"])
+        return fn.expand()
+
+    def equality_rows(self) -> np.ndarray:
+        """Indices of the rows of g that are equalities (the collocation and continuity
+        rows; the others are the lateral-force rows, bounded)."""
+        lay = self.layout
+        return (np.arange(lay.N)[:, None] * lay.rows + np.arange(lay.n_defect)[None, :]).ravel()
+
+    def kkt_function(self, fixed: np.ndarray, regularisation: float) -> ca.Function:
+        """The Gauss-Newton step of :meth:`qp_functions` with only its equalities, as one
+        linear system (the closed-loop MPC's fast path, :mod:`gaussopt.control.mpc`):
+        ``(w, p, d) -> (K, r, g, dg/dw)`` with
+
+            K = [[H_ff + reg I, G_f'], [G_f, 0]],   r = -[grad_f + H_fx d; g_E + G_x d],
+
+        the unknowns ``(dw_free, -multipliers)``; ``fixed`` (indices of w) are moved by
+        ``d``, the others (``f``) are free; ``G`` are the equality rows' Jacobian
+        (:meth:`equality_rows`). Without active bounds the step solves the whole QP."""
+        fixed = np.asarray(fixed, dtype=int)
+        free = np.setdiff1d(np.arange(self.layout.nw), fixed)
+        W = ca.SX.sym("w", self.layout.nw)
+        P = ca.SX.sym("p", self.npar)
+        D = ca.SX.sym("d", fixed.size)
+        g, J, gf, H = self.qp_functions()(W, P)
+        eq = self.equality_rows().tolist()
+        fr, fx = free.tolist(), fixed.tolist()
+        Gf, Gx = J[eq, fr], J[eq, fx]
+        Hff = H[fr, fr] + regularisation * ca.SX.eye(len(fr))
+        K = ca.blockcat([[Hff, Gf.T], [Gf, ca.SX(len(eq), len(eq))]])
+        r = -ca.vertcat(gf[fr] + H[fr, fx] @ D, g[eq] + Gx @ D)
+        return ca.Function("kkt", [W, P, D], [K, r, g, J], ["w", "p", "d"], ["K", "r", "g", "jac_g"])
 
     # ---- bounds ------------------------------------------------------------------------
     def g_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -464,3 +529,53 @@ class Transcription:
         f_row += [self.lateral_bound or 1.0] * lay.n_path
         u_row += ["N"] * lay.n_path
         return np.tile(np.array(f_row), lay.N), u_row * lay.N
+
+
+# ---- the reduced dynamics integrated: prediction and linearisation (gaussopt track) ------
+
+
+@dataclass(frozen=True)
+class Flow:
+    """The reduced dynamics :attr:`ReducedDynamics.f` integrated by classical RK4 over a
+    time h in ``steps`` equal substeps, with the voltages linear between ``steps + 1``
+    equally spaced nodes (the closed loop's ramped voltages, sampled at the substeps).
+
+    Used by :mod:`gaussopt.control` to predict the state over a computation delay, to
+    integrate the nominal trajectory of a plan, and to linearise the dynamics along it
+    (the time-varying LQR).
+    """
+
+    steps: int
+    """RK4 substeps."""
+    step: ca.Function
+    """(z (7,), U (2, steps + 1) [V], h [s], eps [rad/s]) -> z (7,) after h."""
+    jacobian: ca.Function
+    """(z, U, h, eps) -> (z after h (7,), d/dz (7, 7), d/dU (7, 2 (steps + 1))), the
+    derivative by U column-major: column 2 j + k is the node j's voltage U_(k+1)."""
+
+
+def build_flow(dyn: ReducedDynamics, steps: int) -> Flow:
+    """:class:`Flow` of the reduced dynamics with ``steps`` RK4 substeps (eps stays an
+    input, as in :attr:`ReducedDynamics.f`)."""
+    if steps < 1:
+        raise ValueError(f"steps: expected a positive integer, got {steps}")
+    z0 = ca.SX.sym("z", 7)
+    U = ca.SX.sym("U", 2, steps + 1)
+    h = ca.SX.sym("h")
+    eps = ca.SX.sym("eps")
+    f = dyn.f
+    dt = h / steps
+    z = z0
+    for j in range(steps):
+        ua, ub = U[:, j], U[:, j + 1]
+        um = 0.5 * (ua + ub)
+        k1 = f(z, ua, eps)
+        k2 = f(z + 0.5 * dt * k1, um, eps)
+        k3 = f(z + 0.5 * dt * k2, um, eps)
+        k4 = f(z + dt * k3, ub, eps)
+        z = z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    step = ca.Function("flow", [z0, U, h, eps], [z], ["z", "U", "h", "eps"], ["z_end"])
+    jac = ca.Function("flow_jacobian", [z0, U, h, eps],
+                      [z, ca.jacobian(z, z0), ca.jacobian(z, ca.vec(U))],
+                      ["z", "U", "h", "eps"], ["z_end", "dz", "dU"])
+    return Flow(steps=steps, step=step, jacobian=jac)

@@ -82,6 +82,10 @@ class OptimizeResult:
     """The target section, described (:meth:`gaussopt.problem.specs.TargetSpec.describe`)."""
     target_path: np.ndarray | None = None
     """(n, 2) [m]: the target path P(s) sampled at evenly spaced s, for the figures."""
+    planned_for: str | None = None
+    """Set when the problem has disturbances (a ``gaussopt track`` problem): what the
+    optimisation leaves out, e.g. "the nominal robot (without disturbances)"; written to
+    ``summary.json`` only then."""
 
     def columns(self) -> dict[str, np.ndarray]:
         """The trajectory columns of ``trajectory.csv`` on the collocation grid."""
@@ -143,6 +147,8 @@ class OptimizeResult:
         if self.lateral is not None:
             out["max_abs_lateral_force_N"] = float(np.abs(self.lateral).max())
             out["lateral_force_limit_N"] = self.lateral_limit
+        if self.planned_for is not None:
+            out["planned_for"] = self.planned_for
         return out
 
     def plot(self, outdir, target_xy: np.ndarray | None = None) -> list:

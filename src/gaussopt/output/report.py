@@ -31,7 +31,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Union
@@ -636,6 +636,14 @@ def render_markdown(blocks: Sequence[Block]) -> str:
     return "\n".join(out).rstrip("\n") + "\n"
 
 
+# ---- folder kinds with sections of their own ---------------------------------------------
+
+FOLDER_SECTIONS: dict[str, tuple[Callable[[RunFolder, Sequence[str]], list[Block]], tuple[str, ...]]] = {}
+"""``summary.json``'s ``kind`` -> (a function (run, images) -> the kind's blocks, the figures
+they show). :func:`write_report` puts the blocks first (after the title). A kind's module
+registers itself when imported: :mod:`gaussopt.output.report_track` for ``track``."""
+
+
 # =======================================================================================
 # Writing
 # =======================================================================================
@@ -695,6 +703,15 @@ def write_report(run_dir: str | os.PathLike[str]) -> Report:
     if (folder / ANIMATION).is_file():
         images.append(ANIMATION)
     blocks = build_blocks(run, images)
+    # ---- a folder kind's own sections (FOLDER_SECTIONS) ----
+    kind = run.summary.get("kind")
+    sections = FOLDER_SECTIONS.get(kind) if isinstance(kind, str) else None
+    if sections is not None:
+        extra = [name for name in sections[1] if _is_png(folder / name)]
+        first = next(k for k, b in enumerate(blocks) if isinstance(b, Heading) and b.level == 2)
+        blocks[first:first] = sections[0](run, extra)
+        images += extra
+    # ----
     page = render_html(blocks, folder)
     md = render_markdown(blocks)
     html_path = atomic_write(folder / HTML_NAME, lambda fh: fh.write(page))

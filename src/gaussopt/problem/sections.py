@@ -18,9 +18,10 @@ from .schema import (
     MAX_STEPS, Field, ProblemError, check_field, expected, fields, join, mapping, missing, number,
 )
 from .specs import (
-    FINAL_KEYS, GUESSES, HOLDS, ISO8608_GD0, SCHEMES, TARGET_KINDS, TIMINGS, BumpsSpec, Disturbances,
-    InitialState, Iso8608Spec, MovingPayloadSpec, OptimizeSettings, PayloadSpec, Problem, RoadSpec,
-    SimulationSettings, TableSpec, TargetSpec, VoltageSchedule, Weights,
+    CONTROL_KINDS, FINAL_KEYS, GUESSES, HOLDS, ISO8608_GD0, MPC_SOLVERS, NOISE_KEYS, SCHEMES,
+    TARGET_KINDS, TIMINGS, BumpsSpec, ControlSpec, Disturbances, InitialState, Iso8608Spec,
+    MovingPayloadSpec, OptimizeSettings, PayloadSpec, Problem, RoadSpec, SimulationSettings,
+    TableSpec, TargetSpec, VoltageSchedule, Weights,
 )
 
 
@@ -185,6 +186,10 @@ def _parse_voltages(node: Any, src: str, path: str) -> VoltageSchedule:
 
 
 def _parse_simulation(node: Any, src: str, path: str) -> SimulationSettings:
+    if isinstance(node, dict) and "duration" not in node:
+        # only a problem with a control section may leave it out (_check_control)
+        v = fields(node, src, path, {"dt": _SIMULATION["dt"]})
+        return SimulationSettings(duration=None, dt=v["dt"])
     v = fields(node, src, path, _SIMULATION)
     if v["dt"] > v["duration"]:
         raise expected(
@@ -586,13 +591,14 @@ def check_problem(parsed: dict[str, Any], src: str) -> None:
     settings: OptimizeSettings | None = parsed.get("optimize")
     if target is None:
         return
-    if parsed.get("disturbances") is not None:
+    tracking = parsed.get("control") is not None  # gaussopt track: disturbances are the point
+    if parsed.get("disturbances") is not None and not tracking:
         raise ProblemError(
             f"{src}: disturbances: expected no disturbances in a problem with a target (the "
             "optimiser plans for the nominal robot on a flat road), got a disturbances section"
         )
     robot = parsed.get("robot")
-    if robot is not None and getattr(robot, "slip_friction", 0.0) > 0.0:
+    if robot is not None and getattr(robot, "slip_friction", 0.0) > 0.0 and not tracking:
         raise ProblemError(
             f"{src}: robot.slip_friction: expected 0 in a problem with a target (the optimiser "
             f"assumes rolling without slip, eq. 2), got {robot.slip_friction!r}"
@@ -639,6 +645,7 @@ _SECTIONS: dict[str, _Section] = {
     "optimize": _Section(_parse_optimize),
     "disturbances": _Section(_parse_disturbances),
     "seed": _Section(_parse_seed),
+    "control": _Section(lambda node, src, path: _parse_control(node, src, path)),  # at the end
 }
 """The allowed top-level sections and their parsers. To add a section: write a parser
 ``(node, src, path) -> value`` and add an entry here; its value is then available to
@@ -648,10 +655,17 @@ _REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
     ("voltages", "simulation"),
     ("simulation", "voltages"),
     ("optimize", "target"),
+    ("control", "target"),
 )
 """(a, b): if section a is present, section b must be too."""
 
-_CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (_check_optimization, _check_disturbances)
+_TOGETHER_UNLESS: dict[tuple[str, str], str] = {("simulation", "voltages"): "control"}
+"""Rules of :data:`_REQUIRED_TOGETHER` waived when the named section is present (a track
+problem has a simulation section for its dt, and no voltages)."""
+
+_CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (
+    _check_optimization, _check_disturbances, lambda parsed, src: _check_control(parsed, src),  # at the end
+)
 """Checks across parsed sections, ``(parsed, src) -> None``, raising ProblemError."""
 
 
@@ -680,7 +694,7 @@ def parse_problem(data: Any, source: str) -> Problem:
     optional = tuple(k for k, s in _SECTIONS.items() if not s.required)
     mapping(data, src, "", required, optional)
     for a, b in _REQUIRED_TOGETHER:
-        if a in data and b not in data:
+        if a in data and b not in data and _TOGETHER_UNLESS.get((a, b)) not in data:
             raise missing(src, b, f" (required when '{a}' is given)")
     parsed = {key: _SECTIONS[key].parse(data[key], src, key) for key in _SECTIONS if key in data}
     for check in _CROSS_CHECKS:
@@ -697,6 +711,103 @@ def parse_problem(data: Any, source: str) -> Problem:
         optimize=parsed.get("optimize"),
         disturbances=parsed.get("disturbances"),
         seed=parsed.get("seed"),
+        control=parsed.get("control"),
     )
 
+
+# ---- closed-loop tracking (gaussopt track) ------------------------------------------------
+
+_CONTROL_NUMBERS = {
+    "period": Field("positive", "control period [s]", 0.05),
+    "horizon": Field("positive", "MPC horizon [s]", 1.0),
+    "delay": Field("nonnegative", "computation delay [s]", 0.0),
+}
+_CONTROL_KEYS = ("kind", "period", "horizon", "intervals", "weights", "delay", "noise", "solver", "max_failures")
+_MAX_CONTROL_INTERVALS = 1000
+
+
+def _integer(node: Any, src: str, path: str, lo: int, hi: int) -> int:
+    if isinstance(node, bool) or not isinstance(node, int) or not lo <= node <= hi:
+        raise expected(src, path, f"an integer in [{lo}, {hi}]", node)
+    return int(node)
+
+
+def _parse_control(node: Any, src: str, path: str) -> ControlSpec:
+    """Validate the ``control`` section (closed-loop tracking, see the README).
+
+    The checks against other sections (the period against ``simulation.dt``, the run's
+    length) are in :func:`_check_control`.
+
+    Raises
+    ------
+    gaussopt.problem.ProblemError
+        One line naming the file, the key and what was expected.
+    """
+    mapping(node, src, path, (), _CONTROL_KEYS)
+    kind = node.get("kind", "mpc")
+    if kind not in CONTROL_KINDS:
+        raise expected(src, join(path, "kind"), f"one of: {', '.join(CONTROL_KINDS)}", kind)
+    solver = node.get("solver", "rti")
+    if solver not in MPC_SOLVERS:
+        raise expected(src, join(path, "solver"), f"one of: {', '.join(MPC_SOLVERS)}", solver)
+    v = fields({k: node[k] for k in _CONTROL_NUMBERS if k in node}, src, path, _CONTROL_NUMBERS)
+    if not v["horizon"] >= v["period"]:
+        raise expected(src, join(path, "horizon"), f"a horizon of at least one control period "
+                       f"(period = {v['period']!r} s)", node.get("horizon", v["horizon"]))
+    if not v["delay"] <= v["horizon"]:
+        raise expected(src, join(path, "delay"), f"a delay of at most the horizon ({v['horizon']!r} s)",
+                       node["delay"])
+    intervals = _integer(node.get("intervals", 10), src, join(path, "intervals"), 1, _MAX_CONTROL_INTERVALS)
+    max_failures = _integer(node.get("max_failures", 5), src, join(path, "max_failures"), 1, 1_000_000)
+    weights = None
+    if "weights" in node:
+        w = fields(node["weights"], src, join(path, "weights"), {
+            "tracking": Field("nonnegative", "[1/(m^2 s)]", 100.0),
+            "effort": Field("nonnegative", "[1/(V^2 s)]", 1e-4),
+        })
+        weights = Weights(tracking=w["tracking"], effort=w["effort"])
+    noise = fields(node.get("noise", {}), src, join(path, "noise"),
+                   {k: Field("nonnegative", f"std of {k} [{u}]", 0.0)
+                    for k, u in zip(NOISE_KEYS, ("m", "m", "rad", "m/s", "rad/s", "A", "A"))})
+    return ControlSpec(
+        kind=kind, period=v["period"], horizon=v["horizon"], intervals=intervals, weights=weights,
+        delay=v["delay"], noise=tuple(noise[k] for k in NOISE_KEYS), solver=solver,
+        max_failures=max_failures,
+    )
+
+
+def _check_control(parsed: dict[str, Any], src: str) -> None:
+    """The ``control`` section against ``simulation`` and ``target``: the period is a whole
+    number of steps, the run is not too long, an LQR has a positive effort weight; and a
+    ``simulation.duration`` may only be left out in a problem with a control section."""
+    sim: SimulationSettings | None = parsed.get("simulation")
+    control: ControlSpec | None = parsed.get("control")
+    if control is None:
+        if sim is not None and sim.duration is None:
+            raise missing(src, "simulation.duration")
+        return
+    if sim is not None and sim.duration is None and parsed.get("voltages") is not None:
+        raise missing(src, "simulation.duration", " (required when 'voltages' is given)")
+    dt = sim.dt if sim is not None else _SIMULATION["dt"].default
+    raw = "simulation.dt" if sim is not None else "the default simulation.dt"
+    ratio = control.period / dt
+    if control.period < dt * (1.0 - 1e-9):
+        raise expected(src, "control.period", f"a period of at least {raw} = {dt!r} s", control.period)
+    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0):
+        raise expected(src, "control.period", f"a whole multiple of {raw} = {dt!r} s", control.period)
+    target: TargetSpec = parsed["target"]
+    duration = sim.duration if sim is not None and sim.duration is not None else target.duration
+    if duration is not None and not target.free:
+        if duration / dt > MAX_STEPS:
+            raise expected(src, "simulation.dt", f"at most {MAX_STEPS:g} steps (duration / dt = "
+                           f"{duration / dt:.3g})", dt)
+        if control.period > duration:
+            raise expected(src, "control.period", f"a period of at most the run's duration ({duration!r} s)",
+                           control.period)
+    if control.kind == "lqr":
+        settings = parsed.get("optimize") or OptimizeSettings()
+        if not control.weights_or(settings).effort > 0.0:
+            where = "control.weights.effort" if control.weights is not None else "optimize.weights.effort"
+            raise expected(src, where, "a positive effort weight for an LQR (its R must be positive "
+                           "definite)", control.weights_or(settings).effort)
 

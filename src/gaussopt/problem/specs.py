@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -118,8 +118,9 @@ class VoltageSchedule:
 
 @dataclass(frozen=True)
 class SimulationSettings:
-    duration: float
-    """Simulated time [s]."""
+    duration: float | None
+    """Simulated time [s]. None only in a problem with a ``control`` section, whose run
+    lasts as long as its plan (``gaussopt track``)."""
     dt: float = 1e-3
     """Fixed output/integration step [s]."""
 
@@ -146,6 +147,8 @@ class Problem:
     """The ``disturbances`` section, or None."""
     seed: int | None = None
     """Seed of the random disturbances (None: fresh entropy)."""
+    control: ControlSpec | None = None
+    """The ``control`` section (closed-loop tracking, ``gaussopt track``), or None."""
 
 
 # ---- disturbances (eq. 17, Fig. 4) -------------------------------------------------------
@@ -405,7 +408,7 @@ def describe(problem: Problem) -> dict[str, Any]:
     motors_raw = robot_raw.get("motors") if isinstance(robot_raw, dict) else None
     sim = problem.simulation
     steps: int | None = None
-    if sim is not None:
+    if sim is not None and sim.duration is not None:
         ratio = sim.duration / sim.dt
         # duration / dt, rounded when it is an integer up to round-off (5.0 / 0.001)
         near = round(ratio)
@@ -430,3 +433,64 @@ def describe(problem: Problem) -> dict[str, Any]:
         "dt": None if sim is None else sim.dt,
         "steps": steps,
     }
+
+
+# ---- closed-loop tracking (gaussopt track) ------------------------------------------------
+
+CONTROL_KINDS = ("mpc", "lqr", "open_loop")
+"""Controllers of a ``control`` section (:mod:`gaussopt.control`)."""
+MPC_SOLVERS = ("rti", "sqp", "ipopt")
+"""How the MPC's NLP is solved each period: one SQP iteration (real-time iteration),
+SQP to convergence, or IPOPT (:mod:`gaussopt.control.mpc`)."""
+NOISE_KEYS = ("x", "y", "psi", "V", "Omega", "i1", "i2")
+"""The reduced state the controller reads, in order (units m, m, rad, m/s, rad/s, A, A)."""
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """The ``control`` section: a controller that re-plans from the measured state every
+    ``period`` in the exact simulator (see the README, "Closed-loop tracking")."""
+
+    kind: str = "mpc"
+    """One of :data:`CONTROL_KINDS`."""
+    period: float = 0.05
+    """Control period [s], a multiple of ``simulation.dt``. The voltages are ramped: the
+    command is continuous and linear in t between knots, each period fixing it from the
+    control instant + ``delay`` on."""
+    horizon: float = 1.0
+    """MPC horizon [s], at least one period."""
+    intervals: int = 10
+    """Collocation intervals over the horizon (MPC)."""
+    weights: Weights | None = None
+    """Tracking and effort weights (None: the ``optimize`` section's)."""
+    delay: float = 0.0
+    """Computation delay [s]: voltages computed from the state at t act from t + delay."""
+    noise: tuple[float, ...] = (0.0,) * 7
+    """(7,) standard deviations of the state the controller reads, in the order of
+    :data:`NOISE_KEYS` [m, m, rad, m/s, rad/s, A, A]; drawn from the run's seed."""
+    solver: str = "rti"
+    """One of :data:`MPC_SOLVERS`."""
+    max_failures: int = 5
+    """Failed solves in a row that stop the run (exit 3)."""
+
+    def weights_or(self, settings: OptimizeSettings) -> Weights:
+        """The weights in force: this section's, else the ``optimize`` section's."""
+        return self.weights if self.weights is not None else settings.weights
+
+
+def nominal_problem(problem: Problem) -> Problem:
+    """The problem for the nominal robot that a plan is made for: no disturbances (road,
+    payloads) and rolling without slip (``slip_friction`` 0); the rest as it is."""
+    robot = replace(problem.robot, slip_friction=0.0)
+    return replace(problem, disturbances=None, robot=robot)
+
+
+def perturbed_sections(problem: Problem) -> tuple[str, ...]:
+    """The keys of a problem that the nominal robot leaves out (:func:`nominal_problem`):
+    ``disturbances`` and ``robot.slip_friction`` when they are given."""
+    out = []
+    if problem.disturbances is not None:
+        out.append("disturbances")
+    if problem.robot.slip_friction > 0.0:
+        out.append("robot.slip_friction")
+    return tuple(out)

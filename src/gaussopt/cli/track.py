@@ -1,0 +1,164 @@
+"""``gaussopt track``: closed-loop tracking of a problem's target under its random
+disturbances (MPC, LQR or the open loop), with the plan's open loop beside it; or an
+ensemble of realisations (``--runs N``)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer
+
+CONTROLLERS = ("mpc", "lqr", "open_loop")
+SOLVERS = ("rti", "sqp", "ipopt")
+
+
+def add_parser(sub) -> None:
+    tr = sub.add_parser("track", help="closed-loop tracking of a target under random disturbances")
+    tr.add_argument("problem", help="problem file with a target (and control) section, or a shipped problem name")
+    tr.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
+    tr.add_argument("--plan", default=None, metavar="DIR",
+                    help="use the plan of a previous `gaussopt optimize` folder instead of solving it")
+    tr.add_argument("--controller", choices=CONTROLLERS, default=None, help="override control.kind")
+    tr.add_argument("--solver", choices=SOLVERS, default=None, help="override control.solver (MPC)")
+    tr.add_argument("--seed", type=int, default=None, metavar="S",
+                    help="the seed of the disturbances and the state noise (default: the problem's, "
+                         "else 0); with --runs, run k draws from a seed derived from (S, k)")
+    tr.add_argument("--runs", type=int, default=None, metavar="N",
+                    help="an ensemble of N realisations (writes runs.csv, ensemble.json, ensemble_errors.png)")
+    tr.add_argument("--workers", type=int, default=None, metavar="W",
+                    help="with --runs: parallel processes (default: the number of CPUs)")
+    tr.add_argument("--no-plots", action="store_true", help="write the CSV and JSON files only")
+    tr.add_argument("--report", action="store_true", help="then write report.html and report.md (one run)")
+    tr.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    tr.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    from dataclasses import replace
+
+    from ..control.closed_loop import Tracker
+    from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
+    from ..output.files import OutputError, prepare_output_dir, write_json
+    from ..problem import load_problem, resolve_problem
+    from ..problem.specs import ControlSpec, OptimizeSettings, nominal_problem, perturbed_sections
+
+    if args.seed is not None and args.seed < 0:
+        raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
+    if args.runs is None and args.workers is not None:
+        raise BadInput("--workers goes with --runs N (an ensemble)")
+    if args.runs is not None and args.runs < 1:
+        raise BadInput(f"--runs: expected a positive integer, got {args.runs}")
+    if args.workers is not None and args.workers < 1:
+        raise BadInput(f"--workers: expected a positive integer, got {args.workers}")
+    if args.runs is not None and args.report:
+        raise BadInput("--report: a report is of one run; it does not go with --runs")
+    problem = load_problem(resolve_problem(args.problem))
+    if problem.target is None:
+        raise BadInput(f"{problem.source}: target: missing: `track` needs a target section")
+    control = problem.control or ControlSpec()
+    if args.controller is not None:
+        control = replace(control, kind=args.controller)
+    if args.solver is not None:
+        control = replace(control, solver=args.solver)
+    out = Path(args.out) if args.out else Path("runs") / problem.name
+    try:
+        prepare_output_dir(out)
+    except OutputError as exc:
+        raise BadInput(str(exc)) from None
+    settings = problem.optimize or OptimizeSettings()
+    left_out = perturbed_sections(problem)
+    planned_for = f"the nominal robot (without {', '.join(left_out)})" if left_out else None
+
+    with StopOnSignal() as stop:
+        nominal = NominalModel(nominal_problem(problem).robot, settings)
+        plan = None
+        if args.plan is not None:
+            try:
+                plan = plan_from_folder(args.plan, problem, nominal,
+                                        horizon_tail(control.period, control.horizon, control.delay))
+            except PlanError as exc:
+                raise BadInput(str(exc)) from None
+        line = LineInPlace(sys.stderr) if not args.quiet and sys.stderr.isatty() else None
+        try:
+            tracker = Tracker(problem, plan=plan, control=control, nominal=nominal, plan_progress=line)
+        finally:
+            if line is not None:
+                line.close()
+        if tracker.plan_result is not None:
+            tracker.plan_result.planned_for = planned_for
+            tracker.plan_result.save(out / "plan", plots=not args.no_plots)
+        if not tracker.plan_ok:
+            info = {"kind": "track", "name": problem.name, "source": problem.source, "status": "plan failed",
+                    "success": False, "complete": False, "controller": control.kind, "plan": tracker.plan.info}
+            write_json(out / "summary.json", info)
+            print(f"gaussopt: the plan failed: IPOPT {tracker.plan.info.get('status')}; see {out / 'plan'}",
+                  file=sys.stderr)
+            return EXIT_FAILURE
+        if stop():
+            write_json(out / "summary.json", {
+                "kind": "track", "name": problem.name, "source": problem.source, "status": "interrupted",
+                "success": False, "complete": False, "controller": control.kind, "plan": tracker.plan.info})
+            print(f"gaussopt: interrupted after the plan; it is in {out / 'plan'}", file=sys.stderr)
+            return EXIT_INTERRUPTED
+        if args.runs is not None:
+            return _ensemble(args, problem, tracker, control, out, stop)
+        result = tracker.run(args.seed, out=out, plots=not args.no_plots, should_stop=stop,
+                             progress=progress_printer(args.quiet))
+    info = result.summary()
+    if not args.quiet:
+        st = info["solve_time_s"]
+        print(
+            f"{problem.name}: {control.kind}{'/' + result.solver if result.solver else ''}, seed {result.seed}: "
+            f"tracking rms {1e3 * result.closed.rms:.3g} mm, max {1e3 * result.closed.max:.3g} mm "
+            f"(open loop rms {1e3 * result.open.rms:.3g} mm, max {1e3 * result.open.max:.3g} mm); "
+            f"solve mean {1e3 * st['mean']:.3g} ms, p95 {1e3 * st['p95']:.3g} ms, max {1e3 * st['max']:.3g} ms, "
+            f"{info['deadline_misses']} deadline misses -> {out}"
+        )
+    if args.report and result.closed_run is not None and result.closed_run.rows_total > 1:
+        from .folders import write_report_of
+
+        write_report_of(out, args.quiet)
+    if result.status == "interrupted" or result.open_status == "interrupted":
+        print(f"gaussopt: interrupted at t = {info.get('t_end', 0.0):.6g} s; partial results in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if not result.success:
+        print(f"gaussopt: closed loop failed: {result.message} (rows so far are in {out})", file=sys.stderr)
+        return EXIT_FAILURE
+    if result.open_status != "completed":
+        print(f"gaussopt: the open loop failed: {result.open_message} (rows so far are in {out})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
+    from ..control.ensemble import TrackEnsembleError, run_track_ensemble
+    from ..simulation.ensemble import TextProgress
+
+    try:
+        ens = run_track_ensemble(problem, tracker.plan, args.runs, seed=args.seed, workers=args.workers,
+                                 control=control, solver=tracker.solver, should_stop=stop,
+                                 progress=None if args.quiet else TextProgress(), nominal=tracker.nominal)
+    except TrackEnsembleError as exc:
+        raise BadInput(str(exc)) from None
+    ens.write(out, plots=not args.no_plots)
+    info = ens.summary()
+    if not args.quiet:
+        d = info["distributions"]
+        print(
+            f"{problem.name}: {len(ens.runs)} closed-loop runs ({control.kind}, seed {ens.seed}, "
+            f"{ens.workers} worker{'s' if ens.workers > 1 else ''}) in {ens.wall_time_s:.2f} s: "
+            f"rms median {1e3 * d['rms_m']['p50']:.3g} mm, p95 {1e3 * d['rms_m']['p95']:.3g} mm; open loop "
+            f"median {1e3 * d['open_loop_rms_m']['p50']:.3g} mm -> {out}"
+        )
+    if not ens.complete:
+        print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+    failed = [r for r in ens.runs if not r.success]
+    if failed:
+        r = failed[0]
+        print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
+              f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK

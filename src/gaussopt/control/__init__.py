@@ -1,0 +1,14 @@
+"""The closed-loop stage: controllers that re-plan from the measured state, judged in the
+exact simulator under the problem's random disturbances (``gaussopt track``).
+
+- :mod:`.plan`: the plan (the optimize solve for the nominal robot, or a previous folder),
+  its nominal trajectory and reference, and the controller's model;
+- :mod:`.mpc`: :class:`MPC`, a short-horizon collocation on the same graph as optimize;
+- :mod:`.lqr`: :class:`LQR`, a time-varying LQR about the plan;
+- :mod:`.closed_loop`: :class:`Tracker` (build once, run per seed), :class:`TrackResult`;
+- :mod:`.ensemble`: closed-loop runs over many seeded realisations.
+"""
+
+from .closed_loop import Tracker, TrackResult, track
+
+__all__ = ["TrackResult", "Tracker", "track"]

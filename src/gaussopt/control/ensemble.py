@@ -1,0 +1,313 @@
+"""Closed-loop runs over many seeded disturbance realisations, the open loop beside each.
+
+Realisation k of an ensemble with seed S is the seed :func:`gaussopt.simulation.ensemble.
+realisation_seed` (S, k), as for ``gaussopt simulate --runs``: its road, payload and state
+noise depend on (S, k) alone, not on the number of workers or the order in which the runs
+finish. The plan is made once (or read) and sent to the workers with the problem; each
+worker process builds the controller once (:class:`gaussopt.control.closed_loop.Tracker`)
+and runs its realisations with the statistics only (no rows kept).
+
+SIGINT and SIGTERM in the parent stop the ensemble: the workers ignore the signals
+themselves and are told through a shared event, so that their current runs end as
+``interrupted`` with what they computed; the runs not started are left out, the pool is
+shut down (its processes joined) and the outputs say ``"complete": false``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import multiprocessing
+import signal
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..output.files import FLOAT_FORMAT, atomic_write, write_json
+from ..problem.specs import ControlSpec, Problem
+from ..simulation.ensemble import available_cpus, distribution, realisation_seed
+from .closed_loop import Tracker
+from .plan import NominalModel, Plan
+
+RUN_COLUMNS = (
+    "run", "seed", "success", "status", "rms_m", "max_m", "final_m", "open_loop_rms_m",
+    "open_loop_max_m", "open_loop_final_m", "solve_mean_s", "solve_p95_s", "solve_max_s",
+    "deadline_misses", "failed_solves", "wall_time_s",
+)
+"""Columns of ``runs.csv``: the closed loop's rms, max and final tracking error [m], the open
+loop's, the controller's solve times [s] and deadline misses, the run's wall time [s]."""
+
+STAT_KEYS = ("rms_m", "max_m", "final_m", "open_loop_rms_m", "open_loop_max_m", "open_loop_final_m",
+             "solve_p95_s", "solve_max_s")
+"""The per-run quantities whose distributions ``ensemble.json`` gives."""
+
+
+class TrackEnsembleError(ValueError):
+    """Bad ensemble arguments: one line, exit code 2."""
+
+
+@dataclass
+class TrackOutcome:
+    """What one realisation sends back."""
+
+    index: int
+    seed: int
+    success: bool
+    status: str
+    message: str = ""
+    values: dict[str, float] = field(default_factory=dict)
+    """The numeric columns of :data:`RUN_COLUMNS` (errors, solve times, counts)."""
+    wall_time_s: float = 0.0
+
+
+# ---- in the worker -------------------------------------------------------------------------
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(problem: Problem, plan: Plan, control: ControlSpec | None, solver: str | None, stop) -> None:
+    """Worker set-up: the parent decides about SIGINT and SIGTERM; keep what the runs need
+    (the tracker is built on the first run, once per process)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _WORKER.clear()
+    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=stop)
+
+
+def _tracker() -> Tracker:
+    if "tracker" not in _WORKER:
+        w = _WORKER
+        _WORKER["tracker"] = Tracker(w["problem"], plan=w["plan"], control=w["control"], solver=w["solver"])
+    return _WORKER["tracker"]
+
+
+def run_track_realisation(index: int, seed: int) -> TrackOutcome:
+    """One realisation with the worker's tracker, reduced to a :class:`TrackOutcome`. Never
+    raises for a failed run: it is reported in the outcome."""
+    wall0 = time.perf_counter()
+    out = TrackOutcome(index=index, seed=seed, success=False, status="error")
+    stop = _WORKER.get("stop")
+    try:
+        tracker = _tracker()
+        res = tracker.run(seed, keep=False, should_stop=(stop.is_set if stop is not None else None))
+        times, misses = res.log.solve_times(tracker.control.period)
+        failed, _ = res.log.failures()
+        out.success = res.success and res.open_status == "completed"
+        out.status = res.status if res.status != "completed" else res.open_status
+        out.message = res.message or res.open_message
+        out.values = {
+            "rms_m": res.closed.rms, "max_m": res.closed.max, "final_m": res.closed.final,
+            "open_loop_rms_m": res.open.rms, "open_loop_max_m": res.open.max, "open_loop_final_m": res.open.final,
+            "solve_mean_s": times["mean"], "solve_p95_s": times["p95"], "solve_max_s": times["max"],
+            "deadline_misses": misses, "failed_solves": failed,
+        }
+    except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
+        out.success, out.status = False, "error"
+        out.message = f"{type(exc).__name__}: {exc}".splitlines()[0]
+    out.wall_time_s = time.perf_counter() - wall0
+    return out
+
+
+# ---- the ensemble ---------------------------------------------------------------------------
+
+
+@dataclass
+class TrackEnsemble:
+    """The outcome of :func:`run_track_ensemble`, runs in index order."""
+
+    name: str
+    source: str
+    controller: str
+    solver: str | None
+    seed: int
+    workers: int
+    runs: list[TrackOutcome]
+    requested: int
+    wall_time_s: float = 0.0
+    interrupted: bool = False
+    plan_info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def complete(self) -> bool:
+        return not self.interrupted and len(self.runs) == self.requested and all(
+            r.status != "interrupted" for r in self.runs)
+
+    @property
+    def succeeded(self) -> list[TrackOutcome]:
+        return [r for r in self.runs if r.success]
+
+    def column(self, key: str, ok_only: bool = True) -> np.ndarray:
+        rows = self.succeeded if ok_only else self.runs
+        return np.array([r.values.get(key, math.nan) for r in rows], dtype=float)
+
+    def summary(self) -> dict[str, Any]:
+        """The content of ``ensemble.json``."""
+        rms, open_rms = self.column("rms_m"), self.column("open_loop_rms_m")
+        ratio = open_rms / np.where(rms > 0, rms, math.nan)
+        return {
+            "kind": "track_ensemble",
+            "name": self.name,
+            "source": self.source,
+            "controller": self.controller,
+            "solver": self.solver,
+            "runs": len(self.runs),
+            "requested": self.requested,
+            "complete": self.complete,
+            "seed": self.seed,
+            "realisation_seeds": "run k uses numpy.random.SeedSequence(seed, spawn_key=(k,)).generate_state(1)[0]",
+            "workers": self.workers,
+            "succeeded": len(self.succeeded),
+            "failed": len(self.runs) - len(self.succeeded),
+            "failed_runs": [{"run": r.index, "seed": r.seed, "status": r.status, "message": r.message}
+                            for r in self.runs if not r.success],
+            "wall_time_s": self.wall_time_s,
+            "runs_per_s": len(self.runs) / self.wall_time_s if self.wall_time_s > 0 else None,
+            "distributions": {k: distribution(self.column(k)) for k in STAT_KEYS},
+            "improvement_rms": distribution(ratio),
+            "deadline_misses": int(np.nansum(self.column("deadline_misses"))),
+            "failed_solves": int(np.nansum(self.column("failed_solves"))),
+            "plan": self.plan_info,
+        }
+
+    def write(self, outdir: str | Path, plots: bool = True) -> list[Path]:
+        """``runs.csv``, ``ensemble.json`` and (with ``plots``) ``ensemble_errors.png``."""
+        out = Path(outdir)
+
+        def cell(v) -> str:
+            if isinstance(v, (bool, np.bool_)):
+                return str(int(v))
+            if isinstance(v, (int, np.integer, str)):
+                return str(v)
+            return FLOAT_FORMAT % v
+
+        def write_runs(fh) -> None:
+            w = csv.writer(fh, lineterminator="\n")
+            w.writerow(RUN_COLUMNS)
+            for r in self.runs:
+                vals = {"run": r.index, "seed": r.seed, "success": r.success, "status": r.status,
+                        "wall_time_s": r.wall_time_s}
+                row = []
+                for k in RUN_COLUMNS:
+                    v = vals[k] if k in vals else r.values.get(k, math.nan)
+                    if k in ("deadline_misses", "failed_solves") and isinstance(v, float) and math.isfinite(v):
+                        v = int(v)
+                    row.append(cell(v))
+                w.writerow(row)
+
+        paths = [atomic_write(out / "runs.csv", write_runs), write_json(out / "ensemble.json", self.summary())]
+        if plots and self.succeeded:
+            from ..output import plotting  # matplotlib only when plotting
+
+            paths.append(plotting.plot_track_ensemble(
+                {k: self.column(k) for k in ("rms_m", "max_m", "open_loop_rms_m", "open_loop_max_m")},
+                out / "ensemble_errors.png", title=self.name, controller=self.controller))
+        return paths
+
+
+def run_track_ensemble(problem: Problem, plan: Plan, runs: int, seed: int | None = None,
+                       workers: int | None = None, control: ControlSpec | None = None,
+                       solver: str | None = None, should_stop: Callable[[], bool] | None = None,
+                       progress: Callable[[int, int], None] | None = None,
+                       nominal: NominalModel | None = None) -> TrackEnsemble:
+    """Run ``runs`` realisations of the closed loop (and open loop) of ``problem``.
+
+    Parameters
+    ----------
+    problem, plan : the problem and its plan (made once by the caller).
+    runs : N >= 1.
+    seed : S >= 0 (default: the problem's ``seed``, else 0).
+    workers : processes (default: the CPUs, at most N); 1 runs here.
+    control, solver : replace the problem's ``control`` section or its solver.
+    should_stop : polled; when it returns True the ensemble stops (see the module docstring).
+    progress : ``progress(done, total)`` after each run.
+
+    Raises
+    ------
+    TrackEnsembleError
+        On bad arguments.
+    """
+    if runs < 1:
+        raise TrackEnsembleError(f"--runs: expected a positive integer, got {runs}")
+    if seed is None:
+        seed = problem.seed if problem.seed is not None else 0
+    if seed < 0:
+        raise TrackEnsembleError(f"--seed: expected a non-negative integer, got {seed}")
+    if workers is None:
+        workers = available_cpus()
+    if workers < 1:
+        raise TrackEnsembleError(f"--workers: expected a positive integer, got {workers}")
+    workers = min(workers, runs)
+    jobs = [(k, realisation_seed(seed, k)) for k in range(runs)]
+    ctl = control or problem.control or ControlSpec()
+    wall0 = time.perf_counter()
+    outcomes: list[TrackOutcome] = []
+    interrupted = False
+    stopped = should_stop if should_stop is not None else (lambda: False)
+    if workers == 1:
+        _init_local(problem, plan, control, solver, stopped, nominal)
+        try:
+            for k, s in jobs:
+                if stopped():
+                    interrupted = True
+                    break
+                outcomes.append(run_track_realisation(k, s))
+                if progress is not None:
+                    progress(len(outcomes), runs)
+        finally:
+            _WORKER.clear()
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        event = ctx.Event()
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(problem, plan, control, solver, event)) as pool:
+            pending = {pool.submit(run_track_realisation, k, s) for k, s in jobs}
+            try:
+                while pending:
+                    if stopped() and not event.is_set():
+                        event.set()
+                        interrupted = True
+                        for fut in pending:
+                            fut.cancel()
+                    done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        if fut.cancelled():
+                            continue
+                        outcomes.append(fut.result())
+                        if progress is not None:
+                            progress(len(outcomes), runs)
+                    pending = {f for f in pending if not f.cancelled()}
+            except BaseException:
+                event.set()
+                for fut in pending:
+                    fut.cancel()
+                raise
+    outcomes.sort(key=lambda r: r.index)
+    interrupted = interrupted or any(r.status == "interrupted" for r in outcomes)
+    return TrackEnsemble(
+        name=problem.name, source=problem.source, controller=ctl.kind,
+        solver=(solver or ctl.solver) if ctl.kind == "mpc" else None, seed=seed, workers=workers,
+        runs=outcomes, requested=runs, wall_time_s=time.perf_counter() - wall0, interrupted=interrupted,
+        plan_info=dict(plan.info),
+    )
+
+
+class _Flag:
+    """The in-process stand-in of the workers' event."""
+
+    def __init__(self, stopped: Callable[[], bool]):
+        self.stopped = stopped
+
+    def is_set(self) -> bool:
+        return bool(self.stopped())
+
+
+def _init_local(problem, plan, control, solver, stopped, nominal) -> None:
+    _WORKER.clear()
+    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=_Flag(stopped))
+    if nominal is not None:
+        _WORKER["tracker"] = Tracker(problem, plan=plan, control=control, solver=solver, nominal=nominal)
