@@ -44,7 +44,7 @@ from ..problem.specs import (
 )
 from ..simulation.reactions import energy_balance, reaction_columns
 from ..simulation.result import PLOT_ROWS, RowKeeper, SimulationResult, constraint_drift, summary
-from ..simulation.simulator import SimulationError, Simulator, make_simulator
+from ..simulation.simulator import Simulator, make_simulator
 from .lqr import LQR
 from .mpc import MPC, MPCStep
 from .plan import NominalModel, Plan, horizon_tail, make_plan, nominal_trajectory, reduced_state
@@ -232,6 +232,8 @@ class ControlLoop:
         self.command = Command.of(plan.schedule)
         self.log = ControlLog()
         self.fails = 0
+        self.failure = ""
+        """Why the run must stop (too many failed solves in a row), or empty."""
 
     def __call__(self, t: float, x: np.ndarray, xr: np.ndarray) -> VoltageSchedule:  # noqa: ARG002 - xr: the road is not known
         c0 = time.perf_counter()
@@ -257,8 +259,9 @@ class ControlLoop:
         self.command.trim(t)
         sched = self.command.schedule(t)
         self.log.add(t, self.command.at(s + P), time.perf_counter() - c0, step.iterations, status, step.success)
-        if self.fails >= ctl.max_failures:
-            raise SimulationError(
+        if self.fails >= ctl.max_failures and not self.failure:
+            # the run stops before its next step (this row is kept): see Tracker.run
+            self.failure = (
                 f"t = {t:.6g} s: {self.fails} {ctl.kind.upper()} solves in a row failed (the last: "
                 f"{step.status}); the last good plan was kept until then (control.max_failures = "
                 f"{ctl.max_failures})"
@@ -595,6 +598,10 @@ class Tracker:
         if self.controller is not None:
             self.controller.reset()  # a fresh start from the plan
         loop = ControlLoop(self.controller, plan, self.nominal, self.control, noise_rng(seed))
+
+        def stop_closed() -> bool:  # the user's stop, or the controller's failures
+            return bool(loop.failure) or (should_stop is not None and should_stop())
+
         timings = dict(self.timings)
         try:
             t1 = time.perf_counter()
@@ -608,7 +615,7 @@ class Tracker:
             if res_open.status != "interrupted":
                 t1 = time.perf_counter()
                 res_closed = sim.run(problem.initial, plan.schedule, self.duration, self.dt, name=problem.name,
-                                     load_change=change, should_stop=should_stop, progress=progress,
+                                     load_change=change, should_stop=stop_closed, progress=progress,
                                      controller=loop, control_steps=self.control_steps,
                                      on_block=feeder(closed, writer.add_closed if writer else None) if stream else None)
                 timings["closed_loop"] = time.perf_counter() - t1
@@ -620,6 +627,9 @@ class Tracker:
             raise
         if res_closed is None:
             status, success, message = "interrupted", False, "interrupted by the user (during the open loop)"
+        elif loop.failure and res_closed.status == "interrupted":
+            status, success, message = "failed", False, loop.failure
+            res_closed.status, res_closed.message = status, message
         else:
             status, success, message = res_closed.status, res_closed.success, res_closed.message
         timings["total"] = time.perf_counter() - wall0

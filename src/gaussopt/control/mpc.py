@@ -284,11 +284,16 @@ class MPC:
         U_lo[:, 0] = U_hi[:, 0] = U0 / sc.u
         return lay.join(Zs_lo, Zi_lo, U_lo, None), lay.join(Zs_hi, Zi_hi, U_hi, None)
 
-    def _rti(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray):
-        """One Gauss-Newton SQP step from w0: the equality-constrained step first (one
-        sparse QR of its KKT system); if it leaves a bound (a voltage, a current or the
-        lateral force), the whole QP by ``qrqp``. Both give the QP's solution: without an
-        active bound the equality-constrained step is it. Returns (w, ok, status)."""
+    def qp_step(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+                fast: bool = True) -> tuple[np.ndarray, bool, str]:
+        """One Gauss-Newton SQP step from the scaled w0 (the ``rti`` solver's iteration):
+        the equality-constrained step first (one sparse QR of its KKT system,
+        :meth:`gaussopt.optimal.collocation.Transcription.kkt_function`); if it leaves a
+        bound (a voltage, a current or the lateral force), or without ``fast``, the whole
+        QP by ``qrqp``. Both give the QP's solution: without an active bound the
+        equality-constrained step is it. Returns (w, ok, status)."""
+        if not fast:
+            return self._full_qp(w0, par, lbx, ubx)
         d = (lbx - w0)[self._fixed]
         K, r, g, J = self._kkt(w0, par, d)
         x = np.array(self._linsol.solve(K, r)).ravel()
@@ -303,6 +308,9 @@ class MPC:
             inside = bool(np.all(lin >= self.lbg[self._ineq] - tol) and np.all(lin <= self.ubg[self._ineq] + tol))
         if inside:
             return w, True, "equality step"
+        return self._full_qp(w0, par, lbx, ubx)
+
+    def _full_qp(self, w0, par, lbx, ubx) -> tuple[np.ndarray, bool, str]:
         g, J, gf, Hf = self._pieces(w0, par)
         H = Hf + QP_REGULARISATION * ca.DM.eye(self.layout.nw)
         g = np.array(g).ravel()
@@ -322,7 +330,7 @@ class MPC:
         lbx, ubx = self.bounds(np.asarray(z0, dtype=float), np.asarray(U0, dtype=float))
         objective = math.nan
         if self.solver_kind == "rti":
-            w, ok, status = self._rti(w0, par, lbx, ubx)
+            w, ok, status = self.qp_step(w0, par, lbx, ubx)
             iterations = 1
         else:
             start: dict[str, Any] = {"x0": np.clip(w0, lbx, ubx)}
