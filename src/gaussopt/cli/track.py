@@ -95,12 +95,7 @@ def run(args) -> int:
             print(f"gaussopt: the plan failed: IPOPT {tracker.plan.info.get('status')}; see {out / 'plan'}",
                   file=sys.stderr)
             return EXIT_FAILURE
-        if stop():
-            write_json(out / "summary.json", {
-                "kind": "track", "name": problem.name, "source": problem.source, "status": "interrupted",
-                "success": False, "complete": False, "controller": control.kind, "plan": tracker.plan.info})
-            print(f"gaussopt: interrupted after the plan; it is in {out / 'plan'}", file=sys.stderr)
-            return EXIT_INTERRUPTED
+        # a stop from here on ends the runs at once, as interrupted (the plan is written)
         if args.runs is not None:
             return _ensemble(args, problem, tracker, control, out, stop)
         result = tracker.run(args.seed, out=out, plots=not args.no_plots, should_stop=stop,

@@ -318,7 +318,14 @@ class TrackWriter:
     def finish(self, result: "TrackResult", plots: bool = True) -> list[Path]:
         """Close the tables, write ``control.csv``, the figures and ``summary.json``; fill
         ``result.base`` (the simulate keys of the summary) and return the files."""
-        files = [self.traj.close(), self.reac.close(), self.open.close()]
+        closed = result.closed_run
+        files = []
+        for stream in ((self.open, self.traj, self.reac) if closed is not None else (self.open,)):
+            files.append(stream.close() if stream.rows else stream.discard())
+        if closed is None:  # stopped before the closed loop began: no table of it
+            self.traj.discard()
+            self.reac.discard()
+        files = [f for f in files if f is not None]
         closed = result.closed_run
         info = summary(self.problem, closed, self.sim) if closed is not None else {}
         info["max_constraint_residual"] = self.drift
