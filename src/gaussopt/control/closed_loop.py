@@ -168,8 +168,12 @@ class ControlLog:
     iterations: list[int] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
     success: list[bool] = field(default_factory=list)
+    cpu_time_s: list[float] = field(default_factory=list)
+    """The controller's CPU time per period [s] (not stretched by other processes)."""
 
-    def add(self, t: float, U: np.ndarray, solve_time: float, iterations: int, status: str, ok: bool) -> None:
+    def add(self, t: float, U: np.ndarray, solve_time: float, iterations: int, status: str, ok: bool,
+            cpu_time: float = math.nan) -> None:
+        self.cpu_time_s.append(float(cpu_time))
         self.t.append(float(t))
         self.U1.append(float(U[0]))
         self.U2.append(float(U[1]))
@@ -187,10 +191,10 @@ class ControlLog:
                 "solve_time_s": np.array(self.solve_time_s),
                 "iterations": np.array(self.iterations, dtype=int)}
 
-    def solve_times(self, period: float) -> dict[str, Any]:
-        """mean, p95 and max of the solve times [s], and the deadline misses (periods whose
-        solve took longer than the period)."""
-        st = np.array(self.solve_time_s)
+    def solve_times(self, period: float, cpu: bool = False) -> tuple[dict[str, float], int]:
+        """mean, p95 and max of the solve times [s] (wall, or with ``cpu`` the CPU times),
+        and the deadline misses (periods whose solve took longer than the period)."""
+        st = np.array(self.cpu_time_s if cpu else self.solve_time_s)
         if st.size == 0:
             return {"mean": math.nan, "p95": math.nan, "max": math.nan}, 0
         return ({"mean": float(st.mean()), "p95": float(np.percentile(st, 95)), "max": float(st.max())},
@@ -236,11 +240,11 @@ class ControlLoop:
         """Why the run must stop (too many failed solves in a row), or empty."""
 
     def __call__(self, t: float, x: np.ndarray, xr: np.ndarray) -> VoltageSchedule:  # noqa: ARG002 - xr: the road is not known
-        c0 = time.perf_counter()
+        c0, p0 = time.perf_counter(), time.process_time()
         ctl, P, d = self.control, self.control.period, self.control.delay
         if self.controller is None:  # open loop: the plan's voltages
             self.log.add(t, self.plan.voltages(np.array([t + d + P]))[0], time.perf_counter() - c0, 0,
-                         "open_loop", True)
+                         "open_loop", True, time.process_time() - p0)
             return self.plan.schedule
         z = reduced_state(x)
         if self.rng is not None and self.std.any():
@@ -258,7 +262,8 @@ class ControlLoop:
             status = f"failed: {step.status}"
         self.command.trim(t)
         sched = self.command.schedule(t)
-        self.log.add(t, self.command.at(s + P), time.perf_counter() - c0, step.iterations, status, step.success)
+        self.log.add(t, self.command.at(s + P), time.perf_counter() - c0, step.iterations, status, step.success,
+                     time.process_time() - p0)
         if self.fails >= ctl.max_failures and not self.failure:
             # the run stops before its next step (this row is kept): see Tracker.run
             self.failure = (
@@ -427,6 +432,7 @@ class TrackResult:
             "open_loop_final_error_m": self.open.final,
             "improvement_rms": ratio,
             "solve_time_s": times,
+            "solve_cpu_time_s": self.log.solve_times(self.control.period, cpu=True)[0],
             "deadline_misses": misses,
             "control_periods": len(self.log),
             "failed_solves": failed,
