@@ -367,3 +367,77 @@ def test_reduced_state_is_eq_4():
     psi, V, Om = 0.6, 0.8, -0.3
     x = np.array([1.0, 2.0, psi, 0, 0, V * math.cos(psi), V * math.sin(psi), Om, 0, 0, 4.0, 5.0])
     assert np.allclose(reduced_state(x), [1.0, 2.0, psi, V, Om, 4.0, 5.0], atol=1e-15)
+
+
+# ---- the no-skid row in the MPC; saving a run kept in memory --------------------------------
+
+
+def test_the_mpc_keeps_the_no_skid_bound():
+    """With ``optimize.lateral_friction`` the MPC's NLP has the no-skid rows: IPOPT's
+    solution keeps |F_lat| <= mu (N1 + N2) at the collocated points (the lateral force of
+    the step QP's multipliers, evaluated on the solution by the model's own Function),
+    where the same case without the rows exceeds it; a real-time iteration keeps the
+    linearised rows (one step of an SQP: the nonlinear bound is met as the steps go on)."""
+    mu = 0.12
+
+    def edit(d):
+        d["optimize"]["lateral_friction"] = mu
+    tr = Tracker(circle(edit))
+    rti = tr.controller
+    assert rti.layout.n_path > 0
+    limit = mu * sum(tr.nominal.robot.static_loads()[:2])
+    t0 = 4.0
+    z = tr.plan.state(np.array([t0]))[:, 0]
+    z[3] *= 1.08  # faster than planned: more lateral force in the turn
+    U0 = tr.plan.voltages(np.array([t0]))[0]
+
+    def lateral(m: MPC, Zp, Uk) -> np.ndarray:
+        idx = list(m.scheme.collocated)
+        tau = m.scheme.tau
+        Up = Uk[:, :-1, None] + tau[None, None, :] * (Uk[:, 1:] - Uk[:, :-1])[:, :, None]
+        zc, uc = Zp[:, :, idx].reshape(7, -1), Up[:, :, idx].reshape(2, -1)
+        return np.array(m.nominal.dyn.lateral.map(zc.shape[1])(zc, uc, m.nominal.eps)).ravel()
+
+    peaks = {}
+    for name, settings in (("with", tr.settings), ("without", replace(tr.settings, lateral_friction=None))):
+        m = MPC(tr.nominal, tr.plan, replace(tr.control, solver="ipopt"), settings)
+        step = m.step(t0, z, U0)
+        assert step.success, step.status
+        _, Zp, _, Uk = m.prev
+        peaks[name] = float(np.abs(lateral(m, Zp, Uk)).max())
+    assert peaks["without"] > limit * 1.01
+    assert peaks["with"] <= limit * (1 + 1e-6)
+    # one RTI step: the QP's lateral rows (linearised at the guess) are within the bound
+    w0, par = rti.guess(t0), rti.parameters(t0)
+    lbx, ubx = rti.bounds(z, U0)
+    w, ok, status = rti.qp_step(w0, par, lbx, ubx)
+    assert ok and status.startswith("qrqp")  # the bound is active: the whole QP
+    g, J, _, _ = rti._pieces(w0, par)  # noqa: SLF001 - the QP's own rows
+    rows = np.setdiff1d(np.arange(J.shape[0]), rti.tr.equality_rows())
+    lin = np.array(g).ravel()[rows] + np.array(J @ (w - w0)).ravel()[rows]
+    assert np.all(np.abs(lin) <= 1.0 + 1e-8)
+
+
+def test_a_run_kept_in_memory_saves_the_streamed_folder(trackers, tmp_path):
+    tr = trackers["lqr"]
+    streamed = tr.run(out=tmp_path / "streamed", plots=False)
+    kept = tr.run()
+    kept.save(tmp_path / "saved", plots=False)
+    for name in ("trajectory.csv", "reactions.csv", "open_loop.csv"):
+        assert (tmp_path / "saved" / name).read_bytes() == (tmp_path / "streamed" / name).read_bytes(), name
+    with pytest.raises(ValueError, match="streamed"):
+        streamed.save(tmp_path / "again")
+
+
+def test_a_streamed_replay_gives_the_plans_replay_deviation(trackers, problem):
+    """A long plan's replay is streamed in blocks (never held in memory); its deviation is
+    the one :meth:`Optimizer.replay` measures on the whole run, for any block size."""
+    from gaussopt.control.plan import streamed_replay_deviation
+    from gaussopt.optimal import Optimizer
+
+    opt = Optimizer(nominal_problem(problem))
+    result = opt.solve()
+    for rows in (8192, 777):
+        dev = streamed_replay_deviation(opt.simulator, problem, result, block_rows=rows)
+        assert dev == pytest.approx(result.replay.max_position_deviation_m, rel=1e-12)
+

@@ -46,6 +46,8 @@ RK4_SUBSTEP = 2.5e-3
 """Largest RK4 substep of the controller's model [s]: half the electrical time constant
 L/R = 5 ms of the shipped robot, where RK4 is accurate to a few 1e-3 of a current
 transient's size (the flow's voltages are ramps, which excite none)."""
+CHAIN = 256
+"""Steps of the nominal trajectory per call of the accumulated flow."""
 STATE_NAMES = NOISE_KEYS
 """The reduced state, in order: x, y [m], psi [rad], V [m/s], Omega [rad/s], i1, i2 [A]."""
 
@@ -72,12 +74,21 @@ class NominalModel:
         self.eps = settings.friction_smoothing
         """Width of the smooth friction sign [rad/s] (the ``optimize`` section's)."""
         self._flows: dict[int, Flow] = {}
+        self._chains: dict[int, Any] = {}
 
     def flow(self, steps: int) -> Flow:
         """The RK4 flow with ``steps`` substeps (built on first use)."""
         if steps not in self._flows:
             self._flows[steps] = build_flow(self.dyn, steps)
         return self._flows[steps]
+
+    def chain(self, steps: int):
+        """:attr:`Flow.step` accumulated over :data:`CHAIN` steps (``mapaccum``), built on
+        first use: a long trajectory is integrated chain by chain, so that no Function's
+        size grows with the run's length."""
+        if steps not in self._chains:
+            self._chains[steps] = self.flow(steps).step.mapaccum(CHAIN)
+        return self._chains[steps]
 
     @staticmethod
     def substeps(span: float) -> int:
@@ -172,15 +183,21 @@ def nominal_trajectory(nominal: NominalModel, schedule: VoltageSchedule, z0: np.
     over the grid (``mapaccum``)."""
     n = max(int(math.ceil(t_end / step - 1e-9)), 1)
     t = np.linspace(0.0, n * step, n + 1)
-    U = schedule.at_many(t).T  # (2, n + 1)
     sub = nominal.substeps(step)
-    flow = nominal.flow(sub)
-    # the voltages of each step at its substep nodes, side by side: (2, (sub + 1) n)
+    acc = nominal.chain(sub)
     frac = np.arange(sub + 1) / sub
-    nodes = U[:, :-1, None] + frac[None, None, :] * (U[:, 1:] - U[:, :-1])[:, :, None]
-    acc = flow.step.mapaccum(n)
-    Z = np.array(acc(z0, nodes.reshape(2, -1), np.full((1, n), step), np.full((1, n), nominal.eps)))
-    return t, np.column_stack([z0, Z])
+    Z = np.empty((7, n + 1))
+    Z[:, 0] = z0
+    h, eps = np.full((1, CHAIN), step), np.full((1, CHAIN), nominal.eps)
+    for a in range(0, n, CHAIN):
+        b = min(a + CHAIN, n)
+        tt = t[a] + step * np.arange(CHAIN + 1)  # a whole chain (the last one runs past t_end)
+        U = schedule.at_many(tt).T  # (2, CHAIN + 1)
+        # the voltages of each step at its substep nodes, side by side: (2, (sub + 1) CHAIN)
+        nodes = U[:, :-1, None] + frac[None, None, :] * (U[:, 1:] - U[:, :-1])[:, :, None]
+        out = np.array(acc(Z[:, a], nodes.reshape(2, -1), h, eps))
+        Z[:, a + 1: b + 1] = out[:, : b - a]
+    return t, Z
 
 
 def horizon_tail(period: float, horizon: float, delay: float) -> float:
@@ -196,11 +213,16 @@ def make_plan(problem: Problem, nominal: NominalModel, tail: float,
     goes (:func:`horizon_tail`). IPOPT's failure is reported in ``plan.info`` (``success``);
     the caller decides."""
     opt = Optimizer(nominal_problem(problem), model=nominal.model, progress=progress)
-    result = opt.solve()
+    result = opt.solve(replay=False)
+    replay_deviation = None
+    if result.duration / REPLAY_DT <= REPLAY_IN_MEMORY:
+        result.replay = opt.replay(result)
+        replay_deviation = result.replay.max_position_deviation_m
+    else:  # a long plan: its replay streamed, never held in memory
+        replay_deviation = streamed_replay_deviation(opt.simulator, problem, result)
     plan = _plan(problem, nominal, result.schedule(), result.duration, tail, _progress_of(result.grid),
                  opt.settings)
     emax, erms = result.tracking_errors()
-    rp = result.replay
     plan.info = {
         "source": "optimize",
         "success": result.success,
@@ -210,11 +232,56 @@ def make_plan(problem: Problem, nominal: NominalModel, tail: float,
         "duration_s": result.duration,
         "max_tracking_error_m": emax,
         "rms_tracking_error_m": erms,
-        "replay_max_deviation_m": rp.max_position_deviation_m if rp else None,
+        "replay_max_deviation_m": replay_deviation,
         "voltage_hold": result.hold,
         "voltage_knots": int(result.knots["t"].size),
     }
     return plan, result
+
+
+REPLAY_DT = 1e-3
+"""Step of the plan's replay in the exact simulator [s] (as ``optimize``'s)."""
+REPLAY_IN_MEMORY = 200_000
+"""Longest replay (steps) kept in memory (``Optimizer.replay``, about 90 MB); a longer one
+is streamed (:func:`streamed_replay_deviation`)."""
+
+
+def streamed_replay_deviation(simulator, problem: Problem, result: OptimizeResult,
+                              block_rows: int = 8192) -> float | None:
+    """The plan's replay in the exact simulator (dt = :data:`REPLAY_DT`, no disturbances),
+    streamed in blocks: the largest distance [m] of A from the collocation trajectory at
+    its grid points, sampled by cubic Hermite interpolation of the simulated positions with
+    their velocities (V cos psi, V sin psi). None if the replay fails."""
+    g = result.grid
+    tg, xg, yg = (np.asarray(g[k], dtype=float) for k in ("t", "x", "y"))
+    worst = [0.0]
+    last: list[dict[str, np.ndarray] | None] = [None]
+
+    def on_block(block) -> None:
+        c = block.columns()
+        cols = {k: c[k] for k in ("t", "x", "y", "psi", "V")}
+        if last[0] is not None:
+            cols = {k: np.concatenate([last[0][k], v]) for k, v in cols.items()}
+        t = cols["t"]
+        last[0] = {k: v[-1:] for k, v in cols.items()}
+        if t.size < 2:
+            return
+        sel = (tg >= t[0]) & (tg <= t[-1])
+        if not sel.any():
+            return
+        ts = tg[sel]
+        k = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, t.size - 2)
+        h = t[k + 1] - t[k]
+        u = (ts - t[k]) / h
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        vx, vy = cols["V"] * np.cos(cols["psi"]), cols["V"] * np.sin(cols["psi"])
+        xs = h00 * cols["x"][k] + h10 * h * vx[k] + h01 * cols["x"][k + 1] + h11 * h * vx[k + 1]
+        ys = h00 * cols["y"][k] + h10 * h * vy[k] + h01 * cols["y"][k + 1] + h11 * h * vy[k + 1]
+        worst[0] = max(worst[0], float(np.hypot(xs - xg[sel], ys - yg[sel]).max()))
+
+    res = simulator.run(problem.initial, result.schedule(), result.duration, REPLAY_DT, name=problem.name,
+                        on_block=on_block, block_rows=block_rows)
+    return worst[0] if res.success else None
 
 
 def _progress_of(grid: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
