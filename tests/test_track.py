@@ -441,3 +441,53 @@ def test_a_streamed_replay_gives_the_plans_replay_deviation(trackers, problem):
         dev = streamed_replay_deviation(opt.simulator, problem, result, block_rows=rows)
         assert dev == pytest.approx(result.replay.max_position_deviation_m, rel=1e-12)
 
+
+
+class Recording:
+    """A controller that records what it is asked and what it answers."""
+
+    def __init__(self, inner):
+        self.inner, self.calls = inner, []
+
+    def reset(self):
+        self.inner.reset()
+        self.calls = []
+
+    def step(self, s, z, U):
+        st = self.inner.step(s, z, U)
+        self.calls.append((s, np.array(z), st))
+        return st
+
+
+PREDICTION_TOL_M = 1e-5
+"""The state predicted over the delay against the simulator's state then, on the nominal
+robot: the controller's model (RK4 at 2.5 ms, smooth friction sign) against the exact
+simulator over 20 ms differs by far less than the plan's 0.6 mm replay deviation over 8 s."""
+
+
+def test_voltages_computed_at_t_act_from_t_plus_delay(trackers, problem):
+    """With a delay d the controller is asked at t + d, with the state predicted there; the
+    rows in [t, t + d) follow the previous command, those from t + d the new one."""
+    d = 0.02
+    base = trackers["lqr"]
+    tr = Tracker(nominal_problem(problem), plan=base.plan, nominal=base.nominal,
+                 control=replace(base.control, delay=d))
+    rec = Recording(tr.controller)
+    tr.controller = rec
+    res = tr.run()
+    P, dt = tr.control.period, tr.dt
+    t_rows, U_rows, X = res.closed_run.t, res.closed_run.U, res.closed_run.x
+    for k, (s, z, st) in enumerate(rec.calls[:40]):
+        assert s == pytest.approx(k * P + d, abs=1e-12)
+        j = int(round(s / dt))  # the row at s: the predicted state against the simulator's
+        assert np.hypot(*(z[:2] - X[j, :2])) <= PREDICTION_TOL_M
+        new = (t_rows >= s - 1e-12) & (t_rows < s + P - 1e-12)
+        want = np.column_stack([np.interp(t_rows[new], st.times, st.U[0]), np.interp(t_rows[new], st.times, st.U[1])])
+        assert np.allclose(U_rows[new], want, rtol=0, atol=1e-12)
+        if k:
+            prev = rec.calls[k - 1][2]
+            old = (t_rows >= k * P - 1e-12) & (t_rows < s - 1e-12)
+            assert old.sum() == round(d / dt)
+            want = np.column_stack([np.interp(t_rows[old], prev.times, prev.U[0]),
+                                    np.interp(t_rows[old], prev.times, prev.U[1])])
+            assert np.allclose(U_rows[old], want, rtol=0, atol=1e-12)
