@@ -491,3 +491,12 @@ def test_voltages_computed_at_t_act_from_t_plus_delay(trackers, problem):
             want = np.column_stack([np.interp(t_rows[old], prev.times, prev.U[0]),
                                     np.interp(t_rows[old], prev.times, prev.U[1])])
             assert np.allclose(U_rows[old], want, rtol=0, atol=1e-12)
+
+
+def test_the_nominal_trajectory_is_sampled_like_numpy_interp(trackers):
+    """Plan.state finds a time's interval by arithmetic on the uniform grid (its cost must
+    not grow with the plan's length); numpy's interp on the same grid is the reference."""
+    plan = trackers["mpc"].plan
+    t = np.random.default_rng(1).uniform(-1.0, plan.t[-1] + 1.0, 500)
+    want = np.vstack([np.interp(t, plan.t, row) for row in plan.z])
+    assert np.abs(plan.state(t) - want).max() <= 1e-12 * np.abs(plan.z).max()

@@ -134,7 +134,8 @@ class Plan:
     z0: np.ndarray
     """(7,) the initial reduced state."""
     t: np.ndarray
-    """(n,) [s] the grid of the nominal trajectory, from 0 past T."""
+    """(n,) [s] the grid of the nominal trajectory, from 0 past T, uniform
+    (:func:`nominal_trajectory`)."""
     z: np.ndarray
     """(7, n) the nominal trajectory on ``t``."""
     target: TargetSpec
@@ -160,9 +161,15 @@ class Plan:
 
     def state(self, t: np.ndarray) -> np.ndarray:
         """The nominal trajectory (7, n) at times t (n,) [s], linear between grid points
-        (held beyond the grid)."""
+        (held beyond the grid). The grid is uniform, so a time's interval is found by
+        arithmetic: the cost does not grow with the plan's length."""
         t = np.asarray(t, dtype=float)
-        return np.vstack([np.interp(t, self.t, row) for row in self.z])
+        n = self.t.size
+        step = (self.t[-1] - self.t[0]) / (n - 1)
+        u = np.clip((t - self.t[0]) / step, 0.0, n - 1.0)
+        k = np.minimum(u.astype(int), n - 2)
+        w = u - k
+        return self.z[:, k] * (1.0 - w) + self.z[:, k + 1] * w
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """The target's position (n, 2) [m] at times t (n,) [s], at the plan's timing (at
