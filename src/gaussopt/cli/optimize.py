@@ -28,7 +28,6 @@ def run(args) -> int:
     from ..optimal import OptimizeError, Optimizer
     from ..output.folders import FolderError, read_warm_start
     from ..problem import load_problem, resolve_problem
-
     from ..problem.specs import nominal_problem, perturbed_sections
 
     problem = load_problem(resolve_problem(args.problem))

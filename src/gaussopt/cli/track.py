@@ -41,6 +41,7 @@ def run(args) -> int:
     from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
     from ..output.files import OutputError, prepare_output_dir, write_json
     from ..problem import load_problem, resolve_problem
+    from ..problem.schema import MAX_STEPS
     from ..problem.specs import ControlSpec, OptimizeSettings, nominal_problem, perturbed_sections
 
     if args.seed is not None and args.seed < 0:
@@ -85,6 +86,9 @@ def run(args) -> int:
         finally:
             if line is not None:
                 line.close()
+        if tracker.duration / tracker.dt > MAX_STEPS:  # a free-timing plan longer than a run may be
+            raise BadInput(f"{problem.source}: simulation.dt: expected at most {MAX_STEPS:g} steps over the "
+                           f"plan's {tracker.duration:.6g} s, got dt = {tracker.dt!r}")
         if tracker.plan_result is not None:
             tracker.plan_result.planned_for = planned_for
             tracker.plan_result.save(out / "plan", plots=not args.no_plots)
