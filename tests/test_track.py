@@ -500,3 +500,23 @@ def test_the_nominal_trajectory_is_sampled_like_numpy_interp(trackers):
     t = np.random.default_rng(1).uniform(-1.0, plan.t[-1] + 1.0, 500)
     want = np.vstack([np.interp(t, plan.t, row) for row in plan.z])
     assert np.abs(plan.state(t) - want).max() <= 1e-12 * np.abs(plan.z).max()
+
+
+RTI_AGAINST_IPOPT = 0.05
+"""Closed-loop rms of the real-time iteration against IPOPT's converged MPC, relative, under
+heavy state noise (bounds then active, the qrqp path taken about one period in three): one
+Gauss-Newton step a period tracks as well as the converged solution (measured: 1 % apart);
+a wrong QP step (as a stale warm start of qrqp once gave) is 3x off."""
+
+
+def test_under_heavy_noise_the_rti_tracks_like_converged_ipopt(trackers, problem):
+    noise = (0.02, 0.02, 0.04, 0.08, 0.08, 0.8, 0.8)
+    base = trackers["mpc"]
+    rms = {}
+    for solver in ("rti", "ipopt"):
+        tr = Tracker(problem, plan=base.plan, nominal=base.nominal,
+                     control=replace(problem.control, noise=noise, solver=solver))
+        res = tr.run(seed=2, keep=False)
+        assert res.success
+        rms[solver] = res.closed.rms
+    assert abs(rms["rti"] - rms["ipopt"]) <= RTI_AGAINST_IPOPT * rms["ipopt"], rms
