@@ -19,7 +19,8 @@ Sections (``--sections``, default all):
                   parameters and bounds, the KKT system's evaluation, its sparse QR, and
                   qrqp on the same QP for comparison.
 - ``ensemble``    ``--runs`` realisations (default 100) in ``--workers`` processes: the
-                  percentiles of the closed and open loop's errors.
+                  percentiles of the closed and open loop's errors (``--ensemble-noise K``:
+                  with K times the base state noise).
 - ``delay``       computation delays 0 ... 0.2 s, MPC and LQR.
 - ``noise``       state noise at 0, 1/4, 1, 4 times a base (5 mm, 5 mm, 10 mrad, 0.02 m/s,
                   0.02 rad/s, 0.2 A, 0.2 A), MPC and LQR, median over ``--noise-seeds`` seeds.
@@ -229,8 +230,13 @@ class Bench:
     def ensemble(self):
         runs = self.args.runs
         workers = self.args.workers or available_cpus()
-        print(f"## Ensemble: {runs} realisations, MPC ({self.base.control.solver}), {workers} workers ({load()})\n")
-        ens = run_track_ensemble(self.problem, self.base.plan, runs, workers=workers, nominal=self.base.nominal)
+        scale = self.args.ensemble_noise
+        noise = tuple(scale * v for v in BASE_NOISE)
+        what = f", state noise {scale:g} x the base" if scale else ""
+        print(f"## Ensemble: {runs} realisations, MPC ({self.base.control.solver}){what}, {workers} workers "
+              f"({load()})\n")
+        ens = run_track_ensemble(self.problem, self.base.plan, runs, workers=workers, nominal=self.base.nominal,
+                                 control=replace(self.base.control, noise=noise))
         info = ens.summary()
         dist = info["distributions"]
         rows = []
@@ -309,6 +315,8 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--noise-seeds", type=int, default=3)
+    ap.add_argument("--ensemble-noise", type=float, default=0.0,
+                    help="the ensemble's state noise, as a multiple of the base noise (default 0)")
     ap.add_argument("--quick", action="store_true", help="tiny sizes (a smoke test)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
