@@ -325,13 +325,12 @@ class TrackWriter:
         ``result.base`` (the simulate keys of the summary) and return the files."""
         closed = result.closed_run
         files = []
-        for stream in ((self.open, self.traj, self.reac) if closed is not None else (self.open,)):
-            files.append(stream.close() if stream.rows else stream.discard())
-        if closed is None:  # stopped before the closed loop began: no table of it
-            self.traj.discard()
-            self.reac.discard()
-        files = [f for f in files if f is not None]
-        closed = result.closed_run
+        for stream in (self.open, self.traj, self.reac):
+            # stopped before the closed loop began: no table of it
+            if stream.rows and (closed is not None or stream is self.open):
+                files.append(stream.close())
+            else:
+                stream.discard()
         info = summary(self.problem, closed, self.sim) if closed is not None else {}
         info["max_constraint_residual"] = self.drift
         kt, kr = self.keep_t, self.keep_r
