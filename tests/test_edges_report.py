@@ -255,19 +255,19 @@ def test_report_of_an_ensemble_folder(ensemble):
 
 
 def test_a_new_kind_of_folder_needs_its_builder(tmp_path, capsys):
-    folder = tmp_path / "track"
+    folder = tmp_path / "future"
     folder.mkdir()
-    (folder / "summary.json").write_text(json.dumps({"kind": "track", "name": "t"}))
+    (folder / "summary.json").write_text(json.dumps({"kind": "future", "name": "t"}))
     assert main(["report", str(folder)]) == 2
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
-    assert len(err) == 1 and "summary.json" in err[0] and "'track'" in err[0]
+    assert len(err) == 1 and "summary.json" in err[0] and "'future'" in err[0]
 
-    def track_page(path: Path) -> Page:
+    def future_page(path: Path) -> Page:
         return Page((Heading("tracking", level=1), Paragraph("closed loop"),
                      Table("tracking", ("item", "value"), (("rms error", "1.5"),))))
 
-    rep = write_report(folder, kinds={"track": track_page})
-    assert rep.kind == "track"
+    rep = write_report(folder, kinds={"future": future_page})
+    assert rep.kind == "future"
     page = read_page(folder)
     assert page.rows("tracking") == [["rms error", "1.5"]]
 

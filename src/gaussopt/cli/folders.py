@@ -40,7 +40,13 @@ def _identify_page(folder):
     return identify_page(folder)
 
 
-REPORT_KINDS: dict = {"identify": _identify_page}
+def _track_page(folder):
+    from ..output.report_track import track_page
+
+    return track_page(folder)
+
+
+REPORT_KINDS: dict = {"identify": _identify_page, "track": _track_page}
 """Page builders of the kinds of folder that the output stage's own table
 (:data:`gaussopt.output.report.REPORT_KINDS`) does not know, by kind (a module of the
 output stage per kind: ``{"track": report_track.track_page}``)."""

@@ -1065,9 +1065,15 @@ def _is_png(path: Path) -> bool:
         return False
 
 
-def simulate_page(folder: str | os.PathLike[str]) -> Page:
+Sections = Callable[["RunFolder"], tuple[list["Block"], list[str]]]
+"""What a kind of run folder adds to a simulate page: ``sections(run) -> (blocks, the
+images they show)``; the blocks go first, after the title (a track folder's tracking)."""
+
+
+def simulate_page(folder: str | os.PathLike[str], sections: Sections | None = None) -> Page:
     """The page of a simulate folder (:func:`load_run`): draws the reaction figures and any
-    missing base, road or slip figure, then :func:`build_blocks`."""
+    missing base, road or slip figure, then :func:`build_blocks`; with ``sections``, their
+    blocks first (a folder that is a run and more: ``gaussopt track``'s)."""
     run = load_run(folder)
     path = run.path
     drawn = []
@@ -1089,7 +1095,12 @@ def simulate_page(folder: str | os.PathLike[str]) -> Page:
     images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
         images.append(ANIMATION)
-    return Page(tuple(build_blocks(run, images)), tuple(drawn))
+    blocks = build_blocks(run, images)
+    if sections is not None:
+        extra, _ = sections(run)
+        first = next((k for k, b in enumerate(blocks) if isinstance(b, Heading) and b.level == 2), len(blocks))
+        blocks[first:first] = extra
+    return Page(tuple(blocks), tuple(drawn))
 
 
 # ---- optimize folders ---------------------------------------------------------------------

@@ -54,6 +54,7 @@ from .schema import (
     number,
 )
 from .specs import (
+    CONTROL_KINDS,
     FINAL_KEYS,
     GUESSES,
     HOLDS,
@@ -62,11 +63,14 @@ from .specs import (
     ISO8608_GD0,
     LOG_HOLDS,
     LOG_MEASURABLE,
+    MPC_SOLVERS,
+    NOISE_KEYS,
     OUTPUT_FORMATS,
     SCHEMES,
     TARGET_KINDS,
     TIMINGS,
     BumpsSpec,
+    ControlSpec,
     Disturbances,
     IdentifySpec,
     InitialState,
@@ -84,10 +88,7 @@ from .specs import (
     Weights,
 )  # (two statements: the identify section came later)
 
-# =========================================================================================
-# robot
-# =========================================================================================
-
+# ==================================================================================
 
 def _platform(v: dict[str, Any], ctx: Ctx) -> Platform:
     if not v["com_offset"] < v["wheelbase"]:
@@ -260,6 +261,8 @@ VOLTAGES = ListOf(VOLTAGE_KNOT, what="a non-empty list of {t, U1, U2} mappings",
 
 
 def _simulation(v: dict[str, float], ctx: Ctx) -> SimulationSettings:
+    if v["duration"] is None:  # only a problem with a control section may leave it out (_check_control)
+        return SimulationSettings(duration=None, dt=v["dt"])
     if v["dt"] > v["duration"]:
         raise ctx.expected("dt", f"a step no longer than duration = {v['duration']!r}")
     if v["duration"] / v["dt"] > MAX_STEPS:
@@ -268,7 +271,8 @@ def _simulation(v: dict[str, float], ctx: Ctx) -> SimulationSettings:
 
 
 SIMULATION = Record({
-    "duration": Number("positive", "duration [s]", doc="simulated time"),
+    "duration": Number("positive", "duration [s]", ABSENT,
+                       doc="simulated time (required, but in a tracking problem: there the target sets it)"),
     "dt": Number("positive", "dt [s]", default=1e-3, doc="fixed step of the integration and the output"),
 }, build=_simulation, default=ABSENT, doc="the simulated time and step (with 'voltages')")
 
@@ -620,13 +624,14 @@ def check_problem(parsed: dict[str, Any], src: str) -> None:
     settings: OptimizeSettings | None = parsed.get("optimize")
     if target is None:
         return
-    if parsed.get("disturbances") is not None:
+    tracking = parsed.get("control") is not None  # gaussopt track: disturbances are the point
+    if parsed.get("disturbances") is not None and not tracking:
         raise ProblemError(
             f"{src}: disturbances: expected no disturbances in a problem with a target (the "
             "optimiser plans for the nominal robot on a flat road), got a disturbances section"
         )
     robot = parsed.get("robot")
-    if robot is not None and getattr(robot, "slip_friction", 0.0) > 0.0:
+    if robot is not None and getattr(robot, "slip_friction", 0.0) > 0.0 and not tracking:
         raise ProblemError(
             f"{src}: robot.slip_friction: expected 0 in a problem with a target (the optimiser "
             f"assumes rolling without slip, eq. 2), got {robot.slip_friction!r}"
@@ -792,6 +797,86 @@ def _check_identify(parsed: dict[str, Any], src: str) -> None:
 
 
 # =========================================================================================
+# control: closed-loop tracking (gaussopt track)
+# =========================================================================================
+
+_MAX_CONTROL_INTERVALS = 1000
+
+
+def _control(v: dict[str, Any], ctx: Ctx) -> ControlSpec:
+    """The checks against other sections (the period against ``simulation.dt``, the run's
+    length) are :func:`_check_control`'s."""
+    if not v["horizon"] >= v["period"]:
+        raise ctx.expected("horizon", f"a horizon of at least one control period (period = {v['period']!r} s)",
+                           ctx.node.get("horizon", v["horizon"]))
+    if not v["delay"] <= v["horizon"]:
+        raise ctx.expected("delay", f"a delay of at most the horizon ({v['horizon']!r} s)")
+    w = v["weights"]
+    return ControlSpec(
+        kind=v["kind"], period=v["period"], horizon=v["horizon"], intervals=v["intervals"],
+        weights=None if w is None else Weights(tracking=w["tracking"], effort=w["effort"]),
+        delay=v["delay"], noise=tuple(v["noise"][k] for k in NOISE_KEYS), solver=v["solver"],
+        max_failures=v["max_failures"],
+    )
+
+
+CONTROL = Record({
+    "kind": Choice(CONTROL_KINDS, default="mpc", doc="mpc, lqr or open_loop (the plan's voltages)"),
+    "period": Number("positive", "control period [s]", 0.05,
+                     doc="every period the controller reads the state and sets the voltages (a ramp)"),
+    "horizon": Number("positive", "MPC horizon [s]", 1.0, doc="the MPC's horizon"),
+    "intervals": Integer(1, _MAX_CONTROL_INTERVALS, 10, doc="collocation intervals over the horizon (MPC)"),
+    "weights": Record({
+        "tracking": Number("nonnegative", "[1/(m^2 s)]", 100.0),
+        "effort": Number("nonnegative", "[1/(V^2 s)]", 1e-4),
+    }, default=ABSENT, doc="the MPC's (and LQR's) weights (default: the optimize weights)"),
+    "delay": Number("nonnegative", "computation delay [s]", 0.0,
+                    doc="voltages computed from the state at t act from t + delay"),
+    "noise": Record({k: Number("nonnegative", f"std of {k} [{u}]", 0.0)
+                     for k, u in zip(NOISE_KEYS, ("m", "m", "rad", "m/s", "rad/s", "A", "A"))},
+                    default=EMPTY, doc="std of the state the controller reads (seeded)"),
+    "solver": Choice(MPC_SOLVERS, default="rti", doc="rti (one SQP step per period), sqp or ipopt"),
+    "max_failures": Integer(1, 1_000_000, 5, doc="failed solves in a row that stop the run (exit 3)"),
+}, build=_control, default=ABSENT, doc="closed-loop tracking of the target under the disturbances")
+
+
+def _check_control(parsed: dict[str, Any], src: str) -> None:
+    """The ``control`` section against ``simulation`` and ``target``: the period is a whole
+    number of steps, the run is not too long, an LQR has a positive effort weight; and a
+    ``simulation.duration`` may only be left out in a problem with a control section."""
+    sim: SimulationSettings | None = parsed.get("simulation")
+    control: ControlSpec | None = parsed.get("control")
+    if control is None:
+        if sim is not None and sim.duration is None:
+            raise missing(src, "simulation.duration")
+        return
+    if sim is not None and sim.duration is None and parsed.get("voltages") is not None:
+        raise missing(src, "simulation.duration", " (required when 'voltages' is given)")
+    dt = sim.dt if sim is not None else SIMULATION.fields["dt"].default
+    raw = "simulation.dt" if sim is not None else "the default simulation.dt"
+    ratio = control.period / dt
+    if control.period < dt * (1.0 - 1e-9):
+        raise expected(src, "control.period", f"a period of at least {raw} = {dt!r} s", control.period)
+    if abs(ratio - round(ratio)) > 1e-9 * max(ratio, 1.0):
+        raise expected(src, "control.period", f"a whole multiple of {raw} = {dt!r} s", control.period)
+    target: TargetSpec = parsed["target"]
+    duration = sim.duration if sim is not None and sim.duration is not None else target.duration
+    if duration is not None and not target.free:
+        if duration / dt > MAX_STEPS:
+            raise expected(src, "simulation.dt", f"at most {MAX_STEPS:g} steps (duration / dt = "
+                           f"{duration / dt:.3g})", dt)
+        if control.period > duration:
+            raise expected(src, "control.period", f"a period of at most the run's duration ({duration!r} s)",
+                           control.period)
+    if control.kind == "lqr":
+        settings = parsed.get("optimize") or OptimizeSettings()
+        if not control.weights_or(settings).effort > 0.0:
+            where = "control.weights.effort" if control.weights is not None else "optimize.weights.effort"
+            raise expected(src, where, "a positive effort weight for an LQR (its R must be positive "
+                           "definite)", control.weights_or(settings).effort)
+
+
+# =========================================================================================
 # the whole file
 # =========================================================================================
 
@@ -822,6 +907,7 @@ _SECTIONS: dict[str, _Section] = {
     "seed": _Section(SEED),
     "output": _Section(OUTPUT),
     "identify": _Section(IDENTIFY),
+    "control": _Section(CONTROL),
 }
 """The top-level sections and their nodes. To add a section: declare its node (or write a
 parser ``(node, src, path) -> value``) and add an entry here; its value is then available to
@@ -831,11 +917,16 @@ _REQUIRED_TOGETHER: tuple[tuple[str, str], ...] = (
     ("voltages", "simulation"),
     ("simulation", "voltages"),
     ("optimize", "target"),
+    ("control", "target"),
 )
 """(a, b): if section a is present, section b must be too."""
 
+_TOGETHER_UNLESS: dict[tuple[str, str], str] = {("simulation", "voltages"): "control"}
+"""Rules of :data:`_REQUIRED_TOGETHER` waived when the named section is present (a track
+problem has a simulation section for its dt, and no voltages)."""
+
 _CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (
-    _check_optimization, _check_disturbances, _check_identify)
+    _check_optimization, _check_disturbances, _check_identify, _check_control)
 """Checks across parsed sections, ``(parsed, src) -> None``, raising ProblemError."""
 
 JSON_SCHEMA_ID = "https://gaussopt.invalid/problem.schema.json"
@@ -846,9 +937,14 @@ def json_schema() -> dict[str, Any]:
     it: types, ranges, required and unknown keys, choices, defaults and a description of
     every key. The checks across keys (a < b, increasing times, ...) are the loader's."""
     props = {key: sec.node.json_schema() for key, sec in _SECTIONS.items()}
-    deps = {}
+    deps: dict[str, list[str]] = {}
+    waived: dict[str, dict[str, Any]] = {}
     for a, b in _REQUIRED_TOGETHER:
-        deps.setdefault(a, []).append(b)
+        unless = _TOGETHER_UNLESS.get((a, b))
+        if unless is None:
+            deps.setdefault(a, []).append(b)
+        else:
+            waived[a] = {"anyOf": [{"required": [b]}, {"required": [unless]}]}
     return {
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "$id": JSON_SCHEMA_ID,
@@ -860,6 +956,7 @@ def json_schema() -> dict[str, Any]:
         "required": [k for k, s in _SECTIONS.items() if s.required],
         "additionalProperties": False,
         "dependentRequired": deps,
+        "dependentSchemas": waived,
     }
 
 
@@ -888,7 +985,7 @@ def parse_problem(data: Any, source: str) -> Problem:
     optional = tuple(k for k, s in _SECTIONS.items() if not s.required)
     mapping(data, src, "", required, optional)
     for a, b in _REQUIRED_TOGETHER:
-        if a in data and b not in data:
+        if a in data and b not in data and _TOGETHER_UNLESS.get((a, b)) not in data:
             raise missing(src, b, f" (required when '{a}' is given)")
     parsed = {key: _SECTIONS[key].node.parse(data[key], src, key) for key in _SECTIONS if key in data}
     for check in _CROSS_CHECKS:
@@ -907,4 +1004,5 @@ def parse_problem(data: Any, source: str) -> Problem:
         seed=parsed.get("seed"),
         output=parsed.get("output"),
         identify=parsed.get("identify"),
+        control=parsed.get("control"),
     )
