@@ -426,7 +426,7 @@ def test_a_table_read_in_blocks_is_the_table(runs, monkeypatch):
     """scan_table in blocks of 4 kB (about 40 rows of reactions.csv) against read_csv of
     the whole file: the kept rows are every 7th and the last, and the peaks, their times
     and the nonzero counts are those of every row."""
-    import gaussopt.output.report as report
+    import gaussopt.output.report.folder as report
 
     monkeypatch.setattr(report, "SCAN_BYTES", 4096)
     path = runs["slip_turn"] / "reactions.csv"
@@ -447,8 +447,9 @@ def test_a_table_read_in_blocks_is_the_table(runs, monkeypatch):
 
 def test_a_long_run_keeps_exact_peaks_with_fewer_rows(runs, monkeypatch, tmp_path):
     import gaussopt.output.report as report
+    import gaussopt.output.report.folder as folder
 
-    monkeypatch.setattr(report, "REPORT_ROWS", 500)  # slip_turn's 3501 rows: every 8th is kept
+    monkeypatch.setattr(folder, "REPORT_ROWS", 500)  # slip_turn's 3501 rows: every 8th is kept
     folder = tmp_path / "slip"
     shutil.copytree(runs["slip_turn"], folder)
     run = report.load_run(folder)

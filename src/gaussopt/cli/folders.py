@@ -34,24 +34,6 @@ def add_parsers(sub) -> None:
     ani.set_defaults(handler=run_animate)
 
 
-def _identify_page(folder):
-    from ..output.report_identify import identify_page
-
-    return identify_page(folder)
-
-
-def _track_page(folder):
-    from ..output.report_track import track_page
-
-    return track_page(folder)
-
-
-REPORT_KINDS: dict = {"identify": _identify_page, "track": _track_page}
-"""Page builders of the kinds of folder that the output stage's own table
-(:data:`gaussopt.output.report.REPORT_KINDS`) does not know, by kind (a module of the
-output stage per kind: ``{"track": report_track.track_page}``)."""
-
-
 def write_report_of(run_dir: Path, quiet: bool) -> None:
     """Write a folder's report; print where (unless quiet)."""
     from ..output.files import prepare_output_dir
@@ -60,7 +42,7 @@ def write_report_of(run_dir: Path, quiet: bool) -> None:
     try:
         folder_kind(run_dir)  # a folder this tool wrote, before checking that it can be written
         prepare_output_dir(run_dir)  # the report goes into it (OutputError: exit 2)
-        rep = write_report(run_dir, kinds=REPORT_KINDS)
+        rep = write_report(run_dir)
     except ReportError as exc:
         raise BadInput(str(exc)) from None
     if not quiet:

@@ -1,18 +1,9 @@
-"""The report of an identify folder (``gaussopt identify --out``): the fit and the
-estimated reactions, as the blocks of :mod:`gaussopt.output.report`.
-
-:func:`gaussopt.output.report.write_report` hands a folder whose ``summary.json`` says
-``"kind": "identify"`` to :func:`identify_report`, with its block types (``Heading``,
-``Paragraph``, ``Table``, ``Image``) as ``blocks``: this module cannot import them, since
-``report`` imports it (no import circles). It reads the folder, draws the figures that are
-missing and returns the blocks; ``report`` renders them to HTML and Markdown.
-
-The report shows: the fit (IPOPT's status, the residual variance, the replay of the
-fitted robot in the exact simulator), the identified parameters with their standard
-errors, initial guesses and bounds, their correlation matrix, what the log could not tell
-(the identifiability notes), the residuals against the noise, the fitted initial state,
-the figures (measured against fitted, residuals, the reactions along the fit and Gauss's
-Z against eq. 18) and the peaks of the estimated reactions.
+"""The page of an identify folder (``gaussopt identify --out``): the fit (IPOPT's
+status, the residual variance, the replay of the fitted robot in the exact simulator), the
+identified parameters with their standard errors, initial guesses and bounds, their
+correlations, what the log could not tell (the identifiability notes), the residuals
+against the noise, the fitted initial state, the figures and the peaks of the estimated
+reactions.
 """
 
 from __future__ import annotations
@@ -27,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from . import plotting
-from .files import read_csv
+from .. import plotting
+from ..files import read_csv
+from .document import Heading, Image, Page, Paragraph, Table, fmt, is_png
+from .folder import ReportError, one_line
 
-KIND = "identify"
-"""The ``kind`` of an identify folder's ``summary.json``."""
 FILES = ("trajectory.csv", "reactions.csv", "summary.json")
 FIGURES = ("fit.png", "residuals.png", "reactions.png", "gauss_Z.png")
 """The figures the report shows (drawn here when missing; ``gauss_Z.png`` always)."""
@@ -42,7 +33,6 @@ REACTION_PEAKS = (
     ("F_trac1", "|F_trac1|, traction on wheel 1 (right)", "N"),
     ("F_trac2", "|F_trac2|, traction on wheel 2 (left)", "N"),
 )
-_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
 class IdentifyFolderError(ValueError):
@@ -64,18 +54,6 @@ class IdentifyFolder:
         return list(self.summary.get("residual_rms", {}))
 
 
-def folder_kind(folder: str | os.PathLike[str]) -> str | None:
-    """``summary.json``'s ``kind`` in a folder, or None (no such file, no such key)."""
-    try:
-        data = json.loads((Path(folder) / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return None
-    return data.get("kind") if isinstance(data, dict) else None
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or type(exc).__name__
-
 
 def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
     """Read an identify folder.
@@ -93,7 +71,7 @@ def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
     try:
         summary = json.loads((path / "summary.json").read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
-        raise IdentifyFolderError(f"{path / 'summary.json'}: unreadable: {_one_line(exc)}") from None
+        raise IdentifyFolderError(f"{path / 'summary.json'}: unreadable: {one_line(exc)}") from None
     for key in ("parameters", "residual_rms", "status", "noise"):
         if not isinstance(summary, dict) or key not in summary:
             raise IdentifyFolderError(f"{path / 'summary.json'}: incomplete: missing key {key!r}")
@@ -102,7 +80,7 @@ def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
         try:
             tables[name] = read_csv(path / name)
         except (OSError, ValueError, KeyError) as exc:
-            raise IdentifyFolderError(f"{path / name}: unreadable: {_one_line(exc)}") from None
+            raise IdentifyFolderError(f"{path / name}: unreadable: {one_line(exc)}") from None
     traj, reac = tables["trajectory.csv"], tables["reactions.csv"]
     needs = ["t", "x", "y", "psi", "V", "Omega", "i1", "i2", "U1", "U2", "stuck1", "stuck2"]
     needs += [c for m in summary["residual_rms"] for c in (m, f"{m}_measured")]
@@ -119,51 +97,30 @@ def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
     return IdentifyFolder(path=path, trajectory=traj, reactions=reac, summary=summary)
 
 
-def _is_png(path: Path) -> bool:
-    try:
-        with open(path, "rb") as fh:
-            return fh.read(8) == _PNG_MAGIC
-    except OSError:
-        return False
-
 
 def draw_figures(run: IdentifyFolder) -> list[Path]:
     """Draw the figures of :data:`FIGURES` that the folder lacks, and ``gauss_Z.png``."""
     folder, drawn = run.path, []
-    if not all(_is_png(folder / n) for n in ("fit.png", "residuals.png", "reactions.png")):
+    if not all(is_png(folder / n) for n in ("fit.png", "residuals.png", "reactions.png")):
         drawn += plotting.plot_identify(run.trajectory, run.reactions, run.measured, run.summary["noise"], folder)
     drawn.append(plotting.plot_gauss(run.reactions, folder / "gauss_Z.png"))
     return drawn
 
-
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "n/a"
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        return "n/a" if not math.isfinite(value) else f"{float(value):.6g}"
-    return str(value)
 
 
 def _num(value: Any) -> float:
     return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
 
 
-def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[str, Any]) -> list:
+def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
     """The report's blocks, in order.
 
     Parameters
     ----------
     run : IdentifyFolder
     images : the image files present in the folder (names); only these are shown
-    blocks : mapping
-        The block types of :mod:`gaussopt.output.report` under their names ``Heading``,
-        ``Paragraph``, ``Table``, ``Image``.
     """
-    H, P, T, I = blocks["Heading"], blocks["Paragraph"], blocks["Table"], blocks["Image"]
+    H, P, T, I = Heading, Paragraph, Table, Image
     s = run.summary
     name = s.get("name", run.path.name)
     params: Mapping[str, Mapping[str, Any]] = s["parameters"]
@@ -185,18 +142,18 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
         H(f"gaussopt report: {name} (identification)", level=1),
         P(f"Problem file: {s.get('source', '')}. Log: {s.get('log', '')}. Folder: {run.path}."),
         H("Fit", anchor="fit-section"),
-        T("fit", ("item", "value", "unit"), tuple((k, _fmt(v), u) for k, v, u in rp if v is not None), numeric=(1,)),
+        T("fit", ("item", "value", "unit"), tuple((k, fmt(v), u) for k, v, u in rp if v is not None), numeric=(1,)),
         H("Identified parameters", anchor="parameters-section"),
     ]
     rows, data = [], []
     for k, v in params.items():
         lo, hi = _num(v.get("lower")), _num(v.get("upper"))
-        bounds = f"[{_fmt(lo)}, {_fmt(hi) if math.isfinite(hi) else 'inf'}]"
+        bounds = f"[{fmt(lo)}, {fmt(hi) if math.isfinite(hi) else 'inf'}]"
         std = _num(v.get("std"))
         rel = abs(std / _num(v.get("value"))) if _num(v.get("value")) else math.nan
-        rows.append((k, str(v.get("symbol", "")), _fmt(v.get("initial")), _fmt(v.get("value")),
-                     _fmt(std) if v.get("std") is not None else "inf (undetermined)", _fmt(100 * rel),
-                     str(v.get("unit", "")), bounds, _fmt(bool(v.get("at_bound")))))
+        rows.append((k, str(v.get("symbol", "")), fmt(v.get("initial")), fmt(v.get("value")),
+                     fmt(std) if v.get("std") is not None else "inf (undetermined)", fmt(100 * rel),
+                     str(v.get("unit", "")), bounds, fmt(bool(v.get("at_bound")))))
         data.append({"key": k, "value": repr(v.get("value")), "std": repr(v.get("std"))})
     out.append(T("parameters", ("key", "symbol", "initial guess", "value", "std", "std [%]", "unit", "bounds",
                                 "at bound"), tuple(rows), numeric=(2, 3, 4, 5), row_data=tuple(data),
@@ -204,7 +161,7 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
                       "variance s^2."))
     corr = s.get("correlation") or []
     sym = [str(params[k].get("symbol", k)) for k in keys]
-    crow = tuple((sym[a], *(_fmt(_num(c)) for c in corr[a])) for a in range(min(len(corr), len(keys))))
+    crow = tuple((sym[a], *(fmt(_num(c)) for c in corr[a])) for a in range(min(len(corr), len(keys))))
     out += [H("Correlation of the parameters", anchor="correlation-section"),
             T("correlation", ("", *sym), crow, numeric=tuple(range(1, len(sym) + 1)))]
     notes = s.get("identifiability") or []
@@ -217,12 +174,12 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
     rrows = []
     for c, v in s["residual_rms"].items():
         sd = _num(s["noise"].get(c))
-        rrows.append((c, _fmt(v), _fmt(sd), _fmt(_num(v) / sd if sd else math.nan),
-                      str((s.get("residual_units") or {}).get(c, "")), _fmt((s.get("samples") or {}).get(c))))
+        rrows.append((c, fmt(v), fmt(sd), fmt(_num(v) / sd if sd else math.nan),
+                      str((s.get("residual_units") or {}).get(c, "")), fmt((s.get("samples") or {}).get(c))))
     out += [H("Residuals", anchor="residuals-section"),
             T("residuals", ("column", "rms of fitted - measured", "noise std", "rms / std", "unit", "samples"),
               tuple(rrows), numeric=(1, 2, 3, 5))]
-    irows = tuple((n, _fmt(v.get("value")), _fmt(v.get("std")) if v.get("fitted") else "given",
+    irows = tuple((n, fmt(v.get("value")), fmt(v.get("std")) if v.get("fitted") else "given",
                    "yes" if v.get("fitted") else "no") for n, v in (s.get("initial_state") or {}).items())
     out += [H("Initial state", anchor="initial-section"),
             T("initial", ("state", "value", "std", "fitted"), irows, numeric=(1, 2))]
@@ -247,14 +204,14 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
         v = np.hypot(r["R12_x"], r["R12_y"]) if key == "R12" else np.abs(r[key])
         k = int(np.nanargmax(np.where(np.isfinite(v), v, -np.inf)))
         rms = float(np.sqrt(np.nanmean(v**2)))
-        prow.append((label, _fmt(float(v[k])), _fmt(rms), unit, _fmt(float(t[k]))))
+        prow.append((label, fmt(float(v[k])), fmt(rms), unit, fmt(float(t[k]))))
         pdata.append({"key": key, "value": repr(float(v[k])), "t": repr(float(t[k]))})
     out += [H("Estimated reactions", anchor="reactions-section"),
             T("peaks", ("quantity", "peak", "rms", "unit", "at t [s]"), tuple(prow), numeric=(1, 2, 4),
               row_data=tuple(pdata), note="Along the fitted trajectory on the log's rows.")]
     eb = s.get("energy_balance") or {}
     if eb:
-        erows = tuple((k, _fmt(v), "J" if k != "relative_residual" else "-") for k, v in eb.items())
+        erows = tuple((k, fmt(v), "J" if k != "relative_residual" else "-") for k, v in eb.items())
         out += [H("Energy balance along the fit", anchor="energy-section"),
                 T("energy", ("term", "value", "unit"), erows, numeric=(1,),
                   note="The powers integrated along the collocation polynomial; the residual is the quadrature's.")]
@@ -263,14 +220,11 @@ def identify_report(run: IdentifyFolder, images: Sequence[str], blocks: Mapping[
 
 def identify_page(folder: Path):
     """The report page of an identify folder (a page builder of
-    :data:`gaussopt.output.report.REPORT_KINDS`)."""
-    from .report import Heading, Image, Page, Paragraph, ReportError, Table
-
+    :data:`gaussopt.output.report.write.REPORT_KINDS`)."""
     try:
         run = load_identify(folder)
         drawn = draw_figures(run)
     except IdentifyFolderError as exc:
         raise ReportError(str(exc)) from None
-    images = [n for n in FIGURES if _is_png(Path(folder) / n)]
-    kinds = {"Heading": Heading, "Paragraph": Paragraph, "Table": Table, "Image": Image}
-    return Page(blocks=tuple(identify_report(run, images, kinds)), figures=tuple(drawn))
+    images = [n for n in FIGURES if is_png(Path(folder) / n)]
+    return Page(blocks=tuple(identify_report(run, images)), figures=tuple(drawn))

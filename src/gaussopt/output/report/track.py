@@ -1,11 +1,7 @@
-"""The report's sections of a track folder (``gaussopt track --out DIR``,
-``"kind": "track"`` in its ``summary.json``): the tracking errors of the closed and the open
-loop, the controller and its solve times, the plan, the tracking figures and the failed
-solves of ``control.csv``.
-
-:func:`track_blocks` builds them from the folder (read by :func:`gaussopt.output.report.
-load_run`) with the blocks of :mod:`gaussopt.output.report`; :func:`track_page` is the page
-of the kind ``track``: a run's page with these sections first.
+"""The page of a track folder (``gaussopt track --out DIR``): a run's page (its
+trajectory, reactions and summary are a run's) with the tracking sections first: the
+tracking errors of the closed and the open loop, the controller and its solve times, the
+plan, the tracking figures and the failed solves of ``control.csv``.
 """
 
 from __future__ import annotations
@@ -15,7 +11,9 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .report import Block, Heading, Image, Page, Paragraph, RunFolder, Table, simulate_page
+from .document import Block, Heading, Image, Page, Paragraph, Table
+from .folder import RunFolder
+from .simulate import simulate_page
 
 TRACK_FIGURES = ("tracking_path.png", "tracking_error.png", "control_voltages.png", "solve_times.png")
 """The figures ``gaussopt track`` writes, shown in the tracking section when present."""
@@ -132,7 +130,7 @@ def track_blocks(run: RunFolder, images: Sequence[str]) -> list[Block]:
     Parameters
     ----------
     run : RunFolder
-        The folder, read by :func:`gaussopt.output.report.load_run`.
+        The folder, read by :func:`gaussopt.output.report.folder.load_run`.
     images : sequence of str
         The image files present (names); only these are shown.
     """
@@ -177,6 +175,6 @@ def _track_sections(run: RunFolder) -> tuple[list[Block], list[str]]:
 
 def track_page(folder) -> Page:
     """The report page of a track folder (a page builder of
-    :data:`gaussopt.output.report.REPORT_KINDS`): a run's page (its trajectory.csv,
+    :data:`gaussopt.output.report.write.REPORT_KINDS`): a run's page (its trajectory.csv,
     reactions.csv and summary.json are a run's) with the tracking sections first."""
     return simulate_page(folder, sections=_track_sections)
