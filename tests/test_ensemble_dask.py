@@ -155,7 +155,8 @@ def test_a_worker_killed_mid_ensemble_costs_nothing(cluster_of, problem_file, re
 
     result = ens.run_ensemble(problem_file, RUNS, seed=SEED, scheduler=cluster.address, progress=progress)
     assert killed and killed[0] < RUNS and cluster.workers[0].poll() is not None
-    assert result.complete and result.success and len(result.runs) == RUNS
+    failed = [(r.index, r.status, r.message) for r in result.runs if not r.success]
+    assert result.complete and not failed and len(result.runs) == RUNS
     out = tmp_path / "out"
     ens.write_outputs(result, out, plots=False)
     assert seeded(out) == seeded(reference)

@@ -789,6 +789,15 @@ def dask_workers(client) -> int:
         return 0
 
 
+def _outcomes(fut) -> list[RunOutcome] | None:
+    """The outcomes of a finished task, or None when its result went with a worker that died
+    between the task's end and the fetch (the scheduler then runs the task again)."""
+    try:
+        return fut.result(timeout=10)
+    except Exception:  # noqa: BLE001 - lost data, a closed comm, a timeout: wait for the rerun
+        return None
+
+
 def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_timeout: float,
           poll: float = 0.25) -> Iterator[RunOutcome]:
     """The batches as tasks of a Dask cluster, at most two per worker in flight. A task
@@ -797,6 +806,7 @@ def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_time
     seconds, stop (``no_workers``)."""
     finished: queue.SimpleQueue = queue.SimpleQueue()  # filled from the client's thread
     inflight: dict = {}
+    waits: dict = {}  # task -> times its result was lost after it finished
     alone_since = None
     try:
         while batcher or inflight:
@@ -819,15 +829,22 @@ def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_time
                 batch = inflight.pop(fut, None)
                 if batch is None:
                     continue
-                if fut.status == "finished":
-                    outcomes = fut.result()
+                outcomes = _outcomes(fut) if fut.status == "finished" else None
+                if outcomes is not None:
                     batcher.seen(outcomes)
                     yield from outcomes
-                else:
-                    exc = fut.exception()
-                    msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
+                elif fut.status in ("error", "cancelled"):
+                    exc = fut.exception() if fut.status == "error" else None
+                    msg = f"{type(exc).__name__}: {exc}".splitlines()[0] if exc else "the task was cancelled"
                     for job in batch.jobs():
                         yield lost_outcome(job, msg)
+                elif waits.get(fut, 0) < 3:  # its result went with its worker: the scheduler reruns it
+                    waits[fut] = waits.get(fut, 0) + 1
+                    inflight[fut] = batch
+                    fut.add_done_callback(finished.put)
+                else:
+                    for job in batch.jobs():
+                        yield lost_outcome(job, "its result was lost three times with its worker")
             if nworkers == 0 and inflight:
                 alone_since = alone_since if alone_since is not None else time.monotonic()
                 if time.monotonic() - alone_since >= worker_timeout:
