@@ -11,18 +11,40 @@ The way from a problem file to a result::
 The stages, each a subpackage (see ARCHITECTURE.md): :mod:`gaussopt.problem` (problem
 files as plain data), :mod:`gaussopt.model` (the CasADi graph and the step QP),
 :mod:`gaussopt.simulation`, :mod:`gaussopt.optimal` and :mod:`gaussopt.output`.
+
+The names below are imported when first used (PEP 562), so that ``import gaussopt`` and
+a command that needs one stage (``gaussopt simulate`` needs no optimiser) do not pay for
+the others.
 """
 
-from .optimal import OptimizeResult, optimize
-from .problem import (
-    Motors, Platform, Problem, ProblemError, Robot, Wheels, default_robot, load_problem,
-    resolve_problem, shipped_problems,
-)
-from .simulation import SimulationError, SimulationResult, Simulator, simulate
+from __future__ import annotations
 
-__all__ = [
-    "Motors", "OptimizeResult", "Platform", "Problem", "ProblemError", "Robot",
-    "SimulationError", "SimulationResult", "Simulator", "Wheels", "default_robot",
-    "load_problem", "optimize", "resolve_problem", "shipped_problems", "simulate",
-]
+_HOMES = {
+    "OptimizeResult": "optimal", "optimize": "optimal",
+    "Motors": "problem", "Platform": "problem", "Problem": "problem", "ProblemError": "problem",
+    "Robot": "problem", "Wheels": "problem", "default_robot": "problem", "load_problem": "problem",
+    "resolve_problem": "problem", "shipped_problems": "problem",
+    "SimulationError": "simulation", "SimulationResult": "simulation", "Simulator": "simulation",
+    "simulate": "simulation",
+}
+"""Each public name and the subpackage it comes from."""
+
+__all__ = sorted(_HOMES)
 __version__ = "0.1.0"
+
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'gaussopt' has no attribute {name!r}")
+    if home == "optimal":
+        from . import optimal as stage
+    elif home == "problem":
+        from . import problem as stage
+    else:
+        from . import simulation as stage
+    value = getattr(stage, name)
+    globals()[name] = value  # once found, an ordinary attribute
+    return value
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOMES))

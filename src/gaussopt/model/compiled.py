@@ -79,6 +79,48 @@ def compiled_by_key(name: str, key: bytes, names: list[str],
     return out
 
 
+SOURCES = ("model", "problem/robot.py")
+"""The source that builds the model's Functions (relative to the package): every module of
+the model stage, and the robot's parameter vector that the graph reads."""
+_SOURCE_KEY: list = []
+
+
+def source_key() -> bytes | None:
+    """A digest of :data:`SOURCES` (the text of every module, in name order), or None when
+    they cannot be read (the package is not installed as source files). With CasADi's
+    version and the compiler flags it determines the C code of every Function built from
+    a model of one kind, without building it (:func:`compiled_by_source`)."""
+    if not _SOURCE_KEY:
+        root = Path(__file__).resolve().parents[1]
+        digest = hashlib.sha256(b"gaussopt sources 1\0")
+        try:
+            for rel in SOURCES:
+                path = root / rel
+                files = sorted(path.glob("*.py")) if path.is_dir() else [path]
+                for f in files:
+                    digest.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+            _SOURCE_KEY.append(digest.digest())
+        except OSError:
+            _SOURCE_KEY.append(None)
+    return _SOURCE_KEY[0]
+
+
+def compiled_by_source(name: str, text: str, names: list[str],
+                       build: Callable[[], list[ca.Function]]) -> dict[str, ca.Function]:
+    """:func:`compiled_by_key` keyed by the source that builds the Functions
+    (:func:`source_key`) and ``text``: what the build does with it (the model's kind, the
+    options, a version to change when ``build`` changes). A library in the cache is loaded
+    without calling ``build``, so a process that finds its Functions there never builds
+    the model's graph. Without readable source the key is the serialised Functions (they
+    are then built every time)."""
+    src = source_key()
+    if src is None:
+        fns = build()
+        return compiled_by_key(name, b"".join(f.serialize().encode() for f in fns) + text.encode(),
+                               names, lambda: fns)
+    return compiled_by_key(name, b"by-source 1\0" + src + text.encode(), names, build)
+
+
 def compiled(functions: list[ca.Function], name: str, target: Path | None = None) -> dict[str, ca.Function]:
     """Compiled versions of ``functions`` (by their names), or the originals when JIT is
     disabled or no C compiler works. The library is cached under a hash of its C source

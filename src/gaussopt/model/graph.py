@@ -233,6 +233,51 @@ class Model:
         """Whether the model reads a road window (``road_points > 2``)."""
         return self.road_points > 2
 
+    @property
+    def kind(self) -> ModelKind:
+        """What the model was built for (:func:`build_model`'s arguments)."""
+        return ModelKind(self.road_points, self.payload, self.road_uniform)
+
+
+@dataclass(frozen=True)
+class ModelKind:
+    """What a model is built for: :func:`build_model`'s arguments. Two models of one kind
+    have the same Functions, so the kind (with the source that builds them, see
+    :func:`gaussopt.model.compiled.compiled_by_source`) names their compiled libraries:
+    a process that finds them in the cache loads them without building the model."""
+
+    road_points: int = 2
+    """2 for the flat model, else the pieces of the road window (:attr:`Model.road_points`)."""
+    payload: bool = False
+    """With a moving payload body."""
+    uniform: bool = False
+    """Road windows with equally spaced breakpoints (always False for the flat model)."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "road_points", int(self.road_points))
+        object.__setattr__(self, "payload", bool(self.payload))
+        object.__setattr__(self, "uniform", bool(self.uniform) and self.road_points > 2)
+
+    @property
+    def has_road(self) -> bool:
+        return self.road_points > 2
+
+    @property
+    def nb(self) -> int:
+        """Body coordinates (:attr:`Model.nb`)."""
+        return NB + (3 if self.payload else 0)
+
+    @property
+    def tag(self) -> str:
+        """A short name for file names: ``2``, ``2p``, ``256u``, ``256t``, ..."""
+        road = ("u" if self.uniform else "t") if self.has_road else ""
+        return f"{self.road_points}{road}" + ("p" if self.payload else "")
+
+    def build(self) -> Model:
+        """:func:`build_model` of this kind (a new model: see
+        :func:`gaussopt.simulation.simulator.get_model` for the one of the process)."""
+        return build_model(self.road_points, self.payload, self.uniform)
+
 
 def _params(p):
     return {name: p[k] for k, name in enumerate(PARAM_NAMES)}

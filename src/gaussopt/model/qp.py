@@ -22,7 +22,7 @@ import casadi as ca
 import numpy as np
 
 from .calls import BufferedFunction, shared
-from .graph import Model
+from .graph import Model, ModelKind
 from ..problem.robot import PARAM_NAMES
 
 NELEM = 5
@@ -65,10 +65,27 @@ class GaussQP:
     """
 
     def __init__(self, model: Model, plugin: str = "qrqp"):
-        self.model = model
-        nb = model.nb
+        self._setup(model.kind, model.kkt, model.qp_slip, plugin)
+        self.model: Model | None = model
+        """The model it was built from (None when built from its Functions: :meth:`of_functions`)."""
+
+    @classmethod
+    def of_functions(cls, kind: ModelKind, kkt: ca.Function, qp_slip: ca.Function,
+                     plugin: str = "qrqp") -> "GaussQP":
+        """The step QP of a model of ``kind`` from its :attr:`Model.kkt` and
+        :attr:`Model.qp_slip` (for instance compiled ones loaded from the cache), without
+        the model itself."""
+        qp = cls.__new__(cls)
+        qp._setup(kind, kkt, qp_slip, plugin)
+        qp.model = None
+        return qp
+
+    def _setup(self, kind: ModelKind, kkt: ca.Function, qp_slip: ca.Function, plugin: str) -> None:
+        self.kind = kind
+        """What the model is built for (:class:`gaussopt.model.graph.ModelKind`)."""
+        nb = kind.nb
         self._nb = nb
-        self._joint_rows = list(range(6)) + (list(range(9, 12)) if model.payload else [])
+        self._joint_rows = list(range(6)) + (list(range(9, 12)) if kind.payload else [])
         nx = nb + NELEM
         self._nx = nx
         nj = len(self._joint_rows)
@@ -83,8 +100,8 @@ class GaussQP:
         )
         # called through their buffers: no DM conversions (see gaussopt.calls)
         self._conic = BufferedFunction(self._solver)
-        self._kkt = shared(model.kkt)
-        self._qp_slip = shared(model.qp_slip)
+        self._kkt = shared(kkt)
+        self._qp_slip = shared(qp_slip)
 
     def kkt(self, x, p, N, sigma, s) -> QPSolution:
         """Closed-form KKT solve for the friction state (sigma, s)."""

@@ -61,8 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.calls import BufferedFunction
-from ..model.compiled import compiled_by_key
-from ..model.qp import GaussQP
+from ..model.compiled import compiled_by_source
 from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
@@ -283,21 +282,21 @@ def _problem(pf: ProblemFile) -> Problem:
     return _PROBLEMS[key]
 
 
-_QP: list = [None]
+_QP: dict = {}
 
 
 def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, LoadChange | None]:
     """The simulator of one realisation of a problem's disturbances and its load change
-    (:func:`gaussopt.simulation.simulator.make_simulator`), with its event path compiled
-    (worth it over many runs) and reusing this process's step QP solver when the model is
-    the same (a :class:`gaussopt.model.qp.GaussQP` holds no state of a run; building one
-    costs more than a 5 s run's other set-up)."""
+    (:func:`gaussopt.simulation.simulator.make_simulator`), reusing this process's step QP
+    solver for the model's kind (a :class:`gaussopt.model.qp.GaussQP` holds no state of a
+    run; building one costs more than a 5 s run's other set-up)."""
     robot, road, change = realise(problem.disturbances, problem.robot, seed)
     path = problem.disturbances.moving_payload if problem.disturbances is not None else None
-    qp = _QP[0]
-    sim = Simulator(robot, road=road, payload_path=path, qp=qp, compile_events=True)
-    if qp is None or qp.model is not sim.model:
-        sim.qp = _QP[0] = GaussQP(sim.model)
+    sim = Simulator(robot, road=road, payload_path=path)
+    if sim.kind in _QP:
+        sim.qp = _QP[sim.kind]
+    else:
+        _QP[sim.kind] = sim.qp
     return sim, change
 
 
@@ -331,22 +330,21 @@ class RowReactions:
 
     BLOCK = 1024
 
-    def __init__(self, model):
-        loads = model.loads
-        kkt = model.kkt_slip
+    def __init__(self, sim: Simulator):
+        kind = sim.kind
         names = ["ensemble_loads", "ensemble_kkt"]
-        inputs = loads.name_in()
-        shared = [inputs.index("grid"), inputs.index("heights")] if "grid" in inputs else []
-        self.flat = bool(shared)
+        self.flat = not kind.has_road
 
         def build():
+            loads, kkt = sim.model.loads, sim.model.kkt_slip
+            inputs = loads.name_in()
+            shared = [inputs.index("grid"), inputs.index("heights")] if "grid" in inputs else []
             lm = loads.map(names[0], "serial", self.BLOCK, shared, [])
             km = kkt.map(names[1], "serial", self.BLOCK, [], [])
             return [loads, kkt, lm, km]  # the maps' code calls the row Functions by name
 
-        key = (loads.serialize() + kkt.serialize() + f"ensemble rows v2: map {self.BLOCK}, shared {shared}").encode()
-        lib = compiled_by_key(f"gaussopt_ensemble{model.road_points}" + ("p" if model.payload else ""), key,
-                              names, build)
+        lib = compiled_by_source(f"gaussopt_ensemble{kind.tag}", f"ensemble rows v3: kind {kind}, map {self.BLOCK}, "
+                                 "the flat model's grid and heights shared", names, build)
         self._loads, self._kkt = BufferedFunction(lib[names[0]]), BufferedFunction(lib[names[1]])
 
     def __call__(self, sim: Simulator, result) -> dict[str, np.ndarray]:
@@ -388,18 +386,15 @@ def _padded(a: np.ndarray, rows: int) -> np.ndarray:
     return np.concatenate([a, np.repeat(a[-1:], rows - len(a), axis=0)])
 
 
-_ROW_REACTIONS: dict[int, tuple[object, RowReactions]] = {}
+_ROW_REACTIONS: dict = {}
 
 
 def row_reactions(sim: Simulator, result) -> dict[str, np.ndarray]:
-    """:class:`RowReactions` of ``result``, with the compiled maps of ``sim``'s model made
-    once per process."""
-    model = sim.model
-    entry = _ROW_REACTIONS.get(id(model))
-    if entry is None or entry[0] is not model:
-        entry = (model, RowReactions(model))
-        _ROW_REACTIONS[id(model)] = entry
-    return entry[1](sim, result)
+    """:class:`RowReactions` of ``result``, with the compiled maps of ``sim``'s model kind
+    made once per process."""
+    if sim.kind not in _ROW_REACTIONS:
+        _ROW_REACTIONS[sim.kind] = RowReactions(sim)
+    return _ROW_REACTIONS[sim.kind](sim, result)
 
 
 ROAD_ONSET_M = 1e-6

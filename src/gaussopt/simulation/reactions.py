@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.calls import BufferedFunction
-from ..model.compiled import compiled
+from ..model.compiled import compiled_by_source
 from ..problem.robot import PARAM_NAMES, static_loads
 
 REACTION_COLUMNS = (
@@ -71,7 +71,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     -------
     dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS`.
     """
-    model = sim.model
+    kind = sim.kind
     n = len(result.t)
     RP = np.zeros((n, 6)) if result.rp is None else result.rp
     # the road: the flat table (one for all rows), or the piece under each row's s
@@ -81,7 +81,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         result.stuck.astype(float), result.sign,
         result.slip.astype(float), result.slip_sign, RP,
     )
-    N, lam, lam_f, Z, R, Xdot, powers, energies = _report_rows(model, cols)
+    N, lam, lam_f, Z, R, Xdot, powers, energies = _report_rows(sim, cols)
     P = result.params.T
     sigma = result.stuck.T.astype(float)
     s = result.sign.T
@@ -128,7 +128,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     # the total constraint force on each body coordinate and eq. 18
     im = {k: PARAM_NAMES.index(k) for k in ("m1", "J1", "mk", "Jz", "Jy", "mp", "Jp")}
     order = ["m1", "m1", "J1", "mk", "mk", "Jz", "Jy", "mk", "mk", "Jz", "Jy"]
-    if model.payload:
+    if kind.payload:
         order += ["mp", "mp", "Jp"]
     mass = P[[im[k] for k in order]]  # (nb, n): the mass of each body coordinate
     pos = mass > 0
@@ -158,7 +158,7 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3], "E_slip": result.energy[:, 4],
         "E_kin": energies[0], "E_mag": energies[1],
     }
-    if model.payload:
+    if kind.payload:
         # the platform's force on the moving payload (platform frame) and its power
         fpx, fpy = to_platform(lam[9], lam[10])
         out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": powers[5],
@@ -169,26 +169,47 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
 
 REPORT_BLOCK = 1024
 """Rows per call of the compiled report Function."""
-_REPORT_MAPS: dict = {}
+DRIFT_BLOCK = 1024
+"""Rows per call of the compiled constraint residual (:func:`residual_rows`)."""
+_REPORT_LIBS: dict = {}
 
 
-def _report_rows(model, cols):
+def _report_library(sim) -> dict:
+    """The compiled maps of a simulator's model kind, made once per process and cached on
+    disk by the kind and the source that builds them (a warm cache loads them without
+    building the model): ``report_rows`` (:attr:`gaussopt.model.Model.report_row` over
+    :data:`REPORT_BLOCK` rows, the flat model's road table shared by the rows) and
+    ``drift_rows`` (:attr:`gaussopt.model.Model.constraint_residual` over
+    :data:`DRIFT_BLOCK` rows), called through their buffers (the DM conversions of
+    ``__call__`` took 80 % of the time: :mod:`gaussopt.model.calls`)."""
+    kind = sim.kind
+    if kind not in _REPORT_LIBS:
+        def build():
+            model = sim.model
+            names = model.report_row.name_in()
+            shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
+            fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
+            drift = model.constraint_residual.map("drift_rows", "serial", DRIFT_BLOCK, [], [])
+            # the row Functions go in too: the maps' code calls them by name
+            return [model.report_row, fmap, model.constraint_residual, drift]
+
+        text = f"report rows v2: kind {kind}, map {REPORT_BLOCK}, grid shared; drift rows v1: map {DRIFT_BLOCK}"
+        lib = compiled_by_source(f"gaussopt_report{kind.tag}", text, ["report_rows", "drift_rows"], build)
+        names = lib["report_rows"].name_in()
+        shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
+        _REPORT_LIBS[kind] = {"report_rows": (BufferedFunction(lib["report_rows"]), shared),
+                              "drift_rows": BufferedFunction(lib["drift_rows"])}
+    return _REPORT_LIBS[kind]
+
+
+def _report_rows(sim, cols):
     """Evaluate :attr:`gaussopt.model.Model.report_row` at every row, in compiled blocks.
 
     ``cols``: the row-wise inputs (n, k) in the Function's order, but the flat model's road
     table (grid, heights), which is one vector for all rows (a road model takes the road
     piece under each row, (n, PIECE), a row-wise input: the report's size does not depend on
     the road's). Returns its outputs as (k, n) arrays."""
-    key = id(model)
-    if key not in _REPORT_MAPS:
-        names = model.report_row.name_in()
-        shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
-        fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
-        name = f"gaussopt_report{model.road_points}" + ("p" if model.payload else "")
-        # the row Function goes in too: the map's code calls it by name. Called through its
-        # buffers: the DM conversions of __call__ took 80 % of the time (gaussopt.calls)
-        _REPORT_MAPS[key] = (BufferedFunction(compiled([model.report_row, fmap], name)[fmap.name()]), shared)
-    f, shared = _REPORT_MAPS[key]
+    f, shared = _report_library(sim)["report_rows"]
     n = cols[0].shape[0]
     parts = []
     for a in range(0, n, REPORT_BLOCK):
@@ -204,6 +225,24 @@ def _report_rows(model, cols):
             block.append(cb.T)
         parts.append([o[:, : b - a] for o in f(*block)])
     return [np.concatenate([p[k] for p in parts], axis=1) for k in range(len(parts[0]))]
+
+
+def residual_rows(sim, X: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """A(q) qdot (eq. 2) at every row: states X (n, 12), parameters P (n, NP) -> (3, n)
+    [m/s] (:attr:`gaussopt.model.Model.constraint_residual`, compiled over blocks of
+    :data:`DRIFT_BLOCK` rows, the last padded with its last row)."""
+    f = _report_library(sim)["drift_rows"]
+    n = len(X)
+    out = np.empty((3, n))
+    for a in range(0, n, DRIFT_BLOCK):
+        b = min(a + DRIFT_BLOCK, n)
+        xb, pb = X[a:b], P[a:b]
+        if b - a < DRIFT_BLOCK:
+            pad = DRIFT_BLOCK - (b - a)
+            xb = np.vstack([xb, np.repeat(xb[-1:], pad, axis=0)])
+            pb = np.vstack([pb, np.repeat(pb[-1:], pad, axis=0)])
+        out[:, a:b] = f(xb.T, pb.T)[0][:, : b - a]
+    return out
 
 
 def energy_balance(columns: dict[str, np.ndarray], load_change: float = 0.0) -> dict[str, float]:

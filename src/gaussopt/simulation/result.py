@@ -15,14 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from ..model.calls import BufferedFunction
 from ..output.files import (
     TABLE_FORMATS, OutputError, format_bytes, table_stream, threads_allowed, write_json,
 )
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
-from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns
+from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows
 
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
@@ -184,45 +183,15 @@ class SimulationResult:
         return files
 
 
-DRIFT_BLOCK = 1024
-"""Rows per call of the constraint residual's map (:func:`constraint_drift`)."""
-_DRIFT_MAPS: dict[int, tuple[Any, BufferedFunction]] = {}
-
-
-def _drift_map(model: Any) -> BufferedFunction:
-    """:attr:`gaussopt.model.Model.constraint_residual` mapped over :data:`DRIFT_BLOCK`
-    rows, built once per model and called through its buffers."""
-    entry = _DRIFT_MAPS.get(id(model))
-    if entry is None or entry[0] is not model:  # (the model is kept: its id stays its own)
-        entry = (model, BufferedFunction(model.constraint_residual.map(DRIFT_BLOCK, "serial")))
-        _DRIFT_MAPS[id(model)] = entry
-    return entry[1]
-
-
 def constraint_drift(sim: Any, result: SimulationResult) -> float:
     """max over the rows of |A(q) qdot| (eq. 2) [m/s], each row with its own parameters
-    (NaN if a row is not finite).
-
-    One map of the residual over :data:`DRIFT_BLOCK` rows serves every block of every run
-    of the model (a map built for the n rows of each block cost about 1 s per 60,000
-    rows); the last block is padded with its last row."""
+    (NaN if a row is not finite); :func:`gaussopt.simulation.reactions.residual_rows`."""
     n = len(result.t)
     if n == 0:
         return 0.0
-    f = _drift_map(sim.model)
     X = np.asarray(result.x, dtype=float)
     P = np.asarray(result.params, dtype=float) if result.params is not None else np.tile(sim.p, (n, 1))
-    worst = []
-    for a in range(0, n, DRIFT_BLOCK):
-        b = min(a + DRIFT_BLOCK, n)
-        xb, pb = X[a:b], P[a:b]
-        if b - a < DRIFT_BLOCK:
-            pad = DRIFT_BLOCK - (b - a)
-            xb = np.vstack([xb, np.repeat(xb[-1:], pad, axis=0)])
-            pb = np.vstack([pb, np.repeat(pb[-1:], pad, axis=0)])
-        res = f(xb.T, pb.T)[0]  # (3, DRIFT_BLOCK)
-        worst.append(np.abs(res[:, : b - a]).max())
-    return float(np.max(worst))
+    return float(np.abs(residual_rows(sim, X, P)).max())
 
 
 def summary(problem: Problem, result: SimulationResult, sim: Any) -> dict:

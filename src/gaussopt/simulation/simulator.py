@@ -34,8 +34,8 @@ from typing import Callable
 import numpy as np
 
 from ..model.calls import shared
-from ..model.compiled import compiled_by_key
-from ..model.graph import NPOWER, ROAD_WINDOW, Model, build_model
+from ..model.compiled import compiled_by_source
+from ..model.graph import NPOWER, ROAD_WINDOW, Model, ModelKind
 from ..model.loop import LOOP_WINDOW
 from ..model.qp import GaussQP, QPError
 from ..problem.files import load_problem
@@ -64,7 +64,7 @@ def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
 
 
-_MODELS: dict[tuple[int, bool, bool], Model] = {}
+_MODELS: dict[ModelKind, Model] = {}
 
 
 def get_model(road_points: int = 2, payload: bool = False, uniform: bool = True) -> Model:
@@ -72,41 +72,62 @@ def get_model(road_points: int = 2, payload: bool = False, uniform: bool = True)
     of ``road_points`` pieces (:data:`gaussopt.model.graph.ROAD_WINDOW` for the simulator),
     with equally spaced breakpoints (``uniform``, a sampled road) or not (a table); with a
     moving payload or not."""
-    key = (road_points, payload, bool(uniform) and road_points > 2)
-    if key not in _MODELS:
-        _MODELS[key] = build_model(road_points, payload, key[2])
-    return _MODELS[key]
+    kind = ModelKind(road_points, payload, uniform)
+    if kind not in _MODELS:
+        _MODELS[kind] = kind.build()
+    return _MODELS[kind]
 
 
 FLAT_TABLE = (np.array([-1e9, 1e9]), np.zeros(2))
 """The (grid, heights) inputs of the flat model: the two-point table of no road (ignored)."""
 
-
-def _event_functions(model: Model) -> tuple:
-    return model.loads, model.step, model.kkt_slip, model.constraint_residual, model.project_slip
-
-
-_EVENT_LIBS: dict[int, tuple[Model, tuple]] = {}
+EVENT_FUNCTIONS = ("loads", "step", "kkt_slip", "constraint_residual", "project_slip", "kkt", "qp_slip",
+                   "energy_rp", "mass_matrix_rp")
+"""The model's Functions that the event path calls (with the step QP's data for the conic
+QP, and the energies and mass matrix of a load change)."""
 
 
-def event_functions(model: Model) -> tuple:
-    """The event path's Functions of a model (loads, step, kkt_slip, constraint_residual,
-    project_slip), compiled to C once per model and process (keyed on disk by their
-    serialised graphs, so a warm cache loads them without generating code)."""
-    entry = _EVENT_LIBS.get(id(model))
-    if entry is None or entry[0] is not model:
-        fns = _event_functions(model)
-        key = b"".join(f.serialize().encode() for f in fns) + b"event functions v1"
-        name = f"gaussopt_events{model.road_points}" + ("p" if model.payload else "")
-        lib = compiled_by_key(name, key, [f.name() for f in fns], lambda: list(fns))
-        entry = (model, tuple(lib[f.name()] for f in fns))
-        _EVENT_LIBS[id(model)] = entry
-    return entry[1]
+class EventCalls:
+    """The event path's Functions (:data:`EVENT_FUNCTIONS`, attributes of the same names),
+    called through their buffers (:mod:`gaussopt.model.calls`)."""
+
+    def __init__(self, functions: dict):
+        self.functions = functions
+        for name in EVENT_FUNCTIONS:
+            setattr(self, name, shared(functions[name]))
+
+
+_EVENT_CALLS: dict[tuple[ModelKind, bool], EventCalls] = {}
+
+
+def event_calls(kind: ModelKind, model: Callable[[], Model], compiled: bool = True) -> EventCalls:
+    """The event path's Functions of a model of ``kind``, made once per process: compiled
+    to C (:func:`gaussopt.model.compiled.compiled_by_source`: a warm cache loads them without
+    building ``model()``; the same numbers as CasADi's virtual machine), or, with ``compiled``
+    False, the model's own Functions evaluated by the virtual machine."""
+    key = (kind, compiled)
+    if key not in _EVENT_CALLS:
+        def build():
+            m = model()
+            return [getattr(m, name) for name in EVENT_FUNCTIONS]
+
+        if compiled:
+            fns = compiled_by_source(f"gaussopt_events{kind.tag}", f"event functions v2: kind {kind}: "
+                                     + " ".join(EVENT_FUNCTIONS), list(EVENT_FUNCTIONS), build)
+        else:
+            fns = dict(zip(EVENT_FUNCTIONS, build()))
+        _EVENT_CALLS[key] = EventCalls(fns)
+    return _EVENT_CALLS[key]
 
 
 class Simulator:
-    """Step the robot through time. Build once (the CasADi Functions and the conic solver
-    are made here), run many times.
+    """Step the robot through time. Build once, run many times.
+
+    The model's CasADi graph is built only when something needs it: the compiled step
+    loop, the event path's Functions and the report of the reactions are loaded from the
+    compile cache by the model's kind and the source that builds them
+    (:func:`gaussopt.model.compiled.compiled_by_source`), so a process that finds them
+    there never builds it.
 
     Parameters
     ----------
@@ -120,31 +141,33 @@ class Simulator:
         t -> (r, r', r'') (6,): the prescribed path of the moving payload (mass
         ``robot.moving_payload_mass``) in the platform frame from A.
     compile_events : bool
-        Evaluate the event path's Functions (the general RK4 step, the loads, the KKT solve)
-        as compiled C (:func:`event_functions`) instead of in CasADi's virtual machine: the
-        same numbers, about five times faster per call, at a cost of about 0.05 s once per
-        model and process. Worth it when one process makes many runs (an ensemble).
+        Evaluate the event path's Functions (the general RK4 step, the loads, the KKT solve,
+        the conic QP's data) as compiled C (:func:`event_calls`) rather than in CasADi's
+        virtual machine: the same numbers, about five times faster per call, and loaded
+        from the cache without building the model's graph.
     """
 
     def __init__(self, robot: Robot, model: Model | None = None, qp: GaussQP | None = None,
                  road: Road | None = None, payload_path: Callable[[float], np.ndarray] | None = None,
-                 compile_events: bool = False):
+                 compile_events: bool = True):
         self.robot = robot
         self.road = road
         self.payload_path = payload_path
         with_payload = payload_path is not None
         if road is None:
             self.grid, self.heights = FLAT_TABLE
-            want = (2, False)
+            self.kind = ModelKind(2, with_payload)
         else:
             self.grid = self.heights = None
-            want = (ROAD_WINDOW, road.uniform)
-        self.model = model if model is not None else get_model(want[0], with_payload, want[1])
-        if self.model.payload != with_payload:
-            raise ValueError("the model's moving payload does not match the payload path given")
-        if (self.model.road_points, self.model.road_uniform) != want:
-            raise ValueError(f"the model reads road windows of {self.model.road_points} pieces "
-                             f"(uniform: {self.model.road_uniform}), the road needs {want[0]} (uniform: {want[1]})")
+            self.kind = ModelKind(ROAD_WINDOW, with_payload, road.uniform)
+        if model is not None:
+            if model.payload != with_payload:
+                raise ValueError("the model's moving payload does not match the payload path given")
+            if (model.road_points, model.road_uniform) != (self.kind.road_points, self.kind.uniform):
+                raise ValueError(f"the model reads road windows of {model.road_points} pieces "
+                                 f"(uniform: {model.road_uniform}), the road needs {self.kind.road_points} "
+                                 f"(uniform: {self.kind.uniform})")
+        self._model = model
         self._table = road if isinstance(road, TableRoad) else None
         self._win: RoadWindow | None = None
         """The road window of the event path's steps (a sampled road)."""
@@ -153,11 +176,37 @@ class Simulator:
         self._lock: int | None = None
         """The table piece that the event path's steps read, between two kinks."""
         self._dt = 1e-3
-        self.qp = qp if qp is not None else GaussQP(self.model)
-        # the event path's Functions, called through their buffers (see gaussopt.calls)
-        fns = event_functions(self.model) if compile_events else _event_functions(self.model)
-        self._loads, self._stepf, self._kkt_slip, self._residual, self._project_slip = (shared(f) for f in fns)
+        self._qp = qp
+        self._compile_events = compile_events
+        self._calls: EventCalls | None = None
         self._set_robot(robot)
+
+    @property
+    def model(self) -> Model:
+        """The model (the process's model of :attr:`kind`, built on first use, or the one given)."""
+        if self._model is None:
+            self._model = get_model(self.kind.road_points, self.kind.payload, self.kind.uniform)
+        return self._model
+
+    @property
+    def qp(self) -> GaussQP:
+        """The step QP with friction bounds (:class:`gaussopt.model.qp.GaussQP`), made on
+        first use from the event path's Functions (or the one given)."""
+        if self._qp is None:
+            ev = self._ev
+            self._qp = GaussQP.of_functions(self.kind, ev.functions["kkt"], ev.functions["qp_slip"])
+        return self._qp
+
+    @qp.setter
+    def qp(self, qp: GaussQP) -> None:
+        self._qp = qp
+
+    @property
+    def _ev(self) -> EventCalls:
+        """The event path's Functions (:func:`event_calls`), loaded on first use."""
+        if self._calls is None:
+            self._calls = event_calls(self.kind, lambda: self.model, self._compile_events)
+        return self._calls
 
     def _set_robot(self, robot: Robot) -> None:
         self.robot = robot
@@ -167,7 +216,7 @@ class Simulator:
         self.bound = robot.rolling_friction * self.N
         self.has_friction = robot.rolling_friction > 0.0
         self.slip_model = robot.slip_friction > 0.0
-        self._chunk = compiled_chunk(self.model, self.p)
+        self._chunk = compiled_chunk(self.kind, self.p, lambda: self.model)
 
     # ---- low-level pieces -------------------------------------------------------------
     def _rp(self, t: float) -> np.ndarray:
@@ -262,8 +311,8 @@ class Simulator:
     def loads(self, x, xr, t: float = 0.0) -> np.ndarray:
         """Normal loads (N1, N2) [N] at a state (static without a road)."""
         if self.road is not None:
-            return self._loads(x, xr, self.p, self._piece(xr[2]), self._rp(t))[0]
-        return self._loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]
+            return self._ev.loads(x, xr, self.p, self._piece(xr[2]), self._rp(t))[0]
+        return self._ev.loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]
 
     def _bounds(self, x, xr, t) -> np.ndarray:
         """Friction bounds of the five elements at a state."""
@@ -280,7 +329,7 @@ class Simulator:
         else:
             win = self._step_window(x, xr)
             grid, heights = win.grid, win.pieces
-        xn, xrn, dE = self._stepf(
+        xn, xrn, dE = self._ev.step(
             x, xr, U[0], self.p, grid, heights, held[:2], sg[:2], 1 - held[2:], sg[2:], h, U[1],
             self._rp3(t, h),
         )
@@ -303,12 +352,12 @@ class Simulator:
         stuck wheels and the contact forces (long1, long2, lat)."""
         held, sg = mode
         N = self.loads(x, xr, t)
-        _, lam, lam_f, _, _ = self._kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
+        _, lam, lam_f, _, _ = self._ev.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
         return np.concatenate([lam_f, lam[6:9]])
 
     def _velocities(self, x) -> np.ndarray:
         """Velocities of the five friction elements: spin rates and slip velocities."""
-        res = self._residual(x, self.p)[0]  # lat, long1, long2
+        res = self._ev.constraint_residual(x, self.p)[0]  # lat, long1, long2
         return np.array([x[8], x[9], res[1], res[2], res[0]])
 
     def decide(self, x, xr, mode, forced=(), t: float = 0.0):
@@ -413,7 +462,7 @@ class Simulator:
         """Set an element's velocity to exactly zero (projection with it held)."""
         held = mode[0].copy()
         held[e] = 1.0
-        return self._project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))[0]
+        return self._ev.project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))[0]
 
     def advance(self, x, xr, U, h, mode, t0, events):
         """Integrate over [t0, t0 + h], splitting at friction events and at the kinks of a
@@ -506,22 +555,22 @@ class Simulator:
         motions the constraints allow (qd = H(q) pi, eq. 3)."""
         old_p = self.p
         rp = self._rp(t)
-        T_before = float(np.array(self.model.energy_rp(x, old_p, rp))[0, 0])
+        T_before = float(self._ev.energy_rp(x, old_p, rp)[0][0])
         self._set_robot(change.robot)
         if change.mode != "drop":
-            self.load_energy = float(np.array(self.model.energy_rp(x, self.p, rp))[0, 0]) - T_before
+            self.load_energy = float(self._ev.energy_rp(x, self.p, rp)[0][0]) - T_before
             return x
         q, qd = x[:5], x[5:10]
         l, r = change.robot.wheels.half_track, change.robot.wheels.radius
         c, s = math.cos(q[2]), math.sin(q[2])
         Hm = np.array([[c, 0.0], [s, 0.0], [0.0, 1.0], [1 / r, l / r], [1 / r, -l / r]])
-        M_old = np.array(self.model.mass_matrix_rp(q, old_p, rp))
-        M_new = np.array(self.model.mass_matrix_rp(q, self.p, rp))
+        M_old = self._ev.mass_matrix_rp(q, old_p, rp)[0]
+        M_new = self._ev.mass_matrix_rp(q, self.p, rp)[0]
         # the payload arrives with no horizontal velocity: its momentum adds nothing
         pi = np.linalg.solve(Hm.T @ M_new @ Hm, Hm.T @ M_old @ qd)
         x = x.copy()
         x[5:10] = Hm @ pi
-        self.load_energy = float(np.array(self.model.energy_rp(x, self.p, rp))[0, 0]) - T_before
+        self.load_energy = float(self._ev.energy_rp(x, self.p, rp)[0][0]) - T_before
         return x
 
     # ---- the run ----------------------------------------------------------------------

@@ -9,12 +9,13 @@ loop is the same, and costs the same to build, whatever the road's length or res
 from __future__ import annotations
 
 import bisect
+from typing import Callable
 
 import casadi as ca
 import numpy as np
 
-from ..model.compiled import compiled_by_key
-from ..model.graph import NPOWER, Model
+from ..model.compiled import compiled_by_source
+from ..model.graph import NPOWER, Model, ModelKind
 from ..model.loop import LOOP_WINDOW, accumulate, loop_step, parameter_tests
 from ..problem.specs import VoltageSchedule
 
@@ -24,6 +25,7 @@ usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed 
 end)."""
 
 _CHUNKS: dict = {}
+_TESTS: dict = {}
 _TILED: list = [None]
 
 
@@ -138,50 +140,60 @@ class StepLoop:
         self.release()
 
 
-def compiled_chunk(model: Model, p: np.ndarray) -> StepLoop:
-    """The model's fast-path step loop for parameters p (:func:`gaussopt.model.loop.loop_step`,
-    specialised to p's tests such as which masses are positive, mapped over CHUNK steps
-    with ``mapaccum``, or :func:`gaussopt.model.loop.accumulate` on a road), compiled
-    (cached per model object, CHUNK and tests in this process, and on disk across
-    processes)."""
-    pkey = (id(model), CHUNK, p.tobytes())
+def parameter_tests_of(kind: ModelKind, model: Callable[[], Model]) -> ca.Function:
+    """p -> the truth values of the parameter tests of a model's loop body
+    (:func:`gaussopt.model.loop.parameter_tests`), compiled and cached on disk by the
+    model's kind: a warm cache loads it without building ``model()``."""
+    if kind not in _TESTS:
+        lib = compiled_by_source(f"gaussopt_tests{kind.tag}", f"parameter_tests v1: kind {kind}",
+                                 ["parameter_tests"], lambda: [parameter_tests(model())])
+        _TESTS[kind] = lib["parameter_tests"]
+    return _TESTS[kind]
+
+
+def compiled_chunk(kind: ModelKind | Model, p: np.ndarray, model: Callable[[], Model] | None = None) -> StepLoop:
+    """The fast-path step loop of a model of ``kind`` for parameters p
+    (:func:`gaussopt.model.loop.loop_step`, specialised to p's tests such as which masses
+    are positive, mapped over CHUNK steps with ``mapaccum``, or
+    :func:`gaussopt.model.loop.accumulate` on a road), compiled (cached per kind, CHUNK
+    and tests in this process, and on disk across processes). ``model()`` gives the model
+    (built on first use): it is called only when the cache on disk does not have the loop.
+    ``kind`` may be a built model instead (then ``model`` is not needed)."""
+    if isinstance(kind, Model):
+        built = kind
+        kind, model = built.kind, (lambda: built)
+    elif model is None:
+        raise TypeError("compiled_chunk: a model kind needs model, the callable that builds the model")
+    pkey = (kind, CHUNK, p.tobytes())
     if pkey in _CHUNKS:
         return _CHUNKS[pkey]
-    tests = tuple(int(v) for v in np.array(parameter_tests(model)(p)).ravel())
-    key = (id(model), CHUNK, tests)
+    tests = tuple(int(v) for v in np.array(parameter_tests_of(kind, model)(p)).ravel())
+    key = (kind, CHUNK, tests)
     if key not in _CHUNKS:
-        fn = _road_chunk(model, p, tests) if model.has_road else _flat_chunk(model, p)
-        _CHUNKS[key] = StepLoop(fn, model.payload, model.has_road)
+        fn = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
+        _CHUNKS[key] = StepLoop(fn, kind.payload, kind.has_road)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
 
-def _flat_chunk(model: Model, p: np.ndarray):
-    body = loop_step(model, p)
-
+def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
     def build():
+        body = loop_step(model(), p)
         # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
         acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
         args = acc.mx_in()
         return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
 
-    # keyed by the loop body and what build() does with it (change the text's version when
-    # build() changes)
-    name = f"gaussopt_step{model.road_points}" + ("p" if model.payload else "")
-    text = f"step_chunk v1: mapaccum {CHUNK} 0,1,2"
-    return compiled_by_key(name, body.serialize().encode() + text.encode(), ["step_chunk"], build)["step_chunk"]
+    # change the text's versions when loop_step or build() change
+    text = f"loop_step v1: kind {kind} tests {tests}; step_chunk v1: mapaccum {CHUNK} 0,1,2"
+    return compiled_by_source(f"gaussopt_step{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
 
 
-def _road_chunk(model: Model, p: np.ndarray, tests: tuple):
-    # the road window is shared by the steps (never a mapped input: see accumulate). Keyed
-    # by what makes the body (its SX stages, the tests fixed in them, the window; change the
-    # text's versions when road_loop_step or build() change): a cached library is loaded
-    # without building the body.
+def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
+    # the road window is shared by the steps (never a mapped input: see accumulate)
     def build():
-        return [accumulate("step_chunk", loop_step(model, p), CHUNK, 3, 2)]
+        return [accumulate("step_chunk", loop_step(model(), p), CHUNK, 3, 2)]
 
-    name = f"gaussopt_road{LOOP_WINDOW}" + ("u" if model.road_uniform else "t") + ("p" if model.payload else "")
-    made_of = (model.stage_rolling.serialize() + model.finish_rolling.serialize()).encode()
-    text = (f"road_loop_step v1: window {LOOP_WINDOW} uniform {model.road_uniform} payload {model.payload} "
-            f"tests {tests}; step_chunk v1: accumulate {CHUNK} 3 2")
-    return compiled_by_key(name, made_of + text.encode(), ["step_chunk"], build)["step_chunk"]
+    text = (f"road_loop_step v1: kind {kind} window {LOOP_WINDOW} tests {tests}; "
+            f"step_chunk v1: accumulate {CHUNK} 3 2")
+    return compiled_by_source(f"gaussopt_road{LOOP_WINDOW}{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
