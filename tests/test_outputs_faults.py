@@ -296,22 +296,26 @@ def test_read_only_file_system_is_one_line_and_exit_2(tmp_path):
 
 
 class DiskBudget:
-    """A disk that takes ``budget`` more bytes of table data, then fails with ENOSPC (a
-    partial write first, as a real disk does)."""
+    """A disk that takes ``budget`` bytes of table data, then fails with ENOSPC: the block
+    that crosses the budget is written (a real disk writes what fits) and its write fails.
+    The CSV rows go from pyarrow's writer straight to the file, so the budget is counted
+    on the stream's own count of the bytes in its file."""
 
     def __init__(self, budget: int):
         self.budget = budget
+        self.used = 0
         self.failed = False
 
-    def write_all(self, fd, data):
-        view = memoryview(data).cast("B")
-        if len(view) > self.budget:
-            os.write(fd, view[: self.budget])
-            self.budget = 0
-            self.failed = True
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        self.budget -= len(view)
-        os.write(fd, view)
+    def wrap(self, real):
+        def write_block(stream, table):
+            before = stream.bytes_written
+            real(stream, table)
+            self.used += stream.bytes_written - before
+            if self.used > self.budget:
+                self.failed = True
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+        return write_block
 
 
 @pytest.mark.parametrize("budget", [10, 200_000, 1_000_000, 3_000_000])
@@ -320,7 +324,7 @@ def test_full_disk_while_the_tables_are_written(tmp_path, monkeypatch, capsys, b
     reactions): one line naming the file and the free space, exit 3, no temporary file,
     the half-written tables removed, and summary.json saying the run failed."""
     disk = DiskBudget(budget)
-    monkeypatch.setattr(files, "_write_all", disk.write_all)
+    monkeypatch.setattr(files.CsvStream, "_write_block", disk.wrap(files.CsvStream._write_block))
     out = tmp_path / "o"
     code = main(["simulate", "seed_turn", "--out", str(out), "--quiet"])
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]

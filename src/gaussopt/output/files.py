@@ -101,7 +101,9 @@ def prepare_output_dir(path: str | os.PathLike[str]) -> Path:
 
 def _cannot_write(target: Path, err: OSError) -> "OutputError":
     """The one-line error of a file that could not be written (a full disk, ...)."""
-    out = OutputError(f"{target}: cannot write it ({err.strerror or err or type(err).__name__})")
+    # (the system's words for its errno: pyarrow's native files add their own around them)
+    reason = os.strerror(err.errno) if isinstance(err.errno, int) and err.errno > 0 else None
+    out = OutputError(f"{target}: cannot write it ({reason or err.strerror or err or type(err).__name__})")
     out.path = target
     out.cause_errno = err.errno
     return out
@@ -318,11 +320,14 @@ def arrow_table(columns: Mapping[str, Any]) -> Any:
 
 def _to_table(names: list[str], arrays: list[np.ndarray]) -> Any:
     pa = _pyarrow()
+    types = {"f": (np.float64, pa.float64()), "u": (np.uint64, pa.uint64())}
     cols = []
     for arr in arrays:
-        kind = arr.dtype.kind
-        target = np.float64 if kind == "f" else np.uint64 if kind == "u" else np.int64
-        cols.append(pa.array(np.ascontiguousarray(arr, dtype=target)))
+        target, arrow_type = types.get(arr.dtype.kind, (np.int64, pa.int64()))
+        data = np.ascontiguousarray(arr, dtype=target)
+        # the array's memory as the column's buffer, without a null mask: no copy (and
+        # pa.array's test for a numpy masked array would import numpy.ma, 12 ms)
+        cols.append(pa.Array.from_buffers(arrow_type, len(data), [None, pa.py_buffer(data)]))
     return pa.Table.from_arrays(cols, names=names)
 
 
@@ -330,15 +335,13 @@ def _csv_header(table: Any) -> bytes:
     return (",".join(table.column_names) + "\n").encode("utf-8")
 
 
-def _csv_body(table: Any) -> Any:
-    """The rows of ``table`` as CSV text (a ``pyarrow.Buffer``, UTF-8, ``\\n`` line ends),
-    formatted by pyarrow with the GIL released: floats in the shortest form that reads back
-    as the same double, integers as integers."""
+def _write_csv_rows(table: Any, file: Any) -> None:
+    """The rows of ``table`` as CSV text (UTF-8, ``\\n`` line ends) to ``file`` (a pyarrow
+    native file), formatted by pyarrow's CSV writer with the GIL released: floats in the
+    shortest form that reads back as the same double, integers as integers."""
     pa = _pyarrow()
-    sink = pa.BufferOutputStream()
     if table.num_rows:
-        pa.csv.write_csv(table, sink, pa.csv.WriteOptions(include_header=False))
-    return sink.getvalue()
+        pa.csv.write_csv(table, file, pa.csv.WriteOptions(include_header=False))
 
 
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
@@ -358,29 +361,6 @@ def threads_allowed() -> bool:
     except (ImportError, OSError, ValueError):  # pragma: no cover - no such limit here
         return True
     return soft == resource.RLIM_INFINITY or soft >= ADDRESS_SPACE_FOR_THREADS
-
-
-FORMAT_THREADS = max(1, min(2, os.cpu_count() or 1))
-"""Threads that format the rows of a CSV block in parallel (pyarrow releases the GIL):
-a block is cut into this many slices, formatted at once and written in order."""
-_FORMAT_POOL: Any = None
-_FORMAT_LOCK = threading.Lock()
-
-
-def _csv_bodies(table: Any) -> list[Any]:
-    """:func:`_csv_body` of ``table``, in :data:`FORMAT_THREADS` slices formatted at once
-    (the pieces, in order)."""
-    n = table.num_rows
-    if FORMAT_THREADS < 2 or n < 2048 or not threads_allowed():
-        return [_csv_body(table)]
-    global _FORMAT_POOL
-    with _FORMAT_LOCK:
-        if _FORMAT_POOL is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            _FORMAT_POOL = ThreadPoolExecutor(FORMAT_THREADS, thread_name_prefix="csv-format")
-    size = -(-n // FORMAT_THREADS)
-    return list(_FORMAT_POOL.map(_csv_body, [table.slice(a, size) for a in range(0, n, size)]))
 
 
 def _write_all(fd: int, data: Any) -> None:
@@ -550,22 +530,44 @@ class TableStream:
 
 class CsvStream(TableStream):
     """A CSV table written in blocks (:class:`TableStream`), in :func:`write_csv`'s format:
-    the header comes from the first block."""
+    the header comes from the first block. The rows are formatted by pyarrow's CSV writer
+    straight into the temporary file (through a native file of its own: no GIL, and no
+    intermediate buffer that grows by copies into fresh memory)."""
 
     suffix = ".csv"
 
+    def __init__(self, path: str | os.PathLike[str], background: bool = False):
+        super().__init__(path, background)
+        self._file = None
+        self._writer = None
+
     def _write_block(self, table: Any) -> None:
-        if self.bytes_written == 0:
-            head = _csv_header(table)
-            _write_all(self._fd, head)
-            self.bytes_written += len(head)
-        for body in _csv_bodies(table):
-            _write_all(self._fd, body)
-            self.bytes_written += body.size
+        pa = _pyarrow()
+        if self._writer is None:
+            self._file = pa.OSFile(str(self._tmp), "wb")
+            self._file.write(_csv_header(table))
+            self._writer = pa.csv.CSVWriter(self._file, table.schema,
+                                            write_options=pa.csv.WriteOptions(include_header=False))
+        if table.num_rows:
+            self._writer.write_table(table)
+        self.bytes_written = self._file.tell()
 
     def _finish_file(self) -> None:
-        if self.bytes_written == 0 and self._names is not None:  # (a stream of empty blocks)
-            _write_all(self._fd, (",".join(self._names) + "\n").encode("utf-8"))
+        if self._writer is None:
+            if self._names is not None:  # (a stream of empty blocks)
+                _write_all(self._fd, (",".join(self._names) + "\n").encode("utf-8"))
+            return
+        self._release()
+
+    def _release(self) -> None:
+        writer, self._writer = self._writer, None
+        file, self._file = self._file, None
+        try:
+            if writer is not None:
+                writer.close()
+        finally:
+            if file is not None:
+                file.close()
 
 
 class ParquetStream(TableStream):
@@ -649,14 +651,11 @@ def write_csv(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
         On a column that is not bool, integer or float.
     """
     table = arrow_table(columns)
-    head, bodies = _csv_header(table), _csv_bodies(table)
-
-    def _write(fh: IO[bytes]) -> None:
-        fh.write(head)
-        for body in bodies:
-            fh.write(memoryview(body))
-
-    return atomic_write(path, _write, binary=True)
+    pa = _pyarrow()
+    with atomic_path(path) as tmp, pa.OSFile(str(tmp), "wb") as file:
+        file.write(_csv_header(table))
+        _write_csv_rows(table, file)
+    return Path(path)
 
 
 def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:

@@ -250,7 +250,15 @@ def quintic_taps(reach: int = SPLINE_REACH) -> np.ndarray:
     return g[n // 2 - reach : n // 2 + reach + 1].copy()
 
 
-_TAPS = quintic_taps()
+_TAPS: list[np.ndarray] = []
+
+
+def spline_taps() -> np.ndarray:
+    """:func:`quintic_taps` of :data:`SPLINE_REACH`, solved once per process when a sampled
+    road is first read (not on import: a dense solve of 513 unknowns)."""
+    if not _TAPS:
+        _TAPS.append(quintic_taps())
+    return _TAPS[0]
 
 
 class SampledRoad(Road):
@@ -302,8 +310,9 @@ class SampledRoad(Road):
         h = self.samples(j0 - 2 - R, j0 + n + 3 + R)
         L = n + 5  # coefficients c_(j0-2) ... c_(j0+n+2)
         c = np.zeros(L)
+        taps = spline_taps()
         for k in range(2 * R + 1):  # tap by tap: each c_j is the same sum in every window
-            c += _TAPS[k] * h[k : k + L]
+            c += taps[k] * h[k : k + L]
         out = np.empty((n, PIECE))
         out[:, 0] = (j0 + np.arange(n)) * self.ds
         scale = 1.0
