@@ -3,6 +3,8 @@ seeded realisations of its disturbances (``--runs N``)."""
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import shutil
 import sys
 from pathlib import Path
@@ -64,12 +66,14 @@ def run(args) -> int:
         raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
     if args.every is not None and args.every < 1:
         raise BadInput(f"--every: expected a positive integer K (keep every K-th row), got {args.every}")
-    from ..output.files import OutputError, format_bytes, prepare_output_dir
-    from ..problem import load_problem, resolve_problem
-    from ..simulation.result import estimate_output
-    from ..simulation.run import run_problem
+    with _setting_up():
+        from ..output.files import OutputError, format_bytes, import_writers, prepare_output_dir
+        from ..problem import load_problem, resolve_problem
+        from ..simulation.result import estimate_output, output_settings
+        from ..simulation.run import run_problem
 
-    problem = load_problem(resolve_problem(args.problem))
+        problem = load_problem(resolve_problem(args.problem))
+        import_writers(output_settings(problem, args.format, args.every)[0])
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
     out = Path(args.out) if args.out else Path("runs") / problem.name
@@ -120,6 +124,23 @@ def run(args) -> int:
             print(f"gaussopt: {info['message']}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
+
+
+@contextlib.contextmanager
+def _setting_up():
+    """The imports and the problem's loading, with the cyclic garbage collector off: they
+    make hundreds of thousands of objects that live as long as the process, and the
+    collections they would trigger (80 of them, 15 to 20 ms: 6 % of a short run) find
+    nothing. Then those objects are put out of its reach (:func:`gc.freeze`), and what the
+    run makes is collected as usual."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        gc.freeze()
+        if enabled:
+            gc.enable()
 
 
 def _memory_limit() -> str:
