@@ -15,7 +15,8 @@ printed with the ratios, all measured in the same run:
 The problem is the seed robot with the seed's voltage knots repeated every 5 s, rolling
 friction off (MuJoCo's fair model has none), dt = 1 ms. Every command runs once untimed
 first (imports, the compile cache: the environment's, or a fresh folder with
-``--fresh-cache``).
+``--fresh-cache``; Python's bytecode cache, in a folder of the run's own, as an installed
+package has it).
 
     python scripts/bench_simulate.py                    # 60 s runs, 5 repeats
     python scripts/bench_simulate.py --duration 60 --repeats 7 --json out.json
@@ -153,6 +154,10 @@ def main(argv=None) -> int:
         env = dict(os.environ)
         if args.fresh_cache:
             env["GAUSSOPT_CACHE_DIR"] = str(tmp / "cache")
+        # the package's bytecode cached as an installed package has it (pip compiles it),
+        # even where the environment says not to write it (PYTHONDONTWRITEBYTECODE)
+        env.pop("PYTHONDONTWRITEBYTECODE", None)
+        env["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
         env.setdefault("OMP_NUM_THREADS", "1")
         env.setdefault("MPLBACKEND", "Agg")
         src = str(HERE.parent / "src")
