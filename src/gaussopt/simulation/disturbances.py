@@ -269,11 +269,17 @@ class SampledRoad(Road):
 
     uniform = True
 
+    PIECE_BLOCK = 512
+    """Pieces are computed in aligned blocks of this many and kept (see :meth:`_pieces`)."""
+    KEPT_BLOCKS = 32
+    """Blocks kept, the most recently used (about 0.9 MB)."""
+
     def __init__(self, ds: float, n_samples: int, source):
         self.ds = float(ds)
         self.n_samples = int(n_samples)
         self.source = source
         self.kinks = np.zeros(0)
+        self._blocks: dict[int, np.ndarray] = {}
 
     def samples(self, j_lo: int, j_hi: int) -> np.ndarray:
         """h_j for j_lo <= j < j_hi (any integers: the end values beyond the ends) [m]."""
@@ -306,6 +312,34 @@ class SampledRoad(Road):
         return self._pieces(j0, n)
 
     def _pieces(self, j0: int, n: int) -> np.ndarray:
+        """Pieces j0 ... j0 + n - 1 from the blocks of :data:`PIECE_BLOCK` pieces that hold
+        them, each computed once (:meth:`_compute_pieces`) and kept: the windows of the loop
+        and of the event path and the pieces under a block's rows overlap, and a block of
+        pieces costs about as much as one piece (the spline's 129 taps are 129 array
+        operations). Every piece is the same function of the samples near it whichever
+        block it is computed in, so the numbers do not change."""
+        B = self.PIECE_BLOCK
+        first, last = j0 // B, (j0 + n - 1) // B
+        if first == last:
+            a = j0 - first * B
+            return self._block(first)[a : a + n]
+        out = np.empty((n, PIECE))
+        for b in range(first, last + 1):
+            lo, hi = max(j0, b * B), min(j0 + n, (b + 1) * B)
+            out[lo - j0 : hi - j0] = self._block(b)[lo - b * B : hi - b * B]
+        return out
+
+    def _block(self, b: int) -> np.ndarray:
+        blocks = self._blocks
+        if b in blocks:
+            blocks[b] = blocks.pop(b)  # the most recent last
+        else:
+            blocks[b] = _frozen(self._compute_pieces(b * self.PIECE_BLOCK, self.PIECE_BLOCK))[0]
+            while len(blocks) > self.KEPT_BLOCKS:
+                blocks.pop(next(iter(blocks)))
+        return blocks[b]
+
+    def _compute_pieces(self, j0: int, n: int) -> np.ndarray:
         R = SPLINE_REACH
         h = self.samples(j0 - 2 - R, j0 + n + 3 + R)
         L = n + 5  # coefficients c_(j0-2) ... c_(j0+n+2)
