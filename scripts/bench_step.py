@@ -1100,26 +1100,19 @@ def section_profile(ctx, results):
 
 
 def _output_side(ctx, res, rc, out):
-    """What the writing stage could cost: reactions with compiled Functions instead of CasADi's
-    virtual machine, and CSV cells by repr (shortest round-trip) instead of np.savetxt %.17g."""
-    import copy
+    """Where the writing stage's time goes: one of the model's maps evaluated by CasADi's
+    virtual machine and compiled, and the library's CSV writer against repr cells (shortest
+    round-trip)."""
+    import dataclasses
 
     from gaussopt.model.compiled import compiled
     from gaussopt.output.files import write_csv
-    from gaussopt.simulation.reactions import reaction_columns
-
-    import dataclasses
 
     m = ctx.model
     names = [f.name for f in dataclasses.fields(m) if isinstance(getattr(m, f.name), ca.Function) and f.name != "step"]
     t0 = time.perf_counter()
     fns = compiled([getattr(m, n) for n in names], "bench_reactions")
     comp = time.perf_counter() - t0
-    fast_sim = copy.copy(ctx.sim_seed)
-    fast_sim.model = replace(m, **{n: fns[getattr(m, n).name()] for n in names})
-    w_c, rc2 = timed(lambda: reaction_columns(fast_sim, res), ctx.args.repeats)
-    diff = max(float(np.max(np.abs(np.asarray(rc2[k], float) - np.asarray(rc[k], float))) /
-                     max(float(np.max(np.abs(np.asarray(rc[k], float)))), 1e-300)) for k in rc)
     # one of its maps, evaluated three ways: where the time of reaction_columns goes
     n = len(res.t)
     X, P = np.ascontiguousarray(res.x.T), np.tile(ctx.sim_seed.p[:, None], (1, n))
@@ -1130,10 +1123,9 @@ def _output_side(ctx, res, rc, out):
     w_vm, _ = timed(lambda: [np.array(v) for v in kmap(*args)], ctx.args.repeats)
     cmap = fns[m.kkt.name()].map(n)
     w_cb, _ = timed(lambda: Buffered(cmap)(*args), ctx.args.repeats)
-    rows = [["reaction_columns, CasADi virtual machine (library)", out["reactions_s"], ""],
-            ["reaction_columns, the same Functions compiled (C)", w_c,
-             f"max rel diff {diff:.1e}; compile/load {comp:.2f} s once"],
-            ["  of which model.kkt.map(n): building the map", w_map, "per call of reaction_columns"],
+    rows = [["reaction_columns (the library: compiled report maps)", out["reactions_s"],
+             f"compile/load of the model's Functions here {comp:.2f} s once"],
+            ["model.kkt.map(n): building the map", w_map, "once per map"],
             ["  model.kkt over all rows: VM call + np.array(DM)", w_vm, "DM -> NumPy goes element by element"],
             ["  model.kkt over all rows: compiled, Function.buffer", w_cb, "no DM, no VM"]]
     with tempfile.TemporaryDirectory() as tmp:
@@ -1141,7 +1133,7 @@ def _output_side(ctx, res, rc, out):
             w1, _ = timed(lambda: write_csv(Path(tmp) / label, cols), ctx.args.repeats)
             w2, _ = timed(lambda: _repr_csv(Path(tmp) / ("r_" + label), cols), ctx.args.repeats)
             same = _csv_same(Path(tmp) / label, Path(tmp) / ("r_" + label))
-            rows.append([f"write {label}, io.write_csv (np.savetxt %.17g)", w1, ""])
+            rows.append([f"write {label}, the library's write_csv", w1, ""])
             rows.append([f"write {label}, repr cells", w2, "same doubles on read-back" if same else "DIFFERENT"])
     print_table(f"Output side ({len(res.t)} rows)", ["what", "s", "note"], rows, ["g", "s", "g"])
     out["output_side"] = [{"what": r[0], "s": r[1], "note": r[2]} for r in rows]
