@@ -76,7 +76,6 @@ def test_a_signal_whenever_it_lands_leaves_the_summary(tmp_path, monkeypatch, ca
     the run steps (a 20 s run: 3 blocks), the reactions of the last block (all steps done,
     "just after simulating 100 %"), the closing of the tables, the figures, the final
     summary's write."""
-    from gaussopt.output import plotting
     from gaussopt.simulation import result as result_mod
 
     duration = 20.0 if moment == "stepping" else 5.0
@@ -120,14 +119,14 @@ def test_a_signal_whenever_it_lands_leaves_the_summary(tmp_path, monkeypatch, ca
             return real(self)
 
         monkeypatch.setattr(files.TableStream, "close", close)
-    elif moment == "figures":
-        real = plotting.plot_run
+    elif moment == "figures":  # (drawn by the figure process, or here where it cannot fork)
+        real = result_mod.RunWriter._draw
 
-        def plot_run(columns, outdir):
+        def draw(self, columns):
             once()
-            return real(columns, outdir)
+            return real(self, columns)
 
-        monkeypatch.setattr(plotting, "plot_run", plot_run)
+        monkeypatch.setattr(result_mod.RunWriter, "_draw", draw)
     else:
         real = result_mod.write_json
         calls = []
@@ -387,9 +386,9 @@ def test_full_disk_for_the_figures_keeps_the_tables(tmp_path, monkeypatch, capsy
     real = plotting.save_figure
     n = []
 
-    def save_figure(fig, path, **kw):
+    def save_figure(fig, path, **kw):  # (in the figure process too: it is forked from here)
         n.append(path)
-        if len(n) == 2:
+        if Path(path).name == "speeds.png":
             raise files.OutputError(f"{path}: cannot write it (No space left on device)")
         return real(fig, path, **kw)
 

@@ -66,6 +66,20 @@ def run(args) -> int:
         raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
     if args.every is not None and args.every < 1:
         raise BadInput(f"--every: expected a positive integer K (keep every K-th row), got {args.every}")
+    figures = None
+    if not args.no_plots:  # forked first, while this process has one thread: it imports matplotlib meanwhile
+        from ..output.figure_process import FigureProcess
+
+        figures = FigureProcess.start()
+    try:
+        return _one_run(args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
+
+
+def _one_run(args, figures) -> int:
+    """`simulate` of one run (``figures``: the process that draws its figures, or None)."""
     with _setting_up():
         from ..output.files import OutputError, format_bytes, import_writers, prepare_output_dir
         from ..problem import load_problem, resolve_problem
@@ -93,7 +107,7 @@ def run(args) -> int:
             # closed as interrupted), so the run's own deferral is not needed
             outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
                                   every=size.every, progress=progress_printer(args.quiet), should_stop=stop,
-                                  catch_signals=False)
+                                  catch_signals=False, figures=figures)
     except OutputError as exc:  # the first summary.json or a table's file could not be made
         print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; the run did not start",
               file=sys.stderr)

@@ -49,10 +49,12 @@ __all__ = [
     "plot_path",
     "plot_reactions",
     "plot_run",
+    "run_figures",
     "plot_speeds",
     "reactions_figure",
     "speeds_figure",
     "stuck_intervals",
+    "warm_up",
 ]
 
 FIGSIZE = (6.4, 4.8)
@@ -349,17 +351,36 @@ def plot_run(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list
     list[pathlib.Path]
         ``[outdir/path.png, outdir/speeds.png, outdir/electrical.png]``.
     """
+    return [draw(columns, path) for path, draw in run_figures(columns, outdir)]
+
+
+def run_figures(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list[tuple[Path, Any]]:
+    """The figures :func:`plot_run` writes for these columns: (file, function) pairs, each
+    function called as ``function(columns, file)``, in order (the road figure with a
+    ``z`` column, the slip figure with ``v_slip_lat``)."""
     out = Path(outdir)
-    paths = [
-        plot_path(columns, out / "path.png"),
-        plot_speeds(columns, out / "speeds.png"),
-        plot_electrical(columns, out / "electrical.png"),
-    ]
+    jobs: list[tuple[Path, Any]] = [(out / "path.png", plot_path), (out / "speeds.png", plot_speeds),
+                                    (out / "electrical.png", plot_electrical)]
     if "z" in columns:
-        paths.append(plot_road(columns, out / "road.png"))
+        jobs.append((out / "road.png", plot_road))
     if "v_slip_lat" in columns:
-        paths.append(plot_slip(columns, out / "slip.png"))
-    return paths
+        jobs.append((out / "slip.png", plot_slip))
+    return jobs
+
+
+def warm_up() -> None:
+    """Draw one small figure with a title, ticks and a legend to memory: the first figure
+    of a process loads the fonts and sets up the Agg canvas, which then costs nothing to the
+    figures that follow (:mod:`gaussopt.output.figure_process` does this while a run steps)."""
+    import io
+
+    fig = Figure(figsize=(2.0, 1.5), dpi=40)
+    ax = fig.subplots()
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="warm-up")
+    ax.set_title("warm-up")
+    ax.set_xlabel("t [s]")
+    ax.legend(loc="upper left", fontsize="small")
+    fig.savefig(io.BytesIO(), format="png")
 
 
 def road_figure(columns: Mapping[str, Any]) -> Figure:

@@ -413,8 +413,12 @@ class RunWriter:
     """
 
     def __init__(self, problem: Problem, sim: Any, out: str | Path, seed: int, steps: int,
-                 plots: bool = True, fmt: str = "csv", every: int = 1, background: bool = False):
+                 plots: bool = True, fmt: str = "csv", every: int = 1, background: bool = False,
+                 figures: Any = None):
         self.problem, self.sim, self.seed, self.plots = problem, sim, seed, plots
+        self.figures = figures
+        """The process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
+        or None: they are drawn here."""
         self.fmt, self.every = output_settings(problem, fmt, every)
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -437,7 +441,7 @@ class RunWriter:
         self.reaction_s = 0.0
         self.write_s = 0.0
         self._preload = None
-        if plots and threads_allowed():
+        if plots and figures is None and threads_allowed():
             # matplotlib is imported while the run steps (its import waits for the GIL when
             # the run holds it, and runs when the run waits for the tables' writer threads)
             self._preload = threading.Thread(target=_import_plotting, name="import-matplotlib", daemon=True)
@@ -488,6 +492,12 @@ class RunWriter:
     def discard(self) -> None:
         self.traj.discard()
         self.reac.discard()
+        self._close_figures()
+
+    def _close_figures(self) -> None:
+        if self.figures is not None:
+            self.figures.close()
+            self.figures = None
 
     def _remove_tables(self, formats) -> None:
         for name in TABLES:
@@ -523,6 +533,18 @@ class RunWriter:
         need = estimate_output(self.problem, self.fmt, self.every).bytes
         return (f"{reason}; {format_bytes(free)} free there, the tables need about "
                 f"{format_bytes(need)}; {consequence}")
+
+    def _draw(self, columns: dict[str, np.ndarray]) -> list[Path]:
+        """The run's figures, by the figure process if there is one and it answers, else
+        here."""
+        if self.figures is not None:
+            drawn = self.figures.draw(columns, self.out)
+            self.figures = None
+            if drawn is not None:
+                return drawn
+        from ..output import plotting  # matplotlib only when plotting
+
+        return plotting.plot_run(columns, self.out)
 
     def finish(self, result: SimulationResult, setup_s: float = 0.0,
                stopped: Callable[[], bool] | None = None) -> tuple[dict, list[Path]]:
@@ -562,14 +584,13 @@ class RunWriter:
             info["rows"] = info["output"]["rows"] = 0
         if self.plots and result.rows_total > 1 and self.error is None and not asked():
             t1 = time.perf_counter()
-            from ..output import plotting  # matplotlib only when plotting
-
             try:
-                files += plotting.plot_run(keep_t.columns(), self.out)
+                files += self._draw(keep_t.columns())
             except OSError as err:
                 info["success"], info["status"], info["complete"] = False, "failed", False
                 info["message"] = self._write_failure(err, "the tables are complete, the figures are not")
             info["timings_s"]["plots"] = time.perf_counter() - t1
+        self._close_figures()
         while True:  # a signal during the write below is recorded too: then once more
             seen = asked()
             if seen and info["status"] == "completed":

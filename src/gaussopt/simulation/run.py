@@ -16,8 +16,9 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
+from ..output.figure_process import FigureProcess
 from ..output.files import import_writers, threads_allowed
 from ..problem.specs import Problem
 from .result import RunWriter, SimulationResult, output_settings
@@ -92,6 +93,7 @@ def run_problem(
     fmt: str | None = None,
     every: int | None = None,
     catch_signals: bool = True,
+    figures: Any = None,
 ) -> RunOutcome:
     """Simulate ``problem`` (with its disturbances from ``seed``) and write its outputs.
 
@@ -111,33 +113,43 @@ def run_problem(
     catch_signals : bool, optional
         In the main thread, take SIGINT and SIGTERM for the duration of the run
         (:class:`SignalsDeferred`): they stop it as interrupted, with its files finished.
+    figures : gaussopt.output.figure_process.FigureProcess, optional
+        The process that draws the figures (started early by the caller, so that it has
+        imported matplotlib by the run's end); by default one is started here, or, where
+        that is not possible, the figures are drawn in this process.
     """
     fmt, every = output_settings(problem, fmt, every)
-    if threads_allowed():  # pyarrow is imported while the model is built
-        threading.Thread(target=import_writers, args=(fmt,), name="import-pyarrow", daemon=True).start()
-    with SignalsDeferred(catch_signals) as signals:
-        def asked() -> bool:
-            return signals() or (should_stop is not None and bool(should_stop()))
+    if plots and figures is None:  # before the thread below: a fork wants one thread
+        figures = FigureProcess.start()
+    try:
+        if threads_allowed():  # pyarrow is imported while the model is built
+            threading.Thread(target=import_writers, args=(fmt,), name="import-pyarrow", daemon=True).start()
+        with SignalsDeferred(catch_signals) as signals:
+            def asked() -> bool:
+                return signals() or (should_stop is not None and bool(should_stop()))
 
-        t0 = time.perf_counter()
-        sim, change = make_simulator(problem, seed)
-        setup_s = time.perf_counter() - t0
-        steps = int(math.ceil(problem.simulation.duration / problem.simulation.dt - 1e-9))
-        used_seed = seed if seed is not None else (problem.seed if problem.seed is not None else 0)
-        writer = RunWriter(problem, sim, out, used_seed, steps, plots=plots, fmt=fmt, every=every,
-                           background=True)
+            t0 = time.perf_counter()
+            sim, change = make_simulator(problem, seed)
+            setup_s = time.perf_counter() - t0
+            steps = int(math.ceil(problem.simulation.duration / problem.simulation.dt - 1e-9))
+            used_seed = seed if seed is not None else (problem.seed if problem.seed is not None else 0)
+            writer = RunWriter(problem, sim, out, used_seed, steps, plots=plots, fmt=fmt, every=every,
+                               background=True, figures=figures)
 
-        def stop() -> bool:
-            return writer.error is not None or asked()
+            def stop() -> bool:
+                return writer.error is not None or asked()
 
-        try:
-            result = sim.run(
-                problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
-                name=problem.name, progress=progress, load_change=change, on_block=writer.add,
-                block_rows=block_rows, should_stop=stop,
-            )
-        except BaseException:
-            writer.discard()
-            raise
-        info, files = writer.finish(result, setup_s, stopped=asked)
+            try:
+                result = sim.run(
+                    problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                    name=problem.name, progress=progress, load_change=change, on_block=writer.add,
+                    block_rows=block_rows, should_stop=stop,
+                )
+            except BaseException:
+                writer.discard()
+                raise
+            info, files = writer.finish(result, setup_s, stopped=asked)
+    finally:
+        if figures is not None:
+            figures.close()  # a single-use process: reaped whatever happened
     return RunOutcome(result=result, summary=info, out=Path(out), files=files)

@@ -1,0 +1,144 @@
+"""The figures drawn by forked processes (gaussopt.output.figure_process) against the same
+figures drawn in the process (plotting.plot_run): the same files byte for byte; a file that
+cannot be written is the same OSError; a child that dies costs the figures nothing (the
+caller draws them); the children are reaped and ignore Ctrl-C.
+
+Each check runs in a fresh interpreter: a fork is only made from a process with one thread,
+which pytest's process need not be.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaussopt.cli import main
+from gaussopt.output import plotting
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+def _python(code: str, tmp_path: Path) -> dict:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
+    env["MPLBACKEND"] = "Agg"
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def _columns(tmp_path: Path, slip: bool = True) -> Path:
+    """Columns of a made-up run with every figure (road and slip too), saved as .npz."""
+    t = np.linspace(0.0, 4.0, 4001)
+    cols = {"t": t, "x": np.cos(t), "y": np.sin(2 * t), "psi": t, "V": 0.3 + 0.1 * np.sin(3 * t),
+            "Omega": np.cos(t), "phi1": t, "phi2": 2 * t, "i1": np.sin(5 * t), "i2": np.cos(5 * t),
+            "U1": np.where(t < 2, 12.0, 6.0), "U2": np.full_like(t, 12.0), "s": 0.3 * t,
+            "h": 0.01 * np.sin(9 * t), "z": 0.01 * np.sin(9 * t - 0.3)}
+    if slip:
+        cols.update(v_slip_lat=np.where(t > 3, 0.01, 0.0), v_slip1=0.002 * np.sin(t), v_slip2=0.0 * t)
+    path = tmp_path / "cols.npz"
+    np.savez(path, **cols)
+    return path
+
+
+PRELUDE = """
+    import json, os, signal, sys, time
+    import numpy as np
+    from pathlib import Path
+    from gaussopt.output.figure_process import FigureProcess
+    cols = dict(np.load(sys.argv[1] if len(sys.argv) > 1 else "cols.npz"))
+"""
+
+
+def test_forked_figures_are_the_in_process_figures_byte_for_byte(tmp_path):
+    cols_path = _columns(tmp_path)
+    expected = plotting.plot_run(dict(np.load(cols_path)), tmp_path / "here")
+    got = _python(PRELUDE + """
+    fp = FigureProcess.start()
+    assert fp is not None, "no fork in a fresh interpreter"
+    time.sleep(0.5)  # let it import matplotlib
+    paths = fp.draw(cols, "there")
+    print(json.dumps({"paths": [str(p) for p in paths]}))
+    """, tmp_path)
+    assert [Path(p).name for p in got["paths"]] == [p.name for p in expected]
+    assert len(expected) == 5  # path, speeds, electrical, road, slip: the child and its helper drew
+    for p in expected:
+        assert (tmp_path / "there" / p.name).read_bytes() == p.read_bytes(), p.name
+    assert not list((tmp_path / "there").glob(".*"))  # no temporary files left
+
+
+def test_a_file_that_cannot_be_written_is_the_childs_oserror(tmp_path, monkeypatch):
+    _columns(tmp_path, slip=False)
+    (tmp_path / "blocked").write_text("a file where the folder should be")
+    got = _python(PRELUDE + """
+    fp = FigureProcess.start()
+    try:
+        fp.draw(cols, "blocked")
+    except OSError as err:
+        print(json.dumps({"type": type(err).__name__, "message": str(err)}))
+    else:
+        print(json.dumps({"type": None}))
+    """, tmp_path)
+    monkeypatch.chdir(tmp_path)  # the same relative file name in the message
+    with pytest.raises(OSError) as here:
+        plotting.plot_run(dict(np.load("cols.npz")), "blocked")
+    assert got == {"type": type(here.value).__name__, "message": str(here.value)}
+
+
+def test_a_dead_child_means_drawing_here_and_every_child_is_reaped(tmp_path):
+    _columns(tmp_path, slip=False)
+    got = _python(PRELUDE + """
+    import multiprocessing
+    fp = FigureProcess.start()
+    pid = fp._process.pid
+    os.kill(pid, signal.SIGINT)  # ignored: Ctrl-C is the run's business
+    time.sleep(0.3)
+    alive_after_sigint = fp._process.is_alive()
+    os.kill(pid, signal.SIGKILL)
+    drawn = fp.draw(cols, "out")
+    print(json.dumps({"sigint_ignored": alive_after_sigint, "drawn": drawn,
+                      "children": len(multiprocessing.active_children())}))
+    """, tmp_path)
+    assert got == {"sigint_ignored": True, "drawn": None, "children": 0}
+
+
+def test_simulate_draws_its_figures_forked_and_leaves_no_child(tmp_path):
+    got = _python("""
+    import json, multiprocessing
+    from gaussopt.cli import main
+    code = main(["simulate", "seed_turn", "--out", "run", "--quiet"])
+    print(json.dumps({"code": code, "children": len(multiprocessing.active_children()),
+                      "files": sorted(p for p in __import__("os").listdir("run"))}))
+    """, tmp_path)
+    assert got["code"] == 0 and got["children"] == 0
+    assert {"path.png", "speeds.png", "electrical.png", "summary.json"} <= set(got["files"])
+    # the same figures as a run drawn in this (pytest's) process, where they may be drawn here
+    assert main(["simulate", "seed_turn", "--out", str(tmp_path / "here"), "--quiet"]) == 0
+    for name in ("path.png", "speeds.png", "electrical.png"):
+        assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
+
+
+@pytest.mark.parametrize("limited", [False, True])
+def test_start_refuses_where_a_fork_is_not_safe(limited, tmp_path):
+    """Another thread running, or an address space limited below what threads need: None."""
+    got = _python("""
+    import json, resource, threading, time
+    from gaussopt.output import files
+    from gaussopt.output.figure_process import FigureProcess
+    if %s:
+        resource.setrlimit(resource.RLIMIT_AS, (files.ADDRESS_SPACE_FOR_THREADS - 1, resource.RLIM_INFINITY))
+        started = FigureProcess.start()
+    else:
+        t = threading.Thread(target=time.sleep, args=(2,)); t.start()
+        started = FigureProcess.start()
+    print(json.dumps({"started": started is not None}))
+    """ % limited, tmp_path)
+    assert got == {"started": False}
