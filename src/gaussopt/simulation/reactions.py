@@ -88,7 +88,6 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     slip = result.slip.T.astype(float)
     vs = result.slip_sign.T
 
-    rob = sim.robot
     l = P[PARAM_NAMES.index("l")]
     delta = P[PARAM_NAMES.index("delta")]
     psi = result.x[:, 2]
