@@ -273,6 +273,32 @@ def test_wheel_angles_are_the_integral_of_the_spin_rates(figure_eight):
     assert math.isclose(g["phi1"][-1], rp["phi1"][-1], rel_tol=1e-3)
 
 
+@pytest.mark.parametrize("block_rows", [8192, 777])
+def test_a_streamed_replay_is_the_whole_replay(figure_eight, monkeypatch, block_rows):
+    """A replay too long to keep (here: every replay, REPLAY_KEPT_ROWS = 0) is streamed in
+    blocks of any size, keeping only the rows around the grid's instants: the deviations
+    are those of the replay kept whole, bit for bit, and the figure's rows are every k-th
+    row of it (and the last)."""
+    from gaussopt.optimal import optimizer as optimizer_mod
+
+    opt, r = figure_eight
+    whole = r.replay
+    monkeypatch.setattr(optimizer_mod, "REPLAY_KEPT_ROWS", 0)
+    monkeypatch.setattr(optimizer_mod, "REPLAY_BLOCK_ROWS", block_rows)
+    monkeypatch.setattr(optimizer_mod, "PLOT_ROWS", 1000)
+    streamed = opt.replay(r)
+    assert streamed.simulation is None and whole.simulation is not None and not streamed.interrupted
+    assert streamed.success == whole.success
+    assert streamed.max_position_deviation_m == whole.max_position_deviation_m
+    assert streamed.max_heading_deviation_rad == whole.max_heading_deviation_rad
+    assert np.array_equal(streamed.position_deviation, whole.position_deviation)
+    n = len(whole.columns["t"])
+    every = math.ceil(n / 1000)
+    rows = np.unique(np.append(np.arange(0, n, every), n - 1))
+    for k in ("t", "x", "y", "psi"):
+        assert np.array_equal(streamed.columns[k], whole.columns[k][rows]), k
+
+
 # ---- convergence order ----------------------------------------------------------------------
 
 

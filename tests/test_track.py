@@ -428,20 +428,6 @@ def test_a_run_kept_in_memory_saves_the_streamed_folder(trackers, tmp_path):
         streamed.save(tmp_path / "again")
 
 
-def test_a_streamed_replay_gives_the_plans_replay_deviation(trackers, problem):
-    """A long plan's replay is streamed in blocks (never held in memory); its deviation is
-    the one :meth:`Optimizer.replay` measures on the whole run, for any block size."""
-    from gaussopt.control.plan import streamed_replay_deviation
-    from gaussopt.optimal import Optimizer
-
-    opt = Optimizer(nominal_problem(problem))
-    result = opt.solve()
-    for rows in (8192, 777):
-        dev = streamed_replay_deviation(opt.simulator, problem, result, block_rows=rows)
-        assert dev == pytest.approx(result.replay.max_position_deviation_m, rel=1e-12)
-
-
-
 class Recording:
     """A controller that records what it is asked and what it answers."""
 

@@ -220,13 +220,9 @@ def make_plan(problem: Problem, nominal: NominalModel, tail: float,
     goes (:func:`horizon_tail`). IPOPT's failure is reported in ``plan.info`` (``success``);
     the caller decides."""
     opt = Optimizer(nominal_problem(problem), model=nominal.model, progress=progress)
-    result = opt.solve(replay=False)
-    replay_deviation = None
-    if result.duration / REPLAY_DT <= REPLAY_IN_MEMORY:
-        result.replay = opt.replay(result)
-        replay_deviation = result.replay.max_position_deviation_m
-    else:  # a long plan: its replay streamed, never held in memory
-        replay_deviation = streamed_replay_deviation(opt.simulator, problem, result)
+    result = opt.solve()  # with its replay (streamed when long: Optimizer.replay)
+    deviation = result.replay.max_position_deviation_m if result.replay is not None else math.inf
+    replay_deviation = deviation if math.isfinite(deviation) else None
     plan = _plan(problem, nominal, result.schedule(), result.duration, tail, _progress_of(result.grid),
                  opt.settings)
     emax, erms = result.tracking_errors()
@@ -244,51 +240,6 @@ def make_plan(problem: Problem, nominal: NominalModel, tail: float,
         "voltage_knots": int(result.knots["t"].size),
     }
     return plan, result
-
-
-REPLAY_DT = 1e-3
-"""Step of the plan's replay in the exact simulator [s] (as ``optimize``'s)."""
-REPLAY_IN_MEMORY = 200_000
-"""Longest replay (steps) kept in memory (``Optimizer.replay``, about 90 MB); a longer one
-is streamed (:func:`streamed_replay_deviation`)."""
-
-
-def streamed_replay_deviation(simulator, problem: Problem, result: OptimizeResult,
-                              block_rows: int = 8192) -> float | None:
-    """The plan's replay in the exact simulator (dt = :data:`REPLAY_DT`, no disturbances),
-    streamed in blocks: the largest distance [m] of A from the collocation trajectory at
-    its grid points, sampled by cubic Hermite interpolation of the simulated positions with
-    their velocities (V cos psi, V sin psi). None if the replay fails."""
-    g = result.grid
-    tg, xg, yg = (np.asarray(g[k], dtype=float) for k in ("t", "x", "y"))
-    worst = [0.0]
-    last: list[dict[str, np.ndarray] | None] = [None]
-
-    def on_block(block) -> None:
-        c = block.columns()
-        cols = {k: c[k] for k in ("t", "x", "y", "psi", "V")}
-        if last[0] is not None:
-            cols = {k: np.concatenate([last[0][k], v]) for k, v in cols.items()}
-        t = cols["t"]
-        last[0] = {k: v[-1:] for k, v in cols.items()}
-        if t.size < 2:
-            return
-        sel = (tg >= t[0]) & (tg <= t[-1])
-        if not sel.any():
-            return
-        ts = tg[sel]
-        k = np.clip(np.searchsorted(t, ts, side="right") - 1, 0, t.size - 2)
-        h = t[k + 1] - t[k]
-        u = (ts - t[k]) / h
-        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
-        vx, vy = cols["V"] * np.cos(cols["psi"]), cols["V"] * np.sin(cols["psi"])
-        xs = h00 * cols["x"][k] + h10 * h * vx[k] + h01 * cols["x"][k + 1] + h11 * h * vx[k + 1]
-        ys = h00 * cols["y"][k] + h10 * h * vy[k] + h01 * cols["y"][k + 1] + h11 * h * vy[k + 1]
-        worst[0] = max(worst[0], float(np.hypot(xs - xg[sel], ys - yg[sel]).max()))
-
-    res = simulator.run(problem.initial, result.schedule(), result.duration, REPLAY_DT, name=problem.name,
-                        on_block=on_block, block_rows=block_rows)
-    return worst[0] if res.success else None
 
 
 def _progress_of(grid: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:

@@ -47,7 +47,7 @@ from ..output.folders import read_warm_start
 from ..problem.files import load_problem
 from ..problem.specs import OptimizeSettings, Problem, VoltageSchedule
 from ..simulation.reactions import reaction_columns
-from ..simulation.result import SimulationResult
+from ..simulation.result import PLOT_ROWS, RowKeeper, SimulationResult
 from ..simulation.simulator import Simulator
 from .collocation import PROGRESS, STATE_NAMES, Scaling, Transcription, build_reduced_dynamics, make_scheme
 from .progress import IpoptProgress
@@ -111,6 +111,11 @@ signal inside it) ended."""
 
 REPLAY_DT = 1e-3
 """Time step of the replay in the exact simulator [s]."""
+REPLAY_KEPT_ROWS = 200_000
+"""A replay of at most this many rows (200 s at 1 ms) keeps them all; a longer one is
+streamed (:meth:`Optimizer.replay`): about 0.45 kB a row, so 90 MB at most."""
+REPLAY_BLOCK_ROWS = 8192
+"""Rows per block of a streamed replay."""
 
 
 class OptimizeError(RuntimeError):
@@ -531,7 +536,7 @@ class Optimizer:
             t2 = time.perf_counter()
             result.replay = self.replay(result, should_stop=stop)
             result.timings["replay"] = time.perf_counter() - t2
-            interrupted = result.replay.simulation is not None and result.replay.simulation.status == "interrupted"
+            interrupted = result.replay.interrupted
         if interrupted:
             result.mark_interrupted()
         return result
@@ -663,20 +668,42 @@ class Optimizer:
                should_stop: Callable[[], bool] | None = None) -> Replay:
         """Run the optimised voltages in the exact simulator from the same initial state and
         compare with the collocation trajectory on its grid (``should_stop`` is polled
-        between the steps)."""
+        between the steps).
+
+        A replay of at most :data:`REPLAY_KEPT_ROWS` rows keeps them all
+        (:attr:`Replay.simulation`); a longer one is streamed in blocks, keeping only the
+        rows around the grid's instants (the deviations are the same numbers: the same
+        rows enter the same interpolation) and at most :data:`PLOT_ROWS` evenly spaced rows
+        for the figures (:attr:`Replay.columns`), so that its memory does not grow with
+        the duration."""
         t0 = time.perf_counter()
-        res = self.simulator.run(self.problem.initial, result.schedule(), result.duration, dt, name=self.problem.name,
-                                 should_stop=should_stop)
-        c = res.columns()
         g = result.grid
-        if len(res.t) < 2 or c["t"][-1] < g["t"][-1] - 1e-9:
+        run = dict(name=self.problem.name, should_stop=should_stop)
+        steps = math.ceil(result.duration / dt - 1e-9)
+        if steps + 1 <= REPLAY_KEPT_ROWS:
+            res = self.simulator.run(self.problem.initial, result.schedule(), result.duration, dt, **run)
+            c = sampled = res.columns()
+        else:
+            keeper, brackets = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS)), _GridBrackets(g["t"])
+
+            def add(block: SimulationResult) -> None:
+                cols = block.columns()
+                keeper.add(cols)
+                brackets.add(cols)
+
+            res = self.simulator.run(self.problem.initial, result.schedule(), result.duration, dt,
+                                     on_block=add, block_rows=REPLAY_BLOCK_ROWS, **run)
+            c, sampled = keeper.columns(), brackets.columns()
+        interrupted = res.status == "interrupted"
+        kept = res if steps + 1 <= REPLAY_KEPT_ROWS else None
+        if len(sampled.get("t", [])) < 2 or sampled["t"][-1] < g["t"][-1] - 1e-9:
             return Replay(False, res.message or "replay incomplete", math.inf, math.inf, c,
-                          np.array([]), np.array([]), time.perf_counter() - t0, res)
-        xs, ys, ps = _hermite_sample(c, g["t"])
+                          np.array([]), np.array([]), time.perf_counter() - t0, kept, interrupted)
+        xs, ys, ps = _hermite_sample(sampled, g["t"])
         dp = np.hypot(xs - g["x"], ys - g["y"])
         dpsi = np.abs(ps - g["psi"])
         return Replay(res.success, res.message, float(dp.max()), float(dpsi.max()), c, dp, dpsi,
-                      time.perf_counter() - t0, res)
+                      time.perf_counter() - t0, kept, interrupted)
 
 
     # ---- reactions on the grid ------------------------------------------------------------
@@ -717,6 +744,49 @@ class Optimizer:
 GRID_REACTIONS_LEFT_OUT = ("stuck1", "stuck2", "E_el", "E_cu", "E_road", "E_fric", "E_slip")
 """Columns of a simulation's ``reactions.csv`` that the collocation grid's has not (see
 :meth:`Optimizer.grid_reactions`)."""
+
+
+class _GridBrackets:
+    """The rows of a streamed run that :func:`_hermite_sample` reads for the instants ``t``
+    (sorted): for each instant, the last row at or before it and the next one (and the
+    run's last two rows), kept as the blocks come. Sampling these rows gives the numbers
+    that sampling every row gives: each instant finds the same two rows around it."""
+
+    def __init__(self, t: np.ndarray):
+        self.t = np.asarray(t, dtype=float)
+        self.parts: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []
+        """(row numbers in the run, the rows) kept so far."""
+        self.tail: dict[str, np.ndarray] | None = None
+        """The last two rows so far (an instant's bracket may straddle two blocks)."""
+        self.seen = 0
+        """Rows seen so far."""
+
+    def add(self, cols: dict[str, np.ndarray]) -> None:
+        n = len(cols["t"])
+        if not n:
+            return
+        first = self.seen  # the run's row number of cols' first row
+        if self.tail is not None:
+            first -= len(self.tail["t"])
+            cols = {k: np.concatenate([self.tail[k], v]) for k, v in cols.items()}
+        self.seen += n
+        ts = cols["t"]
+        inside = self.t[(self.t >= ts[0]) & (self.t < ts[-1])]
+        k = np.searchsorted(ts, inside, side="right") - 1
+        keep = np.union1d(k, k + 1)
+        if len(keep):
+            self.parts.append((first + keep, {name: v[keep] for name, v in cols.items()}))
+        self.tail = {name: v[-2:] for name, v in cols.items()}
+        self.tail_rows = first + np.arange(len(ts))[-2:]
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """The kept rows, in order, each once, with the run's last two rows."""
+        parts = self.parts + ([(self.tail_rows, self.tail)] if self.tail is not None else [])
+        if not parts:
+            return {}
+        rows = np.concatenate([r for r, _ in parts])
+        _, once = np.unique(rows, return_index=True)  # sorted by row number
+        return {k: np.concatenate([p[k] for _, p in parts])[once] for k in parts[0][1]}
 
 
 def _hermite_sample(c: dict[str, np.ndarray], t: np.ndarray):

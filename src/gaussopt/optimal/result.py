@@ -24,14 +24,18 @@ class Replay:
     max_position_deviation_m: float
     max_heading_deviation_rad: float
     columns: dict[str, np.ndarray]
-    """The simulator's columns (every REPLAY_DT)."""
+    """The simulator's columns (every REPLAY_DT; of a streamed replay, at most PLOT_ROWS
+    evenly spaced rows and the last: see :meth:`gaussopt.optimal.Optimizer.replay`)."""
     position_deviation: np.ndarray
     """(npts,) |p_sim - p_colloc| [m] on the collocation grid."""
     heading_deviation: np.ndarray
     """(npts,) |psi_sim - psi_colloc| [rad] on the collocation grid."""
     wall_time_s: float
     simulation: Any = None
-    """The :class:`gaussopt.simulate.SimulationResult` of the replay."""
+    """The :class:`gaussopt.simulation.SimulationResult` of the replay, every row (None for
+    a streamed replay, longer than REPLAY_KEPT_ROWS rows)."""
+    interrupted: bool = False
+    """Whether the replay was stopped by ``should_stop`` (a signal)."""
 
 
 @dataclass
