@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 import textwrap
@@ -65,7 +66,7 @@ def test_forked_figures_are_the_in_process_figures_byte_for_byte(tmp_path):
     fp = FigureProcess.start()
     assert fp is not None, "no fork in a fresh interpreter"
     time.sleep(0.5)  # let it import matplotlib
-    paths = fp.draw(cols, "there")
+    paths = fp.draw("run", columns=cols, outdir="there")
     print(json.dumps({"paths": [str(p) for p in paths]}))
     """, tmp_path)
     assert [Path(p).name for p in got["paths"]] == [p.name for p in expected]
@@ -81,16 +82,19 @@ def test_a_file_that_cannot_be_written_is_the_childs_oserror(tmp_path, monkeypat
     got = _python(PRELUDE + """
     fp = FigureProcess.start()
     try:
-        fp.draw(cols, "blocked")
+        fp.draw("run", columns=cols, outdir="blocked")
     except OSError as err:
         print(json.dumps({"type": type(err).__name__, "message": str(err)}))
     else:
         print(json.dumps({"type": None}))
     """, tmp_path)
-    monkeypatch.chdir(tmp_path)  # the same relative file name in the message
+    monkeypatch.chdir(tmp_path)  # the same relative file names in the messages
     with pytest.raises(OSError) as here:
         plotting.plot_run(dict(np.load("cols.npz")), "blocked")
-    assert got == {"type": type(here.value).__name__, "message": str(here.value)}
+    # the same error, named after whichever figure its process tried first
+    form = re.compile(r"blocked/(path|speeds|electrical|road)\.png: cannot write it \(File exists\)")
+    assert got["type"] == type(here.value).__name__
+    assert form.fullmatch(got["message"]) and form.fullmatch(str(here.value)), (got, str(here.value))
 
 
 def test_a_dead_child_means_drawing_here_and_every_child_is_reaped(tmp_path):
@@ -103,7 +107,7 @@ def test_a_dead_child_means_drawing_here_and_every_child_is_reaped(tmp_path):
     time.sleep(0.3)
     alive_after_sigint = fp._process.is_alive()
     os.kill(pid, signal.SIGKILL)
-    drawn = fp.draw(cols, "out")
+    drawn = fp.draw("run", columns=cols, outdir="out")
     print(json.dumps({"sigint_ignored": alive_after_sigint, "drawn": drawn,
                       "children": len(multiprocessing.active_children())}))
     """, tmp_path)
@@ -124,6 +128,22 @@ def test_simulate_draws_its_figures_forked_and_leaves_no_child(tmp_path):
     assert main(["simulate", "seed_turn", "--out", str(tmp_path / "here"), "--quiet"]) == 0
     for name in ("path.png", "speeds.png", "electrical.png"):
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
+
+
+def test_optimize_draws_its_figures_forked_the_same_as_here(tmp_path):
+    got = _python("""
+    import json, multiprocessing, os
+    from gaussopt.cli import main
+    code = main(["optimize", "figure_eight", "--out", "opt", "--quiet"])
+    print(json.dumps({"code": code, "children": len(multiprocessing.active_children()),
+                      "files": sorted(os.listdir("opt"))}))
+    """, tmp_path)
+    assert got["code"] == 0 and got["children"] == 0
+    assert main(["optimize", "figure_eight", "--out", str(tmp_path / "here"), "--quiet"]) == 0
+    names = ("path.png", "voltages.png", "currents.png")
+    assert set(names) <= set(got["files"])
+    for name in names:
+        assert (tmp_path / "opt" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
 
 
 @pytest.mark.parametrize("limited", [False, True])

@@ -41,6 +41,20 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    figures = None
+    if not args.no_plots:  # forked first, while this process has one thread: it imports matplotlib meanwhile
+        from ..output.figure_process import FigureProcess
+
+        figures = FigureProcess.start()
+    try:
+        return _optimize(args, figures)
+    finally:
+        if figures is not None:
+            figures.close()
+
+
+def _optimize(args, figures) -> int:
+    """`optimize` (``figures``: the process that draws the figures, or None)."""
     from ..optimal import OptimizeError, Optimizer
     from ..output.files import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
@@ -89,7 +103,7 @@ def run(args) -> int:
             _remove_if_empty(out, existed)
             print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
             return EXIT_INTERRUPTED
-        result.save(out, plots=not args.no_plots)
+        result.save(out, plots=not args.no_plots, figures=figures)
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"

@@ -182,28 +182,35 @@ class OptimizeResult:
             out["planned_for"] = self.planned_for
         return out
 
-    def plot(self, outdir, target_xy: np.ndarray | None = None) -> list:
+    def plot(self, outdir, target_xy: np.ndarray | None = None, figures: Any = None) -> list:
         """Write the figures (path against target, voltages, currents, lateral force if
-        constrained) into ``outdir``."""
-        from ..output import plotting  # matplotlib only when plotting
-
+        constrained) into ``outdir``: by ``figures`` (a
+        :class:`gaussopt.output.figure_process.FigureProcess`) if given and it answers, else
+        here."""
         if target_xy is None:
             target_xy = self.target_path
-
-        replay = self.replay.columns if self.replay is not None and self.replay.success else None
+        replay = None
+        if self.replay is not None and self.replay.success:  # the path figure draws x, y
+            replay = {k: self.replay.columns[k] for k in ("x", "y")}
         lateral = None
         if self.lateral is not None:
             lateral = {"t": self.lateral_t, "F_lat": self.lateral, "limit": self.lateral_limit}
-        return plotting.plot_optimization(
-            self.columns(), self.knots, outdir, hold=self.hold, target_xy=target_xy,
-            replay=replay, voltage_bound=self.settings.voltage_bound,
-            current_bound=self.settings.current_bound, lateral=lateral,
-        )
+        inputs = dict(columns=self.columns(), knots=self.knots, outdir=outdir, hold=self.hold, target_xy=target_xy,
+                      replay=replay, voltage_bound=self.settings.voltage_bound,
+                      current_bound=self.settings.current_bound, lateral=lateral)
+        if figures is not None:
+            drawn = figures.draw("optimization", **inputs)
+            if drawn is not None:
+                return drawn
+        from ..output import plotting  # matplotlib only when plotting
 
-    def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
+        return plotting.plot_optimization(**inputs)
+
+    def save(self, outdir: str | Path, plots: bool = True, figures: Any = None) -> list[Path]:
         """Write ``voltages.csv``, ``trajectory.csv``, ``reactions.csv`` (the reactions on
         the collocation grid, when computed), ``summary.json`` and (with ``plots``) the
-        figures into ``outdir``, ``summary.json`` last. Returns the paths written."""
+        figures into ``outdir``, ``summary.json`` last. Returns the paths written.
+        ``figures``: the process that draws the figures (see :meth:`plot`)."""
         out = Path(outdir)
         out.mkdir(parents=True, exist_ok=True)
         paths = [
@@ -216,7 +223,7 @@ class OptimizeResult:
         info = {"name": self.name, "source": self.source, **info, "target": self.target, "problem": self.problem}
         if plots:
             t0 = time.perf_counter()
-            paths += self.plot(out)
+            paths += self.plot(out, figures=figures)
             info["timings_s"]["plots"] = time.perf_counter() - t0
         paths.append(write_json(out / "summary.json", info))
         return paths

@@ -1,14 +1,16 @@
-"""A run's figures drawn by child processes, beside the run.
+"""The figures of a run (``simulate``) or an optimisation (``optimize``) drawn by child
+processes, beside the work.
 
-matplotlib's import (about 0.3 to 0.45 s) and the drawing of a run's figures (about 0.1 s
-each) used to come after the run, in the same process, and added most of a short run's
-time again. A :class:`FigureProcess` is forked when a command starts: it imports
-matplotlib and draws one small figure (fonts, the Agg canvas) while the run steps and
-writes its tables on the other core. At the end the run hands it the rows to draw
+matplotlib's import (about 0.3 to 0.45 s) and the drawing of the figures (0.1 to 0.3 s
+each) used to come after the work, in the same process, and added most of a short run's
+time again (and 1 s of a 2.2 s optimisation). A :class:`FigureProcess` is forked when a
+command starts: it imports matplotlib and draws one small figure (fonts, the Agg canvas)
+while the run steps and writes its tables (or IPOPT solves) on the other core. At the end
+the command hands it what to draw
 (:meth:`FigureProcess.draw`); it forks once more, and the two processes draw about half of
 the work each, on the two cores that the run no longer uses. The figures are the ones of
-:func:`gaussopt.output.plotting.run_figures`, written atomically as before, the same
-files.
+:func:`gaussopt.output.plotting.figure_jobs` (a run's or an optimisation's), written
+atomically as before, the same files.
 
 Where a fork is not safe or not possible (no ``fork`` start method, other threads running
 in the process, an address space limited with ``ulimit -v``), :meth:`FigureProcess.start`
@@ -28,7 +30,6 @@ import os
 import pickle
 import signal
 import threading
-from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -36,10 +37,14 @@ from .files import threads_allowed
 
 __all__ = ["FigureProcess"]
 
-HELPER_FIGURES = ("electrical.png", "slip.png")
-"""The figures the forked helper draws; the child draws the others. Measured on a 60 s run
-(20,000 rows): path 0.10 s, speeds 0.13 s, electrical 0.27 s (two axes, four lines, the
-voltages as steps), so the two halves take about as long."""
+FIGURE_COST = {
+    "run": {"path.png": 1.0, "speeds.png": 1.3, "electrical.png": 2.7},
+    "optimization": {"path.png": 2.3, "voltages.png": 1.3, "currents.png": 1.3},
+}
+"""What each figure of a kind costs to draw (others: 1), for sharing them out. Measured,
+warm, in units of 0.1 s: a 60 s run's (20,000 rows) path 0.10 s, speeds 0.13 s, electrical
+0.27 s (two axes, four lines, the voltages as steps); the figure eight's optimisation path
+0.23 s (target, collocation and the replay's 20,001 points), voltages and currents 0.13 s."""
 
 JOIN_S = 5.0
 """How long :meth:`FigureProcess.close` waits for a child before it terminates it [s]."""
@@ -72,22 +77,24 @@ class FigureProcess:
         theirs.close()
         return cls(process, ours)
 
-    def draw(self, columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list[Path] | None:
-        """Draw the figures of ``columns`` into ``outdir``; return their paths, or None when
-        the child could not do it (it died, or drawing raised something other than an
+    def draw(self, kind: str, **inputs: Any) -> list[Path] | None:
+        """Draw the figures of :func:`gaussopt.output.plotting.figure_jobs` (``kind``:
+        ``run``, with ``columns`` and ``outdir``, or ``optimization``, with the arguments of
+        :func:`gaussopt.output.plotting.plot_optimization`); return their paths, or None
+        when the child could not do it (it died, or drawing raised something other than an
         OSError): the caller then draws them itself. An OSError of the child's (a file that
         cannot be written) is raised here."""
         try:
-            self._conn.send((dict(columns), str(outdir)))
+            self._conn.send((kind, inputs))
             answer = self._conn.recv()
         except (EOFError, OSError, BrokenPipeError):
             return None
         finally:
             self.close()
-        kind, value = answer
-        if kind == "ok":
+        status, value = answer
+        if status == "ok":
             return [Path(p) for p in value]
-        if kind == "oserror":
+        if status == "oserror":
             raise value
         return None
 
@@ -108,8 +115,8 @@ class FigureProcess:
 
 
 def _serve(conn: Any, parents_end: Any) -> None:
-    """The child: import and warm matplotlib, wait for one job, draw it (with a forked
-    helper drawing half of it), answer, exit."""
+    """The child: import and warm matplotlib, wait for one set of figures, draw it (with a
+    forked helper drawing about half of it), answer, exit."""
     parents_end.close()  # so that the parent's exit ends our recv
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
@@ -117,11 +124,12 @@ def _serve(conn: Any, parents_end: Any) -> None:
 
     plotting.warm_up()
     try:
-        columns, outdir = conn.recv()
+        kind, inputs = conn.recv()
     except (EOFError, OSError):
         return
     try:
-        conn.send(("ok", [str(p) for p in _draw_in_two(plotting, columns, Path(outdir))]))
+        jobs = plotting.figure_jobs(kind, **inputs)
+        conn.send(("ok", [str(p) for p in _draw_in_two(jobs, FIGURE_COST.get(kind, {}))]))
     except OSError as err:
         conn.send(("oserror", _portable(err)))
     except Exception as exc:  # noqa: BLE001 - the parent draws them itself
@@ -138,25 +146,23 @@ def _portable(err: OSError) -> OSError:
         return OSError(err.errno, str(err), err.filename)
 
 
-def _draw_in_two(plotting: Any, columns: Mapping[str, Any], outdir: Path) -> list[Path]:
-    """The run's figures, those of :data:`HELPER_FIGURES` drawn by a forked helper; their paths in
-    :func:`gaussopt.output.plotting.run_figures` order. The helper's error, if any, comes
-    back through a pipe and is raised here (after the helper is reaped)."""
-    jobs = plotting.run_figures(columns, outdir)
-    theirs = [job for job in jobs if job[0].name in HELPER_FIGURES]
-    ours = [job for job in jobs if job[0].name not in HELPER_FIGURES]
-    if not theirs or not ours:
-        for path, draw in jobs:
-            draw(columns, path)
+def _draw_in_two(jobs: list[tuple[Path, Any]], cost: dict[str, float]) -> list[Path]:
+    """Write the figures of ``jobs`` ((file, call) pairs), shared with a forked helper
+    (:func:`_shares`, by ``cost``: file name -> cost); their paths in the jobs' order.
+    The helper's error, if any, comes back through a pipe and is raised here (after the helper is reaped)."""
+    ours, theirs = _shares(jobs, cost)
+    if not theirs:
+        for _, write in ours:
+            write()
         return [path for path, _ in jobs]
     rd, wr = os.pipe()
     pid = os.fork()
-    if pid == 0:  # the helper: its half, its error if any, then exit at once
+    if pid == 0:  # the helper: its share, its error if any, then exit at once
         os.close(rd)
         report = b""
         try:
-            for path, draw in theirs:
-                draw(columns, path)
+            for _, write in theirs:
+                write()
         except OSError as err:
             report = pickle.dumps(("oserror", _portable(err)))
         except BaseException as exc:  # noqa: BLE001
@@ -167,8 +173,8 @@ def _draw_in_two(plotting: Any, columns: Mapping[str, Any], outdir: Path) -> lis
     os.close(wr)
     errors: list[BaseException] = []
     try:
-        for path, draw in ours:
-            draw(columns, path)
+        for _, write in ours:
+            write()
     except BaseException as exc:  # noqa: BLE001 - reap the helper first
         errors.append(exc)
     with os.fdopen(rd, "rb") as fh:
@@ -180,3 +186,15 @@ def _draw_in_two(plotting: Any, columns: Mapping[str, Any], outdir: Path) -> lis
     if errors:
         raise errors[0]
     return [path for path, _ in jobs]
+
+
+def _shares(jobs: list[tuple[Path, Any]], cost: dict[str, float]) -> tuple[list, list]:
+    """The jobs split in two of about equal cost (heaviest first, each to the lighter
+    share; a figure not in ``cost`` costs 1): (ours, the helper's)."""
+    shares: tuple[list, list] = ([], [])
+    load = [0.0, 0.0]
+    for job in sorted(jobs, key=lambda j: -cost.get(j[0].name, 1.0)):
+        k = 0 if load[0] <= load[1] else 1
+        shares[k].append(job)
+        load[k] += cost.get(job[0].name, 1.0)
+    return shares

@@ -24,8 +24,9 @@ left-hand one.
 
 from __future__ import annotations
 
+import functools
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +41,7 @@ __all__ = [
     "FIGSIZE",
     "DPI",
     "electrical_figure",
+    "figure_jobs",
     "gauss_figure",
     "draw_indices",
     "heading_mark_indices",
@@ -351,7 +353,7 @@ def plot_run(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list
     list[pathlib.Path]
         ``[outdir/path.png, outdir/speeds.png, outdir/electrical.png]``.
     """
-    return [draw(columns, path) for path, draw in run_figures(columns, outdir)]
+    return [write() for _, write in figure_jobs("run", columns=columns, outdir=outdir)]
 
 
 def run_figures(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> list[tuple[Path, Any]]:
@@ -366,6 +368,20 @@ def run_figures(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> l
     if "v_slip_lat" in columns:
         jobs.append((out / "slip.png", plot_slip))
     return jobs
+
+
+def figure_jobs(kind: str, **inputs: Any) -> list[tuple[Path, Callable[[], Path]]]:
+    """The figures of :func:`plot_run` (``kind="run"``: ``columns, outdir``) or of
+    :func:`plot_optimization` (``kind="optimization"``: its arguments by name) as jobs:
+    (file, a call without arguments that writes it and returns its path), in the order
+    those functions return them. :mod:`gaussopt.output.figure_process` shares them between
+    two processes."""
+    if kind == "run":
+        cols = inputs["columns"]
+        return [(path, functools.partial(draw, cols, path)) for path, draw in run_figures(cols, inputs["outdir"])]
+    if kind == "optimization":
+        return _optimization_jobs(**inputs)
+    raise ValueError(f"figure_jobs: unknown kind {kind!r} (expected run or optimization)")
 
 
 def warm_up() -> None:
@@ -795,16 +811,28 @@ def plot_optimization(
     -------
     list[pathlib.Path]
     """
+    return [write() for _, write in _optimization_jobs(
+        columns=columns, knots=knots, outdir=outdir, hold=hold, target_xy=target_xy, replay=replay,
+        voltage_bound=voltage_bound, current_bound=current_bound, lateral=lateral)]
+
+
+def _optimization_jobs(*, columns, knots, outdir, hold="linear", target_xy=None, replay=None,
+                       voltage_bound=None, current_bound=None, lateral=None) -> list[tuple[Path, Callable[[], Path]]]:
+    """:func:`plot_optimization`'s figures as jobs (see :func:`figure_jobs`)."""
     out = Path(outdir)
-    paths = [
-        save_figure(optimization_path_figure(columns, target_xy, replay), out / "path.png", dpi=DPI),
-        save_figure(voltages_figure(knots, hold, voltage_bound), out / "voltages.png", dpi=DPI),
-        save_figure(currents_figure(columns, current_bound), out / "currents.png", dpi=DPI),
+
+    def job(name, make):
+        return out / name, lambda: save_figure(make(), out / name, dpi=DPI)
+
+    jobs = [
+        job("path.png", lambda: optimization_path_figure(columns, target_xy, replay)),
+        job("voltages.png", lambda: voltages_figure(knots, hold, voltage_bound)),
+        job("currents.png", lambda: currents_figure(columns, current_bound)),
     ]
     if lateral is not None:
-        fig = lateral_force_figure(np.asarray(lateral["t"]), np.asarray(lateral["F_lat"]), float(lateral["limit"]))
-        paths.append(save_figure(fig, out / "lateral_force.png", dpi=DPI))
-    return paths
+        jobs.append(job("lateral_force.png", lambda: lateral_force_figure(
+            np.asarray(lateral["t"]), np.asarray(lateral["F_lat"]), float(lateral["limit"]))))
+    return jobs
 
 
 # ---- ensembles (gaussopt simulate --runs) ---------------------------------------------

@@ -538,7 +538,7 @@ class RunWriter:
         """The run's figures, by the figure process if there is one and it answers, else
         here."""
         if self.figures is not None:
-            drawn = self.figures.draw(columns, self.out)
+            drawn = self.figures.draw("run", columns=columns, outdir=self.out)
             self.figures = None
             if drawn is not None:
                 return drawn
