@@ -793,6 +793,10 @@ def _outcomes(fut) -> list[RunOutcome] | None:
         return None
 
 
+MAX_RESUBMITS = 5
+"""Times a batch whose result was lost with its worker is submitted again."""
+
+
 def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_timeout: float,
           poll: float = 0.25) -> Iterator[RunOutcome]:
     """The batches as tasks of a Dask cluster, at most two per worker in flight. A task
@@ -801,7 +805,7 @@ def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_time
     seconds, stop (``no_workers``)."""
     finished: queue.SimpleQueue = queue.SimpleQueue()  # filled from the client's thread
     inflight: dict = {}
-    waits: dict = {}  # task -> times its result was lost after it finished
+    retries: dict = {}  # batch (its first run) -> times it was submitted again
     alone_since = None
     try:
         while batcher or inflight:
@@ -833,13 +837,18 @@ def _dask(batcher: Batcher, client, should_stop: Callable[[], bool], worker_time
                     msg = f"{type(exc).__name__}: {exc}".splitlines()[0] if exc else "the task was cancelled"
                     for job in batch.jobs():
                         yield lost_outcome(job, msg)
-                elif waits.get(fut, 0) < 3:  # its result went with its worker: the scheduler reruns it
-                    waits[fut] = waits.get(fut, 0) + 1
-                    inflight[fut] = batch
-                    fut.add_done_callback(finished.put)
+                elif retries.get(batch.runs[0][0], 0) < MAX_RESUBMITS:
+                    # its result went with its worker: the same batch as a new task (the same
+                    # numbers), rather than waiting on a future whose loss the client may not
+                    # have heard of yet
+                    retries[batch.runs[0][0]] = retries.get(batch.runs[0][0], 0) + 1
+                    client.cancel([fut])
+                    again = client.submit(run_batch, batch, pure=False)
+                    inflight[again] = batch
+                    again.add_done_callback(finished.put)
                 else:
                     for job in batch.jobs():
-                        yield lost_outcome(job, "its result was lost three times with its worker")
+                        yield lost_outcome(job, f"its result was lost with its worker {MAX_RESUBMITS + 1} times")
             if nworkers == 0 and inflight:
                 alone_since = alone_since if alone_since is not None else time.monotonic()
                 if time.monotonic() - alone_since >= worker_timeout:
