@@ -41,16 +41,11 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    figures = None
-    if not args.no_plots:  # forked first, while this process has one thread: it imports matplotlib meanwhile
-        from ..output.figure_process import FigureProcess
+    from ..output.figure_process import figures_forked
 
-        figures = FigureProcess.start()
-    try:
+    # forked first, while this process has one thread: it imports matplotlib meanwhile
+    with figures_forked(not args.no_plots) as figures:
         return _optimize(args, figures)
-    finally:
-        if figures is not None:
-            figures.close()
 
 
 def _optimize(args, figures) -> int:

@@ -66,16 +66,11 @@ def run(args) -> int:
         raise BadInput(f"--seed: expected a non-negative integer, got {args.seed}")
     if args.every is not None and args.every < 1:
         raise BadInput(f"--every: expected a positive integer K (keep every K-th row), got {args.every}")
-    figures = None
-    if not args.no_plots:  # forked first, while this process has one thread: it imports matplotlib meanwhile
-        from ..output.figure_process import FigureProcess
+    from ..output.figure_process import figures_forked
 
-        figures = FigureProcess.start()
-    try:
+    # forked first, while this process has one thread: it imports matplotlib meanwhile
+    with figures_forked(not args.no_plots) as figures:
         return _one_run(args, figures)
-    finally:
-        if figures is not None:
-            figures.close()
 
 
 def _one_run(args, figures) -> int:

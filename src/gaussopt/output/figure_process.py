@@ -25,6 +25,7 @@ reaps them, and so does the interpreter's exit (they are daemons).
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import pickle
@@ -35,7 +36,7 @@ from typing import Any
 
 from .files import threads_allowed
 
-__all__ = ["FigureProcess"]
+__all__ = ["FigureProcess", "figures_forked"]
 
 FIGURE_COST = {
     "run": {"path.png": 1.0, "speeds.png": 1.3, "electrical.png": 2.7},
@@ -112,6 +113,18 @@ class FigureProcess:
         if process.is_alive():
             process.terminate()
             process.join()
+
+
+@contextlib.contextmanager
+def figures_forked(wanted: bool, given: "FigureProcess | None" = None):
+    """``given``, else (when ``wanted``) a :meth:`FigureProcess.start`-ed one, or None; in
+    every case closed and reaped when the block ends, however it ends."""
+    figures = given if given is not None or not wanted else FigureProcess.start()
+    try:
+        yield figures
+    finally:
+        if figures is not None:
+            figures.close()
 
 
 def _serve(conn: Any, parents_end: Any) -> None:

@@ -258,7 +258,7 @@ def _parquet():
     """pyarrow with its Parquet module (a tenth of a second more to import: only for
     Parquet tables)."""
     pa = _pyarrow()
-    import pyarrow.parquet
+    import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
 
     return pa
 

@@ -113,6 +113,18 @@ DRAW_BUCKETS = 1000
 axes, so keeping the extremes of 1000 buckets draws what all the samples draw."""
 
 
+def _finish_plane(ax: Any, title: str) -> None:
+    """Finish an axes drawn in the plane: equal scales, x and y [m], the title, a grid and
+    the legend."""
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.autoscale_view()
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.4)
+    ax.legend(loc="best", fontsize="small")
+
+
 def draw_indices(n: int, *series: np.ndarray, steps: Sequence[np.ndarray] = (),
                  buckets: int = DRAW_BUCKETS) -> np.ndarray:
     """The samples a line needs to look as it does with all ``n`` samples: the samples cut
@@ -232,13 +244,7 @@ def path_figure(columns: Mapping[str, Any]) -> Figure:
     )
     ax.plot(x[-1], y[-1], "s", color="C3", ms=6, label=f"end (t = {t1:.4g} s)", zorder=4)
 
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.autoscale_view()
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Path of the axle midpoint A")
-    ax.grid(True, alpha=0.4)
-    ax.legend(loc="best", fontsize="small")
+    _finish_plane(ax, "Path of the axle midpoint A")
     return fig
 
 
@@ -706,13 +712,7 @@ def optimization_path_figure(
     ))
     ax.plot(x[0], y[0], "o", color="C2", ms=11, mfc="none", mew=2.0, label="start", zorder=5)
     ax.plot(x[-1], y[-1], "s", color="C3", ms=6, label="end", zorder=4)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.autoscale_view()
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Optimised path of A against the target")
-    ax.grid(True, alpha=0.4)
-    ax.legend(loc="best", fontsize="small")
+    _finish_plane(ax, "Optimised path of A against the target")
     return fig
 
 
@@ -1134,13 +1134,7 @@ def tracking_path_figure(
         ax.plot(o["x"], o["y"], color="C3", lw=1.0, ls="--", label="open loop (the plan's voltages)")
     ax.plot(c["x"], c["y"], color="C0", lw=1.4, label=f"closed loop ({controller})" if controller else "closed loop")
     ax.plot(c["x"][0], c["y"][0], "o", color="C2", ms=11, mfc="none", mew=2.0, label="start", zorder=5)
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.autoscale_view()
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Path of A: closed and open loop against the target")
-    ax.grid(True, alpha=0.4)
-    ax.legend(loc="best", fontsize="small")
+    _finish_plane(ax, "Path of A: closed and open loop against the target")
     return fig
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..output.figure_process import FigureProcess
+from ..output.figure_process import figures_forked
 from ..output.files import import_writers, threads_allowed
 from ..problem.specs import Problem
 from .result import RunWriter, SimulationResult, output_settings
@@ -119,9 +119,8 @@ def run_problem(
         that is not possible, the figures are drawn in this process.
     """
     fmt, every = output_settings(problem, fmt, every)
-    if plots and figures is None:  # before the thread below: a fork wants one thread
-        figures = FigureProcess.start()
-    try:
+    # started before the thread below (a fork wants one thread); reaped whatever happens
+    with figures_forked(plots, figures) as figures:
         if threads_allowed():  # pyarrow is imported while the model is built
             threading.Thread(target=import_writers, args=(fmt,), name="import-pyarrow", daemon=True).start()
         with SignalsDeferred(catch_signals) as signals:
@@ -149,7 +148,4 @@ def run_problem(
                 writer.discard()
                 raise
             info, files = writer.finish(result, setup_s, stopped=asked)
-    finally:
-        if figures is not None:
-            figures.close()  # a single-use process: reaped whatever happened
     return RunOutcome(result=result, summary=info, out=Path(out), files=files)
