@@ -130,6 +130,34 @@ def test_simulate_draws_its_figures_forked_and_leaves_no_child(tmp_path):
         assert (tmp_path / "run" / name).read_bytes() == (tmp_path / "here" / name).read_bytes(), name
 
 
+def test_figures_handed_over_before_a_table_fails_are_removed(tmp_path):
+    """The figures are handed to the figure process with the last row, before the tables
+    are closed; when closing a table then fails (ENOSPC from fsync), the run failed: the
+    figures drawn meanwhile are waited for and removed, as the tables are, and no child is
+    left."""
+    got = _python("""
+    import errno, json, multiprocessing, os
+    from pathlib import Path
+    from gaussopt.cli import main
+    from gaussopt.output import files
+    real, hit = os.fsync, []
+
+    def fsync(fd):
+        st = os.fstat(fd)
+        for p in Path("run").glob(".reactions.csv.*"):
+            if p.stat().st_ino == st.st_ino:
+                hit.append(str(p))
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(fd)
+
+    files.os.fsync = fsync
+    code = main(["simulate", "seed_turn", "--out", "run", "--quiet"])
+    print(json.dumps({"code": code, "hit": bool(hit), "children": len(multiprocessing.active_children()),
+                      "files": sorted(os.listdir("run"))}))
+    """, tmp_path)
+    assert got == {"code": 3, "hit": True, "children": 0, "files": ["summary.json"]}
+
+
 def test_optimize_draws_its_figures_forked_the_same_as_here(tmp_path):
     got = _python("""
     import json, multiprocessing, os

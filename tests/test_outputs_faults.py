@@ -146,8 +146,13 @@ def test_a_signal_whenever_it_lands_leaves_the_summary(tmp_path, monkeypatch, ca
     s = _assert_interrupted_folder(out, None if moment == "stepping" else 5001)
     if moment == "stepping":
         assert 1 <= s["rows"] < 20001
-    if moment in ("stepping", "reactions", "tables"):  # asked to stop before the figures
+    if moment in ("stepping", "reactions"):  # asked to stop before the figures
         assert not (out / "path.png").exists()
+    if moment == "tables":  # handed to the figure process with the last row (if it forked): whole
+        for name in ("path.png", "speeds.png", "electrical.png"):
+            if (out / name).exists():
+                data = (out / name).read_bytes()
+                assert data.startswith(b"\x89PNG\r\n\x1a\n") and data.endswith(b"IEND\xaeB`\x82"), name
     if moment == "figures":
         assert (out / "path.png").is_file()  # the figures begun are finished
 

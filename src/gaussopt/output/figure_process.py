@@ -5,10 +5,11 @@ matplotlib's import (about 0.3 to 0.45 s) and the drawing of the figures (0.1 to
 each) used to come after the work, in the same process, and added most of a short run's
 time again (and 1 s of a 2.2 s optimisation). A :class:`FigureProcess` is forked when a
 command starts: it imports matplotlib and draws one small figure (fonts, the Agg canvas)
-while the run steps and writes its tables (or IPOPT solves) on the other core. At the end
-the command hands it what to draw
-(:meth:`FigureProcess.draw`); it forks once more, and the two processes draw about half of
-the work each, on the two cores that the run no longer uses. The figures are the ones of
+while the run steps and writes its tables (or IPOPT solves) on the other core. When the rows
+are complete the command hands it what to draw (:meth:`FigureProcess.submit`) and closes its
+tables meanwhile; the figure process forks helpers, and each draws about a third of the work
+(:data:`WAYS`; one figure each for a run), then the command collects the answer
+(:meth:`FigureProcess.collect`). The figures are the ones of
 :func:`gaussopt.output.plotting.figure_jobs` (a run's or an optimisation's), written
 atomically as before, the same files.
 
@@ -39,13 +40,19 @@ from .files import threads_allowed
 __all__ = ["FigureProcess", "figures_forked"]
 
 FIGURE_COST = {
-    "run": {"path.png": 1.0, "speeds.png": 1.3, "electrical.png": 2.7},
+    "run": {"path.png": 1.0, "speeds.png": 1.15, "electrical.png": 1.45},
     "optimization": {"path.png": 2.3, "voltages.png": 1.3, "currents.png": 1.3},
 }
 """What each figure of a kind costs to draw (others: 1), for sharing them out. Measured,
-warm, in units of 0.1 s: a 60 s run's (20,000 rows) path 0.10 s, speeds 0.13 s, electrical
-0.27 s (two axes, four lines, the voltages as steps); the figure eight's optimisation path
+warm, in units of 0.1 s: a 60 s run's (20,000 rows) path 0.10 s, speeds 0.115 s, electrical
+0.145 s (two axes, four lines, the voltages as steps); the figure eight's optimisation path
 0.23 s (target, collocation and the replay's 20,001 points), voltages and currents 0.13 s."""
+
+WAYS = 3
+"""Processes that draw a set of figures: the figure process and two forked helpers. A run's
+three figures are then drawn at once, one each: on two cores that is their total CPU time
+over two (about 0.2 s for a 60 s run) rather than the larger of two shares (0.26 s), and the
+command meanwhile closes its tables."""
 
 JOIN_S = 5.0
 """How long :meth:`FigureProcess.close` waits for a child before it terminates it [s]."""
@@ -58,6 +65,7 @@ class FigureProcess:
     def __init__(self, process: Any, conn: Any):
         self._process = process
         self._conn = conn
+        self._pending = False
 
     @classmethod
     def start(cls) -> "FigureProcess | None":
@@ -78,15 +86,29 @@ class FigureProcess:
         theirs.close()
         return cls(process, ours)
 
-    def draw(self, kind: str, **inputs: Any) -> list[Path] | None:
-        """Draw the figures of :func:`gaussopt.output.plotting.figure_jobs` (``kind``:
-        ``run``, with ``columns`` and ``outdir``, or ``optimization``, with the arguments of
-        :func:`gaussopt.output.plotting.plot_optimization`); return their paths, or None
-        when the child could not do it (it died, or drawing raised something other than an
-        OSError): the caller then draws them itself. An OSError of the child's (a file that
-        cannot be written) is raised here."""
+    def submit(self, kind: str, **inputs: Any) -> bool:
+        """Hand over what to draw (see :meth:`draw`) and return at once, so that the
+        figures are drawn while this process goes on (closing its tables); the answer is
+        :meth:`collect`-ed. False if the child is gone (then draw in the process)."""
+        if self._pending:
+            raise RuntimeError("FigureProcess.submit: the figures were handed over already")
         try:
             self._conn.send((kind, inputs))
+        except (EOFError, OSError, BrokenPipeError):
+            self.close()
+            return False
+        self._pending = True
+        return True
+
+    def collect(self) -> list[Path] | None:
+        """The answer to :meth:`submit`: the figures' paths, or None when the child could
+        not draw them (it died, or drawing raised something other than an OSError): the
+        caller then draws them itself. An OSError of the child's (a file that cannot be
+        written) is raised here. The child is reaped."""
+        if not self._pending:
+            return None
+        self._pending = False
+        try:
             answer = self._conn.recv()
         except (EOFError, OSError, BrokenPipeError):
             return None
@@ -99,8 +121,31 @@ class FigureProcess:
             raise value
         return None
 
+    def draw(self, kind: str, **inputs: Any) -> list[Path] | None:
+        """Draw the figures of :func:`gaussopt.output.plotting.figure_jobs` (``kind``:
+        ``run``, with ``columns`` and ``outdir``, or ``optimization``, with the arguments of
+        :func:`gaussopt.output.plotting.plot_optimization`) and wait for them:
+        :meth:`submit`, then :meth:`collect`."""
+        if not self.submit(kind, **inputs):
+            return None
+        return self.collect()
+
+    @property
+    def pending(self) -> bool:
+        """Whether figures were handed over and their answer not yet collected."""
+        return self._pending
+
     def close(self) -> None:
-        """End the child (if it still runs) and reap it."""
+        """End the child (if it still runs) and reap it. Figures handed over and not
+        collected are waited for first (at most :data:`JOIN_S`), so that no figure is left
+        half-written; collect them to know which were written."""
+        if self._pending:
+            self._pending = False
+            try:
+                if self._conn.poll(JOIN_S):
+                    self._conn.recv()
+            except (EOFError, OSError):
+                pass
         try:
             self._conn.close()
         except OSError:
@@ -160,54 +205,59 @@ def _portable(err: OSError) -> OSError:
 
 
 def _draw_in_two(jobs: list[tuple[Path, Any]], cost: dict[str, float]) -> list[Path]:
-    """Write the figures of ``jobs`` ((file, call) pairs), shared with a forked helper
-    (:func:`_shares`, by ``cost``: file name -> cost); their paths in the jobs' order.
-    The helper's error, if any, comes back through a pipe and is raised here (after the helper is reaped)."""
-    ours, theirs = _shares(jobs, cost)
-    if not theirs:
-        for _, write in ours:
-            write()
-        return [path for path, _ in jobs]
-    rd, wr = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the helper: its share, its error if any, then exit at once
-        os.close(rd)
-        report = b""
-        try:
-            for _, write in theirs:
-                write()
-        except OSError as err:
-            report = pickle.dumps(("oserror", _portable(err)))
-        except BaseException as exc:  # noqa: BLE001
-            report = pickle.dumps(("error", f"{type(exc).__name__}: {exc}"))
-        with os.fdopen(wr, "wb") as fh:
-            fh.write(report)
-        os._exit(0)
-    os.close(wr)
+    """Write the figures of ``jobs`` ((file, call) pairs), shared with forked helpers
+    (:func:`_shares`, by ``cost``: file name -> cost; :data:`WAYS` processes in all, one
+    figure each for a run's three): their paths in the jobs' order. A helper's error, if
+    any, comes back through a pipe and is raised here (after every helper is reaped)."""
+    ours, *theirs = _shares(jobs, cost, WAYS)
+    helpers = []
+    for share in theirs:
+        if not share:
+            continue
+        rd, wr = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # a helper: its share, its error if any, then exit at once
+            os.close(rd)
+            for other_rd, _ in helpers:
+                os.close(other_rd)
+            report = b""
+            try:
+                for _, write in share:
+                    write()
+            except OSError as err:
+                report = pickle.dumps(("oserror", _portable(err)))
+            except BaseException as exc:  # noqa: BLE001
+                report = pickle.dumps(("error", f"{type(exc).__name__}: {exc}"))
+            with os.fdopen(wr, "wb") as fh:
+                fh.write(report)
+            os._exit(0)
+        os.close(wr)
+        helpers.append((rd, pid))
     errors: list[BaseException] = []
     try:
         for _, write in ours:
             write()
-    except BaseException as exc:  # noqa: BLE001 - reap the helper first
+    except BaseException as exc:  # noqa: BLE001 - reap the helpers first
         errors.append(exc)
-    with os.fdopen(rd, "rb") as fh:
-        report = fh.read()
-    os.waitpid(pid, 0)
-    if report and not errors:
-        kind, value = pickle.loads(report)
-        errors.append(value if kind == "oserror" else RuntimeError(value))
+    for rd, pid in helpers:
+        with os.fdopen(rd, "rb") as fh:
+            report = fh.read()
+        os.waitpid(pid, 0)
+        if report:
+            kind, value = pickle.loads(report)
+            errors.append(value if kind == "oserror" else RuntimeError(value))
     if errors:
         raise errors[0]
     return [path for path, _ in jobs]
 
 
-def _shares(jobs: list[tuple[Path, Any]], cost: dict[str, float]) -> tuple[list, list]:
-    """The jobs split in two of about equal cost (heaviest first, each to the lighter
-    share; a figure not in ``cost`` costs 1): (ours, the helper's)."""
-    shares: tuple[list, list] = ([], [])
-    load = [0.0, 0.0]
+def _shares(jobs: list[tuple[Path, Any]], cost: dict[str, float], ways: int = 2) -> tuple[list, ...]:
+    """The jobs split in ``ways`` shares of about equal cost (heaviest first, each to the
+    lightest share so far; a figure not in ``cost`` costs 1): (ours, the helpers'...)."""
+    shares: tuple[list, ...] = tuple([] for _ in range(ways))
+    load = [0.0] * ways
     for job in sorted(jobs, key=lambda j: -cost.get(j[0].name, 1.0)):
-        k = 0 if load[0] <= load[1] else 1
+        k = load.index(min(load))
         shares[k].append(job)
         load[k] += cost.get(job[0].name, 1.0)
     return shares

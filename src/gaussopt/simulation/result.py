@@ -4,6 +4,7 @@ status, and the writer that streams rows to a run folder (``trajectory.csv``,
 
 from __future__ import annotations
 
+import contextlib
 import math
 import shutil
 import threading
@@ -495,9 +496,15 @@ class RunWriter:
         self._close_figures()
 
     def _close_figures(self) -> None:
+        """End the figure process; figures it was drawing belong to a run whose tables
+        failed (or that raised): they are waited for and removed."""
         if self.figures is not None:
-            self.figures.close()
-            self.figures = None
+            figures, self.figures = self.figures, None
+            if figures.pending:
+                with contextlib.suppress(OSError):
+                    for path in figures.collect() or []:
+                        path.unlink(missing_ok=True)
+            figures.close()
 
     def _remove_tables(self, formats) -> None:
         for name in TABLES:
@@ -534,12 +541,19 @@ class RunWriter:
         return (f"{reason}; {format_bytes(free)} free there, the tables need about "
                 f"{format_bytes(need)}; {consequence}")
 
+    def _submit_figures(self, result: SimulationResult, asked: Callable[[], bool]) -> bool:
+        """Hand the figures to the figure process as soon as the rows are complete, so that
+        they are drawn while the tables are closed; whether they were."""
+        if self.figures is None or not self.plots or result.rows_total <= 1 or self.error is not None or asked():
+            return False
+        return self.figures.submit("run", columns=self.keep_t.columns(), outdir=self.out)
+
     def _draw(self, columns: dict[str, np.ndarray]) -> list[Path]:
         """The run's figures, by the figure process if there is one and it answers, else
         here."""
         if self.figures is not None:
-            drawn = self.figures.draw("run", columns=columns, outdir=self.out)
-            self.figures = None
+            figures, self.figures = self.figures, None
+            drawn = figures.collect() if figures.pending else figures.draw("run", columns=columns, outdir=self.out)
             if drawn is not None:
                 return drawn
         from ..output import plotting  # matplotlib only when plotting
@@ -555,6 +569,7 @@ class RunWriter:
         then recorded as interrupted (``"complete": false``) and the figures not drawn."""
         asked = stopped if stopped is not None else (lambda: False)
         t0 = time.perf_counter()
+        drawing = self._submit_figures(result, asked)
         files = self._close_tables()
         write_s = self.write_s + time.perf_counter() - t0
         problem, keep_t, keep_r = self.problem, self.keep_t, self.keep_r
@@ -582,7 +597,7 @@ class RunWriter:
             info["message"] = self._write_failure(
                 self.error, f"the run stopped at t = {info['t_end']:.6g} s and its tables were removed")
             info["rows"] = info["output"]["rows"] = 0
-        if self.plots and result.rows_total > 1 and self.error is None and not asked():
+        if self.plots and result.rows_total > 1 and self.error is None and (drawing or not asked()):
             t1 = time.perf_counter()
             try:
                 files += self._draw(keep_t.columns())
