@@ -397,6 +397,27 @@ def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
     assert R12[first:].max() < R12.max()  # the start transient, which the default window leaves out
 
 
+def test_an_ensemble_with_no_road_is_reduced_too(tmp_path):
+    """A payload-only ensemble (load_jump: a flat road, a 30 kg load at t = 2 s), which
+    failed every run with KeyError 'z': its runs succeed, the peaks are those of the single
+    run's tables from the load's time on, and z, F_susp are 0 (nothing moves the body)."""
+    from gaussopt.output.files import read_csv
+
+    out, single = tmp_path / "ens", tmp_path / "single"
+    assert main(["simulate", "load_jump", "--runs", "2", "--seed", "0", "--workers", "1", "--out", str(out),
+                 "--no-plots", "--quiet"]) == 0
+    header, rows = runs_table(out / "runs.csv")
+    row = dict(zip(header, rows[1]))
+    assert row["success"] == "1" and float(row["peak_from_s"]) == 2.0
+    assert main(["simulate", "load_jump", "--seed", row["seed"], "--out", str(single), "--no-plots", "--quiet"]) == 0
+    traj, reac = read_csv(single / "trajectory.csv"), read_csv(single / "reactions.csv")
+    a = int(np.flatnonzero(traj["t"] >= 2.0 - 1e-12)[0])
+    assert float(row["N1_peak"]) == reac["N1"][a:].max() and float(row["N1_min"]) == reac["N1"][a:].min()
+    assert float(row["R12_peak"]) == np.hypot(reac["R12_x"], reac["R12_y"])[a:].max()
+    assert float(row["i2_peak"]) == np.abs(traj["i2"][a:]).max()
+    assert float(row["z_peak"]) == 0.0 and float(row["F_susp_peak"]) == 0.0
+
+
 @pytest.mark.parametrize("case", ["file", "under_file", "proc"])
 def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monkeypatch, case):
     """A bad --out: one line naming it, exit 2, and not one run started."""

@@ -907,3 +907,18 @@ def _is_identity(M) -> bool:
         M[i, j].is_constant() and float(ca.DM(M[i, j])) == (1.0 if i == j else 0.0)
         for i in range(n) for j in range(n)
     )
+
+
+def rolling_multipliers(kkt_slip: ca.Function, payload: bool) -> ca.Function:
+    """The multipliers ``lam`` of :attr:`Model.kkt_slip` at a row where both wheels roll
+    and no contact slides (``sigma = slip = 0``; with no moving payload, ``rp = 0``):
+    ``(x, p, N, s, vs[, rp]) -> lam``. The zeros are put into kkt_slip's own graph, so
+    CasADi drops the products with them and the terms they cancel (about 20 % of the
+    operations) and the nodes that remain are the same operations on the same values:
+    the same numbers, bit for bit, as kkt_slip on such a row (tested)."""
+    ins, names = kkt_slip.sx_in(), kkt_slip.name_in()
+    fixed = {"sigma", "slip"} | (set() if payload else {"rp"})
+    args = [ca.DM.zeros(v.shape) if n in fixed else v for n, v in zip(names, ins)]
+    lam = kkt_slip.call(args)[kkt_slip.name_out().index("lam")]
+    kept = [(n, v) for n, v in zip(names, ins) if n not in fixed]
+    return ca.Function("kkt_rolling_lam", [v for _, v in kept], [lam], [n for n, _ in kept], ["lam"])

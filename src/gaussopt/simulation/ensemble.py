@@ -66,7 +66,7 @@ from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
 from ..problem.specs import Problem
-from .disturbances import LoadChange, realise
+from .disturbances import LoadChange, eval_pieces, realise
 from .simulator import Simulator
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -332,36 +332,52 @@ class RowReactions:
 
     def __init__(self, sim: Simulator):
         kind = sim.kind
-        names = ["ensemble_loads", "ensemble_kkt"]
+        names = ["ensemble_loads", "ensemble_kkt", "ensemble_kkt_rolling"]
         self.flat = not kind.has_road
+        self.payload = kind.payload
 
         def build():
+            from ..model.graph import rolling_multipliers
+
             loads, kkt = sim.model.loads, sim.model.kkt_slip
+            rolling = rolling_multipliers(kkt, kind.payload)
             inputs = loads.name_in()
             shared = [inputs.index("grid"), inputs.index("heights")] if "grid" in inputs else []
             lm = loads.map(names[0], "serial", self.BLOCK, shared, [])
             km = kkt.map(names[1], "serial", self.BLOCK, [], [])
-            return [loads, kkt, lm, km]  # the maps' code calls the row Functions by name
+            rm = rolling.map(names[2], "serial", self.BLOCK, [], [])
+            return [loads, kkt, rolling, lm, km, rm]  # the maps' code calls the row Functions by name
 
-        lib = compiled_by_source(f"gaussopt_ensemble{kind.tag}", f"ensemble rows v3: kind {kind}, map {self.BLOCK}, "
-                                 "the flat model's grid and heights shared", names, build)
+        lib = compiled_by_source(f"gaussopt_ensemble{kind.tag}", f"ensemble rows v4: kind {kind}, map {self.BLOCK}, "
+                                 "the flat model's grid and heights shared, rolling multipliers", names, build)
         self._loads, self._kkt = BufferedFunction(lib[names[0]]), BufferedFunction(lib[names[1]])
+        self._rolling = BufferedFunction(lib[names[2]])
 
-    def __call__(self, sim: Simulator, result) -> dict[str, np.ndarray]:
-        """The row reactions of ``result`` (made by ``sim``): dict of (n,) arrays [N, N m]."""
+    def __call__(self, sim: Simulator, result, pieces: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The row reactions of ``result`` (made by ``sim``): dict of (n,) arrays [N, N m].
+        ``pieces``: the road pieces under its rows (``sim.road.pieces_at(result.xr[:, 2])``),
+        if the caller has them already.
+        A block of rows in which both wheels roll and no contact slides (nearly all of
+        them) takes its multipliers from the rolling specialisation of the KKT solve
+        (:func:`gaussopt.model.graph.rolling_multipliers`: the same numbers, fewer
+        operations); any other block from the general one."""
         n, B = len(result.t), self.BLOCK
         rp = result.rp if result.rp is not None else np.zeros((n, 6))
+        rolls = ~(result.stuck.any(axis=1) | result.slip.any(axis=1))
         rows = [result.x, result.xr, result.params, rp, result.stuck.astype(float), result.sign,
                 result.slip.astype(float), result.slip_sign]
         if not self.flat:
-            rows.append(sim.road.pieces_at(result.xr[:, 2]))
+            rows.append(sim.road.pieces_at(result.xr[:, 2]) if pieces is None else pieces)
         N, F_b, lam = np.empty((2, n)), np.empty(n), np.empty((9, n))
         for a in range(0, n, B):
             b = min(a + B, n)
             x, xr, p, r, sigma, s, slip, vs, *piece = (_padded(c[a:b], B).T for c in rows)
             road = piece if piece else [sim.grid, sim.heights]
             Nb, Fb = self._loads(x, xr, p, *road, r)[0:2]
-            lam_b = self._kkt(x, p, Nb, sigma, s, slip, vs, r)[1]
+            if rolls[a:b].all():
+                lam_b = self._rolling(x, p, Nb, s, vs, *([r] if self.payload else []))[0]
+            else:
+                lam_b = self._kkt(x, p, Nb, sigma, s, slip, vs, r)[1]
             N[:, a:b], F_b[a:b], lam[:, a:b] = Nb[:, : b - a], Fb.ravel()[: b - a], lam_b[:9, : b - a]
         # the formulas of reaction_columns (same order of operations: the same numbers)
         P = result.params.T
@@ -389,12 +405,12 @@ def _padded(a: np.ndarray, rows: int) -> np.ndarray:
 _ROW_REACTIONS: dict = {}
 
 
-def row_reactions(sim: Simulator, result) -> dict[str, np.ndarray]:
+def row_reactions(sim: Simulator, result, pieces: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """:class:`RowReactions` of ``result``, with the compiled maps of ``sim``'s model kind
-    made once per process."""
+    made once per process (``pieces``: see :meth:`RowReactions.__call__`)."""
     if sim.kind not in _ROW_REACTIONS:
         _ROW_REACTIONS[sim.kind] = RowReactions(sim)
-    return _ROW_REACTIONS[sim.kind](sim, result)
+    return _ROW_REACTIONS[sim.kind](sim, result, pieces)
 
 
 ROAD_ONSET_M = 1e-6
@@ -449,12 +465,35 @@ class RunReducer:
             found.append(float(dist.payload.time))
         return min(found) if found else None
 
+    def _series(self, block, pieces: np.ndarray | None) -> dict[str, np.ndarray]:
+        """The columns of ``block.columns()`` that the reduction reads, the same numbers:
+        the final state's, the bands' and the peaks', and ``z`` (also on a flat road, where
+        ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with a road
+        ``h`` while the disturbance's start is still looked for, from ``pieces`` when given
+        (those under the rows, which the row reactions read too)."""
+        x = block.x + 0.0  # as columns(): no negative zeros
+        psi = x[:, 2]
+        V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
+        out = {"x": x[:, 0], "y": x[:, 1], "psi": psi, "V": V, "Omega": x[:, 7], "i1": x[:, 10], "i2": x[:, 11]}
+        if block.xr is not None:  # (on a flat road the body stays at z = 0)
+            xr = block.xr + 0.0
+            out["z"] = xr[:, 0]
+            if block.road is not None and self.start is None:
+                s = xr[:, 2]
+                out["h"] = eval_pieces(pieces, s)[0] if pieces is not None else block.road.height(s)
+        return out
+
     def add(self, block, reactions: dict[str, np.ndarray] | None = None) -> None:
         """Take a block of rows (a :class:`gaussopt.simulation.result.SimulationResult`),
         with its :func:`row_reactions` if they are at hand."""
         if not len(block.t):
             return
-        series = {**block.columns(), **(row_reactions(self.sim, block) if reactions is None else reactions)}
+        pieces = None
+        if reactions is None:
+            road = self.sim.road if self.sim.kind.has_road else None
+            pieces = road.pieces_at(block.xr[:, 2]) if road is not None else None
+            reactions = row_reactions(self.sim, block, pieces)
+        series = {**self._series(block, pieces), **reactions}
         t = block.t
         if self.tail is not None:  # the previous block's last row in front
             t = np.concatenate([self.tail[0], t])
