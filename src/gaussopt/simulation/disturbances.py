@@ -273,6 +273,8 @@ class SampledRoad(Road):
     """Pieces are computed in aligned blocks of this many and kept (see :meth:`_pieces`)."""
     KEPT_BLOCKS = 32
     """Blocks kept, the most recently used (about 0.9 MB)."""
+    RUN_BLOCKS = 8
+    """New consecutive blocks computed in one go, at most (see :meth:`_compute_missing`)."""
 
     def __init__(self, ds: float, n_samples: int, source):
         self.ds = float(ds)
@@ -320,6 +322,8 @@ class SampledRoad(Road):
         block it is computed in, so the numbers do not change."""
         B = self.PIECE_BLOCK
         first, last = j0 // B, (j0 + n - 1) // B
+        if last - first < self.KEPT_BLOCKS // 2:  # (longer spans: block by block, as they are read)
+            self._compute_missing(first, last)
         if first == last:
             a = j0 - first * B
             return self._block(first)[a : a + n]
@@ -328,6 +332,27 @@ class SampledRoad(Road):
             lo, hi = max(j0, b * B), min(j0 + n, (b + 1) * B)
             out[lo - j0 : hi - j0] = self._block(b)[lo - b * B : hi - b * B]
         return out
+
+    def _compute_missing(self, first: int, last: int) -> None:
+        """Compute the blocks first ... last that are not kept, each run of consecutive ones
+        in one go (the spline's taps cost per array operation, not per piece: a window
+        that spans four new blocks costs about one block's time)."""
+        blocks, B = self._blocks, self.PIECE_BLOCK
+        b = first
+        while b <= last:
+            if b in blocks:
+                b += 1
+                continue
+            e = b
+            while e + 1 <= last and e + 1 not in blocks and e - b + 1 < self.RUN_BLOCKS:
+                e += 1
+            run = self._compute_pieces(b * B, (e - b + 1) * B)
+            for k in range(b, e + 1):
+                blocks.pop(k, None)
+                blocks[k] = _frozen(run[(k - b) * B : (k - b + 1) * B].copy())[0]
+            while len(blocks) > self.KEPT_BLOCKS:
+                blocks.pop(next(iter(blocks)))
+            b = e + 1
 
     def _block(self, b: int) -> np.ndarray:
         blocks = self._blocks
@@ -439,15 +464,22 @@ class _BumpsSource:
         h = np.zeros(j_hi - j_lo)
         first = int(np.searchsorted(starts, j_lo * ds - spec.width, side="left"))
         last = int(np.searchsorted(starts, s_hi, side="right"))
-        for a, st in zip(amps[first:last], starts[first:last]):
-            ja = max(j_lo, int(math.floor(st / ds)) - 1)
-            jb = min(j_hi, int(math.floor((st + spec.width) / ds)) + 2)
-            if ja >= jb:
-                continue
-            sj = np.arange(ja, jb) * ds  # = np.arange(0.0, ..., ds)[ja:jb]
-            inside = (sj >= st) & (sj <= st + spec.width)
-            idx = np.flatnonzero(inside)
-            h[ja - j_lo + idx] += a * 0.5 * (1.0 - np.cos(2.0 * np.pi * (sj[idx] - st) / spec.width))
+        if last <= first:
+            return h
+        # every bump's candidate samples at once, bump after bump (what a loop over the bumps
+        # computes, element for element), then added in the bumps' order (np.add.at adds in
+        # the order given): the same sums as one bump at a time
+        st, a = starts[first:last], amps[first:last]
+        ja = np.maximum(j_lo, np.floor(st / ds).astype(np.int64) - 1)
+        jb = np.minimum(j_hi, np.floor((st + spec.width) / ds).astype(np.int64) + 2)
+        count = np.maximum(jb - ja, 0)
+        bump = np.repeat(np.arange(len(st)), count)
+        j = np.repeat(ja - np.cumsum(count) + count, count) + np.arange(int(count.sum()))
+        sj = j * ds  # = np.arange(0.0, ..., ds)[j]
+        sb = st[bump]
+        inside = (sj >= sb) & (sj <= sb + spec.width)
+        j, sj, sb, bump = j[inside], sj[inside], sb[inside], bump[inside]
+        np.add.at(h, j - j_lo, a[bump] * 0.5 * (1.0 - np.cos(2.0 * np.pi * (sj - sb) / spec.width)))
         return h
 
 
@@ -498,6 +530,27 @@ class _Iso8608Source:
         self.ref = 0.0
         self.ref = self._block(0)[0]  # the robot starts at h = 0
         self._cache[0] = self._cache[0] - self.ref
+
+    def _compute_missing(self, first: int, last: int) -> None:
+        """Compute the blocks first ... last that are not kept, each run of consecutive ones
+        in one go (the spline's taps cost per array operation, not per piece: a window
+        that spans four new blocks costs about one block's time)."""
+        blocks, B = self._blocks, self.PIECE_BLOCK
+        b = first
+        while b <= last:
+            if b in blocks:
+                b += 1
+                continue
+            e = b
+            while e + 1 <= last and e + 1 not in blocks and e - b + 1 < self.RUN_BLOCKS:
+                e += 1
+            run = self._compute_pieces(b * B, (e - b + 1) * B)
+            for k in range(b, e + 1):
+                blocks.pop(k, None)
+                blocks[k] = _frozen(run[(k - b) * B : (k - b + 1) * B].copy())[0]
+            while len(blocks) > self.KEPT_BLOCKS:
+                blocks.pop(next(iter(blocks)))
+            b = e + 1
 
     def _block(self, b: int) -> np.ndarray:
         if b in self._cache:
