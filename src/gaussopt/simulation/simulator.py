@@ -314,9 +314,10 @@ class Simulator:
             return self._ev.loads(x, xr, self.p, self._piece(xr[2]), self._rp(t))[0]
         return self._ev.loads(x, xr, self.p, self.grid, self.heights, self._rp(t))[0]
 
-    def _bounds(self, x, xr, t) -> np.ndarray:
-        """Friction bounds of the five elements at a state."""
-        N = self.loads(x, xr, t)
+    def _bounds(self, x, xr, t, N=None) -> np.ndarray:
+        """Friction bounds of the five elements at a state (``N``: its normal loads, if
+        known)."""
+        N = self.loads(x, xr, t) if N is None else N
         mu = self.robot.slip_friction
         return np.concatenate([self.robot.rolling_friction * N, mu * np.array([N[0], N[1], N[0] + N[1]])])
 
@@ -347,11 +348,12 @@ class Simulator:
     def _step(self, x, xr, U, mode, h, t):
         return self._step_energy(x, xr, U, mode, h, t)[:2]
 
-    def _forces(self, x, xr, mode, t) -> np.ndarray:
+    def _forces(self, x, xr, mode, t, N=None) -> np.ndarray:
         """Forces of the five friction elements from the KKT solve: the friction moments of
-        stuck wheels and the contact forces (long1, long2, lat)."""
+        stuck wheels and the contact forces (long1, long2, lat); ``N``: the state's normal
+        loads, if known."""
         held, sg = mode
-        N = self.loads(x, xr, t)
+        N = self.loads(x, xr, t) if N is None else N
         _, lam, lam_f, _, _ = self._ev.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
         return np.concatenate([lam_f, lam[6:9]])
 
@@ -379,7 +381,7 @@ class Simulator:
         if not cand.any():
             return held, sg
         N = self.loads(x, xr, t)
-        bound = self._bounds(x, xr, t)
+        bound = self._bounds(x, xr, t, N)
         contacts = (held[2:] == 1.0) if self.slip_model else None
         sol = self.qp.conic(
             x, self.p, N, cand[:2], sg[:2],
@@ -401,13 +403,18 @@ class Simulator:
             return e[1] * (e[0] - xr[2])
         if kind == "stop":
             return mode[1][e] * self._velocities(x)[e]
-        return self._bounds(x, xr, t)[e] - abs(self._forces(x, xr, mode, t)[e])
+        N = self.loads(x, xr, t)
+        return self._bounds(x, xr, t, N)[e] - abs(self._forces(x, xr, mode, t, N)[e])
 
-    def _locate(self, kind, e, x0, xr0, U, mode, h, t0):
-        """Step length in (0, h] at which the event function crosses zero (Illinois)."""
+    def _locate(self, kind, e, x0, xr0, U, mode, h, t0, recall: "_Recall | None" = None):
+        """Step length in (0, h] at which the event function crosses zero (Illinois).
+        ``recall``: what the searches of the same step computed so far (see
+        :class:`_Recall`)."""
+        if recall is None:
+            recall = _Recall(self, x0, xr0, U, mode, t0)
         a, b = 0.0, h
-        fa = self._event_value(kind, e, x0, xr0, mode, t0)
-        fb = self._event_value(kind, e, *self._step(x0, xr0, U, mode, h, t0), mode, t0 + h)
+        fa = recall.value(kind, e, 0.0)
+        fb = recall.value(kind, e, h)
         if fa <= 0.0:
             return 0.0
         side = 0
@@ -415,7 +422,7 @@ class Simulator:
             c = (a * fb - b * fa) / (fb - fa) if fb != fa else 0.5 * (a + b)
             if not (a < c < b):
                 c = 0.5 * (a + b)
-            fc = self._event_value(kind, e, *self._step(x0, xr0, U, mode, c, t0), mode, t0 + c)
+            fc = recall.value(kind, e, c)
             if fc > 0.0:
                 a, fa = c, fc
                 if side == 1:
@@ -453,7 +460,8 @@ class Simulator:
                     out.append(("stop", e))
             else:
                 if force is None:
-                    force, bound = self._forces(xn, xrn, mode, t), self._bounds(xn, xrn, t)
+                    N = self.loads(xn, xrn, t)
+                    force, bound = self._forces(xn, xrn, mode, t, N), self._bounds(xn, xrn, t, N)
                 if abs(force[e]) > bound[e]:
                     out.append(("break", e))
         return out
@@ -488,7 +496,9 @@ class Simulator:
             pending = self._pending(x, xn, xrn, mode, t + remaining)
             if not pending:
                 return xn, xrn, mode, energy + dE
-            located = [(self._locate(kind, e, x, xr, U, mode, remaining, t), kind, e) for kind, e in pending]
+            recall = _Recall(self, x, xr, U, mode, t)
+            recall.seed(remaining, xn, xrn)
+            located = [(self._locate(kind, e, x, xr, U, mode, remaining, t, recall), kind, e) for kind, e in pending]
             h_ev, kind, e = min(located)
             if h_ev > 0.0:
                 x, xr, dE = self._step_energy(x, xr, U, mode, h_ev, t)
@@ -544,6 +554,8 @@ class Simulator:
         if not self.has_friction or m == 0:
             return m
         w = Xc[:, 8:10]
+        if (w * s > 0.0).all():  # no spin rate reaches zero or changes sign: nothing crossed
+            return m
         prev = np.vstack([x[8:10], w[:-1]])
         crossed = ((s * w <= 0.0) & (w != prev)).any(axis=1)
         first = int(np.argmax(crossed))
@@ -772,6 +784,60 @@ class Simulator:
         last.load_energy = load_energy
         last.rows_total = total
         return last
+
+
+class _Recall:
+    """What the event searches of one step of the event path (:meth:`Simulator._locate`)
+    computed, by step length c from the step's start (x0, xr0) at t0: the state after the
+    step of length c, and the friction bounds and forces there.
+
+    Several events pending in one step search along the same steps when their event
+    functions agree (both wheels of a symmetric robot break away from rest at the same
+    instant): the second search then costs no call. A result is reused only if everything
+    its calls read is the same: the step's road window (the same object), the state (the
+    same bits) and the road piece under it (the same bits); so the numbers are those of
+    the searches computed one by one."""
+
+    def __init__(self, sim: "Simulator", x0, xr0, U, mode, t0: float):
+        self.sim, self.x0, self.xr0, self.U, self.mode, self.t0 = sim, x0, xr0, U, mode, t0
+        self._steps: dict[float, tuple] = {}
+        self._values: dict[float, tuple] = {}
+
+    def _window(self):
+        sim = self.sim
+        return None if sim.road is None else sim._step_window(self.x0, self.xr0)
+
+    def seed(self, c: float, x, xr) -> None:
+        """The step of length c, taken already (its window: the one in use now)."""
+        self._steps[c] = (self._window(), x, xr)
+
+    def state(self, c: float):
+        """(x, xr) after a step of length c (the start itself for c = 0)."""
+        if c == 0.0:
+            return self.x0, self.xr0
+        win = self._window()
+        hit = self._steps.get(c)
+        if hit is not None and hit[0] is win:
+            return hit[1], hit[2]
+        x, xr = self.sim._step(self.x0, self.xr0, self.U, self.mode, c, self.t0)
+        self._steps[c] = (win, x, xr)
+        return x, xr
+
+    def value(self, kind, e, c: float) -> float:
+        """The event function of (kind, e) after a step of length c
+        (:meth:`Simulator._event_value`)."""
+        sim, t = self.sim, self.t0 + c
+        x, xr = self.state(c)
+        if kind != "break":
+            return sim._event_value(kind, e, x, xr, self.mode, t)
+        piece = sim._piece(xr[2]).tobytes() if sim.road is not None else b""
+        key = (x.tobytes(), xr.tobytes(), piece)
+        hit = self._values.get(c)
+        if hit is None or hit[0] != key:
+            N = sim.loads(x, xr, t)
+            hit = (key, sim._bounds(x, xr, t, N), sim._forces(x, xr, self.mode, t, N))
+            self._values[c] = hit
+        return hit[1][e] - abs(hit[2][e])
 
 
 class _Watch:
