@@ -158,6 +158,32 @@ def test_figures_handed_over_before_a_table_fails_are_removed(tmp_path):
     assert got == {"code": 3, "hit": True, "children": 0, "files": ["summary.json"]}
 
 
+def test_an_ensemble_draws_its_figures_forked_the_same_as_here(tmp_path):
+    """``simulate --runs``: the three ensemble figures drawn at once by the figure process
+    and its helpers are the files drawn in this process, byte for byte; no child is left."""
+    args = ["--runs", "4", "--workers", "1", "--seed", "3", "--quiet"]
+    got = _python(f"""
+    import json, multiprocessing, os
+    from gaussopt.cli import main
+    code = main(["simulate", "rough_road", "--out", "ens", *{args!r}])
+    print(json.dumps({{"code": code, "children": len(multiprocessing.active_children()),
+                      "files": sorted(os.listdir("ens"))}}))
+    """, tmp_path)
+    assert got["code"] == 0 and got["children"] == 0
+    from gaussopt.simulation import ensemble as ens
+
+    here = tmp_path / "here"
+    from gaussopt.problem import resolve_problem
+
+    result = ens.run_ensemble(resolve_problem("rough_road"), 4, seed=3, workers=1)
+    here.mkdir()
+    drawn = result.plot(here)
+    names = ("ensemble_bands.png", "ensemble_loads.png", "ensemble_peaks.png")
+    assert [p.name for p in drawn] == list(names) and set(names) <= set(got["files"])
+    for name in names:
+        assert (tmp_path / "ens" / name).read_bytes() == (here / name).read_bytes(), name
+
+
 def test_optimize_draws_its_figures_forked_the_same_as_here(tmp_path):
     got = _python("""
     import json, multiprocessing, os

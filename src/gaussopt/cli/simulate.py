@@ -201,14 +201,11 @@ def _ensemble(args) -> int:
     from ..simulation.ensemble import (
         EnsembleError,
         PeakWindow,
-        TextProgress,
         available_cpus,
         band_times,
         check_arguments,
         check_memory,
         load_ensemble_problem,
-        run_ensemble,
-        write_outputs,
     )
 
     if args.report:
@@ -229,9 +226,23 @@ def _ensemble(args) -> int:
         prepare_output_dir(out)
     except OutputError as exc:
         raise BadInput(str(exc)) from None
-    if not args.no_plots and args.runs > 1 and (args.scheduler is not None or (args.workers or available_cpus()) > 1):
-        # this process waits while the workers run: it imports matplotlib meanwhile
-        threading.Thread(target=importlib.import_module, args=("gaussopt.output.plotting",), daemon=True).start()
+    from ..output.figure_process import figures_forked
+
+    # forked first, while this process has one thread: it imports matplotlib while the runs
+    # run, and draws the three figures at once at the end
+    with figures_forked(not args.no_plots) as figures:
+        if figures is None and not args.no_plots and args.runs > 1 and (
+                args.scheduler is not None or (args.workers or available_cpus()) > 1):
+            # this process waits while the workers run: it imports matplotlib meanwhile
+            threading.Thread(target=importlib.import_module, args=("gaussopt.output.plotting",), daemon=True).start()
+        return _ensemble_run(args, path, out, window, timeout, figures)
+
+
+def _ensemble_run(args, path, out, window, timeout, figures) -> int:
+    """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
+    process that draws its figures, or None)."""
+    from ..simulation.ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
+
     bar = None if args.quiet else TextProgress()
     with StopOnSignal() as stop:
         try:
@@ -243,7 +254,7 @@ def _ensemble(args) -> int:
             if bar is not None:
                 bar.end()
         try:
-            write_outputs(ens, out, plots=not args.no_plots)
+            write_outputs(ens, out, plots=not args.no_plots, figures=figures)
         except OSError as exc:
             print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
             return EXIT_FAILURE

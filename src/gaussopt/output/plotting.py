@@ -377,8 +377,9 @@ def run_figures(columns: Mapping[str, Any], outdir: str | os.PathLike[str]) -> l
 
 
 def figure_jobs(kind: str, **inputs: Any) -> list[tuple[Path, Callable[[], Path]]]:
-    """The figures of :func:`plot_run` (``kind="run"``: ``columns, outdir``) or of
-    :func:`plot_optimization` (``kind="optimization"``: its arguments by name) as jobs:
+    """The figures of :func:`plot_run` (``kind="run"``: ``columns, outdir``), of
+    :func:`plot_optimization` (``kind="optimization"``: its arguments by name) or of
+    :func:`plot_ensemble` (``kind="ensemble"``: its arguments by name) as jobs:
     (file, a call without arguments that writes it and returns its path), in the order
     those functions return them. :mod:`gaussopt.output.figure_process` shares them between
     two processes."""
@@ -387,7 +388,9 @@ def figure_jobs(kind: str, **inputs: Any) -> list[tuple[Path, Callable[[], Path]
         return [(path, functools.partial(draw, cols, path)) for path, draw in run_figures(cols, inputs["outdir"])]
     if kind == "optimization":
         return _optimization_jobs(**inputs)
-    raise ValueError(f"figure_jobs: unknown kind {kind!r} (expected run or optimization)")
+    if kind == "ensemble":
+        return _ensemble_jobs(**inputs)
+    raise ValueError(f"figure_jobs: unknown kind {kind!r} (expected run, optimization or ensemble)")
 
 
 def warm_up() -> None:
@@ -1011,12 +1014,23 @@ def plot_ensemble(
     """Write ``ensemble_bands.png`` (:func:`ensemble_bands_figure`), ``ensemble_loads.png``
     (:func:`ensemble_loads_figure`) and ``ensemble_peaks.png``
     (:func:`ensemble_peaks_figure`) into ``outdir``, atomically."""
+    return [write() for _, write in _ensemble_jobs(band_columns=band_columns, peaks=peaks, outdir=outdir,
+                                                   title=title, runs=runs, least=least, rounding=rounding,
+                                                   window=window)]
+
+
+def _ensemble_jobs(*, band_columns, peaks, outdir, title="", runs=None, least=None, rounding=None, window=""):
+    """The figures of :func:`plot_ensemble` as jobs (see :func:`figure_jobs`)."""
     out = Path(outdir)
+
+    def job(name, make):
+        path = out / name
+        return path, lambda: save_figure(make(), path, dpi=DPI)
+
     return [
-        save_figure(ensemble_bands_figure(band_columns, title, runs, rounding), out / "ensemble_bands.png", dpi=DPI),
-        save_figure(ensemble_loads_figure(band_columns, title, runs, rounding), out / "ensemble_loads.png", dpi=DPI),
-        save_figure(ensemble_peaks_figure(peaks, title, least, rounding, window), out / "ensemble_peaks.png",
-                    dpi=DPI),
+        job("ensemble_bands.png", lambda: ensemble_bands_figure(band_columns, title, runs, rounding)),
+        job("ensemble_loads.png", lambda: ensemble_loads_figure(band_columns, title, runs, rounding)),
+        job("ensemble_peaks.png", lambda: ensemble_peaks_figure(peaks, title, least, rounding, window)),
     ]
 
 

@@ -57,6 +57,7 @@ from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -1046,14 +1047,25 @@ class EnsembleResult:
         v = peaks[np.isfinite(peaks)]
         return {"zero_to_rounding": bool(v.size and v.max() < level)}
 
-    def plot(self, outdir) -> list:
+    def figure_inputs(self, outdir) -> dict:
+        """The arguments of :func:`gaussopt.output.plotting.plot_ensemble` by name."""
+        return {"band_columns": self.band_columns(), "peaks": self.peaks(), "outdir": str(outdir),
+                "title": self.name, "runs": len(self.succeeded), "least": self.least(),
+                "rounding": dict(self.rounding), "window": self.window.describe()}
+
+    def plot(self, outdir, figures: Any = None) -> list:
         """Write ``ensemble_bands.png``, ``ensemble_loads.png`` and ``ensemble_peaks.png``
-        into ``outdir``."""
+        into ``outdir``: by ``figures`` (a
+        :class:`gaussopt.output.figure_process.FigureProcess`, which draws them at once in
+        three processes) if given and it answers, else here."""
+        inputs = self.figure_inputs(outdir)
+        if figures is not None:
+            drawn = figures.collect() if figures.pending else figures.draw("ensemble", **inputs)
+            if drawn is not None:
+                return drawn
         from ..output import plotting  # matplotlib only when plotting
 
-        return plotting.plot_ensemble(self.band_columns(), self.peaks(), outdir, title=self.name,
-                                      runs=len(self.succeeded), least=self.least(), rounding=self.rounding,
-                                      window=self.window.describe())
+        return plotting.plot_ensemble(**inputs)
 
 
 def distribution(values: np.ndarray) -> dict[str, float | int]:
@@ -1252,11 +1264,16 @@ def run_ensemble(
     )
 
 
-def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True) -> list[Path]:
+def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True,
+                  figures: Any = None) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
     figures into ``outdir``, each atomically. An ensemble that did not finish writes the
-    runs it finished, and ``ensemble.json`` says ``"complete": false``."""
+    runs it finished, and ``ensemble.json`` says ``"complete": false``. ``figures``: the
+    process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
+    handed them first so that they are drawn while the tables are written."""
     out = Path(outdir)
+    if figures is not None and plots and ens.succeeded:
+        figures.submit("ensemble", **ens.figure_inputs(out))
     cols = ens.runs_columns()
     names = list(cols)
 
@@ -1277,7 +1294,7 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
         write_json(out / "ensemble.json", ens.summary()),
     ]
     if plots and ens.succeeded:
-        paths += ens.plot(out)
+        paths += ens.plot(out, figures)
     return paths
 
 
