@@ -368,18 +368,19 @@ class SampledRoad(Road):
         R = SPLINE_REACH
         h = self.samples(j0 - 2 - R, j0 + n + 3 + R)
         L = n + 5  # coefficients c_(j0-2) ... c_(j0+n+2)
-        c = np.zeros(L)
+        c, term = np.zeros(L), np.empty(L)
         taps = spline_taps()
         for k in range(2 * R + 1):  # tap by tap: each c_j is the same sum in every window
-            c += taps[k] * h[k : k + L]
+            c += np.multiply(taps[k], h[k : k + L], out=term)
         out = np.empty((n, PIECE))
         out[:, 0] = (j0 + np.arange(n)) * self.ds
         scale = 1.0
+        alpha, term = np.empty(n), term[:n]
         for i in range(6):
-            alpha = BETA5_SEGMENT[i, 0] * c[0:n]
+            np.multiply(BETA5_SEGMENT[i, 0], c[0:n], out=alpha)
             for m in range(1, 6):
-                alpha = alpha + BETA5_SEGMENT[i, m] * c[m : m + n]
-            out[:, 1 + i] = alpha / scale
+                alpha += np.multiply(BETA5_SEGMENT[i, m], c[m : m + n], out=term)
+            np.divide(alpha, scale, out=out[:, 1 + i])
             scale *= self.ds
         return out
 
