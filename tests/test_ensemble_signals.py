@@ -228,3 +228,34 @@ def test_workers_that_keep_dying_stop_the_ensemble(long_problem, tmp_path):
     proc = subprocess.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True, timeout=240)
     assert "STATUS workers_failed the worker processes keep dying (exit code 1)" in proc.stdout, proc.stdout
     assert "LOST True" in proc.stdout
+
+
+def _group(pgid: int) -> list[int]:
+    """The processes of process group ``pgid`` (zombies too), from /proc."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid:
+                out.append(int(entry.name))
+    return out
+
+
+def test_a_finished_ensemble_leaves_no_process_not_even_a_zombie(tmp_path):
+    """When ``simulate --runs N --workers 2`` has exited, nothing of it is left in its
+    process group: its workers, its figure processes and multiprocessing's resource
+    tracker (which would outlive it for a moment and wait to be reaped by init) are all
+    reaped by the command itself."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gaussopt", "simulate", "rough_road", "--runs", "6", "--seed", str(SEED),
+         "--workers", "2", "--out", str(tmp_path / "out"), "--quiet"],
+        env={**_env(), "MPLBACKEND": "Agg"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert _group(proc.pid) == []
+    assert (tmp_path / "out" / "ensemble_peaks.png").is_file()

@@ -801,6 +801,20 @@ class ProcessPool:
                 w.proc.kill()
                 w.proc.join()
             w.conn.close()
+        stop_resource_tracker()
+
+
+def stop_resource_tracker() -> None:
+    """End and reap the process that ``spawn`` starts beside its workers (multiprocessing's
+    resource tracker), which would otherwise outlive the command by a moment and be left for
+    init to reap; the next spawn starts it again. (Its ``_stop`` is private API: where it is
+    missing, the tracker ends by itself when this process does.)"""
+    import multiprocessing.resource_tracker as tracker
+
+    stop = getattr(getattr(tracker, "_resource_tracker", None), "_stop", None)
+    if stop is not None:
+        with contextlib.suppress(Exception):
+            stop()
 
 
 def _dask_client(address: str):
