@@ -311,3 +311,36 @@ def test_console_script(tmp_path):
     proc = run_cmd([exe, "simulate", str(tmp_path / "missing.yaml")], tmp_path)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(stderr_lines(proc.stderr)) == 1
+
+
+def test_a_coarse_step_is_warned_about_from_the_energy_balance(tmp_path, capsys):
+    """The energy balance is a law the integration keeps only to its accuracy: a fast
+    motor circuit (L/R = 0.2 ms) stepped at dt = 0.5 ms misses it by about 1 %, and
+    simulate says so (summary.json warnings, one stderr line, exit 0), naming dt against
+    L/R; a quarter of the step closes the balance (RK4: the miss falls by far more than
+    4x) and the warning goes. The shipped seed_turn has none."""
+    import yaml
+
+    tree = yaml.safe_load(resolve_problem("seed_turn").read_text())
+    tree["robot"]["motors"].update(inductance=0.0008, resistance=4.0)
+    tree["voltages"] = [{"t": 0.0, "U1": 12.0, "U2": 12.0}, {"t": 1.0, "U1": -12.0, "U2": 12.0},
+                        {"t": 2.0, "U1": 12.0, "U2": -12.0}, {"t": 3.0, "U1": 24.0, "U2": 24.0}]
+    misses = {}
+    for dt in (5e-4, 1.25e-4):
+        tree["simulation"]["dt"] = dt
+        path = tmp_path / f"fast{dt:g}.yaml"
+        path.write_text(yaml.safe_dump(tree))
+        out = tmp_path / f"out{dt:g}"
+        assert main(["simulate", str(path), "--out", str(out), "--no-plots"]) == 0
+        err = capsys.readouterr().err
+        info = json.loads((out / "summary.json").read_text())
+        eb = info["energy_balance"]
+        scale = max(abs(v) for k, v in eb.items() if k not in ("residual", "relative_residual"))
+        misses[dt] = abs(eb["residual"]) / scale
+        warned = [line for line in err.splitlines() if line.startswith("gaussopt: warning:")]
+        assert len(info["warnings"]) == len(warned) == (1 if misses[dt] > 1e-3 else 0), (dt, misses[dt], err)
+    assert misses[5e-4] > 1e-3 and misses[1.25e-4] < misses[5e-4] / 16
+    first = json.loads((tmp_path / "out0.0005" / "summary.json").read_text())["warnings"][0]
+    assert "dt = 0.0005 s" in first and "L/R = 0.0002 s" in first
+    assert main(["simulate", "seed_turn", "--out", str(tmp_path / "seed"), "--no-plots", "--quiet"]) == 0
+    assert json.loads((tmp_path / "seed" / "summary.json").read_text())["warnings"] == []

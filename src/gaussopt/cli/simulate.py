@@ -120,6 +120,9 @@ def _one_run(args, figures) -> int:
             f"final x = {f.get('x', float('nan')):.4f} m, y = {f.get('y', float('nan')):.4f} m, "
             f"psi = {f.get('psi', float('nan')):.4f} rad, V = {f.get('V', float('nan')):.4f} m/s -> {out}"
         )
+    if not args.quiet:
+        for warning in info.get("warnings", []):
+            print(f"gaussopt: warning: {warning}", file=sys.stderr)
     if args.report and status == "completed" and result.rows_total > 1:
         write_report_of(out, args.quiet)
     if status == "interrupted":

@@ -225,6 +225,33 @@ FLAG_COLUMNS = frozenset({"stuck1", "stuck2", "sliding1", "sliding2", "sliding_l
 """Integer columns (0 or 1) of the tables; the others are floats."""
 
 
+ENERGY_WARNING = 1e-3
+"""A run whose energy balance misses by more than this fraction of its largest energy term
+(the energy put in, a loss, or the change of kinetic energy) is warned about: its step is
+too coarse for it."""
+
+
+def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
+    """What a finished run's numbers say against trusting them, one sentence each (empty
+    for a sound run): the energy balance (a physical law the integration only keeps to its
+    accuracy) missing by more than :data:`ENERGY_WARNING` of the energy that flowed, with
+    the step's size against the motors' electrical time constant L/R when it is more than
+    half of it (RK4 then integrates the currents' transients coarsely)."""
+    if not balance:
+        return []
+    terms = [abs(v) for k, v in balance.items() if k not in ("residual", "relative_residual")]
+    scale = max(terms) if terms else 0.0
+    miss = abs(balance.get("residual", 0.0))
+    if not (scale > 0.0 and math.isfinite(miss)) or miss <= ENERGY_WARNING * scale:
+        return []
+    dt, tau = problem.simulation.dt, problem.robot.electrical_time_constant
+    why = (f"it is {dt / tau:.3g} x the motors' electrical time constant L/R = {tau:.3g} s" if dt > 0.5 * tau
+           else "the run's fastest motions need a finer step")
+    return [f"the energy balance misses by {miss:.3g} J, {100 * miss / scale:.2g} % of the largest energy term "
+            f"(summary.json: energy_balance): the step dt = {dt:g} s is coarse for this run ({why}); "
+            f"a smaller dt integrates it more closely"]
+
+
 def table_columns(problem: Problem) -> tuple[tuple[str, ...], tuple[str, ...]]:
     """The columns of the ``trajectory`` and ``reactions`` tables a run of ``problem``
     writes, in order (:meth:`SimulationResult.columns`, :func:`reaction_columns`)."""
@@ -587,6 +614,7 @@ class RunWriter:
             info["energy_balance"] = energy_balance(ends, result.load_energy)
         else:
             info["energy_balance"] = {}
+        info["warnings"] = run_warnings(problem, info["energy_balance"])
         info["output"] = {"format": self.fmt, "every": self.every, "rows": self.written,
                           "files": [p.name for p in files],
                           "bytes": int(sum(p.stat().st_size for p in files))}
