@@ -205,6 +205,8 @@ def test_failing_conic_qp_reports_its_status_and_keeps_rows(monkeypatch):
     assert not res.success and res.status == "failed"
     assert "MAX_ITER" in res.message
     assert len(res.t) > 100  # up to the breakaway at t = 1.002 s
+    # the message says when: the start of the step that failed, the last row kept
+    assert res.message.startswith(f"t = {res.t[-1]:.6g} s: conic step QP failed") and "reduce dt" in res.message
 
 
 def test_nan_state_makes_the_conic_qp_fail_clearly():

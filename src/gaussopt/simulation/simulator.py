@@ -682,6 +682,7 @@ class Simulator:
             watch = _Watch(self.robot, schedule, dt, u_seen)
             u_seen = watch.u_max
 
+        k = 0
         try:
             mode = self.decide(x, xr, mode)
             events.extend(_transitions(0.0, (np.array([0.0, 0.0, 1, 1, 1]), mode[1]), mode))
@@ -765,8 +766,12 @@ class Simulator:
                 control(k)
                 record(x, xr, mode, t1)
                 report(k)
-        except (SimulationError, QPError) as exc:
+        except SimulationError as exc:
             success, status, message = False, "failed", str(exc)
+        except QPError as exc:  # (its message has no time: the run's step says when)
+            success, status = False, "failed"
+            message = (f"t = {k * dt:.6g} s: {exc}; likely cause: dt = {dt:g} s is coarse for the friction "
+                       "events here (the step QP decides them); reduce dt")
         except KeyboardInterrupt:
             success, status, message = False, "interrupted", "interrupted by the user"
         finally:
