@@ -209,6 +209,37 @@ def test_failing_conic_qp_reports_its_status_and_keeps_rows(monkeypatch):
     assert res.message.startswith(f"t = {res.t[-1]:.6g} s: conic step QP failed") and "reduce dt" in res.message
 
 
+def test_a_step_whose_qp_fails_once_is_taken_in_halves():
+    """A step QP that fails at an event (here forced, once, at the breakaway) makes the
+    event path take that step as two halves, its events located again: the run completes,
+    with the same events as a run without the failure (none twice), and a trajectory that
+    agrees with it to the integration's accuracy (the step around the event differs)."""
+    problem = load_problem(resolve_problem("stick_breakaway"))
+    sim = Simulator(problem.robot)
+    reference = sim.run(problem.initial, problem.voltages, 3.0, 1e-3)
+    real = sim.qp.conic
+    calls = {"n": 0}
+
+    def fails_once(*args, **kw):
+        calls["n"] += 1
+        if calls["n"] == 2:  # the decision at the breakaway
+            raise QPError("conic step QP failed: forced failure (MAX_ITER)")
+        return real(*args, **kw)
+
+    sim2 = Simulator(problem.robot)
+    sim2.qp.conic = fails_once
+    try:
+        res = sim2.run(problem.initial, problem.voltages, 3.0, 1e-3)
+    finally:
+        del sim2.qp.conic
+    assert calls["n"] > 2 and res.success, res.message
+    np.testing.assert_array_equal(res.t, reference.t)
+    assert [(e.wheel, e.kind, e.element) for e in res.events] == [(e.wheel, e.kind, e.element) for e in reference.events]
+    assert max(abs(a.t - b.t) for a, b in zip(res.events, reference.events)) < 1e-9
+    scale = np.abs(reference.x).max(axis=0) + 1e-12
+    assert (np.abs(res.x - reference.x).max(axis=0) / scale).max() < 1e-6
+
+
 def test_nan_state_makes_the_conic_qp_fail_clearly():
     problem = load_problem(resolve_problem("seed_turn"))
     sim = Simulator(problem.robot)

@@ -50,6 +50,16 @@ class SimulationError(RuntimeError):
     """The simulation stopped: the message says when, which quantity and the likely cause."""
 
 
+MAX_SPLITS = 6
+"""How many times the event path halves a step in which the step QP fails at an event
+(its active-set solver at its iteration limit, as a step too coarse for fast friction
+dynamics can bring about): a step of dt may end as 2^6 = 64 parts of dt / 64, each with its
+events located exactly, before the run stops. A step whose QPs succeed is never split, so
+such runs give the same numbers as before. (Stick-slip chatter, more than
+:data:`MAX_EVENTS_PER_STEP` events in a step, is not split: halving it resolved the events
+but not the physics, whose energy balance then missed by 22 % in the case that was tried.)"""
+
+
 ELEMENTS = ("spin1", "spin2", "long1", "long2", "lat")
 """Friction elements: the wheels' rolling friction (eq. 16), then, with wheel slip, the
 contacts' longitudinal (wheels 1, 2) and lateral (axle) friction."""
@@ -472,17 +482,38 @@ class Simulator:
         held[e] = 1.0
         return self._ev.project_slip(x, self.p, held[:2], 1 - held[2:], self._rp(t))[0]
 
-    def advance(self, x, xr, U, h, mode, t0, events):
+    def advance(self, x, xr, U, h, mode, t0, events, splits: int = MAX_SPLITS):
         """Integrate over [t0, t0 + h], splitting at friction events and at the kinks of a
         road table. ``U`` is the pair (voltages at t0 (2,), their slope (2,)) [V, V/s]: the
         voltages are linear in t here.
 
+        Where the step QP fails at an event of the interval, the interval is taken as two
+        halves, each the same way, at most ``splits`` times deep (:data:`MAX_SPLITS`); the
+        events of the failed attempt are dropped.
+
         Returns the new (x, xr, mode) and the energies (5,) [J] of
         :attr:`gaussopt.model.Model.power_slip` over the interval."""
+        mark = len(events)
         try:
             return self._advance(x, xr, U, h, mode, t0, events)
+        except QPError as exc:
+            if splits <= 0:
+                raise
+            failed = exc
         finally:
             self._lock = None
+        del events[mark:]
+        half = 0.5 * h
+        try:
+            x1, xr1, mode1, e1 = self.advance(x, xr, U, half, mode, t0, events, splits - 1)
+            x2, xr2, mode2, e2 = self.advance(x1, xr1, (U[0] + half * U[1], U[1]), half, mode1, t0 + half, events,
+                                              splits - 1)
+        except QPError as exc:
+            if splits < MAX_SPLITS:
+                raise
+            raise type(exc)(f"{failed} (and again with the step split into {2 ** MAX_SPLITS} parts of "
+                            f"{h / 2 ** MAX_SPLITS:.3g} s)") from None
+        return x2, xr2, mode2, e1 + e2
 
     def _advance(self, x, xr, U, h, mode, t0, events):
         remaining = h
