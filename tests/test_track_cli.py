@@ -349,3 +349,27 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
         assert 0 < tr["t"][-1] < 20.0
         assert s["t_end"] == tr["t"][-1]
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
+    """When ``track --runs N --workers 2`` has exited, nothing of it is left in its process
+    group (zombies included): its workers and multiprocessing's resource tracker are reaped
+    by the command itself, and nothing says a semaphore leaked."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gaussopt", "track", "track_rough", "--runs", "2", "--workers", "2",
+         "--controller", "lqr", "--out", str(tmp_path / "out"), "--no-plots", "--quiet"],
+        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err
+    assert err.strip() == "", err
+    group = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == proc.pid:
+                group.append(int(entry.name))
+    assert group == []

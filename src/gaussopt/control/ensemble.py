@@ -16,6 +16,7 @@ shut down (its processes joined) and the outputs say ``"complete": false``.
 from __future__ import annotations
 
 import csv
+import gc
 import math
 import multiprocessing
 import signal
@@ -30,7 +31,7 @@ import numpy as np
 
 from ..output.files import FLOAT_FORMAT, atomic_write, write_json
 from ..problem.specs import ControlSpec, Problem
-from ..simulation.ensemble import available_cpus, distribution, realisation_seed
+from ..simulation.ensemble import available_cpus, distribution, realisation_seed, stop_resource_tracker
 from .closed_loop import Tracker
 from .plan import NominalModel, Plan
 
@@ -286,6 +287,11 @@ def run_track_ensemble(problem: Problem, plan: Plan, runs: int, seed: int | None
                 for fut in pending:
                     fut.cancel()
                 raise
+        # the executor's queues and the event hold the resource tracker's semaphores: freed,
+        # the tracker (which spawn starts) can be ended and reaped here rather than by init
+        del pool, event
+        gc.collect()
+        stop_resource_tracker()
     outcomes.sort(key=lambda r: r.index)
     interrupted = interrupted or any(r.status == "interrupted" for r in outcomes)
     return TrackEnsemble(
