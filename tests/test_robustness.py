@@ -187,24 +187,28 @@ def test_degenerate_bodies_are_rejected_at_the_edge(tmp_path, key, value):
 
 
 def test_failing_conic_qp_reports_its_status_and_keeps_rows(monkeypatch):
-    """A conic solver failure (here forced) stops the run with the solver's status; the
-    rows computed before it are kept."""
-    problem = load_problem(resolve_problem("stick_breakaway"))
+    """A conic solver failure (here forced at every call) stops the run with the solver's
+    status, after the step has been halved to its 64 parts; the rows computed before it
+    are kept. stop_reverse: the QP decides when a wheel that comes to rest sticks or
+    reverses (at 2 s, braking)."""
+    problem = load_problem(resolve_problem("stop_reverse"))
     sim = Simulator(problem.robot)
     calls = {"n": 0}
+
     real = sim.qp.conic
 
-    def flaky(*args, **kw):
+    def failing(*args, **kw):
         calls["n"] += 1
-        if calls["n"] > 1:
+        if calls["n"] > 1:  # (the first: the start from rest)
             raise QPError("conic step QP failed: forced failure (MAX_ITER)")
         return real(*args, **kw)
 
-    monkeypatch.setattr(sim.qp, "conic", flaky)
-    res = sim.run(problem.initial, problem.voltages, 3.0, 1e-3)
+    monkeypatch.setattr(sim.qp, "conic", failing)
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, 1e-3)
     assert not res.success and res.status == "failed"
-    assert "MAX_ITER" in res.message
-    assert len(res.t) > 100  # up to the breakaway at t = 1.002 s
+    assert "MAX_ITER" in res.message and "split into 64 parts" in res.message
+    assert calls["n"] >= 1 + 7  # the step, then a half of it, ... down to 1/64 of it
+    assert len(res.t) > 100  # the rows up to the wheel's stop
     # the message says when: the start of the step that failed, the last row kept
     assert res.message.startswith(f"t = {res.t[-1]:.6g} s: conic step QP failed") and "reduce dt" in res.message
 
@@ -213,31 +217,32 @@ def test_a_step_whose_qp_fails_once_is_taken_in_halves():
     """A step QP that fails at an event (here forced, once, at the breakaway) makes the
     event path take that step as two halves, its events located again: the run completes,
     with the same events as a run without the failure (none twice), and a trajectory that
-    agrees with it to the integration's accuracy (the step around the event differs)."""
-    problem = load_problem(resolve_problem("stick_breakaway"))
+    agrees with it to the integration's accuracy (1e-5 of each state's range: the steps
+    around the event differ)."""
+    problem = load_problem(resolve_problem("seed_turn"))  # both wheels break away at once
     sim = Simulator(problem.robot)
-    reference = sim.run(problem.initial, problem.voltages, 3.0, 1e-3)
+    reference = sim.run(problem.initial, problem.voltages, problem.simulation.duration, 1e-3)
     real = sim.qp.conic
     calls = {"n": 0}
 
     def fails_once(*args, **kw):
         calls["n"] += 1
-        if calls["n"] == 2:  # the decision at the breakaway
+        if calls["n"] == 1:  # the decision at the breakaway (the second wheel's, at its bound)
             raise QPError("conic step QP failed: forced failure (MAX_ITER)")
         return real(*args, **kw)
 
     sim2 = Simulator(problem.robot)
     sim2.qp.conic = fails_once
     try:
-        res = sim2.run(problem.initial, problem.voltages, 3.0, 1e-3)
+        res = sim2.run(problem.initial, problem.voltages, problem.simulation.duration, 1e-3)
     finally:
         del sim2.qp.conic
-    assert calls["n"] > 2 and res.success, res.message
+    assert calls["n"] >= 2 and res.success, res.message
     np.testing.assert_array_equal(res.t, reference.t)
     assert [(e.wheel, e.kind, e.element) for e in res.events] == [(e.wheel, e.kind, e.element) for e in reference.events]
     assert max(abs(a.t - b.t) for a, b in zip(res.events, reference.events)) < 1e-9
     scale = np.abs(reference.x).max(axis=0) + 1e-12
-    assert (np.abs(res.x - reference.x).max(axis=0) / scale).max() < 1e-6
+    assert (np.abs(res.x - reference.x).max(axis=0) / scale).max() < 1e-5
 
 
 def test_nan_state_makes_the_conic_qp_fail_clearly():

@@ -50,6 +50,11 @@ class SimulationError(RuntimeError):
     """The simulation stopped: the message says when, which quantity and the likely cause."""
 
 
+HOLD_MARGIN = 1e-6
+""":meth:`Simulator.decide` holds every candidate without the conic QP when the forces that
+would hold them are all within this fraction inside their bounds (the QP's own test is
+1e-9 inside: the two cannot decide apart by rounding)."""
+
 MAX_SPLITS = 6
 """How many times the event path halves a step in which the step QP fails at an event
 (its active-set solver at its iteration limit, as a step too coarse for fast friction
@@ -392,6 +397,15 @@ class Simulator:
             return held, sg
         N = self.loads(x, xr, t)
         bound = self._bounds(x, xr, t, N)
+        # every candidate held: the KKT solve of that state gives the forces that hold
+        # them; all well inside their bounds, that state is the conic QP's solution (its
+        # optimality conditions hold, and a margin far above rounding keeps the decision
+        # the QP's), and the QP is not needed
+        trial = held.copy()
+        trial[cand] = 1.0
+        holding = self._forces(x, xr, (trial, sg), t, N)
+        if all(abs(holding[e]) < bound[e] * (1.0 - HOLD_MARGIN) for e in np.flatnonzero(cand)):
+            return trial, sg
         contacts = (held[2:] == 1.0) if self.slip_model else None
         sol = self.qp.conic(
             x, self.p, N, cand[:2], sg[:2],
