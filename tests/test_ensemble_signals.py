@@ -230,7 +230,7 @@ def test_workers_that_keep_dying_stop_the_ensemble(long_problem, tmp_path):
     assert "LOST True" in proc.stdout
 
 
-def _group(pgid: int) -> list[int]:
+def process_group(pgid: int) -> list[int]:
     """The processes of process group ``pgid`` (zombies too), from /proc."""
     out = []
     for entry in Path("/proc").iterdir():
@@ -257,5 +257,5 @@ def test_a_finished_ensemble_leaves_no_process_not_even_a_zombie(tmp_path):
     )
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 0, err
-    assert _group(proc.pid) == []
+    assert process_group(proc.pid) == []
     assert (tmp_path / "out" / "ensemble_peaks.png").is_file()

@@ -24,6 +24,7 @@ from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
 from gaussopt.simulation.ensemble import realisation_seed
 
+from test_ensemble_signals import process_group
 from test_track import CIRCLE
 
 SUBPROCESS_TIMEOUT_S = 300
@@ -363,13 +364,5 @@ def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
     assert err.strip() == "", err
-    group = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == proc.pid:
-                group.append(int(entry.name))
+    group = process_group(proc.pid)
     assert group == []

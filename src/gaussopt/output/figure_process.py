@@ -125,10 +125,12 @@ class FigureProcess:
 
     def draw(self, kind: str, **inputs: Any) -> list[Path] | None:
         """Draw the figures of :func:`gaussopt.output.plotting.figure_jobs` (``kind``:
-        ``run``, with ``columns`` and ``outdir``, or ``optimization``, with the arguments of
-        :func:`gaussopt.output.plotting.plot_optimization`) and wait for them:
-        :meth:`submit`, then :meth:`collect`."""
-        if not self.submit(kind, **inputs):
+        ``run``, with ``columns`` and ``outdir``; ``optimization`` or ``ensemble``, with
+        the arguments of :func:`gaussopt.output.plotting.plot_optimization` or
+        :func:`gaussopt.output.plotting.plot_ensemble`) and wait for them: :meth:`submit`,
+        then :meth:`collect`; if they were submitted already, :meth:`collect` only (the
+        same figures: ``inputs`` are not sent again)."""
+        if not self._pending and not self.submit(kind, **inputs):
             return None
         return self.collect()
 

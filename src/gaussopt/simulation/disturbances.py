@@ -532,27 +532,6 @@ class _Iso8608Source:
         self.ref = self._block(0)[0]  # the robot starts at h = 0
         self._cache[0] = self._cache[0] - self.ref
 
-    def _compute_missing(self, first: int, last: int) -> None:
-        """Compute the blocks first ... last that are not kept, each run of consecutive ones
-        in one go (the spline's taps cost per array operation, not per piece: a window
-        that spans four new blocks costs about one block's time)."""
-        blocks, B = self._blocks, self.PIECE_BLOCK
-        b = first
-        while b <= last:
-            if b in blocks:
-                b += 1
-                continue
-            e = b
-            while e + 1 <= last and e + 1 not in blocks and e - b + 1 < self.RUN_BLOCKS:
-                e += 1
-            run = self._compute_pieces(b * B, (e - b + 1) * B)
-            for k in range(b, e + 1):
-                blocks.pop(k, None)
-                blocks[k] = _frozen(run[(k - b) * B : (k - b + 1) * B].copy())[0]
-            while len(blocks) > self.KEPT_BLOCKS:
-                blocks.pop(next(iter(blocks)))
-            b = e + 1
-
     def _block(self, b: int) -> np.ndarray:
         if b in self._cache:
             self._cache[b] = self._cache.pop(b)  # most recent last

@@ -491,7 +491,7 @@ class RunReducer:
             return
         pieces = None
         if reactions is None:
-            road = self.sim.road if self.sim.kind.has_road else None
+            road = self.sim.road
             pieces = road.pieces_at(block.xr[:, 2]) if road is not None else None
             reactions = row_reactions(self.sim, block, pieces)
         series = {**self._series(block, pieces), **reactions}
@@ -1067,14 +1067,16 @@ class EnsembleResult:
                 "title": self.name, "runs": len(self.succeeded), "least": self.least(),
                 "rounding": dict(self.rounding), "window": self.window.describe()}
 
-    def plot(self, outdir, figures: Any = None) -> list:
+    def plot(self, outdir, figures: Any = None, inputs: dict | None = None) -> list:
         """Write ``ensemble_bands.png``, ``ensemble_loads.png`` and ``ensemble_peaks.png``
         into ``outdir``: by ``figures`` (a
         :class:`gaussopt.output.figure_process.FigureProcess`, which draws them at once in
-        three processes) if given and it answers, else here."""
-        inputs = self.figure_inputs(outdir)
+        three processes) if given and it answers, else here. ``inputs``: the
+        :meth:`figure_inputs` of ``outdir``, if made already (the bands' percentiles take
+        1.5 s at 10,000 runs)."""
+        inputs = self.figure_inputs(outdir) if inputs is None else inputs
         if figures is not None:
-            drawn = figures.collect() if figures.pending else figures.draw("ensemble", **inputs)
+            drawn = figures.draw("ensemble", **inputs)
             if drawn is not None:
                 return drawn
         from ..output import plotting  # matplotlib only when plotting
@@ -1286,8 +1288,9 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
     process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
     handed them first so that they are drawn while the tables are written."""
     out = Path(outdir)
-    if figures is not None and plots and ens.succeeded:
-        figures.submit("ensemble", **ens.figure_inputs(out))
+    inputs = ens.figure_inputs(out) if plots and ens.succeeded else None
+    if figures is not None and inputs is not None:
+        figures.submit("ensemble", **inputs)
     cols = ens.runs_columns()
     names = list(cols)
 
@@ -1304,11 +1307,11 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
 
     paths = [
         atomic_write(out / "runs.csv", write_runs),
-        write_csv(out / "ensemble.csv", ens.band_columns()),
+        write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
         write_json(out / "ensemble.json", ens.summary()),
     ]
-    if plots and ens.succeeded:
-        paths += ens.plot(out, figures)
+    if inputs is not None:
+        paths += ens.plot(out, figures, inputs)
     return paths
 
 

@@ -580,7 +580,7 @@ class RunWriter:
         here."""
         if self.figures is not None:
             figures, self.figures = self.figures, None
-            drawn = figures.collect() if figures.pending else figures.draw("run", columns=columns, outdir=self.out)
+            drawn = figures.draw("run", columns=columns, outdir=self.out)
             if drawn is not None:
                 return drawn
         from ..output import plotting  # matplotlib only when plotting

@@ -372,6 +372,11 @@ class Simulator:
         _, lam, lam_f, _, _ = self._ev.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
         return np.concatenate([lam_f, lam[6:9]])
 
+    def _holding(self, x, xr, mode, t) -> tuple[np.ndarray, np.ndarray]:
+        """(:meth:`_bounds`, :meth:`_forces`) at a state, from one evaluation of its loads."""
+        N = self.loads(x, xr, t)
+        return self._bounds(x, xr, t, N), self._forces(x, xr, mode, t, N)
+
     def _velocities(self, x) -> np.ndarray:
         """Velocities of the five friction elements: spin rates and slip velocities."""
         res = self._ev.constraint_residual(x, self.p)[0]  # lat, long1, long2
@@ -421,21 +426,20 @@ class Simulator:
                 sg[e] = -math.copysign(1.0, force[e])
         return held, sg
 
-    def _event_value(self, kind, e, x, xr, mode, t):
-        """Signed event function: positive before the event, negative after."""
+    def _event_value(self, kind, e, x, xr, mode, t, holding=None):
+        """Signed event function: positive before the event, negative after (``holding``:
+        the state's :meth:`_holding`, if known)."""
         if kind == "kink":  # e = (the kink's distance, +1 crossing it forward, -1 backward)
             return e[1] * (e[0] - xr[2])
         if kind == "stop":
             return mode[1][e] * self._velocities(x)[e]
-        N = self.loads(x, xr, t)
-        return self._bounds(x, xr, t, N)[e] - abs(self._forces(x, xr, mode, t, N)[e])
+        bound, force = self._holding(x, xr, mode, t) if holding is None else holding
+        return bound[e] - abs(force[e])
 
-    def _locate(self, kind, e, x0, xr0, U, mode, h, t0, recall: "_Recall | None" = None):
-        """Step length in (0, h] at which the event function crosses zero (Illinois).
-        ``recall``: what the searches of the same step computed so far (see
-        :class:`_Recall`)."""
-        if recall is None:
-            recall = _Recall(self, x0, xr0, U, mode, t0)
+    def _locate(self, kind, e, h, recall: "_Recall"):
+        """Step length in (0, h] at which the event function of (kind, e) crosses zero
+        (Illinois), along the steps of ``recall`` (:class:`_Recall`: the step's start and
+        what the searches of the same step computed so far)."""
         a, b = 0.0, h
         fa = recall.value(kind, e, 0.0)
         fb = recall.value(kind, e, h)
@@ -484,8 +488,7 @@ class Simulator:
                     out.append(("stop", e))
             else:
                 if force is None:
-                    N = self.loads(xn, xrn, t)
-                    force, bound = self._forces(xn, xrn, mode, t, N), self._bounds(xn, xrn, t, N)
+                    bound, force = self._holding(xn, xrn, mode, t)
                 if abs(force[e]) > bound[e]:
                     out.append(("break", e))
         return out
@@ -543,7 +546,7 @@ class Simulator:
                 return xn, xrn, mode, energy + dE
             recall = _Recall(self, x, xr, U, mode, t)
             recall.seed(remaining, xn, xrn)
-            located = [(self._locate(kind, e, x, xr, U, mode, remaining, t, recall), kind, e) for kind, e in pending]
+            located = [(self._locate(kind, e, remaining, recall), kind, e) for kind, e in pending]
             h_ev, kind, e = min(located)
             if h_ev > 0.0:
                 x, xr, dE = self._step_energy(x, xr, U, mode, h_ev, t)
@@ -884,10 +887,9 @@ class _Recall:
         key = (x.tobytes(), xr.tobytes(), piece)
         hit = self._values.get(c)
         if hit is None or hit[0] != key:
-            N = sim.loads(x, xr, t)
-            hit = (key, sim._bounds(x, xr, t, N), sim._forces(x, xr, self.mode, t, N))
+            hit = (key, sim._holding(x, xr, self.mode, t))
             self._values[c] = hit
-        return hit[1][e] - abs(hit[2][e])
+        return sim._event_value(kind, e, x, xr, self.mode, t, hit[1])
 
 
 class _Watch:
