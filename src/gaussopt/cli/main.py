@@ -9,6 +9,7 @@ Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 import gaussopt
@@ -117,4 +118,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run() -> None:  # pragma: no cover - the console-script entry point
-    sys.exit(main(sys.argv[1:]))
+    code = main(sys.argv[1:])
+    # the command is over and its outputs say how it ended: a Ctrl-C or SIGTERM that lands
+    # now, while the interpreter shuts down, must not kill it with another exit status
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    sys.exit(code)
