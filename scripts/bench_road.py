@@ -238,7 +238,8 @@ def section_step(rounds: int) -> dict:
     from gaussopt.problem.robot import default_robot
     from gaussopt.problem.specs import BumpsSpec
     from gaussopt.simulation.disturbances import bumps_road
-    from gaussopt.simulation.simulator import FLAT_TABLE, get_model, initial_vector
+    from gaussopt.model.cache import get_model
+    from gaussopt.simulation.simulator import FLAT_TABLE, initial_vector
     from gaussopt.simulation.steploop import CHUNK, compiled_chunk
     from gaussopt.problem import InitialState
 

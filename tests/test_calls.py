@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gaussopt.model.calls import BufferedFunction
-from gaussopt.simulation.simulator import get_model
+from gaussopt.model.cache import get_model
 
 
 def _random_inputs(fn: ca.Function, rng) -> list[np.ndarray]:

@@ -17,7 +17,8 @@ from gaussopt.problem.robot import PARAM_NAMES, default_robot
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolve_problem
 from gaussopt.problem.specs import BumpsSpec
 from gaussopt.simulation.disturbances import TableRoad, bumps_road
-from gaussopt.simulation.simulator import Simulator, get_model
+from gaussopt.model.cache import get_model
+from gaussopt.simulation.simulator import Simulator
 
 gs = importlib.import_module("gaussopt.simulation.steploop")
 

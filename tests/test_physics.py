@@ -649,7 +649,7 @@ def test_nullspace_step_equals_kkt_step(psi, V, Om, i1, i2):
     constraints) takes the same step as the KKT-based step, with and without a moving
     payload."""
     from gaussopt.problem.robot import PARAM_NAMES
-    from gaussopt.simulation.simulator import get_model
+    from gaussopt.model.cache import get_model
 
     for payload in (False, True):
         m = get_model(2, payload)

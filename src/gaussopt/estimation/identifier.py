@@ -69,7 +69,8 @@ from ..problem.sections import robot_value
 from ..problem.specs import IDENTIFIABLE, InitialState, Problem
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
-from ..simulation.simulator import Simulator, get_model
+from ..model.cache import get_model
+from ..simulation.simulator import Simulator
 from .log import MeasuredLog, read_log
 from .result import IdentifyResult
 

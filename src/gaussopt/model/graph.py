@@ -275,7 +275,7 @@ class ModelKind:
 
     def build(self) -> Model:
         """:func:`build_model` of this kind (a new model: see
-        :func:`gaussopt.simulation.simulator.get_model` for the one of the process)."""
+        :func:`gaussopt.model.cache.get_model` for the one of the process)."""
         return build_model(self.road_points, self.payload, self.uniform)
 
 

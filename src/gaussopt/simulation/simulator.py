@@ -33,6 +33,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..model.cache import get_model
 from ..model.calls import shared
 from ..model.compiled import compiled_by_source
 from ..model.graph import NPOWER, ROAD_WINDOW, Model, ModelKind
@@ -77,20 +78,6 @@ def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     c, s = math.cos(init.psi), math.sin(init.psi)
     qd = [init.V * c, init.V * s, init.Omega, (init.V + l * init.Omega) / r, (init.V - l * init.Omega) / r]
     return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
-
-
-_MODELS: dict[ModelKind, Model] = {}
-
-
-def get_model(road_points: int = 2, payload: bool = False, uniform: bool = True) -> Model:
-    """The model, built once per process: flat (``road_points = 2``) or reading road windows
-    of ``road_points`` pieces (:data:`gaussopt.model.graph.ROAD_WINDOW` for the simulator),
-    with equally spaced breakpoints (``uniform``, a sampled road) or not (a table); with a
-    moving payload or not."""
-    kind = ModelKind(road_points, payload, uniform)
-    if kind not in _MODELS:
-        _MODELS[kind] = kind.build()
-    return _MODELS[kind]
 
 
 FLAT_TABLE = (np.array([-1e9, 1e9]), np.zeros(2))
