@@ -1,8 +1,12 @@
 """The model stage: the robot as bodies and constraints in CasADi, Gauss's measure of
 constraint Z (eq. 5), and the step QP, built once into named Functions.
 
-- :mod:`.graph`: bodies, constraints, Z, the closed-form KKT solve, the RK4 step
-  (:func:`build_model` -> :class:`Model`);
+- :mod:`.graph`: the build of the model's Functions (:func:`build_model` -> :class:`Model`)
+  from its parts:
+- :mod:`.bodies`: coordinates, positions, masses, constraints, kinematics, projection;
+- :mod:`.kkt`: Gauss's Z (eq. 5), the step QP and its closed-form KKT solve;
+- :mod:`.road`: the road of eq. 17 (loads, windows of pieces, the staged road step);
+- :mod:`.integrator`: the classical RK4 step;
 - :mod:`.qp`: the step QP as a ``casadi.conic`` problem with the friction bounds
   (:class:`GaussQP`);
 - :mod:`.loop`: the body of the simulator's compiled step loop and its specialisation;
