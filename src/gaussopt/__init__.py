@@ -12,6 +12,9 @@ The stages, each a subpackage (see ARCHITECTURE.md): :mod:`gaussopt.problem` (pr
 files as plain data), :mod:`gaussopt.model` (the CasADi graph and the step QP),
 :mod:`gaussopt.simulation`, :mod:`gaussopt.optimal` and :mod:`gaussopt.output`.
 
+``gaussopt.clear_caches()`` empties every in-memory cache of the process (models, loaded
+libraries, graphs; :mod:`gaussopt.model.cache`).
+
 The names below are imported when first used (PEP 562), so that ``import gaussopt`` and
 a command that needs one stage (``gaussopt simulate`` needs no optimiser) do not pay for
 the others.
@@ -20,6 +23,7 @@ the others.
 from __future__ import annotations
 
 _HOMES = {
+    "clear_caches": "model",
     "OptimizeResult": "optimal", "optimize": "optimal",
     "Motors": "problem", "Platform": "problem", "Problem": "problem", "ProblemError": "problem",
     "Robot": "problem", "Wheels": "problem", "default_robot": "problem", "load_problem": "problem",
@@ -36,7 +40,9 @@ def __getattr__(name: str):
     home = _HOMES.get(name)
     if home is None:
         raise AttributeError(f"module 'gaussopt' has no attribute {name!r}")
-    if home == "optimal":
+    if home == "model":
+        from . import model as stage
+    elif home == "optimal":
         from . import optimal as stage
     elif home == "problem":
         from . import problem as stage
