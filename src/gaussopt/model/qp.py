@@ -98,7 +98,7 @@ class GaussQP:
             "gauss_conic", plugin,
             {"h": ca.Sparsity.dense(nx, nx), "a": ca.Sparsity.dense(nj + 2 * NELEM, nx)}, opts,
         )
-        # called through their buffers: no DM conversions (see gaussopt.calls)
+        # called through their buffers: no DM conversions (see gaussopt.model.calls)
         self._conic = BufferedFunction(self._solver)
         self._kkt = shared(kkt)
         self._qp_slip = shared(qp_slip)

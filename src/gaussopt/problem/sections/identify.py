@@ -24,6 +24,7 @@ from ..schema import (
 )
 from ..specs import IDENTIFIABLE, INITIAL_STATE_MODES, LOG_HOLDS, LOG_MEASURABLE, SCHEMES, IdentifySpec
 
+
 def _names(allowed: tuple[str, ...], what: str) -> Custom:
     """A non-empty list of distinct names, each one of ``allowed``."""
     one = what[:-1] if what.endswith("s") else what

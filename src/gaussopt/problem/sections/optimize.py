@@ -9,6 +9,7 @@ from typing import Any
 from ..schema import ABSENT, EMPTY, Choice, Ctx, Integer, Number, Options, ProblemError, Record
 from ..specs import FINAL_KEYS, GUESSES, HOLDS, SCHEMES, OptimizeSettings, TargetSpec, Weights
 
+
 def _optimize(v: dict[str, Any], ctx: Ctx) -> OptimizeSettings:
     if v["scheme"] == "hermite_simpson" and "degree" in ctx.node and v["degree"] != 3:
         raise ctx.expected("degree", "3 or no degree (Hermite-Simpson is cubic)")

@@ -20,6 +20,7 @@ from .robot import ROBOT
 from .simulation import INITIAL, NAME, SEED, SIMULATION, VOLTAGES
 from .target import TARGET
 
+
 @dataclass(frozen=True)
 class _Section:
     """A top-level section: its node (or a parser ``(node, src, path) -> value``)."""

@@ -14,6 +14,7 @@ import numpy as np
 from ..robot import Motors, Platform, Robot, Wheels, motor_constant_from_datasheet
 from ..schema import ABSENT, EMPTY, Ctx, Number, ProblemError, Record, missing
 
+
 def _platform(v: dict[str, Any], ctx: Ctx) -> Platform:
     if not v["com_offset"] < v["wheelbase"]:
         raise ctx.expected(
