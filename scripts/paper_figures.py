@@ -46,7 +46,8 @@ from matplotlib.figure import Figure
 from gaussopt.output.scene import make_run
 from gaussopt.output.animation import snapshots_figure
 from gaussopt.output.files import atomic_write, save_figure
-from gaussopt.output.plotting import DPI, FIGSIZE, path_figure
+from gaussopt.output.figures.common import DPI, FIGSIZE
+from gaussopt.output.figures.run import path_figure
 from gaussopt.problem import (
     Problem, ProblemError, load_problem, parse_problem, resolve_problem, shipped_problems,
 )

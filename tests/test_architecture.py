@@ -121,7 +121,7 @@ def test_the_reader_finds_imports():
     assert "gaussopt.model.graph" in edges["gaussopt.simulation.simulator"]
     assert "gaussopt.problem.robot" in edges["gaussopt.problem.specs"]
     # matplotlib is imported only when plotting: a deferred import, still an edge
-    assert "gaussopt.output.plotting" in edges["gaussopt.simulation.result"]
+    assert "gaussopt.output.figures.run" in edges["gaussopt.simulation.result"]
     fake = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert _cycles(fake) == [["a", "b", "c"]]
 

@@ -1,5 +1,5 @@
 """The figures drawn by forked processes (gaussopt.output.figure_process) against the same
-figures drawn in the process (plotting.plot_run): the same files byte for byte; a file that
+figures drawn in the process (figures.run.plot_run): the same files byte for byte; a file that
 cannot be written is the same OSError; a child that dies costs the figures nothing (the
 caller draws them); the children are reaped and ignore Ctrl-C.
 
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from gaussopt.cli import main
-from gaussopt.output import plotting
+from gaussopt.output.figures.run import plot_run
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 
@@ -61,7 +61,7 @@ PRELUDE = """
 
 def test_forked_figures_are_the_in_process_figures_byte_for_byte(tmp_path):
     cols_path = _columns(tmp_path)
-    expected = plotting.plot_run(dict(np.load(cols_path)), tmp_path / "here")
+    expected = plot_run(dict(np.load(cols_path)), tmp_path / "here")
     got = _python(PRELUDE + """
     fp = FigureProcess.start()
     assert fp is not None, "no fork in a fresh interpreter"
@@ -90,7 +90,7 @@ def test_a_file_that_cannot_be_written_is_the_childs_oserror(tmp_path, monkeypat
     """, tmp_path)
     monkeypatch.chdir(tmp_path)  # the same relative file names in the messages
     with pytest.raises(OSError) as here:
-        plotting.plot_run(dict(np.load("cols.npz")), "blocked")
+        plot_run(dict(np.load("cols.npz")), "blocked")
     # the same error, named after whichever figure its process tried first
     form = re.compile(r"blocked/(path|speeds|electrical|road)\.png: cannot write it \(File exists\)")
     assert got["type"] == type(here.value).__name__

@@ -386,7 +386,7 @@ def test_full_disk_in_parquet(tmp_path, monkeypatch, capsys):
 
 
 def test_full_disk_for_the_figures_keeps_the_tables(tmp_path, monkeypatch, capsys):
-    from gaussopt.output import plotting
+    from gaussopt.output.figures import run as plotting
 
     real = plotting.save_figure
     n = []

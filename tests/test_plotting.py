@@ -1,5 +1,5 @@
 """Figures: valid PNGs of the right size from a synthetic circular run, headless, and
-matplotlib confined to gaussopt.plotting (never pyplot)."""
+matplotlib confined to gaussopt.output.figures and the animation (never pyplot)."""
 
 from __future__ import annotations
 
@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import gaussopt.output.plotting as plotting
-from gaussopt.output.plotting import (
-    DPI, FIGSIZE, heading_mark_indices, path_figure, plot_electrical, plot_path, plot_run, plot_speeds,
+import gaussopt
+from gaussopt.output.figures.common import DPI, FIGSIZE, heading_mark_indices
+from gaussopt.output.figures.run import (
+    electrical_figure, path_figure, plot_electrical, plot_path, plot_run, plot_speeds, speeds_figure,
 )
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-SRC_DIR = Path(plotting.__file__).resolve().parents[2]
+SRC_DIR = Path(gaussopt.__file__).resolve().parents[1]
 """The directory holding the gaussopt package (src/, or site-packages when installed)."""
 
 
@@ -116,10 +117,10 @@ def test_heading_marks_point_along_psi() -> None:
 
 
 def test_speeds_and_electrical_labels(tmp_path: Path) -> None:
-    fig_s = plotting.speeds_figure(circle_run())
+    fig_s = speeds_figure(circle_run())
     assert [ax.get_ylabel() for ax in fig_s.axes] == ["V [m/s]", "Omega [rad/s]"]
     assert fig_s.axes[1].get_xlabel() == "t [s]"
-    fig_e = plotting.electrical_figure(circle_run())
+    fig_e = electrical_figure(circle_run())
     ax_i, ax_u = fig_e.axes
     assert ax_i.get_ylabel() == "current [A]" and ax_u.get_ylabel() == "voltage [V]"
     assert [t.get_text() for t in ax_i.get_legend().get_texts()] == [
@@ -164,13 +165,13 @@ def test_missing_or_ragged_columns_are_reported(tmp_path: Path) -> None:
 
 
 def test_plotting_never_imports_pyplot(tmp_path: Path) -> None:
-    """In a fresh interpreter: importing gaussopt.plotting and writing all figures loads
+    """In a fresh interpreter: importing the run's figures and writing them all loads
     matplotlib but not matplotlib.pyplot (so no GUI backend can be selected)."""
     code = textwrap.dedent(
         f"""
         import sys
         import numpy as np
-        import gaussopt.output.plotting as plotting
+        import gaussopt.output.figures.run as plotting
         assert "matplotlib" in sys.modules
         t = np.linspace(0.0, 1.0, 11)
         cols = {{k: t.copy() for k in
@@ -204,12 +205,14 @@ def _imports_matplotlib(source: str) -> bool:
     return False
 
 
-def test_matplotlib_lives_in_plotting_only() -> None:
+def test_matplotlib_lives_in_the_figures_only() -> None:
     package = SRC_DIR / "gaussopt"
+    figures = package / "output" / "figures"
     offenders = [
         p.name
         for p in sorted(package.rglob("*.py"))
-        if p.name not in ("plotting.py", "animation.py") and _imports_matplotlib(p.read_text(encoding="utf-8"))
+        if p.parent != figures and p != package / "output" / "animation.py"
+        and _imports_matplotlib(p.read_text(encoding="utf-8"))
     ]
     assert offenders == []
-    assert _imports_matplotlib((package / "output" / "plotting.py").read_text(encoding="utf-8"))
+    assert _imports_matplotlib((figures / "common.py").read_text(encoding="utf-8"))

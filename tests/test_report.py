@@ -206,7 +206,7 @@ def test_write_report_result(run_dir: Path) -> None:
 
 
 def test_stuck_intervals() -> None:
-    from gaussopt.output.plotting import stuck_intervals
+    from gaussopt.output.figures.reactions import stuck_intervals
 
     t = np.arange(8) * 0.5
     assert stuck_intervals(t, np.zeros(8)) == []
@@ -215,7 +215,7 @@ def test_stuck_intervals() -> None:
 
 
 def test_reaction_figures_have_labelled_axes(run_dir: Path) -> None:
-    from gaussopt.output.plotting import gauss_figure, reactions_figure
+    from gaussopt.output.figures.reactions import gauss_figure, reactions_figure
 
     traj, reac = read_csv(run_dir / "trajectory.csv"), read_csv(run_dir / "reactions.csv")
     fig = reactions_figure(traj, reac)

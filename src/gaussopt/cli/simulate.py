@@ -237,7 +237,7 @@ def _ensemble(args) -> int:
         if figures is None and not args.no_plots and args.runs > 1 and (
                 args.scheduler is not None or (args.workers or available_cpus()) > 1):
             # this process waits while the workers run: it imports matplotlib meanwhile
-            threading.Thread(target=importlib.import_module, args=("gaussopt.output.plotting",), daemon=True).start()
+            threading.Thread(target=importlib.import_module, args=("gaussopt.output.figures.run",), daemon=True).start()
         return _ensemble_run(args, path, out, window, timeout, figures)
 
 

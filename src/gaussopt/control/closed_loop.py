@@ -348,9 +348,9 @@ class TrackWriter:
         if plots and kt.last is not None and closed is not None and closed.rows_total > 1:
             t1 = time.perf_counter()
             files += result.plot(self.out, closed=kt.columns(), open_loop=self.keep_o.columns())
-            from ..output import plotting  # matplotlib only when plotting
+            from ..output.figures.run import plot_run  # matplotlib only when plotting
 
-            files += plotting.plot_run(kt.columns(), self.out)
+            files += plot_run(kt.columns(), self.out)
             result.timings["plots"] = time.perf_counter() - t1
         files.append(write_json(self.out / "summary.json", result.summary()))
         return files
@@ -467,7 +467,7 @@ class TrackResult:
         """Write the tracking figures into ``outdir``: ``tracking_path.png`` (closed and open
         loop against the target), ``tracking_error.png``, ``control_voltages.png`` and
         ``solve_times.png``."""
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.tracking import plot_tracking  # matplotlib only when plotting
 
         if closed is None:
             closed = self.columns()
@@ -479,7 +479,7 @@ class TrackResult:
         if self.plan is not None:
             tt = np.linspace(0.0, self.plan.duration, 2001)
             target = self.plan.reference(tt)
-        return plotting.plot_tracking(
+        return plot_tracking(
             closed, open_loop, {**self.log.columns(), "success": np.array(self.log.success)}, outdir,
             target_xy=target, period=self.control.period, controller=self.controller,
             voltage_bound=self.plan.voltage_bound if self.plan is not None else None,

@@ -202,9 +202,9 @@ class TrackEnsemble:
 
         paths = [atomic_write(out / "runs.csv", write_runs), write_json(out / "ensemble.json", self.summary())]
         if plots and self.succeeded:
-            from ..output import plotting  # matplotlib only when plotting
+            from ..output.figures.tracking import plot_track_ensemble  # matplotlib only when plotting
 
-            paths.append(plotting.plot_track_ensemble(
+            paths.append(plot_track_ensemble(
                 {k: self.column(k) for k in ("rms_m", "max_m", "open_loop_rms_m", "open_loop_max_m")},
                 out / "ensemble_errors.png", title=self.name, controller=self.controller))
         return paths

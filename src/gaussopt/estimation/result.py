@@ -167,10 +167,10 @@ class IdentifyResult:
     # ---- files ---------------------------------------------------------------------------
     def plot(self, outdir) -> list[Path]:
         """Write the figures (measured against fitted, residuals, reactions) into ``outdir``."""
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.identify import plot_identify  # matplotlib only when plotting
 
-        return plotting.plot_identify(self.columns(), self.reactions, list(self.measured),
-                                      dict(self.settings.noise), outdir)
+        return plot_identify(self.columns(), self.reactions, list(self.measured),
+                             dict(self.settings.noise), outdir)
 
     def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
         """Write ``trajectory.csv``, ``reactions.csv``, ``identified.yaml``, ``summary.json``

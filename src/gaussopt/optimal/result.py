@@ -202,9 +202,9 @@ class OptimizeResult:
             drawn = figures.draw("optimization", **inputs)
             if drawn is not None:
                 return drawn
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.optimization import plot_optimization  # matplotlib only when plotting
 
-        return plotting.plot_optimization(**inputs)
+        return plot_optimization(**inputs)
 
     def save(self, outdir: str | Path, plots: bool = True, figures: Any = None) -> list[Path]:
         """Write ``voltages.csv``, ``trajectory.csv``, ``reactions.csv`` (the reactions on

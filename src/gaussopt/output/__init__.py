@@ -2,8 +2,9 @@
 
 - :mod:`.files`: atomic CSV, JSON and figure files, streamed CSV, :func:`read_csv`;
 - :mod:`.folders`: reading back the folders this tool writes;
-- :mod:`.plotting`: the figures (with :mod:`.animation`, the only modules that import
-  matplotlib); :mod:`.figure_process` draws a run's figures in forked processes;
+- :mod:`.figures`: the figures, one module per kind (with :mod:`.animation`, the only
+  modules that import matplotlib); :mod:`.figure_process` draws a command's figures in
+  forked processes;
 - :mod:`.report`: the HTML and Markdown report of a folder;
 - :mod:`.scene`: what an animation shows (pure numpy), drawn by :mod:`.animation`.
 

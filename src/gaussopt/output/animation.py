@@ -1,11 +1,11 @@
-"""Moving pictures of a run: the animation counterpart of :mod:`gaussopt.plotting`.
+"""Moving pictures of a run: the animation counterpart of :mod:`gaussopt.output.figures`.
 
 :func:`write_animation` draws the platform moving along its path and writes a GIF
 (matplotlib's animation machinery with the Pillow writer) or an MP4 (the ffmpeg writer,
 when ffmpeg is installed). :func:`snapshots_figure` is its static form: the outline drawn
 at regular times along the path (the seed's Fig. 2b).
 
-Besides :mod:`gaussopt.plotting`, this is the only gaussopt module that imports
+Besides :mod:`gaussopt.output.figures`, this is the only gaussopt module that imports
 matplotlib. Like it, it builds :class:`matplotlib.figure.Figure` objects directly and never
 imports ``pyplot``, so it runs headless whatever the backend.
 

@@ -2,16 +2,16 @@
 optimisation (``optimize``) drawn by child processes, beside the work.
 
 matplotlib's import (about 0.3 to 0.45 s) and the drawing of the figures (0.1 to 0.3 s
-each) used to come after the work, in the same process, and added most of a short run's
-time again (and 1 s of a 2.2 s optimisation). A :class:`FigureProcess` is forked when a
+each) would add most of a short run's time again (and 1 s of a 2.2 s optimisation) if they
+came after the work in the same process. A :class:`FigureProcess` is forked when a
 command starts: it imports matplotlib and draws one small figure (fonts, the Agg canvas)
 while the run steps and writes its tables (or IPOPT solves) on the other core. When the rows
 are complete the command hands it what to draw (:meth:`FigureProcess.submit`) and closes its
 tables meanwhile; the figure process forks helpers, and each draws about a third of the work
 (:data:`WAYS`; one figure each for a run), then the command collects the answer
 (:meth:`FigureProcess.collect`). The figures are the ones of
-:func:`gaussopt.output.plotting.figure_jobs` (a run's or an optimisation's), written
-atomically as before, the same files.
+:func:`gaussopt.output.figures.jobs.figure_jobs` (a run's, an optimisation's or an
+ensemble's), written atomically: the same files as drawn in the command's own process.
 
 Where a fork is not safe or not possible (no ``fork`` start method, other threads running
 in the process, an address space limited with ``ulimit -v``), :meth:`FigureProcess.start`
@@ -124,10 +124,10 @@ class FigureProcess:
         return None
 
     def draw(self, kind: str, **inputs: Any) -> list[Path] | None:
-        """Draw the figures of :func:`gaussopt.output.plotting.figure_jobs` (``kind``:
+        """Draw the figures of :func:`gaussopt.output.figures.jobs.figure_jobs` (``kind``:
         ``run``, with ``columns`` and ``outdir``; ``optimization`` or ``ensemble``, with
-        the arguments of :func:`gaussopt.output.plotting.plot_optimization` or
-        :func:`gaussopt.output.plotting.plot_ensemble`) and wait for them: :meth:`submit`,
+        the arguments of :func:`gaussopt.output.figures.optimization.plot_optimization` or
+        :func:`gaussopt.output.figures.ensemble.plot_ensemble`) and wait for them: :meth:`submit`,
         then :meth:`collect`; if they were submitted already, :meth:`collect` only (the
         same figures: ``inputs`` are not sent again)."""
         if not self._pending and not self.submit(kind, **inputs):
@@ -182,15 +182,16 @@ def _serve(conn: Any, parents_end: Any) -> None:
     parents_end.close()  # so that the parent's exit ends our recv
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    from . import plotting
+    from .figures.common import warm_up
+    from .figures.jobs import figure_jobs
 
-    plotting.warm_up()
+    warm_up()
     try:
         kind, inputs = conn.recv()
     except (EOFError, OSError):
         return
     try:
-        jobs = plotting.figure_jobs(kind, **inputs)
+        jobs = figure_jobs(kind, **inputs)
         conn.send(("ok", [str(p) for p in _draw_in_two(jobs, FIGURE_COST.get(kind, {}))]))
     except OSError as err:
         conn.send(("oserror", _portable(err)))

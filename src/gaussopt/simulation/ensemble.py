@@ -1062,7 +1062,7 @@ class EnsembleResult:
         return {"zero_to_rounding": bool(v.size and v.max() < level)}
 
     def figure_inputs(self, outdir) -> dict:
-        """The arguments of :func:`gaussopt.output.plotting.plot_ensemble` by name."""
+        """The arguments of :func:`gaussopt.output.figures.ensemble.plot_ensemble` by name."""
         return {"band_columns": self.band_columns(), "peaks": self.peaks(), "outdir": str(outdir),
                 "title": self.name, "runs": len(self.succeeded), "least": self.least(),
                 "rounding": dict(self.rounding), "window": self.window.describe()}
@@ -1079,9 +1079,9 @@ class EnsembleResult:
             drawn = figures.draw("ensemble", **inputs)
             if drawn is not None:
                 return drawn
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.ensemble import plot_ensemble  # matplotlib only when plotting
 
-        return plotting.plot_ensemble(**inputs)
+        return plot_ensemble(**inputs)
 
 
 def distribution(values: np.ndarray) -> dict[str, float | int]:

@@ -156,9 +156,9 @@ class SimulationResult:
 
     def plot(self, outdir) -> list:
         """Write the standard plots (path, speeds, electrical) into ``outdir``."""
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.run import plot_run  # matplotlib only when plotting
 
-        return plotting.plot_run(self.columns(), outdir)
+        return plot_run(self.columns(), outdir)
 
     def save(self, outdir: str | Path, plots: bool = True, fmt: str | None = None,
              every: int | None = None) -> list[Path]:
@@ -410,7 +410,7 @@ class RowKeeper:
 
 
 def _import_plotting() -> None:
-    from ..output import plotting  # noqa: F401  (matplotlib only when plotting)
+    from ..output.figures import run  # noqa: F401  (matplotlib only when plotting)
 
 
 TABLES = ("trajectory", "reactions")
@@ -583,9 +583,9 @@ class RunWriter:
             drawn = figures.draw("run", columns=columns, outdir=self.out)
             if drawn is not None:
                 return drawn
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.run import plot_run  # matplotlib only when plotting
 
-        return plotting.plot_run(columns, self.out)
+        return plot_run(columns, self.out)
 
     def finish(self, result: SimulationResult, setup_s: float = 0.0,
                stopped: Callable[[], bool] | None = None) -> tuple[dict, list[Path]]:

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ...problem import describe
-from .. import plotting
+from ..figures.ensemble import plot_ensemble
 from .document import (
     Block,
     Heading,
@@ -142,7 +142,7 @@ def ensemble_page(folder: str | os.PathLike[str]) -> Page:
         peaks = {h[: -len("peak_of")]: np.array([float(r[j]) for r in ok])
                  for j, h in enumerate(header) if h.endswith("peak_of")}
         try:
-            drawn += plotting.plot_ensemble(bands, peaks, path, title=name, runs=len(ok))
+            drawn += plot_ensemble(bands, peaks, path, title=name, runs=len(ok))
         except (KeyError, ValueError) as exc:
             notes.append(f"The ensemble figures could not be drawn from the tables ({one_line(exc)}).")
     figures = [(f, t, c) for f, t, c in (

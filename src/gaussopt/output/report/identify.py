@@ -18,7 +18,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import plotting
+from ..figures.identify import plot_identify
+from ..figures.reactions import plot_gauss
 from ..files import read_csv
 from .document import Heading, Image, Page, Paragraph, Table, fmt, is_png
 from .folder import ReportError, one_line
@@ -102,8 +103,8 @@ def draw_figures(run: IdentifyFolder) -> list[Path]:
     """Draw the figures of :data:`FIGURES` that the folder lacks, and ``gauss_Z.png``."""
     folder, drawn = run.path, []
     if not all(is_png(folder / n) for n in ("fit.png", "residuals.png", "reactions.png")):
-        drawn += plotting.plot_identify(run.trajectory, run.reactions, run.measured, run.summary["noise"], folder)
-    drawn.append(plotting.plot_gauss(run.reactions, folder / "gauss_Z.png"))
+        drawn += plot_identify(run.trajectory, run.reactions, run.measured, run.summary["noise"], folder)
+    drawn.append(plot_gauss(run.reactions, folder / "gauss_Z.png"))
     return drawn
 
 

@@ -14,7 +14,9 @@ from typing import Any
 import numpy as np
 
 from ...problem import describe
-from .. import plotting
+from ..figures.common import DPI
+from ..figures.optimization import currents_figure, optimization_path_figure, voltages_figure
+from ..figures.reactions import plot_gauss, plot_reactions
 from ..files import save_figure
 from .document import (
     Block,
@@ -172,21 +174,21 @@ def optimize_page(folder: str | os.PathLike[str]) -> Page:
 
     drawn = []
     figs = {
-        "path.png": lambda: plotting.optimization_path_figure(traj),
-        "voltages.png": lambda: plotting.voltages_figure(knots, hold, s.get("voltage_bound_V")),
-        "currents.png": lambda: plotting.currents_figure(traj, s.get("current_bound_A")),
+        "path.png": lambda: optimization_path_figure(traj),
+        "voltages.png": lambda: voltages_figure(knots, hold, s.get("voltage_bound_V")),
+        "currents.png": lambda: currents_figure(traj, s.get("current_bound_A")),
     }
     for fname in OPTIMIZE_FIGURES:
         if not is_png(path / fname):
-            drawn.append(save_figure(figs[fname](), path / fname, dpi=plotting.DPI))
+            drawn.append(save_figure(figs[fname](), path / fname, dpi=DPI))
     images = list(OPTIMIZE_FIGURES)
     if is_png(path / LATERAL_FIGURE):
         images.append(LATERAL_FIGURE)
     if reac is not None:
         zeros = np.zeros(len(traj["t"]))
-        drawn.append(plotting.plot_reactions({"t": traj["t"], "stuck1": zeros, "stuck2": zeros}, reac,
-                                             path / REACTIONS_FIGURE))
-        drawn.append(plotting.plot_gauss(reac, path / GAUSS_FIGURE))
+        drawn.append(plot_reactions({"t": traj["t"], "stuck1": zeros, "stuck2": zeros}, reac,
+                                    path / REACTIONS_FIGURE))
+        drawn.append(plot_gauss(reac, path / GAUSS_FIGURE))
         images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
         images.append(ANIMATION)

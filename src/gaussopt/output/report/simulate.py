@@ -13,7 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import plotting
+from ..figures.reactions import plot_gauss, plot_reactions
+from ..figures.road import plot_road
+from ..figures.run import plot_electrical, plot_path, plot_speeds
+from ..figures.slip import plot_slip
 from .document import (
     Block,
     Heading,
@@ -273,21 +276,20 @@ def simulate_page(folder: str | os.PathLike[str], sections: Sections | None = No
     run = load_run(folder)
     path = run.path
     drawn = []
-    base = {"path.png": plotting.plot_path, "speeds.png": plotting.plot_speeds,
-            "electrical.png": plotting.plot_electrical}
+    base = {"path.png": plot_path, "speeds.png": plot_speeds, "electrical.png": plot_electrical}
     for name in BASE_FIGURES:
         if not is_png(path / name):
             drawn.append(base[name](run.trajectory, path / name))
     images = list(BASE_FIGURES)
-    extra = ((ROAD_FIGURE, ("s", "h", "z"), plotting.plot_road),
-             (SLIP_FIGURE, ("v_slip1", "v_slip2", "v_slip_lat"), plotting.plot_slip))
+    extra = ((ROAD_FIGURE, ("s", "h", "z"), plot_road),
+             (SLIP_FIGURE, ("v_slip1", "v_slip2", "v_slip_lat"), plot_slip))
     for name, needs, draw in extra:
         if all(k in run.trajectory for k in needs):
             if not is_png(path / name):
                 drawn.append(draw(run.trajectory, path / name))
             images.append(name)
-    drawn.append(plotting.plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE))
-    drawn.append(plotting.plot_gauss(run.reactions, path / GAUSS_FIGURE))
+    drawn.append(plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE))
+    drawn.append(plot_gauss(run.reactions, path / GAUSS_FIGURE))
     images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
         images.append(ANIMATION)
