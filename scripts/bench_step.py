@@ -1106,7 +1106,7 @@ def _output_side(ctx, res, rc, out):
     import dataclasses
 
     from gaussopt.model.compiled import compiled
-    from gaussopt.output.files import write_csv
+    from gaussopt.output.tables import write_csv
 
     m = ctx.model
     names = [f.name for f in dataclasses.fields(m) if isinstance(getattr(m, f.name), ca.Function) and f.name != "step"]
@@ -1257,14 +1257,15 @@ t0 = time.perf_counter()
 import casadi
 T["import casadi"] = time.perf_counter() - t0
 t0 = time.perf_counter()
-import gaussopt.cli, gaussopt.simulation, gaussopt.output.files, gaussopt.problem
+import gaussopt.cli, gaussopt.simulation, gaussopt.output.tables, gaussopt.problem
 T["import gaussopt (cli, simulation, output)"] = time.perf_counter() - t0
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.simulation.simulator import Simulator
 from gaussopt.simulation.result import summary
 from gaussopt.model.graph import build_model
 from gaussopt.model.qp import GaussQP
-from gaussopt.output.files import write_csv, write_json
+from gaussopt.output.json_file import write_json
+from gaussopt.output.tables import write_csv
 from gaussopt.simulation.reactions import reaction_columns, energy_balance
 t0 = time.perf_counter()
 pr = load_problem(resolve_problem("seed_turn"))

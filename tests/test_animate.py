@@ -23,7 +23,7 @@ from gaussopt.output.scene import (
     FORCE_ARROW_MAX, AnimationError, Geometry, force_scale, frame_schedule, load_run, make_run, platform_parts, to_world,
 )
 from gaussopt.cli import main
-from gaussopt.output.files import read_csv, write_csv
+from gaussopt.output.tables import read_csv, write_csv
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 
 REPO = Path(__file__).resolve().parents[1]
@@ -452,7 +452,7 @@ def test_paper_figure_4_panels_draw(tmp_path: Path) -> None:
     s = 0.8 * t
     cols = {"t": t, "s": s, "h": 0.01 * np.sin(3 * s), "z": 0.004 * np.sin(3 * s - 0.3),
             "V": 0.8 * (1 - np.exp(-t)), "Omega": np.zeros_like(t)}
-    from gaussopt.output.files import save_figure
+    from gaussopt.output.figures.common import save_figure
 
     for fig, name in ((mod.fig4a(problem, cols), "a.png"), (mod.fig4b(problem, cols, 2.0), "b.png")):
         save_figure(fig, tmp_path / name, dpi=80)

@@ -38,7 +38,7 @@ import gaussopt.optimal
 from gaussopt.cli import main
 from gaussopt.cli.common import LineInPlace, Progress, StopOnSignal, duration_text
 from gaussopt.cli.main import EXAMPLES, parser
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.problem import shipped_problems
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -26,7 +26,7 @@ import yaml
 
 from gaussopt.cli import main
 from gaussopt.optimal import Optimizer
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.output.report import Heading, Page, Paragraph, Table, folder_kind, write_report
 from gaussopt.problem import load_problem, resolve_problem
 

@@ -101,7 +101,7 @@ def test_outputs(reference):
     assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
     assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
     assert all(r[2:4] == ["1", "completed"] for r in rows)
-    from gaussopt.output.files import read_csv
+    from gaussopt.output.tables import read_csv
 
     bands = read_csv(reference / "ensemble.csv")
     for q in ens.BAND_QUANTITIES:
@@ -269,7 +269,7 @@ def test_bad_arguments(problem_file, tmp_path, capsys, args):
 
 
 def test_single_run_takes_the_seed(problem_file, tmp_path):
-    from gaussopt.output.files import read_csv
+    from gaussopt.output.tables import read_csv
 
     assert main(["simulate", str(problem_file), "--out", str(tmp_path / "a"), "--no-plots", "--quiet"]) == 0
     assert main(["simulate", str(problem_file), "--seed", "12345", "--out", str(tmp_path / "b"),
@@ -371,7 +371,7 @@ def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
     """Run k's peaks against the single run of its seed (``simulate --seed``, its
     reactions.csv and trajectory.csv): by default the maxima from the last row before the
     road first rises, and with --peak-window T0:T1 those over [T0, T1]."""
-    from gaussopt.output.files import read_csv
+    from gaussopt.output.tables import read_csv
 
     k = 3
     seed = ens.realisation_seed(SEED, k)
@@ -401,7 +401,7 @@ def test_an_ensemble_with_no_road_is_reduced_too(tmp_path):
     """A payload-only ensemble (load_jump: a flat road, a 30 kg load at t = 2 s), which
     failed every run with KeyError 'z': its runs succeed, the peaks are those of the single
     run's tables from the load's time on, and z, F_susp are 0 (nothing moves the body)."""
-    from gaussopt.output.files import read_csv
+    from gaussopt.output.tables import read_csv
 
     out, single = tmp_path / "ens", tmp_path / "single"
     assert main(["simulate", "load_jump", "--runs", "2", "--seed", "0", "--workers", "1", "--out", str(out),

@@ -139,7 +139,7 @@ def test_figures_handed_over_before_a_table_fails_are_removed(tmp_path):
     import errno, json, multiprocessing, os
     from pathlib import Path
     from gaussopt.cli import main
-    from gaussopt.output import files
+    from gaussopt.output import tables
     real, hit = os.fsync, []
 
     def fsync(fd):
@@ -150,7 +150,7 @@ def test_figures_handed_over_before_a_table_fails_are_removed(tmp_path):
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd)
 
-    files.os.fsync = fsync
+    tables.os.fsync = fsync
     code = main(["simulate", "seed_turn", "--out", "run", "--quiet"])
     print(json.dumps({"code": code, "hit": bool(hit), "children": len(multiprocessing.active_children()),
                       "files": sorted(os.listdir("run"))}))
@@ -205,10 +205,10 @@ def test_start_refuses_where_a_fork_is_not_safe(limited, tmp_path):
     """Another thread running, or an address space limited below what threads need: None."""
     got = _python("""
     import json, resource, threading, time
-    from gaussopt.output import files
+    from gaussopt.output import tables
     from gaussopt.output.figure_process import FigureProcess
     if %s:
-        resource.setrlimit(resource.RLIMIT_AS, (files.ADDRESS_SPACE_FOR_THREADS - 1, resource.RLIM_INFINITY))
+        resource.setrlimit(resource.RLIMIT_AS, (tables.ADDRESS_SPACE_FOR_THREADS - 1, resource.RLIM_INFINITY))
         started = FigureProcess.start()
     else:
         t = threading.Thread(target=time.sleep, args=(2,)); t.start()

@@ -21,7 +21,7 @@ import yaml
 
 from gaussopt.cli import main
 from gaussopt.estimation import read_log
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 
 ROOT = Path(__file__).resolve().parents[1]

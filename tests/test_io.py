@@ -14,9 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussopt.output.files import (
-    atomic_path, atomic_write, read_csv, save_figure, write_csv, write_json,
-)
+from gaussopt.output.atomic import atomic_path, atomic_write
+from gaussopt.output.figures.common import save_figure
+from gaussopt.output.json_file import write_json
+from gaussopt.output.tables import read_csv, write_csv
 
 TRICKY_FLOATS = np.array(
     [0.1 + 0.2, 1e-300, math.pi, -math.e, 5e-324, 1.7976931348623157e308, -0.0, 0.0, 1 / 3, 12.0]
@@ -308,7 +309,7 @@ def test_json_rejects_unserialisable_and_keeps_old_file(tmp_path: Path) -> None:
 
 
 def test_prepare_output_dir_creates_and_refuses(tmp_path):
-    from gaussopt.output.files import OutputError, prepare_output_dir
+    from gaussopt.output.atomic import OutputError, prepare_output_dir
 
     made = prepare_output_dir(tmp_path / "a" / "b")
     assert made.is_dir() and list(made.iterdir()) == []  # the probe file is gone

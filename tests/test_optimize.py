@@ -28,7 +28,7 @@ import yaml
 
 from gaussopt.cli import main
 from gaussopt.optimal.collocation import STATE_NAMES, build_reduced_dynamics, make_scheme
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.model.graph import build_model
 from gaussopt.optimal.optimizer import Optimizer, OptimizeSettings
 from gaussopt.problem import (

@@ -22,10 +22,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gaussopt.cli import main
-from gaussopt.output import files
-from gaussopt.output.files import (
-    TABLE_FORMATS, CsvStream, ParquetStream, format_bytes, read_csv, read_parquet, read_table,
-    table_path, write_csv, write_parquet,
+from gaussopt.output import tables
+from gaussopt.output.atomic import format_bytes
+from gaussopt.output.tables import (
+    TABLE_FORMATS, CsvStream, ParquetStream, read_csv, read_parquet, read_table, table_path, write_csv, write_parquet,
 )
 from gaussopt.problem import parse_problem, resolve_problem
 from gaussopt.problem.specs import OUTPUT_FORMATS
@@ -143,7 +143,7 @@ def test_stream_in_blocks_equals_the_whole_table(tmp_path, fmt, background):
     whole = (write_parquet if fmt == "parquet" else write_csv)(tmp_path / f"w.{fmt}", cols)
     if fmt == "csv":
         assert (tmp_path / "s.csv").read_bytes() == whole.read_bytes()
-    got, ref = read_table(tmp_path, "s"), files.read_table_file(whole)
+    got, ref = read_table(tmp_path, "s"), tables.read_table_file(whole)
     assert list(got) == list(ref)
     for k in ref:
         np.testing.assert_array_equal(_bits(got[k]), _bits(ref[k]))

@@ -26,8 +26,8 @@ import numpy as np
 import pytest
 
 from gaussopt.cli import main
-from gaussopt.output import files
-from gaussopt.output.files import read_table
+from gaussopt.output import atomic, tables
+from gaussopt.output.tables import read_table
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 TIMEOUT_S = 300
@@ -112,13 +112,13 @@ def test_a_signal_whenever_it_lands_leaves_the_summary(tmp_path, monkeypatch, ca
 
         monkeypatch.setattr(result_mod, "reaction_columns", reactions)
     elif moment == "tables":
-        real = files.TableStream.close
+        real = tables.TableStream.close
 
         def close(self):
             once()
             return real(self)
 
-        monkeypatch.setattr(files.TableStream, "close", close)
+        monkeypatch.setattr(tables.TableStream, "close", close)
     elif moment == "figures":  # (drawn by the figure process, or here where it cannot fork)
         real = result_mod.RunWriter._draw
 
@@ -328,7 +328,7 @@ def test_full_disk_while_the_tables_are_written(tmp_path, monkeypatch, capsys, b
     reactions): one line naming the file and the free space, exit 3, no temporary file,
     the half-written tables removed, and summary.json saying the run failed."""
     disk = DiskBudget(budget)
-    monkeypatch.setattr(files.CsvStream, "_write_block", disk.wrap(files.CsvStream._write_block))
+    monkeypatch.setattr(tables.CsvStream, "_write_block", disk.wrap(tables.CsvStream._write_block))
     out = tmp_path / "o"
     code = main(["simulate", "seed_turn", "--out", str(out), "--quiet"])
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
@@ -356,7 +356,7 @@ def test_full_disk_when_a_table_is_made_durable(tmp_path, monkeypatch, capsys):
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd)
 
-    monkeypatch.setattr(files.os, "fsync", fsync)
+    monkeypatch.setattr(tables.os, "fsync", fsync)
     out = tmp_path / "o"
     code = main(["simulate", "seed_turn", "--out", str(out), "--quiet"])
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
@@ -367,7 +367,7 @@ def test_full_disk_when_a_table_is_made_durable(tmp_path, monkeypatch, capsys):
 
 
 def test_full_disk_in_parquet(tmp_path, monkeypatch, capsys):
-    real = files.ParquetStream._write_block
+    real = tables.ParquetStream._write_block
     count = []
 
     def write_block(self, table):
@@ -376,7 +376,7 @@ def test_full_disk_in_parquet(tmp_path, monkeypatch, capsys):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(self, table)
 
-    monkeypatch.setattr(files.ParquetStream, "_write_block", write_block)
+    monkeypatch.setattr(tables.ParquetStream, "_write_block", write_block)
     out = tmp_path / "o"
     assert main(["simulate", "seed_turn", "--out", str(out), "--quiet", "--format", "parquet",
                  "--no-plots", "--every", "1"]) == 3
@@ -394,7 +394,7 @@ def test_full_disk_for_the_figures_keeps_the_tables(tmp_path, monkeypatch, capsy
     def save_figure(fig, path, **kw):  # (in the figure process too: it is forked from here)
         n.append(path)
         if Path(path).name == "speeds.png":
-            raise files.OutputError(f"{path}: cannot write it (No space left on device)")
+            raise atomic.OutputError(f"{path}: cannot write it (No space left on device)")
         return real(fig, path, **kw)
 
     monkeypatch.setattr(plotting, "save_figure", save_figure)
@@ -458,7 +458,7 @@ def test_a_folder_where_not_even_the_summary_fits(tmp_path, monkeypatch, capsys)
     from gaussopt.simulation import result as result_mod
 
     def write_json(path, obj):
-        raise files.OutputError(f"{path}: cannot write it (No space left on device)")
+        raise atomic.OutputError(f"{path}: cannot write it (No space left on device)")
 
     monkeypatch.setattr(result_mod, "write_json", write_json)
     out = tmp_path / "o"

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from gaussopt.cli import EXIT_BAD_INPUT, EXIT_OK, main
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.output.report import ReportError, load_run, write_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 
 from gaussopt.cli import main
 from gaussopt.model.qp import QPError
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.problem import (
     InitialState, ProblemError, VoltageSchedule, load_problem, parse_problem, resolve_problem, shipped_problems,
 )

@@ -19,7 +19,7 @@ import yaml
 
 import gaussopt
 from gaussopt.cli import main
-from gaussopt.output.files import read_csv
+from gaussopt.output.tables import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
 from gaussopt.simulation.ensemble import realisation_seed

@@ -36,7 +36,7 @@ def add_parsers(sub) -> None:
 
 def write_report_of(run_dir: Path, quiet: bool) -> None:
     """Write a folder's report; print where (unless quiet)."""
-    from ..output.files import prepare_output_dir
+    from ..output.atomic import prepare_output_dir
     from ..output.report import ReportError, folder_kind, write_report
 
     try:
@@ -55,7 +55,7 @@ def run_report(args) -> int:
 
 
 def run_animate(args) -> int:
-    from ..output.files import prepare_output_dir
+    from ..output.atomic import prepare_output_dir
     from ..output.scene import AnimationError, load_run
 
     fmt = args.format

@@ -36,7 +36,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
-    from ..output.files import OutputError, prepare_output_dir
+    from ..output.atomic import OutputError, prepare_output_dir
     from ..problem import load_problem, resolve_problem
 
     problem = load_problem(resolve_problem(args.problem))

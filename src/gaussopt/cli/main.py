@@ -94,7 +94,7 @@ def _problem_args(args) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (without the program name); return the exit code."""
     from ..model.qp import QPError
-    from ..output.files import OutputError
+    from ..output.atomic import OutputError
     from ..problem import ProblemError
     from ..simulation.simulator import SimulationError
 

@@ -51,7 +51,7 @@ def run(args) -> int:
 def _optimize(args, figures) -> int:
     """`optimize` (``figures``: the process that draws the figures, or None)."""
     from ..optimal import OptimizeError, Optimizer
-    from ..output.files import prepare_output_dir
+    from ..output.atomic import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
     from ..problem import load_problem, resolve_problem
     from ..problem.specs import nominal_problem, perturbed_sections

@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..output.files import atomic_write
+    from ..output.atomic import atomic_write
     from ..problem.sections import json_schema
 
     text = json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n"

@@ -76,7 +76,8 @@ def run(args) -> int:
 def _one_run(args, figures) -> int:
     """`simulate` of one run (``figures``: the process that draws its figures, or None)."""
     with _setting_up():
-        from ..output.files import OutputError, format_bytes, import_writers, prepare_output_dir
+        from ..output.atomic import OutputError, format_bytes, prepare_output_dir
+        from ..output.tables import import_writers
         from ..problem import load_problem, resolve_problem
         from ..simulation.result import estimate_output, output_settings
         from ..simulation.run import run_problem
@@ -170,7 +171,7 @@ def _memory_limit() -> str:
 
 def _too_big(out: Path, size, free: int, problem) -> str:
     """The one-line refusal of a run whose tables would not fit, with the way out."""
-    from ..output.files import format_bytes
+    from ..output.atomic import format_bytes
     from ..simulation.result import estimate_output
 
     hint = []
@@ -199,7 +200,7 @@ def _ensemble(args) -> int:
     import importlib
     import threading
 
-    from ..output.files import OutputError, prepare_output_dir
+    from ..output.atomic import OutputError, prepare_output_dir
     from ..problem import resolve_problem
     from ..simulation.ensemble import (
         EnsembleError,

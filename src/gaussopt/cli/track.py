@@ -39,7 +39,8 @@ def run(args) -> int:
 
     from ..control.closed_loop import Tracker
     from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
-    from ..output.files import OutputError, prepare_output_dir, write_json
+    from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.json_file import write_json
     from ..problem import load_problem, resolve_problem
     from ..problem.schema import MAX_STEPS
     from ..problem.specs import ControlSpec, OptimizeSettings, nominal_problem, perturbed_sections

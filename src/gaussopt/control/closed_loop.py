@@ -37,7 +37,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..output.files import FLOAT_FORMAT, CsvStream, atomic_write, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import FLOAT_FORMAT, CsvStream
 from ..problem.specs import (
     NOISE_KEYS, ControlSpec, OptimizeSettings, Problem, SimulationSettings, VoltageSchedule,
     nominal_problem, perturbed_sections,

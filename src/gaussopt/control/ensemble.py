@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from ..output.files import FLOAT_FORMAT, atomic_write, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import FLOAT_FORMAT
 from ..problem.specs import ControlSpec, Problem
 from ..simulation.ensemble import available_cpus, distribution, realisation_seed, stop_resource_tracker
 from .closed_loop import Tracker

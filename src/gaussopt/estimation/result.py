@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..output.files import atomic_write, write_csv, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import write_csv
 from ..problem.robot import Robot
 from ..problem.schema import MAX_FILE_BYTES
 from ..problem.specs import LOG_UNITS, IdentifySpec

@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from ..output.files import write_csv, write_json
+from ..output.json_file import write_json
+from ..output.tables import write_csv
 from ..problem.specs import OptimizeSettings, VoltageSchedule
 
 

@@ -58,7 +58,7 @@ from .scene import (
     resample_run,
     to_world,
 )
-from .files import atomic_path
+from .atomic import atomic_path
 
 __all__ = [
     "ANIMATION_DPI",

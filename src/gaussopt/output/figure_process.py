@@ -35,7 +35,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from .files import threads_allowed
+from .tables import threads_allowed
 
 __all__ = ["FigureProcess", "figures_forked"]
 

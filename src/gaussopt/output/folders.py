@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from .files import read_csv, read_table_file, table_path
+from .tables import read_csv, read_table_file, table_path
 
 HOLDS = ("linear", "zero_order")
 """Voltage holds of an optimisation's knots (``summary.json``'s ``voltage_hold``)."""

@@ -31,7 +31,7 @@ import numpy as np
 from ..problem.files import load_problem
 from ..problem.schema import ProblemError
 from ..problem.specs import PayloadSpec as Payload  # a load put on the platform
-from .files import read_table_file, table_path
+from .tables import read_table_file, table_path
 
 __all__ = [
     "AnimationError",

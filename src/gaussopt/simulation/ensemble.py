@@ -63,7 +63,9 @@ import numpy as np
 
 from ..model.calls import BufferedFunction
 from ..model.compiled import compiled_by_source
-from ..output.files import FLOAT_FORMAT, atomic_write, write_csv, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import FLOAT_FORMAT, write_csv
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
 from ..problem.specs import Problem

@@ -16,9 +16,9 @@ from typing import Any
 
 import numpy as np
 
-from ..output.files import (
-    TABLE_FORMATS, OutputError, format_bytes, table_stream, threads_allowed, write_json,
-)
+from ..output.atomic import OutputError, format_bytes
+from ..output.json_file import write_json
+from ..output.tables import TABLE_FORMATS, table_stream, threads_allowed
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road

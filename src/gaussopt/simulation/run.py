@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from ..output.figure_process import figures_forked
-from ..output.files import import_writers, threads_allowed
+from ..output.tables import import_writers, threads_allowed
 from ..problem.specs import Problem
 from .result import RunWriter, SimulationResult, output_settings
 from .simulator import make_simulator

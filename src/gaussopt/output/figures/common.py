@@ -10,13 +10,15 @@ global state: it runs headless whatever the backend.
 from __future__ import annotations
 
 import io
+import os
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..files import save_figure
+from ..atomic import atomic_path
 
 __all__ = [
     "DPI",
@@ -234,3 +236,32 @@ def warm_up() -> None:
     ax.set_xlabel("t [s]")
     ax.legend(loc="upper left", fontsize="small")
     fig.savefig(io.BytesIO(), format="png")
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str], **savefig_kwargs: Any) -> Path:
+    """Save a matplotlib figure atomically.
+
+    The figure is saved to a temporary file with the same extension in the target's
+    directory and then renamed over ``path``. The format is the extension of ``path``.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+        The figure (anything with a matplotlib-compatible ``savefig``).
+    path : str or os.PathLike
+        Output file, e.g. ``runs/seed_turn/path.png``; its directory is created if missing.
+    **savefig_kwargs
+        Passed to ``fig.savefig`` (e.g. ``dpi``); ``format`` is taken from ``path``.
+
+    Returns
+    -------
+    pathlib.Path
+        ``path``.
+    """
+    target = Path(path)
+    fmt = target.suffix.lstrip(".").lower()
+    if not fmt:
+        raise ValueError(f"{path}: expected a file name with an extension (.png, .pdf, .svg)")
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, format=fmt, **savefig_kwargs)
+    return target

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ...problem import Problem, ProblemError, parse_problem
-from ..files import read_table_file, table_path
+from ..tables import read_table_file, table_path
 
 RUN_FILES = ("trajectory.csv", "reactions.csv", "summary.json")
 """The files a simulate folder must hold, in the order they are checked (each table as
@@ -234,7 +234,7 @@ def _numbers_in(line: str) -> int:
 
 def _csv_blocks(path: Path, fh) -> Any:
     """(names, then (first line number, block (m, ncol)) ...) of a CSV table, in blocks of
-    :data:`SCAN_BYTES`; the values parsed as :func:`gaussopt.output.files.read_csv` does."""
+    :data:`SCAN_BYTES`; the values parsed as :func:`gaussopt.output.tables.read_csv` does."""
     names = [c.strip() for c in fh.readline().rstrip("\r\n").split(",")]
     if not names or names == [""]:
         raise ReportError(f"{path}: unreadable: expected a header line of column names, got an empty file")
@@ -276,7 +276,7 @@ def _parquet_blocks(path: Path) -> Any:
 def scan_table(path: Path, needs: Sequence[str], every: int,
                derived: Mapping[str, Callable[[Mapping[str, np.ndarray]], np.ndarray]] | None = None,
                min_rows: int = 2) -> ScannedTable:
-    """Read a numeric table (CSV as :func:`gaussopt.output.files.write_csv` writes it, or
+    """Read a numeric table (CSV as :func:`gaussopt.output.tables.write_csv` writes it, or
     Parquet) in blocks: keep every ``every``-th row and the last one, and take the
     :class:`ColumnStats` of every column, and of each ``derived`` quantity (name ->
     function of a block's columns), over all the rows.

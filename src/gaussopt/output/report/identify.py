@@ -20,7 +20,7 @@ import numpy as np
 
 from ..figures.identify import plot_identify
 from ..figures.reactions import plot_gauss
-from ..files import read_csv
+from ..tables import read_csv
 from .document import Heading, Image, Page, Paragraph, Table, fmt, is_png
 from .folder import ReportError, one_line
 

@@ -14,10 +14,9 @@ from typing import Any
 import numpy as np
 
 from ...problem import describe
-from ..figures.common import DPI
+from ..figures.common import DPI, save_figure
 from ..figures.optimization import currents_figure, optimization_path_figure, voltages_figure
 from ..figures.reactions import plot_gauss, plot_reactions
-from ..files import save_figure
 from .document import (
     Block,
     Heading,

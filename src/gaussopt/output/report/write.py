@@ -11,7 +11,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..files import atomic_write
+from ..atomic import atomic_write
 from .document import Image, Page, render_html, render_markdown
 from .ensemble import ensemble_page
 from .folder import HTML_NAME, MARKDOWN_NAME, ReportError, declared_kind, folder_kind

@@ -1,57 +1,50 @@
-"""Output files, written atomically: tables (CSV or Parquet), JSON documents and figures.
-
-Every file is first written to a temporary file in the same directory as the target and
-then moved over it with :func:`os.replace`, which is atomic on POSIX and Windows when both
-names are on the same file system. A reader therefore sees either the old file or the
-complete new one, never half a file; if writing fails, the old file is left untouched and
-the temporary file is removed.
-
-Tables (a mapping of column names to 1-D arrays) are written by pyarrow's compiled
-writers, as CSV (:func:`write_csv`, :class:`CsvStream`) or Parquet (:func:`write_parquet`,
+"""Tables: a mapping of column names to 1-D arrays of one length, written atomically as
+CSV (:func:`write_csv`, :class:`CsvStream`) or Parquet (:func:`write_parquet`,
 :class:`ParquetStream`), whole or in blocks, and read back by :func:`read_table` in either
 format.
 
-This module does not import matplotlib: :func:`save_figure` only calls ``fig.savefig``.
+Both formats are written by pyarrow's compiled writers: CSV text (floats in the shortest
+form that reads back as the same double) or Parquet (binary, columnar, compressed). Python
+never formats a cell: pyarrow converts a whole block in C++ with the GIL released, so a
+stream can write in a background thread while the run computes the next block. The files
+are written as :mod:`gaussopt.output.atomic` writes every file: whole or not at all.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
-import math
 import os
 import re
 import sys
 import tempfile
-import threading
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
+from .atomic import OutputError, atomic_path, process_umask, write_error
+
 __all__ = [
-    "OutputError",
+    "ADDRESS_SPACE_FOR_THREADS",
+    "FLOAT_FORMAT",
+    "MAX_PENDING_BLOCKS",
+    "PARQUET_COMPRESSION",
     "TABLE_FORMATS",
     "CsvStream",
     "ParquetStream",
     "TableStream",
     "arrow_table",
-    "atomic_path",
-    "atomic_write",
-    "format_bytes",
-    "prepare_output_dir",
+    "import_writers",
     "read_csv",
     "read_parquet",
     "read_table",
     "read_table_file",
-    "save_figure",
     "table_path",
     "table_stream",
     "threads_allowed",
     "write_csv",
-    "write_json",
     "write_parquet",
 ]
 
@@ -59,170 +52,6 @@ FLOAT_FORMAT = "%.17g"
 """printf format for a float that Python code writes as text (17 significant digits: it
 reads back as the same double). The tables are not written this way: pyarrow writes their
 floats in the shortest form that reads back exactly (:func:`write_csv`)."""
-
-_UMASK_LOCK = threading.Lock()
-
-
-class OutputError(OSError):
-    """An output folder or file cannot be written: the message names it and says why, on
-    one line. ``path`` is the file (or folder), ``cause_errno`` the errno of the failure
-    (``errno.ENOSPC`` for a full disk), when known."""
-
-    path: Path | None = None
-    cause_errno: int | None = None
-
-
-def prepare_output_dir(path: str | os.PathLike[str]) -> Path:
-    """Make sure ``path`` can take a command's outputs, before any work is done: create it
-    (with its parents) if needed, and check that it is a folder that a file can be written
-    into (a probe file is created and removed).
-
-    Raises
-    ------
-    OutputError
-        One line naming the folder: a file in the way, a parent that is a file, no
-        permission, a read-only file system, no such place (``/proc/...``), ...
-    """
-    target = Path(path)
-    if target.exists() and not target.is_dir():
-        raise OutputError(f"{target}: expected a folder to write the outputs into, got an existing file")
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=target, prefix=".write-probe.", suffix=".tmp")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as err:
-        reason = err.strerror or type(err).__name__
-        if isinstance(err, (NotADirectoryError, FileExistsError)):
-            reason = "a part of the path is an existing file"
-        raise OutputError(f"{target}: cannot write the outputs there ({reason})") from None
-    return target
-
-
-def _cannot_write(target: Path, err: OSError) -> "OutputError":
-    """The one-line error of a file that could not be written (a full disk, ...)."""
-    # (the system's words for its errno: pyarrow's native files add their own around them)
-    reason = os.strerror(err.errno) if isinstance(err.errno, int) and err.errno > 0 else None
-    out = OutputError(f"{target}: cannot write it ({reason or err.strerror or err or type(err).__name__})")
-    out.path = target
-    out.cause_errno = err.errno
-    return out
-
-
-def format_bytes(n: float) -> str:
-    """A size in decimal units, 3 significant digits: ``512 B``, ``4.61 MB``, ``98.4 GB``."""
-    n = float(n)
-    for unit in ("B", "kB", "MB", "GB", "TB"):
-        if abs(n) < 999.5 or unit == "TB":
-            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.3g} {unit}"
-        n /= 1000.0
-    return f"{n:.3g} PB"  # pragma: no cover
-
-
-def _umask() -> int:
-    """The process umask (read by setting and restoring it, under a lock)."""
-    with _UMASK_LOCK:
-        mask = os.umask(0)
-        os.umask(mask)
-    return mask
-
-
-@contextlib.contextmanager
-def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary path next to ``path``; on success move it over ``path``.
-
-    The temporary file lives in the target's directory (created if missing), is hidden
-    (its name starts with ``.``) and keeps the target's extension, so that tools choosing a
-    format by extension (``savefig``) pick the right one. When the ``with`` block exits
-    normally the temporary file is flushed to disk and renamed onto ``path`` with
-    :func:`os.replace`; when it raises, the temporary file is deleted, ``path`` is left as
-    it was and the exception propagates.
-
-    The new file gets the permissions of an ordinary new file (``0o666`` minus the umask)
-    rather than the private mode of :func:`tempfile.mkstemp`.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The final file name.
-
-    Yields
-    ------
-    pathlib.Path
-        The temporary file (already created, empty) to write to.
-    """
-    target = Path(path)
-    if target.name in ("", ".", ".."):
-        raise ValueError(f"{path}: expected a file name, got a directory-like path")
-    try:
-        target.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp_name = tempfile.mkstemp(
-            dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}"
-        )
-        os.close(fd)
-    except OSError as err:
-        raise _cannot_write(target, err) from err
-    tmp = Path(tmp_name)
-    try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())
-        with open(tmp, "rb+") as fh:  # make the content durable before it becomes visible
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except OSError as err:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        if isinstance(err, OutputError):
-            raise
-        raise _cannot_write(target, err) from err
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-        raise
-
-
-def atomic_write(
-    path: str | os.PathLike[str],
-    writer_fn: Callable[[IO[Any]], Any],
-    *,
-    binary: bool = False,
-) -> Path:
-    """Write a file atomically through ``writer_fn``.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The final file name; its directory is created if missing.
-    writer_fn : callable
-        Called once with an open file object (text, UTF-8, ``"\\n"`` line endings; or
-        binary if ``binary``) and writes the whole content. If it raises, nothing is
-        replaced and the exception propagates.
-    binary : bool, optional
-        Open the temporary file in binary mode.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-    """
-    target = Path(path)
-    with atomic_path(target) as tmp:
-        if binary:
-            with open(tmp, "wb") as fh:
-                writer_fn(fh)
-        else:
-            with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
-                writer_fn(fh)
-    return target
-
-
-# ---- tables: CSV and Parquet ----------------------------------------------------------
-#
-# A table is a mapping of column names to 1-D arrays of one length. Both formats are
-# written by pyarrow's compiled writers: CSV text (floats in the shortest form that reads
-# back as the same double) or Parquet (binary, columnar, compressed). Python never formats
-# a cell: pyarrow converts a whole block in C++ with the GIL released, so a stream can
-# write in a background thread while the run computes the next block.
 
 TABLE_FORMATS = ("csv", "parquet")
 """Formats of the run tables: ``csv`` (text, the default) and ``parquet`` (columnar binary;
@@ -319,6 +148,7 @@ def arrow_table(columns: Mapping[str, Any]) -> Any:
 
 
 def _to_table(names: list[str], arrays: list[np.ndarray]) -> Any:
+    """Checked columns as a ``pyarrow.Table`` (types as :func:`arrow_table`), without copies."""
     pa = _pyarrow()
     types = {"f": (np.float64, pa.float64()), "u": (np.uint64, pa.uint64())}
     cols = []
@@ -332,6 +162,7 @@ def _to_table(names: list[str], arrays: list[np.ndarray]) -> Any:
 
 
 def _csv_header(table: Any) -> bytes:
+    """The header line of ``table``'s CSV (UTF-8)."""
     return (",".join(table.column_names) + "\n").encode("utf-8")
 
 
@@ -384,7 +215,7 @@ class TableStream:
     in order, while the caller goes on (pyarrow releases the GIL): :meth:`append` returns
     at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. A write that
     fails (a full disk) is raised by a later :meth:`append` or by :meth:`close`, as an
-    :class:`OutputError` naming the file.
+    :class:`gaussopt.output.atomic.OutputError` naming the file.
 
     Parameters
     ----------
@@ -402,7 +233,7 @@ class TableStream:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".tmp", dir=self.path.parent)
         except OSError as err:
-            raise _cannot_write(self.path, err) from err
+            raise write_error(self.path, err) from err
         self._tmp = Path(tmp)
         self._fd: int | None = fd
         self._names: list[str] | None = None
@@ -430,7 +261,7 @@ class TableStream:
 
     # -- the stream
     def _failure(self, err: OSError) -> OutputError:
-        return _cannot_write(self.path, err)
+        return write_error(self.path, err)
 
     def _wait(self, future) -> None:
         try:
@@ -491,7 +322,7 @@ class TableStream:
             os.fsync(self._fd)
             os.close(self._fd)
             self._fd = None
-            os.chmod(self._tmp, 0o666 & ~_umask())
+            os.chmod(self._tmp, 0o666 & ~process_umask())
             os.replace(self._tmp, self.path)
         except OSError as err:
             failure = err if isinstance(err, OutputError) else self._failure(err)
@@ -675,6 +506,7 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> P
 
 
 def _typed_columns(path: Path, names: list[str], dtypes: Mapping[str, Any]) -> dict[str, np.dtype]:
+    """The dtype each column is read as (float64 unless ``dtypes`` says otherwise), the names checked."""
     if len(set(names)) != len(names):
         raise ValueError(f"{path}: expected distinct column names, got {names!r}")
     unknown = sorted(set(dtypes) - set(names))
@@ -684,6 +516,7 @@ def _typed_columns(path: Path, names: list[str], dtypes: Mapping[str, Any]) -> d
 
 
 def _to_numpy(column: Any, want: np.dtype) -> np.ndarray:
+    """A pyarrow column as a contiguous array of dtype ``want`` (a bool: ``!= 0``)."""
     values = np.ascontiguousarray(column.to_numpy(zero_copy_only=False))
     if want.kind == "b":
         return values != 0
@@ -816,109 +649,3 @@ def read_table(
     if path is None:
         raise FileNotFoundError(f"{Path(folder) / (name + '.csv')}: no such file (nor {name}.parquet)")
     return read_table_file(path, dtypes)
-
-
-# ---- JSON ---------------------------------------------------------------------------
-
-
-def _jsonable(obj: Any, where: str) -> Any:
-    """A copy of ``obj`` made of JSON types: numpy scalars and arrays become Python
-    numbers and lists, tuples become lists, paths strings, and NaN/inf become None."""
-    if obj is None or isinstance(obj, (bool, str)):
-        return obj
-    if isinstance(obj, int):
-        return int(obj)
-    if isinstance(obj, float):
-        return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.generic):
-        if obj.dtype.kind == "c":
-            raise TypeError(f"write_json: {where}: complex numbers have no JSON form")
-        return _jsonable(obj.item(), where)
-    if isinstance(obj, np.ndarray):
-        kind = obj.dtype.kind
-        if kind == "c":
-            raise TypeError(f"write_json: {where}: complex arrays have no JSON form")
-        if kind == "f" and not np.all(np.isfinite(obj)):
-            boxed = obj.astype(object)
-            boxed[~np.isfinite(obj)] = None
-            return boxed.tolist()
-        if kind in "biuf":
-            return obj.tolist()
-        return _jsonable(obj.tolist(), where)
-    if isinstance(obj, Mapping):
-        out: dict[Any, Any] = {}
-        for key, value in obj.items():
-            if isinstance(key, np.generic):
-                key = key.item()
-            if not isinstance(key, (str, int, float, bool)) and key is not None:
-                raise TypeError(f"write_json: {where}: key {key!r} is not a str or number")
-            out[key] = _jsonable(value, f"{where}[{key!r}]")
-        return out
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v, f"{where}[{k}]") for k, v in enumerate(obj)]
-    if isinstance(obj, os.PathLike):
-        return os.fspath(obj)
-    raise TypeError(f"write_json: {where}: {type(obj).__name__} is not JSON serialisable")
-
-
-def write_json(path: str | os.PathLike[str], obj: Any) -> Path:
-    """Write ``obj`` as a JSON document (indent 2, keys in insertion order), atomically.
-
-    Numpy scalars and arrays are converted to Python numbers and (nested) lists, tuples to
-    lists and paths to strings. Non-finite floats (NaN, inf, -inf), which JSON cannot
-    represent, are written as ``null``. The file ends with a newline.
-
-    Parameters
-    ----------
-    path : str or os.PathLike
-        Output file; its directory is created if missing.
-    obj : Any
-        A tree of dicts, lists, tuples, str, bool, None, numbers, numpy scalars/arrays.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-
-    Raises
-    ------
-    TypeError
-        On a value with no JSON form (complex numbers, arbitrary objects), naming where in
-        ``obj`` it is. Nothing is written then.
-    """
-    text = json.dumps(
-        _jsonable(obj, "obj"), indent=2, sort_keys=False, allow_nan=False, ensure_ascii=False
-    )
-    return atomic_write(path, lambda fh: fh.write(text + "\n"))
-
-
-# ---- figures ------------------------------------------------------------------------
-
-
-def save_figure(fig: Any, path: str | os.PathLike[str], **savefig_kwargs: Any) -> Path:
-    """Save a matplotlib figure atomically.
-
-    The figure is saved to a temporary file with the same extension in the target's
-    directory and then renamed over ``path``. The format is the extension of ``path``.
-
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-        The figure (anything with a matplotlib-compatible ``savefig``).
-    path : str or os.PathLike
-        Output file, e.g. ``runs/seed_turn/path.png``; its directory is created if missing.
-    **savefig_kwargs
-        Passed to ``fig.savefig`` (e.g. ``dpi``); ``format`` is taken from ``path``.
-
-    Returns
-    -------
-    pathlib.Path
-        ``path``.
-    """
-    target = Path(path)
-    fmt = target.suffix.lstrip(".").lower()
-    if not fmt:
-        raise ValueError(f"{path}: expected a file name with an extension (.png, .pdf, .svg)")
-    with atomic_path(target) as tmp:
-        fig.savefig(tmp, format=fmt, **savefig_kwargs)
-    return target
