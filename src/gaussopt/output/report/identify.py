@@ -21,7 +21,7 @@ import numpy as np
 from ..figures.identify import plot_identify
 from ..figures.reactions import plot_gauss
 from ..tables import read_csv
-from .document import Heading, Image, Page, Paragraph, Table, fmt, is_png
+from .document import Heading, Page, Paragraph, Table, figure_blocks, fmt, is_png
 from .folder import ReportError, one_line
 
 FILES = ("trajectory.csv", "reactions.csv", "summary.json")
@@ -52,8 +52,8 @@ class IdentifyFolder:
 
     @property
     def measured(self) -> list[str]:
+        """The measured columns (those with a residual in ``summary.json``)."""
         return list(self.summary.get("residual_rms", {}))
-
 
 
 def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
@@ -98,7 +98,6 @@ def load_identify(folder: str | os.PathLike[str]) -> IdentifyFolder:
     return IdentifyFolder(path=path, trajectory=traj, reactions=reac, summary=summary)
 
 
-
 def draw_figures(run: IdentifyFolder) -> list[Path]:
     """Draw the figures of :data:`FIGURES` that the folder lacks, and ``gauss_Z.png``."""
     folder, drawn = run.path, []
@@ -108,24 +107,16 @@ def draw_figures(run: IdentifyFolder) -> list[Path]:
     return drawn
 
 
-
 def _num(value: Any) -> float:
+    """``value`` as a float if it is a number (not a bool), else NaN."""
     return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
 
 
-def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
-    """The report's blocks, in order.
-
-    Parameters
-    ----------
-    run : IdentifyFolder
-    images : the image files present in the folder (names); only these are shown
-    """
-    H, P, T, I = Heading, Paragraph, Table, Image
+def _fit_section(run: IdentifyFolder) -> list:
+    """The title, the sources and the table of the fit (IPOPT's status, the residual
+    variance, the replay in the exact simulator, the solve time)."""
     s = run.summary
     name = s.get("name", run.path.name)
-    params: Mapping[str, Mapping[str, Any]] = s["parameters"]
-    keys = list(params)
     rp = [("status (IPOPT)", s.get("status"), ""), ("success", s.get("success"), ""),
           ("complete", s.get("complete"), ""), ("iterations", s.get("iterations"), ""),
           ("log rows", s.get("rows"), ""), ("collocation intervals", s.get("intervals"), ""),
@@ -139,13 +130,18 @@ def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
           ("replay in the exact simulator: max position deviation", s.get("replay_max_deviation_m"), "m"),
           ("replay: max heading deviation", s.get("replay_max_heading_deviation_rad"), "rad"),
           ("solve time", (s.get("timings_s") or {}).get("solve"), "s")]
-    out: list = [
-        H(f"gaussopt report: {name} (identification)", level=1),
-        P(f"Problem file: {s.get('source', '')}. Log: {s.get('log', '')}. Folder: {run.path}."),
-        H("Fit", anchor="fit-section"),
-        T("fit", ("item", "value", "unit"), tuple((k, fmt(v), u) for k, v, u in rp if v is not None), numeric=(1,)),
-        H("Identified parameters", anchor="parameters-section"),
+    return [
+        Heading(f"gaussopt report: {name} (identification)", level=1),
+        Paragraph(f"Problem file: {s.get('source', '')}. Log: {s.get('log', '')}. Folder: {run.path}."),
+        Heading("Fit", anchor="fit-section"),
+        Table("fit", ("item", "value", "unit"), tuple((k, fmt(v), u) for k, v, u in rp if v is not None),
+              numeric=(1,)),
     ]
+
+
+def _parameters_section(params: Mapping[str, Mapping[str, Any]]) -> list:
+    """The identified parameters: value, standard error [its unit and %], initial guess,
+    bounds."""
     rows, data = [], []
     for k, v in params.items():
         lo, hi = _num(v.get("lower")), _num(v.get("upper"))
@@ -156,49 +152,72 @@ def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
                      fmt(std) if v.get("std") is not None else "inf (undetermined)", fmt(100 * rel),
                      str(v.get("unit", "")), bounds, fmt(bool(v.get("at_bound")))))
         data.append({"key": k, "value": repr(v.get("value")), "std": repr(v.get("std"))})
-    out.append(T("parameters", ("key", "symbol", "initial guess", "value", "std", "std [%]", "unit", "bounds",
-                                "at bound"), tuple(rows), numeric=(2, 3, 4, 5), row_data=tuple(data),
-                 note="std: the standard error from the fit's Jacobian at the optimum, scaled by the residual "
-                      "variance s^2."))
+    return [
+        Heading("Identified parameters", anchor="parameters-section"),
+        Table("parameters", ("key", "symbol", "initial guess", "value", "std", "std [%]", "unit", "bounds",
+                             "at bound"), tuple(rows), numeric=(2, 3, 4, 5), row_data=tuple(data),
+              note="std: the standard error from the fit's Jacobian at the optimum, scaled by the residual "
+                   "variance s^2."),
+    ]
+
+
+def _correlation_section(s: Mapping[str, Any], params: Mapping[str, Mapping[str, Any]]) -> list:
+    """The correlation matrix of the parameters [-], rows and columns by symbol."""
+    keys = list(params)
     corr = s.get("correlation") or []
     sym = [str(params[k].get("symbol", k)) for k in keys]
     crow = tuple((sym[a], *(fmt(_num(c)) for c in corr[a])) for a in range(min(len(corr), len(keys))))
-    out += [H("Correlation of the parameters", anchor="correlation-section"),
-            T("correlation", ("", *sym), crow, numeric=tuple(range(1, len(sym) + 1)))]
+    return [Heading("Correlation of the parameters", anchor="correlation-section"),
+            Table("correlation", ("", *sym), crow, numeric=tuple(range(1, len(sym) + 1)))]
+
+
+def _identifiability_section(s: Mapping[str, Any]) -> list:
+    """What the log could not tell (the identifiability notes), or that it told all."""
     notes = s.get("identifiability") or []
-    out.append(H("Identifiability", anchor="identifiability-section"))
+    out: list = [Heading("Identifiability", anchor="identifiability-section")]
     if notes:
-        out += [P(str(n.get("message", ""))) for n in notes]
+        out += [Paragraph(str(n.get("message", ""))) for n in notes]
     else:
-        out.append(P("The log determines every identified parameter: no combination is left undetermined, no "
-                     "pair has |correlation| above 0.99, and none ends at a bound."))
+        out.append(Paragraph("The log determines every identified parameter: no combination is left "
+                             "undetermined, no pair has |correlation| above 0.99, and none ends at a bound."))
+    return out
+
+
+def _residuals_section(s: Mapping[str, Any]) -> list:
+    """The rms residual of each measured column against its noise std [the column's unit]."""
     rrows = []
     for c, v in s["residual_rms"].items():
         sd = _num(s["noise"].get(c))
         rrows.append((c, fmt(v), fmt(sd), fmt(_num(v) / sd if sd else math.nan),
                       str((s.get("residual_units") or {}).get(c, "")), fmt((s.get("samples") or {}).get(c))))
-    out += [H("Residuals", anchor="residuals-section"),
-            T("residuals", ("column", "rms of fitted - measured", "noise std", "rms / std", "unit", "samples"),
-              tuple(rrows), numeric=(1, 2, 3, 5))]
+    return [Heading("Residuals", anchor="residuals-section"),
+            Table("residuals", ("column", "rms of fitted - measured", "noise std", "rms / std", "unit", "samples"),
+                  tuple(rrows), numeric=(1, 2, 3, 5))]
+
+
+def _initial_section(s: Mapping[str, Any]) -> list:
+    """The initial state: fitted (with its std) or given."""
     irows = tuple((n, fmt(v.get("value")), fmt(v.get("std")) if v.get("fitted") else "given",
                    "yes" if v.get("fitted") else "no") for n, v in (s.get("initial_state") or {}).items())
-    out += [H("Initial state", anchor="initial-section"),
-            T("initial", ("state", "value", "std", "fitted"), irows, numeric=(1, 2))]
-    captions = {
-        "fit.png": ("Measured and fitted", "Each measured column against the fitted model, driven by the logged voltages."),
-        "residuals.png": ("Residuals", "Fitted minus measured, with the band of +-1 noise std that weights each column."),
-        "reactions.png": ("Estimated reactions", "The reactions along the fitted motion, read off the step QP's "
-                          "multipliers at the fitted states: traction, lateral force, R12 and M12 (eq. 19), rolling "
-                          "friction moments."),
-        "gauss_Z.png": ("Gauss's Z and eq. 18", "Z at the minimum against 1/2 sum R_i^2/m_i from the multipliers, "
-                        "along the fit."),
-    }
-    have = set(images)
-    out.append(H("Figures", anchor="figures-section"))
-    for fname in FIGURES:
-        if fname in have:
-            title, cap = captions[fname]
-            out += [H(title, level=3), I(fname, title, cap)]
+    return [Heading("Initial state", anchor="initial-section"),
+            Table("initial", ("state", "value", "std", "fitted"), irows, numeric=(1, 2))]
+
+
+FIGURE_CAPTIONS = {
+    "fit.png": ("Measured and fitted", "Each measured column against the fitted model, driven by the logged voltages."),
+    "residuals.png": ("Residuals", "Fitted minus measured, with the band of +-1 noise std that weights each column."),
+    "reactions.png": ("Estimated reactions", "The reactions along the fitted motion, read off the step QP's "
+                      "multipliers at the fitted states: traction, lateral force, R12 and M12 (eq. 19), rolling "
+                      "friction moments."),
+    "gauss_Z.png": ("Gauss's Z and eq. 18", "Z at the minimum against 1/2 sum R_i^2/m_i from the multipliers, "
+                    "along the fit."),
+}
+"""The title and caption of each figure of :data:`FIGURES`."""
+
+
+def _reactions_section(run: IdentifyFolder) -> list:
+    """The peak and rms of each reaction of :data:`REACTION_PEAKS` along the fit [N, N m],
+    with the time [s] of the peak."""
     r, t = run.reactions, run.reactions["t"]
     prow, pdata = [], []
     for key, label, unit in REACTION_PEAKS:
@@ -207,16 +226,53 @@ def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
         rms = float(np.sqrt(np.nanmean(v**2)))
         prow.append((label, fmt(float(v[k])), fmt(rms), unit, fmt(float(t[k]))))
         pdata.append({"key": key, "value": repr(float(v[k])), "t": repr(float(t[k]))})
-    out += [H("Estimated reactions", anchor="reactions-section"),
-            T("peaks", ("quantity", "peak", "rms", "unit", "at t [s]"), tuple(prow), numeric=(1, 2, 4),
-              row_data=tuple(pdata), note="Along the fitted trajectory on the log's rows.")]
+    return [Heading("Estimated reactions", anchor="reactions-section"),
+            Table("peaks", ("quantity", "peak", "rms", "unit", "at t [s]"), tuple(prow), numeric=(1, 2, 4),
+                  row_data=tuple(pdata), note="Along the fitted trajectory on the log's rows.")]
+
+
+def _energy_section(s: Mapping[str, Any]) -> list:
+    """The energy balance along the fit [J] and its relative residual [-], if the summary
+    has one."""
     eb = s.get("energy_balance") or {}
-    if eb:
-        erows = tuple((k, fmt(v), "J" if k != "relative_residual" else "-") for k, v in eb.items())
-        out += [H("Energy balance along the fit", anchor="energy-section"),
-                T("energy", ("term", "value", "unit"), erows, numeric=(1,),
+    if not eb:
+        return []
+    erows = tuple((k, fmt(v), "J" if k != "relative_residual" else "-") for k, v in eb.items())
+    return [Heading("Energy balance along the fit", anchor="energy-section"),
+            Table("energy", ("term", "value", "unit"), erows, numeric=(1,),
                   note="The powers integrated along the collocation polynomial; the residual is the quadrature's.")]
-    return out
+
+
+def identify_report(run: IdentifyFolder, images: Sequence[str]) -> list:
+    """The report's blocks, in order.
+
+    Parameters
+    ----------
+    run : IdentifyFolder
+        The folder, read and checked (:func:`load_identify`).
+    images : sequence of str
+        The image files present in the folder (names); only these are shown.
+
+    Returns
+    -------
+    list
+        The blocks (:mod:`gaussopt.output.report.document`): the fit, the parameters, their
+        correlation, the identifiability notes, the residuals, the initial state, the
+        figures, the estimated reactions and the energy balance.
+    """
+    s = run.summary
+    params: Mapping[str, Mapping[str, Any]] = s["parameters"]
+    return [
+        *_fit_section(run),
+        *_parameters_section(params),
+        *_correlation_section(s, params),
+        *_identifiability_section(s),
+        *_residuals_section(s),
+        *_initial_section(s),
+        *figure_blocks([(f, *FIGURE_CAPTIONS[f]) for f in FIGURES], set(images)),
+        *_reactions_section(run),
+        *_energy_section(s),
+    ]
 
 
 def identify_page(folder: Path):
