@@ -18,12 +18,12 @@ massless casters as circles at (b, -+l); C1, the centre of mass, at (a, 0); a he
 arrow; the path of A so far (and the whole path, faint); the time. With ``reactions.csv``:
 the ground's forces on the wheels, traction along the heading (+ forward) and lateral
 along y1 (+ left), each kind to its own scale for the whole run (its largest arrow is
-:data:`gaussopt.animate.FORCE_ARROW_MAX` long; the legend gives both scales). With road columns (``s``, ``h``): a strip
-below with the road profile h(s) and the robot's current s. With a payload in the problem:
+:data:`gaussopt.output.scene.FORCE_ARROW_MAX` long; the legend gives both scales). With road
+columns (``s``, ``h``): a strip below with the road profile h(s) and the robot's current s. With a payload in the problem:
 the payload on the platform from the time it is put on. With the reference columns of an
 optimised run (``x_ref``, ``y_ref``): the target path, dashed, and the target point now.
 
-The geometry, the frame schedule and the force scale come from :mod:`gaussopt.animate`,
+The geometry, the frame schedule and the force scale come from :mod:`gaussopt.output.scene`,
 which has no matplotlib in it.
 """
 
@@ -382,6 +382,7 @@ class _Scene:
                       f"lateral {peak_lat:.2g} N", ha="right", va="bottom", fontsize=6, color="0.35")
 
     def _road_strip(self, bottom: float, height: float) -> None:
+        """The strip below the scene: the road profile h(s) [mm] and the robot's current s [m]."""
         tr = self.run.traj
         ax = self.fig.add_axes((0.1, bottom, 0.86, height))
         idx = self.path_idx
@@ -400,6 +401,9 @@ class _Scene:
         self.road = (marker, vline, label)
 
     def show(self, i: int) -> None:
+        """Set the artists to frame ``i``: the robot at sample ``i`` (with its forces), the
+        path so far, the target point, the view when it follows the robot, the title (t [s],
+        V [m/s], Omega [rad/s], U1/U2 [V]) and the road strip's marker."""
         tr = self.run.traj
         self.robot.place(i)
         j = int(np.searchsorted(self.path_idx, i, side="right"))
@@ -492,13 +496,13 @@ def write_animation(
 
     Parameters
     ----------
-    run : gaussopt.animate.Run
-        From :func:`gaussopt.animate.load_run`.
+    run : gaussopt.output.scene.Run
+        From :func:`gaussopt.output.scene.load_run`.
     path : path, optional
         Output file; default ``run.folder / f"animation.{fmt}"``. Its suffix must be
         ``.gif`` or ``.mp4`` as ``fmt`` says.
     fps, duration, max_frames
-        The frame schedule (see :func:`gaussopt.animate.frame_schedule`).
+        The frame schedule (see :func:`gaussopt.output.scene.frame_schedule`).
     fmt : {"gif", "mp4"}
         GIF through Pillow; MP4 through ffmpeg, when installed.
     dpi, figsize
@@ -580,7 +584,7 @@ def snapshots_figure(run: Run, every: float = 0.5, *, figsize=(6.4, 4.8), dpi: f
 
     Parameters
     ----------
-    run : gaussopt.animate.Run
+    run : gaussopt.output.scene.Run
     every : float
         Time between snapshots [s], > 0. The first and last samples are always drawn.
     """

@@ -1,7 +1,7 @@
 """What an animation of a run shows, without drawing it: the run folder read back, the
 platform's outline and parts in the plane, the frame schedule, and the force scale.
 
-This module is pure numpy. The drawing (matplotlib) is in :mod:`gaussopt.animation`,
+This module is pure numpy. The drawing (matplotlib) is in :mod:`gaussopt.output.animation`,
 which turns a :class:`Run` into a GIF or MP4, and into the static snapshot figure.
 
 Frames and signs follow the README ("Conventions" and the ``reactions.csv`` diagram):
@@ -162,14 +162,17 @@ class Run:
 
     @property
     def t(self) -> np.ndarray:
+        """The times of the rows [s], shape ``(nt,)``."""
         return self.traj["t"]
 
     @property
     def road(self) -> bool:
+        """Whether the run has road columns (``s``, ``h``)."""
         return "s" in self.traj and "h" in self.traj
 
     @property
     def forces(self) -> bool:
+        """Whether the run has its reactions (the force arrows)."""
         return self.reactions is not None
 
     @property
@@ -287,8 +290,8 @@ def make_run(
     reactions: Mapping[str, Any] | None = None,
     folder: str | os.PathLike[str] = ".",
 ) -> Run:
-    """A :class:`Run` from columns in memory (e.g. ``SimulationResult.columns()`` and
-    :func:`gaussopt.reactions.reaction_columns`) and the raw problem mapping
+    """A :class:`Run` from columns in memory (e.g. ``SimulationResult.columns()`` and the
+    result's reactions, the columns of ``reactions.csv``) and the raw problem mapping
     (``Problem.raw``), without a run folder.
 
     Raises
@@ -329,6 +332,7 @@ def _problem_from_source(summary: Any, summary_path: Path) -> Mapping[str, Any]:
 
 
 def _one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line."""
     return " ".join(str(exc).split())
 
 
@@ -449,6 +453,7 @@ class FrameSchedule:
 
     @property
     def n_frames(self) -> int:
+        """Number of frames."""
         return int(self.indices.size)
 
     @property
@@ -535,6 +540,7 @@ def resample_run(run: Run, times: np.ndarray) -> Run:
     times = np.asarray(times, dtype=float)
 
     def resample(cols: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The columns at ``times``: interpolated, or held (:data:`HELD_COLUMNS`)."""
         out = {}
         prev = np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 1)
         for key, v in cols.items():

@@ -74,7 +74,7 @@ def _pyarrow():
 
     Unless the environment chose one (``ARROW_DEFAULT_MEMORY_POOL``), pyarrow then uses the
     system allocator: its default (mimalloc) reserves about 1 GB of address space more,
-    and a run under a limit of the address space (``ulimit -v``) aborted in it."""
+    which under a limit of the address space (``ulimit -v``) makes a run abort in it."""
     if "pyarrow" not in sys.modules:
         os.environ.setdefault("ARROW_DEFAULT_MEMORY_POOL", "system")
     import pyarrow
@@ -178,8 +178,8 @@ def _write_csv_rows(table: Any, file: Any) -> None:
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
 threads of their own: each thread that allocates reserves a 64 MB arena of address space
-in glibc (and pyarrow itself about 200 MB), and a run under ``ulimit -v 600000`` aborted in
-pyarrow's allocator with its threads."""
+in glibc (and pyarrow itself about 200 MB), and under ``ulimit -v 600000`` a run with these
+threads aborts in pyarrow's allocator."""
 
 
 def threads_allowed() -> bool:

@@ -105,7 +105,7 @@ def stacked_figure(nrows: int = 1) -> tuple[Figure, Any]:
 RUN_MARGINS = {"left": 0.125, "right": 0.975, "bottom": 0.095, "top": 0.935, "hspace": 0.08}
 """Fixed margins of the figures ``simulate`` draws (fractions of the 704 x 528 figure):
 room for the tick labels and axis labels at this size and font. Matplotlib's constrained
-layout measured every text on a first draw and took about 40 % of a figure's time."""
+layout measures every text on a first draw, about 40 % of a figure's time."""
 
 
 def margins_figure(nrows: int = 1) -> tuple[Figure, Any]:

@@ -65,8 +65,9 @@ def path_figure(columns: Mapping[str, Any]) -> Figure:
     Returns
     -------
     matplotlib.figure.Figure
-        One axes, equal aspect, x [m] and y [m]. About :data:`HEADING_MARKS` triangles
-        pointing along the heading psi mark the platform's orientation along the way.
+        One axes, equal aspect, x [m] and y [m]. About
+        :data:`gaussopt.output.figures.common.HEADING_MARKS` triangles pointing along the
+        heading psi mark the platform's orientation along the way.
     """
     c = columns_of(columns, ("x", "y", "psi"), "plot_path")
     x, y, psi = c["x"], c["y"], c["psi"]

@@ -30,17 +30,13 @@ figure sideways in its frame instead of shrinking its text to 5 px."""
 
 _MIME = {".png": "image/png", ".gif": "image/gif"}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-
-
-# =======================================================================================
-# The document: blocks rendered to HTML and Markdown
-# =======================================================================================
+"""The first 8 bytes of every PNG file."""
 
 
 @dataclass(frozen=True)
 class Heading:
+    """A heading of ``level`` 1 (the page's title) to 3, with an HTML ``id`` if ``anchor``."""
+
     text: str
     level: int = 2
     anchor: str = ""
@@ -48,6 +44,8 @@ class Heading:
 
 @dataclass(frozen=True)
 class Paragraph:
+    """A paragraph of plain text (escaped for HTML)."""
+
     text: str
 
 
@@ -67,10 +65,14 @@ class Table:
 
 @dataclass(frozen=True)
 class Image:
+    """A figure of the folder, embedded in the HTML page and linked from the Markdown."""
+
     file: str
     """File name in the run folder."""
     alt: str
+    """The alternative text."""
     caption: str = ""
+    """The caption shown under the figure."""
 
 
 Block = Union[Heading, Paragraph, Table, Image]
@@ -101,12 +103,41 @@ def fmt(value: Any) -> str:
 
 
 def cut_rows(rows: list[tuple[str, ...]], what: str) -> tuple[tuple[tuple[str, ...], ...], str]:
+    """The first :data:`MAX_TABLE_ROWS` rows, and the note that says so.
+
+    Parameters
+    ----------
+    rows : list of tuple of str
+        A table's rows.
+    what : str
+        What a row is, plural (``"events"``), for the note.
+
+    Returns
+    -------
+    (tuple, str)
+        The rows kept, and ``""`` when all are kept, else ``"First N of M <what> shown."``.
+    """
     if len(rows) <= MAX_TABLE_ROWS:
         return tuple(rows), ""
     return tuple(rows[:MAX_TABLE_ROWS]), f"First {MAX_TABLE_ROWS} of {len(rows)} {what} shown."
 
 
 def figure_blocks(figures: Sequence[tuple[str, str, str]], have: set[str]) -> list[Block]:
+    """The "Figures" section: a heading, then each figure that the folder has, under its
+    title.
+
+    Parameters
+    ----------
+    figures : sequence of (file, title, caption)
+        The figures a page can show, in order.
+    have : set of str
+        The files present in the folder.
+
+    Returns
+    -------
+    list
+        A :class:`Heading`, then a :class:`Heading` and an :class:`Image` per figure shown.
+    """
     blocks: list[Block] = [Heading("Figures", anchor="figures-section")]
     for name, title, caption in figures:
         if name in have:
@@ -114,15 +145,13 @@ def figure_blocks(figures: Sequence[tuple[str, str, str]], have: set[str]) -> li
     return blocks
 
 
-
-
 def is_png(path: Path) -> bool:
+    """Whether ``path`` is a readable file that starts as a PNG does (:data:`PNG_MAGIC`)."""
     try:
         with open(path, "rb") as fh:
             return fh.read(8) == PNG_MAGIC
     except OSError:
         return False
-
 
 
 # ---- HTML ---------------------------------------------------------------------------
@@ -175,6 +204,7 @@ def image_size(path: Path) -> tuple[int, int] | None:
 
 
 def _data_uri(path: Path) -> str:
+    """The file as a ``data:`` URI (base64), for an image embedded in the HTML page."""
     mime = _MIME[path.suffix.lower()]
     return f"data:{mime};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
@@ -237,6 +267,7 @@ def render_html(blocks: Sequence[Block], folder: Path) -> str:
 
 
 def _md_cell(text: str) -> str:
+    """``text`` escaped for a Markdown table cell, on one line."""
     return (text.replace("\\", "\\\\").replace("|", "\\|").replace("<", "&lt;")
             .replace("*", "\\*").replace("\n", " "))
 

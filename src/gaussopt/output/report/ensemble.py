@@ -73,6 +73,7 @@ def _distribution_table(anchor: str, dists: Any, what: str) -> Table:
 
 
 def _ensemble_overview(e: Mapping[str, Any]) -> Table:
+    """The ensemble's settings and counts from ``ensemble.json`` (lists and nested results left out)."""
     skip = {"name", "source", "realisation_seeds", "failed_runs", "peaks", "final", "problem",
             "run_wall_time_s", "run_cpu_time_s", "kind"}
     rows = []
@@ -85,6 +86,7 @@ def _ensemble_overview(e: Mapping[str, Any]) -> Table:
 
 
 def _runs_table(header: list[str], body: list[list[str]]) -> Table:
+    """The rows of ``runs.csv``, numbers formatted as the other tables' cells (cut at :data:`MAX_TABLE_ROWS`)."""
     def cell(text: str) -> str:
         for number in (int, float):
             try:

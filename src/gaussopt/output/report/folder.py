@@ -75,6 +75,8 @@ FOLDER_HINT = ("a folder written by `gaussopt simulate --out`, `gaussopt optimiz
 
 
 def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (its whitespace runs as single spaces), or the
+    name of its type when it has none."""
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
@@ -111,6 +113,13 @@ def read_text_table(path: Path) -> tuple[list[str], list[list[str]]]:
 
 
 def read_json(path: Path) -> dict[str, Any]:
+    """A JSON object of the folder (``summary.json``, ``ensemble.json``).
+
+    Raises
+    ------
+    ReportError
+        One line naming the file: unreadable, not JSON, or not an object.
+    """
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -121,6 +130,13 @@ def read_json(path: Path) -> dict[str, Any]:
 
 
 def need_files(path: Path, names: Sequence[str], kind: str) -> None:
+    """Check that the folder ``path`` holds the files ``names`` of a ``kind`` folder.
+
+    Raises
+    ------
+    ReportError
+        One line naming the folder and the missing files.
+    """
     missing = [name for name in names if not (path / name).is_file()]
     if missing:
         raise ReportError(f"{path}: not a complete {kind} folder: missing {', '.join(missing)}")
@@ -213,6 +229,7 @@ class ScannedTable:
 
 
 def _count_rows(path: Path) -> int:
+    """The rows of a table file: Parquet's metadata, or the CSV's line ends but the header."""
     if path.suffix.lower() == ".parquet":
         import pyarrow.parquet as pq
 

@@ -68,6 +68,9 @@ OPTIMIZE_PAGE_FIGURES = (
 
 
 def _optimize_result_table(s: Mapping[str, Any]) -> Table:
+    """The optimisation's result: status, objective and its terms, tracking errors and the
+    replay's deviations [mm], peaks of U [V], i [A] and F_lat [N], the electrical energy [J],
+    the most violated constraint and the times [s]."""
     mm = (lambda v: None if not isinstance(v, (int, float)) else 1e3 * v)  # noqa: E731
     mv = s.get("most_violated_constraint") if isinstance(s.get("most_violated_constraint"), dict) else {}
     where = ""
@@ -106,6 +109,8 @@ def _optimize_result_table(s: Mapping[str, Any]) -> Table:
 
 
 def _stages_table(stages: Any) -> Table:
+    """The IPOPT solves of the friction-sign continuation: each stage's eps [rad/s], start,
+    status and iterations."""
     rows = []
     for k, st in enumerate(stages if isinstance(stages, list) else []):
         if isinstance(st, dict):
@@ -121,6 +126,8 @@ def _stages_table(stages: Any) -> Table:
 
 
 def _settings_table(s: Mapping[str, Any]) -> Table:
+    """The transcription's settings: scheme, degree, intervals, duration [s], the voltage
+    hold and knots, the bounds [V, A, N], the friction smoothing [rad/s] and the target."""
     items = [
         ("scheme", s.get("scheme"), ""),
         ("degree", s.get("degree"), ""),
@@ -140,6 +147,7 @@ def _settings_table(s: Mapping[str, Any]) -> Table:
 
 
 def _knots_table(knots: Mapping[str, np.ndarray], hold: str) -> Table:
+    """The optimised voltage knots t [s], U1, U2 [V], with how they are held."""
     rows = [(fmt(t), fmt(u1), fmt(u2)) for t, u1, u2 in zip(knots["t"], knots["U1"], knots["U2"])]
     rows_cut, note = cut_rows(rows, "knots")
     how = ("linear interpolation between the knots" if hold == "linear"

@@ -55,6 +55,7 @@ from .tables import (
 
 
 def _has_slip(run: RunFolder) -> bool:
+    """Whether the run has wheel slip (a slip friction coefficient, or the slip columns)."""
     return run.problem.robot.slip_friction > 0.0 or "v_slip_lat" in run.trajectory
 
 
@@ -64,6 +65,8 @@ SLIP_RESIDUAL_LABEL = ("max |A(q) qdot| (eq. 2): with wheel slip, the fastest sl
 
 
 def _run_table(run: RunFolder) -> Table:
+    """The run: status, steps, dt and durations [s], rows, the seed, the stepping's wall
+    time [s] and the largest constraint residual [m/s]."""
     s = run.summary
     slip = _has_slip(run)
     items = [
@@ -121,6 +124,7 @@ def _slip_table(run: RunFolder) -> Table:
 
 
 def _energy_table(eb: Mapping[str, Any]) -> Table:
+    """The energy balance [J]: each term, and its share of the electrical energy in."""
     e_in = eb.get("electrical_in")
     rows, data = [], []
     for key, label, unit in ENERGY_TERMS:
@@ -160,8 +164,8 @@ the contacts of wheel slip."""
 
 
 def _element_of(event: Mapping[str, Any]) -> str:
-    """``spin``, ``long`` or ``lat``: the event's own ``element``, else (a summary written
-    before events named their element) ``lat`` for the axle (wheel 0) and ``spin``."""
+    """``spin``, ``long`` or ``lat``: the event's own ``element``, else (a summary whose
+    events name no element) ``lat`` for the axle (wheel 0) and ``spin``."""
     element = event.get("element")
     if element in ("spin", "long", "lat"):
         return str(element)
@@ -169,6 +173,8 @@ def _element_of(event: Mapping[str, Any]) -> str:
 
 
 def _events_table(events: Any) -> Table:
+    """The run's friction events, each with its time [s] and contact, and what each kind
+    means."""
     rows, seen = [], []
     for e in events if isinstance(events, list) else []:
         if not isinstance(e, dict):

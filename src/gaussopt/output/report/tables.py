@@ -85,6 +85,8 @@ INITIAL_KEYS = (("x", "m"), ("y", "m"), ("psi", "rad"), ("V", "m/s"), ("Omega", 
 
 
 def parameter_table(problem: Problem, derived: Mapping[str, Any]) -> Table:
+    """The robot's parameters: symbol, long name, meaning, value and unit (the motor
+    constant c marked as from the datasheet when ``derived`` says so)."""
     rb = problem.robot
     rows = []
     for sym, long_name, meaning, unit, get in _PARAMETERS:
@@ -96,6 +98,7 @@ def parameter_table(problem: Problem, derived: Mapping[str, Any]) -> Table:
 
 
 def derived_table(derived: Mapping[str, Any]) -> Table:
+    """The quantities derived from the parameters (``describe``'s), with their units."""
     rows = tuple(
         (key, meaning, fmt(derived.get(key)), DESCRIBE_UNITS.get(key, ""))
         for key, meaning in _DERIVED if key in derived
@@ -175,6 +178,8 @@ def _disturbance_rows(problem: Problem, seed: Any) -> list[tuple[str, str, str, 
 
 
 def disturbance_blocks(problem: Problem, seed: Any) -> list[Block]:
+    """The "Disturbances" section: the road, the payloads, wheel slip and the seed of the
+    random road, or a sentence saying there are none."""
     rows = _disturbance_rows(problem, seed)
     if not rows:
         return [Heading("Disturbances", anchor="disturbances-section"),
@@ -184,6 +189,8 @@ def disturbance_blocks(problem: Problem, seed: Any) -> list[Block]:
 
 
 def schedule_table(problem: Problem) -> Table:
+    """The voltage schedule: each knot's interval [s] and U1, U2 [V], with how the
+    voltages are held between knots."""
     vs, sim = problem.voltages, problem.simulation
     if vs is None:
         return Table("voltages", ("t [s]", "U1 [V]", "U2 [V]"), (), note="No voltage schedule.")
@@ -201,20 +208,18 @@ def schedule_table(problem: Problem) -> Table:
                  numeric=(0, 1, 2, 3), note=note)
 
 
-
-
 def state_table(initial: Mapping[str, Any], final: Mapping[str, Any]) -> Table:
+    """The initial and final state of :data:`INITIAL_KEYS`, with their units."""
     rows = tuple((k, fmt(initial.get(k)), fmt(final.get(k)), u) for k, u in INITIAL_KEYS)
     return Table("state", ("variable", "initial", "final", "unit"), rows, numeric=(1, 2))
 
 
 def peak_table(peaks: Sequence[Peak], note: str = "First time the peak of the absolute value is reached.") -> Table:
+    """The peaks, each with its unit and time [s]; the exact values (``repr``) as row data."""
     rows = tuple((p.label, fmt(p.value), p.unit, fmt(p.t)) for p in peaks)
     data = tuple({"key": p.key, "value": repr(p.value), "t": repr(p.t)} for p in peaks)
     return Table("peaks", ("quantity", "peak", "unit", "at t [s]"), rows, numeric=(1, 3),
                  row_data=data, note=note)
-
-
 
 
 # =======================================================================================
@@ -233,11 +238,14 @@ class Peak:
     value: float
     """The peak of the absolute value (NaN if the column has no finite value)."""
     unit: str
+    """Unit of ``value``."""
     t: float
     """Time [s] of the first sample where it is reached (NaN with ``value``)."""
 
 
 def peak_of(key: str, label: str, unit: str, t: np.ndarray, values: np.ndarray) -> Peak:
+    """The :class:`Peak` of ``|values|`` (shape ``(nt,)``) at times ``t`` [s]: the first
+    sample of the largest finite magnitude, NaN when there is none."""
     mag = np.abs(np.asarray(values, dtype=float))
     if not np.isfinite(mag).any():
         return Peak(key, label, math.nan, unit, math.nan)

@@ -36,10 +36,12 @@ def _cell(value: Any, scale: float = 1.0) -> str:
 
 
 def _get(mapping: Any, key: str) -> Any:
+    """``mapping[key]`` if ``mapping`` is a mapping that has it, else None."""
     return mapping.get(key) if isinstance(mapping, Mapping) else None
 
 
 def _errors_table(s: Mapping[str, Any]) -> Table:
+    """The rms, max and final tracking errors [mm] of the closed loop and the open loop."""
     rows = []
     data = []
     for label, closed, opened in (
@@ -57,6 +59,8 @@ def _errors_table(s: Mapping[str, Any]) -> Table:
 
 
 def _controller_table(s: Mapping[str, Any]) -> Table:
+    """The controller: kind, solver, period and horizon [s], delay [s], state noise, solve
+    times [ms], deadline misses and failed solves."""
     ctl = s.get("control") if isinstance(s.get("control"), Mapping) else {}
     st = s.get("solve_time_s") if isinstance(s.get("solve_time_s"), Mapping) else {}
     noise = ctl.get("noise") if isinstance(ctl.get("noise"), Mapping) else {}
@@ -84,6 +88,8 @@ def _controller_table(s: Mapping[str, Any]) -> Table:
 
 
 def _plan_table(s: Mapping[str, Any]) -> Table:
+    """The plan the controller tracks: its source, IPOPT's status, its duration [s], its
+    own tracking errors and replay deviation [mm]."""
     plan = s.get("plan") if isinstance(s.get("plan"), Mapping) else {}
     items = [
         ("source", plan.get("source"), ""),
@@ -102,6 +108,7 @@ def _plan_table(s: Mapping[str, Any]) -> Table:
 
 
 def _failures_table(run: RunFolder) -> Table | None:
+    """The control periods whose solve failed (``control.csv``), or None without the file."""
     path = run.path / "control.csv"
     if not path.is_file():
         return None
@@ -169,6 +176,7 @@ def track_blocks(run: RunFolder, images: Sequence[str]) -> list[Block]:
 
 
 def _track_sections(run: RunFolder) -> tuple[list[Block], list[str]]:
+    """The blocks of the tracking sections and the figures of :data:`TRACK_FIGURES` they show."""
     images = [name for name in TRACK_FIGURES if (run.path / name).is_file()]
     return track_blocks(run, images), images
 
