@@ -46,8 +46,7 @@ from matplotlib.figure import Figure
 from gaussopt.output.scene import make_run
 from gaussopt.output.animation import snapshots_figure
 from gaussopt.output.atomic import atomic_write
-from gaussopt.output.figures.common import save_figure
-from gaussopt.output.figures.common import DPI, FIGSIZE
+from gaussopt.output.figures.common import DPI, FIGSIZE, save_figure
 from gaussopt.output.figures.run import path_figure
 from gaussopt.problem import (
     Problem, ProblemError, load_problem, parse_problem, resolve_problem, shipped_problems,
