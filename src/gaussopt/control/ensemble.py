@@ -29,7 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from ..output.files import FLOAT_FORMAT, atomic_write, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import FLOAT_FORMAT
 from ..problem.specs import ControlSpec, Problem
 from ..simulation.ensemble import available_cpus, distribution, realisation_seed, stop_resource_tracker
 from .closed_loop import Tracker
@@ -202,9 +204,9 @@ class TrackEnsemble:
 
         paths = [atomic_write(out / "runs.csv", write_runs), write_json(out / "ensemble.json", self.summary())]
         if plots and self.succeeded:
-            from ..output import plotting  # matplotlib only when plotting
+            from ..output.figures.tracking import plot_track_ensemble  # matplotlib only when plotting
 
-            paths.append(plotting.plot_track_ensemble(
+            paths.append(plot_track_ensemble(
                 {k: self.column(k) for k in ("rms_m", "max_m", "open_loop_rms_m", "open_loop_max_m")},
                 out / "ensemble_errors.png", title=self.name, controller=self.controller))
         return paths

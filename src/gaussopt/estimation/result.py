@@ -13,7 +13,9 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..output.files import atomic_write, write_csv, write_json
+from ..output.atomic import atomic_write
+from ..output.json_file import write_json
+from ..output.tables import write_csv
 from ..problem.robot import Robot
 from ..problem.schema import MAX_FILE_BYTES
 from ..problem.specs import LOG_UNITS, IdentifySpec
@@ -167,10 +169,10 @@ class IdentifyResult:
     # ---- files ---------------------------------------------------------------------------
     def plot(self, outdir) -> list[Path]:
         """Write the figures (measured against fitted, residuals, reactions) into ``outdir``."""
-        from ..output import plotting  # matplotlib only when plotting
+        from ..output.figures.identify import plot_identify  # matplotlib only when plotting
 
-        return plotting.plot_identify(self.columns(), self.reactions, list(self.measured),
-                                      dict(self.settings.noise), outdir)
+        return plot_identify(self.columns(), self.reactions, list(self.measured),
+                             dict(self.settings.noise), outdir)
 
     def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
         """Write ``trajectory.csv``, ``reactions.csv``, ``identified.yaml``, ``summary.json``

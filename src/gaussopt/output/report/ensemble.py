@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from ...problem import describe
-from .. import plotting
+from ..figures.ensemble import plot_ensemble
 from .document import (
     Block,
     Heading,
@@ -73,6 +73,7 @@ def _distribution_table(anchor: str, dists: Any, what: str) -> Table:
 
 
 def _ensemble_overview(e: Mapping[str, Any]) -> Table:
+    """The ensemble's settings and counts from ``ensemble.json`` (lists and nested results left out)."""
     skip = {"name", "source", "realisation_seeds", "failed_runs", "peaks", "final", "problem",
             "run_wall_time_s", "run_cpu_time_s", "kind"}
     rows = []
@@ -85,6 +86,7 @@ def _ensemble_overview(e: Mapping[str, Any]) -> Table:
 
 
 def _runs_table(header: list[str], body: list[list[str]]) -> Table:
+    """The rows of ``runs.csv``, numbers formatted as the other tables' cells (cut at :data:`MAX_TABLE_ROWS`)."""
     def cell(text: str) -> str:
         for number in (int, float):
             try:
@@ -142,7 +144,7 @@ def ensemble_page(folder: str | os.PathLike[str]) -> Page:
         peaks = {h[: -len("peak_of")]: np.array([float(r[j]) for r in ok])
                  for j, h in enumerate(header) if h.endswith("peak_of")}
         try:
-            drawn += plotting.plot_ensemble(bands, peaks, path, title=name, runs=len(ok))
+            drawn += plot_ensemble(bands, peaks, path, title=name, runs=len(ok))
         except (KeyError, ValueError) as exc:
             notes.append(f"The ensemble figures could not be drawn from the tables ({one_line(exc)}).")
     figures = [(f, t, c) for f, t, c in (

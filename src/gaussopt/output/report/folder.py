@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from ...problem import Problem, ProblemError, parse_problem
-from ..files import read_table_file, table_path
+from ..tables import read_table_file, table_path
 
 RUN_FILES = ("trajectory.csv", "reactions.csv", "summary.json")
 """The files a simulate folder must hold, in the order they are checked (each table as
@@ -75,6 +75,8 @@ FOLDER_HINT = ("a folder written by `gaussopt simulate --out`, `gaussopt optimiz
 
 
 def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (its whitespace runs as single spaces), or the
+    name of its type when it has none."""
     return " ".join(str(exc).split()) or type(exc).__name__
 
 
@@ -111,6 +113,13 @@ def read_text_table(path: Path) -> tuple[list[str], list[list[str]]]:
 
 
 def read_json(path: Path) -> dict[str, Any]:
+    """A JSON object of the folder (``summary.json``, ``ensemble.json``).
+
+    Raises
+    ------
+    ReportError
+        One line naming the file: unreadable, not JSON, or not an object.
+    """
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as exc:
@@ -121,6 +130,13 @@ def read_json(path: Path) -> dict[str, Any]:
 
 
 def need_files(path: Path, names: Sequence[str], kind: str) -> None:
+    """Check that the folder ``path`` holds the files ``names`` of a ``kind`` folder.
+
+    Raises
+    ------
+    ReportError
+        One line naming the folder and the missing files.
+    """
     missing = [name for name in names if not (path / name).is_file()]
     if missing:
         raise ReportError(f"{path}: not a complete {kind} folder: missing {', '.join(missing)}")
@@ -213,6 +229,7 @@ class ScannedTable:
 
 
 def _count_rows(path: Path) -> int:
+    """The rows of a table file: Parquet's metadata, or the CSV's line ends but the header."""
     if path.suffix.lower() == ".parquet":
         import pyarrow.parquet as pq
 
@@ -234,7 +251,7 @@ def _numbers_in(line: str) -> int:
 
 def _csv_blocks(path: Path, fh) -> Any:
     """(names, then (first line number, block (m, ncol)) ...) of a CSV table, in blocks of
-    :data:`SCAN_BYTES`; the values parsed as :func:`gaussopt.output.files.read_csv` does."""
+    :data:`SCAN_BYTES`; the values parsed as :func:`gaussopt.output.tables.read_csv` does."""
     names = [c.strip() for c in fh.readline().rstrip("\r\n").split(",")]
     if not names or names == [""]:
         raise ReportError(f"{path}: unreadable: expected a header line of column names, got an empty file")
@@ -276,7 +293,7 @@ def _parquet_blocks(path: Path) -> Any:
 def scan_table(path: Path, needs: Sequence[str], every: int,
                derived: Mapping[str, Callable[[Mapping[str, np.ndarray]], np.ndarray]] | None = None,
                min_rows: int = 2) -> ScannedTable:
-    """Read a numeric table (CSV as :func:`gaussopt.output.files.write_csv` writes it, or
+    """Read a numeric table (CSV as :func:`gaussopt.output.tables.write_csv` writes it, or
     Parquet) in blocks: keep every ``every``-th row and the last one, and take the
     :class:`ColumnStats` of every column, and of each ``derived`` quantity (name ->
     function of a block's columns), over all the rows.

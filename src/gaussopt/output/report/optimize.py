@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 
 from ...problem import describe
-from .. import plotting
-from ..files import save_figure
+from ..figures.common import DPI, save_figure
+from ..figures.optimization import currents_figure, optimization_path_figure, voltages_figure
+from ..figures.reactions import plot_gauss, plot_reactions
 from .document import (
     Block,
     Heading,
@@ -67,6 +68,9 @@ OPTIMIZE_PAGE_FIGURES = (
 
 
 def _optimize_result_table(s: Mapping[str, Any]) -> Table:
+    """The optimisation's result: status, objective and its terms, tracking errors and the
+    replay's deviations [mm], peaks of U [V], i [A] and F_lat [N], the electrical energy [J],
+    the most violated constraint and the times [s]."""
     mm = (lambda v: None if not isinstance(v, (int, float)) else 1e3 * v)  # noqa: E731
     mv = s.get("most_violated_constraint") if isinstance(s.get("most_violated_constraint"), dict) else {}
     where = ""
@@ -105,6 +109,8 @@ def _optimize_result_table(s: Mapping[str, Any]) -> Table:
 
 
 def _stages_table(stages: Any) -> Table:
+    """The IPOPT solves of the friction-sign continuation: each stage's eps [rad/s], start,
+    status and iterations."""
     rows = []
     for k, st in enumerate(stages if isinstance(stages, list) else []):
         if isinstance(st, dict):
@@ -120,6 +126,8 @@ def _stages_table(stages: Any) -> Table:
 
 
 def _settings_table(s: Mapping[str, Any]) -> Table:
+    """The transcription's settings: scheme, degree, intervals, duration [s], the voltage
+    hold and knots, the bounds [V, A, N], the friction smoothing [rad/s] and the target."""
     items = [
         ("scheme", s.get("scheme"), ""),
         ("degree", s.get("degree"), ""),
@@ -139,6 +147,7 @@ def _settings_table(s: Mapping[str, Any]) -> Table:
 
 
 def _knots_table(knots: Mapping[str, np.ndarray], hold: str) -> Table:
+    """The optimised voltage knots t [s], U1, U2 [V], with how they are held."""
     rows = [(fmt(t), fmt(u1), fmt(u2)) for t, u1, u2 in zip(knots["t"], knots["U1"], knots["U2"])]
     rows_cut, note = cut_rows(rows, "knots")
     how = ("linear interpolation between the knots" if hold == "linear"
@@ -172,21 +181,21 @@ def optimize_page(folder: str | os.PathLike[str]) -> Page:
 
     drawn = []
     figs = {
-        "path.png": lambda: plotting.optimization_path_figure(traj),
-        "voltages.png": lambda: plotting.voltages_figure(knots, hold, s.get("voltage_bound_V")),
-        "currents.png": lambda: plotting.currents_figure(traj, s.get("current_bound_A")),
+        "path.png": lambda: optimization_path_figure(traj),
+        "voltages.png": lambda: voltages_figure(knots, hold, s.get("voltage_bound_V")),
+        "currents.png": lambda: currents_figure(traj, s.get("current_bound_A")),
     }
     for fname in OPTIMIZE_FIGURES:
         if not is_png(path / fname):
-            drawn.append(save_figure(figs[fname](), path / fname, dpi=plotting.DPI))
+            drawn.append(save_figure(figs[fname](), path / fname, dpi=DPI))
     images = list(OPTIMIZE_FIGURES)
     if is_png(path / LATERAL_FIGURE):
         images.append(LATERAL_FIGURE)
     if reac is not None:
         zeros = np.zeros(len(traj["t"]))
-        drawn.append(plotting.plot_reactions({"t": traj["t"], "stuck1": zeros, "stuck2": zeros}, reac,
-                                             path / REACTIONS_FIGURE))
-        drawn.append(plotting.plot_gauss(reac, path / GAUSS_FIGURE))
+        drawn.append(plot_reactions({"t": traj["t"], "stuck1": zeros, "stuck2": zeros}, reac,
+                                    path / REACTIONS_FIGURE))
+        drawn.append(plot_gauss(reac, path / GAUSS_FIGURE))
         images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
         images.append(ANIMATION)

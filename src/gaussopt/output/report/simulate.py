@@ -13,7 +13,10 @@ from typing import Any
 
 import numpy as np
 
-from .. import plotting
+from ..figures.reactions import plot_gauss, plot_reactions
+from ..figures.road import plot_road
+from ..figures.run import plot_electrical, plot_path, plot_speeds
+from ..figures.slip import plot_slip
 from .document import (
     Block,
     Heading,
@@ -52,6 +55,7 @@ from .tables import (
 
 
 def _has_slip(run: RunFolder) -> bool:
+    """Whether the run has wheel slip (a slip friction coefficient, or the slip columns)."""
     return run.problem.robot.slip_friction > 0.0 or "v_slip_lat" in run.trajectory
 
 
@@ -61,6 +65,8 @@ SLIP_RESIDUAL_LABEL = ("max |A(q) qdot| (eq. 2): with wheel slip, the fastest sl
 
 
 def _run_table(run: RunFolder) -> Table:
+    """The run: status, steps, dt and durations [s], rows, the seed, the stepping's wall
+    time [s] and the largest constraint residual [m/s]."""
     s = run.summary
     slip = _has_slip(run)
     items = [
@@ -118,6 +124,7 @@ def _slip_table(run: RunFolder) -> Table:
 
 
 def _energy_table(eb: Mapping[str, Any]) -> Table:
+    """The energy balance [J]: each term, and its share of the electrical energy in."""
     e_in = eb.get("electrical_in")
     rows, data = [], []
     for key, label, unit in ENERGY_TERMS:
@@ -157,8 +164,8 @@ the contacts of wheel slip."""
 
 
 def _element_of(event: Mapping[str, Any]) -> str:
-    """``spin``, ``long`` or ``lat``: the event's own ``element``, else (a summary written
-    before events named their element) ``lat`` for the axle (wheel 0) and ``spin``."""
+    """``spin``, ``long`` or ``lat``: the event's own ``element``, else (a summary whose
+    events name no element) ``lat`` for the axle (wheel 0) and ``spin``."""
     element = event.get("element")
     if element in ("spin", "long", "lat"):
         return str(element)
@@ -166,6 +173,8 @@ def _element_of(event: Mapping[str, Any]) -> str:
 
 
 def _events_table(events: Any) -> Table:
+    """The run's friction events, each with its time [s] and contact, and what each kind
+    means."""
     rows, seen = [], []
     for e in events if isinstance(events, list) else []:
         if not isinstance(e, dict):
@@ -273,21 +282,20 @@ def simulate_page(folder: str | os.PathLike[str], sections: Sections | None = No
     run = load_run(folder)
     path = run.path
     drawn = []
-    base = {"path.png": plotting.plot_path, "speeds.png": plotting.plot_speeds,
-            "electrical.png": plotting.plot_electrical}
+    base = {"path.png": plot_path, "speeds.png": plot_speeds, "electrical.png": plot_electrical}
     for name in BASE_FIGURES:
         if not is_png(path / name):
             drawn.append(base[name](run.trajectory, path / name))
     images = list(BASE_FIGURES)
-    extra = ((ROAD_FIGURE, ("s", "h", "z"), plotting.plot_road),
-             (SLIP_FIGURE, ("v_slip1", "v_slip2", "v_slip_lat"), plotting.plot_slip))
+    extra = ((ROAD_FIGURE, ("s", "h", "z"), plot_road),
+             (SLIP_FIGURE, ("v_slip1", "v_slip2", "v_slip_lat"), plot_slip))
     for name, needs, draw in extra:
         if all(k in run.trajectory for k in needs):
             if not is_png(path / name):
                 drawn.append(draw(run.trajectory, path / name))
             images.append(name)
-    drawn.append(plotting.plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE))
-    drawn.append(plotting.plot_gauss(run.reactions, path / GAUSS_FIGURE))
+    drawn.append(plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE))
+    drawn.append(plot_gauss(run.reactions, path / GAUSS_FIGURE))
     images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
         images.append(ANIMATION)
