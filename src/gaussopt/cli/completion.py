@@ -25,6 +25,8 @@ PROBLEM_ARGS = ("problem", "problems")
 
 
 def add_parser(sub, root: argparse.ArgumentParser) -> None:
+    """Add the ``completion`` subcommand to ``sub``; ``root`` is the top-level parser the
+    script is generated from."""
     comp = sub.add_parser(
         "completion", help="print a shell completion script (bash, zsh)",
         description='Print a completion script for the shell. bash: eval "$(gaussopt completion '
@@ -35,6 +37,7 @@ def add_parser(sub, root: argparse.ArgumentParser) -> None:
 
 
 def _commands(root: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParser]:
+    """The subcommands of ``root`` by name."""
     for action in root._actions:  # argparse keeps its subparsers here
         if isinstance(action, argparse._SubParsersAction):
             return dict(action.choices)
@@ -42,6 +45,7 @@ def _commands(root: argparse.ArgumentParser) -> dict[str, argparse.ArgumentParse
 
 
 def _words(items) -> str:
+    """``items`` as one shell-quoted, space-separated string."""
     return " ".join(shlex.quote(str(w)) for w in items)
 
 
@@ -106,5 +110,7 @@ def script(root: argparse.ArgumentParser, shell: str = "bash") -> str:
 
 
 def run(args, root: argparse.ArgumentParser) -> int:
+    """``gaussopt completion [SHELL]``: print the completion script of ``root`` for
+    ``args.shell``. Returns the exit code 0."""
     print(script(root, args.shell), end="")
     return EXIT_OK

@@ -10,6 +10,8 @@ from .common import EXIT_OK, BadInput
 
 
 def add_parsers(sub) -> None:
+    """Add the ``report`` and ``animate`` subcommands to ``sub`` (the top-level parser's
+    subparsers)."""
     rep = sub.add_parser(
         "report", help="write report.html and report.md for a folder gaussopt wrote",
         description="Write report.html (one self-contained page: figures embedded, no links out) "
@@ -35,7 +37,15 @@ def add_parsers(sub) -> None:
 
 
 def write_report_of(run_dir: Path, quiet: bool) -> None:
-    """Write a folder's report; print where (unless quiet)."""
+    """Write a folder's ``report.html`` and ``report.md``; print where (unless ``quiet``).
+
+    Raises
+    ------
+    BadInput
+        If ``run_dir`` is not a folder gaussopt wrote.
+    gaussopt.output.files.OutputError
+        If the folder cannot be written.
+    """
     from ..output.files import prepare_output_dir
     from ..output.report import ReportError, folder_kind, write_report
 
@@ -50,11 +60,25 @@ def write_report_of(run_dir: Path, quiet: bool) -> None:
 
 
 def run_report(args) -> int:
+    """``gaussopt report FOLDER``: :func:`write_report_of`. Returns the exit code 0 (bad
+    input raises)."""
     write_report_of(Path(args.run), args.quiet)
     return EXIT_OK
 
 
 def run_animate(args) -> int:
+    """``gaussopt animate``: the animation of a run folder, written to ``--out`` or into the folder.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok (bad input raises).
+    """
     from ..output.files import prepare_output_dir
     from ..output.scene import AnimationError, load_run
 

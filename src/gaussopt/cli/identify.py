@@ -14,6 +14,7 @@ class _FitProgress(LineInPlace):
     """IPOPT's iterations of the fit, redrawn in place on a terminal."""
 
     def __call__(self, line: str) -> None:
+        """Redraw the line with IPOPT's iteration ``line``."""
         text = "identifying: " + " ".join(line.split())
         self.stream.write("\r  " + text.ljust(self.width))
         self.width = max(self.width, len(text))
@@ -21,6 +22,7 @@ class _FitProgress(LineInPlace):
 
 
 def add_parser(sub) -> None:
+    """Add the ``identify`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     idf = sub.add_parser("identify", help="identify robot parameters and the reactions from a measured log")
     idf.add_argument("problem", help="problem file with an identify section, or a shipped problem name")
     idf.add_argument("--log", default=None,
@@ -34,6 +36,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """``gaussopt identify``: the fit of the problem's ``identify`` section to the measured log, written into the output folder (``identified.yaml`` and the reactions along the motion).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok, 2 bad input, 3 the fit failed (the last iterate is written), 130 interrupted (the last iterate is written).
+    """
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
     from ..output.files import OutputError, prepare_output_dir

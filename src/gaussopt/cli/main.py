@@ -1,7 +1,8 @@
 """The ``gaussopt`` command: :func:`main` parses the command line and hands it to the
-command's module (one per command: :mod:`.simulate`, :mod:`.optimize`, :mod:`.validate`,
-:mod:`.folders`, :mod:`.schema`, :mod:`.completion`). A command parses, loads, calls the library and
-writes; no physics here.
+command's module (one per command: :mod:`.simulate`, :mod:`.optimize`, :mod:`.track`,
+:mod:`.identify`, :mod:`.validate` and ``problems``, :mod:`.folders` for ``report`` and
+``animate``, :mod:`.schema`, :mod:`.completion`; :mod:`.common` holds what they share). A
+command parses, loads, calls the library and writes; no physics here.
 
 Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted.
 """
@@ -55,11 +56,13 @@ class _Parser(argparse.ArgumentParser):
     """argparse whose usage errors exit with the bad-input code."""
 
     def error(self, message):  # pragma: no cover - exercised through main()
+        """Print the usage and ``message`` on stderr, and exit with the bad-input code."""
         self.print_usage(sys.stderr)
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
 def _epilog() -> str:
+    """The top-level help's epilog: :data:`EXAMPLES` in two columns, then :data:`EPILOG_TAIL`."""
     width = max(len(cmd) for cmd, _ in EXAMPLES)
     lines = ["examples:"] + [f"  {cmd.ljust(width)}  {what}" for cmd, what in EXAMPLES]
     return "\n".join(lines) + "\n\n" + EPILOG_TAIL
@@ -92,7 +95,20 @@ def _problem_args(args) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line ``argv`` (without the program name); return the exit code."""
+    """Run a command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments without the program name (default: ``sys.argv[1:]``, as argparse
+        reads it).
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted
+        (Ctrl-C or SIGTERM). A usage error exits with 2 through argparse.
+    """
     from ..model.qp import QPError
     from ..output.files import OutputError
     from ..problem import ProblemError
@@ -118,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run() -> None:  # pragma: no cover - the console-script entry point
+    """The console script ``gaussopt``: :func:`main` of ``sys.argv``, then exit with its code."""
     code = main(sys.argv[1:])
     # the command is over and its outputs say how it ended: a Ctrl-C or SIGTERM that lands
     # now, while the interpreter shuts down, must not kill it with another exit status

@@ -18,6 +18,7 @@ from .folders import write_report_of
 
 
 def add_parser(sub) -> None:
+    """Add the ``optimize`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     opt = sub.add_parser(
         "optimize", help="optimise the voltages that follow a problem's target",
         description="Compute the motor voltages U1(t), U2(t) that make the robot follow the "
@@ -41,6 +42,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """``gaussopt optimize``: the voltages that follow the problem's target, written with the replay into the output folder; the figures are drawn by a forked process.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 130 interrupted (the last iterate is written).
+    """
     from ..output.figure_process import figures_forked
 
     # forked first, while this process has one thread: it imports matplotlib meanwhile
@@ -49,7 +62,8 @@ def run(args) -> int:
 
 
 def _optimize(args, figures) -> int:
-    """`optimize` (``figures``: the process that draws the figures, or None)."""
+    """The work of :func:`run`; ``figures`` is the process that draws the figures, or None
+    (``--no-plots``)."""
     from ..optimal import OptimizeError, Optimizer
     from ..output.files import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start

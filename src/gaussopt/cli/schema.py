@@ -11,6 +11,7 @@ from .common import EXIT_OK, BadInput
 
 
 def add_parser(sub) -> None:
+    """Add the ``schema`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     sch = sub.add_parser(
         "schema", help="print the JSON Schema of problem files (for editors)",
         description="Print the JSON Schema of problem files, made from the same declarations that "
@@ -21,6 +22,18 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """``gaussopt schema``: the JSON Schema of problem files, on stdout or into ``--out``.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok (a bad ``--out`` raises).
+    """
     from ..output.files import atomic_write
     from ..problem.sections import json_schema
 

@@ -10,6 +10,7 @@ from .common import EXIT_BAD_INPUT, EXIT_OK, BadInput, problem_message
 
 
 def add_parser(sub) -> None:
+    """Add the ``validate`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     val = sub.add_parser("validate", help="check problem files without running them",
                          description="Check problem files without running them, and print what "
                                      "was understood: m, J, c, L/R, static loads, friction bounds, "
@@ -20,6 +21,7 @@ def add_parser(sub) -> None:
 
 
 def add_problems_parser(sub) -> None:
+    """Add the ``problems`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     lst = sub.add_parser("problems", help="list the shipped problems",
                          description="List the problems shipped with gaussopt: their names (to "
                                      "give to simulate, optimize or validate), the command they "
@@ -28,6 +30,18 @@ def add_problems_parser(sub) -> None:
 
 
 def run(args) -> int:
+    """``gaussopt validate``: each problem file loaded and what was understood printed (``--list``: :func:`run_list`).
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed command line.
+
+    Returns
+    -------
+    int
+        The exit code: 0 if every problem is valid, 2 if one is not (the others are still checked).
+    """
     from ..problem import (
         DESCRIBE_UNITS,
         ProblemError,
@@ -83,6 +97,8 @@ def header_summary(path: Path, width: int = 72) -> str:
 
 
 def run_list(args) -> int:  # noqa: ARG001
+    """``gaussopt problems``: the shipped problems, one a line (name, the commands they are
+    for, what they show). ``args`` is not read. Returns the exit code 0."""
     from ..problem import ProblemError, load_problem, shipped_problems
 
     rows = []

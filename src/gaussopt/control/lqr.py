@@ -50,7 +50,9 @@ class LQR:
     Parameters
     ----------
     nominal : NominalModel
+        The controller's model, linearised along the plan.
     plan : Plan
+        Tracked: its nominal trajectory and voltages are the references.
     control : ControlSpec
         ``period``, ``delay``, ``weights``.
     settings : OptimizeSettings
@@ -124,9 +126,23 @@ class LQR:
         """Nothing to forget between runs (the gains depend on the plan only)."""
 
     def step(self, s: float, z: np.ndarray, U_now: np.ndarray) -> MPCStep:
-        """The command from s [s] on, from the (delay-predicted) state z (7,) at s and the
-        voltage U_now (2,) [V] in force there: knots at s and s + P, and the plan's knots
-        in between and for one more period (the correction held after s + P)."""
+        """The command from ``s`` on: knots at s and s + P, and the plan's knots in between
+        and for one more period (the correction held after s + P).
+
+        Parameters
+        ----------
+        s : float
+            The period's start [s] (a control instant plus the delay).
+        z : numpy.ndarray
+            (7,) the (delay-predicted) reduced state at ``s``.
+        U_now : numpy.ndarray
+            (2,) the voltages in force at ``s`` [V].
+
+        Returns
+        -------
+        MPCStep
+            The knots, with status ``lqr`` (``non-finite gain`` if a voltage is not finite).
+        """
         c0 = time.perf_counter()
         P, bound = self.P, self.settings.voltage_bound
         k = int(np.clip(round((s - self.delay) / P), 0, self.K_count - 1))

@@ -68,17 +68,26 @@ SQP_MAX_ITER = 50
 
 @dataclass
 class MPCStep:
-    """One MPC solve: the voltage knots it sets, and how the solve went."""
+    """One controller step (an MPC solve or an LQR law): the voltage knots it sets, and
+    how the solve went."""
 
     success: bool
+    """True if the solve converged and its voltages are finite (else the caller keeps the
+    voltages in force)."""
     status: str
+    """The solver's status (``equality step``, ``qrqp: ...``, IPOPT's or sqpmethod's
+    return status, ``lqr``)."""
     iterations: int
+    """Solver iterations (1 for ``rti``, 0 for the LQR, -1 where the solver gives none)."""
     times: np.ndarray
-    """(N + 1,) knot times [s], from the horizon's start."""
+    """(n,) knot times [s], from the horizon's start (n = N + 1 for the MPC)."""
     U: np.ndarray
-    """(2, N + 1) knot voltages [V] (linear between the knots)."""
+    """(2, n) knot voltages [V] (linear between the knots)."""
     solve_time_s: float
+    """Wall-clock time of the step [s]."""
     objective: float = math.nan
+    """The NLP's objective at the solution (``sqp`` and ``ipopt``; NaN for ``rti`` and the
+    LQR)."""
 
 
 class MPC:
@@ -134,6 +143,9 @@ class MPC:
 
     # ---- solvers -----------------------------------------------------------------------
     def _setup_solver(self) -> None:
+        """Build the solver of :attr:`solver_kind`: for ``rti`` the QP pieces, ``qrqp`` and
+        the sparse QR of the equality-constrained step; for ``sqp`` and ``ipopt`` the NLP
+        solver of the transcription."""
         kind = self.solver_kind
         if kind == "rti":
             self._pieces = self.tr.qp_functions()
@@ -180,8 +192,9 @@ class MPC:
         return t0 + np.arange(self.N + 1) * self.h
 
     def parameters(self, t0: float) -> np.ndarray:
-        """The NLP parameters: weights, eps, H, the nominal positions and the plan's voltages
-        at the points (scaled)."""
+        """The NLP parameters of the horizon from ``t0`` [s]: the weights, eps [rad/s], H
+        [s], then the nominal positions and the plan's voltages at the collocation points
+        (scaled)."""
         sc = self.scaling
         tp = self.point_times(t0).T.ravel()  # interval-major, as the transcription's map
         P = self.plan.state(tp)[:2] / sc.z[:2, None]
@@ -286,12 +299,34 @@ class MPC:
 
     def qp_step(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
                 fast: bool = True) -> tuple[np.ndarray, bool, str]:
-        """One Gauss-Newton SQP step from the scaled w0 (the ``rti`` solver's iteration):
-        the equality-constrained step first (one sparse QR of its KKT system,
+        """One Gauss-Newton SQP step from the scaled ``w0`` (the ``rti`` solver's iteration).
+
+        The equality-constrained step first (one sparse QR of its KKT system,
         :meth:`gaussopt.optimal.collocation.Transcription.kkt_function`); if it leaves a
         bound (a voltage, a current or the lateral force), or without ``fast``, the whole
         QP by ``qrqp``. Both give the QP's solution: without an active bound the
-        equality-constrained step is it. Returns (w, ok, status)."""
+        equality-constrained step is it.
+
+        Parameters
+        ----------
+        w0 : numpy.ndarray
+            (nw,) the scaled decision vector the step starts from.
+        par : numpy.ndarray
+            The NLP parameters (:meth:`parameters`).
+        lbx, ubx : numpy.ndarray
+            (nw,) the scaled bounds (:meth:`bounds`).
+        fast : bool, optional
+            Try the equality-constrained step first (default True).
+
+        Returns
+        -------
+        w : numpy.ndarray
+            (nw,) the scaled decision vector after the step.
+        ok : bool
+            True if the step's QP was solved.
+        status : str
+            ``equality step``, or ``qrqp: `` and qrqp's return status.
+        """
         if not fast:
             return self._full_qp(w0, par, lbx, ubx)
         d = (lbx - w0)[self._fixed]
@@ -311,9 +346,9 @@ class MPC:
         return self._full_qp(w0, par, lbx, ubx)
 
     def _full_qp(self, w0, par, lbx, ubx) -> tuple[np.ndarray, bool, str]:
-        """The whole QP by qrqp, from a cold start. (Warm-started from the last period's
-        multipliers it was faster where a bound stays active, but under state noise it
-        returned steps that tracked 3x worse than the QP's solution: measured, so not done.)"""
+        """The whole QP by qrqp, from a cold start (under state noise, a start from the
+        last period's multipliers gives steps that track about 3x worse than the QP's
+        solution)."""
         g, J, gf, Hf = self._pieces(w0, par)
         H = Hf + QP_REGULARISATION * ca.DM.eye(self.layout.nw)
         g = np.array(g).ravel()
@@ -324,9 +359,25 @@ class MPC:
 
     # ---- one period --------------------------------------------------------------------
     def step(self, t0: float, z0: np.ndarray, U0: np.ndarray) -> MPCStep:
-        """Plan the horizon [t0, t0 + H] from the state z0 (7,) with the voltage U0 (2,) [V]
-        in force at t0. On success the solution becomes the next period's guess; on a
-        failure the last good one stays (the caller keeps its voltages)."""
+        """Plan the horizon [t0, t0 + H] from a state and the voltage in force.
+
+        On success the solution becomes the next period's guess; on a failure the last good
+        one stays (the caller keeps its voltages).
+
+        Parameters
+        ----------
+        t0 : float
+            The horizon's start [s].
+        z0 : numpy.ndarray
+            (7,) the (delay-predicted) reduced state at ``t0``.
+        U0 : numpy.ndarray
+            (2,) the voltages in force at ``t0`` [V]: the first knot.
+
+        Returns
+        -------
+        MPCStep
+            The knots (NaN on a failure) and how the solve went.
+        """
         c0 = time.perf_counter()
         w0 = self.guess(t0)
         par = self.parameters(t0)

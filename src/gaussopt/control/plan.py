@@ -63,7 +63,19 @@ class NominalModel:
     """The nominal robot as the controller knows it: the reduced dynamics of
     :func:`gaussopt.optimal.collocation.build_reduced_dynamics` (the step QP's KKT solve,
     with the smooth friction sign of width ``eps``), and RK4 flows of it built once per
-    number of substeps."""
+    number of substeps.
+
+    Parameters
+    ----------
+    robot : Robot
+        The nominal robot (the problem file's parameters, no road, payload or slip).
+    settings : OptimizeSettings
+        The ``optimize`` section: its friction smoothing is the model's ``eps``.
+    model : Model, optional
+        The step QP's CasADi Functions (default: :func:`gaussopt.model.graph.build_model`).
+    dyn : ReducedDynamics, optional
+        The reduced dynamics of ``robot`` on ``model`` (default: built here).
+    """
 
     def __init__(self, robot: Robot, settings: OptimizeSettings, model: Model | None = None,
                  dyn: ReducedDynamics | None = None):
@@ -97,8 +109,25 @@ class NominalModel:
 
     def predict(self, z: np.ndarray, voltages: Callable[[np.ndarray], np.ndarray], t0: float,
                 span: float) -> np.ndarray:
-        """The state (7,) after ``span`` [s] from z (7,) at ``t0`` [s], under
-        ``voltages(t) -> (n, 2)`` [V] sampled at the substeps (linear in between)."""
+        """The reduced state after ``span`` from ``z``, by one RK4 flow.
+
+        Parameters
+        ----------
+        z : numpy.ndarray
+            (7,) the reduced state at ``t0``.
+        voltages : callable
+            ``voltages(t) -> (n, 2)`` [V] at times t (n,) [s]; sampled at the substep
+            nodes and taken linear in between.
+        t0 : float
+            Start time [s].
+        span : float
+            Time span [s]; ``z`` itself (a copy) when not positive.
+
+        Returns
+        -------
+        numpy.ndarray
+            (7,) the reduced state at ``t0 + span``.
+        """
         if span <= 0.0:
             return np.asarray(z, dtype=float).copy()
         m = self.substeps(span)
@@ -107,8 +136,20 @@ class NominalModel:
 
 
 def reduced_state(x: np.ndarray) -> np.ndarray:
-    """The reduced state (7,) of a simulator state x (12,) = (q, qdot, i1, i2) (eq. 4):
-    V = xdot cos psi + ydot sin psi, Omega = psidot."""
+    """The reduced state (7,) of a simulator state (eq. 4).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        (12,) the simulator state (q, qdot, i1, i2): x, y [m], psi [rad], phi1, phi2
+        [rad], their rates, i1, i2 [A].
+
+    Returns
+    -------
+    numpy.ndarray
+        (7,) (x, y, psi, V, Omega, i1, i2) with V = xdot cos psi + ydot sin psi [m/s] and
+        Omega = psidot [rad/s].
+    """
     c, s = math.cos(x[2]), math.sin(x[2])
     return np.array([x[0], x[1], x[2], x[5] * c + x[6] * s, x[7], x[10], x[11]])
 
@@ -150,7 +191,9 @@ class Plan:
     errors and its replay's deviation."""
     _target: Target | None = field(default=None, repr=False, compare=False)
 
-    def __getstate__(self):  # the target's CasADi Functions are rebuilt where needed
+    def __getstate__(self):
+        """The plan's fields for pickling, without the target's CasADi Functions (rebuilt
+        on first use where the plan is unpickled)."""
         state = dict(self.__dict__)
         state["_target"] = None
         return state
@@ -185,9 +228,31 @@ class Plan:
 
 def nominal_trajectory(nominal: NominalModel, schedule: VoltageSchedule, z0: np.ndarray,
                        t_end: float, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """The controller's model run under ``schedule`` from z0 (7,) to ``t_end`` [s] on a grid
-    of step at most ``step`` [s]: (t (n,), z (7, n)). One call of the RK4 flow, accumulated
-    over the grid (``mapaccum``)."""
+    """The controller's model run under ``schedule`` on a uniform grid.
+
+    The RK4 flow accumulated over :data:`CHAIN` grid steps (``mapaccum``), called chain by
+    chain.
+
+    Parameters
+    ----------
+    nominal : NominalModel
+        The controller's model.
+    schedule : VoltageSchedule
+        The voltages [V].
+    z0 : numpy.ndarray
+        (7,) the reduced state at t = 0.
+    t_end : float
+        Where the grid reaches at least [s].
+    step : float
+        The grid's step [s].
+
+    Returns
+    -------
+    t : numpy.ndarray
+        (n,) the grid [s], from 0 to the first multiple of ``step`` at or past ``t_end``.
+    z : numpy.ndarray
+        (7, n) the reduced state on ``t``.
+    """
     n = max(int(math.ceil(t_end / step - 1e-9)), 1)
     t = np.linspace(0.0, n * step, n + 1)
     sub = nominal.substeps(step)
@@ -208,17 +273,41 @@ def nominal_trajectory(nominal: NominalModel, schedule: VoltageSchedule, z0: np.
 
 
 def horizon_tail(period: float, horizon: float, delay: float) -> float:
-    """How far past T [s] the nominal trajectory must reach: a horizon planned at the last
-    control instant, plus the delay and a period."""
+    """How far past the plan's end the nominal trajectory must reach [s]: a horizon
+    planned at the last control instant, plus the delay and a period.
+
+    Parameters
+    ----------
+    period, horizon, delay : float
+        The ``control`` section's period, horizon and delay [s].
+    """
     return horizon + delay + 2.0 * period
 
 
 def make_plan(problem: Problem, nominal: NominalModel, tail: float,
               progress: Callable[[str], None] | None = None) -> tuple[Plan, OptimizeResult]:
-    """The optimize solve of ``problem`` for the nominal robot (:class:`Optimizer`, replay
-    included) and its :class:`Plan`. ``tail`` [s]: how far past T the nominal trajectory
-    goes (:func:`horizon_tail`). IPOPT's failure is reported in ``plan.info`` (``success``);
-    the caller decides."""
+    """The optimize solve of ``problem`` for the nominal robot, and its :class:`Plan`.
+
+    Parameters
+    ----------
+    problem : Problem
+        A problem with a ``target`` section (its disturbances are left out:
+        :func:`gaussopt.problem.specs.nominal_problem`).
+    nominal : NominalModel
+        The controller's model (its CasADi model is shared with the optimiser).
+    tail : float
+        How far past the plan's end the nominal trajectory goes [s] (:func:`horizon_tail`).
+    progress : callable, optional
+        Receives IPOPT's progress lines.
+
+    Returns
+    -------
+    plan : Plan
+        The plan; IPOPT's failure is reported in ``plan.info["success"]`` (the caller
+        decides what to do with it).
+    result : OptimizeResult
+        The solve, with its replay in the exact simulator.
+    """
     opt = Optimizer(nominal_problem(problem), model=nominal.model, progress=progress)
     result = opt.solve()  # with its replay (streamed when long: Optimizer.replay)
     deviation = result.replay.max_position_deviation_m if result.replay is not None else math.inf
@@ -243,6 +332,7 @@ def make_plan(problem: Problem, nominal: NominalModel, tail: float,
 
 
 def _progress_of(grid: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """The progress (t [s], s) of a free-timing solve's grid, or None for a fixed time law."""
     if "s" not in grid:
         return None
     return np.asarray(grid["t"], dtype=float), np.asarray(grid["s"], dtype=float)
@@ -250,6 +340,8 @@ def _progress_of(grid: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray] |
 
 def _plan(problem: Problem, nominal: NominalModel, schedule: VoltageSchedule, duration: float,
           tail: float, progress, settings: OptimizeSettings) -> Plan:
+    """The :class:`Plan` of ``schedule``: its nominal trajectory from the problem's initial
+    state to ``duration + tail`` [s], on the grid of :data:`NOMINAL_STEP`."""
     ini = problem.initial
     z0 = np.array([ini.x, ini.y, ini.psi, ini.V, ini.Omega, ini.i1, ini.i2], dtype=float)
     step = NOMINAL_STEP
@@ -265,8 +357,24 @@ state (the folder's CSV holds every double exactly)."""
 
 
 def plan_from_folder(folder: str | Path, problem: Problem, nominal: NominalModel, tail: float) -> Plan:
-    """The :class:`Plan` of a previous ``gaussopt optimize`` folder (``voltages.csv``,
-    ``trajectory.csv``, ``summary.json``) for ``problem``.
+    """The :class:`Plan` of a previous ``gaussopt optimize`` folder for ``problem``.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The folder: its ``voltages.csv``, ``trajectory.csv`` and ``summary.json`` are read.
+    problem : Problem
+        The problem the plan is for (its initial state must be the folder's first state,
+        to :data:`PLAN_START_TOL`).
+    nominal : NominalModel
+        The controller's model, which gives the nominal trajectory.
+    tail : float
+        How far past the plan's end the nominal trajectory goes [s] (:func:`horizon_tail`).
+
+    Returns
+    -------
+    Plan
+        The plan, with ``info`` from the folder's ``summary.json``.
 
     Raises
     ------
