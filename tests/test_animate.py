@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -18,7 +17,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import gaussopt
 from gaussopt.output.scene import (
     FORCE_ARROW_MAX, AnimationError, Geometry, force_scale, frame_schedule, load_run, make_run, platform_parts, to_world,
 )
@@ -26,10 +24,12 @@ from gaussopt.cli import main
 from gaussopt.output.files import read_csv, write_csv
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 
+from helpers import stderr_lines, subprocess_env
+
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "paper_figures.py"
 FRAME_PIXELS = (512, 384)
-"""A frame: 6.4 x 4.8 in at 80 dpi (gaussopt.animation.ANIMATION_FIGSIZE, ANIMATION_DPI)."""
+"""A frame: 6.4 x 4.8 in at 80 dpi (gaussopt.output.animation.ANIMATION_FIGSIZE, ANIMATION_DPI)."""
 GIF_BYTES_FIRST = 30_000
 GIF_BYTES_PER_FRAME = 15_000
 """Size bound of a GIF: about 8 kB per frame are measured for frames that differ a lot
@@ -52,10 +52,6 @@ OPTIMIZE_INTERVALS = "10"
 
 def gif_bound(n_frames: int) -> int:
     return GIF_BYTES_FIRST + GIF_BYTES_PER_FRAME * n_frames
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
 
 
 @pytest.fixture(scope="module")
@@ -384,10 +380,7 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
         f"write_animation(load_run({str(runs['straight'])!r}), {str(tmp_path / 'a.gif')!r}, max_frames=2)\n"
         "print('PYPLOT' if 'matplotlib.pyplot' in sys.modules else 'CLEAN')\n"
     )
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(gaussopt.__file__).resolve().parents[1]), *filter(None, [env.get("PYTHONPATH")])]
-    )
+    env = subprocess_env()
     env.pop("MPLBACKEND", None)
     env["DISPLAY"] = ""
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
@@ -401,11 +394,7 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
 
 def test_paper_figures_script(tmp_path: Path) -> None:
     out = tmp_path / "figs"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(gaussopt.__file__).resolve().parents[1]), *filter(None, [env.get("PYTHONPATH")])]
-    )
-    env.setdefault("MPLBACKEND", "Agg")
+    env = subprocess_env()
     res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out)], capture_output=True,
                          text=True, env=env, timeout=SUBPROCESS_TIMEOUT_S, cwd=tmp_path)
     assert res.returncode == 0, res.stderr

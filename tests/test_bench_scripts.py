@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, subprocess_env
+
 SCRIPT = ROOT / "scripts" / "bench_step.py"
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 SUBPROCESS_TIMEOUT_S = 600
@@ -25,13 +24,8 @@ pytestmark = pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reaso
 
 
 def _run(args, tmp_path):
-    env = dict(os.environ)
-    src = str(ROOT / "src")
-    env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MPLBACKEND", "Agg")
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", *args], cwd=tmp_path, env=env,
+        [sys.executable, str(SCRIPT), "--quick", *args], cwd=tmp_path, env=subprocess_env(),
         capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

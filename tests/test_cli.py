@@ -9,8 +9,6 @@ import csv
 import importlib.util
 import json
 import math
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import gaussopt
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 from gaussopt.simulation.simulator import Simulator
+
+from helpers import console_script, stderr_lines, subprocess_env
 
 HEADER_PREFIX = "t,x,y,psi,V,Omega,phi1,phi2,i1,i2,U1,U2"
 SEED = resolve_problem("seed_turn")
@@ -43,21 +42,6 @@ def read_table(path: Path) -> tuple[list[str], list[list[str]]]:
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     return rows[0], rows[1:]
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
-def subprocess_env() -> dict[str, str]:
-    """The environment for a child interpreter: the directory that holds the imported
-    ``gaussopt`` package first on PYTHONPATH (absolute, so a different cwd still finds it
-    when the package is not installed; harmless when it is)."""
-    env = dict(os.environ)
-    pkg_parent = str(Path(gaussopt.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join([pkg_parent, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
 
 
 def run_cmd(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
@@ -284,17 +268,10 @@ def test_python_m_gaussopt_bad_input(tmp_path):
     assert _printed_value(proc.stdout, "m") > 0
 
 
-def _console_script():
-    """The installed `gaussopt` script: beside this interpreter (a venv's bin/, which CI
-    does not put on PATH) or on PATH."""
-    beside = Path(sys.executable).parent / "gaussopt"
-    return str(beside) if beside.exists() else shutil.which("gaussopt")
-
-
 def test_console_script(tmp_path):
     from importlib import metadata
 
-    exe = _console_script()
+    exe = console_script()
     if exe is None:
         try:
             metadata.distribution("gaussopt")

@@ -41,8 +41,8 @@ from gaussopt.cli.main import EXAMPLES, parser
 from gaussopt.output.files import read_csv
 from gaussopt.problem import shipped_problems
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
+from helpers import ROOT, console_script, subprocess_env
+
 CHILD_TIMEOUT_S = 300
 """Cap on one child process, only so that a hang fails instead of blocking the suite."""
 INTERVALS = 800
@@ -54,21 +54,12 @@ LATE_ITERATIONS = 2
 the stopped solve may report: the iteration under way, and the one whose callback stops."""
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.update(extra)
-    return env
-
-
 class _Child(subprocess.Popen):
     """A child process whose stderr is read line by line while it runs; killed if it is
     still there after :data:`CHILD_TIMEOUT_S`, so that a hang fails the test."""
 
     def __init__(self, cmd: list[str], **env: str):
-        super().__init__(cmd, env=_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        super().__init__(cmd, env=subprocess_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, bufsize=1)
         self._watchdog = threading.Timer(CHILD_TIMEOUT_S, self.kill)
         self._watchdog.start()
@@ -453,13 +444,8 @@ def test_bash_completion(tmp_path, capsys):
     assert "bashcompinit" in capsys.readouterr().out
 
 
-def _console_script() -> str | None:
-    beside = Path(sys.executable).parent / "gaussopt"
-    return str(beside) if beside.exists() else shutil.which("gaussopt")
-
-
 def test_the_installed_command(tmp_path):
-    exe = _console_script()
+    exe = console_script()
     if exe is None:
         from importlib import metadata
 
@@ -470,7 +456,7 @@ def test_the_installed_command(tmp_path):
         pytest.fail("gaussopt is installed but its console script is missing")
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([exe, *args], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+        return subprocess.run([exe, *args], cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
                               timeout=CHILD_TIMEOUT_S)
 
     proc = run("--version")
@@ -508,7 +494,7 @@ def test_the_edges_benchmark_runs(tmp_path):
     the figures are in the README, measured by the script)."""
     out = tmp_path / "edges.json"
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_edges.py"), "--quick", "--sections",
-                           "interrupt", "--json", str(out)], env=_env(), capture_output=True, text=True,
+                           "interrupt", "--json", str(out)], env=subprocess_env(), capture_output=True, text=True,
                           timeout=CHILD_TIMEOUT_S, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads(out.read_text())["interrupt"]

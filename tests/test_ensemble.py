@@ -16,7 +16,6 @@ import importlib.util
 import io
 import json
 import math
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -28,6 +27,8 @@ import yaml
 from gaussopt.simulation import ensemble as ens
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
+
+from helpers import subprocess_env
 
 SEED = 5
 RUNS = 6
@@ -497,9 +498,8 @@ def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
         data["simulation"]["duration"] = duration
         path = tmp_path / f"long{int(duration)}.yaml"
         path.write_text(yaml.safe_dump(data))
-        env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1] / "src"))
-        proc = subprocess.run([sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True,
-                              timeout=600)
+        proc = subprocess.run([sys.executable, "-c", code, str(path)], env=subprocess_env(), capture_output=True,
+                              text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr
         peaks[duration] = int(proc.stdout.split()[-1]) * 1024
     # all rows of the long run at once would be 1e6 x ~70 doubles, some 800 MB with the

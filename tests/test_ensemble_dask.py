@@ -11,7 +11,6 @@ here on 127.0.0.1 (free ports), as the README tells a user to start them.
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -26,18 +25,12 @@ from gaussopt.cli import main
 from gaussopt.problem import resolve_problem
 from gaussopt.simulation import ensemble as ens
 
+from helpers import subprocess_env
+
 distributed = pytest.importorskip("distributed")
 
-SRC = Path(__file__).resolve().parents[1] / "src"
 SEED = 5
 RUNS = 24
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
 
 
 def free_port() -> int:
@@ -61,7 +54,7 @@ class Cluster:
 
     def _spawn(self, name: str, args: list[str]) -> subprocess.Popen:
         fh = open(self.log / f"{name}.log", "w")
-        return subprocess.Popen([sys.executable, "-m", "dask", *args], env=_env(), stdout=fh, stderr=fh,
+        return subprocess.Popen([sys.executable, "-m", "dask", *args], env=subprocess_env(), stdout=fh, stderr=fh,
                                 start_new_session=True)
 
     def add_worker(self, k: int) -> subprocess.Popen:
@@ -172,7 +165,7 @@ def test_losing_the_last_worker_stops_keeps_the_finished_runs_and_exits_3(cluste
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(problem_file), "--runs", str(runs), "--seed", str(SEED),
          "--scheduler", cluster.address, "--worker-timeout", "3", "--out", str(out), "--no-plots"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     lines = []
     while True:

@@ -29,16 +29,10 @@ import yaml
 from gaussopt.problem import resolve_problem
 from gaussopt.simulation import ensemble as ens
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+from helpers import alive, descendants, process_group, subprocess_env
+
 RUNS = 200
 SEED = 3
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
 
 
 @pytest.fixture(scope="module")
@@ -51,39 +45,11 @@ def long_problem(tmp_path_factory) -> Path:
     return path
 
 
-def descendants(pid: int) -> set[int]:
-    """The processes below ``pid`` (children, their children, ...), from /proc."""
-    parents: dict[int, int] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                stat = (entry / "stat").read_text()
-            except OSError:
-                continue
-            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
-    out, todo = set(), [pid]
-    while todo:
-        p = todo.pop()
-        kids = [c for c, pp in parents.items() if pp == p]
-        out.update(kids)
-        todo.extend(kids)
-    return out
-
-
-def alive(pid: int) -> bool:
-    """True if ``pid`` runs (a zombie has ended: it waits only to be reaped)."""
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state != "Z"
-
-
 def start(problem: Path, out: Path, workers: int) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(problem), "--runs", str(RUNS), "--seed", str(SEED),
          "--workers", str(workers), "--out", str(out)],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
 
 
@@ -192,7 +158,7 @@ def test_a_killed_worker_is_replaced_and_its_runs_run_again(long_problem, tmp_pa
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(long_problem), "--runs", str(runs), "--seed", str(SEED),
          "--workers", "2", "--out", str(out), "--no-plots"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
     while True:
         line = proc.stderr.readline()
@@ -225,23 +191,9 @@ def test_workers_that_keep_dying_stop_the_ensemble(long_problem, tmp_path):
         "print('STATUS', r.status, r.message)\n"
         "print('LOST', all(o.status == 'error' and 'died twice' in o.message for o in r.runs))\n"
     )
-    proc = subprocess.run([sys.executable, str(script)], env=_env(), capture_output=True, text=True, timeout=240)
+    proc = subprocess.run([sys.executable, str(script)], env=subprocess_env(), capture_output=True, text=True, timeout=240)
     assert "STATUS workers_failed the worker processes keep dying (exit code 1)" in proc.stdout, proc.stdout
     assert "LOST True" in proc.stdout
-
-
-def process_group(pgid: int) -> list[int]:
-    """The processes of process group ``pgid`` (zombies too), from /proc."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[2]) == pgid:
-                out.append(int(entry.name))
-    return out
 
 
 def test_a_finished_ensemble_leaves_no_process_not_even_a_zombie(tmp_path):
@@ -252,7 +204,7 @@ def test_a_finished_ensemble_leaves_no_process_not_even_a_zombie(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", "rough_road", "--runs", "6", "--seed", str(SEED),
          "--workers", "2", "--out", str(tmp_path / "out"), "--quiet"],
-        env={**_env(), "MPLBACKEND": "Agg"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=subprocess_env(MPLBACKEND="Agg"), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,
     )
     _, err = proc.communicate(timeout=300)

@@ -23,15 +23,12 @@ import pytest
 from gaussopt.cli import main
 from gaussopt.output import plotting
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+from helpers import subprocess_env
 
 
 def _python(code: str, tmp_path: Path) -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env["MPLBACKEND"] = "Agg"
-    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=tmp_path,
+                          env=subprocess_env(MPLBACKEND="Agg"), capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return json.loads(proc.stdout.strip().splitlines()[-1])
 

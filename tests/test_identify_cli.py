@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -24,7 +23,8 @@ from gaussopt.estimation import read_log
 from gaussopt.output.files import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import ROOT, stderr_lines, subprocess_env
+
 identify_mod = importlib.import_module("gaussopt.estimation.identifier")
 """The module (the package's ``identify`` is the function of the same name)."""
 DEMO = resolve_problem("identify_demo")
@@ -39,18 +39,6 @@ SIMULATE_LOG_REL_TOL = 2e-3
 """A noise-free log with the demo's rolling friction: the smooth friction sign costs a few
 1e-4 where the robot starts from rest (its wheels are held for the first milliseconds),
 measured 4.7e-4 on mu_n; the simulator's RK4 at 4 ms adds less."""
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
-def env_with_src() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
 
 
 @pytest.fixture(scope="module")
@@ -126,12 +114,12 @@ def test_demo_log_regenerates(tmp_path):
     """scripts/make_identify_log.py with its defaults makes the shipped log, byte for byte."""
     out = tmp_path / "log.csv"
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_identify_log.py"), "--out", str(out)],
-                          env=env_with_src(), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S)
+                          env=subprocess_env(), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S)
     assert proc.returncode == 0, proc.stderr
     assert out.read_bytes() == DEMO_LOG.read_bytes()
     again = tmp_path / "seed17.csv"
     subprocess.run([sys.executable, str(ROOT / "scripts" / "make_identify_log.py"), "--out", str(again), "--seed", "17"],
-                   env=env_with_src(), check=True, capture_output=True, timeout=SUBPROCESS_TIMEOUT_S)
+                   env=subprocess_env(), check=True, capture_output=True, timeout=SUBPROCESS_TIMEOUT_S)
     assert again.read_bytes() != DEMO_LOG.read_bytes()
 
 
@@ -306,7 +294,7 @@ def test_a_fit_beyond_the_memory_is_refused(monkeypatch, tmp_path, capsys):
 def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     out = tmp_path / "stopped"
     proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "identify", "identify_demo", "--out", str(out),
-                             "--verbose", "--no-plots"], env=env_with_src(), stdout=subprocess.PIPE,
+                             "--verbose", "--no-plots"], env=subprocess_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stderr:

@@ -29,17 +29,10 @@ from gaussopt.cli import main
 from gaussopt.output import files
 from gaussopt.output.files import read_table
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+from helpers import subprocess_env
+
 TIMEOUT_S = 300
 """Cap of one child process (a hang fails instead of blocking CI)."""
-
-
-def _env() -> dict:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
 
 
 def _hidden(folder: Path) -> list[str]:
@@ -177,7 +170,7 @@ def test_sigint_during_the_summary_write_in_a_real_process(tmp_path):
     """A real process that receives SIGINT while it writes its final summary.json."""
     out = tmp_path / "o"
     proc = subprocess.run([sys.executable, "-c", SELF_SIGNAL_CHILD, "simulate", "seed_turn", "--out",
-                           str(out), "--no-plots"], env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+                           str(out), "--no-plots"], env=subprocess_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
     assert proc.returncode == 130, proc.stderr
     assert "Traceback" not in proc.stderr
     _assert_interrupted_folder(out, 5001)
@@ -196,7 +189,7 @@ def test_sigint_after_the_tables_in_a_real_process(tmp_path):
     p.write_text(yaml.safe_dump(tree))
     out = tmp_path / "o"
     proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "simulate", str(p), "--out", str(out)],
-                            env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + TIMEOUT_S
     while time.time() < deadline and proc.poll() is None:
         names = {q.name for q in out.iterdir()} if out.is_dir() else set()
@@ -228,7 +221,7 @@ def test_sigterm_while_the_model_is_built_still_writes_the_summary(tmp_path):
     """)
     out = tmp_path / "o"
     proc = subprocess.run([sys.executable, "-c", child, "simulate", "seed_turn", "--out", str(out)],
-                          env=_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
+                          env=subprocess_env(), capture_output=True, text=True, timeout=TIMEOUT_S)
     assert proc.returncode == 130, proc.stderr
     s = _assert_interrupted_folder(out)
     assert s["rows"] == 1 and s["t_end"] == 0.0
@@ -283,7 +276,7 @@ def _in_tmpfs(mount: Path, size_kb: int, argv: list[str], options: str = "") -> 
     script = f"mount -t tmpfs -o size={size_kb}k{options} tmpfs '{mount}' && {quoted}; rc=$?; " \
              f"echo '---'; ls -A '{mount}' '{mount}'/* 2>/dev/null; " \
              f"cat '{mount}/o/summary.json' 2>/dev/null; exit $rc"
-    return subprocess.run(["unshare", "-rm", "sh", "-c", script], env=_env(), capture_output=True,
+    return subprocess.run(["unshare", "-rm", "sh", "-c", script], env=subprocess_env(), capture_output=True,
                           text=True, timeout=TIMEOUT_S)
 
 

@@ -4,7 +4,6 @@ matplotlib confined to gaussopt.plotting (never pyplot)."""
 from __future__ import annotations
 
 import ast
-import os
 import struct
 import subprocess
 import sys
@@ -18,6 +17,8 @@ import gaussopt.output.plotting as plotting
 from gaussopt.output.plotting import (
     DPI, FIGSIZE, heading_mark_indices, path_figure, plot_electrical, plot_path, plot_run, plot_speeds,
 )
+
+from helpers import subprocess_env
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 SRC_DIR = Path(plotting.__file__).resolve().parents[2]
@@ -181,8 +182,7 @@ def test_plotting_never_imports_pyplot(tmp_path: Path) -> None:
         print("PYPLOT" if bad else "CLEAN")
         """
     )
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(SRC_DIR), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env = subprocess_env()
     env.pop("MPLBACKEND", None)  # must not rely on the test session's backend
     env["DISPLAY"] = ""
     res = subprocess.run(

@@ -5,7 +5,6 @@ derived quantities are one-line errors with exit code 2, in validate and in simu
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +14,8 @@ import pytest
 from gaussopt.cli import main
 from gaussopt.problem import default_problem_path
 from gaussopt.problem.files import parse_yaml
+
+from helpers import subprocess_env
 
 
 def test_an_output_folder_of_the_same_name_does_not_hide_the_problem(tmp_path, monkeypatch, capsys):
@@ -64,10 +65,7 @@ def test_edge_of_floating_point_values_are_refused(tmp_path, capsys, section, ke
 def test_edge_values_as_the_installed_command(tmp_path):
     """Through a real process: no stray numpy warning before the message."""
     path = _bad_file(tmp_path, "platform", "mass", 1e-310)
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(Path(__file__).resolve().parents[1] / "src"),
-                                         *filter(None, [env.get("PYTHONPATH")])])
     res = subprocess.run([sys.executable, "-m", "gaussopt", "validate", str(path)], capture_output=True,
-                         text=True, env=env, timeout=120)
+                         text=True, env=subprocess_env(), timeout=120)
     assert res.returncode == 2
     assert res.stderr.count("\n") == 1 and "robot.platform.mass" in res.stderr, res.stderr

@@ -5,24 +5,22 @@ makes succeeds and that its ratios are taken against the flat run of the same tu
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, subprocess_env
+
 SUBPROCESS_TIMEOUT_S = 600
 """Generous cap (a cold compile cache adds a few C compiles); only so that a hang fails."""
 
 
 def test_bench_road_quick(tmp_path):
     out_json = tmp_path / "road.json"
-    env = dict(os.environ, OMP_NUM_THREADS="1", MPLBACKEND="Agg")
     proc = subprocess.run(
         [sys.executable, str(ROOT / "scripts" / "bench_road.py"), "--quick", "--json", str(out_json)],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
+        cwd=tmp_path, env=subprocess_env(OMP_NUM_THREADS="1", MPLBACKEND="Agg"), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     text = proc.stdout

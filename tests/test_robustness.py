@@ -9,12 +9,10 @@ import copy
 import dataclasses
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,14 +28,7 @@ from gaussopt.problem import (
 )
 from gaussopt.simulation.simulator import Simulator
 
-SRC = Path(__file__).resolve().parents[1] / "src"
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
-
+from helpers import subprocess_env
 
 # ---- problem files: random mutations of every shipped problem ----------------------------
 
@@ -264,7 +255,7 @@ def test_sigterm_flushes_marks_incomplete_and_exits_130(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(p), "--out", str(out), "--no-plots", "--quiet"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     deadline = time.time() + 60
     while time.time() < deadline and not list(out.glob(".trajectory.csv.*")):

@@ -4,14 +4,13 @@ its JSON, whose numbers are those of the library. Not a timed test: no speed is 
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, subprocess_env
+
 SCRIPT = ROOT / "scripts" / "bench_track.py"
 SUBPROCESS_TIMEOUT_S = 600
 """Only there so that a hang fails instead of blocking CI."""
@@ -24,15 +23,11 @@ def test_bench_track_quick(tmp_path):
 
     problem = tmp_path / "circle_rough.yaml"
     problem.write_text(yaml.safe_dump(CIRCLE), encoding="utf-8")
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MPLBACKEND", "Agg")
     out = tmp_path / "bench.json"
     proc = subprocess.run(
         [sys.executable, str(SCRIPT), "--quick", "--problem", str(problem), "--sections", "controllers,breakdown",
          "--json", str(out)],
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
+        cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert "## Controllers" in proc.stdout and "## One RTI period" in proc.stdout

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,14 +16,13 @@ import numpy as np
 import pytest
 import yaml
 
-import gaussopt
 from gaussopt.cli import main
 from gaussopt.output.files import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
 from gaussopt.simulation.ensemble import realisation_seed
 
-from test_ensemble_signals import process_group
+from helpers import process_group, stderr_lines, subprocess_env
 from test_track import CIRCLE
 
 SUBPROCESS_TIMEOUT_S = 300
@@ -38,10 +36,6 @@ def write_problem(tmp_path: Path, edit=None, name: str = "circle_rough.yaml") ->
     path = tmp_path / name
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
 
 
 def read_control(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -292,15 +286,6 @@ def test_ensemble_of_track_rough(ensemble, tmp_path):
 # ---- stopping on a signal ---------------------------------------------------------------------
 
 
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    pkg_parent = str(Path(gaussopt.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join([pkg_parent, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
-
-
 def _term_when(proc: subprocess.Popen, ready, deadline_s: float = 120.0) -> None:
     t0 = time.monotonic()
     while not ready():
@@ -329,7 +314,7 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
     args = [sys.executable, "-m", "gaussopt", "track", "track_rough", "--out", str(out), "--no-plots", "--quiet"]
     if runs:
         args += ["--runs", str(runs), "--workers", "2", "--controller", "lqr"]
-    proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(args, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if runs:
         _term_when(proc, lambda: (out / "plan" / "summary.json").is_file())
     else:  # once the closed loop has streamed its first block of rows
@@ -359,7 +344,7 @@ def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "track", "track_rough", "--runs", "2", "--workers", "2",
          "--controller", "lqr", "--out", str(tmp_path / "out"), "--no-plots", "--quiet"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err

@@ -1,0 +1,104 @@
+"""Helpers shared by the test modules: child-process environments, stderr lines, the
+installed console script, and scans of /proc for the processes a command leaves behind.
+
+Import them as ``from helpers import subprocess_env`` (pytest puts this folder on
+``sys.path``, as it does for every test module of a folder without ``__init__.py``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+"""The checkout: the folder that holds ``src/``, ``tests/`` and ``scripts/``."""
+SRC = ROOT / "src"
+"""The checkout's source folder, put first on a child's ``PYTHONPATH``."""
+
+
+def subprocess_env(**extra: str) -> dict[str, str]:
+    """The environment of a child interpreter started by a test.
+
+    A copy of this process's environment with the checkout's ``src`` first on
+    ``PYTHONPATH`` (absolute, so that a child with another working directory, or a
+    machine where gaussopt is also pip-installed, runs the code under test), a headless
+    matplotlib backend and single-threaded numerics unless already set.
+
+    Parameters
+    ----------
+    **extra
+        Variables set last, over all of the above (``MPLBACKEND="Agg"`` forces the
+        backend even where the caller's environment names another).
+
+    Returns
+    -------
+    dict of str to str
+        The environment, for ``subprocess.run(..., env=...)``.
+    """
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), *filter(None, [env.get("PYTHONPATH")])])
+    env.setdefault("MPLBACKEND", "Agg")
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.update(extra)
+    return env
+
+
+def stderr_lines(text: str) -> list[str]:
+    """The lines of ``text`` that are not blank."""
+    return [line for line in text.splitlines() if line.strip()]
+
+
+def console_script() -> str | None:
+    """The installed ``gaussopt`` script, or None where gaussopt is not installed.
+
+    Looked for beside this interpreter first (a venv's ``bin/``, which CI does not put on
+    ``PATH``), then on ``PATH``.
+    """
+    beside = Path(sys.executable).parent / "gaussopt"
+    return str(beside) if beside.exists() else shutil.which("gaussopt")
+
+
+def _stat_fields(pid_dir: Path) -> list[str] | None:
+    """The fields of ``/proc/<pid>/stat`` after the command name (state first), or None
+    where the process has gone."""
+    try:
+        return (pid_dir / "stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def _processes() -> dict[int, list[str]]:
+    """Every process in /proc with its stat fields (see ``_stat_fields``)."""
+    out = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            fields = _stat_fields(entry)
+            if fields is not None:
+                out[int(entry.name)] = fields
+    return out
+
+
+def process_group(pgid: int) -> list[int]:
+    """The processes of process group ``pgid`` (zombies too), from /proc."""
+    return [pid for pid, fields in _processes().items() if int(fields[2]) == pgid]
+
+
+def descendants(pid: int) -> set[int]:
+    """The processes below ``pid`` (children, their children, ...), from /proc."""
+    parents = {p: int(fields[1]) for p, fields in _processes().items()}
+    out, todo = set(), [pid]
+    while todo:
+        p = todo.pop()
+        kids = [c for c, pp in parents.items() if pp == p]
+        out.update(kids)
+        todo.extend(kids)
+    return out
+
+
+def alive(pid: int) -> bool:
+    """True if ``pid`` runs (a zombie has ended: it waits only to be reaped)."""
+    fields = _stat_fields(Path(f"/proc/{pid}"))
+    return fields is not None and fields[0] != "Z"
+
