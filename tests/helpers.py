@@ -1,5 +1,6 @@
 """Helpers shared by the test modules: child-process environments, stderr lines, the
-installed console script, and scans of /proc for the processes a command leaves behind.
+installed console script, scans of /proc for the processes a command leaves behind, and the
+comparison of one quantity computed by two code paths.
 
 Import them as ``from helpers import subprocess_env`` (pytest puts this folder on
 ``sys.path``, as it does for every test module of a folder without ``__init__.py``).
@@ -12,10 +13,18 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 """The checkout: the folder that holds ``src/``, ``tests/`` and ``scripts/``."""
 SRC = ROOT / "src"
 """The checkout's source folder, put first on a child's ``PYTHONPATH``."""
+SAME_QUANTITY_REL = 1e-12
+"""Two code paths that compute the same quantity agree to this, relative to the quantity's
+scale (its largest magnitude over the compared values, column by column)."""
+SAME_QUANTITY_ABS = 1e-12
+"""... or to this [SI units of the quantity], for a quantity that is zero up to rounding (its
+scale is itself rounding, e.g. a reaction of about 1e-14 N on a symmetric run)."""
 
 
 def subprocess_env(**extra: str) -> dict[str, str]:
@@ -102,3 +111,27 @@ def alive(pid: int) -> bool:
     fields = _stat_fields(Path(f"/proc/{pid}"))
     return fields is not None and fields[0] != "Z"
 
+
+def assert_same_quantity(got, want, err_msg: str = "") -> None:
+    """Assert that two code paths gave the same quantity: to :data:`SAME_QUANTITY_REL` of
+    its scale, or to :data:`SAME_QUANTITY_ABS` where it is zero up to rounding.
+
+    Parameters
+    ----------
+    got, want : float or array_like
+        The two results, of one shape; a 2-D array is compared column by column (each
+        column its own quantity, with its own scale). NaN matches NaN.
+    err_msg : str, optional
+        Named in the failure message.
+    """
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    assert got.shape == want.shape, (err_msg, got.shape, want.shape)
+    finite = np.isfinite(want)
+    assert np.array_equal(got[~finite], want[~finite], equal_nan=True), (err_msg, "not finite where the other is")
+    mag = np.where(finite, np.abs(want), 0.0)
+    scale = mag.max(axis=0, initial=0.0) if mag.ndim else mag
+    bound = np.maximum(SAME_QUANTITY_REL * scale, SAME_QUANTITY_ABS)
+    with np.errstate(invalid="ignore"):  # inf - inf where both are infinite
+        err = np.where(finite, np.abs(got - want), 0.0)
+    worst = err.max(axis=0, initial=0.0) if err.ndim else err
+    assert np.all(worst <= bound), f"{err_msg}: off by {worst} (bound {bound})"

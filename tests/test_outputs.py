@@ -33,7 +33,12 @@ from gaussopt.simulation.result import (
     PEAKS, constraint_drift, estimate_output, rows_written, table_columns,
 )
 
+from helpers import assert_same_quantity
+
 SEED_TREE = yaml.safe_load(Path(resolve_problem("seed_turn")).read_text(encoding="utf-8"))
+EQ18_REL_TOL = 1e-10
+"""eq. 18: Gauss's function at the solution against its closed form in the reactions, an
+identity between two computations of the same number (as in test_reactions.py)."""
 
 
 def _bits(a) -> np.ndarray:
@@ -221,9 +226,10 @@ def test_summary_peaks_are_the_tables_peaks(full_run):
 
 @pytest.mark.parametrize("fmt", TABLE_FORMATS)
 def test_every_k_keeps_those_rows_and_the_peaks_of_every_step(full_run, tmp_path, fmt):
-    """--every 7: rows 0, 7, 14, ... and the last, bit for bit those of the full run; the
-    peaks, the drift and the energy balance still from every step. The R12 peak is at row 19,
-    which the table does not keep: decimation would hide it, the summary does not."""
+    """--every 7: rows 0, 7, 14, ... and the last: the states bit for bit those of the full
+    run (the same loop), the reactions to the same-quantity tolerance; the peaks, the drift
+    and the energy balance still from every step. The R12 peak is at row 19, which the
+    table does not keep: decimation would hide it, the summary does not."""
     K = 7
     out = tmp_path / "dec"
     assert main(["simulate", "seed_turn", "--out", str(out), "--no-plots", "--quiet",
@@ -236,10 +242,18 @@ def test_every_k_keeps_those_rows_and_the_peaks_of_every_step(full_run, tmp_path
     for name in dec:
         assert list(dec[name]) == list(full[name])
         for k, v in dec[name].items():
-            np.testing.assert_array_equal(_bits(v), _bits(full[name][k][keep]), err_msg=f"{name}.{k}")
+            if name == "trajectory":
+                np.testing.assert_array_equal(_bits(v), _bits(full[name][k][keep]), err_msg=f"{name}.{k}")
+            else:
+                assert_same_quantity(v, full[name][k][keep], err_msg=f"{name}.{k}")
+    rc = dec["reactions"]  # and against an independent reference: eq. 18 at every kept row
+    assert np.all(np.abs(rc["Z"] - rc["Z_eq18"]) <= EQ18_REL_TOL * np.abs(rc["Z"]) + 1e-300)
     s_full = json.loads((full_run / "csv" / "summary.json").read_text())
     s_dec = json.loads((out / "summary.json").read_text())
-    assert s_dec["peaks"] == s_full["peaks"]
+    assert set(s_dec["peaks"]) == set(s_full["peaks"])
+    for key, peak in s_full["peaks"].items():
+        assert s_dec["peaks"][key]["t"] == peak["t"], key
+        assert_same_quantity(s_dec["peaks"][key]["value"], peak["value"], err_msg=key)
     assert s_dec["energy_balance"] == s_full["energy_balance"]
     assert s_dec["max_constraint_residual"] == s_full["max_constraint_residual"]
     assert s_dec["rows"] == len(keep) and s_dec["steps"] == n - 1 and s_dec["output"]["every"] == K
@@ -248,7 +262,7 @@ def test_every_k_keeps_those_rows_and_the_peaks_of_every_step(full_run, tmp_path
     # the report takes the peaks from the summary
     assert main(["report", str(out), "--quiet"]) == 0
     page = (out / "report.html").read_text(encoding="utf-8")
-    assert f'data-key="R12" data-value="{s_full["peaks"]["R12"]["value"]!r}"' in page
+    assert f'data-key="R12" data-value="{s_dec["peaks"]["R12"]["value"]!r}"' in page
 
 
 def test_output_section_of_the_problem_and_the_flags(tmp_path):

@@ -22,7 +22,7 @@ from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
 from gaussopt.simulation.ensemble import realisation_seed
 
-from helpers import process_group, stderr_lines, subprocess_env
+from helpers import assert_same_quantity, process_group, stderr_lines, subprocess_env
 from test_track import CIRCLE
 
 SUBPROCESS_TIMEOUT_S = 300
@@ -279,8 +279,16 @@ def test_ensemble_of_track_rough(ensemble, tmp_path):
     assert main(["track", "track_rough", "--seed", str(realisation_seed(9, 1)), "--out", str(single),
                  "--quiet", "--no-plots", "--plan", str(ensemble / "plan")]) == 0
     s = json.loads((single / "summary.json").read_text())
-    assert s["rms_tracking_error_m"] == float(rows[1]["rms_m"])
-    assert s["open_loop_max_tracking_error_m"] == float(rows[1]["open_loop_max_m"])
+    # the ensemble's row and the single run compute the errors by two code paths
+    assert_same_quantity(s["rms_tracking_error_m"], float(rows[1]["rms_m"]), err_msg="rms_m")
+    assert_same_quantity(s["open_loop_max_tracking_error_m"], float(rows[1]["open_loop_max_m"]),
+                         err_msg="open_loop_max_m")
+    # and both against the errors recomputed from the single run's tables
+    tr, ol = read_csv(single / "trajectory.csv"), read_csv(single / "open_loop.csv")
+    e = np.hypot(tr["x"] - tr["x_ref"], tr["y"] - tr["y_ref"])
+    eo = np.hypot(ol["x"] - ol["x_ref"], ol["y"] - ol["y_ref"])
+    assert float(rows[1]["rms_m"]) == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+    assert float(rows[1]["open_loop_max_m"]) == pytest.approx(eo.max(), rel=1e-12)
 
 
 # ---- stopping on a signal ---------------------------------------------------------------------
