@@ -74,6 +74,7 @@ def copy_run(src: Path, dst: Path) -> Path:
 # ---- the command ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_animates(runs, tmp_path: Path, name: str) -> None:
     """A simulated problem from its `simulate` folder, a target problem from the folder of
@@ -98,6 +99,7 @@ def test_every_shipped_problem_animates(runs, tmp_path: Path, name: str) -> None
     assert leftovers == [], "the temporary file of the atomic write was left behind"
 
 
+@pytest.mark.slow
 def test_seed_turn_default_gif(runs, tmp_path: Path, capsys) -> None:
     """Defaults: real time at 20 fps, so the 5 s run gives 100 frames of 50 ms, within the
     gallery's budget; the command says what it wrote."""
@@ -113,6 +115,7 @@ def test_seed_turn_default_gif(runs, tmp_path: Path, capsys) -> None:
     assert "100 frames" in out and str(gif) in out
 
 
+@pytest.mark.slow
 def test_out_fps_and_duration(runs, tmp_path: Path) -> None:
     """--out, and --duration with --fps: 2 s of video at 10 fps is 20 frames of 100 ms."""
     target = tmp_path / "elsewhere" / "turn.gif"
@@ -123,6 +126,7 @@ def test_out_fps_and_duration(runs, tmp_path: Path) -> None:
         assert im.info["duration"] == 100
 
 
+@pytest.mark.slow
 def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, capsys) -> None:
     from matplotlib.animation import FFMpegWriter
 
@@ -139,6 +143,7 @@ def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, caps
     assert "ffmpeg" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:
     """An MP4 through ffmpeg (the system's, or the video extra's, which the test extra
     installs): an ISO media file (an ``ftyp`` box first) whose frames ffmpeg itself counts."""
@@ -153,6 +158,7 @@ def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:
         assert frames == 4
 
 
+@pytest.mark.slow
 def test_missing_folder_or_trajectory_is_bad_input(runs, tmp_path: Path, capsys) -> None:
     assert main(["animate", str(tmp_path / "nowhere")]) == 2
     lines = stderr_lines(capsys.readouterr().err)
@@ -180,6 +186,7 @@ def exit_code(argv: list[str]) -> int:
         return int(exc.code)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [["--fps", "0"], ["--max-frames", "0"], ["--duration", "-1"], ["--out", "x.png"],
@@ -194,6 +201,7 @@ def test_bad_options_are_bad_input(runs, argv, capsys) -> None:
         assert len(lines) == 1 and lines[0].startswith("gaussopt: ")
 
 
+@pytest.mark.slow
 def test_reactions_without_matching_rows_are_left_out(runs, tmp_path: Path, capsys) -> None:
     """A reactions.csv of another length is not drawn, and the command says so."""
     folder = copy_run(runs["straight"], tmp_path / "straight")
@@ -204,6 +212,7 @@ def test_reactions_without_matching_rows_are_left_out(runs, tmp_path: Path, caps
     assert "forces not drawn" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_coarse_run_is_drawn_between_samples(runs, tmp_path: Path) -> None:
     """A run with fewer rows than frames (every 250th row of `straight`: 17 rows over 4 s)
     still gives the frames asked for, drawn between the rows, and keeps real time."""
@@ -315,6 +324,7 @@ def test_force_arrows_point_as_the_signs_say() -> None:
     assert 1.0 / traction.scale * 40.0 == pytest.approx(FORCE_ARROW_MAX)
 
 
+@pytest.mark.slow
 def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
     """In seed_turn after t = 2 s the robot turns left (Omega > 0); the drawn lateral
     arrows point from the axle towards the centre of curvature A + (V/Omega) y1_hat."""
@@ -339,6 +349,7 @@ def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
 # ---- road and payload (columns and keys of a later issue) -------------------------------
 
 
+@pytest.mark.slow
 def test_road_and_payload_are_drawn_when_present(runs, tmp_path: Path) -> None:
     """A run folder with the road columns s, h, z and a payload in the problem: the frame
     gets the road strip, and the payload appears from its time on."""
@@ -371,6 +382,7 @@ def test_road_and_payload_are_drawn_when_present(runs, tmp_path: Path) -> None:
         assert im.n_frames == 4
 
 
+@pytest.mark.slow
 def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
     """In a fresh interpreter without a display: animating loads matplotlib, not pyplot."""
     code = (
@@ -392,6 +404,7 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
 # ---- scripts/paper_figures.py --------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_paper_figures_script(tmp_path: Path) -> None:
     out = tmp_path / "figs"
     env = subprocess_env()
@@ -430,6 +443,7 @@ def _has_road(path: Path) -> bool:
     return isinstance(dist, dict) and dist.get("road") is not None
 
 
+@pytest.mark.slow
 def test_paper_figure_4_panels_draw(tmp_path: Path) -> None:
     """Fig. 4 waits for the rough road and load jump; its two panels already draw from
     columns of the announced form (s, h, z; V, Omega), so they are ready when the runs are."""

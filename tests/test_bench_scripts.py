@@ -20,7 +20,10 @@ SUBPROCESS_TIMEOUT_S = 600
 """Generous cap (a cold compile cache adds a few C compiles of a few seconds each); only there
 so that a hang fails instead of blocking CI."""
 
-pytestmark = pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="needs scipy (.[test])")
+pytestmark = [
+    pytest.mark.slow,  # the benchmark script in a child process
+    pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="needs scipy (.[test])"),
+]
 
 
 def _run(args, tmp_path):

@@ -129,6 +129,7 @@ def test_simulate_defaults_to_seed_turn(tmp_path, capsys):
     assert "seed_turn" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_simulate_writes_plots(tmp_path):
     # a short custom problem (also shows that a problem given by path works)
     text = SEED.read_text(encoding="utf-8").replace("duration: 5.0", "duration: 2.5")
@@ -235,6 +236,7 @@ def test_validate_by_name_and_bad_file(tmp_path, capsys):
 # ---- as a program ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_python_m_gaussopt_from_another_directory(tmp_path, seed_out):
     """``python -m gaussopt`` from a cwd without the sources: the shipped problem is found
     as package data, and the numbers are those of the in-process run."""
@@ -254,6 +256,7 @@ def test_python_m_gaussopt_from_another_directory(tmp_path, seed_out):
     assert json.loads((cwd / "out" / "summary.json").read_text(encoding="utf-8"))["name"] == "seed_turn"
 
 
+@pytest.mark.slow
 def test_python_m_gaussopt_bad_input(tmp_path):
     bad = tmp_path / "broken.yaml"
     bad.write_text(SEED.read_text(encoding="utf-8").replace("mass: 60.0", "mass: -1", 1), encoding="utf-8")
@@ -290,6 +293,7 @@ def test_console_script(tmp_path):
     assert len(stderr_lines(proc.stderr)) == 1
 
 
+@pytest.mark.slow
 def test_a_coarse_step_is_warned_about_from_the_energy_balance(tmp_path, capsys):
     """The energy balance is a law the integration keeps only to its accuracy: a fast
     motor circuit (L/R = 0.2 ms) stepped at dt = 0.5 ms misses it by about 1 %, and

@@ -15,6 +15,7 @@ def seed_problem():
     return load_problem("seed_turn")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["seed_turn", "rough_road", "stick_breakaway"])
 def test_a_controller_that_replays_the_schedule_changes_nothing(name):
     """Handing back the open-loop schedule at every control instant gives the open-loop

@@ -54,6 +54,7 @@ QUARTER_CAR_ORDER = 3.7
 """log2 of the error ratio when dt is halved: RK4's 4 (measured 4.01, 4.01), less a margin."""
 
 
+@pytest.mark.slow
 def test_quarter_car_single_bump_against_linear_ode(robot):
     rob = dataclasses.replace(robot, rolling_friction=0.0, suspension_stiffness=2.0e5, suspension_damping=2.0e3)
     V = 1.0
@@ -201,6 +202,7 @@ def test_slip_threshold_is_mu_N(robot):
     assert np.allclose(np.abs(rc["F_trac1"][~held]), bound[~held], rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_sharp_turn_skids_gentle_turn_does_not(robot):
     rob = dataclasses.replace(robot, slip_friction=0.25)
     sim = Simulator(rob)
@@ -259,6 +261,7 @@ def test_table_road_is_used_as_given(robot):
     assert np.array_equal(road.slope([0.5, 1.5, 2.5]), [0.01, -0.01, 0.0])
 
 
+@pytest.mark.slow
 def test_moving_payload_reaction_is_its_mass_times_acceleration():
     """The platform's force on the moving payload is the only horizontal force on it, so
     RP = mp a_P (Newton), with a_P = a_A + R(psi) (r'' + 2 Omega S r' + Omega' S r - Omega^2 r)

@@ -121,6 +121,7 @@ def _interrupt_optimize(out: Path, signals: tuple[int, ...]) -> tuple[subprocess
     return done, seen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_optimize_at_the_next_iteration_and_keeps_the_iterate(tmp_path, sig):
     out = tmp_path / "fig8"
@@ -143,6 +144,7 @@ def test_a_signal_stops_optimize_at_the_next_iteration_and_keeps_the_iterate(tmp
     assert _no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_the_interrupted_iterate_is_a_warm_start(tmp_path):
     out = tmp_path / "stopped"
     proc, _ = _interrupt_optimize(out, (signal.SIGINT,))
@@ -154,6 +156,7 @@ def test_the_interrupted_iterate_is_a_warm_start(tmp_path):
     assert info["complete"] is True and info["success"] is True and info["status"] == "Solve_Succeeded"
 
 
+@pytest.mark.slow
 def test_two_signals_still_end_as_interrupted(tmp_path):
     """The second Ctrl-C raises inside IPOPT or its callback, where CasADi catches it: the
     run must still end as interrupted (not start the next stage, not exit 0 or 3)."""
@@ -167,6 +170,7 @@ def test_two_signals_still_end_as_interrupted(tmp_path):
     assert _no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_a_signal_while_the_nlp_is_built_writes_nothing(tmp_path, monkeypatch, capsys):
     real = gaussopt.optimal.Optimizer
 
@@ -183,6 +187,7 @@ def test_a_signal_while_the_nlp_is_built_writes_nothing(tmp_path, monkeypatch, c
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_signal_during_the_replay_marks_the_result_interrupted(tmp_path, monkeypatch, capsys):
     real = gaussopt.optimal.Optimizer.replay
 
@@ -319,6 +324,7 @@ def test_duration_text():
         "0.0 s", "10.0 s", "12 s", "3 min 05 s", "2 h 03 min"]
 
 
+@pytest.mark.slow
 def test_a_piped_simulation_shows_progress_and_ends_interrupted(tmp_path):
     """A run piped to a file: a progress line every interval (0.2 s here), then a last
     line that says it was interrupted, and the command's own message."""
@@ -473,6 +479,7 @@ def test_the_installed_command(tmp_path):
     assert proc.returncode == 2 and len(_lines(proc.stderr)) == 1 and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_sigterm_stops_animate_without_a_partial_file(tmp_path):
     """animate does not poll for a stop: SIGTERM raises as Ctrl-C does, the atomic write
     removes its temporary file, and the command exits 130."""
@@ -489,6 +496,7 @@ def test_sigterm_stops_animate_without_a_partial_file(tmp_path):
     assert not (run / "animation.gif").exists() and _no_temporaries(run)
 
 
+@pytest.mark.slow
 def test_the_edges_benchmark_runs(tmp_path):
     """``scripts/bench_edges.py --quick`` runs and writes its rows (no speed is asserted:
     the figures are in the README, measured by the script)."""

@@ -151,6 +151,7 @@ def ensemble(tmp_path_factory) -> Path:
 # ---- item 5: every folder this tool writes is reportable -------------------------------------
 
 
+@pytest.mark.slow
 def test_folder_kinds(runs, optimized, ensemble, tmp_path):
     assert folder_kind(runs["seed_turn"]) == "simulate"
     assert folder_kind(optimized) == "optimize"
@@ -163,6 +164,7 @@ def test_folder_kinds(runs, optimized, ensemble, tmp_path):
     assert folder_kind(copy) == "optimize"
 
 
+@pytest.mark.slow
 def test_report_of_an_optimize_folder(optimized):
     page = read_page(optimized)
     info = json.loads((optimized / "summary.json").read_text())
@@ -188,6 +190,7 @@ def test_report_of_an_optimize_folder(optimized):
     assert "](reactions.png)" in md and "## IPOPT stages" in md
 
 
+@pytest.mark.slow
 def test_the_grid_reactions_are_the_model_s():
     """reactions.csv of an optimisation: eq. 18 holds at every row, F_lat at the collocated
     points is the no-skid constraint's own value, and it is the lateral momentum balance
@@ -212,6 +215,7 @@ def test_the_grid_reactions_are_the_model_s():
     assert "stuck1" not in rc and "E_el" not in rc and "E_kin" in rc
 
 
+@pytest.mark.slow
 def test_report_of_an_interrupted_optimization(tmp_path):
     calls = {"n": 0}
 
@@ -233,6 +237,7 @@ def test_report_of_an_interrupted_optimization(tmp_path):
     assert "Path against the target" in alts(page)  # the missing figures were drawn
 
 
+@pytest.mark.slow
 def test_report_of_an_ensemble_folder(ensemble):
     page = read_page(ensemble)
     info = json.loads((ensemble / "ensemble.json").read_text())
@@ -272,6 +277,7 @@ def test_a_new_kind_of_folder_needs_its_builder(tmp_path, capsys):
     assert page.rows("tracking") == [["rms error", "1.5"]]
 
 
+@pytest.mark.slow
 def test_hints_lead_somewhere(optimized, runs, tmp_path, capsys):
     broken = tmp_path / "opt"
     shutil.copytree(optimized, broken)
@@ -297,6 +303,7 @@ def test_hints_lead_somewhere(optimized, runs, tmp_path, capsys):
 # ---- item 7: the disturbances are in the report -----------------------------------------------
 
 
+@pytest.mark.slow
 def test_road_and_slip_figures_are_embedded(runs):
     assert "Road and body heave" in alts(read_page(runs["rough_road"]))
     assert "Wheel slip" in alts(read_page(runs["slip_turn"]))
@@ -306,6 +313,7 @@ def test_road_and_slip_figures_are_embedded(runs):
             assert embedded(img)[:8] == PNG_MAGIC
 
 
+@pytest.mark.slow
 def test_slip_friction_road_suspension_seed_and_payload_rows(runs):
     tree = yaml.safe_load(resolve_problem("rough_road").read_text())
     rows = cell_table(read_page(runs["rough_road"]), "disturbances")
@@ -325,6 +333,7 @@ def test_slip_friction_road_suspension_seed_and_payload_rows(runs):
     assert "None: a flat road" in "".join(read_page(runs["seed_turn"]).text)
 
 
+@pytest.mark.slow
 def test_with_slip_the_constraint_residual_is_labelled_as_the_slip_speed(runs):
     traj = read_csv(runs["slip_turn"] / "trajectory.csv")
     fastest = max(np.abs(traj[k]).max() for k in ("v_slip1", "v_slip2", "v_slip_lat"))
@@ -341,6 +350,7 @@ def test_with_slip_the_constraint_residual_is_labelled_as_the_slip_speed(runs):
     assert row[0] == "max constraint residual |A(q) qdot| (eq. 2)" and "slip" not in plain.tables
 
 
+@pytest.mark.slow
 def test_friction_events_name_their_contact_and_kind(runs):
     """Every slide or grip of slip_turn's events table is a change of that contact's
     ``sliding`` column in trajectory.csv (slide: 0 -> 1, grip: 1 -> 0)."""
@@ -389,6 +399,7 @@ def _png_dpi(data: bytes) -> float:
     raise AssertionError("no pHYs chunk")
 
 
+@pytest.mark.slow
 def test_the_page_reads_on_a_narrow_screen(runs):
     from matplotlib import font_manager, rcParams
 
@@ -422,6 +433,7 @@ def test_the_page_reads_on_a_narrow_screen(runs):
 # ---- scale: a long run is read in blocks ---------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_table_read_in_blocks_is_the_table(runs, monkeypatch):
     """scan_table in blocks of 4 kB (about 40 rows of reactions.csv) against read_csv of
     the whole file: the kept rows are every 7th and the last, and the peaks, their times
@@ -445,6 +457,7 @@ def test_a_table_read_in_blocks_is_the_table(runs, monkeypatch):
     assert scan.stats["R12"].peak == r12.max()
 
 
+@pytest.mark.slow
 def test_a_long_run_keeps_exact_peaks_with_fewer_rows(runs, monkeypatch, tmp_path):
     import gaussopt.output.report as report
     import gaussopt.output.report.folder as folder
@@ -468,6 +481,7 @@ def test_a_long_run_keeps_exact_peaks_with_fewer_rows(runs, monkeypatch, tmp_pat
     assert float(sliding) == pytest.approx(np.count_nonzero(traj["sliding1"]) * 1e-3, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_a_malformed_row_is_named(runs, tmp_path, capsys):
     folder = tmp_path / "bad"
     shutil.copytree(runs["seed_turn"], folder)

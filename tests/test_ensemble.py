@@ -91,6 +91,7 @@ def test_realisation_seeds_depend_on_seed_and_index_only():
     assert len(seeds) == 200
 
 
+@pytest.mark.slow
 def test_outputs(reference):
     header, rows = runs_table(reference / "runs.csv")
     assert header[:4] == ["run", "seed", "success", "status"]
@@ -131,6 +132,7 @@ def test_outputs(reference):
         assert (reference / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_same_seed_same_numbers_with_two_workers(problem_file, reference, tmp_path):
     assert main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
                  "--workers", "2", "--out", str(tmp_path), "--quiet", "--no-plots"]) == 0
@@ -138,6 +140,7 @@ def test_same_seed_same_numbers_with_two_workers(problem_file, reference, tmp_pa
     assert json.loads((tmp_path / "ensemble.json").read_text())["workers"] == 2
 
 
+@pytest.mark.slow
 def test_different_seeds_differ(problem_file, reference, tmp_path):
     assert main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED + 1),
                  "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"]) == 0
@@ -152,6 +155,7 @@ def test_different_seeds_differ(problem_file, reference, tmp_path):
 # ---- Dask --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_dask_cluster_gives_the_same_numbers(problem_file, reference, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
@@ -177,6 +181,7 @@ def test_scheduler_without_dask_is_bad_input(problem_file, tmp_path, monkeypatch
 # ---- statistics ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_statistics_converge_like_one_over_sqrt_n(problem_file):
     """The final speed V(1 s) of 128 realisations. If the runs are independent draws, the
     mean of n of them scatters with the standard deviation sigma / sqrt(n): over disjoint
@@ -224,6 +229,7 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
     assert len(err) == 1 and "3 of 3 runs failed" in err[0]
 
 
+@pytest.mark.slow
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
     real = ens.make_realisation
     broken = ens.realisation_seed(SEED, 2)
@@ -310,6 +316,7 @@ def test_progress_bar():
     assert text.count("\r") == 3 and text.endswith("\n") and "3/3 runs" in text
 
 
+@pytest.mark.slow
 def test_bench_script_smoke(problem_file, tmp_path, capsys):
     """scripts/bench_ensemble.py --quick on the short problem: it runs, prints its table
     and finds the same numbers with 1 and 2 workers (no speed is asserted)."""
@@ -329,6 +336,7 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
 # ---- what a run sends back ---------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["rough_road", "manoeuvres_rough", "slip_turn", "moving_payload"])
 def test_row_reactions_are_those_of_the_full_report(name):
     """The ensemble's row reactions (the loads and KKT Functions alone, with the road piece
@@ -368,6 +376,7 @@ def test_suspension_force_and_loads_follow_eq_17(problem_file):
     np.testing.assert_allclose((rows["N1"] + rows["N2"])[up], ((n1 + n2) * (1 + F / W))[up], rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
     """Run k's peaks against the single run of its seed (``simulate --seed``, its
     reactions.csv and trajectory.csv): by default the maxima from the last row before the
@@ -434,6 +443,7 @@ def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monk
     assert len(err) == 1 and str(out) in err[0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["rough_road", "stick_breakaway", "slip_turn", "load_jump"])
 def test_compiled_event_path_gives_the_same_numbers(name):
     """The ensemble's simulators evaluate the event path (stick, breakaway, slip, a load
@@ -482,6 +492,7 @@ def test_an_ensemble_that_cannot_fit_in_memory_is_refused(problem_file, tmp_path
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_memory_stays_flat_however_long_the_runs(problem_file, tmp_path):
     """Peak memory of a process making one run of 10 s and one of 1000 s (100 times the
     rows): the rows go through in blocks, so the long run needs hardly more."""

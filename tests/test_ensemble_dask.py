@@ -27,6 +27,8 @@ from gaussopt.simulation import ensemble as ens
 
 from helpers import subprocess_env
 
+pytestmark = pytest.mark.slow  # a Dask cluster of child processes
+
 distributed = pytest.importorskip("distributed")
 
 SEED = 5

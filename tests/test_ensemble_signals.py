@@ -31,6 +31,8 @@ from gaussopt.simulation import ensemble as ens
 
 from helpers import alive, descendants, process_group, subprocess_env
 
+pytestmark = pytest.mark.slow  # ensembles in child processes, stopped by real signals
+
 RUNS = 200
 SEED = 3
 

@@ -49,6 +49,7 @@ def _roads():
     return {"flat": None, "sampled": bumps_road(bumps, np.random.default_rng(4)), "table": table}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("road,payload", [("flat", False), ("sampled", False), ("table", False), ("flat", True),
                                           ("sampled", True)])
 def test_loop_step_is_step_rolling_with_energies_carried(road, payload):
@@ -92,6 +93,7 @@ def test_parameter_tests_tell_massless_coordinates_apart():
     assert set(np.concatenate([np.array(k) for k in keys.values()])) <= {0.0, 1.0}
 
 
+@pytest.mark.slow
 def test_simulator_runs_each_robot_on_its_own_specialisation():
     """A robot with massless wheels gets a loop of its own, and the run equals the same run
     with the general (unspecialised) loop."""

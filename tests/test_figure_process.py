@@ -25,6 +25,8 @@ from gaussopt.output import plotting
 
 from helpers import subprocess_env
 
+pytestmark = pytest.mark.slow  # each check in a fresh interpreter
+
 
 def _python(code: str, tmp_path: Path) -> dict:
     proc = subprocess.run([sys.executable, "-c", textwrap.dedent(code)], cwd=tmp_path,

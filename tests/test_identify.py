@@ -118,6 +118,7 @@ def exact():
 # ---- the fit -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_zero_noise_recovers_the_true_values(exact):
     _, result, _, _, _ = exact
     assert result.success, result.status
@@ -127,6 +128,7 @@ def test_zero_noise_recovers_the_true_values(exact):
     assert max(result.residual_rms.values()) < 1e-6
 
 
+@pytest.mark.slow
 def test_zero_noise_error_is_the_collocation_error_at_its_order():
     """Degree 3 on the 10 ms rows, then on 5 ms intervals: the error falls as h^6."""
     problem, _ = demo_problem()
@@ -139,6 +141,7 @@ def test_zero_noise_error_is_the_collocation_error_at_its_order():
     assert order > ORDER_MIN, errs
 
 
+@pytest.mark.slow
 def test_small_noise_within_the_standard_errors():
     """Each estimate within Z_MAX std of the truth, and the stds are the estimates' spread."""
     problem, _ = demo_problem()
@@ -164,6 +167,7 @@ def test_small_noise_within_the_standard_errors():
     assert Z_RMS_RANGE[0] < rms < Z_RMS_RANGE[1], z
 
 
+@pytest.mark.slow
 def test_reactions_along_the_fit_match_the_simulator(exact):
     _, result, res, sim, idx = exact
     truth = reaction_columns(sim, res)
@@ -179,6 +183,7 @@ def test_reactions_along_the_fit_match_the_simulator(exact):
     assert np.allclose(fit["Z"], fit["Z_eq18"], rtol=1e-9, atol=1e-9)
 
 
+@pytest.mark.slow
 def test_fitted_initial_state_and_replay(exact):
     _, result, _, _, _ = exact
     for name in ("x", "y", "psi", "V", "Omega", "i1", "i2"):
@@ -187,6 +192,7 @@ def test_fitted_initial_state_and_replay(exact):
     assert result.replay["success"] and result.replay["max_position_deviation_m"] < 1e-6
 
 
+@pytest.mark.slow
 def test_rolling_friction_among_the_unknowns():
     """delta with the others, both wheels rolling all along (|phi'| >> eps, so the smooth
     sign is the exact one): recovered within its standard error."""
@@ -200,6 +206,7 @@ def test_rolling_friction_among_the_unknowns():
     assert abs(p["value"] - 0.001) < Z_MAX * p["std"] and p["std"] < 0.2 * 0.001, p
 
 
+@pytest.mark.slow
 def test_linear_voltage_hold_and_non_uniform_times():
     """A log whose voltages ramp between its rows (the logger samples a piecewise-linear
     command, with a row at each of its knots), at uneven times: the linear hold fits it
@@ -218,6 +225,7 @@ def test_linear_voltage_hold_and_non_uniform_times():
     assert zoh.residual_rms["i1"] > 100 * lin.residual_rms["i1"]
 
 
+@pytest.mark.slow
 def test_missing_samples_are_left_out():
     """NaN cells of a measured column are dropouts: the fit uses the other samples."""
     problem, _ = demo_problem()
@@ -234,6 +242,7 @@ def test_missing_samples_are_left_out():
 # ---- identifiability --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_gear_ratio_and_motor_constant_cannot_be_separated():
     problem, _ = demo_problem(parameters=["robot.motors.gear_ratio", "robot.motors.constant",
                                           "robot.motors.resistance"])
@@ -252,6 +261,7 @@ def test_gear_ratio_and_motor_constant_cannot_be_separated():
     assert math.isfinite(r.parameters["robot.motors.resistance"]["std"])
 
 
+@pytest.mark.slow
 def test_no_excitation_of_the_yaw_gives_no_information_on_mu_b():
     """Equal voltages from rest (a straight run): Omega stays 0, so the log says nothing
     about the angular road resistance."""
@@ -266,6 +276,7 @@ def test_no_excitation_of_the_yaw_gives_no_information_on_mu_b():
     assert math.isfinite(r.parameters["robot.resistance.linear"]["std"])
 
 
+@pytest.mark.slow
 def test_a_parameter_at_its_bound_is_reported():
     problem, _ = demo_problem(bounds={"robot.motors.constant": [0.01, 0.2], "robot.motors.resistance": [1.1, 2.0]})
     log, _, _, _ = simulate_log(truth_of(problem), noise=NOISE, seed=4)

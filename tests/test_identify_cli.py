@@ -51,6 +51,7 @@ def demo_out(tmp_path_factory) -> Path:
 # ---- the shipped example ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_demo_folder(demo_out):
     for name in ("trajectory.csv", "reactions.csv", "summary.json", "identified.yaml", "fit.png",
                  "residuals.png", "reactions.png"):
@@ -71,6 +72,7 @@ def test_demo_folder(demo_out):
     assert s["identifiability"] == []
 
 
+@pytest.mark.slow
 def test_demo_trajectory_is_on_the_log_rows(demo_out):
     log = read_csv(DEMO_LOG)
     traj = read_csv(demo_out / "trajectory.csv")
@@ -82,6 +84,7 @@ def test_demo_trajectory_is_on_the_log_rows(demo_out):
     assert list(reac) == list(REACTION_COLUMNS)  # the columns of simulate
 
 
+@pytest.mark.slow
 def test_identified_problem_replays_the_log(demo_out, tmp_path):
     """identified.yaml is a valid problem; simulating it (the fitted robot, the fitted
     initial state, the log's voltages) reproduces the fitted path."""
@@ -97,6 +100,7 @@ def test_identified_problem_replays_the_log(demo_out, tmp_path):
     assert np.max(np.hypot(xs - fit["x"], ys - fit["y"])) < 1e-3  # the smoothing of friction and the sampling
 
 
+@pytest.mark.slow
 def test_report_on_an_identify_folder(demo_out, capsys):
     assert main(["report", str(demo_out)]) == 0
     md = (demo_out / "report.md").read_text(encoding="utf-8")
@@ -110,6 +114,7 @@ def test_report_on_an_identify_folder(demo_out, capsys):
     assert "report.html" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_demo_log_regenerates(tmp_path):
     """scripts/make_identify_log.py with its defaults makes the shipped log, byte for byte."""
     out = tmp_path / "log.csv"
@@ -291,6 +296,7 @@ def test_a_fit_beyond_the_memory_is_refused(monkeypatch, tmp_path, capsys):
 # ---- stopping ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     out = tmp_path / "stopped"
     proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "identify", "identify_demo", "--out", str(out),
@@ -313,6 +319,7 @@ def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     assert "interrupted" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_simulate_folder_is_a_log(tmp_path, capsys):
     """trajectory.csv of `gaussopt simulate` records the voltages as a zero-order hold on
     its rows: it is a log as it stands. Simulated with the true robot (no noise), fitted
@@ -334,6 +341,7 @@ def test_a_simulate_folder_is_a_log(tmp_path, capsys):
     assert s["samples"]["x"] == 751 and s["rows"] == 751
 
 
+@pytest.mark.slow
 def test_solver_failure_exit_3_keeps_the_last_iterate(tmp_path, capsys):
     """Two IPOPT iterations are not enough: exit 3, IPOPT's status on one line, and the
     folder (with its report) holds the last iterate, marked unsuccessful."""

@@ -133,6 +133,7 @@ def test_read_csv_rejects_malformed_files(tmp_path: Path) -> None:
         read_csv(good, dtypes={"nope": bool})
 
 
+@pytest.mark.slow
 @settings(max_examples=50, deadline=None)
 @given(
     st.lists(

@@ -106,6 +106,7 @@ def test_scheme_coefficients_are_exact_on_polynomials(name, degree):
 # ---- the dynamics are the step QP's ---------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_reduced_dynamics_are_model_accel(model):
     """Vdot, Omegadot, di/dt of the collocation against accel on the 12-state at the true
     pose, with the exact friction sign (the wheels spin far from zero: tanh = sign)."""
@@ -128,6 +129,7 @@ def test_reduced_dynamics_are_model_accel(model):
         assert np.allclose(got[:3], [z[3] * math.cos(psi), z[3] * math.sin(psi), z[4]], rtol=1e-14)
 
 
+@pytest.mark.slow
 def test_frame_invariance(model):
     robot = _problem("figure_eight").robot
     at0 = build_reduced_dynamics(model, robot, at_origin=True)
@@ -212,6 +214,7 @@ def figure_eight(model):
     return opt, opt.solve()
 
 
+@pytest.mark.slow
 def test_figure_eight_solves_and_replays(figure_eight):
     opt, r = figure_eight
     assert r.status == "Solve_Succeeded", r.status
@@ -229,6 +232,7 @@ def test_figure_eight_solves_and_replays(figure_eight):
     assert abs(g["V"][-1]) < 1e-8 and abs(g["Omega"][-1]) < 1e-8  # the final-state constraint
 
 
+@pytest.mark.slow
 def test_continuation_ends_on_the_problem_at_eps(figure_eight, model):
     """The continuation's last solve is at friction_smoothing: its solution satisfies the
     collocation equations there (not those of the wider first stage), and it is the optimum
@@ -246,6 +250,7 @@ def test_continuation_ends_on_the_problem_at_eps(figure_eight, model):
     assert np.max(np.hypot(one.grid["x"] - r.grid["x"], one.grid["y"] - r.grid["y"])) < 1e-5
 
 
+@pytest.mark.slow
 def test_failed_first_stage_falls_back_to_one_solve(model):
     r = Optimizer(_problem("waypoints"), model=model, overrides={"intervals": 20, "max_iterations": 2}).solve(replay=False)
     assert [(s["start"], s["status"]) for s in r.stages] == [
@@ -254,6 +259,7 @@ def test_failed_first_stage_falls_back_to_one_solve(model):
     assert not r.success and r.status == "Maximum_Iterations_Exceeded" and r.iterations == 4
 
 
+@pytest.mark.slow
 def test_initial_guess_is_nearly_feasible(figure_eight):
     """The kinematic inverse gives states and voltages that satisfy the collocation
     equations to the discretisation error already."""
@@ -263,6 +269,7 @@ def test_initial_guess_is_nearly_feasible(figure_eight):
     assert np.abs(g).max() < 0.05
 
 
+@pytest.mark.slow
 def test_wheel_angles_are_the_integral_of_the_spin_rates(figure_eight):
     _, r = figure_eight
     g = r.grid
@@ -273,6 +280,7 @@ def test_wheel_angles_are_the_integral_of_the_spin_rates(figure_eight):
     assert math.isclose(g["phi1"][-1], rp["phi1"][-1], rel_tol=1e-3)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("block_rows", [8192, 777])
 def test_a_streamed_replay_is_the_whole_replay(figure_eight, monkeypatch, block_rows):
     """A replay too long to keep (here: every replay, REPLAY_KEPT_ROWS = 0) is streamed in
@@ -302,6 +310,7 @@ def test_a_streamed_replay_is_the_whole_replay(figure_eight, monkeypatch, block_
 # ---- convergence order ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme,degree,order", [("legendre", 3, 4), ("radau", 3, 4),
                                                  ("hermite_simpson", 3, 4), ("legendre", 2, 3),
                                                  ("radau", 2, 3)])
@@ -323,6 +332,7 @@ def test_convergence_order(model, scheme, degree, order):
 # ---- every shipped optimisation problem -------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SHIPPED_OPT, ids=lambda p: p.stem)
 def test_shipped_optimization_problem_runs(model, path):
     problem = load_problem(path)
@@ -355,6 +365,7 @@ def test_shipped_optimization_problem_runs(model, path):
         assert np.abs(r.lateral).max() >= 0.99 * r.lateral_limit  # the constraint is active
 
 
+@pytest.mark.slow
 def test_free_timing_with_the_no_skid_constraint(model):
     """The lateral force of a free-timing solution (whose knots carry the progress rate as
     a third control) is the replay's F_lat at the collocated points."""
@@ -369,6 +380,7 @@ def test_free_timing_with_the_no_skid_constraint(model):
     assert np.abs(np.interp(r.lateral_t, rc["t"], rc["F_lat"]) - r.lateral).max() <= LATERAL_REL_TOL * r.lateral_limit
 
 
+@pytest.mark.slow
 def test_zero_order_hold_and_other_schemes(model):
     problem = _problem("waypoints")
     for ov in ({"voltage_hold": "zero_order"}, {"scheme": "radau"}, {"scheme": "hermite_simpson"}):
@@ -382,6 +394,7 @@ def test_zero_order_hold_and_other_schemes(model):
             assert r.knots["t"].size == 41
 
 
+@pytest.mark.slow
 def test_energy_weight_lowers_electrical_energy(model):
     problem = _problem("waypoints")
     effort = Optimizer(problem, model=model, overrides={"intervals": 30}).solve(replay=False)
@@ -442,6 +455,7 @@ def test_bad_sections_are_one_line_errors(edit, fragments):
     _expect(_with(edit), *fragments)
 
 
+@pytest.mark.slow
 def test_target_without_optimize_section_uses_defaults(model):
     data = _mapping("waypoints")
     data.pop("optimize")
@@ -455,6 +469,7 @@ def test_target_without_optimize_section_uses_defaults(model):
 # ---- the command line -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cli_optimize_writes_the_outputs(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["optimize", "waypoints", "--out", str(out), "--intervals", "30"]) == 0
@@ -488,6 +503,7 @@ def test_cli_optimize_writes_the_outputs(tmp_path, capsys):
                  "--no-plots", "--warm-start", str(out), "--quiet"]) == 0
 
 
+@pytest.mark.slow
 def test_cli_verbose_prints_one_line_per_iteration(tmp_path, capsys):
     assert main(["optimize", "waypoints", "--out", str(tmp_path), "--intervals", "10",
                  "--no-plots", "--verbose"]) == 0
@@ -497,6 +513,7 @@ def test_cli_verbose_prints_one_line_per_iteration(tmp_path, capsys):
     assert len([ln for ln in err.splitlines() if ln.strip().startswith("iter")]) == info["iterations"] + len(info["stages"])
 
 
+@pytest.mark.slow
 def test_cli_failure_names_the_constraint_and_writes_the_iterate(tmp_path, capsys):
     data = _mapping("waypoints")
     data["optimize"].update(voltage_bound=2.0, intervals=20, final={"V": 0.0, "x": 3.0, "y": 4.0})
@@ -511,6 +528,7 @@ def test_cli_failure_names_the_constraint_and_writes_the_iterate(tmp_path, capsy
     assert (out / "voltages.csv").is_file() and (out / "trajectory.csv").is_file()
 
 
+@pytest.mark.slow
 def test_cli_bad_inputs_exit_2(tmp_path, capsys):
     assert main(["optimize", "seed_turn", "--out", str(tmp_path)]) == 2  # no target
     assert "target" in capsys.readouterr().err

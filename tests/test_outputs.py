@@ -68,6 +68,7 @@ def _significant_digits(cell: str) -> int:
 # ---- the CSV cells: full precision, shortest form -------------------------------------------
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(st.lists(st.floats(allow_nan=False, allow_infinity=False, width=64), min_size=1, max_size=40))
 def test_csv_cells_are_the_shortest_text_that_round_trips(values):
@@ -224,6 +225,7 @@ def test_summary_peaks_are_the_tables_peaks(full_run):
         assert s["peaks"][key]["value"] == abs(values[k]) and s["peaks"][key]["t"] == tr["t"][k], key
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", TABLE_FORMATS)
 def test_every_k_keeps_those_rows_and_the_peaks_of_every_step(full_run, tmp_path, fmt):
     """--every 7: rows 0, 7, 14, ... and the last: the states bit for bit those of the full
@@ -302,6 +304,7 @@ def test_bad_flags(tmp_path, capsys):
     assert info.value.code == 2
 
 
+@pytest.mark.slow
 def test_report_animate_and_warm_start_read_parquet(full_run, tmp_path):
     """Each reader gets from a Parquet folder what it gets from the CSV folder."""
     from gaussopt.output.folders import read_warm_start
@@ -331,6 +334,7 @@ def test_report_animate_and_warm_start_read_parquet(full_run, tmp_path):
 # ---- the size estimate -----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["seed_turn", "rough_road", "slip_turn", "moving_payload"])
 def test_table_columns_and_size_estimate_match_the_files(tmp_path, name):
     """table_columns names the columns a run writes, and the estimate errs on the large

@@ -62,6 +62,7 @@ def _kill_self(sig):
     os.kill(os.getpid(), sig)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 @pytest.mark.parametrize("moment", ["stepping", "reactions", "tables", "figures", "summary"])
 def test_a_signal_whenever_it_lands_leaves_the_summary(tmp_path, monkeypatch, capsys, sig, moment):
@@ -166,6 +167,7 @@ SELF_SIGNAL_CHILD = textwrap.dedent(r"""
 """)
 
 
+@pytest.mark.slow
 def test_sigint_during_the_summary_write_in_a_real_process(tmp_path):
     """A real process that receives SIGINT while it writes its final summary.json."""
     out = tmp_path / "o"
@@ -176,6 +178,7 @@ def test_sigint_during_the_summary_write_in_a_real_process(tmp_path):
     _assert_interrupted_folder(out, 5001)
 
 
+@pytest.mark.slow
 def test_sigint_after_the_tables_in_a_real_process(tmp_path):
     """SIGINT sent from outside once both tables are in place (the run is drawing its
     figures or writing its summary): the summary says interrupted, exit 130."""
@@ -205,6 +208,7 @@ def test_sigint_after_the_tables_in_a_real_process(tmp_path):
     _assert_interrupted_folder(out, 30001)
 
 
+@pytest.mark.slow
 def test_sigterm_while_the_model_is_built_still_writes_the_summary(tmp_path):
     """SIGTERM before the first step (here: as soon as the process has started the command):
     the run stops at t = 0 with its summary, exit 130."""
@@ -241,6 +245,7 @@ def no_work(monkeypatch):
     monkeypatch.setattr(run_mod, "make_simulator", never)
 
 
+@pytest.mark.slow
 def test_bad_out_is_one_line_and_exit_2_before_the_work(tmp_path, capsys, no_work):
     afile = tmp_path / "file.txt"
     afile.write_text("x")
@@ -280,6 +285,7 @@ def _in_tmpfs(mount: Path, size_kb: int, argv: list[str], options: str = "") -> 
                           text=True, timeout=TIMEOUT_S)
 
 
+@pytest.mark.slow
 @needs_tmpfs
 def test_read_only_file_system_is_one_line_and_exit_2(tmp_path):
     proc = _in_tmpfs(tmp_path / "ro", 1024, [sys.executable, "-m", "gaussopt", "simulate", "seed_turn",
@@ -315,6 +321,7 @@ class DiskBudget:
         return write_block
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("budget", [10, 200_000, 1_000_000, 3_000_000])
 def test_full_disk_while_the_tables_are_written(tmp_path, monkeypatch, capsys, budget):
     """The writer fails with ENOSPC after ``budget`` bytes (in the trajectory, then in the
@@ -335,6 +342,7 @@ def test_full_disk_while_the_tables_are_written(tmp_path, monkeypatch, capsys, b
     assert s["complete"] is False and s["status"] == "failed" and "No space left on device" in s["message"]
 
 
+@pytest.mark.slow
 def test_full_disk_when_a_table_is_made_durable(tmp_path, monkeypatch, capsys):
     """ENOSPC from fsync in the tables' close (where the old streams failed outside the
     run's error handling and left a hidden half-written table)."""
@@ -378,6 +386,7 @@ def test_full_disk_in_parquet(tmp_path, monkeypatch, capsys):
     assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
 
 
+@pytest.mark.slow
 def test_full_disk_for_the_figures_keeps_the_tables(tmp_path, monkeypatch, capsys):
     from gaussopt.output import plotting
 
@@ -410,6 +419,7 @@ FILL_CHILD = textwrap.dedent(r"""
 """)
 
 
+@pytest.mark.slow
 @needs_tmpfs
 @pytest.mark.parametrize("size_kb", [8, 512, 2048, 4400, 4800, 16384])
 def test_full_tmpfs(tmp_path, size_kb):
@@ -435,6 +445,7 @@ def test_full_tmpfs(tmp_path, size_kb):
         assert result["status"] == "failed" and "trajectory.csv" not in names
 
 
+@pytest.mark.slow
 @needs_tmpfs
 def test_a_run_that_does_not_fit_a_real_tmpfs_is_refused(tmp_path):
     mount = tmp_path / "m"

@@ -11,7 +11,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from helpers import ROOT, subprocess_env
+
+pytestmark = pytest.mark.slow  # the output benchmarks in child processes
 
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 TIMEOUT_S = 900

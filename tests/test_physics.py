@@ -264,6 +264,7 @@ def eq14_trajectory(e: Eq14, schedule: VoltageSchedule, t: np.ndarray) -> np.nda
     return Y
 
 
+@pytest.mark.slow
 def test_eq14_oracle_whole_trajectory(model, qp):
     """Simulator.run (Gauss QP per RK4 stage) reproduces eq. 14 integrated by scipy,
     seed_turn schedule, no rolling friction, every state at every row."""
@@ -409,6 +410,7 @@ def seed_run(sim):
     return res
 
 
+@pytest.mark.slow
 def test_eq18_Zmin_is_constraint_force_energy(sim, seed_run):
     """Along seed_turn (friction on): Z_min = 1/2 R' M^+ R, R = G' lam + Ef' lam_f, and
     R = 0 on the massless coordinates (wheel yaws with Jz = 0)."""
@@ -527,6 +529,7 @@ def breakaway_run(sim):
     return res, 1.1 * Us, Us
 
 
+@pytest.mark.slow
 def test_breakaway_time(sim, breakaway_run):
     """Wheel 1 at 1.1 U*: its stall current i = U/R (1 - exp(-t R/L)) reaches U*/R at
     t_b = -(L/R) ln(1 - U*/U); it is held before and turns after."""
@@ -551,6 +554,7 @@ def test_breakaway_time(sim, breakaway_run):
     assert abs(brk[0].t - tb) <= BREAKAWAY_T_TOL
 
 
+@pytest.mark.slow
 def test_pivot_wheel_stays_held_within_bound(sim, breakaway_run):
     """After wheel 1 breaks away the robot pivots about wheel 2. Wheel 2 (0.9 U*) stays
     stuck, and that is physical only if its holding moment (which now also carries the
@@ -574,6 +578,7 @@ def test_pivot_wheel_stays_held_within_bound(sim, breakaway_run):
     print(f"wheel 2 max |holding moment| = {worst:.6g} N m, bound {bound2:.6g} N m")
 
 
+@pytest.mark.slow
 def test_shipped_stick_breakaway(model, qp):
     problem = load_problem(next(p for p in shipped_problems() if p.stem == "stick_breakaway"))
     sim = Simulator(problem.robot, model=model, qp=qp)
@@ -599,6 +604,7 @@ def test_shipped_stick_breakaway(model, qp):
 # ---- 6. drift ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_constraint_drift_60s(sim):
     pattern = [(12.0, 12.0), (12.0, 6.0), (6.0, 12.0), (-12.0, -12.0)] * 3
     sched = VoltageSchedule(
@@ -619,6 +625,7 @@ def test_constraint_drift_60s(sim):
 # ---- 7. every shipped problem runs --------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SIMULATION_PROBLEMS, ids=lambda p: p.stem)
 def test_shipped_problem_runs(path, model, qp):
     problem = load_problem(path)

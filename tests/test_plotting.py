@@ -63,6 +63,7 @@ def png_size(path: Path) -> tuple[int, int]:
 EXPECTED_PIXELS = (round(FIGSIZE[0] * DPI), round(FIGSIZE[1] * DPI))
 
 
+@pytest.mark.slow
 def test_plot_run_writes_three_valid_pngs(tmp_path: Path) -> None:
     out = tmp_path / "runs" / "circle"
     paths = plot_run(circle_run(), out)
@@ -80,6 +81,7 @@ def test_each_plot_writes_a_png(tmp_path: Path, plot) -> None:
     assert png_size(p) == EXPECTED_PIXELS
 
 
+@pytest.mark.slow
 def test_other_formats_by_extension(tmp_path: Path) -> None:
     svg = plot_speeds(circle_run(201), tmp_path / "speeds.svg")
     assert b"<svg" in svg.read_bytes()[:1000]
@@ -141,6 +143,7 @@ def test_heading_mark_indices(n: int) -> None:
         assert np.all(np.diff(idx) > 0)
 
 
+@pytest.mark.slow
 def test_degenerate_runs_still_plot(tmp_path: Path) -> None:
     """A robot that never moves (stuck wheels) and a single-sample run."""
     still = {k: np.zeros(50) for k in circle_run(50)}
@@ -164,6 +167,7 @@ def test_missing_or_ragged_columns_are_reported(tmp_path: Path) -> None:
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_plotting_never_imports_pyplot(tmp_path: Path) -> None:
     """In a fresh interpreter: importing gaussopt.plotting and writing all figures loads
     matplotlib but not matplotlib.pyplot (so no GUI backend can be selected)."""
@@ -204,6 +208,7 @@ def _imports_matplotlib(source: str) -> bool:
     return False
 
 
+@pytest.mark.slow
 def test_matplotlib_lives_in_plotting_only() -> None:
     package = SRC_DIR / "gaussopt"
     offenders = [

@@ -535,6 +535,7 @@ _tree = st.recursive(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=_tree)
 def test_arbitrary_data_gives_problem_error(data):
@@ -553,6 +554,7 @@ _paths = [
 ]
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(where=st.sampled_from(_paths), value=_tree)
 def test_corrupting_one_leaf(where, value):

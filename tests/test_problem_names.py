@@ -62,6 +62,7 @@ def test_edge_of_floating_point_values_are_refused(tmp_path, capsys, section, ke
     assert "RuntimeWarning" not in captured.err
 
 
+@pytest.mark.slow
 def test_edge_values_as_the_installed_command(tmp_path):
     """Through a real process: no stray numpy warning before the message."""
     path = _bad_file(tmp_path, "platform", "mass", 1e-310)

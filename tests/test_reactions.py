@@ -136,6 +136,7 @@ def test_ideal_constraints_do_no_work(seed_run):
     assert np.abs(rc["P_constraint"]).max() <= NO_WORK_REL_TOL * scale
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SIMULATION_PROBLEMS, ids=lambda p: p.stem)
 def test_energy_balance_and_eq18(path):
     problem = load_problem(path)

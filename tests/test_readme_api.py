@@ -27,6 +27,7 @@ def test_the_api_section_has_examples():
     assert any("gaussopt.optimize(" in e.source for e in examples)
 
 
+@pytest.mark.slow
 def test_the_api_examples_run(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # "runs/..." lands here; load_problem("seed_turn") from anywhere
     test = doctest.DocTestParser().get_doctest(_api_section(), {}, "README: Python API", str(README), 0)

@@ -71,12 +71,14 @@ def page(run_dir: Path) -> _Page:
     return p
 
 
+@pytest.mark.slow
 def test_simulate_report_writes_both_files(run_dir: Path) -> None:
     for name in ("report.html", "report.md", "reactions.png", "gauss_Z.png"):
         assert (run_dir / name).is_file(), name
     assert not list(run_dir.glob(".*.tmp*")), "temporary files left behind"
 
 
+@pytest.mark.slow
 def test_html_is_self_contained(run_dir: Path, page: _Page) -> None:
     text = (run_dir / "report.html").read_text(encoding="utf-8")
     assert not re.search(r'(src|href)\s*=\s*["\']?\s*(https?:|//|file:)', text, re.I)
@@ -93,6 +95,7 @@ def test_html_is_self_contained(run_dir: Path, page: _Page) -> None:
                 assert tag == "img" and name == "src", f"<{tag} {name}=...>"
 
 
+@pytest.mark.slow
 def test_every_image_is_an_embedded_png_or_gif(page: _Page) -> None:
     imgs = [a for tag, a in page.tags if tag == "img"]
     assert len(imgs) >= 5  # path, speeds, electrical, reactions, gauss_Z
@@ -111,6 +114,7 @@ def test_every_image_is_an_embedded_png_or_gif(page: _Page) -> None:
         assert a.get("alt")
 
 
+@pytest.mark.slow
 def test_peak_of_lateral_force_matches_the_csv(run_dir: Path, page: _Page) -> None:
     reac = read_csv(run_dir / "reactions.csv")
     traj = read_csv(run_dir / "trajectory.csv")
@@ -125,6 +129,7 @@ def test_peak_of_lateral_force_matches_the_csv(run_dir: Path, page: _Page) -> No
     assert f"{np.abs(reac['F_lat']).max():.6g}" in "".join(page.text)
 
 
+@pytest.mark.slow
 def test_energy_table_is_present(run_dir: Path, page: _Page) -> None:
     rows = {r["data-key"]: r for r in page.rows["energy"] if r.get("data-key")}
     expected = json.loads((run_dir / "summary.json").read_text())["energy_balance"]
@@ -135,6 +140,7 @@ def test_energy_table_is_present(run_dir: Path, page: _Page) -> None:
     assert page.rows["parameters"], "the parameter table is there"
 
 
+@pytest.mark.slow
 def test_markdown_refers_to_existing_pngs(run_dir: Path) -> None:
     md = (run_dir / "report.md").read_text(encoding="utf-8")
     refs = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
@@ -145,6 +151,7 @@ def test_markdown_refers_to_existing_pngs(run_dir: Path) -> None:
     assert "## Energy balance" in md and "## Peak values" in md
 
 
+@pytest.mark.slow
 def test_report_command_embeds_an_animation(run_dir: Path, tmp_path: Path) -> None:
     """(Its speed is measured by ``scripts/bench_report.py``, against the run's own
     simulation in the same process: a time budget here failed on a loaded machine.)"""
@@ -160,6 +167,7 @@ def test_report_command_embeds_an_animation(run_dir: Path, tmp_path: Path) -> No
     assert "](animation.gif)" in (copy / "report.md").read_text(encoding="utf-8")
 
 
+@pytest.mark.slow
 def test_lateral_force_is_centripetal(run_dir: Path) -> None:
     """After t = 2 s the robot turns left (Omega > 0): the ground pushes the axle to the
     left, F_lat = (m1 + 2 mk) V Omega + m1 a Omega_dot (the lateral momentum balance of
@@ -181,6 +189,7 @@ def test_empty_folder_is_bad_input(tmp_path: Path, capsys) -> None:
     assert "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_missing_folder_and_broken_files(tmp_path: Path, run_dir: Path, capsys) -> None:
     assert main(["report", str(tmp_path / "nope")]) == EXIT_BAD_INPUT
     assert "no such directory" in capsys.readouterr().err
@@ -198,6 +207,7 @@ def test_missing_folder_and_broken_files(tmp_path: Path, run_dir: Path, capsys) 
         load_run(partial)
 
 
+@pytest.mark.slow
 def test_write_report_result(run_dir: Path) -> None:
     rep = write_report(run_dir)
     assert rep.html == run_dir / "report.html" and rep.markdown == run_dir / "report.md"
@@ -214,6 +224,7 @@ def test_stuck_intervals() -> None:
     assert stuck_intervals(t, [0, 0, 0, 0, 0, 0, 0, 1]) == [(3.5, 3.5)]
 
 
+@pytest.mark.slow
 def test_reaction_figures_have_labelled_axes(run_dir: Path) -> None:
     from gaussopt.output.plotting import gauss_figure, reactions_figure
 

@@ -87,6 +87,7 @@ def test_bumps_samples_are_the_dense_table():
     assert np.array_equal(lazy.samples(len(s), len(s) + 5), np.full(5, h[-1]))
 
 
+@pytest.mark.slow
 def test_iso8608_samples_are_the_harmonic_sum():
     """The chirp-z evaluation gives the harmonic sum h(s) = sum_i A_i cos(2 pi n_i s + phi_i)
     - h(0), written here term by term, to rounding; over several of its blocks."""
@@ -183,6 +184,7 @@ def test_spline_of_a_bump_is_close_to_the_raised_cosine():
 SPLINE_ORDER = 3.7
 
 
+@pytest.mark.slow
 def test_quarter_car_keeps_fourth_order_on_a_sampled_bump(robot):
     """eq. 17 at constant speed over one raised-cosine bump, sampled and read through the
     spline: the body's z against m z'' = -c (z - h(V t)) - alpha (z' - V h'(V t)) integrated
@@ -225,6 +227,7 @@ def test_quarter_car_keeps_fourth_order_on_a_sampled_bump(robot):
 # ---- the moving windows ------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_loop_window_moves_with_the_robot_to_the_bit(robot):
     """A 10 s run over a road sampled every millimetre (the loop's window then covers 4.1 m,
     so it moves as the robot drives about 9 m) equals, state for state, the model's one-step
@@ -276,6 +279,7 @@ def test_table_windows_are_the_tables_pieces():
         assert w.lo <= at < w.hi
 
 
+@pytest.mark.slow
 def test_collinear_table_points_change_nothing(robot):
     """A ramp given by 2 points and by 201 collinear points is the same road: the steps
     split at the (slopeless) kinks give the same motion, to the integrator's rounding."""
@@ -307,6 +311,7 @@ def test_one_compiled_loop_for_every_road(robot):
     assert a.model.report_row.nnz_in(a.model.report_row.index_in("piece")) == PIECE
 
 
+@pytest.mark.slow
 def test_roads_are_made_only_as_far_as_the_robot_gets(robot):
     """A 1000 km bumps road and a 300 km ISO 8608 road: a 2 s run draws the bumps of a few
     windows only, and computes a few blocks of the ISO road's samples."""

@@ -12,6 +12,8 @@ import pytest
 
 from helpers import ROOT, subprocess_env
 
+pytestmark = pytest.mark.slow  # the road benchmark in a child process
+
 SUBPROCESS_TIMEOUT_S = 600
 """Generous cap (a cold compile cache adds a few C compiles); only so that a hang fails."""
 

@@ -55,6 +55,7 @@ _odd = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(_SHIPPED)), data=st.data())
 def test_mutated_shipped_problems_give_only_problem_errors(name, data):
@@ -247,6 +248,7 @@ def test_nan_state_makes_the_conic_qp_fail_clearly():
 # ---- interruption ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_flushes_marks_incomplete_and_exits_130(tmp_path):
     tree = copy.deepcopy(_SHIPPED["stick_breakaway"])  # the slow path: a few seconds
     tree["simulation"] = {"duration": 600.0, "dt": 0.001}
@@ -297,6 +299,7 @@ def test_streamed_run_keeps_memory_bounded_and_writes_every_row(tmp_path):
     assert max(drift) <= 1e-9
 
 
+@pytest.mark.slow
 def test_same_problem_and_seed_give_byte_identical_files(tmp_path):
     for k in (1, 2):
         assert main(["simulate", "rough_road", "--out", str(tmp_path / f"r{k}"), "--no-plots", "--quiet"]) == 0

@@ -105,6 +105,7 @@ def trackers(problem):
 # ---- without disturbances: the plan ----------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mpc", "lqr"])
 def test_without_disturbances_the_closed_loop_reproduces_the_plan(trackers, problem, kind):
     """On the nominal robot the closed loop stays within the plan's replay deviation of the
@@ -123,6 +124,7 @@ def test_without_disturbances_the_closed_loop_reproduces_the_plan(trackers, prob
     assert res.log.failures() == (0, 0)
 
 
+@pytest.mark.slow
 def test_the_open_loop_controller_is_the_open_loop_run(trackers, problem):
     """kind open_loop hands the plan's schedule back at every period: the closed-loop run is
     then the open-loop run of the same realisation, to the tolerance of one quantity from
@@ -140,6 +142,7 @@ def test_the_open_loop_controller_is_the_open_loop_run(trackers, problem):
 # ---- under disturbances ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mpc", "lqr"])
 def test_under_disturbances_each_controller_beats_the_open_loop(trackers, kind):
     res = trackers[kind].run(keep=False)
@@ -154,6 +157,7 @@ def test_under_disturbances_each_controller_beats_the_open_loop(trackers, kind):
     assert len(res.log) == round(trackers[kind].duration / res.control.period)
 
 
+@pytest.mark.slow
 def test_the_voltages_are_ramped(trackers):
     """The command is continuous: no voltage jumps between simulator rows beyond what a
     ramp of the largest slope makes (a held voltage would jump at every period)."""
@@ -164,6 +168,7 @@ def test_the_voltages_are_ramped(trackers):
     assert dU < 0.3, dU
 
 
+@pytest.mark.slow
 def test_state_noise_is_seeded_and_changes_the_run(trackers, problem):
     noisy = replace(problem.control, noise=(0.002, 0.002, 0.002, 0.01, 0.01, 0.1, 0.1))
     base = trackers["lqr"]
@@ -191,6 +196,7 @@ def line_problem(kind="lqr"):
     return circle(edit)
 
 
+@pytest.mark.slow
 def test_riccati_recursion_converges_to_the_dare_gain():
     """Along the line at constant speed the linearisation is stationary; the gain of the
     backward recursion there is the stationary one of scipy's DARE solver."""
@@ -210,6 +216,7 @@ def test_riccati_recursion_converges_to_the_dare_gain():
     assert np.abs(K - L.gains[k]).max() <= DARE_REL_TOL * np.abs(K).max()
 
 
+@pytest.mark.slow
 def test_flow_jacobian_matches_finite_differences(trackers):
     nominal = trackers["lqr"].nominal
     flow = build_flow(nominal.dyn, 4)
@@ -249,6 +256,7 @@ def _mpc_case(tracker, t0=4.0, offset=(0.02, -0.01, 0.03)):
     return mpc, z, U, w0, par, lbx, ubx
 
 
+@pytest.mark.slow
 def test_equality_step_is_the_qp_solution(trackers):
     mpc, z, U, w0, par, lbx, ubx = _mpc_case(trackers["mpc"])
     fast, ok_fast, status = mpc.qp_step(w0, par, lbx, ubx)
@@ -257,6 +265,7 @@ def test_equality_step_is_the_qp_solution(trackers):
     assert np.abs(fast - full).max() <= QP_AGREE_TOL
 
 
+@pytest.mark.slow
 def test_gauss_newton_steps_converge_to_ipopt(trackers, problem):
     """The RTI's step is a Newton-type step on the MPC's NLP: iterated from the same guess
     it reaches the NLP's solution, which IPOPT finds independently."""
@@ -301,6 +310,7 @@ class FailingEvery:
         return st
 
 
+@pytest.mark.slow
 def test_a_failed_solve_keeps_the_last_good_plan(trackers, problem):
     tr = trackers["mpc"]
     wrapper = FailingEvery(tr.controller, lambda k: k % 3 == 2)
@@ -332,6 +342,7 @@ def test_a_failed_solve_keeps_the_last_good_plan(trackers, problem):
     assert res.closed.rms * IMPROVEMENT_FACTOR <= res.open.rms
 
 
+@pytest.mark.slow
 def test_too_many_failures_in_a_row_stop_the_run(trackers):
     tr = trackers["mpc"]
     wrapper = FailingEvery(tr.controller, lambda k: k >= 20)
@@ -376,6 +387,7 @@ def test_reduced_state_is_eq_4():
 # ---- the no-skid row in the MPC; saving a run kept in memory --------------------------------
 
 
+@pytest.mark.slow
 def test_the_mpc_keeps_the_no_skid_bound():
     """With ``optimize.lateral_friction`` the MPC's NLP has the no-skid rows: IPOPT's
     solution keeps |F_lat| <= mu (N1 + N2) at the collocated points (the lateral force of
@@ -422,6 +434,7 @@ def test_the_mpc_keeps_the_no_skid_bound():
     assert np.all(np.abs(lin) <= 1.0 + 1e-8)
 
 
+@pytest.mark.slow
 def test_a_run_kept_in_memory_saves_the_streamed_folder(trackers, tmp_path):
     tr = trackers["lqr"]
     streamed = tr.run(out=tmp_path / "streamed", plots=False)
@@ -455,6 +468,7 @@ robot: the controller's model (RK4 at 2.5 ms, smooth friction sign) against the 
 simulator over 20 ms differs by far less than the plan's 0.6 mm replay deviation over 8 s."""
 
 
+@pytest.mark.slow
 def test_voltages_computed_at_t_act_from_t_plus_delay(trackers, problem):
     """With a delay d the controller is asked at t + d, with the state predicted there; the
     rows in [t, t + d) follow the previous command, those from t + d the new one."""
@@ -483,6 +497,7 @@ def test_voltages_computed_at_t_act_from_t_plus_delay(trackers, problem):
             assert np.allclose(U_rows[old], want, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_nominal_trajectory_is_sampled_like_numpy_interp(trackers):
     """Plan.state finds a time's interval by arithmetic on the uniform grid (its cost must
     not grow with the plan's length); numpy's interp on the same grid is the reference."""
@@ -499,6 +514,7 @@ Gauss-Newton step a period tracks as well as the converged solution (measured: 1
 a wrong QP step (as a stale warm start of qrqp once gave) is 3x off."""
 
 
+@pytest.mark.slow
 def test_under_heavy_noise_the_rti_tracks_like_converged_ipopt(trackers, problem):
     noise = (0.02, 0.02, 0.04, 0.08, 0.08, 0.8, 0.8)
     base = trackers["mpc"]

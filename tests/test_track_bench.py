@@ -11,6 +11,8 @@ import pytest
 
 from helpers import ROOT, subprocess_env
 
+pytestmark = pytest.mark.slow  # the tracking benchmark in a child process
+
 SCRIPT = ROOT / "scripts" / "bench_track.py"
 SUBPROCESS_TIMEOUT_S = 600
 """Only there so that a hang fails instead of blocking CI."""

@@ -63,6 +63,7 @@ def track_dir(tmp_path_factory, noisy_problem) -> Path:
 # ---- the folder ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_track_folder(track_dir, noisy_problem):
     names = {p.name for p in track_dir.iterdir()}
     for name in ("trajectory.csv", "reactions.csv", "control.csv", "open_loop.csv", "summary.json",
@@ -101,6 +102,7 @@ def test_track_folder(track_dir, noisy_problem):
     assert plan["success"] and plan["planned_for"].startswith("the nominal robot")
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes(track_dir, noisy_problem, tmp_path):
     """With state noise on, the same seed gives byte-identical trajectory.csv (and the same
     control voltages); another seed does not."""
@@ -114,6 +116,7 @@ def test_same_seed_same_bytes(track_dir, noisy_problem, tmp_path):
     assert (other / "trajectory.csv").read_bytes() != (track_dir / "trajectory.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_plan_from_a_folder_gives_the_same_run(track_dir, noisy_problem, tmp_path):
     """`--plan DIR` reads the plan that `track` (or `optimize`) wrote: its knots are stored
     exactly, so the run is the same to the byte."""
@@ -126,6 +129,7 @@ def test_plan_from_a_folder_gives_the_same_run(track_dir, noisy_problem, tmp_pat
     assert s["plan"]["source"] == str(track_dir / "plan")
 
 
+@pytest.mark.slow
 def test_report_and_animate_on_a_track_folder(track_dir):
     assert main(["report", str(track_dir), "--quiet"]) == 0
     md = (track_dir / "report.md").read_text()
@@ -184,6 +188,7 @@ def test_simulation_duration_is_needed_without_a_control_section(tmp_path, capsy
     assert "simulation.duration: missing required key" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bad_plan_folder_and_arguments(tmp_path, capsys, track_dir, noisy_problem):
     other = write_problem(tmp_path, lambda d: d["initial"].update(x=0.5), "shifted.yaml")
     assert main(["track", str(other), "--plan", str(track_dir / "plan"), "--out", str(tmp_path / "o")]) == 2
@@ -200,6 +205,7 @@ def test_bad_plan_folder_and_arguments(tmp_path, capsys, track_dir, noisy_proble
     assert main(["track", "figure_eight", "--runs", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_track_without_disturbances_or_control_section(tmp_path):
     """A target problem without control and disturbances is tracked with the defaults: the
     closed loop then stays within the plan's replay deviation, as the nominal case must."""
@@ -217,6 +223,7 @@ def test_track_without_disturbances_or_control_section(tmp_path):
 # ---- optimize on a track problem --------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_optimize_plans_a_track_problem_for_the_nominal_robot(tmp_path, capsys):
     """`optimize` of a track problem says in one line that it plans for the nominal robot,
     writes it into summary.json, and gives the voltages of the same problem without the
@@ -258,6 +265,7 @@ def ensemble(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_ensemble_of_track_rough(ensemble, tmp_path):
     """runs.csv has a row per realisation with closed- and open-loop errors; run k is the
     single run of the realisation seed (S, k), whatever the number of workers."""
@@ -314,6 +322,7 @@ def _streaming(out: Path) -> bool:
     return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("runs", [None, 3])
 def test_sigterm_stops_cleanly(tmp_path, runs):
     """SIGTERM once the closed loop (or the ensemble) is under way: what is finished is
@@ -345,6 +354,7 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
     """When ``track --runs N --workers 2`` has exited, nothing of it is left in its process
     group (zombies included): its workers and multiprocessing's resource tracker are reaped
