@@ -346,7 +346,7 @@ def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
             assert np.dot(arrow, towards_centre) > 0.99 * np.linalg.norm(arrow) * np.linalg.norm(towards_centre)
 
 
-# ---- road and payload (columns and keys of a later issue) -------------------------------
+# ---- road and payload -------------------------------------------------------------------
 
 
 @pytest.mark.slow

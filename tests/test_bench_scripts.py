@@ -1,4 +1,4 @@
-"""Smoke test of the benchmark script (issue 6): ``scripts/bench_step.py --quick`` runs with
+"""Smoke test of the benchmark script: ``scripts/bench_step.py --quick`` runs with
 tiny sizes, prints its tables and writes its JSON. Not a timed test: no speed is asserted.
 MuJoCo is an optional extra (``.[bench]``); without it the MuJoCo rows are skipped and the
 script must still run."""

@@ -1,4 +1,4 @@
-"""Random disturbances, each against something independent (issue: disturbances).
+"""Random disturbances, each against something independent.
 
 - eq. 17 for a single bump at constant speed against the linear ODE's solution computed
   separately (scipy.signal.lsim of the transfer function (alpha s + c)/(m s^2 + alpha s + c)),

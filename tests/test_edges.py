@@ -1,4 +1,4 @@
-"""The edges of the command line (issue 14, items 1, 6/13 and 12 for optimize, 8 and 9).
+"""The edges of the command line.
 
 - Ctrl-C and SIGTERM stop ``gaussopt optimize`` at IPOPT's next iteration: real signals
   sent to a real child process, which must end with exit 130, its last iterate on disk and

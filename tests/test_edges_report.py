@@ -1,5 +1,5 @@
-"""The report of every folder this tool writes, the disturbances in it, and narrow screens
-(issue 14, items 5, 7 and 11).
+"""The report of every folder this tool writes, the disturbances in it, and narrow
+screens.
 
 The pages are read with the standard library's HTML parser only (no browser): which
 figures are embedded, which rows the tables have and what their cells say, checked against
@@ -41,7 +41,7 @@ MIN_TEXT_PX = 9.0
 """The smallest legible text on a phone, in CSS px: what the smallest text of a figure
 (matplotlib's ``small``, the legends) must keep at the narrowest the page shows it."""
 NARROW_PX = 420
-"""The narrow screen of the issue."""
+"""A narrow screen [px]: a phone held upright."""
 
 
 class Page_(HTMLParser):

@@ -1,4 +1,4 @@
-"""Identification from a measured log (issue 16): the fit, its standard errors, the
+"""Identification from a measured log: the fit, its standard errors, the
 identifiability report, the reactions along the fit, the shipped example and the command.
 
 The logs are made here by the exact simulator with known parameters (RK4, stick and
@@ -46,7 +46,7 @@ TRUE = {"robot.resistance.linear": 5.0, "robot.resistance.angular": 1.0,
         "robot.motors.constant": 0.05, "robot.motors.resistance": 1.0}
 """The seed's default robot: the values the logs are made with."""
 NOISE = {"x": 1e-3, "y": 1e-3, "psi": 2e-3, "i1": 0.03, "i2": 0.03}
-"""The issue's realistic noise (1 mm, 2 mrad, 0.03 A)."""
+"""A realistic measurement noise (1 mm, 2 mrad, 0.03 A)."""
 SCHEDULE = VoltageSchedule(
     (0.0, 0.7, 1.0, 1.3, 2.1, 2.7, 3.0, 3.4, 3.7),
     (9.5, 9.1, 8.2, 7.8, 8.2, 14.9, 15.2, 6.8, 12.0),

@@ -1,4 +1,4 @@
-"""``gaussopt identify`` as a command (issue 16): the shipped example and its regenerable
+"""``gaussopt identify`` as a command: the shipped example and its regenerable
 log, the output folder, ``gaussopt report`` on it, the replay of ``identified.yaml``, the
 bad inputs (one line, exit 2), the memory guard, and stopping on a signal (exit 130, the
 last iterate written and marked incomplete)."""

@@ -6,8 +6,7 @@ References and tolerances (each with its reason):
 - the collocation's dynamics are ``model.accel`` itself: against a direct call of
   ``accel`` on the 12-state, to rounding (:data:`SAME_MODEL_TOL`);
 - the replay in the exact simulator (stick and breakaway, dt = 1 ms) of the shipped
-  figure-eight (N = 100) stays within 5 mm and 5 mrad of the collocation trajectory
-  (the issue's bound);
+  figure-eight (N = 100) stays within 5 mm and 5 mrad of the collocation trajectory;
 - the convergence order under refinement of N (25, 50, 100) on a short problem without
   rolling friction, so that the smooth friction sign costs nothing and the replay is
   exact: the largest deviation on the collocation grid falls at the order of the

@@ -1,4 +1,4 @@
-"""Run folders that survive faults (issue 14, items 3, 6, 13, 14 for ``simulate``):
+"""Run folders of ``simulate`` that survive faults:
 
 - a signal whenever it lands (the stepping, the reactions, the tables, the figures, the
   summary) leaves a folder with its summary: ``"complete": false``, ``"status":

@@ -1,4 +1,4 @@
-"""Problem names and edge values through the command line (issue 14 items 4 and 15): a run
+"""Problem names and edge values through the command line: a run
 folder named like a shipped problem does not hide it, and values that would break the
 derived quantities are one-line errors with exit code 2, in validate and in simulate."""
 

@@ -1,4 +1,4 @@
-"""Reactions from the multipliers against independent references (issue: reactions).
+"""Reactions from the multipliers against independent references.
 
 References used here, none taken from the code under test:
 - Newton-Euler for the whole robot (lateral force) and for each wheel's spin (traction);

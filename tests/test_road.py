@@ -1,4 +1,4 @@
-"""Roads of any length and resolution (issue 13, item 1), each against something independent.
+"""Roads of any length and resolution, each against something independent.
 
 - the generated samples against the dense generators written here (the bumps to the bit,
   the ISO 8608 harmonic sum to rounding), fetched whole or lazily in pieces;
