@@ -11,9 +11,11 @@ from __future__ import annotations
 import os
 import shutil
 import sys
+from importlib import metadata
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 """The checkout: the folder that holds ``src/``, ``tests/`` and ``scripts/``."""
@@ -59,14 +61,23 @@ def stderr_lines(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.strip()]
 
 
-def console_script() -> str | None:
-    """The installed ``gaussopt`` script, or None where gaussopt is not installed.
+def console_script() -> str:
+    """The installed ``gaussopt`` script, for a test of the installed command.
 
     Looked for beside this interpreter first (a venv's ``bin/``, which CI does not put on
-    ``PATH``), then on ``PATH``.
+    ``PATH``), then on ``PATH``. The calling test is skipped where gaussopt is not
+    installed (it runs from the source tree), and fails where it is installed without its
+    script.
     """
     beside = Path(sys.executable).parent / "gaussopt"
-    return str(beside) if beside.exists() else shutil.which("gaussopt")
+    exe = str(beside) if beside.exists() else shutil.which("gaussopt")
+    if exe is None:
+        try:
+            metadata.distribution("gaussopt")
+        except metadata.PackageNotFoundError:
+            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
+        pytest.fail("gaussopt is installed but its console script is missing")
+    return exe
 
 
 def _stat_fields(pid_dir: Path) -> list[str] | None:

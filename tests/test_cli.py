@@ -272,15 +272,7 @@ def test_python_m_gaussopt_bad_input(tmp_path):
 
 
 def test_console_script(tmp_path):
-    from importlib import metadata
-
     exe = console_script()
-    if exe is None:
-        try:
-            metadata.distribution("gaussopt")
-        except metadata.PackageNotFoundError:
-            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
-        pytest.fail("gaussopt is installed but its console script is missing")
     proc = run_cmd([exe, "validate", "seed_turn", "stick_breakaway"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "seed_turn.yaml: ok" in proc.stdout and "stick_breakaway.yaml: ok" in proc.stdout

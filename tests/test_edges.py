@@ -452,14 +452,6 @@ def test_bash_completion(tmp_path, capsys):
 
 def test_the_installed_command(tmp_path):
     exe = console_script()
-    if exe is None:
-        from importlib import metadata
-
-        try:
-            metadata.distribution("gaussopt")
-        except metadata.PackageNotFoundError:
-            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
-        pytest.fail("gaussopt is installed but its console script is missing")
 
     def run(*args: str) -> subprocess.CompletedProcess:
         return subprocess.run([exe, *args], cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
