@@ -214,7 +214,9 @@ def test_parquet_run_has_the_columns_and_numbers_of_the_csv_run(full_run):
 
 
 def test_summary_peaks_are_the_tables_peaks(full_run):
-    """The peaks summary.json records agree with the maxima of the full tables."""
+    """The peaks summary.json records (kept by the run from every step) agree with the
+    maxima of the full tables, to the same-quantity tolerance of two code paths, at the
+    same rows."""
     s = json.loads((full_run / "csv" / "summary.json").read_text())
     tr, rc = read_csv(full_run / "csv" / "trajectory.csv"), read_csv(full_run / "csv" / "reactions.csv")
     series = {"R12": np.hypot(rc["R12_x"], rc["R12_y"]), "M12": rc["M12"], "F_lat": rc["F_lat"],
@@ -222,7 +224,8 @@ def test_summary_peaks_are_the_tables_peaks(full_run):
     assert set(s["peaks"]) == {key for key, _, _ in PEAKS}
     for key, values in series.items():
         k = int(np.argmax(np.abs(values)))
-        assert s["peaks"][key]["value"] == abs(values[k]) and s["peaks"][key]["t"] == tr["t"][k], key
+        assert_same_quantity(s["peaks"][key]["value"], abs(values[k]), err_msg=key)
+        assert s["peaks"][key]["t"] == tr["t"][k], key
 
 
 @pytest.mark.slow
