@@ -8,7 +8,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
-import os
 import shutil
 import subprocess
 import sys
@@ -18,7 +17,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-import gaussopt
 from gaussopt.output.scene import (
     FORCE_ARROW_MAX, AnimationError, Geometry, force_scale, frame_schedule, load_run, make_run, platform_parts, to_world,
 )
@@ -26,10 +24,12 @@ from gaussopt.cli import main
 from gaussopt.output.tables import read_csv, write_csv
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 
+from helpers import stderr_lines, subprocess_env
+
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "scripts" / "paper_figures.py"
 FRAME_PIXELS = (512, 384)
-"""A frame: 6.4 x 4.8 in at 80 dpi (gaussopt.animation.ANIMATION_FIGSIZE, ANIMATION_DPI)."""
+"""A frame: 6.4 x 4.8 in at 80 dpi (gaussopt.output.animation.ANIMATION_FIGSIZE, ANIMATION_DPI)."""
 GIF_BYTES_FIRST = 30_000
 GIF_BYTES_PER_FRAME = 15_000
 """Size bound of a GIF: about 8 kB per frame are measured for frames that differ a lot
@@ -54,10 +54,6 @@ def gif_bound(n_frames: int) -> int:
     return GIF_BYTES_FIRST + GIF_BYTES_PER_FRAME * n_frames
 
 
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
     """Every shipped problem simulated once (CSV and JSON only) into its own folder."""
@@ -78,6 +74,7 @@ def copy_run(src: Path, dst: Path) -> Path:
 # ---- the command ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", SHIPPED)
 def test_every_shipped_problem_animates(runs, tmp_path: Path, name: str) -> None:
     """A simulated problem from its `simulate` folder, a target problem from the folder of
@@ -102,6 +99,7 @@ def test_every_shipped_problem_animates(runs, tmp_path: Path, name: str) -> None
     assert leftovers == [], "the temporary file of the atomic write was left behind"
 
 
+@pytest.mark.slow
 def test_seed_turn_default_gif(runs, tmp_path: Path, capsys) -> None:
     """Defaults: real time at 20 fps, so the 5 s run gives 100 frames of 50 ms, within the
     gallery's budget; the command says what it wrote."""
@@ -117,6 +115,7 @@ def test_seed_turn_default_gif(runs, tmp_path: Path, capsys) -> None:
     assert "100 frames" in out and str(gif) in out
 
 
+@pytest.mark.slow
 def test_out_fps_and_duration(runs, tmp_path: Path) -> None:
     """--out, and --duration with --fps: 2 s of video at 10 fps is 20 frames of 100 ms."""
     target = tmp_path / "elsewhere" / "turn.gif"
@@ -127,6 +126,7 @@ def test_out_fps_and_duration(runs, tmp_path: Path) -> None:
         assert im.info["duration"] == 100
 
 
+@pytest.mark.slow
 def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, capsys) -> None:
     from matplotlib.animation import FFMpegWriter
 
@@ -143,6 +143,7 @@ def test_mp4_without_ffmpeg_is_bad_input(runs, tmp_path: Path, monkeypatch, caps
     assert "ffmpeg" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:
     """An MP4 through ffmpeg (the system's, or the video extra's, which the test extra
     installs): an ISO media file (an ``ftyp`` box first) whose frames ffmpeg itself counts."""
@@ -157,6 +158,7 @@ def test_mp4_with_ffmpeg(runs, tmp_path: Path) -> None:
         assert frames == 4
 
 
+@pytest.mark.slow
 def test_missing_folder_or_trajectory_is_bad_input(runs, tmp_path: Path, capsys) -> None:
     assert main(["animate", str(tmp_path / "nowhere")]) == 2
     lines = stderr_lines(capsys.readouterr().err)
@@ -184,6 +186,7 @@ def exit_code(argv: list[str]) -> int:
         return int(exc.code)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [["--fps", "0"], ["--max-frames", "0"], ["--duration", "-1"], ["--out", "x.png"],
@@ -198,6 +201,7 @@ def test_bad_options_are_bad_input(runs, argv, capsys) -> None:
         assert len(lines) == 1 and lines[0].startswith("gaussopt: ")
 
 
+@pytest.mark.slow
 def test_reactions_without_matching_rows_are_left_out(runs, tmp_path: Path, capsys) -> None:
     """A reactions.csv of another length is not drawn, and the command says so."""
     folder = copy_run(runs["straight"], tmp_path / "straight")
@@ -208,6 +212,7 @@ def test_reactions_without_matching_rows_are_left_out(runs, tmp_path: Path, caps
     assert "forces not drawn" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_coarse_run_is_drawn_between_samples(runs, tmp_path: Path) -> None:
     """A run with fewer rows than frames (every 250th row of `straight`: 17 rows over 4 s)
     still gives the frames asked for, drawn between the rows, and keeps real time."""
@@ -319,6 +324,7 @@ def test_force_arrows_point_as_the_signs_say() -> None:
     assert 1.0 / traction.scale * 40.0 == pytest.approx(FORCE_ARROW_MAX)
 
 
+@pytest.mark.slow
 def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
     """In seed_turn after t = 2 s the robot turns left (Omega > 0); the drawn lateral
     arrows point from the axle towards the centre of curvature A + (V/Omega) y1_hat."""
@@ -340,9 +346,10 @@ def test_seed_turn_lateral_force_points_to_the_centre_of_the_turn(runs) -> None:
             assert np.dot(arrow, towards_centre) > 0.99 * np.linalg.norm(arrow) * np.linalg.norm(towards_centre)
 
 
-# ---- road and payload (columns and keys of a later issue) -------------------------------
+# ---- road and payload -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_road_and_payload_are_drawn_when_present(runs, tmp_path: Path) -> None:
     """A run folder with the road columns s, h, z and a payload in the problem: the frame
     gets the road strip, and the payload appears from its time on."""
@@ -375,6 +382,7 @@ def test_road_and_payload_are_drawn_when_present(runs, tmp_path: Path) -> None:
         assert im.n_frames == 4
 
 
+@pytest.mark.slow
 def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
     """In a fresh interpreter without a display: animating loads matplotlib, not pyplot."""
     code = (
@@ -384,10 +392,7 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
         f"write_animation(load_run({str(runs['straight'])!r}), {str(tmp_path / 'a.gif')!r}, max_frames=2)\n"
         "print('PYPLOT' if 'matplotlib.pyplot' in sys.modules else 'CLEAN')\n"
     )
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(gaussopt.__file__).resolve().parents[1]), *filter(None, [env.get("PYTHONPATH")])]
-    )
+    env = subprocess_env()
     env.pop("MPLBACKEND", None)
     env["DISPLAY"] = ""
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
@@ -399,13 +404,10 @@ def test_animation_never_imports_pyplot(runs, tmp_path: Path) -> None:
 # ---- scripts/paper_figures.py --------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_paper_figures_script(tmp_path: Path) -> None:
     out = tmp_path / "figs"
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(
-        [str(Path(gaussopt.__file__).resolve().parents[1]), *filter(None, [env.get("PYTHONPATH")])]
-    )
-    env.setdefault("MPLBACKEND", "Agg")
+    env = subprocess_env()
     res = subprocess.run([sys.executable, str(SCRIPT), "--out", str(out)], capture_output=True,
                          text=True, env=env, timeout=SUBPROCESS_TIMEOUT_S, cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -441,6 +443,7 @@ def _has_road(path: Path) -> bool:
     return isinstance(dist, dict) and dist.get("road") is not None
 
 
+@pytest.mark.slow
 def test_paper_figure_4_panels_draw(tmp_path: Path) -> None:
     """Fig. 4 waits for the rough road and load jump; its two panels already draw from
     columns of the announced form (s, h, z; V, Omega), so they are ready when the runs are."""

@@ -1,4 +1,4 @@
-"""Smoke test of the benchmark script (issue 6): ``scripts/bench_step.py --quick`` runs with
+"""Smoke test of the benchmark script: ``scripts/bench_step.py --quick`` runs with
 tiny sizes, prints its tables and writes its JSON. Not a timed test: no speed is asserted.
 MuJoCo is an optional extra (``.[bench]``); without it the MuJoCo rows are skipped and the
 script must still run."""
@@ -7,31 +7,28 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
+from helpers import ROOT, subprocess_env
+
 SCRIPT = ROOT / "scripts" / "bench_step.py"
 HAS_MUJOCO = importlib.util.find_spec("mujoco") is not None
 SUBPROCESS_TIMEOUT_S = 600
 """Generous cap (a cold compile cache adds a few C compiles of a few seconds each); only there
 so that a hang fails instead of blocking CI."""
 
-pytestmark = pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="needs scipy (.[test])")
+pytestmark = [
+    pytest.mark.slow,  # the benchmark script in a child process
+    pytest.mark.skipif(importlib.util.find_spec("scipy") is None, reason="needs scipy (.[test])"),
+]
 
 
 def _run(args, tmp_path):
-    env = dict(os.environ)
-    src = str(ROOT / "src")
-    env["PYTHONPATH"] = os.pathsep.join([src, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MPLBACKEND", "Agg")
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", *args], cwd=tmp_path, env=env,
+        [sys.executable, str(SCRIPT), "--quick", *args], cwd=tmp_path, env=subprocess_env(),
         capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S,
     )
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]

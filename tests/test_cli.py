@@ -9,8 +9,6 @@ import csv
 import importlib.util
 import json
 import math
-import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -18,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import gaussopt
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem, shipped_problems
 from gaussopt.simulation.simulator import Simulator
+
+from helpers import console_script, stderr_lines, subprocess_env
 
 HEADER_PREFIX = "t,x,y,psi,V,Omega,phi1,phi2,i1,i2,U1,U2"
 SEED = resolve_problem("seed_turn")
@@ -43,21 +42,6 @@ def read_table(path: Path) -> tuple[list[str], list[list[str]]]:
     with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.reader(fh))
     return rows[0], rows[1:]
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
-def subprocess_env() -> dict[str, str]:
-    """The environment for a child interpreter: the directory that holds the imported
-    ``gaussopt`` package first on PYTHONPATH (absolute, so a different cwd still finds it
-    when the package is not installed; harmless when it is)."""
-    env = dict(os.environ)
-    pkg_parent = str(Path(gaussopt.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join([pkg_parent, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
 
 
 def run_cmd(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
@@ -145,6 +129,7 @@ def test_simulate_defaults_to_seed_turn(tmp_path, capsys):
     assert "seed_turn" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_simulate_writes_plots(tmp_path):
     # a short custom problem (also shows that a problem given by path works)
     text = SEED.read_text(encoding="utf-8").replace("duration: 5.0", "duration: 2.5")
@@ -251,6 +236,7 @@ def test_validate_by_name_and_bad_file(tmp_path, capsys):
 # ---- as a program ------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_python_m_gaussopt_from_another_directory(tmp_path, seed_out):
     """``python -m gaussopt`` from a cwd without the sources: the shipped problem is found
     as package data, and the numbers are those of the in-process run."""
@@ -270,6 +256,7 @@ def test_python_m_gaussopt_from_another_directory(tmp_path, seed_out):
     assert json.loads((cwd / "out" / "summary.json").read_text(encoding="utf-8"))["name"] == "seed_turn"
 
 
+@pytest.mark.slow
 def test_python_m_gaussopt_bad_input(tmp_path):
     bad = tmp_path / "broken.yaml"
     bad.write_text(SEED.read_text(encoding="utf-8").replace("mass: 60.0", "mass: -1", 1), encoding="utf-8")
@@ -284,23 +271,8 @@ def test_python_m_gaussopt_bad_input(tmp_path):
     assert _printed_value(proc.stdout, "m") > 0
 
 
-def _console_script():
-    """The installed `gaussopt` script: beside this interpreter (a venv's bin/, which CI
-    does not put on PATH) or on PATH."""
-    beside = Path(sys.executable).parent / "gaussopt"
-    return str(beside) if beside.exists() else shutil.which("gaussopt")
-
-
 def test_console_script(tmp_path):
-    from importlib import metadata
-
-    exe = _console_script()
-    if exe is None:
-        try:
-            metadata.distribution("gaussopt")
-        except metadata.PackageNotFoundError:
-            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
-        pytest.fail("gaussopt is installed but its console script is missing")
+    exe = console_script()
     proc = run_cmd([exe, "validate", "seed_turn", "stick_breakaway"], tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "seed_turn.yaml: ok" in proc.stdout and "stick_breakaway.yaml: ok" in proc.stdout
@@ -313,6 +285,7 @@ def test_console_script(tmp_path):
     assert len(stderr_lines(proc.stderr)) == 1
 
 
+@pytest.mark.slow
 def test_a_coarse_step_is_warned_about_from_the_energy_balance(tmp_path, capsys):
     """The energy balance is a law the integration keeps only to its accuracy: a fast
     motor circuit (L/R = 0.2 ms) stepped at dt = 0.5 ms misses it by about 1 %, and

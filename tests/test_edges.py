@@ -1,4 +1,4 @@
-"""The edges of the command line (issue 14, items 1, 6/13 and 12 for optimize, 8 and 9).
+"""The edges of the command line.
 
 - Ctrl-C and SIGTERM stop ``gaussopt optimize`` at IPOPT's next iteration: real signals
   sent to a real child process, which must end with exit 130, its last iterate on disk and
@@ -41,8 +41,8 @@ from gaussopt.cli.main import EXAMPLES, parser
 from gaussopt.output.tables import read_csv
 from gaussopt.problem import shipped_problems
 
-ROOT = Path(__file__).resolve().parents[1]
-SRC = ROOT / "src"
+from helpers import ROOT, console_script, subprocess_env
+
 CHILD_TIMEOUT_S = 300
 """Cap on one child process, only so that a hang fails instead of blocking the suite."""
 INTERVALS = 800
@@ -54,21 +54,12 @@ LATE_ITERATIONS = 2
 the stopped solve may report: the iteration under way, and the one whose callback stops."""
 
 
-def _env(**extra: str) -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.update(extra)
-    return env
-
-
 class _Child(subprocess.Popen):
     """A child process whose stderr is read line by line while it runs; killed if it is
     still there after :data:`CHILD_TIMEOUT_S`, so that a hang fails the test."""
 
     def __init__(self, cmd: list[str], **env: str):
-        super().__init__(cmd, env=_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        super().__init__(cmd, env=subprocess_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, bufsize=1)
         self._watchdog = threading.Timer(CHILD_TIMEOUT_S, self.kill)
         self._watchdog.start()
@@ -130,6 +121,7 @@ def _interrupt_optimize(out: Path, signals: tuple[int, ...]) -> tuple[subprocess
     return done, seen
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_a_signal_stops_optimize_at_the_next_iteration_and_keeps_the_iterate(tmp_path, sig):
     out = tmp_path / "fig8"
@@ -152,6 +144,7 @@ def test_a_signal_stops_optimize_at_the_next_iteration_and_keeps_the_iterate(tmp
     assert _no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_the_interrupted_iterate_is_a_warm_start(tmp_path):
     out = tmp_path / "stopped"
     proc, _ = _interrupt_optimize(out, (signal.SIGINT,))
@@ -163,6 +156,7 @@ def test_the_interrupted_iterate_is_a_warm_start(tmp_path):
     assert info["complete"] is True and info["success"] is True and info["status"] == "Solve_Succeeded"
 
 
+@pytest.mark.slow
 def test_two_signals_still_end_as_interrupted(tmp_path):
     """The second Ctrl-C raises inside IPOPT or its callback, where CasADi catches it: the
     run must still end as interrupted (not start the next stage, not exit 0 or 3)."""
@@ -176,6 +170,7 @@ def test_two_signals_still_end_as_interrupted(tmp_path):
     assert _no_temporaries(out)
 
 
+@pytest.mark.slow
 def test_a_signal_while_the_nlp_is_built_writes_nothing(tmp_path, monkeypatch, capsys):
     real = gaussopt.optimal.Optimizer
 
@@ -192,6 +187,7 @@ def test_a_signal_while_the_nlp_is_built_writes_nothing(tmp_path, monkeypatch, c
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_signal_during_the_replay_marks_the_result_interrupted(tmp_path, monkeypatch, capsys):
     real = gaussopt.optimal.Optimizer.replay
 
@@ -328,6 +324,7 @@ def test_duration_text():
         "0.0 s", "10.0 s", "12 s", "3 min 05 s", "2 h 03 min"]
 
 
+@pytest.mark.slow
 def test_a_piped_simulation_shows_progress_and_ends_interrupted(tmp_path):
     """A run piped to a file: a progress line every interval (0.2 s here), then a last
     line that says it was interrupted, and the command's own message."""
@@ -453,24 +450,11 @@ def test_bash_completion(tmp_path, capsys):
     assert "bashcompinit" in capsys.readouterr().out
 
 
-def _console_script() -> str | None:
-    beside = Path(sys.executable).parent / "gaussopt"
-    return str(beside) if beside.exists() else shutil.which("gaussopt")
-
-
 def test_the_installed_command(tmp_path):
-    exe = _console_script()
-    if exe is None:
-        from importlib import metadata
-
-        try:
-            metadata.distribution("gaussopt")
-        except metadata.PackageNotFoundError:
-            pytest.skip("gaussopt runs from the source tree (not installed): no console script")
-        pytest.fail("gaussopt is installed but its console script is missing")
+    exe = console_script()
 
     def run(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([exe, *args], cwd=tmp_path, env=_env(), capture_output=True, text=True,
+        return subprocess.run([exe, *args], cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
                               timeout=CHILD_TIMEOUT_S)
 
     proc = run("--version")
@@ -487,6 +471,7 @@ def test_the_installed_command(tmp_path):
     assert proc.returncode == 2 and len(_lines(proc.stderr)) == 1 and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_sigterm_stops_animate_without_a_partial_file(tmp_path):
     """animate does not poll for a stop: SIGTERM raises as Ctrl-C does, the atomic write
     removes its temporary file, and the command exits 130."""
@@ -503,12 +488,13 @@ def test_sigterm_stops_animate_without_a_partial_file(tmp_path):
     assert not (run / "animation.gif").exists() and _no_temporaries(run)
 
 
+@pytest.mark.slow
 def test_the_edges_benchmark_runs(tmp_path):
     """``scripts/bench_edges.py --quick`` runs and writes its rows (no speed is asserted:
     the figures are in the README, measured by the script)."""
     out = tmp_path / "edges.json"
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_edges.py"), "--quick", "--sections",
-                           "interrupt", "--json", str(out)], env=_env(), capture_output=True, text=True,
+                           "interrupt", "--json", str(out)], env=subprocess_env(), capture_output=True, text=True,
                           timeout=CHILD_TIMEOUT_S, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     rows = json.loads(out.read_text())["interrupt"]

@@ -1,4 +1,4 @@
-"""``gaussopt identify`` as a command (issue 16): the shipped example and its regenerable
+"""``gaussopt identify`` as a command: the shipped example and its regenerable
 log, the output folder, ``gaussopt report`` on it, the replay of ``identified.yaml``, the
 bad inputs (one line, exit 2), the memory guard, and stopping on a signal (exit 130, the
 last iterate written and marked incomplete)."""
@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -24,7 +23,8 @@ from gaussopt.estimation import read_log
 from gaussopt.output.tables import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 
-ROOT = Path(__file__).resolve().parents[1]
+from helpers import ROOT, stderr_lines, subprocess_env
+
 identify_mod = importlib.import_module("gaussopt.estimation.identifier")
 """The module (the package's ``identify`` is the function of the same name)."""
 DEMO = resolve_problem("identify_demo")
@@ -41,18 +41,6 @@ SIMULATE_LOG_REL_TOL = 2e-3
 measured 4.7e-4 on mu_n; the simulator's RK4 at 4 ms adds less."""
 
 
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
-
-
-def env_with_src() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src"), *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("OMP_NUM_THREADS", "1")
-    env.setdefault("MPLBACKEND", "Agg")
-    return env
-
-
 @pytest.fixture(scope="module")
 def demo_out(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("identify") / "demo"
@@ -63,6 +51,7 @@ def demo_out(tmp_path_factory) -> Path:
 # ---- the shipped example ---------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_demo_folder(demo_out):
     for name in ("trajectory.csv", "reactions.csv", "summary.json", "identified.yaml", "fit.png",
                  "residuals.png", "reactions.png"):
@@ -83,6 +72,7 @@ def test_demo_folder(demo_out):
     assert s["identifiability"] == []
 
 
+@pytest.mark.slow
 def test_demo_trajectory_is_on_the_log_rows(demo_out):
     log = read_csv(DEMO_LOG)
     traj = read_csv(demo_out / "trajectory.csv")
@@ -94,6 +84,7 @@ def test_demo_trajectory_is_on_the_log_rows(demo_out):
     assert list(reac) == list(REACTION_COLUMNS)  # the columns of simulate
 
 
+@pytest.mark.slow
 def test_identified_problem_replays_the_log(demo_out, tmp_path):
     """identified.yaml is a valid problem; simulating it (the fitted robot, the fitted
     initial state, the log's voltages) reproduces the fitted path."""
@@ -109,6 +100,7 @@ def test_identified_problem_replays_the_log(demo_out, tmp_path):
     assert np.max(np.hypot(xs - fit["x"], ys - fit["y"])) < 1e-3  # the smoothing of friction and the sampling
 
 
+@pytest.mark.slow
 def test_report_on_an_identify_folder(demo_out, capsys):
     assert main(["report", str(demo_out)]) == 0
     md = (demo_out / "report.md").read_text(encoding="utf-8")
@@ -122,16 +114,17 @@ def test_report_on_an_identify_folder(demo_out, capsys):
     assert "report.html" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_demo_log_regenerates(tmp_path):
     """scripts/make_identify_log.py with its defaults makes the shipped log, byte for byte."""
     out = tmp_path / "log.csv"
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "make_identify_log.py"), "--out", str(out)],
-                          env=env_with_src(), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S)
+                          env=subprocess_env(), capture_output=True, text=True, timeout=SUBPROCESS_TIMEOUT_S)
     assert proc.returncode == 0, proc.stderr
     assert out.read_bytes() == DEMO_LOG.read_bytes()
     again = tmp_path / "seed17.csv"
     subprocess.run([sys.executable, str(ROOT / "scripts" / "make_identify_log.py"), "--out", str(again), "--seed", "17"],
-                   env=env_with_src(), check=True, capture_output=True, timeout=SUBPROCESS_TIMEOUT_S)
+                   env=subprocess_env(), check=True, capture_output=True, timeout=SUBPROCESS_TIMEOUT_S)
     assert again.read_bytes() != DEMO_LOG.read_bytes()
 
 
@@ -303,10 +296,11 @@ def test_a_fit_beyond_the_memory_is_refused(monkeypatch, tmp_path, capsys):
 # ---- stopping ----------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     out = tmp_path / "stopped"
     proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "identify", "identify_demo", "--out", str(out),
-                             "--verbose", "--no-plots"], env=env_with_src(), stdout=subprocess.PIPE,
+                             "--verbose", "--no-plots"], env=subprocess_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
         for line in proc.stderr:
@@ -325,6 +319,7 @@ def test_sigterm_during_the_solve_writes_the_last_iterate(tmp_path):
     assert "interrupted" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_a_simulate_folder_is_a_log(tmp_path, capsys):
     """trajectory.csv of `gaussopt simulate` records the voltages as a zero-order hold on
     its rows: it is a log as it stands. Simulated with the true robot (no noise), fitted
@@ -346,6 +341,7 @@ def test_a_simulate_folder_is_a_log(tmp_path, capsys):
     assert s["samples"]["x"] == 751 and s["rows"] == 751
 
 
+@pytest.mark.slow
 def test_solver_failure_exit_3_keeps_the_last_iterate(tmp_path, capsys):
     """Two IPOPT iterations are not enough: exit 3, IPOPT's status on one line, and the
     folder (with its report) holds the last iterate, marked unsuccessful."""

@@ -9,12 +9,10 @@ import copy
 import dataclasses
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -30,14 +28,7 @@ from gaussopt.problem import (
 )
 from gaussopt.simulation.simulator import Simulator
 
-SRC = Path(__file__).resolve().parents[1] / "src"
-
-
-def _env():
-    env = dict(os.environ)
-    env["PYTHONPATH"] = str(SRC) + os.pathsep + env.get("PYTHONPATH", "")
-    return env
-
+from helpers import subprocess_env
 
 # ---- problem files: random mutations of every shipped problem ----------------------------
 
@@ -64,6 +55,7 @@ _odd = st.one_of(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(name=st.sampled_from(sorted(_SHIPPED)), data=st.data())
 def test_mutated_shipped_problems_give_only_problem_errors(name, data):
@@ -256,6 +248,7 @@ def test_nan_state_makes_the_conic_qp_fail_clearly():
 # ---- interruption ---------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sigterm_flushes_marks_incomplete_and_exits_130(tmp_path):
     tree = copy.deepcopy(_SHIPPED["stick_breakaway"])  # the slow path: a few seconds
     tree["simulation"] = {"duration": 600.0, "dt": 0.001}
@@ -264,7 +257,7 @@ def test_sigterm_flushes_marks_incomplete_and_exits_130(tmp_path):
     out = tmp_path / "o"
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "simulate", str(p), "--out", str(out), "--no-plots", "--quiet"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     deadline = time.time() + 60
     while time.time() < deadline and not list(out.glob(".trajectory.csv.*")):
@@ -306,6 +299,7 @@ def test_streamed_run_keeps_memory_bounded_and_writes_every_row(tmp_path):
     assert max(drift) <= 1e-9
 
 
+@pytest.mark.slow
 def test_same_problem_and_seed_give_byte_identical_files(tmp_path):
     for k in (1, 2):
         assert main(["simulate", "rough_road", "--out", str(tmp_path / f"r{k}"), "--no-plots", "--quiet"]) == 0

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -17,14 +16,13 @@ import numpy as np
 import pytest
 import yaml
 
-import gaussopt
 from gaussopt.cli import main
 from gaussopt.output.tables import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
 from gaussopt.simulation.ensemble import realisation_seed
 
-from test_ensemble_signals import process_group
+from helpers import assert_same_quantity, process_group, stderr_lines, subprocess_env
 from test_track import CIRCLE
 
 SUBPROCESS_TIMEOUT_S = 300
@@ -38,10 +36,6 @@ def write_problem(tmp_path: Path, edit=None, name: str = "circle_rough.yaml") ->
     path = tmp_path / name
     path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
     return path
-
-
-def stderr_lines(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.strip()]
 
 
 def read_control(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -69,6 +63,7 @@ def track_dir(tmp_path_factory, noisy_problem) -> Path:
 # ---- the folder ------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_track_folder(track_dir, noisy_problem):
     names = {p.name for p in track_dir.iterdir()}
     for name in ("trajectory.csv", "reactions.csv", "control.csv", "open_loop.csv", "summary.json",
@@ -107,6 +102,7 @@ def test_track_folder(track_dir, noisy_problem):
     assert plan["success"] and plan["planned_for"].startswith("the nominal robot")
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes(track_dir, noisy_problem, tmp_path):
     """With state noise on, the same seed gives byte-identical trajectory.csv (and the same
     control voltages); another seed does not."""
@@ -120,6 +116,7 @@ def test_same_seed_same_bytes(track_dir, noisy_problem, tmp_path):
     assert (other / "trajectory.csv").read_bytes() != (track_dir / "trajectory.csv").read_bytes()
 
 
+@pytest.mark.slow
 def test_plan_from_a_folder_gives_the_same_run(track_dir, noisy_problem, tmp_path):
     """`--plan DIR` reads the plan that `track` (or `optimize`) wrote: its knots are stored
     exactly, so the run is the same to the byte."""
@@ -132,6 +129,7 @@ def test_plan_from_a_folder_gives_the_same_run(track_dir, noisy_problem, tmp_pat
     assert s["plan"]["source"] == str(track_dir / "plan")
 
 
+@pytest.mark.slow
 def test_report_and_animate_on_a_track_folder(track_dir):
     assert main(["report", str(track_dir), "--quiet"]) == 0
     md = (track_dir / "report.md").read_text()
@@ -190,6 +188,7 @@ def test_simulation_duration_is_needed_without_a_control_section(tmp_path, capsy
     assert "simulation.duration: missing required key" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_bad_plan_folder_and_arguments(tmp_path, capsys, track_dir, noisy_problem):
     other = write_problem(tmp_path, lambda d: d["initial"].update(x=0.5), "shifted.yaml")
     assert main(["track", str(other), "--plan", str(track_dir / "plan"), "--out", str(tmp_path / "o")]) == 2
@@ -206,6 +205,7 @@ def test_bad_plan_folder_and_arguments(tmp_path, capsys, track_dir, noisy_proble
     assert main(["track", "figure_eight", "--runs", "0"]) == 2
 
 
+@pytest.mark.slow
 def test_track_without_disturbances_or_control_section(tmp_path):
     """A target problem without control and disturbances is tracked with the defaults: the
     closed loop then stays within the plan's replay deviation, as the nominal case must."""
@@ -223,6 +223,7 @@ def test_track_without_disturbances_or_control_section(tmp_path):
 # ---- optimize on a track problem --------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_optimize_plans_a_track_problem_for_the_nominal_robot(tmp_path, capsys):
     """`optimize` of a track problem says in one line that it plans for the nominal robot,
     writes it into summary.json, and gives the voltages of the same problem without the
@@ -264,6 +265,7 @@ def ensemble(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_ensemble_of_track_rough(ensemble, tmp_path):
     """runs.csv has a row per realisation with closed- and open-loop errors; run k is the
     single run of the realisation seed (S, k), whatever the number of workers."""
@@ -285,20 +287,19 @@ def test_ensemble_of_track_rough(ensemble, tmp_path):
     assert main(["track", "track_rough", "--seed", str(realisation_seed(9, 1)), "--out", str(single),
                  "--quiet", "--no-plots", "--plan", str(ensemble / "plan")]) == 0
     s = json.loads((single / "summary.json").read_text())
-    assert s["rms_tracking_error_m"] == float(rows[1]["rms_m"])
-    assert s["open_loop_max_tracking_error_m"] == float(rows[1]["open_loop_max_m"])
+    # the ensemble's row and the single run compute the errors by two code paths
+    assert_same_quantity(s["rms_tracking_error_m"], float(rows[1]["rms_m"]), err_msg="rms_m")
+    assert_same_quantity(s["open_loop_max_tracking_error_m"], float(rows[1]["open_loop_max_m"]),
+                         err_msg="open_loop_max_m")
+    # and both against the errors recomputed from the single run's tables
+    tr, ol = read_csv(single / "trajectory.csv"), read_csv(single / "open_loop.csv")
+    e = np.hypot(tr["x"] - tr["x_ref"], tr["y"] - tr["y_ref"])
+    eo = np.hypot(ol["x"] - ol["x_ref"], ol["y"] - ol["y_ref"])
+    assert float(rows[1]["rms_m"]) == pytest.approx(np.sqrt(np.mean(e**2)), rel=1e-12)
+    assert float(rows[1]["open_loop_max_m"]) == pytest.approx(eo.max(), rel=1e-12)
 
 
 # ---- stopping on a signal ---------------------------------------------------------------------
-
-
-def _env() -> dict[str, str]:
-    env = dict(os.environ)
-    pkg_parent = str(Path(gaussopt.__file__).resolve().parent.parent)
-    env["PYTHONPATH"] = os.pathsep.join([pkg_parent, *filter(None, [env.get("PYTHONPATH")])])
-    env.setdefault("MPLBACKEND", "Agg")
-    env.setdefault("OMP_NUM_THREADS", "1")
-    return env
 
 
 def _term_when(proc: subprocess.Popen, ready, deadline_s: float = 120.0) -> None:
@@ -321,6 +322,7 @@ def _streaming(out: Path) -> bool:
     return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("runs", [None, 3])
 def test_sigterm_stops_cleanly(tmp_path, runs):
     """SIGTERM once the closed loop (or the ensemble) is under way: what is finished is
@@ -329,7 +331,7 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
     args = [sys.executable, "-m", "gaussopt", "track", "track_rough", "--out", str(out), "--no-plots", "--quiet"]
     if runs:
         args += ["--runs", str(runs), "--workers", "2", "--controller", "lqr"]
-    proc = subprocess.Popen(args, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(args, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if runs:
         _term_when(proc, lambda: (out / "plan" / "summary.json").is_file())
     else:  # once the closed loop has streamed its first block of rows
@@ -352,6 +354,7 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
     assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
 
 
+@pytest.mark.slow
 def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
     """When ``track --runs N --workers 2`` has exited, nothing of it is left in its process
     group (zombies included): its workers and multiprocessing's resource tracker are reaped
@@ -359,7 +362,7 @@ def test_a_finished_track_ensemble_leaves_no_process(tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "gaussopt", "track", "track_rough", "--runs", "2", "--workers", "2",
          "--controller", "lqr", "--out", str(tmp_path / "out"), "--no-plots", "--quiet"],
-        env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
