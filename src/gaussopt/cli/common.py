@@ -13,6 +13,7 @@ from typing import Callable
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILURE = 3
+EXIT_DIVERGED = 4
 EXIT_INTERRUPTED = 130
 
 

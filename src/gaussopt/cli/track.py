@@ -7,7 +7,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer
+from .common import (
+    EXIT_DIVERGED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer,
+)
 
 CONTROLLERS = ("mpc", "lqr", "open_loop")
 SOLVERS = ("rti", "sqp", "ipopt")
@@ -38,6 +40,7 @@ def run(args) -> int:
     from dataclasses import replace
 
     from ..control.closed_loop import Tracker
+    from ..control.judgement import PLAN_MISS_TOLERANCE_M, plan_miss_warning
     from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
     from ..output.atomic import OutputError, prepare_output_dir
     from ..output.json_file import write_json
@@ -100,6 +103,8 @@ def run(args) -> int:
             print(f"gaussopt: the plan failed: IPOPT {tracker.plan.info.get('status')}; see {out / 'plan'}",
                   file=sys.stderr)
             return EXIT_FAILURE
+        if tracker.plan_miss > PLAN_MISS_TOLERANCE_M and not args.quiet:
+            print(f"gaussopt: warning: {plan_miss_warning(tracker.plan_miss)}", file=sys.stderr)
         # a stop from here on ends the runs at once, as interrupted (the plan is written)
         if args.runs is not None:
             return _ensemble(args, problem, tracker, control, out, stop)
@@ -115,6 +120,7 @@ def run(args) -> int:
             f"solve mean {1e3 * st['mean']:.3g} ms, p95 {1e3 * st['p95']:.3g} ms, max {1e3 * st['max']:.3g} ms, "
             f"{info['deadline_misses']} deadline misses -> {out}"
         )
+        print(judgement_line(info["judgement"]))
     if args.report and result.closed_run is not None and result.closed_run.rows_total > 1:
         from .folders import write_report_of
 
@@ -122,6 +128,14 @@ def run(args) -> int:
     if result.status == "interrupted" or result.open_status == "interrupted":
         print(f"gaussopt: interrupted at t = {info.get('t_end', 0.0):.6g} s; partial results in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if not args.quiet:
+        for warning in info["judgement"]["warnings"]:
+            if warning != plan_miss_warning(tracker.plan_miss):  # said before the loop
+                print(f"gaussopt: warning: {warning}", file=sys.stderr)
+    if result.status == "diverged":
+        print(f"gaussopt: warning: the closed loop diverged: {result.message} (see {out / 'summary.json'})",
+              file=sys.stderr)
+        return EXIT_DIVERGED
     if not result.success:
         print(f"gaussopt: closed loop failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         return EXIT_FAILURE
@@ -155,10 +169,26 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-    failed = [r for r in ens.runs if not r.success]
+    failed = [r for r in ens.runs if not r.success and r.status != "diverged"]
     if failed:
         r = failed[0]
         print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
               f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
         return EXIT_FAILURE
+    diverged = [r for r in ens.runs if r.status == "diverged"]
+    if diverged:
+        r = diverged[0]
+        print(f"gaussopt: warning: {len(diverged)} of {len(ens.runs)} closed loops diverged; the first, run "
+              f"{r.index} (seed {r.seed}): {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
+        return EXIT_DIVERGED
     return EXIT_OK
+
+
+def judgement_line(j: dict) -> str:
+    """The printed line of a run's ``judgement`` (:func:`gaussopt.control.judgement.judge`)."""
+    dm = j["deadline_misses"]
+    return (f"  judged {j['verdict']}: rms {j['rms_vs_open_loop']:.3g} x the open loop's, final error "
+            f"{1e3 * j['final_error_m']:.3g} mm, {100 * j['time_at_voltage_bound']:.3g} % of the time at the "
+            f"voltage bound, {j['qp_failures']} QP failures, {dm['count']} of {dm['periods']} deadlines missed "
+            f"(p95 {1e3 * dm['p95_s']:.3g} ms, max {1e3 * dm['max_s']:.3g} ms, period {1e3 * dm['period_s']:.3g} ms), "
+            f"plan misses its target by {1e3 * j['plan_miss_m']:.3g} mm")

@@ -47,6 +47,7 @@ from ..problem.specs import (
 from ..simulation.reactions import energy_balance, reaction_columns
 from ..simulation.result import PLOT_ROWS, RowKeeper, SimulationResult, constraint_drift, summary
 from ..simulation.simulator import Simulator, make_simulator
+from .judgement import at_bound_rows, judge, plan_miss
 from .lqr import LQR
 from .mpc import MPC, MPCStep
 from .plan import NominalModel, Plan, horizon_tail, make_plan, nominal_trajectory, reduced_state
@@ -138,10 +139,15 @@ class ErrorStats:
     max: float = 0.0
     final: float = math.nan
     t_final: float = math.nan
+    bound_rows: int = 0
+    """The rows at which a voltage is at the bound (:func:`gaussopt.control.judgement.at_bound_rows`)."""
 
-    def add(self, t: np.ndarray, e: np.ndarray) -> None:
+    def add(self, t: np.ndarray, e: np.ndarray, U: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
+        """Add the rows at times t [s] with errors e [m]; ``U``: their (U1, U2) [V] and the bound [V]."""
         if len(t) == 0:
             return
+        if U is not None:
+            self.bound_rows += at_bound_rows(*U)
         self.rows += len(t)
         self.sum_sq += float(np.sum(e * e))
         self.max = max(self.max, float(np.max(e)))
@@ -401,6 +407,8 @@ class TrackResult:
     problem: Problem | None = field(default=None, repr=False)
     simulator: Simulator | None = field(default=None, repr=False)
     plan: Plan | None = field(default=None, repr=False)
+    plan_miss_m: float = math.nan
+    """The plan's largest distance from its target [m] (:func:`gaussopt.control.judgement.plan_miss`)."""
 
     @property
     def complete(self) -> bool:
@@ -438,6 +446,7 @@ class TrackResult:
             "control_periods": len(self.log),
             "failed_solves": failed,
             "most_failed_in_a_row": in_a_row,
+            "judgement": judge(self).as_dict(),
             "open_loop_status": self.open_status,
             "open_loop_message": self.open_message,
             "control": {
@@ -550,6 +559,8 @@ class Tracker:
                                       float(plan.t[1] - plan.t[0]))
             plan = replace(plan, t=t, z=z)
         self.plan = plan
+        self.plan_miss = plan_miss(plan)
+        """The plan's largest distance from its target [m] (:func:`gaussopt.control.judgement.plan_miss`)."""
         self.dt = problem.simulation.dt if problem.simulation is not None else 1e-3
         self.duration = (problem.simulation.duration if problem.simulation is not None
                          and problem.simulation.duration is not None else plan.duration)
@@ -604,7 +615,7 @@ class Tracker:
             def on_block(block: SimulationResult) -> None:
                 c = block.columns()
                 e, _ = tracking_error(plan, c["t"], c["x"], c["y"])
-                stats.add(c["t"], e)
+                stats.add(c["t"], e, (c["U1"], c["U2"], plan.voltage_bound))
                 if add is not None:
                     add(block)
             return on_block
@@ -654,8 +665,11 @@ class Tracker:
             dt=self.dt, open_status=res_open.status, open_message=res_open.message,
             closed_run=res_closed, open_run=res_open, folder=Path(out) if out is not None else None,
             streamed=writer is not None, timings=timings, nominal=list(perturbed_sections(problem)),
-            problem=run_problem, simulator=sim, plan=plan,
+            problem=run_problem, simulator=sim, plan=plan, plan_miss_m=self.plan_miss,
         )
+        verdict = judge(result)
+        if verdict.diverged:
+            result.status, result.success, result.message = "diverged", False, verdict.message
         if writer is not None:
             if res_closed is None:  # interrupted before the closed loop: an empty closed loop
                 result.closed_run = None

@@ -166,6 +166,7 @@ class TrackEnsemble:
             "workers": self.workers,
             "succeeded": len(self.succeeded),
             "failed": len(self.runs) - len(self.succeeded),
+            "diverged": sum(r.status == "diverged" for r in self.runs),
             "failed_runs": [{"run": r.index, "seed": r.seed, "status": r.status, "message": r.message}
                             for r in self.runs if not r.success],
             "wall_time_s": self.wall_time_s,

@@ -25,7 +25,22 @@ over the plan, from the terminal weight Q; the law is
 
     dv_(k+1) = -K_k xi_k,   U(s_k + P) = U_plan(s_k + P) + dv_(k+1),
 
-saturated at the voltage bound (the correction then carried on is the saturated one).
+saturated at the voltage bound, each motor's voltage clipped; the correction carried on to
+the next period (dv_(k+1) in xi_(k+1)) is the saturated one, so that no correction that was
+not applied is remembered (the anti-windup). A constrained variant, the u in the voltage
+box that minimises the one-step cost plus the cost-to-go (a two-variable box QP), keeps
+the direction of a clipped correction; it tracks no better than the clipping on the
+bound-limited and slipping cases of ``tests/test_track_judged.py`` (rms 134 against
+122 mm, and 161 against 160 mm), so the law is the clipped one.
+
+The position error the gain sees is at most :data:`ERROR_RADIUS` long (a longer one is
+scaled down, its direction kept). The law is linear in the error, and the linearisation
+along the plan describes the robot near the plan only: a robot that has fallen behind by
+a metre (a payload the plan did not know, slip, a voltage bound that leaves no margin)
+would otherwise be asked for voltages far past the bound, both motors saturate, the
+heading is no longer controlled, and the error grows without end. With the radius the
+demand stays that of a 5 cm error, which the bound can mostly serve, and the robot closes
+the gap at that pace. Below the radius the law is the LQR's own.
 """
 
 from __future__ import annotations
@@ -41,6 +56,10 @@ from .plan import NominalModel, Plan
 
 NZ = 7
 """Reduced state size."""
+
+ERROR_RADIUS = 0.05
+"""The largest position error [m] the gain sees: a larger one is scaled down to this
+length, its direction kept (see the module docstring)."""
 
 
 class LQR:
@@ -148,10 +167,14 @@ class LQR:
         k = int(np.clip(round((s - self.delay) / P), 0, self.K_count - 1))
         dz = np.asarray(z, dtype=float) - self.plan.state(np.array([s]))[:, 0]
         dv = np.asarray(U_now, dtype=float) - self.plan.voltages(np.array([s]))[0]
+        r = math.hypot(dz[0], dz[1])
+        if r > ERROR_RADIUS:
+            dz[0:2] *= ERROR_RADIUS / r
         u = -self.gains[k] @ np.concatenate([dz, dv])
         end = s + P
-        U_end = np.clip(self.plan.voltages(np.array([end]))[0] + u, -bound, bound)
-        dv_end = U_end - self.plan.voltages(np.array([end]))[0]
+        U_plan_end = self.plan.voltages(np.array([end]))[0]
+        U_end = np.clip(U_plan_end + u, -bound, bound)
+        dv_end = U_end - U_plan_end
         pk = np.asarray(self.plan.schedule.times)
         inner = pk[(pk > s) & (pk < end)]
         after = pk[(pk > end) & (pk < end + P)]
