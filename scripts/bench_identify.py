@@ -49,9 +49,8 @@ sys.path.insert(0, str(ROOT / "src"))
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from gaussopt.estimation import Identifier, MeasuredLog  # noqa: E402
-from gaussopt.estimation.identifier import robot_with  # noqa: E402
 from gaussopt.problem import default_robot, load_problem  # noqa: E402
-from gaussopt.problem.sections import robot_value  # noqa: E402
+from gaussopt.problem.robot import robot_value, robot_with  # noqa: E402
 from gaussopt.problem.specs import InitialState, VoltageSchedule  # noqa: E402
 from gaussopt.simulation.reactions import reaction_columns  # noqa: E402
 from gaussopt.simulation.simulator import Simulator  # noqa: E402

@@ -36,9 +36,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
-from gaussopt.estimation.identifier import default_log_path, robot_with  # noqa: E402
+from gaussopt.estimation.identifier import default_log_path  # noqa: E402
 from gaussopt.problem import default_robot, load_problem  # noqa: E402
-from gaussopt.problem.sections import robot_value  # noqa: E402
+from gaussopt.problem.robot import robot_value, robot_with  # noqa: E402
 from gaussopt.simulation import simulate  # noqa: E402
 
 DIGITS = 10

@@ -34,7 +34,8 @@ import pytest
 import yaml
 
 from gaussopt.estimation import Identifier, MeasuredLog
-from gaussopt.estimation.identifier import identifiability, robot_with
+from gaussopt.estimation.identifier import identifiability
+from gaussopt.problem.robot import robot_with
 from gaussopt.problem import parse_problem, resolve_problem
 from gaussopt.problem.specs import InitialState, VoltageSchedule
 from gaussopt.simulation.reactions import reaction_columns

@@ -64,8 +64,7 @@ from ..optimal.collocation import (
 )
 from ..optimal.progress import IpoptProgress
 from ..problem.files import load_problem
-from ..problem.robot import PARAM_NAMES, Robot
-from ..problem.sections import robot_value
+from ..problem.robot import PARAM_NAMES, Robot, robot_value, robot_with
 from ..problem.specs import IDENTIFIABLE, InitialState, Problem
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
@@ -187,25 +186,6 @@ def _grid(log: MeasuredLog, max_step: float | None):
 
 
 # ---- the parameters --------------------------------------------------------------------
-
-
-def robot_with(robot: Robot, values: dict[str, float]) -> Robot:
-    """``robot`` with some numeric keys (of :data:`IDENTIFIABLE`) replaced."""
-    sections = {"platform": {}, "wheels": {}, "motors": {}}
-    top: dict[str, float] = {}
-    names = {"resistance.linear": "resistance_linear", "resistance.angular": "resistance_angular"}
-    for key, v in values.items():
-        rest = key[len("robot."):]
-        head, _, leaf = rest.partition(".")
-        if head in sections and leaf:
-            sections[head][leaf] = float(v)
-        else:
-            top[names.get(rest, rest)] = float(v)
-    return replace(
-        robot, platform=replace(robot.platform, **sections["platform"]),
-        wheels=replace(robot.wheels, **sections["wheels"]), motors=replace(robot.motors, **sections["motors"]),
-        **top,
-    )
 
 
 class _Progress(IpoptProgress):

@@ -240,3 +240,37 @@ def check_platform(platform: Platform, half_track: float) -> str | None:
     if abs(platform.com_lateral) >= half_track:
         return f"the centre of mass lands at y1 = {platform.com_lateral:.4g} m, outside the track"
     return None
+
+
+# ---- the numeric robot keys of a problem file ---------------------------------------------
+
+SECTIONS = ("platform", "wheels", "motors")
+"""The robot's sub-sections (fields of :class:`Robot` that are dataclasses)."""
+
+
+def robot_field(key: str) -> tuple[str | None, str]:
+    """Where a numeric robot key of a problem file lives in :class:`Robot`: (sub-section or
+    None, field). ``robot.platform.mass`` is ``("platform", "mass")``,
+    ``robot.resistance.linear`` is ``(None, "resistance_linear")`` and
+    ``robot.rolling_friction`` is ``(None, "rolling_friction")``."""
+    rest = key[len("robot."):] if key.startswith("robot.") else key
+    head, _, leaf = rest.partition(".")
+    if head in SECTIONS and leaf:
+        return head, leaf
+    return None, rest.replace(".", "_")
+
+
+def robot_value(robot: Robot, key: str) -> float:
+    """The value of a numeric robot key (e.g. ``robot.motors.constant``) in ``robot``."""
+    section, name = robot_field(key)
+    return float(getattr(getattr(robot, section) if section else robot, name))
+
+
+def robot_with(robot: Robot, values: dict[str, float]) -> Robot:
+    """``robot`` with some numeric keys (e.g. ``robot.motors.constant``) replaced."""
+    changes: dict[str | None, dict[str, float]] = {None: {}, **{s: {} for s in SECTIONS}}
+    for key, v in values.items():
+        section, name = robot_field(key)
+        changes[section][name] = float(v)
+    subs = {s: replace(getattr(robot, s), **changes[s]) for s in SECTIONS}
+    return replace(robot, **subs, **changes[None])

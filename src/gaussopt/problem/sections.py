@@ -18,13 +18,13 @@ from typing import Any
 import numpy as np
 
 from .robot import (
-    PARAM_NAMES,
     Motors,
     Platform,
     Robot,
     Wheels,
     check_platform,
     motor_constant_from_datasheet,
+    robot_value,
     with_payload,
 )
 from .schema import (
@@ -764,11 +764,6 @@ IDENTIFY = Record({
     "max_iterations": Integer(1, 100_000, 200, doc="IPOPT max_iter"),
     "tolerance": Number("positive", "IPOPT tol [-]", 1e-8, doc="IPOPT tol"),
 }, build=_identify, default=ABSENT, doc="identification of robot parameters from a measured log")
-
-
-def robot_value(robot: Robot, key: str) -> float:
-    """The value of a numeric robot key (one of :data:`IDENTIFIABLE`) in ``robot``."""
-    return float(robot.vector()[PARAM_NAMES.index(IDENTIFIABLE[key])])
 
 
 def _check_identify(parsed: dict[str, Any], src: str) -> None:
