@@ -166,12 +166,12 @@ def test_output_imports_no_computing_stage():
     assert not bad, "\n".join(bad)
 
 
-def test_only_model_and_optimal_create_casadi_symbols():
-    """Symbols in, casadi.Function out: SX/MX symbols are made in the model and optimal
-    stages only."""
+def test_only_model_optimal_and_estimation_create_casadi_symbols():
+    """Symbols in, casadi.Function out: SX/MX symbols are made in the model, optimal and
+    estimation stages only (each builds the NLPs it solves)."""
     bad = []
     for name, path in MODULES.items():
-        if name.split(".")[1:2] and name.split(".")[1] in ("model", "optimal"):
+        if name.split(".")[1:2] and name.split(".")[1] in ("model", "optimal", "estimation"):
             continue
         text = path.read_text(encoding="utf-8")
         for sym in ("SX.sym(", "MX.sym("):

@@ -27,7 +27,8 @@ import pytest
 import yaml
 
 from gaussopt.cli import main
-from gaussopt.optimal.collocation import STATE_NAMES, build_reduced_dynamics, make_scheme
+from gaussopt.optimal.dynamics import STATE_NAMES, build_reduced_dynamics
+from gaussopt.optimal.schemes import make_scheme
 from gaussopt.output.files import read_csv
 from gaussopt.model.graph import build_model
 from gaussopt.optimal.optimizer import Optimizer, OptimizeSettings

@@ -28,7 +28,7 @@ from gaussopt.control import Tracker
 from gaussopt.control.closed_loop import Command, noise_rng
 from gaussopt.control.mpc import MPC, MPCStep
 from gaussopt.control.plan import reduced_state
-from gaussopt.optimal.collocation import build_flow
+from gaussopt.optimal.flow import build_flow
 from gaussopt.problem import parse_problem
 from gaussopt.problem.specs import nominal_problem
 

@@ -13,8 +13,8 @@ from the nominal trajectory dz_k = z(s_k) - z_nom(s_k) is then, to first order,
 
 where A_k = d Phi / dz, Ba_k, Bb_k = d Phi / d(dv at the period's start, end) are the
 Jacobians of Phi, the flow of the reduced dynamics over the period (RK4 of
-:attr:`gaussopt.optimal.collocation.ReducedDynamics.f`, the step QP's KKT dynamics, by
-CasADi's automatic differentiation, :func:`gaussopt.optimal.collocation.build_flow`).
+:attr:`gaussopt.optimal.dynamics.ReducedDynamics.f`, the step QP's KKT dynamics, by
+CasADi's automatic differentiation, :func:`gaussopt.optimal.flow.build_flow`).
 With the augmented state xi_k = (dz_k, dv_k) (9,) and the input u_k = dv_(k+1):
 
     xi_(k+1) = [[A_k, Ba_k], [0, 0]] xi_k + [[Bb_k], [I]] u_k.

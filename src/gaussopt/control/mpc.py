@@ -1,7 +1,7 @@
 """Model predictive control on the collocation of ``optimize``: a short horizon re-planned
 from the measured state every control period.
 
-The NLP is a :class:`gaussopt.optimal.collocation.Transcription` of the controller's model
+The NLP is a :class:`gaussopt.optimal.transcription.Transcription` of the controller's model
 (the step QP's KKT dynamics :attr:`gaussopt.model.graph.Model.accel` through the reduced
 state, the same schemes, scaling and bounds as ``optimize``), built once with
 ``N = control.intervals`` intervals over the horizon H and a linear voltage hold; every
@@ -41,7 +41,8 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ..optimal.collocation import Scaling, Transcription, make_scheme
+from ..optimal.schemes import make_scheme
+from ..optimal.transcription import Scaling, Transcription
 from ..optimal.optimizer import DEFAULT_IPOPT
 from ..problem.specs import ControlSpec, OptimizeSettings
 from .plan import NominalModel, Plan
@@ -288,7 +289,7 @@ class MPC:
                 fast: bool = True) -> tuple[np.ndarray, bool, str]:
         """One Gauss-Newton SQP step from the scaled w0 (the ``rti`` solver's iteration):
         the equality-constrained step first (one sparse QR of its KKT system,
-        :meth:`gaussopt.optimal.collocation.Transcription.kkt_function`); if it leaves a
+        :meth:`gaussopt.optimal.transcription.Transcription.kkt_function`); if it leaves a
         bound (a voltage, a current or the lateral force), or without ``fast``, the whole
         QP by ``qrqp``. Both give the QP's solution: without an active bound the
         equality-constrained step is it. Returns (w, ok, status)."""

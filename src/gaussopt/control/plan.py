@@ -29,7 +29,8 @@ from typing import Any, Callable
 import numpy as np
 
 from ..model.graph import Model, build_model
-from ..optimal.collocation import Flow, ReducedDynamics, build_flow, build_reduced_dynamics
+from ..optimal.dynamics import ReducedDynamics, build_reduced_dynamics
+from ..optimal.flow import Flow, build_flow
 from ..optimal.optimizer import Optimizer
 from ..optimal.result import OptimizeResult
 from ..optimal.targets import Target
@@ -61,7 +62,7 @@ class PlanError(ValueError):
 
 class NominalModel:
     """The nominal robot as the controller knows it: the reduced dynamics of
-    :func:`gaussopt.optimal.collocation.build_reduced_dynamics` (the step QP's KKT solve,
+    :func:`gaussopt.optimal.dynamics.build_reduced_dynamics` (the step QP's KKT solve,
     with the smooth friction sign of width ``eps``), and RK4 flows of it built once per
     number of substeps."""
 

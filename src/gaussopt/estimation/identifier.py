@@ -16,7 +16,7 @@ the rows); the unknowns are the parameters named in the ``identify`` section and
 
 over the log's rows j and measured columns c (sigma_c from ``identify.noise``), subject
 to the dynamics, transcribed by collocation on the log's time grid
-(:class:`gaussopt.optimal.collocation.FitTranscription`: the same reduced dynamics as
+(:class:`gaussopt.estimation.fit.FitTranscription`: the same reduced dynamics as
 ``optimize``, the step QP's closed-form KKT solve with p partly symbolic), and solved by
 IPOPT with exact derivatives.
 
@@ -58,10 +58,8 @@ import casadi as ca
 import numpy as np
 
 from ..model.graph import NPOWER, Model
-from ..optimal.collocation import (
-    FIT_OUTPUTS, STATE_NAMES, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics,
-    make_scheme,
-)
+from ..optimal.dynamics import STATE_NAMES
+from ..optimal.schemes import make_scheme
 from ..optimal.progress import IpoptProgress
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot, robot_value, robot_with
@@ -70,6 +68,7 @@ from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
 from ..simulation.simulator import Simulator
+from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
 from .log import MeasuredLog, read_log
 from .result import IdentifyResult
 

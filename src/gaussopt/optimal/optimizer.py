@@ -9,7 +9,7 @@ The way through::
     >>> result.success
     True
 
-:class:`Optimizer` builds a :class:`gaussopt.optimal.collocation.Transcription` of the
+:class:`Optimizer` builds a :class:`gaussopt.optimal.transcription.Transcription` of the
 problem (the dynamics are the step QP's closed-form KKT solve,
 :attr:`gaussopt.model.graph.Model.accel`) and an IPOPT solver; :meth:`Optimizer.solve` makes
 the first guess, solves (twice by default: first with a wider friction sign, see
@@ -49,7 +49,9 @@ from ..problem.specs import OptimizeSettings, Problem, VoltageSchedule
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import PLOT_ROWS, RowKeeper, SimulationResult
 from ..simulation.simulator import Simulator
-from .collocation import PROGRESS, STATE_NAMES, Scaling, Transcription, build_reduced_dynamics, make_scheme
+from .dynamics import PROGRESS, STATE_NAMES, build_reduced_dynamics
+from .schemes import make_scheme
+from .transcription import Scaling, Transcription
 from .progress import IpoptProgress
 from .result import OptimizeResult, Replay
 from .targets import Target
