@@ -230,6 +230,36 @@ def test_figure_eight_solves_and_replays(figure_eight):
     assert abs(g["V"][-1]) < 1e-8 and abs(g["Omega"][-1]) < 1e-8  # the final-state constraint
 
 
+def grid_quadrature_terms(r) -> dict[str, float]:
+    """The objective's terms by the quadrature of the grid's rows (``quad_weight``), in
+    numpy, from the grid's states, voltages and reference positions: a reference apart
+    from the NLP's expressions."""
+    g, wts = r.grid, r.settings.weights
+    q = g["quad_weight"]
+    return {
+        "tracking": wts.tracking * np.sum(q * ((g["x"] - g["x_ref"]) ** 2 + (g["y"] - g["y_ref"]) ** 2)),
+        "effort": wts.effort * np.sum(q * (g["U1"] ** 2 + g["U2"] ** 2)),
+        "energy": wts.energy * np.sum(q * (g["U1"] * g["i1"] + g["U2"] * g["i2"])),
+        "final_time": wts.effective_final_time(r.grid.get("s") is not None) * r.duration,
+    }
+
+
+def assert_objective_terms(r) -> None:
+    """The result's objective terms (the NLP's own, :attr:`Transcription.eval_terms`) sum to
+    its objective and equal the grid's quadrature (1e-10 relative: the tracking error is
+    about 1e-4 of the positions it is the difference of)."""
+    terms = r.objective_terms
+    assert sum(terms.values()) == pytest.approx(r.objective, rel=1e-12, abs=1e-15)
+    for k, v in grid_quadrature_terms(r).items():
+        assert terms[k] == pytest.approx(v, rel=1e-10, abs=1e-14), k
+
+
+def test_objective_terms_are_the_nlp_objective(figure_eight):
+    _, r = figure_eight
+    assert r.objective_terms["tracking"] > 0 and r.objective_terms["effort"] > 0
+    assert_objective_terms(r)
+
+
 def test_continuation_ends_on_the_problem_at_eps(figure_eight, model):
     """The continuation's last solve is at friction_smoothing: its solution satisfies the
     collocation equations there (not those of the wider first stage), and it is the optimum
@@ -280,13 +310,13 @@ def test_a_streamed_replay_is_the_whole_replay(figure_eight, monkeypatch, block_
     blocks of any size, keeping only the rows around the grid's instants: the deviations
     are those of the replay kept whole, bit for bit, and the figure's rows are every k-th
     row of it (and the last)."""
-    from gaussopt.optimal import optimizer as optimizer_mod
+    from gaussopt.optimal import replay as replay_mod
 
     opt, r = figure_eight
     whole = r.replay
-    monkeypatch.setattr(optimizer_mod, "REPLAY_KEPT_ROWS", 0)
-    monkeypatch.setattr(optimizer_mod, "REPLAY_BLOCK_ROWS", block_rows)
-    monkeypatch.setattr(optimizer_mod, "PLOT_ROWS", 1000)
+    monkeypatch.setattr(replay_mod, "REPLAY_KEPT_ROWS", 0)
+    monkeypatch.setattr(replay_mod, "REPLAY_BLOCK_ROWS", block_rows)
+    monkeypatch.setattr(replay_mod, "PLOT_ROWS", 1000)
     streamed = opt.replay(r)
     assert streamed.simulation is None and whole.simulation is not None and not streamed.interrupted
     assert streamed.success == whole.success
@@ -346,6 +376,7 @@ def test_shipped_optimization_problem_runs(model, path):
         end = target.sample_path(np.array([1.0]))[0]
         assert np.allclose([r.grid["x"][-1], r.grid["y"][-1]], end, atol=1e-6)
         assert r.objective_terms["final_time"] == pytest.approx(r.duration)
+    assert_objective_terms(r)
     if st.lateral_friction is not None:
         assert np.all(np.abs(r.lateral) <= r.lateral_limit * (1 + 1e-6))
         # the constrained force is the reactions issue's F_lat (same multiplier): compare
@@ -375,6 +406,7 @@ def test_zero_order_hold_and_other_schemes(model):
     for ov in ({"voltage_hold": "zero_order"}, {"scheme": "radau"}, {"scheme": "hermite_simpson"}):
         r = Optimizer(problem, model=model, overrides={"intervals": 40, **ov}).solve()
         assert r.success, (ov, r.status)
+        assert_objective_terms(r)
         assert r.replay.max_position_deviation_m <= REPLAY_POSITION_M
         if "voltage_hold" in ov:
             assert r.hold == "zero_order" and r.knots["t"].size == 40

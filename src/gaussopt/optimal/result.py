@@ -15,6 +15,11 @@ from ..output.files import write_csv, write_json
 from ..problem.specs import OptimizeSettings, VoltageSchedule
 
 
+class OptimizeError(RuntimeError):
+    """The optimiser could not be set up or run (not an IPOPT failure, which is reported in
+    the result)."""
+
+
 @dataclass
 class Replay:
     """The optimised voltages run through the exact simulator."""
@@ -25,7 +30,7 @@ class Replay:
     max_heading_deviation_rad: float
     columns: dict[str, np.ndarray]
     """The simulator's columns (every REPLAY_DT; of a streamed replay, at most PLOT_ROWS
-    evenly spaced rows and the last: see :meth:`gaussopt.optimal.Optimizer.replay`)."""
+    evenly spaced rows and the last: see :func:`gaussopt.optimal.replay.replay`)."""
     position_deviation: np.ndarray
     """(npts,) |p_sim - p_colloc| [m] on the collocation grid."""
     heading_deviation: np.ndarray

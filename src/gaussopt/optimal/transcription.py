@@ -4,7 +4,8 @@ The decision vector holds the scaled point states of every interval, the voltage
 and, for free timing, the duration (:class:`Layout`). The rows are the collocation and
 continuity rows of each interval (:func:`defect_rows`, shared with the fit of
 :mod:`gaussopt.estimation.fit`) and the lateral-force rows; the objective is the quadrature
-of the tracking, effort and energy integrands over the points (:func:`objective_terms`).
+of the tracking, effort and energy integrands over the points (its terms apart:
+:attr:`Transcription.eval_terms`).
 
 Scaling. Decision variables are scaled to order one (positions by the target's extent,
 speeds by 1, currents by half their bound, voltages by half their bound). The collocation
@@ -212,11 +213,13 @@ class Transcription:
             N=N, nz=nz, nu=nu, nint=scheme.interior, nknots=N + 1 if hold == "linear" else N,
             free=free, n_path=ncol if lateral_bound is not None else 0, n_defect=n_defect,
         )
-        self.interval = self._interval_function(path)
+        self.interval, self.interval_terms = self._interval_functions(path)
         self._build_nlp(expand, map_mode)
 
     # ---- one interval ------------------------------------------------------------------
-    def _interval_function(self, path) -> ca.Function:
+    def _interval_functions(self, path) -> tuple[ca.Function, ca.Function]:
+        """The interval's rows and objective ``(...) -> (g, J)``, and the objective's terms
+        ``(...) -> (tracking, effort, energy)`` (3,) from the same integrands."""
         sc, lay, S = self.scaling, self.layout, self.scheme
         nz, nu = lay.nz, lay.nu
         zs = ca.DM(sc.z)
@@ -258,6 +261,7 @@ class Transcription:
                 path_rows.append(self.dyn.lateral(Z[:7, r], U[r][:2], eps) / self.lateral_bound)
         # objective: quadrature over the points
         J = 0
+        terms = ca.SX.zeros(3)
         for j in range(S.npts):
             if S.B[j] == 0.0:
                 continue
@@ -269,15 +273,14 @@ class Transcription:
             e = pos - pref
             Uj = U[j][:2]
             dU = Uj if uref is None else Uj - ca.diag(us[:2]) @ uref[:, j]
-            integrand = (wts[0] * ca.sumsqr(e) + wts[1] * ca.sumsqr(dU)
-                         + wts[2] * self.dyn.power(Z[:7, j], Uj, eps))
-            J += h * float(S.B[j]) * integrand
+            parts = (wts[0] * ca.sumsqr(e), wts[1] * ca.sumsqr(dU), wts[2] * self.dyn.power(Z[:7, j], Uj, eps))
+            J += h * float(S.B[j]) * (parts[0] + parts[1] + parts[2])
+            terms += h * float(S.B[j]) * ca.vertcat(*parts)
         g = ca.vertcat(*rows, *path_rows)
-        if uref is not None:
-            return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts, eps, uref], [g, J],
-                               ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps", "uref"], ["g", "J"])
-        return ca.Function("interval", [z0, Zi, z1, ua, ub, h, ref, wts, eps], [g, J],
-                           ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps"], ["g", "J"])
+        args = [z0, Zi, z1, ua, ub, h, ref, wts, eps] + ([uref] if uref is not None else [])
+        names = ["z0", "Zi", "z1", "ua", "ub", "h", "ref", "w", "eps"] + (["uref"] if uref is not None else [])
+        return (ca.Function("interval", args, [g, J], names, ["g", "J"]),
+                ca.Function("interval_terms", args, [terms], names, ["terms"]))
 
     # ---- the NLP -----------------------------------------------------------------------
     def _build_nlp(self, expand: bool, map_mode: str) -> None:
@@ -306,7 +309,8 @@ class Transcription:
         extra = []
         if self.voltage_reference:
             extra = [ca.reshape(par[6 + 2 * S.npts * N:], 2, S.npts * N)]
-        g, J = fmap(Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts, ca.repmat(par[4], 1, N), *extra)
+        args = (Zs[:, :N], Zi, Zs[:, 1:], ua, ub, ca.repmat(h, 1, N), ref, wts, ca.repmat(par[4], 1, N), *extra)
+        g, J = fmap(*args)
         f = ca.sum2(J) + par[3] * T
         self.nlp = {"x": w, "p": par, "f": f, "g": ca.vec(g)}
         self.npar = npar
@@ -314,6 +318,11 @@ class Transcription:
         # the functions used after the solve
         self.eval_g = ca.Function("eval_g", [w, par], [ca.vec(g)])
         self.eval_f = ca.Function("eval_f", [w, par], [f, ca.sum2(J)])
+        terms = ca.sum2(self.interval_terms.map(N, "serial")(*args))
+        self.eval_terms = ca.Function("eval_terms", [w, par], [ca.vertcat(terms, par[3] * T)], ["w", "p"], ["terms"])
+        """(w, p) -> the objective's terms (tracking, effort, energy, final_time) (4,): the
+        integrals of :meth:`_interval_functions` summed over the intervals, and the final
+        time's weight times T."""
 
     def solver(self, options: dict, plugin: str = "ipopt") -> ca.Function:
         """An IPOPT solver for this NLP (build once, solve many); ``plugin`` names another
