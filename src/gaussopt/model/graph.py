@@ -71,6 +71,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from ..problem.robot import PARAM_NAMES, static_loads
+from .integrator import rk4, rk4_combine
 
 NQ = 5
 """Generalized coordinates q = (x, y, psi, phi1, phi2)."""
@@ -488,7 +489,8 @@ def piece_loads(x, xr, P, piece, where=None):
 def road_step(stage, finish, x, xr, U, p, grid, pieces, sigma, s, slip, vs, h, dU, rp3, uniform=False):
     """One classical RK4 step on a road window (MX expressions): ``stage`` at the four
     stages, each with the window's piece under the stage's distance s, then ``finish``.
-    The stages' states, voltages and payload states are those of :func:`_rk4`."""
+    The stages' states, voltages and payload states are those of
+    :func:`gaussopt.model.integrator.rk4`."""
     half = 0.5 * h
     Um, Ue = U + half * dU, U + h * dU
     r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
@@ -719,7 +721,7 @@ def build_model(road_points: int = 2, payload: bool = False, uniform: bool = Tru
     step_io = [x, xr, U, p, *road_in, sigma, s, slip, vs, h, dU, rp3]
     step_names = ["x", "xr", "U", "p", *road_names, "sigma", "s", "slip", "vs", "h", "dU", "rp3"]
     if not road_points > 2:
-        xn, xrn, dE = _rk4(rates, x, xr, h, (U, Um, Ue), (r0, rm, re))
+        xn, xrn, dE = rk4(lambda xs, ur: rates(*xs, *ur), (x, xr), h, ((U, r0), (Um, rm), (Ue, re)))
         xn = held_and_projected(xn, re)
         step = ca.Function("step", step_io, [xn, xrn, dE], step_names, ["x_next", "xr_next", "dE"])
     # The same step on the fast path (no wheel stuck, no contact sliding), with the step
@@ -771,7 +773,7 @@ def build_model(road_points: int = 2, payload: bool = False, uniform: bool = Tru
 
     road_fns = {}
     if not road_points > 2:
-        xn_f, xrn_f, dE_f = _rk4(rates_rolling, x, xr, h, (U, Um, Ue), (r0, rm, re))
+        xn_f, xrn_f, dE_f = rk4(lambda xs, ur: rates_rolling(*xs, *ur), (x, xr), h, ((U, r0), (Um, rm), (Ue, re)))
         xn_f = onto_rolling(xn_f, re)
         step_rolling = ca.Function("step_rolling", step_io, [xn_f, xrn_f, dE_f], step_names,
                                    ["x_next", "xr_next", "dE"])
@@ -786,10 +788,8 @@ def build_model(road_points: int = 2, payload: bool = False, uniform: bool = Tru
         finish_names = ["x", "xr", "K", "R", "Pw", "h", "p", "sigma", "slip", "re"]
 
         def combined():
-            # RK4's combination of the stages, as in _rk4
-            return (x + h / 6 * (K[:, 0] + 2 * K[:, 1] + 2 * K[:, 2] + K[:, 3]),
-                    xr + h / 6 * (R[:, 0] + 2 * R[:, 1] + 2 * R[:, 2] + R[:, 3]),
-                    h / 6 * (Pw[:, 0] + 2 * Pw[:, 1] + 2 * Pw[:, 2] + Pw[:, 3]))
+            # RK4's combination of the stages' rates (columns)
+            return tuple(rk4_combine(x0, h, *(M[:, j] for j in range(4))) for x0, M in ((x, K), (xr, R), (None, Pw)))
 
         for suffix, rate_fn, after in (("", rates, held_and_projected), ("_rolling", rates_rolling, onto_rolling)):
             road_fns["stage" + suffix] = ca.Function(
@@ -826,22 +826,6 @@ def build_model(road_points: int = 2, payload: bool = False, uniform: bool = Tru
         loads=loads, constraint_residual=constraint_residual, mass_matrix=mass_matrix,
         mass_matrix_rp=mass_matrix_rp, power=power, power_slip=power_slip, energy=energy,
         energy_rp=energy_rp, report_row=report_row, **road_fns,
-    )
-
-
-def _rk4(rates, x, xr, h, U3, rp3):
-    """One classical RK4 step of (x, xr) with ``rates(x, xr, U, rp) -> (x', xr', P)``, the
-    inputs at the start, middle and end of the step; the powers P are integrated on the
-    same stages. Returns (x_next, xr_next, energies)."""
-    (Ua, Um, Ue), (ra, rm, re) = U3, rp3
-    k1, r1, p1 = rates(x, xr, Ua, ra)
-    k2, r2, p2 = rates(x + 0.5 * h * k1, xr + 0.5 * h * r1, Um, rm)
-    k3, r3, p3 = rates(x + 0.5 * h * k2, xr + 0.5 * h * r2, Um, rm)
-    k4, r4, p4 = rates(x + h * k3, xr + h * r3, Ue, re)
-    return (
-        x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4),
-        xr + h / 6 * (r1 + 2 * r2 + 2 * r3 + r4),
-        h / 6 * (p1 + 2 * p2 + 2 * p3 + p4),
     )
 
 
