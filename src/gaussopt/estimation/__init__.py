@@ -4,9 +4,11 @@ step QP's dynamics.
 
 - :mod:`.log`: reading and checking a measured log (:func:`read_log`, one-line
   :class:`LogError`);
-- :mod:`.identifier`: the output-error fit (:class:`Identifier`: build once, solve), its
-  standard errors and identifiability notes, the reactions along the fit, and
-  :func:`identify`;
+- :mod:`.fit`: the fit's NLP, a collocation of the reduced dynamics with parameters among
+  the unknowns (:class:`FitTranscription`);
+- :mod:`.covariance`: the standard errors and the identifiability notes;
+- :mod:`.identifier`: the output-error fit (:class:`Identifier`: build once, solve), the
+  reactions along the fit, and :func:`identify`;
 - :mod:`.result`: :class:`IdentifyResult`, which saves itself to a folder.
 """
 

@@ -20,19 +20,7 @@ to the dynamics, transcribed by collocation on the log's time grid
 ``optimize``, the step QP's closed-form KKT solve with p partly symbolic), and solved by
 IPOPT with exact derivatives.
 
-Standard errors. At the optimum, the collocation equations make the states functions of
-the estimated quantities P (the parameters and the free initial states); the Jacobian of
-the weighted residuals along them is ``J = dr/dP + dr/dS dS/dP`` with
-``dS/dP = -(dg/dS)^-1 dg/dP`` (implicit function theorem on the collocation equations g).
-The covariance is ``s^2 (J' J)^-1`` with the residual variance
-``s^2 = |r|^2 / (n_obs - n_P)``; the standard errors are the square roots of its diagonal
-and the correlations its normalised entries.
-
-Identifiability is reported, not hidden (:func:`identifiability`): a parameter whose
-residual sensitivity is zero (the log carries no information about it), combinations the
-log cannot separate (a singular value of the normalised Jacobian at rounding level, and
-pairs with |correlation| above :data:`CORRELATION_LIMIT`), and parameters that end at a
-bound.
+Standard errors and identifiability: :mod:`gaussopt.estimation.covariance`.
 
 Rolling friction. The fit uses the smooth friction sign tanh(phi'/eps) of ``optimize``
 (no stick): a wheel that the log shows held still for a while is modelled as creeping at
@@ -54,10 +42,10 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any, Callable
 
-import casadi as ca
 import numpy as np
 
 from ..model.graph import NPOWER, Model
+from ..model.state import full_state, wheel_rates
 from ..optimal.dynamics import STATE_NAMES
 from ..optimal.schemes import make_scheme
 from ..optimal.progress import IpoptProgress
@@ -68,6 +56,7 @@ from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
 from ..simulation.simulator import Simulator
+from .covariance import covariance, identifiability
 from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
 from .log import MeasuredLog, read_log
 from .result import IdentifyResult
@@ -93,17 +82,6 @@ times it; on a 30 s log the process's peak virtual memory falls from 1.39 to 0.7
 with the same resident memory, iterations and time (IPOPT enlarges the workspace if a
 factorisation needs more)."""
 
-CORRELATION_LIMIT = 0.99
-"""Pairs of parameters with |correlation| above this are reported as not separable by the
-log (their estimates trade off against each other along the data)."""
-RANK_TOL = 1e-8
-"""A singular value of the column-normalised residual Jacobian below this fraction of the
-largest marks a combination of the estimated quantities the log does not determine."""
-NO_INFORMATION_TOL = 1e-12
-"""A column of the residual Jacobian with a norm below this fraction of the largest: a
-parameter the log carries no information about."""
-BOUND_TOL = 1e-6
-"""A parameter within this fraction of its scale from a bound is reported at the bound."""
 BYTES_PER_UNIT = 4600
 """Peak memory of the fit [bytes] per collocation interval, per point of the interval
 and per state or parameter, with :data:`MEMORY_BASE` the size of :func:`memory_estimate`.
@@ -509,7 +487,8 @@ class Identifier:
         r = np.array(self.tr.residuals(w, par)).ravel()
         dof = self.n_obs - lay.nfree - lay.ntheta
         s2 = float(r @ r / dof)
-        cov, Jt = self._covariance(w, par, s2)
+        Jg = self.solver.get_function("nlp_jac_g")(w, par)[1]
+        cov, Jt = covariance(Jg, self.tr.residual_jacobian(w, par), lay.estimated, s2)
         scale_est = np.concatenate([sc.z[list(self.free0)], sc.theta])
         cov_phys = cov * np.outer(scale_est, scale_est)
         std = np.sqrt(np.clip(np.diag(cov_phys), 0.0, None))
@@ -541,7 +520,7 @@ class Identifier:
         rows = self.row_node
         nodes = {name: Zs[k] for k, name in enumerate(self.state_names)}
         l, rr = robot.wheels.half_track, robot.wheels.radius
-        phid = np.stack([(Zp[3] + l * Zp[4]) / rr, (Zp[3] - l * Zp[4]) / rr])  # (2, N, npts)
+        phid = np.stack(wheel_rates(Zp[3], Zp[4], l, rr))  # (2, N, npts)
         h = np.diff(self.t_nodes)
         if "phi1" not in nodes:  # by quadrature of the collocation polynomial
             inc = h[None, :] * np.einsum("knj,j->kn", phid, self.scheme.B)
@@ -552,8 +531,7 @@ class Identifier:
         for name in ("x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2"):
             traj[name] = nodes[name][rows] + 0.0
         traj["U1"], traj["U2"] = self.log.U[:, 0].copy(), self.log.U[:, 1].copy()
-        traj["phi1dot"] = (traj["V"] + l * traj["Omega"]) / rr
-        traj["phi2dot"] = (traj["V"] - l * traj["Omega"]) / rr
+        traj["phi1dot"], traj["phi2dot"] = wheel_rates(traj["V"], traj["Omega"], l, rr)
         traj["stuck1"] = np.zeros(self.log.rows, dtype=int)
         traj["stuck2"] = np.zeros(self.log.rows, dtype=int)
         measured = {c: self.log.columns[c].copy() for c in spec.measured}
@@ -572,27 +550,6 @@ class Identifier:
             "energies_at_end": energies,
         }
 
-    def _covariance(self, w, par, s2):
-        """The scaled covariance of the estimated quantities (free initial states, then the
-        parameters) and the residual Jacobian along the collocation equations (n_r, n_P)."""
-        lay = self.tr.layout
-        jac_g = self.solver.get_function("nlp_jac_g")
-        Jg = jac_g(w, par)[1]
-        Jr = self.tr.residual_jacobian(w, par)
-        E = lay.estimated.tolist()
-        keep = np.ones(lay.nw, dtype=bool)
-        keep[E] = False
-        S = np.flatnonzero(keep).tolist()
-        X = ca.solve(Jg[:, S], -Jg[:, E], "csparse")
-        Jt = np.array(Jr[:, E] + ca.mtimes(Jr[:, S], X))
-        norms = np.linalg.norm(Jt, axis=0)
-        safe = np.where(norms > 0, norms, 1.0)
-        U_, sv, Vt = np.linalg.svd(Jt / safe, full_matrices=False)
-        floor = max(sv.max(initial=0.0), 1e-300) * 1e-16
-        inv = (Vt.T / np.maximum(sv, floor) ** 2) @ Vt
-        cov = s2 * inv / np.outer(safe, safe)
-        return cov, Jt
-
     def _reactions(self, robot: Robot, traj: dict[str, np.ndarray], Zp: np.ndarray, h: np.ndarray):
         """The reactions at the log's rows (the columns of ``reactions.csv``), with the
         energies integrated along the collocation polynomial by the scheme's quadrature."""
@@ -605,7 +562,7 @@ class Identifier:
         npt = N * S.npts
         z = Zp.reshape(Zp.shape[0], npt)
         Upts = (self.Ua[:, :, None] + S.tau[None, None, :] * (self.Ub - self.Ua)[:, :, None]).reshape(2, npt)
-        x12 = _full_state(z, np.zeros((2, npt)), l, rr)
+        x12 = full_state(z, np.zeros((2, npt)), l, rr)
         sgn = np.tanh(x12[8:10] / eps)
         P = np.array(self.model.power.map(npt)(x12, Upts, np.tile(p[:, None], (1, npt)),
                                                np.tile([[n1], [n2]], (1, npt)), np.zeros((2, npt)), sgn))
@@ -615,9 +572,8 @@ class Identifier:
         n = self.log.rows
         energy = np.zeros((n, NPOWER))
         energy[:, :5] = E_rows[:5].T
-        x_rows = np.column_stack([traj[k] for k in ("x", "y", "psi", "phi1", "phi2")] +
-                                 [traj["V"] * np.cos(traj["psi"]), traj["V"] * np.sin(traj["psi"]), traj["Omega"],
-                                  traj["phi1dot"], traj["phi2dot"], traj["i1"], traj["i2"]])
+        z_rows = np.vstack([traj[k] for k in STATE_NAMES])
+        x_rows = np.ascontiguousarray(full_state(z_rows, np.vstack([traj["phi1"], traj["phi2"]]), l, rr).T)
         res = SimulationResult(
             name=self.problem.name, t=traj["t"], x=x_rows, U=np.column_stack([traj["U1"], traj["U2"]]),
             stuck=np.zeros((n, 2), dtype=bool), sign=np.tanh(x_rows[:, 8:10] / eps), energy=energy,
@@ -660,100 +616,6 @@ PARAMETER_UNITS = {
     "robot.rolling_friction": "m", "robot.gravity": "m/s^2",
 }
 """Units of the identifiable keys."""
-
-
-def _full_state(z: np.ndarray, phi: np.ndarray, l: float, r: float) -> np.ndarray:
-    """The 12-state (12, n) of reduced states z (>= 7, n) (eq. 4), numpy."""
-    x, y, psi, V, Om, i1, i2 = z[:7]
-    c, s = np.cos(psi), np.sin(psi)
-    return np.vstack([x, y, psi, phi[0], phi[1], V * c, V * s, Om, (V + l * Om) / r, (V - l * Om) / r, i1, i2])
-
-
-def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: np.ndarray, lo: np.ndarray,
-                    hi: np.ndarray, scale: np.ndarray, free_scale: np.ndarray | None = None) -> list[dict[str, Any]]:
-    """What the log cannot tell, as notes ``{kind, parameters, message, ...}``.
-
-    Parameters
-    ----------
-    Jt : (n_r, n_P)
-        The weighted residuals' Jacobian along the collocation equations, with respect to
-        the scaled estimated quantities: the free initial states (``free_names``), then the
-        parameters (``keys``).
-    corr : (ntheta, ntheta)
-        The parameters' correlation matrix.
-    theta, lo, hi, scale : (ntheta,)
-        The fitted values, bounds and scales (physical = scale * scaled) of the parameters.
-    free_scale : (nfree,), optional
-        The scales of the free initial states (default 1).
-
-    Returns
-    -------
-    list of dict
-        ``no_information``: a parameter whose column of ``Jt`` is zero (the log does not
-        depend on it); ``undetermined``: a combination of the estimated quantities along
-        which the residuals do not change to first order (a singular value of the
-        column-normalised Jacobian below :data:`RANK_TOL` of the largest), given as
-        ``combination``: relative changes d theta / theta of the parameters (absolute
-        changes of the initial states), the largest 1; ``inseparable``: a pair of
-        parameters with |correlation| > :data:`CORRELATION_LIMIT`; ``at_bound``: a parameter
-        that ends at its lower or upper bound.
-    """
-    names = list(free_names) + list(keys)
-    nf = len(free_names)
-    fs = np.ones(nf) if free_scale is None else np.asarray(free_scale, dtype=float)
-    notes: list[dict[str, Any]] = []
-    norms = np.linalg.norm(Jt, axis=0)
-    top = max(float(norms.max(initial=0.0)), 1e-300)
-    silent = [j for j in range(len(names)) if norms[j] <= NO_INFORMATION_TOL * top]
-    for j in silent:
-        if j >= nf:
-            notes.append({"kind": "no_information", "parameters": [names[j]], "undetermined": [names[j]],
-                          "message": f"{names[j]}: the log carries no information about it (the fit's "
-                                     "residuals do not depend on it); its value is where the solver left it, "
-                                     "not an estimate"})
-    live = [j for j in range(len(names)) if j not in silent]
-    if live:
-        A = Jt[:, live] / norms[live]
-        _, sv, Vt = np.linalg.svd(A, full_matrices=False)
-        for m in np.flatnonzero(sv < RANK_TOL * sv.max()):
-            d_scaled = Vt[m] / norms[live]
-            change = {}
-            for j, dv in zip(live, d_scaled):
-                if j < nf:
-                    change[names[j]] = dv * fs[j]
-                else:
-                    k = j - nf
-                    change[names[j]] = dv * scale[k] / theta[k] if theta[k] else dv * scale[k]
-            big = max(abs(v) for k, v in change.items() if k in keys) if any(k in keys for k in change) else 0.0
-            if big == 0.0:
-                continue
-            combo = {k: float(v / big) for k, v in change.items() if abs(v) > 0.05 * big}
-            involved = [k for k in combo if k in keys]
-            sym = {k: IDENTIFIABLE.get(k, k) for k in combo}
-            lhs = " : ".join(f"d{sym[k]}" + (f"/{sym[k]}" if k in keys else "") for k in combo)
-            rhs = " : ".join(f"{c:+.3g}" for c in combo.values())
-            notes.append({"kind": "undetermined", "parameters": involved, "combination": combo,
-                          "undetermined": involved,
-                          "message": f"the log does not determine {', '.join(involved)}: the residuals do not "
-                                     f"change when they move together as {lhs} = {rhs} (singular value "
-                                     f"{sv[m] / sv.max():.2g} of the largest); only what is across that "
-                                     "direction is determined"})
-    n = len(keys)
-    for a in range(n):
-        for b in range(a + 1, n):
-            rho = corr[a, b]
-            if np.isfinite(rho) and abs(rho) > CORRELATION_LIMIT:
-                notes.append({"kind": "inseparable", "parameters": [keys[a], keys[b]], "correlation": float(rho),
-                              "message": f"{keys[a]} and {keys[b]} are barely separated by the log: correlation "
-                                         f"{rho:+.6f} (their estimates trade off against each other; the stds "
-                                         "include it, and a more varied excitation would separate them)"})
-    for j, key in enumerate(keys):
-        for side, bound in (("lower", lo[j]), ("upper", hi[j])):
-            if math.isfinite(bound) and abs(theta[j] - bound) <= BOUND_TOL * max(abs(bound), scale[j]):
-                notes.append({"kind": "at_bound", "parameters": [key], "bound": side, "value": float(bound),
-                              "message": f"{key} ends at its {side} bound {bound:g}: the log pulls it beyond; its "
-                                         "std is that of a free parameter and does not account for the bound"})
-    return notes
 
 
 def identify(problem: Problem | str | os.PathLike, log: MeasuredLog | str | os.PathLike | None = None, *,
