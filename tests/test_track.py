@@ -1,5 +1,5 @@
-"""Closed-loop tracking (``gaussopt track``, issue 15): the controllers against independent
-references, and the behaviour the issue asks for.
+"""Closed-loop tracking (``gaussopt track``): the controllers against independent
+references, and the behaviour asked of them.
 
 - without disturbances, MPC and LQR reproduce the plan to within the plan's own replay
   deviation (the exact simulator against the collocation), and the open-loop "controller"

@@ -6,14 +6,16 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from ..model.integrator import rk4
 from .dynamics import ReducedDynamics
 
 
 @dataclass(frozen=True)
 class Flow:
-    """The reduced dynamics :attr:`ReducedDynamics.f` integrated by classical RK4 over a
-    time h in ``steps`` equal substeps, with the voltages linear between ``steps + 1``
-    equally spaced nodes (the closed loop's ramped voltages, sampled at the substeps).
+    """The reduced dynamics :attr:`ReducedDynamics.f` integrated by classical RK4
+    (:func:`gaussopt.model.integrator.rk4`) over a time h in ``steps`` equal substeps, with
+    the voltages linear between ``steps + 1`` equally spaced nodes (the closed loop's ramped
+    voltages, sampled at the substeps).
 
     Used by :mod:`gaussopt.control` to predict the state over a computation delay, to
     integrate the nominal trajectory of a plan, and to linearise the dynamics along it
@@ -38,17 +40,15 @@ def build_flow(dyn: ReducedDynamics, steps: int) -> Flow:
     U = ca.SX.sym("U", 2, steps + 1)
     h = ca.SX.sym("h")
     eps = ca.SX.sym("eps")
-    f = dyn.f
     dt = h / steps
     z = z0
+
+    def rates(parts, u):
+        return (dyn.f(parts[0], u, eps),)
+
     for j in range(steps):
         ua, ub = U[:, j], U[:, j + 1]
-        um = 0.5 * (ua + ub)
-        k1 = f(z, ua, eps)
-        k2 = f(z + 0.5 * dt * k1, um, eps)
-        k3 = f(z + 0.5 * dt * k2, um, eps)
-        k4 = f(z + dt * k3, ub, eps)
-        z = z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        (z,) = rk4(rates, (z,), dt, (ua, 0.5 * (ua + ub), ub))
     step = ca.Function("flow", [z0, U, h, eps], [z], ["z", "U", "h", "eps"], ["z_end"])
     jac = ca.Function("flow_jacobian", [z0, U, h, eps],
                       [z, ca.jacobian(z, z0), ca.jacobian(z, ca.vec(U))],
