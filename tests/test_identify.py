@@ -1,4 +1,4 @@
-"""Identification from a measured log (issue 16): the fit, its standard errors, the
+"""Identification from a measured log: the fit, its standard errors, the
 identifiability report, the reactions along the fit, the shipped example and the command.
 
 The logs are made here by the exact simulator with known parameters (RK4, stick and
@@ -34,10 +34,10 @@ import pytest
 import yaml
 
 from gaussopt.estimation import Identifier, MeasuredLog
-from gaussopt.estimation.identifier import identifiability
-from gaussopt.problem.robot import robot_with
+from gaussopt.estimation.covariance import identifiability
+from gaussopt.problem.robot import PARAM_NAMES, default_robot, robot_value, robot_with
 from gaussopt.problem import parse_problem, resolve_problem
-from gaussopt.problem.specs import InitialState, VoltageSchedule
+from gaussopt.problem.specs import IDENTIFIABLE, InitialState, VoltageSchedule
 from gaussopt.simulation.reactions import reaction_columns
 from gaussopt.simulation.simulator import Simulator
 
@@ -47,7 +47,7 @@ TRUE = {"robot.resistance.linear": 5.0, "robot.resistance.angular": 1.0,
         "robot.motors.constant": 0.05, "robot.motors.resistance": 1.0}
 """The seed's default robot: the values the logs are made with."""
 NOISE = {"x": 1e-3, "y": 1e-3, "psi": 2e-3, "i1": 0.03, "i2": 0.03}
-"""The issue's realistic noise (1 mm, 2 mrad, 0.03 A)."""
+"""A realistic noise (1 mm, 2 mrad, 0.03 A)."""
 SCHEDULE = VoltageSchedule(
     (0.0, 0.7, 1.0, 1.3, 2.1, 2.7, 3.0, 3.4, 3.7),
     (9.5, 9.1, 8.2, 7.8, 8.2, 14.9, 15.2, 6.8, 12.0),
@@ -276,6 +276,18 @@ def test_a_parameter_at_its_bound_is_reported():
     assert r.parameters["robot.motors.resistance"]["value"] == pytest.approx(1.1, rel=1e-5)
     assert r.parameters["robot.motors.resistance"]["at_bound"]
     assert "robot.motors.constant" not in at  # the truth (0.05) is inside its bounds
+
+
+def test_the_robot_key_map_is_the_parameter_vector():
+    """robot_value reads, and robot_with replaces, the entry of the parameter vector that
+    each identifiable key names (and only that entry)."""
+    robot = default_robot()
+    p0 = robot.vector()
+    for key, sym in IDENTIFIABLE.items():
+        j = PARAM_NAMES.index(sym)
+        assert robot_value(robot, key) == p0[j], key
+        p = robot_with(robot, {key: 1.2345}).vector()
+        assert p[j] == 1.2345 and np.array_equal(np.delete(p, j), np.delete(p0, j)), key
 
 
 def test_identifiability_on_a_made_jacobian():

@@ -7,7 +7,7 @@ References and tolerances (each with its reason):
   ``accel`` on the 12-state, to rounding (:data:`SAME_MODEL_TOL`);
 - the replay in the exact simulator (stick and breakaway, dt = 1 ms) of the shipped
   figure-eight (N = 100) stays within 5 mm and 5 mrad of the collocation trajectory
-  (the issue's bound);
+  (the required bound);
 - the convergence order under refinement of N (25, 50, 100) on a short problem without
   rolling friction, so that the smooth friction sign costs nothing and the replay is
   exact: the largest deviation on the collocation grid falls at the order of the
@@ -22,11 +22,13 @@ import io
 import json
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 import yaml
 
 from gaussopt.cli import main
+from gaussopt.model.state import full_state
 from gaussopt.optimal.dynamics import STATE_NAMES, build_reduced_dynamics
 from gaussopt.optimal.schemes import make_scheme
 from gaussopt.output.files import read_csv
@@ -127,6 +129,29 @@ def test_reduced_dynamics_are_model_accel(model):
         got = np.array(dyn.f(z, U, 0.01)).ravel()
         assert np.allclose(got[3:], want, rtol=SAME_MODEL_TOL, atol=SAME_MODEL_TOL * 1e3)
         assert np.allclose(got[:3], [z[3] * math.cos(psi), z[3] * math.sin(psi), z[4]], rtol=1e-14)
+
+
+def test_the_full_state_map_is_eq_4_in_numpy_and_casadi():
+    """One map of the reduced state to the simulator's state (eq. 4): its numpy and its
+    CasADi evaluations agree to rounding, and the state rolls (eq. 2: no lateral velocity
+    at A, each wheel's rim speed r phi_k' = V -+ l Omega)."""
+    rng = np.random.default_rng(7)
+    l, r = 0.25, 0.08
+    z = rng.uniform(-2, 2, (7, 50))
+    phi = rng.uniform(-9, 9, (2, 50))
+    x = full_state(z, phi, l, r)
+    zs, ps = ca.SX.sym("z", 7), ca.SX.sym("phi", 2)
+    fn = ca.Function("x12", [zs, ps], [full_state(zs, ps, l, r)])
+    assert np.allclose(np.array(fn.map(50)(z, phi)), x, rtol=1e-15, atol=1e-15)
+    psi, xd, yd = x[2], x[5], x[6]
+    assert np.allclose(-xd * np.sin(psi) + yd * np.cos(psi), 0.0, atol=1e-14)
+    assert np.allclose(xd * np.cos(psi) + yd * np.sin(psi), z[3], rtol=1e-14, atol=1e-14)
+    assert np.allclose(r * x[8], z[3] + l * z[4], rtol=1e-14, atol=1e-14)
+    assert np.allclose(r * x[9], z[3] - l * z[4], rtol=1e-14, atol=1e-14)
+    assert np.array_equal(x[[0, 1, 2, 7, 10, 11]], z[[0, 1, 2, 4, 5, 6]])
+    assert np.array_equal(x[3:5], phi)
+    at0 = full_state(z, phi, l, r, at_origin=True)
+    assert np.array_equal(at0[:5], np.zeros((5, 50))) and np.array_equal(at0[5], z[3])
 
 
 def test_frame_invariance(model):
@@ -379,7 +404,7 @@ def test_shipped_optimization_problem_runs(model, path):
     assert_objective_terms(r)
     if st.lateral_friction is not None:
         assert np.all(np.abs(r.lateral) <= r.lateral_limit * (1 + 1e-6))
-        # the constrained force is the reactions issue's F_lat (same multiplier): compare
+        # the constrained force is the reactions' F_lat (the same multiplier): compare
         # with the reactions of the replay at the collocated points
         rc = reaction_columns(opt.simulator, r.replay.simulation)
         replay_lat = np.interp(r.lateral_t, rc["t"], rc["F_lat"])

@@ -16,7 +16,7 @@ import casadi as ca
 import numpy as np
 
 from ..model.graph import Model
-from ..model.state import full_state, reduced_rates, wheel_rates
+from ..model.state import full_state, reduced_derivative, wheel_rates
 from ..optimal.dynamics import STATE_NAMES
 from ..optimal.schemes import Scheme
 from ..optimal.transcription import defect_count, defect_row_names, defect_rows, row_weights
@@ -73,8 +73,7 @@ def build_parametric_dynamics(model: Model, robot, indices, wheel_angles: bool =
     x12 = full_state(z, phi, l, r, at_origin)
     sgn = ca.tanh(x12[8:10] / eps)
     xd = model.accel(x12, U, p, N, ca.DM.zeros(2), sgn)
-    Vdot, Omdot = reduced_rates(xd, z[2], at_origin)
-    zdot = [z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[4], Vdot, Omdot, xd[10], xd[11]]
+    zdot = reduced_derivative(z, xd, at_origin)
     phid = ca.vertcat(*wheel_rates(z[3], z[4], l, r))
     if wheel_angles:
         zdot += [phid[0], phid[1]]

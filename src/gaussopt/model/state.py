@@ -73,10 +73,16 @@ def full_state(z, phi, l, r, at_origin: bool = False):
     return np.stack(np.broadcast_arrays(*[np.asarray(v, dtype=float) for v in parts]))
 
 
-def reduced_rates(xdot, psi, at_origin: bool = False):
-    """(Vdot, Omegadot) of the full state's derivative ``xdot`` (12,) at the heading psi:
-    Vdot = xddot cos psi + yddot sin psi (at the origin, xddot), Omegadot = psiddot."""
+def reduced_derivative(z, xdot, at_origin: bool = False) -> list:
+    """The derivative of the reduced state (7 entries) from the full state's derivative
+    ``xdot`` (12,) at the reduced state ``z``: the kinematics xdot = V cos psi,
+    ydot = V sin psi, psidot = Omega, then Vdot = xddot cos psi + yddot sin psi (at the
+    origin, xddot), Omegadot = psiddot and the currents' rates."""
+    symbolic = _symbolic(z, xdot)
+    cos, sin = (ca.cos, ca.sin) if symbolic else (np.cos, np.sin)
+    psi = z[2]
     if at_origin:
-        return xdot[5], xdot[7]
-    cos, sin = (ca.cos, ca.sin) if _symbolic(xdot, psi) else (np.cos, np.sin)
-    return xdot[5] * cos(psi) + xdot[6] * sin(psi), xdot[7]
+        Vdot = xdot[5]
+    else:
+        Vdot = xdot[5] * cos(psi) + xdot[6] * sin(psi)
+    return [z[3] * cos(psi), z[3] * sin(psi), z[4], Vdot, xdot[7], xdot[10], xdot[11]]

@@ -45,7 +45,7 @@ import casadi as ca
 import numpy as np
 
 from ..model.graph import Model
-from ..model.state import REDUCED_STATE, full_state, reduced_rates
+from ..model.state import REDUCED_STATE, full_state, reduced_derivative
 
 STATE_NAMES = REDUCED_STATE
 """The reduced state (see the module docstring)."""
@@ -85,8 +85,7 @@ def build_reduced_dynamics(model: Model, robot, at_origin: bool = True) -> Reduc
     sigma = ca.DM.zeros(2)
     sgn = ca.tanh(x12[8:10] / eps)
     xd = model.accel(x12, U, p, N, sigma, sgn)
-    Vdot, Omdot = reduced_rates(xd, z[2], at_origin)
-    zdot = ca.vertcat(z[3] * ca.cos(z[2]), z[3] * ca.sin(z[2]), z[4], Vdot, Omdot, xd[10], xd[11])
+    zdot = ca.vertcat(*reduced_derivative(z, xd, at_origin))
     f = ca.Function("f_reduced", [z, U, eps], [zdot], ["z", "U", "eps"], ["zdot"])
     lam = model.kkt(x12, p, N, sigma, sgn)[1]
     lateral = ca.Function("lateral", [z, U, eps], [lam[8]], ["z", "U", "eps"], ["F_lat"])
