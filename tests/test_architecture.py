@@ -167,8 +167,8 @@ def test_output_imports_no_computing_stage():
 
 
 def test_only_model_optimal_and_estimation_create_casadi_symbols():
-    """Symbols in, casadi.Function out: SX/MX symbols are made in the model, optimal and
-    estimation stages only (each builds the NLPs it solves)."""
+    """Symbols in, casadi.Function out: SX/MX symbols are made in the model (the step's
+    graph), optimal and estimation stages (the NLPs each of them solves) only."""
     bad = []
     for name, path in MODULES.items():
         if name.split(".")[1:2] and name.split(".")[1] in ("model", "optimal", "estimation"):
