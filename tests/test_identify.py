@@ -34,9 +34,10 @@ import pytest
 import yaml
 
 from gaussopt.estimation import Identifier, MeasuredLog
-from gaussopt.estimation.identifier import identifiability, robot_with
+from gaussopt.estimation.covariance import identifiability
+from gaussopt.problem.robot import PARAM_NAMES, default_robot, robot_value, robot_with
 from gaussopt.problem import parse_problem, resolve_problem
-from gaussopt.problem.specs import InitialState, VoltageSchedule
+from gaussopt.problem.specs import IDENTIFIABLE, InitialState, VoltageSchedule
 from gaussopt.simulation.reactions import reaction_columns
 from gaussopt.simulation.simulator import Simulator
 
@@ -286,6 +287,18 @@ def test_a_parameter_at_its_bound_is_reported():
     assert r.parameters["robot.motors.resistance"]["value"] == pytest.approx(1.1, rel=1e-5)
     assert r.parameters["robot.motors.resistance"]["at_bound"]
     assert "robot.motors.constant" not in at  # the truth (0.05) is inside its bounds
+
+
+def test_the_robot_key_map_is_the_parameter_vector():
+    """robot_value reads, and robot_with replaces, the entry of the parameter vector that
+    each identifiable key names (and only that entry)."""
+    robot = default_robot()
+    p0 = robot.vector()
+    for key, sym in IDENTIFIABLE.items():
+        j = PARAM_NAMES.index(sym)
+        assert robot_value(robot, key) == p0[j], key
+        p = robot_with(robot, {key: 1.2345}).vector()
+        assert p[j] == 1.2345 and np.array_equal(np.delete(p, j), np.delete(p0, j)), key
 
 
 def test_identifiability_on_a_made_jacobian():

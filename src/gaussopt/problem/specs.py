@@ -317,7 +317,7 @@ class TargetSpec:
 # ---- settings of the voltage optimiser ------------------------------------------------------
 
 SCHEMES = ("legendre", "radau", "hermite_simpson")
-"""Collocation schemes (:mod:`gaussopt.optimal.collocation`)."""
+"""Collocation schemes (:mod:`gaussopt.optimal.schemes`)."""
 HOLDS = ("linear", "zero_order")
 GUESSES = ("target", "simulation")
 
