@@ -458,7 +458,7 @@ class OutputSpec:
     the energy balance of ``summary.json`` still come from every step."""
 
 
-# ---- identification from a measured log (issue 16) ---------------------------------------
+# ---- identification from a measured log ---------------------------------------
 
 IDENTIFIABLE: dict[str, str] = {
     "robot.platform.mass": "m1",
