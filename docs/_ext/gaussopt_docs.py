@@ -16,8 +16,12 @@ import json
 
 from docutils import nodes
 from docutils.statemachine import StringList
+from sphinx.util import logging
 from sphinx.util.docutils import SphinxDirective
 from sphinx.util.nodes import nested_parse_with_titles
+
+
+LOG = logging.getLogger(__name__)
 
 
 def _esc(text: object) -> str:
@@ -224,6 +228,8 @@ class CliDirective(SphinxDirective):
 class ApiDirective(SphinxDirective):
     """The public names of a package (its ``__all__``), each documented by autodoc.
 
+    A public class or function without a docstring is a warning (an error under ``-W``).
+
     A name that ``import gaussopt`` also exposes is documented once, at the top level
     (``.. gaussopt-api:: gaussopt``); the package's page links to it.
     """
@@ -243,6 +249,9 @@ class ApiDirective(SphinxDirective):
         lines = [f".. automodule:: {name}", "   :no-members:", ""]
         for public in getattr(module, "__all__", []):
             obj = getattr(module, public)
+            if (inspect.isclass(obj) or callable(obj)) and not inspect.getdoc(obj):
+                LOG.warning("%s.%s is public and has no docstring", name, public,
+                            location=(self.env.docname, self.lineno))
             if public in top and getattr(gaussopt, public) is obj:
                 role = "class" if inspect.isclass(obj) else "func" if callable(obj) else "data"
                 lines += [f".. rubric:: {public}", "",

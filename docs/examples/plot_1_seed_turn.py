@@ -70,7 +70,8 @@ print(f"max |Z - Z_eq18| / max |Z| = {rel:.1e}")
 # -------------------------
 # ``gaussopt simulate`` writes the tables, ``summary.json`` and the figures into a folder;
 # ``gaussopt report`` turns the folder into one self-contained ``report.html``, and
-# ``gaussopt animate`` into an animation (here a short one). ``gaussopt problems`` lists
+# ``gaussopt animate`` into an animation (here a short one; ``--no-plots`` leaves the
+# figures to the report). ``gaussopt problems`` lists
 # the shipped problems, ``gaussopt validate`` checks a problem file and prints what it
 # understood, and ``gaussopt --version`` prints the version.
 out = Path(tempfile.mkdtemp(prefix="gaussopt-")) / "seed_turn"
@@ -86,9 +87,9 @@ def gaussopt_cli(*args: str) -> str:
 print(gaussopt_cli("--version"))
 print(gaussopt_cli("problems"))
 print(gaussopt_cli("validate", "seed_turn"))
-gaussopt_cli("simulate", "seed_turn", "--out", str(out), "--quiet")
-gaussopt_cli("report", str(out))
-gaussopt_cli("animate", str(out), "--max-frames", "20", "--fps", "4")
+gaussopt_cli("simulate", "seed_turn", "--out", str(out), "--quiet", "--no-plots")
+gaussopt_cli("report", str(out))  # draws the figures the folder lacks
+gaussopt_cli("animate", str(out), "--max-frames", "10", "--fps", "2")
 print(sorted(p.name for p in out.iterdir()))
 
 # %%

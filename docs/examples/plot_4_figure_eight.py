@@ -10,6 +10,9 @@ simulator.
 """
 
 # %%
+import json
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -49,3 +52,14 @@ ax.legend()
 # ``save`` writes the folder that ``gaussopt optimize figure_eight --out DIR`` writes.
 out = Path(tempfile.mkdtemp(prefix="gaussopt-")) / "figure_eight"
 print([f.name for f in plan.save(out, plots=False)])
+
+# %%
+# The same problem as a command
+# -----------------------------
+# ``gaussopt optimize`` solves and writes the same folder. ``--warm-start`` starts IPOPT
+# from a previous folder's solution: the way to refine a plan, or to try again from the
+# last iterate of an interrupted or failed solve.
+subprocess.run([sys.executable, "-m", "gaussopt", "optimize", "figure_eight", "--warm-start",
+                str(out), "--out", str(out.parent / "warm"), "--no-plots", "--quiet"], check=True)
+warm = json.loads((out.parent / "warm" / "summary.json").read_text())
+print(warm["status"], warm["iterations"], "iterations")

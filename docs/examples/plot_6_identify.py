@@ -54,13 +54,20 @@ ax_i.set(xlabel="t [s]", ylabel="[A]")
 ax_i.legend()
 
 # %%
-# The same fit as a command
-# -------------------------
+# A shorter log, as a command
+# ---------------------------
 # ``gaussopt identify`` writes ``identified.yaml`` (the problem with the fitted robot,
 # ready for ``gaussopt simulate``), ``summary.json``, the fitted trajectory and the
-# reactions along it.
-out = Path(tempfile.mkdtemp(prefix="gaussopt-")) / "identify_demo"
-subprocess.run([sys.executable, "-m", "gaussopt", "identify", "identify_demo", "--out", str(out),
+# reactions along it. ``--log`` fits another log to the same problem: here the first 4 s
+# of the demo's log. With a third of the data the estimates stay near the truth, and
+# their standard errors grow.
+out = Path(tempfile.mkdtemp(prefix="gaussopt-"))
+rows = log_path.read_text().splitlines(keepends=True)
+(out / "first_4s.csv").write_text("".join(rows[:402]))  # the header, then t = 0 ... 4 s
+subprocess.run([sys.executable, "-m", "gaussopt", "identify", "identify_demo",
+                "--log", str(out / "first_4s.csv"), "--out", str(out / "fit_4s"),
                 "--no-plots", "--quiet"], check=True)
-print(sorted(p.name for p in out.iterdir()))
-print(json.loads((out / "summary.json").read_text())["parameters"]["robot.motors.constant"]["value"])
+print(sorted(p.name for p in (out / "fit_4s").iterdir()))
+short = json.loads((out / "fit_4s" / "summary.json").read_text())["parameters"]
+for key, p in short.items():
+    print(f"{key:28s} {p['value']:.6g} +- {p['std']:.2g}   (12 s log: +- {summary['parameters'][key]['std']:.2g})")

@@ -118,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run() -> None:  # pragma: no cover - the console-script entry point
+    """The ``gaussopt`` console script: :func:`main` on ``sys.argv``, then exit with its code."""
     code = main(sys.argv[1:])
     # the command is over and its outputs say how it ended: a Ctrl-C or SIGTERM that lands
     # now, while the interpreter shuts down, must not kill it with another exit status
