@@ -52,10 +52,11 @@ stats = json.loads((out / "ensemble.json").read_text())
 print(stats["status"], stats["runs"], "runs")
 
 # %%
-# The bands of the speed and of the normal load of wheel 1: the median, the 25-75 % band
+# The bands of the body's heave z and of the normal load of wheel 1: the median, the
+# 25-75 % band
 # and the 5-95 % band over the runs.
 fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), layout="constrained")
-for ax, q, unit in zip(axes, ("V", "N1"), ("m/s", "N")):
+for ax, q, unit in zip(axes, ("z", "N1"), ("m", "N")):
     ax.fill_between(bands["t"], bands[f"{q}_p5"], bands[f"{q}_p95"], alpha=0.25, label="5-95 %")
     ax.fill_between(bands["t"], bands[f"{q}_p25"], bands[f"{q}_p75"], alpha=0.45, label="25-75 %")
     ax.plot(bands["t"], bands[f"{q}_p50"], label="median")

@@ -20,20 +20,20 @@ run, reactions = result.columns(), result.reactions()
 print(result)
 
 # %%
-# The spin rates and the held intervals
-# -------------------------------------
+# The spin rates and the friction moments
+# ---------------------------------------
+# Above, the spin rates: each wheel is held at exactly 0 until its breakaway. Below, the
+# friction moments against their bound: while a wheel is held, ``M_fr`` is the holding
+# multiplier and stays inside +-delta N_k; at the breakaway it reaches the bound and the
+# wheel starts to turn.
+delta = problem.robot.rolling_friction
 fig, (ax_w, ax_m) = plt.subplots(2, 1, figsize=(7, 5.2), sharex=True, layout="constrained")
 ax_w.plot(run["t"], run["phi1dot"], label="phi1' (wheel 1)")
 ax_w.plot(run["t"], run["phi2dot"], label="phi2' (wheel 2)")
-ax_w.plot(run["t"], run["U1"], ":", label="U1 [V]")
+ax_w.plot(run["t"], run["U1"], "C0:", label="U1 [V]")
+ax_w.plot(run["t"], run["U2"], "C1:", label="U2 [V]")
 ax_w.set(ylabel="[rad/s], [V]")
 ax_w.legend()
-
-# %%
-# The friction moments against their bound: while a wheel is held, ``M_fr`` is the
-# holding multiplier and stays inside +-delta N_k; at the breakaway it reaches the bound
-# and the wheel starts to turn.
-delta = problem.robot.rolling_friction
 for k, colour in ((1, "C0"), (2, "C1")):
     ax_m.plot(reactions["t"], reactions[f"M_fr{k}"], colour, label=f"M_fr{k}")
     ax_m.plot(reactions["t"], -delta * reactions[f"N{k}"], colour, ls="--", lw=0.8,

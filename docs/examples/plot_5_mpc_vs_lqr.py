@@ -61,7 +61,7 @@ open_loop = np.genfromtxt(out / "mpc" / "open_loop.csv", delimiter=",", names=Tr
 fig, ax = plt.subplots(figsize=(7, 3.4), layout="constrained")
 for label, c in (("open loop", open_loop), ("LQR", traj_lqr), ("MPC", traj_mpc)):
     err = np.hypot(c["x"] - c["x_ref"], c["y"] - c["y_ref"])
-    ax.semilogy(c["t"], 1e3 * np.maximum(err, 1e-3), label=label)
+    ax.semilogy(c["t"], 1e3 * np.maximum(err, 1e-7), label=label)
 ax.axvline(8.0, color="grey", ls=":")
 ax.set(xlabel="t [s]", ylabel="tracking error [mm]")
 ax.legend()
