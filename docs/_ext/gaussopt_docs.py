@@ -1,8 +1,8 @@
 """Sphinx directives that generate reference pages from the package itself.
 
-- ``.. gaussopt-schema::`` renders the JSON Schema of problem files
-  (:func:`gaussopt.problem.sections.json_schema`) as one table per top-level section, so
-  the problem-file reference is the validator's own declarations;
+- ``.. gaussopt-schema::`` renders the JSON Schema of problem files (what ``gaussopt
+  schema`` writes, made by ``gaussopt.problem.sections.json_schema``) as one table per
+  top-level section, so the problem-file reference is the validator's own declarations;
 - ``.. gaussopt-cli::`` renders the ``gaussopt`` command line from its argparse parser
   (:func:`gaussopt.cli.main.parser`): each command's usage, description and options.
 
@@ -139,15 +139,28 @@ def _list_table(header: tuple, rows: list, widths: str) -> list[str]:
     return lines + [""]
 
 
+def problem_schema() -> dict:
+    """The JSON Schema of problem files, as ``gaussopt schema`` writes it."""
+    import tempfile
+    from pathlib import Path
+
+    from gaussopt.cli import main
+
+    with tempfile.TemporaryDirectory() as folder:
+        out = Path(folder) / "problem.schema.json"
+        code = main(["schema", "--out", str(out)])
+        if code != 0:
+            raise RuntimeError(f"gaussopt schema exited with {code}")
+        return json.loads(out.read_text(encoding="utf-8"))
+
+
 class SchemaDirective(SphinxDirective):
     """The problem-file keys, one table per top-level section, from the JSON Schema."""
 
     has_content = False
 
     def run(self):
-        from gaussopt.problem.sections import json_schema
-
-        schema = json_schema()
+        schema = problem_schema()
         needed = set(schema.get("required", []))
         lines: list[str] = []
         for key, node in schema["properties"].items():
