@@ -278,7 +278,46 @@ class ApiDirective(SphinxDirective):
         return _parse(self, lines)
 
 
+def _escape_bars(line: str) -> str:
+    """``line`` with the bars of |x| (a norm, an absolute value) escaped, outside literals.
+
+    reStructuredText reads ``|x|`` as a substitution; the docstrings write norms that way.
+    A bar with a space on both sides (a table's border) is left alone.
+    """
+    parts = line.split("``")
+    for i in range(0, len(parts), 2):  # the even parts are outside ``literals``
+        text, out = parts[i], []
+        for j, ch in enumerate(text):
+            before = text[j - 1] if j else " "
+            after = text[j + 1] if j + 1 < len(text) else " "
+            if ch == "|" and before != "\\" and not (before.isspace() and after.isspace()):
+                out.append("\\|")
+            else:
+                out.append(ch)
+        parts[i] = "".join(out)
+    return "``".join(parts)
+
+
+def escape_docstring_bars(app, what, name, obj, options, lines) -> None:
+    """autodoc hook: escape the bars of norms in docstrings, keeping literal blocks as they are."""
+    literal_indent = None
+    for k, line in enumerate(lines):
+        stripped = line.lstrip()
+        indent = len(line) - len(stripped)
+        if literal_indent is not None:
+            if stripped and indent <= literal_indent:
+                literal_indent = None
+            else:
+                continue
+        if stripped.startswith(">>>") or stripped.startswith("..."):
+            continue
+        lines[k] = _escape_bars(line)
+        if line.rstrip().endswith("::"):
+            literal_indent = indent
+
+
 def setup(app):
+    app.connect("autodoc-process-docstring", escape_docstring_bars, priority=400)
     app.add_directive("gaussopt-api", ApiDirective)
     app.add_directive("gaussopt-schema", SchemaDirective)
     app.add_directive("gaussopt-cli", CliDirective)
