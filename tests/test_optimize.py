@@ -21,12 +21,15 @@ import io
 import json
 import math
 
+import casadi as ca
 import numpy as np
 import pytest
 import yaml
 
 from gaussopt.cli import main
-from gaussopt.optimal.collocation import STATE_NAMES, build_reduced_dynamics, make_scheme
+from gaussopt.model.state import full_state
+from gaussopt.optimal.dynamics import STATE_NAMES, build_reduced_dynamics
+from gaussopt.optimal.schemes import make_scheme
 from gaussopt.output.tables import read_csv
 from gaussopt.model.graph import build_model
 from gaussopt.optimal.optimizer import Optimizer, OptimizeSettings
@@ -126,6 +129,29 @@ def test_reduced_dynamics_are_model_accel(model):
         got = np.array(dyn.f(z, U, 0.01)).ravel()
         assert np.allclose(got[3:], want, rtol=SAME_MODEL_TOL, atol=SAME_MODEL_TOL * 1e3)
         assert np.allclose(got[:3], [z[3] * math.cos(psi), z[3] * math.sin(psi), z[4]], rtol=1e-14)
+
+
+def test_the_full_state_map_is_eq_4_in_numpy_and_casadi():
+    """One map of the reduced state to the simulator's state (eq. 4): its numpy and its
+    CasADi evaluations agree to rounding, and the state rolls (eq. 2: no lateral velocity
+    at A, each wheel's rim speed r phi_k' = V -+ l Omega)."""
+    rng = np.random.default_rng(7)
+    l, r = 0.25, 0.08
+    z = rng.uniform(-2, 2, (7, 50))
+    phi = rng.uniform(-9, 9, (2, 50))
+    x = full_state(z, phi, l, r)
+    zs, ps = ca.SX.sym("z", 7), ca.SX.sym("phi", 2)
+    fn = ca.Function("x12", [zs, ps], [full_state(zs, ps, l, r)])
+    assert np.allclose(np.array(fn.map(50)(z, phi)), x, rtol=1e-15, atol=1e-15)
+    psi, xd, yd = x[2], x[5], x[6]
+    assert np.allclose(-xd * np.sin(psi) + yd * np.cos(psi), 0.0, atol=1e-14)
+    assert np.allclose(xd * np.cos(psi) + yd * np.sin(psi), z[3], rtol=1e-14, atol=1e-14)
+    assert np.allclose(r * x[8], z[3] + l * z[4], rtol=1e-14, atol=1e-14)
+    assert np.allclose(r * x[9], z[3] - l * z[4], rtol=1e-14, atol=1e-14)
+    assert np.array_equal(x[[0, 1, 2, 7, 10, 11]], z[[0, 1, 2, 4, 5, 6]])
+    assert np.array_equal(x[3:5], phi)
+    at0 = full_state(z, phi, l, r, at_origin=True)
+    assert np.array_equal(at0[:5], np.zeros((5, 50))) and np.array_equal(at0[5], z[3])
 
 
 @pytest.mark.slow
@@ -231,6 +257,36 @@ def test_figure_eight_solves_and_replays(figure_eight):
     assert abs(g["V"][-1]) < 1e-8 and abs(g["Omega"][-1]) < 1e-8  # the final-state constraint
 
 
+def grid_quadrature_terms(r) -> dict[str, float]:
+    """The objective's terms by the quadrature of the grid's rows (``quad_weight``), in
+    numpy, from the grid's states, voltages and reference positions: a reference apart
+    from the NLP's expressions."""
+    g, wts = r.grid, r.settings.weights
+    q = g["quad_weight"]
+    return {
+        "tracking": wts.tracking * np.sum(q * ((g["x"] - g["x_ref"]) ** 2 + (g["y"] - g["y_ref"]) ** 2)),
+        "effort": wts.effort * np.sum(q * (g["U1"] ** 2 + g["U2"] ** 2)),
+        "energy": wts.energy * np.sum(q * (g["U1"] * g["i1"] + g["U2"] * g["i2"])),
+        "final_time": wts.effective_final_time(r.grid.get("s") is not None) * r.duration,
+    }
+
+
+def assert_objective_terms(r) -> None:
+    """The result's objective terms (the NLP's own, :attr:`Transcription.eval_terms`) sum to
+    its objective and equal the grid's quadrature (1e-10 relative: the tracking error is
+    about 1e-4 of the positions it is the difference of)."""
+    terms = r.objective_terms
+    assert sum(terms.values()) == pytest.approx(r.objective, rel=1e-12, abs=1e-15)
+    for k, v in grid_quadrature_terms(r).items():
+        assert terms[k] == pytest.approx(v, rel=1e-10, abs=1e-14), k
+
+
+def test_objective_terms_are_the_nlp_objective(figure_eight):
+    _, r = figure_eight
+    assert r.objective_terms["tracking"] > 0 and r.objective_terms["effort"] > 0
+    assert_objective_terms(r)
+
+
 @pytest.mark.slow
 def test_continuation_ends_on_the_problem_at_eps(figure_eight, model):
     """The continuation's last solve is at friction_smoothing: its solution satisfies the
@@ -286,13 +342,13 @@ def test_a_streamed_replay_is_the_whole_replay(figure_eight, monkeypatch, block_
     blocks of any size, keeping only the rows around the grid's instants: the deviations
     are those of the replay kept whole, bit for bit, and the figure's rows are every k-th
     row of it (and the last)."""
-    from gaussopt.optimal import optimizer as optimizer_mod
+    from gaussopt.optimal import replay as replay_mod
 
     opt, r = figure_eight
     whole = r.replay
-    monkeypatch.setattr(optimizer_mod, "REPLAY_KEPT_ROWS", 0)
-    monkeypatch.setattr(optimizer_mod, "REPLAY_BLOCK_ROWS", block_rows)
-    monkeypatch.setattr(optimizer_mod, "PLOT_ROWS", 1000)
+    monkeypatch.setattr(replay_mod, "REPLAY_KEPT_ROWS", 0)
+    monkeypatch.setattr(replay_mod, "REPLAY_BLOCK_ROWS", block_rows)
+    monkeypatch.setattr(replay_mod, "PLOT_ROWS", 1000)
     streamed = opt.replay(r)
     assert streamed.simulation is None and whole.simulation is not None and not streamed.interrupted
     assert streamed.success == whole.success
@@ -354,9 +410,10 @@ def test_shipped_optimization_problem_runs(model, path):
         end = target.sample_path(np.array([1.0]))[0]
         assert np.allclose([r.grid["x"][-1], r.grid["y"][-1]], end, atol=1e-6)
         assert r.objective_terms["final_time"] == pytest.approx(r.duration)
+    assert_objective_terms(r)
     if st.lateral_friction is not None:
         assert np.all(np.abs(r.lateral) <= r.lateral_limit * (1 + 1e-6))
-        # the constrained force is the reactions issue's F_lat (same multiplier): compare
+        # the constrained force is the reactions' F_lat (the same multiplier): compare
         # with the reactions of the replay at the collocated points
         rc = reaction_columns(opt.simulator, r.replay.simulation)
         replay_lat = np.interp(r.lateral_t, rc["t"], rc["F_lat"])
@@ -385,6 +442,7 @@ def test_zero_order_hold_and_other_schemes(model):
     for ov in ({"voltage_hold": "zero_order"}, {"scheme": "radau"}, {"scheme": "hermite_simpson"}):
         r = Optimizer(problem, model=model, overrides={"intervals": 40, **ov}).solve()
         assert r.success, (ov, r.status)
+        assert_objective_terms(r)
         assert r.replay.max_position_deviation_m <= REPLAY_POSITION_M
         if "voltage_hold" in ov:
             assert r.hold == "zero_order" and r.knots["t"].size == 40

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..robot import PARAM_NAMES, Robot
+from ..robot import robot_value
 from ..schema import (
     ABSENT,
     Choice,
@@ -109,11 +109,6 @@ IDENTIFY = Record({
     "max_iterations": Integer(1, 100_000, 200, doc="IPOPT max_iter"),
     "tolerance": Number("positive", "IPOPT tol [-]", 1e-8, doc="IPOPT tol"),
 }, build=_identify, default=ABSENT, doc="identification of robot parameters from a measured log")
-
-
-def robot_value(robot: Robot, key: str) -> float:
-    """The value of a numeric robot key (one of :data:`IDENTIFIABLE`) in ``robot``."""
-    return float(robot.vector()[PARAM_NAMES.index(IDENTIFIABLE[key])])
 
 
 def check_identify(parsed: dict[str, Any], src: str) -> None:
