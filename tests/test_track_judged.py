@@ -174,7 +174,7 @@ def test_track_diverged_exit_4(tmp_path, capsys):
     assert sum("diverged" in line for line in err) == 1 and all(line.startswith("gaussopt:") for line in err)
     assert "judged diverged" in cap.out
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "diverged" and s["success"] is False and s["complete"] is False
+    assert s["status"] == "diverged" and s["success"] is False and s["complete"] is True  # every row is there
     j = s["judgement"]
     assert j["verdict"] == "diverged" and j["rms_vs_open_loop"] > 10.0
     assert s["rms_tracking_error_m"] > s["open_loop_rms_tracking_error_m"] + OPEN_LOOP_MARGIN_M

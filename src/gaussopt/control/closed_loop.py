@@ -412,7 +412,8 @@ class TrackResult:
 
     @property
     def complete(self) -> bool:
-        return self.status == "completed" and self.open_status == "completed"
+        """Both loops ran to their end (a diverged closed loop did)."""
+        return self.status in ("completed", "diverged") and self.open_status == "completed"
 
     def summary(self) -> dict[str, Any]:
         """The content of ``summary.json``: the simulate keys of the closed loop (when the
