@@ -163,7 +163,7 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
             f"{problem.name}: {len(ens.runs)} closed-loop runs ({control.kind}, seed {ens.seed}, "
             f"{ens.workers} worker{'s' if ens.workers > 1 else ''}) in {ens.wall_time_s:.2f} s: "
             f"rms median {1e3 * d['rms_m']['p50']:.3g} mm, p95 {1e3 * d['rms_m']['p95']:.3g} mm; open loop "
-            f"median {1e3 * d['open_loop_rms_m']['p50']:.3g} mm -> {out}"
+            f"median {1e3 * d['open_loop_rms_m']['p50']:.3g} mm; {info['diverged']} diverged -> {out}"
         )
     if not ens.complete:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
