@@ -283,3 +283,27 @@ def test_a_plan_that_follows_is_judged_ok(tmp_path):
     ref = plan.reference(t)
     assert float(np.max(np.hypot(Z[0] - ref[:, 0], Z[1] - ref[:, 1]))) < PLAN_MISS_TOLERANCE_M
     assert abs(v.figures["rms_vs_open_loop"] - 1.0) < 0.5
+
+
+@pytest.mark.slow
+def test_lqr_error_radius_scales_the_position_error_only_beyond_it(monkeypatch):
+    """Within the radius the LQR's command is the law's own, to the bit; beyond it, it is
+    the command of the same error scaled to the radius (an identity of the law)."""
+    tracker = Tracker(load_problem(PROBLEMS / "lane_small.yaml"))
+    lqr = tracker.controller
+    s = 2.0 + tracker.control.delay
+    z_nom = tracker.plan.state(np.array([s]))[:, 0]
+    U_now = tracker.plan.voltages(np.array([s]))[0] + np.array([0.3, -0.2])
+    direction = np.array([0.6, -0.8])
+    near = z_nom.copy()
+    near[0:2] += 0.9 * lqr_module.ERROR_RADIUS * direction
+    near[2] += 0.05
+    far = near.copy()
+    far[0:2] = z_nom[0:2] + 7.0 * direction
+    scaled = far.copy()
+    scaled[0:2] = z_nom[0:2] + lqr_module.ERROR_RADIUS * direction
+    a_near, a_far, a_scaled = (lqr.step(s, z, U_now).U for z in (near, far, scaled))
+    np.testing.assert_allclose(a_far, a_scaled, rtol=1e-12, atol=1e-12)
+    monkeypatch.setattr(lqr_module, "ERROR_RADIUS", math.inf)
+    assert np.array_equal(lqr.step(s, near, U_now).U, a_near)
+    assert not np.allclose(lqr.step(s, far, U_now).U, a_far)
