@@ -141,7 +141,7 @@ def test_no_private_names_across_modules():
     assert not taken, "private names imported from other modules:\n" + "\n".join(taken)
 
 
-STAGES = ("model", "simulation", "optimal", "output", "cli")
+STAGES = ("model", "simulation", "optimal", "fatigue", "output", "cli")
 
 
 @pytest.mark.parametrize("stage", STAGES)
@@ -161,8 +161,34 @@ def test_output_imports_no_computing_stage():
         f"{mod}: line {line}: {target}"
         for mod, found in IMPORTS.items() if mod.startswith("gaussopt.output")
         for target, _, line in found
-        if target.split(".")[1:2] and target.split(".")[1] in ("model", "simulation", "optimal", "cli")
+        if target.split(".")[1:2] and target.split(".")[1] in ("model", "simulation", "optimal", "fatigue", "cli")
     ]
+    assert not bad, "\n".join(bad)
+
+
+def _external_imports(path: Path) -> set[str]:
+    """The top-level names of the modules outside the package that a file imports."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
+        if isinstance(node, ast.Import):
+            out.update(a.name.split(".")[0] for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out.add(node.module.split(".")[0])
+    return out - {"gaussopt"}
+
+
+def test_fatigue_imports_only_the_problem_layer():
+    """The load spectra stage computes from rows: of the package it imports only the
+    problem layer, and outside it numpy, scipy and rainflow (no matplotlib, no CasADi)."""
+    mods = {name: path for name, path in MODULES.items() if name.startswith("gaussopt.fatigue")}
+    assert mods, "no gaussopt.fatigue modules found"
+    bad = [
+        f"{mod}: line {line}: {target}"
+        for mod in mods for target, _, line in IMPORTS[mod]
+        if not target.startswith(("gaussopt.problem", "gaussopt.fatigue"))
+    ]
+    allowed = {"numpy", "scipy", "rainflow", "__future__", "math", "collections", "dataclasses", "typing"}
+    bad += [f"{mod}: imports {ext}" for mod, path in mods.items() for ext in _external_imports(path) - allowed]
     assert not bad, "\n".join(bad)
 
 

@@ -153,6 +153,8 @@ class Problem:
     """The ``identify`` section (identification from a measured log), or None."""
     control: ControlSpec | None = None
     """The ``control`` section (closed-loop tracking, ``gaussopt track``), or None."""
+    spectra: "SpectraSpec | None" = None
+    """The ``spectra`` section (load spectra of the reactions), or None."""
 
 
 # ---- disturbances (eq. 17, Fig. 4) -------------------------------------------------------
@@ -582,3 +584,56 @@ def perturbed_sections(problem: Problem) -> tuple[str, ...]:
     if problem.robot.slip_friction > 0.0:
         out.append("robot.slip_friction")
     return tuple(out)
+
+
+# ---- load spectra of the reactions (gaussopt.fatigue) ----------------------------------
+
+SPECTRA_REACTIONS = (
+    "R12", "M12", "F_lat", "N1", "N2", "F_susp", "N_casters",
+    "R12_x", "R12_y", "F_lat1", "F_lat2", "F_trac1", "F_trac2", "M_fr1", "M_fr2",
+    "Rw1_x", "Rw1_y", "Mw1", "Rw2_x", "Rw2_y", "Mw2", "Fg1_wx", "Fg1_wy", "Fg2_wx", "Fg2_wy",
+)
+"""The reactions a spectrum may name: columns of ``reactions.csv``, and ``R12``, which is
+hypot(R12_x, R12_y) [N]."""
+SPECTRA_DEFAULT_REACTIONS = ("R12", "M12", "F_lat", "N1", "N2", "F_susp", "N_casters")
+"""The reactions of a spectrum by default: ``F_susp`` only for a run on a road (eq. 17),
+``N_casters`` where the table has the casters' load (:meth:`SpectraSpec.reactions_for`)."""
+SPECTRA_DEFAULT_EXPONENTS = (3.0, 5.0, 10.0)
+"""Wöhler (S-N) exponents M of the damage-equivalent loads by default."""
+
+
+@dataclass(frozen=True)
+class SpectraSpec:
+    """The ``spectra`` section: load spectra of the constraint reactions (rainflow counting
+    after ASTM E1049-85, damage-equivalent loads, range-mean matrices, PSDs).
+
+    The damage-equivalent load of a reaction for exponent M is DEL = (sum n_i S_i^M /
+    N_ref)^(1/M) over its rainflow cycles (ranges S_i, n_i = 1 for a full cycle, 0.5 for a
+    half cycle), with N_ref = ``reference_cycles``, or, with ``reference_distance`` D,
+    N_ref = (distance travelled) / D: the range that, once every D metres, does the same
+    damage."""
+
+    reactions: tuple[str, ...] | None = None
+    """Names of :data:`SPECTRA_REACTIONS`, in order; None: :data:`SPECTRA_DEFAULT_REACTIONS`
+    as the run has them."""
+    wohler_exponents: tuple[float, ...] = SPECTRA_DEFAULT_EXPONENTS
+    """M > 0 of each damage-equivalent load."""
+    reference_cycles: float | None = 1e6
+    """N_ref; None when ``reference_distance`` is given."""
+    reference_distance: float | None = None
+    """D [m]: N_ref = distance travelled / D (instead of ``reference_cycles``)."""
+    bins: int = 64
+    """Range bins of the spectrum (and of each axis of the range-mean matrix)."""
+    start: float = 0.0
+    """t [s] of the first row counted (the key ``from``): the run-up before it is left out."""
+
+    def reactions_for(self, road: bool, available=("N_casters",)) -> tuple[str, ...]:
+        """The reactions in force: the named ones, or the defaults: ``F_susp`` for a run on
+        a road (``road``), ``N_casters`` where ``available`` (the names a table has) holds
+        it."""
+        if self.reactions is not None:
+            return self.reactions
+        skip = {"F_susp"} if not road else set()
+        if "N_casters" not in available:
+            skip.add("N_casters")
+        return tuple(r for r in SPECTRA_DEFAULT_REACTIONS if r not in skip)

@@ -18,6 +18,7 @@ from .optimize import OPTIMIZE, check_optimization
 from .output import OUTPUT
 from .robot import ROBOT
 from .simulation import INITIAL, NAME, SEED, SIMULATION, VOLTAGES
+from .spectra import SPECTRA, check_spectra
 from .target import TARGET
 
 
@@ -48,6 +49,7 @@ _SECTIONS: dict[str, _Section] = {
     "output": _Section(OUTPUT),
     "identify": _Section(IDENTIFY),
     "control": _Section(CONTROL),
+    "spectra": _Section(SPECTRA),
 }
 """The top-level sections and their nodes. To add a section: declare its node (or write a
 parser ``(node, src, path) -> value``) and add an entry here; its value is then available to
@@ -66,7 +68,7 @@ _TOGETHER_UNLESS: dict[tuple[str, str], str] = {("simulation", "voltages"): "con
 problem has a simulation section for its dt, and no voltages)."""
 
 _CROSS_CHECKS: tuple[Callable[[dict[str, Any], str], None], ...] = (
-    check_optimization, check_disturbances, check_identify, check_control)
+    check_optimization, check_disturbances, check_identify, check_control, check_spectra)
 """Checks across parsed sections, ``(parsed, src) -> None``, raising ProblemError."""
 
 JSON_SCHEMA_ID = "https://gaussopt.invalid/problem.schema.json"
@@ -145,4 +147,5 @@ def parse_problem(data: Any, source: str) -> Problem:
         output=parsed.get("output"),
         identify=parsed.get("identify"),
         control=parsed.get("control"),
+        spectra=parsed.get("spectra"),
     )

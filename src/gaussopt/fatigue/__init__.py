@@ -1,0 +1,28 @@
+"""Load spectra of the constraint reactions: what sizing the axle, the platform-wheel
+joints, the bearings and the caster mounts against fatigue needs.
+
+- :mod:`.counting`: rainflow cycle counting after ASTM E1049-85 by the ``rainflow``
+  package, streamed in blocks with the open residue carried over (half cycles count 0.5);
+- :mod:`.spectra`: range spectra and range-mean matrices in bins of a doubling width,
+  cumulative exceedance, damage sums and damage-equivalent loads from the unbinned ranges;
+- :mod:`.psd`: Welch PSDs streamed in blocks, the road's PSD in spatial frequency, ISO 8608
+  class bands;
+- :mod:`.loads`: :class:`LoadSpectra`, all of it for a run's rows, and its tables.
+
+This stage imports numpy, scipy, rainflow and the problem layer only.
+"""
+
+from .counting import Cycles, RainflowCounter, ReversalStream, count_cycles
+from .loads import (
+    LoadSpectra, SpectraError, SpectraResult, Travelled, csv_text, missing_columns, reaction_values,
+    source_columns, unit_of,
+)
+from .psd import ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd
+from .spectra import DamageSum, RangeMeanHistogram, ReactionSpectrum, exceedance, exponent_key
+
+__all__ = [
+    "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "RainflowCounter", "RangeMeanHistogram",
+    "ReactionSpectrum", "ReversalStream", "RoadProfile", "SpectraError", "SpectraResult", "Travelled",
+    "WelchStream", "count_cycles", "csv_text", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
+    "missing_columns", "reaction_values", "source_columns", "unit_of",
+]

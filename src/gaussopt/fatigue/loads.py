@@ -1,0 +1,279 @@
+"""Load spectra of a run's reactions, accumulated from its rows in blocks: the whole
+computation behind ``spectra.csv``, ``range_mean.csv``, ``psd.csv`` and the damage-
+equivalent loads, for any source of rows (a run as it steps, a folder's table read in
+blocks).
+
+:class:`LoadSpectra` takes the rows as mappings of columns (``t`` and the reactions'
+source columns, :func:`source_columns`), leaves out the rows before ``spectra.from``, and
+feeds each reaction's samples to its counter (:class:`gaussopt.fatigue.spectra.ReactionSpectrum`)
+and its PSD (:class:`gaussopt.fatigue.psd.WelchStream`). Memory is bounded by a block,
+one Welch segment per reaction, the counters' residues and the bins.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..problem.specs import SpectraSpec
+from .psd import NPERSEG, WelchStream
+from .spectra import ReactionSpectrum, exceedance, exponent_key
+
+UNITS = {"M12": "N m", "M_fr1": "N m", "M_fr2": "N m", "Mw1": "N m", "Mw2": "N m"}
+"""Units of the reactions that are not forces [N] (the others are)."""
+
+
+class SpectraError(ValueError):
+    """Settings that the rows contradict (a start after the end, no distance travelled
+    for a reference distance): one line naming the key."""
+
+
+def unit_of(reaction: str) -> str:
+    return UNITS.get(reaction, "N")
+
+
+def source_columns(reactions: Iterable[str]) -> tuple[str, ...]:
+    """The table columns the reactions are made of (``R12`` from ``R12_x``, ``R12_y``)."""
+    out: list[str] = []
+    for r in reactions:
+        for c in (("R12_x", "R12_y") if r == "R12" else (r,)):
+            if c not in out:
+                out.append(c)
+    return tuple(out)
+
+
+def missing_columns(reactions: Iterable[str], available: Iterable[str]) -> list[str]:
+    have = set(available)
+    return [c for c in ("t",) + source_columns(reactions) if c not in have]
+
+
+def reaction_values(reaction: str, columns: Mapping[str, np.ndarray]) -> np.ndarray:
+    """The reaction's samples from the table's columns [its unit]."""
+    if reaction == "R12":
+        return np.hypot(np.asarray(columns["R12_x"], dtype=float), np.asarray(columns["R12_y"], dtype=float))
+    return np.asarray(columns[reaction], dtype=float)
+
+
+class Travelled:
+    """Distance travelled, the trapezoidal integral of |V| dt over the rows from ``start``
+    on [m], fed (t, V) in blocks."""
+
+    def __init__(self, start: float = 0.0) -> None:
+        self.start = float(start)
+        self.distance = 0.0
+        self._last: tuple[float, float] | None = None
+
+    def feed(self, t: np.ndarray, V: np.ndarray) -> None:
+        t, V = np.asarray(t, dtype=float), np.abs(np.asarray(V, dtype=float))
+        keep = t >= self.start
+        t, V = t[keep], V[keep]
+        if t.size == 0:
+            return
+        if self._last is not None:
+            t, V = np.concatenate(([self._last[0]], t)), np.concatenate(([self._last[1]], V))
+        self.distance += float(np.sum(0.5 * (V[1:] + V[:-1]) * np.diff(t)))
+        self._last = (float(t[-1]), float(V[-1]))
+
+
+@dataclass
+class SpectraResult:
+    """The load spectra of a run's reactions (:meth:`LoadSpectra.finish`)."""
+
+    spec: SpectraSpec
+    reactions: tuple[str, ...]
+    spectra: dict[str, ReactionSpectrum]
+    psd: dict[str, tuple[np.ndarray, np.ndarray]]
+    rows: int
+    t_first: float
+    t_last: float
+    reference_cycles: float
+    distance: float | None = None
+    del_: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.del_ = {r: self.spectra[r].equivalent_loads(self.reference_cycles) for r in self.reactions}
+
+    def damage_sums(self) -> dict[str, dict[str, float]]:
+        """sum n_i S_i^M per reaction and exponent key [unit^M] (for pooling runs)."""
+        return {r: {exponent_key(d.exponent): d.total() for d in self.spectra[r].damage} for r in self.reactions}
+
+    def summary(self) -> dict[str, Any]:
+        """The ``spectra`` block: ``del[REACTION][M]``, the cycles counted, the settings."""
+        s = self.spec
+        return {
+            "del": self.del_,
+            "cycles": {r: self.spectra[r].cycles for r in self.reactions},
+            "units": {r: unit_of(r) for r in self.reactions},
+            "rows": self.rows,
+            "t_first": self.t_first,
+            "t_last": self.t_last,
+            "settings": {
+                "reactions": list(self.reactions),
+                "wohler_exponents": list(s.wohler_exponents),
+                "reference_cycles": s.reference_cycles,
+                "reference_distance": s.reference_distance,
+                "bins": s.bins,
+                "from": s.start,
+            },
+            "reference_cycles_used": self.reference_cycles,
+            "distance_m": self.distance,
+            "half_cycles": "counted as 0.5 (ASTM E1049-85, rainflow package)",
+        }
+
+    def spectra_columns(self) -> dict[str, Any]:
+        """``spectra.csv``: ``reaction, range_low, range_high, cycles``, ``bins`` rows per
+        reaction."""
+        parts = [self.spectra[r].histogram.spectrum() for r in self.reactions]
+        return {
+            "reaction": [r for r, p in zip(self.reactions, parts) for _ in range(p[0].size)],
+            "range_low": _cat(p[0] for p in parts),
+            "range_high": _cat(p[1] for p in parts),
+            "cycles": _cat(p[2] for p in parts),
+        }
+
+    def exceedance_columns(self) -> dict[str, Any]:
+        """Cumulative exceedance per reaction: ``reaction, range_low, exceedance``."""
+        parts = [self.spectra[r].histogram.spectrum() for r in self.reactions]
+        return {
+            "reaction": [r for r, p in zip(self.reactions, parts) for _ in range(p[0].size)],
+            "range_low": _cat(p[0] for p in parts),
+            "exceedance": _cat(exceedance(p[0], p[2]) for p in parts),
+        }
+
+    def range_mean_columns(self) -> dict[str, Any]:
+        """``range_mean.csv``: the range-mean (Markov) matrix as a long table of its
+        non-empty cells, ``reaction, range_low, range_high, mean_low, mean_high, cycles``."""
+        parts = [self.spectra[r].histogram.range_mean() for r in self.reactions]
+        out: dict[str, Any] = {"reaction": [r for r, p in zip(self.reactions, parts) for _ in range(p["cycles"].size)]}
+        for key in ("range_low", "range_high", "mean_low", "mean_high", "cycles"):
+            out[key] = _cat(p[key] for p in parts)
+        return out
+
+    def psd_columns(self) -> dict[str, Any]:
+        """``psd.csv``: ``reaction, frequency, psd`` [-, Hz, unit^2/Hz] (Welch)."""
+        parts = [self.psd[r] for r in self.reactions]
+        return {
+            "reaction": [r for r, p in zip(self.reactions, parts) for _ in range(p[0].size)],
+            "frequency": _cat(p[0] for p in parts),
+            "psd": _cat(p[1] for p in parts),
+        }
+
+
+def _cat(arrays: Iterable[np.ndarray]) -> np.ndarray:
+    arrays = list(arrays)
+    return np.concatenate(arrays) if arrays else np.zeros(0)
+
+
+class LoadSpectra:
+    """The spectra of ``reactions`` under ``spec``, fed rows in blocks (:meth:`feed`),
+    ended by :meth:`finish`.
+
+    Parameters
+    ----------
+    spec : SpectraSpec
+        The ``spectra`` settings (its ``reactions`` are resolved by the caller:
+        :meth:`SpectraSpec.reactions_for`).
+    reactions : sequence of str
+        The reactions to count, in order.
+    nperseg : int
+        Samples per Welch segment.
+    """
+
+    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG) -> None:
+        self.spec = spec
+        self.reactions = tuple(reactions)
+        self.nperseg = int(nperseg)
+        self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins) for r in self.reactions}
+        self.welch: dict[str, WelchStream] | None = None
+        self._head: dict[str, list[np.ndarray]] = {r: [] for r in self.reactions}
+        self._t0: float | None = None
+        self.rows = 0
+        self.t_first = math.nan
+        self.t_last = math.nan
+        self.t_seen = math.nan
+        """The last time of any row fed, counted or not [s]."""
+
+    def feed(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Count a block of rows: ``columns`` holds ``t`` [s] and the source columns."""
+        t = np.asarray(columns["t"], dtype=float)
+        if t.size == 0:
+            return
+        self.t_seen = float(t[-1])
+        keep = t >= self.spec.start
+        if not np.any(keep):
+            return
+        cut = slice(int(np.argmax(keep)), None) if not keep.all() else slice(None)
+        t = t[cut]
+        if self.rows == 0:
+            self.t_first = float(t[0])
+        self.rows += t.size
+        self.t_last = float(t[-1])
+        values = {r: reaction_values(r, columns)[cut] for r in self.reactions}
+        for r, v in values.items():
+            self.spectra[r].feed(v)
+        self._psd(t, values)
+
+    def _psd(self, t: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        if self.welch is None:
+            if self._t0 is None:
+                self._t0 = float(t[0])
+            for r, v in values.items():
+                self._head[r].append(v)
+            later = t[t > self._t0]
+            if later.size == 0:
+                return
+            fs = 1.0 / (float(later[0]) - self._t0)
+            self.welch = {r: WelchStream(fs, self.nperseg) for r in self.reactions}
+            values = {r: np.concatenate(self._head[r]) for r in self.reactions}
+            self._head = {}
+        for r, v in values.items():
+            self.welch[r].feed(v)
+
+    def finish(self, distance: float | None = None) -> SpectraResult:
+        """End the series and compute the results.
+
+        Parameters
+        ----------
+        distance : float, optional
+            Distance travelled over the counted rows [m] (:class:`Travelled`); needed
+            with ``reference_distance``.
+
+        Raises
+        ------
+        SpectraError
+            If no row is at or after ``from``, or the reference distance meets no
+            distance travelled.
+        """
+        spec = self.spec
+        if self.rows == 0:
+            end = "no rows" if math.isnan(self.t_seen) else f"t_end = {self.t_seen:g} s"
+            raise SpectraError(f"spectra.from: expected a start time before the end of the run ({end}), "
+                               f"got {spec.start!r}")
+        if spec.reference_distance is not None:
+            if distance is None or not distance > 0.0:
+                raise SpectraError("spectra.reference_distance: expected a run that travels some distance "
+                                   f"from t = {spec.start:g} s on, got {distance!r} m")
+            n_ref = distance / spec.reference_distance
+        else:
+            n_ref = float(spec.reference_cycles)
+        for s in self.spectra.values():
+            s.finish()
+        psd = {r: w.result() for r, w in self.welch.items()} if self.welch else {
+            r: (np.zeros(0), np.zeros(0)) for r in self.reactions}
+        return SpectraResult(spec, self.reactions, self.spectra, psd, self.rows, self.t_first, self.t_last,
+                             n_ref, distance)
+
+
+def csv_text(columns: Mapping[str, Any]) -> str:
+    """A table with a text column (``reaction``) as CSV text: a header, then one line per
+    row, floats in the shortest form that reads back as the same double."""
+    names = list(columns)
+    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
+    lines = [",".join(names)]
+    for row in zip(*cols):
+        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,123 @@
+"""Power spectral densities: Welch's method (:func:`scipy.signal.welch`) streamed in
+blocks, and the realised road's displacement PSD in spatial frequency against its ISO 8608
+class.
+
+:class:`WelchStream` gives the same estimate as ``scipy.signal.welch`` of the whole series
+(Hann window, half-overlapping segments of ``nperseg`` samples, each segment's mean
+removed, one-sided density): it keeps at most one segment and a block, hands each run of
+complete segments to ``welch`` and averages the segments' periodograms. Only the rounding
+of that average differs from one call on the whole series.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import signal
+
+from ..problem.specs import ISO8608_GD0, ISO8608_N0
+
+NPERSEG = 1024
+"""Samples per Welch segment (a series shorter than that is one segment of its length)."""
+ISO8608_WAVINESS = 2.0
+"""w of ISO 8608's Gd(n) = Gd(n0) (n / n0)^-w, the exponent the ISO 8608 roads are drawn
+with (:data:`gaussopt.problem.specs.ISO8608_GD0` gives Gd(n0) per class)."""
+ISO8608_CLASS_FACTOR = 2.0
+"""A class spans Gd(n0) / 2 ... 2 Gd(n0) of its geometric mean (the classes' means are a
+factor 4 apart)."""
+
+
+class WelchStream:
+    """Welch's PSD of a series fed in blocks.
+
+    Parameters
+    ----------
+    fs : float
+        Sampling frequency [Hz] (or [cycles/m] for a profile along distance).
+    nperseg : int
+        Samples per segment; the segments overlap by half.
+    """
+
+    def __init__(self, fs: float, nperseg: int = NPERSEG) -> None:
+        if not fs > 0.0:
+            raise ValueError(f"sampling frequency: expected a positive number, got {fs!r}")
+        self.fs = float(fs)
+        self.nperseg = int(nperseg)
+        self.step = self.nperseg - self.nperseg // 2
+        self._buffer = np.zeros(0)
+        self._sum: np.ndarray | None = None
+        self.segments = 0
+        self.frequency: np.ndarray | None = None
+
+    def feed(self, values: np.ndarray) -> None:
+        buf = np.concatenate((self._buffer, np.asarray(values, dtype=float).ravel()))
+        if buf.size >= self.nperseg:
+            k = (buf.size - self.nperseg) // self.step + 1
+            used = (k - 1) * self.step + self.nperseg
+            f, p = signal.welch(buf[:used], fs=self.fs, nperseg=self.nperseg)
+            self.frequency = f
+            self._sum = p * k if self._sum is None else self._sum + p * k
+            self.segments += k
+            buf = buf[k * self.step:]
+        self._buffer = buf.copy()
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """(frequency, psd) [Hz, unit^2/Hz]; empty for a series of fewer than two samples."""
+        if self.segments:
+            return self.frequency, self._sum / self.segments
+        if self._buffer.size < 2:
+            return np.zeros(0), np.zeros(0)
+        return signal.welch(self._buffer, fs=self.fs, nperseg=self._buffer.size)
+
+
+def iso8608_psd(road_class: str, n: np.ndarray) -> np.ndarray:
+    """Gd(n) = Gd(n0) (n / n0)^-w [m^3] of an ISO 8608 class, the class's geometric mean,
+    at spatial frequencies n [cycles/m] (n > 0)."""
+    return ISO8608_GD0[road_class] * (np.asarray(n, dtype=float) / ISO8608_N0) ** -ISO8608_WAVINESS
+
+
+def iso8608_band(road_class: str, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The class's band (lower, upper) [m^3] at n [cycles/m]: its Gd(n) divided and
+    multiplied by :data:`ISO8608_CLASS_FACTOR`."""
+    mean = iso8608_psd(road_class, n)
+    return mean / ISO8608_CLASS_FACTOR, mean * ISO8608_CLASS_FACTOR
+
+
+class RoadProfile:
+    """The realised road h(s) under the robot, sampled every ``step`` metres of distance
+    travelled and fed to a :class:`WelchStream` in spatial frequency (fs = 1 / step).
+
+    Rows come as blocks of (s, h) along the run; s is the distance along the road [m].
+    Stretches where s does not increase beyond its largest value so far (standing still,
+    reversing) add nothing: the profile is the road met for the first time. Between rows h
+    is interpolated linearly."""
+
+    def __init__(self, step: float, nperseg: int = 256) -> None:
+        if not step > 0.0:
+            raise ValueError(f"road step: expected a positive number, got {step!r}")
+        self.step = float(step)
+        self.welch = WelchStream(1.0 / self.step, nperseg)
+        self._last: tuple[float, float] | None = None
+        self._next = 0
+        self._s0 = 0.0
+
+    def feed(self, s: np.ndarray, h: np.ndarray) -> None:
+        s, h = np.asarray(s, dtype=float), np.asarray(h, dtype=float)
+        if s.size == 0:
+            return
+        if self._last is None:
+            self._s0 = float(s[0])
+            self._last = (float(s[0]) - 1.0, float(h[0]))
+        s = np.concatenate(([self._last[0]], s))
+        h = np.concatenate(([self._last[1]], h))
+        ahead = s > np.maximum.accumulate(np.concatenate(([-np.inf], s[:-1])))
+        s, h = s[ahead], h[ahead]
+        top = int(np.floor((s[-1] - self._s0) / self.step))
+        if top >= self._next:
+            grid = self._s0 + self.step * np.arange(self._next, top + 1)
+            self.welch.feed(np.interp(grid, s, h))
+            self._next = top + 1
+        self._last = (float(s[-1]), float(h[-1]))
+
+    def result(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, psd): spatial frequency [cycles/m] and the displacement PSD [m^3]."""
+        return self.welch.result()

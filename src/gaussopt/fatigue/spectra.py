@@ -1,0 +1,237 @@
+"""Range spectra, range-mean matrices, exceedance and damage-equivalent loads of counted
+cycles, accumulated block by block in bounded memory.
+
+Binning with doubling edges
+---------------------------
+A spectrum needs the largest range, which a stream knows only at its end. The cycles are
+therefore binned with one bin width w for both the range and the mean, a power of two
+[the signal's unit]: a cycle goes to range bin floor(S / w) and mean bin floor(mean / w)
+(exact, w being a power of two). The range bins are 0 ... bins - 1 (so every range is
+below bins w); the mean bins are any ``bins`` consecutive integers. When a block brings a
+cycle outside, w doubles and the bins merge in pairs (bin k goes to floor(k / 2)), which
+is exactly the binning the doubled width gives from the start. The counts are kept as
+integer half cycles, so merging and summing is exact. The first width is the smallest
+power of two that holds the first cycles of non-zero range; so the final width is at most
+twice the smallest that holds all ranges, unless the first cycles' means are far apart
+compared with the ranges that come later (then the mean axis set it).
+
+Damage-equivalent loads
+-----------------------
+DEL = (sum n_i S_i^M / N_ref)^(1/M) is computed from the unbinned ranges: each range is
+split into S = m 2^e (m in [0.5, 1)) and n m^M is summed per binade e; at the end the
+binades are combined relative to the largest, sum_e G_e 2^((e - e_max) M), and DEL =
+2^e_max (that / N_ref)^(1/M). So a signal scaled by a power of two gives its DEL scaled by
+exactly that, and no range overflows however large M.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .counting import Cycles, RainflowCounter
+
+
+class RangeMeanHistogram:
+    """Cycles binned by range and mean with one doubling width (see the module
+    docstring): ``cells`` maps (range bin, mean bin) to a count of half cycles."""
+
+    def __init__(self, bins: int) -> None:
+        if bins < 1:
+            raise ValueError(f"bins: expected at least 1, got {bins}")
+        self.bins = int(bins)
+        self.width: float | None = None
+        """w [the signal's unit], a power of two; None while every cycle has range 0."""
+        self.cells: dict[tuple[int, int], int] = {}
+        self._flat: dict[float, int] = {}
+        """Half cycles of range 0 by their mean, before a width is known."""
+
+    def add(self, cycles: Cycles) -> None:
+        if len(cycles) == 0:
+            return
+        halves = np.rint(cycles.count * 2.0).astype(np.int64)
+        if self.width is None:
+            if not np.any(cycles.range > 0.0):
+                for m, h in zip(cycles.mean.tolist(), halves.tolist()):
+                    self._flat[m] = self._flat.get(m, 0) + h
+                return
+            self._start(cycles)
+        self._fit(cycles)
+        ri = np.floor(cycles.range / self.width).astype(np.int64)
+        mi = np.floor(cycles.mean / self.width).astype(np.int64)
+        self._put(ri, mi, halves)
+
+    def _start(self, cycles: Cycles) -> None:
+        span = max(float(np.max(cycles.range)), float(np.max(cycles.mean) - np.min(cycles.mean)))
+        self.width = math.ldexp(1.0, math.frexp(span / self.bins)[1] - 1)
+        flat, self._flat = self._flat, {}
+        if flat:
+            means = np.array(list(flat), dtype=float)
+            self._fit(Cycles(np.zeros(means.size), means, np.ones(means.size)))
+            self._put(np.zeros(means.size, dtype=np.int64), np.floor(means / self.width).astype(np.int64),
+                      np.array(list(flat.values()), dtype=np.int64))
+
+    def _fit(self, cycles: Cycles) -> None:
+        """Double the width until the cells and the new cycles fit the bins."""
+        r_max = float(np.max(cycles.range))
+        m_lo, m_hi = float(np.min(cycles.mean)), float(np.max(cycles.mean))
+        if self.cells:
+            m_lo_k = min(k for _, k in self.cells)
+            m_hi_k = max(k for _, k in self.cells)
+        while True:
+            w = self.width
+            lo, hi = math.floor(m_lo / w), math.floor(m_hi / w)
+            if self.cells:
+                lo, hi = min(lo, m_lo_k), max(hi, m_hi_k)
+            if math.floor(r_max / w) < self.bins and hi - lo < self.bins:
+                return
+            self.width = 2.0 * w
+            merged: dict[tuple[int, int], int] = {}
+            for (r, m), h in self.cells.items():
+                key = (r >> 1, m >> 1)
+                merged[key] = merged.get(key, 0) + h
+            self.cells = merged
+            if merged:
+                m_lo_k, m_hi_k = m_lo_k >> 1, m_hi_k >> 1
+
+    def _put(self, ri: np.ndarray, mi: np.ndarray, halves: np.ndarray) -> None:
+        keys, inverse = np.unique(np.stack([ri, mi], axis=1), axis=0, return_inverse=True)
+        sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.shape[0])
+        for (r, m), h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
+            self.cells[(r, m)] = self.cells.get((r, m), 0) + h
+
+    def _final(self) -> tuple[float, dict[tuple[int, int], int]]:
+        if self.width is not None:
+            return self.width, self.cells
+        if not self._flat:
+            return 1.0, {}
+        means = np.array(list(self._flat), dtype=float)
+        span = max(float(np.max(np.abs(means))), 1e-300)
+        w = math.ldexp(1.0, math.frexp(span)[1])
+        cells: dict[tuple[int, int], int] = {}
+        for m, h in self._flat.items():
+            key = (0, math.floor(m / w))
+            cells[key] = cells.get(key, 0) + h
+        return w, cells
+
+    def spectrum(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(range_low, range_high, cycles), each ``(bins,)``: the range spectrum."""
+        w, cells = self._final()
+        k = np.arange(self.bins)
+        counts = np.zeros(self.bins, dtype=np.int64)
+        for (r, _), h in cells.items():
+            counts[r] += h
+        return k * w, (k + 1) * w, counts / 2.0
+
+    def range_mean(self) -> dict[str, np.ndarray]:
+        """The range-mean matrix as a long table over the occupied cells, sorted by range
+        then mean: ``range_low, range_high, mean_low, mean_high, cycles``."""
+        w, cells = self._final()
+        keys = sorted(cells)
+        r = np.array([k[0] for k in keys], dtype=float)
+        m = np.array([k[1] for k in keys], dtype=float)
+        c = np.array([cells[k] for k in keys], dtype=float) / 2.0
+        return {"range_low": r * w, "range_high": (r + 1) * w, "mean_low": m * w, "mean_high": (m + 1) * w,
+                "cycles": c}
+
+
+def exceedance(range_low: np.ndarray, cycles: np.ndarray) -> np.ndarray:
+    """Cumulative exceedance: the cycles of range at least ``range_low[k]`` (the counts of
+    bin k and above), ``(bins,)``."""
+    return np.cumsum(np.asarray(cycles, dtype=float)[::-1])[::-1]
+
+
+class DamageSum:
+    """sum n_i S_i^M of counted cycles for one Wöhler exponent M, by binade (see the
+    module docstring)."""
+
+    def __init__(self, exponent: float) -> None:
+        if not exponent > 0.0:
+            raise ValueError(f"Wöhler exponent: expected a positive number, got {exponent!r}")
+        self.exponent = float(exponent)
+        self.by_binade: dict[int, float] = {}
+
+    def add(self, cycles: Cycles) -> None:
+        keep = cycles.range > 0.0
+        if not np.any(keep):
+            return
+        m, e = np.frexp(cycles.range[keep])
+        terms = cycles.count[keep] * m ** self.exponent
+        keys, inverse = np.unique(e, return_inverse=True)
+        sums = np.bincount(inverse.ravel(), weights=terms, minlength=keys.size)
+        for k, s in zip(keys.tolist(), sums.tolist()):
+            self.by_binade[k] = self.by_binade.get(k, 0.0) + s
+
+    def scaled(self) -> tuple[float, int]:
+        """(D, e_max) with sum n_i S_i^M = D 2^(e_max M); (0, 0) without cycles."""
+        if not self.by_binade:
+            return 0.0, 0
+        top = max(self.by_binade)
+        keys = sorted(self.by_binade)
+        total = 0.0
+        for k in keys:
+            total += self.by_binade[k] * 2.0 ** ((k - top) * self.exponent)
+        return total, top
+
+    def total(self) -> float:
+        """sum n_i S_i^M [unit^M] (inf where it overflows)."""
+        d, top = self.scaled()
+        with np.errstate(over="ignore"):
+            return float(d * np.exp2(np.float64(top) * self.exponent)) if d else 0.0
+
+    def equivalent(self, reference_cycles: float) -> float:
+        """DEL = (sum n_i S_i^M / N_ref)^(1/M) [the signal's unit]."""
+        if not reference_cycles > 0.0:
+            raise ValueError(f"reference cycles: expected a positive number, got {reference_cycles!r}")
+        d, top = self.scaled()
+        if d == 0.0:
+            return 0.0
+        return math.ldexp((d / reference_cycles) ** (1.0 / self.exponent), top)
+
+
+def exponent_key(exponent: float) -> str:
+    """The exponent as a key: ``"3"`` for 3.0, ``"3.5"`` for 3.5."""
+    x = float(exponent)
+    return str(int(x)) if x.is_integer() else repr(x)
+
+
+@dataclass
+class ReactionSpectrum:
+    """Everything counted for one reaction: the counter, the binned cycles and the damage
+    sums. :meth:`feed` takes the samples in blocks, :meth:`finish` ends the series."""
+
+    name: str
+    exponents: Sequence[float]
+    bins: int
+
+    def __post_init__(self) -> None:
+        self.counter = RainflowCounter()
+        self.histogram = RangeMeanHistogram(self.bins)
+        self.damage = [DamageSum(m) for m in self.exponents]
+        self.cycles = 0.0
+        """Counted cycles so far (half cycles as 0.5)."""
+        self.samples = 0
+        self._done = False
+
+    def _add(self, cycles: Cycles) -> None:
+        self.histogram.add(cycles)
+        for d in self.damage:
+            d.add(cycles)
+        self.cycles += float(np.sum(cycles.count))
+
+    def feed(self, values: np.ndarray) -> None:
+        values = np.asarray(values, dtype=float)
+        self.samples += values.size
+        self._add(self.counter.feed(values))
+
+    def finish(self) -> None:
+        if not self._done:
+            self._add(self.counter.finish())
+            self._done = True
+
+    def equivalent_loads(self, reference_cycles: float) -> dict[str, float]:
+        """DEL per exponent key (:func:`exponent_key`) [the reaction's unit]."""
+        return {exponent_key(d.exponent): d.equivalent(reference_cycles) for d in self.damage}
