@@ -14,7 +14,7 @@ import sys
 
 import gaussopt
 
-from . import completion, folders, identify, optimize, schema, simulate, track, validate
+from . import completion, folders, identify, optimize, schema, simulate, spectra, track, validate
 from .common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -79,6 +79,7 @@ def parser() -> argparse.ArgumentParser:
     folders.add_parsers(sub)
     track.add_parser(sub)
     identify.add_parser(sub)
+    spectra.add_parser(sub)
     schema.add_parser(sub)
     completion.add_parser(sub, ap)
     return ap

@@ -17,12 +17,12 @@ from .loads import (
     LoadSpectra, SpectraError, SpectraResult, Travelled, csv_text, missing_columns, reaction_values,
     source_columns, unit_of,
 )
-from .psd import ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd
+from .psd import ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd, road_psd_columns
 from .spectra import DamageSum, RangeMeanHistogram, ReactionSpectrum, exceedance, exponent_key
 
 __all__ = [
     "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "RainflowCounter", "RangeMeanHistogram",
     "ReactionSpectrum", "ReversalStream", "RoadProfile", "SpectraError", "SpectraResult", "Travelled",
     "WelchStream", "count_cycles", "csv_text", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
-    "missing_columns", "reaction_values", "source_columns", "unit_of",
+    "missing_columns", "reaction_values", "road_psd_columns", "source_columns", "unit_of",
 ]

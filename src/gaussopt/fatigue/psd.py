@@ -121,3 +121,17 @@ class RoadProfile:
     def result(self) -> tuple[np.ndarray, np.ndarray]:
         """(n, psd): spatial frequency [cycles/m] and the displacement PSD [m^3]."""
         return self.welch.result()
+
+
+def road_psd_columns(n: np.ndarray, psd: np.ndarray, road_class: str | None = None) -> dict[str, np.ndarray]:
+    """``road_psd.csv``: ``spatial_frequency`` [cycles/m], ``psd`` [m^3] and, for an ISO
+    8608 class, ``class_low``, ``class_mean``, ``class_high`` [m^3] at the same n (NaN at
+    n = 0)."""
+    n, psd = np.asarray(n, dtype=float), np.asarray(psd, dtype=float)
+    out = {"spatial_frequency": n, "psd": psd}
+    if road_class is not None:
+        with np.errstate(divide="ignore"):
+            pos = np.where(n > 0.0, n, np.nan)
+            lo, hi = iso8608_band(road_class, pos)
+            out.update(class_low=lo, class_mean=iso8608_psd(road_class, pos), class_high=hi)
+    return out

@@ -1,0 +1,265 @@
+"""``gaussopt spectra FOLDER``: load spectra of the reactions of any folder that holds
+``reactions.csv`` or ``reactions.parquet`` (rainflow counts, damage-equivalent loads,
+range-mean matrix, PSDs, figures), read in blocks so that a long run is never held whole.
+
+The settings are those of the folder's problem (its ``spectra`` section, from the
+``summary.json`` gaussopt wrote) when it has one, else the section's defaults; each flag
+overrides its key and is checked as the key is. It writes ``spectra.csv``,
+``range_mean.csv``, ``psd.csv``, ``road_psd.csv`` (a run on a road), ``spectra.json``
+(``{"spectra": {"del": {REACTION: {"3": ...}}, ...}}``) and the figures into ``--out``,
+else into FOLDER; it rewrites no file that gaussopt did not write.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .common import EXIT_FAILURE, EXIT_OK, BadInput
+
+BLOCK_ROWS = 65536
+"""Rows per block read from a table."""
+SPECTRA_FILES = ("spectra.csv", "range_mean.csv", "psd.csv", "road_psd.csv", "spectra.json",
+                 "spectra_exceedance.png", "spectra_psd.png", "road_psd.png")
+"""The files the command writes (the figures' names as :mod:`gaussopt.output.spectra_figures`)."""
+WHERE = "gaussopt spectra"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "spectra", help="load spectra of a folder's reactions: rainflow counts, DELs, PSDs",
+        description="Rainflow-count (ASTM E1049-85) the reactions of a folder that holds reactions.csv or "
+                    "reactions.parquet and write their range spectra (spectra.csv), range-mean matrices "
+                    "(range_mean.csv), damage-equivalent loads (spectra.json), Welch PSDs (psd.csv) and "
+                    "figures. The settings are the folder's spectra section, each flag overriding its key.")
+    p.add_argument("folder", metavar="FOLDER", help="a folder with reactions.csv or reactions.parquet")
+    p.add_argument("--reactions", default=None,
+                   help="comma-separated reactions (reactions.csv columns, R12 = hypot(R12_x, R12_y)); "
+                        "default: R12,M12,F_lat,N1,N2 and F_susp on a road, N_casters")
+    p.add_argument("--wohler-exponents", default=None, help="comma-separated Wöhler exponents (default: 3,5,10)")
+    p.add_argument("--reference-cycles", type=float, default=None, help="N_ref of the DELs (default: 1e6)")
+    p.add_argument("--reference-distance", type=float, default=None,
+                   help="instead of --reference-cycles: N_ref = distance travelled / D [m]")
+    p.add_argument("--bins", type=int, default=None, help="range bins (default: 64)")
+    p.add_argument("--from", dest="start", type=float, default=None,
+                   help="start time [s]: rows before it are left out (default: 0)")
+    p.add_argument("--out", default=None, help="output folder (default: FOLDER)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.set_defaults(handler=run)
+
+
+def _list(text: str) -> list[Any]:
+    items = [t.strip() for t in text.split(",")]
+    return [] if items == [""] else items
+
+
+def _numbers(text: str, flag: str) -> list[float]:
+    out = []
+    for item in _list(text):
+        try:
+            out.append(float(item))
+        except ValueError:
+            raise BadInput(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    return out
+
+
+def settings(args, base) -> Any:
+    """The :class:`gaussopt.problem.specs.SpectraSpec` of the command: ``base`` (the
+    folder's section, or None: the defaults) with each given flag checked as its key."""
+    from dataclasses import replace
+
+    from ..problem.sections.spectra import SPECTRA
+    from ..problem.specs import SpectraSpec
+
+    spec = base if base is not None else SpectraSpec()
+    f = SPECTRA.fields
+    if args.reactions is not None:
+        spec = replace(spec, reactions=f["reactions"].parse(_list(args.reactions), WHERE, "--reactions"))
+    if args.wohler_exponents is not None:
+        values = _numbers(args.wohler_exponents, "--wohler-exponents")
+        spec = replace(spec, wohler_exponents=f["wohler_exponents"].parse(values, WHERE, "--wohler-exponents"))
+    if args.reference_cycles is not None and args.reference_distance is not None:
+        raise BadInput("--reference-distance: expected either --reference-cycles or --reference-distance, not both")
+    if args.reference_cycles is not None:
+        n = f["reference_cycles"].parse(args.reference_cycles, WHERE, "--reference-cycles")
+        spec = replace(spec, reference_cycles=n, reference_distance=None)
+    if args.reference_distance is not None:
+        d = f["reference_distance"].parse(args.reference_distance, WHERE, "--reference-distance")
+        spec = replace(spec, reference_cycles=None, reference_distance=d)
+    if args.bins is not None:
+        spec = replace(spec, bins=f["bins"].parse(args.bins, WHERE, "--bins"))
+    if args.start is not None:
+        spec = replace(spec, start=f["from"].parse(args.start, WHERE, "--from"))
+    return spec
+
+
+def folder_problem(folder: Path) -> Any:
+    """The problem of a folder gaussopt wrote (from its ``summary.json``), or None."""
+    from ..problem import ProblemError, parse_problem
+
+    try:
+        summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
+        return parse_problem(summary["problem"], str(summary.get("source") or folder / "summary.json"))
+    except (OSError, ValueError, KeyError, TypeError, ProblemError):
+        return None
+
+
+def table_columns(path: Path) -> list[str]:
+    """The column names of a table file (CSV header or Parquet schema)."""
+    from ..output.files import import_writers
+
+    if path.suffix.lower() == ".parquet":
+        import_writers("parquet")
+        import pyarrow.parquet as pq
+
+        return list(pq.read_schema(path).names)
+    with open(path, "rb") as fh:
+        return [n.strip() for n in fh.readline().decode("utf-8", errors="replace").rstrip("\r\n").split(",")]
+
+
+def table_blocks(path: Path, columns: Sequence[str], rows: int = BLOCK_ROWS) -> Iterator[dict[str, np.ndarray]]:
+    """The named columns of a table file in blocks of about ``rows`` rows, as float64."""
+    from ..output.files import import_writers
+
+    import_writers("parquet" if path.suffix.lower() == ".parquet" else "csv")
+    import pyarrow as pa
+
+    if path.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        batches = pq.ParquetFile(path).iter_batches(batch_size=rows, columns=list(columns))
+    else:
+        import pyarrow.csv as pcsv
+
+        batches = pcsv.open_csv(
+            path, read_options=pcsv.ReadOptions(block_size=max(rows * 24 * len(columns), 1 << 20)),
+            convert_options=pcsv.ConvertOptions(include_columns=list(columns),
+                                                column_types={c: pa.float64() for c in columns}))
+    try:
+        for batch in batches:
+            yield {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float, copy=False) for c in columns}
+    except pa.ArrowInvalid as err:
+        raise BadInput(f"{path}: {' '.join(str(err).split())}") from None
+
+
+def _road_step(road) -> float:
+    from ..problem.specs import BumpsSpec, Iso8608Spec
+
+    prof = road.profile
+    if isinstance(prof, Iso8608Spec):
+        return prof.step
+    if isinstance(prof, BumpsSpec):
+        return prof.width / 10.0
+    return float(np.min(np.diff(np.asarray(prof.s, dtype=float))))
+
+
+def _trajectory(folder: Path, spec, road) -> tuple[float | None, dict[str, np.ndarray] | None, str | None]:
+    """(distance travelled from ``from`` on, road PSD columns, road class) from the
+    folder's trajectory table, read in blocks."""
+    from ..fatigue import RoadProfile, Travelled, road_psd_columns
+    from ..output.files import table_path
+    from ..problem.specs import Iso8608Spec
+
+    path = table_path(folder, "trajectory")
+    want_distance = spec.reference_distance is not None
+    if path is None or (not want_distance and road is None):
+        if want_distance:
+            raise BadInput(f"{folder}: --reference-distance needs trajectory.csv (t, V), and there is none")
+        return None, None, None
+    have = table_columns(path)
+    cols = [c for c in ("t", "V", "s", "h") if c in have]
+    travelled = Travelled(spec.start) if want_distance and {"t", "V"} <= set(cols) else None
+    profile = RoadProfile(_road_step(road)) if road is not None and {"s", "h"} <= set(cols) else None
+    if want_distance and travelled is None:
+        raise BadInput(f"{path}: missing columns t, V (needed by --reference-distance)")
+    for block in table_blocks(path, cols):
+        if travelled is not None:
+            travelled.feed(block["t"], block["V"])
+        if profile is not None:
+            profile.feed(block["s"], block["h"])
+    klass = road.profile.road_class if road is not None and isinstance(road.profile, Iso8608Spec) else None
+    road_cols = road_psd_columns(*profile.result(), klass) if profile is not None else None
+    return (travelled.distance if travelled else None), road_cols, klass
+
+
+def _check_targets(folder: Path, out: Path) -> None:
+    """Refuse to rewrite a file of the command's that gaussopt did not write: in a folder
+    without ``spectra.json`` or ``summary.json``, an existing file of that name."""
+    if (out / "spectra.json").is_file() or (out / "summary.json").is_file():
+        return
+    for name in SPECTRA_FILES:
+        if (out / name).exists():
+            raise BadInput(f"{out / name}: exists and was not written by gaussopt (choose another --out)")
+
+
+def compute(folder: Path, spec, reactions: Sequence[str], table: Path):
+    """Count the reactions of ``table`` in blocks; the :class:`gaussopt.fatigue.SpectraResult`."""
+    from ..fatigue import LoadSpectra, source_columns
+
+    acc = LoadSpectra(spec, reactions)
+    for block in table_blocks(table, ("t",) + source_columns(reactions)):
+        acc.feed(block)
+    return acc
+
+
+def write_outputs(out: Path, result, road_cols, klass) -> list[Path]:
+    """The tables, ``spectra.json`` and the figures, each written atomically."""
+    from ..fatigue import csv_text
+    from ..output.files import atomic_write, write_csv, write_json
+    from ..output.spectra_figures import write_spectra_figures
+
+    paths = []
+    for name, cols in (("spectra.csv", result.spectra_columns()), ("range_mean.csv", result.range_mean_columns()),
+                       ("psd.csv", result.psd_columns())):
+        text = csv_text(cols)
+        paths.append(atomic_write(out / name, lambda fh, text=text: fh.write(text)))
+    if road_cols is not None:
+        paths.append(write_csv(out / "road_psd.csv", road_cols))
+    paths.append(write_json(out / "spectra.json", {"spectra": result.summary()}))
+    paths += write_spectra_figures(out, result.exceedance_columns(), result.psd_columns(),
+                                   result.summary()["units"], road_cols, klass)
+    return paths
+
+
+def run(args) -> int:
+    from ..fatigue import SpectraError, missing_columns
+    from ..output.files import prepare_output_dir, table_path
+
+    t0 = time.perf_counter()
+    folder = Path(args.folder)
+    if not folder.is_dir():
+        raise BadInput(f"{folder}: expected a folder, got {'a file' if folder.exists() else 'no such folder'}")
+    table = table_path(folder, "reactions")
+    if table is None:
+        raise BadInput(f"{folder}: no reactions.csv or reactions.parquet")
+    problem = folder_problem(folder)
+    spec = settings(args, problem.spectra if problem is not None else None)
+    have = table_columns(table)
+    road = problem.disturbances.road if problem is not None and problem.disturbances is not None else None
+    reactions = spec.reactions_for(road is not None or "F_susp" in have, have)
+    lack = missing_columns(reactions, have)
+    if lack:
+        raise BadInput(f"{table}: missing columns {', '.join(lack)} (for the reactions {', '.join(reactions)})")
+    out = Path(args.out) if args.out is not None else folder
+    prepare_output_dir(out)
+    _check_targets(folder, out)
+    try:
+        acc = compute(folder, spec, reactions, table)
+        distance, road_cols, klass = _trajectory(folder, spec, road)
+        result = acc.finish(distance)
+    except SpectraError as exc:
+        raise BadInput(str(exc).replace("spectra.from", "--from" if args.start is not None else "spectra.from")) from None
+    except (MemoryError, RuntimeError, FloatingPointError) as exc:
+        print(f"gaussopt: spectra of {folder}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    write_outputs(out, result, road_cols, klass)
+    if not args.quiet:
+        print(f"spectra: {result.rows} rows of {table.name} from t = {result.t_first:g} s, "
+              f"{', '.join(reactions)} -> {out} ({time.perf_counter() - t0:.2f} s)")
+    return EXIT_OK
