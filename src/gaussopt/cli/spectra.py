@@ -25,6 +25,9 @@ from .common import EXIT_FAILURE, EXIT_OK, BadInput
 
 BLOCK_ROWS = 65536
 """Rows per block read from a table."""
+CSV_BLOCK_BYTES = 1 << 20
+"""Bytes of CSV text parsed per block (larger blocks raised the peak memory several times
+their size, through the allocator)."""
 SPECTRA_FILES = ("spectra.csv", "range_mean.csv", "psd.csv", "road_psd.csv", "spectra.json",
                  "spectra_exceedance.png", "spectra_psd.png", "road_psd.png")
 """The files the command writes (the figures' names as :mod:`gaussopt.output.spectra_figures`)."""
@@ -124,7 +127,8 @@ def table_columns(path: Path) -> list[str]:
 
 
 def table_blocks(path: Path, columns: Sequence[str], rows: int = BLOCK_ROWS) -> Iterator[dict[str, np.ndarray]]:
-    """The named columns of a table file in blocks of about ``rows`` rows, as float64."""
+    """The named columns of a table file in blocks (``rows`` rows of a Parquet file, a
+:data:`CSV_BLOCK_BYTES` of CSV text), as float64."""
     from ..output.files import import_writers
 
     import_writers("parquet" if path.suffix.lower() == ".parquet" else "csv")
@@ -133,12 +137,14 @@ def table_blocks(path: Path, columns: Sequence[str], rows: int = BLOCK_ROWS) -> 
     if path.suffix.lower() == ".parquet":
         import pyarrow.parquet as pq
 
-        batches = pq.ParquetFile(path).iter_batches(batch_size=rows, columns=list(columns))
+        # one row group at a time, on this thread: pre-buffering and threads read ahead
+        batches = pq.ParquetFile(path, pre_buffer=False).iter_batches(batch_size=rows, columns=list(columns),
+                                                                      use_threads=False)
     else:
         import pyarrow.csv as pcsv
 
         batches = pcsv.open_csv(
-            path, read_options=pcsv.ReadOptions(block_size=max(rows * 24 * len(columns), 1 << 20)),
+            path, read_options=pcsv.ReadOptions(block_size=CSV_BLOCK_BYTES, use_threads=False),
             convert_options=pcsv.ConvertOptions(include_columns=list(columns),
                                                 column_types={c: pa.float64() for c in columns}))
     try:
