@@ -25,8 +25,8 @@ from scipy import signal
 import gaussopt
 from gaussopt.cli import main
 from gaussopt.fatigue import (
-    DamageSum, LoadSpectra, RainflowCounter, RangeMeanHistogram, ReversalStream, RoadProfile, WelchStream,
-    count_cycles, iso8608_band, iso8608_psd,
+    DamageSum, LoadSpectra, PooledSpectra, RainflowCounter, RangeMeanHistogram, ReversalStream, RoadProfile,
+    WelchStream, count_cycles, del_distribution, iso8608_band, iso8608_psd, run_columns,
 )
 from gaussopt.fatigue.counting import Cycles
 from gaussopt.output.files import read_table
@@ -244,6 +244,53 @@ def test_doubling_bins_equal_binning_at_the_final_width():
         assert lo.size == bins and np.all(hi - lo == w) and cycles.sum() == whole.count.sum()
 
 
+def _binned(cycles: Cycles, w: float) -> dict[tuple[int, int], int]:
+    out: dict[tuple[int, int], int] = {}
+    for r, m, c in zip(cycles.range, cycles.mean, cycles.count):
+        key = (math.floor(r / w), math.floor(m / w))
+        out[key] = out.get(key, 0) + int(2 * c)
+    return out
+
+
+def test_pooled_runs_equal_all_their_cycles_binned_at_once():
+    """An ensemble's pooled spectrum holds every run's cycles binned at the final width,
+    its DEL is (sum of the runs' damage / sum of their N_ref)^(1/M), and the runs' DELs
+    go to runs.csv columns and a distribution with a confidence interval of the mean."""
+    rng = np.random.default_rng(12)
+    spec = SpectraSpec(reactions=("F_trac1",), bins=24)
+    pool, runs, cycles = PooledSpectra(), [], []
+    for k in range(7):
+        x = series(2, 1500, rng) * (k + 1) ** 2
+        acc = LoadSpectra(spec, ("F_trac1",))
+        acc.feed({"t": np.arange(x.size) * 1e-3, "F_trac1": x})
+        runs.append(acc.finish())
+        cycles.append(count_cycles(x))
+        pool.add(runs[-1])
+    pooled = pool.result()
+    h = pooled.spectra["F_trac1"].histogram
+    every = Cycles(*(np.concatenate([getattr(c, f) for c in cycles]) for f in ("range", "mean", "count")))
+    assert h.cells == _binned(every, h.width) and np.max(every.range) < 24 * h.width
+    for m in (3.0, 5.0, 10.0):
+        want = (math.fsum(float(np.sum(c.count * c.range**m)) for c in cycles) / 7e6) ** (1 / m)
+        assert pooled.del_["F_trac1"][f"{m:g}"] == pytest.approx(want, rel=1e-12)
+    assert pooled.reference_cycles == 7e6 and pooled.rows == 7 * 1500
+    assert sorted(run_columns(runs[0])) == ["del_F_trac1_m10", "del_F_trac1_m3", "del_F_trac1_m5"]
+    values = [r.del_["F_trac1"]["3"] for r in runs]
+    d = pool.distribution()["F_trac1"]["3"]
+    assert d == del_distribution(values) and d["n"] == 7
+    assert d["ci_low"] < d["mean"] < d["ci_high"] and d["p5"] <= d["p50"] <= d["p95"]
+    half = signal_t_half(values)
+    assert d["ci_high"] - d["mean"] == pytest.approx(half, rel=1e-12)
+
+
+def signal_t_half(values) -> float:
+    """Half the 95 % interval of the mean, t(0.975, n - 1) s / sqrt(n)."""
+    from scipy import stats
+
+    v = np.asarray(values)
+    return stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)
+
+
 # ---- PSD -------------------------------------------------------------------------------
 
 
@@ -267,12 +314,13 @@ def test_iso8608_band_and_a_drawn_profile():
     assert np.allclose(hi / lo, 4.0) and np.allclose(iso8608_psd("C", n) * n**2, ISO8608_GD0["C"] * 0.01)
     rng = np.random.default_rng(1)
     ds, length = 0.05, 2000.0
-    k = np.arange(1, int(length / ds) // 2)
-    nk = k / length
+    size = int(round(length / ds))
+    nk = np.arange(size // 2 + 1) / length
     keep = (nk >= 1 / 90) & (nk <= 1 / 0.35)
-    amp = np.sqrt(2.0 * iso8608_psd("C", nk) / length) * keep
-    s = np.arange(int(length / ds)) * ds
-    h = (amp[:, None] * np.cos(2 * np.pi * nk[:, None] * s[None, :] + rng.uniform(0, 2 * np.pi, nk.size)[:, None])).sum(0)
+    amp = np.zeros(nk.size)
+    amp[keep] = np.sqrt(2.0 * iso8608_psd("C", nk[keep]) / length)  # a_k of sum a_k cos(2 pi n_k s + phi_k)
+    h = np.fft.irfft(size * amp / 2 * np.exp(2j * np.pi * rng.uniform(size=nk.size)), n=size)
+    s = np.arange(size) * ds
     prof = RoadProfile(ds, nperseg=1024)
     for i in range(0, s.size, 1000):
         prof.feed(s[i:i + 1000], h[i:i + 1000])

@@ -214,25 +214,6 @@ def compute(folder: Path, spec, reactions: Sequence[str], table: Path):
     return acc
 
 
-def write_outputs(out: Path, result, road_cols, klass) -> list[Path]:
-    """The tables, ``spectra.json`` and the figures, each written atomically."""
-    from ..fatigue import csv_text
-    from ..output.files import atomic_write, write_csv, write_json
-    from ..output.spectra_figures import write_spectra_figures
-
-    paths = []
-    for name, cols in (("spectra.csv", result.spectra_columns()), ("range_mean.csv", result.range_mean_columns()),
-                       ("psd.csv", result.psd_columns())):
-        text = csv_text(cols)
-        paths.append(atomic_write(out / name, lambda fh, text=text: fh.write(text)))
-    if road_cols is not None:
-        paths.append(write_csv(out / "road_psd.csv", road_cols))
-    paths.append(write_json(out / "spectra.json", {"spectra": result.summary()}))
-    paths += write_spectra_figures(out, result.exceedance_columns(), result.psd_columns(),
-                                   result.summary()["units"], road_cols, klass)
-    return paths
-
-
 def run(args) -> int:
     from ..fatigue import SpectraError, missing_columns
     from ..output.files import prepare_output_dir, table_path
@@ -264,7 +245,11 @@ def run(args) -> int:
     except (MemoryError, RuntimeError, FloatingPointError) as exc:
         print(f"gaussopt: spectra of {folder}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    write_outputs(out, result, road_cols, klass)
+    from ..output.spectra_figures import write_spectra
+
+    summary = result.summary()
+    write_spectra(out, result.tables(), {"spectra": summary}, result.exceedance_columns(), summary["units"],
+                  road_cols, klass)
     if not args.quiet:
         print(f"spectra: {result.rows} rows of {table.name} from t = {result.t_first:g} s, "
               f"{', '.join(reactions)} -> {out} ({time.perf_counter() - t0:.2f} s)")

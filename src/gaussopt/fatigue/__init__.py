@@ -7,22 +7,24 @@ joints, the bearings and the caster mounts against fatigue needs.
   cumulative exceedance, damage sums and damage-equivalent loads from the unbinned ranges;
 - :mod:`.psd`: Welch PSDs streamed in blocks, the road's PSD in spatial frequency, ISO 8608
   class bands;
-- :mod:`.loads`: :class:`LoadSpectra`, all of it for a run's rows, and its tables.
+- :mod:`.loads`: :class:`LoadSpectra`, all of it for a run's rows, and its tables;
+- :mod:`.pool`: an ensemble's pooled spectra and the distribution of its runs' DELs.
 
 This stage imports numpy, scipy, rainflow and the problem layer only.
 """
 
 from .counting import Cycles, RainflowCounter, ReversalStream, count_cycles
 from .loads import (
-    LoadSpectra, SpectraError, SpectraResult, Travelled, csv_text, missing_columns, reaction_values,
+    LoadSpectra, SpectraError, SpectraResult, Travelled, missing_columns, reaction_values,
     source_columns, unit_of,
 )
+from .pool import PooledSpectra, del_distribution, run_columns
 from .psd import ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd, road_psd_columns
 from .spectra import DamageSum, RangeMeanHistogram, ReactionSpectrum, exceedance, exponent_key
 
 __all__ = [
-    "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "RainflowCounter", "RangeMeanHistogram",
+    "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
     "ReactionSpectrum", "ReversalStream", "RoadProfile", "SpectraError", "SpectraResult", "Travelled",
-    "WelchStream", "count_cycles", "csv_text", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
-    "missing_columns", "reaction_values", "road_psd_columns", "source_columns", "unit_of",
+    "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
+    "missing_columns", "reaction_values", "road_psd_columns", "run_columns", "source_columns", "unit_of",
 ]

@@ -153,6 +153,11 @@ class SpectraResult:
             out[key] = _cat(p[key] for p in parts)
         return out
 
+    def tables(self) -> dict[str, dict[str, Any]]:
+        """The files' tables by name: ``spectra.csv``, ``range_mean.csv``, ``psd.csv``."""
+        return {"spectra.csv": self.spectra_columns(), "range_mean.csv": self.range_mean_columns(),
+                "psd.csv": self.psd_columns()}
+
     def psd_columns(self) -> dict[str, Any]:
         """``psd.csv``: ``reaction, frequency, psd`` [-, Hz, unit^2/Hz] (Welch)."""
         parts = [self.psd[r] for r in self.reactions]
@@ -267,13 +272,3 @@ class LoadSpectra:
         return SpectraResult(spec, self.reactions, self.spectra, psd, self.rows, self.t_first, self.t_last,
                              n_ref, distance)
 
-
-def csv_text(columns: Mapping[str, Any]) -> str:
-    """A table with a text column (``reaction``) as CSV text: a header, then one line per
-    row, floats in the shortest form that reads back as the same double."""
-    names = list(columns)
-    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
-    lines = [",".join(names)]
-    for row in zip(*cols):
-        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
-    return "\n".join(lines) + "\n"

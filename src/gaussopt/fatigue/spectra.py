@@ -89,11 +89,7 @@ class RangeMeanHistogram:
             if math.floor(r_max / w) < self.bins and hi - lo < self.bins:
                 return
             self.width = 2.0 * w
-            merged: dict[tuple[int, int], int] = {}
-            for (r, m), h in self.cells.items():
-                key = (r >> 1, m >> 1)
-                merged[key] = merged.get(key, 0) + h
-            self.cells = merged
+            self.cells = merged = _halved(self.cells)
             if merged:
                 m_lo_k, m_hi_k = m_lo_k >> 1, m_hi_k >> 1
 
@@ -102,6 +98,43 @@ class RangeMeanHistogram:
         sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.shape[0])
         for (r, m), h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
             self.cells[(r, m)] = self.cells.get((r, m), 0) + h
+
+    def merge(self, other: "RangeMeanHistogram") -> None:
+        """Add the cycles of ``other`` (of the same ``bins``): both go to the larger width,
+        doubled further until the union fits; exactly the binning of all the cycles at
+        that width."""
+        if other.bins != self.bins:
+            raise ValueError(f"merge: expected {self.bins} bins, got {other.bins}")
+        if other.width is None:
+            for m, h in other._flat.items():
+                if self.width is None:
+                    self._flat[m] = self._flat.get(m, 0) + h
+                else:
+                    self.add(Cycles(np.zeros(1), np.array([m]), np.array([h / 2.0])))
+            return
+        if self.width is None:
+            flat, self._flat = self._flat, {}
+            self.width, self.cells = other.width, dict(other.cells)
+            for m, h in flat.items():
+                self.add(Cycles(np.zeros(1), np.array([m]), np.array([h / 2.0])))
+            return
+        cells = dict(other.cells)
+        width = other.width
+        while width < self.width:
+            cells = _halved(cells)
+            width *= 2.0
+        while self.width < width:
+            self.cells = _halved(self.cells)
+            self.width *= 2.0
+        for key, h in cells.items():
+            self.cells[key] = self.cells.get(key, 0) + h
+        while True:
+            r_hi = max(k[0] for k in self.cells)
+            m_lo, m_hi = min(k[1] for k in self.cells), max(k[1] for k in self.cells)
+            if r_hi < self.bins and m_hi - m_lo < self.bins:
+                return
+            self.cells = _halved(self.cells)
+            self.width *= 2.0
 
     def _final(self) -> tuple[float, dict[tuple[int, int], int]]:
         if self.width is not None:
@@ -138,6 +171,15 @@ class RangeMeanHistogram:
                 "cycles": c}
 
 
+def _halved(cells: dict[tuple[int, int], int]) -> dict[tuple[int, int], int]:
+    """The cells at twice the width: bin k goes to floor(k / 2) on both axes."""
+    merged: dict[tuple[int, int], int] = {}
+    for (r, m), h in cells.items():
+        key = (r >> 1, m >> 1)
+        merged[key] = merged.get(key, 0) + h
+    return merged
+
+
 def exceedance(range_low: np.ndarray, cycles: np.ndarray) -> np.ndarray:
     """Cumulative exceedance: the cycles of range at least ``range_low[k]`` (the counts of
     bin k and above), ``(bins,)``."""
@@ -164,6 +206,13 @@ class DamageSum:
         sums = np.bincount(inverse.ravel(), weights=terms, minlength=keys.size)
         for k, s in zip(keys.tolist(), sums.tolist()):
             self.by_binade[k] = self.by_binade.get(k, 0.0) + s
+
+    def merge(self, other: "DamageSum") -> None:
+        """Add the sums of ``other`` (of the same exponent)."""
+        if other.exponent != self.exponent:
+            raise ValueError(f"merge: expected exponent {self.exponent!r}, got {other.exponent!r}")
+        for k, v in other.by_binade.items():
+            self.by_binade[k] = self.by_binade.get(k, 0.0) + v
 
     def scaled(self) -> tuple[float, int]:
         """(D, e_max) with sum n_i S_i^M = D 2^(e_max M); (0, 0) without cycles."""
@@ -231,6 +280,15 @@ class ReactionSpectrum:
         if not self._done:
             self._add(self.counter.finish())
             self._done = True
+
+    def merge(self, other: "ReactionSpectrum") -> None:
+        """Pool the cycles of ``other`` (a finished spectrum of the same reaction and
+        settings, another run) into this one."""
+        self.histogram.merge(other.histogram)
+        for d, o in zip(self.damage, other.damage):
+            d.merge(o)
+        self.cycles += other.cycles
+        self.samples += other.samples
 
     def equivalent_loads(self, reference_cycles: float) -> dict[str, float]:
         """DEL per exponent key (:func:`exponent_key`) [the reaction's unit]."""

@@ -1,6 +1,7 @@
-"""Figures of the load spectra of a run's reactions: cumulative exceedance (cycles against
-range, log scale), the reactions' PSDs, and the realised road's PSD against its ISO 8608
-class band.
+"""Figures and files of the load spectra of a run's reactions: cumulative exceedance
+(cycles against range, log scale), the reactions' PSDs, and the realised road's PSD against
+its ISO 8608 class band; the tables with a ``reaction`` text column (``spectra.csv``,
+``range_mean.csv``, ``psd.csv``) and ``spectra.json``, each written atomically.
 
 The figures take the tables the spectra are written as (columns of ``spectra.csv`` with
 its cumulative exceedance, ``psd.csv``, ``road_psd.csv``), so they are drawn the same
@@ -20,11 +21,11 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogLocator, NullFormatter
 
-from .files import save_figure
+from .files import atomic_write, save_figure, write_csv, write_json
 from .plotting import DPI, FIGSIZE
 
 __all__ = ["EXCEEDANCE_FIGURE", "PSD_FIGURE", "ROAD_PSD_FIGURE", "exceedance_figure", "psd_figure",
-           "road_psd_figure", "write_spectra_figures"]
+           "road_psd_figure", "text_table", "write_spectra", "write_spectra_figures", "write_text_table"]
 
 EXCEEDANCE_FIGURE = "spectra_exceedance.png"
 PSD_FIGURE = "spectra_psd.png"
@@ -165,3 +166,43 @@ def write_spectra_figures(
     if road is not None:
         paths.append(save_figure(road_psd_figure(road, road_class), out / ROAD_PSD_FIGURE, dpi=DPI))
     return paths
+
+
+def text_table(columns: Mapping[str, Any]) -> str:
+    """A table whose ``reaction`` column holds names, as CSV text: a header, then one line
+    per row, floats in the shortest form that reads back as the same double."""
+    names = list(columns)
+    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
+    lines = [",".join(names)]
+    for row in zip(*cols):
+        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
+    return "\n".join(lines) + "\n"
+
+
+def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
+    """Write :func:`text_table` to ``path``, atomically."""
+    text = text_table(columns)
+    return atomic_write(path, lambda fh: fh.write(text))
+
+
+def write_spectra(
+    outdir: str | os.PathLike[str],
+    tables: Mapping[str, Mapping[str, Any]],
+    document: Mapping[str, Any],
+    exceedance: Mapping[str, Any],
+    units: Mapping[str, str] | None = None,
+    road: Mapping[str, Any] | None = None,
+    road_class: str | None = None,
+    figures: bool = True,
+) -> list[Path]:
+    """Write the spectra's files into ``outdir``: each of ``tables`` (file name -> columns,
+    e.g. ``spectra.csv``), ``road_psd.csv`` with ``road``, ``spectra.json`` (``document``)
+    and, with ``figures``, :func:`write_spectra_figures`; the paths written."""
+    out = Path(outdir)
+    paths = [write_text_table(out / name, cols) for name, cols in tables.items()]
+    if road is not None:
+        paths.append(write_csv(out / "road_psd.csv", road))
+    paths.append(write_json(out / "spectra.json", document))
+    if figures:
+        paths += write_spectra_figures(out, exceedance, tables["psd.csv"], units, road, road_class)
+    return list(paths)
