@@ -523,3 +523,15 @@ def test_a_one_hour_series_streams_in_bounded_memory(tmp_path):
     assert peak_mb < PEAK_RSS_LIMIT_MB, peak_mb
     doc = json.loads((folder / "spectra.json").read_text())["spectra"]
     assert doc["rows"] == HOUR_ROWS and doc["del"]["N1"]["3"] > 0
+
+
+def test_non_finite_reactions_are_refused(tmp_path, capsys):
+    from gaussopt.output.files import write_csv
+
+    x = np.sin(np.arange(100) * 0.3)
+    x[40] = np.nan
+    write_csv(tmp_path / "reactions.csv", {"t": np.arange(100) * 1e-3, "N1": x})
+    assert main(["spectra", str(tmp_path), "--reactions", "N1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "N1: expected finite values, got nan at t = 0.04 s" in err, err
+    assert not (tmp_path / "spectra.csv").exists()

@@ -14,9 +14,8 @@ How the residue is carried
   the last sample are points), vectorised over a block. A block's last distinct value is a
   reversal only once the next different sample is known: it is held back until then.
 - :class:`RainflowCounter` gives :func:`rainflow.extract_cycles` the residue of the blocks
-  before (the points the counting has not closed, at most about twice the number of
-  binades between the smallest and the largest range) followed by the block's new
-  reversals. The package counts what it can and then counts every point left as a half
+  before (the points the counting has not closed, whose ranges decrease strictly: tens of
+  points for a random walk of 200,000 samples) followed by the block's new reversals. The package counts what it can and then counts every point left as a half
   cycle; those trailing half cycles are not kept, their points become the new residue.
   They are the last items of the package's output, each starting where the one before
   ends, with ranges that decrease strictly (the standard's stack: a range not smaller than

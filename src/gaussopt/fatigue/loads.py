@@ -219,6 +219,11 @@ class LoadSpectra:
         self.t_last = float(t[-1])
         values = {r: reaction_values(r, columns)[cut] for r in self.reactions}
         for r, v in values.items():
+            bad = ~np.isfinite(v)
+            if np.any(bad):
+                raise SpectraError(f"spectra.reactions: {r}: expected finite values, got "
+                                   f"{float(v[bad][0])!r} at t = {t[bad][0]:g} s")
+        for r, v in values.items():
             self.spectra[r].feed(v)
         self._psd(t, values)
 
