@@ -535,3 +535,36 @@ def test_non_finite_reactions_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "N1: expected finite values, got nan at t = 0.04 s" in err, err
     assert not (tmp_path / "spectra.csv").exists()
+
+
+# ---- physics: stick and breakaway in the traction forces -----------------------------------
+
+
+def test_a_breakaway_shows_in_the_traction_forces_spectrum(tmp_path):
+    """stick_breakaway: while both wheels are stuck by rolling friction (the robot at rest)
+    the traction forces stay at rounding level (no cycle above 1e-12 N); wheel k's
+    breakaway (wheel 1 at 1 s, wheel 2 at 2 s) is a jump of F_trac_k that the spectrum holds
+    as a range of at least that jump, and its DEL is orders of magnitude above."""
+    out = tmp_path / "stick"
+    assert main(["simulate", "stick_breakaway", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    rows = read_table(out, "reactions")
+    events = json.loads((out / "summary.json").read_text())["events"]
+    spec = SpectraSpec(reactions=("F_trac1", "F_trac2"))
+    first = min(e["t"] for e in events if e["kind"] == "breakaway")
+    for k in (1, 2):
+        name = f"F_trac{k}"
+        t_break = next(e["t"] for e in events if e["wheel"] == k and e["kind"] == "breakaway")
+        stuck = rows["t"] < first - 1e-3
+        acc = LoadSpectra(spec, (name,))
+        acc.feed({"t": rows["t"][stuck], name: rows[name][stuck]})
+        before = acc.finish()
+        lo, hi, cycles = before.spectra[name].histogram.spectrum()
+        assert hi[np.nonzero(cycles)[0].max()] < 1e-12, name
+        acc = LoadSpectra(spec, (name,))
+        acc.feed(rows)
+        whole = acc.finish()
+        after = (rows["t"] > t_break) & (rows["t"] < t_break + 0.05)
+        jump = float(np.max(rows[name][after]) - rows[name][rows["t"] < t_break][-1])
+        assert jump > 0.5
+        lo, hi, cycles = whole.spectra[name].histogram.spectrum()
+        assert hi[np.nonzero(cycles)[0].max()] >= jump and whole.del_[name]["3"] > 1e3 * before.del_[name]["3"]
