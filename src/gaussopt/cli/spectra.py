@@ -154,23 +154,11 @@ def table_blocks(path: Path, columns: Sequence[str], rows: int = BLOCK_ROWS) -> 
         raise BadInput(f"{path}: {' '.join(str(err).split())}") from None
 
 
-def _road_step(road) -> float:
-    from ..problem.specs import BumpsSpec, Iso8608Spec
-
-    prof = road.profile
-    if isinstance(prof, Iso8608Spec):
-        return prof.step
-    if isinstance(prof, BumpsSpec):
-        return prof.width / 10.0
-    return float(np.min(np.diff(np.asarray(prof.s, dtype=float))))
-
-
 def _trajectory(folder: Path, spec, road) -> tuple[float | None, dict[str, np.ndarray] | None, str | None]:
     """(distance travelled from ``from`` on, road PSD columns, road class) from the
     folder's trajectory table, read in blocks."""
-    from ..fatigue import RoadProfile, Travelled, road_psd_columns
+    from ..fatigue import RoadProfile, Travelled, road_class, road_psd_columns, road_step
     from ..output.files import table_path
-    from ..problem.specs import Iso8608Spec
 
     path = table_path(folder, "trajectory")
     want_distance = spec.reference_distance is not None
@@ -181,7 +169,7 @@ def _trajectory(folder: Path, spec, road) -> tuple[float | None, dict[str, np.nd
     have = table_columns(path)
     cols = [c for c in ("t", "V", "s", "h") if c in have]
     travelled = Travelled(spec.start) if want_distance and {"t", "V"} <= set(cols) else None
-    profile = RoadProfile(_road_step(road)) if road is not None and {"s", "h"} <= set(cols) else None
+    profile = RoadProfile(road_step(road)) if road is not None and {"s", "h"} <= set(cols) else None
     if want_distance and travelled is None:
         raise BadInput(f"{path}: missing columns t, V (needed by --reference-distance)")
     for block in table_blocks(path, cols):
@@ -189,7 +177,7 @@ def _trajectory(folder: Path, spec, road) -> tuple[float | None, dict[str, np.nd
             travelled.feed(block["t"], block["V"])
         if profile is not None:
             profile.feed(block["s"], block["h"])
-    klass = road.profile.road_class if road is not None and isinstance(road.profile, Iso8608Spec) else None
+    klass = road_class(road)
     road_cols = road_psd_columns(*profile.result(), klass) if profile is not None else None
     return (travelled.distance if travelled else None), road_cols, klass
 

@@ -19,12 +19,14 @@ from .loads import (
     source_columns, unit_of,
 )
 from .pool import PooledSpectra, del_distribution, run_columns
-from .psd import ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd, road_psd_columns
+from .psd import (
+    ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd, road_class, road_psd_columns, road_step,
+)
 from .spectra import DamageSum, RangeMeanHistogram, ReactionSpectrum, exceedance, exponent_key
 
 __all__ = [
     "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
     "ReactionSpectrum", "ReversalStream", "RoadProfile", "SpectraError", "SpectraResult", "Travelled",
     "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
-    "missing_columns", "reaction_values", "road_psd_columns", "run_columns", "source_columns", "unit_of",
+    "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "run_columns", "source_columns", "unit_of",
 ]

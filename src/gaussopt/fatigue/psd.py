@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from ..problem.specs import ISO8608_GD0, ISO8608_N0
+from ..problem.specs import ISO8608_GD0, ISO8608_N0, BumpsSpec, Iso8608Spec, RoadSpec
 
 NPERSEG = 1024
 """Samples per Welch segment (a series shorter than that is one segment of its length)."""
@@ -135,3 +135,19 @@ def road_psd_columns(n: np.ndarray, psd: np.ndarray, road_class: str | None = No
             lo, hi = iso8608_band(road_class, pos)
             out.update(class_low=lo, class_mean=iso8608_psd(road_class, pos), class_high=hi)
     return out
+
+
+def road_step(road: RoadSpec) -> float:
+    """The spacing [m] a road's PSD is sampled at: an ISO 8608 road's step, a bump's width
+    / 10 (as the road is sampled), a table's finest spacing."""
+    prof = road.profile
+    if isinstance(prof, Iso8608Spec):
+        return prof.step
+    if isinstance(prof, BumpsSpec):
+        return prof.width / 10.0
+    return float(np.min(np.diff(np.asarray(prof.s, dtype=float))))
+
+
+def road_class(road: RoadSpec | None) -> str | None:
+    """The ISO 8608 class of a road (None for another road, or none)."""
+    return road.profile.road_class if road is not None and isinstance(road.profile, Iso8608Spec) else None

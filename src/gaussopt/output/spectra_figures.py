@@ -188,7 +188,7 @@ def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -
 def write_spectra(
     outdir: str | os.PathLike[str],
     tables: Mapping[str, Mapping[str, Any]],
-    document: Mapping[str, Any],
+    document: Mapping[str, Any] | None,
     exceedance: Mapping[str, Any],
     units: Mapping[str, str] | None = None,
     road: Mapping[str, Any] | None = None,
@@ -196,13 +196,15 @@ def write_spectra(
     figures: bool = True,
 ) -> list[Path]:
     """Write the spectra's files into ``outdir``: each of ``tables`` (file name -> columns,
-    e.g. ``spectra.csv``), ``road_psd.csv`` with ``road``, ``spectra.json`` (``document``)
-    and, with ``figures``, :func:`write_spectra_figures`; the paths written."""
+    e.g. ``spectra.csv``), ``road_psd.csv`` with ``road``, ``spectra.json`` (``document``,
+    unless None: a run puts its spectra block into its own summary) and, with ``figures``,
+    :func:`write_spectra_figures`; the paths written."""
     out = Path(outdir)
     paths = [write_text_table(out / name, cols) for name, cols in tables.items()]
     if road is not None:
         paths.append(write_csv(out / "road_psd.csv", road))
-    paths.append(write_json(out / "spectra.json", document))
+    if document is not None:
+        paths.append(write_json(out / "spectra.json", document))
     if figures:
         paths += write_spectra_figures(out, exceedance, tables["psd.csv"], units, road, road_class)
     return list(paths)
