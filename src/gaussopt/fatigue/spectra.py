@@ -94,10 +94,13 @@ class RangeMeanHistogram:
                 m_lo_k, m_hi_k = m_lo_k >> 1, m_hi_k >> 1
 
     def _put(self, ri: np.ndarray, mi: np.ndarray, halves: np.ndarray) -> None:
-        keys, inverse = np.unique(np.stack([ri, mi], axis=1), axis=0, return_inverse=True)
-        sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.shape[0])
-        for (r, m), h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
-            self.cells[(r, m)] = self.cells.get((r, m), 0) + h
+        lo = int(mi.min())
+        span = int(mi.max()) - lo + 1
+        keys, inverse = np.unique(ri * span + (mi - lo), return_inverse=True)
+        sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.size)
+        for key, h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
+            cell = (key // span, key % span + lo)
+            self.cells[cell] = self.cells.get(cell, 0) + h
 
     def merge(self, other: "RangeMeanHistogram") -> None:
         """Add the cycles of ``other`` (of the same ``bins``): both go to the larger width,
@@ -186,6 +189,15 @@ def exceedance(range_low: np.ndarray, cycles: np.ndarray) -> np.ndarray:
     return np.cumsum(np.asarray(cycles, dtype=float)[::-1])[::-1]
 
 
+def split(cycles: Cycles) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The cycles of non-zero range as S = m 2^e: (m, their counts, the distinct binades e,
+    the index of each cycle's binade among them)."""
+    keep = cycles.range > 0.0
+    m, e = np.frexp(cycles.range[keep])
+    binades, inverse = np.unique(e, return_inverse=True)
+    return m, cycles.count[keep], binades, inverse.ravel()
+
+
 class DamageSum:
     """sum n_i S_i^M of counted cycles for one Wöhler exponent M, by binade (see the
     module docstring)."""
@@ -197,15 +209,15 @@ class DamageSum:
         self.by_binade: dict[int, float] = {}
 
     def add(self, cycles: Cycles) -> None:
-        keep = cycles.range > 0.0
-        if not np.any(keep):
+        self.add_split(*split(cycles))
+
+    def add_split(self, mantissa: np.ndarray, counts: np.ndarray, binades: np.ndarray, inverse: np.ndarray) -> None:
+        """Add cycles given as :func:`split` gives them."""
+        if binades.size == 0:
             return
-        m, e = np.frexp(cycles.range[keep])
-        terms = cycles.count[keep] * m ** self.exponent
-        keys, inverse = np.unique(e, return_inverse=True)
-        sums = np.bincount(inverse.ravel(), weights=terms, minlength=keys.size)
-        for k, s in zip(keys.tolist(), sums.tolist()):
-            self.by_binade[k] = self.by_binade.get(k, 0.0) + s
+        sums = np.bincount(inverse, weights=counts * mantissa ** self.exponent, minlength=binades.size)
+        for k, v in zip(binades.tolist(), sums.tolist()):
+            self.by_binade[k] = self.by_binade.get(k, 0.0) + v
 
     def merge(self, other: "DamageSum") -> None:
         """Add the sums of ``other`` (of the same exponent)."""
@@ -266,9 +278,12 @@ class ReactionSpectrum:
         self._done = False
 
     def _add(self, cycles: Cycles) -> None:
+        if len(cycles) == 0:
+            return
         self.histogram.add(cycles)
+        parts = split(cycles)
         for d in self.damage:
-            d.add(cycles)
+            d.add_split(*parts)
         self.cycles += float(np.sum(cycles.count))
 
     def feed(self, values: np.ndarray) -> None:
