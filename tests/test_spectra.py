@@ -303,6 +303,13 @@ def test_welch_streamed_equals_scipy_on_the_whole_series():
     f0, p0 = signal.welch(x, fs=1000.0, nperseg=512)
     assert np.array_equal(f, f0)
     assert np.max(np.abs(p - p0)) <= STREAM_REL_TOL * np.max(p0)
+    both = WelchStream(1000.0, 512)  # several series at once: a row each
+    for i in range(0, x.size, 777):
+        both.feed(np.stack([x[i:i + 777], 3.0 * x[i:i + 777]]))
+    f2, p2 = both.result()
+    assert np.array_equal(f2, f0) and p2.shape == (2, f0.size)
+    assert np.max(np.abs(p2[0] - p0)) <= STREAM_REL_TOL * np.max(p0)
+    assert np.max(np.abs(p2[1] - 9.0 * p0)) <= 9.0 * STREAM_REL_TOL * np.max(p0)
 
 
 def test_iso8608_band_and_a_drawn_profile():

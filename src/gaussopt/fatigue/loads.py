@@ -193,8 +193,9 @@ class LoadSpectra:
         self.reactions = tuple(reactions)
         self.nperseg = int(nperseg)
         self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins) for r in self.reactions}
-        self.welch: dict[str, WelchStream] | None = None
-        self._head: dict[str, list[np.ndarray]] = {r: [] for r in self.reactions}
+        self.welch: WelchStream | None = None
+        """One stream for all the reactions (a row each), from the second row on."""
+        self._head: list[np.ndarray] = []
         self._t0: float | None = None
         self.rows = 0
         self.t_first = math.nan
@@ -228,20 +229,18 @@ class LoadSpectra:
         self._psd(t, values)
 
     def _psd(self, t: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        block = np.stack([values[r] for r in self.reactions])
         if self.welch is None:
             if self._t0 is None:
                 self._t0 = float(t[0])
-            for r, v in values.items():
-                self._head[r].append(v)
+            self._head.append(block)
             later = t[t > self._t0]
             if later.size == 0:
                 return
-            fs = 1.0 / (float(later[0]) - self._t0)
-            self.welch = {r: WelchStream(fs, self.nperseg) for r in self.reactions}
-            values = {r: np.concatenate(self._head[r]) for r in self.reactions}
-            self._head = {}
-        for r, v in values.items():
-            self.welch[r].feed(v)
+            self.welch = WelchStream(1.0 / (float(later[0]) - self._t0), self.nperseg)
+            block = np.concatenate(self._head, axis=1)
+            self._head = []
+        self.welch.feed(block)
 
     def finish(self, distance: float | None = None) -> SpectraResult:
         """End the series and compute the results.
@@ -272,8 +271,11 @@ class LoadSpectra:
             n_ref = float(spec.reference_cycles)
         for s in self.spectra.values():
             s.finish()
-        psd = {r: w.result() for r, w in self.welch.items()} if self.welch else {
-            r: (np.zeros(0), np.zeros(0)) for r in self.reactions}
+        if self.welch is not None:
+            f, p = self.welch.result()
+            psd = {r: (f, p[k]) for k, r in enumerate(self.reactions)}
+        else:
+            psd = {r: (np.zeros(0), np.zeros(0)) for r in self.reactions}
         return SpectraResult(spec, self.reactions, self.spectra, psd, self.rows, self.t_first, self.t_last,
                              n_ref, distance)
 

@@ -27,7 +27,8 @@ factor 4 apart)."""
 
 
 class WelchStream:
-    """Welch's PSD of a series fed in blocks.
+    """Welch's PSD of a series, or of several series of one length (the rows of a 2-D
+    block, one call to ``welch`` for all), fed in blocks along the last axis.
 
     Parameters
     ----------
@@ -43,30 +44,35 @@ class WelchStream:
         self.fs = float(fs)
         self.nperseg = int(nperseg)
         self.step = self.nperseg - self.nperseg // 2
-        self._buffer = np.zeros(0)
+        self._buffer: np.ndarray | None = None
         self._sum: np.ndarray | None = None
         self.segments = 0
         self.frequency: np.ndarray | None = None
 
     def feed(self, values: np.ndarray) -> None:
-        buf = np.concatenate((self._buffer, np.asarray(values, dtype=float).ravel()))
-        if buf.size >= self.nperseg:
-            k = (buf.size - self.nperseg) // self.step + 1
+        """Add samples: ``(n,)``, or ``(channels, n)`` with the same channels every time."""
+        new = np.asarray(values, dtype=float)
+        buf = new if self._buffer is None else np.concatenate((self._buffer, new), axis=-1)
+        size = buf.shape[-1]
+        if size >= self.nperseg:
+            k = (size - self.nperseg) // self.step + 1
             used = (k - 1) * self.step + self.nperseg
-            f, p = signal.welch(buf[:used], fs=self.fs, nperseg=self.nperseg)
+            f, p = signal.welch(buf[..., :used], fs=self.fs, nperseg=self.nperseg, axis=-1)
             self.frequency = f
             self._sum = p * k if self._sum is None else self._sum + p * k
             self.segments += k
-            buf = buf[k * self.step:]
+            buf = buf[..., k * self.step:]
         self._buffer = buf.copy()
 
     def result(self) -> tuple[np.ndarray, np.ndarray]:
-        """(frequency, psd) [Hz, unit^2/Hz]; empty for a series of fewer than two samples."""
+        """(frequency, psd) [Hz, unit^2/Hz], psd ``(nf,)`` or ``(channels, nf)``; empty
+        for a series of fewer than two samples."""
         if self.segments:
             return self.frequency, self._sum / self.segments
-        if self._buffer.size < 2:
-            return np.zeros(0), np.zeros(0)
-        return signal.welch(self._buffer, fs=self.fs, nperseg=self._buffer.size)
+        if self._buffer is None or self._buffer.shape[-1] < 2:
+            shape = () if self._buffer is None else self._buffer.shape[:-1]
+            return np.zeros(0), np.zeros(shape + (0,))
+        return signal.welch(self._buffer, fs=self.fs, nperseg=self._buffer.shape[-1], axis=-1)
 
 
 def iso8608_psd(road_class: str, n: np.ndarray) -> np.ndarray:
