@@ -415,6 +415,11 @@ def test_cli_dels_against_an_independent_count_on_the_runs_reactions(road_run, t
     assert header[0] == "reaction,range_low,range_high,cycles" and len(header) == 1 + 32 * len(REACTIONS)
     assert (out / "range_mean.csv").read_text().startswith("reaction,range_low,range_high,mean_low,mean_high,cycles\n")
     assert (out / "psd.csv").read_text().startswith("reaction,frequency,psd\n")
+    psd = [line.split(",") for line in (out / "psd.csv").read_text().splitlines()[1:]]
+    f0, p0 = signal.welch(rows["N1"][keep], fs=1000.0, nperseg=1024)
+    got = np.array([[float(f), float(p)] for r, f, p in psd if r == "N1"])
+    assert np.allclose(got[:, 0], f0, rtol=1e-12, atol=0)
+    assert np.max(np.abs(got[:, 1] - p0)) <= STREAM_REL_TOL * np.max(p0)
     for name in ("spectra_exceedance.png", "spectra_psd.png", "road_psd.png", "road_psd.csv"):
         assert (out / name).is_file(), name
 
