@@ -580,3 +580,46 @@ def test_a_breakaway_shows_in_the_traction_forces_spectrum(tmp_path):
         assert jump > 0.5
         lo, hi, cycles = whole.spectra[name].histogram.spectrum()
         assert hi[np.nonzero(cycles)[0].max()] >= jump and whole.del_[name]["3"] > 1e3 * before.del_[name]["3"]
+
+
+# ---- exit codes: a failure while working, and signals ---------------------------------------
+
+
+def test_a_failure_while_counting_exits_3(tmp_path, monkeypatch, capsys):
+    from gaussopt.fatigue import loads
+    from gaussopt.output.files import write_csv
+
+    write_csv(tmp_path / "reactions.csv", {"t": np.arange(50) * 1e-3, "N1": np.sin(np.arange(50.0))})
+
+    def broken(self, columns):
+        raise RuntimeError("counter broke")
+
+    monkeypatch.setattr(loads.LoadSpectra, "feed", broken)
+    assert main(["spectra", str(tmp_path), "--reactions", "N1"]) == 3
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "counter broke" in err
+    assert not (tmp_path / "spectra.json").exists()
+
+
+@pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
+def test_a_signal_exits_130_and_leaves_no_file(tmp_path, signame):
+    import signal as signals
+    import time
+
+    pa = pytest.importorskip("pyarrow")
+    import pyarrow.parquet as pq
+
+    n = 3_000_000  # white noise: about 2 million reversals per reaction, many seconds of counting
+    rng = np.random.default_rng(0)
+    pq.write_table(pa.table({"t": np.arange(n) * 1e-3, "N1": rng.normal(size=n), "N2": rng.normal(size=n)}),
+                   tmp_path / "reactions.parquet")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(Path(gaussopt.__file__).resolve().parents[1]),
+                                         *filter(None, [env.get("PYTHONPATH")])])
+    proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "spectra", str(tmp_path), "--reactions", "N1,N2"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4.0)
+    proc.send_signal(getattr(signals, signame))
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["reactions.parquet"]
