@@ -601,6 +601,13 @@ def test_a_failure_while_counting_exits_3(tmp_path, monkeypatch, capsys):
     assert not (tmp_path / "spectra.json").exists()
 
 
+def _points_to(fd: Path, name: str) -> bool:
+    try:
+        return os.readlink(fd).endswith(name)
+    except OSError:
+        return False
+
+
 @pytest.mark.parametrize("signame", ["SIGINT", "SIGTERM"])
 def test_a_signal_exits_130_and_leaves_no_file(tmp_path, signame):
     import signal as signals
@@ -618,7 +625,15 @@ def test_a_signal_exits_130_and_leaves_no_file(tmp_path, signame):
                                          *filter(None, [env.get("PYTHONPATH")])])
     proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "spectra", str(tmp_path), "--reactions", "N1,N2"],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(4.0)
+    fds = Path(f"/proc/{proc.pid}/fd")
+    if not fds.is_dir():
+        proc.kill()
+        pytest.skip("needs /proc to see when the command reads its table")
+    for _ in range(600):  # until it reads the table (its imports are done, its handlers set)
+        if proc.poll() is not None or any(_points_to(fd, "reactions.parquet") for fd in fds.iterdir()):
+            break
+        time.sleep(0.1)
+    time.sleep(0.5)
     proc.send_signal(getattr(signals, signame))
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
