@@ -240,6 +240,9 @@ def test_doubling_bins_equal_binning_at_the_final_width():
             key = (math.floor(r / w), math.floor(m / w))
             want[key] = want.get(key, 0) + int(2 * c)
         assert h.cells == want, trial
+        half = w / 2  # the smallest width that holds them: half of it does not
+        means = [math.floor(m / half) for m in whole.mean]
+        assert np.max(whole.range) >= bins * half or max(means) - min(means) >= bins
         lo, hi, cycles = h.spectrum()
         assert lo.size == bins and np.all(hi - lo == w) and cycles.sum() == whole.count.sum()
 

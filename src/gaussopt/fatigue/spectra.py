@@ -10,10 +10,9 @@ therefore binned with one bin width w for both the range and the mean, a power o
 below bins w); the mean bins are any ``bins`` consecutive integers. When a block brings a
 cycle outside, w doubles and the bins merge in pairs (bin k goes to floor(k / 2)), which
 is exactly the binning the doubled width gives from the start. The counts are kept as
-integer half cycles, so merging and summing is exact. The first width is the smallest
-power of two that holds the first cycles of non-zero range; so the final width is at most
-twice the smallest that holds all ranges, unless the first cycles' means are far apart
-compared with the ranges that come later (then the mean axis set it).
+integer half cycles, so merging and summing is exact. The width starts below what the
+first cycles of non-zero range need and only doubles when cycles do not fit, so the final
+width is the smallest power of two at which all the cycles fit both axes.
 
 Damage-equivalent loads
 -----------------------
