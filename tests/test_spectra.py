@@ -641,3 +641,21 @@ def test_a_signal_exits_130_and_leaves_no_file(tmp_path, signame):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["reactions.parquet"]
+
+
+def test_cli_reference_distance_counts_per_distance_travelled(road_run, tmp_path):
+    """--reference-distance D: N_ref = (distance travelled from --from on) / D, the
+    distance the trapezoidal integral of |V| over trajectory.csv."""
+    out = tmp_path / "per_metre"
+    assert main(["spectra", str(road_run), "--reactions", "N1", "--reference-distance", "0.5", "--from", "1",
+                 "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "spectra.json").read_text())["spectra"]
+    traj = read_table(road_run, "trajectory")
+    keep = traj["t"] >= 1.0
+    t, v = traj["t"][keep], np.abs(traj["V"][keep])
+    distance = float(np.sum(0.5 * (v[1:] + v[:-1]) * np.diff(t)))
+    assert doc["distance_m"] == pytest.approx(distance, rel=1e-12)
+    assert doc["reference_cycles_used"] == pytest.approx(distance / 0.5, rel=1e-12)
+    rows = read_table(road_run, "reactions")
+    x = rows["N1"][rows["t"] >= 1.0]
+    assert doc["del"]["N1"]["3"] == pytest.approx(independent_del(x, 3.0, distance / 0.5), rel=DEL_REL_TOL)

@@ -182,7 +182,7 @@ def _trajectory(folder: Path, spec, road) -> tuple[float | None, dict[str, np.nd
     return (travelled.distance if travelled else None), road_cols, klass
 
 
-def _check_targets(folder: Path, out: Path) -> None:
+def _check_targets(out: Path) -> None:
     """Refuse to rewrite a file of the command's that gaussopt did not write: in a folder
     without ``spectra.json`` or ``summary.json``, an existing file of that name."""
     if (out / "spectra.json").is_file() or (out / "summary.json").is_file():
@@ -192,8 +192,9 @@ def _check_targets(folder: Path, out: Path) -> None:
             raise BadInput(f"{out / name}: exists and was not written by gaussopt (choose another --out)")
 
 
-def compute(folder: Path, spec, reactions: Sequence[str], table: Path):
-    """Count the reactions of ``table`` in blocks; the :class:`gaussopt.fatigue.SpectraResult`."""
+def compute(spec, reactions: Sequence[str], table: Path):
+    """The :class:`gaussopt.fatigue.LoadSpectra` of the reactions, fed every row of
+    ``table`` in blocks (:meth:`~gaussopt.fatigue.LoadSpectra.finish` gives the results)."""
     from ..fatigue import LoadSpectra, source_columns
 
     acc = LoadSpectra(spec, reactions)
@@ -205,6 +206,7 @@ def compute(folder: Path, spec, reactions: Sequence[str], table: Path):
 def run(args) -> int:
     from ..fatigue import SpectraError, missing_columns
     from ..output.files import prepare_output_dir, table_path
+    from ..output.spectra_figures import write_spectra
 
     t0 = time.perf_counter()
     folder = Path(args.folder)
@@ -223,18 +225,21 @@ def run(args) -> int:
         raise BadInput(f"{table}: missing columns {', '.join(lack)} (for the reactions {', '.join(reactions)})")
     out = Path(args.out) if args.out is not None else folder
     prepare_output_dir(out)
-    _check_targets(folder, out)
+    _check_targets(out)
     try:
-        acc = compute(folder, spec, reactions, table)
+        acc = compute(spec, reactions, table)
         distance, road_cols, klass = _trajectory(folder, spec, road)
         result = acc.finish(distance)
     except SpectraError as exc:
-        raise BadInput(str(exc).replace("spectra.from", "--from" if args.start is not None else "spectra.from")) from None
+        text = str(exc)
+        for key, flag, given in (("spectra.from", "--from", args.start),
+                                 ("spectra.reference_distance", "--reference-distance", args.reference_distance)):
+            if given is not None:
+                text = text.replace(key, flag)
+        raise BadInput(text) from None
     except (MemoryError, RuntimeError, FloatingPointError) as exc:
         print(f"gaussopt: spectra of {folder}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILURE
-    from ..output.spectra_figures import write_spectra
-
     summary = result.summary()
     write_spectra(out, result.tables(), {"spectra": summary}, result.exceedance_columns(), summary["units"],
                   road_cols, klass)
