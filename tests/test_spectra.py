@@ -34,7 +34,7 @@ from gaussopt.problem import ProblemError, default_problem_path, load_problem
 from gaussopt.problem.specs import ISO8608_GD0, SpectraSpec
 
 DEL_REL_TOL = 1e-9
-"""The issue's bound between the DELs and an independent count on the same rows."""
+"""Bound between the DELs and an independent count on the same rows (the contract's)."""
 STREAM_REL_TOL = 1e-12
 """Streamed against whole-series sums: the same terms added in other groupings."""
 REACTIONS = ("R12", "M12", "F_lat", "N1", "N2", "N_casters", "F_trac1", "F_trac2")
