@@ -264,7 +264,7 @@ def test_pooled_runs_equal_all_their_cycles_binned_at_once():
     pool, runs, cycles = PooledSpectra(), [], []
     for k in range(7):
         x = series(2, 1500, rng) * (k + 1) ** 2
-        acc = LoadSpectra(spec, ("F_trac1",))
+        acc = LoadSpectra(spec, ("F_trac1",), psd=k % 2 == 0)  # the counts need no PSD
         acc.feed({"t": np.arange(x.size) * 1e-3, "F_trac1": x})
         runs.append(acc.finish())
         cycles.append(count_cycles(x))

@@ -186,12 +186,16 @@ class LoadSpectra:
         The reactions to count, in order.
     nperseg : int
         Samples per Welch segment.
+    psd : bool
+        Whether to estimate the PSDs (an ensemble's runs need only their counts: without,
+        :attr:`SpectraResult.psd` holds empty arrays).
     """
 
-    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG) -> None:
+    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG, psd: bool = True) -> None:
         self.spec = spec
         self.reactions = tuple(reactions)
         self.nperseg = int(nperseg)
+        self.with_psd = bool(psd)
         self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins) for r in self.reactions}
         self.welch: WelchStream | None = None
         """One stream for all the reactions (a row each), from the second row on."""
@@ -226,7 +230,8 @@ class LoadSpectra:
                                    f"{float(v[bad][0])!r} at t = {t[bad][0]:g} s")
         for r, v in values.items():
             self.spectra[r].feed(v)
-        self._psd(t, values)
+        if self.with_psd:
+            self._psd(t, values)
 
     def _psd(self, t: np.ndarray, values: dict[str, np.ndarray]) -> None:
         block = np.stack([values[r] for r in self.reactions])
