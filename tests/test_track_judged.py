@@ -192,6 +192,9 @@ def test_track_ensemble_counts_diverged_runs(tmp_path, capsys):
     e = json.loads((out / "ensemble.json").read_text())
     assert e["diverged"] == 2 and e["failed"] == 2
     assert all(r["status"] == "diverged" for r in e["failed_runs"])
+    # the diverged runs' errors are in the distributions: they ran to their end
+    rms = [float(row.split(",")[4]) for row in (out / "runs.csv").read_text().splitlines()[1:]]
+    assert e["distributions"]["rms_m"]["max"] == pytest.approx(max(rms), rel=1e-12)
     assert "diverged" in capsys.readouterr().err
 
 

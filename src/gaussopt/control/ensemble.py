@@ -145,7 +145,9 @@ class TrackEnsemble:
         return [r for r in self.runs if r.success]
 
     def column(self, key: str, ok_only: bool = True) -> np.ndarray:
-        rows = self.succeeded if ok_only else self.runs
+        """One value per run: with ``ok_only``, of the runs that ran to their end (the
+        succeeded and the diverged ones)."""
+        rows = [r for r in self.runs if r.success or r.status == "diverged"] if ok_only else self.runs
         return np.array([r.values.get(key, math.nan) for r in rows], dtype=float)
 
     def summary(self) -> dict[str, Any]:
@@ -204,7 +206,7 @@ class TrackEnsemble:
                 w.writerow(row)
 
         paths = [atomic_write(out / "runs.csv", write_runs), write_json(out / "ensemble.json", self.summary())]
-        if plots and self.succeeded:
+        if plots and self.column("rms_m").size:
             from ..output.figures.tracking import plot_track_ensemble  # matplotlib only when plotting
 
             paths.append(plot_track_ensemble(
