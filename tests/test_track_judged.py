@@ -310,3 +310,19 @@ def test_lqr_error_radius_scales_the_position_error_only_beyond_it(monkeypatch):
     monkeypatch.setattr(lqr_module, "ERROR_RADIUS", math.inf)
     assert np.array_equal(lqr.step(s, near, U_now).U, a_near)
     assert not np.allclose(lqr.step(s, far, U_now).U, a_far)
+
+
+@pytest.mark.slow
+def test_mpc_on_ice_is_diverged_though_better_than_open_loop():
+    """The figure eight on mu = 0.1 with the MPC: below the open loop's rms, but the robot
+    ends metres off the target, so the run is diverged (the final-error rule), with the
+    figures that say why."""
+    data = load_problem(PROBLEMS / "eight_slip.yaml")
+    problem = replace(data, robot=replace(data.robot, slip_friction=0.1))
+    res = Tracker(problem, control=replace(problem.control, kind="mpc")).run(keep=False)
+    v = judge(res)
+    assert res.status == "diverged" and not res.success and res.complete
+    assert res.closed.rms < res.open.rms and res.closed.final > DIVERGED_ERROR_M
+    assert v.reasons == [r for r in v.reasons if "at the end" in r] and len(v.reasons) == 1
+    assert v.figures["time_at_voltage_bound"] > 0.5
+    assert v.figures["qp_failures"] == sum(1 for s in res.log.status if s.startswith("failed: qrqp"))
