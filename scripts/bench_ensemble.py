@@ -51,6 +51,7 @@ import numpy as np
 
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.simulation import ensemble, realisation
+from gaussopt.simulation.reactions import ensemble_columns
 
 
 def _cpus() -> int:
@@ -111,7 +112,7 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
         res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
                       name=problem.name, load_change=change)
         c2 = time.process_time()
-        reactions = realisation.row_reactions(sim, res)
+        reactions = ensemble_columns(sim, res)
         c3 = time.process_time()
         reducer = realisation.RunReducer(ensemble.RunJob(pf, k, seed, t_band), problem, sim)
         reducer.add(res, reactions)

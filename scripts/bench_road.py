@@ -249,7 +249,8 @@ def section_step(rounds: int) -> dict:
     loops = {"flat road": (compiled_chunk(get_model(2), p), FLAT_TABLE),
              "bumps, 5 mm": (compiled_chunk(get_model(ROAD_WINDOW, False, True), p), (win.grid, win.pieces))}
     x = initial_vector(InitialState(V=0.5, i1=1.0, i2=1.0), default_robot())
-    out = {k: (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, 6))) for k in loops}
+    out = {k: (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, 6)), np.zeros((CHUNK, loop.nrow)))
+           for k, (loop, _) in loops.items()}
     for loop, _ in loops.values():
         loop.U[:] = 12.0
     best = {k: np.inf for k in loops}

@@ -331,16 +331,15 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["rough_road", "manoeuvres_rough", "slip_turn", "moving_payload"])
 def test_row_reactions_are_those_of_the_full_report(name):
-    """The ensemble's row reactions (the loads and KKT Functions alone, with the road piece
-    under each row) against the full report of reactions.csv (the report Function): the
-    same numbers, bit for bit.
+    """The ensemble's row reactions against the columns of reactions.csv: the same formulas
+    on the same row vectors, bit for bit.
     Rough roads (bumps, ISO 8608), wheel slip (a sliding lateral contact: F_lat is the
     Coulomb force) and a moving payload (more multipliers)."""
-    from gaussopt.simulation.reactions import reaction_columns
+    from gaussopt.simulation.reactions import ensemble_columns, reaction_columns
 
     problem = load_problem(resolve_problem(name))
     sim, result = rel.simulate_realisation(problem, 3)
-    mine, full = rel.row_reactions(sim, result), reaction_columns(sim, result)
+    mine, full = ensemble_columns(sim, result), reaction_columns(sim, result)
     for q in ("F_lat", "M12", "N1", "N2"):
         np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
     np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
@@ -353,8 +352,10 @@ def test_suspension_force_and_loads_follow_eq_17(problem_file):
     h' = (dh/ds) V, with h and its slope from the run's road (the spline of its samples);
     and the loads follow it, N1 + N2 = (N1 + N2)_static (1 + F / W) while no wheel lifts."""
     problem = load_problem(problem_file)
+    from gaussopt.simulation.reactions import ensemble_columns
+
     sim, result = rel.simulate_realisation(problem, 9)
-    rows = rel.row_reactions(sim, result)
+    rows = ensemble_columns(sim, result)
     c = result.columns()
     rob = sim.robot
     slope = sim.road.slope(c["s"])

@@ -103,7 +103,7 @@ def test_simulator_runs_each_robot_on_its_own_specialisation():
     res = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)
     from gaussopt.model.compiled import compiled
 
-    fn = loop_step(b.model).mapaccum("step_chunk", gs.CHUNK, [0, 1, 2], [0, 1, 2])
+    fn = loop_step(b.model).mapaccum("step_chunk", gs.CHUNK, [0, 1, 2], [0, 1, 2])  # (row: mapped)
     b._chunk = gs.StepLoop(compiled([fn], "test_general_step")[fn.name()], False)  # not fixed
     ref = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)
     assert res.success and ref.success

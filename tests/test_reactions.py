@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gaussopt.problem import load_problem, resolve_problem, shipped_problems
+from gaussopt.problem import VoltageSchedule, load_problem, resolve_problem, shipped_problems
 from gaussopt.simulation.reactions import (
     PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns,
 )
@@ -198,3 +198,90 @@ def test_no_friction_means_no_friction_reaction():
     res = sim.run(problem.initial, problem.voltages, 0.5, 1e-3)
     rc = reaction_columns(sim, res)
     assert np.all(rc["M_fr1"] == 0.0) and np.all(rc["P_fric"] == 0.0)
+
+
+# ---- one source: the loop's multipliers, the event path's and the KKT solve at the rows ----
+
+AGREE_REL_TOL = 1e-12
+"""Reactions of one run by two routes (the compiled loop's row vectors from each step's first
+RK4 stage, and the KKT solve at each row): relative to the column's largest value, or to
+the size of its unit in the robot's motions where that is larger (:func:`_unit_scale`: the
+multipliers' rounding is relative to the largest forces of the QP, about the weight, and a
+quantity that is zero comes out at that rounding level). Measured: at most 1.2e-12 of the
+column (5.6e-11 N of a 47 N lateral force, 1e-13 of the weight) with a moving payload."""
+
+
+def _unit_scale(unit: str, robot) -> float:
+    """The size of a quantity of ``unit`` in this robot's motions: the weight W [N], W l
+    [N m], W x 1 m/s [W], W x 1 m [J], W^2 / m [N^2/kg] (1 for the others)."""
+    W = float(sum(robot.static_loads()))
+    m = W / robot.gravity
+    return {"N": W, "N m": W * robot.wheels.half_track, "W": W, "J": W, "N^2/kg": W * W / m}.get(unit, 1.0)
+
+
+def _assert_agree(a: dict, b: dict, robot, what: str) -> float:
+    from gaussopt.simulation.reactions import REACTION_UNITS
+
+    worst = 0.0
+    assert list(a) == list(b)
+    for k in a:
+        x, y = np.asarray(a[k], dtype=float), np.asarray(b[k], dtype=float)
+        scale = max(np.abs(y).max(initial=0.0), _unit_scale(REACTION_UNITS.get(k, "-"), robot))
+        err = np.abs(x - y).max(initial=0.0) / scale
+        worst = max(worst, err)
+        assert err <= AGREE_REL_TOL, f"{what}: {k} differs by {err:.3g} of {scale:.3g}"
+    return worst
+
+
+def _states_only(result):
+    """The result without its row vectors: its reactions then come from the KKT solve at
+    each row (the route of states that did not come from a simulation)."""
+    return dataclasses.replace(result, quantities=None)
+
+
+@pytest.mark.parametrize("name", ["seed_turn", "rough_road", "stick_breakaway", "load_jump", "moving_payload",
+                                  "slip_turn", "stop_reverse"])
+def test_a_runs_reactions_are_those_of_the_kkt_solve_at_its_rows(name):
+    """reactions.csv of a run (the loop's multipliers where it stepped, the event path's
+    rows from the KKT solve) against the KKT solve at every row: 1e-12 relative."""
+    problem = load_problem(resolve_problem(name))
+    sim, change = make_simulator(problem)
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                  load_change=change)
+    assert res.success and res.quantities is not None
+    _assert_agree(reaction_columns(sim, res), reaction_columns(sim, _states_only(res)), sim.robot, name)
+
+
+@pytest.mark.parametrize("name", ["rough_road", "moving_payload", "stick_breakaway"])
+def test_streamed_tracked_and_ensemble_reactions_agree(name):
+    """A run handed over in blocks of 97 rows, a closed-loop run (the tracking's route: the
+    loop stops at every control instant) and the ensemble's row reactions all agree with the
+    run's reactions.csv: the streamed run and the ensemble's rows bit for bit (the same row
+    vectors, the same formulas), the closed loop to 1e-12 relative against the KKT solve at
+    its rows."""
+    from gaussopt.simulation.reactions import ensemble_columns
+
+    problem = load_problem(resolve_problem(name))
+    sim, change = make_simulator(problem)
+    sched, T, dt = problem.voltages, problem.simulation.duration, problem.simulation.dt
+    whole = sim.run(problem.initial, sched, T, dt, load_change=change)
+    blocks = []
+    last = sim.run(problem.initial, sched, T, dt, load_change=change, on_block=blocks.append, block_rows=97)
+    assert whole.success and last.success and len(blocks) > 2
+    ref = reaction_columns(sim, whole)
+    streamed = [reaction_columns(sim, b) for b in blocks]
+    for k in ref:
+        np.testing.assert_array_equal(np.concatenate([c[k] for c in streamed]), ref[k], err_msg=k)
+    ens = ensemble_columns(sim, whole)
+    for q in ("F_lat", "M12", "N1", "N2"):
+        np.testing.assert_array_equal(ens[q], ref[q], err_msg=q)
+    np.testing.assert_array_equal(ens["R12"], np.hypot(ref["R12_x"], ref["R12_y"]))
+
+    def controller(t, x, xr):  # a schedule handed over at every control instant, 5 % more
+        u1, u2 = sched.at(t)
+        return VoltageSchedule((t,), (1.05 * u1,), (1.05 * u2,))
+
+    closed = sim.run(problem.initial, sched, T, dt, load_change=change, controller=controller, control_steps=37)
+    assert closed.success
+    _assert_agree(reaction_columns(sim, closed), reaction_columns(sim, _states_only(closed)), sim.robot,
+                  f"{name}, closed loop")

@@ -1,6 +1,14 @@
 """The body of the simulator's compiled step loop: :attr:`Model.step_rolling` with the
-energies carried, and its specialisation to a robot's parameter tests; and the loop itself
-(:func:`accumulate`, a ``mapaccum`` whose large inputs are shared by the steps).
+energies carried and the row vector of the reactions at each step's start, and its
+specialisation to a robot's parameter tests; the loop itself (:func:`accumulate`, a
+``mapaccum`` whose large inputs are shared by the steps); and the row vector at any state
+(:func:`row_function`).
+
+The row vector (:func:`row_layout`) holds what the reactions need at a row: the normal
+loads, the suspension force, the step QP's multipliers, Gauss's Z, the constraint forces,
+body velocities, powers and energies. On the fast path each step's first RK4 stage is at
+the row's state, and the loop returns the row from that stage's own QP data
+(:func:`rolling_row`).
 
 The tests on the parameters alone (which masses are positive: the massless-coordinate
 branch of Gauss's Z, eq. 5) decide branches that do not depend on the state. Fixing them to
@@ -18,11 +26,135 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .graph import NP, NX, PIECE, Model, road_step
+from ..problem.robot import PARAM_NAMES
+from .cache import process_cache
+from .graph import JOINED, NB, NC, NP, NPOWER, NQ, NX, PIECE, Model, window_piece
 
 LOOP_WINDOW = 4096
 """Pieces of the road window that the compiled loop reads (a window of 4096 pieces covers
 20 m of a road sampled every 5 mm; (LOOP_WINDOW + 1 + PIECE LOOP_WINDOW) doubles, 262 KB)."""
+
+
+ROW_FIELDS = ("N", "F_b", "lam", "lam_f", "Z", "R", "Xdot", "P", "E")
+"""What the reactions need at a row, in the order of the row vector (:func:`row_layout`)."""
+
+
+def row_layout(payload: bool) -> dict[str, slice]:
+    """Where each of :data:`ROW_FIELDS` sits in the row vector of :func:`row_function` and of
+    the loop's ``row`` output: the normal loads ``N`` (2,) [N], the suspension force ``F_b``
+    [N], the step QP's multipliers ``lam`` (NC, with a moving payload NC + 3) and ``lam_f``
+    (2,) (the stuck wheels' friction moments), Gauss's ``Z`` at the solution [N^2/kg], the
+    total constraint force ``R = G' lam + Ef' lam_f`` on each body coordinate (nb,), the
+    body velocities ``Xdot`` (nb,), the powers ``P`` (NPOWER,) [W] of
+    :attr:`gaussopt.model.Model.power_slip` and the energies ``E`` (2,) [J] of
+    :attr:`gaussopt.model.Model.energy_rp`."""
+    extra = 3 if payload else 0
+    sizes = {"N": 2, "F_b": 1, "lam": NC + extra, "lam_f": 2, "Z": 1, "R": NB + extra, "Xdot": NB + extra,
+             "P": NPOWER, "E": 2}
+    out, a = {}, 0
+    for name in ROW_FIELDS:
+        out[name] = slice(a, a + sizes[name])
+        a += sizes[name]
+    return out
+
+
+def row_size(payload: bool) -> int:
+    """Entries of the row vector (:func:`row_layout`)."""
+    return row_layout(payload)["E"].stop
+
+
+def row_function(model: Model) -> ca.Function:
+    """The row vector (:func:`row_layout`) at any state and friction state, from the KKT
+    solve of the step QP (:attr:`gaussopt.model.Model.report_row`) and the loads:
+    ``(x, xr, U, p, grid, heights | piece, sigma, s, slip, vs, rp) -> row``. It gives the
+    rows that the compiled loop does not (stuck wheels, sliding contacts, the states of a
+    collocation grid or of a log)."""
+    rep = model.report_row
+    ins = rep.sx_in()
+    named = dict(zip(rep.name_in(), ins))
+    road = [named[k] for k in ("grid", "heights", "piece") if k in named]
+    fb = model.loads(named["x"], named["xr"], named["p"], *road, named["rp"])[1]
+    out = dict(zip(rep.name_out(), rep.call(ins)))
+    out["F_b"] = fb
+    row = ca.vertcat(*(out[k] for k in ROW_FIELDS))
+    return ca.Function("row", ins, [row], rep.name_in(), ["row"])
+
+
+def _solve2(A, b):
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
+
+
+def _solve3_symmetric(A, b):
+    """A^-1 b for a symmetric positive definite 3 x 3 A, by its adjugate (Cramer's rule:
+    a few dozen operations where a general solve of symbols takes several times more)."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[1, 2]
+    c01 = A[0, 2] * A[1, 2] - A[0, 1] * A[2, 2]
+    c02 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[0, 2]
+    c12 = A[0, 1] * A[0, 2] - A[0, 0] * A[1, 2]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[0, 1]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    return ca.vertcat(c00 * b[0] + c01 * b[1] + c02 * b[2],
+                      c01 * b[0] + c11 * b[1] + c12 * b[2],
+                      c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+
+
+def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
+    """The row vector (:func:`row_layout`) at a state where both wheels roll and no contact
+    slides, as SX expressions: the expressions of the fast path's first RK4 stage (the
+    normal loads, the step QP's data) and its null-space solve (the motions eq. 2 allows,
+    ``Xdot = Tb(q) w`` with ``w`` the spin rates), then the multipliers by back-substitution
+    into the stationarity condition ``H Xdd + g = G' lam``: the joint rows' multipliers are
+    the residual on the coordinates they fix, the rolling rows' the least-squares solution
+    of the remaining rows (a consistent system: exact to rounding). With the loop's step,
+    common subexpressions merged, the two share their work.
+
+    ``road``: the flat model's (grid, heights) or a road model's [piece]; ``rp`` (6,)."""
+    z2, z3 = ca.DM.zeros(2), ca.DM.zeros(3)
+    q, qd = x[0:NQ], x[NQ : 2 * NQ]
+    N, F_b = model.loads(x, xr, p, *road, rp)[0:2]
+    H, g, G, _, _, Z0 = model.qp_slip(x, p, N, z2, s, z3, z3, rp)
+    # the rolling motions: qdot = Tq(q) w (eq. 4), Xdot = kinematics(q, Tq w)
+    w, rps = ca.SX.sym("w", 2), ca.SX.sym("rp", 6)
+    psi, l, r = q[2], p[PARAM_NAMES.index("l")], p[PARAM_NAMES.index("r")]
+    Tq = ca.horzcat(ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), 0.5 * r / l, 1, 0),
+                    ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), -0.5 * r / l, 0, 1))
+    qdot_w = ca.mtimes(Tq, w)
+    Xd_w = model.kinematics_rp(q, qdot_w, p, rps)[1]
+    Tb = ca.jacobian(Xd_w, w)
+    cw = ca.mtimes(ca.jacobian(Xd_w, q), qdot_w) + ca.mtimes(ca.jacobian(Xd_w, rps), ca.vertcat(rps[2:6], 0, 0))
+    Tb, cw = ca.substitute([Tb, cw], [w, rps], [qd[3:5], rp])
+    wd = _solve2(ca.mtimes([Tb.T, H, Tb]), -ca.mtimes(Tb.T, ca.mtimes(H, cw) + g))
+    Xdd = ca.mtimes(Tb, wd) + cw
+    HX = ca.mtimes(H, Xdd)
+    R = HX + g  # = G' lam, the stationarity condition (no wheel stuck: no Ef' lam_f)
+    lam = _back_substituted(model, G, R)
+    Z = Z0 + ca.dot(g, Xdd) + 0.5 * ca.dot(Xdd, HX)
+    out = {"N": N, "F_b": F_b, "lam": lam, "lam_f": z2, "Z": Z, "R": R,
+           "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
+           "P": model.power_slip(x, U, p, N, z2, s, z3, z3, rp), "E": model.energy_rp(x, p, rp)}
+    return ca.vertcat(*(out[k] for k in ROW_FIELDS))
+
+
+def _back_substituted(model: Model, G, res):
+    """The multipliers lam with ``G' lam = res`` (res in the range of G'). The joint rows
+    Gj have the identity on the coordinates D that they fix
+    (:data:`gaussopt.model.graph.JOINED`), so with P the other coordinates and the
+    rolling rows Gr, ``lam_j = (res - Gr' lam_r)_D`` and
+    ``(Gr_P - Gr_D Gj_P)' lam_r = res_P - Gj_P' res_D`` (five rows, three unknowns, solved
+    through its normal equations)."""
+    joint_rows = list(range(6)) + ([9, 10, 11] if model.payload else [])
+    D = list(JOINED) + ([11, 12, 13] if model.payload else [])
+    P = [j for j in range(model.nb) if j not in D]
+    Gj, Gr = G[joint_rows, :], G[6:9, :]
+    Sres = res[P] - ca.mtimes(Gj[:, P].T, res[D])
+    Grr = Gr[:, P] - ca.mtimes(Gr[:, D], Gj[:, P])
+    lam_r = _solve3_symmetric(ca.mtimes(Grr, Grr.T), ca.mtimes(Grr, Sres))
+    lam = ca.SX.zeros(G.size1())
+    lam[joint_rows] = (res - ca.mtimes(Gr.T, lam_r))[D]
+    lam[6:9] = lam_r
+    return lam
 
 
 def loop_graph(model: Model):
@@ -38,9 +170,10 @@ def loop_graph(model: Model):
     rp = rp3 if model.payload else ca.DM.zeros(18)
     xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
                                      ca.DM.zeros(3), h, dU, rp)
+    row = rolling_row(model, x, xr, U, p, [grid, heights], s, rp[0:6])
     inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c]
     names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
-    return inputs, names, ca.cse([xn, xrn, E + dE]), p
+    return inputs, names, ca.cse([xn, xrn, E + dE, row]), p
 
 
 _TESTS = frozenset(getattr(ca, f"OP_{k}") for k in ("LT", "LE", "EQ", "NE", "NOT", "AND", "OR"))
@@ -111,7 +244,7 @@ def _replace(outs, new: dict) -> list:
     return [ca.vertcat(*[rebuild(o[k]) for k in range(o.numel())]) if o.numel() else o for o in outs]
 
 
-_LOOP_GRAPHS: dict[int, tuple] = {}
+_LOOP_GRAPHS: dict[int, tuple] = process_cache("loop.graphs")
 
 
 def _loop_graph_and_tests(model: Model):
@@ -136,17 +269,31 @@ def parameter_tests(model: Model) -> ca.Function:
     return _loop_graph_and_tests(model)[-1]
 
 
-_ROAD_PARTS: dict[int, tuple] = {}
+_ROAD_PARTS: dict[int, tuple] = process_cache("loop.road_parts")
+
+
+def first_stage(model: Model) -> ca.Function:
+    """For a road model: the first RK4 stage of the fast path's step with the row vector at
+    its state (the step's start), ``(x, xr, U, p, piece, s, rp) -> (xdot, xrdot, P, row)``:
+    :attr:`Model.stage_rolling` at ``a = 0`` and :func:`rolling_row`, one SX Function (their
+    common subexpressions merged by the caller)."""
+    x, xr, U = ca.SX.sym("x", NX), ca.SX.sym("xr", 3), ca.SX.sym("U", 2)
+    p, piece, s, rp = ca.SX.sym("p", NP), ca.SX.sym("piece", PIECE), ca.SX.sym("s", 2), ca.SX.sym("rp", 6)
+    z2, z3 = ca.DM.zeros(2), ca.DM.zeros(3)
+    xdot, xrdot, P = model.stage_rolling(x, xr, ca.DM.zeros(NX), z3, 0.0, U, p, piece, z2, s, z3, z3, rp)
+    row = rolling_row(model, x, xr, U, p, [piece], s, rp)
+    return ca.Function("first_stage_rolling", [x, xr, U, p, piece, s, rp], [xdot, xrdot, P, row],
+                       ["x", "xr", "U", "p", "piece", "s", "rp"], ["xdot", "xrdot", "P", "row"])
 
 
 def _road_parts(model: Model):
-    """For a road model: for :attr:`Model.stage_rolling` and :attr:`Model.finish_rolling`,
-    (Function, its SX inputs, outputs (common subexpressions merged), p, tests); and the
-    Function p -> all the tests. Built once per model."""
+    """For a road model: for :func:`first_stage`, :attr:`Model.stage_rolling` and
+    :attr:`Model.finish_rolling`, (Function, its SX inputs, outputs (common subexpressions
+    merged), p, tests); and the Function p -> all the tests. Built once per model."""
     key = id(model)
     if key not in _ROAD_PARTS:
         parts = []
-        for fn in (model.stage_rolling, model.finish_rolling):
+        for fn in (first_stage(model), model.stage_rolling, model.finish_rolling):
             ins = fn.sx_in()
             outs = ca.cse(fn.call(ins))
             p = ins[fn.index_in("p")]
@@ -168,11 +315,13 @@ def _specialised(fn, ins, outs, tests, truth) -> ca.Function:
 
 def road_loop_step(model: Model, p=None) -> ca.Function:
     """:func:`loop_step` for a road model: ``(x, xr, E, U, dU, [rp3,] c, grid, pieces) ->
-    (x_next, xr_next, E_next)`` with ``c = (p, s, h)`` and the road window (``grid``
+    (x_next, xr_next, E_next, row)`` with ``c = (p, s, h)`` and the road window (``grid``
     (LOOP_WINDOW + 1,), ``pieces`` (PIECE LOOP_WINDOW,), see
-    :func:`gaussopt.model.graph.window_piece`): an MX Function that calls the SX stages of
-    :attr:`Model.stage_rolling` (specialised to p's parameter tests, like :func:`loop_step`)
-    around the window's lookups, the same RK4 step as :attr:`Model.step_rolling`."""
+    :func:`gaussopt.model.graph.window_piece`): an MX Function that calls the SX stages
+    (:func:`first_stage`, then :attr:`Model.stage_rolling`, specialised to p's parameter
+    tests like :func:`loop_step`) around the window's lookups and
+    :attr:`Model.finish_rolling`: the RK4 step of :attr:`Model.step_rolling`, and the row
+    vector at its start."""
     parts, tests_fn = _road_parts(model)
     truth = np.array(tests_fn(p)).ravel() if p is not None else None
     fns, a = [], 0
@@ -182,8 +331,8 @@ def road_loop_step(model: Model, p=None) -> ca.Function:
         else:
             fns.append(_specialised(fn, ins, outs, tests, truth[a : a + len(tests)]))
         a += len(tests)
-    stage, finish = fns
-    W = LOOP_WINDOW
+    first, stage, finish = fns
+    W, uniform = LOOP_WINDOW, model.road_uniform
     x, xr = ca.MX.sym("x", NX), ca.MX.sym("xr", 3)
     E = ca.MX.sym("E", model.finish_rolling.size1_out(2))
     U, dU = ca.MX.sym("U", 2), ca.MX.sym("dU", 2)
@@ -191,12 +340,24 @@ def road_loop_step(model: Model, p=None) -> ca.Function:
     c = ca.MX.sym("c", NP + 3)
     grid, pieces = ca.MX.sym("grid", W + 1), ca.MX.sym("pieces", PIECE * W)
     pp, s, h = c[0:NP], c[NP : NP + 2], c[NP + 2]
-    rp = rp3 if model.payload else ca.DM.zeros(18)
-    xn, xrn, dE = road_step(stage, finish, x, xr, U, pp, grid, pieces, ca.DM.zeros(2), s, ca.DM.zeros(3),
-                            ca.DM.zeros(3), h, dU, rp, model.road_uniform)
+    rp = rp3 if model.payload else ca.MX.zeros(18)
+    z2, z3 = ca.MX.zeros(2), ca.MX.zeros(3)
+    half = 0.5 * h
+    Um, Ue = U + half * dU, U + h * dU
+    r0, rm, re = rp[0:6], rp[6:12], rp[12:18]
+    # the stages of graph.road_step, the first with the row at the step's start
+    kx, kr, pw, row = first(x, xr, U, pp, window_piece(grid, pieces, xr[2], uniform), s, r0)
+    K, R, Pw = [kx], [kr], [pw]
+    for a, uu, rr in ((half, Um, rm), (half, Um, rm), (h, Ue, re)):
+        piece = window_piece(grid, pieces, xr[2] + a * kr[2], uniform)
+        kx, kr, pw = stage(x, xr, kx, kr, a, uu, pp, piece, z2, s, z3, z3, rr)
+        K.append(kx)
+        R.append(kr)
+        Pw.append(pw)
+    xn, xrn, dE = finish(x, xr, ca.horzcat(*K), ca.horzcat(*R), ca.horzcat(*Pw), h, pp, z2, z3, re)
     inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c, grid, pieces]
     names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c", "grid", "pieces"]
-    return ca.Function("loop_step", inputs, [xn, xrn, E + dE], names, ["x_next", "xr_next", "E_next"])
+    return ca.Function("loop_step", inputs, [xn, xrn, E + dE, row], names, ["x_next", "xr_next", "E_next", "row"])
 
 
 def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int, base: int = 10) -> ca.Function:
@@ -209,8 +370,9 @@ def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int
     name : str
         The result's name.
     body : casadi.Function
-        (acc_1 ... acc_a, mapped_1 ... mapped_m, shared_1 ... shared_k) -> (acc_1 ... acc_a),
-        with ``a = n_accum`` column vectors carried from step to step.
+        (acc_1 ... acc_a, mapped_1 ... mapped_m, shared_1 ... shared_k) -> (acc_1 ... acc_a,
+        out_1 ... out_o), with ``a = n_accum`` column vectors carried from step to step and
+        ``o >= 0`` outputs of each step that are not carried.
     n : int
         Steps.
     n_accum, n_shared : int
@@ -223,10 +385,11 @@ def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int
     -------
     casadi.Function
         (acc_1 ... acc_a initial values, mapped inputs as (r_j x n) matrices, one column per
-        step, shared inputs) -> each accumulator after every step, (size_i x n).
+        step, shared inputs) -> each accumulator after every step and each other output of
+        every step, (size_i x n).
     """
-    n_in = body.n_in()
-    if body.n_out() != n_accum or not 0 < n_accum + n_shared <= n_in:
+    n_in, n_out = body.n_in(), body.n_out()
+    if n_out < n_accum or not 0 < n_accum + n_shared <= n_in:
         raise ValueError(f"accumulate: {body.name()} does not carry {n_accum} accumulators")
     mapped = range(n_accum, n_in - n_shared)
 
@@ -238,15 +401,15 @@ def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int
         for _, m in sub:
             offsets.append(offsets[-1] + m)
         split = [ca.horzsplit(ins[i], offsets) for i in mapped]
-        state, outs = ins[:n_accum], [[] for _ in range(n_accum)]
+        state, outs = ins[:n_accum], [[] for _ in range(n_out)]
         for j, (f, m) in enumerate(sub):
             res = f(*state, *(sp[j] for sp in split), *ins[n_in - n_shared :])
             res = res if isinstance(res, (list, tuple)) else [res]
             for o, r in zip(outs, res):
                 o.append(r)
-            state = [r if m == 1 else ca.horzsplit(r, [0, m - 1, m])[1] for r in res]
+            state = [r if m == 1 else ca.horzsplit(r, [0, m - 1, m])[1] for r in res[:n_accum]]
         return ca.Function(label, ins, [ca.horzcat(*o) for o in outs],
-                           [body.name_in(i) for i in range(n_in)], [body.name_out(i) for i in range(n_accum)])
+                           [body.name_in(i) for i in range(n_in)], [body.name_out(i) for i in range(n_out)])
 
     levels = [(body, 1)]
     while levels[-1][1] * base < n:
@@ -263,13 +426,14 @@ def loop_step(model: Model, p=None) -> ca.Function:
     """:attr:`Model.step_rolling` as the body of the simulator's compiled step loop (for a
     road model: :func:`road_loop_step`).
 
-    ``(x, xr, E, U, dU, [rp3,] c) -> (x_next, xr_next, E_next)``: the energies are carried
-    (``E_next = E + dE``) so that a ``mapaccum`` over it returns them accumulated, and the
-    inputs that stay the same over a run of steps are one vector
+    ``(x, xr, E, U, dU, [rp3,] c) -> (x_next, xr_next, E_next, row)``: the energies are
+    carried (``E_next = E + dE``) so that a ``mapaccum`` over it returns them accumulated,
+    and the inputs that stay the same over a run of steps are one vector
     ``c = (p, grid, heights, s, h)``. ``rp3`` is an input only with a moving payload. The
     stuck and sliding flags are 0 (what the fast path requires); the expressions are those
     of :attr:`Model.step_rolling` with common subexpressions merged, so the numbers are the
-    same.
+    same. ``row`` is the row vector at the step's start, x (:func:`rolling_row`, sharing
+    the first RK4 stage's work; :func:`row_layout`).
 
     With parameter values ``p``, the tests on the parameters alone (see
     :func:`parameter_tests`) are fixed to their values at p: the branches not taken are
@@ -286,4 +450,4 @@ def loop_step(model: Model, p=None) -> ca.Function:
             outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
         except ValueError:  # a call (the road's lookup) above a test: kept general
             pass
-    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next"])
+    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row"])

@@ -1,4 +1,7 @@
-"""Constraint reactions from the step QP's multipliers (eq. 18-19), and the power budget.
+"""Constraint reactions from the step QP's multipliers (eq. 18-19), and the power budget:
+the one place that turns the row vectors of a run (:func:`gaussopt.model.loop.row_layout`:
+the multipliers, loads, constraint forces, powers and energies at each row) into the named
+columns of ``reactions.csv``, for single runs, ensembles and tracked runs alike.
 
 Sign conventions (see the README's figure):
 
@@ -19,8 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.cache import process_cache
 from ..model.calls import BufferedFunction
 from ..model.compiled import compiled_by_source
+from ..model.loop import row_layout, row_size
 from ..problem.robot import PARAM_NAMES, static_loads
 
 REACTION_COLUMNS = (
@@ -54,49 +59,48 @@ REACTION_UNITS = {
 }
 
 
+ENSEMBLE_COLUMNS = ("F_lat", "R12", "M12", "N1", "N2", "F_susp")
+"""What an ensemble keeps of the reactions at every row (:func:`ensemble_columns`): the
+columns of :data:`REACTION_COLUMNS` of those names, ``R12 = hypot(R12_x, R12_y)`` and the
+suspension force ``F_susp`` (eq. 17) [N]."""
+
+
+def row_vectors(sim, result) -> np.ndarray:
+    """The row vectors of the reactions (:func:`gaussopt.model.loop.row_layout`) at every
+    row of ``result``, (n, row_size): those the simulation kept (the compiled loop's, from
+    each step's own multipliers, and the event path's), or, for states that did not come
+    from a simulation (a collocation grid, a log: ``result.quantities`` is None), the KKT
+    solve at each row (:meth:`gaussopt.simulation.simulator.Simulator.row_vector`)."""
+    if result.quantities is not None:
+        return result.quantities
+    n = len(result.t)
+    held = np.concatenate([result.stuck.astype(float), 1.0 - result.slip.astype(float)], axis=1)
+    sign = np.concatenate([result.sign, result.slip_sign], axis=1)
+    rp = result.rp
+    out = np.empty((n, row_size(sim.kind.payload)))
+    for j in range(n):
+        out[j] = sim.row_vector(result.x[j], result.xr[j], result.U[j], (held[j], sign[j]), float(result.t[j]),
+                                result.params[j], np.zeros(6) if rp is None else rp[j])
+    return out
+
+
+def _fields(rows: np.ndarray, payload: bool) -> dict[str, np.ndarray]:
+    """The row vectors (n, row_size) as their fields (k, n) (:func:`row_layout`)."""
+    return {k: rows[:, sl].T for k, sl in row_layout(payload).items()}
+
+
+def _to_platform(c, sn, fx, fy):
+    return c * fx + sn * fy, -sn * fx + c * fy
+
+
 def _cross(a_x, a_y, b_x, b_y):
     return a_x * b_y - a_y * b_x
 
 
-def reaction_columns(sim, result) -> dict[str, np.ndarray]:
-    """Reactions, loads and powers at every row of a simulation.
-
-    Parameters
-    ----------
-    sim : gaussopt.simulate.Simulator
-        The simulator that produced ``result`` (its model, parameters and loads).
-    result : gaussopt.simulate.SimulationResult
-
-    Returns
-    -------
-    dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS`.
-    """
-    kind = sim.kind
-    n = len(result.t)
-    RP = np.zeros((n, 6)) if result.rp is None else result.rp
-    # the road: the flat table (one for all rows), or the piece under each row's s
-    road = [sim.grid, sim.heights] if sim.road is None else [sim.road.pieces_at(result.xr[:, 2])]
-    cols = (
-        result.x, result.xr, result.U, result.params, *road,
-        result.stuck.astype(float), result.sign,
-        result.slip.astype(float), result.slip_sign, RP,
-    )
-    N, lam, lam_f, Z, R, Xdot, powers, energies = _report_rows(sim, cols)
-    P = result.params.T
-    sigma = result.stuck.T.astype(float)
-    s = result.sign.T
-    slip = result.slip.T.astype(float)
-    vs = result.slip_sign.T
-
-    l = P[PARAM_NAMES.index("l")]
-    delta = P[PARAM_NAMES.index("delta")]
-    psi = result.x[:, 2]
+def _joint_columns(lam, psi, l) -> dict[str, np.ndarray]:
+    """The platform's joint forces on the wheels and their resultant on the platform
+    (eq. 19) from the joint rows' multipliers."""
     c, sn = np.cos(psi), np.sin(psi)
-
-    def to_platform(fx, fy):
-        return c * fx + sn * fy, -sn * fx + c * fy
-
-    # platform -> wheel joint forces (world) and yaw moments
     f1x, f1y, tau1 = lam[0], lam[1], lam[2]
     f2x, f2y, tau2 = lam[3], lam[4], lam[5]
     R12_wx, R12_wy = -(f1x + f2x), -(f1y + f2y)
@@ -107,130 +111,151 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
         + _cross(l * ey_x, l * ey_y, -f2x, -f2y)
         - tau1 - tau2
     )
-    R12_x, R12_y = to_platform(R12_wx, R12_wy)
-    Rw1_x, Rw1_y = to_platform(f1x, f1y)
-    Rw2_x, Rw2_y = to_platform(f2x, f2y)
+    R12_x, R12_y = _to_platform(c, sn, R12_wx, R12_wy)
+    Rw1_x, Rw1_y = _to_platform(c, sn, f1x, f1y)
+    Rw2_x, Rw2_y = _to_platform(c, sn, f2x, f2y)
+    return {"R12_x": R12_x, "R12_y": R12_y, "M12": M12, "R12_wx": R12_wx, "R12_wy": R12_wy,
+            "Rw1_x": Rw1_x, "Rw1_y": Rw1_y, "Mw1": tau1, "Rw2_x": Rw2_x, "Rw2_y": Rw2_y, "Mw2": tau2}
 
-    # contact forces: the multipliers of the rolling rows; a sliding contact (wheel slip)
-    # has no row, and the ground's force on it is the Coulomb force against its slip
+
+def _contact_columns(result, N, lam, P, psi) -> dict[str, np.ndarray]:
+    """The ground's forces on the wheels: the multipliers of the rolling rows; a sliding
+    contact (wheel slip) has no row, and the ground's force on it is the Coulomb force
+    against its slip."""
+    c, sn = np.cos(psi), np.sin(psi)
     mu = P[PARAM_NAMES.index("mu")]
     cbound = mu * np.vstack([N[0], N[1], N[0] + N[1]])
-    contact = np.where(slip > 0, -cbound * vs, lam[6:9])
+    contact = np.where(result.slip.T > 0, -cbound * result.slip_sign.T, lam[6:9])
     F_trac1, F_trac2, F_lat = contact[0], contact[1], contact[2]
     n1s, n2s, _ = static_loads(P)
     w1, w2 = n1s / (n1s + n2s), n2s / (n1s + n2s)  # the split rule of the lateral row
     F_lat1, F_lat2 = w1 * F_lat, w2 * F_lat
+    return {"F_lat": F_lat, "F_lat1": F_lat1, "F_lat2": F_lat2, "F_trac1": F_trac1, "F_trac2": F_trac2,
+            "Fg1_wx": c * F_trac1 - sn * F_lat1, "Fg1_wy": sn * F_trac1 + c * F_lat1,
+            "Fg2_wx": c * F_trac2 - sn * F_lat2, "Fg2_wy": sn * F_trac2 + c * F_lat2}
 
-    # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck
-    M_fr = np.where(sigma > 0, lam_f, -delta * N * s)
 
-    # the total constraint force on each body coordinate and eq. 18
+def _constraint_columns(f: dict, P, payload: bool) -> dict[str, np.ndarray]:
+    """Gauss's Z at the solution, eq. 18 from the total constraint forces on the body
+    coordinates (massless ones left out), its platform part, and the constraint power."""
+    R = f["R"]
     im = {k: PARAM_NAMES.index(k) for k in ("m1", "J1", "mk", "Jz", "Jy", "mp", "Jp")}
     order = ["m1", "m1", "J1", "mk", "mk", "Jz", "Jy", "mk", "mk", "Jz", "Jy"]
-    if kind.payload:
+    if payload:
         order += ["mp", "mp", "Jp"]
     mass = P[[im[k] for k in order]]  # (nb, n): the mass of each body coordinate
     pos = mass > 0
     Z_eq18 = 0.5 * np.sum(np.where(pos, R**2 / np.where(pos, mass, 1.0), 0.0), axis=0)
     Z_platform = 0.5 * np.sum(R[:3] ** 2 / mass[:3], axis=0)
-    P_constraint = np.sum(R * Xdot, axis=0)
+    return {"Z": f["Z"].ravel(), "Z_eq18": Z_eq18, "Z_platform": Z_platform,
+            "P_constraint": np.sum(R * f["Xdot"], axis=0)}
 
+
+def _load_columns(result, f: dict, P) -> dict[str, np.ndarray]:
+    """Normal loads, the casters' share and the friction moments (eq. 16)."""
+    N = f["N"]
+    n1s, n2s, n_c = static_loads(P)
+    # the casters' share follows the suspension force like the wheels'
+    N_c = n_c * (N[0] + N[1]) / (n1s + n2s)
+    # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck
+    delta = P[PARAM_NAMES.index("delta")]
+    M_fr = np.where(result.stuck.T > 0, f["lam_f"], -delta * N * result.sign.T)
+    return {"N1": N[0], "N2": N[1], "N_casters": N_c, "M_fr1": M_fr[0], "M_fr2": M_fr[1],
+            "stuck1": result.stuck[:, 0].astype(int), "stuck2": result.stuck[:, 1].astype(int)}
+
+
+def _budget_columns(result, f: dict, P) -> dict[str, np.ndarray]:
+    """Powers and energies."""
     cur = result.x[:, 10:12]
     Rm = P[PARAM_NAMES.index("R")]
-    N_c = static_loads(P)[2]
-    # the casters' share follows the suspension force like the wheels'
-    N_c = N_c * (N[0] + N[1]) / (static_loads(P)[0] + static_loads(P)[1])
-    out = {
-        "t": result.t, "Z": Z.ravel(), "Z_eq18": Z_eq18, "Z_platform": Z_platform,
-        "F_lat": F_lat, "F_lat1": F_lat1, "F_lat2": F_lat2, "F_trac1": F_trac1, "F_trac2": F_trac2,
-        "R12_x": R12_x, "R12_y": R12_y, "M12": M12, "R12_wx": R12_wx, "R12_wy": R12_wy,
-        "Rw1_x": Rw1_x, "Rw1_y": Rw1_y, "Mw1": tau1, "Rw2_x": Rw2_x, "Rw2_y": Rw2_y, "Mw2": tau2,
-        "Fg1_wx": c * F_trac1 - sn * F_lat1, "Fg1_wy": sn * F_trac1 + c * F_lat1,
-        "Fg2_wx": c * F_trac2 - sn * F_lat2, "Fg2_wy": sn * F_trac2 + c * F_lat2,
-        "N1": N[0], "N2": N[1], "N_casters": N_c,
-        "M_fr1": M_fr[0], "M_fr2": M_fr[1],
-        "stuck1": result.stuck[:, 0].astype(int), "stuck2": result.stuck[:, 1].astype(int),
-        "P_el1": result.U[:, 0] * cur[:, 0], "P_el2": result.U[:, 1] * cur[:, 1],
-        "P_cu1": Rm * cur[:, 0] ** 2, "P_cu2": Rm * cur[:, 1] ** 2,
-        "P_road": powers[2], "P_fric": powers[3], "P_slip": powers[4], "P_constraint": P_constraint,
-        "E_el": result.energy[:, 0], "E_cu": result.energy[:, 1],
-        "E_road": result.energy[:, 2], "E_fric": result.energy[:, 3], "E_slip": result.energy[:, 4],
-        "E_kin": energies[0], "E_mag": energies[1],
-    }
-    if kind.payload:
-        # the platform's force on the moving payload (platform frame) and its power
-        fpx, fpy = to_platform(lam[9], lam[10])
-        out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": powers[5],
-                    "E_drive": result.energy[:, 5]})
-    # no negative zeros in the output (they are equal to 0, but read oddly)
+    powers, energies, E = f["P"], f["E"], result.energy
+    return {"P_el1": result.U[:, 0] * cur[:, 0], "P_el2": result.U[:, 1] * cur[:, 1],
+            "P_cu1": Rm * cur[:, 0] ** 2, "P_cu2": Rm * cur[:, 1] ** 2,
+            "P_road": powers[2], "P_fric": powers[3], "P_slip": powers[4],
+            "E_el": E[:, 0], "E_cu": E[:, 1], "E_road": E[:, 2], "E_fric": E[:, 3], "E_slip": E[:, 4],
+            "E_kin": energies[0], "E_mag": energies[1]}
+
+
+def _no_negative_zeros(out: dict) -> dict[str, np.ndarray]:
+    # (they are equal to 0, but read oddly)
     return {k: (v + 0.0 if np.asarray(v).dtype.kind == "f" else v) for k, v in out.items()}
 
 
-REPORT_BLOCK = 1024
-"""Rows per call of the compiled report Function."""
+def reaction_columns(sim, result) -> dict[str, np.ndarray]:
+    """Reactions, loads and powers at every row of a simulation (or of states that did not
+    come from one: see :func:`row_vectors`).
+
+    Parameters
+    ----------
+    sim : gaussopt.simulation.simulator.Simulator
+        The simulator of ``result`` (its model kind; for states without row vectors, the
+        Functions that solve the step QP at them).
+    result : gaussopt.simulation.result.SimulationResult
+
+    Returns
+    -------
+    dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS` (and :data:`PAYLOAD_COLUMNS` with
+    a moving payload).
+    """
+    payload = sim.kind.payload
+    f = _fields(row_vectors(sim, result), payload)
+    P = result.params.T
+    psi = result.x[:, 2]
+    lam = f["lam"]
+    out = {"t": result.t}
+    out.update(_constraint_columns(f, P, payload))
+    out.update(_contact_columns(result, f["N"], lam, P, psi))
+    out.update(_joint_columns(lam, psi, P[PARAM_NAMES.index("l")]))
+    out.update(_load_columns(result, f, P))
+    out.update(_budget_columns(result, f, P))
+    if payload:
+        # the platform's force on the moving payload (platform frame) and its power
+        fpx, fpy = _to_platform(np.cos(psi), np.sin(psi), lam[9], lam[10])
+        out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": f["P"][5],
+                    "E_drive": result.energy[:, 5]})
+    names = REACTION_COLUMNS + (PAYLOAD_COLUMNS if payload else ())
+    return _no_negative_zeros({k: out[k] for k in names})
+
+
+def ensemble_columns(sim, result) -> dict[str, np.ndarray]:
+    """:data:`ENSEMBLE_COLUMNS` at every row of a simulation: the formulas of
+    :func:`reaction_columns` on the same row vectors (the same numbers)."""
+    f = _fields(row_vectors(sim, result), sim.kind.payload)
+    P = result.params.T
+    psi = result.x[:, 2]
+    joint = _joint_columns(f["lam"], psi, P[PARAM_NAMES.index("l")])
+    F_lat = _contact_columns(result, f["N"], f["lam"], P, psi)["F_lat"]
+    out = {"F_lat": F_lat, "R12": np.hypot(joint["R12_x"], joint["R12_y"]), "M12": joint["M12"],
+           "N1": f["N"][0], "N2": f["N"][1], "F_susp": f["F_b"][0]}
+    return _no_negative_zeros(out)
+
+
 DRIFT_BLOCK = 1024
 """Rows per call of the compiled constraint residual (:func:`residual_rows`)."""
-_REPORT_LIBS: dict = {}
+_DRIFT: dict = process_cache("reactions.drift")
 
 
-def _report_library(sim) -> dict:
-    """The compiled maps of a simulator's model kind, made once per process and cached on
-    disk by the kind and the source that builds them (a warm cache loads them without
-    building the model): ``report_rows`` (:attr:`gaussopt.model.Model.report_row` over
-    :data:`REPORT_BLOCK` rows, the flat model's road table shared by the rows) and
-    ``drift_rows`` (:attr:`gaussopt.model.Model.constraint_residual` over
-    :data:`DRIFT_BLOCK` rows), called through their buffers (the DM conversions of
-    ``__call__`` took 80 % of the time: :mod:`gaussopt.model.calls`)."""
+def _drift_rows(sim) -> BufferedFunction:
+    """:attr:`gaussopt.model.Model.constraint_residual` over :data:`DRIFT_BLOCK` rows,
+    compiled (cached on disk by the model's kind and the source that builds it: a warm
+    cache loads it without building the model) and called through its buffers."""
     kind = sim.kind
-    if kind not in _REPORT_LIBS:
+    if kind not in _DRIFT:
         def build():
-            model = sim.model
-            names = model.report_row.name_in()
-            shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
-            fmap = model.report_row.map("report_rows", "serial", REPORT_BLOCK, shared, [])
-            drift = model.constraint_residual.map("drift_rows", "serial", DRIFT_BLOCK, [], [])
-            # the row Functions go in too: the maps' code calls them by name
-            return [model.report_row, fmap, model.constraint_residual, drift]
+            res = sim.model.constraint_residual
+            # the row Function goes in too: the map's code calls it by name
+            return [res, res.map("drift_rows", "serial", DRIFT_BLOCK, [], [])]
 
-        text = f"report rows v2: kind {kind}, map {REPORT_BLOCK}, grid shared; drift rows v1: map {DRIFT_BLOCK}"
-        lib = compiled_by_source(f"gaussopt_report{kind.tag}", text, ["report_rows", "drift_rows"], build)
-        names = lib["report_rows"].name_in()
-        shared = [names.index("grid"), names.index("heights")] if "grid" in names else []
-        _REPORT_LIBS[kind] = {"report_rows": (BufferedFunction(lib["report_rows"]), shared),
-                              "drift_rows": BufferedFunction(lib["drift_rows"])}
-    return _REPORT_LIBS[kind]
-
-
-def _report_rows(sim, cols):
-    """Evaluate :attr:`gaussopt.model.Model.report_row` at every row, in compiled blocks.
-
-    ``cols``: the row-wise inputs (n, k) in the Function's order, but the flat model's road
-    table (grid, heights), which is one vector for all rows (a road model takes the road
-    piece under each row, (n, PIECE), a row-wise input: the report's size does not depend on
-    the road's). Returns its outputs as (k, n) arrays."""
-    f, shared = _report_library(sim)["report_rows"]
-    n = cols[0].shape[0]
-    parts = []
-    for a in range(0, n, REPORT_BLOCK):
-        b = min(a + REPORT_BLOCK, n)
-        block = []
-        for i, c in enumerate(cols):
-            if i in shared:  # the road table: one column for all the rows
-                block.append(np.asarray(c))
-                continue
-            cb = c[a:b]
-            if b - a < REPORT_BLOCK:  # pad with the last row
-                cb = np.vstack([cb, np.repeat(cb[-1:], REPORT_BLOCK - (b - a), axis=0)])
-            block.append(cb.T)
-        parts.append([o[:, : b - a] for o in f(*block)])
-    return [np.concatenate([p[k] for p in parts], axis=1) for k in range(len(parts[0]))]
+        lib = compiled_by_source(f"gaussopt_drift{kind.tag}", f"kind {kind}", ["drift_rows"], build)
+        _DRIFT[kind] = BufferedFunction(lib["drift_rows"])
+    return _DRIFT[kind]
 
 
 def residual_rows(sim, X: np.ndarray, P: np.ndarray) -> np.ndarray:
     """A(q) qdot (eq. 2) at every row: states X (n, 12), parameters P (n, NP) -> (3, n)
     [m/s] (:attr:`gaussopt.model.Model.constraint_residual`, compiled over blocks of
     :data:`DRIFT_BLOCK` rows, the last padded with its last row)."""
-    f = _report_library(sim)["drift_rows"]
+    f = _drift_rows(sim)
     n = len(X)
     out = np.empty((3, n))
     for a in range(0, n, DRIFT_BLOCK):

@@ -22,12 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.calls import BufferedFunction
-from ..model.compiled import compiled_by_source
+from ..model.cache import process_cache
 from ..problem.files import load_problem
-from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem
-from .disturbances import LoadChange, eval_pieces, realise
+from .disturbances import LoadChange, realise
+from .reactions import ensemble_columns
 from .simulator import Simulator
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -157,7 +156,7 @@ class RunOutcome:
     stretched by other processes on the machine)."""
 
 
-_PROBLEMS: dict[tuple[str, str], Problem] = {}
+_PROBLEMS: dict[tuple[str, str], Problem] = process_cache("realisation.problems")
 _LOCK = threading.Lock()
 """One run at a time per process: the compiled Functions are called through buffers that
 are shared within a process (a Dask worker with several threads runs its runs in turn)."""
@@ -181,7 +180,7 @@ def _problem(pf: ProblemFile) -> Problem:
     return _PROBLEMS[key]
 
 
-_QP: dict = {}
+_QP: dict = process_cache("realisation.qp")
 
 
 def make_realisation(problem: Problem, seed: int) -> tuple[Simulator, LoadChange | None]:
@@ -206,110 +205,6 @@ def simulate_realisation(problem: Problem, seed: int, should_stop: Callable[[], 
     result = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
                      name=problem.name, load_change=change, should_stop=should_stop)
     return sim, result
-
-
-class RowReactions:
-    """What the ensemble keeps of the reactions, at every row of a run: ``F_lat``, ``R12``
-    (= hypot(R12_x, R12_y)) and ``M12`` (eq. 19), the normal loads ``N1``, ``N2`` and the
-    suspension force ``F_susp`` (eq. 17).
-
-    They come from the model's own Functions, the normal loads
-    (:attr:`gaussopt.model.Model.loads`) and the closed-form KKT solve
-    (:attr:`gaussopt.model.Model.kkt_slip`), mapped over blocks of :data:`BLOCK` rows and
-    compiled (loaded from the disk cache without building the maps); the multipliers are
-    turned into reactions by the formulas of
-    :func:`gaussopt.simulation.reactions.reaction_columns`, so the numbers are the same as
-    in a run's ``reactions.csv`` (tested). Nothing else (Z, eq. 18, powers, energies) is
-    computed.
-
-    The road: a road model's loads take the road piece under each row
-    (:meth:`gaussopt.simulation.disturbances.SampledRoad.pieces_at`), a row-wise input, as
-    the report rows do; the flat model's two-point table is one shared input.
-    """
-
-    BLOCK = 1024
-
-    def __init__(self, sim: Simulator):
-        kind = sim.kind
-        names = ["ensemble_loads", "ensemble_kkt", "ensemble_kkt_rolling"]
-        self.flat = not kind.has_road
-        self.payload = kind.payload
-
-        def build():
-            from ..model.graph import rolling_multipliers
-
-            loads, kkt = sim.model.loads, sim.model.kkt_slip
-            rolling = rolling_multipliers(kkt, kind.payload)
-            inputs = loads.name_in()
-            shared = [inputs.index("grid"), inputs.index("heights")] if "grid" in inputs else []
-            lm = loads.map(names[0], "serial", self.BLOCK, shared, [])
-            km = kkt.map(names[1], "serial", self.BLOCK, [], [])
-            rm = rolling.map(names[2], "serial", self.BLOCK, [], [])
-            return [loads, kkt, rolling, lm, km, rm]  # the maps' code calls the row Functions by name
-
-        lib = compiled_by_source(f"gaussopt_ensemble{kind.tag}", f"ensemble rows v4: kind {kind}, map {self.BLOCK}, "
-                                 "the flat model's grid and heights shared, rolling multipliers", names, build)
-        self._loads, self._kkt = BufferedFunction(lib[names[0]]), BufferedFunction(lib[names[1]])
-        self._rolling = BufferedFunction(lib[names[2]])
-
-    def __call__(self, sim: Simulator, result, pieces: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """The row reactions of ``result`` (made by ``sim``): dict of (n,) arrays [N, N m].
-        ``pieces``: the road pieces under its rows (``sim.road.pieces_at(result.xr[:, 2])``),
-        if the caller has them already.
-        A block of rows in which both wheels roll and no contact slides (nearly all of
-        them) takes its multipliers from the rolling specialisation of the KKT solve
-        (:func:`gaussopt.model.graph.rolling_multipliers`: the same numbers, fewer
-        operations); any other block from the general one."""
-        n, B = len(result.t), self.BLOCK
-        rp = result.rp if result.rp is not None else np.zeros((n, 6))
-        rolls = ~(result.stuck.any(axis=1) | result.slip.any(axis=1))
-        rows = [result.x, result.xr, result.params, rp, result.stuck.astype(float), result.sign,
-                result.slip.astype(float), result.slip_sign]
-        if not self.flat:
-            rows.append(sim.road.pieces_at(result.xr[:, 2]) if pieces is None else pieces)
-        N, F_b, lam = np.empty((2, n)), np.empty(n), np.empty((9, n))
-        for a in range(0, n, B):
-            b = min(a + B, n)
-            x, xr, p, r, sigma, s, slip, vs, *piece = (_padded(c[a:b], B).T for c in rows)
-            road = piece if piece else [sim.grid, sim.heights]
-            Nb, Fb = self._loads(x, xr, p, *road, r)[0:2]
-            if rolls[a:b].all():
-                lam_b = self._rolling(x, p, Nb, s, vs, *([r] if self.payload else []))[0]
-            else:
-                lam_b = self._kkt(x, p, Nb, sigma, s, slip, vs, r)[1]
-            N[:, a:b], F_b[a:b], lam[:, a:b] = Nb[:, : b - a], Fb.ravel()[: b - a], lam_b[:9, : b - a]
-        # the formulas of reaction_columns (same order of operations: the same numbers)
-        P = result.params.T
-        l, mu = P[PARAM_NAMES.index("l")], P[PARAM_NAMES.index("mu")]
-        psi = result.x[:, 2]
-        c, sn = np.cos(psi), np.sin(psi)
-        f1x, f1y, tau1, f2x, f2y, tau2 = lam[0], lam[1], lam[2], lam[3], lam[4], lam[5]
-        R12_wx, R12_wy = -(f1x + f2x), -(f1y + f2y)
-        ey_x, ey_y = -sn, c
-        M12 = ((-l * ey_x) * (-f1y) - (-l * ey_y) * (-f1x)) + ((l * ey_x) * (-f2y) - (l * ey_y) * (-f2x)) - tau1 - tau2
-        R12_x, R12_y = c * R12_wx + sn * R12_wy, -sn * R12_wx + c * R12_wy
-        sliding = result.slip[:, 2]
-        F_lat = np.where(sliding, -(mu * (N[0] + N[1])) * result.slip_sign[:, 2], lam[8])
-        out = {"F_lat": F_lat, "R12": np.hypot(R12_x, R12_y), "M12": M12, "N1": N[0], "N2": N[1], "F_susp": F_b}
-        return {k: v + 0.0 for k, v in out.items()}  # no negative zeros
-
-
-def _padded(a: np.ndarray, rows: int) -> np.ndarray:
-    """``a`` (m, k) with its last row repeated up to ``rows`` rows."""
-    if len(a) == rows:
-        return a
-    return np.concatenate([a, np.repeat(a[-1:], rows - len(a), axis=0)])
-
-
-_ROW_REACTIONS: dict = {}
-
-
-def row_reactions(sim: Simulator, result, pieces: np.ndarray | None = None) -> dict[str, np.ndarray]:
-    """:class:`RowReactions` of ``result``, with the compiled maps of ``sim``'s model kind
-    made once per process (``pieces``: see :meth:`RowReactions.__call__`)."""
-    if sim.kind not in _ROW_REACTIONS:
-        _ROW_REACTIONS[sim.kind] = RowReactions(sim)
-    return _ROW_REACTIONS[sim.kind](sim, result, pieces)
 
 
 ROAD_ONSET_M = 1e-6
@@ -364,12 +259,11 @@ class RunReducer:
             found.append(float(dist.payload.time))
         return min(found) if found else None
 
-    def _series(self, block, pieces: np.ndarray | None) -> dict[str, np.ndarray]:
+    def _series(self, block) -> dict[str, np.ndarray]:
         """The columns of ``block.columns()`` that the reduction reads, the same numbers:
         the final state's, the bands' and the peaks', and ``z`` (also on a flat road, where
         ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with a road
-        ``h`` while the disturbance's start is still looked for, from ``pieces`` when given
-        (those under the rows, which the row reactions read too)."""
+        ``h`` while the disturbance's start is still looked for."""
         x = block.x + 0.0  # as columns(): no negative zeros
         psi = x[:, 2]
         V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
@@ -378,21 +272,17 @@ class RunReducer:
             xr = block.xr + 0.0
             out["z"] = xr[:, 0]
             if block.road is not None and self.start is None:
-                s = xr[:, 2]
-                out["h"] = eval_pieces(pieces, s)[0] if pieces is not None else block.road.height(s)
+                out["h"] = block.road.height(xr[:, 2])
         return out
 
     def add(self, block, reactions: dict[str, np.ndarray] | None = None) -> None:
         """Take a block of rows (a :class:`gaussopt.simulation.result.SimulationResult`),
-        with its :func:`row_reactions` if they are at hand."""
+        with its :func:`gaussopt.simulation.reactions.ensemble_columns` if they are at hand."""
         if not len(block.t):
             return
-        pieces = None
         if reactions is None:
-            road = self.sim.road
-            pieces = road.pieces_at(block.xr[:, 2]) if road is not None else None
-            reactions = row_reactions(self.sim, block, pieces)
-        series = {**self._series(block, pieces), **reactions}
+            reactions = ensemble_columns(self.sim, block)
+        series = {**self._series(block), **reactions}
         t = block.t
         if self.tail is not None:  # the previous block's last row in front
             t = np.concatenate([self.tail[0], t])

@@ -90,6 +90,11 @@ class SimulationResult:
     """Rows the run produced (more than ``len(t)`` when they were streamed in blocks)."""
     rp: np.ndarray | None = None
     """(n, 6): the moving payload's (r, r', r'') in the platform frame, if there is one."""
+    quantities: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """(n, row size): the row vectors of the reactions at the rows
+    (:func:`gaussopt.model.loop.row_layout`: the step QP's multipliers, loads, constraint
+    forces, powers and energies), as the simulation computed them; None for states that
+    did not come from a simulation."""
     simulator: Any = field(default=None, repr=False, compare=False)
     """The :class:`gaussopt.simulation.simulator.Simulator` that made it (for
     :meth:`reactions` and :meth:`save`); set by :func:`gaussopt.simulation.simulate`."""

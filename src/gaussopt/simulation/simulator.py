@@ -33,11 +33,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..model.cache import get_model
+from ..model.cache import get_model, process_cache
 from ..model.calls import shared
 from ..model.compiled import compiled_by_source
 from ..model.graph import NPOWER, ROAD_WINDOW, Model, ModelKind
-from ..model.loop import LOOP_WINDOW
+from ..model.loop import LOOP_WINDOW, row_function, row_size
 from ..model.qp import GaussQP, QPError
 from ..problem.files import load_problem
 from ..problem.robot import Robot
@@ -84,9 +84,10 @@ FLAT_TABLE = (np.array([-1e9, 1e9]), np.zeros(2))
 """The (grid, heights) inputs of the flat model: the two-point table of no road (ignored)."""
 
 EVENT_FUNCTIONS = ("loads", "step", "kkt_slip", "constraint_residual", "project_slip", "kkt", "qp_slip",
-                   "energy_rp", "mass_matrix_rp")
+                   "energy_rp", "mass_matrix_rp", "row")
 """The model's Functions that the event path calls (with the step QP's data for the conic
-QP, and the energies and mass matrix of a load change)."""
+QP, the energies and mass matrix of a load change, and the row vector of the reactions at
+a row that the compiled loop does not give, :func:`gaussopt.model.loop.row_function`)."""
 
 
 class EventCalls:
@@ -99,7 +100,7 @@ class EventCalls:
             setattr(self, name, shared(functions[name]))
 
 
-_EVENT_CALLS: dict[tuple[ModelKind, bool], EventCalls] = {}
+_EVENT_CALLS: dict[tuple[ModelKind, bool], EventCalls] = process_cache("simulator.event_calls")
 
 
 def event_calls(kind: ModelKind, model: Callable[[], Model], compiled: bool = True) -> EventCalls:
@@ -111,11 +112,11 @@ def event_calls(kind: ModelKind, model: Callable[[], Model], compiled: bool = Tr
     if key not in _EVENT_CALLS:
         def build():
             m = model()
-            return [getattr(m, name) for name in EVENT_FUNCTIONS]
+            return [row_function(m) if name == "row" else getattr(m, name) for name in EVENT_FUNCTIONS]
 
         if compiled:
-            fns = compiled_by_source(f"gaussopt_events{kind.tag}", f"event functions v2: kind {kind}: "
-                                     + " ".join(EVENT_FUNCTIONS), list(EVENT_FUNCTIONS), build)
+            fns = compiled_by_source(f"gaussopt_events{kind.tag}", f"kind {kind}: " + " ".join(EVENT_FUNCTIONS),
+                                     list(EVENT_FUNCTIONS), build)
         else:
             fns = dict(zip(EVENT_FUNCTIONS, build()))
         _EVENT_CALLS[key] = EventCalls(fns)
@@ -358,6 +359,19 @@ class Simulator:
         N = self.loads(x, xr, t) if N is None else N
         _, lam, lam_f, _, _ = self._ev.kkt_slip(x, self.p, N, held[:2], sg[:2], 1 - held[2:], sg[2:], self._rp(t))
         return np.concatenate([lam_f, lam[6:9]])
+
+    def row_vector(self, x, xr, U, mode, t: float, p: np.ndarray | None = None,
+                   rp: np.ndarray | None = None) -> np.ndarray:
+        """The row vector of the reactions (:func:`gaussopt.model.loop.row_layout`) at a row
+        (its state, road state, voltages (2,), friction state (held (5,), sign (5,)), time,
+        parameters (by default the robot's) and payload state (by default the path's at t)),
+        from the KKT solve at the row (:func:`gaussopt.model.loop.row_function`); the road
+        piece is the road's under it."""
+        held, sg = mode
+        p = self.p if p is None else p
+        rp = self._rp(t) if rp is None else rp
+        road = [self.grid, self.heights] if self.road is None else [self.road.pieces_at(np.array([xr[2]]))[0]]
+        return self._ev.row(x, xr, U, p, *road, held[:2] > 0, sg[:2], held[2:] == 0, sg[2:], rp)[0]
 
     def _holding(self, x, xr, mode, t) -> tuple[np.ndarray, np.ndarray]:
         """(:meth:`_bounds`, :meth:`_forces`) at a state, from one evaluation of its loads."""
@@ -665,12 +679,24 @@ class Simulator:
             nsteps = int(math.ceil(duration / dt))
         events: list[Event] = []
         rows = _Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(self.p),
-                     self.payload_path is not None)
+                     row_size(self.kind.payload), self.payload_path is not None)
 
         def emit(final: bool = False):
-            if on_block is not None and (rows.n == rows.capacity or (final and rows.n)):
+            if on_block is None:
+                return
+            rows.flush(lambda count: on_block(rows.block(self, name, events, n=count)))
+            if final and rows.n:
                 on_block(rows.block(self, name, events))
                 rows.clear()
+
+        def settle():
+            """The row vector of the last row, if the loop left it to the next step."""
+            j = rows.n - 1
+            if j >= 0 and not rows.have[j]:
+                mode_j = (rows.held[j], rows.sgn[j])
+                rows.q[j] = self.row_vector(rows.x[j], rows.xr[j], rows.U[j], mode_j, rows.t[j], rows.par[j])
+                rows.have[j] = True
+                emit()
 
         x = initial_vector(initial, self.robot)
         xr = np.zeros(3)
@@ -681,7 +707,9 @@ class Simulator:
         E = np.zeros(NPOWER)
 
         def record(x, xr, mode, t_row):
-            rows.add(t_row, x, xr, mode, self.p, schedule.at(t_row + nudge), E, self._rp(t_row))
+            U_row = schedule.at(t_row + nudge)
+            rows.add(t_row, x, xr, mode, self.p, U_row, E, self._rp(t_row),
+                     self.row_vector(x, xr, U_row, mode, t_row))
             emit()
 
         tol = 1e-9 * dt
@@ -737,6 +765,7 @@ class Simulator:
                 if should_stop is not None and should_stop():
                     raise KeyboardInterrupt
                 if pending_load is not None and pending_load.time <= k * dt + tol:
+                    settle()
                     x = self._load_change(x, pending_load, k * dt)
                     mode = self.decide(x, xr, mode, t=k * dt)
                     watch = _Watch(self.robot, schedule, dt, u_seen)
@@ -759,8 +788,14 @@ class Simulator:
                     else:
                         win, fresh = self._loop_window(x, xr)
                         grid, heights = win.grid, win.pieces
-                    loop.run(x, xr, E, self.p, grid, heights, mode[1][:2], dt,
-                             rows.x[j:j + CHUNK], rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK])
+                    prev = rows.q[j - 1].copy() if j > 0 and rows.have[j - 1] else None
+                    # the row vector of step i's start, row j - 1 + i, to q_from_prev[j + i]
+                    loop.run(x, xr, E, self.p, grid, heights, mode[1][:2], dt, rows.x[j:j + CHUNK],
+                             rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK], rows.q_from_prev[j:j + CHUNK])
+                    if prev is not None:  # row j - 1 has its own (from the event path)
+                        rows.q[j - 1] = prev
+                    elif j > 0:
+                        rows.have[j - 1] = True
                     Xc = rows.x[j:j + m]
                     ok = self._accepted(x, Xc, mode[1][:2])
                     ok = min(ok, watch.first_bad(Xc[:ok]))
@@ -775,7 +810,8 @@ class Simulator:
                             control(k + ok)  # before the row is kept: its U is the new one's
                             loop.U[ok] = schedule.at(tj[ok] + nudge)
                         rp = self._rp_many(tj[1:ok + 1]) if self.payload_path is not None else None
-                        rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, self.p, rp, emit)
+                        rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, self.p, rp, ok < CHUNK)
+                        emit()
                         k += ok
                         report(k)
                     if ok == m:
@@ -784,6 +820,7 @@ class Simulator:
                         self._loop_win = None
                         continue
                 # one step on the slow path: switches and friction events located exactly
+                settle()
                 t0, t1 = k * dt, (k + 1) * dt
                 inner = breaks[(breaks > t0 + tol) & (breaks < t1 - tol)]
                 cuts = [t0, *inner.tolist(), t1]
@@ -812,7 +849,13 @@ class Simulator:
         finally:
             slip_model = self.slip_model
             load_energy = self.load_energy
+            if rows.n and not rows.have[rows.n - 1]:
+                j = rows.n - 1
+                rows.q[j] = self.row_vector(rows.x[j], rows.xr[j], rows.U[j], (rows.held[j], rows.sgn[j]),
+                                            rows.t[j], rows.par[j])
+                rows.have[j] = True
             self._set_robot(robot0)
+        emit()
         total = rows.total
         # all rows (the buffer is not reused: views), or the last (partial) block
         last = rows.block(self, name, events, copy=on_block is not None)
@@ -940,9 +983,12 @@ class _Rows:
 
     The arrays have CHUNK rows more than the capacity: the compiled step loop writes its
     states, road states and energies straight into ``x[n:n + CHUNK]``, ``xr[...]`` and
-    ``energy[...]``, and :meth:`commit` then keeps the leading rows that are valid."""
+    ``energy[...]``, and the row vectors at its steps' starts into ``q[n - 1:n - 1 + CHUNK]``
+    (``q`` has one row more in front, for the start of a block); :meth:`commit` then keeps
+    the leading rows that are valid. ``have[j]`` says whether row j's row vector is known
+    (the last row that the loop made gets it from the step that starts from it)."""
 
-    def __init__(self, capacity: int, npar: int, payload: bool = False):
+    def __init__(self, capacity: int, npar: int, nrow: int, payload: bool = False):
         self.capacity = capacity
         size = capacity + CHUNK
         widths = {"t": 1, "x": 12, "xr": 3, "U": 2, "held": 5, "sgn": 5, "par": npar, "energy": NPOWER}
@@ -950,65 +996,76 @@ class _Rows:
             widths["rp"] = 6
         # one allocation, carved into contiguous arrays: one large block is reused by the
         # allocator from run to run (or backed by huge pages) where many are not
-        buf = np.empty(size * sum(widths.values()))
+        buf = np.empty(size * sum(widths.values()) + (size + 1) * nrow)
         a = 0
         for name, w in widths.items():
             view = buf[a : a + size * w]
             setattr(self, name, view if name == "t" else view.reshape(size, w))
             a += size * w
+        self.q_from_prev = buf[a:].reshape(size + 1, nrow)
+        """The row vectors, from one row before the first: ``q_from_prev[j + 1]`` is row j's."""
+        self.q = self.q_from_prev[1:]
+        self.have = np.zeros(size, dtype=bool)
         if not payload:
             self.rp = None
         self.n = 0
         self.total = 0
 
-    def add(self, t, x, xr, mode, p, U, E, rp) -> None:
+    def add(self, t, x, xr, mode, p, U, E, rp, q) -> None:
         j = self.n
         self.t[j], self.x[j], self.xr[j], self.U[j] = t, x, xr, U
         self.held[j], self.sgn[j], self.par[j], self.energy[j] = mode[0], mode[1], p, E
+        self.q[j], self.have[j] = q, True
         if self.rp is not None:
             self.rp[j] = rp
         self.n += 1
         self.total += 1
 
-    def commit(self, t, U, mode, p, rp, emit) -> None:
-        """Keep ``len(t)`` rows from ``n`` on whose x, xr and energy are already in place,
-        with their times, voltages, friction state, parameters (and payload states),
-        emitting full blocks."""
+    def commit(self, t, U, mode, p, rp, last_known: bool) -> None:
+        """Keep ``len(t)`` rows from ``n`` on whose x, xr, energy and row vectors (but the
+        last's, unless ``last_known``) are already in place, with their times, voltages,
+        friction state, parameters (and payload states)."""
         j, c = self.n, len(t)
         self.t[j : j + c], self.U[j : j + c] = t, U
         held, sgn, par = tiled(mode[0], mode[1], p)
         self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = held[:c], sgn[:c], par[:c]
+        self.have[j : j + c - 1] = True
+        self.have[j + c - 1] = last_known
         if self.rp is not None:
             self.rp[j : j + c] = rp
-        end = j + c
-        while end > self.capacity:  # streamed blocks are full: hand them over
-            self.total += self.capacity - self.n
-            self.n = self.capacity
-            emit()  # clears
+        self.n += c
+        self.total += c
+
+    def flush(self, emit) -> None:
+        """Hand over full blocks (``emit(count)`` takes the first ``count`` rows) whose row
+        vectors are all known, moving the rows after them to the front."""
+        cap = self.capacity
+        while self.n > cap or (self.n == cap and self.have[cap - 1]):
+            emit(cap)
+            rest = self.n - cap
             for a in self._arrays():
-                a[: end - self.capacity] = a[self.capacity : end]
-            end -= self.capacity
-        self.total += end - self.n
-        self.n = end
-        emit()
+                a[:rest] = a[cap : self.n]
+            self.n = rest
 
     def _arrays(self):
-        out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy]
+        out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy, self.q, self.have]
         return out + ([self.rp] if self.rp is not None else [])
 
     def clear(self) -> None:
         self.n = 0
 
-    def block(self, sim: "Simulator", name: str, events, copy: bool = True) -> SimulationResult:
-        """The rows held, as a result (copies, or views when the buffer is not reused)."""
-        n = self.n
+    def block(self, sim: "Simulator", name: str, events, copy: bool = True, n: int | None = None) -> SimulationResult:
+        """The first n rows held (all by default), as a result (copies, or views when the
+        buffer is not reused)."""
+        n = self.n if n is None else n
         c = (lambda a: a.copy()) if copy else (lambda a: a)  # noqa: E731
         return SimulationResult(
             name=name, t=c(self.t[:n]), x=c(self.x[:n]), U=c(self.U[:n]),
             stuck=self.held[:n, :2] > 0, sign=c(self.sgn[:n, :2]), energy=c(self.energy[:n]),
             xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
             params=c(self.par[:n]), road=sim.road, events=list(events), slip_model=sim.slip_model,
-            rows_total=self.total, rp=c(self.rp[:n]) if self.rp is not None else None,
+            rows_total=self.total - (self.n - n), rp=c(self.rp[:n]) if self.rp is not None else None,
+            quantities=c(self.q[:n]),
         )
 
 

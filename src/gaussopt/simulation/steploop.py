@@ -1,6 +1,8 @@
 """The simulator's compiled fast path: the step loop over CHUNK steps (``mapaccum`` of
 :func:`gaussopt.model.loop.loop_step`), compiled once per model structure and parameter
-tests, and called through CasADi's buffer interface with no conversion per call.
+tests, and called through CasADi's buffer interface with no conversion per call. Besides
+the states after each step it returns the row vector of the reactions at each step's start
+(:func:`gaussopt.model.loop.row_layout`).
 
 On a road the loop's body reads a road window of :data:`gaussopt.model.loop.LOOP_WINDOW`
 pieces shared by all the steps of a chunk (:func:`gaussopt.model.loop.accumulate`): the
@@ -14,6 +16,7 @@ from typing import Callable
 import casadi as ca
 import numpy as np
 
+from ..model.cache import process_cache
 from ..model.compiled import compiled_by_source
 from ..model.graph import NPOWER, Model, ModelKind
 from ..model.loop import LOOP_WINDOW, accumulate, loop_step, parameter_tests
@@ -24,19 +27,19 @@ CHUNK = 1000
 usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed past its
 end)."""
 
-_CHUNKS: dict = {}
-_TESTS: dict = {}
-_TILED: list = [None]
+_CHUNKS: dict = process_cache("steploop.chunks")
+_TESTS: dict = process_cache("steploop.tests")
+_TILED: dict = process_cache("steploop.tiled")
 
 
 def tiled(*rows):
     """Each row repeated CHUNK times (the last call's result is kept: the rows of a
     chunk's constant columns are then filled by a copy)."""
     key = b"".join(np.ascontiguousarray(r, dtype=float).tobytes() for r in rows)
-    cached = _TILED[0]  # (key, tiles), replaced whole
+    cached = _TILED.get("last")  # (key, tiles), replaced whole
     if cached is None or cached[0] != key or len(cached[1][0]) != CHUNK:
         cached = (key, tuple(np.tile(r, (CHUNK, 1)) for r in rows))
-        _TILED[0] = cached
+        _TILED["last"] = cached
     return cached[1]
 
 
@@ -76,7 +79,9 @@ class StepLoop:
         self._ar = np.arange(CHUNK + 1, dtype=float)
         self._tj = np.empty(CHUNK + 1)
         self._u = None
-        self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)))
+        self.nrow = fn.size1_out(3)
+        self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)),
+                     np.zeros((CHUNK, self.nrow)))
         self.release()
 
     def release(self) -> None:
@@ -109,10 +114,11 @@ class StepLoop:
             self._linear = False
         return tj
 
-    def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE) -> None:
+    def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE, Q) -> None:
         """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
         s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
-        XR (CHUNK, 3) and EE (CHUNK, NPOWER).
+        XR (CHUNK, 3) and EE (CHUNK, NPOWER), the row vector at each step's start to Q
+        (CHUNK, :func:`gaussopt.model.loop.row_size`).
 
         ``grid``, ``heights``: the flat road's two-point table, or for a road loop the road
         window's ``grid`` and ``pieces`` (a :class:`gaussopt.simulation.disturbances.RoadWindow`'s
@@ -136,6 +142,7 @@ class StepLoop:
         self.buf.set_res(0, memoryview(X))
         self.buf.set_res(1, memoryview(XR))
         self.buf.set_res(2, memoryview(EE))
+        self.buf.set_res(3, memoryview(Q))
         self.eval()
         self.release()
 
@@ -145,8 +152,8 @@ def parameter_tests_of(kind: ModelKind, model: Callable[[], Model]) -> ca.Functi
     (:func:`gaussopt.model.loop.parameter_tests`), compiled and cached on disk by the
     model's kind: a warm cache loads it without building ``model()``."""
     if kind not in _TESTS:
-        lib = compiled_by_source(f"gaussopt_tests{kind.tag}", f"parameter_tests v1: kind {kind}",
-                                 ["parameter_tests"], lambda: [parameter_tests(model())])
+        lib = compiled_by_source(f"gaussopt_tests{kind.tag}", f"kind {kind}", ["parameter_tests"],
+                                 lambda: [parameter_tests(model())])
         _TESTS[kind] = lib["parameter_tests"]
     return _TESTS[kind]
 
@@ -184,9 +191,8 @@ def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
         args = acc.mx_in()
         return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
 
-    # change the text's versions when loop_step or build() change
-    text = f"loop_step v1: kind {kind} tests {tests}; step_chunk v1: mapaccum {CHUNK} 0,1,2"
-    return compiled_by_source(f"gaussopt_step{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
+    return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} tests {tests}", ["step_chunk"],
+                              build)["step_chunk"]
 
 
 def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
@@ -194,6 +200,5 @@ def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
     def build():
         return [accumulate("step_chunk", loop_step(model(), p), CHUNK, 3, 2)]
 
-    text = (f"road_loop_step v1: kind {kind} window {LOOP_WINDOW} tests {tests}; "
-            f"step_chunk v1: accumulate {CHUNK} 3 2")
+    text = f"kind {kind} window {LOOP_WINDOW} tests {tests}"
     return compiled_by_source(f"gaussopt_road{LOOP_WINDOW}{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
