@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import importlib
+import importlib.util
 import json
 import math
 import os
@@ -894,6 +895,13 @@ class _TimedSchedule:
         return self._s.breakpoints()
 
 
+def _set_chunk(n: int) -> None:
+    """CHUNK in every module of the simulation stage that reads it."""
+    for name in ("steploop", "simulator", "runloop", "stepping"):
+        if importlib.util.find_spec(f"gaussopt.simulation.{name}") is not None:
+            importlib.import_module(f"gaussopt.simulation.{name}").CHUNK = n
+
+
 def instrumented_run(sim, sched, duration):
     """Simulator.run with its chunk calls, slow-path steps and schedule lookups timed."""
     stats = {"chunk_calls": 0, "chunk_s": 0.0, "advance_calls": 0, "advance_s": 0.0}
@@ -917,14 +925,28 @@ def instrumented_run(sim, sched, duration):
 
     ts = _TimedSchedule(sched)
     setattr(chunk, name, timed_call)
-    sim.advance = tadvance
+    # the event path's steps: a run's state's (its own module), else the simulator's
+    stepping = importlib.util.find_spec("gaussopt.simulation.stepping")
+    owner = importlib.import_module("gaussopt.simulation.stepping").RunState if stepping else sim
+    advance = owner.advance
+    if stepping:
+        def tadvance(self, *a, **k):  # noqa: F811 - the method's form
+            t0 = time.perf_counter()
+            out = advance(self, *a, **k)
+            stats["advance_s"] += time.perf_counter() - t0
+            stats["advance_calls"] += 1
+            return out
+    owner.advance = tadvance
     try:
         t0 = time.perf_counter()
         res = sim.run(InitialState(), ts, duration, DT)
         stats["total_s"] = time.perf_counter() - t0
     finally:
         delattr(chunk, name)  # back to the bound methods
-        del sim.advance
+        if stepping:
+            owner.advance = advance
+        else:
+            del sim.advance
     stats["schedule_calls"], stats["schedule_s"] = ts.calls, ts.wall
     return stats, res
 
@@ -1053,7 +1075,7 @@ def section_profile(ctx, results):
     out["chunks"] = []
     try:
         for n in chunks:
-            gs.CHUNK = gsim.CHUNK = n
+            _set_chunk(n)
             gs._CHUNKS.clear()
             t0 = time.perf_counter()
             sim = Simulator(ctx.robot, model=ctx.model, qp=ctx.sim.qp)
@@ -1077,7 +1099,7 @@ def section_profile(ctx, results):
             rows.append([n, comp, row["run_steps_per_s"], row["lib_call_us"], row["lib_step_us_buffered"],
                          row.get("ns_step_us_buffered"), row.get("ns_loop_steps_per_s")])
     finally:
-        gs.CHUNK = gsim.CHUNK = saved
+        _set_chunk(saved)
         gs._CHUNKS.clear()
         Simulator(ctx.robot, model=ctx.model, qp=ctx.sim.qp)  # restore the cached chunk
     one = compile_chunk(rolling_step(ctx.model), 1, "bench_lib_step")[0]

@@ -111,7 +111,7 @@ def test_drop_conserves_generalized_momentum_straight(robot):
     V_plus_expected = m * V_minus / (m + 30.0)
     # the jump itself, from the state at t-
     sim = Simulator(rob)
-    x_plus = sim._load_change(res.x[k], change)
+    x_plus = sim.new_run().load_change(res.x[k], change)
     V_plus = x_plus[5] * np.cos(x_plus[2]) + x_plus[6] * np.sin(x_plus[2])
     assert V_plus == pytest.approx(V_plus_expected, rel=1e-13)
     # and the run shows it: one step later the speed is the jumped one (the motors, now
@@ -128,7 +128,7 @@ def test_drop_conserves_generalized_momentum_turning(robot):
     from gaussopt.simulation.simulator import initial_vector
 
     x = initial_vector(InitialState(psi=0.4, V=0.8, Omega=0.6, i1=1.0, i2=0.5), rob)
-    xp = sim._load_change(x, LoadChange(0.0, new, "drop", 20.0))
+    xp = sim.new_run().load_change(x, LoadChange(0.0, new, "drop", 20.0))
     l, r = rob.wheels.half_track, rob.wheels.radius
     c, s = np.cos(0.4), np.sin(0.4)
     H = np.array([[c, 0], [s, 0], [0, 1], [1 / r, l / r], [1 / r, -l / r]])

@@ -378,12 +378,12 @@ def test_constraint_drift_matches_the_residual_over_all_rows():
     """The cached block map gives the maximum of |A(q) qdot| that one map over all the rows,
     with each row's parameters, gives (a run with a payload landing: the parameters change);
     blocks of any length (padding) and an empty block."""
-    from gaussopt.simulation.simulator import simulate
+    from gaussopt.simulation.simulator import make_simulator, simulate
 
     res = simulate("load_jump")
     n = len(res.t)
     assert len({tuple(p) for p in res.params}) == 2  # the payload lands mid-run
-    sim = res.simulator
+    sim = make_simulator(res.problem)[0]
     A = np.array(sim.model.constraint_residual.map(n)(res.x.T, res.params.T))
     ref = float(np.abs(A).max())
     assert constraint_drift(sim, res) == ref

@@ -3,7 +3,7 @@
 ``Function.__call__`` turns every NumPy argument into a DM and every result back, which
 costs 10 to 20 us per argument: the step QP's helpers (the RK4 step, the KKT solve, the
 conic QP's data) are cheap to evaluate, so on the simulator's event path that conversion
-was nearly all of the time (a 48-instruction Function took 95 us per call).
+would be nearly all of the time (a 48-instruction Function takes 95 us per call so).
 :class:`BufferedFunction` instead evaluates through ``Function.buffer``: the inputs are
 copied into preallocated arrays that CasADi reads in place, and the outputs are read from
 preallocated arrays (about 2 us per call plus the evaluation itself).
@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
+
+from .cache import process_cache
 
 
 class BufferedFunction:
@@ -83,7 +85,7 @@ class BufferedFunction:
         return out
 
 
-_SHARED: dict[int, tuple[ca.Function, BufferedFunction]] = {}
+_SHARED: dict[int, tuple[ca.Function, BufferedFunction]] = process_cache("calls.shared")
 
 
 def shared(fn: ca.Function) -> BufferedFunction:

@@ -25,6 +25,8 @@ import numpy as np
 from ..model.cache import process_cache
 from ..model.calls import BufferedFunction
 from ..model.compiled import compiled_by_source
+from ..model.cache import get_model
+from ..model.graph import ModelKind
 from ..model.loop import row_layout, row_size
 from ..problem.robot import PARAM_NAMES, static_loads
 
@@ -84,9 +86,18 @@ def row_vectors(sim, result) -> np.ndarray:
     return out
 
 
+def _payload(sim, rows: np.ndarray) -> bool:
+    """Whether the rows are of a model with a moving payload (from ``sim``'s kind, or from
+    their width when ``sim`` is None)."""
+    if sim is None:
+        return rows.shape[1] == row_size(True)
+    return (sim if isinstance(sim, ModelKind) else sim.kind).payload
+
+
 def _fields(rows: np.ndarray, payload: bool) -> dict[str, np.ndarray]:
     """The row vectors (n, row_size) as their fields (k, n) (:func:`row_layout`)."""
-    return {k: rows[:, sl].T for k, sl in row_layout(payload).items()}
+    T = np.ascontiguousarray(rows.T)  # (row_size, n): each field's rows contiguous
+    return {k: T[sl] for k, sl in row_layout(payload).items()}
 
 
 def _to_platform(c, sn, fx, fy):
@@ -187,9 +198,9 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
 
     Parameters
     ----------
-    sim : gaussopt.simulation.simulator.Simulator
-        The simulator of ``result`` (its model kind; for states without row vectors, the
-        Functions that solve the step QP at them).
+    sim : gaussopt.simulation.simulator.Simulator or ModelKind or None
+        The simulator of ``result`` (for states without row vectors: the Functions that
+        solve the step QP at them), or, for a simulation's rows, its model kind or None.
     result : gaussopt.simulation.result.SimulationResult
 
     Returns
@@ -197,8 +208,9 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS` (and :data:`PAYLOAD_COLUMNS` with
     a moving payload).
     """
-    payload = sim.kind.payload
-    f = _fields(row_vectors(sim, result), payload)
+    rows = row_vectors(sim, result)
+    payload = _payload(sim, rows)
+    f = _fields(rows, payload)
     P = result.params.T
     psi = result.x[:, 2]
     lam = f["lam"]
@@ -220,7 +232,8 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
 def ensemble_columns(sim, result) -> dict[str, np.ndarray]:
     """:data:`ENSEMBLE_COLUMNS` at every row of a simulation: the formulas of
     :func:`reaction_columns` on the same row vectors (the same numbers)."""
-    f = _fields(row_vectors(sim, result), sim.kind.payload)
+    rows = row_vectors(sim, result)
+    f = _fields(rows, _payload(sim, rows))
     P = result.params.T
     psi = result.x[:, 2]
     joint = _joint_columns(f["lam"], psi, P[PARAM_NAMES.index("l")])
@@ -235,14 +248,13 @@ DRIFT_BLOCK = 1024
 _DRIFT: dict = process_cache("reactions.drift")
 
 
-def _drift_rows(sim) -> BufferedFunction:
+def _drift_rows(kind: ModelKind) -> BufferedFunction:
     """:attr:`gaussopt.model.Model.constraint_residual` over :data:`DRIFT_BLOCK` rows,
     compiled (cached on disk by the model's kind and the source that builds it: a warm
     cache loads it without building the model) and called through its buffers."""
-    kind = sim.kind
     if kind not in _DRIFT:
         def build():
-            res = sim.model.constraint_residual
+            res = get_model(kind.road_points, kind.payload, kind.uniform).constraint_residual
             # the row Function goes in too: the map's code calls it by name
             return [res, res.map("drift_rows", "serial", DRIFT_BLOCK, [], [])]
 
@@ -254,8 +266,9 @@ def _drift_rows(sim) -> BufferedFunction:
 def residual_rows(sim, X: np.ndarray, P: np.ndarray) -> np.ndarray:
     """A(q) qdot (eq. 2) at every row: states X (n, 12), parameters P (n, NP) -> (3, n)
     [m/s] (:attr:`gaussopt.model.Model.constraint_residual`, compiled over blocks of
-    :data:`DRIFT_BLOCK` rows, the last padded with its last row)."""
-    f = _drift_rows(sim)
+    :data:`DRIFT_BLOCK` rows, the last padded with its last row); ``sim``: a simulator or
+    its model kind."""
+    f = _drift_rows(sim if isinstance(sim, ModelKind) else sim.kind)
     n = len(X)
     out = np.empty((3, n))
     for a in range(0, n, DRIFT_BLOCK):

@@ -19,6 +19,7 @@ import numpy as np
 from ..output.files import (
     TABLE_FORMATS, OutputError, format_bytes, table_stream, threads_allowed, write_json,
 )
+from ..model.graph import ModelKind
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
@@ -95,9 +96,10 @@ class SimulationResult:
     (:func:`gaussopt.model.loop.row_layout`: the step QP's multipliers, loads, constraint
     forces, powers and energies), as the simulation computed them; None for states that
     did not come from a simulation."""
-    simulator: Any = field(default=None, repr=False, compare=False)
-    """The :class:`gaussopt.simulation.simulator.Simulator` that made it (for
-    :meth:`reactions` and :meth:`save`); set by :func:`gaussopt.simulation.simulate`."""
+    kind: ModelKind | None = field(default=None, repr=False, compare=False)
+    """The kind of model that made it (for :meth:`save`: its compiled constraint residual)."""
+    reaction_table: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    """The columns of ``reactions.csv`` (:meth:`reactions`), computed on first use."""
     problem: Problem | None = field(default=None, repr=False, compare=False)
     """The problem it ran (for :meth:`save`)."""
     seed: int | None = None
@@ -154,10 +156,13 @@ class SimulationResult:
 
     def reactions(self) -> dict[str, np.ndarray]:
         """The reactions, loads, powers and energies at every row, as the columns of
-        ``reactions.csv`` (:func:`gaussopt.simulation.reactions.reaction_columns`)."""
-        if self.simulator is None:
-            raise ValueError("reactions(): the result carries no simulator (use gaussopt.simulate)")
-        return reaction_columns(self.simulator, self)
+        ``reactions.csv`` (:func:`gaussopt.simulation.reactions.reaction_columns` of the row
+        vectors the simulation kept), computed once and kept."""
+        if self.reaction_table is None:
+            if self.quantities is None:
+                raise ValueError("reactions(): the result has no row vectors (it did not come from a simulation)")
+            self.reaction_table = reaction_columns(self.kind, self)
+        return self.reaction_table
 
     def plot(self, outdir) -> list:
         """Write the standard plots (path, speeds, electrical) into ``outdir``."""
@@ -172,11 +177,11 @@ class SimulationResult:
         ``every``-th row; ``summary.json`` and, with ``plots``, the figures) and return
         the files written (default format and decimation: the problem's ``output``
         section, else csv and every row)."""
-        if self.simulator is None or self.problem is None:
-            raise ValueError("save(): the result carries no problem and simulator (use gaussopt.simulate)")
+        if self.kind is None or self.problem is None:
+            raise ValueError("save(): the result carries no problem (use gaussopt.simulate)")
         seed = self.seed if self.seed is not None else (self.problem.seed or 0)
         fmt, every = output_settings(self.problem, fmt, every)
-        writer = RunWriter(self.problem, self.simulator, outdir, seed, self.steps, plots=plots,
+        writer = RunWriter(self.problem, self.kind, outdir, seed, self.steps, plots=plots,
                            fmt=fmt, every=every)
         try:
             writer.add(self)

@@ -191,7 +191,8 @@ def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
         args = acc.mx_in()
         return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
 
-    return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} tests {tests}", ["step_chunk"],
+    # CHUNK is in the text: a caller may set it (a benchmark of chunk sizes)
+    return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} chunk {CHUNK} tests {tests}", ["step_chunk"],
                               build)["step_chunk"]
 
 
@@ -200,5 +201,5 @@ def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
     def build():
         return [accumulate("step_chunk", loop_step(model(), p), CHUNK, 3, 2)]
 
-    text = f"kind {kind} window {LOOP_WINDOW} tests {tests}"
+    text = f"kind {kind} window {LOOP_WINDOW} chunk {CHUNK} tests {tests}"
     return compiled_by_source(f"gaussopt_road{LOOP_WINDOW}{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
