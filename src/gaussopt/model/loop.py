@@ -85,19 +85,35 @@ def _solve2(A, b):
     return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
 
 
-def _solve3_symmetric(A, b):
-    """A^-1 b for a symmetric positive definite 3 x 3 A, by its adjugate (Cramer's rule:
-    a few dozen operations where a general solve of symbols takes several times more)."""
-    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[1, 2]
-    c01 = A[0, 2] * A[1, 2] - A[0, 1] * A[2, 2]
-    c02 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
-    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[0, 2]
-    c12 = A[0, 1] * A[0, 2] - A[0, 0] * A[1, 2]
-    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[0, 1]
-    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-    return ca.vertcat(c00 * b[0] + c01 * b[1] + c02 * b[2],
-                      c01 * b[0] + c11 * b[1] + c12 * b[2],
-                      c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+def _consistent_solve(A, b):
+    """x with ``A x = b`` for a consistent system of SX expressions, A (m x n), m >= n,
+    of full column rank: an unknown that a row holds alone (by A's structure) follows from
+    that row by one division; the others from the remaining rows by least squares (a single
+    one by projection, more through the normal equations)."""
+    m, n = A.size1(), A.size2()
+    sp = A.sparsity()
+    x, used = [None] * n, set()
+    for i in range(m):
+        nz = [j for j in range(n) if sp.has_nz(i, j) and not A[i, j].is_zero()]
+        if len(nz) == 1 and x[nz[0]] is None:
+            x[nz[0]] = b[i] / A[i, nz[0]]
+            used.add(i)
+    rest = [j for j in range(n) if x[j] is None]
+    if rest:
+        rows = [i for i in range(m) if i not in used]
+        known = [j for j in range(n) if x[j] is not None]
+        r = b[rows]
+        if known:
+            r = r - ca.mtimes(A[rows, known], ca.vertcat(*[x[j] for j in known]))
+        Ar = A[rows, rest]
+        if len(rest) == 1:
+            xs = [ca.dot(Ar, r) / ca.dot(Ar, Ar)]
+        else:
+            sol = ca.solve(ca.mtimes(Ar.T, Ar), ca.mtimes(Ar.T, r))
+            xs = [sol[k] for k in range(len(rest))]
+        for j, v in zip(rest, xs):
+            x[j] = v
+    return ca.vertcat(*x)
 
 
 def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
@@ -142,15 +158,16 @@ def _back_substituted(model: Model, G, res):
     Gj have the identity on the coordinates D that they fix
     (:data:`gaussopt.model.graph.JOINED`), so with P the other coordinates and the
     rolling rows Gr, ``lam_j = (res - Gr' lam_r)_D`` and
-    ``(Gr_P - Gr_D Gj_P)' lam_r = res_P - Gj_P' res_D`` (five rows, three unknowns, solved
-    through its normal equations)."""
+    ``(Gr_P - Gr_D Gj_P)' lam_r = res_P - Gj_P' res_D`` (five rows, three unknowns: the
+    spin rows hold one traction each, the lateral force follows from the platform's rows,
+    :func:`_consistent_solve`)."""
     joint_rows = list(range(6)) + ([9, 10, 11] if model.payload else [])
     D = list(JOINED) + ([11, 12, 13] if model.payload else [])
     P = [j for j in range(model.nb) if j not in D]
     Gj, Gr = G[joint_rows, :], G[6:9, :]
     Sres = res[P] - ca.mtimes(Gj[:, P].T, res[D])
     Grr = Gr[:, P] - ca.mtimes(Gr[:, D], Gj[:, P])
-    lam_r = _solve3_symmetric(ca.mtimes(Grr, Grr.T), ca.mtimes(Grr, Sres))
+    lam_r = _consistent_solve(Grr.T, Sres)
     lam = ca.SX.zeros(G.size1())
     lam[joint_rows] = (res - ca.mtimes(Gr.T, lam_r))[D]
     lam[6:9] = lam_r
