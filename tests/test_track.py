@@ -505,3 +505,27 @@ def test_under_heavy_noise_the_rti_tracks_like_converged_ipopt(trackers, problem
         assert res.success
         rms[solver] = res.closed.rms
     assert abs(rms["rti"] - rms["ipopt"]) <= RTI_AGAINST_IPOPT * rms["ipopt"], rms
+
+
+def test_a_tracked_runs_reactions_are_the_kkt_solve_at_its_rows(trackers):
+    """The closed loop's reactions (its rows' row vectors: the compiled loop's multipliers
+    between the control instants, the event path's at its rows) against the KKT solve at
+    every row: 1e-12 relative to the column, or to the weight for forces that are zero to
+    rounding; and the ensemble's columns are the same numbers as reactions.csv's."""
+    from gaussopt.simulation.reactions import ensemble_columns, reaction_columns
+
+    res = trackers["lqr"].run()
+    closed, sim = res.closed_run, res.simulator
+    assert res.success and closed.quantities is not None and len(closed.t) == closed.rows_total
+    mine = reaction_columns(sim, closed)
+    ref = reaction_columns(sim, replace(closed, quantities=None))
+    weight = float(sum(sim.robot.static_loads()))
+    for k in ("F_lat", "F_trac1", "F_trac2", "R12_x", "R12_y", "N1", "N2", "M_fr1", "M_fr2", "Rw1_x", "Rw2_y"):
+        scale = max(np.abs(ref[k]).max(), weight)
+        assert np.abs(mine[k] - ref[k]).max() <= 1e-12 * scale, k
+    for k in ("M12", "Mw1", "Mw2"):
+        scale = max(np.abs(ref[k]).max(), weight * sim.robot.wheels.half_track)
+        assert np.abs(mine[k] - ref[k]).max() <= 1e-12 * scale, k
+    ens = ensemble_columns(sim, closed)
+    for q in ("F_lat", "M12", "N1", "N2"):
+        np.testing.assert_array_equal(ens[q], mine[q], err_msg=q)
