@@ -50,7 +50,7 @@ except ImportError:  # run from a checkout without installing
 import numpy as np
 
 from gaussopt.problem import load_problem, resolve_problem
-from gaussopt.simulation import ensemble
+from gaussopt.simulation import ensemble, realisation
 
 
 def _cpus() -> int:
@@ -83,7 +83,7 @@ def command(problem: str, runs: int, workers: int, seed: int, out: Path, plots: 
 
 def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
     """(steps/s, CPU s per run) of ``Simulator.run`` alone, one realisation after another."""
-    sims = [ensemble.make_realisation(problem, s) for s in seeds]
+    sims = [realisation.make_realisation(problem, s) for s in seeds]
     sim0, change0 = sims[0]
     sim0.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
              load_change=change0)  # warm
@@ -98,7 +98,7 @@ def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
 
 def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     """Median CPU time [s] of each stage of a run in a worker (this process), the stages of
-    :func:`gaussopt.simulation.ensemble.run_realisation` called one by one (the run in one
+    :func:`gaussopt.simulation.realisation.run_realisation` called one by one (the run in one
     block, as a 5 s run is)."""
     pf = ensemble.ProblemFile.read(path)
     t_band = ensemble.band_times(problem.simulation.duration, problem.simulation.dt)
@@ -106,14 +106,14 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     ensemble.run_realisation(ensemble.RunJob(pf, 0, seeds[0], t_band))  # warm
     for k, seed in enumerate(seeds):
         c0 = time.process_time()
-        sim, change = ensemble.make_realisation(problem, seed)
+        sim, change = realisation.make_realisation(problem, seed)
         c1 = time.process_time()
         res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
                       name=problem.name, load_change=change)
         c2 = time.process_time()
-        reactions = ensemble.row_reactions(sim, res)
+        reactions = realisation.row_reactions(sim, res)
         c3 = time.process_time()
-        reducer = ensemble.RunReducer(ensemble.RunJob(pf, k, seed, t_band), problem, sim)
+        reducer = realisation.RunReducer(ensemble.RunJob(pf, k, seed, t_band), problem, sim)
         reducer.add(res, reactions)
         c4 = time.process_time()
         for name, a, b in (("set-up", c0, c1), ("stepping", c1, c2), ("row reactions", c2, c3), ("reduction", c3, c4)):

@@ -26,6 +26,7 @@ import pytest
 import yaml
 
 from gaussopt.simulation import ensemble as ens
+from gaussopt.simulation import realisation as rel
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
 
@@ -224,7 +225,7 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
-    real = ens.make_realisation
+    real = rel.make_realisation
     broken = ens.realisation_seed(SEED, 2)
 
     def make_realisation(problem, seed):
@@ -232,7 +233,7 @@ def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_pat
             raise RuntimeError("injected failure")
         return real(problem, seed)
 
-    monkeypatch.setattr(ens, "make_realisation", make_realisation)
+    monkeypatch.setattr(rel, "make_realisation", make_realisation)
     code = main(["simulate", str(problem_file), "--runs", str(RUNS), "--seed", str(SEED),
                  "--workers", "1", "--out", str(tmp_path), "--quiet", "--no-plots"])
     assert code == 3
@@ -338,8 +339,8 @@ def test_row_reactions_are_those_of_the_full_report(name):
     from gaussopt.simulation.reactions import reaction_columns
 
     problem = load_problem(resolve_problem(name))
-    sim, result = ens.simulate_realisation(problem, 3)
-    mine, full = ens.row_reactions(sim, result), reaction_columns(sim, result)
+    sim, result = rel.simulate_realisation(problem, 3)
+    mine, full = rel.row_reactions(sim, result), reaction_columns(sim, result)
     for q in ("F_lat", "M12", "N1", "N2"):
         np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
     np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
@@ -352,8 +353,8 @@ def test_suspension_force_and_loads_follow_eq_17(problem_file):
     h' = (dh/ds) V, with h and its slope from the run's road (the spline of its samples);
     and the loads follow it, N1 + N2 = (N1 + N2)_static (1 + F / W) while no wheel lifts."""
     problem = load_problem(problem_file)
-    sim, result = ens.simulate_realisation(problem, 9)
-    rows = ens.row_reactions(sim, result)
+    sim, result = rel.simulate_realisation(problem, 9)
+    rows = rel.row_reactions(sim, result)
     c = result.columns()
     rob = sim.robot
     slope = sim.road.slope(c["s"])
@@ -441,7 +442,7 @@ def test_compiled_event_path_gives_the_same_numbers(name):
 
     problem = load_problem(resolve_problem(name))
     sim_vm, change = make_simulator(problem, 2)
-    sim_c, _ = ens.make_realisation(problem, 2)
+    sim_c, _ = rel.make_realisation(problem, 2)
     args = (problem.initial, problem.voltages, min(problem.simulation.duration, 3.0), problem.simulation.dt)
     a, b = sim_vm.run(*args, load_change=change), sim_c.run(*args, load_change=change)
     assert a.success and len(a.events) > 0  # the event path was taken
@@ -462,7 +463,7 @@ def test_a_run_reduced_in_blocks_is_the_run_reduced_whole(problem_file, monkeypa
     t_band = ens.band_times(1.0, 1e-3)
     outcomes = {}
     for rows in (97, 10**6):
-        monkeypatch.setattr(ens, "BLOCK_ROWS", rows)
+        monkeypatch.setattr(rel, "BLOCK_ROWS", rows)
         outcomes[rows] = [ens.run_realisation(ens.RunJob(pf, k, ens.realisation_seed(SEED, k), t_band, window))
                           for k in range(2)]
     for a, b in zip(outcomes[97], outcomes[10**6]):
