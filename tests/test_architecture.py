@@ -141,7 +141,12 @@ def test_no_private_names_across_modules():
     assert not taken, "private names imported from other modules:\n" + "\n".join(taken)
 
 
-STAGES = ("model", "simulation", "optimal", "output", "cli")
+STAGES = ("runtime", "model", "simulation", "optimal", "output", "cli")
+"""The stages in their order; ``runtime`` (processes, signals, memory, progress) is a layer
+below the simulation that imports no computing stage."""
+
+COMPUTING = ("model", "simulation", "optimal", "control", "estimation", "output", "cli")
+"""The stages that compute or present; the runtime imports none of them."""
 
 
 @pytest.mark.parametrize("stage", STAGES)
@@ -162,6 +167,19 @@ def test_output_imports_no_computing_stage():
         for mod, found in IMPORTS.items() if mod.startswith("gaussopt.output")
         for target, _, line in found
         if target.split(".")[1:2] and target.split(".")[1] in ("model", "simulation", "optimal", "cli")
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_runtime_imports_no_computing_stage():
+    """The runtime takes functions and tasks from its callers (the ensembles), so that
+    ``simulate --runs`` and ``track --runs`` share it: it imports none of their stages."""
+    assert any(m.startswith("gaussopt.runtime.") for m in MODULES)
+    bad = [
+        f"{mod}: line {line}: {target}"
+        for mod, found in IMPORTS.items() if mod.startswith("gaussopt.runtime")
+        for target, _, line in found
+        if target.split(".")[1:2] and target.split(".")[1] in COMPUTING
     ]
     assert not bad, "\n".join(bad)
 

@@ -1,0 +1,65 @@
+"""Signals and the processes a pool leaves behind: SIGINT and SIGTERM held back while a
+worker starts, a worker's own handling of them, a worker that ends with its parent, and the
+end of multiprocessing's resource tracker."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import sys
+from collections.abc import Iterator
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+"""The signals that ask a command to stop."""
+
+
+@contextlib.contextmanager
+def signals_blocked() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (pending, not lost) in this thread while inside."""
+    if not hasattr(signal, "pthread_sigmask"):  # not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def worker_signals(terminate: bool = True) -> None:
+    """A worker's handling of the stop signals: SIGINT is ignored (Ctrl-C reaches the whole
+    process group; the parent decides what stops); SIGTERM ends the worker at once
+    (``terminate``) or is ignored too (the parent then tells the worker through an event).
+    Unblocks both, as a worker is started with them blocked (:func:`signals_blocked`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL if terminate else signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+def die_with_parent(parent: int) -> None:
+    """Make this worker end when its parent process does, however the parent ends (on
+    Linux: the parent-death signal), so that no worker outlives a killed command."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the parent ended before the signal was armed
+        os._exit(0)
+
+
+def stop_resource_tracker() -> None:
+    """End and reap the process that ``spawn`` starts beside its workers (multiprocessing's
+    resource tracker), which would otherwise outlive the command by a moment and be left for
+    init to reap; the next spawn starts it again. (Its ``_stop`` is private API: where it is
+    missing, the tracker ends by itself when this process does.)"""
+    import multiprocessing.resource_tracker as tracker
+
+    stop = getattr(getattr(tracker, "_resource_tracker", None), "_stop", None)
+    if stop is not None:
+        with contextlib.suppress(Exception):
+            stop()
