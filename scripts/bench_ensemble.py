@@ -103,7 +103,7 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     pf = ensemble.ProblemFile.read(path)
     t_band = ensemble.band_times(problem.simulation.duration, problem.simulation.dt)
     stages: dict[str, list[float]] = {"set-up": [], "stepping": [], "row reactions": [], "reduction": []}
-    ensemble.run_realisation(ensemble.RunJob(pf, 0, seeds[0], t_band))  # warm
+    realisation.run_realisation(realisation.RunJob(pf, 0, seeds[0], t_band))  # warm
     for k, seed in enumerate(seeds):
         c0 = time.process_time()
         sim, change = realisation.make_realisation(problem, seed)
@@ -113,7 +113,7 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
         c2 = time.process_time()
         reactions = realisation.row_reactions(sim, res)
         c3 = time.process_time()
-        reducer = realisation.RunReducer(ensemble.RunJob(pf, k, seed, t_band), problem, sim)
+        reducer = realisation.RunReducer(realisation.RunJob(pf, k, seed, t_band), problem, sim)
         reducer.add(res, reactions)
         c4 = time.process_time()
         for name, a, b in (("set-up", c0, c1), ("stepping", c1, c2), ("row reactions", c2, c3), ("reduction", c3, c4)):

@@ -25,8 +25,11 @@ import numpy as np
 import pytest
 import yaml
 
+from gaussopt import runtime
 from gaussopt.simulation import ensemble as ens
+from gaussopt.simulation import jobs
 from gaussopt.simulation import realisation as rel
+from gaussopt.simulation import reduction as red
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
 
@@ -84,10 +87,10 @@ def assert_same_numbers(a: Path, b: Path) -> None:
 def test_realisation_seeds_depend_on_seed_and_index_only():
     for N in (3, 40):
         children = np.random.SeedSequence(SEED).spawn(N)
-        assert [ens.realisation_seed(SEED, k) for k in range(3)] == [
+        assert [jobs.realisation_seed(SEED, k) for k in range(3)] == [
             int(c.generate_state(1)[0]) for c in children[:3]
         ]
-    seeds = {ens.realisation_seed(s, k) for s in range(4) for k in range(50)}
+    seeds = {jobs.realisation_seed(s, k) for s in range(4) for k in range(50)}
     assert len(seeds) == 200
 
 
@@ -100,17 +103,17 @@ def test_outputs(reference):
     assert {"N1_peak", "N2_peak", "z_peak", "F_susp_peak", "N1_min", "N2_min", "peak_from_s",
             "peak_to_s"} <= set(header)
     assert [r[0] for r in rows] == [str(k) for k in range(RUNS)]
-    assert [int(r[1]) for r in rows] == [ens.realisation_seed(SEED, k) for k in range(RUNS)]
+    assert [int(r[1]) for r in rows] == [jobs.realisation_seed(SEED, k) for k in range(RUNS)]
     assert all(r[2:4] == ["1", "completed"] for r in rows)
     from gaussopt.output.files import read_csv
 
     bands = read_csv(reference / "ensemble.csv")
-    for q in ens.BAND_QUANTITIES:
-        lo, p25, mid, p75, hi = (bands[f"{q}_p{p}"] for p in ens.PERCENTILES)
+    for q in rel.BAND_QUANTITIES:
+        lo, p25, mid, p75, hi = (bands[f"{q}_p{p}"] for p in red.PERCENTILES)
         assert np.all(lo <= p25) and np.all(p25 <= mid) and np.all(mid <= p75) and np.all(p75 <= hi)
         assert np.all((lo <= bands[f"{q}_mean"] + 1e-12 * (1 + abs(hi))) & (bands[f"{q}_mean"] <= hi + 1e-12 * (1 + abs(hi))))
     assert bands["t"][0] == 0.0 and bands["t"][-1] == pytest.approx(1.0)
-    assert len(bands["t"]) <= ens.BAND_POINTS
+    assert len(bands["t"]) <= red.BAND_POINTS
     for q in ("N1", "N2", "z", "F_susp"):
         assert f"{q}_mean" in bands and np.ptp(bands[f"{q}_p95"]) > 0  # the road moves them
     info = json.loads((reference / "ensemble.json").read_text())
@@ -118,10 +121,10 @@ def test_outputs(reference):
     assert (info["complete"], info["status"], info["requested_runs"]) == (True, "completed", RUNS)
     assert info["name"] == "rough_short" and info["wall_time_s"] > 0
     assert info["steps_per_run"] == 1000 and info["steps_per_s"] > 0
-    for q in ens.PEAK_QUANTITIES:
+    for q in rel.PEAK_QUANTITIES:
         d = info["peaks"][q]
         assert d["n"] == RUNS and d["min"] <= d["p50"] <= d["max"]
-    for q in ens.LEAST_QUANTITIES:
+    for q in rel.LEAST_QUANTITIES:
         d = info["least"][q]
         assert d["n"] == RUNS and d["max"] <= info["peaks"][q]["min"]
     # a straight run: no lateral force and no moment about A, but rounding; R12 is real
@@ -201,7 +204,7 @@ def test_statistics_converge_like_one_over_sqrt_n(problem_file):
     small = ens.run_ensemble(problem_file, 8, seed=11, workers=1)
     assert [r.final["V"] for r in small.runs] == list(v[:8])
     sem8 = small.summary()["final"]["V"]["sem"]
-    sem32 = ens.distribution(v[:32])["sem"]
+    sem32 = red.distribution(v[:32])["sem"]
     sem128 = big.summary()["final"]["V"]["sem"]
     assert sem128 < sem32 < sem8
     assert 0.5 < (sem32 / sem8) / 0.5 < 2 and 0.5 < (sem128 / sem8) / 0.25 < 2
@@ -226,7 +229,7 @@ def test_diverging_runs_are_recorded_and_exit_3(tmp_path, capsys):
 
 def test_a_broken_run_does_not_end_the_ensemble(problem_file, reference, tmp_path, monkeypatch):
     real = rel.make_realisation
-    broken = ens.realisation_seed(SEED, 2)
+    broken = jobs.realisation_seed(SEED, 2)
 
     def make_realisation(problem, seed):
         if seed == broken:
@@ -284,10 +287,10 @@ def test_single_run_takes_the_seed(problem_file, tmp_path):
 
 
 def test_band_times():
-    t = ens.band_times(5.0, 1e-3)
-    assert len(t) <= ens.BAND_POINTS and t[0] == 0.0 and t[-1] == 5.0
+    t = red.band_times(5.0, 1e-3)
+    assert len(t) <= red.BAND_POINTS and t[0] == 0.0 and t[-1] == 5.0
     assert np.array_equal(t, np.arange(0, 5001, 10) * 1e-3)  # rows of the run, exactly
-    assert np.array_equal(ens.band_times(0.01, 1e-3), np.arange(11) * 1e-3)
+    assert np.array_equal(red.band_times(0.01, 1e-3), np.arange(11) * 1e-3)
 
 
 class _Tty(io.StringIO):
@@ -297,13 +300,13 @@ class _Tty(io.StringIO):
 
 def test_progress_bar():
     log = io.StringIO()
-    bar = ens.TextProgress(log)
+    bar = runtime.TextProgress(log)
     for done in range(1, 101):
         bar(done, 100)
     lines = log.getvalue().splitlines()
     assert len(lines) == 10 and lines[-1].startswith("  100/100 runs (100 %)")
     tty = _Tty()
-    bar = ens.TextProgress(tty)
+    bar = runtime.TextProgress(tty)
     for done in range(1, 4):
         bar(done, 3)
     text = tty.getvalue()
@@ -375,7 +378,7 @@ def test_peaks_are_taken_where_the_road_starts(problem_file, tmp_path):
     from gaussopt.output.files import read_csv
 
     k = 3
-    seed = ens.realisation_seed(SEED, k)
+    seed = jobs.realisation_seed(SEED, k)
     single = tmp_path / "single"
     assert main(["simulate", str(problem_file), "--seed", str(seed), "--out", str(single), "--no-plots",
                  "--quiet"]) == 0
@@ -454,22 +457,22 @@ def test_compiled_event_path_gives_the_same_numbers(name):
 # ---- scale ---------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("window", [ens.PeakWindow(), ens.PeakWindow(0.3, 0.7)])
+@pytest.mark.parametrize("window", [rel.PeakWindow(), rel.PeakWindow(0.3, 0.7)])
 def test_a_run_reduced_in_blocks_is_the_run_reduced_whole(problem_file, monkeypatch, window):
     """A run hands its rows over in blocks (memory flat in its length); blocks of 97 rows
     (grid instants, the bumps and the window's ends fall on and across their edges) give
     the outcome of one block, bit for bit."""
-    pf = ens.ProblemFile.read(problem_file)
-    t_band = ens.band_times(1.0, 1e-3)
+    pf = rel.ProblemFile.read(problem_file)
+    t_band = red.band_times(1.0, 1e-3)
     outcomes = {}
     for rows in (97, 10**6):
         monkeypatch.setattr(rel, "BLOCK_ROWS", rows)
-        outcomes[rows] = [ens.run_realisation(ens.RunJob(pf, k, ens.realisation_seed(SEED, k), t_band, window))
+        outcomes[rows] = [rel.run_realisation(rel.RunJob(pf, k, jobs.realisation_seed(SEED, k), t_band, window))
                           for k in range(2)]
     for a, b in zip(outcomes[97], outcomes[10**6]):
         assert a.success and (a.peaks, a.least, a.final) == (b.peaks, b.least, b.final)
         assert (a.peak_from, a.peak_to, a.t_final) == (b.peak_from, b.peak_to, b.t_final)
-        for q in ens.BAND_QUANTITIES:
+        for q in rel.BAND_QUANTITIES:
             np.testing.assert_array_equal(a.bands[q], b.bands[q], err_msg=q)
         assert np.isfinite(a.bands["N1"]).all()
 

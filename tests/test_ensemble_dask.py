@@ -24,7 +24,9 @@ import yaml
 
 from gaussopt.cli import main
 from gaussopt.problem import resolve_problem
+from gaussopt.runtime import tasks
 from gaussopt.simulation import ensemble as ens
+from gaussopt.simulation import ensemble_result as ens_result
 
 distributed = pytest.importorskip("distributed")
 
@@ -144,7 +146,7 @@ def test_a_real_cluster_gives_the_same_numbers(cluster_of, problem_file, referen
 def test_a_worker_killed_mid_ensemble_costs_nothing(cluster_of, problem_file, reference, tmp_path, monkeypatch):
     """Batches of one run, so that the killed worker has runs in flight; the scheduler runs
     them again on the other worker."""
-    monkeypatch.setattr(ens, "MAX_BATCH", 1)
+    monkeypatch.setattr(tasks, "MAX_BATCH", 1)
     cluster = cluster_of(2)
     killed = []
 
@@ -158,7 +160,7 @@ def test_a_worker_killed_mid_ensemble_costs_nothing(cluster_of, problem_file, re
     failed = [(r.index, r.status, r.message) for r in result.runs if not r.success]
     assert result.complete and not failed and len(result.runs) == RUNS
     out = tmp_path / "out"
-    ens.write_outputs(result, out, plots=False)
+    ens_result.write_outputs(result, out, plots=False)
     assert seeded(out) == seeded(reference)
 
 

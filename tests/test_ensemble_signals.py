@@ -28,6 +28,10 @@ import yaml
 
 from gaussopt.problem import resolve_problem
 from gaussopt.simulation import ensemble as ens
+from gaussopt.simulation import ensemble_result as ens_result
+from gaussopt.simulation import jobs
+from gaussopt.simulation import realisation as rel
+from gaussopt.simulation import reduction as red
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 RUNS = 200
@@ -141,17 +145,17 @@ def test_a_signal_keeps_the_finished_runs_and_leaves_no_process(long_problem, tm
     index = [int(r[0]) for r in rows]
     assert index == sorted(set(index))
     bands = np.genfromtxt(out / "ensemble.csv", delimiter=",", names=True)
-    assert np.isfinite(bands["V_p50"]).all() and len(bands) == len(ens.band_times(20.0, 1e-3))
+    assert np.isfinite(bands["V_p50"]).all() and len(bands) == len(red.band_times(20.0, 1e-3))
     assert (out / "ensemble_bands.png").exists()
     # the finished runs are whole and right: the first two, recomputed here
-    pf = ens.ProblemFile.read(long_problem)
+    pf = rel.ProblemFile.read(long_problem)
     for r in rows[:2]:
         k = int(r[0])
-        job = ens.RunJob(pf, k, ens.realisation_seed(SEED, k), ens.band_times(20.0, 1e-3))
-        ref = ens.run_realisation(job)
+        job = rel.RunJob(pf, k, jobs.realisation_seed(SEED, k), red.band_times(20.0, 1e-3))
+        ref = rel.run_realisation(job)
         row = dict(zip(header, r))
         assert int(row["seed"]) == job.seed and row["status"] == "completed"
-        assert [float(row[f"{q}_peak"]) for q in ens.PEAK_QUANTITIES] == [ref.peaks[q] for q in ens.PEAK_QUANTITIES]
+        assert [float(row[f"{q}_peak"]) for q in rel.PEAK_QUANTITIES] == [ref.peaks[q] for q in rel.PEAK_QUANTITIES]
         assert float(row["V_final"]) == ref.final["V"]
 
 
@@ -208,7 +212,7 @@ def test_a_killed_worker_is_replaced_and_its_runs_run_again(long_problem, tmp_pa
     info = json.loads((out / "ensemble.json").read_text())
     assert info["complete"] and info["succeeded"] == runs
     ref = ens.run_ensemble(long_problem, runs, seed=SEED, workers=1)
-    ens.write_outputs(ref, tmp_path / "ref", plots=False)
+    ens_result.write_outputs(ref, tmp_path / "ref", plots=False)
     assert (out / "ensemble.csv").read_bytes() == (tmp_path / "ref" / "ensemble.csv").read_bytes()
     strip = lambda p: [r.rsplit(",", 1)[0] for r in p.read_text().splitlines()]  # noqa: E731 - no wall times
     assert strip(out / "runs.csv") == strip(tmp_path / "ref" / "runs.csv")

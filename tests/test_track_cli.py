@@ -22,7 +22,7 @@ from gaussopt.cli import main
 from gaussopt.output.files import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
-from gaussopt.simulation.ensemble import realisation_seed
+from gaussopt.simulation.jobs import realisation_seed
 
 from test_ensemble_signals import process_group
 from test_track import CIRCLE

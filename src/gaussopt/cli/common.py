@@ -1,5 +1,6 @@
-"""What the commands share: the exit codes, the bad-input error, stopping on a signal, the
-progress lines and the "did you mean" of a mistyped problem name."""
+"""What the commands share: the exit codes, the bad-input error and the flag names in a
+library error's message, stopping on a signal, the progress lines and the "did you mean" of
+a mistyped problem name."""
 
 from __future__ import annotations
 
@@ -18,6 +19,19 @@ EXIT_INTERRUPTED = 130
 
 class BadInput(Exception):
     """Bad command-line input: printed as one line, exit code 2."""
+
+
+def flag_message(exc: Exception) -> str:
+    """The one-line message of a library error in the words of the command line: an error
+    that names the parameter at fault (``argument``, as
+    :class:`gaussopt.runtime.SetupError` does) names its flag instead
+    (``worker_timeout`` -> ``--worker-timeout``), with the ``value`` it quotes."""
+    argument = getattr(exc, "argument", None)
+    if not argument:
+        return str(exc)
+    value = getattr(exc, "value", None)
+    flag = "--" + argument.replace("_", "-")
+    return f"{flag}{'' if value is None else f' {value}'}: {getattr(exc, 'reason', exc)}"
 
 
 # ---- progress lines ---------------------------------------------------------------------

@@ -15,6 +15,7 @@ from .common import (
     EXIT_OK,
     BadInput,
     StopOnSignal,
+    flag_message,
     progress_printer,
 )
 from .folders import write_report_of
@@ -201,15 +202,10 @@ def _ensemble(args) -> int:
 
     from ..output.files import OutputError, prepare_output_dir
     from ..problem import resolve_problem
-    from ..simulation.ensemble import (
-        EnsembleError,
-        PeakWindow,
-        available_cpus,
-        band_times,
-        check_arguments,
-        check_memory,
-        load_ensemble_problem,
-    )
+    from ..runtime import available_cpus
+    from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
+    from ..simulation.realisation import PeakWindow
+    from ..simulation.reduction import band_times
 
     if args.report:
         raise BadInput("--report: a report is of one run; it does not go with --runs")
@@ -218,12 +214,12 @@ def _ensemble(args) -> int:
     timeout = 60.0 if args.worker_timeout is None else args.worker_timeout
     try:
         check_arguments(args.runs, args.seed, args.workers, timeout)
-        window = PeakWindow.parse(args.peak_window) if args.peak_window is not None else PeakWindow()
+        window = PeakWindow() if args.peak_window is None else _peak_window(args.peak_window)
         path = resolve_problem(args.problem)
         problem = load_ensemble_problem(path)
         check_memory(args.runs, len(band_times(problem.simulation.duration, problem.simulation.dt)))
-    except (ValueError, EnsembleError) as exc:
-        raise BadInput(str(exc)) from None
+    except EnsembleError as exc:
+        raise BadInput(flag_message(exc)) from None
     out = Path(args.out) if args.out else Path("runs") / problem.name
     try:
         prepare_output_dir(out)
@@ -241,10 +237,22 @@ def _ensemble(args) -> int:
         return _ensemble_run(args, path, out, window, timeout, figures)
 
 
+def _peak_window(text: str):
+    """The ``--peak-window`` of the command line."""
+    from ..simulation.realisation import PeakWindow
+
+    try:
+        return PeakWindow.parse(text)
+    except ValueError as exc:
+        raise BadInput(f"--peak-window: {exc}") from None
+
+
 def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
     process that draws its figures, or None)."""
-    from ..simulation.ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
+    from ..runtime import TextProgress
+    from ..simulation.ensemble import EnsembleError, run_ensemble
+    from ..simulation.ensemble_result import write_outputs
 
     bar = None if args.quiet else TextProgress()
     with StopOnSignal() as stop:
@@ -252,7 +260,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                                progress=bar, should_stop=stop, window=window, worker_timeout=timeout)
         except EnsembleError as exc:
-            raise BadInput(str(exc)) from None
+            raise BadInput(flag_message(exc)) from None
         finally:
             if bar is not None:
                 bar.end()

@@ -7,7 +7,16 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer
+from .common import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    BadInput,
+    LineInPlace,
+    StopOnSignal,
+    flag_message,
+    progress_printer,
+)
 
 CONTROLLERS = ("mpc", "lqr", "open_loop")
 SOLVERS = ("rti", "sqp", "ipopt")
@@ -132,14 +141,14 @@ def run(args) -> int:
 
 def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     from ..control.ensemble import TrackEnsembleError, run_track_ensemble
-    from ..simulation.ensemble import TextProgress
+    from ..runtime import TextProgress
 
     try:
         ens = run_track_ensemble(problem, tracker.plan, args.runs, seed=args.seed, workers=args.workers,
                                  control=control, solver=tracker.solver, should_stop=stop,
                                  progress=None if args.quiet else TextProgress(), nominal=tracker.nominal)
     except TrackEnsembleError as exc:
-        raise BadInput(str(exc)) from None
+        raise BadInput(flag_message(exc)) from None
     ens.write(out, plots=not args.no_plots)
     info = ens.summary()
     if not args.quiet:
@@ -150,6 +159,10 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
             f"rms median {1e3 * d['rms_m']['p50']:.3g} mm, p95 {1e3 * d['rms_m']['p95']:.3g} mm; open loop "
             f"median {1e3 * d['open_loop_rms_m']['p50']:.3g} mm -> {out}"
         )
+    if ens.status == "workers_failed":
+        print(f"gaussopt: the worker processes kept dying; stopped after {len(ens.runs)} of {ens.requested} runs, "
+              f"the finished runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
+        return EXIT_FAILURE
     if not ens.complete:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
               file=sys.stderr)

@@ -1,37 +1,38 @@
 """Closed-loop runs over many seeded disturbance realisations, the open loop beside each.
 
-Realisation k of an ensemble with seed S is the seed :func:`gaussopt.simulation.ensemble.
+Realisation k of an ensemble with seed S is the seed :func:`gaussopt.simulation.jobs.
 realisation_seed` (S, k), as for ``gaussopt simulate --runs``: its road, payload and state
 noise depend on (S, k) alone, not on the number of workers or the order in which the runs
 finish. The plan is made once (or read) and sent to the workers with the problem; each
 worker process builds the controller once (:class:`gaussopt.control.closed_loop.Tracker`)
 and runs its realisations with the statistics only (no rows kept).
 
-SIGINT and SIGTERM in the parent stop the ensemble: the workers ignore the signals
-themselves and are told through a shared event, so that their current runs end as
-``interrupted`` with what they computed; the runs not started are left out, the pool is
-shut down (its processes joined) and the outputs say ``"complete": false``.
+The runs go to the worker processes of :class:`gaussopt.runtime.ProcessPool` (or run here
+with one worker). SIGINT and SIGTERM in the parent stop the ensemble: the workers ignore the
+signals themselves and are told through the pool's event
+(:func:`gaussopt.runtime.stop_requested`), so that their current runs end as
+``interrupted`` with what they computed; the runs not started are left out, the workers are
+joined and the outputs say ``"complete": false``.
 """
 
 from __future__ import annotations
 
-import csv
-import gc
 import math
-import multiprocessing
-import signal
 import time
-from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..output.files import FLOAT_FORMAT, atomic_write, write_json
+from ..model.cache import process_cache
+from ..output.files import write_json
+from ..output.tables import write_rows
 from ..problem.specs import ControlSpec, Problem
-from ..simulation.ensemble import available_cpus, distribution, realisation_seed, stop_resource_tracker
+from ..runtime import Batcher, ProcessPool, SetupError, Stopped, available_cpus, run_in_process, stop_requested
+from ..simulation.jobs import realisation_seed
+from ..simulation.reduction import distribution
 from .closed_loop import Tracker
 from .plan import NominalModel, Plan
 
@@ -48,8 +49,9 @@ STAT_KEYS = ("rms_m", "max_m", "final_m", "open_loop_rms_m", "open_loop_max_m", 
 """The per-run quantities whose distributions ``ensemble.json`` gives."""
 
 
-class TrackEnsembleError(ValueError):
-    """Bad ensemble arguments: one line, exit code 2."""
+class TrackEnsembleError(SetupError, ValueError):
+    """Bad ensemble arguments (one line); ``argument`` names the parameter of
+    :func:`run_track_ensemble` at fault."""
 
 
 @dataclass
@@ -68,16 +70,16 @@ class TrackOutcome:
 
 # ---- in the worker -------------------------------------------------------------------------
 
-_WORKER: dict[str, Any] = {}
+_WORKER: dict[str, Any] = process_cache("control.ensemble.worker")
+"""What a worker's runs share: the problem, the plan, the control section, the solver, the
+stop poll and (once built) the tracker."""
 
 
-def _init_worker(problem: Problem, plan: Plan, control: ControlSpec | None, solver: str | None, stop) -> None:
-    """Worker set-up: the parent decides about SIGINT and SIGTERM; keep what the runs need
-    (the tracker is built on the first run, once per process)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+def _init_worker(problem: Problem, plan: Plan, control: ControlSpec | None, solver: str | None) -> None:
+    """Worker set-up: keep what the runs need (the tracker is built on the first run, once
+    per process); the runs poll the pool's stop event."""
     _WORKER.clear()
-    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=stop)
+    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=stop_requested)
 
 
 def _tracker() -> Tracker:
@@ -92,10 +94,9 @@ def run_track_realisation(index: int, seed: int) -> TrackOutcome:
     raises for a failed run: it is reported in the outcome."""
     wall0 = time.perf_counter()
     out = TrackOutcome(index=index, seed=seed, success=False, status="error")
-    stop = _WORKER.get("stop")
     try:
         tracker = _tracker()
-        res = tracker.run(seed, keep=False, should_stop=(stop.is_set if stop is not None else None))
+        res = tracker.run(seed, keep=False, should_stop=_WORKER.get("stop"))
         times, misses = res.log.solve_times(tracker.control.period)
         failed, _ = res.log.failures()
         out.success = res.success and res.open_status == "completed"
@@ -112,6 +113,34 @@ def run_track_realisation(index: int, seed: int) -> TrackOutcome:
         out.message = f"{type(exc).__name__}: {exc}".splitlines()[0]
     out.wall_time_s = time.perf_counter() - wall0
     return out
+
+
+@dataclass(frozen=True)
+class TrackBatch:
+    """Consecutive realisations sent to a worker in one message."""
+
+    runs: tuple[tuple[int, int], ...]
+    """(index, seed) of each run."""
+
+    @property
+    def items(self) -> tuple[tuple[int, int], ...]:
+        """The batch's items (:class:`gaussopt.runtime.Batcher`): its runs."""
+        return self.runs
+
+
+def run_track_batch(batch: TrackBatch) -> list[TrackOutcome]:
+    """:func:`run_track_realisation` of each run of a batch, in order (what a worker does)."""
+    return [run_track_realisation(k, s) for k, s in batch.runs]
+
+
+def _run_here(batch: TrackBatch, should_stop: Callable[[], bool]) -> Iterator[TrackOutcome]:  # noqa: ARG001
+    """The runs of a batch in this process (they poll the stop of :func:`_init_local`)."""
+    for k, s in batch.runs:
+        yield run_track_realisation(k, s)
+
+
+def _lost(run: tuple[int, int], message: str) -> TrackOutcome:
+    return TrackOutcome(index=run[0], seed=run[1], success=False, status="error", message=message)
 
 
 # ---- the ensemble ---------------------------------------------------------------------------
@@ -132,6 +161,9 @@ class TrackEnsemble:
     wall_time_s: float = 0.0
     interrupted: bool = False
     plan_info: dict[str, Any] = field(default_factory=dict)
+    status: str = "completed"
+    """``completed``, ``interrupted`` (a signal, or ``should_stop``) or ``workers_failed``
+    (the worker processes kept dying)."""
 
     @property
     def complete(self) -> bool:
@@ -175,32 +207,24 @@ class TrackEnsemble:
             "plan": self.plan_info,
         }
 
+    def rows(self) -> Iterator[list[Any]]:
+        """The rows of ``runs.csv``, cells in the order of :data:`RUN_COLUMNS`."""
+        for r in self.runs:
+            vals = {"run": r.index, "seed": r.seed, "success": r.success, "status": r.status,
+                    "wall_time_s": r.wall_time_s}
+            row = []
+            for k in RUN_COLUMNS:
+                v = vals[k] if k in vals else r.values.get(k, math.nan)
+                if k in ("deadline_misses", "failed_solves") and isinstance(v, float) and math.isfinite(v):
+                    v = int(v)
+                row.append(v)
+            yield row
+
     def write(self, outdir: str | Path, plots: bool = True) -> list[Path]:
         """``runs.csv``, ``ensemble.json`` and (with ``plots``) ``ensemble_errors.png``."""
         out = Path(outdir)
-
-        def cell(v) -> str:
-            if isinstance(v, (bool, np.bool_)):
-                return str(int(v))
-            if isinstance(v, (int, np.integer, str)):
-                return str(v)
-            return FLOAT_FORMAT % v
-
-        def write_runs(fh) -> None:
-            w = csv.writer(fh, lineterminator="\n")
-            w.writerow(RUN_COLUMNS)
-            for r in self.runs:
-                vals = {"run": r.index, "seed": r.seed, "success": r.success, "status": r.status,
-                        "wall_time_s": r.wall_time_s}
-                row = []
-                for k in RUN_COLUMNS:
-                    v = vals[k] if k in vals else r.values.get(k, math.nan)
-                    if k in ("deadline_misses", "failed_solves") and isinstance(v, float) and math.isfinite(v):
-                        v = int(v)
-                    row.append(cell(v))
-                w.writerow(row)
-
-        paths = [atomic_write(out / "runs.csv", write_runs), write_json(out / "ensemble.json", self.summary())]
+        paths = [write_rows(out / "runs.csv", RUN_COLUMNS, self.rows()),
+                 write_json(out / "ensemble.json", self.summary())]
         if plots and self.succeeded:
             from ..output import plotting  # matplotlib only when plotting
 
@@ -208,6 +232,17 @@ class TrackEnsemble:
                 {k: self.column(k) for k in ("rms_m", "max_m", "open_loop_rms_m", "open_loop_max_m")},
                 out / "ensemble_errors.png", title=self.name, controller=self.controller))
         return paths
+
+
+def check_track_arguments(runs: int, seed: int, workers: int) -> None:
+    """Raise :class:`TrackEnsembleError` (``argument`` names the parameter) for arguments of
+    :func:`run_track_ensemble` that cannot be right."""
+    if runs < 1:
+        raise TrackEnsembleError(f"expected a positive integer, got {runs}", "runs")
+    if seed < 0:
+        raise TrackEnsembleError(f"expected a non-negative integer, got {seed}", "seed")
+    if workers < 1:
+        raise TrackEnsembleError(f"expected a positive integer, got {workers}", "workers")
 
 
 def run_track_ensemble(problem: Problem, plan: Plan, runs: int, seed: int | None = None,
@@ -226,94 +261,60 @@ def run_track_ensemble(problem: Problem, plan: Plan, runs: int, seed: int | None
     control, solver : replace the problem's ``control`` section or its solver.
     should_stop : polled; when it returns True the ensemble stops (see the module docstring).
     progress : ``progress(done, total)`` after each run.
+    nominal : the controller's nominal model, if made already (used by a run here).
 
     Raises
     ------
     TrackEnsembleError
         On bad arguments.
     """
-    if runs < 1:
-        raise TrackEnsembleError(f"--runs: expected a positive integer, got {runs}")
     if seed is None:
         seed = problem.seed if problem.seed is not None else 0
-    if seed < 0:
-        raise TrackEnsembleError(f"--seed: expected a non-negative integer, got {seed}")
     if workers is None:
         workers = available_cpus()
-    if workers < 1:
-        raise TrackEnsembleError(f"--workers: expected a positive integer, got {workers}")
+    check_track_arguments(runs, seed, workers)
     workers = min(workers, runs)
-    jobs = [(k, realisation_seed(seed, k)) for k in range(runs)]
+    batcher = Batcher([(k, realisation_seed(seed, k)) for k in range(runs)], TrackBatch, _lost)
     ctl = control or problem.control or ControlSpec()
     wall0 = time.perf_counter()
     outcomes: list[TrackOutcome] = []
-    interrupted = False
+    status = "completed"
     stopped = should_stop if should_stop is not None else (lambda: False)
-    if workers == 1:
-        _init_local(problem, plan, control, solver, stopped, nominal)
-        try:
-            for k, s in jobs:
-                if stopped():
-                    interrupted = True
-                    break
-                outcomes.append(run_track_realisation(k, s))
-                if progress is not None:
-                    progress(len(outcomes), runs)
-        finally:
-            _WORKER.clear()
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        event = ctx.Event()
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
-                                 initargs=(problem, plan, control, solver, event)) as pool:
-            pending = {pool.submit(run_track_realisation, k, s) for k, s in jobs}
-            try:
-                while pending:
-                    if stopped() and not event.is_set():
-                        event.set()
-                        interrupted = True
-                        for fut in pending:
-                            fut.cancel()
-                    done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        if fut.cancelled():
-                            continue
-                        outcomes.append(fut.result())
-                        if progress is not None:
-                            progress(len(outcomes), runs)
-                    pending = {f for f in pending if not f.cancelled()}
-            except BaseException:
-                event.set()
-                for fut in pending:
-                    fut.cancel()
-                raise
-        # the executor's queues and the event hold the resource tracker's semaphores: freed,
-        # the tracker (which spawn starts) can be ended and reaped here rather than by init
-        del pool, event
-        gc.collect()
-        stop_resource_tracker()
+    pool = None
+    try:
+        if workers == 1:
+            _init_local(problem, plan, control, solver, stopped, nominal)
+            stream = run_in_process(batcher, _run_here, stopped)
+        else:
+            pool = ProcessPool(workers, run_track_batch, setup=_init_worker, setup_args=(problem, plan, control, solver),
+                               drain=True, prefetch=1, name="gaussopt-track-worker")
+            stream = pool.run(batcher, stopped)
+        for outcome in stream:
+            outcomes.append(outcome)
+            if progress is not None:
+                progress(len(outcomes), runs)
+    except Stopped as stop:
+        status = stop.status
+    except KeyboardInterrupt:  # a second signal while stopping
+        status = "interrupted"
+    finally:
+        _WORKER.clear()
+        if pool is not None:
+            pool.close()
     outcomes.sort(key=lambda r: r.index)
-    interrupted = interrupted or any(r.status == "interrupted" for r in outcomes)
+    interrupted = status != "completed" or any(r.status == "interrupted" for r in outcomes)
     return TrackEnsemble(
         name=problem.name, source=problem.source, controller=ctl.kind,
         solver=(solver or ctl.solver) if ctl.kind == "mpc" else None, seed=seed, workers=workers,
         runs=outcomes, requested=runs, wall_time_s=time.perf_counter() - wall0, interrupted=interrupted,
-        plan_info=dict(plan.info),
+        plan_info=dict(plan.info), status=status,
     )
 
 
-class _Flag:
-    """The in-process stand-in of the workers' event."""
-
-    def __init__(self, stopped: Callable[[], bool]):
-        self.stopped = stopped
-
-    def is_set(self) -> bool:
-        return bool(self.stopped())
-
-
 def _init_local(problem, plan, control, solver, stopped, nominal) -> None:
+    """The set-up of runs in this process: as a worker's (:func:`_init_worker`), polling
+    ``stopped``, and with the caller's nominal model if given."""
     _WORKER.clear()
-    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=_Flag(stopped))
+    _WORKER.update(problem=problem, plan=plan, control=control, solver=solver, stop=stopped)
     if nominal is not None:
         _WORKER["tracker"] = Tracker(problem, plan=plan, control=control, solver=solver, nominal=nominal)

@@ -81,7 +81,7 @@ class PeakWindow:
         except ValueError:
             t0 = t1 = math.nan
         if len(parts) != 2 or not (math.isfinite(t0) and 0.0 <= t0 < t1):
-            raise ValueError(f"--peak-window: expected disturbed, all or T0:T1 with 0 <= T0 < T1 [s], got {text!r}")
+            raise ValueError(f"expected disturbed, all or T0:T1 with 0 <= T0 < T1 [s], got {text!r}")
         return cls(t0, t1)
 
     def describe(self) -> str:
