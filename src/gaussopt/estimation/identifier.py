@@ -67,6 +67,7 @@ from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot
 from ..problem.sections import robot_value
 from ..problem.specs import IDENTIFIABLE, InitialState, Problem
+from ..runtime.memory import memory_available
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
@@ -133,31 +134,6 @@ def memory_estimate(intervals: int, npts: int, nz: int, ntheta: int) -> float:
     """Peak memory [bytes] of a fit with ``intervals`` collocation intervals of ``npts``
     points, ``nz`` states and ``ntheta`` parameters (see :data:`BYTES_PER_UNIT`)."""
     return MEMORY_BASE + BYTES_PER_UNIT * intervals * npts * (nz + ntheta)
-
-
-def memory_available() -> float:
-    """Bytes this process may still use: the smaller of the system's available memory and
-    the address-space limit (``ulimit -v``), inf if neither is known."""
-    avail = math.inf
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = float(line.split()[1]) * 1024.0
-                    break
-    except OSError:
-        pass
-    try:
-        import resource
-
-        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-        if soft not in (resource.RLIM_INFINITY, -1):
-            with open("/proc/self/statm", encoding="ascii") as fh:
-                used = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-            avail = min(avail, float(soft) - used)
-    except (ImportError, OSError, ValueError):
-        pass
-    return avail
 
 
 # ---- the grid ------------------------------------------------------------------------
