@@ -55,7 +55,7 @@ from gaussopt.control.closed_loop import Tracker  # noqa: E402
 from gaussopt.control.ensemble import run_track_ensemble  # noqa: E402
 from gaussopt.control.mpc import MPC  # noqa: E402
 from gaussopt.problem import load_problem  # noqa: E402
-from gaussopt.runtime import available_cpus  # noqa: E402
+from gaussopt.runtime.memory import available_cpus  # noqa: E402
 
 SECTIONS = ("controllers", "solvers", "breakdown", "ensemble", "delay", "noise", "horizon")
 BASE_NOISE = (0.005, 0.005, 0.01, 0.02, 0.02, 0.2, 0.2)

@@ -25,13 +25,13 @@ import numpy as np
 import pytest
 import yaml
 
-from gaussopt import runtime
 from gaussopt.simulation import ensemble as ens
 from gaussopt.simulation import jobs
 from gaussopt.simulation import realisation as rel
 from gaussopt.simulation import reduction as red
 from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
+from gaussopt.runtime.progress import TextProgress
 
 SEED = 5
 RUNS = 6
@@ -300,13 +300,13 @@ class _Tty(io.StringIO):
 
 def test_progress_bar():
     log = io.StringIO()
-    bar = runtime.TextProgress(log)
+    bar = TextProgress(log)
     for done in range(1, 101):
         bar(done, 100)
     lines = log.getvalue().splitlines()
     assert len(lines) == 10 and lines[-1].startswith("  100/100 runs (100 %)")
     tty = _Tty()
-    bar = runtime.TextProgress(tty)
+    bar = TextProgress(tty)
     for done in range(1, 4):
         bar(done, 3)
     text = tty.getvalue()

@@ -11,6 +11,8 @@ import sys
 import time
 from typing import Callable
 
+from ..runtime import signals
+
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILURE = 3
@@ -24,7 +26,7 @@ class BadInput(Exception):
 def flag_message(exc: Exception) -> str:
     """The one-line message of a library error in the words of the command line: an error
     that names the parameter at fault (``argument``, as
-    :class:`gaussopt.runtime.SetupError` does) names its flag instead
+    :class:`gaussopt.runtime.tasks.SetupError` does) names its flag instead
     (``worker_timeout`` -> ``--worker-timeout``), with the ``value`` it quotes."""
     argument = getattr(exc, "argument", None)
     if not argument:
@@ -268,41 +270,15 @@ class LineInPlace:
 # ---- signals ----------------------------------------------------------------------------------
 
 
-class StopOnSignal:
+class StopOnSignal(signals.StopOnSignal):
     """While active, SIGINT and SIGTERM ask the run to stop between steps (it then keeps
     its rows and ends as interrupted) instead of raising inside a write; a second signal
-    raises KeyboardInterrupt at once. On exit, a progress line still open is closed
-    (saying ``interrupted`` if a signal came: see :func:`close_open_lines`)."""
-
-    def __init__(self):
-        self.flag = False
-        self.signum: int | None = None
-        self._old = {}
-
-    def __call__(self) -> bool:
-        return self.flag
-
-    def _handler(self, signum, frame):  # noqa: ARG002
-        if self.flag:  # a second signal: stop at once
-            raise KeyboardInterrupt
-        self.flag = True
-        self.signum = signum
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
+    raises KeyboardInterrupt at once (:class:`gaussopt.runtime.signals.StopOnSignal`). On
+    exit, a progress line still open is closed (saying ``interrupted`` if a signal came:
+    see :func:`close_open_lines`)."""
 
     def __exit__(self, *exc):
-        import signal
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old = {}
+        super().__exit__(*exc)
         close_open_lines("interrupted" if self.flag or (exc and exc[0] is KeyboardInterrupt) else None)
         return False
 

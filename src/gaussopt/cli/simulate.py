@@ -202,7 +202,7 @@ def _ensemble(args) -> int:
 
     from ..output.files import OutputError, prepare_output_dir
     from ..problem import resolve_problem
-    from ..runtime import available_cpus
+    from ..runtime.memory import available_cpus
     from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
     from ..simulation.realisation import PeakWindow
     from ..simulation.reduction import band_times
@@ -250,7 +250,7 @@ def _peak_window(text: str):
 def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
     process that draws its figures, or None)."""
-    from ..runtime import TextProgress
+    from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
     from ..simulation.ensemble_result import write_outputs
 

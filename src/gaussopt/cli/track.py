@@ -141,14 +141,18 @@ def run(args) -> int:
 
 def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     from ..control.ensemble import TrackEnsembleError, run_track_ensemble
-    from ..runtime import TextProgress
+    from ..runtime.progress import TextProgress
 
+    bar = None if args.quiet else TextProgress()
     try:
         ens = run_track_ensemble(problem, tracker.plan, args.runs, seed=args.seed, workers=args.workers,
-                                 control=control, solver=tracker.solver, should_stop=stop,
-                                 progress=None if args.quiet else TextProgress(), nominal=tracker.nominal)
+                                 control=control, solver=tracker.solver, should_stop=stop, progress=bar,
+                                 nominal=tracker.nominal)
     except TrackEnsembleError as exc:
         raise BadInput(flag_message(exc)) from None
+    finally:
+        if bar is not None:
+            bar.end()
     ens.write(out, plots=not args.no_plots)
     info = ens.summary()
     if not args.quiet:

@@ -7,10 +7,10 @@ finish. The plan is made once (or read) and sent to the workers with the problem
 worker process builds the controller once (:class:`gaussopt.control.closed_loop.Tracker`)
 and runs its realisations with the statistics only (no rows kept).
 
-The runs go to the worker processes of :class:`gaussopt.runtime.ProcessPool` (or run here
+The runs go to the worker processes of :class:`gaussopt.runtime.pool.ProcessPool` (or run here
 with one worker). SIGINT and SIGTERM in the parent stop the ensemble: the workers ignore the
 signals themselves and are told through the pool's event
-(:func:`gaussopt.runtime.stop_requested`), so that their current runs end as
+(:func:`gaussopt.runtime.pool.stop_requested`), so that their current runs end as
 ``interrupted`` with what they computed; the runs not started are left out, the workers are
 joined and the outputs say ``"complete": false``.
 """
@@ -30,7 +30,9 @@ from ..model.cache import process_cache
 from ..output.files import write_json
 from ..output.tables import write_rows
 from ..problem.specs import ControlSpec, Problem
-from ..runtime import Batcher, ProcessPool, SetupError, Stopped, available_cpus, run_in_process, stop_requested
+from ..runtime.memory import available_cpus
+from ..runtime.pool import ProcessPool, stop_requested
+from ..runtime.tasks import Batcher, SetupError, Stopped, run_in_process
 from ..simulation.jobs import realisation_seed
 from ..simulation.reduction import distribution
 from .closed_loop import Tracker
@@ -124,7 +126,7 @@ class TrackBatch:
 
     @property
     def items(self) -> tuple[tuple[int, int], ...]:
-        """The batch's items (:class:`gaussopt.runtime.Batcher`): its runs."""
+        """The batch's items (:class:`gaussopt.runtime.tasks.Batcher`): its runs."""
         return self.runs
 
 

@@ -1,6 +1,7 @@
-"""Signals and the processes a pool leaves behind: SIGINT and SIGTERM held back while a
-worker starts, a worker's own handling of them, a worker that ends with its parent, and the
-end of multiprocessing's resource tracker."""
+"""Signals and the processes a pool leaves behind: SIGINT and SIGTERM turned into a request
+to stop (:class:`StopOnSignal`), held back while a worker starts, a worker's own handling of
+them, a worker that ends with its parent, and the end of multiprocessing's resource
+tracker."""
 
 from __future__ import annotations
 
@@ -8,10 +9,45 @@ import contextlib
 import os
 import signal
 import sys
+import threading
 from collections.abc import Iterator
+from typing import Any
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """The signals that ask a command to stop."""
+
+
+class StopOnSignal:
+    """While active (in the main thread), SIGINT and SIGTERM ask the work to stop instead of
+    raising where they land: the instance, called, says whether one came (the form of a
+    ``should_stop`` poll), and ``signum`` is the first; a second signal raises
+    KeyboardInterrupt at once. The handlers before are restored on exit."""
+
+    def __init__(self):
+        self.flag = False
+        self.signum: int | None = None
+        self._old: dict[int, Any] = {}
+
+    def __call__(self) -> bool:
+        return self.flag
+
+    def _handler(self, signum, frame):  # noqa: ARG002
+        if self.flag:  # a second signal: stop at once
+            raise KeyboardInterrupt
+        self.flag = True
+        self.signum = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in STOP_SIGNALS:
+                self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old = {}
+        return False
 
 
 @contextlib.contextmanager

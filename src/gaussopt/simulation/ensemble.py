@@ -15,8 +15,8 @@ common time grid and the run's peak values. Runs travel in batches
 (:class:`gaussopt.simulation.jobs.RunBatch`) sized from the measured run time, so that a
 batch takes about :data:`gaussopt.runtime.tasks.BATCH_SECONDS`.
 
-Runs go to worker processes of this machine (:class:`gaussopt.runtime.ProcessPool`), or to
-a Dask cluster when a scheduler address is given (:func:`gaussopt.runtime.run_on_dask`).
+Runs go to worker processes of this machine (:class:`gaussopt.runtime.pool.ProcessPool`), or to
+a Dask cluster when a scheduler address is given (:func:`gaussopt.runtime.cluster.run_on_dask`).
 Either way an ensemble stops cleanly: when asked to (``should_stop``, which the command line
 ties to SIGINT and SIGTERM) it stops its workers and returns the runs finished so far,
 marked ``interrupted``; when a Dask cluster has had no worker for ``worker_timeout`` seconds
@@ -50,17 +50,10 @@ from collections.abc import Callable
 
 from ..problem.files import load_problem
 from ..problem.specs import Problem
-from ..runtime import (
-    ProcessPool,
-    SetupError,
-    Stopped,
-    available_cpus,
-    dask_client,
-    dask_workers,
-    memory_available,
-    run_in_process,
-    run_on_dask,
-)
+from ..runtime.cluster import dask_client, dask_workers, run_on_dask
+from ..runtime.memory import available_cpus, memory_available
+from ..runtime.pool import ProcessPool
+from ..runtime.tasks import SetupError, Stopped, run_in_process
 from .ensemble_result import EnsembleResult
 from .jobs import realisation_seed, run_batch, run_batcher, run_here, unfinished
 from .realisation import BAND_QUANTITIES, PeakWindow, ProblemFile, RunOutcome
@@ -97,7 +90,7 @@ def check_memory(runs: int, band_points: int) -> None:
     process could not keep: the bands of every run (the band quantities x ``band_points``
     numbers), twice more for one quantity while its percentiles are taken, and
     :data:`RUN_BYTES` each, within 80 % of the memory available
-    (:func:`gaussopt.runtime.memory_available`) less :data:`HEADROOM`."""
+    (:func:`gaussopt.runtime.memory.memory_available`) less :data:`HEADROOM`."""
     per_run = (len(BAND_QUANTITIES) + 2) * band_points * 8 + RUN_BYTES
     need = runs * per_run
     have = memory_available()

@@ -2,7 +2,7 @@
 
 Realisation k of an ensemble seeded S uses the seed :func:`realisation_seed` (S, k), so its
 numbers depend on (S, k) alone. The runs travel in batches (:class:`RunBatch`), handed out
-in index order by a :class:`gaussopt.runtime.Batcher` (:func:`run_batcher`) sized from the
+in index order by a :class:`gaussopt.runtime.tasks.Batcher` (:func:`run_batcher`) sized from the
 measured run time; a worker runs a batch with :func:`run_batch`, this process with
 :func:`run_here`.
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..runtime import Batcher
+from ..runtime.tasks import Batcher
 from .realisation import PeakWindow, ProblemFile, RunJob, RunOutcome, lost_outcome, run_realisation
 
 
@@ -37,7 +37,7 @@ class RunBatch:
 
     @property
     def items(self) -> tuple[tuple[int, int], ...]:
-        """The batch's items (:class:`gaussopt.runtime.Batcher`): its runs."""
+        """The batch's items (:class:`gaussopt.runtime.tasks.Batcher`): its runs."""
         return self.runs
 
     def job(self, run: tuple[int, int]) -> RunJob:
