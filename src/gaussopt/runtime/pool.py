@@ -33,15 +33,19 @@ def stop_requested() -> bool:
     return bool(_STOP) and _STOP[0].is_set()
 
 
-def _worker_main(conn, parent: int, run_task: Callable[[Any], list], setup: Callable[..., None] | None,
-                 setup_args: tuple, stop_event) -> None:
-    """A worker process: ``setup(*setup_args)`` once, then runs the tasks it receives and
-    sends back their results, until it receives None or its pipe closes. A task received
-    once the pool's stop event is set is not run (its results are an empty list)."""
+def _worker_main(conn, parent: int, run_task: Callable[[Any], list], stop_event) -> None:
+    """A worker process: receives ``(setup, setup_args)`` first and calls
+    ``setup(*setup_args)`` (unless None), then runs the tasks it receives and sends back
+    their results, until it receives None or its pipe closes. A task received once the
+    pool's stop event is set is not run (its results are an empty list)."""
     worker_signals(terminate=stop_event is None)
     die_with_parent(parent)
     if stop_event is not None:
         _STOP[:] = [stop_event]
+    try:
+        setup, setup_args = conn.recv()
+    except (EOFError, OSError):
+        return
     if setup is not None:
         setup(*setup_args)
     while True:
@@ -77,8 +81,8 @@ class ProcessPool:
     workers : the number of processes.
     run_task : a module-level function (it is pickled by name): a task -> the list of its
         results.
-    setup : a module-level function called once in each worker with ``setup_args`` (which
-        are pickled once per worker), before its first task.
+    setup : a module-level function called once in each worker with ``setup_args`` (sent
+        to each worker over its pipe once it runs), before its first task.
     drain : how a stop is obeyed. False: the workers still busy are terminated and their
         tasks' results are not waited for; SIGTERM ends a worker at once. True: the workers
         are told through an event (:func:`stop_requested`), which their runs poll, and
@@ -94,19 +98,35 @@ class ProcessPool:
         self.prefetch, self.name = prefetch, name
         self.stop_event = self.ctx.Event() if drain else None
         self.batcher: Batcher | None = None
-        self.workers: list[_Worker] = [self._start() for _ in range(workers)]
+        self.workers: list[_Worker] = []
+        try:
+            for _ in range(workers):
+                self.workers.append(self._start())
+            for w in self.workers:  # all started first: they import at the same time
+                self._set_up(w)
+        except BaseException:  # a second signal while starting: none is left behind
+            self.close()
+            raise
 
     def _start(self) -> _Worker:
-        """A new worker. SIGINT and SIGTERM are blocked while it starts: it inherits the
-        mask, so a Ctrl-C before it has set its own handling neither prints a traceback in
-        it nor is lost for this process (it is delivered here once unblocked)."""
+        """A new worker. SIGINT and SIGTERM are blocked while it starts (a short write: the
+        set-up goes over the pipe after, see :meth:`_set_up`): it inherits the mask, so a
+        Ctrl-C before it has set its own handling neither prints a traceback in it nor is
+        lost for this process (it is delivered here once unblocked)."""
         parent, child = self.ctx.Pipe(duplex=True)
-        args = (child, os.getpid(), self.run_task, self.setup, self.setup_args, self.stop_event)
+        args = (child, os.getpid(), self.run_task, self.stop_event)
         proc = self.ctx.Process(target=_worker_main, args=args, daemon=True, name=self.name)
         with signals_blocked():
             proc.start()
         child.close()
         return _Worker(proc, parent)
+
+    def _set_up(self, w: _Worker) -> None:
+        """Send a started worker its set-up (it waits until the worker reads it)."""
+        try:
+            w.conn.send((self.setup, self.setup_args))
+        except (OSError, ValueError):  # it died: seen as such by run
+            pass
 
     def _feed(self, w: _Worker, batcher: Batcher) -> None:
         while batcher and len(w.tasks) < self.prefetch and w.proc.is_alive():
@@ -179,6 +199,7 @@ class ProcessPool:
         w.tasks.clear()
         w.conn.close()
         self.workers[k] = self._start()
+        self._set_up(self.workers[k])
         return how
 
     def close(self) -> None:
