@@ -44,16 +44,17 @@ lifting). Names and sign conventions are those of :mod:`gaussopt.simulation.reac
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from ..problem.files import load_problem
 from ..problem.specs import Problem
 from ..runtime.cluster import dask_client, dask_workers, run_on_dask
 from ..runtime.memory import available_cpus, memory_available
 from ..runtime.pool import ProcessPool
-from ..runtime.tasks import SetupError, Stopped, run_in_process
+from ..runtime.tasks import Batcher, SetupError, Stopped, run_in_process
 from .ensemble_result import EnsembleResult
 from .jobs import realisation_seed, run_batch, run_batcher, run_here, unfinished
 from .realisation import BAND_QUANTITIES, PeakWindow, ProblemFile, RunOutcome
@@ -116,6 +117,37 @@ def check_arguments(runs: int, seed: int | None = None, workers: int | None = No
         raise EnsembleError(f"expected a positive number of seconds, got {worker_timeout}", "worker_timeout")
 
 
+@contextlib.contextmanager
+def _executor(batcher: Batcher, scheduler: str | None, workers: int, stop: Callable[[], bool],
+              worker_timeout: float) -> Iterator[tuple[Iterator[RunOutcome], int]]:
+    """The outcomes of the batcher's runs as they come, and the number of workers: on the
+    Dask cluster at ``scheduler``, in this process (one worker) or in a pool of worker
+    processes; the cluster's client or the pool is closed on exit.
+
+    Raises
+    ------
+    EnsembleError
+        When Dask is missing or the scheduler unreachable.
+    """
+    if scheduler is not None:
+        try:
+            client = dask_client(scheduler)
+        except SetupError as exc:
+            raise EnsembleError(exc.reason, exc.argument, exc.value) from None
+        try:
+            yield run_on_dask(batcher, client, run_batch, stop, worker_timeout), dask_workers(client)
+        finally:
+            client.close(timeout=5)
+    elif workers == 1:
+        yield run_in_process(batcher, run_here, stop, unfinished), 1
+    else:
+        pool = ProcessPool(workers, run_batch, name="gaussopt-ensemble-worker")
+        try:
+            yield pool.run(batcher, stop), workers
+        finally:
+            pool.close()
+
+
 def run_ensemble(
     problem_path: str | os.PathLike[str],
     runs: int,
@@ -172,35 +204,18 @@ def run_ensemble(
                           t_band, window)
 
     wall0 = time.perf_counter()
-    client = pool = None
     outcomes: list[RunOutcome] = []
     status, message = "completed", ""
     try:
-        if scheduler is not None:
-            try:
-                client = dask_client(scheduler)
-            except SetupError as exc:
-                raise EnsembleError(exc.reason, exc.argument, exc.value) from None
-            workers = dask_workers(client)
-            stream = run_on_dask(batcher, client, run_batch, stop, worker_timeout)
-        elif workers == 1:
-            stream = run_in_process(batcher, run_here, stop, unfinished)
-        else:
-            pool = ProcessPool(workers, run_batch, name="gaussopt-ensemble-worker")
-            stream = pool.run(batcher, stop)
-        for outcome in stream:
-            outcomes.append(outcome)
-            if progress is not None:
-                progress(len(outcomes), runs)
+        with _executor(batcher, scheduler, workers, stop, worker_timeout) as (stream, workers):
+            for outcome in stream:
+                outcomes.append(outcome)
+                if progress is not None:
+                    progress(len(outcomes), runs)
     except Stopped as stopped:
         status, message = stopped.status, str(stopped)
     except KeyboardInterrupt:  # a second signal while stopping
         status, message = "interrupted", "interrupted"
-    finally:
-        if pool is not None:
-            pool.close()
-        if client is not None:
-            client.close(timeout=5)
     outcomes.sort(key=lambda r: r.index)
     return EnsembleResult(
         name=problem.name, source=str(problem_path), seed=seed, workers=workers,
