@@ -1,5 +1,6 @@
-"""What the commands share: the exit codes, the bad-input error, stopping on a signal, the
-progress lines and the "did you mean" of a mistyped problem name."""
+"""What the commands share: the exit codes, the bad-input error and the flag names in a
+library error's message, stopping on a signal, the progress lines and the "did you mean" of
+a mistyped problem name."""
 
 from __future__ import annotations
 
@@ -10,6 +11,8 @@ import sys
 import time
 from typing import Callable
 
+from ..runtime import signals
+
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILURE = 3
@@ -19,6 +22,19 @@ EXIT_INTERRUPTED = 130
 
 class BadInput(Exception):
     """Bad command-line input: printed as one line, exit code 2."""
+
+
+def flag_message(exc: Exception) -> str:
+    """The one-line message of a library error in the words of the command line: an error
+    that names the parameter at fault (``argument``, as
+    :class:`gaussopt.runtime.tasks.SetupError` does) names its flag instead
+    (``worker_timeout`` -> ``--worker-timeout``), with the ``value`` it quotes."""
+    argument = getattr(exc, "argument", None)
+    if not argument:
+        return str(exc)
+    value = getattr(exc, "value", None)
+    flag = "--" + argument.replace("_", "-")
+    return f"{flag}{'' if value is None else f' {value}'}: {getattr(exc, 'reason', exc)}"
 
 
 # ---- progress lines ---------------------------------------------------------------------
@@ -255,41 +271,15 @@ class LineInPlace:
 # ---- signals ----------------------------------------------------------------------------------
 
 
-class StopOnSignal:
+class StopOnSignal(signals.StopOnSignal):
     """While active, SIGINT and SIGTERM ask the run to stop between steps (it then keeps
     its rows and ends as interrupted) instead of raising inside a write; a second signal
-    raises KeyboardInterrupt at once. On exit, a progress line still open is closed
-    (saying ``interrupted`` if a signal came: see :func:`close_open_lines`)."""
-
-    def __init__(self):
-        self.flag = False
-        self.signum: int | None = None
-        self._old = {}
-
-    def __call__(self) -> bool:
-        return self.flag
-
-    def _handler(self, signum, frame):  # noqa: ARG002
-        if self.flag:  # a second signal: stop at once
-            raise KeyboardInterrupt
-        self.flag = True
-        self.signum = signum
-
-    def __enter__(self):
-        import signal
-        import threading
-
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._handler)
-        return self
+    raises KeyboardInterrupt at once (:class:`gaussopt.runtime.signals.StopOnSignal`). On
+    exit, a progress line still open is closed (saying ``interrupted`` if a signal came:
+    see :func:`close_open_lines`)."""
 
     def __exit__(self, *exc):
-        import signal
-
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old = {}
+        super().__exit__(*exc)
         close_open_lines("interrupted" if self.flag or (exc and exc[0] is KeyboardInterrupt) else None)
         return False
 

@@ -13,6 +13,7 @@ are written as :mod:`gaussopt.output.atomic` writes every file: whole or not at 
 from __future__ import annotations
 
 import contextlib
+import csv
 import os
 import re
 import sys
@@ -24,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path, process_umask, write_error
+from .atomic import OutputError, atomic_path, atomic_write, process_umask, write_error
 
 __all__ = [
     "ADDRESS_SPACE_FOR_THREADS",
@@ -692,3 +693,33 @@ def table_blocks(path: Path, columns: Sequence[str], rows: int = 65536,
             yield {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float, copy=False) for c in columns}
     except pa.ArrowInvalid as err:
         raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
+
+
+def cell(value: Any) -> str:
+    """A cell's text: a bool as ``0``/``1``, an integer or a string as it is, anything else
+    as a float (``%.17g``: ``nan``, ``inf`` for those)."""
+    if isinstance(value, (bool, np.bool_)):
+        return str(int(value))
+    if isinstance(value, (int, np.integer, str)):
+        return str(value)
+    return FLOAT_FORMAT % value
+
+
+def write_rows(path: str | os.PathLike[str], names: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
+    """Write a header line of ``names`` and then ``rows`` (each a sequence of cells in the
+    order of ``names``, see :func:`cell`) to a CSV file, atomically; return ``path``."""
+
+    def write(fh) -> None:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(names)
+        for row in rows:
+            w.writerow([cell(v) for v in row])
+
+    return atomic_write(path, write)
+
+
+def write_columns(path: str | os.PathLike[str], columns: Mapping[str, Sequence[Any]]) -> Path:
+    """Write a table given as columns (name -> cells, all of one length) as
+    :func:`write_rows` does; return ``path``."""
+    names = list(columns)
+    return write_rows(path, names, zip(*(columns[k] for k in names)))
