@@ -8,6 +8,7 @@ import math
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Callable
 
 EXIT_OK = 0
@@ -324,6 +325,15 @@ class InterruptOnSigterm:
 
 
 # ---- problem names ----------------------------------------------------------------------------
+
+
+def output_folder(out: str | None, name: str) -> Path:
+    """The output folder of a command: ``--out`` as given, else ``runs/<folder>`` where the
+    folder is the problem's ``name`` made one safe path component
+    (:func:`gaussopt.problem.names.folder_name`): a name never writes outside ``runs/``."""
+    from ..problem.names import folder_name
+
+    return Path(out) if out else Path("runs") / folder_name(name)
 
 
 def did_you_mean(name: str) -> str | None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal
 from .folders import write_report_of
 
@@ -58,7 +59,7 @@ def run(args) -> int:
         raise BadInput(f"{problem.source}: identify: missing: `identify` needs an identify section")
     try:
         log = Path(args.log) if args.log else default_log_path(problem)
-        out = prepare_output_dir(Path(args.out) if args.out else Path("runs") / problem.name)
+        out = prepare_output_dir(output_folder(args.out, problem.name))
     except (IdentifyError, OutputError) as exc:
         raise BadInput(str(exc)) from None
     progress = None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -86,7 +87,7 @@ def _optimize(args, figures) -> int:
         raise BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
     progress = None

@@ -9,6 +9,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -86,7 +87,7 @@ def _one_run(args, figures) -> int:
         import_writers(output_settings(problem, args.format, args.every)[0])
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:  # before any work: a bad --out costs nothing
         prepare_output_dir(out)
     except OutputError as exc:
@@ -225,7 +226,7 @@ def _ensemble(args) -> int:
         check_memory(args.runs, len(band_times(problem.simulation.duration, problem.simulation.dt)))
     except (ValueError, EnsembleError) as exc:
         raise BadInput(str(exc)) from None
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
     except OutputError as exc:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer
 
 CONTROLLERS = ("mpc", "lqr", "open_loop")
@@ -63,7 +64,7 @@ def run(args) -> int:
         control = replace(control, kind=args.controller)
     if args.solver is not None:
         control = replace(control, solver=args.solver)
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
     except OutputError as exc:
