@@ -10,6 +10,9 @@ the specs it produces.
 - :mod:`.schema`: the checks every key is validated with (one-line :class:`ProblemError`);
 - :mod:`.sections`: the sections of a problem file and the checks across them;
 - :mod:`.files`: YAML reading, :func:`load_problem`, the shipped problems.
+- :mod:`.limits`: the bounds a file is read within (size of the expanded aliases, nesting,
+  integer length);
+- :mod:`.names`: a problem's name as a safe folder name.
 """
 
 from .files import default_problem_path, load_problem, resolve_problem, shipped_problems

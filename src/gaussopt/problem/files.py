@@ -8,6 +8,7 @@ Nothing downstream re-checks user input.
 
 from __future__ import annotations
 
+import gc
 import re
 from importlib import resources
 from pathlib import Path
@@ -15,7 +16,8 @@ from typing import Any
 
 import yaml
 
-from .schema import MAX_FILE_BYTES, ProblemError, one_line
+from .limits import BoundedSafeLoader, InputTooLarge
+from .schema import MAX_FILE_BYTES, ProblemError, one_line, short_repr
 from .sections import parse_problem
 from .specs import Problem
 
@@ -23,12 +25,13 @@ from .specs import Problem
 # ---- YAML reading --------------------------------------------------------------------
 
 
-class _StrictSafeLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that also rejects duplicate keys in a mapping (plain safe_load
-    silently keeps the last one, which would hide a mistyped file)."""
+class _StrictSafeLoader(BoundedSafeLoader):
+    """A safe YAML loader that also rejects duplicate keys in a mapping (plain safe_load
+    silently keeps the last one, which would hide a mistyped file) and reads within the
+    bounds of :mod:`gaussopt.problem.limits` (aliases, nesting, integer length)."""
 
 
-def _construct_mapping_no_duplicates(loader: yaml.SafeLoader, node: yaml.MappingNode) -> Any:
+def _construct_mapping_no_duplicates(loader: BoundedSafeLoader, node: yaml.MappingNode) -> Any:
     seen: set[tuple[str, str]] = set()
     for key_node, _ in node.value:
         if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
@@ -36,7 +39,7 @@ def _construct_mapping_no_duplicates(loader: yaml.SafeLoader, node: yaml.Mapping
             if ident in seen:
                 raise yaml.constructor.ConstructorError(
                     "while constructing a mapping", node.start_mark,
-                    f"found duplicate key {key_node.value!r}", key_node.start_mark,
+                    f"found duplicate key {short_repr(key_node.value)}", key_node.start_mark,
                 )
             seen.add(ident)
     return loader.construct_yaml_map(node)
@@ -55,6 +58,10 @@ _StrictSafeLoader.add_implicit_resolver(
 )
 
 
+_MAX_PROBLEM = 200
+"""The longest description of a YAML error in a message [characters]."""
+
+
 def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
     """One line: the first line of the YAML problem plus line and column."""
     mark = getattr(err, "problem_mark", None)
@@ -63,7 +70,9 @@ def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
         lines = str(err).splitlines()
         problem = lines[0] if lines else "a syntax error"
     where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-    return ProblemError(one_line(f"{src}: {where}invalid YAML: {problem}"))
+    kind = "" if isinstance(err, InputTooLarge) else "invalid YAML: "
+    problem = problem if len(problem) <= _MAX_PROBLEM else problem[: _MAX_PROBLEM - 3] + "..."
+    return ProblemError(one_line(f"{src}: {where}{kind}{problem}"))
 
 
 def load_problem(path: str | Path) -> Problem:
@@ -110,6 +119,8 @@ def parse_yaml(text: str, src: str = "<text>") -> Any:
     ProblemError
         One line with the line and column of a syntax error.
     """
+    collecting = gc.isenabled()
+    gc.disable()  # the nodes are many and acyclic: the collector would only slow the load
     try:
         return yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
@@ -118,6 +129,9 @@ def parse_yaml(text: str, src: str = "<text>") -> Any:
         raise ProblemError(
             f"{src}: expected valid YAML, got a structure nested too deeply"
         ) from None
+    finally:
+        if collecting:
+            gc.enable()
 
 
 # ---- shipped problems ----------------------------------------------------------------

@@ -44,8 +44,9 @@ MAX_MAGNITUDE = 1e9
 """Any number with a larger absolute value is rejected as implausible."""
 MAX_STEPS = 1e8
 """duration / dt above this is rejected."""
-MAX_FILE_BYTES = 10_000_000
-"""Problem files larger than this are rejected before parsing."""
+MAX_FILE_BYTES = 500_000
+"""Problem files larger than this [bytes] are rejected before parsing: the largest file
+this admits (16,000 voltage knots) validates in about a second."""
 
 MAX_REPR = 80
 
@@ -54,12 +55,81 @@ MAX_REPR = 80
 
 
 def short_repr(value: Any) -> str:
-    """A short one-line repr of a found value."""
-    text = repr(value)
+    """A short one-line repr of a found value: its first :data:`MAX_REPR` characters.
+
+    The work is bounded by :data:`MAX_REPR`, not by the value's size: only a prefix of a
+    long string, list or mapping is formatted; numpy numbers read as Python's (``2.99``, not
+    ``np.float64(2.99)``); an integer of more than 40 digits is described by its number of
+    digits; other objects by their type."""
+    text = bounded_repr(value, MAX_REPR + 1)
     text = text.replace("\n", "\\n").replace("\r", "\\r")
     if len(text) > MAX_REPR:
         text = text[: MAX_REPR - 3] + "..."
     return text
+
+
+_PLAIN_INT_DIGITS = 40
+
+
+def _int_text(value: int) -> str:
+    """``repr(value)``, or ``an integer of N digits`` past :data:`_PLAIN_INT_DIGITS` digits."""
+    bits = abs(value).bit_length()
+    if bits <= 3 * _PLAIN_INT_DIGITS:
+        return repr(value)
+    digits = int((bits - 1) * math.log10(2)) + 1
+    if bits <= 1_000_000:
+        digits += abs(value) >= 10 ** digits
+        return f"an integer of {digits} digits"
+    return f"an integer of about {digits} digits"
+
+
+def bounded_repr(value: Any, limit: int, depth: int = 0) -> str:
+    """``repr(value)`` for built-in data, cut soon after ``limit`` characters (what follows
+    is not formatted); see :func:`short_repr`."""
+    import datetime
+
+    import numpy as np
+
+    if limit <= 0 or depth > limit:
+        return "..."
+    if value is None or isinstance(value, (bool, np.bool_)):
+        return repr(bool(value) if isinstance(value, np.bool_) else value)
+    if isinstance(value, (int, np.integer)):
+        return _int_text(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, (str, bytes)):
+        return repr(value[: limit + 2])
+    if isinstance(value, (list, tuple, dict, set, frozenset)):
+        return _bounded_container(value, limit, depth)
+    if isinstance(value, (datetime.date, datetime.time, _Marker, complex)):
+        return repr(value)[: limit + 2]
+    return f"<{type(value).__name__}>"
+
+
+def _bounded_container(value: Any, limit: int, depth: int) -> str:
+    """The bounded repr of a list, tuple, dict or set (see :func:`bounded_repr`)."""
+    if isinstance(value, dict):
+        opening, closing = "{", "}"
+    elif isinstance(value, list):
+        opening, closing = "[", "]"
+    elif isinstance(value, tuple):
+        opening, closing = "(", ",)" if len(value) == 1 else ")"
+    else:
+        opening, closing = ("{", "}") if value else (f"{type(value).__name__}(", ")")
+    parts, used = [opening], len(opening)
+    items = iter(value.items()) if isinstance(value, dict) else iter(value)
+    for k, item in enumerate(items):
+        if used > limit:
+            parts.append("...")
+            break
+        text = (f"{bounded_repr(item[0], limit - used, depth + 1)}: "
+                f"{bounded_repr(item[1], limit - used, depth + 1)}" if isinstance(value, dict)
+                else bounded_repr(item, limit - used, depth + 1))
+        parts.append((", " if k else "") + text)
+        used += len(parts[-1])
+    parts.append(closing)
+    return "".join(parts)
 
 
 def one_line(text: str) -> str:
