@@ -317,7 +317,7 @@ class TargetSpec:
 # ---- settings of the voltage optimiser ------------------------------------------------------
 
 SCHEMES = ("legendre", "radau", "hermite_simpson")
-"""Collocation schemes (:mod:`gaussopt.optimal.collocation`)."""
+"""Collocation schemes (:mod:`gaussopt.optimal.schemes`)."""
 HOLDS = ("linear", "zero_order")
 GUESSES = ("target", "simulation")
 
@@ -458,7 +458,7 @@ class OutputSpec:
     the energy balance of ``summary.json`` still come from every step."""
 
 
-# ---- identification from a measured log (issue 16) ---------------------------------------
+# ---- identification from a measured log ---------------------------------------
 
 IDENTIFIABLE: dict[str, str] = {
     "robot.platform.mass": "m1",
