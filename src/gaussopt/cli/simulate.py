@@ -132,7 +132,7 @@ def _one_run(args, figures) -> int:
               f"(summary.json: \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
     if status != "completed":
-        if not result.success:
+        if not result.success and info["message"] == result.message:
             print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         else:
             print(f"gaussopt: {info['message']}", file=sys.stderr)

@@ -147,5 +147,8 @@ def run_problem(
             except BaseException:
                 writer.discard()
                 raise
+            if writer.error is not None and result.status == "interrupted" and not asked():
+                # stopped by its own table's write failure (a full disk), not by a signal
+                result.success, result.status, result.message = False, "failed", str(writer.error)
             info, files = writer.finish(result, setup_s, stopped=asked)
     return RunOutcome(result=result, summary=info, out=Path(out), files=files)
