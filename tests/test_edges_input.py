@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 import tracemalloc
 
 import pytest
@@ -172,3 +173,50 @@ def test_a_file_over_the_cap_is_refused_at_once(tmp_path, capsys):
     assert main(["validate", str(path)]) == 2
     assert time.perf_counter() - t0 < 0.5
     assert f"at most {MAX_FILE_BYTES}" in _one_line(capsys)
+
+
+# ---- user CSV files: a byte-order mark, numbers in messages ---------------------------
+
+
+def _log(tmp_path, text: str, bom: bool = False):
+    path = tmp_path / "log.csv"
+    path.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode("utf-8"))
+    return path
+
+
+def test_a_log_with_a_byte_order_mark_reads_as_without(tmp_path):
+    from gaussopt.estimation.log import read_log
+
+    text = "t,U1,U2,V\n0.0,1.0,1.0,0.0\n0.5,2.0,1.5,0.25\n1.0,3.0,2.0,0.5\n"
+    plain = read_log(_log(tmp_path, text), ("V",))
+    marked = read_log(_log(tmp_path, text, bom=True), ("V",))
+    assert [float(x) for x in marked.t] == [0.0, 0.5, 1.0]
+    assert [float(x) for x in marked.t] == [float(x) for x in plain.t]
+
+
+def test_a_table_with_a_byte_order_mark_reads_as_without(tmp_path):
+    from gaussopt.output.tables import read_csv
+
+    path = _log(tmp_path, "t,U1,U2\n0,12,12\n2,12,6\n", bom=True)
+    cols = read_csv(path)
+    assert list(cols) == ["t", "U1", "U2"] and list(cols["U2"]) == [12.0, 6.0]
+
+
+def test_a_log_message_shows_numbers_plainly(tmp_path):
+    from gaussopt.estimation.log import LogError, read_log
+
+    path = _log(tmp_path, "t,U1,U2,V\n0.0,1,1,0\n2.99,1,1,0\n1.5,1,1,0\n")
+    with pytest.raises(LogError) as info:
+        read_log(path, ("V",))
+    msg = str(info.value)
+    assert "t = 2.99, got 1.5" in msg and "np." not in msg, msg
+
+
+def test_schema_out_to_an_unwritable_place_says_why(tmp_path, capsys):
+    (tmp_path / "a_file").write_text("x")
+    cases = [(tmp_path / "a_file" / "schema.json", "Not a directory"),
+             (Path("/proc/schema.json"), "No such file or directory")]
+    for out, reason in cases:
+        assert main(["schema", "--out", str(out)]) == 2
+        line = _one_line(capsys)
+        assert "(OutputError)" not in line and str(out) in line and reason in line, line

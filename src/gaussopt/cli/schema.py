@@ -3,7 +3,9 @@ server (completion and checking as you type)."""
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -34,7 +36,7 @@ def run(args) -> int:
     int
         The exit code: 0 ok (a bad ``--out`` raises).
     """
-    from ..output.atomic import atomic_write
+    from ..output.atomic import OutputError, atomic_write
     from ..problem.sections import json_schema
 
     text = json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n"
@@ -44,9 +46,12 @@ def run(args) -> int:
     out = Path(args.out)
     if out.is_dir():
         raise BadInput(f"--out {out}: expected a file name, got a folder")
+    blocking = next((p for p in out.parents if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise BadInput(f"--out {out}: cannot write it ({os.strerror(errno.ENOTDIR)}: {blocking} is a file)")
     try:
         atomic_write(out, lambda fh: fh.write(text))
-    except OSError as exc:
-        reason = exc.strerror or type(exc).__name__
-        raise BadInput(f"--out {out}: cannot write the schema there ({reason})") from None
+    except OSError as exc:  # an OutputError's message names the file and the system's reason
+        reason = str(exc) if isinstance(exc, OutputError) else f"{out}: cannot write it ({exc.strerror or exc})"
+        raise BadInput(f"--out {reason}") from None
     return EXIT_OK

@@ -127,7 +127,7 @@ def read_log(path: str | os.PathLike[str], measured: tuple[str, ...], hold: str 
         size = p.stat().st_size
         if size > MAX_LOG_BYTES:
             raise LogError(f"{src}: expected a log of at most {MAX_LOG_BYTES} bytes, got {size} bytes")
-        text = p.read_bytes().decode("utf-8")
+        text = p.read_bytes().decode("utf-8-sig")  # a byte-order mark is not a column name
     except UnicodeDecodeError as err:
         raise LogError(f"{src}: expected a UTF-8 text file, got an undecodable byte at offset {err.start}") from None
     except OSError as err:
@@ -174,7 +174,7 @@ def read_log(path: str | os.PathLike[str], measured: tuple[str, ...], hold: str 
     if bad.size:
         k = int(bad[0]) + 1
         raise LogError(f"{src}: row {k + 1}, column 't': expected a time greater than row {k}'s "
-                       f"t = {t[k - 1]!r}, got {t[k]!r}")
+                       f"t = {float(t[k - 1])!r}, got {float(t[k])!r}")
     measured_cols: dict[str, np.ndarray] = {}
     for n in LOG_MEASURABLE:
         if n not in cols:

@@ -556,7 +556,7 @@ def read_csv(
     """
     path = Path(path)
     with open(path, "rb") as fh:
-        header = fh.readline().decode("utf-8", errors="replace")
+        header = fh.readline().decode("utf-8-sig", errors="replace")  # a byte-order mark is not a name
     if not header.strip():
         raise ValueError(f"{path}: expected a header line of column names, got an empty file")
     names = [name.strip() for name in header.rstrip("\r\n").split(",")]
