@@ -32,11 +32,11 @@ def _one_line(capsys, code: int = 2) -> str:
 
 
 def _bomb(levels: int = 9, width: int = 9) -> str:
-    lines = ['a0: &a0 ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
-    for k in range(1, levels + 1):
-        refs = ", ".join([f"*a{k - 1}"] * width)
-        lines.append(f"a{k}: &a{k} [{refs}]")
-    return "robot:\n" + "\n".join("  " + line for line in lines) + "\n"
+    """The billion laughs under ``robot``: a list whose last item expands to
+    ``width ** levels`` strings (the message about ``robot`` not being a mapping shows it)."""
+    items = ["&a0 [" + ", ".join(["lol"] * width) + "]"]
+    items += [f"&a{k} [{', '.join([f'*a{k - 1}'] * width)}]" for k in range(1, levels + 1)]
+    return "robot: [\n  " + ",\n  ".join(items) + "\n]\n"
 
 
 def test_an_alias_bomb_is_refused_before_it_is_expanded(tmp_path, capsys):
@@ -59,7 +59,7 @@ def test_the_bombs_expansion_is_refused_at_the_limit_not_below():
 
     # 3 levels of 9: 1 + 9 + 81 + 729 nodes (and the strings): far below the limit
     small = parse_yaml(_bomb(levels=3))
-    assert len(small["robot"]["a3"]) == 9
+    assert len(small["robot"][3]) == 9 and small["robot"][3][0] is small["robot"][2]
     with pytest.raises(ProblemError, match="alias"):
         parse_yaml(_bomb(levels=8))  # 9**9 > MAX_EXPANDED_NODES
     assert 9 ** 9 > MAX_EXPANDED_NODES
