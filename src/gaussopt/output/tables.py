@@ -18,7 +18,7 @@ import re
 import sys
 import tempfile
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -649,3 +649,46 @@ def read_table(
     if path is None:
         raise FileNotFoundError(f"{Path(folder) / (name + '.csv')}: no such file (nor {name}.parquet)")
     return read_table_file(path, dtypes)
+
+
+def table_column_names(path: Path) -> list[str]:
+    """The column names of a table file (CSV header or Parquet schema)."""
+    if path.suffix.lower() == ".parquet":
+        import_writers("parquet")
+        import pyarrow.parquet as pq
+
+        return list(pq.read_schema(path).names)
+    with open(path, "rb") as fh:
+        return [n.strip() for n in fh.readline().decode("utf-8", errors="replace").rstrip("\r\n").split(",")]
+
+
+def table_blocks(path: Path, columns: Sequence[str], rows: int = 65536,
+                 csv_block_bytes: int = 1 << 20) -> Iterator[dict[str, np.ndarray]]:
+    """The named columns of a table file in blocks (``rows`` rows of a Parquet file, a
+``csv_block_bytes`` of CSV text), as float64.
+
+    Raises
+    ------
+    ValueError
+        A cell that is not a number (the message names the file)."""
+    import_writers("parquet" if path.suffix.lower() == ".parquet" else "csv")
+    import pyarrow as pa
+
+    if path.suffix.lower() == ".parquet":
+        import pyarrow.parquet as pq
+
+        # one row group at a time, on this thread: pre-buffering and threads read ahead
+        batches = pq.ParquetFile(path, pre_buffer=False).iter_batches(batch_size=rows, columns=list(columns),
+                                                                      use_threads=False)
+    else:
+        import pyarrow.csv as pcsv
+
+        batches = pcsv.open_csv(
+            path, read_options=pcsv.ReadOptions(block_size=csv_block_bytes, use_threads=False),
+            convert_options=pcsv.ConvertOptions(include_columns=list(columns),
+                                                column_types={c: pa.float64() for c in columns}))
+    try:
+        for batch in batches:
+            yield {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float, copy=False) for c in columns}
+    except pa.ArrowInvalid as err:
+        raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
