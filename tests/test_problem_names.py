@@ -157,3 +157,12 @@ def test_a_control_character_in_a_name_is_refused_in_one_line(tmp_path, capsys):
     assert main(["validate", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "name" in err and "\x1b" not in err, err
+
+
+def test_no_command_makes_a_folder_of_the_raw_name():
+    """Every command's default --out goes through ``output_folder`` (the safe name)."""
+    from helpers import ROOT
+
+    for path in (ROOT / "src" / "gaussopt" / "cli").glob("*.py"):
+        text = path.read_text(encoding="utf-8")
+        assert '/ problem.name' not in text and "/ problem.name" not in text, path

@@ -47,8 +47,8 @@ class BoundedComposer:
     def _count(self, nodes: int, mark: Any) -> None:
         self._expanded += nodes
         if self._expanded > MAX_EXPANDED_NODES:
-            raise InputTooLarge(None, None, f"expected at most {MAX_EXPANDED_NODES:,} nodes with the aliases "
-                                f"expanded, got more by this alias or node", mark)
+            raise InputTooLarge(None, None, f"expected at most {MAX_EXPANDED_NODES:,} values once the YAML "
+                                "aliases are expanded, got more by here (aliases of aliases multiply)", mark)
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         event = self.peek_event()  # type: ignore[attr-defined]
