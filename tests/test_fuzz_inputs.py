@@ -214,3 +214,36 @@ def test_the_worst_inputs_under_an_address_space_limit(tmp_path, case):
     assert res.returncode in (0, 2), res.stderr[-2000:]
     assert res.stderr.count("\n") == (res.returncode == 2) and "Traceback" not in res.stderr and "MemoryError" not in res.stderr, \
         res.stderr[-2000:]
+
+
+# ---- logs: the reader gives a log or one LogError line --------------------------------------
+
+_cells = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(10**30), 10**30).map(str),
+    st.sampled_from(["", " ", "nan", "inf", "-inf", "1e308", "1e400", "1e150", "-0", "0x10", "1_000", "\x00",
+                     "\ufeff1", "1,5", '"1"', "e", "--1"]),
+    st.text(max_size=8),
+)
+
+
+@st.composite
+def _logs(draw):
+    columns = draw(st.lists(st.sampled_from(["t", "U1", "U2", "V", "Omega", "x", "", "t "]), min_size=0,
+                            max_size=6))
+    rows = draw(st.lists(st.lists(_cells, min_size=0, max_size=7), max_size=12))
+    text = "\n".join([",".join(columns)] + [",".join(r) for r in rows])
+    return (b"\xef\xbb\xbf" if draw(st.booleans()) else b"") + text.encode("utf-8", "surrogatepass")
+
+
+@FUZZ
+@given(_logs())
+def test_fuzzed_logs_give_a_log_or_one_line(data):
+    from gaussopt.estimation.log import LogError, read_log
+
+    path = _DIR / "fuzzed.csv"
+    path.write_bytes(data)
+    try:
+        read_log(path, ("V",))
+    except LogError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc)
