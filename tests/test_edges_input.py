@@ -108,6 +108,7 @@ def test_short_repr_shows_numbers_plainly():
     assert short_repr("abc") == "'abc'"
     assert short_repr({"a": 1}) == "{'a': 1}"
     assert short_repr(10 ** 5000).startswith("an integer of 5001 digits")
+    assert short_repr(np.arange(10**7, dtype=float)).startswith("[0.0, 1.0, 2.0")
 
 
 @pytest.mark.parametrize("digits", [4301, 10_000, 100_000])

@@ -102,6 +102,8 @@ def bounded_repr(value: Any, limit: int, depth: int = 0) -> str:
         return repr(value[: limit + 2])
     if isinstance(value, (list, tuple, dict, set, frozenset)):
         return _bounded_container(value, limit, depth)
+    if isinstance(value, np.ndarray):  # its first items, as a list
+        return _bounded_container(value.ravel()[: limit + 1].tolist(), limit, depth)
     if isinstance(value, (datetime.date, datetime.time, _Marker, complex)):
         return repr(value)[: limit + 2]
     return f"<{type(value).__name__}>"
