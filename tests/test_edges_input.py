@@ -43,6 +43,8 @@ def test_an_alias_bomb_is_refused_before_it_is_expanded(tmp_path, capsys):
     path = tmp_path / "bomb.yaml"
     path.write_text(_bomb(), encoding="utf-8")
     assert path.stat().st_size < 2500
+    main(["validate", str(default_problem_path())])  # the imports, once
+    capsys.readouterr()
     tracemalloc.start()
     t0 = time.perf_counter()
     assert main(["validate", str(path)]) == 2
@@ -51,7 +53,7 @@ def test_an_alias_bomb_is_refused_before_it_is_expanded(tmp_path, capsys):
     tracemalloc.stop()
     line = _one_line(capsys)
     assert str(path) in line and "alias" in line, line
-    assert elapsed < 2.0 and peak < 50e6, (elapsed, peak)
+    assert elapsed < 0.5 and peak < 20e6, (elapsed, peak)
 
 
 def test_the_bombs_expansion_is_refused_at_the_limit_not_below():
