@@ -223,3 +223,19 @@ def test_schema_out_to_an_unwritable_place_says_why(tmp_path, capsys):
         assert main(["schema", "--out", str(out)]) == 2
         line = _one_line(capsys)
         assert "(OutputError)" not in line and str(out) in line and reason in line, line
+
+
+def test_the_bounds_hold_over_pyyamls_own_parser_too():
+    """Where PyYAML is built without libyaml the composer's counting is the same."""
+    import yaml
+
+    from gaussopt.problem.limits import BoundedComposer, InputTooLarge
+
+    class PurePython(BoundedComposer, yaml.SafeLoader):
+        pass
+
+    assert yaml.load("a: &x [1, 2]\nb: [*x, *x]\n", Loader=PurePython) == {"a": [1, 2], "b": [[1, 2], [1, 2]]}
+    for text, what in ((_bomb(levels=8), "aliases"), ("a: &x [1, *x]\n", "recursive"),
+                       ("a: " + "[" * 100 + "]" * 100 + "\n", "nesting")):
+        with pytest.raises(InputTooLarge, match=what):
+            yaml.load(text, Loader=PurePython)
