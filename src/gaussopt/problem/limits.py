@@ -48,7 +48,7 @@ class BoundedComposer:
         self._expanded += nodes
         if self._expanded > MAX_EXPANDED_NODES:
             raise InputTooLarge(None, None, f"expected at most {MAX_EXPANDED_NODES:,} values once the YAML "
-                                "aliases are expanded, got more by here (aliases of aliases multiply)", mark)
+                                "aliases are expanded, got more (aliases of aliases multiply)", mark)
 
     def compose_node(self, parent: Any, index: Any) -> Any:
         event = self.peek_event()  # type: ignore[attr-defined]
