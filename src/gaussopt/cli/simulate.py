@@ -9,6 +9,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -87,7 +88,7 @@ def _one_run(args, figures) -> int:
         import_writers(output_settings(problem, args.format, args.every)[0])
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:  # before any work: a bad --out costs nothing
         prepare_output_dir(out)
     except OutputError as exc:
@@ -132,7 +133,7 @@ def _one_run(args, figures) -> int:
               f"(summary.json: \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
     if status != "completed":
-        if not result.success:
+        if not result.success and info["message"] == result.message:
             print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         else:
             print(f"gaussopt: {info['message']}", file=sys.stderr)
@@ -221,7 +222,7 @@ def _ensemble(args) -> int:
         check_memory(args.runs, len(band_times(problem.simulation.duration, problem.simulation.dt)))
     except EnsembleError as exc:
         raise BadInput(flag_message(exc)) from None
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
     except OutputError as exc:
