@@ -145,7 +145,8 @@ def test_energy_balance_and_eq18(path):
                   problem.simulation.dt, load_change=change)
     assert res.success
     rc = reaction_columns(sim, res)
-    extra = PAYLOAD_COLUMNS if problem.disturbances and problem.disturbances.moving_payload else ()
+    dist = problem.disturbances
+    extra = (("F_susp",) if dist and dist.road else ()) + (PAYLOAD_COLUMNS if dist and dist.moving_payload else ())
     assert tuple(rc) == REACTION_COLUMNS + extra
     eb = energy_balance(rc, res.load_energy)
     assert eb["electrical_in"] != 0.0

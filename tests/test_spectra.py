@@ -437,9 +437,15 @@ def test_cli_writes_into_the_folder_and_keeps_gaussopts_files(road_run, tmp_path
     assert {"spectra.csv", "range_mean.csv", "psd.csv", "spectra.json"} <= set(after)
 
 
-def test_cli_missing_columns_exit_2_in_one_line(road_run, capsys):
+def test_cli_missing_columns_exit_2_in_one_line(road_run, tmp_path, capsys):
     """A road run's default reactions include F_susp: a table without it is refused."""
-    assert main(["spectra", str(road_run), "--out", str(road_run.parent / "none")]) == 2
+    from gaussopt.output.tables import write_csv
+
+    folder = tmp_path / "cut"
+    shutil.copytree(road_run, folder)
+    rows = read_table(folder, "reactions")
+    write_csv(folder / "reactions.csv", {k: v for k, v in rows.items() if k != "F_susp"})
+    assert main(["spectra", str(folder), "--out", str(tmp_path / "none")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "missing columns F_susp" in err, err
 

@@ -42,12 +42,16 @@ REACTION_COLUMNS = (
 )
 """Columns of ``reactions.csv`` (units in :data:`REACTION_UNITS`)."""
 
+ROAD_REACTION_COLUMNS = ("F_susp",)
+"""Columns added on a road: the suspension force on the body (eq. 17) [N], as
+:func:`ensemble_columns` gives it."""
+
 PAYLOAD_COLUMNS = ("RP_x", "RP_y", "MP", "P_drive", "E_drive")
 """Columns added with a moving payload: the platform's force (platform frame) and moment on
 it, and the power and work of the drive that moves it along its path."""
 
 REACTION_UNITS = {
-    "RP_x": "N", "RP_y": "N", "MP": "N m", "P_drive": "W", "E_drive": "J",
+    "F_susp": "N", "RP_x": "N", "RP_y": "N", "MP": "N m", "P_drive": "W", "E_drive": "J",
     "t": "s", "Z": "N^2/kg", "Z_eq18": "N^2/kg", "Z_platform": "N^2/kg",
     "F_lat": "N", "F_lat1": "N", "F_lat2": "N", "F_trac1": "N", "F_trac2": "N",
     "R12_x": "N", "R12_y": "N", "M12": "N m", "R12_wx": "N", "R12_wy": "N",
@@ -92,6 +96,13 @@ def _payload(sim, rows: np.ndarray) -> bool:
     if sim is None:
         return rows.shape[1] == row_size(True)
     return (sim if isinstance(sim, ModelKind) else sim.kind).payload
+
+
+def _road(sim) -> bool:
+    """Whether ``sim`` (a simulator, a model kind or None) is of a model with a road."""
+    if sim is None:
+        return False
+    return (sim if isinstance(sim, ModelKind) else sim.kind).has_road
 
 
 def _fields(rows: np.ndarray, payload: bool) -> dict[str, np.ndarray]:
@@ -205,8 +216,8 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
 
     Returns
     -------
-    dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS` (and :data:`PAYLOAD_COLUMNS` with
-    a moving payload).
+    dict of (n,) arrays, keyed by :data:`REACTION_COLUMNS` (and :data:`ROAD_REACTION_COLUMNS`
+    on a road, :data:`PAYLOAD_COLUMNS` with a moving payload).
     """
     rows = row_vectors(sim, result)
     payload = _payload(sim, rows)
@@ -220,12 +231,13 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     out.update(_joint_columns(lam, psi, P[PARAM_NAMES.index("l")]))
     out.update(_load_columns(result, f, P))
     out.update(_budget_columns(result, f, P))
+    out["F_susp"] = f["F_b"][0]
     if payload:
         # the platform's force on the moving payload (platform frame) and its power
         fpx, fpy = _to_platform(np.cos(psi), np.sin(psi), lam[9], lam[10])
         out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": f["P"][5],
                     "E_drive": result.energy[:, 5]})
-    names = REACTION_COLUMNS + (PAYLOAD_COLUMNS if payload else ())
+    names = REACTION_COLUMNS + (ROAD_REACTION_COLUMNS if _road(sim) else ()) + (PAYLOAD_COLUMNS if payload else ())
     return _no_negative_zeros({k: out[k] for k in names})
 
 

@@ -23,7 +23,9 @@ from ..output.tables import TABLE_FORMATS, table_stream, threads_allowed
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
-from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows
+from .reactions import (
+    PAYLOAD_COLUMNS, REACTION_COLUMNS, ROAD_REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows,
+)
 
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
@@ -274,7 +276,8 @@ def table_columns(problem: Problem) -> tuple[tuple[str, ...], tuple[str, ...]]:
     moving = dist is not None and dist.moving_payload is not None
     if moving:
         traj += PAYLOAD_POSITION_COLUMNS
-    reac = list(REACTION_COLUMNS) + (list(PAYLOAD_COLUMNS) if moving else [])
+    road = dist is not None and dist.road is not None
+    reac = list(REACTION_COLUMNS) + (list(ROAD_REACTION_COLUMNS) if road else []) + (list(PAYLOAD_COLUMNS) if moving else [])
     return tuple(traj), tuple(reac)
 
 

@@ -1,0 +1,64 @@
+"""Load spectra wired into the commands: ``F_susp`` in a road run's ``reactions.csv``
+(against the identity sum of the normal loads = weight + suspension force, eq. 17), the
+spectra a ``simulate`` run with a ``spectra`` section writes (against an independent count
+on its own ``reactions.csv``, all rows, before ``--every``)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rainflow
+import yaml
+
+from gaussopt.cli import main
+from gaussopt.output.tables import read_table
+from gaussopt.problem import load_problem
+from gaussopt.problem.files import resolve_problem
+
+DEL_REL_TOL = 1e-9
+"""DELs against an independent count on the same rows (the contract's bound)."""
+LOAD_REL_TOL = 1e-9
+"""N1 + N2 + N_casters - W against F_susp, relative to W (rounding of the load split)."""
+
+
+def independent_del(x: np.ndarray, m: float, n_ref: float) -> float:
+    """(sum n_i S_i^m / N_ref)^(1/m) from the rainflow package's counts of the whole series."""
+    total = sum(n * s**m for s, n in rainflow.count_cycles(np.asarray(x, dtype=float).tolist()))
+    return (total / n_ref) ** (1.0 / m)
+
+
+@pytest.fixture(scope="module")
+def road_run(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wiring") / "rough_road"
+    assert main(["simulate", "rough_road", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    return out
+
+
+@pytest.mark.slow
+def test_a_road_runs_reactions_hold_the_suspension_force(road_run):
+    rows = read_table(road_run, "reactions")
+    assert "F_susp" in rows
+    weight = sum(load_problem(resolve_problem("rough_road")).robot.static_loads())
+    total = rows["N1"] + rows["N2"] + rows["N_casters"]
+    assert np.max(np.abs(total - weight - rows["F_susp"])) <= LOAD_REL_TOL * weight
+    assert np.ptp(rows["F_susp"]) > 0.01 * weight  # the bumps load the suspension
+
+
+@pytest.mark.slow
+def test_default_reactions_of_a_road_run_count(road_run, tmp_path):
+    out = tmp_path / "sp"
+    assert main(["spectra", str(road_run), "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "spectra.json").read_text(encoding="utf-8"))["spectra"]
+    rows = read_table(road_run, "reactions")
+    assert "F_susp" in doc["del"]
+    assert doc["del"]["F_susp"]["3"] == pytest.approx(independent_del(rows["F_susp"], 3.0, 1e6), rel=DEL_REL_TOL)
+
+
+def test_a_flat_run_has_no_suspension_column(tmp_path):
+    out = tmp_path / "flat"
+    assert main(["simulate", "straight", "--out", str(out), "--quiet", "--no-plots"]) == 0
+    header = (out / "reactions.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert "F_susp" not in header
