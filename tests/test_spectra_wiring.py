@@ -62,3 +62,48 @@ def test_a_flat_run_has_no_suspension_column(tmp_path):
     assert main(["simulate", "straight", "--out", str(out), "--quiet", "--no-plots"]) == 0
     header = (out / "reactions.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
     assert "F_susp" not in header
+
+
+# ---- simulate with a spectra section --------------------------------------------------------
+
+SECTION = {"reactions": ["F_susp", "R12", "N1"], "wohler_exponents": [3, 5], "bins": 16, "from": 0.5}
+
+
+def _road_problem(tmp_path: Path, spectra: dict, duration: float = 2.0) -> Path:
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = duration
+    raw["spectra"] = spectra
+    path = tmp_path / "spectra_road.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_simulate_writes_the_spectra_of_every_row(tmp_path):
+    path = _road_problem(tmp_path, SECTION)
+    full, thin = tmp_path / "full", tmp_path / "thin"
+    assert main(["simulate", str(path), "--out", str(full), "--quiet"]) == 0
+    assert main(["simulate", str(path), "--out", str(thin), "--quiet", "--no-plots", "--every", "7"]) == 0
+    doc = json.loads((full / "summary.json").read_text(encoding="utf-8"))["spectra"]
+    rows = read_table(full, "reactions")
+    keep = rows["t"] >= 0.5
+    for r in SECTION["reactions"]:
+        x = np.hypot(rows["R12_x"], rows["R12_y"])[keep] if r == "R12" else rows[r][keep]
+        for m in ("3", "5"):
+            assert doc["del"][r][m] == pytest.approx(independent_del(x, float(m), 1e6), rel=DEL_REL_TOL), (r, m)
+    assert doc["rows"] == int(np.sum(keep))
+    # --every thins the tables, not the counting
+    assert json.loads((thin / "summary.json").read_text(encoding="utf-8"))["spectra"]["del"] == doc["del"]
+    for name in ("spectra.csv", "range_mean.csv", "psd.csv", "road_psd.csv", "spectra_exceedance.png",
+                 "spectra_psd.png", "road_psd.png"):
+        assert (full / name).is_file(), name
+    assert not (thin / "spectra_psd.png").exists()
+    assert (full / "spectra.csv").read_text(encoding="utf-8").splitlines()[0] == "reaction,range_low,range_high,cycles"
+
+
+def test_a_start_after_the_end_is_refused_before_the_run(tmp_path, capsys):
+    path = _road_problem(tmp_path, dict(SECTION, **{"from": 3.0}))
+    assert main(["simulate", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "spectra.from" in err, err
+    assert not (tmp_path / "o" / "summary.json").exists()

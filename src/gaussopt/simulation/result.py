@@ -422,6 +422,16 @@ class RowKeeper:
         return out
 
 
+def _run_spectra(problem: Problem):
+    """The run's :class:`gaussopt.simulation.run_spectra.RunSpectra`, or None without a
+    ``spectra`` section."""
+    if problem.spectra is None:
+        return None
+    from .run_spectra import RunSpectra
+
+    return RunSpectra(problem, table_columns(problem)[1])
+
+
 def _import_plotting() -> None:
     from ..output.figures import run  # noqa: F401  (matplotlib only when plotting)
 
@@ -472,6 +482,9 @@ class RunWriter:
         except BaseException:
             self.traj.discard()
             raise
+        self.spectra = _run_spectra(problem)
+        """The run's load spectra (:class:`gaussopt.simulation.run_spectra.RunSpectra`), fed
+        every row, or None without a ``spectra`` section."""
         self.keep_t = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
         self.keep_r = RowKeeper(steps + 2)  # its first and last rows (the energy balance)
         self.peaks = PeakTracker()
@@ -506,6 +519,8 @@ class RunWriter:
         t2 = time.perf_counter()
         self.reaction_s += t2 - t1
         self.peaks.add(cols, rc)
+        if self.spectra is not None:
+            self.spectra.add(cols, rc)
         self.keep_t.add(cols)
         self.keep_r.add(rc)
         self.drift = float(np.max([self.drift, constraint_drift(self.sim, block)]))
@@ -600,6 +615,24 @@ class RunWriter:
 
         return plot_run(columns, self.out)
 
+    def _write_spectra(self, info: dict, figures: bool) -> list[Path]:
+        """The spectra's files, and ``info["spectra"]``; a run that ends before
+        ``spectra.from`` (stopped early) gets a warning instead."""
+        from ..fatigue import SpectraError
+
+        try:
+            spectra = self.spectra.finish()
+        except SpectraError as err:
+            info["warnings"].append(f"no load spectra: {err}")
+            return []
+        try:
+            info["spectra"], files = self.spectra.write(self.out, spectra, figures)
+        except OSError as err:
+            info["success"], info["status"], info["complete"] = False, "failed", False
+            info["message"] = self._write_failure(err, "the tables are complete, the load spectra are not")
+            return []
+        return files
+
     def finish(self, result: SimulationResult, setup_s: float = 0.0,
                stopped: Callable[[], bool] | None = None) -> tuple[dict, list[Path]]:
         """Close the tables, write the figures and ``summary.json``; return the summary and
@@ -638,6 +671,10 @@ class RunWriter:
             info["message"] = self._write_failure(
                 self.error, f"the run stopped at t = {info['t_end']:.6g} s and its tables were removed")
             info["rows"] = info["output"]["rows"] = 0
+        if self.spectra is not None and self.error is None:
+            t1 = time.perf_counter()
+            files += self._write_spectra(info, self.plots and result.rows_total > 1 and not asked())
+            info["timings_s"]["spectra"] = time.perf_counter() - t1
         if self.plots and result.rows_total > 1 and self.error is None and (drawing or not asked()):
             t1 = time.perf_counter()
             try:
