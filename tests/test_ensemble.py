@@ -352,7 +352,7 @@ def test_row_reactions_are_those_of_the_full_report(name):
     problem = load_problem(resolve_problem(name))
     sim, result = rel.simulate_realisation(problem, 3)
     mine, full = ensemble_columns(sim, result), reaction_columns(sim, result)
-    for q in ("F_lat", "M12", "N1", "N2"):
+    for q in ("F_lat", "M12", "N1", "N2", "N_casters") + (("F_susp",) if "F_susp" in full else ()):
         np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
     np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
     if name == "slip_turn":

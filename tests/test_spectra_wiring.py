@@ -107,3 +107,46 @@ def test_a_start_after_the_end_is_refused_before_the_run(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "spectra.from" in err, err
     assert not (tmp_path / "o" / "summary.json").exists()
+
+
+# ---- ensembles ---------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_ensemble_dels_per_run_pooled_and_the_same_for_any_worker_count(tmp_path):
+    import csv
+
+    from gaussopt.simulation import realisation as rel
+    from gaussopt.simulation.reactions import reaction_columns
+
+    path = _road_problem(tmp_path, SECTION, duration=1.5)
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert main(["simulate", str(path), "--runs", "3", "--workers", "1", "--out", str(one), "--quiet"]) == 0
+    assert main(["simulate", str(path), "--runs", "3", "--workers", "2", "--out", str(two), "--quiet",
+                 "--no-plots"]) == 0
+    for name in ("spectra.csv", "range_mean.csv"):
+        assert (one / name).read_bytes() == (two / name).read_bytes(), name
+    a = json.loads((one / "ensemble.json").read_text(encoding="utf-8"))["spectra"]
+    b = json.loads((two / "ensemble.json").read_text(encoding="utf-8"))["spectra"]
+    assert a == b
+    runs = list(csv.DictReader((one / "runs.csv").open(encoding="utf-8")))
+    runs2 = list(csv.DictReader((two / "runs.csv").open(encoding="utf-8")))
+    names = [k for k in runs[0] if k.startswith("del_")]
+    assert set(names) == {f"del_{r}_m{m}" for r in SECTION["reactions"] for m in ("3", "5")}
+    assert all(x[k] == y[k] for x, y in zip(runs, runs2) for k in names)
+    problem = load_problem(path)
+    for row in runs:  # each run's DEL against an independent count on its own full reactions
+        sim, result = rel.simulate_realisation(problem, int(row["seed"]))
+        rc = reaction_columns(sim, result)
+        keep = rc["t"] >= SECTION["from"]
+        for r in ("F_susp", "R12"):
+            x = np.hypot(rc["R12_x"], rc["R12_y"])[keep] if r == "R12" else rc[r][keep]
+            assert float(row[f"del_{r}_m3"]) == pytest.approx(independent_del(x, 3.0, 1e6), rel=DEL_REL_TOL)
+    # the pooled DEL of runs of one reference each: the M-th power mean of the runs' DELs
+    for m in ("3", "5"):
+        v = np.array([float(row[f"del_F_susp_m{m}"]) for row in runs])
+        assert a["del"]["F_susp"][m] == pytest.approx(np.mean(v ** float(m)) ** (1 / float(m)), rel=1e-12)
+        d = a["del_distribution"]["F_susp"][m]
+        assert d["n"] == 3 and d["mean"] == pytest.approx(v.mean(), rel=1e-12)
+        assert d["ci_low"] < d["mean"] < d["ci_high"]
+    assert (one / "spectra_exceedance.png").is_file() and (one / "spectra_del.png").is_file()

@@ -52,8 +52,9 @@ def missing_columns(reactions: Iterable[str], available: Iterable[str]) -> list[
 
 
 def reaction_values(reaction: str, columns: Mapping[str, np.ndarray]) -> np.ndarray:
-    """The reaction's samples from the table's columns [its unit]."""
-    if reaction == "R12":
+    """The reaction's samples from the table's columns [its unit] (``R12`` itself where
+    the columns hold it, as an ensemble's do)."""
+    if reaction == "R12" and "R12" not in columns:
         return np.hypot(np.asarray(columns["R12_x"], dtype=float), np.asarray(columns["R12_y"], dtype=float))
     return np.asarray(columns[reaction], dtype=float)
 

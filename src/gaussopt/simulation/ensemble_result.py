@@ -85,7 +85,38 @@ class EnsembleResult:
             cols["peak_from_s"].append(r.peak_from)
             cols["peak_to_s"].append(r.peak_to)
             cols["wall_time_s"].append(r.wall_time_s)
+        for name in self._del_columns():
+            cols[name] = [r.spectra_dels.get(name, math.nan) if r.spectra is not None else math.nan
+                          for r in self.runs]
         return cols
+
+    def _del_columns(self) -> list[str]:
+        """``del_REACTION_mM`` of the runs' spectra (:func:`gaussopt.fatigue.run_columns`), in
+        the order of the first run that has them; none without spectra."""
+        for r in self.runs:
+            if r.spectra is not None:
+                return list(r.spectra_dels)
+        return []
+
+    def pooled_spectra(self):
+        """The successful runs' spectra pooled in index order
+        (:class:`gaussopt.fatigue.PooledSpectra`), or None if none has spectra."""
+        from ..fatigue import PooledSpectra
+
+        with_spectra = [r.spectra for r in self.succeeded if r.spectra is not None]
+        if not with_spectra:
+            return None
+        pool = PooledSpectra()
+        for s in with_spectra:
+            pool.add(s)
+        return pool
+
+    def spectra_summary(self, pool) -> dict:
+        """``ensemble.json["spectra"]``: the pooled spectra's block (its ``del``: the pooled
+        DELs) and ``del_distribution[REACTION][M]``: n, mean, p5, p50, p95 and the 95 %
+        confidence interval of the mean of the runs' DELs."""
+        pooled = pool.result()
+        return {**pooled.summary(), "runs_pooled": pool.runs, "del_distribution": pool.distribution()}
 
     def band_columns(self) -> dict[str, np.ndarray]:
         """The columns of ``ensemble.csv``: ``t`` and, for each band quantity q,
@@ -183,11 +214,22 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
     inputs = ens.figure_inputs(out) if plots and ens.succeeded else None
     if figures is not None and inputs is not None:
         figures.submit("ensemble", **inputs)
+    summary = ens.summary()
+    pool = ens.pooled_spectra()
+    if pool is not None:
+        summary["spectra"] = ens.spectra_summary(pool)
     paths = [
         write_columns(out / "runs.csv", ens.runs_columns()),
         write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
-        write_json(out / "ensemble.json", ens.summary()),
+        write_json(out / "ensemble.json", summary),
     ]
+    if pool is not None:
+        from ..output.figures.ensemble_spectra import write_ensemble_spectra
+
+        pooled = pool.result()
+        tables = {k: v for k, v in pooled.tables().items() if k != "psd.csv"}
+        paths += write_ensemble_spectra(out, tables, pooled.exceedance_columns(), summary["spectra"]["units"],
+                                        summary["spectra"]["del_distribution"], pool.dels, figures=plots)
     if inputs is not None:
         paths += ens.plot(out, figures, inputs)
     return paths

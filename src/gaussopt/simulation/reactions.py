@@ -65,10 +65,10 @@ REACTION_UNITS = {
 }
 
 
-ENSEMBLE_COLUMNS = ("F_lat", "R12", "M12", "N1", "N2", "F_susp")
+ENSEMBLE_COLUMNS = ("F_lat", "R12", "M12", "N1", "N2", "N_casters", "F_susp")
 """What an ensemble keeps of the reactions at every row (:func:`ensemble_columns`): the
-columns of :data:`REACTION_COLUMNS` of those names, ``R12 = hypot(R12_x, R12_y)`` and the
-suspension force ``F_susp`` (eq. 17) [N]."""
+columns of :data:`REACTION_COLUMNS` and :data:`ROAD_REACTION_COLUMNS` of those names and
+``R12 = hypot(R12_x, R12_y)``."""
 
 
 def row_vectors(sim, result) -> np.ndarray:
@@ -173,12 +173,17 @@ def _constraint_columns(f: dict, P, payload: bool) -> dict[str, np.ndarray]:
             "P_constraint": np.sum(R * f["Xdot"], axis=0)}
 
 
+def _casters(N, P) -> np.ndarray:
+    """The casters' normal load [N]: their share follows the suspension force like the
+    wheels'."""
+    n1s, n2s, n_c = static_loads(P)
+    return n_c * (N[0] + N[1]) / (n1s + n2s)
+
+
 def _load_columns(result, f: dict, P) -> dict[str, np.ndarray]:
     """Normal loads, the casters' share and the friction moments (eq. 16)."""
     N = f["N"]
-    n1s, n2s, n_c = static_loads(P)
-    # the casters' share follows the suspension force like the wheels'
-    N_c = n_c * (N[0] + N[1]) / (n1s + n2s)
+    N_c = _casters(N, P)
     # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck
     delta = P[PARAM_NAMES.index("delta")]
     M_fr = np.where(result.stuck.T > 0, f["lam_f"], -delta * N * result.sign.T)
@@ -251,7 +256,7 @@ def ensemble_columns(sim, result) -> dict[str, np.ndarray]:
     joint = _joint_columns(f["lam"], psi, P[PARAM_NAMES.index("l")])
     F_lat = _contact_columns(result, f["N"], f["lam"], P, psi)["F_lat"]
     out = {"F_lat": F_lat, "R12": np.hypot(joint["R12_x"], joint["R12_y"]), "M12": joint["M12"],
-           "N1": f["N"][0], "N2": f["N"][1], "F_susp": f["F_b"][0]}
+           "N1": f["N"][0], "N2": f["N"][1], "N_casters": _casters(f["N"], P), "F_susp": f["F_b"][0]}
     return _no_negative_zeros(out)
 
 

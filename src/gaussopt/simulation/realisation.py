@@ -19,6 +19,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,7 +27,7 @@ from ..model.cache import process_cache
 from ..problem.files import load_problem
 from ..problem.specs import Problem
 from .disturbances import LoadChange, realise
-from .reactions import ensemble_columns
+from .reactions import ENSEMBLE_COLUMNS, ensemble_columns, reaction_columns
 from .simulator import Simulator
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -154,6 +155,18 @@ class RunOutcome:
     cpu_time_s: float = 0.0
     """CPU time of the worker process over the run [s] (unlike the wall time, not
     stretched by other processes on the machine)."""
+    spectra: Any = None
+    """The run's load spectra (:class:`gaussopt.fatigue.SpectraResult`, without PSDs) with a
+    ``spectra`` section, else None (also for a run that ended before ``spectra.from``)."""
+
+    @property
+    def spectra_dels(self) -> dict[str, float]:
+        """The run's DELs as ``runs.csv`` columns ``del_REACTION_mM`` (empty without spectra)."""
+        if self.spectra is None:
+            return {}
+        from ..fatigue import run_columns
+
+        return run_columns(self.spectra)
 
 
 _PROBLEMS: dict[tuple[str, str], Problem] = process_cache("realisation.problems")
@@ -217,6 +230,22 @@ BLOCK_ROWS = 8192
 that of one block, however long the run."""
 
 
+def _load_spectra(problem: Problem):
+    """(a :class:`gaussopt.fatigue.LoadSpectra` of the problem's ``spectra`` section, whether
+    its reactions need the full :func:`reaction_columns`), or (None, False) without one.
+    The default reactions are those of a single run's ``reactions.csv``."""
+    spec = problem.spectra
+    if spec is None:
+        return None, False
+    from ..fatigue import LoadSpectra
+    from .result import table_columns
+
+    road = problem.disturbances is not None and problem.disturbances.road is not None
+    reactions = spec.reactions_for(road, table_columns(problem)[1])
+    full = not set(reactions) <= set(ENSEMBLE_COLUMNS)
+    return LoadSpectra(spec, reactions, psd=False), full
+
+
 class RunReducer:
     """Reduces a run to its :class:`RunOutcome` block by block, as the simulator hands its
     rows over: the row reactions of each block, the bands on the common grid, and the
@@ -241,6 +270,9 @@ class RunReducer:
         self.tol = 1e-9 * problem.simulation.dt
         self.h0: float | None = None
         self.tail: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
+        self.spectra, self.spectra_full = _load_spectra(problem)
+        """The run's :class:`gaussopt.fatigue.LoadSpectra` (None without a ``spectra``
+        section), and whether it needs more than :func:`ensemble_columns`."""
 
     def _disturbed(self, t: np.ndarray, series: dict[str, np.ndarray]) -> float | None:
         """Where the disturbance first acts, if it does in these rows (see
@@ -282,6 +314,9 @@ class RunReducer:
             return
         if reactions is None:
             reactions = ensemble_columns(self.sim, block)
+        if self.spectra is not None:
+            rows = reaction_columns(self.sim, block) if self.spectra_full else reactions
+            self.spectra.feed({"t": block.t, **rows})
         series = {**self._series(block), **reactions}
         t = block.t
         if self.tail is not None:  # the previous block's last row in front
@@ -315,6 +350,13 @@ class RunReducer:
         if math.isfinite(self.t_final):
             out.bands = self.bands
         out.peaks, out.least, out.final = dict(self.peaks), dict(self.least), dict(self.final)
+        if self.spectra is not None:
+            from ..fatigue import SpectraError
+
+            try:
+                out.spectra = self.spectra.finish()
+            except SpectraError:
+                out.spectra = None  # it ended before spectra.from
         return out
 
 
