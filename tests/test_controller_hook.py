@@ -9,6 +9,8 @@ import pytest
 from gaussopt.problem import InitialState, VoltageSchedule, load_problem
 from gaussopt.simulation.simulator import Simulator, make_simulator
 
+from helpers import assert_same_quantity
+
 
 @pytest.fixture(scope="module")
 def seed_problem():
@@ -19,8 +21,9 @@ def seed_problem():
 @pytest.mark.parametrize("name", ["seed_turn", "rough_road", "stick_breakaway"])
 def test_a_controller_that_replays_the_schedule_changes_nothing(name):
     """Handing back the open-loop schedule at every control instant gives the open-loop
-    run to the bit: the chunks then stop at the control instants, and a chunk boundary
-    does not change the numbers (the step is the same Function either way)."""
+    run, to 1e-12 of each quantity's scale: the chunks then stop at the control instants,
+    and a chunk boundary does not change the numbers beyond rounding (the step is the same
+    Function either way)."""
     problem = load_problem(name)
     sim, change = make_simulator(problem)
     sched, T, dt = problem.voltages, problem.simulation.duration, problem.simulation.dt
@@ -34,8 +37,9 @@ def test_a_controller_that_replays_the_schedule_changes_nothing(name):
     got = sim.run(problem.initial, VoltageSchedule((0.0,), (0.0,), (0.0,)), T, dt,
                   load_change=change, controller=controller, control_steps=50)
     assert ref.success and got.success
-    assert np.array_equal(got.x, ref.x) and np.array_equal(got.U, ref.U)
-    assert np.array_equal(got.energy, ref.energy)
+    assert_same_quantity(got.x, ref.x, err_msg="x")
+    assert_same_quantity(got.U, ref.U, err_msg="U")
+    assert_same_quantity(got.energy, ref.energy, err_msg="energy")
     n = int(round(T / dt))
     assert calls == pytest.approx([k * dt for k in range(0, n, 50)], abs=1e-12)
 

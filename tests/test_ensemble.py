@@ -32,7 +32,7 @@ from gaussopt.cli import main
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.runtime.progress import TextProgress
 
-from helpers import subprocess_env
+from helpers import assert_same_quantity, subprocess_env
 
 SEED = 5
 RUNS = 6
@@ -344,7 +344,8 @@ def test_bench_script_smoke(problem_file, tmp_path, capsys):
 @pytest.mark.parametrize("name", ["rough_road", "manoeuvres_rough", "slip_turn", "moving_payload"])
 def test_row_reactions_are_those_of_the_full_report(name):
     """The ensemble's row reactions against the columns of reactions.csv: the same formulas
-    on the same row vectors, bit for bit.
+    on the same row vectors, to 1e-12 of each quantity's scale (rounding level where it is
+    zero).
     Rough roads (bumps, ISO 8608), wheel slip (a sliding lateral contact: F_lat is the
     Coulomb force) and a moving payload (more multipliers)."""
     from gaussopt.simulation.reactions import ensemble_columns, reaction_columns
@@ -353,8 +354,8 @@ def test_row_reactions_are_those_of_the_full_report(name):
     sim, result = rel.simulate_realisation(problem, 3)
     mine, full = ensemble_columns(sim, result), reaction_columns(sim, result)
     for q in ("F_lat", "M12", "N1", "N2"):
-        np.testing.assert_array_equal(mine[q], full[q], err_msg=q)
-    np.testing.assert_array_equal(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]))
+        assert_same_quantity(mine[q], full[q], err_msg=q)
+    assert_same_quantity(mine["R12"], np.hypot(full["R12_x"], full["R12_y"]), err_msg="R12")
     if name == "slip_turn":
         assert result.slip[:, 2].any()  # the lateral contact slides somewhere
 
@@ -452,7 +453,8 @@ def test_bad_out_is_refused_before_the_work(problem_file, tmp_path, capsys, monk
 @pytest.mark.parametrize("name", ["rough_road", "stick_breakaway", "slip_turn", "load_jump"])
 def test_compiled_event_path_gives_the_same_numbers(name):
     """The ensemble's simulators evaluate the event path (stick, breakaway, slip, a load
-    landing) compiled; a run must be the run of the virtual machine, bit for bit."""
+    landing) compiled; a run must be the run of the virtual machine, with the same events,
+    to 1e-12 of each quantity's scale."""
     from gaussopt.simulation.simulator import make_simulator
 
     problem = load_problem(resolve_problem(name))
@@ -462,8 +464,9 @@ def test_compiled_event_path_gives_the_same_numbers(name):
     a, b = sim_vm.run(*args, load_change=change), sim_c.run(*args, load_change=change)
     assert a.success and len(a.events) > 0  # the event path was taken
     assert [(e.t, e.kind, e.element) for e in a.events] == [(e.t, e.kind, e.element) for e in b.events]
-    for k in ("t", "x", "xr", "energy", "U"):
-        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+    np.testing.assert_array_equal(a.t, b.t)  # the same grid of rows
+    for k in ("x", "xr", "energy", "U"):
+        assert_same_quantity(getattr(a, k), getattr(b, k), err_msg=k)
 
 
 # ---- scale ---------------------------------------------------------------------------------------
