@@ -258,6 +258,10 @@ def exponent_key(exponent: float) -> str:
     return str(int(x)) if x.is_integer() else repr(x)
 
 
+HELD_CYCLES = 65536
+"""Cycles a spectrum holds before it bins and sums them (bounded memory, few calls)."""
+
+
 @dataclass
 class ReactionSpectrum:
     """Everything counted for one reaction: the counter, the binned cycles and the damage
@@ -275,10 +279,26 @@ class ReactionSpectrum:
         """Counted cycles so far (half cycles as 0.5)."""
         self.samples = 0
         self._done = False
+        self._held: list[Cycles] = []
+        self._held_n = 0
 
     def _add(self, cycles: Cycles) -> None:
+        """Keep the cycles; they are binned and summed once :data:`HELD_CYCLES` are held,
+        and at the end (a run's few blocks are binned in one go)."""
         if len(cycles) == 0:
             return
+        self._held.append(cycles)
+        self._held_n += len(cycles)
+        if self._held_n >= HELD_CYCLES:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._held:
+            return
+        held, self._held, self._held_n = self._held, [], 0
+        cycles = held[0] if len(held) == 1 else Cycles(
+            np.concatenate([c.range for c in held]), np.concatenate([c.mean for c in held]),
+            np.concatenate([c.count for c in held]))
         self.histogram.add(cycles)
         parts = split(cycles)
         for d in self.damage:
@@ -293,6 +313,7 @@ class ReactionSpectrum:
     def finish(self) -> None:
         if not self._done:
             self._add(self.counter.finish())
+            self._flush()
             self._done = True
 
     def merge(self, other: "ReactionSpectrum") -> None:
