@@ -150,3 +150,63 @@ def test_ensemble_dels_per_run_pooled_and_the_same_for_any_worker_count(tmp_path
         assert d["n"] == 3 and d["mean"] == pytest.approx(v.mean(), rel=1e-12)
         assert d["ci_low"] < d["mean"] < d["ci_high"]
     assert (one / "spectra_exceedance.png").is_file() and (one / "spectra_del.png").is_file()
+
+
+# ---- physics -----------------------------------------------------------------------------------
+
+SCALING_REL_TOL = 0.01
+"""Doubling the road doubles the DEL of F_susp on a linear suspension (the issue's 1 %: the
+planar motion, and with it where the road is met, feels the loads through friction)."""
+FLAT_CYCLES_REL = 1e-9
+"""On a flat road F_susp is rounding: its largest range below this share of the weight."""
+
+
+def _iso_problem(tmp_path: Path, klass: str, name: str) -> Path:
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = 3.0
+    raw["disturbances"]["road"] = {"suspension": {"stiffness": 2.0e5, "damping": 2.0e3}, "kind": "iso8608",
+                                   "class": klass, "length": 30.0}
+    raw["spectra"] = {"reactions": ["F_susp", "N1", "N2"], "wohler_exponents": [3, 5, 10], "from": 0.5}
+    path = tmp_path / f"{name}.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    return path
+
+
+@pytest.mark.slow
+def test_one_iso8608_class_step_doubles_the_del_of_the_suspension_force(tmp_path):
+    dels, lowest, heights = {}, {}, {}
+    for klass in ("B", "C"):
+        out = tmp_path / klass
+        assert main(["simulate", str(_iso_problem(tmp_path, klass, klass)), "--out", str(out), "--quiet",
+                     "--no-plots"]) == 0
+        dels[klass] = json.loads((out / "summary.json").read_text(encoding="utf-8"))["spectra"]["del"]["F_susp"]
+        rows = read_table(out, "reactions")
+        lowest[klass] = min(rows["N1"].min(), rows["N2"].min())
+        heights[klass] = read_table(out, "trajectory")["h"]
+    assert min(lowest.values()) > 0.0  # the wheels never lose contact: the suspension stays linear
+    # one class step is a factor 2 in amplitude (the same phases: the same seed)
+    scale = np.max(np.abs(heights["B"]))
+    assert scale > 0.0 and np.max(np.abs(heights["C"] - 2.0 * heights["B"])) <= 0.01 * scale
+    for m in ("3", "5", "10"):
+        assert dels["C"][m] / dels["B"][m] == pytest.approx(2.0, rel=SCALING_REL_TOL), m
+
+
+@pytest.mark.slow
+def test_a_flat_road_gives_no_cycles_in_the_suspension_force(tmp_path):
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = 2.0
+    raw["disturbances"]["road"] = {"suspension": {"stiffness": 2.0e5, "damping": 2.0e3}, "kind": "table",
+                                   "s": [0.0, 50.0], "h": [0.0, 0.0]}
+    raw["spectra"] = {"reactions": ["F_susp"], "bins": 8}
+    path = tmp_path / "flat.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    out = tmp_path / "flat"
+    assert main(["simulate", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    doc = json.loads((out / "summary.json").read_text(encoding="utf-8"))["spectra"]
+    weight = sum(load_problem(path).robot.static_loads())
+    import csv
+
+    rows = list(csv.DictReader((out / "spectra.csv").open(encoding="utf-8")))
+    top = max([float(r["range_high"]) for r in rows if float(r["cycles"]) > 0], default=0.0)
+    assert top <= FLAT_CYCLES_REL * weight, top
+    assert doc["del"]["F_susp"]["3"] <= FLAT_CYCLES_REL * weight
