@@ -210,3 +210,27 @@ def test_a_flat_road_gives_no_cycles_in_the_suspension_force(tmp_path):
     top = max([float(r["range_high"]) for r in rows if float(r["cycles"]) > 0], default=0.0)
     assert top <= FLAT_CYCLES_REL * weight, top
     assert doc["del"]["F_susp"]["3"] <= FLAT_CYCLES_REL * weight
+
+
+# ---- track -------------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_track_writes_the_spectra_of_the_tracked_run(tmp_path):
+    from test_track import CIRCLE
+
+    data = yaml.safe_load(yaml.safe_dump(CIRCLE))
+    data["spectra"] = {"reactions": ["N1", "R12", "M12"], "wohler_exponents": [3, 5], "bins": 16, "from": 0.5}
+    path = tmp_path / "circle_spectra.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    out = tmp_path / "track"
+    assert main(["track", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    doc = json.loads((out / "summary.json").read_text(encoding="utf-8"))["spectra"]
+    rows = read_table(out, "reactions")
+    keep = rows["t"] >= 0.5
+    for r in ("N1", "R12", "M12"):
+        x = np.hypot(rows["R12_x"], rows["R12_y"])[keep] if r == "R12" else rows[r][keep]
+        for m in ("3", "5"):
+            assert doc["del"][r][m] == pytest.approx(independent_del(x, float(m), 1e6), rel=DEL_REL_TOL), (r, m)
+    for name in ("spectra.csv", "range_mean.csv", "psd.csv"):
+        assert (out / name).is_file(), name

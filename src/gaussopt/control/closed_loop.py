@@ -302,6 +302,14 @@ class TrackWriter:
         self.keep_t, self.keep_r, self.keep_o = RowKeeper(every), RowKeeper(every), RowKeeper(every)
         self.drift = 0.0
         self.reaction_s = 0.0
+        self.spectra = None
+        """The closed loop's load spectra (:class:`gaussopt.simulation.run_spectra.RunSpectra`),
+        fed every row, or None without a ``spectra`` section."""
+        if problem.spectra is not None:
+            from ..simulation.result import table_columns
+            from ..simulation.run_spectra import RunSpectra
+
+            self.spectra = RunSpectra(problem, table_columns(problem)[1])
 
     def add_closed(self, block: SimulationResult) -> None:
         cols = block.columns()
@@ -312,6 +320,8 @@ class TrackWriter:
         rc = reaction_columns(self.sim, block)
         self.reaction_s += time.perf_counter() - t1
         self.reac.append(rc)
+        if self.spectra is not None:
+            self.spectra.add(cols, rc)
         self.keep_t.add(cols)
         self.keep_r.add(rc)
         self.drift = max(self.drift, constraint_drift(self.sim, block))
@@ -327,6 +337,19 @@ class TrackWriter:
     def discard(self) -> None:
         for stream in (self.traj, self.reac, self.open):
             stream.discard()
+
+    def _write_spectra(self, info: dict, figures: bool) -> list[Path]:
+        """The closed loop's spectra files and ``info["spectra"]`` (a warning instead for a
+        loop that ended before ``spectra.from``)."""
+        from ..fatigue import SpectraError
+
+        try:
+            spectra = self.spectra.finish()
+        except SpectraError as err:
+            info.setdefault("warnings", []).append(f"no load spectra: {err}")
+            return []
+        info["spectra"], files = self.spectra.write(self.out, spectra, figures)
+        return files
 
     def finish(self, result: "TrackResult", plots: bool = True) -> list[Path]:
         """Close the tables, write ``control.csv``, the figures and ``summary.json``; fill
@@ -350,6 +373,8 @@ class TrackWriter:
             info["energy_balance"] = energy_balance(ends, closed.load_energy)
         else:
             info["energy_balance"] = {}
+        if self.spectra is not None and closed is not None:
+            files += self._write_spectra(info, plots and closed.rows_total > 1)
         result.base = info
         result.timings["reactions"] = self.reaction_s
         files.append(result.log.write(self.out / "control.csv"))
