@@ -95,9 +95,10 @@ class RangeMeanHistogram:
     def _put(self, ri: np.ndarray, mi: np.ndarray, halves: np.ndarray) -> None:
         lo = int(mi.min())
         span = int(mi.max()) - lo + 1
-        keys, inverse = np.unique(ri * span + (mi - lo), return_inverse=True)
-        sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.size)
-        for key, h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
+        # the cells fit the bins on both axes (:meth:`_fit`): at most bins^2 keys
+        sums = np.bincount(ri * span + (mi - lo), weights=halves)
+        keys = np.flatnonzero(sums)
+        for key, h in zip(keys.tolist(), np.rint(sums[keys]).astype(np.int64).tolist()):
             cell = (key // span, key % span + lo)
             self.cells[cell] = self.cells.get(cell, 0) + h
 
@@ -193,8 +194,13 @@ def split(cycles: Cycles) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
     the index of each cycle's binade among them)."""
     keep = cycles.range > 0.0
     m, e = np.frexp(cycles.range[keep])
-    binades, inverse = np.unique(e, return_inverse=True)
-    return m, cycles.count[keep], binades, inverse.ravel()
+    if e.size == 0:
+        return m, cycles.count[keep], e, e
+    lo = int(e.min())
+    present = np.flatnonzero(np.bincount(e - lo))
+    index = np.zeros(int(present[-1]) + 1, dtype=np.int64)
+    index[present] = np.arange(present.size)
+    return m, cycles.count[keep], present + lo, index[e - lo]
 
 
 class DamageSum:
