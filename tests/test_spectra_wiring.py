@@ -234,3 +234,25 @@ def test_track_writes_the_spectra_of_the_tracked_run(tmp_path):
             assert doc["del"][r][m] == pytest.approx(independent_del(x, float(m), 1e6), rel=DEL_REL_TOL), (r, m)
     for name in ("spectra.csv", "range_mean.csv", "psd.csv"):
         assert (out / name).is_file(), name
+
+
+# ---- identify ----------------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_identify_writes_the_spectra_along_the_log(tmp_path):
+    source = resolve_problem("identify_demo")
+    data = yaml.safe_load(source.read_text(encoding="utf-8"))
+    data["spectra"] = {"reactions": ["N1", "M12", "F_lat"], "wohler_exponents": [3], "bins": 8}
+    log = data["identify"]["log"]
+    data["identify"]["log"] = str((source.parent / log).resolve())
+    path = tmp_path / "identify_spectra.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    out = tmp_path / "id"
+    assert main(["identify", str(path), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    doc = json.loads((out / "summary.json").read_text(encoding="utf-8"))["spectra"]
+    rows = read_table(out, "reactions")
+    for r in ("N1", "M12", "F_lat"):
+        want = independent_del(rows[r], 3.0, 1e6)
+        assert doc["del"][r]["3"] == pytest.approx(want, rel=DEL_REL_TOL, abs=1e-12 * (1.0 + want)), r
+    assert (out / "spectra.csv").is_file() and (out / "range_mean.csv").is_file()

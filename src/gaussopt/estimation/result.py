@@ -193,11 +193,42 @@ class IdentifyResult:
         paths.append(atomic_write(out / IDENTIFIED_NAME, lambda fh: fh.write(text)))
         info = self.summary()
         info["identified_notes"] = notes
+        paths += self._write_spectra(out, info, plots)
         if plots:
             t0 = time.perf_counter()
             paths += self.plot(out)
             info["timings_s"]["plots"] = time.perf_counter() - t0
         paths.append(write_json(out / "summary.json", info))
         return paths
+
+    def _write_spectra(self, out: Path, info: dict[str, Any], plots: bool) -> list[Path]:
+        """With a ``spectra`` section in the problem: the load spectra of the reactions
+        along the identified log (:class:`gaussopt.simulation.run_spectra.RunSpectra`;
+        no PSDs where the log is not uniformly sampled), ``info["spectra"]`` and the paths
+        written; a warning instead where the log ends before ``spectra.from``."""
+        from ..fatigue import SpectraError
+        from ..problem import ProblemError, parse_problem
+        from ..simulation.run_spectra import RunSpectra
+
+        try:
+            problem = parse_problem(self.problem_raw, self.source)
+        except (ProblemError, ValueError, TypeError):
+            return []
+        if problem.spectra is None or not len(self.reactions.get("t", ())):
+            return []
+        t = np.asarray(self.reactions["t"], dtype=float)
+        dt = np.diff(t)
+        uniform = dt.size > 0 and float(np.ptp(dt)) <= 1e-9 * float(np.max(np.abs(dt)))
+        spectra = RunSpectra(problem, self.reactions, psd=uniform, road_psd=False)
+        spectra.add(self.trajectory, self.reactions)
+        try:
+            result = spectra.finish()
+        except SpectraError as err:
+            info.setdefault("warnings", []).append(f"no load spectra: {err}")
+            return []
+        info["spectra"], files = spectra.write(out, result, figures=plots and uniform)
+        if not uniform:
+            info["spectra"]["psd"] = "none: the log is not uniformly sampled"
+        return files
 
 
