@@ -99,6 +99,12 @@ def test_simulate_writes_the_spectra_of_every_row(tmp_path):
         assert (full / name).is_file(), name
     assert not (thin / "spectra_psd.png").exists()
     assert (full / "spectra.csv").read_text(encoding="utf-8").splitlines()[0] == "reaction,range_low,range_high,cycles"
+    # the report's spectra section shows the summary's DELs
+    assert main(["report", str(full), "--quiet"]) == 0
+    md = (full / "report.md").read_text(encoding="utf-8")
+    assert "## Load spectra" in md and "spectra_exceedance.png" in md
+    line = next(x for x in md.splitlines() if x.startswith("| F_susp |"))
+    assert f"{doc['del']['F_susp']['3']:.6g}" in line
 
 
 def test_a_start_after_the_end_is_refused_before_the_run(tmp_path, capsys):
@@ -150,6 +156,9 @@ def test_ensemble_dels_per_run_pooled_and_the_same_for_any_worker_count(tmp_path
         assert d["n"] == 3 and d["mean"] == pytest.approx(v.mean(), rel=1e-12)
         assert d["ci_low"] < d["mean"] < d["ci_high"]
     assert (one / "spectra_exceedance.png").is_file() and (one / "spectra_del.png").is_file()
+    assert main(["report", str(one), "--quiet"]) == 0
+    md = (one / "report.md").read_text(encoding="utf-8")
+    assert "## Load spectra" in md and "Damage-equivalent loads across the runs" in md and "spectra_del.png" in md
 
 
 # ---- physics -----------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ from .folder import HTML_NAME, MARKDOWN_NAME, ReportError, declared_kind, folder
 from .identify import identify_page
 from .optimize import optimize_page
 from .simulate import simulate_page
+from .spectra import spectra_blocks
 from .track import track_page
 
 PageBuilder = Callable[[Path], Page]
@@ -82,7 +83,7 @@ def write_report(run_dir: str | os.PathLike[str],
         raise ReportError(f"{where}: kind: expected one of {', '.join(sorted(builders))}, "
                           f"got {kind!r} (no report for that kind of folder in this version)")
     page = builders[kind](folder)
-    blocks = list(page.blocks)
+    blocks = list(page.blocks) + spectra_blocks(folder)
     page_html = render_html(blocks, folder)
     md = render_markdown(blocks)
     html_path = atomic_write(folder / HTML_NAME, lambda fh: fh.write(page_html))
