@@ -46,3 +46,31 @@ for reaction in ("N1", "N2"):
     ax.step(table["range_low"][rows], np.cumsum(cycles[::-1])[::-1], where="post", label=reaction)
 ax.set(xlabel="range [N]", ylabel="cycles exceeding", yscale="log")
 ax.legend()
+
+# %%
+# The ``spectra`` section: the run counts as it steps
+# ---------------------------------------------------
+# With a ``spectra`` section in the problem, ``gaussopt simulate`` counts every step itself
+# (before ``--every`` thins the tables) and puts the DELs into ``summary.json``; a road
+# run's ``reactions.csv`` holds the suspension force ``F_susp`` (eq. 17). The same section
+# gives an ensemble (``--runs N``) each run's DELs in ``runs.csv`` (``del_F_susp_m3``, ...)
+# and their distribution in ``ensemble.json``.
+import yaml
+
+from gaussopt.problem import resolve_problem
+
+problem = yaml.safe_load(resolve_problem("rough_road").read_text())
+problem["spectra"] = {"reactions": ["F_susp", "N1", "R12"], "wohler_exponents": [3, 5, 10], "from": 0.5}
+path = folder.parent / "rough_spectra.yaml"
+path.write_text(yaml.safe_dump(problem))
+run = folder.parent / "rough_spectra"
+subprocess.run([sys.executable, "-m", "gaussopt", "simulate", str(path), "--no-plots", "--quiet", "--every", "10",
+                "--out", str(run)], check=True)
+summary = json.loads((run / "summary.json").read_text())
+print("F_susp DELs:", {m: round(v, 3) for m, v in summary["spectra"]["del"]["F_susp"].items()})
+ensemble = folder.parent / "rough_ensemble"
+subprocess.run([sys.executable, "-m", "gaussopt", "simulate", str(path), "--runs", "4", "--no-plots", "--quiet",
+                "--out", str(ensemble)], check=True)
+spread = json.loads((ensemble / "ensemble.json").read_text())["spectra"]["del_distribution"]["F_susp"]["3"]
+print("F_susp DEL (M = 3) over 4 runs: mean", round(spread["mean"], 3), "p5", round(spread["p5"], 3),
+      "p95", round(spread["p95"], 3))
