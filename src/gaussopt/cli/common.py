@@ -13,6 +13,9 @@ from typing import Callable
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILURE = 3
+EXIT_UNTRUSTED = 4
+"""The work ran to its end, but its answer misses its target or is not to be trusted (the
+summary's ``warnings`` say why)."""
 EXIT_INTERRUPTED = 130
 
 

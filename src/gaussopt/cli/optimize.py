@@ -9,6 +9,7 @@ from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_UNTRUSTED,
     BadInput,
     LineInPlace,
     StopOnSignal,
@@ -52,7 +53,7 @@ def run(args) -> int:
     Returns
     -------
     int
-        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 130 interrupted (the last iterate is written).
+        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 4 IPOPT converged but the replay misses the target by more than ``optimize.target_tolerance``, 130 interrupted (the last iterate is written).
     """
     from ..output.figure_process import figures_forked
 
@@ -146,6 +147,10 @@ def _optimize(args, figures) -> int:
         print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
               f"the best iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
+    for warning in info["warnings"]:
+        print(f"gaussopt: optimize: warning: {warning}", file=sys.stderr)
+    if not info["target_reached"]:
+        return EXIT_UNTRUSTED
     return EXIT_OK
 
 

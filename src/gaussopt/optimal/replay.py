@@ -68,8 +68,9 @@ def replay(simulator: Simulator, problem: Problem, result: OptimizeResult, dt: f
     xs, ys, ps = hermite_sample(sampled, g["t"])
     dp = np.hypot(xs - g["x"], ys - g["y"])
     dpsi = np.abs(ps - g["psi"])
+    miss = np.hypot(xs - g["x_ref"], ys - g["y_ref"])
     return Replay(res.success, res.message, float(dp.max()), float(dpsi.max()), c, dp, dpsi,
-                  time.perf_counter() - t0, kept, interrupted)
+                  time.perf_counter() - t0, kept, interrupted, miss)
 
 
 def grid_reactions(simulator: Simulator, dyn: ReducedDynamics, result: OptimizeResult,

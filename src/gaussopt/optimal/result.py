@@ -42,6 +42,9 @@ class Replay:
     a streamed replay, longer than REPLAY_KEPT_ROWS rows)."""
     interrupted: bool = False
     """Whether the replay was stopped by ``should_stop`` (a signal)."""
+    target_deviation: np.ndarray | None = None
+    """(npts,) |p_sim - p_ref| [m]: the replay's distance from the target on the
+    collocation grid (None if the replay did not reach the end)."""
 
 
 @dataclass
@@ -138,17 +141,48 @@ class OptimizeResult:
         q = self.grid["quad_weight"]
         return float(e.max()), float(math.sqrt(np.sum(q * e**2) / max(np.sum(q), 1e-300)))
 
+    def target_miss(self) -> tuple[float, bool, str]:
+        """(the largest distance from the target [m], whether it is within
+        ``optimize.target_tolerance``, what was measured): the replay's distance on the
+        collocation grid when the replay reached the end, else the collocation
+        trajectory's."""
+        rp = self.replay
+        if rp is not None and rp.success and rp.target_deviation is not None and rp.target_deviation.size:
+            miss, what = float(rp.target_deviation.max()), "the replay"
+        else:
+            miss, what = self.tracking_errors()[0], "the collocation trajectory"
+        return miss, bool(miss <= self.settings.target_tolerance), what
+
+    def warnings(self) -> list[str]:
+        """What makes the answer miss its target (empty if nothing does)."""
+        if self.interrupted:
+            return []
+        miss, reached, what = self.target_miss()
+        if reached:
+            return []
+        return [f"the target is not reached: {what} ends up to {miss:.4g} m from it, more than "
+                f"optimize.target_tolerance = {self.settings.target_tolerance:g} m (the target may be "
+                "beyond what the robot can do within its voltage and current bounds: slow it down or "
+                "shorten it)"]
+
     def summary(self) -> dict[str, Any]:
-        """The content of ``summary.json``."""
+        """The content of ``summary.json``: ``success`` is IPOPT's success with the target
+        reached (``target_reached``, ``max_target_miss_m`` within ``target_tolerance_m``);
+        ``warnings`` says what is wrong with an answer that converged."""
         emax, erms = self.tracking_errors()
+        miss, reached, _ = self.target_miss()
         g = self.grid
         rp = self.replay
         out = {
             "name": self.name,
             "kind": "optimize",
             "status": self.status,
-            "success": self.success,
+            "success": self.success and reached,
             "complete": not self.interrupted,
+            "target_reached": reached,
+            "max_target_miss_m": miss,
+            "target_tolerance_m": self.settings.target_tolerance,
+            "warnings": self.warnings(),
             "ipopt_status": self.ipopt_status or self.status,
             "iterations": self.iterations,
             "solve_time_s": self.solve_time_s,

@@ -372,6 +372,9 @@ class OptimizeSettings:
     tolerance: float = 1e-6
     ipopt: dict[str, Any] = field(default_factory=dict)
     """Further IPOPT options, passed as they are."""
+    target_tolerance: float = 0.25
+    """[m] the largest distance from the target that the replay (else the collocation
+    trajectory) may keep for the target to count as reached."""
 
 
 # ---- what was understood ---------------------------------------------------------------

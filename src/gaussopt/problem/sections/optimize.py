@@ -20,6 +20,7 @@ def _optimize(v: dict[str, Any], ctx: Ctx) -> OptimizeSettings:
         lateral_friction=v["lateral_friction"], friction_smoothing=v["friction_smoothing"],
         friction_smoothing_start=v["friction_smoothing_start"], guess=v["guess"],
         max_iterations=v["max_iterations"], tolerance=v["tolerance"], ipopt=v["ipopt"],
+        target_tolerance=v["target_tolerance"],
     )
 
 
@@ -51,6 +52,8 @@ OPTIMIZE = Record({
     "max_iterations": Integer(1, 100_000, 500, doc="IPOPT max_iter"),
     "tolerance": Number("positive", "IPOPT tol [-]", 1e-6, doc="IPOPT tol"),
     "ipopt": Options(doc="further IPOPT options, passed as they are"),
+    "target_tolerance": Number("positive", "[m]", 0.25,
+                               doc="largest distance from the target for it to count as reached"),
 }, build=_optimize, default=ABSENT, doc="settings of the voltage optimiser (with 'target')")
 
 
