@@ -6,19 +6,25 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal
+from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, Progress, StopOnSignal
 from .folders import write_report_of
 
 
-class _FitProgress(LineInPlace):
-    """IPOPT's iterations of the fit, redrawn in place on a terminal."""
+class _FitProgress:
+    """IPOPT's iterations of the fit on one progress line: redrawn in place on a terminal,
+    a line every few seconds elsewhere (:class:`gaussopt.cli.common.Progress`)."""
+
+    def __init__(self, stream):
+        self.line = Progress("identifying", stream, tty=None)
 
     def __call__(self, line: str) -> None:
-        """Redraw the line with IPOPT's iteration ``line``."""
-        text = "identifying: " + " ".join(line.split())
-        self.stream.write("\r  " + text.ljust(self.width))
-        self.width = max(self.width, len(text))
-        self.stream.flush()
+        """Show IPOPT's iteration ``line``."""
+        words = line.split()
+        self.line.text(" ".join(words), where=" ".join(words[:2]) if words[:1] == ["iter"] else None)
+
+    def close(self, outcome: str | None = None) -> None:
+        """End the line (saying ``outcome``, e.g. ``interrupted``, if given)."""
+        self.line.close(outcome)
 
 
 def add_parser(sub) -> None:
@@ -50,6 +56,7 @@ def run(args) -> int:
     """
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
+    from ..estimation.log import read_log
     from ..output.atomic import OutputError, prepare_output_dir
     from ..problem import load_problem, resolve_problem
 
@@ -64,16 +71,20 @@ def run(args) -> int:
     progress = None
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
-    elif not args.quiet and sys.stderr.isatty():
+    elif not args.quiet:
         progress = _FitProgress(sys.stderr)
     with StopOnSignal() as stop:
         try:
-            result = Identifier(problem, log, progress=progress, should_stop=stop).solve()
+            spec = problem.identify
+            measured = read_log(log, spec.measured, spec.voltage_hold)
+            if isinstance(progress, _FitProgress) and not progress.line.tty:  # on a pipe: say it at once
+                print(f"  identifying: {measured.rows} rows of {log} (setting up the fit)", file=sys.stderr, flush=True)
+            result = Identifier(problem, measured, progress=progress, should_stop=stop).solve()
         except (LogError, IdentifyError) as exc:
             raise BadInput(str(exc)) from None
         finally:
-            if isinstance(progress, LineInPlace):
-                progress.close()
+            if isinstance(progress, _FitProgress):
+                progress.close("interrupted" if stop() else None)
         result.save(out, plots=not args.no_plots)
     if not args.quiet:
         est = "; ".join(f"{k.split('.', 1)[1]} = {v['value']:.6g} +- {v['std']:.2g}"

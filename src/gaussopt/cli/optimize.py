@@ -87,6 +87,9 @@ def _optimize(args, figures) -> int:
         raise BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
+    if args.warm_start and not Path(args.warm_start).exists():
+        raise BadInput(f"--warm-start {args.warm_start}: expected a previous optimize output folder (or its "
+                       "voltages.csv), got no such file or folder")
     out = Path(args.out) if args.out else Path("runs") / problem.name
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
