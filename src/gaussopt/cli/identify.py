@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, Progress, StopOnSignal
+from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNTRUSTED, BadInput, Progress, StopOnSignal
 from .folders import write_report_of
 
 
@@ -52,7 +52,7 @@ def run(args) -> int:
     Returns
     -------
     int
-        The exit code: 0 ok, 2 bad input, 3 the fit failed (the last iterate is written), 130 interrupted (the last iterate is written).
+        The exit code: 0 ok, 2 bad input, 3 the fit failed (the last iterate is written), 4 the fit converged but its starts disagree (see ``warnings``), 130 interrupted (the last iterate is written).
     """
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
@@ -94,6 +94,12 @@ def run(args) -> int:
               f"{result.timings.get('solve', 0.0):.2f} s; {est}; residual rms {rms} -> {out}")
     for note in result.identifiability:
         print(f"gaussopt: identify: note: {note['message']}", file=sys.stderr)
+    for warning in result.warnings:
+        print(f"gaussopt: identify: warning: {warning}", file=sys.stderr)
+    down = result.fit.get("loss", {}).get("down_weighted_count")
+    if down:
+        print(f"gaussopt: identify: note: the soft_l1 loss down-weights {down} samples (summary.json lists "
+              "them under loss.down_weighted)", file=sys.stderr)
     if args.report and not result.interrupted:
         write_report_of(out, args.quiet)
     if result.interrupted:
@@ -104,4 +110,6 @@ def run(args) -> int:
         print(f"gaussopt: the fit failed: IPOPT: {result.status} after {result.iterations} iterations; "
               f"the last iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
+    if result.warnings:
+        return EXIT_UNTRUSTED
     return EXIT_OK

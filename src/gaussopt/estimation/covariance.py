@@ -162,3 +162,61 @@ def identifiability(Jt: np.ndarray, keys, free_names, corr: np.ndarray, theta: n
                               "message": f"{key} ends at its {side} bound {bound:g}: the log pulls it beyond; its "
                                          "std is that of a free parameter and does not account for the bound"})
     return notes
+
+
+POORLY_DETERMINED = 1.0
+"""A direction of the estimated quantities whose standard deviation exceeds this many of
+its units (relative changes d theta / theta of the parameters, the state's scale for the
+initial states) is reported as not determined by the log."""
+
+
+def poorly_determined(cov: np.ndarray, names, units: np.ndarray, keys, known=()) -> list[dict[str, Any]]:
+    """The directions of the estimated quantities (the free initial states and the
+    parameters together) that the log does not determine: the eigenvectors of the
+    covariance, in units ``units`` (so the information matrix's smallest eigenvalues),
+    whose standard deviation exceeds :data:`POORLY_DETERMINED`.
+
+    Parameters
+    ----------
+    cov : (n_P, n_P)
+        The covariance of the estimated quantities [SI].
+    names : n_P str
+        Their names: initial states (``V``, ``Omega``, ...) and parameter keys.
+    units : (n_P,)
+        The unit of each (the parameter's value for a relative change; the state's scale).
+    keys : the parameter keys among ``names``
+    known : names already reported as undetermined (their directions are not repeated)
+
+    Returns
+    -------
+    list of dict
+        Notes ``{kind: "poorly_determined", parameters, states, combination, std, message}``:
+        ``combination`` the direction's components over 5 % of its largest, the largest 1;
+        ``std`` its standard deviation in those units.
+    """
+    units = np.where(np.abs(units) > 0, np.abs(units), 1.0)
+    C = cov / np.outer(units, units)
+    if not np.all(np.isfinite(C)):
+        return []
+    lam, vec = np.linalg.eigh(0.5 * (C + C.T))
+    notes = []
+    for m in np.argsort(lam)[::-1]:
+        if not lam[m] > POORLY_DETERMINED**2:
+            break
+        v = vec[:, m] / vec[np.argmax(np.abs(vec[:, m])), m]
+        combo = {names[j]: float(v[j]) for j in range(len(names)) if abs(v[j]) > 0.05}
+        if set(combo) <= set(known):
+            continue
+        params = [k for k in combo if k in keys]
+        states = [k for k in combo if k not in keys]
+        sym = {k: IDENTIFIABLE.get(k, k + "0") for k in combo}
+        lhs = " : ".join(f"d{sym[k]}" + (f"/{sym[k]}" if k in keys else "") for k in combo)
+        rhs = " : ".join(f"{c:+.3g}" for c in combo.values())
+        what = ", ".join(params + [f"the initial {s}" for s in states])
+        notes.append({"kind": "poorly_determined", "parameters": params, "states": states, "combination": combo,
+                      "std": float(math.sqrt(lam[m])),
+                      "message": f"the log does not determine {what}: along {lhs} = {rhs} the std is "
+                                 f"{math.sqrt(lam[m]):.3g} (of the values; of the scales for initial states), "
+                                 "so the estimate there is where the solver stopped, not a measurement; a "
+                                 "longer or more varied excitation, or initial_state: given, would fix it"})
+    return notes

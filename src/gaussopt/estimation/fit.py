@@ -164,7 +164,9 @@ class FitTranscription:
     where ``Ua, Ub`` are the voltages at the start and end of each interval (equal for a
     zero-order hold), ``Y`` the measured outputs at the interval ends and ``W`` their
     weights 1/std (0 where nothing was measured). The residuals are ``W (y(z_j) - Y)`` and
-    the objective ``obj_scale / 2 * |r|^2``.
+    the objective ``obj_scale / 2 * |r|^2``, or with the robust loss ``("soft_l1", k)``
+    ``obj_scale * sum k^2 (sqrt(1 + (r / k)^2) - 1)`` (quadratic within about k standard
+    deviations, linear beyond: a sample's weight is 1 / sqrt(1 + (r / k)^2)).
 
     The rows of g are the collocation and continuity rows, interval by interval, then the
     ties of the parameter copies ``theta_k - theta_{k-1}`` (k = 1 ... N - 1, see
@@ -172,8 +174,9 @@ class FitTranscription:
     """
 
     def __init__(self, dyn: ParametricDynamics, scheme: Scheme, N: int, *, free0, measured,
-                 scaling: FitScaling, expand: bool = False):
+                 scaling: FitScaling, expand: bool = False, loss: tuple[str, float] = ("squared", 1.0)):
         self.dyn, self.scheme, self.N, self.scaling = dyn, scheme, N, scaling
+        self.loss = (str(loss[0]), float(loss[1]))
         self.measured = tuple(int(k) for k in measured)
         nz = dyn.nz
         self.layout = FitLayout(N=N, nz=nz, nint=scheme.interior, ntheta=len(dyn.indices),
@@ -255,7 +258,11 @@ class FitTranscription:
         omap = self._selected_outputs().map("fit_outputs_all", "serial", N + 1, [], [])
         ysel = omap(Zs, theta_nodes)
         r = ca.vec(Wt * (ysel - Y))
-        f = 0.5 * par[1] * ca.sumsqr(r)
+        if self.loss[0] == "soft_l1":  # k^2 (sqrt(1 + (r/k)^2) - 1): r^2 / 2 near 0, k |r| far out
+            k = self.loss[1]
+            f = par[1] * k**2 * ca.sum1(ca.sqrt(1.0 + (r / k) ** 2) - 1.0)
+        else:
+            f = 0.5 * par[1] * ca.sumsqr(r)
         self._w, self._par, self._r = w, par, r
         self.nlp = {"x": w, "p": par, "f": f, "g": gv}
         self.residuals = ca.Function("fit_residuals", [w, par], [r], ["w", "p"], ["r"])

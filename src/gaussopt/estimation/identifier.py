@@ -56,9 +56,9 @@ from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
 from ..simulation.simulator import Simulator
-from .covariance import covariance, identifiability
+from .covariance import covariance, identifiability, poorly_determined
 from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
-from .log import MeasuredLog, read_log
+from .log import MeasuredLog, check_sizes, read_log
 from .result import IdentifyResult
 
 DEFAULT_IPOPT: dict[str, Any] = {
@@ -90,8 +90,30 @@ and four parameters: about 150 kB of resident and 200 kB of virtual memory per i
 (the address space is what ``ulimit -v`` limits), linear in the log's length."""
 MEMORY_BASE = 200e6
 """[bytes] the process before the fit (the model, numpy, casadi)."""
+SIM_ROW_BYTES = 450.0
+"""[bytes] per row of the simulations of the first guess and the replay (every REPLAY_DT)."""
+TIME_PER_INTERVAL_S = 0.01
+"""[s] of IPOPT per collocation interval and start, measured on the demo (1,200 intervals,
+about 12 s on a shared core): the time estimate of a refused fit."""
 MEMORY_SHARE = 0.8
 """A fit is refused when its estimate exceeds this share of the memory available."""
+RESOLUTION_PER_TAU = 3.0
+"""Without ``identify.max_step``, the collocation intervals are at most this many
+electrical time constants L/R of the guessed robot (its fastest): a log interval longer
+than that is split. Measured on 200 Hz-100 Hz logs: one interval of 10 ms per row against
+L/R = 5 ms fits without bias; at 50 Hz (20 ms rows) R, L and mu_b were off by 2-3 std
+with one interval per row."""
+START_SEED = 0
+"""Seed of the spread starts (:meth:`Identifier.spread_starts`)."""
+START_SPREAD = 3.0
+"""The spread starts draw each parameter from its guess times a factor log-uniform in
+[1 / START_SPREAD, START_SPREAD]."""
+DISAGREE_COST = 1.0
+"""Two starts that converge disagree when their costs 1/2 |r|^2 (chi-square units) differ
+by more than this: they ended in different minima."""
+DOWN_WEIGHT = 0.5
+"""With a robust loss, a sample whose weight rho'(r) / r falls below this is reported as
+down-weighted."""
 REPLAY_DT = 1e-3
 """Time step [s] of the exact simulator in the replay and the first guess (shorter if the
 log's rows are closer)."""
@@ -137,6 +159,15 @@ def memory_available() -> float:
 
 
 # ---- the grid ------------------------------------------------------------------------
+
+
+def resolution(max_step: float | None, robot: Robot) -> tuple[float, str]:
+    """(the longest collocation interval [s], where it comes from): ``identify.max_step``
+    if given, else :data:`RESOLUTION_PER_TAU` times the robot's L/R."""
+    if max_step is not None:
+        return float(max_step), "identify.max_step"
+    return RESOLUTION_PER_TAU * robot.electrical_time_constant, f"{RESOLUTION_PER_TAU:g} L/R of the guessed robot"
+
 
 
 def _grid(log: MeasuredLog, max_step: float | None):
@@ -232,13 +263,16 @@ class Identifier:
         lacking = [c for c in spec.measured if c not in log.columns]
         if lacking:
             raise IdentifyError(f"{log.source}: column {lacking[0]!r}: missing (identify.measured lists it)")
+        check_sizes(log.source, {"U1": log.U[:, 0], "U2": log.U[:, 1], **log.columns}, log.t)
         self.log = log
+        self.max_step, self.max_step_from = resolution(spec.max_step, problem.robot)
+        self._check_size(spec)
         self.model = model if model is not None else get_model()
         self.keys = spec.parameters
         self.indices = tuple(PARAM_NAMES.index(IDENTIFIABLE[k]) for k in self.keys)
         self.initial_values = np.array([robot_value(problem.robot, k) for k in self.keys])
         self.scheme = make_scheme(spec.scheme, spec.degree)
-        self.t_nodes, self.row_node, self.Ua, self.Ub = _grid(log, spec.max_step)
+        self.t_nodes, self.row_node, self.Ua, self.Ub = _grid(log, self.max_step)
         N = self.t_nodes.size - 1
         self.N = N
         wheel_angles = any(c in WHEEL_ANGLES for c in spec.measured)
@@ -251,13 +285,6 @@ class Identifier:
             raise IdentifyError(
                 f"{log.source}: expected more measured samples than unknowns ({n_est}: {len(self.keys)} "
                 f"parameters and {len(self.free0)} initial states), got {self.n_obs}")
-        need = memory_estimate(N, self.scheme.npts, nz, len(self.keys))
-        have = memory_available()
-        if need > MEMORY_SHARE * have:
-            raise IdentifyError(
-                f"{log.source}: {log.rows} rows ({N} collocation intervals): the fit would need about "
-                f"{need / 1e9:.3g} GB, more than the {MEMORY_SHARE * have / 1e9:.3g} GB available; fit a "
-                "shorter part of the log, or one sampled less often")
         # scaling: the path's extent, order-one speeds, currents by their size, parameters by their guesses
         sc_z = np.ones(nz)
         for k, name in enumerate(("x", "y")):
@@ -272,7 +299,7 @@ class Identifier:
         self.dyn = build_parametric_dynamics(self.model, problem.robot, self.indices, wheel_angles=wheel_angles)
         measured_idx = [FIT_OUTPUTS.index(c) for c in spec.measured]
         self.tr = FitTranscription(self.dyn, self.scheme, N, free0=self.free0, measured=measured_idx,
-                                   scaling=self.scaling)
+                                   scaling=self.scaling, loss=(spec.loss, spec.loss_scale))
         opts = dict(DEFAULT_IPOPT)
         opts.update({"tol": spec.tolerance, "max_iter": spec.max_iterations})
         opts.update(ipopt or {})
@@ -283,6 +310,24 @@ class Identifier:
                                       "iteration_callback": self._progress})
         self.setup_time_s = time.perf_counter() - t0
         self._qp = None
+
+    def _check_size(self, spec) -> None:
+        """Refuse a fit whose memory estimate (:func:`memory_estimate`, with the rows of the
+        guess's and the replay's simulation) exceeds :data:`MEMORY_SHARE` of what is
+        available, from the log's times alone: before any array is sized by them."""
+        log = self.log
+        N = float(np.sum(np.ceil(np.diff(log.t) / self.max_step - 1e-9)))
+        nz = 9 if any(c in WHEEL_ANGLES for c in spec.measured) else 7
+        need = memory_estimate(N, make_scheme(spec.scheme, spec.degree).npts, nz, len(spec.parameters))
+        need += SIM_ROW_BYTES * log.duration / self._sim_dt()
+        have = memory_available()
+        if need > MEMORY_SHARE * have:
+            raise IdentifyError(
+                f"{log.source}: {log.rows} rows ({N:.4g} collocation intervals of at most {self.max_step:.3g} s): "
+                f"the fit would need about {need / 1e9:.3g} GB, more than the {MEMORY_SHARE * have / 1e9:.3g} GB "
+                f"available (and about {TIME_PER_INTERVAL_S * N * spec.starts / 60:.3g} min of solving for its "
+                f"{spec.starts} starts); fit a shorter part of the log, or one sampled less often")
+        self.estimates = {"memory_bytes": need, "time_s": TIME_PER_INTERVAL_S * N * spec.starts}
 
     def set_log(self, log: MeasuredLog) -> None:
         """Fit another log of the same structure (the same rows and measured columns) with
@@ -298,7 +343,7 @@ class Identifier:
         if any(c not in log.columns for c in self.spec.measured):
             raise IdentifyError(f"{log.source}: expected the measured columns {', '.join(self.spec.measured)}")
         self.log = replace(log, hold=self.spec.voltage_hold)
-        _, _, self.Ua, self.Ub = _grid(self.log, self.spec.max_step)
+        _, _, self.Ua, self.Ub = _grid(self.log, self.max_step)
         self._fill_measurements()
 
     def _fill_measurements(self) -> None:
@@ -418,40 +463,111 @@ class Identifier:
                                   np.diff(self.t_nodes), self.Y, self.W)
 
     # ---- solve -------------------------------------------------------------------------
-    def solve(self, w0: np.ndarray | None = None, replay: bool = True) -> IdentifyResult:
-        """Fit from the first guess (or ``w0``), then compute the standard errors, the
-        identifiability notes, the trajectory and reactions on the log's rows and (with
-        ``replay``) the replay of the fitted robot in the exact simulator."""
-        t0 = time.perf_counter()
-        if w0 is None:
-            w0 = self.initial_guess()
-        t_guess = time.perf_counter() - t0
-        lbx, ubx, lo, hi = self.bounds()
-        w0 = np.clip(w0, lbx, ubx)
-        par = self.nlp_parameters()
+    def spread_starts(self, w0: np.ndarray, count: int) -> list[np.ndarray]:
+        """``count`` starts beside ``w0``: its states (the initial state from the log's first
+        rows), each parameter drawn from its guess times a factor log-uniform in
+        [1 / :data:`START_SPREAD`, :data:`START_SPREAD`] (seeded by :data:`START_SEED`)."""
+        lay = self.tr.layout
+        rng = np.random.default_rng(START_SEED)
+        out = []
+        for _ in range(count):
+            free, Theta, Zi, Zend = lay.split(w0)
+            factor = np.exp(rng.uniform(-math.log(START_SPREAD), math.log(START_SPREAD), lay.ntheta))
+            out.append(lay.join(free, Theta * factor[:, None], Zi, Zend))
+        return out
+
+    def _run(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> dict[str, Any]:
+        """One IPOPT solve from ``w0``: {w, status, success, interrupted, iterations, cost}
+        (cost 1/2 sum rho(r)^2 of the weighted residuals, chi-square units)."""
         self._progress.k = 0
         self._progress.t0 = time.perf_counter()
         self._progress.lbg = self._progress.ubg = np.zeros(self.tr.ng)
-        t1, c1 = time.perf_counter(), time.process_time()
-        sol = self.solver(x0=w0, p=par, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-        solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
+        sol = self.solver(x0=np.clip(w0, lbx, ubx), p=par, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
         stats = self.solver.stats()
-        w = np.array(sol["x"]).ravel()
         status = str(stats.get("return_status", "unknown"))
         success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
         interrupted = status == "User_Requested_Stop"
         if interrupted:
             status, success = "interrupted", False
+        return {"w": np.array(sol["x"]).ravel(), "status": status, "success": success, "interrupted": interrupted,
+                "iterations": int(stats.get("iter_count", -1)), "cost": float(sol["f"]) * self.n_obs}
+
+    def _starts_report(self, runs: list[dict[str, Any]], best: int) -> tuple[dict[str, Any], list[str]]:
+        """The summary's ``starts`` and the warnings when the starts disagree."""
+        info = [{"status": r["status"], "iterations": r["iterations"], "cost": r["cost"],
+                 "parameters": dict(zip(self.keys, self._unpack(r["w"])[0].tolist()))} for r in runs]
+        done = [k for k, r in enumerate(runs) if r["success"]]
+        others = [k for k in done if runs[k]["cost"] - runs[best]["cost"] > DISAGREE_COST]
+        report = {"count": len(runs), "requested": self.spec.starts, "seed": START_SEED, "kept": best,
+                  "agree": not others, "runs": info}
+        warnings = []
+        if others:
+            worst = max(others, key=lambda k: runs[k]["cost"])
+            vals = ", ".join(f"{k.split('.')[-1]} {info[worst]['parameters'][k]:.4g} against "
+                             f"{info[best]['parameters'][k]:.4g}" for k in self.keys)
+            warnings.append(
+                f"the fit's starts disagree: {len(others)} of {len(done)} converged starts ended at a higher cost "
+                f"(up to {runs[worst]['cost'] - runs[best]['cost']:.4g} above the best, {runs[best]['cost']:.6g}: "
+                f"another local minimum; {vals}); the best is kept" +
+                ("" if best == 0 else ", and it is not the one from the first guess"))
+        return report, warnings
+
+    def _loss_report(self, w: np.ndarray, par: np.ndarray) -> dict[str, Any]:
+        """The loss and, for the robust one, the samples it down-weights (weight
+        1 / sqrt(1 + (r / k)^2) below :data:`DOWN_WEIGHT`): their log rows (from 1, as
+        the log errors count them), columns and weighted residuals [std]."""
+        kind, k = self.spec.loss, self.spec.loss_scale
+        out: dict[str, Any] = {"kind": kind}
+        if kind != "soft_l1":
+            return out
+        nm = len(self.spec.measured)
+        r = np.array(self.tr.residuals(w, par)).ravel().reshape(self.N + 1, nm)[self.row_node]  # (rows, nm)
+        weight = 1.0 / np.sqrt(1.0 + (r / k) ** 2)
+        rows, cols = np.nonzero(weight < DOWN_WEIGHT)
+        out.update(scale_std=k, down_weighted_count=int(rows.size), down_weighted=[
+            {"row": int(i) + 1, "t": float(self.log.t[i]), "column": self.spec.measured[a],
+             "residual_std": float(r[i, a]), "weight": float(weight[i, a])} for i, a in zip(rows[:200], cols[:200])])
+        return out
+
+    def solve(self, w0: np.ndarray | None = None, replay: bool = True) -> IdentifyResult:
+        """Fit from the first guess (or ``w0``) and from ``identify.starts - 1`` spread
+        starts (:meth:`spread_starts`), keep the lowest cost, then compute the standard
+        errors, the identifiability notes, the trajectory and reactions on the log's rows
+        and (with ``replay``) the replay of the fitted robot in the exact simulator."""
+        t0 = time.perf_counter()
+        if w0 is None:
+            w0 = self.initial_guess()
+        t_guess = time.perf_counter() - t0
+        lbx, ubx, lo, hi = self.bounds()
+        par = self.nlp_parameters()
+        t1, c1 = time.perf_counter(), time.process_time()
+        runs = []
+        for w_start in [w0, *self.spread_starts(w0, self.spec.starts - 1)]:
+            runs.append(self._run(w_start, par, lbx, ubx))
+            if runs[-1]["interrupted"]:
+                break
+        solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
+        done = [k for k, r in enumerate(runs) if r["success"]] or list(range(len(runs)))
+        best = min(done, key=lambda k: runs[k]["cost"])
+        if runs[-1]["interrupted"]:
+            best = len(runs) - 1
+        run = runs[best]
+        starts, warnings = self._starts_report(runs, best)
         t2 = time.perf_counter()
-        fit = self._evaluate(w, par, lo, hi)
+        fit = self._evaluate(run["w"], par, lo, hi)
         t_post = time.perf_counter() - t2
         result = IdentifyResult(
-            name=self.problem.name, source=self.problem.source, log=self.log.source, success=success,
-            status=status, interrupted=interrupted,
-            iterations=int(stats.get("iter_count", -1)), settings=self.spec, keys=self.keys,
+            name=self.problem.name, source=self.problem.source, log=self.log.source, success=run["success"],
+            status=run["status"], interrupted=run["interrupted"],
+            iterations=run["iterations"], settings=self.spec, keys=self.keys,
             ipopt_options=dict(self.ipopt_options), problem_raw=self.problem.raw,
             rows=self.log.rows, intervals=self.N, samples=dict(self.samples), **fit,
         )
+        result.fit.update(max_step_s=self.max_step, max_step_from=self.max_step_from,
+                          estimated_memory_bytes=self.estimates["memory_bytes"],
+                          estimated_solve_time_s=self.estimates["time_s"], starts=starts,
+                          loss=self._loss_report(run["w"], par))
+        result.warnings += warnings
         result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time,
                           "solve_cpu": solve_cpu, "covariance_and_reactions": t_post}
         if replay and len(result.trajectory["t"]) > 1:
@@ -499,6 +615,10 @@ class Identifier:
         corr = corr_all[nf:, nf:]
         notes = identifiability(Jt, self.keys, [self.state_names[k] for k in self.free0], corr, theta, lo, hi,
                                 sc.theta, sc.z[list(self.free0)])
+        known = [name for note in notes for name in note.get("undetermined", ())]
+        free_names = [self.state_names[k] for k in self.free0]
+        units = np.concatenate([sc.z[list(self.free0)], np.maximum(np.abs(theta), 1e-12 * sc.theta)])
+        notes += poorly_determined(cov_phys, free_names + list(self.keys), units, self.keys, known)
         for note in notes:
             for name in note.get("undetermined", ()):
                 if name in self.keys:

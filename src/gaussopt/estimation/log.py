@@ -12,7 +12,9 @@ A log is a CSV file with a header line of column names, then one row per sample:
 Cells: a number, or an empty cell or ``nan`` (any case) for a missing sample. A missing
 ``t``, ``U1`` or ``U2`` is an error (the model cannot be driven through that row); a
 missing sample of a measured column is left out of the fit (a dropout), and the summary
-counts the samples each column contributed. Infinite values are errors. A measured
+counts the samples each column contributed. Infinite values are errors, and so are
+magnitudes, times and steps beyond :data:`MAX_MAGNITUDE`, :data:`MAX_TIME` and
+:data:`MAX_LOG_STEP_S` (:func:`check_sizes`). A measured
 ``psi`` is unwrapped (a jump of more than pi between two finite samples is taken as a
 wrap of the angle by 2 pi).
 
@@ -37,6 +39,15 @@ LOG_REQUIRED = ("t", "U1", "U2")
 MAX_LOG_BYTES = 200_000_000
 """Larger log files are refused before they are read (about 2.5 million rows of eight
 columns: far beyond what one fit can hold, see :data:`gaussopt.estimation.identifier`)."""
+MAX_MAGNITUDE = 1e6
+"""Larger magnitudes of a voltage or a measured value are refused: no robot log holds
+them (1,000 km, 1e6 V, 1e6 A, ...), and they overflow the fit's squares and products."""
+MAX_TIME = 1e9
+"""[s] larger times are refused (about 30 years)."""
+MAX_LOG_STEP_S = 10.0
+"""[s] a longer step between two rows is refused: a fit collocates every step at the motor's
+electrical time scale (milliseconds), so a gap of hours would need astronomical arrays; cut
+the log at the gap instead."""
 _MISSING = ("", "nan", "+nan", "-nan")
 
 
@@ -114,8 +125,9 @@ def read_log(path: str | os.PathLike[str], measured: tuple[str, ...], hold: str 
         One line naming the file (and the column and row): an unreadable or empty file, a
         missing ``t``, ``U1``, ``U2`` or measured column, a duplicate column name, a row
         with the wrong number of cells, a cell that is not a number, an infinite value, a
-        missing ``t``/``U1``/``U2``, times that do not increase, fewer than two rows, or a
-        measured column without any sample.
+        missing ``t``/``U1``/``U2``, times that do not increase, fewer than two rows, a
+        time beyond :data:`MAX_TIME`, a step beyond :data:`MAX_LOG_STEP_S`, a value beyond
+        :data:`MAX_MAGNITUDE`, or a measured column without any sample.
     """
     p = Path(path)
     src = str(path)
@@ -175,6 +187,7 @@ def read_log(path: str | os.PathLike[str], measured: tuple[str, ...], hold: str 
         k = int(bad[0]) + 1
         raise LogError(f"{src}: row {k + 1}, column 't': expected a time greater than row {k}'s "
                        f"t = {t[k - 1]!r}, got {t[k]!r}")
+    check_sizes(src, cols, t)
     measured_cols: dict[str, np.ndarray] = {}
     for n in LOG_MEASURABLE:
         if n not in cols:
@@ -189,3 +202,28 @@ def read_log(path: str | os.PathLike[str], measured: tuple[str, ...], hold: str 
         measured_cols[n] = v
     U = np.column_stack([cols["U1"], cols["U2"]])
     return MeasuredLog(source=src, t=t, U=U, columns=measured_cols, hold=hold)
+
+
+def check_sizes(src: str, cols: dict[str, np.ndarray], t: np.ndarray) -> None:
+    """Raise :class:`LogError` for, with one line, times beyond :data:`MAX_TIME`, steps beyond
+    :data:`MAX_LOG_STEP_S` and values beyond :data:`MAX_MAGNITUDE` in the columns ``cols``
+    (one line naming the row and column): checked before any array is sized by them."""
+    big = np.flatnonzero(np.abs(t) > MAX_TIME)
+    if big.size:
+        raise LogError(f"{src}: row {big[0] + 1}, column 't': expected a time within +-{MAX_TIME:g} s, "
+                       f"got {float(t[big[0]])!r}")
+    dt = np.diff(t)
+    gap = np.flatnonzero(dt > MAX_LOG_STEP_S)
+    if gap.size:
+        k = int(gap[0]) + 1
+        raise LogError(f"{src}: row {k + 1}, column 't': expected steps of at most {MAX_LOG_STEP_S:g} s between "
+                       f"rows, got {float(dt[k - 1]):.6g} s after row {k} (times in another unit, or a gap: cut "
+                       "the log there)")
+    for n, v in cols.items():
+        if n == "t":
+            continue
+        with np.errstate(invalid="ignore"):
+            bad = np.flatnonzero(np.abs(v) > MAX_MAGNITUDE)
+        if bad.size:
+            raise LogError(f"{src}: row {bad[0] + 1}, column {n!r}: expected a magnitude of at most "
+                           f"{MAX_MAGNITUDE:g} (in SI units), got {float(v[bad[0]])!r}")

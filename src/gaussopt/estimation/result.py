@@ -30,6 +30,11 @@ measured column c, ``c_measured`` (NaN where the log has no sample)."""
 FOLDER_KIND = "identify"
 """``summary.json``'s ``kind``: what ``gaussopt report`` reads the folder as."""
 IDENTIFIED_NAME = "identified.yaml"
+STD_METHOD = (
+    "linearised: s^2 (J' J)^-1 with J the residuals' Jacobian at the optimum and s^2 the residual "
+    "variance (Gauss-Newton). On short, noisy logs the spread of the estimates can be 20-40 % larger "
+    "than these stds (the model is nonlinear in the parameters): read them as a lower bound there")
+"""What the reported standard deviations are (``summary.json``'s ``std_method``)."""
 
 
 @dataclass
@@ -76,6 +81,11 @@ class IdentifyResult:
     interrupted: bool = False
     replay: dict[str, Any] | None = None
     timings: dict[str, float] = field(default_factory=dict)
+    fit: dict[str, Any] = field(default_factory=dict)
+    """How the fit was made, for ``summary.json``: the collocation resolution
+    (``max_step_s``, ``max_step_from``), the starts, the loss and its down-weighted rows."""
+    warnings: list[str] = field(default_factory=list)
+    """What makes the answer untrustworthy (e.g. the starts disagree); empty if nothing."""
 
     # ---- content -------------------------------------------------------------------------
     @property
@@ -116,6 +126,9 @@ class IdentifyResult:
             "initial_state": self.initial_state,
             "initial_state_mode": st.initial_state,
             "identifiability": self.identifiability,
+            "std_method": STD_METHOD,
+            "warnings": list(self.warnings),
+            **self.fit,
             "rows": self.rows,
             "intervals": self.intervals,
             "duration": float(self.trajectory["t"][-1] - self.trajectory["t"][0]),

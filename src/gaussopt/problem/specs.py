@@ -523,6 +523,13 @@ class IdentifySpec:
     """eps [rad/s] of the smooth friction sign tanh(phi'/eps), as for ``optimize``."""
     max_iterations: int = 200
     tolerance: float = 1e-8
+    starts: int = 3
+    """IPOPT solves: from the first guess, and ``starts - 1`` spread ones (seeded); the
+    lowest cost is kept and disagreeing starts are reported."""
+    loss: str = "squared"
+    """``squared`` (least squares) or ``soft_l1`` (robust: linear beyond ``loss_scale``)."""
+    loss_scale: float = 3.0
+    """k of the soft L1 loss [standard deviations of the weighted residual]."""
     """IPOPT tol."""
 
 

@@ -84,6 +84,7 @@ def _identify(v: dict[str, Any], ctx: Ctx) -> IdentifySpec:
         initial_state=v["initial_state"], voltage_hold=v["voltage_hold"], log=v["log"], scheme=v["scheme"],
         degree=v["degree"] if v["scheme"] != "hermite_simpson" else 3, max_step=v["max_step"],
         friction_smoothing=v["friction_smoothing"], max_iterations=v["max_iterations"], tolerance=v["tolerance"],
+        starts=v["starts"], loss=v["loss"], loss_scale=v["loss_scale"],
     )
 
 
@@ -108,6 +109,10 @@ IDENTIFY = Record({
     "friction_smoothing": Number("positive", "eps [rad/s]", 1e-2, doc="width of the friction sign tanh(phi'/eps)"),
     "max_iterations": Integer(1, 100_000, 200, doc="IPOPT max_iter"),
     "tolerance": Number("positive", "IPOPT tol [-]", 1e-8, doc="IPOPT tol"),
+    "starts": Integer(1, 50, 3, doc="solves: from the first guess and starts - 1 spread ones; the best is kept"),
+    "loss": Choice(("squared", "soft_l1"), default="squared",
+                   doc="squared (least squares) or soft_l1 (robust: linear beyond loss_scale stds)"),
+    "loss_scale": Number("positive", "k [std]", 3.0, doc="where the soft_l1 loss turns linear"),
 }, build=_identify, default=ABSENT, doc="identification of robot parameters from a measured log")
 
 
