@@ -15,7 +15,7 @@ import sys
 
 import gaussopt
 
-from . import completion, folders, identify, optimize, schema, simulate, track, validate
+from . import completion, folders, identify, optimize, schema, simulate, spectra, track, validate
 from .common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
@@ -82,6 +82,7 @@ def parser() -> argparse.ArgumentParser:
     folders.add_parsers(sub)
     track.add_parser(sub)
     identify.add_parser(sub)
+    spectra.add_parser(sub)
     schema.add_parser(sub)
     completion.add_parser(sub, ap)
     return ap
@@ -134,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run() -> None:  # pragma: no cover - the console-script entry point
-    """The console script ``gaussopt``: :func:`main` of ``sys.argv``, then exit with its code."""
+    """The ``gaussopt`` console script: :func:`main` on ``sys.argv``, then exit with its code."""
     code = main(sys.argv[1:])
     # the command is over and its outputs say how it ended: a Ctrl-C or SIGTERM that lands
     # now, while the interpreter shuts down, must not kill it with another exit status
