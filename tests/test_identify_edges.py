@@ -95,3 +95,30 @@ def test_a_missing_warm_start_is_named(tmp_path, capsys):
     assert main(["optimize", "waypoints", "--out", str(tmp_path / "o"), "--warm-start", str(missing)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and str(missing) in err[0] and "voltages.csv" not in err[0].split(":")[1]
+
+
+def test_disagreeing_starts_are_a_warning_and_exit_4(tmp_path, capsys, monkeypatch):
+    """The command's side of disagreeing starts (their detection is tested in
+    test_identify_robust.py): the warning on stderr and in summary.json, exit code 4, and
+    the best fit written."""
+    import json
+
+    from gaussopt.cli import main
+    from gaussopt.estimation.identifier import Identifier
+
+    real = Identifier._starts_report
+
+    def disagreeing(self, runs, best):
+        report, _ = real(self, runs, best)
+        return {**report, "agree": False}, ["the fit's starts disagree: made up by the test"]
+
+    monkeypatch.setattr(Identifier, "_starts_report", disagreeing)
+    path, _ = _short_demo(tmp_path)
+    out = tmp_path / "out"
+    assert main(["identify", str(path), "--out", str(out), "--no-plots", "--quiet"]) == 4
+    err = capsys.readouterr().err
+    assert "warning: the fit's starts disagree: made up by the test" in err
+    info = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert info["warnings"] == ["the fit's starts disagree: made up by the test"]
+    assert info["starts"]["agree"] is False and info["success"] is True
+    assert (out / "identified.yaml").is_file()
