@@ -531,7 +531,8 @@ class Identifier:
 
     def solve(self, w0: np.ndarray | None = None, replay: bool = True) -> IdentifyResult:
         """Fit from the first guess (or ``w0``) and from ``identify.starts - 1`` spread
-        starts (:meth:`spread_starts`), keep the lowest cost, then compute the standard
+        starts (:meth:`spread_starts`), keep the lowest cost (the first start's when it is
+        within :data:`DISAGREE_COST` of it), then compute the standard
         errors, the identifiability notes, the trajectory and reactions on the log's rows
         and (with ``replay``) the replay of the fitted robot in the exact simulator."""
         t0 = time.perf_counter()
@@ -542,13 +543,18 @@ class Identifier:
         par = self.nlp_parameters()
         t1, c1 = time.perf_counter(), time.process_time()
         runs = []
-        for w_start in [w0, *self.spread_starts(w0, self.spec.starts - 1)]:
+        starts = [w0, *self.spread_starts(w0, self.spec.starts - 1)]
+        for k, w_start in enumerate(starts):
+            if len(starts) > 1:
+                self._progress.write(f"start {k + 1} of {len(starts)}")
             runs.append(self._run(w_start, par, lbx, ubx))
             if runs[-1]["interrupted"]:
                 break
         solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
         done = [k for k, r in enumerate(runs) if r["success"]] or list(range(len(runs)))
         best = min(done, key=lambda k: runs[k]["cost"])
+        if runs[0]["success"] and runs[0]["cost"] - runs[best]["cost"] <= DISAGREE_COST:
+            best = 0  # the same minimum: the first guess's answer, as a single start gives it
         if runs[-1]["interrupted"]:
             best = len(runs) - 1
         run = runs[best]
