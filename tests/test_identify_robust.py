@@ -151,3 +151,18 @@ def test_the_robust_loss_down_weights_the_outliers():
     err_plain = abs(plain.parameters[k]["value"] - TRUE[k])
     assert err_robust < err_plain
     assert err_robust <= Z_MAX * plain.parameters[k]["std"] * 3  # the outliers' std is inflated too
+
+
+def test_the_residual_bootstrap_gives_stds_of_the_linearised_size():
+    """On a well-posed log with Gaussian noise the bootstrap's stds and the linearised ones
+    estimate the same spread: with 30 resamples each bootstrap std is within a factor 2
+    of the linearised one (the chi distribution with 29 degrees of freedom lies within
+    0.6-1.4 of its mean at 99.9 %)."""
+    log = eq14_log(TRUTH, *TURNS, 3.0, 50.0, NOISE, seed=4)
+    r = Identifier(_problem(bootstrap=30), log).solve(replay=False)
+    boot = r.summary()["bootstrap"]
+    assert boot["resamples"] == 30 and boot["converged"] >= 28 and boot["seed"] == 0
+    for key in KEYS:
+        p = r.parameters[key]
+        assert 0.5 <= p["std_bootstrap"] / p["std"] <= 2.0, (key, p)
+        assert boot["std"][key] == p["std_bootstrap"]

@@ -56,6 +56,8 @@ from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
 from ..simulation.simulator import Simulator
+from .bootstrap import residual_bootstrap
+from .sizes import MEMORY_SHARE, SIM_ROW_BYTES, TIME_PER_INTERVAL_S, memory_available, memory_estimate
 from .covariance import covariance, identifiability, poorly_determined
 from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
 from .log import MeasuredLog, check_sizes, read_log
@@ -82,21 +84,6 @@ times it; on a 30 s log the process's peak virtual memory falls from 1.39 to 0.7
 with the same resident memory, iterations and time (IPOPT enlarges the workspace if a
 factorisation needs more)."""
 
-BYTES_PER_UNIT = 4600
-"""Peak memory of the fit [bytes] per collocation interval, per point of the interval
-and per state or parameter, with :data:`MEMORY_BASE` the size of :func:`memory_estimate`.
-Measured by ``scripts/bench_identify.py`` for the Legendre degree 3 fit of seven states
-and four parameters: about 150 kB of resident and 200 kB of virtual memory per interval
-(the address space is what ``ulimit -v`` limits), linear in the log's length."""
-MEMORY_BASE = 200e6
-"""[bytes] the process before the fit (the model, numpy, casadi)."""
-SIM_ROW_BYTES = 450.0
-"""[bytes] per row of the simulations of the first guess and the replay (every REPLAY_DT)."""
-TIME_PER_INTERVAL_S = 0.01
-"""[s] of IPOPT per collocation interval and start, measured on the demo (1,200 intervals,
-about 12 s on a shared core): the time estimate of a refused fit."""
-MEMORY_SHARE = 0.8
-"""A fit is refused when its estimate exceeds this share of the memory available."""
 RESOLUTION_PER_TAU = 3.0
 """Without ``identify.max_step``, the collocation intervals are at most this many
 electrical time constants L/R of the guessed robot (its fastest): a log interval longer
@@ -122,40 +109,6 @@ log's rows are closer)."""
 class IdentifyError(ValueError):
     """The fit cannot be set up from this problem and log (bad input: one line naming the
     file and what is wrong)."""
-
-
-# ---- sizes ---------------------------------------------------------------------------
-
-
-def memory_estimate(intervals: int, npts: int, nz: int, ntheta: int) -> float:
-    """Peak memory [bytes] of a fit with ``intervals`` collocation intervals of ``npts``
-    points, ``nz`` states and ``ntheta`` parameters (see :data:`BYTES_PER_UNIT`)."""
-    return MEMORY_BASE + BYTES_PER_UNIT * intervals * npts * (nz + ntheta)
-
-
-def memory_available() -> float:
-    """Bytes this process may still use: the smaller of the system's available memory and
-    the address-space limit (``ulimit -v``), inf if neither is known."""
-    avail = math.inf
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = float(line.split()[1]) * 1024.0
-                    break
-    except OSError:
-        pass
-    try:
-        import resource
-
-        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-        if soft not in (resource.RLIM_INFINITY, -1):
-            with open("/proc/self/statm", encoding="ascii") as fh:
-                used = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-            avail = min(avail, float(soft) - used)
-    except (ImportError, OSError, ValueError):
-        pass
-    return avail
 
 
 # ---- the grid ------------------------------------------------------------------------
@@ -457,10 +410,15 @@ class Identifier:
         ubx = lay.join(lay.split(ubx)[0], np.tile((hi / sc.theta)[:, None], (1, self.N)), *lay.split(ubx)[2:])
         return lbx, ubx, lo, hi
 
-    def nlp_parameters(self) -> np.ndarray:
+    def progress_line(self, line: str) -> None:
+        """Pass ``line`` to the progress callable (if any)."""
+        self._progress.write(line)
+
+    def nlp_parameters(self, Y: np.ndarray | None = None) -> np.ndarray:
+        """The NLP's parameter vector for this log (or its measurements replaced by ``Y``)."""
         z0 = np.array([getattr(self.problem.initial, n) for n in self.state_names], dtype=float)
         return self.tr.parameters(self.spec.friction_smoothing, 1.0 / self.n_obs, z0, self.Ua, self.Ub,
-                                  np.diff(self.t_nodes), self.Y, self.W)
+                                  np.diff(self.t_nodes), self.Y if Y is None else Y, self.W)
 
     # ---- solve -------------------------------------------------------------------------
     def spread_starts(self, w0: np.ndarray, count: int) -> list[np.ndarray]:
@@ -476,7 +434,7 @@ class Identifier:
             out.append(lay.join(free, Theta * factor[:, None], Zi, Zend))
         return out
 
-    def _run(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> dict[str, Any]:
+    def solve_from(self, w0: np.ndarray, par: np.ndarray, lbx: np.ndarray, ubx: np.ndarray) -> dict[str, Any]:
         """One IPOPT solve from ``w0``: {w, status, success, interrupted, iterations, cost}
         (cost 1/2 sum rho(r)^2 of the weighted residuals, chi-square units)."""
         self._progress.k = 0
@@ -495,7 +453,7 @@ class Identifier:
     def _starts_report(self, runs: list[dict[str, Any]], best: int) -> tuple[dict[str, Any], list[str]]:
         """The summary's ``starts`` and the warnings when the starts disagree."""
         info = [{"status": r["status"], "iterations": r["iterations"], "cost": r["cost"],
-                 "parameters": dict(zip(self.keys, self._unpack(r["w"])[0].tolist()))} for r in runs]
+                 "parameters": dict(zip(self.keys, self.unpack(r["w"])[0].tolist()))} for r in runs]
         done = [k for k, r in enumerate(runs) if r["success"]]
         others = [k for k in done if runs[k]["cost"] - runs[best]["cost"] > DISAGREE_COST]
         report = {"count": len(runs), "requested": self.spec.starts, "seed": START_SEED, "kept": best,
@@ -546,8 +504,8 @@ class Identifier:
         starts = [w0, *self.spread_starts(w0, self.spec.starts - 1)]
         for k, w_start in enumerate(starts):
             if len(starts) > 1:
-                self._progress.write(f"start {k + 1} of {len(starts)}")
-            runs.append(self._run(w_start, par, lbx, ubx))
+                self.progress_line(f"start {k + 1} of {len(starts)}")
+            runs.append(self.solve_from(w_start, par, lbx, ubx))
             if runs[-1]["interrupted"]:
                 break
         solve_time, solve_cpu = time.perf_counter() - t1, time.process_time() - c1
@@ -574,15 +532,21 @@ class Identifier:
                           estimated_solve_time_s=self.estimates["time_s"], starts=starts,
                           loss=self._loss_report(run["w"], par))
         result.warnings += warnings
-        result.timings = {"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time,
-                          "solve_cpu": solve_cpu, "covariance_and_reactions": t_post}
+        if self.spec.bootstrap and not run["interrupted"]:
+            t4 = time.perf_counter()
+            result.fit["bootstrap"] = residual_bootstrap(self, run["w"], par, (lbx, ubx), self.spec.bootstrap)
+            for key, sd in result.fit["bootstrap"]["std"].items():
+                result.parameters[key]["std_bootstrap"] = sd
+            result.timings["bootstrap"] = time.perf_counter() - t4
+        result.timings.update({"setup": self.setup_time_s, "guess": t_guess, "solve": solve_time,
+                               "solve_cpu": solve_cpu, "covariance_and_reactions": t_post})
         if replay and len(result.trajectory["t"]) > 1:
             t3 = time.perf_counter()
             result.replay = self.replay(result)
             result.timings["replay"] = time.perf_counter() - t3
         return result
 
-    def _unpack(self, w: np.ndarray):
+    def unpack(self, w: np.ndarray):
         """Physical (theta (ntheta,), z0 (nz,), point states (nz, N, npts), node states
         (nz, N + 1)) of a scaled decision vector."""
         lay, sc, S, N = self.tr.layout, self.scaling, self.scheme, self.N
@@ -602,7 +566,7 @@ class Identifier:
     def _evaluate(self, w, par, lo, hi) -> dict[str, Any]:
         """Everything the result holds, from the solution w."""
         spec, lay, sc = self.spec, self.tr.layout, self.scaling
-        theta, z0, Zp, Zs = self._unpack(w)
+        theta, z0, Zp, Zs = self.unpack(w)
         values = dict(zip(self.keys, theta.tolist()))
         robot = robot_with(self.problem.robot, values)
         # residuals, covariance, identifiability

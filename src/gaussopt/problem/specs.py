@@ -532,6 +532,8 @@ class IdentifySpec:
     """``squared`` (least squares) or ``soft_l1`` (robust: linear beyond ``loss_scale``)."""
     loss_scale: float = 3.0
     """k of the soft L1 loss [standard deviations of the weighted residual]."""
+    bootstrap: int = 0
+    """Resamples of the residual bootstrap of the stds (0: none)."""
     """IPOPT tol."""
 
 

@@ -84,7 +84,7 @@ def _identify(v: dict[str, Any], ctx: Ctx) -> IdentifySpec:
         initial_state=v["initial_state"], voltage_hold=v["voltage_hold"], log=v["log"], scheme=v["scheme"],
         degree=v["degree"] if v["scheme"] != "hermite_simpson" else 3, max_step=v["max_step"],
         friction_smoothing=v["friction_smoothing"], max_iterations=v["max_iterations"], tolerance=v["tolerance"],
-        starts=v["starts"], loss=v["loss"], loss_scale=v["loss_scale"],
+        starts=v["starts"], loss=v["loss"], loss_scale=v["loss_scale"], bootstrap=v["bootstrap"],
     )
 
 
@@ -113,6 +113,7 @@ IDENTIFY = Record({
     "loss": Choice(("squared", "soft_l1"), default="squared",
                    doc="squared (least squares) or soft_l1 (robust: linear beyond loss_scale stds)"),
     "loss_scale": Number("positive", "k [std]", 3.0, doc="where the soft_l1 loss turns linear"),
+    "bootstrap": Integer(0, 10_000, 0, doc="resamples of a residual bootstrap of the stds (0: none)"),
 }, build=_identify, default=ABSENT, doc="identification of robot parameters from a measured log")
 
 
