@@ -20,7 +20,7 @@ from gaussopt.cli import main
 from gaussopt.output.tables import read_csv
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.problem.specs import nominal_problem
-from gaussopt.simulation.ensemble import realisation_seed
+from gaussopt.simulation.jobs import realisation_seed
 
 from helpers import assert_same_quantity, process_group, stderr_lines, subprocess_env
 from test_track import CIRCLE

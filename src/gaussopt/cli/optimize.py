@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -90,7 +91,7 @@ def _optimize(args, figures) -> int:
     if args.warm_start and not Path(args.warm_start).exists():
         raise BadInput(f"--warm-start {args.warm_start}: expected a previous optimize output folder (or its "
                        "voltages.csv), got no such file or folder")
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
     progress = None

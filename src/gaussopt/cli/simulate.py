@@ -9,12 +9,14 @@ import shutil
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
     EXIT_OK,
     BadInput,
     StopOnSignal,
+    flag_message,
     progress_printer,
 )
 from .folders import write_report_of
@@ -86,7 +88,7 @@ def _one_run(args, figures) -> int:
         import_writers(output_settings(problem, args.format, args.every)[0])
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:  # before any work: a bad --out costs nothing
         prepare_output_dir(out)
     except OutputError as exc:
@@ -131,7 +133,7 @@ def _one_run(args, figures) -> int:
               f"(summary.json: \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
     if status != "completed":
-        if not result.success:
+        if not result.success and info["message"] == result.message:
             print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         else:
             print(f"gaussopt: {info['message']}", file=sys.stderr)
@@ -202,15 +204,10 @@ def _ensemble(args) -> int:
 
     from ..output.atomic import OutputError, prepare_output_dir
     from ..problem import resolve_problem
-    from ..simulation.ensemble import (
-        EnsembleError,
-        PeakWindow,
-        available_cpus,
-        band_times,
-        check_arguments,
-        check_memory,
-        load_ensemble_problem,
-    )
+    from ..runtime.memory import available_cpus
+    from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
+    from ..simulation.realisation import PeakWindow
+    from ..simulation.reduction import band_times
 
     if args.report:
         raise BadInput("--report: a report is of one run; it does not go with --runs")
@@ -219,13 +216,13 @@ def _ensemble(args) -> int:
     timeout = 60.0 if args.worker_timeout is None else args.worker_timeout
     try:
         check_arguments(args.runs, args.seed, args.workers, timeout)
-        window = PeakWindow.parse(args.peak_window) if args.peak_window is not None else PeakWindow()
+        window = PeakWindow() if args.peak_window is None else _peak_window(args.peak_window)
         path = resolve_problem(args.problem)
         problem = load_ensemble_problem(path)
         check_memory(args.runs, len(band_times(problem.simulation.duration, problem.simulation.dt)))
-    except (ValueError, EnsembleError) as exc:
-        raise BadInput(str(exc)) from None
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    except EnsembleError as exc:
+        raise BadInput(flag_message(exc)) from None
+    out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
     except OutputError as exc:
@@ -242,10 +239,22 @@ def _ensemble(args) -> int:
         return _ensemble_run(args, path, out, window, timeout, figures)
 
 
+def _peak_window(text: str):
+    """The ``--peak-window`` of the command line."""
+    from ..simulation.realisation import PeakWindow
+
+    try:
+        return PeakWindow.parse(text)
+    except ValueError as exc:
+        raise BadInput(f"--peak-window: {exc}") from None
+
+
 def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
     process that draws its figures, or None)."""
-    from ..simulation.ensemble import EnsembleError, TextProgress, run_ensemble, write_outputs
+    from ..runtime.progress import TextProgress
+    from ..simulation.ensemble import EnsembleError, run_ensemble
+    from ..simulation.ensemble_result import write_outputs
 
     bar = None if args.quiet else TextProgress()
     with StopOnSignal() as stop:
@@ -253,7 +262,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                                progress=bar, should_stop=stop, window=window, worker_timeout=timeout)
         except EnsembleError as exc:
-            raise BadInput(str(exc)) from None
+            raise BadInput(flag_message(exc)) from None
         finally:
             if bar is not None:
                 bar.end()

@@ -7,8 +7,10 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from .common import output_folder
 from .common import (
-    EXIT_DIVERGED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, progress_printer,
+    EXIT_DIVERGED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, flag_message,
+    progress_printer,
 )
 
 CONTROLLERS = ("mpc", "lqr", "open_loop")
@@ -66,7 +68,7 @@ def run(args) -> int:
         control = replace(control, kind=args.controller)
     if args.solver is not None:
         control = replace(control, solver=args.solver)
-    out = Path(args.out) if args.out else Path("runs") / problem.name
+    out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
     except OutputError as exc:
@@ -147,14 +149,18 @@ def run(args) -> int:
 
 def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     from ..control.ensemble import TrackEnsembleError, run_track_ensemble
-    from ..simulation.ensemble import TextProgress
+    from ..runtime.progress import TextProgress
 
+    bar = None if args.quiet else TextProgress()
     try:
         ens = run_track_ensemble(problem, tracker.plan, args.runs, seed=args.seed, workers=args.workers,
-                                 control=control, solver=tracker.solver, should_stop=stop,
-                                 progress=None if args.quiet else TextProgress(), nominal=tracker.nominal)
+                                 control=control, solver=tracker.solver, should_stop=stop, progress=bar,
+                                 nominal=tracker.nominal)
     except TrackEnsembleError as exc:
-        raise BadInput(str(exc)) from None
+        raise BadInput(flag_message(exc)) from None
+    finally:
+        if bar is not None:
+            bar.end()
     ens.write(out, plots=not args.no_plots)
     info = ens.summary()
     if not args.quiet:
@@ -165,6 +171,10 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
             f"rms median {1e3 * d['rms_m']['p50']:.3g} mm, p95 {1e3 * d['rms_m']['p95']:.3g} mm; open loop "
             f"median {1e3 * d['open_loop_rms_m']['p50']:.3g} mm; {info['diverged']} diverged -> {out}"
         )
+    if ens.status == "workers_failed":
+        print(f"gaussopt: the worker processes kept dying; stopped after {len(ens.runs)} of {ens.requested} runs, "
+              f"the finished runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
+        return EXIT_FAILURE
     if not ens.complete:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
               file=sys.stderr)

@@ -52,12 +52,13 @@ from ..optimal.progress import IpoptProgress
 from ..problem.files import load_problem
 from ..problem.robot import PARAM_NAMES, Robot, robot_value, robot_with
 from ..problem.specs import IDENTIFIABLE, InitialState, Problem
+from ..runtime.memory import memory_available
 from ..simulation.reactions import reaction_columns
 from ..simulation.result import SimulationResult
 from ..model.cache import get_model
 from ..simulation.simulator import Simulator
 from .bootstrap import residual_bootstrap
-from .sizes import MEMORY_SHARE, SIM_ROW_BYTES, TIME_PER_INTERVAL_S, memory_available, memory_estimate
+from .sizes import MEMORY_SHARE, SIM_ROW_BYTES, TIME_PER_INTERVAL_S, memory_estimate
 from .covariance import covariance, identifiability, poorly_determined
 from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
 from .log import MeasuredLog, check_sizes, read_log

@@ -1,11 +1,8 @@
-"""What a fit will need before it is built: its memory (measured per collocation interval)
-and the memory this process may still use (:class:`gaussopt.estimation.identifier.
-Identifier` refuses a fit whose estimate does not fit)."""
+"""What a fit will need before it is built: its memory, measured per collocation interval
+(:class:`gaussopt.estimation.identifier.Identifier` refuses a fit whose estimate exceeds
+:data:`MEMORY_SHARE` of :func:`gaussopt.runtime.memory.memory_available`)."""
 
 from __future__ import annotations
-
-import math
-import os
 
 BYTES_PER_UNIT = 4600
 """Peak memory of the fit [bytes] per collocation interval, per point of the interval
@@ -27,28 +24,3 @@ def memory_estimate(intervals: int, npts: int, nz: int, ntheta: int) -> float:
     """Peak memory [bytes] of a fit with ``intervals`` collocation intervals of ``npts``
     points, ``nz`` states and ``ntheta`` parameters (see :data:`BYTES_PER_UNIT`)."""
     return MEMORY_BASE + BYTES_PER_UNIT * intervals * npts * (nz + ntheta)
-
-
-def memory_available() -> float:
-    """Bytes this process may still use: the smaller of the system's available memory and
-    the address-space limit (``ulimit -v``), inf if neither is known."""
-    avail = math.inf
-    try:
-        with open("/proc/meminfo", encoding="ascii") as fh:
-            for line in fh:
-                if line.startswith("MemAvailable:"):
-                    avail = float(line.split()[1]) * 1024.0
-                    break
-    except OSError:
-        pass
-    try:
-        import resource
-
-        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
-        if soft not in (resource.RLIM_INFINITY, -1):
-            with open("/proc/self/statm", encoding="ascii") as fh:
-                used = float(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
-            avail = min(avail, float(soft) - used)
-    except (ImportError, OSError, ValueError):
-        pass
-    return avail
