@@ -122,3 +122,37 @@ def test_disagreeing_starts_are_a_warning_and_exit_4(tmp_path, capsys, monkeypat
     assert info["warnings"] == ["the fit's starts disagree: made up by the test"]
     assert info["starts"]["agree"] is False and info["success"] is True
     assert (out / "identified.yaml").is_file()
+
+
+def test_sigint_to_the_group_stops_the_fit_promptly_and_leaves_no_child(tmp_path):
+    """The solve runs in a child process: Ctrl-C (SIGINT to the process group) during the
+    iterations ends the command with exit 130, the last iterate written, and no process
+    left of the group."""
+    import json
+    import signal
+
+    from helpers import process_group
+
+    path, _ = _short_demo(tmp_path, rows=801)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "identify", str(path), "--out", str(out),
+                             "--verbose", "--no-plots"], env=subprocess_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        for line in proc.stderr:
+            if "iter" in line:  # IPOPT iterates in the child
+                t_sig = time.monotonic()
+                os.killpg(proc.pid, signal.SIGINT)
+                break
+        _, err = proc.communicate(timeout=TIMEOUT_S)
+        took = time.monotonic() - t_sig
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert took < 30.0  # the stop within a second, then the covariance and the files of the iterate
+    s = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    assert s["complete"] is False and s["status"] == "interrupted"
+    assert process_group(proc.pid) == []

@@ -83,3 +83,50 @@ def test_a_fit_too_large_for_the_memory_is_refused_before_it_is_built():
         Identifier(problem, MeasuredLog("long.csv", t, np.full((n, 2), 5.0), cols))
     assert time.perf_counter() - t0 < REFUSE_S
     assert "min of solving" in str(err.value) and "\n" not in str(err.value)
+
+
+# ---- the solve in a child process: stopped within a second, its memory bounded ---------------
+
+
+def test_a_solve_in_a_child_is_stopped_within_a_second_even_when_it_does_not_iterate():
+    from gaussopt.estimation.isolate import GRACE_S, SharedIterate, solve_in_child
+
+    shared = SharedIterate(3)
+    t_ask = time.monotonic() + 0.3
+
+    def stuck():  # a factorisation that never returns to IPOPT's callback
+        shared.put(np.array([1.0, 2.0, 3.0]))
+        time.sleep(60)
+        return {}
+
+    out = solve_in_child(stuck, shared, lambda: time.monotonic() >= t_ask)
+    took = time.monotonic() - t_ask
+    assert out["killed"] is True and took < 1.0 and took >= GRACE_S
+    assert out["x"].tolist() == [1.0, 2.0, 3.0] and shared.count == 1
+
+
+def test_a_solve_in_a_child_answers_and_is_bounded_in_memory():
+    from gaussopt.estimation.isolate import SharedIterate, solve_in_child
+
+    shared = SharedIterate(1)
+    assert solve_in_child(lambda: {"x": 2.0}, shared, None) == {"x": 2.0}
+
+    def grow():
+        return {"n": len(bytearray(8 * 10**9))}  # 8 GB
+
+    out = solve_in_child(grow, shared, None, memory_limit=1e9)
+    assert "MemoryError" in out["error"]
+
+
+@pytest.mark.slow
+def test_a_fit_in_a_child_is_the_fit_in_process(tmp_path):
+    """The same computation in another process: the same numbers, bit for bit."""
+    problem = load_problem(DEMO)
+    header, rows = _demo_rows()
+    path = _write(tmp_path, header, rows[:151])
+    a = Identifier(problem, path, overrides={"starts": 1}).solve(replay=False)
+    b = Identifier(problem, path, overrides={"starts": 1}, isolate=True).solve(replay=False)
+    assert a.status == b.status and a.iterations == b.iterations
+    for key in a.parameters:
+        assert a.parameters[key]["value"] == b.parameters[key]["value"]
+        assert a.parameters[key]["std"] == b.parameters[key]["std"]

@@ -25,6 +25,8 @@ class _FitProgress:
 
     def close(self, outcome: str | None = None) -> None:
         """End the line (saying ``outcome``, e.g. ``interrupted``, if given)."""
+        if self.line.tty:  # the solve's child process drew the line: this process's copy has not seen it
+            self.line.width = max(self.line.width, 1)
         self.line.close(outcome)
 
 
@@ -80,7 +82,7 @@ def run(args) -> int:
             measured = read_log(log, spec.measured, spec.voltage_hold)
             if isinstance(progress, _FitProgress) and not progress.line.tty:  # on a pipe: say it at once
                 print(f"  identifying: {measured.rows} rows of {log} (setting up the fit)", file=sys.stderr, flush=True)
-            result = Identifier(problem, measured, progress=progress, should_stop=stop).solve()
+            result = Identifier(problem, measured, progress=progress, should_stop=stop, isolate=True).solve()
         except (LogError, IdentifyError) as exc:
             raise BadInput(str(exc)) from None
         finally:

@@ -60,9 +60,10 @@ from ..simulation.simulator import Simulator
 from .bootstrap import residual_bootstrap
 from .sizes import MEMORY_SHARE, SIM_ROW_BYTES, TIME_PER_INTERVAL_S, memory_estimate
 from .covariance import covariance, identifiability, poorly_determined
+from .isolate import SharedIterate, solve_in_child
 from .fit import FIT_OUTPUTS, WHEEL_ANGLES, FitScaling, FitTranscription, build_parametric_dynamics
 from .log import MeasuredLog, check_sizes, read_log
-from .result import IdentifyResult
+from .result import PARAMETER_UNITS, IdentifyResult
 
 DEFAULT_IPOPT: dict[str, Any] = {
     "linear_solver": "mumps",
@@ -99,6 +100,10 @@ START_SPREAD = 3.0
 DISAGREE_COST = 1.0
 """Two starts that converge disagree when their costs 1/2 |r|^2 (chi-square units) differ
 by more than this: they ended in different minima."""
+ISOLATED_MEMORY_FACTOR = 4.0
+ISOLATED_MEMORY_MIN = 2e9
+"""A solve in a child process (``isolate``) may grow its address space by the larger of
+ISOLATED_MEMORY_FACTOR times the fit's memory estimate and ISOLATED_MEMORY_MIN [bytes]."""
 DOWN_WEIGHT = 0.5
 """With a robust loss, a sample whose weight rho'(r) / r falls below this is reported as
 down-weighted."""
@@ -159,8 +164,12 @@ class _Progress(IpoptProgress):
         IpoptProgress.__init__(self, nx, ng, np_, write or (lambda line: None))
         self.quiet = write is None
         self.should_stop = should_stop
+        self.sink = None
+        """A :class:`gaussopt.estimation.isolate.SharedIterate` that gets every iterate."""
 
     def eval(self, arg):
+        if self.sink is not None:
+            self.sink.put(np.array(arg[0]).ravel())  # x: the first of nlpsol's outputs
         if self.quiet:
             self.k += 1
         else:
@@ -192,6 +201,10 @@ class Identifier:
     should_stop : callable, optional
         Polled at every IPOPT iteration; True stops the solve (the result is then
         ``interrupted`` and keeps the last iterate).
+    isolate : bool
+        Run each IPOPT solve in a forked child process
+        (:mod:`gaussopt.estimation.isolate`): a stop takes effect within a second, even
+        inside a factorisation, and the solve's memory is bounded.
 
     Raises
     ------
@@ -202,8 +215,10 @@ class Identifier:
 
     def __init__(self, problem: Problem, log: MeasuredLog | str | os.PathLike, *, model: Model | None = None,
                  overrides: dict | None = None, ipopt: dict | None = None,
-                 progress: Callable[[str], None] | None = None, should_stop: Callable[[], bool] | None = None):
+                 progress: Callable[[str], None] | None = None, should_stop: Callable[[], bool] | None = None,
+                 isolate: bool = False):
         t0 = time.perf_counter()
+        self.isolate = bool(isolate) and hasattr(os, "fork")
         spec = problem.identify
         if spec is None:
             raise IdentifyError(f"{problem.source}: identify: missing required key (`identify` needs an identify section)")
@@ -441,15 +456,43 @@ class Identifier:
         self._progress.k = 0
         self._progress.t0 = time.perf_counter()
         self._progress.lbg = self._progress.ubg = np.zeros(self.tr.ng)
-        sol = self.solver(x0=np.clip(w0, lbx, ubx), p=par, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
-        stats = self.solver.stats()
-        status = str(stats.get("return_status", "unknown"))
-        success = bool(stats.get("success", False)) or status == "Solved_To_Acceptable_Level"
-        interrupted = status == "User_Requested_Stop"
+        args = dict(x0=np.clip(w0, lbx, ubx), p=par, lbx=lbx, ubx=ubx, lbg=0.0, ubg=0.0)
+
+        def run() -> dict[str, Any]:
+            sol = self.solver(**args)
+            stats = self.solver.stats()
+            return {"x": np.array(sol["x"]).ravel(), "f": float(sol["f"]), "success": bool(stats.get("success")),
+                    "status": str(stats.get("return_status", "unknown")), "iter_count": int(stats.get("iter_count", -1))}
+
+        out = run() if not self.isolate else self._run_isolated(run, args["x0"])
+        status = out["status"]
+        success = out["success"] or status == "Solved_To_Acceptable_Level"
+        interrupted = status in ("User_Requested_Stop", "interrupted")
         if interrupted:
             status, success = "interrupted", False
-        return {"w": np.array(sol["x"]).ravel(), "status": status, "success": success, "interrupted": interrupted,
-                "iterations": int(stats.get("iter_count", -1)), "cost": float(sol["f"]) * self.n_obs}
+        return {"w": out["x"], "status": status, "success": success, "interrupted": interrupted,
+                "iterations": out["iter_count"], "cost": out["f"] * self.n_obs}
+
+    def _run_isolated(self, run: Callable[[], dict[str, Any]], x0: np.ndarray) -> dict[str, Any]:
+        """``run()`` in a child process (:func:`gaussopt.estimation.isolate.solve_in_child`):
+        stopped within a second on request, its address space bounded by
+        :data:`ISOLATED_MEMORY_FACTOR` times the memory estimate."""
+        shared = SharedIterate(self.tr.layout.nw)
+        prog = self._progress
+        outer_stop = prog.should_stop
+
+        def in_child() -> dict[str, Any]:
+            prog.should_stop, prog.sink = (lambda: shared.stop_requested), shared
+            return run()
+
+        limit = max(ISOLATED_MEMORY_MIN, ISOLATED_MEMORY_FACTOR * self.estimates["memory_bytes"])
+        out = solve_in_child(in_child, shared, outer_stop, limit)
+        if "error" in out or "killed" in out:
+            x = shared.last()
+            status = "interrupted" if "killed" in out else f"failed in the solve's process: {out['error']}"
+            return {"x": x if x is not None else x0, "f": math.inf, "success": False, "status": status,
+                    "iter_count": shared.count}
+        return out
 
     def _starts_report(self, runs: list[dict[str, Any]], best: int) -> tuple[dict[str, Any], list[str]]:
         """The summary's ``starts`` and the warnings when the starts disagree."""
@@ -696,17 +739,6 @@ class Identifier:
             "max_heading_deviation_rad": float(np.max(np.abs(dev["psi"]))),
             "max_current_deviation_A": float(max(np.max(np.abs(dev["i1"])), np.max(np.abs(dev["i2"])))),
         }
-
-
-PARAMETER_UNITS = {
-    "robot.platform.mass": "kg", "robot.platform.yaw_inertia": "kg m^2", "robot.platform.com_offset": "m",
-    "robot.platform.wheelbase": "m", "robot.wheels.half_track": "m", "robot.wheels.radius": "m",
-    "robot.wheels.mass": "kg", "robot.wheels.spin_inertia": "kg m^2", "robot.wheels.yaw_inertia": "kg m^2",
-    "robot.motors.gear_ratio": "-", "robot.motors.constant": "V s/rad", "robot.motors.resistance": "ohm",
-    "robot.motors.inductance": "H", "robot.resistance.linear": "N s/m", "robot.resistance.angular": "N m s",
-    "robot.rolling_friction": "m", "robot.gravity": "m/s^2",
-}
-"""Units of the identifiable keys."""
 
 
 def identify(problem: Problem | str | os.PathLike, log: MeasuredLog | str | os.PathLike | None = None, *,

@@ -36,6 +36,16 @@ STD_METHOD = (
     "than these stds (the model is nonlinear in the parameters): read them as a lower bound there")
 """What the reported standard deviations are (``summary.json``'s ``std_method``)."""
 
+PARAMETER_UNITS = {
+    "robot.platform.mass": "kg", "robot.platform.yaw_inertia": "kg m^2", "robot.platform.com_offset": "m",
+    "robot.platform.wheelbase": "m", "robot.wheels.half_track": "m", "robot.wheels.radius": "m",
+    "robot.wheels.mass": "kg", "robot.wheels.spin_inertia": "kg m^2", "robot.wheels.yaw_inertia": "kg m^2",
+    "robot.motors.gear_ratio": "-", "robot.motors.constant": "V s/rad", "robot.motors.resistance": "ohm",
+    "robot.motors.inductance": "H", "robot.resistance.linear": "N s/m", "robot.resistance.angular": "N m s",
+    "robot.rolling_friction": "m", "robot.gravity": "m/s^2",
+}
+"""Units of the identifiable keys."""
+
 
 @dataclass
 class IdentifyResult:
