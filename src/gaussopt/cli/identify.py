@@ -7,19 +7,27 @@ import sys
 from pathlib import Path
 
 from .common import output_folder
-from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal
+from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNTRUSTED, BadInput, Progress, StopOnSignal
 from .folders import write_report_of
 
 
-class _FitProgress(LineInPlace):
-    """IPOPT's iterations of the fit, redrawn in place on a terminal."""
+class _FitProgress:
+    """IPOPT's iterations of the fit on one progress line: redrawn in place on a terminal,
+    a line every few seconds elsewhere (:class:`gaussopt.cli.common.Progress`)."""
+
+    def __init__(self, stream):
+        self.line = Progress("identifying", stream, tty=None)
 
     def __call__(self, line: str) -> None:
-        """Redraw the line with IPOPT's iteration ``line``."""
-        text = "identifying: " + " ".join(line.split())
-        self.stream.write("\r  " + text.ljust(self.width))
-        self.width = max(self.width, len(text))
-        self.stream.flush()
+        """Show IPOPT's iteration ``line``."""
+        words = line.split()
+        self.line.text(" ".join(words), where=" ".join(words[:2]) if words[:1] == ["iter"] else None)
+
+    def close(self, outcome: str | None = None) -> None:
+        """End the line (saying ``outcome``, e.g. ``interrupted``, if given)."""
+        if self.line.tty:  # the solve's child process drew the line: this process's copy has not seen it
+            self.line.width = max(self.line.width, 1)
+        self.line.close(outcome)
 
 
 def add_parser(sub) -> None:
@@ -47,10 +55,11 @@ def run(args) -> int:
     Returns
     -------
     int
-        The exit code: 0 ok, 2 bad input, 3 the fit failed (the last iterate is written), 130 interrupted (the last iterate is written).
+        The exit code: 0 ok, 2 bad input, 3 the fit failed (the last iterate is written), 4 the fit converged but its starts disagree (see ``warnings``), 130 interrupted (the last iterate is written).
     """
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
+    from ..estimation.log import read_log
     from ..output.atomic import OutputError, prepare_output_dir
     from ..problem import load_problem, resolve_problem
 
@@ -65,16 +74,20 @@ def run(args) -> int:
     progress = None
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
-    elif not args.quiet and sys.stderr.isatty():
+    elif not args.quiet:
         progress = _FitProgress(sys.stderr)
     with StopOnSignal() as stop:
         try:
-            result = Identifier(problem, log, progress=progress, should_stop=stop).solve()
+            spec = problem.identify
+            measured = read_log(log, spec.measured, spec.voltage_hold)
+            if isinstance(progress, _FitProgress) and not progress.line.tty:  # on a pipe: say it at once
+                print(f"  identifying: {measured.rows} rows of {log} (setting up the fit)", file=sys.stderr, flush=True)
+            result = Identifier(problem, measured, progress=progress, should_stop=stop, isolate=True).solve()
         except (LogError, IdentifyError) as exc:
             raise BadInput(str(exc)) from None
         finally:
-            if isinstance(progress, LineInPlace):
-                progress.close()
+            if isinstance(progress, _FitProgress):
+                progress.close("interrupted" if stop() else None)
         result.save(out, plots=not args.no_plots)
     if not args.quiet:
         est = "; ".join(f"{k.split('.', 1)[1]} = {v['value']:.6g} +- {v['std']:.2g}"
@@ -84,6 +97,12 @@ def run(args) -> int:
               f"{result.timings.get('solve', 0.0):.2f} s; {est}; residual rms {rms} -> {out}")
     for note in result.identifiability:
         print(f"gaussopt: identify: note: {note['message']}", file=sys.stderr)
+    for warning in result.warnings:
+        print(f"gaussopt: identify: warning: {warning}", file=sys.stderr)
+    down = result.fit.get("loss", {}).get("down_weighted_count")
+    if down:
+        print(f"gaussopt: identify: note: the soft_l1 loss down-weights {down} samples (summary.json lists "
+              "them under loss.down_weighted)", file=sys.stderr)
     if args.report and not result.interrupted:
         write_report_of(out, args.quiet)
     if result.interrupted:
@@ -94,4 +113,6 @@ def run(args) -> int:
         print(f"gaussopt: the fit failed: IPOPT: {result.status} after {result.iterations} iterations; "
               f"the last iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
+    if result.warnings:
+        return EXIT_UNTRUSTED
     return EXIT_OK
