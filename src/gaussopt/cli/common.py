@@ -18,6 +18,10 @@ EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_FAILURE = 3
 EXIT_DIVERGED = 4
+EXIT_UNTRUSTED = EXIT_DIVERGED
+"""The work ran to its end, but its answer misses its target or is not to be trusted (a
+tracked run that diverged, a plan that misses its target, fits whose starts disagree: the
+summary's ``warnings`` say why)."""
 EXIT_INTERRUPTED = 130
 
 
