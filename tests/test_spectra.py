@@ -37,6 +37,8 @@ DEL_REL_TOL = 1e-9
 """Bound between the DELs and an independent count on the same rows (the contract's)."""
 STREAM_REL_TOL = 1e-12
 """Streamed against whole-series sums: the same terms added in other groupings."""
+ROUNDING_GATE_N = 1e-12 * 63.0 * 9.81
+"""The hysteresis gate of the rough-road robot's reactions [N] (1e-12 of its weight)."""
 REACTIONS = ("R12", "M12", "F_lat", "N1", "N2", "N_casters", "F_trac1", "F_trac2")
 
 
@@ -409,10 +411,8 @@ def test_cli_dels_against_an_independent_count_on_the_runs_reactions(road_run, t
         for m in ("3", "5", "10"):
             want = independent_del(x, float(m), 1e6)
             got = doc["del"][r][m]
-            if want == 0.0:
-                assert got == 0.0
-            else:
-                assert got == pytest.approx(want, rel=DEL_REL_TOL), (r, m)
+            # rounding-level reactions (F_lat, M12 on a straight road) are gated at 1e-12 of the weight
+            assert got == pytest.approx(want, rel=DEL_REL_TOL, abs=ROUNDING_GATE_N), (r, m)
     assert doc["settings"]["from"] == 0.5 and doc["rows"] == int(np.sum(keep))
     header = (out / "spectra.csv").read_text(encoding="utf-8").splitlines()
     assert header[0] == "reaction,range_low,range_high,cycles" and len(header) == 1 + 32 * len(REACTIONS)

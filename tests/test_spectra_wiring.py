@@ -265,3 +265,40 @@ def test_identify_writes_the_spectra_along_the_log(tmp_path):
         want = independent_del(rows[r], 3.0, 1e6)
         assert doc["del"][r]["3"] == pytest.approx(want, rel=DEL_REL_TOL, abs=1e-12 * (1.0 + want)), r
     assert (out / "spectra.csv").is_file() and (out / "range_mean.csv").is_file()
+
+
+# ---- the hysteresis gate at rounding ------------------------------------------------------------
+
+GATED_REL_TOL = 1e-9
+"""Gated against ungated DELs on real signals (the gate moves an extreme by less than
+1e-12 of the weight)."""
+
+
+@pytest.mark.slow
+def test_the_rounding_gate_keeps_real_signals_and_drops_rounding(road_run):
+    from gaussopt.fatigue import LoadSpectra, rounding_gates
+    from gaussopt.problem.specs import SpectraSpec
+
+    weight = sum(load_problem(resolve_problem("rough_road")).robot.static_loads())
+    rows = read_table(road_run, "reactions")
+    reactions = ("F_susp", "N1", "R12", "F_trac1")
+    spec = SpectraSpec(reactions, (3.0, 5.0, 10.0), 1e6, None, 16, 0.0)
+    gated, plain = LoadSpectra(spec, reactions, gates=rounding_gates(weight, reactions)), LoadSpectra(spec, reactions)
+    for acc in (gated, plain):
+        for a in range(0, len(rows["t"]), 1000):  # in blocks, as a run feeds them
+            acc.feed({k: v[a:a + 1000] for k, v in rows.items()})
+    g, p = gated.finish(), plain.finish()
+    for r in reactions:
+        for m in ("3", "5", "10"):
+            assert p.del_[r][m] > 0.0
+            assert g.del_[r][m] == pytest.approx(p.del_[r][m], rel=GATED_REL_TOL), (r, m)
+    # rounding: a signal at 1e-14 N has thousands of turning points, gated it has none but its start
+    rng = np.random.default_rng(5)
+    noise = {"t": np.arange(20000) * 1e-3, "F_lat": 1e-14 * rng.standard_normal(20000)}
+    spec = SpectraSpec(("F_lat",), (3.0,), 1e6, None, 16, 0.0)
+    gated, plain = LoadSpectra(spec, ("F_lat",), gates=rounding_gates(weight, ("F_lat",))), LoadSpectra(spec, ("F_lat",))
+    for acc in (gated, plain):
+        acc.feed(noise)
+    g, p = gated.finish(), plain.finish()
+    assert p.spectra["F_lat"].cycles > 5000
+    assert g.spectra["F_lat"].cycles < 100 and g.del_["F_lat"]["3"] <= p.del_["F_lat"]["3"] <= 1e-12

@@ -169,12 +169,15 @@ def _check_targets(out: Path) -> None:
             raise BadInput(f"{out / name}: exists and was not written by gaussopt (choose another --out)")
 
 
-def compute(spec, reactions: Sequence[str], table: Path):
+def compute(spec, reactions: Sequence[str], table: Path, weight: float | None = None):
     """The :class:`gaussopt.fatigue.LoadSpectra` of the reactions, fed every row of
-    ``table`` in blocks (:meth:`~gaussopt.fatigue.LoadSpectra.finish` gives the results)."""
-    from ..fatigue import LoadSpectra, source_columns
+    ``table`` in blocks (:meth:`~gaussopt.fatigue.LoadSpectra.finish` gives the results);
+    with the robot's ``weight`` [N], gated at rounding as a run gates them
+    (:func:`gaussopt.fatigue.rounding_gates`)."""
+    from ..fatigue import LoadSpectra, rounding_gates, source_columns
 
-    acc = LoadSpectra(spec, reactions)
+    gates = rounding_gates(weight, reactions) if weight is not None else None
+    acc = LoadSpectra(spec, reactions, gates=gates)
     for block in _blocks(table, ("t",) + source_columns(reactions)):
         acc.feed(block)
     return acc
@@ -205,7 +208,7 @@ def run(args) -> int:
     prepare_output_dir(out)
     _check_targets(out)
     try:
-        acc = compute(spec, reactions, table)
+        acc = compute(spec, reactions, table, sum(problem.robot.static_loads()) if problem is not None else None)
         distance, road_cols, klass = _trajectory(folder, spec, road)
         result = acc.finish(distance)
     except SpectraError as exc:

@@ -16,7 +16,7 @@ This stage imports numpy, scipy, rainflow and the problem layer only.
 from .counting import Cycles, RainflowCounter, ReversalStream, count_cycles
 from .loads import (
     LoadSpectra, SpectraError, SpectraResult, Travelled, missing_columns, reaction_values,
-    source_columns, unit_of,
+    rounding_gates, source_columns, unit_of,
 )
 from .pool import PooledSpectra, del_distribution, run_columns
 from .psd import (
@@ -28,5 +28,5 @@ __all__ = [
     "Cycles", "DamageSum", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
     "ReactionSpectrum", "ReversalStream", "RoadProfile", "SpectraError", "SpectraResult", "Travelled",
     "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
-    "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "run_columns", "source_columns", "unit_of",
+    "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "rounding_gates", "run_columns", "source_columns", "unit_of",
 ]

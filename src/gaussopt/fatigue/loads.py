@@ -21,7 +21,7 @@ import numpy as np
 
 from ..problem.specs import SpectraSpec
 from .psd import NPERSEG, WelchStream
-from .spectra import ReactionSpectrum, exceedance, exponent_key
+from .spectra import GATE_REL, ReactionSpectrum, exceedance, exponent_key
 
 UNITS = {"M12": "N m", "M_fr1": "N m", "M_fr2": "N m", "Mw1": "N m", "Mw2": "N m"}
 """Units of the reactions that are not forces [N] (the others are)."""
@@ -57,6 +57,12 @@ def reaction_values(reaction: str, columns: Mapping[str, np.ndarray]) -> np.ndar
     if reaction == "R12" and "R12" not in columns:
         return np.hypot(np.asarray(columns["R12_x"], dtype=float), np.asarray(columns["R12_y"], dtype=float))
     return np.asarray(columns[reaction], dtype=float)
+
+
+def rounding_gates(weight: float, reactions: Iterable[str]) -> dict[str, float]:
+    """The hysteresis gate of each reaction for a robot of ``weight`` [N]:
+    :data:`gaussopt.fatigue.spectra.GATE_REL` of the weight (times 1 m for a moment)."""
+    return {r: GATE_REL * float(weight) for r in reactions}
 
 
 class Travelled:
@@ -187,17 +193,23 @@ class LoadSpectra:
         The reactions to count, in order.
     nperseg : int
         Samples per Welch segment.
+    gates : mapping of str to float, optional
+        Hysteresis gates per reaction [its unit] (:func:`rounding_gates`): stretches of
+        rounding left out before counting; none: every sample is counted.
     psd : bool
         Whether to estimate the PSDs (an ensemble's runs need only their counts: without,
         :attr:`SpectraResult.psd` holds empty arrays).
     """
 
-    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG, psd: bool = True) -> None:
+    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG, psd: bool = True,
+                 gates: Mapping[str, float] | None = None) -> None:
         self.spec = spec
         self.reactions = tuple(reactions)
         self.nperseg = int(nperseg)
         self.with_psd = bool(psd)
-        self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins) for r in self.reactions}
+        gates = gates or {}
+        self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins, float(gates.get(r, 0.0)))
+                        for r in self.reactions}
         self.welch: WelchStream | None = None
         """One stream for all the reactions (a row each), from the second row on."""
         self._head: list[np.ndarray] = []

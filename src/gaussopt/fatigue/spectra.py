@@ -264,6 +264,12 @@ def exponent_key(exponent: float) -> str:
     return str(int(x)) if x.is_integer() else repr(x)
 
 
+GATE_CHUNK = 128
+"""Samples per stretch that the hysteresis gate keeps or leaves out whole."""
+GATE_REL = 1e-12
+"""The hysteresis gate of a reaction as a share of the robot's weight [N] (a moment's: of
+the weight times 1 m [N m]): far above the rounding of the reactions (1e-16 of their
+terms, 1e-14 N for a robot of 60 kg), far below any load worth counting."""
 HELD_CYCLES = 65536
 """Cycles a spectrum holds before it bins and sums them (bounded memory, few calls)."""
 
@@ -276,6 +282,9 @@ class ReactionSpectrum:
     name: str
     exponents: Sequence[float]
     bins: int
+    gate: float = 0.0
+    """Hysteresis gate [the reaction's unit]: stretches of samples within it of the last
+    one kept are rounding and left out (see :meth:`_gated`); 0 counts every sample."""
 
     def __post_init__(self) -> None:
         self.counter = RainflowCounter()
@@ -287,6 +296,7 @@ class ReactionSpectrum:
         self._done = False
         self._held: list[Cycles] = []
         self._held_n = 0
+        self._ref: float | None = None
 
     def _add(self, cycles: Cycles) -> None:
         """Keep the cycles; they are binned and summed once :data:`HELD_CYCLES` are held,
@@ -314,7 +324,32 @@ class ReactionSpectrum:
     def feed(self, values: np.ndarray) -> None:
         values = np.asarray(values, dtype=float)
         self.samples += values.size
+        if self.gate > 0.0:
+            values = self._gated(values)
         self._add(self.counter.feed(values))
+
+    def _gated(self, x: np.ndarray) -> np.ndarray:
+        """The samples less the stretches of :data:`GATE_CHUNK` samples that stay within
+        ``gate`` of the last sample kept (rounding: they can only close cycles of range
+        below the gate, and move a larger cycle's extreme by less than it)."""
+        n, k = x.size, GATE_CHUNK
+        if n == 0:
+            return x
+        m = -(-n // k)
+        chunks = np.concatenate([x, np.full(m * k - n, x[-1])]).reshape(m, k)
+        lo, hi = chunks.min(axis=1).tolist(), chunks.max(axis=1).tolist()
+        last = chunks[:, -1].tolist()
+        keep = [True] * m
+        ref = self._ref
+        for j in range(m):
+            if ref is not None and max(hi[j], ref) - min(lo[j], ref) < self.gate:
+                keep[j] = False
+            else:
+                ref = last[j]
+        self._ref = ref
+        if all(keep):
+            return x
+        return x[np.repeat(np.array(keep), k)[:n]]
 
     def finish(self) -> None:
         if not self._done:

@@ -237,13 +237,14 @@ def _load_spectra(problem: Problem):
     spec = problem.spectra
     if spec is None:
         return None, False
-    from ..fatigue import LoadSpectra
+    from ..fatigue import LoadSpectra, rounding_gates
     from .result import table_columns
 
     road = problem.disturbances is not None and problem.disturbances.road is not None
     reactions = spec.reactions_for(road, table_columns(problem)[1])
     full = not set(reactions) <= set(ENSEMBLE_COLUMNS)
-    return LoadSpectra(spec, reactions, psd=False), full
+    gates = rounding_gates(sum(problem.robot.static_loads()), reactions)
+    return LoadSpectra(spec, reactions, psd=False, gates=gates), full
 
 
 class RunReducer:

@@ -17,6 +17,7 @@ import numpy as np
 
 from ..fatigue import (
     LoadSpectra, RoadProfile, SpectraResult, Travelled, missing_columns, road_class, road_psd_columns, road_step,
+    rounding_gates,
 )
 from ..problem.specs import Problem
 
@@ -53,7 +54,8 @@ class RunSpectra:
         if lack:
             raise ValueError(f"spectra.reactions: the run's reactions have no column {', '.join(lack)}")
         self.spec = spec
-        self.counts = LoadSpectra(spec, self.reactions, psd=psd)
+        gates = rounding_gates(sum(problem.robot.static_loads()), self.reactions)
+        self.counts = LoadSpectra(spec, self.reactions, psd=psd, gates=gates)
         self.travelled = Travelled(spec.start) if spec.reference_distance is not None else None
         self.profile = RoadProfile(road_step(self.road)) if self.road is not None and road_psd else None
 
