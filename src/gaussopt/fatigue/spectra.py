@@ -337,19 +337,26 @@ class ReactionSpectrum:
             return x
         m = -(-n // k)
         chunks = np.concatenate([x, np.full(m * k - n, x[-1])]).reshape(m, k)
-        lo, hi = chunks.min(axis=1).tolist(), chunks.max(axis=1).tolist()
-        last = chunks[:, -1].tolist()
-        keep = [True] * m
+        lo, hi = chunks.min(axis=1), chunks.max(axis=1)
+        quiet = np.flatnonzero(hi - lo < self.gate)  # only these can be left out
         ref = self._ref
-        for j in range(m):
+        self._ref = float(x[-1])
+        if quiet.size == 0:
+            return x
+        keep = np.ones(m, dtype=bool)
+        last = chunks[:, -1]
+        for j in quiet.tolist():
+            if j > 0 and keep[j - 1]:
+                ref = float(last[j - 1])
             if ref is not None and max(hi[j], ref) - min(lo[j], ref) < self.gate:
                 keep[j] = False
             else:
-                ref = last[j]
-        self._ref = ref
-        if all(keep):
+                ref = float(last[j])
+        if not keep[-1]:
+            self._ref = ref
+        if keep.all():
             return x
-        return x[np.repeat(np.array(keep), k)[:n]]
+        return x[np.repeat(keep, k)[:n]]
 
     def finish(self) -> None:
         if not self._done:
