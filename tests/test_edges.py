@@ -392,8 +392,9 @@ def test_problems_lists_every_shipped_problem_and_what_it_is_for(capsys):
     assert sorted(listed) == sorted(p.stem for p in paths)
     for p in paths:
         tree = yaml.safe_load(p.read_text(encoding="utf-8"))
-        uses = [c for c, key in (("simulate", "voltages"), ("optimize", "target")) if key in tree]
-        assert listed[p.stem].split(None, 1)[1].startswith(", ".join(uses)), listed[p.stem]
+        kind = next((c for c, key in (("identify", "identify"), ("track", "control"),
+                                      ("optimize", "target")) if key in tree), "simulate")
+        assert listed[p.stem].split()[1] == kind, listed[p.stem]
     assert "the seed paper's scenario" in listed["seed_turn"]
     assert main(["validate", "--list"]) == 0
     assert sorted(_listed(capsys.readouterr().out)) == sorted(listed)

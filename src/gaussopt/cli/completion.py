@@ -5,7 +5,7 @@ bash: ``eval "$(gaussopt completion bash)"`` (or save it under
 ``~/.local/share/bash-completion/completions/gaussopt``); zsh: ``eval "$(gaussopt completion
 zsh)"`` (the same function through zsh's ``bashcompinit``). It completes the commands,
 their options, the shipped problem names and ``*.yaml`` files where a problem is expected,
-folders where a folder is expected, and the choices of options that have them.
+folders where a folder is expected, files after ``identify --log``, and the choices of options that have them.
 """
 
 from __future__ import annotations
@@ -17,9 +17,11 @@ from .common import EXIT_OK
 
 SHELLS = ("bash", "zsh")
 
-FOLDER_ARGS = ("out", "warm_start", "run")
-"""Destinations that name a folder (``--out``, ``--warm-start``, the folder of ``report`` and
-``animate``): completed with directories."""
+FOLDER_ARGS = ("out", "warm_start", "run", "plan")
+"""Destinations that name a folder (``--out``, ``--warm-start``, ``track --plan``, the folder
+of ``report`` and ``animate``): completed with directories."""
+FILE_ARGS = ("log",)
+"""Destinations that name a file (``identify --log``): completed with files and directories."""
 PROBLEM_ARGS = ("problem", "problems")
 """Destinations that name a problem: completed with the shipped names and ``*.yaml`` files."""
 
@@ -55,6 +57,8 @@ def _value_completion(action: argparse.Action) -> str:
         return f'COMPREPLY=( $(compgen -W "{_words(action.choices)}" -- "$cur") )'
     if action.dest in FOLDER_ARGS:
         return 'COMPREPLY=( $(compgen -d -- "$cur") )'
+    if action.dest in FILE_ARGS:
+        return 'COMPREPLY=( $(compgen -f -- "$cur") )'
     if action.dest in PROBLEM_ARGS:
         return ('COMPREPLY=( $(compgen -W "$_gaussopt_problems" -- "$cur") '
                 '$(compgen -d -- "$cur") $(compgen -f -X \'!*.yaml\' -- "$cur") )')

@@ -10,6 +10,7 @@ Exit codes: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 
@@ -20,6 +21,7 @@ from .common import (
     EXIT_BAD_INPUT,
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
+    EXIT_OK,
     BadInput,
     InterruptOnSigterm,
     close_open_lines,
@@ -53,12 +55,22 @@ shows a command's options. Exit codes: 0 ok, 2 bad input, 3 solver or simulation
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse whose usage errors exit with the bad-input code."""
+    """argparse whose usage errors are one line on stderr and exit with the bad-input code."""
 
     def error(self, message):  # pragma: no cover - exercised through main()
-        """Print the usage and ``message`` on stderr, and exit with the bad-input code."""
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+        """Print ``message`` and where the usage is as one line on stderr, and exit with the
+        bad-input code."""
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message} (see {self.prog} -h)\n")
+
+
+def _quiet_stdout() -> None:
+    """Point standard output at the null device: its reader is gone (a closed pipe, as in
+    ``gaussopt problems | head -1``), and the interpreter's last flush must not fail."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):  # no file descriptor (a captured stream)
+        pass
 
 
 def _epilog() -> str:
@@ -108,7 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     -------
     int
         The exit code: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted
-        (Ctrl-C or SIGTERM). A usage error exits with 2 through argparse.
+        (Ctrl-C or SIGTERM). A usage error exits with 2 through argparse, with one line on
+        stderr. A closed standard output (its reader stopped reading) ends the command
+        quietly with 0.
     """
     from ..model.qp import QPError
     from ..output.atomic import OutputError
@@ -118,7 +132,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         with InterruptOnSigterm():  # SIGTERM ends a command as Ctrl-C does (exit 130)
-            return args.handler(args)
+            code = args.handler(args)
+            sys.stdout.flush()
+            return code
+    except BrokenPipeError:  # the reader of standard output stopped reading: end quietly
+        _quiet_stdout()
+        return EXIT_OK
     except ProblemError as exc:
         print(f"gaussopt: {problem_message(str(exc), _problem_args(args))}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -24,8 +24,8 @@ def add_problems_parser(sub) -> None:
     """Add the ``problems`` subcommand to ``sub`` (the top-level parser's subparsers)."""
     lst = sub.add_parser("problems", help="list the shipped problems",
                          description="List the problems shipped with gaussopt: their names (to "
-                                     "give to simulate, optimize or validate), the command they "
-                                     "are for, and what they show.")
+                                     "give to a command or to validate), the command they are for "
+                                     "(simulate, optimize, track or identify), and what they show.")
     lst.set_defaults(handler=run_list)
 
 
@@ -78,6 +78,41 @@ def run(args) -> int:
     return code
 
 
+ABBREVIATIONS = ("fig", "figs", "eq", "eqs", "e.g", "i.e", "cf", "vs", "approx", "no", "ref")
+"""Words whose trailing full stop does not end a sentence (compared in lower case)."""
+
+
+def first_sentence(text: str) -> str:
+    """The first sentence of ``text``: up to the first full stop that is outside
+    parentheses, not the end of an abbreviation (:data:`ABBREVIATIONS`) and followed by a
+    space and a capital letter or a digit, or by the end of ``text``; ``text`` whole if none is."""
+    depth = 0
+    for k, ch in enumerate(text):
+        depth += (ch == "(") - (ch == ")")
+        if ch != "." or depth > 0:
+            continue
+        rest = text[k + 1:]
+        if rest and not (rest[0] == " " and (rest[1:2].isupper() or rest[1:2].isdigit())):
+            continue
+        word = text[:k].rsplit(" ", 1)[-1].lstrip("(").lower()
+        if word in ABBREVIATIONS:
+            continue
+        return text[: k + 1]
+    return text
+
+
+def problem_kind(problem) -> str:
+    """The command a loaded problem is for: ``identify`` (an identify section), ``track`` (a
+    control section), ``optimize`` (a target), else ``simulate``."""
+    if problem.identify is not None:
+        return "identify"
+    if problem.control is not None:
+        return "track"
+    if problem.target is not None:
+        return "optimize"
+    return "simulate"
+
+
 def header_summary(path: Path, width: int = 72) -> str:
     """What a shipped problem shows: the first sentence of its file's opening comment, with
     the ``name:`` it starts with left out."""
@@ -89,16 +124,15 @@ def header_summary(path: Path, width: int = 72) -> str:
     text = " ".join(lines)
     if text.startswith(f"{path.stem}:"):
         text = text[len(path.stem) + 1:].strip()
-    end = text.find(". ")
-    text = text if end < 0 else text[: end + 1]
+    text = first_sentence(text)
     if len(text) > width:
         text = text[: width - 3].rsplit(" ", 1)[0] + "..."
     return text
 
 
 def run_list(args) -> int:  # noqa: ARG001
-    """``gaussopt problems``: the shipped problems, one a line (name, the commands they are
-    for, what they show). ``args`` is not read. Returns the exit code 0."""
+    """``gaussopt problems``: the shipped problems, one a line (name, the command they are
+    for by :func:`problem_kind`, what they show). ``args`` is not read. Returns the exit code 0."""
     from ..problem import ProblemError, load_problem, shipped_problems
 
     rows = []
@@ -108,9 +142,7 @@ def run_list(args) -> int:  # noqa: ARG001
         except ProblemError as exc:  # pragma: no cover - every shipped problem is tested
             rows.append((path.stem, "?", str(exc)))
             continue
-        uses = [c for c, ok in (("simulate", problem.voltages is not None),
-                                ("optimize", problem.target is not None)) if ok]
-        rows.append((path.stem, ", ".join(uses), header_summary(path)))
+        rows.append((path.stem, problem_kind(problem), header_summary(path)))
     wn = max(len(r[0]) for r in rows)
     wc = max(len(r[1]) for r in rows)
     print(f"{'name'.ljust(wn)}  {'for'.ljust(wc)}  what it shows")
