@@ -11,6 +11,7 @@ import sys
 import pytest
 
 from gaussopt.cli import main
+from gaussopt.cli.main import parser
 from gaussopt.cli.validate import first_sentence
 from helpers import subprocess_env
 
@@ -74,3 +75,30 @@ def test_completion_after_log_and_plan(tmp_path, capsys):
     assert _complete(script, ["gaussopt", "identify", "identify_demo", "--log", "log_"], tmp_path) == ["log_a.csv"]
     assert _complete(script, ["gaussopt", "track", "track_rough", "--plan", "pl"], tmp_path) == ["plan_dir"]
     assert _complete(script, ["gaussopt", "track", "track_rough", "--plan", "log_"], tmp_path) == []
+
+
+@pytest.mark.parametrize("command", ["simulate", "track", "identify"])
+def test_the_run_commands_help_has_a_description_and_examples(capsys, command):
+    with pytest.raises(SystemExit) as stop:
+        main([command, "-h"])
+    assert stop.value.code == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    usage_end = next(k for k, line in enumerate(lines) if line == "")
+    assert lines[usage_end + 1].strip(), "a description follows the usage"
+    examples = out.split("examples:\n", 1)[1].splitlines()
+    commands = [line.split("  ")[1] for line in examples if line.startswith(f"  gaussopt {command}")]
+    assert commands, out
+    for cmd in commands:  # every example parses
+        args = parser().parse_args(cmd.split()[1:])
+        assert args.command == command
+
+
+@pytest.mark.parametrize("command", ["report", "animate"])
+def test_report_and_animate_help_name_every_kind_of_folder(capsys, command):
+    with pytest.raises(SystemExit):
+        main([command, "-h"])
+    out = " ".join(capsys.readouterr().out.split())
+    for kind in ("simulate", "optimize", "track", "identify"):
+        assert f"`{kind}" in out or f"gaussopt {kind}" in out, (kind, out)
+    assert "--runs N" in out

@@ -356,3 +356,10 @@ def problem_message(message: str, names) -> str:
         if hint and message.startswith(f"{name}:") and message.endswith("got no such file"):
             return f"{message}; did you mean `{hint}`?"
     return message
+
+
+def example_epilog(*examples: tuple[str, str]) -> str:
+    """A command's help epilog: its ``(command line, what it does)`` examples in two columns
+    (for a parser with ``argparse.RawDescriptionHelpFormatter``)."""
+    width = max(len(cmd) for cmd, _ in examples)
+    return "examples:\n" + "\n".join(f"  {cmd.ljust(width)}  {what}" for cmd, what in examples)

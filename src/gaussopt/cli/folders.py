@@ -15,16 +15,21 @@ def add_parsers(sub) -> None:
     rep = sub.add_parser(
         "report", help="write report.html and report.md for a folder gaussopt wrote",
         description="Write report.html (one self-contained page: figures embedded, no links out) "
-                    "and report.md into a folder written by `gaussopt simulate`, `gaussopt "
-                    "optimize` or `gaussopt simulate --runs N` (an ensemble).")
-    rep.add_argument("run", metavar="FOLDER", help="the folder (a run, an optimisation or an ensemble)")
+                    "and report.md into a folder written by `gaussopt simulate`, `optimize`, "
+                    "`track`, `identify`, `simulate --runs N` or `track --runs N`.")
+    rep.add_argument("run", metavar="FOLDER",
+                     help="the folder (a run, an optimisation, a tracked run, an identification, "
+                          "an ensemble or a track ensemble)")
     rep.add_argument("--quiet", action="store_true", help="print nothing but errors")
     rep.set_defaults(handler=run_report)
     ani = sub.add_parser("animate", help="write an animation of a run folder (animation.gif)",
-                         description="Animate a folder written by `gaussopt simulate` or `gaussopt "
-                                     "optimize`: the robot in the plane, its wheel forces, the road, "
-                                     "the payload and the target path when there are.")
-    ani.add_argument("run", metavar="FOLDER", help="a folder written by `gaussopt simulate` or `gaussopt optimize`")
+                         description="Animate a folder written by `gaussopt simulate`, `optimize`, "
+                                     "`track` or `identify` (any folder with a trajectory): the robot "
+                                     "in the plane, its wheel forces, the road, the payload and the "
+                                     "target path when there are. Ensemble folders (`--runs N`) hold "
+                                     "no single trajectory and are refused.")
+    ani.add_argument("run", metavar="FOLDER",
+                     help="a folder written by `gaussopt simulate`, `optimize`, `track` or `identify`")
     ani.add_argument("--fps", type=float, default=20.0, help="frames per second (default: 20)")
     ani.add_argument("--duration", type=float, default=None,
                      help="length of the video [s] (default: real time, sped up to fit --max-frames)")

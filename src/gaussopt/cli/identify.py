@@ -3,10 +3,11 @@ measured log."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
-from .common import output_folder
+from .common import example_epilog, output_folder
 from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal
 from .folders import write_report_of
 
@@ -24,7 +25,16 @@ class _FitProgress(LineInPlace):
 
 def add_parser(sub) -> None:
     """Add the ``identify`` subcommand to ``sub`` (the top-level parser's subparsers)."""
-    idf = sub.add_parser("identify", help="identify robot parameters and the reactions from a measured log")
+    idf = sub.add_parser(
+        "identify", help="identify robot parameters and the reactions from a measured log",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Fit the free parameters of the problem's identify section (and the initial\n"
+                    "state, unless given) to a measured log (t, U1, U2 and measured columns) by\n"
+                    "collocation and IPOPT. Writes identified.yaml, the fit's standard deviations\n"
+                    "and identifiability, and the reactions along the fitted motion.",
+        epilog=example_epilog(
+            ("gaussopt identify identify_demo", "fit the shipped demo's log"),
+            ("gaussopt identify my_robot.yaml --log run1.csv", "fit your robot to your log")))
     idf.add_argument("problem", help="problem file with an identify section, or a shipped problem name")
     idf.add_argument("--log", default=None,
                      help="the measured log (CSV: t, U1, U2 and measured columns; default: identify.log)")

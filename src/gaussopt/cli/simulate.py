@@ -3,13 +3,14 @@ seeded realisations of its disturbances (``--runs N``)."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import gc
 import shutil
 import sys
 from pathlib import Path
 
-from .common import output_folder
+from .common import example_epilog, output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -23,7 +24,16 @@ from .folders import write_report_of
 
 
 def add_parser(sub) -> None:
-    sim = sub.add_parser("simulate", help="simulate a problem's voltage schedule")
+    sim = sub.add_parser(
+        "simulate", help="simulate a problem's voltage schedule",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate the robot under the problem's voltage schedule: one quadratic program\n"
+                    "per time step (Gauss's principle), with the constraint reactions from its\n"
+                    "multipliers. Writes trajectory.csv, reactions.csv, summary.json and figures;\n"
+                    "with --runs N an ensemble of seeded disturbance realisations.",
+        epilog=example_epilog(
+            ("gaussopt simulate seed_turn --report", "one run, into runs/seed_turn, with report.html"),
+            ("gaussopt simulate rough_road --runs 100 --seed 3", "an ensemble of 100 seeded roads")))
     sim.add_argument("problem", nargs="?", default=None,
                      help="problem file, or the name of a shipped problem (default: seed_turn)")
     sim.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")

@@ -4,10 +4,11 @@ ensemble of realisations (``--runs N``)."""
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
-from .common import output_folder
+from .common import example_epilog, output_folder
 from .common import (
     EXIT_DIVERGED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, flag_message,
     progress_printer,
@@ -18,7 +19,17 @@ SOLVERS = ("rti", "sqp", "ipopt")
 
 
 def add_parser(sub) -> None:
-    tr = sub.add_parser("track", help="closed-loop tracking of a target under random disturbances")
+    tr = sub.add_parser(
+        "track", help="closed-loop tracking of a target under random disturbances",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Plan the voltages that follow the problem's target (as optimize does), then\n"
+                    "follow it in closed loop (MPC or LQR on the nominal model) while the simulator\n"
+                    "runs the disturbed robot, beside the plan run open loop. Writes the run's tables,\n"
+                    "control.csv and summary.json; with --runs N an ensemble (runs.csv, ensemble.json).",
+        epilog=example_epilog(
+            ("gaussopt track track_rough", "one closed-loop run, into runs/track_rough"),
+            ("gaussopt track track_rough --runs 20 --seed 3", "20 disturbance realisations"),
+            ("gaussopt track track_rough --plan fig8", "track the plan of an optimize folder")))
     tr.add_argument("problem", help="problem file with a target (and control) section, or a shipped problem name")
     tr.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
     tr.add_argument("--plan", default=None, metavar="DIR",

@@ -8,8 +8,8 @@ once as blocks and rendered twice. One module per job:
 - :mod:`.folder`: reading folders back (:func:`folder_kind`, :func:`load_run`, tables read
   in blocks), :class:`ReportError`;
 - :mod:`.tables`: the tables several pages show (parameters, disturbances, peaks);
-- :mod:`.simulate`, :mod:`.optimize`, :mod:`.ensemble`, :mod:`.track`, :mod:`.identify`:
-  one page per kind of folder;
+- :mod:`.simulate`, :mod:`.optimize`, :mod:`.ensemble`, :mod:`.track`, :mod:`.identify`,
+  :mod:`.track_ensemble`: one page per kind of folder;
 - :mod:`.write`: :data:`REPORT_KINDS` and :func:`write_report`.
 
 A new kind of folder gets a module with its ``<kind>_page(folder) -> Page`` and an entry in

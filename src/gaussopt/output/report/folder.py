@@ -70,8 +70,8 @@ class ReportError(ValueError):
 # Reading folders
 # =======================================================================================
 
-FOLDER_HINT = ("a folder written by `gaussopt simulate --out`, `gaussopt optimize --out` or "
-               "`gaussopt simulate --runs N --out`")
+FOLDER_HINT = ("a folder written by `gaussopt simulate`, `optimize`, `track`, `identify`, "
+               "`simulate --runs N` or `track --runs N`")
 
 
 def one_line(exc: BaseException) -> str:

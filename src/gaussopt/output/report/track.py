@@ -87,7 +87,7 @@ def _controller_table(s: Mapping[str, Any]) -> Table:
     return Table("controller", ("item", "value", "unit"), rows, numeric=(1,))
 
 
-def _plan_table(s: Mapping[str, Any]) -> Table:
+def plan_table(s: Mapping[str, Any]) -> Table:
     """The plan the controller tracks: its source, IPOPT's status, its duration [s], its
     own tracking errors and replay deviation [mm]."""
     plan = s.get("plan") if isinstance(s.get("plan"), Mapping) else {}
@@ -157,7 +157,7 @@ def track_blocks(run: RunFolder, images: Sequence[str]) -> list[Block]:
         Heading("Controller", level=3),
         _controller_table(s),
         Heading("Plan", level=3),
-        _plan_table(s),
+        plan_table(s),
     ]
     failures = _failures_table(run)
     if failures is not None:

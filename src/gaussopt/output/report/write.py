@@ -19,6 +19,7 @@ from .identify import identify_page
 from .optimize import optimize_page
 from .simulate import simulate_page
 from .track import track_page
+from .track_ensemble import track_ensemble_page
 
 PageBuilder = Callable[[Path], Page]
 """What makes a folder's page: ``builder(folder) -> Page`` (raises :class:`ReportError`)."""
@@ -29,6 +30,7 @@ REPORT_KINDS: dict[str, PageBuilder] = {
     "ensemble": ensemble_page,
     "track": track_page,
     "identify": identify_page,
+    "track_ensemble": track_ensemble_page,
 }
 """The page builder of each kind of folder (:func:`folder_kind`)."""
 FOLDER_KINDS = tuple(REPORT_KINDS)
@@ -57,8 +59,8 @@ def write_report(run_dir: str | os.PathLike[str],
     Parameters
     ----------
     run_dir : str or os.PathLike
-        A folder written by ``gaussopt simulate``, ``gaussopt optimize`` or
-        ``gaussopt simulate --runs`` (or a kind in ``kinds``).
+        A folder written by ``gaussopt simulate``, ``optimize``, ``track``, ``identify``,
+        ``simulate --runs`` or ``track --runs`` (or a kind in ``kinds``).
     kinds : mapping, optional
         Page builders of further kinds of folders (or replacements), on top of
         :data:`REPORT_KINDS`.
