@@ -75,7 +75,24 @@ def run(args) -> int:
             from ..simulation.result import estimate_output
 
             print(f"  {'output':26s} {estimate_output(problem).describe()}")
+        step_warning(problem)
     return code
+
+
+def step_warning(problem) -> None:
+    """Warn on stderr when the problem's step is coarse for its motors (the rule of
+    :func:`gaussopt.simulation.result.coarse_step`, whose runs then warn that their energy
+    balance misses); a warning only, the problem stays valid."""
+    from ..simulation.result import COARSE_STEP, coarse_step
+
+    if problem.simulation is None:
+        return
+    why = coarse_step(problem)
+    if why is not None:
+        tau = problem.robot.electrical_time_constant
+        print(f"gaussopt: warning: {problem.source}: simulation.dt = {problem.simulation.dt:g} s is coarse "
+              f"({why}): a run integrates the currents' transients coarsely and its energy balance "
+              f"misses; dt <= {COARSE_STEP * tau:.3g} s integrates them", file=sys.stderr)
 
 
 ABBREVIATIONS = ("fig", "figs", "eq", "eqs", "e.g", "i.e", "cf", "vs", "approx", "no", "ref")

@@ -239,6 +239,18 @@ ENERGY_WARNING = 1e-3
 """A run whose energy balance misses by more than this fraction of its largest energy term
 (the energy put in, a loss, or the change of kinetic energy) is warned about: its step is
 too coarse for it."""
+COARSE_STEP = 0.5
+"""A step dt over this fraction of the motors' electrical time constant L/R integrates the
+currents' transients coarsely (RK4 on a time constant shorter than two steps)."""
+
+
+def coarse_step(problem: Problem) -> str | None:
+    """Why the problem's step dt is coarse for its motors (dt over :data:`COARSE_STEP` x
+    L/R), as a clause, or None when it is not."""
+    dt, tau = problem.simulation.dt, problem.robot.electrical_time_constant
+    if dt > COARSE_STEP * tau:
+        return f"it is {dt / tau:.3g} x the motors' electrical time constant L/R = {tau:.3g} s"
+    return None
 
 
 def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
@@ -246,7 +258,7 @@ def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
     for a sound run): the energy balance (a physical law the integration only keeps to its
     accuracy) missing by more than :data:`ENERGY_WARNING` of the energy that flowed, with
     the step's size against the motors' electrical time constant L/R when it is more than
-    half of it (RK4 then integrates the currents' transients coarsely)."""
+    :data:`COARSE_STEP` of it (:func:`coarse_step`)."""
     if not balance:
         return []
     terms = [abs(v) for k, v in balance.items() if k not in ("residual", "relative_residual")]
@@ -254,9 +266,8 @@ def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
     miss = abs(balance.get("residual", 0.0))
     if not (scale > 0.0 and math.isfinite(miss)) or miss <= ENERGY_WARNING * scale:
         return []
-    dt, tau = problem.simulation.dt, problem.robot.electrical_time_constant
-    why = (f"it is {dt / tau:.3g} x the motors' electrical time constant L/R = {tau:.3g} s" if dt > 0.5 * tau
-           else "the run's fastest motions need a finer step")
+    dt = problem.simulation.dt
+    why = coarse_step(problem) or "the run's fastest motions need a finer step"
     return [f"the energy balance misses by {miss:.3g} J, {100 * miss / scale:.2g} % of the largest energy term "
             f"(summary.json: energy_balance): the step dt = {dt:g} s is coarse for this run ({why}); "
             f"a smaller dt integrates it more closely"]
