@@ -389,7 +389,7 @@ def test_a_run_larger_than_the_free_space_is_refused_before_the_work(tmp_path, c
     assert len(err) == 1, err
     assert "about 117 GB, but only 1 GB are free there" in err[0]
     assert "--every 1000 keeps 100,001 rows, about 117 MB" in err[0] and "--format parquet" in err[0]
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # refused: no empty output folder is left
 
 
 # ---- the constraint drift ---------------------------------------------------------------------

@@ -358,6 +358,27 @@ def problem_message(message: str, names) -> str:
     return message
 
 
+def missing_folders(path: str | os.PathLike[str]) -> list[Path]:
+    """``path`` and those of its parents that do not exist yet, deepest first: the folders
+    that making ``path`` creates (for :func:`remove_empty_folders`)."""
+    missing = []
+    folder = Path(path).absolute()
+    while not folder.exists() and folder != folder.parent:
+        missing.append(folder)
+        folder = folder.parent
+    return missing
+
+
+def remove_empty_folders(folders: list[Path]) -> None:
+    """Remove ``folders`` (deepest first, as :func:`missing_folders` lists them) while they
+    are empty: a command refused after making its output folder leaves none behind."""
+    for folder in folders:
+        try:
+            folder.rmdir()
+        except OSError:  # not empty, or gone: what is left is not ours to remove
+            return
+
+
 def example_epilog(*examples: tuple[str, str]) -> str:
     """A command's help epilog: its ``(command line, what it does)`` examples in two columns
     (for a parser with ``argparse.RawDescriptionHelpFormatter``)."""

@@ -18,7 +18,9 @@ from .common import (
     BadInput,
     StopOnSignal,
     flag_message,
+    missing_folders,
     progress_printer,
+    remove_empty_folders,
 )
 from .folders import write_report_of
 
@@ -99,13 +101,15 @@ def _one_run(args, figures) -> int:
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
     out = output_folder(args.out, problem.name)
+    made = missing_folders(out)
     try:  # before any work: a bad --out costs nothing
         prepare_output_dir(out)
     except OutputError as exc:
         raise BadInput(f"--out {exc}") from None
     size = estimate_output(problem, args.format, args.every)
     free = shutil.disk_usage(out).free
-    if size.bytes > free:
+    if size.bytes > free:  # refused: the folders made for it go again
+        remove_empty_folders(made)
         raise BadInput(_too_big(out, size, free, problem))
     if not args.quiet:
         print(f"{problem.name}: {size.describe()} -> {out}")
