@@ -212,3 +212,42 @@ def test_a_cluster_without_workers_does_not_hang(cluster_of, problem_file, tmp_p
     assert len(err) == 1 and "no worker" in err[0]
     info = json.loads((out / "ensemble.json").read_text())
     assert (info["complete"], info["status"], info["runs"], info["requested_runs"]) == (False, "no_workers", 0, 3)
+
+
+def test_losing_the_scheduler_ends_in_one_line_exit_3_and_keeps_the_finished_runs(cluster_of, problem_file,
+                                                                                  reference, tmp_path):
+    """SIGKILL of the scheduler once runs have finished: one line, exit 3, every finished run
+    in runs.csv (those the reference holds with its numbers), ensemble.json says so."""
+    cluster = cluster_of(1)
+    out = tmp_path / "out"
+    runs = 400
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gaussopt", "simulate", str(problem_file), "--runs", str(runs), "--seed", str(SEED),
+         "--scheduler", cluster.address, "--out", str(out), "--no-plots"],
+        env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    lines = []
+    while True:
+        line = proc.stderr.readline()
+        assert line, lines
+        lines.append(line)
+        if f"/{runs} runs (" in line:
+            break
+    cluster.scheduler.send_signal(signal.SIGKILL)
+    cluster.scheduler.wait(30)
+    _, rest = proc.communicate(timeout=120)
+    err = "".join(lines) + rest
+    assert proc.returncode == 3, err
+    assert "Traceback" not in err
+    messages = [line for line in err.splitlines() if line.startswith("gaussopt:")]
+    assert len(messages) == 1 and "Dask scheduler" in messages[0], err
+    info = json.loads((out / "ensemble.json").read_text())
+    assert info["complete"] is False and info["status"] == "scheduler_lost"
+    assert 1 <= info["runs"] < runs
+    rows = (out / "runs.csv").read_text().splitlines()
+    assert len(rows) == info["runs"] + 1
+    ref = {r.split(",", 1)[0]: r for r in seeded(reference)[1][1:]}
+    mine = [r.rsplit(",", 1)[0] for r in rows[1:]]
+    shared = [r for r in mine if r.split(",", 1)[0] in ref]
+    assert shared and all(ref[r.split(",", 1)[0]] == r for r in shared)
+    assert not [r for r in rows[1:] if "cancelled" in r]  # runs in flight are not failures

@@ -298,7 +298,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; the finished runs are in "
               f"{out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if ens.status in ("no_workers", "workers_failed"):
+    if ens.status in ("no_workers", "workers_failed", "scheduler_lost"):
         print(f"gaussopt: {ens.message}; stopped after {len(ens.runs)} of {ens.requested} runs, the finished "
               f"runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_FAILURE

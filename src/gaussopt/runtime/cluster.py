@@ -38,8 +38,38 @@ def dask_workers(client: Any) -> int:
     """Workers the scheduler knows now (0 if it cannot be asked)."""
     try:
         return len(client.nthreads())
-    except (OSError, TimeoutError):
+    except (OSError, TimeoutError, RuntimeError):
         return 0
+
+
+SCHEDULER_GRACE = 5.0
+"""Seconds the client may stay cut off from its scheduler (reconnecting) before the
+scheduler counts as lost."""
+
+
+class SchedulerWatch:
+    """Whether a client's scheduler is gone: the client closed (it gave up reconnecting),
+    or cut off from it for longer than :data:`SCHEDULER_GRACE` seconds."""
+
+    def __init__(self, client: Any, grace: float = SCHEDULER_GRACE):
+        self.client, self.grace = client, grace
+        self.cut_since: float | None = None
+
+    def lost(self) -> bool:
+        """True once the scheduler counts as lost."""
+        status = str(getattr(self.client, "status", "running"))
+        if status in ("closed", "closing", "failed"):
+            return True
+        if status == "running":
+            self.cut_since = None
+            return False
+        self.cut_since = self.cut_since if self.cut_since is not None else time.monotonic()
+        return time.monotonic() - self.cut_since >= self.grace
+
+    def stopped(self, exc: BaseException | None = None) -> Stopped:
+        """The stop of a lost scheduler (``scheduler_lost``), naming ``exc`` if given."""
+        why = f" ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})" if exc else ""
+        return Stopped("scheduler_lost", f"lost the connection to the Dask scheduler{why}")
 
 
 def _results(fut: Any) -> list[Any] | None:
@@ -108,22 +138,32 @@ def run_on_dask(batcher: Batcher, client: Any, run_task: Callable[[Any], list], 
     ------
     Stopped
         ``interrupted`` when ``should_stop`` says so; ``no_workers`` after
-        ``worker_timeout`` seconds with no worker in the cluster.
+        ``worker_timeout`` seconds with no worker in the cluster; ``scheduler_lost`` when
+        the scheduler is gone (:class:`SchedulerWatch`): the tasks in flight then count as
+        not run, not as failed.
     """
     inflight = _InFlight(client, run_task)
+    watch = SchedulerWatch(client)
     alone_since = None
     try:
         while batcher or inflight:
             if should_stop():
                 raise Stopped("interrupted", "interrupted")
+            if watch.lost():
+                raise watch.stopped()
             nworkers = dask_workers(client)
-            while batcher and len(inflight) < 2 * max(nworkers, 1):
-                inflight.submit(batcher.next())
+            try:
+                while batcher and len(inflight) < 2 * max(nworkers, 1):
+                    inflight.submit(batcher.next())
+            except (OSError, RuntimeError, TimeoutError) as exc:  # a client cut off from its scheduler
+                raise watch.stopped(exc) from None
             for fut, task in inflight.done(poll):
                 results = _results(fut) if fut.status == "finished" else None
                 if results is not None:
                     batcher.seen(results)
                     yield from results
+                elif watch.lost():
+                    raise watch.stopped()
                 elif fut.status in ("error", "cancelled"):
                     exc = fut.exception() if fut.status == "error" else None
                     yield from batcher.failed(task, f"{type(exc).__name__}: {exc}".splitlines()[0] if exc
@@ -137,4 +177,7 @@ def run_on_dask(batcher: Batcher, client: Any, run_task: Callable[[Any], list], 
             else:
                 alone_since = None
     finally:
-        inflight.cancel()
+        try:
+            inflight.cancel()
+        except (OSError, RuntimeError, TimeoutError):  # no scheduler to tell
+            pass

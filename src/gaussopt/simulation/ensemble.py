@@ -137,7 +137,8 @@ def _executor(batcher: Batcher, scheduler: str | None, workers: int, stop: Calla
         try:
             yield run_on_dask(batcher, client, run_batch, stop, worker_timeout), dask_workers(client)
         finally:
-            client.close(timeout=5)
+            with contextlib.suppress(OSError, RuntimeError, TimeoutError):  # a lost scheduler
+                client.close(timeout=5)
     elif workers == 1:
         yield run_in_process(batcher, run_here, stop, unfinished), 1
     else:

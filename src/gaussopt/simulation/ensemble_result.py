@@ -39,7 +39,8 @@ class EnsembleResult:
     """N, the runs asked for."""
     status: str = "completed"
     """``completed`` (every run finished), ``interrupted`` (a signal, or ``should_stop``),
-    ``no_workers`` (the Dask cluster lost its workers) or ``workers_failed`` (the worker
+    ``no_workers`` (the Dask cluster lost its workers), ``scheduler_lost`` (the client lost
+    its Dask scheduler) or ``workers_failed`` (the worker
     processes of this machine kept dying)."""
     message: str = ""
     window: PeakWindow = PeakWindow()
