@@ -268,14 +268,18 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     process that draws its figures, or None)."""
     from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
+    from ..simulation.ensemble_journal import RunJournal
     from ..simulation.ensemble_result import write_outputs
 
     bar = None if args.quiet else TextProgress()
+    journal = RunJournal(out)  # the finished runs, on disk as they arrive
     with StopOnSignal() as stop:
         try:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                               progress=bar, should_stop=stop, window=window, worker_timeout=timeout)
+                               progress=bar, should_stop=stop, window=window, worker_timeout=timeout,
+                               on_run=journal.add)
         except EnsembleError as exc:
+            journal.close(remove=True)
             raise BadInput(flag_message(exc)) from None
         finally:
             if bar is not None:
@@ -283,8 +287,11 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         try:
             write_outputs(ens, out, plots=not args.no_plots, figures=figures)
         except OSError as exc:
-            print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
+            journal.close(remove=False)
+            print(f"gaussopt: cannot write the ensemble's outputs: {exc}; the finished runs are in "
+                  f"{journal.path}", file=sys.stderr)
             return EXIT_FAILURE
+        journal.close(remove=True)
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler

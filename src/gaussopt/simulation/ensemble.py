@@ -159,6 +159,7 @@ def run_ensemble(
     should_stop: Callable[[], bool] | None = None,
     window: PeakWindow = PeakWindow(),
     worker_timeout: float = 60.0,
+    on_run: Callable[[RunOutcome], None] | None = None,
 ) -> EnsembleResult:
     """Run ``runs`` seeded realisations of a problem file's disturbances.
 
@@ -178,6 +179,8 @@ def run_ensemble(
     window : where in each run the peaks are taken.
     worker_timeout : with ``scheduler``: after this long [s] with no worker in the cluster,
         stop with the status ``no_workers`` (the runs finished so far are kept).
+    on_run : called with each finished run as it arrives, before ``progress`` (the
+        command line's :class:`gaussopt.simulation.ensemble_journal.RunJournal`).
 
     Returns
     -------
@@ -211,6 +214,8 @@ def run_ensemble(
         with _executor(batcher, scheduler, workers, stop, worker_timeout) as (stream, workers):
             for outcome in stream:
                 outcomes.append(outcome)
+                if on_run is not None:
+                    on_run(outcome)
                 if progress is not None:
                     progress(len(outcomes), runs)
     except Stopped as stopped:

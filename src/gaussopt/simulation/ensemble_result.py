@@ -61,32 +61,9 @@ class EnsembleResult:
         return self.complete and all(r.success for r in self.runs)
 
     def runs_columns(self) -> dict[str, list]:
-        """The rows of ``runs.csv`` as columns (``status`` is text)."""
-        cols: dict[str, list] = {"run": [], "seed": [], "success": [], "status": []}
-        for q in PEAK_QUANTITIES:
-            cols[f"{q}_peak"] = []
-        for q in LEAST_QUANTITIES:
-            cols[f"{q}_min"] = []
-        for q in FINAL_QUANTITIES:
-            cols[f"{q}_final"] = []
-        cols["t_final"], cols["peak_from_s"], cols["peak_to_s"] = [], [], []
-        cols["wall_time_s"] = []
-        for r in self.runs:
-            cols["run"].append(r.index)
-            cols["seed"].append(r.seed)
-            cols["success"].append(int(r.success))
-            cols["status"].append(r.status)
-            for q in PEAK_QUANTITIES:
-                cols[f"{q}_peak"].append(r.peaks[q])
-            for q in LEAST_QUANTITIES:
-                cols[f"{q}_min"].append(r.least[q])
-            for q in FINAL_QUANTITIES:
-                cols[f"{q}_final"].append(r.final[q])
-            cols["t_final"].append(r.t_final)
-            cols["peak_from_s"].append(r.peak_from)
-            cols["peak_to_s"].append(r.peak_to)
-            cols["wall_time_s"].append(r.wall_time_s)
-        return cols
+        """The rows of ``runs.csv`` as columns (``status`` is text): :func:`runs_columns`
+        of the runs."""
+        return runs_columns(self.runs)
 
     def band_columns(self) -> dict[str, np.ndarray]:
         """The columns of ``ensemble.csv``: ``t`` and, for each band quantity q,
@@ -171,6 +148,35 @@ class EnsembleResult:
         from ..output.figures.ensemble import plot_ensemble  # matplotlib only when plotting
 
         return plot_ensemble(**inputs)
+
+
+def runs_columns(runs: list[RunOutcome]) -> dict[str, list]:
+    """The rows of ``runs.csv`` of ``runs``, in their order, as columns (``status`` is text)."""
+    cols: dict[str, list] = {"run": [], "seed": [], "success": [], "status": []}
+    for q in PEAK_QUANTITIES:
+        cols[f"{q}_peak"] = []
+    for q in LEAST_QUANTITIES:
+        cols[f"{q}_min"] = []
+    for q in FINAL_QUANTITIES:
+        cols[f"{q}_final"] = []
+    cols["t_final"], cols["peak_from_s"], cols["peak_to_s"] = [], [], []
+    cols["wall_time_s"] = []
+    for r in runs:
+        cols["run"].append(r.index)
+        cols["seed"].append(r.seed)
+        cols["success"].append(int(r.success))
+        cols["status"].append(r.status)
+        for q in PEAK_QUANTITIES:
+            cols[f"{q}_peak"].append(r.peaks[q])
+        for q in LEAST_QUANTITIES:
+            cols[f"{q}_min"].append(r.least[q])
+        for q in FINAL_QUANTITIES:
+            cols[f"{q}_final"].append(r.final[q])
+        cols["t_final"].append(r.t_final)
+        cols["peak_from_s"].append(r.peak_from)
+        cols["peak_to_s"].append(r.peak_to)
+        cols["wall_time_s"].append(r.wall_time_s)
+    return cols
 
 
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True,
