@@ -4,6 +4,7 @@ finish, each with the time left at the rate so far (a fake clock gives the times
 from __future__ import annotations
 
 import io
+import re
 
 from gaussopt.runtime.progress import TextProgress, time_left_text
 
@@ -44,3 +45,25 @@ def test_time_left_text():
     assert time_left_text(12.4) == "about 12 s left"
     assert time_left_text(210.0) == "about 3.5 min left"
     assert time_left_text(7560.0) == "about 2.1 h left"
+
+
+def test_animate_shows_its_frames_as_it_draws_them(tmp_path, monkeypatch, capsys):
+    import yaml
+
+    from gaussopt.cli import main
+    from gaussopt.problem import resolve_problem
+
+    tree = yaml.safe_load(resolve_problem("straight").read_text())
+    tree["name"] = "short_straight"
+    tree["simulation"].update(duration=0.5, dt=0.002)
+    problem = tmp_path / "short_straight.yaml"
+    problem.write_text(yaml.safe_dump(tree))
+    run = tmp_path / "run"
+    assert main(["simulate", str(problem), "--out", str(run), "--no-plots", "--quiet"]) == 0
+    monkeypatch.setenv("GAUSSOPT_PROGRESS_INTERVAL", "1e-9")  # a line per frame on a pipe
+    assert main(["animate", str(run), "--max-frames", "6", "--fps", "10"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    frames = [line for line in err if line.startswith("  animating ")]
+    assert frames and re.match(r"  animating (\d+)/\1 frames \(100 %\)", frames[-1]), err
+    assert any("left" in line for line in frames[:-1])
+    assert (run / "animation.gif").is_file()

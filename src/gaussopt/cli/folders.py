@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from .common import EXIT_OK, BadInput
+from .common import EXIT_OK, BadInput, Progress
 
 
 def add_parsers(sub) -> None:
@@ -101,8 +101,12 @@ def run_animate(args) -> int:
             prepare_output_dir(out.parent)
         else:
             prepare_output_dir(run.folder)
+        bar = None if args.quiet else Progress("animating")
         res = write_animation(run, args.out, fps=args.fps, duration=args.duration,
-                              max_frames=args.max_frames, fmt=fmt)
+                              max_frames=args.max_frames, fmt=fmt,
+                              progress=None if bar is None else lambda done, total: bar.count(done, total, "frames"))
+        if bar is not None:
+            bar.close()
     except AnimationError as exc:
         raise BadInput(str(exc)) from None
     if not args.quiet:

@@ -33,6 +33,7 @@ import contextlib
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -491,6 +492,7 @@ def write_animation(
     fmt: str = "gif",
     dpi: float = ANIMATION_DPI,
     figsize: tuple[float, float] = ANIMATION_FIGSIZE,
+    progress: Callable[[int, int], None] | None = None,
 ) -> AnimationResult:
     """Draw a run as a video and write it atomically.
 
@@ -507,6 +509,8 @@ def write_animation(
         GIF through Pillow; MP4 through ffmpeg, when installed.
     dpi, figsize
         Frame resolution [dots per inch] and size [in].
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each frame drawn.
 
     Raises
     ------
@@ -531,7 +535,7 @@ def write_animation(
     else:
         writer = FFMpegWriter(fps=schedule.fps, metadata={"title": f"gaussopt: {run.name}"})
     with atomic_path(out) as tmp, rc_context({"animation.ffmpeg_path": ffmpeg} if ffmpeg else {}):
-        _write_frames(writer, scene, schedule.indices, tmp, dpi)
+        _write_frames(writer, scene, schedule.indices, tmp, dpi, progress)
     return AnimationResult(
         path=out,
         format=fmt,
@@ -544,8 +548,10 @@ def write_animation(
     )
 
 
-def _write_frames(writer, scene: _Scene, indices: np.ndarray, path: Path, dpi: float) -> None:
-    """Grab one frame per index into ``writer`` (set up on ``path``) and finish the file.
+def _write_frames(writer, scene: _Scene, indices: np.ndarray, path: Path, dpi: float,
+                  progress: Callable[[int, int], None] | None = None) -> None:
+    """Grab one frame per index into ``writer`` (set up on ``path``) and finish the file;
+    ``progress(done, total)`` after each frame.
 
     Not ``writer.saving()``: its ``finally`` finishes the file even when a frame raised (an
     interrupt), and a Pillow writer with no frame yet then raises IndexError instead of the
@@ -554,9 +560,11 @@ def _write_frames(writer, scene: _Scene, indices: np.ndarray, path: Path, dpi: f
     writer.setup(scene.fig, str(path), dpi=dpi)
     try:
         with rc_context({"savefig.bbox": None}):  # as saving() does: frames of one size
-            for i in indices:
+            for k, i in enumerate(indices):
                 scene.show(int(i))
                 writer.grab_frame()
+                if progress is not None:
+                    progress(k + 1, len(indices))
     except BaseException:
         if isinstance(writer, FFMpegWriter):  # do not leave ffmpeg running
             with contextlib.suppress(Exception):
