@@ -1,6 +1,6 @@
 """The ensemble's statistics over its runs: the common time grid of the bands, their mean
 and percentiles, the distributions of per-run values, and the level below which a reaction
-is rounding. Taken over the runs in index order, so that the numbers do not depend on where
+is rounding (:mod:`gaussopt.output.rounding`). Taken over the runs in index order, so that the numbers do not depend on where
 or in which order the runs finished."""
 
 from __future__ import annotations
@@ -10,20 +10,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..problem.robot import Robot
+from ..output.rounding import ROUNDING, rounding_levels
 from .realisation import BAND_QUANTITIES, RunOutcome
 
 PERCENTILES = (5, 25, 50, 75, 95)
 """Percentiles of the bands and of the peak distributions [%]."""
 BAND_POINTS = 501
 """Most instants on the common time grid of the bands."""
-ROUNDING = 1e-9
-"""A force smaller than ROUNDING times the robot's weight (a moment smaller than ROUNDING
-times weight x half track) is rounding, not a signal (:func:`rounding_levels`). The
-multipliers of the step QP carry errors of about 1e-16 of the forces in it (a lateral force
-of 2.5e-14 N on a straight run of the shipped robot, which weighs 618 N); anything physical
-is far above 6e-7 N."""
-
+__all__ = ["BAND_POINTS", "PERCENTILES", "ROUNDING", "band_columns", "band_times", "distribution", "rounding_levels"]
 
 def band_times(duration: float, dt: float, points: int = BAND_POINTS) -> np.ndarray:
     """The common time grid of the bands [s]: every ``stride``-th output step, with
@@ -34,15 +28,6 @@ def band_times(duration: float, dt: float, points: int = BAND_POINTS) -> np.ndar
     if k[-1] != nsteps:
         k = np.append(k, nsteps)
     return k * dt
-
-
-def rounding_levels(robot: Robot) -> dict[str, float]:
-    """The level below which a reaction is rounding (:data:`ROUNDING` times the weight
-    (m1 + 2 mk) g [N], and times the half track l for a moment [N m]), per quantity."""
-    force = ROUNDING * float(sum(robot.static_loads()))
-    levels = {q: force for q in ("F_lat", "R12", "N1", "N2", "F_susp")}
-    levels["M12"] = force * robot.wheels.half_track
-    return levels
 
 
 def band_columns(t: np.ndarray, runs: Sequence[RunOutcome]) -> dict[str, np.ndarray]:

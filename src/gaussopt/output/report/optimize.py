@@ -17,6 +17,7 @@ from ...problem import describe
 from ..figures.common import DPI, save_figure
 from ..figures.optimization import currents_figure, optimization_path_figure, voltages_figure
 from ..figures.reactions import plot_gauss, plot_reactions
+from ..rounding import rounding_levels
 from .document import (
     Block,
     Heading,
@@ -229,7 +230,8 @@ def optimize_page(folder: str | os.PathLike[str]) -> Page:
     if reac is not None:
         blocks.append(peak_table(reaction_peaks(reac, traj),
                                   note="At the rows of the collocation grid (reactions.csv); first time "
-                                       "the peak of the absolute value is reached."))
+                                       "the peak of the absolute value is reached.",
+                                  rounding=rounding_levels(problem.robot) if problem is not None else None))
     else:
         blocks.append(Paragraph("This folder has no reactions.csv (written by gaussopt optimize "
                                 "from this version on): the reactions are not shown."))

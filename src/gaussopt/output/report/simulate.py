@@ -17,6 +17,7 @@ from ..figures.reactions import plot_gauss, plot_reactions
 from ..figures.road import plot_road
 from ..figures.run import plot_electrical, plot_path, plot_speeds
 from ..figures.slip import plot_slip
+from ..rounding import rounding_levels
 from .document import (
     Block,
     Heading,
@@ -257,7 +258,7 @@ def build_blocks(run: RunFolder, images: Sequence[str]) -> list[Block]:
     blocks += figure_blocks(SIMULATE_FIGURES, have)
     blocks += [
         Heading("Peak values", anchor="peaks-section"),
-        peak_table(peak_values(run)),
+        peak_table(peak_values(run), rounding=rounding_levels(pb.robot)),
         Heading("Energy balance", anchor="energy-section"),
         _energy_table(recorded_energy_balance(run)),
     ]

@@ -214,11 +214,28 @@ def state_table(initial: Mapping[str, Any], final: Mapping[str, Any]) -> Table:
     return Table("state", ("variable", "initial", "final", "unit"), rows, numeric=(1, 2))
 
 
-def peak_table(peaks: Sequence[Peak], note: str = "First time the peak of the absolute value is reached.") -> Table:
-    """The peaks, each with its unit and time [s]; the exact values (``repr``) as row data."""
-    rows = tuple((p.label, fmt(p.value), p.unit, fmt(p.t)) for p in peaks)
+ZERO_TO_ROUNDING = "0 (zero to rounding)"
+"""The cell of a peak below its quantity's rounding level."""
+
+
+def peak_table(peaks: Sequence[Peak], note: str = "First time the peak of the absolute value is reached.",
+               rounding: Mapping[str, float] | None = None) -> Table:
+    """The peaks, each with its unit and time [s]; the exact values (``repr``) as row data.
+    A peak below its quantity's level in ``rounding`` (quantity -> level [its unit],
+    :func:`gaussopt.output.rounding.rounding_levels`) is rounding, not a value: it
+    reads :data:`ZERO_TO_ROUNDING`, with no time, and the note says below what."""
+    rows, zeros = [], []
+    for p in peaks:
+        level = (rounding or {}).get(p.key)
+        if level is not None and math.isfinite(p.value) and p.value <= level:
+            rows.append((p.label, ZERO_TO_ROUNDING, p.unit, "n/a"))
+            zeros.append(f"{p.key} (all |values| <= {p.value:.2g} {p.unit}, below {level:.2g})")
+        else:
+            rows.append((p.label, fmt(p.value), p.unit, fmt(p.t)))
     data = tuple({"key": p.key, "value": repr(p.value), "t": repr(p.t)} for p in peaks)
-    return Table("peaks", ("quantity", "peak", "unit", "at t [s]"), rows, numeric=(1, 3),
+    if zeros:
+        note = f"{note} Zero to rounding: {', '.join(zeros)}.".strip()
+    return Table("peaks", ("quantity", "peak", "unit", "at t [s]"), tuple(rows), numeric=(1, 3),
                  row_data=data, note=note)
 
 
