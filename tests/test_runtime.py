@@ -174,3 +174,38 @@ def test_memory_and_cpus():
     have = memory_available()
     assert have > 0 and (math.isinf(have) or have < 2**60)
     assert available_cpus() >= 1
+
+
+def ignore_the_stop(task: Task) -> list[Result]:
+    """A task that says it has started and then runs for a minute without polling the stop
+    (as a C compiler or a long factorisation would)."""
+    for k in task.items:
+        (Path(task.folder) / str(k)).touch()
+    time.sleep(60)
+    return [Result(k) for k in task.items]
+
+
+def test_a_draining_pool_stops_within_its_deadline_when_the_work_does_not_poll(tmp_path, monkeypatch):
+    from gaussopt.runtime import pool as pool_mod
+
+    monkeypatch.setattr(pool_mod, "DRAIN_SECONDS", 1.0)
+    pool = ProcessPool(2, ignore_the_stop, drain=True, prefetch=1)
+    t0 = time.monotonic()
+    asked = []
+
+    def both_started() -> bool:
+        if len(list(tmp_path.iterdir())) >= 2 or time.monotonic() - t0 > 120:
+            asked.append(time.monotonic())
+            return True
+        return False
+
+    try:
+        stream = pool.run(Batcher(range(6), partial(Task, folder=str(tmp_path)), lost), both_started)
+        with pytest.raises(Stopped) as stop:
+            list(stream)
+        t_stop = time.monotonic()
+    finally:
+        pool.close()
+    assert stop.value.status == "interrupted"
+    assert asked and 1.0 <= t_stop - asked[0] < 5.0  # the deadline, not the task's minute
+    assert _no_children()

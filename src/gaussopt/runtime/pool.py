@@ -23,6 +23,11 @@ from typing import Any
 from .signals import die_with_parent, signals_blocked, stop_resource_tracker, worker_signals
 from .tasks import Batcher, Stopped
 
+DRAIN_SECONDS = 5.0
+"""A pool that drains waits this long [s] after a stop for its busy workers to send back
+what they were running; then it stops without them (they are terminated on close): work
+that does not poll the stop (a C compiler, a long factorisation) cannot hold the stop."""
+
 _STOP: list = []
 """In a worker of a pool that drains: the pool's stop event."""
 
@@ -97,6 +102,7 @@ class ProcessPool:
         self.run_task, self.setup, self.setup_args = run_task, setup, setup_args
         self.prefetch, self.name = prefetch, name
         self.stop_event = self.ctx.Event() if drain else None
+        self.stop_at: float | None = None
         self.batcher: Batcher | None = None
         self.workers: list[_Worker] = []
         try:
@@ -142,6 +148,7 @@ class ProcessPool:
         if self.stop_event is None:
             raise Stopped("interrupted", "interrupted")
         self.stop_event.set()
+        self.stop_at = time.monotonic()
         batcher.clear()
 
     def run(self, batcher: Batcher, should_stop: Callable[[], bool]) -> Iterator[Any]:
@@ -151,7 +158,8 @@ class ProcessPool:
         ------
         Stopped
             ``interrupted`` when ``should_stop`` says so (draining: once the workers have
-            sent back what they were running), ``workers_failed`` when they keep dying.
+            sent back what they were running, or after :data:`DRAIN_SECONDS`, or when a
+            worker dies meanwhile), ``workers_failed`` when they keep dying.
         """
         self.batcher = batcher
         deaths = 0  # since the last task came back
@@ -162,6 +170,8 @@ class ProcessPool:
             ready = multiprocessing.connection.wait(watch, 0.1)
             if should_stop() and not (self.stop_event is not None and self.stop_event.is_set()):
                 self._asked_to_stop(batcher)
+            if self.stop_at is not None and time.monotonic() - self.stop_at > DRAIN_SECONDS:
+                raise Stopped("interrupted", "interrupted")
             for k, w in enumerate(list(self.workers)):
                 if w.conn not in ready and w.proc.sentinel not in ready:
                     continue
@@ -188,6 +198,8 @@ class ProcessPool:
         """A worker died: its tasks' items are run again (or, lost twice, get their lost
         results), and a new worker takes its place. Returns how it died."""
         w.proc.join(1.0)
+        if self.stop_at is not None:  # stopping: nothing is run again, no worker started
+            raise Stopped("interrupted", "interrupted")
         code = w.proc.exitcode
         if code is not None and code < 0 and -code in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
             time.sleep(0.2)  # a signal to the whole group reaches the parent too
