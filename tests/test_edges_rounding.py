@@ -48,3 +48,25 @@ def test_a_turn_tables_its_reactions_as_values(tmp_path):
     rows, _ = _run(tmp_path, "turn_small", 4.0)
     for key in ("|M12|", "|F_lat|"):
         assert rows[key][1] != ZERO_TO_ROUNDING and float(rows[key][1]) > 1e-3
+
+
+def test_the_reactions_figure_marks_rounding_panels():
+    import numpy as np
+
+    from gaussopt.output.figures.reactions import reactions_figure
+
+    t = np.linspace(0.0, 1.0, 50)
+    noise = 1e-14 * np.sin(40 * t)
+    reac = {"t": t, "F_trac1": 3 + t, "F_trac2": 3 + t, "F_lat": noise, "F_lat1": noise / 2, "F_lat2": noise / 2,
+            "R12_x": 2 + t, "R12_y": noise, "M12": noise, "M_fr1": 0 * t, "M_fr2": 0 * t}
+    traj = {"t": t, "stuck1": 0 * t, "stuck2": 0 * t}
+    levels = {"F_lat": 3e-7, "M12": 6e-8}
+    axes = reactions_figure(traj, reac, rounding=levels).axes
+    texts = [" ".join(x.get_text() for x in ax.texts) for ax in axes]
+    assert "F_lat: zero to rounding" in texts[1] and "M12: zero to rounding" in texts[3]
+    assert axes[1].get_legend() is None  # no noise drawn: only the zero lines
+    assert all(np.allclose(line.get_ydata(), 0.0) for line in axes[1].lines + axes[3].lines)
+    plain = reactions_figure(traj, reac).axes  # without levels the noise is drawn
+    assert not any("zero to rounding" in x.get_text() for ax in plain for x in ax.texts)
+    real = dict(reac, F_lat=1e-3 + noise)  # above the level: drawn as data
+    assert "zero to rounding" not in " ".join(x.get_text() for x in reactions_figure(traj, real, levels).axes[1].texts)

@@ -27,12 +27,14 @@ __all__ = [
     "HEADING_MARKS",
     "RUN_MARGINS",
     "WHEEL_LABELS",
+    "below_rounding",
     "columns_of",
     "draw_indices",
     "finish_plane",
     "heading_mark_indices",
     "heading_triangles",
     "margins_figure",
+    "mark_zero_to_rounding",
     "save_figure",
     "stacked_figure",
     "warm_up",
@@ -86,6 +88,25 @@ def columns_of(columns: Mapping[str, Any], keys: Sequence[str], what: str) -> di
     if n[0] == 0:
         raise ValueError(f"{what}: expected at least one sample, got none")
     return out
+
+
+def mark_zero_to_rounding(ax: Any, values: np.ndarray, level: float, label: str) -> None:
+    """Say on an axis that its quantity is zero: all |values| below the rounding level
+    (:func:`gaussopt.output.rounding.rounding_levels`). The axis shows the zero line and the
+    note, not the noise."""
+    values = np.asarray(values, dtype=float)
+    top = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 0.0
+    ax.axhline(0.0, color="C0", lw=1.2)
+    ax.set_ylim(-1.0, 1.0)
+    ax.set_yticks([0.0])
+    ax.text(0.5, 0.75, f"{label}: zero to rounding\n(|values| <= {top:.2g}, below the level {level:.2g})",
+            transform=ax.transAxes, ha="center", va="center", fontsize="x-small")
+
+
+def below_rounding(values: np.ndarray, level: float | None) -> bool:
+    """Whether every finite |value| is at most ``level`` (False without a level)."""
+    v = np.abs(np.asarray(values, dtype=float))
+    return level is not None and bool(np.isfinite(v).any()) and float(np.nanmax(v)) <= level
 
 
 def stacked_figure(nrows: int = 1) -> tuple[Figure, Any]:

@@ -16,7 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from .common import DPI, FIGSIZE, columns_of, save_figure
+from .common import DPI, FIGSIZE, columns_of, mark_zero_to_rounding, save_figure
 
 __all__ = [
     "ENSEMBLE_BANDS",
@@ -54,16 +54,6 @@ ENSEMBLE_PEAKS = (
 """The histograms of :func:`ensemble_peaks_figure`: quantity, axis label and colour."""
 
 
-def _zero_to_rounding(ax, values: np.ndarray, level: float, label: str) -> None:
-    """Say on an axis that its quantity is zero: all |values| below the rounding level."""
-    top = float(np.nanmax(np.abs(values))) if np.isfinite(values).any() else 0.0
-    ax.axhline(0.0, color="C0", lw=1.2)
-    ax.set_ylim(-1.0, 1.0)
-    ax.set_yticks([0.0])
-    ax.text(0.5, 0.75, f"{label}: zero to rounding\n(|values| <= {top:.2g}, below the level {level:.2g})",
-            transform=ax.transAxes, ha="center", va="center", fontsize="x-small")
-
-
 def _ensemble_figure(nrows: int, ncols: int, **kw) -> tuple[Figure, np.ndarray]:
     """A grid of panels with fixed margins: the ensemble's figures are drawn at the end of
     a command whose whole time counts, and a layout engine costs a third of a figure."""
@@ -84,7 +74,7 @@ def _bands_figure(c: Mapping[str, np.ndarray], panels, suptitle: str, rounding: 
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.4)
         if level is not None and np.isfinite(values).any() and np.nanmax(np.abs(values)) < level:
-            _zero_to_rounding(ax, values, level, label)
+            mark_zero_to_rounding(ax, values, level, label)
             continue
         ax.fill_between(t, c[f"{q}_p5"], c[f"{q}_p95"], color="C0", alpha=0.2, lw=0, label="5-95 %")
         ax.fill_between(t, c[f"{q}_p25"], c[f"{q}_p75"], color="C0", alpha=0.45, lw=0, label="25-75 %")

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .common import DPI, WHEEL_LABELS, columns_of, save_figure
+from .common import DPI, WHEEL_LABELS, below_rounding, columns_of, mark_zero_to_rounding, save_figure
 
 __all__ = [
     "EPS",
@@ -69,11 +69,34 @@ def stuck_intervals(t: np.ndarray, stuck: np.ndarray) -> list[tuple[float, float
 
 
 def _legend_right(ax: Any) -> None:
-    """The legend of ``ax`` outside it, to the right of its top."""
+    """The legend of ``ax`` outside it, to the right of its top (none for an axis without
+    labelled lines, e.g. one that says its quantity is zero to rounding)."""
+    if not ax.get_legend_handles_labels()[1]:
+        return
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small", borderaxespad=0.0)
 
 
-def reactions_figure(traj_columns: Mapping[str, Any], reac_columns: Mapping[str, Any]) -> Figure:
+def _lateral_panel(ax: Any, t: np.ndarray, c: Mapping[str, np.ndarray], level: float | None) -> None:
+    """``F_lat`` and its shares, or "zero to rounding" when all are below ``level`` [N]."""
+    if below_rounding(np.concatenate([c["F_lat"], c["F_lat1"], c["F_lat2"]]), level):
+        mark_zero_to_rounding(ax, np.concatenate([c["F_lat"], c["F_lat1"], c["F_lat2"]]), level, "F_lat")
+        return
+    ax.plot(t, c["F_lat"], color="0.55", lw=3.2, label="F_lat (total)")
+    for k, style in ((1, "-"), (2, "--")):
+        ax.plot(t, c[f"F_lat{k}"], color=f"C{k - 1}", ls=style, lw=1.0,
+                label=f"F_lat{k} ({WHEEL_LABELS[k - 1]})")
+
+
+def _moment_panel(ax: Any, t: np.ndarray, m12: np.ndarray, level: float | None) -> None:
+    """``M12``, or "zero to rounding" when it is below ``level`` [N m]."""
+    if below_rounding(m12, level):
+        mark_zero_to_rounding(ax, m12, level, "M12")
+    else:
+        ax.plot(t, m12, color="C2", label="M12 (about A, ccw +)")
+
+
+def reactions_figure(traj_columns: Mapping[str, Any], reac_columns: Mapping[str, Any],
+                     rounding: Mapping[str, float] | None = None) -> Figure:
     """The constraint reactions against time, in five stacked panels.
 
     1. traction forces of the ground on the wheels ``F_trac1, F_trac2`` [N] (along the
@@ -94,6 +117,11 @@ def reactions_figure(traj_columns: Mapping[str, Any], reac_columns: Mapping[str,
     reac_columns : Mapping[str, array_like]
         Needs ``t, F_trac1, F_trac2, F_lat, F_lat1, F_lat2, R12_x, R12_y, M12, M_fr1,
         M_fr2`` (the columns of ``reactions.csv``), of the same length.
+    rounding : Mapping[str, float], optional
+        Quantity -> the level [its unit] below which it is rounding
+        (:func:`gaussopt.output.rounding.rounding_levels`): the ``F_lat`` and ``M12``
+        panels of a run where they stay below it say "zero to rounding" instead of drawing
+        the noise.
 
     Returns
     -------
@@ -118,10 +146,8 @@ def reactions_figure(traj_columns: Mapping[str, Any], reac_columns: Mapping[str,
     ax_tr.set_ylabel("traction [N]")
     ax_tr.set_title("Ground on wheels, along the heading (+ forward)", fontsize="medium")
 
-    ax_lat.plot(t, c["F_lat"], color="0.55", lw=3.2, label="F_lat (total)")
-    for k, style in ((1, "-"), (2, "--")):
-        ax_lat.plot(t, c[f"F_lat{k}"], color=f"C{k - 1}", ls=style, lw=1.0,
-                    label=f"F_lat{k} ({WHEEL_LABELS[k - 1]})")
+    rounding = rounding or {}
+    _lateral_panel(ax_lat, t, c, rounding.get("F_lat"))
     ax_lat.set_ylabel("lateral [N]")
     ax_lat.set_title("Ground on the axle, across the heading (+ left)", fontsize="medium")
 
@@ -131,7 +157,7 @@ def reactions_figure(traj_columns: Mapping[str, Any], reac_columns: Mapping[str,
     ax_r.set_ylabel("force [N]")
     ax_r.set_title("Wheels on the platform at A (eq. 19), platform frame", fontsize="medium")
 
-    ax_m.plot(t, c["M12"], color="C2", label="M12 (about A, ccw +)")
+    _moment_panel(ax_m, t, c["M12"], rounding.get("M12"))
     ax_m.set_ylabel("moment [N m]")
 
     span = float(t[-1] - t[0]) if t.size > 1 else 0.0
@@ -214,16 +240,18 @@ def gauss_figure(reac_columns: Mapping[str, Any]) -> Figure:
 
 
 def plot_reactions(
-    traj_columns: Mapping[str, Any], reac_columns: Mapping[str, Any], path: str | os.PathLike[str]
+    traj_columns: Mapping[str, Any], reac_columns: Mapping[str, Any], path: str | os.PathLike[str],
+    rounding: Mapping[str, float] | None = None,
 ) -> Path:
-    """Write :func:`reactions_figure` to ``path`` (format from its extension), atomically.
+    """Write :func:`reactions_figure` to ``path`` (format from its extension), atomically
+    (``rounding``: as there).
 
     Returns
     -------
     pathlib.Path
         ``path``.
     """
-    return save_figure(reactions_figure(traj_columns, reac_columns), path, dpi=DPI)
+    return save_figure(reactions_figure(traj_columns, reac_columns, rounding), path, dpi=DPI)
 
 
 def plot_gauss(reac_columns: Mapping[str, Any], path: str | os.PathLike[str]) -> Path:

@@ -295,7 +295,8 @@ def simulate_page(folder: str | os.PathLike[str], sections: Sections | None = No
             if not is_png(path / name):
                 drawn.append(draw(run.trajectory, path / name))
             images.append(name)
-    drawn.append(plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE))
+    drawn.append(plot_reactions(run.trajectory, run.reactions, path / REACTIONS_FIGURE,
+                                rounding=rounding_levels(run.problem.robot)))
     drawn.append(plot_gauss(run.reactions, path / GAUSS_FIGURE))
     images += [REACTIONS_FIGURE, GAUSS_FIGURE]
     if (path / ANIMATION).is_file():
