@@ -3,13 +3,14 @@ seeded realisations of its disturbances (``--runs N``)."""
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import gc
 import shutil
 import sys
 from pathlib import Path
 
-from .common import output_folder
+from .common import example_epilog, output_folder
 from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
@@ -17,13 +18,24 @@ from .common import (
     BadInput,
     StopOnSignal,
     flag_message,
+    missing_folders,
     progress_printer,
+    remove_empty_folders,
 )
 from .folders import write_report_of
 
 
 def add_parser(sub) -> None:
-    sim = sub.add_parser("simulate", help="simulate a problem's voltage schedule")
+    sim = sub.add_parser(
+        "simulate", help="simulate a problem's voltage schedule",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Simulate the robot under the problem's voltage schedule: one quadratic program\n"
+                    "per time step (Gauss's principle), with the constraint reactions from its\n"
+                    "multipliers. Writes trajectory.csv, reactions.csv, summary.json and figures;\n"
+                    "with --runs N an ensemble of seeded disturbance realisations.",
+        epilog=example_epilog(
+            ("gaussopt simulate seed_turn --report", "one run, into runs/seed_turn, with report.html"),
+            ("gaussopt simulate rough_road --runs 100 --seed 3", "an ensemble of 100 seeded roads")))
     sim.add_argument("problem", nargs="?", default=None,
                      help="problem file, or the name of a shipped problem (default: seed_turn)")
     sim.add_argument("--out", default=None, help="output folder (default: runs/<problem name>)")
@@ -89,13 +101,15 @@ def _one_run(args, figures) -> int:
     if problem.voltages is None:
         raise BadInput(f"{problem.source}: voltages: missing: `simulate` needs a voltage schedule and a simulation section")
     out = output_folder(args.out, problem.name)
+    made = missing_folders(out)
     try:  # before any work: a bad --out costs nothing
         prepare_output_dir(out)
     except OutputError as exc:
         raise BadInput(f"--out {exc}") from None
     size = estimate_output(problem, args.format, args.every)
     free = shutil.disk_usage(out).free
-    if size.bytes > free:
+    if size.bytes > free:  # refused: the folders made for it go again
+        remove_empty_folders(made)
         raise BadInput(_too_big(out, size, free, problem))
     if not args.quiet:
         print(f"{problem.name}: {size.describe()} -> {out}")
@@ -254,14 +268,18 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     process that draws its figures, or None)."""
     from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
+    from ..simulation.ensemble_journal import RunJournal
     from ..simulation.ensemble_result import write_outputs
 
     bar = None if args.quiet else TextProgress()
+    journal = RunJournal(out)  # the finished runs, on disk as they arrive
     with StopOnSignal() as stop:
         try:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                               progress=bar, should_stop=stop, window=window, worker_timeout=timeout)
+                               progress=bar, should_stop=stop, window=window, worker_timeout=timeout,
+                               on_run=journal.add)
         except EnsembleError as exc:
+            journal.close(remove=True)
             raise BadInput(flag_message(exc)) from None
         finally:
             if bar is not None:
@@ -269,8 +287,11 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         try:
             write_outputs(ens, out, plots=not args.no_plots, figures=figures)
         except OSError as exc:
-            print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
+            journal.close(remove=False)
+            print(f"gaussopt: cannot write the ensemble's outputs: {exc}; the finished runs are in "
+                  f"{journal.path}", file=sys.stderr)
             return EXIT_FAILURE
+        journal.close(remove=True)
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler
@@ -284,7 +305,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; the finished runs are in "
               f"{out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_INTERRUPTED
-    if ens.status in ("no_workers", "workers_failed"):
+    if ens.status in ("no_workers", "workers_failed", "scheduler_lost"):
         print(f"gaussopt: {ens.message}; stopped after {len(ens.runs)} of {ens.requested} runs, the finished "
               f"runs are in {out} (ensemble.json says \"complete\": false)", file=sys.stderr)
         return EXIT_FAILURE
