@@ -522,10 +522,12 @@ def test_a_one_hour_series_streams_in_bounded_memory(tmp_path):
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(Path(gaussopt.__file__).resolve().parents[1]),
                                          *filter(None, [env.get("PYTHONPATH")])])
-    code = ("import resource, sys\n"
+    code = ("import sys\n"
             "from gaussopt.cli import main\n"
             "rc = main(['spectra', sys.argv[1], '--reactions', 'N1,R12', '--quiet'])\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+            # the peak of this image (VmHWM), not ru_maxrss: that one keeps the peak of the
+            # forked test process before the exec
+            "print([l.split()[1] for l in open('/proc/self/status') if l.startswith('VmHWM')][0])\n"
             "sys.exit(rc)\n")
 
     def limit():
