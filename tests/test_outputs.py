@@ -129,6 +129,36 @@ def test_parquet_round_trip_matches_csv(tmp_path):
     np.testing.assert_array_equal(typed["k"], cols["k"])
 
 
+@pytest.mark.parametrize("streamed", [False, True])
+def test_parquet_floats_are_written_without_a_dictionary(tmp_path, streamed):
+    """Float columns are written plain (no dictionary page), integer and flag columns keep
+    their dictionary; the values read back bit for bit either way."""
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(11)
+    n = 5000
+    cols = {"t": np.arange(n) * 1e-3, "x": rng.standard_normal(n), "stuck1": rng.integers(0, 2, n).astype(bool),
+            "k": rng.integers(-3, 3, n)}
+    path = tmp_path / "d.parquet"
+    if streamed:
+        stream = tables.ParquetStream(path)
+        stream.append({k: v[:1234] for k, v in cols.items()})
+        stream.append({k: v[1234:] for k, v in cols.items()})
+        stream.close()
+    else:
+        write_parquet(path, cols)
+    meta = pq.ParquetFile(path).metadata
+    for g in range(meta.num_row_groups):
+        for j, name in enumerate(cols):
+            chunk = meta.row_group(g).column(j)
+            assert chunk.compression == tables.PARQUET_COMPRESSION.upper()
+            assert chunk.has_dictionary_page == (name in ("stuck1", "k")), name
+    back = read_parquet(path)
+    for name in ("t", "x"):
+        np.testing.assert_array_equal(_bits(back[name]), _bits(cols[name]))
+    np.testing.assert_array_equal(back["k"], cols["k"])
+
+
 @pytest.mark.parametrize("fmt", TABLE_FORMATS)
 @pytest.mark.parametrize("background", [False, True])
 def test_stream_in_blocks_equals_the_whole_table(tmp_path, fmt, background):
