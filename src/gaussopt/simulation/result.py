@@ -10,7 +10,7 @@ import shutil
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +23,8 @@ from ..output.tables import TABLE_FORMATS, table_stream, threads_allowed
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
-from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows
+from .reactions import (PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, ensemble_columns, reaction_columns,
+                        residual_rows)
 
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
@@ -192,6 +193,15 @@ class SimulationResult:
         if writer.error is not None or (info["status"] == "failed" and self.success):
             raise OutputError(info["message"])
         return files
+
+
+def rows_at(result: SimulationResult, rows: np.ndarray) -> SimulationResult:
+    """The rows of ``result`` at the positions ``rows`` (copies), with its other fields."""
+    take = {}
+    for name in ("t", "x", "U", "stuck", "sign", "energy", "xr", "slip", "slip_sign", "params", "rp", "quantities"):
+        value = getattr(result, name)
+        take[name] = None if value is None else value[rows]
+    return replace(result, **take, reaction_table=None)
 
 
 def constraint_drift(sim: Any, result: SimulationResult) -> float:
@@ -364,13 +374,25 @@ class PeakTracker:
         self.t = {key: math.nan for key, _, _ in PEAKS}
 
     def add(self, traj: dict[str, np.ndarray], reac: dict[str, np.ndarray]) -> None:
-        t = np.asarray(traj["t"])
-        if t.size == 0:
-            return
-        series = {
+        """Take the rows of a block: its trajectory and reaction columns."""
+        self.add_series(traj["t"], {
             "R12": np.hypot(reac["R12_x"], reac["R12_y"]), "M12": reac["M12"],
             "F_lat": reac["F_lat"], "i1": traj["i1"], "i2": traj["i2"],
-        }
+        })
+
+    def add_block(self, sim: Any, block: SimulationResult) -> None:
+        """Take every row of a block from its row vectors and states alone
+        (:func:`gaussopt.simulation.reactions.ensemble_columns`: the numbers of :meth:`add`),
+        without its full tables."""
+        ens = ensemble_columns(sim, block)
+        self.add_series(block.t, {"R12": ens["R12"], "M12": ens["M12"], "F_lat": ens["F_lat"],
+                                  "i1": block.x[:, 10], "i2": block.x[:, 11]})
+
+    def add_series(self, t: np.ndarray, series: dict[str, np.ndarray]) -> None:
+        """Take rows at times ``t`` (n,) [s] with the values of :data:`PEAKS` (n,) each."""
+        t = np.asarray(t)
+        if t.size == 0:
+            return
         for key, values in series.items():
             mag = np.abs(np.asarray(values, dtype=float))
             finite = np.isfinite(mag)
@@ -400,11 +422,16 @@ class RowKeeper:
         self.last: dict[str, float] | None = None
         self.seen = 0
 
-    def add(self, columns: dict[str, np.ndarray]) -> None:
-        n = len(columns["t"])
+    def add(self, columns: dict[str, np.ndarray], rows: np.ndarray | None = None, n: int | None = None) -> None:
+        """Take a block of ``n`` rows, of which ``columns`` holds all, or (``rows``) those at
+        the sorted positions ``rows`` in the block, which include every row it keeps and the
+        last."""
+        if rows is None:
+            n = len(columns["t"])
+            rows = np.arange(n)
         if n == 0:
             return
-        idx = np.flatnonzero((self.seen + np.arange(n)) % self.every == 0)
+        idx = np.flatnonzero((self.seen + rows) % self.every == 0)
         for k, v in columns.items():
             self.parts.setdefault(k, []).append(np.asarray(v)[idx])
         if self.first is None:
@@ -497,18 +524,24 @@ class RunWriter:
     def add(self, block: SimulationResult) -> None:
         if self.error is not None:
             return
-        cols = block.columns()
+        n = len(block.t)
         t1 = time.perf_counter()
-        rc = reaction_columns(self.sim, block)
+        rows = None
+        if self.every > 1 and n:  # the tables of the rows kept (and the plots' and the last) only
+            rows = self._rows_needed(n)
+            self.peaks.add_block(self.sim, block)
+            sub = rows_at(block, rows)
+            cols, rc = sub.columns(), reaction_columns(self.sim, sub)
+        else:
+            cols, rc = block.columns(), reaction_columns(self.sim, block)
+            self.peaks.add(cols, rc)
         t2 = time.perf_counter()
         self.reaction_s += t2 - t1
-        self.peaks.add(cols, rc)
-        self.keep_t.add(cols)
-        self.keep_r.add(rc)
+        self.keep_t.add(cols, rows, n)
+        self.keep_r.add(rc, rows, n)
         self.drift = float(np.max([self.drift, constraint_drift(self.sim, block)]))
-        n = len(cols["t"])
-        if self.every > 1 and n:
-            idx = np.flatnonzero((self.seen + np.arange(n)) % self.every == 0)
+        if rows is not None:
+            idx = np.flatnonzero((self.seen + rows) % self.every == 0)
             last_kept = (self.seen + n - 1) % self.every == 0
             self.tail = None if last_kept else ({k: v[-1:] for k, v in cols.items()},
                                                 {k: v[-1:] for k, v in rc.items()})
@@ -518,6 +551,14 @@ class RunWriter:
         if len(cols["t"]):
             self._append(cols, rc)
         self.write_s += time.perf_counter() - t2
+
+    def _rows_needed(self, n: int) -> np.ndarray:
+        """The positions in a block of n rows whose table rows are needed: those the
+        tables keep, those the plots and the energy balance keep, and the last."""
+        at = self.seen + np.arange(n)
+        need = (at % self.every == 0) | (at % self.keep_t.every == 0) | (at % self.keep_r.every == 0)
+        need[-1] = True
+        return np.flatnonzero(need)
 
     def _append(self, cols: dict, rc: dict) -> None:
         try:
