@@ -4,7 +4,6 @@ a mistyped problem name."""
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import sys
@@ -341,6 +340,8 @@ def did_you_mean(name: str) -> str | None:
     names = [p.stem for p in shipped_problems()]
     if stem in names:
         return None
+    import difflib  # (only for a name not found: 12 ms of start-up)
+
     close = difflib.get_close_matches(stem, names, n=1, cutoff=0.6)
     return close[0] if close else None
 

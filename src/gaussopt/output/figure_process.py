@@ -27,7 +27,6 @@ reaps them, and so does the interpreter's exit (they are daemons).
 from __future__ import annotations
 
 import contextlib
-import multiprocessing
 import os
 import pickle
 import signal
@@ -72,6 +71,8 @@ class FigureProcess:
     @classmethod
     def start(cls) -> "FigureProcess | None":
         """Fork the process, or None where that is not safe (then draw in the process)."""
+        import multiprocessing  # (only where figures are drawn: 9 ms of start-up)
+
         if "fork" not in multiprocessing.get_all_start_methods():
             return None
         if threading.active_count() > 1 or not threads_allowed():

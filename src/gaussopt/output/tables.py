@@ -13,7 +13,6 @@ are written as :mod:`gaussopt.output.atomic` writes every file: whole or not at 
 from __future__ import annotations
 
 import contextlib
-import csv
 import os
 import re
 import sys
@@ -724,6 +723,8 @@ def write_rows(path: str | os.PathLike[str], names: Sequence[str], rows: Iterabl
     order of ``names``, see :func:`cell`) to a CSV file, atomically; return ``path``."""
 
     def write(fh) -> None:
+        import csv  # (only for these small tables: 5 ms of start-up)
+
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(names)
         for row in rows:
