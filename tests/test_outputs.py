@@ -448,3 +448,25 @@ def test_constraint_drift_matches_the_residual_over_all_rows():
     assert constraint_drift(sim, empty) == 0.0
     bad = dataclasses.replace(res, x=np.where(np.arange(n)[:, None] == 5, np.nan, res.x))
     assert math.isnan(constraint_drift(sim, bad))
+
+
+def test_row_keeper_given_the_needed_rows_keeps_what_it_keeps_of_all_rows():
+    """A RowKeeper fed, block by block, only the rows at given positions (those it keeps
+    among them, and each block's last) keeps the same rows, first and last as one fed every
+    row."""
+    from gaussopt.simulation.result import RowKeeper
+
+    rng = np.random.default_rng(5)
+    t = np.arange(1000) * 1e-3
+    v = rng.standard_normal(1000)
+    whole, some = RowKeeper(7), RowKeeper(7)
+    for a, b in ((0, 300), (300, 301), (301, 1000)):
+        whole.add({"t": t[a:b], "v": v[a:b]})
+        at = np.arange(a, b)
+        rows = np.flatnonzero((at % 7 == 0) | (at % 3 == 0) | (at == b - 1))
+        some.add({"t": t[a:b][rows], "v": v[a:b][rows]}, rows, b - a)
+    for k in ("t", "v"):
+        np.testing.assert_array_equal(some.columns()[k], whole.columns()[k])
+    assert some.first == whole.first and some.last == whole.last
+    keep = np.union1d(np.arange(0, 1000, 7), [999])
+    np.testing.assert_array_equal(whole.columns()["t"], t[keep])  # the independent reference
