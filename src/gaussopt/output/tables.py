@@ -37,7 +37,6 @@ __all__ = [
     "TableStream",
     "arrow_table",
     "import_writers",
-    "parquet_dictionary_columns",
     "read_csv",
     "read_parquet",
     "read_table",
@@ -60,9 +59,10 @@ the same columns, typed: float64, and int64 for the integer and flag columns).""
 
 PARQUET_COMPRESSION = "snappy"
 """Compression of the Parquet column chunks: snappy, which every Parquet reader supports.
-On the tables of a 60 s run (60,001 rows of 16 and 46 float columns, float columns without
-dictionary encoding) snappy writes 20.7 MB in 81 ms, zstd 12.5 MB in 112 ms, lz4 17.5 MB in
-79 ms, none 29.8 MB in 97 ms: snappy is among the fastest at a size that costs no time."""
+Written whole, the tables of a 60 s run (60,001 rows of 16 and 46 columns, float columns
+plain) take 83 ms and 20.7 MB with snappy, 161 ms and 12.5 MB with zstd (level 1), 113 ms
+and 17.5 MB with lz4, 68 ms and 29.8 MB uncompressed (``scripts/bench_parquet.py``):
+snappy is the fastest compression, and costs less time than its saved bytes take to write."""
 
 MAX_PENDING_BLOCKS = 2
 """A stream writing in the background holds at most this many blocks that are not yet on
@@ -95,11 +95,12 @@ def _parquet():
     return pa
 
 
-def parquet_dictionary_columns(schema: Any) -> list[str]:
+def _dictionary_columns(schema: Any) -> list[str]:
     """The columns of ``schema`` that Parquet writes with dictionary encoding: the integer
     and flag columns, whose few distinct values a dictionary holds cheaply. Float columns
-    are written plain: their values rarely repeat, and a dictionary that overflows costs
-    three times the writing time and larger files."""
+    are written plain: their values rarely repeat, so a dictionary costs 2 to 4 times the
+    writing time, and in a run's row groups of 8192 rows it makes the files larger too
+    (20.4 MB plain against 22.2 MB for the tables of a 60 s run)."""
     pa = _pyarrow()
     return [field.name for field in schema if not pa.types.is_floating(field.type)]
 
@@ -428,7 +429,7 @@ class ParquetStream(TableStream):
         # pyarrow writes the temporary file through a native file of its own (no GIL);
         # the stream's descriptor stays open on the same file for the fsync
         self._writer = _parquet().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION,
-                                                        use_dictionary=parquet_dictionary_columns(schema))
+                                                        use_dictionary=_dictionary_columns(schema))
 
     def _write_block(self, table: Any) -> None:
         if self._writer is None:
@@ -515,7 +516,7 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> P
     pa = _parquet()
     with atomic_path(path) as tmp:
         pa.parquet.write_table(table, str(tmp), compression=PARQUET_COMPRESSION,
-                               use_dictionary=parquet_dictionary_columns(table.schema))
+                               use_dictionary=_dictionary_columns(table.schema))
     return Path(path)
 
 
