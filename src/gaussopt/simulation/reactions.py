@@ -94,10 +94,14 @@ def _payload(sim, rows: np.ndarray) -> bool:
     return (sim if isinstance(sim, ModelKind) else sim.kind).payload
 
 
-def _fields(rows: np.ndarray, payload: bool) -> dict[str, np.ndarray]:
-    """The row vectors (n, row_size) as their fields (k, n) (:func:`row_layout`)."""
+def _fields(rows: np.ndarray, payload: bool, names: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """The row vectors (n, row_size) as their fields (k, n) (:func:`row_layout`): all, or
+    those named."""
+    layout = row_layout(payload)
+    if names is not None:  # each field's rows contiguous, the others not copied
+        return {k: np.ascontiguousarray(rows[:, layout[k]].T) for k in names}
     T = np.ascontiguousarray(rows.T)  # (row_size, n): each field's rows contiguous
-    return {k: T[sl] for k, sl in row_layout(payload).items()}
+    return {k: T[sl] for k, sl in layout.items()}
 
 
 def _to_platform(c, sn, fx, fy):
@@ -233,7 +237,7 @@ def ensemble_columns(sim, result) -> dict[str, np.ndarray]:
     """:data:`ENSEMBLE_COLUMNS` at every row of a simulation: the formulas of
     :func:`reaction_columns` on the same row vectors (the same numbers)."""
     rows = row_vectors(sim, result)
-    f = _fields(rows, _payload(sim, rows))
+    f = _fields(rows, _payload(sim, rows), ("lam", "N", "F_b"))
     P = result.params.T
     psi = result.x[:, 2]
     joint = _joint_columns(f["lam"], psi, P[PARAM_NAMES.index("l")])
