@@ -10,6 +10,7 @@ from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_UNTRUSTED,
     BadInput,
     LineInPlace,
     StopOnSignal,
@@ -53,7 +54,7 @@ def run(args) -> int:
     Returns
     -------
     int
-        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 130 interrupted (the last iterate is written).
+        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 4 IPOPT converged but the replay misses the target by more than ``optimize.target_tolerance``, 130 interrupted (the last iterate is written).
     """
     from ..output.figure_process import figures_forked
 
@@ -87,6 +88,9 @@ def _optimize(args, figures) -> int:
         raise BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
+    if args.warm_start and not Path(args.warm_start).exists():
+        raise BadInput(f"--warm-start {args.warm_start}: expected a previous optimize output folder (or its "
+                       "voltages.csv), got no such file or folder")
     out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
@@ -147,6 +151,10 @@ def _optimize(args, figures) -> int:
         print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
               f"the best iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
+    for warning in info["warnings"]:
+        print(f"gaussopt: optimize: warning: {warning}", file=sys.stderr)
+    if not info["target_reached"]:
+        return EXIT_UNTRUSTED
     return EXIT_OK
 
 

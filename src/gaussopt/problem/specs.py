@@ -374,6 +374,9 @@ class OptimizeSettings:
     tolerance: float = 1e-6
     ipopt: dict[str, Any] = field(default_factory=dict)
     """Further IPOPT options, passed as they are."""
+    target_tolerance: float = 0.25
+    """[m] the largest distance from the target that the replay (else the collocation
+    trajectory) may keep for the target to count as reached."""
 
 
 # ---- what was understood ---------------------------------------------------------------
@@ -522,6 +525,15 @@ class IdentifySpec:
     """eps [rad/s] of the smooth friction sign tanh(phi'/eps), as for ``optimize``."""
     max_iterations: int = 200
     tolerance: float = 1e-8
+    starts: int = 3
+    """IPOPT solves: from the first guess, and ``starts - 1`` spread ones (seeded); the
+    lowest cost is kept and disagreeing starts are reported."""
+    loss: str = "squared"
+    """``squared`` (least squares) or ``soft_l1`` (robust: linear beyond ``loss_scale``)."""
+    loss_scale: float = 3.0
+    """k of the soft L1 loss [standard deviations of the weighted residual]."""
+    bootstrap: int = 0
+    """Resamples of the residual bootstrap of the stds (0: none)."""
     """IPOPT tol."""
 
 
