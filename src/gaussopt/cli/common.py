@@ -256,6 +256,7 @@ class LineInPlace:
 
     @property
     def stream(self):
+        """The text stream the progress lines go to."""
         return self.line.stream
 
     def __call__(self, line: str) -> None:
@@ -269,6 +270,7 @@ class LineInPlace:
                            where=", ".join(filter(None, (self.stage, where))) or None)
 
     def close(self, outcome: str | None = None) -> None:
+        """End the line in place, with ``outcome`` (e.g. ``done``) appended if given."""
         self.line.close(outcome)
 
 

@@ -600,6 +600,7 @@ class Tracker:
 
     @property
     def plan_ok(self) -> bool:
+        """Whether the plan's optimisation succeeded (its ``success``; True when it says nothing)."""
         return bool(self.plan.info.get("success", True))
 
     def _controller(self, kind: str):

@@ -72,10 +72,12 @@ class MeasuredLog:
 
     @property
     def rows(self) -> int:
+        """Rows of the log."""
         return int(self.t.size)
 
     @property
     def duration(self) -> float:
+        """Time from the first row to the last [s]."""
         return float(self.t[-1] - self.t[0])
 
     def schedule(self) -> VoltageSchedule:

@@ -200,6 +200,8 @@ class Optimizer(OptimizerGuess, OptimizerDecode):
     # ---- helpers -----------------------------------------------------------------------
     @property
     def simulator(self) -> Simulator:
+        """The exact simulator of the problem's robot on the optimiser's model, made on first use
+        (the replay runs the optimal voltages in it)."""
         if self._simulator is None:
             self._simulator = Simulator(self.robot, model=self.model)
         return self._simulator

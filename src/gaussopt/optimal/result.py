@@ -131,6 +131,8 @@ class OptimizeResult:
         return {k: self.grid[k] for k in keys}
 
     def schedule(self) -> VoltageSchedule:
+        """The optimal voltages as a schedule of their knots [s, V], held as the optimiser held
+        them (``hold``): what ``simulate`` replays and ``--warm-start`` reads."""
         k = self.knots
         return VoltageSchedule(tuple(k["t"]), tuple(k["U1"]), tuple(k["U2"]), hold=self.hold)
 

@@ -110,6 +110,7 @@ class SimulationResult:
 
     @property
     def steps(self) -> int:
+        """Time steps of the run (rows less one; the whole run's, also when the rows are thinned)."""
         return max(max(self.rows_total, len(self.t)) - 1, 0)
 
     def __repr__(self) -> str:
@@ -153,6 +154,8 @@ class SimulationResult:
         return out
 
     def final_state(self) -> dict[str, float]:
+        """The last row's time [s], position [m], heading [rad], V [m/s], Omega [rad/s], wheel
+        angles [rad] and currents [A], by name (empty for a run with no rows)."""
         c = self.columns()
         keys = ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2")
         return {k: float(c[k][-1]) for k in keys} if len(self.t) else {}
