@@ -221,3 +221,19 @@ def test_matplotlib_lives_in_the_figures_only() -> None:
     ]
     assert offenders == []
     assert _imports_matplotlib((figures / "common.py").read_text(encoding="utf-8"))
+
+
+def test_a_yaw_rate_at_rounding_level_is_said_to_be_zero():
+    """A straight run's yaw rate of 1e-19 rad/s is rounding: the speeds figure says so on
+    its axis instead of drawing the noise as a curve; a real turn is drawn."""
+    from gaussopt.output.figures.run import speeds_figure
+
+    t = np.linspace(0.0, 4.0, 401)
+    straight = {"t": t, "V": 0.5 * t, "Omega": 1e-19 * np.sin(7 * t)}
+    ax_w = speeds_figure(straight).axes[1]
+    assert not [ln for ln in ax_w.get_lines() if ln.get_label().startswith("Omega")]
+    assert any("zero to rounding" in txt.get_text() for txt in ax_w.texts)
+    turning = {"t": t, "V": 0.5 * t, "Omega": 0.3 * np.sin(t)}
+    ax_w = speeds_figure(turning).axes[1]
+    assert [ln for ln in ax_w.get_lines() if ln.get_label().startswith("Omega")]
+    assert not ax_w.texts

@@ -28,8 +28,8 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from .common import (
-    DPI, WHEEL_LABELS, columns_of, draw_indices, finish_plane, heading_mark_indices, heading_triangles,
-    margins_figure, save_figure,
+    DPI, WHEEL_LABELS, below_rounding, columns_of, draw_indices, finish_plane, heading_mark_indices,
+    heading_triangles, margins_figure, mark_zero_to_rounding, save_figure,
 )
 from .road import plot_road
 from .slip import plot_slip
@@ -101,6 +101,11 @@ def path_figure(columns: Mapping[str, Any]) -> Figure:
     return fig
 
 
+YAW_ROUNDING = 1e-9
+"""A yaw rate [rad/s] below YAW_ROUNDING times the run's largest speed [m/s] (per metre) is
+rounding, not a turn (:func:`speeds_figure`)."""
+
+
 def speeds_figure(columns: Mapping[str, Any]) -> Figure:
     """Speed V(t) and yaw rate Omega(t) in two stacked axes (like the seed's Fig. 3).
 
@@ -120,12 +125,19 @@ def speeds_figure(columns: Mapping[str, Any]) -> Figure:
     ax_v.plot(t[dv], c["V"][dv], color="C0", label="V (speed of A)")
     ax_v.set_ylabel("V [m/s]")
     ax_v.set_title("Speed and yaw rate")
-    ax_w.plot(t[dw], c["Omega"][dw], color="C1", label="Omega (yaw rate)")
+    # a yaw rate below 1e-9 of the speed over a metre is rounding (a straight run's 1e-19
+    # rad/s): the axis says so instead of drawing the noise
+    omega_level = YAW_ROUNDING * max(float(np.nanmax(np.abs(c["V"]))) if np.isfinite(c["V"]).any() else 0.0, 1e-300)
+    if below_rounding(c["Omega"], omega_level):
+        mark_zero_to_rounding(ax_w, c["Omega"], omega_level, "Omega")
+    else:
+        ax_w.plot(t[dw], c["Omega"][dw], color="C1", label="Omega (yaw rate)")
     ax_w.set_ylabel("Omega [rad/s]")
     ax_w.set_xlabel("t [s]")
     for ax in (ax_v, ax_w):
         ax.grid(True, alpha=0.4)
-        ax.legend(loc="best", fontsize="small")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="best", fontsize="small")
     return fig
 
 
