@@ -193,9 +193,10 @@ class IdentifyResult:
     def plot(self, outdir) -> list[Path]:
         """Write the figures (measured against fitted, residuals, reactions) into ``outdir``."""
         from ..output.figures.identify import plot_identify  # matplotlib only when plotting
+        from ..output.rounding import rounding_levels
 
         return plot_identify(self.columns(), self.reactions, list(self.measured),
-                             dict(self.settings.noise), outdir)
+                             dict(self.settings.noise), outdir, rounding=rounding_levels(self.robot))
 
     def save(self, outdir: str | Path, plots: bool = True) -> list[Path]:
         """Write ``trajectory.csv``, ``reactions.csv``, ``identified.yaml``, ``summary.json``

@@ -108,7 +108,8 @@ def identify_residuals_figure(columns: Mapping[str, Any], measured: Sequence[str
 
 
 def plot_identify(columns: Mapping[str, Any], reac_columns: Mapping[str, Any], measured: Sequence[str],
-                  noise: Mapping[str, float], outdir: str | os.PathLike[str]) -> list[Path]:
+                  noise: Mapping[str, float], outdir: str | os.PathLike[str],
+                  rounding: Mapping[str, float] | None = None) -> list[Path]:
     """Write the figures of an identification into ``outdir``: ``fit.png``
     (:func:`identify_fit_figure`), ``residuals.png`` (:func:`identify_residuals_figure`) and
     ``reactions.png`` (:func:`gaussopt.output.figures.reactions.reactions_figure` along
@@ -122,6 +123,9 @@ def plot_identify(columns: Mapping[str, Any], reac_columns: Mapping[str, Any], m
         The columns of the fit's ``reactions.csv``.
     outdir : str or os.PathLike
         Output directory.
+    rounding : Mapping[str, float], optional
+        The rounding levels of the reactions (:func:`gaussopt.output.rounding.rounding_levels`):
+        a reaction below its level is marked zero to rounding in ``reactions.png``.
 
     Returns
     -------
@@ -132,5 +136,5 @@ def plot_identify(columns: Mapping[str, Any], reac_columns: Mapping[str, Any], m
     return [
         save_figure(identify_fit_figure(columns, measured), out / "fit.png", dpi=DPI),
         save_figure(identify_residuals_figure(columns, measured, noise), out / "residuals.png", dpi=DPI),
-        plot_reactions(columns, reac_columns, out / "reactions.png"),
+        plot_reactions(columns, reac_columns, out / "reactions.png", rounding=rounding),
     ]
