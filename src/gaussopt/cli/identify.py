@@ -52,6 +52,7 @@ def run(args) -> int:
     from ..estimation import IdentifyError, Identifier, LogError
     from ..estimation.identifier import default_log_path
     from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
 
     problem = load_problem(resolve_problem(args.problem))
@@ -60,6 +61,7 @@ def run(args) -> int:
     try:
         log = Path(args.log) if args.log else default_log_path(problem)
         out = prepare_output_dir(output_folder(args.out, problem.name))
+        ResultFolder(out)  # a folder of its own, not the current one
     except (IdentifyError, OutputError) as exc:
         raise BadInput(str(exc)) from None
     progress = None
@@ -75,7 +77,15 @@ def run(args) -> int:
         finally:
             if isinstance(progress, LineInPlace):
                 progress.close()
-        result.save(out, plots=not args.no_plots)
+        try:
+            with ResultFolder(out) as folder:
+                result.save(folder.path, plots=not args.no_plots)
+                out = folder.settle(bool(result.complete))
+        except OutputError as exc:  # a full disk, ...: a failure during the work
+            print(f"gaussopt: {exc}; the fit's outputs are incomplete", file=sys.stderr)
+            return EXIT_FAILURE
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:
         est = "; ".join(f"{k.split('.', 1)[1]} = {v['value']:.6g} +- {v['std']:.2g}"
                         for k, v in result.parameters.items())

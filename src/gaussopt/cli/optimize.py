@@ -66,8 +66,9 @@ def _optimize(args, figures) -> int:
     """The work of :func:`run`; ``figures`` is the process that draws the figures, or None
     (``--no-plots``)."""
     from ..optimal import OptimizeError, Optimizer
-    from ..output.atomic import prepare_output_dir
+    from ..output.atomic import OutputError, prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
     from ..problem.specs import nominal_problem, perturbed_sections
 
@@ -90,6 +91,7 @@ def _optimize(args, figures) -> int:
     out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
+    ResultFolder(out)  # a folder of its own, not the current one (OutputError: exit 2)
     progress = None
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
@@ -113,7 +115,15 @@ def _optimize(args, figures) -> int:
             _remove_if_empty(out, existed)
             print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
             return EXIT_INTERRUPTED
-        result.save(out, plots=not args.no_plots, figures=figures)
+        try:
+            with ResultFolder(out) as folder:
+                result.save(folder.path, plots=not args.no_plots, figures=figures)
+                out = folder.settle(bool(result.summary().get("complete")))
+        except OutputError as exc:  # a full disk, ...: a failure during the work
+            print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
+            return EXIT_FAILURE
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"

@@ -37,6 +37,7 @@ def run(args) -> int:
         The exit code: 0 ok (a bad ``--out`` raises).
     """
     from ..output.atomic import OutputError, atomic_write
+    from ..output.transaction import move_aside
     from ..problem.sections import json_schema
 
     text = json.dumps(json_schema(), indent=2, ensure_ascii=False) + "\n"
@@ -50,6 +51,9 @@ def run(args) -> int:
     if blocking is not None:
         raise BadInput(f"--out {out}: cannot write it ({os.strerror(errno.ENOTDIR)}: {blocking} is a file)")
     try:
+        if out.is_file() and out.read_bytes() != text.encode("utf-8"):
+            aside = move_aside(out)  # an existing different file is kept, not overwritten
+            print(f"gaussopt: note: the earlier {out} was moved to {aside}", file=sys.stderr)
         atomic_write(out, lambda fh: fh.write(text))
     except OSError as exc:  # an OutputError's message names the file and the system's reason
         reason = str(exc) if isinstance(exc, OutputError) else f"{out}: cannot write it ({exc.strerror or exc})"

@@ -99,23 +99,32 @@ def _one_run(args, figures) -> int:
         raise BadInput(_too_big(out, size, free, problem))
     if not args.quiet:
         print(f"{problem.name}: {size.describe()} -> {out}")
+    from ..output.transaction import ResultFolder
+
     try:
-        with StopOnSignal() as stop:
+        folder = ResultFolder(out)
+    except OutputError as exc:
+        raise BadInput(f"--out {exc}") from None
+    try:
+        with folder, StopOnSignal() as stop:
             # the command's handler takes the signals (the run polls it; its progress line is
             # closed as interrupted), so the run's own deferral is not needed
-            outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
+            outcome = run_problem(problem, folder.path, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
                                   every=size.every, progress=progress_printer(args.quiet), should_stop=stop,
                                   catch_signals=False, figures=figures)
+            out = folder.settle(outcome.summary["status"] == "completed")
     except OutputError as exc:  # the first summary.json or a table's file could not be made
-        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; the run did not start",
+        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out.parent).free)} free there; the run did not start",
               file=sys.stderr)
         return EXIT_FAILURE
     except MemoryError:
-        print(f"gaussopt: out of memory{_memory_limit()}; the outputs in {out} are incomplete "
+        print(f"gaussopt: out of memory{_memory_limit()}; the outputs in {folder.final} are incomplete "
               f"(summary.json says \"complete\": false)", file=sys.stderr)
         return EXIT_FAILURE
     result, info = outcome.result, outcome.summary
     status = info["status"]
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:
         f = info.get("final_state") or {}
         print(
@@ -203,6 +212,7 @@ def _ensemble(args) -> int:
     import threading
 
     from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.transaction import ResultFolder
     from ..problem import resolve_problem
     from ..runtime.memory import available_cpus
     from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
@@ -225,6 +235,7 @@ def _ensemble(args) -> int:
     out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
+        ResultFolder(out)  # a folder of its own (not the current one), before the work
     except OutputError as exc:
         raise BadInput(str(exc)) from None
     from ..output.figure_process import figures_forked
@@ -252,6 +263,7 @@ def _peak_window(text: str):
 def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
     process that draws its figures, or None)."""
+    from ..output.transaction import ResultFolder
     from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
     from ..simulation.ensemble_result import write_outputs
@@ -267,10 +279,14 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
             if bar is not None:
                 bar.end()
         try:
-            write_outputs(ens, out, plots=not args.no_plots, figures=figures)
+            with ResultFolder(out) as folder:
+                write_outputs(ens, folder.path, plots=not args.no_plots, figures=figures)
+                out = folder.settle(bool(ens.complete))
         except OSError as exc:
             print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
             return EXIT_FAILURE
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler

@@ -5,7 +5,6 @@ ensemble of realisations (``--runs N``)."""
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
 from .common import output_folder
 from .common import (
@@ -46,6 +45,7 @@ def run(args) -> int:
     from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
     from ..output.atomic import OutputError, prepare_output_dir
     from ..output.json_file import write_json
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
     from ..problem.schema import MAX_STEPS
     from ..problem.specs import ControlSpec, OptimizeSettings, nominal_problem, perturbed_sections
@@ -71,13 +71,14 @@ def run(args) -> int:
     out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
+        folder = ResultFolder(out)  # a folder of its own, not the current one
     except OutputError as exc:
         raise BadInput(str(exc)) from None
     settings = problem.optimize or OptimizeSettings()
     left_out = perturbed_sections(problem)
     planned_for = f"the nominal robot (without {', '.join(left_out)})" if left_out else None
 
-    with StopOnSignal() as stop:
+    with StopOnSignal() as stop, folder:
         nominal = NominalModel(nominal_problem(problem).robot, settings)
         plan = None
         if args.plan is not None:
@@ -97,11 +98,12 @@ def run(args) -> int:
                            f"plan's {tracker.duration:.6g} s, got dt = {tracker.dt!r}")
         if tracker.plan_result is not None:
             tracker.plan_result.planned_for = planned_for
-            tracker.plan_result.save(out / "plan", plots=not args.no_plots)
+            tracker.plan_result.save(folder.path / "plan", plots=not args.no_plots)
         if not tracker.plan_ok:
             info = {"kind": "track", "name": problem.name, "source": problem.source, "status": "plan failed",
                     "success": False, "complete": False, "controller": control.kind, "plan": tracker.plan.info}
-            write_json(out / "summary.json", info)
+            write_json(folder.path / "summary.json", info)
+            out = folder.settle(False)
             print(f"gaussopt: the plan failed: IPOPT {tracker.plan.info.get('status')}; see {out / 'plan'}",
                   file=sys.stderr)
             return EXIT_FAILURE
@@ -109,9 +111,12 @@ def run(args) -> int:
             print(f"gaussopt: warning: {plan_miss_warning(tracker.plan_miss)}", file=sys.stderr)
         # a stop from here on ends the runs at once, as interrupted (the plan is written)
         if args.runs is not None:
-            return _ensemble(args, problem, tracker, control, out, stop)
-        result = tracker.run(args.seed, out=out, plots=not args.no_plots, should_stop=stop,
+            return _ensemble(args, problem, tracker, control, folder, stop)
+        result = tracker.run(args.seed, out=folder.path, plots=not args.no_plots, should_stop=stop,
                              progress=progress_printer(args.quiet))
+        out = folder.settle(bool(result.summary().get("complete")))
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
     if not args.quiet:
         st = info["solve_time_s"]
@@ -147,7 +152,7 @@ def run(args) -> int:
     return EXIT_OK
 
 
-def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
+def _ensemble(args, problem, tracker, control, folder, stop) -> int:
     from ..control.ensemble import TrackEnsembleError, run_track_ensemble
     from ..runtime.progress import TextProgress
 
@@ -161,7 +166,10 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     finally:
         if bar is not None:
             bar.end()
-    ens.write(out, plots=not args.no_plots)
+    ens.write(folder.path, plots=not args.no_plots)
+    out = folder.settle(bool(ens.complete))
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = ens.summary()
     if not args.quiet:
         d = info["distributions"]

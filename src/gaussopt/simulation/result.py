@@ -208,6 +208,7 @@ def constraint_drift(sim: Any, result: SimulationResult) -> float:
 def summary(problem: Problem, result: SimulationResult, sim: Any) -> dict:
     """The content of ``summary.json``."""
     return {
+        "kind": "simulate",
         "name": problem.name,
         "source": problem.source,
         "problem": problem.raw,
@@ -488,7 +489,7 @@ class RunWriter:
     def _first_summary(self) -> dict:
         pb = self.problem
         return {
-            "name": pb.name, "source": pb.source, "problem": pb.raw, "derived": describe(pb),
+            "kind": "simulate", "name": pb.name, "source": pb.source, "problem": pb.raw, "derived": describe(pb),
             "success": False, "status": "incomplete", "message": INCOMPLETE, "complete": False,
             "seed": self.seed, "dt": pb.simulation.dt, "duration": pb.simulation.duration,
             "output": {"format": self.fmt, "every": self.every},

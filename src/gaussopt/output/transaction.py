@@ -1,0 +1,174 @@
+"""Result folders put in place whole: the transaction every command writes its outputs in.
+
+A command writes into a hidden folder beside its target (``.NAME.partial-<stamp>``, on the
+same file system) and, when it ends, :meth:`ResultFolder.settle` puts that folder in place
+with :func:`os.rename`:
+
+- the target does not exist, or is empty: the new folder becomes the target, complete or
+  not (an incomplete one says so in its ``summary.json``);
+- the target holds something and the new result is complete: the target is moved aside
+  whole, to ``NAME.previous-<stamp>`` (the files in it, a user's own included, are kept
+  as they were), and the new folder takes its name;
+- the target holds something and the new result is incomplete (interrupted, failed): the
+  target is left as it was and the new folder becomes ``NAME.incomplete-<stamp>``.
+
+So no file of an earlier result is mixed in with a new one, nothing gaussopt did not write
+is deleted or overwritten, and an earlier result is never lost: the one line of
+:attr:`ResultFolder.note` names where it went. A folder a killed process (SIGKILL) leaves
+behind keeps its hidden ``.partial-`` name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from pathlib import Path
+
+from .atomic import OutputError, process_umask
+
+__all__ = ["ResultFolder", "aside_name", "move_aside"]
+
+
+def aside_name(target: Path, label: str) -> Path:
+    """A free sibling name of ``target``: ``NAME.<label>-<UTC stamp>`` (``-2``, ``-3``, ...
+    added when that is taken).
+
+    Parameters
+    ----------
+    target : pathlib.Path
+        The folder or file.
+    label : str
+        ``previous``, ``incomplete``, ``partial``, ...
+
+    Returns
+    -------
+    pathlib.Path
+        A path in the same folder that does not exist yet.
+    """
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    hidden = "." if label == "partial" else ""
+    base = target.parent / f"{hidden}{target.name}.{label}-{stamp}"
+    candidate, n = base, 1
+    while candidate.exists() or candidate.is_symlink():
+        n += 1
+        candidate = base.with_name(f"{base.name}-{n}")
+    return candidate
+
+
+def move_aside(target: Path) -> Path:
+    """Rename ``target`` (a file or folder) to ``NAME.previous-<stamp>`` beside it.
+
+    Returns
+    -------
+    pathlib.Path
+        Where it now is.
+
+    Raises
+    ------
+    OutputError
+        If the rename fails (one line naming both paths and the system's reason).
+    """
+    aside = aside_name(target, "previous")
+    try:
+        os.rename(target, aside)
+    except OSError as err:
+        raise OutputError(f"{target}: cannot move the earlier result aside to {aside.name} "
+                          f"({err.strerror or err})") from None
+    return aside
+
+
+class ResultFolder:
+    """The outputs of one command, built beside ``target`` and put in place whole.
+
+    Use it as a context manager: ``path`` is the folder to write into; set ``complete``
+    when the result is complete and call :meth:`settle` (the ``with`` block's end settles
+    an unsettled one, as incomplete if it ends by an exception).
+
+    Parameters
+    ----------
+    target : str or os.PathLike
+        The output folder the user asked for (``--out``). It must not be the current
+        folder or one of its parents.
+    """
+
+    def __init__(self, target: str | os.PathLike[str]) -> None:
+        self.target = Path(target)
+        here = Path.cwd().resolve()
+        resolved = self.target.resolve()
+        if resolved == here or resolved in here.parents:
+            raise OutputError(f"{self.target}: the outputs need a folder of their own, not the current "
+                              f"folder or one that holds it (give --out a new folder's name)")
+        self.path: Path = self.target
+        self.complete = False
+        self.final: Path = self.target
+        """Where the result is once settled."""
+        self.note: str | None = None
+        """One line saying where an earlier result was moved, or where this one went, when
+        it is not simply ``target``."""
+        self._open = False
+
+    def __enter__(self) -> ResultFolder:
+        self.path = aside_name(self.target, "partial")
+        try:
+            self.path.mkdir(parents=True)
+            os.chmod(self.path, 0o777 & ~process_umask())
+        except OSError as err:
+            raise OutputError(f"{self.target}: cannot write the outputs there ({err.strerror or err})") from None
+        self._open = True
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._open:
+            if exc_type is not None:
+                self.complete = False
+            with contextlib.suppress(OutputError):
+                self.settle()
+
+    def settle(self, complete: bool | None = None) -> Path:
+        """Put the result in place (see the module's rules) and return where it is.
+
+        Parameters
+        ----------
+        complete : bool, optional
+            Sets :attr:`complete` first.
+
+        Raises
+        ------
+        OutputError
+            If a rename fails; the new result is then left in :attr:`path`.
+        """
+        if complete is not None:
+            self.complete = complete
+        if not self._open:
+            return self.final
+        self._open = False
+        if not any(self.path.iterdir()):  # nothing written: nothing to put in place
+            self.path.rmdir()
+            self.final = self.target
+            return self.final
+        held = self.target.is_dir() and any(self.target.iterdir())
+        try:
+            if not held:
+                if self.target.is_dir():
+                    self.target.rmdir()
+                os.rename(self.path, self.target)
+                self.final = self.target
+            elif self.complete:
+                aside = move_aside(self.target)
+                os.rename(self.path, self.target)
+                self.final = self.target
+                self.note = (f"the earlier contents of {self.target} were moved to {aside} "
+                             f"(remove that folder when you no longer need it)")
+            else:
+                self.final = aside_name(self.target, "incomplete")
+                os.rename(self.path, self.final)
+                self.note = (f"{self.target} holds an earlier result, left as it was; this run's "
+                             f"outputs are in {self.final}")
+        except OSError as err:
+            self.final = self.path
+            if isinstance(err, OutputError):
+                raise
+            raise OutputError(f"{self.target}: cannot put the outputs in place ({err.strerror or err}); "
+                              f"they are in {self.path}") from None
+        return self.final
