@@ -195,7 +195,9 @@ def test_sigint_after_the_tables_in_a_real_process(tmp_path):
                             env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + TIMEOUT_S
     while time.time() < deadline and proc.poll() is None:
-        names = {q.name for q in out.iterdir()} if out.is_dir() else set()
+        # the run writes beside its folder and puts the result in place whole at the end
+        writing = [q for q in tmp_path.iterdir() if q.name.startswith(".o.partial-")]
+        names = {q.name for q in writing[0].iterdir()} if writing else set()
         tables_open = [n for n in names if n.startswith((".trajectory.csv.", ".reactions.csv."))]
         if {"trajectory.csv", "reactions.csv"} <= names and not tables_open:
             break  # the tables are renamed: the figures are being drawn

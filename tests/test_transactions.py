@@ -155,3 +155,63 @@ def test_schema_out_onto_a_different_file_moves_it_aside(tmp_path, capsys):
     assert json.loads(out.read_text())["type"] == "object"
     assert main(["schema", "--out", str(out)]) == 0  # the same content: nothing moved
     assert len(_siblings(out, "previous")) == 1
+
+
+# ---- a write failure outside `simulate`: exit 3, and no table without the file that says -----
+# ---- what it is -----------------------------------------------------------------------------
+
+
+def _no_space(*args, **kwargs):
+    import errno
+
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def _failed_write_is_marked(out: Path, doc: str, err: str) -> None:
+    assert "Traceback" not in err and os.strerror(28) in err.strip().splitlines()[-1], err
+    info = json.loads((out / doc).read_text())
+    assert info["complete"] is False and info["status"] == "write failed", info
+    assert os.strerror(28) in info["message"]
+
+
+@pytest.mark.slow
+def test_optimize_write_failure_exits_3_with_a_summary(tmp_path, monkeypatch, capsys):
+    from gaussopt.optimal import result as result_mod
+
+    monkeypatch.setattr(result_mod, "write_json", _no_space)
+    out = tmp_path / "opt"
+    assert main(["optimize", "lane_change", "--out", str(out), "--no-plots", "--quiet"]) == 3
+    _failed_write_is_marked(out, "summary.json", capsys.readouterr().err)
+    assert (out / "voltages.csv").is_file()  # what was finished is kept, described by the summary
+
+
+@pytest.mark.slow
+def test_ensemble_write_failure_leaves_no_runs_without_ensemble_json(tmp_path, monkeypatch, capsys):
+    from gaussopt.simulation import ensemble_result
+
+    monkeypatch.setattr(ensemble_result, "write_json", _no_space)
+    out = tmp_path / "ens"
+    assert main(["simulate", str(_short_problem(tmp_path)), "--runs", "2", "--workers", "1", "--out", str(out),
+                 "--no-plots", "--quiet"]) == 3
+    _failed_write_is_marked(out, "ensemble.json", capsys.readouterr().err)
+
+
+@pytest.mark.slow
+def test_identify_write_failure_exits_3(tmp_path, monkeypatch, capsys):
+    from gaussopt.estimation import result as result_mod
+
+    monkeypatch.setattr(result_mod, "write_json", _no_space)
+    out = tmp_path / "fit"
+    assert main(["identify", "identify_demo", "--out", str(out), "--no-plots", "--quiet"]) == 3
+    _failed_write_is_marked(out, "summary.json", capsys.readouterr().err)
+
+
+@pytest.mark.slow
+def test_track_runs_whose_figure_failed_is_not_complete(tmp_path, monkeypatch, capsys):
+    from gaussopt.output.figures import tracking
+
+    monkeypatch.setattr(tracking, "plot_track_ensemble", _no_space)
+    out = tmp_path / "trk"
+    assert main(["track", "track_rough", "--runs", "2", "--workers", "1", "--out", str(out), "--quiet"]) == 3
+    _failed_write_is_marked(out, "ensemble.json", capsys.readouterr().err)
+    assert (out / "runs.csv").is_file() and not (out / "ensemble_errors.png").exists()

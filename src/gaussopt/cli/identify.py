@@ -77,13 +77,16 @@ def run(args) -> int:
         finally:
             if isinstance(progress, LineInPlace):
                 progress.close()
-        try:
-            with ResultFolder(out) as folder:
+        with ResultFolder(out) as folder:
+            try:
                 result.save(folder.path, plots=not args.no_plots)
-                out = folder.settle(bool(result.complete))
-        except OutputError as exc:  # a full disk, ...: a failure during the work
-            print(f"gaussopt: {exc}; the fit's outputs are incomplete", file=sys.stderr)
-            return EXIT_FAILURE
+            except OSError as exc:  # a full disk, ...: no table is left without a summary.json
+                folder.fail("summary.json", {"kind": "identify", "name": problem.name, "status": "write failed",
+                                             "message": str(exc)})
+                out = folder.settle(False)
+                print(f"gaussopt: {exc}; the fit's outputs are incomplete", file=sys.stderr)
+                return EXIT_FAILURE
+            out = folder.settle(bool(result.complete))
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:

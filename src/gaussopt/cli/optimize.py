@@ -66,7 +66,7 @@ def _optimize(args, figures) -> int:
     """The work of :func:`run`; ``figures`` is the process that draws the figures, or None
     (``--no-plots``)."""
     from ..optimal import OptimizeError, Optimizer
-    from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.atomic import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
     from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
@@ -115,13 +115,16 @@ def _optimize(args, figures) -> int:
             _remove_if_empty(out, existed)
             print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
             return EXIT_INTERRUPTED
-        try:
-            with ResultFolder(out) as folder:
+        with ResultFolder(out) as folder:
+            try:
                 result.save(folder.path, plots=not args.no_plots, figures=figures)
-                out = folder.settle(bool(result.summary().get("complete")))
-        except OutputError as exc:  # a full disk, ...: a failure during the work
-            print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
-            return EXIT_FAILURE
+            except OSError as exc:  # a full disk, ...: no table is left without a summary.json
+                folder.fail("summary.json", {"kind": "optimize", "name": problem.name, "status": "write failed",
+                                             "message": str(exc)})
+                out = folder.settle(False)
+                print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
+                return EXIT_FAILURE
+            out = folder.settle(bool(result.summary().get("complete")))
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()

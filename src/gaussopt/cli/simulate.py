@@ -278,15 +278,23 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         finally:
             if bar is not None:
                 bar.end()
+        failure = None
         try:
             with ResultFolder(out) as folder:
-                write_outputs(ens, folder.path, plots=not args.no_plots, figures=figures)
-                out = folder.settle(bool(ens.complete))
+                try:
+                    write_outputs(ens, folder.path, plots=not args.no_plots, figures=figures)
+                except OSError as exc:  # no runs.csv or figure is left without an ensemble.json
+                    failure = exc
+                    folder.fail("ensemble.json", {"kind": "ensemble", "name": ens.name, "status": "write failed",
+                                                  "message": str(exc), "runs": len(ens.runs)})
+                out = folder.settle(failure is None and bool(ens.complete))
         except OSError as exc:
-            print(f"gaussopt: cannot write the ensemble's outputs: {exc}", file=sys.stderr)
-            return EXIT_FAILURE
+            failure = exc
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
+    if failure is not None:
+        print(f"gaussopt: cannot write the ensemble's outputs: {failure}", file=sys.stderr)
+        return EXIT_FAILURE
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler

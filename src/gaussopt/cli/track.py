@@ -112,8 +112,13 @@ def run(args) -> int:
         # a stop from here on ends the runs at once, as interrupted (the plan is written)
         if args.runs is not None:
             return _ensemble(args, problem, tracker, control, folder, stop)
-        result = tracker.run(args.seed, out=folder.path, plots=not args.no_plots, should_stop=stop,
-                             progress=progress_printer(args.quiet))
+        try:
+            result = tracker.run(args.seed, out=folder.path, plots=not args.no_plots, should_stop=stop,
+                                 progress=progress_printer(args.quiet))
+        except OutputError as exc:  # a full disk, ...: a failure during the work
+            out = folder.settle(False)
+            print(f"gaussopt: {exc}; the outputs in {out} are incomplete", file=sys.stderr)
+            return EXIT_FAILURE
         out = folder.settle(bool(result.summary().get("complete")))
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
@@ -166,7 +171,15 @@ def _ensemble(args, problem, tracker, control, folder, stop) -> int:
     finally:
         if bar is not None:
             bar.end()
-    ens.write(folder.path, plots=not args.no_plots)
+    try:
+        ens.write(folder.path, plots=not args.no_plots)
+    except OSError as exc:  # a full disk, a figure that failed: ensemble.json says complete: false
+        folder.fail("ensemble.json", {"kind": "track_ensemble", "name": problem.name, "status": "write failed",
+                                      "message": str(exc), "runs": len(ens.runs)})
+        out = folder.settle(False)
+        print(f"gaussopt: cannot write the ensemble's outputs: {exc}; what was written is in {out}",
+              file=sys.stderr)
+        return EXIT_FAILURE
     out = folder.settle(bool(ens.complete))
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)

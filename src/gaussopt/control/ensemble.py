@@ -226,16 +226,16 @@ class TrackEnsemble:
             yield row
 
     def write(self, outdir: str | Path, plots: bool = True) -> list[Path]:
-        """``runs.csv``, ``ensemble.json`` and (with ``plots``) ``ensemble_errors.png``."""
+        """``runs.csv``, (with ``plots``) ``ensemble_errors.png`` and ``ensemble.json``, last."""
         out = Path(outdir)
-        paths = [write_rows(out / "runs.csv", RUN_COLUMNS, self.rows()),
-                 write_json(out / "ensemble.json", self.summary())]
+        paths = [write_rows(out / "runs.csv", RUN_COLUMNS, self.rows())]
         if plots and self.column("rms_m").size:
             from ..output.figures.tracking import plot_track_ensemble  # matplotlib only when plotting
 
             paths.append(plot_track_ensemble(
                 {k: self.column(k) for k in ("rms_m", "max_m", "open_loop_rms_m", "open_loop_max_m")},
                 out / "ensemble_errors.png", title=self.name, controller=self.controller))
+        paths.append(write_json(out / "ensemble.json", self.summary()))  # last: it says what is complete
         return paths
 
 

@@ -125,6 +125,23 @@ class ResultFolder:
             with contextlib.suppress(OutputError):
                 self.settle()
 
+    def fail(self, name: str, info: dict) -> None:
+        """Mark the result as not complete after a write failed: write ``info`` (with
+        ``"complete": false``) as ``name`` (``summary.json``, ``ensemble.json``) into
+        :attr:`path`; when even that cannot be written, remove :attr:`path` and what this
+        command wrote into it, so that no table is left without the file that describes it.
+        """
+        import shutil
+
+        from .json_file import write_json
+
+        self.complete = False
+        try:
+            write_json(self.path / name, {**info, "complete": False})
+        except OSError:
+            shutil.rmtree(self.path, ignore_errors=True)
+            self.path.mkdir(exist_ok=True)  # empty: settling it leaves nothing
+
     def settle(self, complete: bool | None = None) -> Path:
         """Put the result in place (see the module's rules) and return where it is.
 

@@ -175,7 +175,7 @@ class EnsembleResult:
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True,
                   figures: Any = None) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
-    figures into ``outdir``, each atomically. An ensemble that did not finish writes the
+    figures into ``outdir``, each atomically, ``ensemble.json`` last. An ensemble that did not finish writes the
     runs it finished, and ``ensemble.json`` says ``"complete": false``. ``figures``: the
     process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
     handed them first so that they are drawn while the tables are written."""
@@ -186,8 +186,8 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
     paths = [
         write_columns(out / "runs.csv", ens.runs_columns()),
         write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
-        write_json(out / "ensemble.json", ens.summary()),
     ]
     if inputs is not None:
         paths += ens.plot(out, figures, inputs)
+    paths.append(write_json(out / "ensemble.json", ens.summary()))  # last: it says what is complete
     return paths
