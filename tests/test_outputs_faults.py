@@ -353,7 +353,7 @@ def test_full_disk_when_a_table_is_made_durable(tmp_path, monkeypatch, capsys):
 
     def fsync(fd):
         st = os.fstat(fd)
-        for p in (tmp_path / "o").glob(".reactions.csv.*"):
+        for p in tmp_path.glob(".o.partial-*/.reactions.csv.*"):  # the folder being written
             if p.stat().st_ino == st.st_ino:
                 hit.append(p)
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))

@@ -114,7 +114,8 @@ def _one_run(args, figures) -> int:
                                   catch_signals=False, figures=figures)
             out = folder.settle(outcome.summary["status"] == "completed")
     except OutputError as exc:  # the first summary.json or a table's file could not be made
-        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out.parent).free)} free there; the run did not start",
+        print(f"gaussopt: {folder.rename_in(str(exc))}; {format_bytes(shutil.disk_usage(out.parent).free)} free "
+              f"there; the run did not start",
               file=sys.stderr)
         return EXIT_FAILURE
     except MemoryError:
@@ -134,7 +135,7 @@ def _one_run(args, figures) -> int:
         )
     if not args.quiet:
         for warning in info.get("warnings", []):
-            print(f"gaussopt: warning: {warning}", file=sys.stderr)
+            print(f"gaussopt: warning: {folder.rename_in(warning)}", file=sys.stderr)
     if args.report and status == "completed" and result.rows_total > 1:
         write_report_of(out, args.quiet)
     if status == "interrupted":
@@ -145,7 +146,7 @@ def _one_run(args, figures) -> int:
         if not result.success and info["message"] == result.message:
             print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         else:
-            print(f"gaussopt: {info['message']}", file=sys.stderr)
+            print(f"gaussopt: {folder.rename_in(info['message'])}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
 

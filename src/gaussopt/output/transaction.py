@@ -125,6 +125,11 @@ class ResultFolder:
             with contextlib.suppress(OutputError):
                 self.settle()
 
+    def rename_in(self, text: str) -> str:
+        """``text`` (a message naming files being written) with the folder being written
+        replaced by where the result is once settled."""
+        return text.replace(str(self.path), str(self.final))
+
     def fail(self, name: str, info: dict) -> None:
         """Mark the result as not complete after a write failed: write ``info`` (with
         ``"complete": false``) as ``name`` (``summary.json``, ``ensemble.json``) into
