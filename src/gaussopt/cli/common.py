@@ -289,28 +289,33 @@ class InterruptOnSigterm:
     """While active, SIGTERM raises KeyboardInterrupt as Ctrl-C does, so that a command
     that does not poll for a stop (report, animate) ends as interrupted, with no
     half-written file (the atomic writes remove their temporary files), instead of being
-    killed."""
+    killed. Once the command's complete result is in place
+    (:func:`gaussopt.runtime.signals.result_in_place`) both signals are ignored."""
 
     def __init__(self):
         self._old = None
 
     @staticmethod
     def _handler(signum, frame):  # noqa: ARG004
-        raise KeyboardInterrupt
+        from ..runtime.signals import result_in_place
+
+        if not result_in_place():  # once the complete result is in place, it is ignored
+            raise KeyboardInterrupt
 
     def __enter__(self):
         import signal
         import threading
 
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGTERM, self._handler)
+            self._old = {sig: signal.signal(sig, self._handler) for sig in (signal.SIGINT, signal.SIGTERM)}
         return self
 
     def __exit__(self, *exc):
         import signal
 
         if self._old is not None:
-            signal.signal(signal.SIGTERM, self._old)
+            for sig, old in self._old.items():
+                signal.signal(sig, old)
             self._old = None
         return False
 

@@ -86,7 +86,7 @@ def run(args) -> int:
                 out = folder.settle(False)
                 print(f"gaussopt: {exc}; the fit's outputs are incomplete", file=sys.stderr)
                 return EXIT_FAILURE
-            out = folder.settle(bool(result.complete))
+            out = folder.settle(bool(result.complete), stop)
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:
@@ -102,6 +102,10 @@ def run(args) -> int:
     if result.interrupted:
         print(f"gaussopt: interrupted after {result.iterations} iterations; the last iterate is in {out} "
               "(summary.json says complete: false)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.success:
         print(f"gaussopt: the fit failed: IPOPT: {result.status} after {result.iterations} iterations; "

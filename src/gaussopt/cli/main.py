@@ -115,7 +115,10 @@ def main(argv: list[str] | None = None) -> int:
     from ..problem import ProblemError
     from ..simulation.simulator import SimulationError
 
+    from ..runtime.signals import forget_result, result_in_place
+
     args = parser().parse_args(argv)
+    forget_result()
     try:
         with InterruptOnSigterm():  # SIGTERM ends a command as Ctrl-C does (exit 130)
             return args.handler(args)
@@ -129,6 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt:
+        if result_in_place():  # a signal after the complete result was put in place is ignored
+            close_open_lines(None)
+            return EXIT_OK
         close_open_lines("interrupted")
         print("gaussopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -124,7 +124,7 @@ def _optimize(args, figures) -> int:
                 out = folder.settle(False)
                 print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
                 return EXIT_FAILURE
-            out = folder.settle(bool(result.summary().get("complete")))
+            out = folder.settle(bool(result.summary().get("complete")), stop)
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
@@ -147,9 +147,9 @@ def _optimize(args, figures) -> int:
               f"({duration_text(result.solve_time_s)} of solving); the last iterate is in {out} "
               f'(summary.json: "complete": false)', file=sys.stderr)
         return EXIT_INTERRUPTED
-    if stop():  # a signal came while the finished result was being written
-        print(f"gaussopt: interrupted while writing; the optimisation had finished and its "
-              f"outputs in {out} are complete", file=sys.stderr)
+    if folder.interrupted_late:  # a signal came while the finished result was being written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.success:
         mv = result.most_violated

@@ -112,7 +112,7 @@ def _one_run(args, figures) -> int:
             outcome = run_problem(problem, folder.path, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
                                   every=size.every, progress=progress_printer(args.quiet), should_stop=stop,
                                   catch_signals=False, figures=figures)
-            out = folder.settle(outcome.summary["status"] == "completed")
+            out = folder.settle(outcome.summary["status"] == "completed", stop)
     except OutputError as exc:  # the first summary.json or a table's file could not be made
         print(f"gaussopt: {folder.rename_in(str(exc))}; {format_bytes(shutil.disk_usage(out.parent).free)} free "
               f"there; the run did not start",
@@ -138,6 +138,10 @@ def _one_run(args, figures) -> int:
             print(f"gaussopt: warning: {folder.rename_in(warning)}", file=sys.stderr)
     if args.report and status == "completed" and result.rows_total > 1:
         write_report_of(out, args.quiet)
+    if folder.interrupted_late:  # a signal while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
+        return EXIT_INTERRUPTED
     if status == "interrupted":
         print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out} "
               f"(summary.json: \"complete\": false)", file=sys.stderr)
@@ -288,7 +292,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
                     failure = exc
                     folder.fail("ensemble.json", {"kind": "ensemble", "name": ens.name, "status": "write failed",
                                                   "message": str(exc), "runs": len(ens.runs)})
-                out = folder.settle(failure is None and bool(ens.complete))
+                out = folder.settle(failure is None and bool(ens.complete), stop, "ensemble.json")
         except OSError as exc:
             failure = exc
     if folder.note is not None:
@@ -318,6 +322,8 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
               f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
         return EXIT_FAILURE
-    if stop():
+    if folder.interrupted_late:  # a signal while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK

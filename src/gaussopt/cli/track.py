@@ -119,7 +119,7 @@ def run(args) -> int:
             out = folder.settle(False)
             print(f"gaussopt: {exc}; the outputs in {out} are incomplete", file=sys.stderr)
             return EXIT_FAILURE
-        out = folder.settle(bool(result.summary().get("complete")))
+        out = folder.settle(bool(result.summary().get("complete")), stop)
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
@@ -139,6 +139,10 @@ def run(args) -> int:
         write_report_of(out, args.quiet)
     if result.status == "interrupted" or result.open_status == "interrupted":
         print(f"gaussopt: interrupted at t = {info.get('t_end', 0.0):.6g} s; partial results in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     if not args.quiet:
         for warning in info["judgement"]["warnings"]:
@@ -180,7 +184,7 @@ def _ensemble(args, problem, tracker, control, folder, stop) -> int:
         print(f"gaussopt: cannot write the ensemble's outputs: {exc}; what was written is in {out}",
               file=sys.stderr)
         return EXIT_FAILURE
-    out = folder.settle(bool(ens.complete))
+    out = folder.settle(bool(ens.complete), stop, "ensemble.json")
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = ens.summary()
@@ -199,6 +203,10 @@ def _ensemble(args, problem, tracker, control, folder, stop) -> int:
     if not ens.complete:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
               file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     failed = [r for r in ens.runs if not r.success and r.status != "diverged"]
     if failed:

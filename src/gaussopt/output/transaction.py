@@ -25,6 +25,7 @@ import os
 import time
 from pathlib import Path
 
+from ..runtime.signals import mark_result_in_place
 from .atomic import OutputError, process_umask
 
 __all__ = ["ResultFolder", "aside_name", "move_aside"]
@@ -106,6 +107,9 @@ class ResultFolder:
         self.note: str | None = None
         """One line saying where an earlier result was moved, or where this one went, when
         it is not simply ``target``."""
+        self.interrupted_late = False
+        """Whether a signal came while a complete result was written, so that it was marked
+        interrupted (exit 130) before it was put in place."""
         self._open = False
 
     def __enter__(self) -> ResultFolder:
@@ -147,13 +151,43 @@ class ResultFolder:
             shutil.rmtree(self.path, ignore_errors=True)
             self.path.mkdir(exist_ok=True)  # empty: settling it leaves nothing
 
-    def settle(self, complete: bool | None = None) -> Path:
+    def mark_interrupted(self, name: str) -> None:
+        """Say in the JSON document ``name`` of :attr:`path` that the result is not
+        complete: a signal came while it was written, before it was put in place."""
+        import json
+
+        from .json_file import write_json
+
+        doc = self.path / name
+        try:
+            info = json.loads(doc.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            info = {}
+        if not isinstance(info, dict):  # pragma: no cover - a document this command wrote
+            info = {}
+        info.update({"complete": False, "status": "interrupted",
+                     "message": "interrupted while the outputs were written, before they were put in place"})
+        with contextlib.suppress(OSError):
+            write_json(doc, info)
+        self.complete = False
+
+    def settle(self, complete: bool | None = None, stopped=None, doc: str = "summary.json") -> Path:
         """Put the result in place (see the module's rules) and return where it is.
+
+        The rule for signals: one that lands before the result is in place makes it
+        incomplete (``doc`` then says ``"complete": false``, ``"status": "interrupted"``;
+        exit 130); once a complete result is in place, SIGINT and SIGTERM are ignored
+        (:func:`gaussopt.runtime.signals.mark_result_in_place`).
 
         Parameters
         ----------
         complete : bool, optional
             Sets :attr:`complete` first.
+        stopped : callable, optional
+            The command's stop poll (:class:`gaussopt.runtime.signals.StopOnSignal`); when
+            it says a signal came, a complete result is marked interrupted first.
+        doc : str, optional
+            The JSON document that says whether the result is complete.
 
         Raises
         ------
@@ -164,6 +198,9 @@ class ResultFolder:
             self.complete = complete
         if not self._open:
             return self.final
+        if self.complete and stopped is not None and stopped():
+            self.mark_interrupted(doc)
+            self.interrupted_late = True
         self._open = False
         if not any(self.path.iterdir()):  # nothing written: nothing to put in place
             self.path.rmdir()
@@ -193,4 +230,6 @@ class ResultFolder:
                 raise
             raise OutputError(f"{self.target}: cannot put the outputs in place ({err.strerror or err}); "
                               f"they are in {self.path}") from None
+        if self.complete:
+            mark_result_in_place()
         return self.final

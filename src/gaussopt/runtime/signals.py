@@ -17,6 +17,27 @@ STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 """The signals that ask a command to stop."""
 
 
+_IN_PLACE = threading.Event()
+"""Set once a command's complete result is in place (see :func:`mark_result_in_place`)."""
+
+
+def mark_result_in_place() -> None:
+    """Record that this command's complete result is in place: from now on SIGINT and
+    SIGTERM are ignored (:class:`StopOnSignal` does not note them, and the command's exit
+    code is that of its result), since the result can no longer be made incomplete."""
+    _IN_PLACE.set()
+
+
+def result_in_place() -> bool:
+    """Whether :func:`mark_result_in_place` was called since :func:`forget_result`."""
+    return _IN_PLACE.is_set()
+
+
+def forget_result() -> None:
+    """Start a new command: no result of it is in place yet."""
+    _IN_PLACE.clear()
+
+
 class StopOnSignal:
     """While active (in the main thread), SIGINT and SIGTERM ask the work to stop instead of
     raising where they land: the instance, called, says whether one came (the form of a
@@ -32,6 +53,8 @@ class StopOnSignal:
         return self.flag
 
     def _handler(self, signum, frame):  # noqa: ARG002
+        if result_in_place():  # the complete result is in place: nothing to stop
+            return
         if self.flag:  # a second signal: stop at once
             raise KeyboardInterrupt
         self.flag = True
