@@ -98,3 +98,25 @@ def test_a_late_signal_follows_the_rule(tmp_path, monkeypatch, capsys, command, 
 @pytest.mark.parametrize("command", SLOW)
 def test_a_late_signal_follows_the_rule_in_the_solvers(tmp_path, monkeypatch, capsys, command, moment):
     _check(tmp_path, monkeypatch, capsys, command, moment, signal.SIGINT)
+
+
+@pytest.mark.slow
+def test_spectra_ignores_a_signal_after_its_files(tmp_path, monkeypatch, capsys):
+    run = tmp_path / "run"
+    assert main(["simulate", str(_short_problem(tmp_path, duration=2.0)), "--out", str(run), "--no-plots",
+                 "--quiet"]) == 0
+    from gaussopt.runtime import signals
+
+    original = signals.mark_result_in_place
+    sent = []
+
+    def mark():
+        original()
+        sent.append(signal.SIGINT)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(signals, "mark_result_in_place", mark)
+    code = main(["spectra", str(run), "--quiet"])
+    err = capsys.readouterr().err
+    assert sent and code == 0 and "Traceback" not in err and "interrupted" not in err, err
+    assert (run / "spectra.json").is_file() or any(run.glob("spectra*"))

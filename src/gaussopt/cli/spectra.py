@@ -185,6 +185,7 @@ def run(args) -> int:
     from ..output.atomic import prepare_output_dir
     from ..output.tables import table_path
     from ..output.figures.spectra import write_spectra
+    from ..runtime.signals import mark_result_in_place
 
     t0 = time.perf_counter()
     folder = Path(args.folder)
@@ -221,6 +222,7 @@ def run(args) -> int:
     summary = result.summary()
     write_spectra(out, result.tables(), {"spectra": summary}, result.exceedance_columns(), summary["units"],
                   road_cols, klass)
+    mark_result_in_place()  # every file is written: a signal from now on is ignored
     if not args.quiet:
         print(f"spectra: {result.rows} rows of {table.name} from t = {result.t_first:g} s, "
               f"{', '.join(reactions)} -> {out} ({time.perf_counter() - t0:.2f} s)")
