@@ -120,3 +120,26 @@ def test_spectra_ignores_a_signal_after_its_files(tmp_path, monkeypatch, capsys)
     err = capsys.readouterr().err
     assert sent and code == 0 and "Traceback" not in err and "interrupted" not in err, err
     assert (run / "spectra.json").is_file() or any(run.glob("spectra*"))
+
+
+class _InterruptingFinder:
+    """A meta-path finder that raises KeyboardInterrupt for one module: a Ctrl-C that
+    lands while the library loads."""
+
+    def __init__(self, name: str):
+        self.name = name
+
+    def find_spec(self, fullname, path=None, target=None):  # noqa: ARG002
+        if fullname == self.name:
+            raise KeyboardInterrupt
+        return None
+
+
+def test_a_signal_while_the_library_loads_is_one_line_and_130(monkeypatch, capsys, tmp_path):
+    import sys
+
+    monkeypatch.delitem(sys.modules, "gaussopt.model.qp", raising=False)
+    monkeypatch.setattr(sys, "meta_path", [_InterruptingFinder("gaussopt.model.qp"), *sys.meta_path])
+    code = main(["simulate", "seed_turn", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 130 and err.strip() == "gaussopt: interrupted", err

@@ -110,10 +110,14 @@ def main(argv: list[str] | None = None) -> int:
         The exit code: 0 ok, 2 bad input, 3 solver or simulation failure, 130 interrupted
         (Ctrl-C or SIGTERM). A usage error exits with 2 through argparse.
     """
-    from ..model.qp import QPError
-    from ..output.atomic import OutputError
-    from ..problem import ProblemError
-    from ..simulation.simulator import SimulationError
+    try:  # a signal while the library loads is an interruption like any other
+        from ..model.qp import QPError
+        from ..output.atomic import OutputError
+        from ..problem import ProblemError
+        from ..simulation.simulator import SimulationError
+    except KeyboardInterrupt:
+        print("gaussopt: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
     from ..runtime.signals import forget_result, result_in_place
 
