@@ -5,6 +5,7 @@ ensemble of realisations (``--runs N``)."""
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 from .common import output_folder
 from .common import (
@@ -120,6 +121,13 @@ def run(args) -> int:
             print(f"gaussopt: {exc}; the outputs in {out} are incomplete", file=sys.stderr)
             return EXIT_FAILURE
         out = folder.settle(bool(result.summary().get("complete")), stop)
+    return _report_run(args, problem, control, tracker, result, folder, out)
+
+
+def _report_run(args, problem, control, tracker, result, folder, out: Path) -> int:
+    """The lines and the exit code of one `track` run, once its outputs are in place."""
+    from ..control.judgement import plan_miss_warning
+
     if folder.note is not None:
         print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
