@@ -215,3 +215,17 @@ def test_track_runs_whose_figure_failed_is_not_complete(tmp_path, monkeypatch, c
     assert main(["track", "track_rough", "--runs", "2", "--workers", "1", "--out", str(out), "--quiet"]) == 3
     _failed_write_is_marked(out, "ensemble.json", capsys.readouterr().err)
     assert (out / "runs.csv").is_file() and not (out / "ensemble_errors.png").exists()
+
+
+def test_every_result_document_says_its_kind(tmp_path):
+    """``report`` reads a folder by the ``kind`` its summary.json (ensemble.json) declares."""
+    from gaussopt.output.report import folder_kind
+
+    problem = _short_problem(tmp_path)
+    for args, doc, kind in ((["simulate", str(problem), "--no-plots"], "summary.json", "simulate"),
+                            (["simulate", str(problem), "--runs", "2", "--workers", "1", "--no-plots"],
+                             "ensemble.json", "ensemble")):
+        out = tmp_path / kind
+        assert main([*args, "--out", str(out), "--quiet"]) == 0
+        assert json.loads((out / doc).read_text())["kind"] == kind
+        assert folder_kind(out) == kind

@@ -106,6 +106,7 @@ class EnsembleResult:
         finals = {q: np.array([r.final[q] for r in self.succeeded], dtype=float) for q in FINAL_QUANTITIES}
         wall = self.wall_time_s
         return {
+            "kind": "ensemble",
             "name": self.name,
             "source": self.source,
             "complete": self.complete,
