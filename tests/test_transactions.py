@@ -229,3 +229,11 @@ def test_every_result_document_says_its_kind(tmp_path):
         assert main([*args, "--out", str(out), "--quiet"]) == 0
         assert json.loads((out / doc).read_text())["kind"] == kind
         assert folder_kind(out) == kind
+
+
+def test_documents_name_the_folder_the_result_is_in(tmp_path):
+    target = tmp_path / "run"
+    with ResultFolder(target) as folder:
+        (folder.path / "summary.json").write_text(json.dumps({"message": f"{folder.path / 'a.csv'}: cannot write it"}))
+        folder.settle(False)
+    assert json.loads((target / "summary.json").read_text())["message"] == f"{target / 'a.csv'}: cannot write it"

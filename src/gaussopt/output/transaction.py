@@ -230,6 +230,24 @@ class ResultFolder:
                 raise
             raise OutputError(f"{self.target}: cannot put the outputs in place ({err.strerror or err}); "
                               f"they are in {self.path}") from None
+        self._name_final_place()
         if self.complete:
             mark_result_in_place()
         return self.final
+
+    def _name_final_place(self) -> None:
+        """In the result's JSON documents, the folder it was written in becomes the one it
+        is in (a message naming a file that could not be written)."""
+        import json
+
+        from .atomic import atomic_write
+
+        written, final = json.dumps(str(self.path))[1:-1], json.dumps(str(self.final))[1:-1]
+        for name in ("summary.json", "ensemble.json"):
+            doc = self.final / name
+            try:
+                text = doc.read_text(encoding="utf-8")
+                if written in text:
+                    atomic_write(doc, lambda fh, t=text.replace(written, final): fh.write(t))
+            except OSError:  # a full disk: the message keeps the first folder's name
+                pass
