@@ -143,7 +143,7 @@ def test_figures_handed_over_before_a_table_fails_are_removed(tmp_path):
 
     def fsync(fd):
         st = os.fstat(fd)
-        for p in Path("run").glob(".reactions.csv.*"):
+        for p in Path(".").glob(".run.partial-*/.reactions.csv.*"):  # the folder being written
             if p.stat().st_ino == st.st_ino:
                 hit.append(str(p))
                 raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))

@@ -260,7 +260,7 @@ def test_sigterm_flushes_marks_incomplete_and_exits_130(tmp_path):
         env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     deadline = time.time() + 60
-    while time.time() < deadline and not list(out.glob(".trajectory.csv.*")):
+    while time.time() < deadline and not list(tmp_path.glob(".o.partial-*/.trajectory.csv.*")):
         time.sleep(0.1)
     time.sleep(1.0)
     proc.send_signal(signal.SIGTERM)

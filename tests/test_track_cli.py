@@ -311,9 +311,15 @@ def _term_when(proc: subprocess.Popen, ready, deadline_s: float = 120.0) -> None
     proc.send_signal(signal.SIGTERM)
 
 
+def _writing(out: Path) -> Path:
+    """The folder a command is writing its result in: hidden, beside ``out``, until the
+    result is put in place."""
+    return next(iter(sorted(out.parent.glob(f".{out.name}.partial-*"))), out)
+
+
 def _streaming(out: Path) -> bool:
     """True once the closed loop's temporary trajectory file holds rows."""
-    for p in out.glob(".trajectory.csv*"):
+    for p in _writing(out).glob(".trajectory.csv*"):
         try:
             if p.stat().st_size > 0:
                 return True
@@ -333,7 +339,7 @@ def test_sigterm_stops_cleanly(tmp_path, runs):
         args += ["--runs", str(runs), "--workers", "2", "--controller", "lqr"]
     proc = subprocess.Popen(args, env=subprocess_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     if runs:
-        _term_when(proc, lambda: (out / "plan" / "summary.json").is_file())
+        _term_when(proc, lambda: (_writing(out) / "plan" / "summary.json").is_file())
     else:  # once the closed loop has streamed its first block of rows
         _term_when(proc, lambda: _streaming(out))
     _, err = proc.communicate(timeout=SUBPROCESS_TIMEOUT_S)
