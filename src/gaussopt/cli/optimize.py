@@ -10,6 +10,7 @@ from .common import (
     EXIT_FAILURE,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    EXIT_UNTRUSTED,
     BadInput,
     LineInPlace,
     StopOnSignal,
@@ -53,7 +54,7 @@ def run(args) -> int:
     Returns
     -------
     int
-        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 130 interrupted (the last iterate is written).
+        The exit code: 0 ok, 2 bad input, 3 IPOPT failed (the best iterate is written), 4 IPOPT converged but the replay misses the target by more than ``optimize.target_tolerance``, 130 interrupted (the last iterate is written).
     """
     from ..output.figure_process import figures_forked
 
@@ -88,6 +89,9 @@ def _optimize(args, figures) -> int:
         raise BadInput(f"--intervals: expected a positive integer, got {args.intervals}")
     if "degree" in overrides and not 1 <= overrides["degree"] <= 9:
         raise BadInput(f"--degree: expected an integer in [1, 9], got {args.degree}")
+    if args.warm_start and not Path(args.warm_start).exists():
+        raise BadInput(f"--warm-start {args.warm_start}: expected a previous optimize output folder (or its "
+                       "voltages.csv), got no such file or folder")
     out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
@@ -115,18 +119,10 @@ def _optimize(args, figures) -> int:
             _remove_if_empty(out, existed)
             print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
             return EXIT_INTERRUPTED
-        with ResultFolder(out) as folder:
-            try:
-                result.save(folder.path, plots=not args.no_plots, figures=figures)
-            except OSError as exc:  # a full disk, ...: no table is left without a summary.json
-                folder.fail("summary.json", {"kind": "optimize", "name": problem.name, "status": "write failed",
-                                             "message": str(exc)})
-                out = folder.settle(False)
-                print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
-                return EXIT_FAILURE
-            out = folder.settle(bool(result.summary().get("complete")), stop)
-    if folder.note is not None:
-        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
+        folder = _save(result, out, args, figures, problem.name, stop)
+    if folder is None:
+        return EXIT_FAILURE
+    out = folder.final
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
@@ -160,7 +156,32 @@ def _optimize(args, figures) -> int:
         print(f"gaussopt: IPOPT failed: {result.status}; most violated: {where}; hint: {result.hint}; "
               f"the best iterate is in {out}", file=sys.stderr)
         return EXIT_FAILURE
+    for warning in info["warnings"]:
+        print(f"gaussopt: optimize: warning: {warning}", file=sys.stderr)
+    if not info["target_reached"]:
+        return EXIT_UNTRUSTED
     return EXIT_OK
+
+
+def _save(result, out: Path, args, figures, name: str, stop):
+    """Write the result into its folder (:class:`gaussopt.output.transaction.ResultFolder`)
+    and put it in place; the folder, or None after a write failure (said on stderr, and
+    ``summary.json`` says ``"complete": false``)."""
+    from ..output.transaction import ResultFolder
+
+    with ResultFolder(out) as folder:
+        try:
+            result.save(folder.path, plots=not args.no_plots, figures=figures)
+        except OSError as exc:  # a full disk, ...: no table is left without a summary.json
+            folder.fail("summary.json", {"kind": "optimize", "name": name, "status": "write failed",
+                                         "message": str(exc)})
+            folder.settle(False)
+            print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
+            return None
+        folder.settle(bool(result.summary().get("complete")), stop)
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
+    return folder
 
 
 def _remove_if_empty(out: Path, existed: bool) -> None:
