@@ -95,9 +95,10 @@ class RangeMeanHistogram:
     def _put(self, ri: np.ndarray, mi: np.ndarray, halves: np.ndarray) -> None:
         lo = int(mi.min())
         span = int(mi.max()) - lo + 1
-        keys, inverse = np.unique(ri * span + (mi - lo), return_inverse=True)
-        sums = np.bincount(inverse.ravel(), weights=halves, minlength=keys.size)
-        for key, h in zip(keys.tolist(), np.rint(sums).astype(np.int64).tolist()):
+        # the cells fit the bins on both axes (:meth:`_fit`): at most bins^2 keys
+        sums = np.bincount(ri * span + (mi - lo), weights=halves)
+        keys = np.flatnonzero(sums)
+        for key, h in zip(keys.tolist(), np.rint(sums[keys]).astype(np.int64).tolist()):
             cell = (key // span, key % span + lo)
             self.cells[cell] = self.cells.get(cell, 0) + h
 
@@ -193,8 +194,13 @@ def split(cycles: Cycles) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
     the index of each cycle's binade among them)."""
     keep = cycles.range > 0.0
     m, e = np.frexp(cycles.range[keep])
-    binades, inverse = np.unique(e, return_inverse=True)
-    return m, cycles.count[keep], binades, inverse.ravel()
+    if e.size == 0:
+        return m, cycles.count[keep], e, e
+    lo = int(e.min())
+    present = np.flatnonzero(np.bincount(e - lo))
+    index = np.zeros(int(present[-1]) + 1, dtype=np.int64)
+    index[present] = np.arange(present.size)
+    return m, cycles.count[keep], present + lo, index[e - lo]
 
 
 class DamageSum:
@@ -258,6 +264,16 @@ def exponent_key(exponent: float) -> str:
     return str(int(x)) if x.is_integer() else repr(x)
 
 
+GATE_CHUNK = 128
+"""Samples per stretch that the hysteresis gate keeps or leaves out whole."""
+GATE_REL = 1e-12
+"""The hysteresis gate of a reaction as a share of the robot's weight [N] (a moment's: of
+the weight times 1 m [N m]): far above the rounding of the reactions (1e-16 of their
+terms, 1e-14 N for a robot of 60 kg), far below any load worth counting."""
+HELD_CYCLES = 65536
+"""Cycles a spectrum holds before it bins and sums them (bounded memory, few calls)."""
+
+
 @dataclass
 class ReactionSpectrum:
     """Everything counted for one reaction: the counter, the binned cycles and the damage
@@ -266,6 +282,9 @@ class ReactionSpectrum:
     name: str
     exponents: Sequence[float]
     bins: int
+    gate: float = 0.0
+    """Hysteresis gate [the reaction's unit]: stretches of samples within it of the last
+    one kept are rounding and left out (see :meth:`_gated`); 0 counts every sample."""
 
     def __post_init__(self) -> None:
         self.counter = RainflowCounter()
@@ -275,10 +294,27 @@ class ReactionSpectrum:
         """Counted cycles so far (half cycles as 0.5)."""
         self.samples = 0
         self._done = False
+        self._held: list[Cycles] = []
+        self._held_n = 0
+        self._ref: float | None = None
 
     def _add(self, cycles: Cycles) -> None:
+        """Keep the cycles; they are binned and summed once :data:`HELD_CYCLES` are held,
+        and at the end (a run's few blocks are binned in one go)."""
         if len(cycles) == 0:
             return
+        self._held.append(cycles)
+        self._held_n += len(cycles)
+        if self._held_n >= HELD_CYCLES:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._held:
+            return
+        held, self._held, self._held_n = self._held, [], 0
+        cycles = held[0] if len(held) == 1 else Cycles(
+            np.concatenate([c.range for c in held]), np.concatenate([c.mean for c in held]),
+            np.concatenate([c.count for c in held]))
         self.histogram.add(cycles)
         parts = split(cycles)
         for d in self.damage:
@@ -288,11 +324,44 @@ class ReactionSpectrum:
     def feed(self, values: np.ndarray) -> None:
         values = np.asarray(values, dtype=float)
         self.samples += values.size
+        if self.gate > 0.0:
+            values = self._gated(values)
         self._add(self.counter.feed(values))
+
+    def _gated(self, x: np.ndarray) -> np.ndarray:
+        """The samples less the stretches of :data:`GATE_CHUNK` samples that stay within
+        ``gate`` of the last sample kept (rounding: they can only close cycles of range
+        below the gate, and move a larger cycle's extreme by less than it)."""
+        n, k = x.size, GATE_CHUNK
+        if n == 0:
+            return x
+        m = -(-n // k)
+        chunks = np.concatenate([x, np.full(m * k - n, x[-1])]).reshape(m, k)
+        lo, hi = chunks.min(axis=1), chunks.max(axis=1)
+        quiet = np.flatnonzero(hi - lo < self.gate)  # only these can be left out
+        ref = self._ref
+        self._ref = float(x[-1])
+        if quiet.size == 0:
+            return x
+        keep = np.ones(m, dtype=bool)
+        last = chunks[:, -1]
+        for j in quiet.tolist():
+            if j > 0 and keep[j - 1]:
+                ref = float(last[j - 1])
+            if ref is not None and max(hi[j], ref) - min(lo[j], ref) < self.gate:
+                keep[j] = False
+            else:
+                ref = float(last[j])
+        if not keep[-1]:
+            self._ref = ref
+        if keep.all():
+            return x
+        return x[np.repeat(keep, k)[:n]]
 
     def finish(self) -> None:
         if not self._done:
             self._add(self.counter.finish())
+            self._flush()
             self._done = True
 
     def merge(self, other: "ReactionSpectrum") -> None:

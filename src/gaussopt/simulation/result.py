@@ -23,7 +23,9 @@ from ..output.tables import TABLE_FORMATS, table_stream, threads_allowed
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
-from .reactions import PAYLOAD_COLUMNS, REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows
+from .reactions import (
+    PAYLOAD_COLUMNS, REACTION_COLUMNS, ROAD_REACTION_COLUMNS, energy_balance, reaction_columns, residual_rows,
+)
 
 TRAJECTORY_COLUMNS = (
     "t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2", "U1", "U2",
@@ -240,6 +242,18 @@ ENERGY_WARNING = 1e-3
 """A run whose energy balance misses by more than this fraction of its largest energy term
 (the energy put in, a loss, or the change of kinetic energy) is warned about: its step is
 too coarse for it."""
+COARSE_STEP = 0.5
+"""A step dt over this fraction of the motors' electrical time constant L/R integrates the
+currents' transients coarsely (RK4 on a time constant shorter than two steps)."""
+
+
+def coarse_step(problem: Problem) -> str | None:
+    """Why the problem's step dt is coarse for its motors (dt over :data:`COARSE_STEP` x
+    L/R), as a clause, or None when it is not."""
+    dt, tau = problem.simulation.dt, problem.robot.electrical_time_constant
+    if dt > COARSE_STEP * tau:
+        return f"it is {dt / tau:.3g} x the motors' electrical time constant L/R = {tau:.3g} s"
+    return None
 
 
 def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
@@ -247,7 +261,7 @@ def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
     for a sound run): the energy balance (a physical law the integration only keeps to its
     accuracy) missing by more than :data:`ENERGY_WARNING` of the energy that flowed, with
     the step's size against the motors' electrical time constant L/R when it is more than
-    half of it (RK4 then integrates the currents' transients coarsely)."""
+    :data:`COARSE_STEP` of it (:func:`coarse_step`)."""
     if not balance:
         return []
     terms = [abs(v) for k, v in balance.items() if k not in ("residual", "relative_residual")]
@@ -255,9 +269,8 @@ def run_warnings(problem: Problem, balance: dict[str, float]) -> list[str]:
     miss = abs(balance.get("residual", 0.0))
     if not (scale > 0.0 and math.isfinite(miss)) or miss <= ENERGY_WARNING * scale:
         return []
-    dt, tau = problem.simulation.dt, problem.robot.electrical_time_constant
-    why = (f"it is {dt / tau:.3g} x the motors' electrical time constant L/R = {tau:.3g} s" if dt > 0.5 * tau
-           else "the run's fastest motions need a finer step")
+    dt = problem.simulation.dt
+    why = coarse_step(problem) or "the run's fastest motions need a finer step"
     return [f"the energy balance misses by {miss:.3g} J, {100 * miss / scale:.2g} % of the largest energy term "
             f"(summary.json: energy_balance): the step dt = {dt:g} s is coarse for this run ({why}); "
             f"a smaller dt integrates it more closely"]
@@ -275,7 +288,8 @@ def table_columns(problem: Problem) -> tuple[tuple[str, ...], tuple[str, ...]]:
     moving = dist is not None and dist.moving_payload is not None
     if moving:
         traj += PAYLOAD_POSITION_COLUMNS
-    reac = list(REACTION_COLUMNS) + (list(PAYLOAD_COLUMNS) if moving else [])
+    road = dist is not None and dist.road is not None
+    reac = list(REACTION_COLUMNS) + (list(ROAD_REACTION_COLUMNS) if road else []) + (list(PAYLOAD_COLUMNS) if moving else [])
     return tuple(traj), tuple(reac)
 
 
@@ -420,6 +434,16 @@ class RowKeeper:
         return out
 
 
+def _run_spectra(problem: Problem):
+    """The run's :class:`gaussopt.simulation.run_spectra.RunSpectra`, or None without a
+    ``spectra`` section."""
+    if problem.spectra is None:
+        return None
+    from .run_spectra import RunSpectra
+
+    return RunSpectra(problem, table_columns(problem)[1])
+
+
 def _import_plotting() -> None:
     from ..output.figures import run  # noqa: F401  (matplotlib only when plotting)
 
@@ -470,6 +494,9 @@ class RunWriter:
         except BaseException:
             self.traj.discard()
             raise
+        self.spectra = _run_spectra(problem)
+        """The run's load spectra (:class:`gaussopt.simulation.run_spectra.RunSpectra`), fed
+        every row, or None without a ``spectra`` section."""
         self.keep_t = RowKeeper(math.ceil((steps + 1) / PLOT_ROWS))
         self.keep_r = RowKeeper(steps + 2)  # its first and last rows (the energy balance)
         self.peaks = PeakTracker()
@@ -504,6 +531,8 @@ class RunWriter:
         t2 = time.perf_counter()
         self.reaction_s += t2 - t1
         self.peaks.add(cols, rc)
+        if self.spectra is not None:
+            self.spectra.add(cols, rc)
         self.keep_t.add(cols)
         self.keep_r.add(rc)
         self.drift = float(np.max([self.drift, constraint_drift(self.sim, block)]))
@@ -598,6 +627,24 @@ class RunWriter:
 
         return plot_run(columns, self.out)
 
+    def _write_spectra(self, info: dict, figures: bool) -> list[Path]:
+        """The spectra's files, and ``info["spectra"]``; a run that ends before
+        ``spectra.from`` (stopped early) gets a warning instead."""
+        from ..fatigue import SpectraError
+
+        try:
+            spectra = self.spectra.finish()
+        except SpectraError as err:
+            info["warnings"].append(f"no load spectra: {err}")
+            return []
+        try:
+            info["spectra"], files = self.spectra.write(self.out, spectra, figures)
+        except OSError as err:
+            info["success"], info["status"], info["complete"] = False, "failed", False
+            info["message"] = self._write_failure(err, "the tables are complete, the load spectra are not")
+            return []
+        return files
+
     def finish(self, result: SimulationResult, setup_s: float = 0.0,
                stopped: Callable[[], bool] | None = None) -> tuple[dict, list[Path]]:
         """Close the tables, write the figures and ``summary.json``; return the summary and
@@ -636,6 +683,10 @@ class RunWriter:
             info["message"] = self._write_failure(
                 self.error, f"the run stopped at t = {info['t_end']:.6g} s and its tables were removed")
             info["rows"] = info["output"]["rows"] = 0
+        if self.spectra is not None and self.error is None:
+            t1 = time.perf_counter()
+            files += self._write_spectra(info, self.plots and result.rows_total > 1 and not asked())
+            info["timings_s"]["spectra"] = time.perf_counter() - t1
         if self.plots and result.rows_total > 1 and self.error is None and (drawing or not asked()):
             t1 = time.perf_counter()
             try:
