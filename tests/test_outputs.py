@@ -129,6 +129,36 @@ def test_parquet_round_trip_matches_csv(tmp_path):
     np.testing.assert_array_equal(typed["k"], cols["k"])
 
 
+@pytest.mark.parametrize("streamed", [False, True])
+def test_parquet_floats_are_written_without_a_dictionary(tmp_path, streamed):
+    """Float columns are written plain (no dictionary page), integer and flag columns keep
+    their dictionary; the values read back bit for bit either way."""
+    import pyarrow.parquet as pq
+
+    rng = np.random.default_rng(11)
+    n = 5000
+    cols = {"t": np.arange(n) * 1e-3, "x": rng.standard_normal(n), "stuck1": rng.integers(0, 2, n).astype(bool),
+            "k": rng.integers(-3, 3, n)}
+    path = tmp_path / "d.parquet"
+    if streamed:
+        stream = tables.ParquetStream(path)
+        stream.append({k: v[:1234] for k, v in cols.items()})
+        stream.append({k: v[1234:] for k, v in cols.items()})
+        stream.close()
+    else:
+        write_parquet(path, cols)
+    meta = pq.ParquetFile(path).metadata
+    for g in range(meta.num_row_groups):
+        for j, name in enumerate(cols):
+            chunk = meta.row_group(g).column(j)
+            assert chunk.compression == tables.PARQUET_COMPRESSION.upper()
+            assert chunk.has_dictionary_page == (name in ("stuck1", "k")), name
+    back = read_parquet(path)
+    for name in ("t", "x"):
+        np.testing.assert_array_equal(_bits(back[name]), _bits(cols[name]))
+    np.testing.assert_array_equal(back["k"], cols["k"])
+
+
 @pytest.mark.parametrize("fmt", TABLE_FORMATS)
 @pytest.mark.parametrize("background", [False, True])
 def test_stream_in_blocks_equals_the_whole_table(tmp_path, fmt, background):
@@ -418,3 +448,25 @@ def test_constraint_drift_matches_the_residual_over_all_rows():
     assert constraint_drift(sim, empty) == 0.0
     bad = dataclasses.replace(res, x=np.where(np.arange(n)[:, None] == 5, np.nan, res.x))
     assert math.isnan(constraint_drift(sim, bad))
+
+
+def test_row_keeper_given_the_needed_rows_keeps_what_it_keeps_of_all_rows():
+    """A RowKeeper fed, block by block, only the rows at given positions (those it keeps
+    among them, and each block's last) keeps the same rows, first and last as one fed every
+    row."""
+    from gaussopt.simulation.result import RowKeeper
+
+    rng = np.random.default_rng(5)
+    t = np.arange(1000) * 1e-3
+    v = rng.standard_normal(1000)
+    whole, some = RowKeeper(7), RowKeeper(7)
+    for a, b in ((0, 300), (300, 301), (301, 1000)):
+        whole.add({"t": t[a:b], "v": v[a:b]})
+        at = np.arange(a, b)
+        rows = np.flatnonzero((at % 7 == 0) | (at % 3 == 0) | (at == b - 1))
+        some.add({"t": t[a:b][rows], "v": v[a:b][rows]}, rows, b - a)
+    for k in ("t", "v"):
+        np.testing.assert_array_equal(some.columns()[k], whole.columns()[k])
+    assert some.first == whole.first and some.last == whole.last
+    keep = np.union1d(np.arange(0, 1000, 7), [999])
+    np.testing.assert_array_equal(whole.columns()["t"], t[keep])  # the independent reference

@@ -4,7 +4,6 @@ a mistyped problem name."""
 
 from __future__ import annotations
 
-import difflib
 import math
 import os
 import sys
@@ -257,6 +256,7 @@ class LineInPlace:
 
     @property
     def stream(self):
+        """The text stream the progress lines go to."""
         return self.line.stream
 
     def __call__(self, line: str) -> None:
@@ -270,6 +270,7 @@ class LineInPlace:
                            where=", ".join(filter(None, (self.stage, where))) or None)
 
     def close(self, outcome: str | None = None) -> None:
+        """End the line in place, with ``outcome`` (e.g. ``done``) appended if given."""
         self.line.close(outcome)
 
 
@@ -350,6 +351,8 @@ def did_you_mean(name: str) -> str | None:
     names = [p.stem for p in shipped_problems()]
     if stem in names:
         return None
+    import difflib  # (only for a name not found: 12 ms of start-up)
+
     close = difflib.get_close_matches(stem, names, n=1, cutoff=0.6)
     return close[0] if close else None
 
