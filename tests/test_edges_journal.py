@@ -81,7 +81,8 @@ def test_a_killed_parent_keeps_the_finished_runs(short_road, tmp_path):
     proc.communicate(timeout=60)
     assert not (out / "runs.csv").exists() and not (out / "ensemble.json").exists()
     done = int(lines[-1].split("/")[0])
-    header, rows = _rows(out / JOURNAL_NAME)
+    (writing,) = tmp_path.glob(".killed.partial-*")  # the folder the ensemble was written in
+    header, rows = _rows(writing / JOURNAL_NAME)
     assert len(rows) >= done and len(rows) < runs
     ref_out = tmp_path / "ref"
     assert main(["simulate", str(short_road), "--runs", str(len(rows)), "--seed", str(SEED), "--workers", "1",

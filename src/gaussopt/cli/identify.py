@@ -71,6 +71,7 @@ def run(args) -> int:
     from ..estimation.identifier import default_log_path
     from ..estimation.log import read_log
     from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
 
     problem = load_problem(resolve_problem(args.problem))
@@ -79,6 +80,7 @@ def run(args) -> int:
     try:
         log = Path(args.log) if args.log else default_log_path(problem)
         out = prepare_output_dir(output_folder(args.out, problem.name))
+        ResultFolder(out)  # a folder of its own, not the current one
     except (IdentifyError, OutputError) as exc:
         raise BadInput(str(exc)) from None
     progress = None
@@ -98,7 +100,18 @@ def run(args) -> int:
         finally:
             if isinstance(progress, _FitProgress):
                 progress.close("interrupted" if stop() else None)
-        result.save(out, plots=not args.no_plots)
+        with ResultFolder(out) as folder:
+            try:
+                result.save(folder.path, plots=not args.no_plots)
+            except OSError as exc:  # a full disk, ...: no table is left without a summary.json
+                folder.fail("summary.json", {"kind": "identify", "name": problem.name, "status": "write failed",
+                                             "message": str(exc)})
+                out = folder.settle(False)
+                print(f"gaussopt: {exc}; the fit's outputs are incomplete", file=sys.stderr)
+                return EXIT_FAILURE
+            out = folder.settle(bool(result.complete), stop)
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:
         est = "; ".join(f"{k.split('.', 1)[1]} = {v['value']:.6g} +- {v['std']:.2g}"
                         for k, v in result.parameters.items())
@@ -118,6 +131,10 @@ def run(args) -> int:
     if result.interrupted:
         print(f"gaussopt: interrupted after {result.iterations} iterations; the last iterate is in {out} "
               "(summary.json says complete: false)", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.success:
         print(f"gaussopt: the fit failed: IPOPT: {result.status} after {result.iterations} iterations; "

@@ -124,12 +124,19 @@ def main(argv: list[str] | None = None) -> int:
         stderr. A closed standard output (its reader stopped reading) ends the command
         quietly with 0.
     """
-    from ..model.qp import QPError
-    from ..output.atomic import OutputError
-    from ..problem import ProblemError
-    from ..simulation.simulator import SimulationError
+    try:  # a signal while the library loads is an interruption like any other
+        from ..model.qp import QPError
+        from ..output.atomic import OutputError
+        from ..problem import ProblemError
+        from ..simulation.simulator import SimulationError
+    except KeyboardInterrupt:
+        print("gaussopt: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+    from ..runtime.signals import forget_result, result_in_place
 
     args = parser().parse_args(argv)
+    forget_result()
     try:
         with InterruptOnSigterm():  # SIGTERM ends a command as Ctrl-C does (exit 130)
             code = args.handler(args)
@@ -148,6 +155,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"gaussopt: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     except KeyboardInterrupt:
+        if result_in_place():  # a signal after the complete result was put in place is ignored
+            close_open_lines(None)
+            return EXIT_OK
         close_open_lines("interrupted")
         print("gaussopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED

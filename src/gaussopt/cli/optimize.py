@@ -69,6 +69,7 @@ def _optimize(args, figures) -> int:
     from ..optimal import OptimizeError, Optimizer
     from ..output.atomic import prepare_output_dir
     from ..output.folders import FolderError, read_warm_start
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
     from ..problem.specs import nominal_problem, perturbed_sections
 
@@ -94,6 +95,7 @@ def _optimize(args, figures) -> int:
     out = output_folder(args.out, problem.name)
     existed = out.is_dir()
     prepare_output_dir(out)  # a bad --out is found before the work (OutputError: exit 2)
+    ResultFolder(out)  # a folder of its own, not the current one (OutputError: exit 2)
     progress = None
     if args.verbose:
         progress = lambda line: print(line, file=sys.stderr, flush=True)  # noqa: E731
@@ -117,7 +119,10 @@ def _optimize(args, figures) -> int:
             _remove_if_empty(out, existed)
             print("gaussopt: interrupted before the first IPOPT iteration; nothing written", file=sys.stderr)
             return EXIT_INTERRUPTED
-        result.save(out, plots=not args.no_plots, figures=figures)
+        folder = _save(result, out, args, figures, problem.name, stop)
+    if folder is None:
+        return EXIT_FAILURE
+    out = folder.final
     info = result.summary()
     if not args.quiet:
         rp = "n/a" if info["replay_max_deviation_m"] is None else f"{1e3 * info['replay_max_deviation_m']:.3g} mm"
@@ -138,9 +143,9 @@ def _optimize(args, figures) -> int:
               f"({duration_text(result.solve_time_s)} of solving); the last iterate is in {out} "
               f'(summary.json: "complete": false)', file=sys.stderr)
         return EXIT_INTERRUPTED
-    if stop():  # a signal came while the finished result was being written
-        print(f"gaussopt: interrupted while writing; the optimisation had finished and its "
-              f"outputs in {out} are complete", file=sys.stderr)
+    if folder.interrupted_late:  # a signal came while the finished result was being written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     if not result.success:
         mv = result.most_violated
@@ -156,6 +161,27 @@ def _optimize(args, figures) -> int:
     if not info["target_reached"]:
         return EXIT_UNTRUSTED
     return EXIT_OK
+
+
+def _save(result, out: Path, args, figures, name: str, stop):
+    """Write the result into its folder (:class:`gaussopt.output.transaction.ResultFolder`)
+    and put it in place; the folder, or None after a write failure (said on stderr, and
+    ``summary.json`` says ``"complete": false``)."""
+    from ..output.transaction import ResultFolder
+
+    with ResultFolder(out) as folder:
+        try:
+            result.save(folder.path, plots=not args.no_plots, figures=figures)
+        except OSError as exc:  # a full disk, ...: no table is left without a summary.json
+            folder.fail("summary.json", {"kind": "optimize", "name": name, "status": "write failed",
+                                         "message": str(exc)})
+            folder.settle(False)
+            print(f"gaussopt: {exc}; the optimisation's outputs are incomplete", file=sys.stderr)
+            return None
+        folder.settle(bool(result.summary().get("complete")), stop)
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
+    return folder
 
 
 def _remove_if_empty(out: Path, existed: bool) -> None:

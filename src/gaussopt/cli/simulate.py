@@ -113,23 +113,33 @@ def _one_run(args, figures) -> int:
         raise BadInput(_too_big(out, size, free, problem))
     if not args.quiet:
         print(f"{problem.name}: {size.describe()} -> {out}")
+    from ..output.transaction import ResultFolder
+
     try:
-        with StopOnSignal() as stop:
+        folder = ResultFolder(out)
+    except OutputError as exc:
+        raise BadInput(f"--out {exc}") from None
+    try:
+        with folder, StopOnSignal() as stop:
             # the command's handler takes the signals (the run polls it; its progress line is
             # closed as interrupted), so the run's own deferral is not needed
-            outcome = run_problem(problem, out, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
+            outcome = run_problem(problem, folder.path, plots=not args.no_plots, seed=args.seed, fmt=size.fmt,
                                   every=size.every, progress=progress_printer(args.quiet), should_stop=stop,
                                   catch_signals=False, figures=figures)
+            out = folder.settle(outcome.summary["status"] == "completed", stop)
     except OutputError as exc:  # the first summary.json or a table's file could not be made
-        print(f"gaussopt: {exc}; {format_bytes(shutil.disk_usage(out).free)} free there; the run did not start",
+        print(f"gaussopt: {folder.rename_in(str(exc))}; {format_bytes(shutil.disk_usage(out.parent).free)} free "
+              f"there; the run did not start",
               file=sys.stderr)
         return EXIT_FAILURE
     except MemoryError:
-        print(f"gaussopt: out of memory{_memory_limit()}; the outputs in {out} are incomplete "
+        print(f"gaussopt: out of memory{_memory_limit()}; the outputs in {folder.final} are incomplete "
               f"(summary.json says \"complete\": false)", file=sys.stderr)
         return EXIT_FAILURE
     result, info = outcome.result, outcome.summary
     status = info["status"]
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     if not args.quiet:
         f = info.get("final_state") or {}
         print(
@@ -139,9 +149,13 @@ def _one_run(args, figures) -> int:
         )
     if not args.quiet:
         for warning in info.get("warnings", []):
-            print(f"gaussopt: warning: {warning}", file=sys.stderr)
+            print(f"gaussopt: warning: {folder.rename_in(warning)}", file=sys.stderr)
     if args.report and status == "completed" and result.rows_total > 1:
         write_report_of(out, args.quiet)
+    if folder.interrupted_late:  # a signal while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
+        return EXIT_INTERRUPTED
     if status == "interrupted":
         print(f"gaussopt: interrupted at t = {info['t_end']:.6g} s; partial results in {out} "
               f"(summary.json: \"complete\": false)", file=sys.stderr)
@@ -150,7 +164,7 @@ def _one_run(args, figures) -> int:
         if not result.success and info["message"] == result.message:
             print(f"gaussopt: simulation failed: {result.message} (rows so far are in {out})", file=sys.stderr)
         else:
-            print(f"gaussopt: {info['message']}", file=sys.stderr)
+            print(f"gaussopt: {folder.rename_in(info['message'])}", file=sys.stderr)
         return EXIT_FAILURE
     return EXIT_OK
 
@@ -217,6 +231,7 @@ def _ensemble(args) -> int:
     import threading
 
     from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.transaction import ResultFolder
     from ..problem import resolve_problem
     from ..runtime.memory import available_cpus
     from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
@@ -239,6 +254,7 @@ def _ensemble(args) -> int:
     out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
+        ResultFolder(out)  # a folder of its own (not the current one), before the work
     except OutputError as exc:
         raise BadInput(str(exc)) from None
     from ..output.figure_process import figures_forked
@@ -266,14 +282,16 @@ def _peak_window(text: str):
 def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
     process that draws its figures, or None)."""
+    from ..output.transaction import ResultFolder
     from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
     from ..simulation.ensemble_journal import RunJournal
     from ..simulation.ensemble_result import write_outputs
 
     bar = None if args.quiet else TextProgress()
-    journal = RunJournal(out)  # the finished runs, on disk as they arrive
-    with StopOnSignal() as stop:
+    failure = None
+    with ResultFolder(out) as folder, StopOnSignal() as stop:
+        journal = RunJournal(folder.path)  # the finished runs, on disk as they arrive
         try:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                                progress=bar, should_stop=stop, window=window, worker_timeout=timeout,
@@ -285,13 +303,24 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
             if bar is not None:
                 bar.end()
         try:
-            write_outputs(ens, out, plots=not args.no_plots, figures=figures)
-        except OSError as exc:
+            write_outputs(ens, folder.path, plots=not args.no_plots, figures=figures)
+        except OSError as exc:  # no runs.csv or figure is left without an ensemble.json
+            failure = exc
             journal.close(remove=False)
-            print(f"gaussopt: cannot write the ensemble's outputs: {exc}; the finished runs are in "
-                  f"{journal.path}", file=sys.stderr)
-            return EXIT_FAILURE
-        journal.close(remove=True)
+            folder.fail("ensemble.json", {"kind": "ensemble", "name": ens.name, "status": "write failed",
+                                          "message": str(exc), "runs": len(ens.runs)})
+        else:
+            journal.close(remove=True)
+        try:
+            out = folder.settle(failure is None and bool(ens.complete), stop, "ensemble.json")
+        except OSError as exc:
+            failure = failure or exc
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
+    if failure is not None:
+        print(f"gaussopt: cannot write the ensemble's outputs: {folder.rename_in(str(failure))}; what was "
+              f"written, the finished runs among it ({journal.path.name}), is in {folder.final}", file=sys.stderr)
+        return EXIT_FAILURE
     failed = [r for r in ens.runs if not r.success]
     if not args.quiet:
         where = (f"{ens.workers} Dask worker(s) at {ens.scheduler}" if ens.scheduler
@@ -314,6 +343,8 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
         print(f"gaussopt: {len(failed)} of {len(ens.runs)} runs failed; the first, run {r.index} "
               f"(seed {r.seed}): {r.status}: {r.message} (see {out / 'runs.csv'})", file=sys.stderr)
         return EXIT_FAILURE
-    if stop():
+    if folder.interrupted_late:  # a signal while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     return EXIT_OK

@@ -57,6 +57,7 @@ def run(args) -> int:
     from ..control.plan import NominalModel, PlanError, horizon_tail, plan_from_folder
     from ..output.atomic import OutputError, prepare_output_dir
     from ..output.json_file import write_json
+    from ..output.transaction import ResultFolder
     from ..problem import load_problem, resolve_problem
     from ..problem.schema import MAX_STEPS
     from ..problem.specs import ControlSpec, OptimizeSettings, nominal_problem, perturbed_sections
@@ -82,13 +83,14 @@ def run(args) -> int:
     out = output_folder(args.out, problem.name)
     try:
         prepare_output_dir(out)
+        folder = ResultFolder(out)  # a folder of its own, not the current one
     except OutputError as exc:
         raise BadInput(str(exc)) from None
     settings = problem.optimize or OptimizeSettings()
     left_out = perturbed_sections(problem)
     planned_for = f"the nominal robot (without {', '.join(left_out)})" if left_out else None
 
-    with StopOnSignal() as stop:
+    with StopOnSignal() as stop, folder:
         nominal = NominalModel(nominal_problem(problem).robot, settings)
         plan = None
         if args.plan is not None:
@@ -108,11 +110,12 @@ def run(args) -> int:
                            f"plan's {tracker.duration:.6g} s, got dt = {tracker.dt!r}")
         if tracker.plan_result is not None:
             tracker.plan_result.planned_for = planned_for
-            tracker.plan_result.save(out / "plan", plots=not args.no_plots)
+            tracker.plan_result.save(folder.path / "plan", plots=not args.no_plots)
         if not tracker.plan_ok:
             info = {"kind": "track", "name": problem.name, "source": problem.source, "status": "plan failed",
                     "success": False, "complete": False, "controller": control.kind, "plan": tracker.plan.info}
-            write_json(out / "summary.json", info)
+            write_json(folder.path / "summary.json", info)
+            out = folder.settle(False)
             print(f"gaussopt: the plan failed: IPOPT {tracker.plan.info.get('status')}; see {out / 'plan'}",
                   file=sys.stderr)
             return EXIT_FAILURE
@@ -120,9 +123,24 @@ def run(args) -> int:
             print(f"gaussopt: warning: {plan_miss_warning(tracker.plan_miss)}", file=sys.stderr)
         # a stop from here on ends the runs at once, as interrupted (the plan is written)
         if args.runs is not None:
-            return _ensemble(args, problem, tracker, control, out, stop)
-        result = tracker.run(args.seed, out=out, plots=not args.no_plots, should_stop=stop,
-                             progress=progress_printer(args.quiet))
+            return _ensemble(args, problem, tracker, control, folder, stop)
+        try:
+            result = tracker.run(args.seed, out=folder.path, plots=not args.no_plots, should_stop=stop,
+                                 progress=progress_printer(args.quiet))
+        except OutputError as exc:  # a full disk, ...: a failure during the work
+            out = folder.settle(False)
+            print(f"gaussopt: {exc}; the outputs in {out} are incomplete", file=sys.stderr)
+            return EXIT_FAILURE
+        out = folder.settle(bool(result.summary().get("complete")), stop)
+    return _report_run(args, problem, control, tracker, result, folder, out)
+
+
+def _report_run(args, problem, control, tracker, result, folder, out: Path) -> int:
+    """The lines and the exit code of one `track` run, once its outputs are in place."""
+    from ..control.judgement import plan_miss_warning
+
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = result.summary()
     if not args.quiet:
         st = info["solve_time_s"]
@@ -141,6 +159,10 @@ def run(args) -> int:
     if result.status == "interrupted" or result.open_status == "interrupted":
         print(f"gaussopt: interrupted at t = {info.get('t_end', 0.0):.6g} s; partial results in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not args.quiet:
         for warning in info["judgement"]["warnings"]:
             if warning != plan_miss_warning(tracker.plan_miss):  # said before the loop
@@ -158,7 +180,7 @@ def run(args) -> int:
     return EXIT_OK
 
 
-def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
+def _ensemble(args, problem, tracker, control, folder, stop) -> int:
     from ..control.ensemble import TrackEnsembleError, run_track_ensemble
     from ..runtime.progress import TextProgress
 
@@ -172,7 +194,18 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     finally:
         if bar is not None:
             bar.end()
-    ens.write(out, plots=not args.no_plots)
+    try:
+        ens.write(folder.path, plots=not args.no_plots)
+    except OSError as exc:  # a full disk, a figure that failed: ensemble.json says complete: false
+        folder.fail("ensemble.json", {"kind": "track_ensemble", "name": problem.name, "status": "write failed",
+                                      "message": str(exc), "runs": len(ens.runs)})
+        out = folder.settle(False)
+        print(f"gaussopt: cannot write the ensemble's outputs: {exc}; what was written is in {out}",
+              file=sys.stderr)
+        return EXIT_FAILURE
+    out = folder.settle(bool(ens.complete), stop, "ensemble.json")
+    if folder.note is not None:
+        print(f"gaussopt: note: {folder.note}", file=sys.stderr)
     info = ens.summary()
     if not args.quiet:
         d = info["distributions"]
@@ -189,6 +222,10 @@ def _ensemble(args, problem, tracker, control, out: Path, stop) -> int:
     if not ens.complete:
         print(f"gaussopt: interrupted after {len(ens.runs)} of {ens.requested} runs; results so far in {out}",
               file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if folder.interrupted_late:  # a signal came while the outputs were written
+        print(f'gaussopt: interrupted while the outputs were written; they are in {out}, marked '
+              f'"complete": false', file=sys.stderr)
         return EXIT_INTERRUPTED
     failed = [r for r in ens.runs if not r.success and r.status != "diverged"]
     if failed:

@@ -117,6 +117,7 @@ class EnsembleResult:
         finals = {q: np.array([r.final[q] for r in self.succeeded], dtype=float) for q in FINAL_QUANTITIES}
         wall = self.wall_time_s
         return {
+            "kind": "ensemble",
             "name": self.name,
             "source": self.source,
             "complete": self.complete,
@@ -215,7 +216,7 @@ def runs_columns(runs: list[RunOutcome]) -> dict[str, list]:
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True,
                   figures: Any = None) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
-    figures into ``outdir``, each atomically. An ensemble that did not finish writes the
+    figures into ``outdir``, each atomically, ``ensemble.json`` last. An ensemble that did not finish writes the
     runs it finished, and ``ensemble.json`` says ``"complete": false``. ``figures``: the
     process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
     handed them first so that they are drawn while the tables are written."""
@@ -230,7 +231,6 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
     paths = [
         write_columns(out / "runs.csv", ens.runs_columns()),
         write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
-        write_json(out / "ensemble.json", summary),
     ]
     if pool is not None:
         from ..output.figures.ensemble_spectra import write_ensemble_spectra
@@ -241,4 +241,5 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
                                         summary["spectra"]["del_distribution"], pool.dels, figures=plots)
     if inputs is not None:
         paths += ens.plot(out, figures, inputs)
+    paths.append(write_json(out / "ensemble.json", summary))  # last: it says what is complete
     return paths
