@@ -297,7 +297,7 @@ def test_hints_lead_somewhere(optimized, runs, tmp_path, capsys):
     (tmp_path / "plain").mkdir()
     assert main(["report", str(tmp_path / "plain")]) == 2
     err = capsys.readouterr().err
-    assert "gaussopt optimize" in err and "--runs" in err
+    assert "gaussopt simulate" in err and "`optimize`" in err and "`track`" in err and "--runs" in err
 
 
 # ---- item 7: the disturbances are in the report -----------------------------------------------
