@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -646,11 +646,18 @@ def test_shipped_problems_exist():
 # The null-space solve and the KKT solve are two exact methods for the same step QP; they
 # differ by rounding, amplified by the KKT matrix's conditioning (masses 60 kg against spin
 # inertias of 0.005 kg m^2).
-NULLSPACE_TOL = 1e-10
+NULLSPACE_TOL = 5e-9
+"""Relative agreement of the null-space step and the KKT step. Their stage accelerations agree
+to rounding; the steps differ by their final projection back onto eq. 2 (the KKT step's in the
+kinetic-energy metric, the null-space step's through the spin rates), which moves the state by
+the RK4 step's drift off the constraints: up to 1.4e-9 of the state at Omega = 2 rad/s and
+19 A in one 1 ms step (found by hypothesis), far above rounding and far below the step's own
+truncation error."""
 
 
 @settings(max_examples=40, deadline=None)
 @given(psi=st.floats(-3, 3), V=st.floats(-2, 2), Om=st.floats(-2, 2), i1=st.floats(-20, 20), i2=st.floats(-20, 20))
+@example(psi=0.0, V=-0.5, Om=-2.0, i1=-19.0, i2=0.0)  # the largest projection gap found
 def test_nullspace_step_equals_kkt_step(psi, V, Om, i1, i2):
     """The compiled fast path (step_rolling: the step QP in the null space of its
     constraints) takes the same step as the KKT-based step, with and without a moving

@@ -28,6 +28,13 @@ def dask_client(address: str) -> Any:
     except ImportError:
         raise SetupError("a Dask scheduler needs dask.distributed, which is not installed "
                          "(pip install 'gaussopt[dask]')", "scheduler") from None
+    # distributed logs its own tracebacks (a closed comm, a failed reconnect) when the
+    # scheduler goes away; the ensemble reports that loss in one line of its own
+    import logging
+
+    for name in ["distributed", "tornado", *logging.root.manager.loggerDict]:
+        if name.split(".")[0] in ("distributed", "tornado"):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
     try:
         return Client(address, timeout="10s", set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
