@@ -33,7 +33,6 @@ and throws them away after it. The events have their module
 
 from __future__ import annotations
 
-import math
 import os
 from typing import Callable
 
@@ -43,6 +42,7 @@ from ..model.cache import get_model, process_cache
 from ..model.calls import shared
 from ..model.compiled import compiled_by_source
 from ..model.graph import ROAD_WINDOW, Model, ModelKind
+from ..model.state import full_state
 from ..model.loop import row_function
 from ..model.qp import GaussQP
 from ..problem.files import load_problem
@@ -61,10 +61,8 @@ __all__ = ["FLAT_TABLE", "EventCalls", "SimulationError", "Simulator", "event_ca
 def initial_vector(init: InitialState, robot: Robot) -> np.ndarray:
     """The state (12,) of an initial condition given by (V, Omega): qdot = H(q) (V, Omega)
     (eq. 3-4), so the rolling constraints hold exactly."""
-    l, r = robot.wheels.half_track, robot.wheels.radius
-    c, s = math.cos(init.psi), math.sin(init.psi)
-    qd = [init.V * c, init.V * s, init.Omega, (init.V + l * init.Omega) / r, (init.V - l * init.Omega) / r]
-    return np.array([init.x, init.y, init.psi, init.phi1, init.phi2, *qd, init.i1, init.i2], dtype=float)
+    z = np.array([init.x, init.y, init.psi, init.V, init.Omega, init.i1, init.i2], dtype=float)
+    return full_state(z, np.array([init.phi1, init.phi2]), robot.wheels.half_track, robot.wheels.radius)
 
 
 FLAT_TABLE = (np.array([-1e9, 1e9]), np.zeros(2))
