@@ -166,3 +166,54 @@ def test_progress_is_reported_on_the_fast_path_too(delta):
     res = Simulator(robot).run(InitialState(), sched, 5.0, 1e-3, progress=seen.append)
     assert res.success
     assert len(seen) >= 5 and seen[-1] == 1.0 and np.all(np.diff(seen) > 0)
+
+
+def _full_peaks(whole):
+    """The peaks and the drift of every row of a run kept whole (the writer's formulas on
+    its row vectors)."""
+    from gaussopt.simulation.result import PeakTracker, constraint_drift
+
+    tracker = PeakTracker()
+    tracker.add_block(None, whole)
+    return tracker, constraint_drift(whole.kind, whole)
+
+
+@pytest.mark.parametrize("block_rows, every", [(1500, 7), (1000, 10), (8192, 3)])
+def test_lean_loop_counts_every_row_and_keeps_the_rows_asked_for(block_rows, every):
+    """With the lean loop (rows_every=K) the peaks and the constraint drift of every row are
+    those of the run kept whole, bit for bit, and so are the states and the row vectors of
+    every K-th row and of each block's last; a stop at 0 V makes the wheels stick (rows of
+    the event path among the loop's)."""
+    from gaussopt.simulation.reactions import residual_rows
+    from gaussopt.simulation.result import PeakTracker, rows_at
+
+    problem = load_problem(resolve_problem("seed_turn"))  # with rolling friction: events
+    sched = VoltageSchedule((0.0, 1.0, 1.6, 2.2), (12.0, 0.0, 12.0, 9.0), (12.0, 0.0, 6.0, 12.0))
+    sim = Simulator(problem.robot)
+    whole = sim.run(problem.initial, sched, 3.2, 1e-3)
+    assert len(whole.events) >= 2  # the wheels stuck and broke away
+    blocks = []
+    last = sim.run(problem.initial, sched, 3.2, 1e-3, on_block=blocks.append, block_rows=block_rows,
+                   rows_every=every)
+    assert last.loop_peaks is not None
+    tracker = PeakTracker()
+    drift = 0.0
+    for b in blocks:
+        own = np.flatnonzero(~b.loop_rows)
+        tracker.add_block(None, rows_at(b, own))
+        if len(own):
+            drift = max(drift, float(np.abs(residual_rows(b.kind, b.x[own], b.params[own])).max()))
+    tracker.merge(last.loop_peaks)
+    drift = max(drift, last.loop_drift)
+    ref, ref_drift = _full_peaks(whole)
+    assert tracker.summary() == ref.summary()
+    assert drift == ref_drift
+    q = np.concatenate([b.quantities for b in blocks])
+    n = len(whole.t)
+    asked = np.union1d(np.arange(0, n, every), np.cumsum([len(b.t) for b in blocks]) - 1)
+    assert _same(q[asked], whole.quantities[asked])
+    for k in ("t", "x", "xr", "U", "energy"):
+        assert _same(np.concatenate([getattr(b, k) for b in blocks]), getattr(whole, k)), k
+    others = np.setdiff1d(np.arange(n), asked)
+    known = ~np.isnan(q[others]).all(axis=1)  # the rows of the event path have theirs
+    assert _same(q[others][known], whole.quantities[others][known])

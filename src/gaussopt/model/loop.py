@@ -118,7 +118,14 @@ def _consistent_solve(A, b):
 
 def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
     """The row vector (:func:`row_layout`) at a state where both wheels roll and no contact
-    slides, as SX expressions: the expressions of the fast path's first RK4 stage (the
+    slides, as SX expressions (:func:`rolling_fields`, stacked)."""
+    out = rolling_fields(model, x, xr, U, p, road, s, rp)
+    return ca.vertcat(*(out[k] for k in ROW_FIELDS))
+
+
+def rolling_fields(model: Model, x, xr, U, p, road: list, s, rp) -> dict:
+    """The fields of the row vector (:func:`row_layout`), by name, at a state where both
+    wheels roll and no contact slides, as SX expressions: the expressions of the fast path's first RK4 stage (the
     normal loads, the step QP's data) and its null-space solve (the motions eq. 2 allows,
     ``Xdot = Tb(q) w`` with ``w`` the spin rates), then the multipliers by back-substitution
     into the stationarity condition ``H Xdd + g = G' lam``: the joint rows' multipliers are
@@ -150,7 +157,7 @@ def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
     out = {"N": N, "F_b": F_b, "lam": lam, "lam_f": z2, "Z": Z, "R": R,
            "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
            "P": model.power_slip(x, U, p, N, z2, s, z3, z3, rp), "E": model.energy_rp(x, p, rp)}
-    return ca.vertcat(*(out[k] for k in ROW_FIELDS))
+    return out
 
 
 def _back_substituted(model: Model, G, res):
@@ -191,6 +198,104 @@ def loop_graph(model: Model):
     inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c]
     names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
     return inputs, names, ca.cse([xn, xrn, E + dE, row]), p
+
+
+PEAK_NAMES = ("R12", "M12", "F_lat", "i1", "i2")
+"""The quantities whose peak magnitudes the lean loop (:func:`loop_step` with ``rows=False``)
+accumulates, in its accumulator's order (:data:`ACC_SIZE`)."""
+
+ACC_SIZE = 3 + 2 * len(PEAK_NAMES)
+"""Entries of the lean loop's accumulator: the step counter i, the first step whose row is
+counted (0 or 1), for each of :data:`PEAK_NAMES` the largest magnitude so far and its step
+(-1 and -1 before any), and the largest constraint residual |A(q) qdot| so far [m/s] (-1
+before any)."""
+
+
+def peak_magnitudes(x, lam, p) -> list:
+    """|R12|, |M12|, |F_lat|, |i1|, |i2| (:data:`PEAK_NAMES`) at a row where every contact
+    rolls: state x, the step QP's multipliers lam, parameters p; the operations of
+    :func:`gaussopt.simulation.reactions.ensemble_columns` (the joint rows' forces turned
+    to the platform frame, eq. 19), so the numbers are the same."""
+    psi, l = x[2], p[PARAM_NAMES.index("l")]
+    c, sn = ca.cos(psi), ca.sin(psi)
+    f1x, f1y, tau1, f2x, f2y, tau2 = (lam[k] for k in range(6))
+    R12_wx, R12_wy = -(f1x + f2x), -(f1y + f2y)
+    ey_x, ey_y = -sn, c
+    M12 = ((-l * ey_x) * (-f1y) - (-l * ey_y) * (-f1x)) + ((l * ey_x) * (-f2y) - (l * ey_y) * (-f2x)) - tau1 - tau2
+    R12 = ca.hypot(c * R12_wx + sn * R12_wy, -sn * R12_wx + c * R12_wy)
+    return [ca.fabs(v) for v in (R12, M12, lam[8], x[10], x[11])]
+
+
+def _peak_update(model: Model, acc, x, lam, p):
+    """The lean loop's accumulator (:data:`ACC_SIZE`) after the row at x (the step's start):
+    each peak replaced where the new magnitude is strictly larger and finite (the first
+    step of the largest is kept), the residual where larger; steps before ``acc[1]`` are
+    not counted (their rows are counted elsewhere)."""
+    i, counted = acc[0], acc[0] >= acc[1]
+    out = [i + 1, acc[1]]
+    for k, v in enumerate(peak_magnitudes(x, lam, p)):
+        best, at = acc[2 + 2 * k], acc[3 + 2 * k]
+        take = ca.logic_and(counted, ca.logic_and(v > best, v < ca.inf))
+        out += [ca.if_else(take, v, best), ca.if_else(take, i, at)]
+    res = ca.fabs(model.constraint_residual(x, p))
+    d = ca.fmax(ca.fmax(res[0], res[1]), res[2])
+    out.append(ca.if_else(counted, ca.fmax(acc[-1], d), acc[-1]))
+    return ca.vertcat(*out)
+
+
+def lean_graph(model: Model):
+    """Symbols and outputs of :func:`loop_step` with ``rows=False``: the step, and in place
+    of the row vector the peak accumulator (:func:`_peak_update`) at the step's start
+    (common subexpressions merged with the step's first RK4 stage)."""
+    n = model.road_points
+    x, xr = ca.SX.sym("x", NX), ca.SX.sym("xr", 3)
+    E = ca.SX.sym("E", model.step_rolling.size1_out(2))
+    acc = ca.SX.sym("acc", ACC_SIZE)
+    U, dU = ca.SX.sym("U", 2), ca.SX.sym("dU", 2)
+    rp3 = ca.SX.sym("rp3", 18)
+    c = ca.SX.sym("c", NP + 2 * n + 3)
+    p, grid, heights = c[0:NP], c[NP : NP + n], c[NP + n : NP + 2 * n]
+    s, h = c[NP + 2 * n : NP + 2 * n + 2], c[NP + 2 * n + 2]
+    rp = rp3 if model.payload else ca.DM.zeros(18)
+    xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
+                                     ca.DM.zeros(3), h, dU, rp)
+    lam = rolling_fields(model, x, xr, U, p, [grid, heights], s, rp[0:6])["lam"]
+    inputs = [x, xr, E, acc, U, dU] + ([rp3] if model.payload else []) + [c]
+    names = ["x", "xr", "E", "acc", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
+    return inputs, names, ca.cse([xn, xrn, E + dE, _peak_update(model, acc, x, lam, p)]), p
+
+
+def row_batch_body(model: Model, p=None) -> ca.Function:
+    """The row vector of the flat loop (:func:`rolling_row`, the loop's own expressions and
+    parameter tests: the same numbers) at a row on its own: ``(x, xr, U, [rp,] c) -> row``
+    with ``c`` the loop's (p, grid, heights, s, h) and ``rp`` (6,) with a moving payload;
+    for the rows that the lean loop keeps."""
+    n = model.road_points
+    x, xr, U = ca.SX.sym("x", NX), ca.SX.sym("xr", 3), ca.SX.sym("U", 2)
+    rps = ca.SX.sym("rp", 6)
+    c = ca.SX.sym("c", NP + 2 * n + 3)
+    pp, grid, heights = c[0:NP], c[NP : NP + n], c[NP + n : NP + 2 * n]
+    s = c[NP + 2 * n : NP + 2 * n + 2]
+    rp = rps if model.payload else ca.DM.zeros(6)
+    outs = ca.cse([rolling_row(model, x, xr, U, pp, [grid, heights], s, rp)])
+    inputs = [x, xr, U] + ([rps] if model.payload else []) + [c]
+    names = ["x", "xr", "U"] + (["rp"] if model.payload else []) + ["c"]
+    if p is not None:
+        outs = _fixed_tests(outs, pp, p)
+    return ca.Function("row_batch", inputs, outs, names, ["row"])
+
+
+def _fixed_tests(outs, psym, p) -> list:
+    """``outs`` with their tests on the parameters alone (:func:`_parameter_tests`) fixed to
+    their values at p (kept general if the graph cannot be rebuilt so)."""
+    tests = _parameter_tests(outs, psym)
+    if not tests:
+        return outs
+    truth = np.array(ca.Function("t", [psym], [ca.vertcat(*tests)])(p)).ravel()
+    try:
+        return ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
+    except ValueError:
+        return outs
 
 
 _TESTS = frozenset(getattr(ca, f"OP_{k}") for k in ("LT", "LE", "EQ", "NE", "NOT", "AND", "OR"))
@@ -261,15 +366,16 @@ def _replace(outs, new: dict) -> list:
     return [ca.vertcat(*[rebuild(o[k]) for k in range(o.numel())]) if o.numel() else o for o in outs]
 
 
-_LOOP_GRAPHS: dict[int, tuple] = process_cache("loop.graphs")
+_LOOP_GRAPHS: dict[tuple, tuple] = process_cache("loop.graphs")
 
 
-def _loop_graph_and_tests(model: Model):
+def _loop_graph_and_tests(model: Model, rows: bool = True):
     """(inputs, names, outputs, p, tests, tests Function) of :func:`loop_step`'s general
-    graph, built once per model (SX graphs are immutable: specialisations rebuild from it)."""
-    key = id(model)
+    graph (``rows``: with the row vector, else the lean one), built once per model (SX
+    graphs are immutable: specialisations rebuild from it)."""
+    key = (id(model), rows)
     if key not in _LOOP_GRAPHS:
-        inputs, names, outs, p = loop_graph(model)
+        inputs, names, outs, p = loop_graph(model) if rows else lean_graph(model)
         tests = _parameter_tests(outs, p)
         psym = ca.SX.sym("p", NP)
         out = ca.substitute(ca.vertcat(*tests), p, psym) if tests else ca.DM.zeros(0, 1)
@@ -439,7 +545,7 @@ def accumulate(name: str, body: ca.Function, n: int, n_accum: int, n_shared: int
     return calls(plan, name, n)
 
 
-def loop_step(model: Model, p=None) -> ca.Function:
+def loop_step(model: Model, p=None, rows: bool = True) -> ca.Function:
     """:attr:`Model.step_rolling` as the body of the simulator's compiled step loop (for a
     road model: :func:`road_loop_step`).
 
@@ -457,14 +563,22 @@ def loop_step(model: Model, p=None) -> ca.Function:
     dropped. The result is then valid for parameters that pass the same tests, with the
     same numbers (up to the sign of a zero). A graph that cannot be rebuilt so (the road's
     table lookup, a call of another Function, depends on a test) stays general.
+
+    ``rows=False`` (a flat model): the lean loop, ``(x, xr, E, acc, U, dU, [rp3,] c) ->
+    (x_next, xr_next, E_next, acc_next)``, which returns no row vector but carries the
+    peaks of :data:`PEAK_NAMES` and the constraint residual of the rows at its steps'
+    starts in ``acc`` (:data:`ACC_SIZE`): the rows it keeps are evaluated apart
+    (:func:`row_batch_body`). Its parameter tests are among those of the loop with rows.
     """
     if model.has_road:
+        if not rows:
+            raise ValueError("loop_step: the lean loop (rows=False) is for a flat model")
         return road_loop_step(model, p)
-    inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model)
+    inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model, rows)
     if p is not None and tests:
         truth = np.array(tests_fn(p)).ravel()
         try:
             outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
         except ValueError:  # a call (the road's lookup) above a test: kept general
             pass
-    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row"])
+    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"])

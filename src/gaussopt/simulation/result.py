@@ -107,6 +107,14 @@ class SimulationResult:
     """The problem it ran (for :meth:`save`)."""
     seed: int | None = None
     """The seed its disturbances were drawn from."""
+    loop_rows: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """(n,) bool, of a run with the lean loop (``Simulator.run(rows_every=K)``): the rows
+    whose peaks and constraint drift the loop accumulated (in ``loop_peaks`` and
+    ``loop_drift`` of the run's last result); None otherwise."""
+    loop_peaks: Any = field(default=None, repr=False, compare=False)
+    """The :class:`PeakTracker` of the rows the lean loop counted (the run's last result)."""
+    loop_drift: float | None = None
+    """The largest |A(q) qdot| [m/s] of the rows the lean loop counted (the run's last result)."""
 
     @property
     def steps(self) -> int:
@@ -203,7 +211,8 @@ class SimulationResult:
 def rows_at(result: SimulationResult, rows: np.ndarray) -> SimulationResult:
     """The rows of ``result`` at the positions ``rows`` (copies), with its other fields."""
     take = {}
-    for name in ("t", "x", "U", "stuck", "sign", "energy", "xr", "slip", "slip_sign", "params", "rp", "quantities"):
+    for name in ("t", "x", "U", "stuck", "sign", "energy", "xr", "slip", "slip_sign", "params", "rp", "quantities",
+                 "loop_rows"):
         value = getattr(result, name)
         take[name] = None if value is None else value[rows]
     return replace(result, **take, reaction_table=None)
@@ -417,9 +426,20 @@ class PeakTracker:
             if not finite.any():
                 continue
             j = int(np.argmax(np.where(finite, mag, -np.inf)))
-            best = self.value[key]
-            if math.isnan(best) or mag[j] > best:  # strictly larger: the first time is kept
-                self.value[key], self.t[key] = float(mag[j]), float(t[j])
+            self.offer(key, float(mag[j]), float(t[j]))
+
+    def offer(self, key: str, value: float, t: float) -> None:
+        """A finite magnitude of ``key`` at time t: kept if larger than the peak so far, or
+        as large and earlier (so the order in which rows are offered does not matter)."""
+        best = self.value[key]
+        if math.isnan(best) or value > best or (value == best and t < self.t[key]):
+            self.value[key], self.t[key] = value, t
+
+    def merge(self, other: PeakTracker) -> None:
+        """Take the peaks of another tracker (of other rows of the run)."""
+        for key in self.value:
+            if not math.isnan(other.value[key]):
+                self.offer(key, other.value[key], other.t[key])
 
     def summary(self) -> dict[str, dict[str, Any]]:
         return {key: {"value": self.value[key], "t": self.t[key], "unit": unit, "meaning": meaning}
@@ -558,6 +578,9 @@ class RunWriter:
         n = len(block.t)
         t1 = time.perf_counter()
         rows = None
+        if block.loop_rows is not None and n:
+            self._add_lean(block, n, t1)
+            return
         if self.every > 1 and n and self.spectra is None:
             # the tables of the rows kept (and the plots' and the last) only; load spectra count
             # every row, so a run with them takes every row's reactions
@@ -585,6 +608,33 @@ class RunWriter:
         self.seen += n
         if len(cols["t"]):
             self._append(cols, rc)
+        self.write_s += time.perf_counter() - t2
+
+    def _add_lean(self, block: SimulationResult, n: int, t1: float) -> None:
+        """A block of a run with the lean loop: the peaks and the drift of the rows it did
+        not count (theirs come with the run's result), and the tables of the rows kept,
+        whose row vectors the run computed (every ``every``-th, and each block's last)."""
+        own = np.flatnonzero(~block.loop_rows)
+        if len(own):
+            sub = rows_at(block, own)
+            self.peaks.add_block(self.sim, sub)
+            self.drift = float(np.max([self.drift, constraint_drift(self.sim, sub)]))
+        rows = self._rows_needed(n)
+        at = self.seen + rows
+        with_reactions = rows[(at % self.every == 0) | (at % self.keep_r.every == 0) | (rows == n - 1)]
+        cols = rows_at(block, rows).columns()
+        rc = reaction_columns(self.sim, rows_at(block, with_reactions))
+        t2 = time.perf_counter()
+        self.reaction_s += t2 - t1
+        self.keep_t.add(cols, rows, n)
+        self.keep_r.add(rc, with_reactions, n)
+        idx_t = np.flatnonzero(at % self.every == 0)
+        idx_r = np.flatnonzero((self.seen + with_reactions) % self.every == 0)
+        last_kept = (self.seen + n - 1) % self.every == 0
+        self.tail = None if last_kept else ({k: v[-1:] for k, v in cols.items()}, {k: v[-1:] for k, v in rc.items()})
+        self.seen += n
+        if len(idx_t):
+            self._append({k: v[idx_t] for k, v in cols.items()}, {k: v[idx_r] for k, v in rc.items()})
         self.write_s += time.perf_counter() - t2
 
     def _rows_needed(self, n: int) -> np.ndarray:
@@ -711,6 +761,9 @@ class RunWriter:
         info["rows"] = self.written
         if keep_t.last:
             info["final_state"] = {k: keep_t.last[k] for k in ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2")}
+        if result.loop_peaks is not None:  # the rows the lean loop counted
+            self.peaks.merge(result.loop_peaks)
+            self.drift = max(self.drift, result.loop_drift)
         info["max_constraint_residual"] = self.drift
         info["peaks"] = self.peaks.summary()
         if keep_r.first is not None and keep_r.last is not None and result.rows_total > 1:

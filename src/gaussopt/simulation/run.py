@@ -143,6 +143,9 @@ def run_problem(
                     problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
                     name=problem.name, progress=progress, load_change=change, on_block=writer.add,
                     block_rows=block_rows, should_stop=stop,
+                    # the tables keep every K-th row: the other rows' reactions are not needed
+                    # (load spectra count every row's)
+                    rows_every=every if every > 1 and problem.spectra is None else 0,
                 )
             except BaseException:
                 writer.discard()

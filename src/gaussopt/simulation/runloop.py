@@ -17,13 +17,13 @@ from typing import Callable
 import numpy as np
 
 from ..model.graph import NPOWER
-from ..model.loop import row_size
+from ..model.loop import ACC_SIZE, PEAK_NAMES, row_size
 from ..model.qp import QPError
 from ..problem.robot import Robot
 from ..problem.specs import VoltageSchedule
 from .disturbances import LoadChange
 from .events import SimulationError, transitions
-from .result import Event, SimulationResult
+from .result import Event, PeakTracker, SimulationResult
 from .steploop import CHUNK, tiled
 from .stepping import RunState
 
@@ -39,11 +39,11 @@ class Run:
                  load_change: LoadChange | None = None, on_block: Callable[[SimulationResult], None] | None = None,
                  block_rows: int = 8192, should_stop: Callable[[], bool] | None = None,
                  controller: Callable[[float, np.ndarray, np.ndarray], VoltageSchedule] | None = None,
-                 control_steps: int = 0):
+                 control_steps: int = 0, rows_every: int = 0):
         if controller is not None and control_steps < 1:
             raise ValueError("run: a controller needs control_steps >= 1")
         self.wall0 = time.perf_counter()
-        self.state = st = RunState(sim, dt)
+        self.state = st = RunState(sim, dt, lean=rows_every > 0)
         self.name, self.progress, self.on_block, self.should_stop = name, progress, on_block, should_stop
         self.controller, self.control_steps, self.load_change = controller, control_steps, load_change
         self.duration, self.dt, self.tol = duration, dt, 1e-9 * dt
@@ -54,6 +54,13 @@ class Run:
         self.events: list[Event] = []
         self.rows = Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(st.p),
                          row_size(sim.kind.payload), st.payload_path is not None)
+        self.lean = st.chunk.lean
+        """The lean loop: row vectors only at every ``rows_every``-th row and at each block's
+        last (:meth:`fill_rows`); the peaks and the constraint drift of the rows the loop
+        starts its steps from accumulated in the loop (:attr:`peaks`, :attr:`drift`)."""
+        self.rows_every = max(int(rows_every), 1)
+        self.peaks = PeakTracker() if self.lean else None
+        self.drift = 0.0
         self.x = np.array(x0, dtype=float)
         self.xr = np.zeros(3)
         sg = np.concatenate([np.where(self.x[8:10] >= 0, 1.0, -1.0), np.ones(3)])
@@ -102,10 +109,41 @@ class Run:
         rows, on_block = self.rows, self.on_block
         if on_block is None:
             return
-        rows.flush(lambda count: on_block(rows.block(self.state, self.name, self.events, n=count)))
+        def handed(count: int, last: bool = False) -> None:
+            self.fill_rows(count, last)
+            on_block(rows.block(self.state, self.name, self.events, n=count))
+
+        rows.flush(handed)
         if final and rows.n:
-            on_block(rows.block(self.state, self.name, self.events))
+            handed(rows.n, True)
             rows.clear()
+
+    def fill_rows(self, n: int, last: bool = False) -> None:
+        """A lean loop's row vectors of the first n rows held that need one: every
+        ``rows_every``-th row of the run, each block's last and (``last``) the n-th (from
+        the loop's own expressions, :class:`gaussopt.simulation.steploop.RowBatch`)."""
+        rows = self.rows
+        if not self.lean or n == 0:
+            return
+        g = rows.total - rows.n + np.arange(n)
+        need = (g % self.rows_every == 0) | ((g + 1) % rows.capacity == 0)
+        need[-1] |= last
+        need &= ~rows.known[:n]
+        idx = np.flatnonzero(need)
+        if len(idx):
+            st = self.state
+            st.chunk.rows.fill(rows.q, idx, rows.x, rows.xr, rows.U, rows.rp, rows.par, rows.sgn,
+                               np.concatenate([st.grid, st.heights]), self.dt)
+            rows.known[idx] = True
+
+    def loop_peaks(self, acc: np.ndarray, tj: np.ndarray) -> None:
+        """Take a lean loop's accumulator (:data:`gaussopt.model.loop.ACC_SIZE`) after a
+        chunk whose step i starts at time tj[i]."""
+        for k, key in enumerate(PEAK_NAMES):
+            if acc[2 + 2 * k] >= 0.0:
+                self.peaks.offer(key, float(acc[2 + 2 * k]), float(tj[int(acc[3 + 2 * k])]))
+        if acc[-1] >= 0.0:
+            self.drift = max(self.drift, float(acc[-1]))
 
     def settle(self) -> None:
         """The row vector of the last row, if the loop left it to the next step (which does
@@ -114,7 +152,7 @@ class Run:
         if j >= 0 and not rows.have[j]:
             mode_j = (rows.held[j], rows.sgn[j])
             rows.q[j] = self.state.row_vector(rows.x[j], rows.xr[j], rows.U[j], mode_j, rows.t[j], rows.par[j])
-            rows.have[j] = True
+            rows.have[j] = rows.known[j] = rows.own[j] = True
             self.emit()
 
     def record(self, t_row: float) -> None:
@@ -135,6 +173,7 @@ class Run:
         """The pending load change at t: the new parameters, the velocity jump of a drop and
         the friction state it leaves."""
         self.settle()
+        self.fill_rows(self.rows.n)  # with the loop of the parameters they were made with
         self.x = self.state.load_change(self.x, self.pending_load, t)
         self.mode = self.state.decide(self.x, self.xr, self.mode, t=t)
         self.new_watch()
@@ -200,14 +239,20 @@ class Run:
         else:
             win, fresh = st.loop_window(x, xr)
             grid, heights = win.grid, win.pieces
-        prev = rows.q[j - 1].copy() if j > 0 and rows.have[j - 1] else None
-        # the row vector of step i's start, row j - 1 + i, to q_from_prev[j + i]
+        if loop.lean:  # step 0 starts from row j - 1: counted unless it is counted already
+            prev, Q = None, None
+            loop.acc[:] = -1.0
+            loop.acc[0], loop.acc[1] = 0.0, 1.0 if (j == 0 or rows.have[j - 1]) else 0.0
+        else:
+            prev = rows.q[j - 1].copy() if j > 0 and rows.have[j - 1] else None
+            Q = rows.q_from_prev[j:j + CHUNK]  # the row vector of step i's start, row j - 1 + i
         loop.run(x, xr, self.E, st.p, grid, heights, mode[1][:2], dt, rows.x[j:j + CHUNK],
-                 rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK], rows.q_from_prev[j:j + CHUNK])
+                 rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK], Q)
         if prev is not None:  # row j - 1 has its own (from the event path)
             rows.q[j - 1] = prev
         elif j > 0:
             rows.have[j - 1] = True
+            rows.known[j - 1] = not loop.lean
         Xc = rows.x[j:j + m]
         ok = st.accepted(x, Xc, mode[1][:2])
         ok = min(ok, self.watch.first_bad(Xc[:ok]))
@@ -216,13 +261,15 @@ class Run:
             in_window, off_kinks = st.road_accepted(xr, rows.xr[j:j + ok], win)
             road_cut = in_window < min(ok, off_kinks)
             ok = min(ok, in_window, off_kinks)
+        if loop.lean:  # the rows of steps 0 ... ok (the last kept row is step ok's start)
+            self.loop_peaks(loop.accs[min(ok, CHUNK - 1)], tj)
         if ok:
             self.x, self.xr, self.E = Xc[ok - 1].copy(), rows.xr[j + ok - 1].copy(), rows.energy[j + ok - 1].copy()
             if self.controller is not None and (k + ok) % self.control_steps == 0:
                 self.control(k + ok)  # before the row is kept: its U is the new one's
                 loop.U[ok] = self.schedule.at(tj[ok] + self.nudge)
             rp = st.rp_many(tj[1:ok + 1]) if st.payload_path is not None else None
-            rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, st.p, rp, ok < CHUNK)
+            rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, st.p, rp, ok < CHUNK, not loop.lean)
             self.emit()
             self.k += ok
             self.report()
@@ -242,6 +289,7 @@ class Run:
         cuts = [t0, *inner.tolist(), t1]
         for a, b in zip(cuts[:-1], cuts[1:]):
             if self.pending_load is not None and abs(a - self.pending_load.time) <= tol:
+                self.fill_rows(self.rows.n)
                 self.x = st.load_change(self.x, self.pending_load, a)
                 self.mode = st.decide(self.x, self.xr, self.mode, t=a)
                 self.new_watch()
@@ -263,13 +311,14 @@ class Run:
             j = rows.n - 1
             rows.q[j] = self.state.row_vector(rows.x[j], rows.xr[j], rows.U[j], (rows.held[j], rows.sgn[j]),
                                               rows.t[j], rows.par[j])
-            rows.have[j] = True
+            rows.have[j] = rows.known[j] = rows.own[j] = True
 
     def finish(self, success: bool, status: str, message: str) -> SimulationResult:
         """The result: all rows, or (blocks handed over) the last block's, with the run's
         status, events and totals."""
         rows = self.rows
         self.emit()
+        self.fill_rows(rows.n, True)
         total = rows.total
         # all rows (the buffer is not reused: views), or the last (partial) block
         last = rows.block(self.state, self.name, self.events, copy=self.on_block is not None)
@@ -280,6 +329,8 @@ class Run:
         last.slip_model = self.state.slip_model
         last.load_energy = self.state.load_energy
         last.rows_total = total
+        if self.lean:
+            last.loop_peaks, last.loop_drift = self.peaks, self.drift
         return last
 
 
@@ -347,7 +398,10 @@ class Rows:
     ``energy[...]``, and the row vectors at its steps' starts into ``q[n - 1:n - 1 + CHUNK]``
     (``q`` has one row more in front, for the start of a block); :meth:`commit` then keeps
     the leading rows that are valid. ``have[j]`` says whether row j's row vector is known
-    (the last row that the loop made gets it from the step that starts from it)."""
+    (the last row that the loop made gets it from the step that starts from it); with a
+    lean loop, whether its peaks are counted (by the loop, or from its own row vector).
+    ``known[j]``: its row vector is in ``q``; ``own[j]``: it was computed at the row alone
+    (the event path's rows, the loop's rows before an event), not by the loop."""
 
     def __init__(self, capacity: int, npar: int, nrow: int, payload: bool = False):
         self.capacity = capacity
@@ -367,6 +421,8 @@ class Rows:
         """The row vectors, from one row before the first: ``q_from_prev[j + 1]`` is row j's."""
         self.q = self.q_from_prev[1:]
         self.have = np.zeros(size, dtype=bool)
+        self.known = np.zeros(size, dtype=bool)
+        self.own = np.zeros(size, dtype=bool)
         if not payload:
             self.rp = None
         self.n = 0
@@ -376,22 +432,27 @@ class Rows:
         j = self.n
         self.t[j], self.x[j], self.xr[j], self.U[j] = t, x, xr, U
         self.held[j], self.sgn[j], self.par[j], self.energy[j] = mode[0], mode[1], p, E
-        self.q[j], self.have[j] = q, True
+        self.q[j], self.have[j], self.known[j], self.own[j] = q, True, True, True
         if self.rp is not None:
             self.rp[j] = rp
         self.n += 1
         self.total += 1
 
-    def commit(self, t, U, mode, p, rp, last_known: bool) -> None:
+    def commit(self, t, U, mode, p, rp, last_known: bool, rows: bool = True) -> None:
         """Keep ``len(t)`` rows from ``n`` on whose x, xr, energy and row vectors (but the
         last's, unless ``last_known``) are already in place, with their times, voltages,
-        friction state, parameters (and payload states)."""
+        friction state, parameters (and payload states); without ``rows`` (a lean loop)
+        their row vectors are not in place, and ``last_known`` says whether the last row's
+        peaks are counted."""
         j, c = self.n, len(t)
         self.t[j : j + c], self.U[j : j + c] = t, U
         held, sgn, par = tiled(mode[0], mode[1], p)
         self.held[j : j + c], self.sgn[j : j + c], self.par[j : j + c] = held[:c], sgn[:c], par[:c]
         self.have[j : j + c - 1] = True
         self.have[j + c - 1] = last_known
+        self.known[j : j + c - 1] = rows
+        self.known[j + c - 1] = rows and last_known
+        self.own[j : j + c] = False
         if self.rp is not None:
             self.rp[j : j + c] = rp
         self.n += c
@@ -409,7 +470,8 @@ class Rows:
             self.n = rest
 
     def _arrays(self):
-        out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy, self.q, self.have]
+        out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy, self.q, self.have,
+               self.known, self.own]
         return out + ([self.rp] if self.rp is not None else [])
 
     def clear(self) -> None:
@@ -426,5 +488,6 @@ class Rows:
             xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
             params=c(self.par[:n]), road=state.road, events=list(events), slip_model=state.slip_model,
             rows_total=self.total - (self.n - n), rp=c(self.rp[:n]) if self.rp is not None else None,
-            quantities=c(self.q[:n]), kind=state.sim.kind,
+            quantities=c(self.q[:n]) if state.chunk.rows is None else np.where(self.known[:n, None], self.q[:n], np.nan),
+            kind=state.sim.kind, loop_rows=None if state.chunk.rows is None else ~self.own[:n],
         )

@@ -196,12 +196,13 @@ class Simulator:
             self._calls = event_calls(self.kind, lambda: self.model, self._compile_events)
         return self._calls
 
-    def loop_for(self, robot: Robot, p: np.ndarray) -> StepLoop:
+    def loop_for(self, robot: Robot, p: np.ndarray, lean: bool = False) -> StepLoop:
         """The compiled step loop of a robot in force (its parameter vector ``p``): this
-        simulator's for its own robot, else the one of p's parameter tests."""
-        if robot is self.robot:
+        simulator's for its own robot, else the one of p's parameter tests; ``lean``: the
+        lean loop where the model has one (:func:`gaussopt.simulation.steploop.compiled_chunk`)."""
+        if robot is self.robot and not lean:
             return self._chunk
-        return compiled_chunk(self.kind, p, lambda: self.model)
+        return compiled_chunk(self.kind, p, lambda: self.model, lean=lean)
 
     def new_run(self, dt: float = 1e-3) -> RunState:
         """A fresh run state (:class:`gaussopt.simulation.stepping.RunState`) of this
@@ -243,6 +244,7 @@ class Simulator:
         should_stop: Callable[[], bool] | None = None,
         controller: Callable[[float, np.ndarray, np.ndarray], VoltageSchedule] | None = None,
         control_steps: int = 0,
+        rows_every: int = 0,
     ) -> SimulationResult:
         """Simulate from ``initial`` under ``schedule`` for ``duration`` [s] in steps ``dt``.
 
@@ -263,10 +265,16 @@ class Simulator:
         (copies), which returns the schedule in force from t on (``schedule`` is then only
         the one before the first call). The compiled chunks stop at those times; a knot of
         the returned schedule inside a step splits it, as any voltage switch does.
+
+        ``rows_every`` K > 0 (a flat model, with ``on_block``): the row vectors of the
+        reactions are needed only at every K-th row and at each block's last; the compiled
+        loop then accumulates the peaks and the constraint drift of every row instead
+        (the result's ``loop_peaks`` and ``loop_drift``, for the rows that ``loop_rows``
+        marks in each block) and leaves the other rows' row vectors NaN.
         """
         return Run(self, initial_vector(initial, self.robot), schedule, duration, dt, name=name, progress=progress,
                    load_change=load_change, on_block=on_block, block_rows=block_rows, should_stop=should_stop,
-                   controller=controller, control_steps=control_steps).execute()
+                   controller=controller, control_steps=control_steps, rows_every=rows_every).execute()
 
 
 def simulate(problem: Problem | str | os.PathLike, simulator: Simulator | None = None, progress=None,

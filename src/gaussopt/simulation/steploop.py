@@ -19,8 +19,11 @@ import numpy as np
 from ..model.cache import process_cache
 from ..model.compiled import compiled_by_source
 from ..model.graph import NPOWER, Model, ModelKind
-from ..model.loop import LOOP_WINDOW, accumulate, loop_step, parameter_tests
+from ..model.loop import ACC_SIZE, LOOP_WINDOW, accumulate, loop_step, parameter_tests, row_batch_body
 from ..problem.specs import VoltageSchedule
+
+ROW_BATCH = 128
+"""Rows per call of the lean loop's row vectors (:class:`RowBatch`)."""
 
 CHUNK = 1000
 """Steps per call of the compiled step loop (``mapaccum``) on the fast path (1 s at the
@@ -55,12 +58,18 @@ class StepLoop:
     (LOOP_WINDOW + 1,), ``pieces`` (PIECE LOOP_WINDOW,)), shared by all the steps: see
     :meth:`run`. Without, the flat road's two-point table is part of ``c``."""
 
-    def __init__(self, fn, payload: bool, road: bool = False):
+    def __init__(self, fn, payload: bool, road: bool = False, rows: ca.Function | None = None):
         self.fn = fn
         self.buf, self.eval = fn.buffer()
         self.payload = payload
         self.road = road
+        self.lean = rows is not None
+        """A lean loop (:func:`gaussopt.model.loop.loop_step` with ``rows=False``): its fourth
+        output is the peak accumulator after each step, and the rows it keeps get their row
+        vectors from :attr:`rows`."""
+        self.rows = RowBatch(rows, payload) if rows is not None else None
         self.x, self.xr, self.E = np.zeros(12), np.zeros(3), np.zeros(NPOWER)
+        self.acc = np.zeros(ACC_SIZE)
         self.U = np.zeros((CHUNK + 1, 2))
         """Voltages at the start of each step and, last, at the end of the chunk."""
         self.dU = np.zeros((CHUNK, 2))
@@ -69,7 +78,8 @@ class StepLoop:
         self.c = np.zeros((CHUNK, fn.size1_in(nc)))
         self._c = None
         self._linear = False
-        args = [self.x, self.xr, self.E, self.U[:CHUNK], self.dU] + ([self.rp3] if payload else []) + [self.c]
+        args = [self.x, self.xr, self.E] + ([self.acc] if self.lean else []) + [self.U[:CHUNK], self.dU]
+        args += ([self.rp3] if payload else []) + [self.c]
         if road:
             self.grid, self.pieces = np.zeros(fn.size1_in(nc + 1)), np.zeros(fn.size1_in(nc + 2))
             self._window = None
@@ -82,6 +92,8 @@ class StepLoop:
         self.nrow = fn.size1_out(3)
         self._own = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)),
                      np.zeros((CHUNK, self.nrow)))
+        self.accs = self._own[3]
+        """The lean loop's accumulator after each step of the last call (CHUNK, ACC_SIZE)."""
         self.release()
 
     def release(self) -> None:
@@ -118,7 +130,8 @@ class StepLoop:
         """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
         s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
         XR (CHUNK, 3) and EE (CHUNK, NPOWER), the row vector at each step's start to Q
-        (CHUNK, :func:`gaussopt.model.loop.row_size`).
+        (CHUNK, :func:`gaussopt.model.loop.row_size`); a lean loop's Q is None, its peak
+        accumulator after each step goes to :attr:`accs` (from the one in :attr:`acc`).
 
         ``grid``, ``heights``: the flat road's two-point table, or for a road loop the road
         window's ``grid`` and ``pieces`` (a :class:`gaussopt.simulation.disturbances.RoadWindow`'s
@@ -142,9 +155,49 @@ class StepLoop:
         self.buf.set_res(0, memoryview(X))
         self.buf.set_res(1, memoryview(XR))
         self.buf.set_res(2, memoryview(EE))
-        self.buf.set_res(3, memoryview(Q))
+        if Q is not None:
+            self.buf.set_res(3, memoryview(Q))
         self.eval()
         self.release()
+
+
+class RowBatch:
+    """The lean loop's row vectors at chosen rows (:func:`gaussopt.model.loop.row_batch_body`
+    mapped over :data:`ROW_BATCH` rows, the loop's own expressions), called through its
+    buffers: :meth:`fill` writes them into a run's row array."""
+
+    def __init__(self, fn: ca.Function, payload: bool):
+        self.fn, self.payload = fn, payload
+        self.buf, self.eval = fn.buffer()
+        nc = fn.size1_in(fn.n_in() - 1)
+        self.ins = [np.zeros((ROW_BATCH, 12)), np.zeros((ROW_BATCH, 3)), np.zeros((ROW_BATCH, 2))]
+        if payload:
+            self.ins.append(np.zeros((ROW_BATCH, 6)))
+        self.ins.append(np.zeros((ROW_BATCH, nc)))
+        self.out = np.zeros((ROW_BATCH, fn.size1_out(0)))
+        for i, a in enumerate(self.ins):
+            self.buf.set_arg(i, memoryview(a))
+        self.buf.set_res(0, memoryview(self.out))
+
+    def fill(self, Q, idx, X, XR, U, RP, P, S, road: np.ndarray, h: float) -> None:
+        """Q[idx] = the row vectors at the rows idx of the states X, road states XR,
+        voltages U (payload states RP), parameters P and friction signs S (the rolling
+        wheels' in its first two columns), with the flat road's table ``road`` (grid and
+        heights) and the step h: the loop's constant vector c of each row."""
+        x, xr, u, cc = self.ins[0], self.ins[1], self.ins[2], self.ins[-1]
+        npar = P.shape[1]
+        cc[:, npar:npar + len(road)] = road
+        cc[:, -1] = h
+        for a in range(0, len(idx), ROW_BATCH):
+            rows = idx[a:a + ROW_BATCH]
+            k = len(rows)
+            x[:k], xr[:k], u[:k] = X[rows], XR[rows], U[rows]
+            if self.payload:
+                self.ins[3][:k] = RP[rows]
+            cc[:k, :npar] = P[rows]
+            cc[:k, npar + len(road):npar + len(road) + 2] = S[rows, :2]
+            self.eval()
+            Q[rows] = self.out[:k]
 
 
 def parameter_tests_of(kind: ModelKind, model: Callable[[], Model]) -> ca.Function:
@@ -158,29 +211,51 @@ def parameter_tests_of(kind: ModelKind, model: Callable[[], Model]) -> ca.Functi
     return _TESTS[kind]
 
 
-def compiled_chunk(kind: ModelKind | Model, p: np.ndarray, model: Callable[[], Model] | None = None) -> StepLoop:
+def compiled_chunk(kind: ModelKind | Model, p: np.ndarray, model: Callable[[], Model] | None = None,
+                   lean: bool = False) -> StepLoop:
     """The fast-path step loop of a model of ``kind`` for parameters p
     (:func:`gaussopt.model.loop.loop_step`, specialised to p's tests such as which masses
     are positive, mapped over CHUNK steps with ``mapaccum``, or
     :func:`gaussopt.model.loop.accumulate` on a road), compiled (cached per kind, CHUNK
     and tests in this process, and on disk across processes). ``model()`` gives the model
     (built on first use): it is called only when the cache on disk does not have the loop.
-    ``kind`` may be a built model instead (then ``model`` is not needed)."""
+    ``kind`` may be a built model instead (then ``model`` is not needed). ``lean`` (a flat
+    model): the lean loop (peaks accumulated, row vectors only at the rows asked for,
+    :class:`RowBatch`)."""
     if isinstance(kind, Model):
         built = kind
         kind, model = built.kind, (lambda: built)
     elif model is None:
         raise TypeError("compiled_chunk: a model kind needs model, the callable that builds the model")
-    pkey = (kind, CHUNK, p.tobytes())
+    lean = lean and not kind.has_road
+    pkey = (kind, CHUNK, p.tobytes(), lean)
     if pkey in _CHUNKS:
         return _CHUNKS[pkey]
     tests = tuple(int(v) for v in np.array(parameter_tests_of(kind, model)(p)).ravel())
-    key = (kind, CHUNK, tests)
+    key = (kind, CHUNK, tests, lean)
     if key not in _CHUNKS:
-        fn = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
-        _CHUNKS[key] = StepLoop(fn, kind.payload, kind.has_road)
+        if lean:
+            fns = _lean_chunk(kind, p, tests, model)
+            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, False, rows=fns["row_batch"])
+        else:
+            fn = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
+            _CHUNKS[key] = StepLoop(fn, kind.payload, kind.has_road)
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
+
+
+def _lean_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
+    """The lean loop over CHUNK steps and its row vectors over ROW_BATCH rows, one library."""
+    def build():
+        m = model()
+        body = loop_step(m, p, rows=False)
+        acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2, 3], [0, 1, 2, 3])
+        args = acc.mx_in()
+        rows = row_batch_body(m, p).map("row_batch", "serial", ROW_BATCH, [], [])
+        return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out()), rows]
+
+    text = f"kind {kind} chunk {CHUNK} rows {ROW_BATCH} tests {tests}"
+    return compiled_by_source(f"gaussopt_lean{kind.tag}", text, ["step_chunk", "row_batch"], build)
 
 
 def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):

@@ -32,9 +32,12 @@ class RunState(FrictionEvents):
         and the payload's path.
     dt : float
         The run's output step [s] (the reach of the compiled loop's road window).
+    lean : bool
+        Step with the lean loop where there is one (a flat model: peaks accumulated in the
+        loop, row vectors only at the rows asked for).
     """
 
-    def __init__(self, sim, dt: float = 1e-3):
+    def __init__(self, sim, dt: float = 1e-3, lean: bool = False):
         self.sim = sim
         self._ev = sim.calls
         self.road = sim.road
@@ -48,6 +51,7 @@ class RunState(FrictionEvents):
         self._lock: int | None = None
         """The table piece that the event path's steps read, between two kinks."""
         self._dt = dt
+        self.lean = lean
         self.load_energy = 0.0
         """Kinetic energy [J] added at once by a load change (negative: lost in a drop)."""
         self.set_robot(sim.robot)
@@ -63,7 +67,7 @@ class RunState(FrictionEvents):
         self.p = robot.vector()
         self.has_friction = robot.rolling_friction > 0.0
         self.slip_model = robot.slip_friction > 0.0
-        self.chunk = self.sim.loop_for(robot, self.p)
+        self.chunk = self.sim.loop_for(robot, self.p, self.lean)
 
     # ---- low-level pieces -------------------------------------------------------------
     def rp(self, t: float) -> np.ndarray:
