@@ -171,7 +171,8 @@ def test_progress_is_reported_on_the_fast_path_too(delta):
 def _full_peaks(whole):
     """The peaks and the drift of every row of a run kept whole (the writer's formulas on
     its row vectors)."""
-    from gaussopt.simulation.result import PeakTracker, constraint_drift
+    from gaussopt.simulation.peaks import PeakTracker
+    from gaussopt.simulation.result import constraint_drift
 
     tracker = PeakTracker()
     tracker.add_block(None, whole)
@@ -185,7 +186,8 @@ def test_lean_loop_counts_every_row_and_keeps_the_rows_asked_for(block_rows, eve
     every K-th row and of each block's last; a stop at 0 V makes the wheels stick (rows of
     the event path among the loop's)."""
     from gaussopt.simulation.reactions import residual_rows
-    from gaussopt.simulation.result import PeakTracker, rows_at
+    from gaussopt.simulation.peaks import PeakTracker
+    from gaussopt.simulation.result import rows_at
 
     problem = load_problem(resolve_problem("seed_turn"))  # with rolling friction: events
     sched = VoltageSchedule((0.0, 1.0, 1.6, 2.2), (12.0, 0.0, 12.0, 9.0), (12.0, 0.0, 6.0, 12.0))
@@ -217,3 +219,31 @@ def test_lean_loop_counts_every_row_and_keeps_the_rows_asked_for(block_rows, eve
     others = np.setdiff1d(np.arange(n), asked)
     known = ~np.isnan(q[others]).all(axis=1)  # the rows of the event path have theirs
     assert _same(q[others][known], whole.quantities[others][known])
+
+
+@pytest.mark.parametrize("name", ["load_jump", "moving_payload", "stop_reverse"])
+def test_every_k_with_the_lean_loop_is_the_full_run_thinned(tmp_path, name):
+    """``simulate --every 7`` (the lean loop) against ``--every 1`` on shipped flat problems
+    with a load landing, a moving payload, and a stop and reversal (rows of the event path):
+    the kept rows of both tables bit for bit, the peaks, the drift and the energy balance
+    equal; and the reactions at the kept rows hold eq. 18 (an independent reference)."""
+    import json
+
+    from gaussopt.cli import main
+
+    outs = {}
+    for k in (1, 7):
+        outs[k] = tmp_path / f"e{k}"
+        assert main(["simulate", name, "--out", str(outs[k]), "--no-plots", "--quiet", "--every", str(k)]) == 0
+    for table in ("trajectory", "reactions"):
+        full = np.genfromtxt(outs[1] / f"{table}.csv", delimiter=",", names=True)
+        thin = np.genfromtxt(outs[7] / f"{table}.csv", delimiter=",", names=True)
+        keep = np.union1d(np.arange(0, len(full), 7), [len(full) - 1])
+        assert full.dtype.names == thin.dtype.names and len(thin) == len(keep)
+        for col in full.dtype.names:
+            assert _same(thin[col], full[col][keep]), (table, col)
+    rc = np.genfromtxt(outs[7] / "reactions.csv", delimiter=",", names=True)
+    assert np.all(np.abs(rc["Z"] - rc["Z_eq18"]) <= 1e-9 * np.abs(rc["Z"]) + 1e-12)
+    s1, s7 = (json.loads((outs[k] / "summary.json").read_text()) for k in (1, 7))
+    for key in ("peaks", "max_constraint_residual", "energy_balance", "final_state"):
+        assert s7[key] == s1[key], key

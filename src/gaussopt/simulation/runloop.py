@@ -23,7 +23,8 @@ from ..problem.robot import Robot
 from ..problem.specs import VoltageSchedule
 from .disturbances import LoadChange
 from .events import SimulationError, transitions
-from .result import Event, PeakTracker, SimulationResult
+from .peaks import PeakTracker
+from .result import Event, SimulationResult
 from .steploop import CHUNK, tiled
 from .stepping import RunState
 
@@ -109,24 +110,25 @@ class Run:
         rows, on_block = self.rows, self.on_block
         if on_block is None:
             return
-        def handed(count: int, last: bool = False) -> None:
-            self.fill_rows(count, last)
+        def handed(count: int) -> None:
+            self.fill_rows(count, True)
             on_block(rows.block(self.state, self.name, self.events, n=count))
 
-        rows.flush(handed)
+        rows.flush(handed, self.lean)
         if final and rows.n:
-            handed(rows.n, True)
+            handed(rows.n)
             rows.clear()
 
-    def fill_rows(self, n: int, last: bool = False) -> None:
+    def fill_rows(self, n: int, last: bool = False, every: bool = False) -> None:
         """A lean loop's row vectors of the first n rows held that need one: every
-        ``rows_every``-th row of the run, each block's last and (``last``) the n-th (from
-        the loop's own expressions, :class:`gaussopt.simulation.steploop.RowBatch`)."""
+        ``rows_every``-th row of the run and (``last``: the last of a block) the n-th, or
+        (``every``: before a load change, whose loop is another) all (from the loop's own
+        expressions, :class:`gaussopt.simulation.steploop.RowBatch`)."""
         rows = self.rows
         if not self.lean or n == 0:
             return
         g = rows.total - rows.n + np.arange(n)
-        need = (g % self.rows_every == 0) | ((g + 1) % rows.capacity == 0)
+        need = (g % self.rows_every == 0) | every
         need[-1] |= last
         need &= ~rows.known[:n]
         idx = np.flatnonzero(need)
@@ -173,7 +175,7 @@ class Run:
         """The pending load change at t: the new parameters, the velocity jump of a drop and
         the friction state it leaves."""
         self.settle()
-        self.fill_rows(self.rows.n)  # with the loop of the parameters they were made with
+        self.fill_rows(self.rows.n, every=True)  # by the loop of the parameters they were made with
         self.x = self.state.load_change(self.x, self.pending_load, t)
         self.mode = self.state.decide(self.x, self.xr, self.mode, t=t)
         self.new_watch()
@@ -250,7 +252,7 @@ class Run:
                  rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK], Q)
         if prev is not None:  # row j - 1 has its own (from the event path)
             rows.q[j - 1] = prev
-        elif j > 0:
+        elif j > 0 and not rows.have[j - 1]:  # row j - 1's is step 0's (a lean loop: counted)
             rows.have[j - 1] = True
             rows.known[j - 1] = not loop.lean
         Xc = rows.x[j:j + m]
@@ -289,7 +291,7 @@ class Run:
         cuts = [t0, *inner.tolist(), t1]
         for a, b in zip(cuts[:-1], cuts[1:]):
             if self.pending_load is not None and abs(a - self.pending_load.time) <= tol:
-                self.fill_rows(self.rows.n)
+                self.fill_rows(self.rows.n, every=True)
                 self.x = st.load_change(self.x, self.pending_load, a)
                 self.mode = st.decide(self.x, self.xr, self.mode, t=a)
                 self.new_watch()
@@ -458,10 +460,20 @@ class Rows:
         self.n += c
         self.total += c
 
-    def flush(self, emit) -> None:
+    def flush(self, emit, whole: bool = False) -> None:
         """Hand over full blocks (``emit(count)`` takes the first ``count`` rows) whose row
-        vectors are all known, moving the rows after them to the front."""
+        vectors are all known, moving the rows after them to the front. ``whole`` (a
+        capacity above CHUNK): once a chunk more would not fit, the rows held are handed
+        over as one block (but the last, if its row vector is not known yet), so that
+        hardly a row is moved."""
         cap = self.capacity
+        if whole and cap > CHUNK and self.n > cap - CHUNK and self.n > 1:
+            count = self.n if self.have[self.n - 1] else self.n - 1
+            emit(count)
+            rest = self.n - count
+            for a in self._arrays():
+                a[:rest] = a[count : self.n]
+            self.n = rest
         while self.n > cap or (self.n == cap and self.have[cap - 1]):
             emit(cap)
             rest = self.n - cap
@@ -488,6 +500,13 @@ class Rows:
             xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
             params=c(self.par[:n]), road=state.road, events=list(events), slip_model=state.slip_model,
             rows_total=self.total - (self.n - n), rp=c(self.rp[:n]) if self.rp is not None else None,
-            quantities=c(self.q[:n]) if state.chunk.rows is None else np.where(self.known[:n, None], self.q[:n], np.nan),
+            quantities=c(self.q[:n]) if state.chunk.rows is None else self._known_rows(n),
             kind=state.sim.kind, loop_rows=None if state.chunk.rows is None else ~self.own[:n],
         )
+
+    def _known_rows(self, n: int) -> np.ndarray:
+        """The first n row vectors, NaN where not known (a lean loop's rows not asked for)."""
+        out = np.full((n, self.q.shape[1]), np.nan)
+        idx = np.flatnonzero(self.known[:n])
+        out[idx] = self.q[idx]
+        return out

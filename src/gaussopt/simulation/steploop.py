@@ -22,7 +22,7 @@ from ..model.graph import NPOWER, Model, ModelKind
 from ..model.loop import ACC_SIZE, LOOP_WINDOW, accumulate, loop_step, parameter_tests, row_batch_body
 from ..problem.specs import VoltageSchedule
 
-ROW_BATCH = 128
+ROW_BATCH = 512
 """Rows per call of the lean loop's row vectors (:class:`RowBatch`)."""
 
 CHUNK = 1000
