@@ -21,6 +21,11 @@ package has it).
     python scripts/bench_simulate.py                    # 60 s runs, 5 repeats
     python scripts/bench_simulate.py --duration 60 --repeats 7 --json out.json
     python scripts/bench_simulate.py --quick            # a smoke test: 1 s, 1 repeat
+    python scripts/bench_simulate.py --duration 600 --every 10 --cases parquet --baseline-src ../other/src
+
+``--every K`` keeps every K-th row on both sides (gaussopt's ``--every K``; MuJoCo's
+``np.savetxt`` of every K-th row), ``--cases`` picks the gaussopt commands, and
+``--baseline-src`` times the same commands with another checkout's package, interleaved.
 """
 
 from __future__ import annotations
@@ -56,7 +61,7 @@ import numpy as np
 import mujoco
 from mujoco import rollout
 
-xml, volts, out, mu_n, mu_b, settle = sys.argv[1:7]
+xml, volts, out, mu_n, mu_b, settle, every = sys.argv[1:8]
 model = mujoco.MjModel.from_xml_path(xml)
 jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "platform")
 d0 = model.jnt_dofadr[jid]
@@ -81,7 +86,7 @@ psi = np.unwrap(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
 V = np.cos(psi) * v[:, 0] + np.sin(psi) * v[:, 1]
 t = model.opt.timestep * np.arange(1, len(st) + 1)
 table = np.column_stack([t, q[:, 0], q[:, 1], psi, V, v[:, 5], act[:, 0], act[:, 1]])
-np.savetxt(out, table, fmt="%.17g", delimiter=",", header="t,x,y,psi,V,Omega,i1,i2", comments="")
+np.savetxt(out, table[:: int(every)], fmt="%.17g", delimiter=",", header="t,x,y,psi,V,Omega,i1,i2", comments="")
 """
 
 
@@ -138,6 +143,9 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-src", metavar="DIR", default=None,
                     help="also time the CSV commands with the gaussopt package found in DIR (e.g. the "
                          "src folder of another checkout), side by side")
+    ap.add_argument("--every", type=int, default=1, metavar="K", help="keep every K-th row on both sides (default 1)")
+    ap.add_argument("--cases", default="csv,parquet,figures",
+                    help="comma-separated gaussopt commands to time: csv, parquet, figures (default all)")
     ap.add_argument("--json", metavar="OUT", help="write the numbers to this JSON file")
     args = ap.parse_args(argv)
     if args.quick:
@@ -168,21 +176,29 @@ def main(argv=None) -> int:
         floor.write_text(yaml.safe_dump({**tree, "simulation": {"duration": dt, "dt": dt}}, sort_keys=False),
                          encoding="utf-8")
         gauss = [sys.executable, "-m", "gaussopt", "simulate", str(problem), "--quiet"]
-        cases = {
-            "gaussopt simulate, CSV": gauss + ["--no-plots", "--out", str(tmp / "csv")],
-            "gaussopt simulate, Parquet": gauss + ["--no-plots", "--format", "parquet", "--out", str(tmp / "parquet")],
-            "gaussopt simulate, CSV and figures": gauss + ["--out", str(tmp / "plots")],
-            FLOOR: [sys.executable, "-m", "gaussopt", "simulate", str(floor), "--quiet", "--no-plots",
-                    "--out", str(tmp / "floor")],
+        if args.every > 1:
+            gauss += ["--every", str(args.every)]
+        chosen = {
+            "csv": ("gaussopt simulate, CSV", ["--no-plots"]),
+            "parquet": ("gaussopt simulate, Parquet", ["--no-plots", "--format", "parquet"]),
+            "figures": ("gaussopt simulate, CSV and figures", []),
         }
+        picked = [chosen[c.strip()] for c in args.cases.split(",") if c.strip()]
+        cases = {label: gauss + extra + ["--out", str(tmp / label.split(", ")[1].replace(" ", "_"))]
+                 for label, extra in picked}
+        cases[FLOOR] = [sys.executable, "-m", "gaussopt", "simulate", str(floor), "--quiet", "--no-plots",
+                        "--out", str(tmp / "floor")]
         envs = {label: env for label in cases}
+        baselines = {}
         if args.baseline_src:
             base_env = dict(env)
             base_env["PYTHONPATH"] = os.pathsep.join([str(Path(args.baseline_src).resolve()),
                                                       *filter(None, [os.environ.get("PYTHONPATH")])])
-            for label, extra in (("baseline: simulate, CSV", ["--no-plots"]), ("baseline: simulate, CSV and figures", [])):
-                cases[label] = gauss + extra + ["--out", str(tmp / label.replace(" ", "_").replace(":", "").replace(",", ""))]
-                envs[label] = base_env
+            for label, extra in picked:
+                ref = "baseline: " + label.split("gaussopt ")[1]
+                cases[ref] = gauss + extra + ["--out", str(tmp / ("base_" + label.split(", ")[1].replace(" ", "_")))]
+                envs[ref] = base_env
+                baselines[label] = ref
         if use_mujoco:
             (tmp / "robot.xml").write_text(mjcf.robot_mjcf(robot, integrator="Euler", motor="dcmotor"), encoding="utf-8")
             np.save(tmp / "volts.npy", voltage_grid(tree, nsteps, dt))
@@ -190,6 +206,7 @@ def main(argv=None) -> int:
             cases = {"MuJoCo rollout + np.savetxt (8 columns)": [
                 sys.executable, "-c", MUJOCO_CHILD, str(tmp / "robot.xml"), str(tmp / "volts.npy"),
                 str(tmp / "mujoco.csv"), repr(robot.resistance_linear), repr(robot.resistance_angular), str(settle),
+                str(args.every),
             ], **cases}
         for label, cmd in cases.items():  # warm-up: imports, the compile cache
             timed(cmd, envs.get(label, env), tmp)
@@ -204,15 +221,15 @@ def main(argv=None) -> int:
                  if "--out" in cmd and label != FLOOR}
         if use_mujoco:
             sizes["MuJoCo rollout + np.savetxt (8 columns)"] = (tmp / "mujoco.csv").stat().st_size
-        timings = {name: json.loads((tmp / name / "summary.json").read_text())["timings_s"]
-                   for name in ("csv", "parquet", "plots")}
+        timings = {label: json.loads((Path(cmd[cmd.index("--out") + 1]) / "summary.json").read_text())["timings_s"]
+                   for label, cmd in cases.items() if label.startswith("gaussopt simulate,")}
 
     base_label = next(iter(cases)) if use_mujoco else None
     best = {k: min(v) for k, v in walls.items()}
     med = {k: statistics.median(v) for k, v in walls.items()}
     cpu = {k: min(v) for k, v in cpus.items()}
-    print(f"# gaussopt simulate as a whole process: {args.duration:g} s run, {nsteps:,} steps, "
-          f"best and median of {args.repeats}; CPU: user + system of all threads, best")
+    print(f"# gaussopt simulate as a whole process: {args.duration:g} s run, {nsteps:,} steps, every "
+          f"{args.every} rows kept, best and median of {args.repeats}; CPU: user + system of all threads, best")
     head = (f"{'command':46s} {'best s':>7s} {'median s':>8s} {'steps/s':>10s} {'x MuJoCo':>9s} "
             f"{'CPU s':>6s} {'x MuJoCo':>9s} {'MB':>6s}")
     print(head)
@@ -233,27 +250,34 @@ def main(argv=None) -> int:
     if not base_label:
         print("   MuJoCo: " + ("skipped (--no-mujoco)" if args.no_mujoco else "not installed, or without dcmotor (pip install .[bench])"))
     csv, pq, fig = ("gaussopt simulate, CSV", "gaussopt simulate, Parquet", "gaussopt simulate, CSV and figures")
-    plots_extra = best[fig] / best[csv] - 1.0
-    plots_extra_med = med[fig] / med[csv] - 1.0
-    results["plots_extra"] = {"best": plots_extra, "median": plots_extra_med}
+    if csv in best and fig in best:
+        plots_extra = best[fig] / best[csv] - 1.0
+        plots_extra_med = med[fig] / med[csv] - 1.0
+        results["plots_extra"] = {"best": plots_extra, "median": plots_extra_med}
+        print(f"   figures add {100 * plots_extra:.0f} % to the CSV run (medians: {100 * plots_extra_med:.0f} %; "
+              "target <= 30 %)")
     results["timings_s"] = timings
-    print(f"   figures add {100 * plots_extra:.0f} % to the CSV run (medians: {100 * plots_extra_med:.0f} %; target <= 30 %)")
     if base_label:
-        for label, target in ((csv, 1.5), (pq, 3.0)):
+        for label, target in ((csv, 1.8), (pq, 6.0 if args.every > 1 else 2.5)):
+            if label not in results["rows"]:
+                continue
             r = results["rows"][label]
             print(f"   {label}: {r['x_mujoco_best']:.2f}x MuJoCo's rate (medians: {r['x_mujoco_median']:.2f}x; target >= {target:g}x)")
         print(f"   the start-up floor alone is {best[base_label] / best[FLOOR]:.2f}x MuJoCo's whole process "
               f"(medians: {med[base_label] / med[FLOOR]:.2f}x): no run can be faster than that")
-    if args.baseline_src:
-        for label, ref in ((csv, "baseline: simulate, CSV"), (fig, "baseline: simulate, CSV and figures")):
+    if baselines:
+        cpu_med = {k: statistics.median(v) for k, v in cpus.items()}
+        for label, ref in baselines.items():
             print(f"   {label}: {best[ref] / best[label]:.2f}x faster than the baseline "
-                  f"(medians: {med[ref] / med[label]:.2f}x, CPU: {cpu[ref] / cpu[label]:.2f}x)")
+                  f"(medians: {med[ref] / med[label]:.2f}x; CPU best {cpu[ref] / cpu[label]:.2f}x, "
+                  f"median {cpu_med[ref] / cpu_med[label]:.2f}x)")
         results["baseline_speedup"] = {
-            label: {"best": best[ref] / best[label], "median": med[ref] / med[label], "cpu": cpu[ref] / cpu[label]}
-            for label, ref in ((csv, "baseline: simulate, CSV"), (fig, "baseline: simulate, CSV and figures"))}
+            label: {"best": best[ref] / best[label], "median": med[ref] / med[label], "cpu": cpu[ref] / cpu[label],
+                    "cpu_median": cpu_med[ref] / cpu_med[label]}
+            for label, ref in baselines.items()}
     print("   inside gaussopt (summary.json timings_s of the last run):")
     for name, t in timings.items():
-        print(f"     {name:8s} " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items()))
+        print(f"     {name.split(', ')[1]:18s} " + ", ".join(f"{k} {v:.3f} s" for k, v in t.items()))
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f"wrote {args.json}")

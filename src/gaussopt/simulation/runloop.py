@@ -227,15 +227,16 @@ class Run:
         self.slow_step()
 
     def chunk(self, m: int) -> bool:
-        """CHUNK steps by the compiled loop, written straight into the rows from rows.n on; the
-        first of them that are valid (at most m) are kept. Whether the run goes on with the
+        """CHUNK steps (SHORT for m <= SHORT) by the compiled loop, written straight into the
+        rows from rows.n on; the first of them that are valid (at most m) are kept. Whether the run goes on with the
         loop (False: the next step is the event path's)."""
         st, rows, dt, k = self.state, self.rows, self.dt, self.k
         x, xr, mode = self.x, self.xr, self.mode
         loop, j = st.chunk, rows.n
-        tj = loop.voltages(self.schedule, k, dt, self.nudge, self.tol)
+        n = loop.steps(m)  # CHUNK, or SHORT for a short stretch
+        tj = loop.voltages(self.schedule, k, dt, self.nudge, self.tol, n)
         if st.payload_path is not None:
-            loop.rp3[...] = st.rp3_many(tj[:CHUNK], dt)
+            loop.rp3[:n] = st.rp3_many(tj[:n], dt)
         if st.road is None:
             grid, heights, win, fresh = st.grid, st.heights, None, False
         else:
@@ -247,9 +248,9 @@ class Run:
             loop.acc[0], loop.acc[1] = 0.0, 1.0 if (j == 0 or rows.have[j - 1]) else 0.0
         else:
             prev = rows.q[j - 1].copy() if j > 0 and rows.have[j - 1] else None
-            Q = rows.q_from_prev[j:j + CHUNK]  # the row vector of step i's start, row j - 1 + i
-        loop.run(x, xr, self.E, st.p, grid, heights, mode[1][:2], dt, rows.x[j:j + CHUNK],
-                 rows.xr[j:j + CHUNK], rows.energy[j:j + CHUNK], Q)
+            Q = rows.q_from_prev[j:j + n]  # the row vector of step i's start, row j - 1 + i
+        loop.run(x, xr, self.E, st.p, grid, heights, mode[1][:2], dt, rows.x[j:j + n],
+                 rows.xr[j:j + n], rows.energy[j:j + n], Q)
         if prev is not None:  # row j - 1 has its own (from the event path)
             rows.q[j - 1] = prev
         elif j > 0 and not rows.have[j - 1]:  # row j - 1's is step 0's (a lean loop: counted)
@@ -264,14 +265,14 @@ class Run:
             road_cut = in_window < min(ok, off_kinks)
             ok = min(ok, in_window, off_kinks)
         if loop.lean:  # the rows of steps 0 ... ok (the last kept row is step ok's start)
-            self.loop_peaks(loop.accs[min(ok, CHUNK - 1)], tj)
+            self.loop_peaks(loop.accs[min(ok, n - 1)], tj)
         if ok:
             self.x, self.xr, self.E = Xc[ok - 1].copy(), rows.xr[j + ok - 1].copy(), rows.energy[j + ok - 1].copy()
             if self.controller is not None and (k + ok) % self.control_steps == 0:
                 self.control(k + ok)  # before the row is kept: its U is the new one's
                 loop.U[ok] = self.schedule.at(tj[ok] + self.nudge)
             rp = st.rp_many(tj[1:ok + 1]) if st.payload_path is not None else None
-            rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, st.p, rp, ok < CHUNK, not loop.lean)
+            rows.commit(tj[1:ok + 1], loop.U[1:ok + 1], mode, st.p, rp, ok < n, not loop.lean)
             self.emit()
             self.k += ok
             self.report()

@@ -30,6 +30,11 @@ CHUNK = 1000
 usual dt = 1 ms: a run of whole seconds is whole chunks, with no steps computed past its
 end)."""
 
+SHORT = 100
+"""Steps per call of the short step loop, the same body over fewer steps: for a stretch of
+at most SHORT steps (a control period of a closed loop, the end of a run), which would
+otherwise pay for CHUNK."""
+
 _CHUNKS: dict = process_cache("steploop.chunks")
 _TESTS: dict = process_cache("steploop.tests")
 _TILED: dict = process_cache("steploop.tiled")
@@ -58,9 +63,13 @@ class StepLoop:
     (LOOP_WINDOW + 1,), ``pieces`` (PIECE LOOP_WINDOW,)), shared by all the steps: see
     :meth:`run`. Without, the flat road's two-point table is part of ``c``."""
 
-    def __init__(self, fn, payload: bool, road: bool = False, rows: ca.Function | None = None):
+    def __init__(self, fn, payload: bool, road: bool = False, rows: ca.Function | None = None,
+                 short: ca.Function | None = None):
         self.fn = fn
         self.buf, self.eval = fn.buffer()
+        self.short = short
+        """The same loop over SHORT steps (or None): :meth:`run` with ``n <= SHORT`` calls it."""
+        self._short = short.buffer() if short is not None else None
         self.payload = payload
         self.road = road
         self.lean = rows is not None
@@ -86,6 +95,9 @@ class StepLoop:
             args += [self.grid, self.pieces]
         for i, a in enumerate(args):
             self.buf.set_arg(i, memoryview(a))
+            if self._short is not None:  # the mapped inputs' first SHORT columns
+                mapped = a.ndim == 2 and a.shape[0] >= CHUNK
+                self._short[0].set_arg(i, memoryview(a[:SHORT] if mapped else a))
         self._ar = np.arange(CHUNK + 1, dtype=float)
         self._tj = np.empty(CHUNK + 1)
         self._u = None
@@ -101,36 +113,47 @@ class StepLoop:
         pointers: the arrays of a finished run may be freed)."""
         for i, a in enumerate(self._own):
             self.buf.set_res(i, memoryview(a))
+            if self._short is not None:
+                self._short[0].set_res(i, memoryview(a[:SHORT]))
 
-    def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float) -> np.ndarray:
-        """Fill the voltages (and their slopes) of steps k ... k + CHUNK - 1 (U also at the
+    def voltages(self, schedule: VoltageSchedule, k: int, dt: float, nudge: float, tol: float,
+                 n: int = CHUNK) -> np.ndarray:
+        """Fill the voltages (and their slopes) of steps k ... k + n - 1 (U also at the
         end of the last); return the times (k + j) dt, j = 0 ... CHUNK (a buffer of its own,
-        valid until the next call)."""
+        valid until the next call; the first n + 1 are those of the steps)."""
         tj = np.multiply(np.add(self._ar, k, out=self._tj), dt, out=self._tj)  # (k + j) dt
         times = schedule.times
         linear = schedule.hold == "linear" and len(times) > 1
         seg0 = bisect.bisect_right(times, tj[0] + nudge)
-        if not linear and seg0 == bisect.bisect_right(times, tj[-1] + nudge):  # one segment
+        if not linear and seg0 == bisect.bisect_right(times, tj[n] + nudge):  # one segment
             u = (schedule.U1[max(seg0 - 1, 0)], schedule.U2[max(seg0 - 1, 0)])
-            if u != self._u:
+            if n < CHUNK:
+                self.U[:n + 1] = u
+                self._u = None
+            elif u != self._u:
                 self.U[:] = u
                 self._u = u
         else:
-            self.U[:] = schedule.at_many(tj + nudge)
+            self.U[:n + 1] = schedule.at_many(tj[:n + 1] + nudge)
             self._u = None
         if linear:
-            self.dU[:] = schedule.slope_many(tj[:CHUNK] + tol)
+            self.dU[:n] = schedule.slope_many(tj[:n] + tol)
             self._linear = True
         elif self._linear:
             self.dU[:] = 0.0
             self._linear = False
         return tj
 
+    def steps(self, m: int) -> int:
+        """The steps that a call computes to take m (<= CHUNK): SHORT or CHUNK."""
+        return SHORT if self._short is not None and m <= SHORT else CHUNK
+
     def run(self, x, xr, E, p, grid, heights, s, h, X, XR, EE, Q) -> None:
-        """CHUNK steps from (x, xr) with the energies E so far, the rolling wheels' spin signs
-        s, step h: the states, road states and energies after each step go to X (CHUNK, 12),
-        XR (CHUNK, 3) and EE (CHUNK, NPOWER), the row vector at each step's start to Q
-        (CHUNK, :func:`gaussopt.model.loop.row_size`); a lean loop's Q is None, its peak
+        """n = len(X) steps (CHUNK, or SHORT: :meth:`steps`) from (x, xr) with the energies E
+        so far, the rolling wheels' spin signs s, step h: the states, road states and
+        energies after each step go to X (n, 12), XR (n, 3) and EE (n, NPOWER), the row
+        vector at each step's start to Q (n, :func:`gaussopt.model.loop.row_size`) (the
+        voltages of :meth:`voltages` with the same n); a lean loop's Q is None, its peak
         accumulator after each step goes to :attr:`accs` (from the one in :attr:`acc`).
 
         ``grid``, ``heights``: the flat road's two-point table, or for a road loop the road
@@ -152,12 +175,13 @@ class StepLoop:
                 self.c[:] = np.concatenate([p, grid, heights, s, [h]])
                 self._c = key
         self.x[:], self.xr[:], self.E[:] = x, xr, E
-        self.buf.set_res(0, memoryview(X))
-        self.buf.set_res(1, memoryview(XR))
-        self.buf.set_res(2, memoryview(EE))
+        buf, call = self._short if len(X) < CHUNK else (self.buf, self.eval)
+        buf.set_res(0, memoryview(X))
+        buf.set_res(1, memoryview(XR))
+        buf.set_res(2, memoryview(EE))
         if Q is not None:
-            self.buf.set_res(3, memoryview(Q))
-        self.eval()
+            buf.set_res(3, memoryview(Q))
+        call()
         self.release()
 
 
@@ -238,8 +262,8 @@ def compiled_chunk(kind: ModelKind | Model, p: np.ndarray, model: Callable[[], M
             fns = _lean_chunk(kind, p, tests, model)
             _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, False, rows=fns["row_batch"])
         else:
-            fn = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
-            _CHUNKS[key] = StepLoop(fn, kind.payload, kind.has_road)
+            fns = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
+            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, kind.has_road, short=fns["step_short"])
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
@@ -261,20 +285,24 @@ def _lean_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
 def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
     def build():
         body = loop_step(model(), p)
-        # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
-        acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2], [0, 1, 2])
-        args = acc.mx_in()
-        return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out())]
+        out = []
+        for name, n in (("step_chunk", CHUNK), ("step_short", SHORT)):
+            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
+            acc = body.mapaccum(name, n, [0, 1, 2], [0, 1, 2])
+            args = acc.mx_in()
+            out.append(ca.Function(name, args, acc.call(args), acc.name_in(), acc.name_out()))
+        return out
 
     # CHUNK is in the text: a caller may set it (a benchmark of chunk sizes)
-    return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} chunk {CHUNK} tests {tests}", ["step_chunk"],
-                              build)["step_chunk"]
+    return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} chunk {CHUNK} short {SHORT} tests {tests}",
+                              ["step_chunk", "step_short"], build)
 
 
 def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
     # the road window is shared by the steps (never a mapped input: see accumulate)
     def build():
-        return [accumulate("step_chunk", loop_step(model(), p), CHUNK, 3, 2)]
+        body = loop_step(model(), p)
+        return [accumulate("step_chunk", body, CHUNK, 3, 2), accumulate("step_short", body, SHORT, 3, 2)]
 
-    text = f"kind {kind} window {LOOP_WINDOW} chunk {CHUNK} tests {tests}"
-    return compiled_by_source(f"gaussopt_road{LOOP_WINDOW}{kind.tag}", text, ["step_chunk"], build)["step_chunk"]
+    text = f"kind {kind} window {LOOP_WINDOW} chunk {CHUNK} short {SHORT} tests {tests}"
+    return compiled_by_source(f"gaussopt_road{LOOP_WINDOW}{kind.tag}", text, ["step_chunk", "step_short"], build)
