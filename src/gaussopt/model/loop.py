@@ -28,7 +28,8 @@ import numpy as np
 
 from ..problem.robot import PARAM_NAMES
 from .cache import process_cache
-from .graph import JOINED, NB, NC, NP, NPOWER, NQ, NX, PIECE, Model, window_piece
+from .graph import JOINED, NB, NC, NP, NPOWER, NQ, NX, PIECE, Model
+from .road import road_step
 
 LOOP_WINDOW = 4096
 """Pieces of the road window that the compiled loop reads (a window of 4096 pieces covers
@@ -455,7 +456,7 @@ def road_loop_step(model: Model, p=None) -> ca.Function:
             fns.append(_specialised(fn, ins, outs, tests, truth[a : a + len(tests)]))
         a += len(tests)
     first, stage, finish = fns
-    W, uniform = LOOP_WINDOW, model.road_uniform
+    W = LOOP_WINDOW
     x, xr = ca.MX.sym("x", NX), ca.MX.sym("xr", 3)
     E = ca.MX.sym("E", model.finish_rolling.size1_out(2))
     U, dU = ca.MX.sym("U", 2), ca.MX.sym("dU", 2)
@@ -465,19 +466,9 @@ def road_loop_step(model: Model, p=None) -> ca.Function:
     pp, s, h = c[0:NP], c[NP : NP + 2], c[NP + 2]
     rp = rp3 if model.payload else ca.MX.zeros(18)
     z2, z3 = ca.MX.zeros(2), ca.MX.zeros(3)
-    half = 0.5 * h
-    Um, Ue = U + half * dU, U + h * dU
-    r0, rm, re = rp[0:6], rp[6:12], rp[12:18]
-    # the stages of graph.road_step, the first with the row at the step's start
-    kx, kr, pw, row = first(x, xr, U, pp, window_piece(grid, pieces, xr[2], uniform), s, r0)
-    K, R, Pw = [kx], [kr], [pw]
-    for a, uu, rr in ((half, Um, rm), (half, Um, rm), (h, Ue, re)):
-        piece = window_piece(grid, pieces, xr[2] + a * kr[2], uniform)
-        kx, kr, pw = stage(x, xr, kx, kr, a, uu, pp, piece, z2, s, z3, z3, rr)
-        K.append(kx)
-        R.append(kr)
-        Pw.append(pw)
-    xn, xrn, dE = finish(x, xr, ca.horzcat(*K), ca.horzcat(*R), ca.horzcat(*Pw), h, pp, z2, z3, re)
+    # the one RK4 of a road step, its first stage with the row at the step's start
+    xn, xrn, dE, row = road_step(stage, finish, x, xr, U, pp, grid, pieces, z2, s, z3, z3, h, dU, rp,
+                                 model.road_uniform, first=lambda piece: first(x, xr, U, pp, piece, s, rp[0:6]))
     inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c, grid, pieces]
     names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c", "grid", "pieces"]
     return ca.Function("loop_step", inputs, [xn, xrn, E + dE, row], names, ["x_next", "xr_next", "E_next", "row"])

@@ -121,23 +121,32 @@ def piece_loads(x, xr, P, piece, where=None):
     return road_loads(x, xr, P, None, None, None, where, lambda s_: piece_height(piece, s_))
 
 
-def road_step(stage, finish, x, xr, U, p, grid, pieces, sigma, s, slip, vs, h, dU, rp3, uniform=False):
+def road_step(stage, finish, x, xr, U, p, grid, pieces, sigma, s, slip, vs, h, dU, rp3, uniform=False, first=None):
     """One classical RK4 step on a road window (MX expressions): ``stage`` at the four
     stages, each with the window's piece under the stage's distance s, then ``finish``.
     The stages' states, voltages and payload states are those of
-    :func:`gaussopt.model.integrator.rk4`."""
+    :func:`gaussopt.model.integrator.rk4`.
+
+    ``first``: a hook for the first stage, ``first(piece) -> (kx, kr, pw, extra)`` in place
+    of ``stage`` at the step's start (the compiled loop's, which also returns the row vector
+    there); the step's outputs are then followed by ``extra``."""
     half = 0.5 * h
     Um, Ue = U + half * dU, U + h * dU
     r0, rm, re = rp3[0:6], rp3[6:12], rp3[12:18]
     kx, kr = ca.MX.zeros(NX), ca.MX.zeros(3)
     K, R, Pw = [], [], []
+    extra = None
     for a, uu, rr in ((0.0, U, r0), (half, Um, rm), (half, Um, rm), (h, Ue, re)):
-        piece = window_piece(grid, pieces, xr[2] + a * kr[2], uniform)
-        kx, kr, pw = stage(x, xr, kx, kr, a, uu, p, piece, sigma, s, slip, vs, rr)
+        if first is not None and not K:  # the step's start, by the hook
+            kx, kr, pw, extra = first(window_piece(grid, pieces, xr[2], uniform))
+        else:
+            piece = window_piece(grid, pieces, xr[2] + a * kr[2], uniform)
+            kx, kr, pw = stage(x, xr, kx, kr, a, uu, p, piece, sigma, s, slip, vs, rr)
         K.append(kx)
         R.append(kr)
         Pw.append(pw)
-    return finish(x, xr, ca.horzcat(*K), ca.horzcat(*R), ca.horzcat(*Pw), h, p, sigma, slip, re)
+    out = finish(x, xr, ca.horzcat(*K), ca.horzcat(*R), ca.horzcat(*Pw), h, p, sigma, slip, re)
+    return out if first is None else (*out, extra)
 
 
 STEP_IN = ("x", "xr", "U", "p", "grid", "pieces", "sigma", "s", "slip", "vs", "h", "dU", "rp3")
