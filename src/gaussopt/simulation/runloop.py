@@ -54,7 +54,7 @@ class Run:
         self.nsteps = nsteps
         self.events: list[Event] = []
         self.rows = Rows(nsteps + 1 if on_block is None else min(block_rows, nsteps + 1), len(st.p),
-                         row_size(sim.kind.payload), st.payload_path is not None)
+                         row_size(sim.kind.payload), st.payload_path is not None, lean=st.chunk.lean)
         self.lean = st.chunk.lean
         """The lean loop: row vectors only at every ``rows_every``-th row and at each block's
         last (:meth:`fill_rows`); the peaks and the constraint drift of the rows the loop
@@ -406,8 +406,11 @@ class Rows:
     ``known[j]``: its row vector is in ``q``; ``own[j]``: it was computed at the row alone
     (the event path's rows, the loop's rows before an event), not by the loop."""
 
-    def __init__(self, capacity: int, npar: int, nrow: int, payload: bool = False):
+    def __init__(self, capacity: int, npar: int, nrow: int, payload: bool = False, lean: bool = False):
         self.capacity = capacity
+        self.lean = lean
+        """Rows of a lean loop: the row vectors not known are NaN (each is set back to NaN
+        once its block is handed over)."""
         size = capacity + CHUNK
         widths = {"t": 1, "x": 12, "xr": 3, "U": 2, "held": 5, "sgn": 5, "par": npar, "energy": NPOWER}
         if payload:
@@ -423,6 +426,8 @@ class Rows:
         self.q_from_prev = buf[a:].reshape(size + 1, nrow)
         """The row vectors, from one row before the first: ``q_from_prev[j + 1]`` is row j's."""
         self.q = self.q_from_prev[1:]
+        if lean:
+            self.q_from_prev.fill(np.nan)
         self.have = np.zeros(size, dtype=bool)
         self.known = np.zeros(size, dtype=bool)
         self.own = np.zeros(size, dtype=bool)
@@ -471,16 +476,23 @@ class Rows:
         if whole and cap > CHUNK and self.n > cap - CHUNK and self.n > 1:
             count = self.n if self.have[self.n - 1] else self.n - 1
             emit(count)
+            self._forget(count)
             rest = self.n - count
             for a in self._arrays():
                 a[:rest] = a[count : self.n]
             self.n = rest
         while self.n > cap or (self.n == cap and self.have[cap - 1]):
             emit(cap)
+            self._forget(cap)
             rest = self.n - cap
             for a in self._arrays():
                 a[:rest] = a[cap : self.n]
             self.n = rest
+
+    def _forget(self, count: int) -> None:
+        """A lean loop's row vectors of the first count rows, handed over, back to NaN."""
+        if self.lean:
+            self.q[np.flatnonzero(self.known[:count])] = np.nan
 
     def _arrays(self):
         out = [self.t, self.x, self.xr, self.U, self.held, self.sgn, self.par, self.energy, self.q, self.have,
@@ -501,13 +513,7 @@ class Rows:
             xr=c(self.xr[:n]), slip=self.held[:n, 2:] == 0, slip_sign=c(self.sgn[:n, 2:]),
             params=c(self.par[:n]), road=state.road, events=list(events), slip_model=state.slip_model,
             rows_total=self.total - (self.n - n), rp=c(self.rp[:n]) if self.rp is not None else None,
-            quantities=c(self.q[:n]) if state.chunk.rows is None else self._known_rows(n),
+            quantities=c(self.q[:n]),
             kind=state.sim.kind, loop_rows=None if state.chunk.rows is None else ~self.own[:n],
         )
 
-    def _known_rows(self, n: int) -> np.ndarray:
-        """The first n row vectors, NaN where not known (a lean loop's rows not asked for)."""
-        out = np.full((n, self.q.shape[1]), np.nan)
-        idx = np.flatnonzero(self.known[:n])
-        out[idx] = self.q[idx]
-        return out
