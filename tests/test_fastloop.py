@@ -195,8 +195,10 @@ def test_lean_loop_counts_every_row_and_keeps_the_rows_asked_for(block_rows, eve
     whole = sim.run(problem.initial, sched, 3.2, 1e-3)
     assert len(whole.events) >= 2  # the wheels stuck and broke away
     blocks = []
-    last = sim.run(problem.initial, sched, 3.2, 1e-3, on_block=blocks.append, block_rows=block_rows,
-                   rows_every=every)
+    def keep(b):  # (a lean run's blocks are views, valid during the call)
+        blocks.append(rows_at(b, np.arange(len(b.t))))
+
+    last = sim.run(problem.initial, sched, 3.2, 1e-3, on_block=keep, block_rows=block_rows, rows_every=every)
     assert last.loop_peaks is not None
     tracker = PeakTracker()
     drift = 0.0

@@ -435,6 +435,9 @@ def _import_plotting() -> None:
     from ..output.figures import run  # noqa: F401  (matplotlib only when plotting)
 
 
+TABLE_ROWS = 8192
+"""Rows per append of a decimated run's tables (``every`` > 1: each block keeps a few)."""
+
 TABLES = ("trajectory", "reactions")
 """The tables of a run folder."""
 
@@ -494,6 +497,8 @@ class RunWriter:
         self.reaction_s = 0.0
         self.write_s = 0.0
         self._preload = None
+        self._pending: list[tuple[dict, dict]] = []
+        self._pending_rows = 0
         if plots and figures is None and threads_allowed():
             # matplotlib is imported while the run steps (its import waits for the GIL when
             # the run holds it, and runs when the run waits for the tables' writer threads)
@@ -583,6 +588,22 @@ class RunWriter:
         return np.flatnonzero(need)
 
     def _append(self, cols: dict, rc: dict) -> None:
+        """Write rows to both tables; a decimated run's few kept rows per block are gathered
+        into appends of TABLE_ROWS rows (one Parquet row group each)."""
+        if self.every > 1:
+            self._pending.append((cols, rc))
+            self._pending_rows += len(cols["t"])
+            if self._pending_rows >= TABLE_ROWS:
+                self._flush_pending()
+            return
+        self._write(cols, rc)
+
+    def _flush_pending(self) -> None:
+        pending, self._pending, self._pending_rows = self._pending, [], 0
+        if pending and self.error is None:
+            self._write(*({k: np.concatenate([p[j][k] for p in pending]) for k in pending[0][j]} for j in (0, 1)))
+
+    def _write(self, cols: dict, rc: dict) -> None:
         try:
             self.traj.append(cols)
             self.reac.append(rc)
@@ -615,6 +636,7 @@ class RunWriter:
         if self.error is None and self.tail is not None:
             self._append(*self.tail)
             self.tail = None
+        self._flush_pending()
         files = []
         if self.error is None:
             try:

@@ -112,7 +112,8 @@ class Run:
             return
         def handed(count: int) -> None:
             self.fill_rows(count, True)
-            on_block(rows.block(self.state, self.name, self.events, n=count))
+            # (a lean loop's blocks are views, read during the call: most rows are skipped)
+            on_block(rows.block(self.state, self.name, self.events, copy=not self.lean, n=count))
 
         rows.flush(handed, self.lean)
         if final and rows.n:

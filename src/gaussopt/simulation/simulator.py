@@ -270,7 +270,8 @@ class Simulator:
         reactions are needed only at every K-th row and at each block's last; the compiled
         loop then accumulates the peaks and the constraint drift of every row instead
         (the result's ``loop_peaks`` and ``loop_drift``, for the rows that ``loop_rows``
-        marks in each block) and leaves the other rows' row vectors NaN.
+        marks in each block) and leaves the other rows' row vectors NaN. Its blocks are then
+        views of the run's buffers, valid during the ``on_block`` call (copy what you keep).
         """
         return Run(self, initial_vector(initial, self.robot), schedule, duration, dt, name=name, progress=progress,
                    load_change=load_change, on_block=on_block, block_rows=block_rows, should_stop=should_stop,
