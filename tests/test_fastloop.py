@@ -249,3 +249,24 @@ def test_every_k_with_the_lean_loop_is_the_full_run_thinned(tmp_path, name):
     s1, s7 = (json.loads((outs[k] / "summary.json").read_text()) for k in (1, 7))
     for key in ("peaks", "max_constraint_residual", "energy_balance", "final_state"):
         assert s7[key] == s1[key], key
+
+
+def test_short_loop_steps_as_the_chunk_does():
+    """A stretch of at most SHORT steps (a run's end here, a control period in a closed
+    loop) goes through the short loop: the same states and row vectors, bit for bit, as
+    the same steps inside a whole chunk."""
+    problem = load_problem(resolve_problem("seed_turn"))
+    sim = Simulator(problem.robot)
+    calls = []
+    loop = sim._chunk
+    run = loop.run
+    loop.run = lambda *a: (calls.append(len(a[8])), run(*a))[1]
+    try:
+        short = sim.run(problem.initial, problem.voltages, 1.05, 1e-3)
+    finally:
+        del loop.run
+    assert gs.SHORT in calls  # (the last 50 steps)
+    whole = sim.run(problem.initial, problem.voltages, 1.5, 1e-3)
+    n = len(short.t)
+    for k in ("t", "x", "xr", "U", "energy", "quantities"):
+        assert _same(getattr(short, k), getattr(whole, k)[:n]), k
