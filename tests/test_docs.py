@@ -117,7 +117,7 @@ def test_one_version_everywhere(capsys):
 
     assert _project_field("version") == gaussopt.__version__
     changelog = (ROOT / "CHANGELOG.md").read_text(encoding="utf-8")
-    first = re.search(r"^## (\S+)", changelog, flags=re.M)
+    first = re.search(r"^## (?!Unreleased)(\S+)", changelog, flags=re.M)
     assert first and first.group(1) == gaussopt.__version__
     with pytest.raises(SystemExit) as exit_:
         main(["--version"])
