@@ -34,7 +34,7 @@ def _robots():
     idx = PARAM_NAMES.index
     out = {"default": base}
     massless = base.copy()
-    massless[idx("mk")] = 0.0  # wheels without translational mass
+    massless[idx("mk")] = massless[idx("Jy")] = 0.0  # wheels without mass and spin inertia
     out["massless wheels"] = massless
     payload = base.copy()
     payload[idx("mp")], payload[idx("Jp")] = 20.0, 0.4
@@ -91,6 +91,11 @@ def test_parameter_tests_tell_massless_coordinates_apart():
     keys = {name: tuple(np.array(tests(p)).ravel()) for name, p in _robots().items() if name != "payload"}
     assert keys["default"] != keys["massless wheels"]
     assert set(np.concatenate([np.array(k) for k in keys.values()])) <= {0.0, 1.0}
+    # a massless coordinate without applied force (a wheel's translation) decides no branch:
+    # Z's Hessian is diag(m) whatever m
+    translation_only = _robots()["default"].copy()
+    translation_only[PARAM_NAMES.index("mk")] = 0.0
+    assert tuple(np.array(tests(translation_only)).ravel()) == keys["default"]
 
 
 @pytest.mark.slow
@@ -99,7 +104,7 @@ def test_simulator_runs_each_robot_on_its_own_specialisation():
     with the general (unspecialised) loop."""
     problem = load_problem(resolve_problem("seed_turn"))
     robot = replace(problem.robot, rolling_friction=0.0)
-    massless = replace(robot, wheels=replace(robot.wheels, mass=0.0))
+    massless = replace(robot, wheels=replace(robot.wheels, mass=0.0, spin_inertia=0.0))
     a, b = Simulator(robot), Simulator(massless, model=None)
     assert a._chunk is not b._chunk
     res = b.run(InitialState(V=0.2), problem.voltages, 1.5, 1e-3)

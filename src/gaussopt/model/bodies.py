@@ -154,6 +154,20 @@ def constraint_rows(X, Xd, P, rp=None):
     return ca.vertcat(Gj, Ga, Gp), ca.vertcat(gam_j, gam_a, gam_p)
 
 
+def platform_frame_state(x):
+    """The state x (NX,) seen from the platform frame at its own instant: the axle midpoint A
+    at the origin, the heading 0, the velocity of A in platform components (along the
+    heading, to the left); the other coordinates and rates as they are. The bodies'
+    positions, velocities, accelerations and applied forces at it are those at x rotated
+    by -psi (:func:`body_positions` and :func:`applied_forces` are covariant: the heading
+    enters them only through the rotation), and Gauss's Z, a sum of squared lengths, is the
+    same scalar."""
+    psi, qd = x[2], x[NQ : 2 * NQ]
+    cp, sp = ca.cos(psi), ca.sin(psi)
+    vA = ca.vertcat(cp * qd[0] + sp * qd[1], cp * qd[1] - sp * qd[0])
+    return ca.vertcat(0, 0, 0, x[3], x[4], vA, qd[2:], x[2 * NQ :])
+
+
 def masses(P, payload=False):
     """Diagonal of the bodies' mass matrix (11,) (14,) with a moving payload."""
     m1, J1, mk, Jy, Jz = P["m1"], P["J1"], P["mk"], P["Jy"], P["Jz"]

@@ -24,7 +24,7 @@ import casadi as ca
 from .bodies import (
     BODY_NAMES, CONTACT_NAMES, NB, NC, NP, NQ, NX, ROW_JOINT1, ROW_JOINT2, ROW_LAT, ROW_LONG, SPIN, STATE_NAMES,
     Symbols, body_positions, contact_bounds, generalized_functions, kinematics_functions, masses, model_symbols,
-    null_space_kinematics, projection_functions, rot, velocity_constraints,
+    null_space_kinematics, platform_frame_state, projection_functions, rot, velocity_constraints,
 )
 from .integrator import rk4, rk4_combine
 from .kkt import JOINED, gauss_Z, kkt_functions, kkt_solve, qp_functions, rolling_multipliers
@@ -37,7 +37,7 @@ __all__ = [
     "BODY_NAMES", "CONTACT_NAMES", "FAR", "JOINED", "NB", "NC", "NP", "NPOWER", "NQ", "NX", "PIECE",
     "ROAD_STATE_NAMES", "ROAD_WINDOW", "ROW_JOINT1", "ROW_JOINT2", "ROW_LAT", "ROW_LONG", "SPIN", "STATE_NAMES",
     "STEP_IN", "Model", "ModelKind", "body_positions", "build_model", "contact_bounds", "gauss_Z", "kkt_solve",
-    "piece_height", "piece_loads", "road_loads", "road_step", "road_step_function", "rolling_multipliers",
+    "piece_height", "platform_frame_state", "piece_loads", "road_loads", "road_step", "road_step_function", "rolling_multipliers",
     "window_piece",
 ]
 
@@ -262,9 +262,13 @@ def _power_functions(S: Symbols, Aq, bounds, lam):
 
 
 def _solve2(A, b):
-    """The solution of the 2 x 2 system A y = b by Cramer's rule."""
+    """The solution of the 2 x 2 system A y = b through A's inverse (Cramer's rule). The
+    inverse's entries depend on A alone: for the fast path's A, the parameters alone, so
+    the four stages of a step (their common subexpressions merged) share them, and each
+    stage multiplies."""
     det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
+    i00, i01, i10, i11 = A[1, 1] / det, -A[0, 1] / det, -A[1, 0] / det, A[0, 0] / det
+    return ca.vertcat(i00 * b[0] + i01 * b[1], i10 * b[0] + i11 * b[1])
 
 
 def _stage_rates(S: Symbols, fns: dict, road_in: list, all_held):
@@ -275,7 +279,13 @@ def _stage_rates(S: Symbols, fns: dict, road_in: list, all_held):
     constraints: with Xdd = Tb w' + c (:func:`gaussopt.model.bodies.null_space_kinematics`),
     min Z over w' is the 2 x 2 system (Tb' H Tb) w' = -Tb' (H c + g), with H and g from the
     same Z. It gives the KKT solution's accelerations (to rounding) without the
-    multipliers."""
+    multipliers.
+
+    The fast path writes that QP in the platform frame
+    (:func:`gaussopt.model.bodies.platform_frame_state`): Z is
+    the same scalar in any frame, so its minimiser w' is too, and there the allowed motions
+    Tb do not depend on the state, the velocity products c hold no rotation and Tb' H Tb
+    depends on the parameters alone."""
     x, p, sigma, s, slip, vs, P = S.x, S.p, S.sigma, S.s, S.slip, S.vs, S.P
     loads, accel_slip, power_slip = fns["loads"], fns["accel_slip"], fns["power_slip"]
     project_slip, qp_slip = fns["project_slip"], fns["qp_slip"]
@@ -305,9 +315,11 @@ def _stage_rates(S: Symbols, fns: dict, road_in: list, all_held):
     def rates_rolling(xx, rr, uu, pp):
         qq, qqd, cc = xx[0:NQ], xx[NQ : 2 * NQ], xx[2 * NQ :]
         n_k, zr_ = road_rates(xx, rr, pp)
-        H_, g_ = qp_slip(xx, p, n_k, zero2, s, zero3, vs, pp)[0:2]
-        Tb_, c_, Tq_, cq_ = null_kin(qq, qqd[3:5], p, pp)
+        xB = platform_frame_state(xx)
+        H_, g_ = qp_slip(xB, p, n_k, zero2, s, zero3, vs, pp)[0:2]
+        Tb_, c_ = null_kin(xB[0:NQ], qqd[3:5], p, pp)[0:2]
         wd = _solve2(ca.mtimes([Tb_.T, H_, Tb_]), -ca.mtimes(Tb_.T, ca.mtimes(H_, c_) + g_))
+        Tq_, cq_ = null_kin(qq, qqd[3:5], p, pp)[2:4]
         qdd_ = ca.mtimes(Tq_, wd) + cq_
         didt_ = (uu - P["R"] * cc - P["n"] * P["c"] * qqd[3:5]) / P["L"]  # eq. 14, rows 3-4
         return ca.vertcat(qqd, qdd_, didt_), zr_, power_slip(xx, uu, p, n_k, zero2, s, zero3, vs, pp)

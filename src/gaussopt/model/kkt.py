@@ -37,6 +37,28 @@ def gauss_Z(Xdd, Mdiag, F):
     return 0.5 * ca.sum1(ca.vertcat(*terms))
 
 
+def gauss_quadratic(Mdiag, F):
+    """Gauss's Z (eq. 5, :func:`gauss_Z`) as the quadratic form
+    ``Z(Xdd) = 1/2 Xdd' H Xdd + g' Xdd + Z0``, from its terms written out,
+    1/2 m_j (Xdd_j - F_j / m_j)^2 = 1/2 m_j Xdd_j^2 - F_j Xdd_j + 1/2 F_j^2 / m_j:
+    ``H = diag(m)``, ``g = -F`` and ``Z0 = sum 1/2 F_j^2 / m_j`` over the coordinates with
+    m_j > 0 (a massless coordinate's term is -F_j Xdd_j). The Hessian and gradient of
+    :func:`gauss_Z`, exactly, with no division by a mass.
+
+    Returns
+    -------
+    H : SX (n x n), g : SX (n,), Z0 : SX
+    """
+    n = Mdiag.numel()
+    z0 = []
+    for j in range(n):
+        if not F[j].is_zero():
+            m = Mdiag[j]
+            z0.append(ca.if_else(m > 0, 0.5 * F[j] ** 2 / ca.if_else(m > 0, m, 1), 0))
+    Z0 = ca.sum1(ca.vertcat(*z0)) if z0 else ca.SX(0)
+    return ca.densify(ca.diag(Mdiag)), -F, Z0
+
+
 def qp_functions(S: Symbols, Xq, Xdq, Mdiag, bounds):
     """The step QP on the state: its data (H, g0, G, gamma, Ef) and Z as expressions, the
     symbol Xdd of Z, and the Functions ``qp_slip`` and ``qp``. ``bounds``: the contacts'
@@ -55,10 +77,7 @@ def qp_functions(S: Symbols, Xq, Xdq, Mdiag, bounds):
     F = applied_forces(q, qd, cur, P, N, sigma, s, nb) - ca.mtimes(G[6:9, :].T, slip * bounds * vs)
     Xdd = ca.SX.sym("Xdd", nb)
     Z = gauss_Z(Xdd, Mdiag, F)
-    H, g = ca.hessian(Z, Xdd)
-    H = ca.densify(H)
-    g0 = ca.substitute(g, Xdd, ca.DM.zeros(nb))
-    Z0 = ca.substitute(Z, Xdd, ca.DM.zeros(nb))
+    H, g0, Z0 = gauss_quadratic(Mdiag, F)
     Ef = ca.SX.zeros(2, nb)
     for k in range(2):
         Ef[k, SPIN[k]] = 1
