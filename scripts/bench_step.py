@@ -9,6 +9,10 @@ Sections (``--sections``, default all):
                 eq. 14 by ``scipy.integrate.solve_ivp`` (LSODA, RK45 at rtol 1e-8) and as a
                 compiled CasADi RK4 (the floor). Ratios are against gaussopt in the same run; "cost x
                 floor" is the floor's rate over the row's (the issue's target: <= 3 for Simulator.run).
+- ``floor``     the issue's bar for the step, like with like: the library's step function
+                without the row vector of the reactions against the compiled eq. 14 RK4,
+                instructions and interleaved timed calls (best and median), ratios to the
+                floor (target <= 2). The profile section prints the same table.
 - ``accuracy``  for the 5 s seed runs, the largest deviation of V, Omega and heading from eq. 14
                 integrated by DOP853 at rtol 1e-12; MuJoCo's slip velocities.
 - ``profile``   where ``Simulator.run`` spends its time: compiled chunk calls, Python
@@ -74,7 +78,7 @@ from gaussopt.problem import InitialState, VoltageSchedule, load_problem, resolv
 from gaussopt.simulation.simulator import Simulator, initial_vector
 
 DT = 1e-3
-SECTIONS = ("step", "accuracy", "profile", "optimizer", "ensemble", "startup")
+SECTIONS = ("step", "floor", "accuracy", "profile", "optimizer", "ensemble", "startup")
 SEED_PERIOD = 5.0
 """The seed schedule (12/12 V for 2 s, then 12/6 V for 3 s) is repeated with this period."""
 SCIPY_RTOL, SCIPY_ATOL = 1e-8, 1e-10
@@ -951,6 +955,81 @@ def instrumented_run(sim, sched, duration):
     return stats, res
 
 
+def bare_loop_step(model, p):
+    """The library's compiled step body (``gaussopt.model.loop.loop_step`` at the robot's
+    parameters) without the row vector of the reactions: the step alone, as the floor is.
+    Returns (bare step, step with the row)."""
+    from gaussopt.model.loop import loop_step
+
+    full = loop_step(model, p)
+    keep = [k for k in full.name_out() if k != "row"]
+    outs = dict(zip(full.name_out(), full.call(full.sx_in())))
+    bare = ca.Function("bare_step", full.sx_in(), [outs[k] for k in keep], full.name_in(), keep)
+    return bare, full
+
+
+def _cpu_cost(fn, args, seconds=0.05):
+    """CPU time (user + sys of this process) of one call of ``fn(*args)`` [s], the mean over
+    calls for about ``seconds`` (steadier than wall time on a shared machine)."""
+    fn(*args)
+    t0 = time.process_time()
+    fn(*args)
+    once = max(time.process_time() - t0, 1e-7)
+    reps = max(3, int(seconds / once))
+    t0 = time.process_time()
+    for _ in range(reps):
+        fn(*args)
+    return (time.process_time() - t0) / reps
+
+
+def step_against_floor(ctx, out):
+    """The issue's bar for the step, like with like: the library's step function without the
+    row vector against the closed-form eq. 14 RK4, both compiled as mapaccum chunks and
+    called through Function.buffer, timed by CPU time in interleaved rounds (best and median
+    of at least 5) from the same rolling state. Prints the ratios and returns them."""
+    n = 1000 if not ctx.args.quick else 64
+    rounds = max(ctx.args.repeats, 5)
+    kw = _point(ctx.sim, n)
+    fl = Eq14.casadi_rk4()
+    cases = {"eq. 14 RK4 closed form (floor)": (fl, (0,), [np.zeros(9), np.full((2, n), 12.0), ctx.eq14.p,
+                                                            np.ones(2), DT])}
+    try:
+        bare, full = bare_loop_step(ctx.model, ctx.sim.p)
+    except ImportError as exc:
+        raise NotAvailable(f"gaussopt.model.loop.loop_step missing ({exc})") from exc
+    for label, f in (("library step, no row (loop_step without the row)", bare),
+                     ("library loop_step with the row vector", full)):
+        cases[label] = (f, (0, 1, 2), None)
+    calls = {}
+    for label, (f, carried, args) in cases.items():
+        fn, _ = compile_chunk(f, n, f"bench_bar_{len(calls)}", carried=carried)
+        calls[label] = (Buffered(fn), args if args is not None else [kw[k] for k in fn.name_in()])
+    times = {label: [] for label in cases}
+    for _ in range(rounds):  # interleaved: a change of the machine's load hits every row alike
+        for label, (call, args) in calls.items():
+            times[label].append(_cpu_cost(call, args) / n)
+    floor_label = next(iter(cases))
+    fb, fm = min(times[floor_label]), float(np.median(times[floor_label]))
+    n_floor = fl.n_instructions()
+    rows, rec = [], []
+    for label, (f, _, _) in cases.items():
+        b, m = min(times[label]), float(np.median(times[label]))
+        rows.append([label, f.n_instructions(), f.n_instructions() / n_floor, b * 1e6, m * 1e6, b / fb, m / fm])
+        rec.append({"function": label, "instructions": f.n_instructions(), "instructions_x_floor":
+                    f.n_instructions() / n_floor, "best_us": b * 1e6, "median_us": m * 1e6, "best_x_floor": b / fb,
+                    "median_x_floor": m / fm})
+    print_table(f"The step against the closed-form floor (mapaccum {n}, Function.buffer, CPU time, {rounds} "
+                "interleaved rounds)",
+                ["function", "instructions", "x floor", "best us/step", "median us/step", "best x floor",
+                 "median x floor"], rows, ["g", "g", "ratio", "s", "s", "ratio", "ratio"])
+    b = rec[1]
+    print(f"   target: the step (no row) <= 2x the floor: time {b['best_x_floor']:.2f}x best, "
+          f"{b['median_x_floor']:.2f}x median; instructions {b['instructions_x_floor']:.2f}x -> "
+          f"{'met' if b['median_x_floor'] <= 2 else 'not met'} (by the median time)")
+    out["step_vs_floor"] = rec
+    return rec
+
+
 def section_profile(ctx, results):
     gs = importlib.import_module("gaussopt.simulation.steploop")
     gsim = importlib.import_module("gaussopt.simulation.simulator")  # reads CHUNK too
@@ -998,6 +1077,8 @@ def section_profile(ctx, results):
         where = f"{Path(fname).name}:{line}({func})"
         print(f"     {tt:7.4f} s own  {ct:7.4f} s cum  {nc:7d} calls  {where}")
         out["cprofile"].append({"where": where, "own_s": tt, "cum_s": ct, "calls": nc})
+
+    step_against_floor(ctx, out)
 
     # instruction counts and compiled cost per step
     m = ctx.model
@@ -1418,6 +1499,8 @@ def main(argv=None) -> int:
         try:
             if name == "step":
                 section_step(ctx, args.durations, args.repeats, results)
+            elif name == "floor":
+                results["floor"] = {"step_vs_floor": step_against_floor(ctx, {})}
             elif name == "accuracy":
                 section_accuracy(ctx, results)
             elif name == "profile":

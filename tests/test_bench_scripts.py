@@ -69,3 +69,27 @@ def test_bench_quick_startup_and_profile(tmp_path):
     assert "## Per-step cost of the compiled step" in text
     assert "## Start-up" in text and "simulate, warm cache" in text
     assert "graph build (build_model)" in text
+
+
+def test_bench_quick_floor_prints_the_ratio_it_measures(tmp_path):
+    """The step against the closed-form floor: the bare step (no row vector) and the loop
+    with the row, instructions and timed calls, and the target line states the table's own
+    median ratio."""
+    import re
+
+    out_json = tmp_path / "bench.json"
+    text = _run(["--sections", "floor", "--no-mujoco", "--json", str(out_json)], tmp_path)
+    assert "## The step against the closed-form floor" in text
+    rec = {r["function"]: r for r in json.loads(out_json.read_text())["floor"]["step_vs_floor"]}
+    floor = rec["eq. 14 RK4 closed form (floor)"]
+    bare = rec["library step, no row (loop_step without the row)"]
+    full = rec["library loop_step with the row vector"]
+    assert floor["median_x_floor"] == pytest.approx(1.0) and floor["best_x_floor"] == pytest.approx(1.0)
+    assert bare["instructions"] < full["instructions"]
+    assert bare["instructions_x_floor"] == pytest.approx(bare["instructions"] / floor["instructions"])
+    assert bare["median_x_floor"] == pytest.approx(bare["median_us"] / floor["median_us"])
+    line = re.search(r"target: the step \(no row\) <= 2x the floor: time ([\d.]+)x best, ([\d.]+)x median; "
+                     r"instructions ([\d.]+)x", text)
+    assert line, text[-2000:]
+    assert float(line.group(2)) == pytest.approx(bare["median_x_floor"], abs=0.006)
+    assert float(line.group(3)) == pytest.approx(bare["instructions_x_floor"], abs=0.006)
