@@ -93,3 +93,26 @@ def test_bench_quick_floor_prints_the_ratio_it_measures(tmp_path):
     assert line, text[-2000:]
     assert float(line.group(2)) == pytest.approx(bare["median_x_floor"], abs=0.006)
     assert float(line.group(3)) == pytest.approx(bare["instructions_x_floor"], abs=0.006)
+
+
+def test_bench_step_variants_quick(tmp_path):
+    """scripts/bench_step_variants.py --quick: every formulation's row, the library's own
+    states equal, the other null-space variants' to rounding."""
+    import re
+
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_step_variants.py"), "--quick"],
+                          cwd=tmp_path, env=subprocess_env(), capture_output=True, text=True,
+                          timeout=SUBPROCESS_TIMEOUT_S)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    rows = {}
+    for line in proc.stdout.splitlines():
+        m = re.match(r"^\s*(\S.*?)\s{2,}(\d+)\s+[\d.]+x\s.*\s(\S+)$", line)
+        if m:
+            rows[m.group(1).strip()] = (int(m.group(2)), m.group(3))
+    assert "eq. 14 RK4 closed form (floor)" in rows
+    world, platform = rows["world frame, H and g by AD of eq. 5"], rows["platform frame, H and g written out"]
+    lib = rows["library: platform frame, H, g written out, shared 2x2 inverse"]
+    assert lib[1] == "0.0e+00" and platform[0] < world[0]
+    for label in ("world frame, H and g written out", "platform frame, H and g by AD of eq. 5",
+                  "platform frame, H and g written out", "  library without the energies (dE = 0)"):
+        assert float(rows[label.strip()][1]) < 1e-12, label
