@@ -37,8 +37,8 @@ __all__ = [
     "BODY_NAMES", "CONTACT_NAMES", "FAR", "JOINED", "NB", "NC", "NP", "NPOWER", "NQ", "NX", "PIECE",
     "ROAD_STATE_NAMES", "ROAD_WINDOW", "ROW_JOINT1", "ROW_JOINT2", "ROW_LAT", "ROW_LONG", "SPIN", "STATE_NAMES",
     "STEP_IN", "Model", "ModelKind", "body_positions", "build_model", "contact_bounds", "gauss_Z", "kkt_solve",
-    "piece_height", "platform_frame_state", "piece_loads", "road_loads", "road_step", "road_step_function", "rolling_multipliers",
-    "window_piece",
+    "piece_height", "piece_loads", "platform_frame_state", "road_loads", "road_step", "road_step_function",
+    "rolling_multipliers", "window_piece",
 ]
 
 NPOWER = 6
@@ -282,10 +282,10 @@ def _stage_rates(S: Symbols, fns: dict, road_in: list, all_held):
     multipliers.
 
     The fast path writes that QP in the platform frame
-    (:func:`gaussopt.model.bodies.platform_frame_state`): Z is
-    the same scalar in any frame, so its minimiser w' is too, and there the allowed motions
-    Tb do not depend on the state, the velocity products c hold no rotation and Tb' H Tb
-    depends on the parameters alone."""
+    (:func:`gaussopt.model.bodies.platform_frame_state`): Z is the same scalar in any
+    frame, so its minimiser w' is too, and there the allowed motions Tb do not depend on
+    the state, the velocity products c hold no rotation and Tb' H Tb depends on the
+    parameters alone (the four stages of a step share it and its inverse)."""
     x, p, sigma, s, slip, vs, P = S.x, S.p, S.sigma, S.s, S.slip, S.vs, S.P
     loads, accel_slip, power_slip = fns["loads"], fns["accel_slip"], fns["power_slip"]
     project_slip, qp_slip = fns["project_slip"], fns["qp_slip"]
