@@ -986,7 +986,9 @@ def step_against_floor(ctx, out):
     """The issue's bar for the step, like with like: the library's step function without the
     row vector against the closed-form eq. 14 RK4, both compiled as mapaccum chunks and
     called through Function.buffer, timed by CPU time in interleaved rounds (best and median
-    of at least 5) from the same rolling state. Prints the ratios and returns them."""
+    of at least 5) from the same rolling state. Prints the ratios and returns them: best
+    over best, and the median of the rounds' own ratios (each round's step against that
+    round's floor)."""
     n = 1000 if not ctx.args.quick else 64
     rounds = max(ctx.args.repeats, 5)
     kw = _point(ctx.sim, n)
@@ -1009,15 +1011,17 @@ def step_against_floor(ctx, out):
         for label, (call, args) in calls.items():
             times[label].append(_cpu_cost(call, args) / n)
     floor_label = next(iter(cases))
-    fb, fm = min(times[floor_label]), float(np.median(times[floor_label]))
+    fb = min(times[floor_label])
     n_floor = fl.n_instructions()
     rows, rec = [], []
     for label, (f, _, _) in cases.items():
         b, m = min(times[label]), float(np.median(times[label]))
-        rows.append([label, f.n_instructions(), f.n_instructions() / n_floor, b * 1e6, m * 1e6, b / fb, m / fm])
+        # the median of the rounds' own ratios: each round's step against the same round's floor
+        mr = float(np.median(np.array(times[label]) / np.array(times[floor_label])))
+        rows.append([label, f.n_instructions(), f.n_instructions() / n_floor, b * 1e6, m * 1e6, b / fb, mr])
         rec.append({"function": label, "instructions": f.n_instructions(), "instructions_x_floor":
                     f.n_instructions() / n_floor, "best_us": b * 1e6, "median_us": m * 1e6, "best_x_floor": b / fb,
-                    "median_x_floor": m / fm})
+                    "median_x_floor": mr})
     print_table(f"The step against the closed-form floor (mapaccum {n}, Function.buffer, CPU time, {rounds} "
                 "interleaved rounds)",
                 ["function", "instructions", "x floor", "best us/step", "median us/step", "best x floor",

@@ -27,7 +27,8 @@ onto eq. 2 as the library's ``Model.step_rolling``. They differ in how the QP is
 Each is the body of a compiled loop as the simulator's (energies carried, the constants in
 one vector, ``casadi.cse``), mapaccum over 1000 steps, called through ``Function.buffer``
 from a rolling state; CPU time per step in interleaved rounds, best and median, and the
-ratios to the floor measured in the same rounds.
+ratios to the floor measured in the same rounds: best over best, and the median of the
+rounds' own ratios.
 
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_step_variants.py [--rounds 9]
 """
@@ -197,12 +198,13 @@ def main(argv=None) -> int:
         for label, (call, a, _, _) in calls.items():
             times[label].append(bs._cpu_cost(call, a) / n)
     floor = next(iter(calls))
-    fb, fm = min(times[floor]), float(np.median(times[floor]))
+    fb = min(times[floor])
     ni = calls[floor][2]
     rows = []
     for label, (_, _, ins, diff) in calls.items():
         b, med = min(times[label]), float(np.median(times[label]))
-        rows.append([label, ins, ins / ni, b * 1e6, med * 1e6, b / fb, med / fm,
+        mr = float(np.median(np.array(times[label]) / np.array(times[floor])))  # the rounds' own ratios
+        rows.append([label, ins, ins / ni, b * 1e6, med * 1e6, b / fb, mr,
                      "-" if diff is None else f"{diff:.1e}"])
     bs.print_table(f"The step's formulations against the floor ({n} steps per call, CPU time, {rounds} rounds)",
                    ["variant", "instructions", "x floor", "best us/step", "median us/step", "best x floor",

@@ -87,7 +87,7 @@ def test_bench_quick_floor_prints_the_ratio_it_measures(tmp_path):
     assert floor["median_x_floor"] == pytest.approx(1.0) and floor["best_x_floor"] == pytest.approx(1.0)
     assert bare["instructions"] < full["instructions"]
     assert bare["instructions_x_floor"] == pytest.approx(bare["instructions"] / floor["instructions"])
-    assert bare["median_x_floor"] == pytest.approx(bare["median_us"] / floor["median_us"])
+    assert bare["best_x_floor"] == pytest.approx(bare["best_us"] / floor["best_us"])
     line = re.search(r"target: the step \(no row\) <= 2x the floor: time ([\d.]+)x best, ([\d.]+)x median; "
                      r"instructions ([\d.]+)x", text)
     assert line, text[-2000:]
