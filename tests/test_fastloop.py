@@ -36,6 +36,9 @@ def _robots():
     massless = base.copy()
     massless[idx("mk")] = massless[idx("Jy")] = 0.0  # wheels without mass and spin inertia
     out["massless wheels"] = massless
+    translation = base.copy()
+    translation[idx("mk")] = 0.0  # wheels without translational mass
+    out["massless wheel centres"] = translation
     payload = base.copy()
     payload[idx("mp")], payload[idx("Jp")] = 20.0, 0.4
     out["payload"] = payload
@@ -93,9 +96,7 @@ def test_parameter_tests_tell_massless_coordinates_apart():
     assert set(np.concatenate([np.array(k) for k in keys.values()])) <= {0.0, 1.0}
     # a massless coordinate without applied force (a wheel's translation) decides no branch:
     # Z's Hessian is diag(m) whatever m
-    translation_only = _robots()["default"].copy()
-    translation_only[PARAM_NAMES.index("mk")] = 0.0
-    assert tuple(np.array(tests(translation_only)).ravel()) == keys["default"]
+    assert keys["massless wheel centres"] == keys["default"]
 
 
 @pytest.mark.slow
