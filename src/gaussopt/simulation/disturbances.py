@@ -115,6 +115,11 @@ class Road:
         """
         raise NotImplementedError
 
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        """A window of this road over the breakpoints of ``win`` (a window of a road of the
+        same spacing, or of the same table)."""
+        raise NotImplementedError
+
     def pieces_at(self, s: np.ndarray) -> np.ndarray:
         """The road's pieces under distances.
 
@@ -191,6 +196,9 @@ class TableRoad(Road):
         lo = -np.inf if k0 == 0 else float(self._breaks[k0])
         hi = np.inf if k1 == self.n_pieces else float(self._breaks[k1])
         return RoadWindow(*_frozen(np.array(grid, dtype=float), np.ascontiguousarray(pieces).ravel()), lo, hi)
+
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        return self._window_from(int(self.index(win.grid[0])), win.n)
 
     def locked(self, k: int, n: int) -> RoadWindow:
         """A window of n pieces that reads piece k wherever s is (extended beyond its ends):
@@ -390,6 +398,13 @@ class SampledRoad(Road):
         grid = (j0 + np.arange(n + 1)) * self.ds
         pieces = self.pieces(j0, n)
         return RoadWindow(*_frozen(grid, pieces.ravel()), float(grid[0]), float(grid[-1]))
+
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        j0 = int(round(win.grid[0] / self.ds))
+        grid = (j0 + np.arange(win.n + 1)) * self.ds
+        if not np.array_equal(grid, win.grid):
+            raise ValueError("a window of a road of another spacing")
+        return RoadWindow(*_frozen(grid, self.pieces(j0, win.n).ravel()), win.lo, win.hi)
 
     def pieces_at(self, s: np.ndarray) -> np.ndarray:
         s = np.asarray(s, dtype=float)

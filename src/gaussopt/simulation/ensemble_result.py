@@ -148,6 +148,7 @@ class EnsembleResult:
                 "from_s": self.window.start, "to_s": self.window.end,
                 "empty": sum(1 for r in self.succeeded if not math.isfinite(r.peak_from)),
             },
+            "shared_start": {k: sum(1 for r in self.runs if r.start == k) for k in ("reused", "fallback")},
             "rounding_level": dict(self.rounding),
             "peaks": {q: {"unit": PEAK_UNITS[q], **distribution(v), **self._zero(q, v)} for q, v in peaks.items()},
             "least": {q: {"unit": PEAK_UNITS[q], **distribution(v)} for q, v in self.least().items()},

@@ -28,6 +28,7 @@ from ..problem.files import load_problem
 from ..problem.specs import Problem
 from .disturbances import LoadChange, realise
 from .reactions import ENSEMBLE_COLUMNS, ensemble_columns, reaction_columns
+from .shared_start import run_realisation_rows
 from .simulator import Simulator
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -155,6 +156,10 @@ class RunOutcome:
     cpu_time_s: float = 0.0
     """CPU time of the worker process over the run [s] (unlike the wall time, not
     stretched by other processes on the machine)."""
+    start: str = ""
+    """``reused``: the run resumed from the start its ensemble's realisations share
+    (:mod:`gaussopt.simulation.shared_start`); ``fallback``: it was computed from its own
+    start; empty: it did not get that far."""
     spectra: Any = None
     """The run's load spectra (:class:`gaussopt.fatigue.SpectraResult`, without PSDs) with a
     ``spectra`` section, else None (also for a run that ended before ``spectra.from``)."""
@@ -361,10 +366,13 @@ class RunReducer:
         return out
 
 
-def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) -> RunOutcome:
+def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None,
+                    share_start: bool = True) -> RunOutcome:
     """Simulate realisation ``job.index`` (seed ``job.seed``) and reduce it to a
-    :class:`RunOutcome`, block by block (:class:`RunReducer`). Never raises for a failed
-    run: it is reported in the outcome (an interrupted run has the status ``interrupted``)."""
+    :class:`RunOutcome`, block by block (:class:`RunReducer`), resuming from the start that
+    the realisations share where it is the run's own (:mod:`gaussopt.simulation.shared_start`;
+    ``share_start`` False: never). Never raises for a failed run: it is reported in the
+    outcome (an interrupted run has the status ``interrupted``)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error")
     try:
@@ -372,10 +380,10 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) 
             problem = _problem(job.problem)
             sim, change = make_realisation(problem, job.seed)
             reducer = RunReducer(job, problem, sim)
-            sim_spec = problem.simulation
-            result = sim.run(problem.initial, problem.voltages, sim_spec.duration, sim_spec.dt, name=problem.name,
-                             load_change=change, should_stop=should_stop, on_block=reducer.add,
-                             block_rows=BLOCK_ROWS)
+            result, shared = run_realisation_rows(problem, sim, change, (job.problem.path, job.problem.digest),
+                                                  BLOCK_ROWS, share_start, should_stop=should_stop,
+                                                  on_block=reducer.add)
+            out.start = "reused" if shared else "fallback"
             reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
         out.success, out.status = False, "error"

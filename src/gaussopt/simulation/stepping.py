@@ -65,6 +65,23 @@ class RunState(FrictionEvents):
         self.slip_model = robot.slip_friction > 0.0
         self.chunk = self.sim.loop_for(robot, self.p)
 
+    def carried_to(self, sim, robot: Robot) -> RunState:
+        """This run state on another simulator (``robot``: its robot in force, equal to
+        this one's), whose road is this one's where the run has been: the same parameters,
+        table piece and load energy, and the road windows over the same breakpoints, made
+        from the other road (the ensembles' shared start,
+        :mod:`gaussopt.simulation.shared_start`)."""
+        new = RunState(sim, self._dt)
+        if robot is not sim.robot:
+            new.set_robot(robot)
+        new.load_energy, new._lock = self.load_energy, self._lock
+        for name in ("_win", "_loop_win"):
+            win = getattr(self, name)
+            if win is not None and sim.road is not self.road:
+                win = sim.road.same_window(win)
+            setattr(new, name, win)
+        return new
+
     # ---- low-level pieces -------------------------------------------------------------
     def rp(self, t: float) -> np.ndarray:
         """The moving payload's (r, r', r'') at t (zeros without one)."""
