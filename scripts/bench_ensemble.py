@@ -8,13 +8,17 @@ What is timed:
 
 - ``command``: the whole process as a user starts it (interpreter start, imports, starting
   the workers, every run, writing runs.csv, ensemble.csv, ensemble.json and the three
-  figures), wall clock, best and median of ``--repeats``;
+  figures), wall clock and CPU time (user + system of the process and its workers), best
+  and median of ``--repeats``; with ``--baseline SRC`` the same command of another source
+  tree (a checkout's ``src``) is timed in turn with this one, repeat by repeat, and the
+  ratios of the steps/s, best and median, are printed;
 - ``stepping floor``: one process calling ``Simulator.run`` on one realisation after another
   (stepping only: no set-up, no reactions, nothing written); its steps/s times W is what W
   workers could reach if a run cost nothing but its steps;
 - ``per run``: where a run's time goes in a worker (median over ``--profile-runs`` runs in
-  this process): set-up of the realisation, stepping, the row reactions, the reduction to
-  bands and peaks.
+  this process): set-up of the realisation, stepping (from the shared start where the run
+  may resume from it, :mod:`gaussopt.simulation.shared_start`), the row reactions, the
+  reduction to bands and peaks.
 
 The compile cache is warmed before any clock starts. The script checks that
 ``ensemble.csv`` is byte-identical for every worker count. The machine is shared: read the
@@ -26,6 +30,7 @@ Run from the repository root::
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_ensemble.py              # 1000 runs
     OMP_NUM_THREADS=1 PYTHONPATH=src python scripts/bench_ensemble.py --runs 200 --repeats 3
     ... --workers 1,2,4 --json bench_ensemble.json
+    ... --workers 2 --no-plots --repeats 5 --baseline ../main/src   # against another tree
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import statistics
 import subprocess
 import sys
@@ -52,6 +58,7 @@ import numpy as np
 from gaussopt.problem import load_problem, resolve_problem
 from gaussopt.simulation import ensemble, realisation
 from gaussopt.simulation.reactions import ensemble_columns
+from gaussopt.simulation.shared_start import run_realisation_rows
 
 
 def _cpus() -> int:
@@ -61,25 +68,32 @@ def _cpus() -> int:
         return os.cpu_count() or 1
 
 
-def _env() -> dict[str, str]:
+def _env(src: str | None = None) -> dict[str, str]:
     env = dict(os.environ)
-    src = str(HERE.parent / "src")
+    src = str(HERE.parent / "src") if src is None else src
     env["PYTHONPATH"] = src + os.pathsep + env.get("PYTHONPATH", "")
     env.setdefault("OMP_NUM_THREADS", "1")
     env.setdefault("MPLBACKEND", "Agg")
     return env
 
 
-def command(problem: str, runs: int, workers: int, seed: int, out: Path, plots: bool = True) -> float:
-    """Wall time [s] of the whole ``gaussopt simulate PROBLEM --runs ...`` process."""
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def command(problem: str, runs: int, workers: int, seed: int, out: Path, plots: bool = True,
+            src: str | None = None) -> tuple[float, float]:
+    """(wall time, CPU time) [s] of the whole ``gaussopt simulate PROBLEM --runs ...``
+    process (``src``: the source tree to run, default this checkout's)."""
     args = [sys.executable, "-m", "gaussopt", "simulate", problem, "--runs", str(runs), "--workers", str(workers),
             "--seed", str(seed), "--out", str(out), "--quiet"] + ([] if plots else ["--no-plots"])
-    t0 = time.perf_counter()
-    proc = subprocess.run(args, env=_env(), capture_output=True, text=True)
-    wall = time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), _children_cpu()
+    proc = subprocess.run(args, env=_env(src), capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - t0, _children_cpu() - c0
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(args)}: exit {proc.returncode}: {proc.stderr.strip()}")
-    return wall
+    return wall, cpu
 
 
 def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
@@ -109,8 +123,7 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
         c0 = time.process_time()
         sim, change = realisation.make_realisation(problem, seed)
         c1 = time.process_time()
-        res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
-                      name=problem.name, load_change=change)
+        res = run_realisation_rows(problem, sim, change, "bench", realisation.BLOCK_ROWS)[0]
         c2 = time.process_time()
         reactions = ensemble_columns(sim, res)
         c3 = time.process_time()
@@ -124,37 +137,56 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     return out
 
 
+def _summary(rows: list[dict], workers: tuple[int, ...], runs: int, steps_per_run: int) -> list[dict]:
+    table = []
+    for w in workers:
+        mine = [r for r in rows if r["workers"] == w]
+        best = min(r["wall_time_s"] for r in mine)
+        median = statistics.median(r["wall_time_s"] for r in mine)
+        table.append({
+            "workers": w, "runs": runs, "wall_best_s": best, "wall_median_s": median,
+            "steps_per_s": runs * steps_per_run / best, "steps_per_s_median": runs * steps_per_run / median,
+            "cpu_best_s": min(r["cpu_s"] for r in mine), "cpu_median_s": statistics.median(r["cpu_s"] for r in mine),
+            "run_cpu_median_s": statistics.median(r["run_cpu_median_s"] for r in mine),
+            "failed": max(r["failed"] for r in mine), "shared_start": mine[-1]["shared_start"],
+        })
+    return table
+
+
+def _timed(path, runs: int, w: int, seed: int, out: Path, plots: bool, rep: int, src: str | None = None) -> dict:
+    wall, cpu = command(str(path), runs, w, seed, out, plots, src)
+    info = json.loads((out / "ensemble.json").read_text())
+    return {"workers": w, "repeat": rep, "wall_time_s": wall, "cpu_s": cpu, "ensemble_wall_s": info["wall_time_s"],
+            "run_cpu_median_s": info["run_cpu_time_s"]["p50"], "failed": info["failed"],
+            "shared_start": info.get("shared_start")}
+
+
 def bench(problem_name: str = "rough_road", runs: int = 1000, workers: tuple[int, ...] = (1, 2), seed: int = 0,
-          repeats: int = 2, profile_runs: int = 40, plots: bool = True) -> dict:
+          repeats: int = 2, profile_runs: int = 40, plots: bool = True, baseline: str | None = None) -> dict:
     path = resolve_problem(problem_name)
     problem = load_problem(path)
     steps_per_run = int(round(problem.simulation.duration / problem.simulation.dt))
     seeds = [ensemble.realisation_seed(seed, k) for k in range(profile_runs)]
     ensemble.run_ensemble(path, 2, seed=seed, workers=1)  # warm the compile cache
-    rows, csvs = [], {}
+    rows, base_rows, csvs = [], [], {}
     with tempfile.TemporaryDirectory(prefix="bench-ensemble-") as tmp:
+        if baseline is not None:  # warm the baseline's compile cache
+            command(str(path), 2, 1, seed, Path(tmp) / "warm", False, baseline)
         for rep in range(repeats):  # interleaved, so that a busy spell of the machine hits all counts
             for w in workers:
                 out = Path(tmp) / f"w{w}-{rep}"
-                wall = command(str(path), runs, w, seed, out, plots)
-                info = json.loads((out / "ensemble.json").read_text())
+                rows.append(_timed(path, runs, w, seed, out, plots, rep))
                 csvs.setdefault(w, (out / "ensemble.csv").read_bytes())
-                rows.append({"workers": w, "repeat": rep, "wall_time_s": wall,
-                             "ensemble_wall_s": info["wall_time_s"],
-                             "run_cpu_median_s": info["run_cpu_time_s"]["p50"], "failed": info["failed"]})
+                if baseline is not None:
+                    base_rows.append(_timed(path, runs, w, seed, Path(tmp) / f"b{w}-{rep}", plots, rep, baseline))
     floor_rate, floor_cpu = stepping_floor(problem, seeds)
     profile = per_run_profile(problem, path, seeds)
-    table = []
-    for w in workers:
-        mine = [r for r in rows if r["workers"] == w]
-        best = min(r["wall_time_s"] for r in mine)
-        table.append({
-            "workers": w, "runs": runs, "wall_best_s": best,
-            "wall_median_s": statistics.median(r["wall_time_s"] for r in mine),
-            "steps_per_s": runs * steps_per_run / best,
-            "run_cpu_median_s": statistics.median(r["run_cpu_median_s"] for r in mine),
-            "failed": max(r["failed"] for r in mine),
-        })
+    table = _summary(rows, workers, runs, steps_per_run)
+    base_table = _summary(base_rows, workers, runs, steps_per_run) if baseline is not None else []
+    for row, base in zip(table, base_table):
+        row["x_baseline"] = row["steps_per_s"] / base["steps_per_s"]
+        row["x_baseline_median"] = row["steps_per_s_median"] / base["steps_per_s_median"]
+        row["x_baseline_cpu"] = base["cpu_median_s"] / row["cpu_median_s"]
     for row in table:
         row["speedup"] = row["steps_per_s"] / table[0]["steps_per_s"]
         row["of_floor"] = row["steps_per_s"] / (floor_rate * row["workers"])
@@ -162,7 +194,8 @@ def bench(problem_name: str = "rough_road", runs: int = 1000, workers: tuple[int
     return {
         "problem": problem_name, "runs": runs, "seed": seed, "steps_per_run": steps_per_run, "cpus": _cpus(),
         "python": platform.python_version(), "machine": platform.platform(), "repeats": repeats,
-        "plots": plots, "rows": table, "samples": rows, "stepping_floor_steps_per_s": floor_rate,
+        "plots": plots, "rows": table, "samples": rows, "baseline": baseline, "baseline_rows": base_table,
+        "baseline_samples": base_rows, "stepping_floor_steps_per_s": floor_rate,
         "stepping_floor_cpu_per_run_s": floor_cpu, "per_run_cpu_s": profile, "same_numbers": same,
         "load_average": os.getloadavg(),
     }
@@ -177,6 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=2, help="timings per worker count (default: 2)")
     ap.add_argument("--profile-runs", type=int, default=40, help="runs of the per-run profile (default: 40)")
     ap.add_argument("--no-plots", action="store_true", help="time the command with --no-plots")
+    ap.add_argument("--baseline", default=None, metavar="SRC",
+                    help="also time the command of this source tree (a checkout's src), in turn with this one")
     ap.add_argument("--quick", action="store_true", help="10 runs, one repeat: a smoke test of the script")
     ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     ap.add_argument("--quiet", action="store_true", help="(kept for compatibility; the script prints tables only)")
@@ -185,7 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     repeats = 1 if args.quick else args.repeats
     profile_runs = 5 if args.quick else args.profile_runs
     workers = tuple(int(w) for w in args.workers.split(","))
-    data = bench(args.problem, runs, workers, args.seed, repeats, profile_runs, plots=not args.no_plots)
+    data = bench(args.problem, runs, workers, args.seed, repeats, profile_runs, plots=not args.no_plots,
+                 baseline=args.baseline)
     spr = data["steps_per_run"]
     print(f"## Ensembles: {data['problem']}, {runs} runs of {spr} steps, seed {data['seed']}, "
           f"{data['cpus']} CPUs free, best of {repeats}")
@@ -196,6 +232,18 @@ def main(argv: list[str] | None = None) -> int:
     for r in data["rows"]:
         print(f"| {r['workers']} | {r['wall_best_s']:.2f} / {r['wall_median_s']:.2f} | {r['steps_per_s']:,.0f} | "
               f"{r['speedup']:.2f} | {r['of_floor']:.2f} | {1e3 * r['run_cpu_median_s']:.1f} | {r['failed']} |")
+    print()
+    print("| code | workers | whole command [s] (best / median) | steps/s (best / median) | CPU [s] (best / median) "
+          "| shared start (reused / fallback) | x baseline (best / median / CPU) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for code, table in (("this", data["rows"]), ("baseline", data["baseline_rows"])):
+        for r in table:
+            shared = r["shared_start"] or {}
+            ratio = (f"{r['x_baseline']:.2f} / {r['x_baseline_median']:.2f} / {r['x_baseline_cpu']:.2f}"
+                     if "x_baseline" in r else "")
+            print(f"| {code} | {r['workers']} | {r['wall_best_s']:.2f} / {r['wall_median_s']:.2f} | "
+                  f"{r['steps_per_s']:,.0f} / {r['steps_per_s_median']:,.0f} | {r['cpu_best_s']:.2f} / "
+                  f"{r['cpu_median_s']:.2f} | {shared.get('reused', '-')} / {shared.get('fallback', '-')} | {ratio} |")
     print()
     print(f"stepping floor (Simulator.run alone, one process): {data['stepping_floor_steps_per_s']:,.0f} steps/s, "
           f"{1e3 * data['stepping_floor_cpu_per_run_s']:.2f} ms CPU per run")

@@ -287,30 +287,42 @@ class RunReducer:
         if dist is None or dist.moving_payload is not None:
             return float(t[0])
         found = []
-        if dist.road is not None and "h" in series:
-            h = series["h"]
-            self.h0 = float(h[0]) if self.h0 is None else self.h0
-            moved = np.flatnonzero(np.abs(h - self.h0) > ROAD_ONSET_M)
-            if len(moved):
-                found.append(float(t[max(moved[0] - 1, 0)]))
+        if dist.road is not None and "s" in series:
+            moved = self._road_onset(series["s"])
+            if moved is not None:
+                found.append(float(t[max(moved - 1, 0)]))
         if dist.payload is not None and dist.payload.time <= t[-1] + self.tol:
             found.append(float(dist.payload.time))
         return min(found) if found else None
 
+    def _road_onset(self, s: np.ndarray) -> int | None:
+        """The first of the distances ``s`` at which the road is :data:`ROAD_ONSET_M` off its
+        height at the start, if one is: the heights are read in growing spans from the
+        first, as far as that (each height is the road's under its own distance)."""
+        road, a, span = self.sim.road, 0, 512
+        while a < len(s):
+            h = road.height(s[a : a + span])
+            self.h0 = float(h[0]) if self.h0 is None else self.h0
+            moved = np.flatnonzero(np.abs(h - self.h0) > ROAD_ONSET_M)
+            if len(moved):
+                return a + int(moved[0])
+            a, span = a + span, 2 * span
+        return None
+
     def _series(self, block) -> dict[str, np.ndarray]:
         """The columns of ``block.columns()`` that the reduction reads, the same numbers:
         the final state's, the bands' and the peaks', and ``z`` (also on a flat road, where
-        ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with a road
-        ``h`` while the disturbance's start is still looked for."""
-        x = block.x + 0.0  # as columns(): no negative zeros
-        psi = x[:, 2]
-        V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
-        out = {"x": x[:, 0], "y": x[:, 1], "psi": psi, "V": V, "Omega": x[:, 7], "i1": x[:, 10], "i2": x[:, 11]}
+        ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with the road
+        state's ``s`` while the disturbance's start is still looked for."""
+        x = block.x
+        col = lambda j: x[:, j] + 0.0  # noqa: E731 - as columns(): no negative zeros
+        psi = col(2)
+        V = col(5) * np.cos(psi) + col(6) * np.sin(psi)
+        out = {"x": col(0), "y": col(1), "psi": psi, "V": V, "Omega": col(7), "i1": col(10), "i2": col(11)}
         if block.xr is not None:  # (on a flat road the body stays at z = 0)
-            xr = block.xr + 0.0
-            out["z"] = xr[:, 0]
+            out["z"] = block.xr[:, 0] + 0.0
             if block.road is not None and self.start is None:
-                out["h"] = block.road.height(xr[:, 2])
+                out["s"] = block.xr[:, 2] + 0.0
         return out
 
     def add(self, block, reactions: dict[str, np.ndarray] | None = None) -> None:

@@ -35,7 +35,6 @@ import numpy as np
 from ..model.cache import process_cache
 from ..problem.specs import Problem
 from .disturbances import LoadChange, SampledRoad, TableRoad
-from .events import SimulationError
 from .runloop import Run
 from .simulator import Simulator, initial_vector
 
@@ -58,7 +57,9 @@ class SharedStart:
     """The distances the stretch read: [s_lo, s_hi] [m]."""
     s_hi: float
     v_max: float
-    """The largest |V| in the stretch [m/s]."""
+    """A bound of |V| in the stretch [m/s]."""
+    weight: float
+    """The robot's weight [N]."""
 
 
 def reference_road(road):
@@ -106,7 +107,7 @@ def make_shared_start(problem: Problem, sim: Simulator, change: LoadChange | Non
     try:
         steps = _stretch(ref, problem, change, block_rows, None)[1]
         run, done = _stretch(ref, problem, change, block_rows, steps)
-    except (SimulationError, ArithmeticError, ValueError):
+    except Exception:  # noqa: BLE001 - a stretch that fails: each run fails on its own, with its message
         return None
     if done != steps or run.k != steps or run.rows.total != run.rows.n:  # (no block handed over)
         return None
@@ -117,7 +118,9 @@ def make_shared_start(problem: Problem, sim: Simulator, change: LoadChange | Non
         return None
     travel = float(np.max(np.abs(np.diff(s)))) if len(s) > 1 else 0.0
     v = np.abs(np.cos(x[:, 2]) * x[:, 5] + np.sin(x[:, 2]) * x[:, 6])
-    return SharedStart(run, ref, change, float(s.min()) - 2 * travel, float(s.max()) + 2 * travel, float(v.max()))
+    v_max = 2.0 * float(v.max()) + travel / problem.simulation.dt  # (within a step too)
+    return SharedStart(run, ref, change, float(s.min()) - 2 * travel, float(s.max()) + 2 * travel, v_max,
+                       float(sum(sim.robot.static_loads())))
 
 
 def _piece_bounds(road: SampledRoad, s_lo: float, s_hi: float) -> tuple[float, float]:
@@ -148,9 +151,8 @@ def shares_start(start: SharedStart, sim: Simulator, change: LoadChange | None) 
         return False
     h, dh = _piece_bounds(road, start.s_lo, start.s_hi)
     robot = sim.robot
-    weight = sum(robot.static_loads())
     force = robot.suspension_stiffness * h + robot.suspension_damping * dh * start.v_max
-    return bool(force <= ROUNDING * weight)
+    return bool(force <= ROUNDING * start.weight)
 
 
 def _copied(value):
@@ -208,9 +210,12 @@ def run_realisation_rows(problem: Problem, sim: Simulator, change: LoadChange | 
     ``kw``), resuming from the shared start of the problem (cached per process under
     ``key``) where it is the realisation's own; (result, whether it resumed)."""
     if share and problem.simulation is not None and problem.voltages is not None:
+        key = (key, block_rows)
         if key not in _STARTS:
             _STARTS[key] = make_shared_start(problem, sim, change, block_rows)
         start = _STARTS[key]
         if start is not None and shares_start(start, sim, change):
-            return ResumedRun(start, sim, problem, change, block_rows, **kw).execute(), True
+            n = start.run.nsteps + 1
+            if (n if kw.get("on_block") is None else min(block_rows, n)) == start.run.rows.capacity:
+                return ResumedRun(start, sim, problem, change, block_rows, **kw).execute(), True
     return _run(sim, problem, change, block_rows, **kw).execute(), False
