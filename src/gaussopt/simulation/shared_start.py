@@ -27,6 +27,8 @@ over the same breakpoints, from the realisation's road).
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -156,13 +158,20 @@ def shares_start(start: SharedStart, sim: Simulator, change: LoadChange | None) 
 
 
 def _copied(value):
+    """A copy of a run's attribute that the resumed run may change without changing the
+    reference: arrays and containers copied, numbers, strings and frozen dataclasses kept,
+    anything else deep-copied."""
+    if value is None or isinstance(value, (bool, int, float, str, np.generic)):
+        return value
     if isinstance(value, np.ndarray):
         return value.copy()
-    if isinstance(value, tuple):
-        return tuple(_copied(v) for v in value)
-    if isinstance(value, list):
-        return list(value)
-    return value
+    if isinstance(value, (tuple, list)):
+        return type(value)(_copied(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _copied(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and value.__dataclass_params__.frozen:
+        return value
+    return copy.deepcopy(value)
 
 
 class ResumedRun(Run):
