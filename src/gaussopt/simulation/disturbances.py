@@ -331,7 +331,7 @@ class SampledRoad(Road):
         B = self.PIECE_BLOCK
         first, last = j0 // B, (j0 + n - 1) // B
         if last - first < self.KEPT_BLOCKS // 2:  # (longer spans: block by block, as they are read)
-            self._compute_missing(first, last)
+            self._compute_missing(first, self._ahead(first, last))
         if first == last:
             a = j0 - first * B
             return self._block(first)[a : a + n]
@@ -340,6 +340,16 @@ class SampledRoad(Road):
             lo, hi = max(j0, b * B), min(j0 + n, (b + 1) * B)
             out[lo - j0 : hi - j0] = self._block(b)[lo - b * B : hi - b * B]
         return out
+
+    def _ahead(self, first: int, last: int) -> int:
+        """The last block to compute with blocks first ... last: also the missing blocks
+        after them, up to :data:`RUN_BLOCKS` in all and none past the last piece that sees
+        the samples (the robot moves on: the next window reads them, and a run of blocks
+        costs about one block's time)."""
+        end = (self.n_samples - 1 + SPLINE_REACH + 2) // self.PIECE_BLOCK
+        while last < end and last + 2 - first <= self.RUN_BLOCKS and last + 1 not in self._blocks:
+            last += 1
+        return last
 
     def _compute_missing(self, first: int, last: int) -> None:
         """Compute the blocks first ... last that are not kept, each run of consecutive ones
