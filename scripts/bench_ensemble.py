@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Ensemble throughput (issue 13): aggregate steps per second of the whole command
+"""Ensemble throughput: aggregate steps per second of the whole command
 ``gaussopt simulate rough_road --runs N --workers W`` (1000 seeded rough-road runs of 5 s at
 dt = 1 ms, with their reactions and peaks), for W = 1 and 2, against baselines measured in
 the same run.

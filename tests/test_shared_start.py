@@ -23,11 +23,14 @@ from gaussopt.simulation import shared_start as sh
 from gaussopt.simulation.disturbances import SampledRoad
 
 
-def rough(path: Path, duration: float = 1.5, **road) -> Path:
-    """The shipped rough_road, shorter, its road changed by ``road``."""
+def rough(path: Path, duration: float = 1.5, whole: dict | None = None, **road) -> Path:
+    """The shipped rough_road, shorter, its road changed by ``road`` (or ``whole``: another
+    road with the same suspension)."""
     data = yaml.safe_load(resolve_problem("rough_road").read_text())
     data["name"] = path.stem
     data["simulation"]["duration"] = duration
+    if whole is not None:
+        data["disturbances"]["road"] = {"suspension": data["disturbances"]["road"]["suspension"], **whole}
     data["disturbances"]["road"].update(road)
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
@@ -78,6 +81,20 @@ def test_a_road_that_is_not_flat_under_the_start_is_computed_in_full(tmp_path, r
         assert a.final == b.final and a.peaks == b.peaks
         for q in a.bands:
             assert np.array_equal(a.bands[q], b.bands[q], equal_nan=True), q
+
+
+def test_an_iso8608_road_differs_from_the_start_and_a_table_is_shared(tmp_path):
+    """An ISO 8608 road has slopes from s = 0 on: computed in full. A table road (no random
+    part) is the same in every realisation: resumed, and the same bits as in full."""
+    iso = rough(tmp_path / "iso.yaml", 0.4, {"kind": "iso8608", "class": "C", "length": 5.0})
+    table = rough(tmp_path / "table.yaml", 0.8, {"kind": "table", "s": [0.0, 0.1, 0.15, 5.0],
+                                                 "h": [0.0, 0.0, 0.01, 0.01]})
+    for path, how in ((iso, "fallback"), (table, "reused")):
+        for a, b in both_ways(path, 2):
+            assert (a.start, b.start) == (how, "fallback"), path.name
+            assert a.final == b.final and a.peaks == b.peaks and a.least == b.least
+            for q in a.bands:
+                assert np.array_equal(a.bands[q], b.bands[q], equal_nan=True), (path.name, q)
 
 
 def test_the_flatness_bound_holds_the_road_everywhere_it_reads(tmp_path):

@@ -211,6 +211,8 @@ class ResumedRun(Run):
 
 
 _STARTS: dict = process_cache("shared_start.starts")
+KEPT_STARTS = 4
+"""Shared starts kept per process, the most recent (each holds a run's rows, a few MB)."""
 
 
 def run_realisation_rows(problem: Problem, sim: Simulator, change: LoadChange | None, key, block_rows: int,
@@ -221,6 +223,8 @@ def run_realisation_rows(problem: Problem, sim: Simulator, change: LoadChange | 
     if share and problem.simulation is not None and problem.voltages is not None:
         key = (key, block_rows)
         if key not in _STARTS:
+            while len(_STARTS) >= KEPT_STARTS:
+                _STARTS.pop(next(iter(_STARTS)))
             _STARTS[key] = make_shared_start(problem, sim, change, block_rows)
         start = _STARTS[key]
         if start is not None and shares_start(start, sim, change):
