@@ -115,6 +115,11 @@ class Road:
         """
         raise NotImplementedError
 
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        """A window of this road over the breakpoints of ``win`` (a window of a road of the
+        same spacing, or of the same table)."""
+        raise NotImplementedError
+
     def pieces_at(self, s: np.ndarray) -> np.ndarray:
         """The road's pieces under distances.
 
@@ -191,6 +196,9 @@ class TableRoad(Road):
         lo = -np.inf if k0 == 0 else float(self._breaks[k0])
         hi = np.inf if k1 == self.n_pieces else float(self._breaks[k1])
         return RoadWindow(*_frozen(np.array(grid, dtype=float), np.ascontiguousarray(pieces).ravel()), lo, hi)
+
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        return self._window_from(int(self.index(win.grid[0])), win.n)
 
     def locked(self, k: int, n: int) -> RoadWindow:
         """A window of n pieces that reads piece k wherever s is (extended beyond its ends):
@@ -323,7 +331,7 @@ class SampledRoad(Road):
         B = self.PIECE_BLOCK
         first, last = j0 // B, (j0 + n - 1) // B
         if last - first < self.KEPT_BLOCKS // 2:  # (longer spans: block by block, as they are read)
-            self._compute_missing(first, last)
+            self._compute_missing(first, self._ahead(first, last))
         if first == last:
             a = j0 - first * B
             return self._block(first)[a : a + n]
@@ -332,6 +340,16 @@ class SampledRoad(Road):
             lo, hi = max(j0, b * B), min(j0 + n, (b + 1) * B)
             out[lo - j0 : hi - j0] = self._block(b)[lo - b * B : hi - b * B]
         return out
+
+    def _ahead(self, first: int, last: int) -> int:
+        """The last block to compute with blocks first ... last: also the missing blocks
+        after them, up to :data:`RUN_BLOCKS` in all and none past the last piece that sees
+        the samples (the robot moves on: the next window reads them, and a run of blocks
+        costs about one block's time)."""
+        end = (self.n_samples - 1 + SPLINE_REACH + 2) // self.PIECE_BLOCK
+        while last < end and last + 2 - first <= self.RUN_BLOCKS and last + 1 not in self._blocks:
+            last += 1
+        return last
 
     def _compute_missing(self, first: int, last: int) -> None:
         """Compute the blocks first ... last that are not kept, each run of consecutive ones
@@ -390,6 +408,13 @@ class SampledRoad(Road):
         grid = (j0 + np.arange(n + 1)) * self.ds
         pieces = self.pieces(j0, n)
         return RoadWindow(*_frozen(grid, pieces.ravel()), float(grid[0]), float(grid[-1]))
+
+    def same_window(self, win: RoadWindow) -> RoadWindow:
+        j0 = int(round(win.grid[0] / self.ds))
+        grid = (j0 + np.arange(win.n + 1)) * self.ds
+        if not np.array_equal(grid, win.grid):
+            raise ValueError("a window of a road of another spacing")
+        return RoadWindow(*_frozen(grid, self.pieces(j0, win.n).ravel()), win.lo, win.hi)
 
     def pieces_at(self, s: np.ndarray) -> np.ndarray:
         s = np.asarray(s, dtype=float)
