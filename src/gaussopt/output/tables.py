@@ -188,6 +188,21 @@ def _write_csv_rows(table: Any, file: Any) -> None:
         pa.csv.write_csv(table, file, pa.csv.WriteOptions(include_header=False))
 
 
+def _csv_text(table: Any) -> Any:
+    """The rows of ``table`` as CSV text in memory (a pyarrow buffer; the format of
+    :func:`_write_csv_rows`), formatted with the GIL released."""
+    pa = _pyarrow()
+    sink = pa.BufferOutputStream()
+    _write_csv_rows(table, sink)
+    return sink.getvalue()
+
+
+CSV_SPLIT_ROWS = 1024
+"""A CSV stream writing in the background formats a block of at least twice this many rows
+in two halves at once, by its writer thread and a helper thread (the formatting of the
+floats is most of a CSV table's cost; with both tables written, the four threads keep two
+cores busy until the wider table is done)."""
+
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
 threads of their own: each thread that allocates reserves a 64 MB arena of address space
@@ -252,6 +267,7 @@ class TableStream:
         self._names: list[str] | None = None
         self._pending: deque = deque()
         self._pool = None
+        self._sealing = False
         if background and threads_allowed():
             from concurrent.futures import ThreadPoolExecutor
 
@@ -295,7 +311,7 @@ class TableStream:
         ValueError, TypeError
             On bad columns, or columns other than the first block's.
         """
-        if self.closed or self._fd is None:
+        if self.closed or self._fd is None or self._sealing:
             raise RuntimeError(f"{type(self).__name__} {self.path}: append after close")
         names, arrays, nrows = _csv_columns(columns)
         if self._names is None:
@@ -322,6 +338,21 @@ class TableStream:
         while self._pending:
             self._wait(self._pending.popleft())
 
+    def _seal(self) -> None:
+        """End the file and make it durable (fsync)."""
+        self._finish_file()
+        self._release()
+        os.fsync(self._fd)
+
+    def seal_soon(self) -> None:
+        """Let the stream's thread end the file and make it durable (fsync) after the
+        blocks still being written, while the caller goes on (other streams' files can be
+        made durable at the same time); :meth:`close` waits for it. No block may be
+        appended after this. Without a thread of its own, :meth:`close` does it all."""
+        if self._pool is not None and not self.closed and not self._sealing:
+            self._sealing = True
+            self._pending.append(self._pool.submit(self._seal))
+
     def close(self) -> Path:
         """Wait for the blocks still being written, make the file durable (fsync) and
         rename it onto :attr:`path`. A failure discards the temporary file and raises
@@ -330,9 +361,8 @@ class TableStream:
             return self.path
         try:
             self._drain()
-            self._finish_file()
-            self._release()
-            os.fsync(self._fd)
+            if not self._sealing:
+                self._seal()
             os.close(self._fd)
             self._fd = None
             os.chmod(self._tmp, 0o666 & ~process_umask())
@@ -384,6 +414,11 @@ class CsvStream(TableStream):
         super().__init__(path, background)
         self._file = None
         self._writer = None
+        self._helper = None
+        if self._pool is not None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"format-{self.path.name}")
 
     def _write_block(self, table: Any) -> None:
         pa = _pyarrow()
@@ -392,7 +427,14 @@ class CsvStream(TableStream):
             self._file.write(_csv_header(table))
             self._writer = pa.csv.CSVWriter(self._file, table.schema,
                                             write_options=pa.csv.WriteOptions(include_header=False))
-        if table.num_rows:
+        if self._helper is not None and table.num_rows >= 2 * CSV_SPLIT_ROWS:
+            # the block's second half is formatted by the helper thread meanwhile; the
+            # rows go to the file in their order (a row's text does not depend on the block)
+            half = table.num_rows // 2
+            later = self._helper.submit(_csv_text, table.slice(half))
+            self._writer.write_table(table.slice(0, half))
+            self._file.write(later.result())
+        elif table.num_rows:
             self._writer.write_table(table)
         self.bytes_written = self._file.tell()
 
@@ -412,6 +454,12 @@ class CsvStream(TableStream):
         finally:
             if file is not None:
                 file.close()
+
+    def _shutdown(self) -> None:
+        super()._shutdown()
+        if self._helper is not None:
+            self._helper.shutdown(wait=True)
+            self._helper = None
 
 
 class ParquetStream(TableStream):

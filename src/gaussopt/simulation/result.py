@@ -640,6 +640,8 @@ class RunWriter:
         files = []
         if self.error is None:
             try:
+                self.traj.seal_soon()  # both files made durable at once
+                self.reac.seal_soon()
                 files = [self.traj.close(), self.reac.close()]
             except OutputError as err:
                 self.error = err
