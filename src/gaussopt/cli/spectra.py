@@ -7,7 +7,8 @@ The settings are those of the folder's problem (its ``spectra`` section, from th
 overrides its key and is checked as the key is. It writes ``spectra.csv``,
 ``range_mean.csv``, ``psd.csv``, ``road_psd.csv`` (a run on a road), ``spectra.json``
 (``{"spectra": {"del": {REACTION: {"3": ...}}, ...}}``) and the figures into ``--out``,
-else into FOLDER; it rewrites no file that gaussopt did not write.
+else into FOLDER, all of them put in place together or none (a re-run replaces the earlier
+set whole, keeping it aside); it rewrites no file that gaussopt did not write.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .common import EXIT_FAILURE, EXIT_OK, BadInput
+from .common import EXIT_FAILURE, EXIT_OK, BadInput, missing_folders, remove_empty_folders
 
 BLOCK_ROWS = 65536
 """Rows per block read from a table."""
@@ -169,6 +170,78 @@ def _check_targets(out: Path) -> None:
             raise BadInput(f"{out / name}: exists and was not written by gaussopt (choose another --out)")
 
 
+def _output(args, folder: Path) -> tuple[Path, list[Path]]:
+    """The folder the spectra go into (FOLDER itself without ``--out``) and the folders
+    made for it, checked before the work: it can be written, and a ``--out`` is a folder
+    of its own, neither FOLDER's nor one that holds it."""
+    from ..output.atomic import OutputError, prepare_output_dir
+    from ..output.transaction import ResultFolder
+
+    out = Path(args.out) if args.out is not None else folder
+    if out != folder and out.resolve() == folder.resolve():
+        out = folder
+    if out != folder and out.resolve() in folder.resolve().parents:
+        raise BadInput(f"--out {out}: holds {folder}, the folder being read (give --out a folder of its own)")
+    made = missing_folders(out)
+    try:
+        prepare_output_dir(out)
+        if out != folder:
+            ResultFolder(out)  # not the current folder or one that holds it
+    except OutputError as exc:
+        remove_empty_folders(made)
+        raise BadInput(f"--out {exc}" if out != folder else str(exc)) from None
+    try:
+        _check_targets(out)
+    except BadInput:
+        remove_empty_folders(made)
+        raise
+    return out, made
+
+
+def _write(out: Path, own: bool, result, summary, road_cols, klass) -> str | None:
+    """Write the spectra's files whole or not at all: into a folder of their own (``own``,
+    a ``--out``) as a :class:`~gaussopt.output.transaction.ResultFolder` (an earlier
+    result there is moved aside whole), else into the folder that holds the reactions as
+    a :class:`~gaussopt.output.transaction.FileSet` (the earlier spectra files are moved
+    into ``spectra.previous-<stamp>/``, the folder's other files are left alone). A
+    signal or a failure before they are in place leaves nothing. Returns the note of
+    where an earlier result went, or None.
+
+    Raises
+    ------
+    OutputError
+        A file could not be written or put in place (it names where the file was to go).
+    """
+    from ..output.atomic import OutputError
+    from ..output.figures.spectra import write_spectra
+    from ..output.transaction import FileSet, ResultFolder
+    from ..runtime.signals import signals_deferred
+
+    def files(where: Path) -> None:
+        write_spectra(where, result.tables(), {"spectra": summary}, result.exceedance_columns(), summary["units"],
+                      road_cols, klass)
+
+    if not own:
+        with FileSet(out, "spectra", SPECTRA_FILES, "spectra.json") as fileset:
+            try:
+                files(fileset.path)
+            except OSError as exc:
+                raise OutputError(fileset.rename_in(str(exc))) from None
+            fileset.commit()  # and so a signal from now on is ignored
+        return fileset.note
+    with ResultFolder(out) as folder:
+        try:
+            files(folder.path)
+        except BaseException as exc:
+            folder.discard()
+            if isinstance(exc, OSError):
+                raise OutputError(folder.rename_in(str(exc))) from None
+            raise
+        with signals_deferred():  # the renames are not cut halfway
+            folder.settle(True)  # and so a signal from now on is ignored
+    return folder.note
+
+
 def compute(spec, reactions: Sequence[str], table: Path, weight: float | None = None):
     """The :class:`gaussopt.fatigue.LoadSpectra` of the reactions, fed every row of
     ``table`` in blocks (:meth:`~gaussopt.fatigue.LoadSpectra.finish` gives the results);
@@ -185,10 +258,8 @@ def compute(spec, reactions: Sequence[str], table: Path, weight: float | None = 
 
 def run(args) -> int:
     from ..fatigue import SpectraError, missing_columns
-    from ..output.atomic import prepare_output_dir
+    from ..output.atomic import OutputError
     from ..output.tables import table_path
-    from ..output.figures.spectra import write_spectra
-    from ..runtime.signals import mark_result_in_place
 
     t0 = time.perf_counter()
     folder = Path(args.folder)
@@ -205,9 +276,7 @@ def run(args) -> int:
     lack = missing_columns(reactions, have)
     if lack:
         raise BadInput(f"{table}: missing columns {', '.join(lack)} (for the reactions {', '.join(reactions)})")
-    out = Path(args.out) if args.out is not None else folder
-    prepare_output_dir(out)
-    _check_targets(out)
+    out, made = _output(args, folder)
     try:
         acc = compute(spec, reactions, table, sum(problem.robot.static_loads()) if problem is not None else None)
         distance, road_cols, klass = _trajectory(folder, spec, road)
@@ -223,9 +292,17 @@ def run(args) -> int:
         print(f"gaussopt: spectra of {folder}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     summary = result.summary()
-    write_spectra(out, result.tables(), {"spectra": summary}, result.exceedance_columns(), summary["units"],
-                  road_cols, klass)
-    mark_result_in_place()  # every file is written: a signal from now on is ignored
+    try:
+        note = _write(out, out != folder, result, summary, road_cols, klass)
+    except OutputError as exc:
+        remove_empty_folders(made)
+        print(f"gaussopt: {exc}; nothing was put in place", file=sys.stderr)
+        return EXIT_FAILURE
+    except BaseException:
+        remove_empty_folders(made)
+        raise
+    if note is not None:
+        print(f"gaussopt: note: {note}", file=sys.stderr)
     if not args.quiet:
         print(f"spectra: {result.rows} rows of {table.name} from t = {result.t_first:g} s, "
               f"{', '.join(reactions)} -> {out} ({time.perf_counter() - t0:.2f} s)")

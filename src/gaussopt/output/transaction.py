@@ -28,7 +28,7 @@ from pathlib import Path
 from ..runtime.signals import mark_result_in_place
 from .atomic import OutputError, process_umask
 
-__all__ = ["ResultFolder", "aside_name", "move_aside"]
+__all__ = ["FileSet", "ResultFolder", "aside_name", "move_aside"]
 
 
 def aside_name(target: Path, label: str) -> Path:
@@ -151,6 +151,19 @@ class ResultFolder:
             shutil.rmtree(self.path, ignore_errors=True)
             self.path.mkdir(exist_ok=True)  # empty: settling it leaves nothing
 
+    def discard(self) -> None:
+        """Remove what was written into :attr:`path` (SIGINT and SIGTERM held back
+        meanwhile): settling then leaves the target as it was, for a command whose result
+        is whole or nothing."""
+        import shutil
+
+        from ..runtime.signals import signals_deferred
+
+        with signals_deferred():
+            shutil.rmtree(self.path, ignore_errors=True)
+            self.path.mkdir(exist_ok=True)  # empty: settling it leaves nothing
+        self.complete = False
+
     def mark_interrupted(self, name: str) -> None:
         """Say in the JSON document ``name`` of :attr:`path` that the result is not
         complete: a signal came while it was written, before it was put in place."""
@@ -251,3 +264,122 @@ class ResultFolder:
                     atomic_write(doc, lambda fh, t=text.replace(written, final): fh.write(t))
             except OSError:  # a full disk: the message keeps the first folder's name
                 pass
+
+
+class FileSet:
+    """A set of files (``names``) written into an existing folder that holds other files,
+    put in place together or not at all: the set's files of one command, such as the load
+    spectra written into the run folder they are computed from.
+
+    The files are written into a hidden folder inside ``folder``
+    (``.LABEL.partial-<stamp>``, :attr:`path`); :meth:`commit` moves the earlier set
+    (every file of ``names`` that ``folder`` holds) into ``LABEL.previous-<stamp>/``
+    inside ``folder``, then moves the new files in, ``last`` last (the document that says
+    the set is there), with SIGINT and SIGTERM held back meanwhile, so that a re-run
+    replaces the earlier set whole and no file of it is left mixed in with the new one.
+    Leaving the ``with`` block without :meth:`commit` (an exception, a signal) removes
+    :attr:`path` and what was written into it: ``folder`` is left as it was. Files of
+    ``folder`` outside ``names`` are never touched.
+
+    Parameters
+    ----------
+    folder : str or os.PathLike
+        The folder the set goes into (it exists).
+    label : str
+        The set's name in the hidden and the kept folders' names (``spectra``).
+    names : sequence of str
+        Every file name the set can have.
+    last : str
+        The file of ``names`` moved in last.
+    """
+
+    def __init__(self, folder: str | os.PathLike[str], label: str, names, last: str) -> None:
+        self.folder = Path(folder)
+        self.label = label
+        self.names = tuple(names)
+        self.last = last
+        self.path: Path = self.folder
+        self.note: str | None = None
+        """One line naming the folder the earlier set was moved to, when there was one."""
+        self._open = False
+
+    def __enter__(self) -> FileSet:
+        self.path = aside_name(self.folder / self.label, "partial")
+        try:
+            self.path.mkdir()
+            os.chmod(self.path, 0o777 & ~process_umask())
+        except OSError as err:
+            raise OutputError(f"{self.folder}: cannot write the outputs there ({err.strerror or err})") from None
+        self._open = True
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._open:
+            self.discard()
+
+    def rename_in(self, text: str) -> str:
+        """``text`` with the hidden folder being written replaced by ``folder``."""
+        return text.replace(str(self.path), str(self.folder))
+
+    def discard(self) -> None:
+        """Remove :attr:`path` and what was written into it."""
+        import shutil
+
+        from ..runtime.signals import signals_deferred
+
+        with signals_deferred():
+            shutil.rmtree(self.path, ignore_errors=True)
+        self._open = False
+
+    def commit(self) -> list[Path]:
+        """Put the new set in place (see the class), then record that the command's
+        complete result is in place (:func:`gaussopt.runtime.signals.mark_result_in_place`).
+
+        Returns
+        -------
+        list of pathlib.Path
+            The set's files, where they now are.
+
+        Raises
+        ------
+        OutputError
+            If a rename fails; ``folder`` is then put back as it was, as far as the
+            renames allow, and the new files are removed.
+        """
+        from ..runtime import signals
+
+        new = sorted((p.name for p in self.path.iterdir() if p.name in self.names), key=lambda n: n == self.last)
+        old = [n for n in self.names if (self.folder / n).exists() or (self.folder / n).is_symlink()]
+        aside = aside_name(self.folder / self.label, "previous") if old else None
+        moved: list[tuple[Path, Path]] = []  # (from, to), in order, to undo
+        with signals.signals_deferred():
+            try:
+                if aside is not None:
+                    aside.mkdir()
+                    os.chmod(aside, 0o777 & ~process_umask())
+                    for name in old:
+                        os.rename(self.folder / name, aside / name)
+                        moved.append((self.folder / name, aside / name))
+                for name in new:
+                    os.rename(self.path / name, self.folder / name)
+                    moved.append((self.path / name, self.folder / name))
+            except OSError as err:
+                for src, dst in reversed(moved):
+                    with contextlib.suppress(OSError):
+                        os.rename(dst, src)
+                if aside is not None:
+                    with contextlib.suppress(OSError):
+                        aside.rmdir()
+                self.discard()
+                raise OutputError(f"{self.folder}: cannot put the {self.label} files in place "
+                                  f"({err.strerror or err}); the folder is as it was") from None
+            with contextlib.suppress(OSError):  # the atomic writes' leftovers: none on success
+                import shutil
+
+                shutil.rmtree(self.path)
+            self._open = False
+            signals.mark_result_in_place()
+        if aside is not None:
+            self.note = (f"the earlier {self.label} files of {self.folder} were moved to {aside} "
+                         f"(remove that folder when you no longer need it)")
+        return [self.folder / n for n in new]

@@ -86,6 +86,27 @@ def signals_blocked() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM noted while inside, and delivered to the handlers before when the
+    block ends (a few renames that must not be cut halfway). Unlike
+    :func:`signals_blocked`, this holds for the whole process: a signal the kernel hands
+    to another thread still runs its Python handler in the main thread, which here only
+    notes it. Outside the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, frame: came.append(signum)) for sig in STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if came:
+            signal.raise_signal(came[0])
+
+
 def worker_signals(terminate: bool = True) -> None:
     """A worker's handling of the stop signals: SIGINT is ignored (Ctrl-C reaches the whole
     process group; the parent decides what stops); SIGTERM ends the worker at once
