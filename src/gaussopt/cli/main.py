@@ -124,19 +124,20 @@ def main(argv: list[str] | None = None) -> int:
         stderr. A closed standard output (its reader stopped reading) ends the command
         quietly with 0.
     """
-    try:  # a signal while the library loads is an interruption like any other
+    try:  # a signal while the library loads or the line is parsed is an interruption like any other
+        from ..runtime.signals import forget_result, result_in_place
+
+        forget_result()
         from ..model.qp import QPError
         from ..output.atomic import OutputError
         from ..problem import ProblemError
         from ..simulation.simulator import SimulationError
+
+        args = parser().parse_args(argv)
     except KeyboardInterrupt:
         print("gaussopt: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
 
-    from ..runtime.signals import forget_result, result_in_place
-
-    args = parser().parse_args(argv)
-    forget_result()
     try:
         with InterruptOnSigterm():  # SIGTERM ends a command as Ctrl-C does (exit 130)
             code = args.handler(args)

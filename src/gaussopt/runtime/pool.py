@@ -20,7 +20,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from .signals import die_with_parent, signals_blocked, stop_resource_tracker, worker_signals
+from .signals import children_ignore_sigint, die_with_parent, stop_resource_tracker, worker_signals
 from .tasks import Batcher, Stopped
 
 DRAIN_SECONDS = 5.0
@@ -101,7 +101,8 @@ class ProcessPool:
         self.ctx = multiprocessing.get_context("spawn")
         self.run_task, self.setup, self.setup_args = run_task, setup, setup_args
         self.prefetch, self.name = prefetch, name
-        self.stop_event = self.ctx.Event() if drain else None
+        with children_ignore_sigint():  # an Event starts multiprocessing's resource tracker
+            self.stop_event = self.ctx.Event() if drain else None
         self.stop_at: float | None = None
         self.batcher: Batcher | None = None
         self.workers: list[_Worker] = []
@@ -115,14 +116,14 @@ class ProcessPool:
             raise
 
     def _start(self) -> _Worker:
-        """A new worker. SIGINT and SIGTERM are blocked while it starts (a short write: the
-        set-up goes over the pipe after, see :meth:`_set_up`): it inherits the mask, so a
-        Ctrl-C before it has set its own handling neither prints a traceback in it nor is
-        lost for this process (it is delivered here once unblocked)."""
+        """A new worker, started with SIGINT ignored (a short write: the set-up goes over the
+        pipe after, see :meth:`_set_up`), so that a Ctrl-C before it has set its own
+        handling prints nothing in it; this process still gets it
+        (:func:`~gaussopt.runtime.signals.children_ignore_sigint`)."""
         parent, child = self.ctx.Pipe(duplex=True)
         args = (child, os.getpid(), self.run_task, self.stop_event)
         proc = self.ctx.Process(target=_worker_main, args=args, daemon=True, name=self.name)
-        with signals_blocked():
+        with children_ignore_sigint():
             proc.start()
         child.close()
         return _Worker(proc, parent)

@@ -87,6 +87,33 @@ def signals_blocked() -> Iterator[None]:
 
 
 @contextlib.contextmanager
+def children_ignore_sigint() -> Iterator[None]:
+    """The processes started while inside begin with SIGINT ignored, so that a Ctrl-C to
+    the process group while a new interpreter starts (its ``site`` import, the unpickling
+    of its task) neither kills it with ``Fatal Python error`` nor prints a traceback: the
+    parent handles the Ctrl-C and ends its workers. (A spawned child's signal mask is
+    cleared by multiprocessing, but an ignored signal stays ignored through ``exec`` and
+    an interpreter that starts with SIGINT ignored leaves it so.)
+
+    For this process nothing is lost: SIGINT and SIGTERM are blocked while inside (one that
+    comes is delivered when the block ends), and one pending before SIGINT is set to
+    ignored is raised again at the end. Outside the main thread it does nothing."""
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    pending = signal.SIGINT in signal.sigpending()  # ignoring it would discard it
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        if pending:
+            signal.raise_signal(signal.SIGINT)
+
+
+@contextlib.contextmanager
 def signals_deferred() -> Iterator[None]:
     """SIGINT and SIGTERM noted while inside, and delivered to the handlers before when the
     block ends (a few renames that must not be cut halfway). Unlike
@@ -111,7 +138,8 @@ def worker_signals(terminate: bool = True) -> None:
     """A worker's handling of the stop signals: SIGINT is ignored (Ctrl-C reaches the whole
     process group; the parent decides what stops); SIGTERM ends the worker at once
     (``terminate``) or is ignored too (the parent then tells the worker through an event).
-    Unblocks both, as a worker is started with them blocked (:func:`signals_blocked`)."""
+    Unblocks both, in case the worker was started with them blocked (it starts with SIGINT
+    ignored: :func:`children_ignore_sigint`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL if terminate else signal.SIG_IGN)
     if hasattr(signal, "pthread_sigmask"):
