@@ -252,10 +252,12 @@ def _ensemble(args) -> int:
     except EnsembleError as exc:
         raise BadInput(flag_message(exc)) from None
     out = output_folder(args.out, problem.name)
+    made = missing_folders(out)
     try:
         prepare_output_dir(out)
         ResultFolder(out)  # a folder of its own (not the current one), before the work
     except OutputError as exc:
+        remove_empty_folders(made)
         raise BadInput(str(exc)) from None
     from ..output.figure_process import figures_forked
 
@@ -266,7 +268,11 @@ def _ensemble(args) -> int:
                 args.scheduler is not None or (args.workers or available_cpus()) > 1):
             # this process waits while the workers run: it imports matplotlib meanwhile
             threading.Thread(target=importlib.import_module, args=("gaussopt.output.figures.run",), daemon=True).start()
-        return _ensemble_run(args, path, out, window, timeout, figures)
+        try:
+            return _ensemble_run(args, path, out, window, timeout, figures)
+        except BadInput:  # found as the work began (a scheduler not reached): no folder is left
+            remove_empty_folders(made)
+            raise
 
 
 def _peak_window(text: str):
