@@ -11,7 +11,7 @@ from pathlib import Path
 from .common import example_epilog, output_folder
 from .common import (
     EXIT_DIVERGED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BadInput, LineInPlace, StopOnSignal, flag_message,
-    progress_printer,
+    missing_folders, progress_printer, remove_empty_folders,
 )
 
 CONTROLLERS = ("mpc", "lqr", "open_loop")
@@ -50,6 +50,15 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
+    made: list = []  # the output folders made for the command
+    try:
+        return _run(args, made)
+    except BadInput:  # found as the work began (a plan too large): no folder is left
+        remove_empty_folders(made)
+        raise
+
+
+def _run(args, made: list) -> int:
     from dataclasses import replace
 
     from ..control.closed_loop import Tracker
@@ -81,6 +90,7 @@ def run(args) -> int:
     if args.solver is not None:
         control = replace(control, solver=args.solver)
     out = output_folder(args.out, problem.name)
+    made.extend(missing_folders(out))
     try:
         prepare_output_dir(out)
         folder = ResultFolder(out)  # a folder of its own, not the current one
@@ -102,6 +112,8 @@ def run(args) -> int:
         line = LineInPlace(sys.stderr) if not args.quiet and sys.stderr.isatty() else None
         try:
             tracker = Tracker(problem, plan=plan, control=control, nominal=nominal, plan_progress=line)
+        except PlanError as exc:  # a plan too large to hold
+            raise BadInput(f"{problem.source}: {exc}") from None
         finally:
             if line is not None:
                 line.close()

@@ -255,6 +255,7 @@ def nominal_trajectory(nominal: NominalModel, schedule: VoltageSchedule, z0: np.
         (7, n) the reduced state on ``t``.
     """
     n = max(int(math.ceil(t_end / step - 1e-9)), 1)
+    check_plan_size(n + 1, t_end, step)
     t = np.linspace(0.0, n * step, n + 1)
     sub = nominal.substeps(step)
     acc = nominal.chain(sub)
@@ -271,6 +272,25 @@ def nominal_trajectory(nominal: NominalModel, schedule: VoltageSchedule, z0: np.
         out = np.array(acc(Z[:, a], nodes.reshape(2, -1), h, eps))
         Z[:, a + 1: b + 1] = out[:, : b - a]
     return t, Z
+
+
+def check_plan_size(points: int, t_end: float, step: float) -> None:
+    """Refuse a nominal trajectory of ``points`` points (to ``t_end`` [s], every ``step``
+    [s]) that would take more than half the memory available, before any of it is made.
+
+    Raises
+    ------
+    PlanError
+        One line naming ``control.horizon`` (the trajectory reaches the last horizon past
+        the plan's end) with the size it would take.
+    """
+    from ..runtime.memory import memory_available
+
+    size = 8.0 * 7.0 * points  # the states; with their chain's nodes and a copy, three times that
+    if 3.0 * size > 0.5 * memory_available():
+        raise PlanError(f"control.horizon: expected a horizon (and delay) that the plan's nominal trajectory "
+                        f"can hold in memory: to {t_end:.6g} s every {step:g} s it takes {points:,} points, "
+                        f"{size / 1e9:.3g} GB")
 
 
 def horizon_tail(period: float, horizon: float, delay: float) -> float:
