@@ -54,6 +54,14 @@ def add_parser(sub) -> None:
     idf.set_defaults(handler=run)
 
 
+def _one_line(exc: BaseException, limit: int = 300) -> str:
+    """A solver's message (CasADi's run over several lines, with source paths) as one line:
+    its last non-empty lines joined, at most ``limit`` characters."""
+    lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+    text = " ".join(lines[-2:]) if lines else type(exc).__name__
+    return text if len(text) <= limit else "..." + text[-limit:]
+
+
 def run(args) -> int:
     """``gaussopt identify``: the fit of the problem's ``identify`` section to the measured log, written into the output folder (``identified.yaml`` and the reactions along the motion).
 
@@ -97,6 +105,9 @@ def run(args) -> int:
             result = Identifier(problem, measured, progress=progress, should_stop=stop, isolate=True).solve()
         except (LogError, IdentifyError) as exc:
             raise BadInput(str(exc)) from None
+        except (RuntimeError, FloatingPointError) as exc:  # the solver's own assertion (a NaN, ...)
+            print(f"gaussopt: identify: the fit failed in the solver: {_one_line(exc)}", file=sys.stderr)
+            return EXIT_FAILURE
         finally:
             if isinstance(progress, _FitProgress):
                 progress.close("interrupted" if stop() else None)

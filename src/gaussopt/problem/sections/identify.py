@@ -23,6 +23,7 @@ from ..schema import (
     number,
 )
 from ..specs import IDENTIFIABLE, INITIAL_STATE_MODES, LOG_HOLDS, LOG_MEASURABLE, SCHEMES, IdentifySpec
+from .optimize import MIN_FRICTION_SMOOTHING
 
 
 def _names(allowed: tuple[str, ...], what: str) -> Custom:
@@ -79,6 +80,9 @@ def _identify(v: dict[str, Any], ctx: Ctx) -> IdentifySpec:
         mapping(ctx.node["bounds"], ctx.src, ctx.at("bounds"), (), v["parameters"])
     if v["scheme"] == "hermite_simpson" and "degree" in ctx.node and v["degree"] != 3:
         raise ctx.expected("degree", "3 or no degree (Hermite-Simpson is cubic)")
+    if not v["friction_smoothing"] >= MIN_FRICTION_SMOOTHING:  # the fit's derivatives, 1/eps^2, stay finite
+        raise ctx.expected("friction_smoothing", f"a width of at least {MIN_FRICTION_SMOOTHING:g} rad/s "
+                           f"(eps [rad/s])", ctx.node["friction_smoothing"])
     return IdentifySpec(
         parameters=v["parameters"], measured=v["measured"], noise=noise, bounds=v["bounds"] or {},
         initial_state=v["initial_state"], voltage_hold=v["voltage_hold"], log=v["log"], scheme=v["scheme"],

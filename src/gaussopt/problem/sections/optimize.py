@@ -10,9 +10,17 @@ from ..schema import ABSENT, EMPTY, Choice, Ctx, Integer, Number, Options, Probl
 from ..specs import FINAL_KEYS, GUESSES, HOLDS, SCHEMES, OptimizeSettings, TargetSpec, Weights
 
 
+MIN_FRICTION_SMOOTHING = 1e-9
+"""The narrowest friction sign width of a solve or a fit [rad/s]: far below any wheel speed
+that matters, and far above where the NLP's derivatives (up to 1/eps^2) overflow to NaN."""
+
+
 def _optimize(v: dict[str, Any], ctx: Ctx) -> OptimizeSettings:
     if v["scheme"] == "hermite_simpson" and "degree" in ctx.node and v["degree"] != 3:
         raise ctx.expected("degree", "3 or no degree (Hermite-Simpson is cubic)")
+    for key in ("friction_smoothing", "friction_smoothing_start"):
+        if key in ctx.node and not v[key] >= MIN_FRICTION_SMOOTHING:  # the derivatives stay finite
+            raise ctx.expected(key, f"a width of at least {MIN_FRICTION_SMOOTHING:g} rad/s (eps [rad/s])")
     return OptimizeSettings(
         intervals=v["intervals"], degree=v["degree"] if v["scheme"] != "hermite_simpson" else 3,
         scheme=v["scheme"], voltage_hold=v["voltage_hold"], voltage_bound=v["voltage_bound"],
