@@ -60,7 +60,8 @@ def start(problem: Path, out: Path, workers: int) -> subprocess.Popen:
 
 
 def wait_for_progress(proc: subprocess.Popen) -> list[str]:
-    """stderr lines up to the first progress line (the first tenth of the runs done)."""
+    """stderr lines up to the progress line of the first tenth of the runs done (a line
+    also comes every few seconds before that, on a loaded machine with fewer runs)."""
     lines = []
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline:
@@ -68,7 +69,7 @@ def wait_for_progress(proc: subprocess.Popen) -> list[str]:
         if not line:
             break
         lines.append(line)
-        if f"/{RUNS} runs (" in line:
+        if f"/{RUNS} runs (" in line and int(line.split("/", 1)[0]) >= RUNS // 10:
             return lines
     proc.kill()
     raise AssertionError(f"no progress line: {lines}")

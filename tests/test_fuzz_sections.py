@@ -179,7 +179,8 @@ def _command(argv: list[str], data: dict, where: Path) -> None:
     res = subprocess.run([sys.executable, "-m", "gaussopt", argv[0], str(path), *argv[1:], "--out", str(out),
                           "--quiet", "--no-plots"], capture_output=True, text=True, env=subprocess_env(),
                          timeout=COMMAND_SECONDS, preexec_fn=_limited)
-    err = [line for line in res.stderr.splitlines() if line.strip() and "warning:" not in line]
+    err = [line for line in res.stderr.splitlines()  # the error, without the notes and warnings beside it
+           if line.strip() and not any(w in line for w in (": warning:", ": note:"))]
     assert res.returncode in (0, 2, 3, 4), res.stderr[-2000:]
     assert "Traceback" not in res.stderr and "MemoryError" not in res.stderr, res.stderr[-2000:]
     assert len(err) <= 1 and all(line.startswith("gaussopt: ") for line in err), res.stderr[-2000:]
@@ -217,4 +218,78 @@ def test_fuzzed_identify_sections_through_identify(tmp_path_factory, data):
 @given(_spectra_file())
 def test_fuzzed_spectra_sections_through_simulate(tmp_path_factory, data):
     data["simulation"]["duration"] = min(float(data["simulation"].get("duration", 1.0)), 1.0)
+    _command(["simulate"], data, tmp_path_factory.mktemp("simulate"))
+
+
+# ---- valid settings near their bounds, through the commands -----------------------------------
+
+VALID = settings(max_examples=5, deadline=None, derandomize=True, database=None,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+@st.composite
+def _valid_control(draw) -> dict:
+    period = draw(st.sampled_from([0.01, 0.05, 0.2]))
+    horizon = draw(st.sampled_from([period, 0.5, 2.0]))
+    control = {"kind": draw(st.sampled_from(["mpc", "lqr", "open_loop"])), "period": period, "horizon": horizon,
+               "intervals": draw(st.sampled_from([1, 2, 10, 30])),
+               "delay": draw(st.sampled_from([0.0, period, horizon])),
+               "solver": draw(st.sampled_from(["rti", "sqp", "ipopt"])),
+               "noise": draw(st.dictionaries(st.sampled_from(_noise_keys), st.sampled_from([0.0, 1e-3, 0.1]))),
+               "max_failures": draw(st.sampled_from([1, 5]))}
+    if draw(st.booleans()):
+        control["weights"] = {"tracking": draw(st.sampled_from([0.0, 1.0, 1e6])),
+                              "effort": draw(st.sampled_from([1e-9, 1e-4, 10.0]))}
+    data = copy.deepcopy(_base("track_rough"))
+    data["control"] = control
+    return data
+
+
+@st.composite
+def _valid_identify(draw) -> dict:
+    data = copy.deepcopy(_base("identify_demo"))
+    scheme = draw(st.sampled_from(["legendre", "radau", "hermite_simpson"]))
+    data["identify"].update({
+        "scheme": scheme, "voltage_hold": draw(st.sampled_from(["zero_order", "linear"])),
+        "initial_state": draw(st.sampled_from(["free", "given"])),
+        "loss": draw(st.sampled_from(["squared", "soft_l1"])), "loss_scale": draw(st.sampled_from([0.1, 3.0, 1e3])),
+        "friction_smoothing": draw(st.sampled_from([1e-9, 1e-2, 10.0])), "max_iterations": draw(st.integers(1, 8)),
+        "starts": draw(st.integers(1, 2)), "bootstrap": draw(st.integers(0, 2)),
+        "tolerance": draw(st.sampled_from([1e-12, 1e-8, 1.0])),
+    })
+    if scheme != "hermite_simpson":
+        data["identify"]["degree"] = draw(st.integers(1, 4))
+    return data
+
+
+@st.composite
+def _valid_spectra(draw) -> dict:
+    data = copy.deepcopy(_base("rough_road"))
+    data["spectra"] = {
+        "reactions": draw(st.lists(st.sampled_from(SPECTRA_REACTIONS), min_size=1, max_size=4, unique=True)),
+        "wohler_exponents": draw(st.lists(st.sampled_from([0.5, 1.0, 3.0, 12.0, 50.0]), min_size=1, max_size=3,
+                                          unique=True)),
+        "bins": draw(st.sampled_from([1, 2, 64, 1000])), "from": draw(st.sampled_from([0.0, 0.5, 0.999])),
+    }
+    return data
+
+
+@VALID
+@given(_valid_control())
+def test_valid_control_sections_through_track(tmp_path_factory, data):
+    _command(["track"], _short_track(data), tmp_path_factory.mktemp("track"))
+
+
+@VALID
+@given(_valid_identify())
+def test_valid_identify_sections_through_identify(tmp_path_factory, data):
+    where = tmp_path_factory.mktemp("identify")
+    shutil.copy(_DIR / "identify_demo.csv", where / "identify_demo.csv")
+    _command(["identify"], data, where)
+
+
+@VALID
+@given(_valid_spectra())
+def test_valid_spectra_sections_through_simulate(tmp_path_factory, data):
+    data["simulation"]["duration"] = 1.0
     _command(["simulate"], data, tmp_path_factory.mktemp("simulate"))
