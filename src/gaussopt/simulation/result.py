@@ -23,8 +23,9 @@ from ..output.tables import TABLE_FORMATS, table_stream, threads_allowed
 from ..problem.robot import PARAM_NAMES
 from ..problem.specs import Problem, describe
 from .disturbances import Road
+from .peaks import PEAKS, PeakTracker  # noqa: F401  (PEAKS: the summary's keys, read from here too)
 from .reactions import (
-    PAYLOAD_COLUMNS, REACTION_COLUMNS, ROAD_REACTION_COLUMNS, energy_balance, ensemble_columns, reaction_columns,
+    PAYLOAD_COLUMNS, REACTION_COLUMNS, ROAD_REACTION_COLUMNS, energy_balance, reaction_columns,
     residual_rows,
 )
 
@@ -107,6 +108,14 @@ class SimulationResult:
     """The problem it ran (for :meth:`save`)."""
     seed: int | None = None
     """The seed its disturbances were drawn from."""
+    loop_rows: np.ndarray | None = field(default=None, repr=False, compare=False)
+    """(n,) bool, of a run with the lean loop (``Simulator.run(rows_every=K)``): the rows
+    whose peaks and constraint drift the loop accumulated (in ``loop_peaks`` and
+    ``loop_drift`` of the run's last result); None otherwise."""
+    loop_peaks: Any = field(default=None, repr=False, compare=False)
+    """The :class:`PeakTracker` of the rows the lean loop counted (the run's last result)."""
+    loop_drift: float | None = None
+    """The largest |A(q) qdot| [m/s] of the rows the lean loop counted (the run's last result)."""
 
     @property
     def steps(self) -> int:
@@ -203,7 +212,8 @@ class SimulationResult:
 def rows_at(result: SimulationResult, rows: np.ndarray) -> SimulationResult:
     """The rows of ``result`` at the positions ``rows`` (copies), with its other fields."""
     take = {}
-    for name in ("t", "x", "U", "stuck", "sign", "energy", "xr", "slip", "slip_sign", "params", "rp", "quantities"):
+    for name in ("t", "x", "U", "stuck", "sign", "energy", "xr", "slip", "slip_sign", "params", "rp", "quantities",
+                 "loop_rows"):
         value = getattr(result, name)
         take[name] = None if value is None else value[rows]
     return replace(result, **take, reaction_table=None)
@@ -373,59 +383,6 @@ def estimate_output(problem: Problem, fmt: str | None = None, every: int | None 
                           bytes=int(math.ceil(rows * row_bytes)))
 
 
-PEAKS = (
-    ("R12", "N", "|R12| = hypot(R12_x, R12_y): the wheels' force on the platform at A (eq. 19)"),
-    ("M12", "N m", "|M12|: their moment about A (eq. 19)"),
-    ("F_lat", "N", "|F_lat|: the ground's lateral force on the axle"),
-    ("i1", "A", "|i1|: current of motor 1 (right)"),
-    ("i2", "A", "|i2|: current of motor 2 (left)"),
-)
-"""The peaks ``summary.json`` records: key, unit, meaning."""
-
-
-class PeakTracker:
-    """The peak absolute values of :data:`PEAKS` over every step of a run, block by block,
-    and the time each is first reached (non-finite values are skipped)."""
-
-    def __init__(self):
-        self.value = {key: math.nan for key, _, _ in PEAKS}
-        self.t = {key: math.nan for key, _, _ in PEAKS}
-
-    def add(self, traj: dict[str, np.ndarray], reac: dict[str, np.ndarray]) -> None:
-        """Take the rows of a block: its trajectory and reaction columns."""
-        self.add_series(traj["t"], {
-            "R12": np.hypot(reac["R12_x"], reac["R12_y"]), "M12": reac["M12"],
-            "F_lat": reac["F_lat"], "i1": traj["i1"], "i2": traj["i2"],
-        })
-
-    def add_block(self, sim: Any, block: SimulationResult) -> None:
-        """Take every row of a block from its row vectors and states alone
-        (:func:`gaussopt.simulation.reactions.ensemble_columns`: the numbers of :meth:`add`),
-        without its full tables."""
-        ens = ensemble_columns(sim, block)
-        self.add_series(block.t, {"R12": ens["R12"], "M12": ens["M12"], "F_lat": ens["F_lat"],
-                                  "i1": block.x[:, 10], "i2": block.x[:, 11]})
-
-    def add_series(self, t: np.ndarray, series: dict[str, np.ndarray]) -> None:
-        """Take rows at times ``t`` (n,) [s] with the values of :data:`PEAKS` (n,) each."""
-        t = np.asarray(t)
-        if t.size == 0:
-            return
-        for key, values in series.items():
-            mag = np.abs(np.asarray(values, dtype=float))
-            finite = np.isfinite(mag)
-            if not finite.any():
-                continue
-            j = int(np.argmax(np.where(finite, mag, -np.inf)))
-            best = self.value[key]
-            if math.isnan(best) or mag[j] > best:  # strictly larger: the first time is kept
-                self.value[key], self.t[key] = float(mag[j]), float(t[j])
-
-    def summary(self) -> dict[str, dict[str, Any]]:
-        return {key: {"value": self.value[key], "t": self.t[key], "unit": unit, "meaning": meaning}
-                for key, unit, meaning in PEAKS}
-
-
 PLOT_ROWS = 20000
 """At most this many rows (evenly subsampled) are kept for the plots."""
 
@@ -477,6 +434,9 @@ def _run_spectra(problem: Problem):
 def _import_plotting() -> None:
     from ..output.figures import run  # noqa: F401  (matplotlib only when plotting)
 
+
+TABLE_ROWS = 8192
+"""Rows per append of a decimated run's tables (``every`` > 1: each block keeps a few)."""
 
 TABLES = ("trajectory", "reactions")
 """The tables of a run folder."""
@@ -537,6 +497,8 @@ class RunWriter:
         self.reaction_s = 0.0
         self.write_s = 0.0
         self._preload = None
+        self._pending: list[tuple[dict, dict]] = []
+        self._pending_rows = 0
         if plots and figures is None and threads_allowed():
             # matplotlib is imported while the run steps (its import waits for the GIL when
             # the run holds it, and runs when the run waits for the tables' writer threads)
@@ -558,6 +520,9 @@ class RunWriter:
         n = len(block.t)
         t1 = time.perf_counter()
         rows = None
+        if block.loop_rows is not None and n:
+            self._add_lean(block, n, t1)
+            return
         if self.every > 1 and n and self.spectra is None:
             # the tables of the rows kept (and the plots' and the last) only; load spectra count
             # every row, so a run with them takes every row's reactions
@@ -587,6 +552,33 @@ class RunWriter:
             self._append(cols, rc)
         self.write_s += time.perf_counter() - t2
 
+    def _add_lean(self, block: SimulationResult, n: int, t1: float) -> None:
+        """A block of a run with the lean loop: the peaks and the drift of the rows it did
+        not count (theirs come with the run's result), and the tables of the rows kept,
+        whose row vectors the run computed (every ``every``-th, and each block's last)."""
+        own = np.flatnonzero(~block.loop_rows)
+        if len(own):
+            sub = rows_at(block, own)
+            self.peaks.add_block(self.sim, sub)
+            self.drift = float(np.max([self.drift, constraint_drift(self.sim, sub)]))
+        rows = self._rows_needed(n)
+        at = self.seen + rows
+        with_reactions = rows[(at % self.every == 0) | (at % self.keep_r.every == 0) | (rows == n - 1)]
+        cols = rows_at(block, rows).columns()
+        rc = reaction_columns(self.sim, rows_at(block, with_reactions))
+        t2 = time.perf_counter()
+        self.reaction_s += t2 - t1
+        self.keep_t.add(cols, rows, n)
+        self.keep_r.add(rc, with_reactions, n)
+        idx_t = np.flatnonzero(at % self.every == 0)
+        idx_r = np.flatnonzero((self.seen + with_reactions) % self.every == 0)
+        last_kept = (self.seen + n - 1) % self.every == 0
+        self.tail = None if last_kept else ({k: v[-1:] for k, v in cols.items()}, {k: v[-1:] for k, v in rc.items()})
+        self.seen += n
+        if len(idx_t):
+            self._append({k: v[idx_t] for k, v in cols.items()}, {k: v[idx_r] for k, v in rc.items()})
+        self.write_s += time.perf_counter() - t2
+
     def _rows_needed(self, n: int) -> np.ndarray:
         """The positions in a block of n rows whose table rows are needed: those the
         tables keep, those the plots and the energy balance keep, and the last."""
@@ -596,6 +588,22 @@ class RunWriter:
         return np.flatnonzero(need)
 
     def _append(self, cols: dict, rc: dict) -> None:
+        """Write rows to both tables; a decimated run's few kept rows per block are gathered
+        into appends of TABLE_ROWS rows (one Parquet row group each)."""
+        if self.every > 1:
+            self._pending.append((cols, rc))
+            self._pending_rows += len(cols["t"])
+            if self._pending_rows >= TABLE_ROWS:
+                self._flush_pending()
+            return
+        self._write(cols, rc)
+
+    def _flush_pending(self) -> None:
+        pending, self._pending, self._pending_rows = self._pending, [], 0
+        if pending and self.error is None:
+            self._write(*({k: np.concatenate([p[j][k] for p in pending]) for k in pending[0][j]} for j in (0, 1)))
+
+    def _write(self, cols: dict, rc: dict) -> None:
         try:
             self.traj.append(cols)
             self.reac.append(rc)
@@ -628,6 +636,7 @@ class RunWriter:
         if self.error is None and self.tail is not None:
             self._append(*self.tail)
             self.tail = None
+        self._flush_pending()
         files = []
         if self.error is None:
             try:
@@ -711,6 +720,9 @@ class RunWriter:
         info["rows"] = self.written
         if keep_t.last:
             info["final_state"] = {k: keep_t.last[k] for k in ("t", "x", "y", "psi", "V", "Omega", "phi1", "phi2", "i1", "i2")}
+        if result.loop_peaks is not None:  # the rows the lean loop counted
+            self.peaks.merge(result.loop_peaks)
+            self.drift = max(self.drift, result.loop_drift)
         info["max_constraint_residual"] = self.drift
         info["peaks"] = self.peaks.summary()
         if keep_r.first is not None and keep_r.last is not None and result.rows_total > 1:
