@@ -1,8 +1,9 @@
-"""CSV blocks formatted in two halves at once, and streams sealed by their own threads:
-the same bytes as the whole-table writer, every cell reading back as its double.
+"""CSV tables whose constant columns are formatted once, and streams sealed by their own
+threads: the same bytes as pyarrow's CSV writer of every cell, each cell reading back as
+its double.
 
-References: Python's float parsing of each cell (bit for bit), and :func:`write_csv` of
-the same columns on one thread.
+References: Python's float parsing of each cell (bit for bit), and pyarrow's CSV writer
+given the whole numeric table.
 """
 
 from __future__ import annotations
@@ -14,10 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gaussopt.output.tables import CSV_SPLIT_ROWS, CsvStream, ParquetStream, read_parquet, write_csv
+import pyarrow as pa
+import pyarrow.csv
 
-ROWS = 2 * CSV_SPLIT_ROWS + 37
-"""A block this long is formatted in two halves by a background stream."""
+from gaussopt.output.tables import CsvStream, ParquetStream, arrow_table, read_parquet, write_csv
+
+ROWS = 2085
 
 SPECIAL = [0.0, -0.0, 5e-324, -5e-324, 2.2250738585072014e-308, 1e-300, -1e-300, 1e300, 1.7976931348623157e308,
            math.inf, -math.inf, math.nan, 0.1, 1e-7, 12.0, 0.30000000000000004, 1e16, 123456789012345680.0]
@@ -37,23 +40,34 @@ def _cells_read_back(path, cols):
         assert same.all(), (name, np.flatnonzero(~same)[:5])
 
 
-@settings(max_examples=25, deadline=None)
+def _pyarrow_bytes(cols):
+    """The CSV of ``cols`` as pyarrow's writer gives it, every cell formatted."""
+    sink = pa.BufferOutputStream()
+    pa.csv.write_csv(arrow_table(cols), sink, pa.csv.WriteOptions(include_header=False))
+    return (",".join(cols) + "\n").encode() + sink.getvalue().to_pybytes()
+
+
+@settings(max_examples=40, deadline=None)
 @given(values=st.lists(st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True), min_size=1, max_size=60),
-       seed=st.integers(0, 2**32 - 1))
-def test_split_csv_block_has_the_bytes_of_the_whole_table(tmp_path_factory, values, seed):
-    tmp = tmp_path_factory.mktemp("split")
+       seed=st.integers(0, 2**32 - 1), streamed=st.booleans())
+def test_constant_columns_give_the_bytes_of_every_cell_formatted(tmp_path_factory, values, seed, streamed):
+    tmp = tmp_path_factory.mktemp("const")
     rng = np.random.default_rng(seed)
     pool = np.array(values + SPECIAL)
-    cols = {"t": np.arange(ROWS) * 1e-3, "a": rng.choice(pool, ROWS), "b": rng.choice(pool, ROWS),
-            "flag": rng.integers(0, 2, ROWS)}
-    stream = CsvStream(tmp / "s.csv", background=True)
-    stream.append(cols)
-    stream.append({k: v[:5] for k, v in cols.items()})
-    stream.close()
-    whole = {k: np.concatenate([v, v[:5]]) for k, v in cols.items()}
-    write_csv(tmp / "w.csv", whole)
-    assert (tmp / "s.csv").read_bytes() == (tmp / "w.csv").read_bytes()
-    _cells_read_back(tmp / "s.csv", whole)
+    n = int(rng.integers(1, ROWS))
+    cols = {"t": np.arange(n) * 1e-3, "a": rng.choice(pool, n), "b": np.full(n, rng.choice(pool)),
+            "z": np.full(n, -0.0), "zz": np.where(np.arange(n) % 2 == 0, 0.0, -0.0),
+            "c": np.full(n, values[0]), "flag": rng.integers(0, 2, n), "one": np.ones(n, dtype=bool),
+            "k": np.full(n, -7, dtype=np.int64)}
+    if streamed:
+        stream = CsvStream(tmp / "s.csv", background=seed % 2 == 0)
+        for a, b in ((0, n // 3), (n // 3, n // 3 + 1), (n // 3 + 1, n)):
+            stream.append({k: v[a:b] for k, v in cols.items()})
+        stream.close()
+    else:
+        write_csv(tmp / "s.csv", cols)
+    assert (tmp / "s.csv").read_bytes() == _pyarrow_bytes(cols)
+    _cells_read_back(tmp / "s.csv", cols)
 
 
 @pytest.mark.parametrize("cls", [CsvStream, ParquetStream])

@@ -182,26 +182,36 @@ def _csv_header(table: Any) -> bytes:
 def _write_csv_rows(table: Any, file: Any) -> None:
     """The rows of ``table`` as CSV text (UTF-8, ``\\n`` line ends) to ``file`` (a pyarrow
     native file), formatted by pyarrow's CSV writer with the GIL released: floats in the
-    shortest form that reads back as the same double, integers as integers."""
+    shortest form that reads back as the same double, integers as integers. A column whose
+    cells all hold the same bits is formatted once (:func:`_constant_as_text`)."""
     pa = _pyarrow()
     if table.num_rows:
-        pa.csv.write_csv(table, file, pa.csv.WriteOptions(include_header=False))
+        pa.csv.write_csv(_constant_as_text(table), file, pa.csv.WriteOptions(include_header=False, quoting_style="none"))
 
 
-def _csv_text(table: Any) -> Any:
-    """The rows of ``table`` as CSV text in memory (a pyarrow buffer; the format of
-    :func:`_write_csv_rows`), formatted with the GIL released."""
+def _constant_as_text(table: Any) -> Any:
+    """``table`` with each column whose cells all hold the same bits (a force that stays
+    zero, a normal force on a flat road, a flag) replaced by its first cell's text as
+    pyarrow's CSV writer formats it, repeated: the same CSV bytes for a fraction of the
+    formatting (written unquoted: a number's text holds no comma or quote)."""
     pa = _pyarrow()
-    sink = pa.BufferOutputStream()
-    _write_csv_rows(table, sink)
-    return sink.getvalue()
+    same = []
+    for k, column in enumerate(table.columns):
+        if column.num_chunks != 1:
+            continue
+        values = column.chunk(0).to_numpy(zero_copy_only=True)
+        bits = values.view(np.uint64) if values.dtype.itemsize == 8 else values
+        if bits[0] == bits[-1] and (bits == bits[0]).all():
+            same.append(k)
+    if not same:
+        return table
+    first = pa.BufferOutputStream()
+    pa.csv.write_csv(table.select(same).slice(0, 1), first, pa.csv.WriteOptions(include_header=False))
+    texts = first.getvalue().to_pybytes().decode("utf-8").rstrip("\n").split(",")
+    for k, text in zip(same, texts):
+        table = table.set_column(k, table.field(k).name, pa.repeat(pa.scalar(text, pa.string()), table.num_rows))
+    return table
 
-
-CSV_SPLIT_ROWS = 1024
-"""A CSV stream writing in the background formats a block of at least twice this many rows
-in two halves at once, by its writer thread and a helper thread (the formatting of the
-floats is most of a CSV table's cost; with both tables written, the four threads keep two
-cores busy until the wider table is done)."""
 
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
@@ -413,53 +423,24 @@ class CsvStream(TableStream):
     def __init__(self, path: str | os.PathLike[str], background: bool = False):
         super().__init__(path, background)
         self._file = None
-        self._writer = None
-        self._helper = None
-        if self._pool is not None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"format-{self.path.name}")
 
     def _write_block(self, table: Any) -> None:
         pa = _pyarrow()
-        if self._writer is None:
+        if self._file is None:
             self._file = pa.OSFile(str(self._tmp), "wb")
             self._file.write(_csv_header(table))
-            self._writer = pa.csv.CSVWriter(self._file, table.schema,
-                                            write_options=pa.csv.WriteOptions(include_header=False))
-        if self._helper is not None and table.num_rows >= 2 * CSV_SPLIT_ROWS:
-            # the block's second half is formatted by the helper thread meanwhile; the
-            # rows go to the file in their order (a row's text does not depend on the block)
-            half = table.num_rows // 2
-            later = self._helper.submit(_csv_text, table.slice(half))
-            self._writer.write_table(table.slice(0, half))
-            self._file.write(later.result())
-        elif table.num_rows:
-            self._writer.write_table(table)
+        _write_csv_rows(table, self._file)
         self.bytes_written = self._file.tell()
 
     def _finish_file(self) -> None:
-        if self._writer is None:
-            if self._names is not None:  # (a stream of empty blocks)
-                _write_all(self._fd, (",".join(self._names) + "\n").encode("utf-8"))
-            return
+        if self._file is None and self._names is not None:  # (a stream of empty blocks)
+            _write_all(self._fd, (",".join(self._names) + "\n").encode("utf-8"))
         self._release()
 
     def _release(self) -> None:
-        writer, self._writer = self._writer, None
         file, self._file = self._file, None
-        try:
-            if writer is not None:
-                writer.close()
-        finally:
-            if file is not None:
-                file.close()
-
-    def _shutdown(self) -> None:
-        super()._shutdown()
-        if self._helper is not None:
-            self._helper.shutdown(wait=True)
-            self._helper = None
+        if file is not None:
+            file.close()
 
 
 class ParquetStream(TableStream):
