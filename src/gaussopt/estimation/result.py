@@ -230,9 +230,7 @@ class IdentifyResult:
         along the identified log (:class:`gaussopt.simulation.run_spectra.RunSpectra`;
         no PSDs where the log is not uniformly sampled), ``info["spectra"]`` and the paths
         written; a warning instead where the log ends before ``spectra.from``."""
-        from ..fatigue import SpectraError
         from ..problem import ProblemError, parse_problem
-        from ..simulation.run_spectra import RunSpectra
 
         try:
             problem = parse_problem(self.problem_raw, self.source)
@@ -240,6 +238,9 @@ class IdentifyResult:
             return []
         if problem.spectra is None or not len(self.reactions.get("t", ())):
             return []
+        from ..fatigue import SpectraError  # scipy.signal only with a spectra section
+        from ..simulation.run_spectra import RunSpectra
+
         t = np.asarray(self.reactions["t"], dtype=float)
         dt = np.diff(t)
         uniform = dt.size > 0 and float(np.ptp(dt)) <= 1e-9 * float(np.max(np.abs(dt)))

@@ -81,11 +81,11 @@ class EnsembleResult:
     def pooled_spectra(self):
         """The successful runs' spectra pooled in index order
         (:class:`gaussopt.fatigue.PooledSpectra`), or None if none has spectra."""
-        from ..fatigue import PooledSpectra
-
         with_spectra = [r.spectra for r in self.succeeded if r.spectra is not None]
         if not with_spectra:
             return None
+        from ..fatigue import PooledSpectra  # scipy.signal only with spectra
+
         pool = PooledSpectra()
         for s in with_spectra:
             pool.add(s)
