@@ -172,3 +172,107 @@ def test_progress_is_reported_on_the_fast_path_too(delta):
     res = Simulator(robot).run(InitialState(), sched, 5.0, 1e-3, progress=seen.append)
     assert res.success
     assert len(seen) >= 5 and seen[-1] == 1.0 and np.all(np.diff(seen) > 0)
+
+
+def _full_peaks(whole):
+    """The peaks and the drift of every row of a run kept whole (the writer's formulas on
+    its row vectors)."""
+    from gaussopt.simulation.peaks import PeakTracker
+    from gaussopt.simulation.result import constraint_drift
+
+    tracker = PeakTracker()
+    tracker.add_block(None, whole)
+    return tracker, constraint_drift(whole.kind, whole)
+
+
+@pytest.mark.parametrize("block_rows, every", [(1500, 7), (1000, 10), (8192, 3)])
+def test_lean_loop_counts_every_row_and_keeps_the_rows_asked_for(block_rows, every):
+    """With the lean loop (rows_every=K) the peaks and the constraint drift of every row are
+    those of the run kept whole, bit for bit, and so are the states and the row vectors of
+    every K-th row and of each block's last; a stop at 0 V makes the wheels stick (rows of
+    the event path among the loop's)."""
+    from gaussopt.simulation.reactions import residual_rows
+    from gaussopt.simulation.peaks import PeakTracker
+    from gaussopt.simulation.result import rows_at
+
+    problem = load_problem(resolve_problem("seed_turn"))  # with rolling friction: events
+    sched = VoltageSchedule((0.0, 1.0, 1.6, 2.2), (12.0, 0.0, 12.0, 9.0), (12.0, 0.0, 6.0, 12.0))
+    sim = Simulator(problem.robot)
+    whole = sim.run(problem.initial, sched, 3.2, 1e-3)
+    assert len(whole.events) >= 2  # the wheels stuck and broke away
+    blocks = []
+    def keep(b):  # (a lean run's blocks are views, valid during the call)
+        blocks.append(rows_at(b, np.arange(len(b.t))))
+
+    last = sim.run(problem.initial, sched, 3.2, 1e-3, on_block=keep, block_rows=block_rows, rows_every=every)
+    assert last.loop_peaks is not None
+    tracker = PeakTracker()
+    drift = 0.0
+    for b in blocks:
+        own = np.flatnonzero(~b.loop_rows)
+        tracker.add_block(None, rows_at(b, own))
+        if len(own):
+            drift = max(drift, float(np.abs(residual_rows(b.kind, b.x[own], b.params[own])).max()))
+    tracker.merge(last.loop_peaks)
+    drift = max(drift, last.loop_drift)
+    ref, ref_drift = _full_peaks(whole)
+    assert tracker.summary() == ref.summary()
+    assert drift == ref_drift
+    q = np.concatenate([b.quantities for b in blocks])
+    n = len(whole.t)
+    asked = np.union1d(np.arange(0, n, every), np.cumsum([len(b.t) for b in blocks]) - 1)
+    assert _same(q[asked], whole.quantities[asked])
+    for k in ("t", "x", "xr", "U", "energy"):
+        assert _same(np.concatenate([getattr(b, k) for b in blocks]), getattr(whole, k)), k
+    others = np.setdiff1d(np.arange(n), asked)
+    known = ~np.isnan(q[others]).all(axis=1)  # the rows of the event path have theirs
+    assert _same(q[others][known], whole.quantities[others][known])
+
+
+@pytest.mark.parametrize("name", ["load_jump", "moving_payload", "stop_reverse"])
+def test_every_k_with_the_lean_loop_is_the_full_run_thinned(tmp_path, name):
+    """``simulate --every 7`` (the lean loop) against ``--every 1`` on shipped flat problems
+    with a load landing, a moving payload, and a stop and reversal (rows of the event path):
+    the kept rows of both tables bit for bit, the peaks, the drift and the energy balance
+    equal; and the reactions at the kept rows hold eq. 18 (an independent reference)."""
+    import json
+
+    from gaussopt.cli import main
+
+    outs = {}
+    for k in (1, 7):
+        outs[k] = tmp_path / f"e{k}"
+        assert main(["simulate", name, "--out", str(outs[k]), "--no-plots", "--quiet", "--every", str(k)]) == 0
+    for table in ("trajectory", "reactions"):
+        full = np.genfromtxt(outs[1] / f"{table}.csv", delimiter=",", names=True)
+        thin = np.genfromtxt(outs[7] / f"{table}.csv", delimiter=",", names=True)
+        keep = np.union1d(np.arange(0, len(full), 7), [len(full) - 1])
+        assert full.dtype.names == thin.dtype.names and len(thin) == len(keep)
+        for col in full.dtype.names:
+            assert _same(thin[col], full[col][keep]), (table, col)
+    rc = np.genfromtxt(outs[7] / "reactions.csv", delimiter=",", names=True)
+    assert np.all(np.abs(rc["Z"] - rc["Z_eq18"]) <= 1e-9 * np.abs(rc["Z"]) + 1e-12)
+    s1, s7 = (json.loads((outs[k] / "summary.json").read_text()) for k in (1, 7))
+    for key in ("peaks", "max_constraint_residual", "energy_balance", "final_state"):
+        assert s7[key] == s1[key], key
+
+
+def test_short_loop_steps_as_the_chunk_does():
+    """A stretch of at most SHORT steps (a run's end here, a control period in a closed
+    loop) goes through the short loop: the same states and row vectors, bit for bit, as
+    the same steps inside a whole chunk."""
+    problem = load_problem(resolve_problem("seed_turn"))
+    sim = Simulator(problem.robot)
+    calls = []
+    loop = sim._chunk
+    run = loop.run
+    loop.run = lambda *a: (calls.append(len(a[8])), run(*a))[1]
+    try:
+        short = sim.run(problem.initial, problem.voltages, 1.05, 1e-3)
+    finally:
+        del loop.run
+    assert gs.SHORT in calls  # (the last 50 steps)
+    whole = sim.run(problem.initial, problem.voltages, 1.5, 1e-3)
+    n = len(short.t)
+    for k in ("t", "x", "xr", "U", "energy", "quantities"):
+        assert _same(getattr(short, k), getattr(whole, k)[:n]), k
