@@ -235,7 +235,7 @@ def _ensemble(args) -> int:
     from ..problem import resolve_problem
     from ..runtime.memory import available_cpus
     from ..simulation.ensemble import EnsembleError, check_arguments, check_memory, load_ensemble_problem
-    from ..simulation.realisation import PeakWindow
+    from ..simulation.realisation import PeakWindow, spectra_del_columns
     from ..simulation.reduction import band_times
 
     if args.report:
@@ -266,7 +266,7 @@ def _ensemble(args) -> int:
                 args.scheduler is not None or (args.workers or available_cpus()) > 1):
             # this process waits while the workers run: it imports matplotlib meanwhile
             threading.Thread(target=importlib.import_module, args=("gaussopt.output.figures.run",), daemon=True).start()
-        return _ensemble_run(args, path, out, window, timeout, figures)
+        return _ensemble_run(args, path, out, window, timeout, figures, spectra_del_columns(problem))
 
 
 def _peak_window(text: str):
@@ -279,9 +279,10 @@ def _peak_window(text: str):
         raise BadInput(f"--peak-window: {exc}") from None
 
 
-def _ensemble_run(args, path, out, window, timeout, figures) -> int:
+def _ensemble_run(args, path, out, window, timeout, figures, del_columns=()) -> int:
     """The ensemble of :func:`_ensemble`, its outputs and its exit code (``figures``: the
-    process that draws its figures, or None)."""
+    process that draws its figures, or None; ``del_columns``: the runs' DEL columns of the
+    journal)."""
     from ..output.transaction import ResultFolder
     from ..runtime.progress import TextProgress
     from ..simulation.ensemble import EnsembleError, run_ensemble
@@ -291,7 +292,7 @@ def _ensemble_run(args, path, out, window, timeout, figures) -> int:
     bar = None if args.quiet else TextProgress()
     failure = None
     with ResultFolder(out) as folder, StopOnSignal() as stop:
-        journal = RunJournal(folder.path)  # the finished runs, on disk as they arrive
+        journal = RunJournal(folder.path, del_columns)  # the finished runs, on disk as they arrive
         try:
             ens = run_ensemble(path, args.runs, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                                progress=bar, should_stop=stop, window=window, worker_timeout=timeout,

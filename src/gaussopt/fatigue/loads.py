@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from ..problem.specs import SpectraSpec
-from .psd import NPERSEG, WelchStream
-from .spectra import GATE_REL, ReactionSpectrum, exceedance, exponent_key
+from .psd import NPERSEG, WelchStream, welch_function
+from .spectra import GATE_REL, Binned, ReactionSpectrum, exceedance, exponent_key
 
 UNITS = {"M12": "N m", "M_fr1": "N m", "M_fr2": "N m", "Mw1": "N m", "Mw2": "N m"}
 """Units of the reactions that are not forces [N] (the others are)."""
@@ -87,6 +87,36 @@ class Travelled:
 
 
 @dataclass
+class RunCounts:
+    """What pooling an ensemble needs of one run's spectra (:meth:`SpectraResult.counts`):
+    its DELs, its binned cycles as arrays, its damage sums by binade and its totals; small
+    to send from a worker (no counter, no residue)."""
+
+    spec: SpectraSpec
+    reactions: tuple[str, ...]
+    del_: dict[str, dict[str, float]]
+    """REACTION -> exponent key -> DEL [the reaction's unit]."""
+    rows: int
+    t_first: float
+    t_last: float
+    reference_cycles: float
+    distance: float | None
+    cycles: dict[str, float]
+    samples: dict[str, int]
+    binned: dict[str, Binned] | None
+    """REACTION -> its binned cycles; None once pooled (:meth:`without_counts`)."""
+    damage: dict[str, list[dict[int, float]]] | None
+    """REACTION -> per exponent (in the spec's order), sum n m^M by binade."""
+    psd: dict[str, tuple[np.ndarray, np.ndarray]]
+    """REACTION -> (frequency, psd) of those that have one (none in an ensemble's runs)."""
+
+    def without_counts(self) -> "RunCounts":
+        """The same without the binned cycles, damage sums and PSDs: the DELs and totals
+        only (what a pooled run's outcome keeps)."""
+        return replace(self, binned=None, damage=None, psd={})
+
+
+@dataclass
 class SpectraResult:
     """The load spectra of a run's reactions (:meth:`LoadSpectra.finish`)."""
 
@@ -103,6 +133,16 @@ class SpectraResult:
 
     def __post_init__(self) -> None:
         self.del_ = {r: self.spectra[r].equivalent_loads(self.reference_cycles) for r in self.reactions}
+
+    def counts(self) -> RunCounts:
+        """What pooling needs of these spectra (:class:`RunCounts`)."""
+        sp = self.spectra
+        return RunCounts(
+            self.spec, self.reactions, self.del_, self.rows, self.t_first, self.t_last, self.reference_cycles,
+            self.distance, {r: sp[r].cycles for r in self.reactions}, {r: sp[r].samples for r in self.reactions},
+            {r: sp[r].histogram.binned() for r in self.reactions},
+            {r: [dict(d.by_binade) for d in sp[r].damage] for r in self.reactions},
+            {r: fp for r, fp in self.psd.items() if fp[1].size})
 
     def damage_sums(self) -> dict[str, dict[str, float]]:
         """sum n_i S_i^M per reaction and exponent key [unit^M] (for pooling runs)."""
@@ -207,6 +247,8 @@ class LoadSpectra:
         self.reactions = tuple(reactions)
         self.nperseg = int(nperseg)
         self.with_psd = bool(psd)
+        if self.with_psd:
+            welch_function()  # imported now, before the first row (a signal then is the command's)
         gates = gates or {}
         self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins, float(gates.get(r, 0.0)))
                         for r in self.reactions}

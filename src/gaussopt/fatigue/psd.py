@@ -12,7 +12,6 @@ of that average differs from one call on the whole series.
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 from ..problem.specs import ISO8608_GD0, ISO8608_N0, BumpsSpec, Iso8608Spec, RoadSpec
 
@@ -24,6 +23,15 @@ with (:data:`gaussopt.problem.specs.ISO8608_GD0` gives Gd(n0) per class)."""
 ISO8608_CLASS_FACTOR = 2.0
 """A class spans Gd(n0) / 2 ... 2 Gd(n0) of its geometric mean (the classes' means are a
 factor 4 apart)."""
+
+
+def welch_function():
+    """:func:`scipy.signal.welch`, imported on the first call: a process that estimates no
+    PSD (an ensemble's worker, which only counts cycles) does not import ``scipy.signal``
+    (about 1 s of CPU)."""
+    from scipy import signal
+
+    return signal.welch
 
 
 class WelchStream:
@@ -57,7 +65,7 @@ class WelchStream:
         if size >= self.nperseg:
             k = (size - self.nperseg) // self.step + 1
             used = (k - 1) * self.step + self.nperseg
-            f, p = signal.welch(buf[..., :used], fs=self.fs, nperseg=self.nperseg, axis=-1)
+            f, p = welch_function()(buf[..., :used], fs=self.fs, nperseg=self.nperseg, axis=-1)
             self.frequency = f
             self._sum = p * k if self._sum is None else self._sum + p * k
             self.segments += k
@@ -72,7 +80,7 @@ class WelchStream:
         if self._buffer is None or self._buffer.shape[-1] < 2:
             shape = () if self._buffer is None else self._buffer.shape[:-1]
             return np.zeros(0), np.zeros(shape + (0,))
-        return signal.welch(self._buffer, fs=self.fs, nperseg=self._buffer.shape[-1], axis=-1)
+        return welch_function()(self._buffer, fs=self.fs, nperseg=self._buffer.shape[-1], axis=-1)
 
 
 def iso8608_psd(road_class: str, n: np.ndarray) -> np.ndarray:

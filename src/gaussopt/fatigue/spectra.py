@@ -139,6 +139,56 @@ class RangeMeanHistogram:
             self.cells = _halved(self.cells)
             self.width *= 2.0
 
+    def binned(self) -> "Binned":
+        """The binned cycles as arrays (:class:`Binned`): what pooling needs of a run."""
+        return Binned(self.width, np.stack(cell_arrays(self.cells)), dict(self._flat))
+
+    @classmethod
+    def from_binned(cls, bins: int, binned: "Binned") -> "RangeMeanHistogram":
+        """The histogram of :meth:`binned` (of ``bins`` bins) again."""
+        out = cls(bins)
+        out.width = binned.width
+        out.cells = {(int(a), int(b)): int(c) for a, b, c in
+                     zip(binned.range_bins.tolist(), binned.mean_bins.tolist(), binned.halves.tolist())}
+        out._flat = dict(binned.flat)
+        return out
+
+    def merge_binned(self, parts: Sequence["Binned"]) -> None:
+        """Add the binned cycles of other histograms of the same ``bins``: the cells of
+        all of them (this one's too) are brought to the largest width (bin k to
+        floor(k / 2^j)), doubled further until the union fits, and summed, in a few array
+        operations. The width is then the smallest power of two, at least every part's,
+        at which the union fits, the one :meth:`merge` of each part in turn reaches (the
+        fit only gets easier as the width doubles): the cells are exactly the same."""
+        parts = [p for p in parts if p.width is not None or p.flat]
+        if self._flat or any(p.flat or p.width is None for p in parts):  # cycles of range 0 only: rare
+            for p in parts:
+                self.merge(RangeMeanHistogram.from_binned(self.bins, p))
+            return
+        parts = [p for p in parts if p.halves.size]
+        if not parts:
+            return
+        if self.cells:
+            parts.append(self.binned())
+        top = max(math.frexp(p.width)[1] for p in parts)
+        shifts = [top - math.frexp(p.width)[1] for p in parts]
+        r = np.concatenate([p.range_bins >> k for p, k in zip(parts, shifts)])
+        m = np.concatenate([p.mean_bins >> k for p, k in zip(parts, shifts)])
+        h = np.concatenate([p.halves for p in parts])
+        width = math.ldexp(0.5, top)
+        while int(r.max()) >= self.bins or int(m.max()) - int(m.min()) >= self.bins:
+            r, m, width = r >> 1, m >> 1, 2.0 * width
+        lo = int(m.min())
+        span = int(m.max()) - lo + 1
+        key = r * span + (m - lo)
+        order = np.argsort(key, kind="stable")
+        key, h = key[order], h[order]
+        starts = np.flatnonzero(np.concatenate(([True], key[1:] != key[:-1])))
+        sums = np.add.reduceat(h, starts)
+        keys = key[starts]
+        self.width = width
+        self.cells = {(k // span, k % span + lo): v for k, v in zip(keys.tolist(), sums.tolist())}
+
     def _final(self) -> tuple[float, dict[tuple[int, int], int]]:
         if self.width is not None:
             return self.width, self.cells
@@ -172,6 +222,40 @@ class RangeMeanHistogram:
         c = np.array([cells[k] for k in keys], dtype=float) / 2.0
         return {"range_low": r * w, "range_high": (r + 1) * w, "mean_low": m * w, "mean_high": (m + 1) * w,
                 "cycles": c}
+
+
+@dataclass(frozen=True)
+class Binned:
+    """A histogram's binned cycles as arrays (:meth:`RangeMeanHistogram.binned`): small to
+    send from a worker, quick to pool."""
+
+    width: float | None
+    """w [the signal's unit], a power of two; None while every cycle has range 0."""
+    cells: np.ndarray
+    """(3, cells) int64: each occupied cell's range bin, mean bin and count of half cycles."""
+    flat: dict
+    """Half cycles of range 0 by their mean, before a width is known."""
+
+    @property
+    def range_bins(self) -> np.ndarray:
+        return self.cells[0]
+
+    @property
+    def mean_bins(self) -> np.ndarray:
+        return self.cells[1]
+
+    @property
+    def halves(self) -> np.ndarray:
+        return self.cells[2]
+
+
+def cell_arrays(cells: dict[tuple[int, int], int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(range bins, mean bins, half cycles) of the cells, int64 arrays in the dict's order."""
+    n = len(cells)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    keys = np.array(list(cells), dtype=np.int64).reshape(n, 2)
+    return keys[:, 0].copy(), keys[:, 1].copy(), np.fromiter(cells.values(), dtype=np.int64, count=n)
 
 
 def _halved(cells: dict[tuple[int, int], int]) -> dict[tuple[int, int], int]:
@@ -228,8 +312,13 @@ class DamageSum:
         """Add the sums of ``other`` (of the same exponent)."""
         if other.exponent != self.exponent:
             raise ValueError(f"merge: expected exponent {self.exponent!r}, got {other.exponent!r}")
-        for k, v in other.by_binade.items():
-            self.by_binade[k] = self.by_binade.get(k, 0.0) + v
+        self.add_sums(other.by_binade)
+
+    def add_sums(self, by_binade: dict[int, float]) -> None:
+        """Add sums by binade (another :attr:`by_binade` of the same exponent)."""
+        own = self.by_binade
+        for k, v in by_binade.items():
+            own[k] = own.get(k, 0.0) + v
 
     def scaled(self) -> tuple[float, int]:
         """(D, e_max) with sum n_i S_i^M = D 2^(e_max M); (0, 0) without cycles."""

@@ -41,13 +41,15 @@ __all__ = ["FigureProcess", "figures_forked"]
 FIGURE_COST = {
     "run": {"path.png": 1.0, "speeds.png": 1.15, "electrical.png": 1.45},
     "optimization": {"path.png": 2.3, "voltages.png": 1.3, "currents.png": 1.3},
-    "ensemble": {"ensemble_bands.png": 2.4, "ensemble_loads.png": 2.4, "ensemble_peaks.png": 2.2},
+    "ensemble": {"ensemble_bands.png": 2.4, "ensemble_loads.png": 2.4, "ensemble_peaks.png": 2.2,
+                 "spectra_exceedance.png": 5.0, "spectra_del.png": 5.0},
 }
 """What each figure of a kind costs to draw (others: 1), for sharing them out. Measured,
 warm, in units of 0.1 s: a 60 s run's (20,000 rows) path 0.10 s, speeds 0.115 s, electrical
 0.145 s (two axes, four lines, the voltages as steps); the figure eight's optimisation path
 0.23 s (target, collocation and the replay's 20,001 points), voltages and currents 0.13 s;
-an ensemble's bands, loads (four panels each) and peaks (six) 0.22 to 0.24 s each."""
+an ensemble's bands, loads (four panels each) and peaks (six) 0.22 to 0.24 s each, its
+pooled spectra's exceedance and DELs (a panel per reaction, seven by default) 0.5 s each."""
 
 WAYS = 3
 """Processes that draw a set of figures: the figure process and two forked helpers. A run's

@@ -210,12 +210,15 @@ def run_ensemble(
     wall0 = time.perf_counter()
     outcomes: list[RunOutcome] = []
     status, message = "completed", ""
+    pool = _spectra_pool(problem)
     try:
         with _executor(batcher, scheduler, workers, stop, worker_timeout) as (stream, workers):
             for outcome in stream:
                 outcomes.append(outcome)
                 if on_run is not None:
                     on_run(outcome)
+                if pool is not None:
+                    _pool_run(pool, outcome)
                 if progress is not None:
                     progress(len(outcomes), runs)
     except Stopped as stopped:
@@ -223,10 +226,32 @@ def run_ensemble(
     except KeyboardInterrupt:  # a second signal while stopping
         status, message = "interrupted", "interrupted"
     outcomes.sort(key=lambda r: r.index)
+    if pool is not None:
+        pool.drain()
     return EnsembleResult(
         name=problem.name, source=str(problem_path), seed=seed, workers=workers,
         scheduler=scheduler, t=t_band, runs=outcomes, wall_time_s=time.perf_counter() - wall0,
         random=problem.disturbances is not None, requested=runs, status=status, message=message,
         window=window, rounding=rounding_levels(problem.robot),
-        steps_per_run=int(round(sim.duration / sim.dt)),
+        steps_per_run=int(round(sim.duration / sim.dt)), spectra_pool=pool if pool is not None and pool.runs else None,
     )
+
+
+def _spectra_pool(problem: Problem):
+    """A :class:`gaussopt.fatigue.PooledSpectra` for a problem with a ``spectra`` section
+    (else None): the runs' spectra are pooled as they arrive."""
+    if problem.spectra is None:
+        return None
+    from ..fatigue import PooledSpectra
+
+    return PooledSpectra()
+
+
+def _pool_run(pool, outcome: RunOutcome) -> None:
+    """Offer a finished run's spectra to the pool (a failed run's as none; the pool adds
+    them in run order) and keep only their DELs in the outcome: the parent's memory does
+    not grow with the runs' bins."""
+    spectra = outcome.spectra
+    pool.offer(outcome.index, spectra if outcome.success else None)
+    if spectra is not None:
+        outcome.spectra = spectra.without_counts()

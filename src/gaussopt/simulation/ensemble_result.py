@@ -47,6 +47,10 @@ class EnsembleResult:
     rounding: dict[str, float] = field(default_factory=dict)
     """Quantity -> the level below which it is rounding (:func:`gaussopt.simulation.reduction.rounding_levels`)."""
     steps_per_run: int = 0
+    spectra_pool: Any = None
+    """The successful runs' spectra pooled in index order as they arrived
+    (:class:`gaussopt.fatigue.PooledSpectra`), or None: then :meth:`pooled_spectra` pools
+    the runs' own."""
 
     @property
     def complete(self) -> bool:
@@ -81,11 +85,13 @@ class EnsembleResult:
     def pooled_spectra(self):
         """The successful runs' spectra pooled in index order
         (:class:`gaussopt.fatigue.PooledSpectra`), or None if none has spectra."""
-        from ..fatigue import PooledSpectra
-
+        if self.spectra_pool is not None:
+            return self.spectra_pool
         with_spectra = [r.spectra for r in self.succeeded if r.spectra is not None]
         if not with_spectra:
             return None
+        from ..fatigue import PooledSpectra
+
         pool = PooledSpectra()
         for s in with_spectra:
             pool.add(s)
@@ -169,7 +175,7 @@ class EnsembleResult:
 
     def plot(self, outdir, figures: Any = None, inputs: dict | None = None) -> list:
         """Write ``ensemble_bands.png``, ``ensemble_loads.png`` and ``ensemble_peaks.png``
-        into ``outdir``: by ``figures`` (a
+        (and with ``inputs["spectra"]`` the pooled spectra's two figures) into ``outdir``: by ``figures`` (a
         :class:`gaussopt.output.figure_process.FigureProcess`, which draws them at once in
         three processes) if given and it answers, else here. ``inputs``: the
         :meth:`figure_inputs` of ``outdir``, if made already (the bands' percentiles take
@@ -216,18 +222,23 @@ def runs_columns(runs: list[RunOutcome]) -> dict[str, list]:
 def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bool = True,
                   figures: Any = None) -> list[Path]:
     """Write ``runs.csv``, ``ensemble.csv``, ``ensemble.json`` and (with ``plots``) the
-    figures into ``outdir``, each atomically, ``ensemble.json`` last. An ensemble that did not finish writes the
+    figures (with spectra: the pooled spectra's tables and figures) into ``outdir``, each
+    atomically, ``ensemble.json`` last. An ensemble that did not finish writes the
     runs it finished, and ``ensemble.json`` says ``"complete": false``. ``figures``: the
     process that draws the figures (:class:`gaussopt.output.figure_process.FigureProcess`),
     handed them first so that they are drawn while the tables are written."""
     out = Path(outdir)
-    inputs = ens.figure_inputs(out) if plots and ens.succeeded else None
-    if figures is not None and inputs is not None:
-        figures.submit("ensemble", **inputs)
     summary = ens.summary()
     pool = ens.pooled_spectra()
     if pool is not None:
         summary["spectra"] = ens.spectra_summary(pool)
+        pooled = pool.result()
+    inputs = ens.figure_inputs(out) if plots and ens.succeeded else None
+    if inputs is not None and pool is not None:
+        inputs["spectra"] = {"exceedance": pooled.exceedance_columns(), "units": summary["spectra"]["units"],
+                             "distribution": summary["spectra"]["del_distribution"], "dels": pool.dels}
+    if figures is not None and inputs is not None:
+        figures.submit("ensemble", **inputs)
     paths = [
         write_columns(out / "runs.csv", ens.runs_columns()),
         write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
@@ -235,10 +246,9 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
     if pool is not None:
         from ..output.figures.ensemble_spectra import write_ensemble_spectra
 
-        pooled = pool.result()
         tables = {k: v for k, v in pooled.tables().items() if k != "psd.csv"}
         paths += write_ensemble_spectra(out, tables, pooled.exceedance_columns(), summary["spectra"]["units"],
-                                        summary["spectra"]["del_distribution"], pool.dels, figures=plots)
+                                        summary["spectra"]["del_distribution"], pool.dels, figures=False)
     if inputs is not None:
         paths += ens.plot(out, figures, inputs)
     paths.append(write_json(out / "ensemble.json", summary))  # last: it says what is complete

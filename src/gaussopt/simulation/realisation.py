@@ -156,8 +156,10 @@ class RunOutcome:
     """CPU time of the worker process over the run [s] (unlike the wall time, not
     stretched by other processes on the machine)."""
     spectra: Any = None
-    """The run's load spectra (:class:`gaussopt.fatigue.SpectraResult`, without PSDs) with a
-    ``spectra`` section, else None (also for a run that ended before ``spectra.from``)."""
+    """The run's load spectra as pooling needs them (:class:`gaussopt.fatigue.RunCounts`:
+    its DELs, binned cycles and damage sums, no PSDs) with a ``spectra`` section, else None
+    (also for a run that ended before ``spectra.from``). Once the ensemble has pooled the
+    run, only its DELs and totals are kept (:meth:`gaussopt.fatigue.RunCounts.without_counts`)."""
 
     @property
     def spectra_dels(self) -> dict[str, float]:
@@ -245,6 +247,20 @@ def _load_spectra(problem: Problem):
     full = not set(reactions) <= set(ENSEMBLE_COLUMNS)
     gates = rounding_gates(sum(problem.robot.static_loads()), reactions)
     return LoadSpectra(spec, reactions, psd=False, gates=gates), full
+
+
+def spectra_del_columns(problem: Problem) -> list[str]:
+    """The ``del_REACTION_mM`` columns of ``runs.csv`` for a problem's ``spectra`` section
+    (in the order :func:`gaussopt.fatigue.run_columns` gives them), none without one."""
+    spec = problem.spectra
+    if spec is None:
+        return []
+    from ..fatigue import exponent_key
+    from .result import table_columns
+
+    road = problem.disturbances is not None and problem.disturbances.road is not None
+    reactions = spec.reactions_for(road, table_columns(problem)[1])
+    return [f"del_{r}_m{exponent_key(m)}" for r in reactions for m in spec.wohler_exponents]
 
 
 class RunReducer:
@@ -355,7 +371,7 @@ class RunReducer:
             from ..fatigue import SpectraError
 
             try:
-                out.spectra = self.spectra.finish()
+                out.spectra = self.spectra.finish().counts()
             except SpectraError:
                 out.spectra = None  # it ended before spectra.from
         return out

@@ -225,10 +225,12 @@ def plot_ensemble(
     least: Mapping[str, Any] | None = None,
     rounding: Mapping[str, float] | None = None,
     window: str = "",
+    spectra: Mapping[str, Any] | None = None,
 ) -> list[Path]:
     """Write ``ensemble_bands.png`` (:func:`ensemble_bands_figure`), ``ensemble_loads.png``
     (:func:`ensemble_loads_figure`) and ``ensemble_peaks.png``
-    (:func:`ensemble_peaks_figure`) into ``outdir``, atomically.
+    (:func:`ensemble_peaks_figure`) into ``outdir``, atomically, and with ``spectra`` the
+    pooled load spectra's figures.
 
     Parameters
     ----------
@@ -238,19 +240,23 @@ def plot_ensemble(
         As for :func:`ensemble_peaks_figure`.
     outdir : str or os.PathLike
         Output directory.
+    spectra : Mapping, optional
+        The arguments of :func:`gaussopt.output.figures.ensemble_spectra.ensemble_spectra_jobs`
+        but ``outdir`` (the pooled exceedance and the runs' DELs), for an ensemble with a
+        ``spectra`` section.
 
     Returns
     -------
     list[pathlib.Path]
-        The three files, in that order.
+        The files, in that order.
     """
     return [write() for _, write in ensemble_jobs(band_columns=band_columns, peaks=peaks, outdir=outdir,
                                                    title=title, runs=runs, least=least, rounding=rounding,
-                                                   window=window)]
+                                                   window=window, spectra=spectra)]
 
 
 def ensemble_jobs(*, band_columns, peaks, outdir, title="", runs=None, least=None, rounding=None,
-                  window="") -> list[tuple[Path, Callable[[], Path]]]:
+                  window="", spectra=None) -> list[tuple[Path, Callable[[], Path]]]:
     """The figures of :func:`plot_ensemble` as jobs (see
     :func:`gaussopt.output.figures.jobs.figure_jobs`): (file, a call without arguments
     that writes it and returns its path), in the order :func:`plot_ensemble` writes them."""
@@ -260,8 +266,13 @@ def ensemble_jobs(*, band_columns, peaks, outdir, title="", runs=None, least=Non
         path = out / name
         return path, lambda: save_figure(make(), path, dpi=DPI)
 
-    return [
+    jobs = [
         job("ensemble_bands.png", lambda: ensemble_bands_figure(band_columns, title, runs, rounding)),
         job("ensemble_loads.png", lambda: ensemble_loads_figure(band_columns, title, runs, rounding)),
         job("ensemble_peaks.png", lambda: ensemble_peaks_figure(peaks, title, least, rounding, window)),
     ]
+    if spectra is not None:
+        from .ensemble_spectra import ensemble_spectra_jobs
+
+        jobs += ensemble_spectra_jobs(out, **spectra)
+    return jobs

@@ -7,29 +7,17 @@ per reaction, for its lowest Wöhler exponent, with the mean, p5 and p95 marked)
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from matplotlib.figure import Figure
-
 from .common import DPI, FIGSIZE, save_figure
-from .spectra import EXCEEDANCE_FIGURE, exceedance_figure, write_text_table
+from .spectra import EXCEEDANCE_FIGURE, exceedance_figure, panel_grid, write_text_table
 
 DEL_FIGURE = "spectra_del.png"
 """The distribution of the runs' DELs."""
-
-
-def _panels(n: int) -> tuple[Figure, np.ndarray]:
-    ncols = 1 if n == 1 else 2
-    nrows = (n + ncols - 1) // ncols
-    fig = Figure(figsize=(FIGSIZE[0], max(FIGSIZE[1], 1.9 * nrows)), dpi=DPI, layout="constrained")
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
-    for ax in axes[n:]:
-        ax.set_visible(False)
-    return fig, axes
 
 
 def del_figure(distribution: Mapping[str, Mapping[str, Mapping[str, float]]],
@@ -37,14 +25,15 @@ def del_figure(distribution: Mapping[str, Mapping[str, Mapping[str, float]]],
     """Histograms of the runs' DELs, one panel per reaction at its first exponent key,
     with the mean (solid), p5 and p95 (dashed)."""
     reactions = list(dels)
-    fig, axes = _panels(max(len(reactions), 1))
+    fig, axes = panel_grid(max(len(reactions), 1))
     for ax, r in zip(axes, reactions):
         m = next(iter(dels[r]))
         v = np.asarray(dels[r][m], dtype=float)
         v = v[np.isfinite(v)]
         d = distribution[r][m]
         if v.size:
-            ax.hist(v, bins=min(30, max(5, v.size // 5)), color="C0", alpha=0.7)
+            counts, edges = np.histogram(v, bins=min(30, max(5, v.size // 5)))
+            ax.stairs(counts, edges, fill=True, color="C0", alpha=0.7)  # one artist, as hist's bars
             ax.axvline(d["mean"], color="k", lw=1.2, label="mean")
             for p in ("p5", "p95"):
                 ax.axvline(d[p], color="k", ls="--", lw=0.8)
@@ -56,6 +45,21 @@ def del_figure(distribution: Mapping[str, Mapping[str, Mapping[str, float]]],
     fig.suptitle(f"damage-equivalent loads over {max((len(x) for y in dels.values() for x in y.values()), default=0)}"
                  " runs (mean solid, p5 and p95 dashed)", fontsize=10)
     return fig
+
+
+def ensemble_spectra_jobs(
+    outdir: str | os.PathLike[str],
+    exceedance: Mapping[str, Any],
+    units: Mapping[str, str] | None,
+    distribution: Mapping[str, Any],
+    dels: Mapping[str, Mapping[str, Sequence[float]]],
+) -> list[tuple[Path, Callable[[], Path]]]:
+    """The pooled exceedance (:data:`EXCEEDANCE_FIGURE`) and :data:`DEL_FIGURE` as jobs
+    (:func:`gaussopt.output.figures.jobs.figure_jobs`): (file, a call that writes it)."""
+    out = Path(outdir)
+    exc, dist = out / EXCEEDANCE_FIGURE, out / DEL_FIGURE
+    return [(exc, lambda: save_figure(exceedance_figure(exceedance, units), exc, dpi=DPI)),
+            (dist, lambda: save_figure(del_figure(distribution, dels, units), dist, dpi=DPI))]
 
 
 def write_ensemble_spectra(
@@ -72,6 +76,5 @@ def write_ensemble_spectra(
     out = Path(outdir)
     paths = [write_text_table(out / name, cols) for name, cols in tables.items()]
     if figures:
-        paths.append(save_figure(exceedance_figure(exceedance, units), out / EXCEEDANCE_FIGURE, dpi=DPI))
-        paths.append(save_figure(del_figure(distribution, dels, units), out / DEL_FIGURE, dpi=DPI))
+        paths += [write() for _, write in ensemble_spectra_jobs(out, exceedance, units, distribution, dels)]
     return paths

@@ -27,7 +27,7 @@ from ..tables import write_csv
 from .common import DPI, FIGSIZE, save_figure
 
 __all__ = ["EXCEEDANCE_FIGURE", "PSD_FIGURE", "ROAD_PSD_FIGURE", "exceedance_figure", "psd_figure",
-           "road_psd_figure", "text_table", "write_spectra", "write_spectra_figures", "write_text_table"]
+           "panel_grid", "road_psd_figure", "text_table", "write_spectra", "write_spectra_figures", "write_text_table"]
 
 EXCEEDANCE_FIGURE = "spectra_exceedance.png"
 PSD_FIGURE = "spectra_psd.png"
@@ -51,7 +51,8 @@ def _reactions(columns: Mapping[str, Any]) -> list[str]:
     return seen
 
 
-def _grid(n: int) -> tuple[Figure, np.ndarray]:
+def panel_grid(n: int) -> tuple[Figure, np.ndarray]:
+    """A grid of ``n`` panels (two columns) with the fixed :data:`GRID_MARGINS`."""
     ncols = 1 if n == 1 else 2
     nrows = (n + ncols - 1) // ncols
     fig = Figure(figsize=(FIGSIZE[0], max(FIGSIZE[1], 1.9 * nrows)), dpi=DPI)
@@ -76,7 +77,7 @@ def exceedance_figure(columns: Mapping[str, Any], units: Mapping[str, str] | Non
     """
     units = dict(units or {})
     names = _reactions(columns)
-    fig, axes = _grid(max(len(names), 1))
+    fig, axes = panel_grid(max(len(names), 1))
     lows, exc = np.asarray(columns["range_low"], dtype=float), np.asarray(columns["exceedance"], dtype=float)
     for ax, name in zip(axes, names):
         rows = _rows_of(columns, name)
@@ -86,6 +87,7 @@ def exceedance_figure(columns: Mapping[str, Any], units: Mapping[str, str] | Non
             ax.step(n[keep], s[keep], where="post", color="C0", lw=1.3)
         ax.set_xscale("log")
         ax.xaxis.set_major_locator(LogLocator(base=10.0))
+        ax.xaxis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))  # (each tick is an artist)
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("cycles exceeding", fontsize=8)
         ax.set_ylabel(f"range [{units.get(name, 'N')}]", fontsize=8)
@@ -106,7 +108,7 @@ def psd_figure(columns: Mapping[str, Any], units: Mapping[str, str] | None = Non
     """
     units = dict(units or {})
     names = _reactions(columns)
-    fig, axes = _grid(max(len(names), 1))
+    fig, axes = panel_grid(max(len(names), 1))
     f, p = np.asarray(columns["frequency"], dtype=float), np.asarray(columns["psd"], dtype=float)
     for ax, name in zip(axes, names):
         rows = _rows_of(columns, name) & (f > 0.0) & (p > 0.0)

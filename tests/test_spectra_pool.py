@@ -1,0 +1,205 @@
+"""Pooling an ensemble's load spectra (gaussopt.fatigue.pool): a run's counts as a worker
+sends them, pooled in batches and in any order of arrival, give exactly the cells, the
+damage sums and the DELs of pooling each run's counter in turn, and those of binning every
+cycle at once; the pooled ensemble keeps only the runs' DELs; the processes that count no
+PSD import no scipy.signal.
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gaussopt.fatigue import (
+    POOL_BATCH, LoadSpectra, PooledSpectra, RangeMeanHistogram, ReactionSpectrum, RunCounts, count_cycles,
+)
+from gaussopt.fatigue.counting import Cycles
+from gaussopt.problem.specs import SpectraSpec
+
+from helpers import subprocess_env
+
+
+def _series(rng, n: int, scale: float) -> np.ndarray:
+    return np.cumsum(rng.normal(size=n)) * scale + rng.normal() * 100 * scale
+
+
+def _runs(rng, count: int, bins: int, reactions=("F_trac1", "N1")):
+    spec = SpectraSpec(reactions=reactions, bins=bins)
+    out, cycles = [], []
+    for k in range(count):
+        n = int(rng.integers(2, 900))
+        scale = float(2.0 ** rng.integers(-12, 12))  # widths from 2^-20 to 2^15 across the runs
+        cols = {"t": np.arange(n) * 1e-3, **{r: _series(rng, n, scale) for r in reactions}}
+        acc = LoadSpectra(spec, reactions, psd=False)
+        acc.feed(cols)
+        out.append(acc.finish())
+        cycles.append({r: count_cycles(cols[r]) for r in reactions})
+    return spec, out, cycles
+
+
+def _sequential(spec, runs):
+    """Each run's counter merged in turn (:meth:`ReactionSpectrum.merge`), the way the
+    pool was first written: the reference of the batched pool."""
+    pooled = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins) for r in spec.reactions}
+    for run in runs:
+        for r in spec.reactions:
+            pooled[r].merge(run.spectra[r])
+    return pooled
+
+
+def _binned(cycles: Cycles, w: float) -> dict[tuple[int, int], int]:
+    out: dict[tuple[int, int], int] = {}
+    for r, m, c in zip(cycles.range, cycles.mean, cycles.count):
+        key = (math.floor(r / w), math.floor(m / w))
+        out[key] = out.get(key, 0) + int(2 * c)
+    return out
+
+
+@pytest.mark.parametrize("bins", [2, 3, 24, 64])
+def test_batched_pool_equals_merging_each_run_and_binning_every_cycle(bins):
+    rng = np.random.default_rng(bins)
+    count = POOL_BATCH + 37  # one batch pooled on the way, the rest at the end
+    spec, runs, cycles = _runs(rng, count, bins)
+    want = _sequential(spec, runs)
+    pool = PooledSpectra()
+    for run in runs:
+        pool.add(pickle.loads(pickle.dumps(run.counts())))  # as a worker sends it
+    got = pool.result()
+    n_ref = count * spec.reference_cycles
+    for r in spec.reactions:
+        h, w = got.spectra[r].histogram, want[r].histogram
+        assert h.width == w.width and h.cells == w.cells
+        every = Cycles(*(np.concatenate([getattr(c[r], f) for c in cycles]) for f in ("range", "mean", "count")))
+        assert h.cells == _binned(every, h.width)  # independent: every cycle binned at once
+        for d, e in zip(got.spectra[r].damage, want[r].damage):
+            assert d.by_binade == e.by_binade  # the same sums, added in the same order
+        assert got.del_[r] == {k: e.equivalent(n_ref) for k, e in zip(("3", "5", "10"), want[r].damage)}
+        for m in (3.0, 5.0, 10.0):
+            ref = (math.fsum(float(np.sum(c[r].count * c[r].range ** m)) for c in cycles) / n_ref) ** (1 / m)
+            assert got.del_[r][f"{m:g}"] == pytest.approx(ref, rel=1e-12)
+        assert got.spectra[r].cycles == want[r].cycles
+    assert got.rows == sum(run.rows for run in runs) and got.reference_cycles == n_ref
+
+
+def test_runs_offered_in_any_order_pool_as_in_run_order():
+    """The parent offers the runs as they arrive; the pool adds them in index order, the
+    failed ones (None) left out, so the bytes do not depend on the workers."""
+    rng = np.random.default_rng(4)
+    spec, runs, _ = _runs(rng, 40, 16)
+    failed = {3, 17, 18}
+    in_order = PooledSpectra()
+    for k, run in enumerate(runs):
+        if k not in failed:
+            in_order.add(run)
+    want = in_order.result()
+    order = rng.permutation(len(runs)).tolist()
+    shuffled = PooledSpectra()
+    for k in order:
+        shuffled.offer(k, None if k in failed else runs[k].counts())
+    got = shuffled.result()
+    assert shuffled.dels == in_order.dels and shuffled.runs == len(runs) - len(failed)
+    for r in spec.reactions:
+        assert got.spectra[r].histogram.cells == want.spectra[r].histogram.cells
+        assert got.del_[r] == want.del_[r]
+    # a run that never comes (an interrupted ensemble): the ones after it are still pooled
+    gap = PooledSpectra()
+    for k in [5, 1, 0, 7, 6, 2]:
+        gap.offer(k, runs[k].counts())
+    assert gap.runs == 3  # 0, 1, 2; 5, 6, 7 wait for 3 and 4
+    gap.drain()
+    assert gap.runs == 6
+    ref = PooledSpectra()
+    for k in (0, 1, 2, 5, 6, 7):
+        ref.add(runs[k])
+    assert gap.result().del_ == ref.result().del_
+
+
+def test_a_run_of_zero_ranges_only_pools_as_before():
+    """Cycles of range 0 only (no width yet) take the slow exact path."""
+    spec = SpectraSpec(reactions=("N1",), bins=8)
+    runs = []
+    for k in range(3):
+        s = ReactionSpectrum("N1", spec.wohler_exponents, spec.bins)
+        s.histogram.add(Cycles(np.zeros(2), np.array([1.0, -3.0 * k]), np.array([0.5, 1.0])))
+        if k == 2:
+            s.histogram.add(Cycles(np.array([0.75]), np.array([2.0]), np.array([1.0])))
+        runs.append(RangeMeanHistogram.from_binned(8, s.histogram.binned()))
+        assert runs[-1].cells == s.histogram.cells and runs[-1].width == s.histogram.width
+    seq = RangeMeanHistogram(8)
+    for h in runs:
+        seq.merge(h)
+    batched = RangeMeanHistogram(8)
+    batched.merge_binned([h.binned() for h in runs])
+    assert batched.width == seq.width and batched.cells == seq.cells
+    assert batched.spectrum()[2].tolist() == seq.spectrum()[2].tolist()
+
+
+def test_counts_hold_no_counter_and_drop_their_bins_once_pooled():
+    rng = np.random.default_rng(2)
+    _, runs, _ = _runs(rng, 1, 64, reactions=("R12", "M12", "F_lat", "N1", "N2", "F_susp", "N_casters"))
+    counts = runs[0].counts()
+    assert isinstance(counts, RunCounts)
+    sent = pickle.dumps(counts)
+    assert b"RainflowCounter" in pickle.dumps(runs[0]) and b"RainflowCounter" not in sent  # no counter, no residue
+    kept = counts.without_counts()
+    assert kept.binned is None and kept.damage is None and kept.del_ == runs[0].del_
+    with pytest.raises(ValueError, match="pooled already"):
+        PooledSpectra().add(kept)
+
+
+def test_counting_imports_no_scipy_signal_nor_stats():
+    """An ensemble's worker counts cycles without PSDs: importing the stage and counting
+    must not import scipy.signal or scipy.stats (about 1 s of CPU per worker)."""
+    code = ("import sys, numpy as np\n"
+            "from gaussopt.fatigue import LoadSpectra, PooledSpectra\n"
+            "from gaussopt.problem.specs import SpectraSpec\n"
+            "spec = SpectraSpec(reactions=('N1',))\n"
+            "acc = LoadSpectra(spec, ('N1',), psd=False)\n"
+            "acc.feed({'t': np.arange(500) * 1e-3, 'N1': np.sin(np.arange(500) / 7.0)})\n"
+            "pool = PooledSpectra(); pool.add(acc.finish()); pool.add(acc.finish()); pool.result(); pool.distribution()\n"
+            "print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))\n")
+    out = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
+
+
+def test_the_journal_holds_the_runs_dels_in_the_columns_of_runs_csv(tmp_path):
+    """runs.journal.csv, appended as the runs arrive, has the del_REACTION_mM columns of
+    runs.csv, in its order, with each run's DELs."""
+    import csv
+
+    import yaml
+
+    from gaussopt.problem import load_problem, resolve_problem
+    from gaussopt.simulation.ensemble_journal import RunJournal
+    from gaussopt.simulation.ensemble_result import EnsembleResult
+    from gaussopt.simulation.jobs import realisation_seed
+    from gaussopt.simulation.realisation import ProblemFile, RunJob, run_realisation, spectra_del_columns
+    from gaussopt.simulation.reduction import band_times
+
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = 1.0
+    raw["spectra"] = {"reactions": ["F_susp", "R12"], "wohler_exponents": [3, 5], "from": 0.2}
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    names = spectra_del_columns(load_problem(path))
+    assert names == ["del_F_susp_m3", "del_F_susp_m5", "del_R12_m3", "del_R12_m5"]
+    pf, t = ProblemFile.read(path), band_times(1.0, 1e-3)
+    outs = [run_realisation(RunJob(pf, k, realisation_seed(3, k), t)) for k in range(2)]
+    journal = RunJournal(tmp_path, names)
+    for o in outs:
+        journal.add(o)
+    journal.close(remove=False)
+    rows = list(csv.DictReader((tmp_path / "runs.journal.csv").open(encoding="utf-8")))
+    ens = EnsembleResult(name="p", source=str(path), seed=3, workers=1, scheduler=None, t=t, runs=outs)
+    assert list(rows[0]) == list(ens.runs_columns())
+    for row, o in zip(rows, outs):
+        for name in names:
+            r, m = name[4:].rsplit("_m", 1)
+            assert float(row[name]) == pytest.approx(o.spectra.del_[r][m], rel=1e-15) and float(row[name]) > 0
