@@ -43,9 +43,11 @@ __all__ = [
     "read_table_file",
     "table_path",
     "table_stream",
+    "text_table",
     "threads_allowed",
     "write_csv",
     "write_parquet",
+    "write_text_table",
 ]
 
 FLOAT_FORMAT = "%.17g"
@@ -739,3 +741,21 @@ def write_columns(path: str | os.PathLike[str], columns: Mapping[str, Sequence[A
     :func:`write_rows` does; return ``path``."""
     names = list(columns)
     return write_rows(path, names, zip(*(columns[k] for k in names)))
+
+
+def text_table(columns: Mapping[str, Any]) -> str:
+    """A table whose ``reaction`` column holds names, as CSV text: a header, then one line
+    per row, floats in the shortest form that reads back as the same double."""
+    names = list(columns)
+    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
+    lines = [",".join(names)]
+    for row in zip(*cols):
+        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
+    return "\n".join(lines) + "\n"
+
+
+def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
+    """Write :func:`text_table` to ``path``, atomically (no matplotlib: the load spectra's
+    tables are written by processes that draw no figure)."""
+    text = text_table(columns)
+    return atomic_write(path, lambda fh: fh.write(text))

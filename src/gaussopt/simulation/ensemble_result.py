@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from ..output.json_file import write_json
-from ..output.tables import write_columns, write_csv
+from ..output.tables import write_columns, write_csv, write_text_table
 from .realisation import FINAL_QUANTITIES, LEAST_QUANTITIES, PEAK_QUANTITIES, PEAK_UNITS, PeakWindow, RunOutcome
 from .reduction import band_columns, distribution
 
@@ -243,12 +243,8 @@ def write_outputs(ens: EnsembleResult, outdir: str | os.PathLike[str], plots: bo
         write_columns(out / "runs.csv", ens.runs_columns()),
         write_csv(out / "ensemble.csv", inputs["band_columns"] if inputs is not None else ens.band_columns()),
     ]
-    if pool is not None:
-        from ..output.figures.ensemble_spectra import write_ensemble_spectra
-
-        tables = {k: v for k, v in pooled.tables().items() if k != "psd.csv"}
-        paths += write_ensemble_spectra(out, tables, pooled.exceedance_columns(), summary["spectra"]["units"],
-                                        summary["spectra"]["del_distribution"], pool.dels, figures=False)
+    if pool is not None:  # the pooled tables (their figures are drawn with the others)
+        paths += [write_text_table(out / name, cols) for name, cols in pooled.tables().items() if name != "psd.csv"]
     if inputs is not None:
         paths += ens.plot(out, figures, inputs)
     paths.append(write_json(out / "ensemble.json", summary))  # last: it says what is complete

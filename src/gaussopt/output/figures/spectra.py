@@ -21,9 +21,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.ticker import LogLocator, NullFormatter
 
-from ..atomic import atomic_write
 from ..json_file import write_json
-from ..tables import write_csv
+from ..tables import text_table, write_csv, write_text_table  # noqa: F401  (text_table: named here too)
 from .common import DPI, FIGSIZE, save_figure
 
 __all__ = ["EXCEEDANCE_FIGURE", "PSD_FIGURE", "ROAD_PSD_FIGURE", "exceedance_figure", "psd_figure",
@@ -170,23 +169,6 @@ def write_spectra_figures(
     if road is not None:
         paths.append(save_figure(road_psd_figure(road, road_class), out / ROAD_PSD_FIGURE, dpi=DPI))
     return paths
-
-
-def text_table(columns: Mapping[str, Any]) -> str:
-    """A table whose ``reaction`` column holds names, as CSV text: a header, then one line
-    per row, floats in the shortest form that reads back as the same double."""
-    names = list(columns)
-    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
-    lines = [",".join(names)]
-    for row in zip(*cols):
-        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
-    return "\n".join(lines) + "\n"
-
-
-def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
-    """Write :func:`text_table` to ``path``, atomically."""
-    text = text_table(columns)
-    return atomic_write(path, lambda fh: fh.write(text))
 
 
 def write_spectra(
