@@ -28,6 +28,7 @@ from ..problem.files import load_problem
 from ..problem.specs import Problem
 from .disturbances import LoadChange, realise
 from .reactions import ENSEMBLE_COLUMNS, ensemble_columns, reaction_columns
+from .shared_start import run_realisation_rows
 from .simulator import Simulator
 
 BAND_QUANTITIES = ("V", "Omega", "F_lat", "R12", "N1", "N2", "z", "F_susp")
@@ -155,6 +156,10 @@ class RunOutcome:
     cpu_time_s: float = 0.0
     """CPU time of the worker process over the run [s] (unlike the wall time, not
     stretched by other processes on the machine)."""
+    start: str = ""
+    """``reused``: the run resumed from the start its ensemble's realisations share
+    (:mod:`gaussopt.simulation.shared_start`); ``fallback``: it was computed from its own
+    start; empty: it did not get that far."""
     spectra: Any = None
     """The run's load spectra as pooling needs them (:class:`gaussopt.fatigue.RunCounts`:
     its DELs, binned cycles and damage sums, no PSDs) with a ``spectra`` section, else None
@@ -298,30 +303,42 @@ class RunReducer:
         if dist is None or dist.moving_payload is not None:
             return float(t[0])
         found = []
-        if dist.road is not None and "h" in series:
-            h = series["h"]
-            self.h0 = float(h[0]) if self.h0 is None else self.h0
-            moved = np.flatnonzero(np.abs(h - self.h0) > ROAD_ONSET_M)
-            if len(moved):
-                found.append(float(t[max(moved[0] - 1, 0)]))
+        if dist.road is not None and "s" in series:
+            moved = self._road_onset(series["s"])
+            if moved is not None:
+                found.append(float(t[max(moved - 1, 0)]))
         if dist.payload is not None and dist.payload.time <= t[-1] + self.tol:
             found.append(float(dist.payload.time))
         return min(found) if found else None
 
+    def _road_onset(self, s: np.ndarray) -> int | None:
+        """The first of the distances ``s`` at which the road is :data:`ROAD_ONSET_M` off its
+        height at the start, if one is: the heights are read in growing spans from the
+        first, as far as that (each height is the road's under its own distance)."""
+        road, a, span = self.sim.road, 0, 512
+        while a < len(s):
+            h = road.height(s[a : a + span])
+            self.h0 = float(h[0]) if self.h0 is None else self.h0
+            moved = np.flatnonzero(np.abs(h - self.h0) > ROAD_ONSET_M)
+            if len(moved):
+                return a + int(moved[0])
+            a, span = a + span, 2 * span
+        return None
+
     def _series(self, block) -> dict[str, np.ndarray]:
         """The columns of ``block.columns()`` that the reduction reads, the same numbers:
         the final state's, the bands' and the peaks', and ``z`` (also on a flat road, where
-        ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with a road
-        ``h`` while the disturbance's start is still looked for."""
-        x = block.x + 0.0  # as columns(): no negative zeros
-        psi = x[:, 2]
-        V = x[:, 5] * np.cos(psi) + x[:, 6] * np.sin(psi)
-        out = {"x": x[:, 0], "y": x[:, 1], "psi": psi, "V": V, "Omega": x[:, 7], "i1": x[:, 10], "i2": x[:, 11]}
+        ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with the road
+        state's ``s`` while the disturbance's start is still looked for."""
+        x = block.x
+        col = lambda j: x[:, j] + 0.0  # noqa: E731 - as columns(): no negative zeros
+        psi = col(2)
+        V = col(5) * np.cos(psi) + col(6) * np.sin(psi)
+        out = {"x": col(0), "y": col(1), "psi": psi, "V": V, "Omega": col(7), "i1": col(10), "i2": col(11)}
         if block.xr is not None:  # (on a flat road the body stays at z = 0)
-            xr = block.xr + 0.0
-            out["z"] = xr[:, 0]
+            out["z"] = block.xr[:, 0] + 0.0
             if block.road is not None and self.start is None:
-                out["h"] = block.road.height(xr[:, 2])
+                out["s"] = block.xr[:, 2] + 0.0
         return out
 
     def add(self, block, reactions: dict[str, np.ndarray] | None = None) -> None:
@@ -377,10 +394,13 @@ class RunReducer:
         return out
 
 
-def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) -> RunOutcome:
+def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None,
+                    share_start: bool = True) -> RunOutcome:
     """Simulate realisation ``job.index`` (seed ``job.seed``) and reduce it to a
-    :class:`RunOutcome`, block by block (:class:`RunReducer`). Never raises for a failed
-    run: it is reported in the outcome (an interrupted run has the status ``interrupted``)."""
+    :class:`RunOutcome`, block by block (:class:`RunReducer`), resuming from the start that
+    the realisations share where it is the run's own (:mod:`gaussopt.simulation.shared_start`;
+    ``share_start`` False: never). Never raises for a failed run: it is reported in the
+    outcome (an interrupted run has the status ``interrupted``)."""
     wall0, cpu0 = time.perf_counter(), time.process_time()
     out = RunOutcome(index=job.index, seed=job.seed, success=False, status="error")
     try:
@@ -388,10 +408,10 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None) 
             problem = _problem(job.problem)
             sim, change = make_realisation(problem, job.seed)
             reducer = RunReducer(job, problem, sim)
-            sim_spec = problem.simulation
-            result = sim.run(problem.initial, problem.voltages, sim_spec.duration, sim_spec.dt, name=problem.name,
-                             load_change=change, should_stop=should_stop, on_block=reducer.add,
-                             block_rows=BLOCK_ROWS)
+            result, shared = run_realisation_rows(problem, sim, change, (job.problem.path, job.problem.digest),
+                                                  BLOCK_ROWS, share_start, should_stop=should_stop,
+                                                  on_block=reducer.add)
+            out.start = "reused" if shared else "fallback"
             reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
         out.success, out.status = False, "error"
