@@ -227,7 +227,7 @@ def test_doubling_bins_equal_binning_at_the_final_width():
     rng = np.random.default_rng(9)
     for trial in range(30):
         x = series(2, 3000, rng) * np.linspace(0.01, 1.0, 3000) ** 2  # ranges grow along the series
-        bins = int(rng.integers(1, 80))
+        bins = int(rng.integers(2, 80))
         h = RangeMeanHistogram(bins)
         rc = RainflowCounter()
         for i in range(0, x.size, 128):
@@ -364,6 +364,7 @@ def _problem_with(tmp_path: Path, spectra) -> Path:
     ({"reference_cycles": 0}, "spectra.reference_cycles", "positive"),
     ({"reference_cycles": 1e6, "reference_distance": 10.0}, "spectra.reference_distance", "not both"),
     ({"bins": 0}, "spectra.bins", "range bins"),
+    ({"bins": 1}, "spectra.bins", "range bins"),
     ({"bins": 2.5}, "spectra.bins", "range bins"),
     ({"from": -1.0}, "spectra.from", "non-negative"),
     ({"from": 99.0}, "spectra.from", "before the end of the run"),
@@ -452,6 +453,7 @@ def test_cli_missing_columns_exit_2_in_one_line(road_run, tmp_path, capsys):
 
 @pytest.mark.parametrize("flags, fragment", [
     (["--bins", "0"], "--bins: expected"),
+    (["--bins", "1"], "--bins: expected"),
     (["--reactions", "R12,Foo"], "--reactions[1]: expected a reaction"),
     (["--wohler-exponents", "3,-1"], "--wohler-exponents[1]: expected a positive number"),
     (["--wohler-exponents", "three"], "--wohler-exponents: expected comma-separated numbers"),

@@ -39,8 +39,8 @@ class RangeMeanHistogram:
     docstring): ``cells`` maps (range bin, mean bin) to a count of half cycles."""
 
     def __init__(self, bins: int) -> None:
-        if bins < 1:
-            raise ValueError(f"bins: expected at least 1, got {bins}")
+        if bins < 2:
+            raise ValueError(f"bins: expected at least 2 (a halved single bin never merges), got {bins}")
         self.bins = int(bins)
         self.width: float | None = None
         """w [the signal's unit], a power of two; None while every cycle has range 0."""

@@ -65,7 +65,7 @@ SPECTRA = Record({
                                doc="reference cycle count N_ref of DEL = (sum n_i S_i^M / N_ref)^(1/M) (default 1e6)"),
     "reference_distance": Number("positive", "D [m]", ABSENT,
                                  doc="instead of reference_cycles: N_ref = distance travelled / D"),
-    "bins": Integer(1, MAX_BINS, 64, what=f"an integer number of range bins in [1, {MAX_BINS}]",
+    "bins": Integer(2, MAX_BINS, 64, what=f"an integer number of range bins in [2, {MAX_BINS}]",
                     doc="range bins of spectra.csv (and of each axis of range_mean.csv)"),
     "from": Number("nonnegative", "t [s]", 0.0, doc="start time: rows before it (the run-up) are left out"),
 }, build=_spectra, default=ABSENT, doc="load spectra of the constraint reactions: rainflow counts (ASTM "
