@@ -1155,7 +1155,9 @@ def section_profile(ctx, results):
 
     # compiled cost per step and per call, by chunk size
     rows = []
-    chunks = (16, 64, 256, 1024) if not ctx.args.quick else (16, 64)
+    # chunk sizes from the short loop's length up (a chunk is never shorter than it)
+    chunks = (128, 256, 1024) if not ctx.args.quick else (128, 256)
+    chunks = tuple(n for n in chunks if n >= gs.SHORT)
     saved = gs.CHUNK
     out["chunks"] = []
     try:
