@@ -237,8 +237,10 @@ def _run(name: str, moment: str, how: str, inputs: dict[str, Path], tmp_path: Pa
         proc.wait()
         raise
     text = err.text()
-    if not reached:  # the command was over before the moment came: nothing to test
-        pytest.skip(f"{name} ended (exit {code}) before the {moment}: {text[-300:]}")
+    if not reached:  # the command was over before the moment came: it must have ended whole
+        assert code == 0 and not [w for w in FORBIDDEN if w in text], (name, moment, code, text[-300:])
+        _check_no_process_left(proc.pid, seen)
+        return
     assert code in ((130, 0) if moment == "writing" or name in IN_FOLDER else (130,)), (code, text)
     assert not [w for w in FORBIDDEN if w in text], text
     messages = [line for line in text.splitlines() if line.startswith("gaussopt:")]
@@ -257,8 +259,8 @@ def test_a_signal_stops_a_command_cleanly(inputs, tmp_path, name, moment, how):
 
 
 @pytest.mark.parametrize("how", HOWS)
-@pytest.mark.parametrize("moment", MOMENTS)
-@pytest.mark.parametrize("name", IN_FOLDER)
+@pytest.mark.parametrize("name, moment", [(n, m) for n in IN_FOLDER for m in MOMENTS
+                                          if (n, m) != ("report", "writing")])  # report writes one file at its end
 def test_a_signal_leaves_the_folder_read_as_it_was(inputs, tmp_path, name, moment, how):
     _run(name, moment, how, inputs, tmp_path)
 
