@@ -182,8 +182,10 @@ def _back_substituted(model: Model, G, res):
     return lam
 
 
-def loop_graph(model: Model):
-    """Symbols and outputs of :func:`loop_step` (common subexpressions merged)."""
+def _flat_step(model: Model):
+    """The flat loop body's symbols and one rolling step of them: x, xr, E, U, dU, rp3, the
+    constant vector c and its parts (p, grid, heights, s), the payload input rp, and the
+    step's outputs (xn, xrn, dE)."""
     n = model.road_points
     x, xr = ca.SX.sym("x", NX), ca.SX.sym("xr", 3)
     E = ca.SX.sym("E", model.step_rolling.size1_out(2))
@@ -195,6 +197,12 @@ def loop_graph(model: Model):
     rp = rp3 if model.payload else ca.DM.zeros(18)
     xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
                                      ca.DM.zeros(3), h, dU, rp)
+    return x, xr, E, U, dU, rp3, c, p, grid, heights, s, rp, xn, xrn, dE
+
+
+def loop_graph(model: Model):
+    """Symbols and outputs of :func:`loop_step` (common subexpressions merged)."""
+    x, xr, E, U, dU, rp3, c, p, grid, heights, s, rp, xn, xrn, dE = _flat_step(model)
     row = rolling_row(model, x, xr, U, p, [grid, heights], s, rp[0:6])
     inputs = [x, xr, E, U, dU] + ([rp3] if model.payload else []) + [c]
     names = ["x", "xr", "E", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
@@ -248,18 +256,8 @@ def lean_graph(model: Model):
     """Symbols and outputs of :func:`loop_step` with ``rows=False``: the step, and in place
     of the row vector the peak accumulator (:func:`_peak_update`) at the step's start
     (common subexpressions merged with the step's first RK4 stage)."""
-    n = model.road_points
-    x, xr = ca.SX.sym("x", NX), ca.SX.sym("xr", 3)
-    E = ca.SX.sym("E", model.step_rolling.size1_out(2))
+    x, xr, E, U, dU, rp3, c, p, grid, heights, s, rp, xn, xrn, dE = _flat_step(model)
     acc = ca.SX.sym("acc", ACC_SIZE)
-    U, dU = ca.SX.sym("U", 2), ca.SX.sym("dU", 2)
-    rp3 = ca.SX.sym("rp3", 18)
-    c = ca.SX.sym("c", NP + 2 * n + 3)
-    p, grid, heights = c[0:NP], c[NP : NP + n], c[NP + n : NP + 2 * n]
-    s, h = c[NP + 2 * n : NP + 2 * n + 2], c[NP + 2 * n + 2]
-    rp = rp3 if model.payload else ca.DM.zeros(18)
-    xn, xrn, dE = model.step_rolling(x, xr, U, p, grid, heights, ca.DM.zeros(2), s, ca.DM.zeros(3),
-                                     ca.DM.zeros(3), h, dU, rp)
     lam = rolling_fields(model, x, xr, U, p, [grid, heights], s, rp[0:6])["lam"]
     inputs = [x, xr, E, acc, U, dU] + ([rp3] if model.payload else []) + [c]
     names = ["x", "xr", "E", "acc", "U", "dU"] + (["rp3"] if model.payload else []) + ["c"]
