@@ -286,3 +286,29 @@ def test_ctrl_c_while_a_worker_starts_is_one_clean_line(inputs, tmp_path, delay)
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and lines[0].startswith("gaussopt: interrupted"), err
     _check_no_process_left(proc.pid, seen)
+
+
+@pytest.mark.parametrize("how", HOWS)
+def test_a_signal_while_the_library_loads_is_one_clean_line(inputs, tmp_path, how):
+    """A Ctrl-C or SIGTERM at moments spread over the loading of the library (NumPy, CasADi
+    and the command modules, from the console entry's SIGTERM handler on): each ends with
+    exit 130 and the one line, never inside a compiled module's initialisation (an import
+    error, or the interpreter ended by the signal itself with -2, as CPython does under
+    ``python -m`` after a KeyboardInterrupt ended a string ``exec`` such as a dataclass's)."""
+    for delay in np.linspace(0.0, 0.6, 13):  # the later ones land in the run: the same one line
+        out = tmp_path / f"out{delay:.2f}"
+        proc = subprocess.Popen([sys.executable, "-m", "gaussopt", *_command("simulate", inputs, out), "--no-plots"],
+                                env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                start_new_session=True)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None and not _caught(proc.pid, signal.SIGTERM):
+            time.sleep(0.002)
+        time.sleep(delay)
+        if how == "ctrl-c":
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert proc.returncode == 130, (delay, proc.returncode, err)
+        assert len(lines) == 1 and lines[0].startswith("gaussopt: interrupted"), (delay, err)

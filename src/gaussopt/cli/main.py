@@ -107,6 +107,19 @@ def _problem_args(args) -> list[str]:
     return [str(n) for n in ([one] if one is not None else []) + list(names)]
 
 
+def preload() -> tuple[type[Exception], ...]:
+    """Import the library every command needs (CasADi and NumPy among it), and return the
+    error types :func:`main` turns into exit codes: the QP's, the output's, the problem
+    file's and the simulation's. The console script calls it with the stop signals held
+    back, so that a Ctrl-C cannot land inside a compiled module's initialisation."""
+    from ..model.qp import QPError
+    from ..output.atomic import OutputError
+    from ..problem import ProblemError
+    from ..simulation.simulator import SimulationError
+
+    return QPError, OutputError, ProblemError, SimulationError
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run a command line.
 
@@ -128,11 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         from ..runtime.signals import forget_result, result_in_place
 
         forget_result()
-        from ..model.qp import QPError
-        from ..output.atomic import OutputError
-        from ..problem import ProblemError
-        from ..simulation.simulator import SimulationError
-
+        QPError, OutputError, ProblemError, SimulationError = preload()
         args = parser().parse_args(argv)
     except KeyboardInterrupt:
         print("gaussopt: interrupted", file=sys.stderr)
@@ -171,4 +180,13 @@ def run() -> None:  # pragma: no cover - the console-script entry point
     # now, while the interpreter shuts down, must not kill it with another exit status
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    forget_caught_interrupt()
     sys.exit(code)
+
+
+def forget_caught_interrupt() -> None:
+    """Clear CPython's note of a KeyboardInterrupt that ended a string ``exec`` or ``eval``
+    (a dataclass or named tuple being made when the signal came), which the command caught
+    and handled: under ``python -m`` the interpreter would otherwise end itself by SIGINT
+    after exiting with the command's code. A string ``exec`` clears that note as it starts."""
+    exec("None", {})  # noqa: S102 - a constant string: only to clear the interpreter's note
