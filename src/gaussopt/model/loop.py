@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..problem.robot import PARAM_NAMES
+from .bodies import model_symbols, null_space_kinematics, platform_frame_state
 from .cache import process_cache
 from .graph import JOINED, NB, NC, NP, NPOWER, NQ, NX, PIECE, Model
 from .road import road_step
@@ -82,8 +83,11 @@ def row_function(model: Model) -> ca.Function:
 
 
 def _solve2(A, b):
+    """A y = b (2 x 2) through A's inverse, written as the step's
+    (:attr:`gaussopt.model.Model.step_rolling`) so that common subexpressions merge."""
     det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
+    i00, i01, i10, i11 = A[1, 1] / det, -A[0, 1] / det, -A[1, 0] / det, A[0, 0] / det
+    return ca.vertcat(i00 * b[0] + i01 * b[1], i10 * b[0] + i11 * b[1])
 
 
 def _consistent_solve(A, b):
@@ -126,39 +130,61 @@ def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
 
 def rolling_fields(model: Model, x, xr, U, p, road: list, s, rp) -> dict:
     """The fields of the row vector (:func:`row_layout`), by name, at a state where both
-    wheels roll and no contact slides, as SX expressions: the expressions of the fast path's first RK4 stage (the
-    normal loads, the step QP's data) and its null-space solve (the motions eq. 2 allows,
-    ``Xdot = Tb(q) w`` with ``w`` the spin rates), then the multipliers by back-substitution
-    into the stationarity condition ``H Xdd + g = G' lam``: the joint rows' multipliers are
-    the residual on the coordinates they fix, the rolling rows' the least-squares solution
-    of the remaining rows (a consistent system: exact to rounding). With the loop's step,
-    common subexpressions merged, the two share their work.
+    wheels roll and no contact slides, as SX expressions: the fast path's first RK4 stage
+    (the normal loads, the step QP in the platform frame and its null-space solve, the same
+    expressions as :attr:`gaussopt.model.Model.step_rolling`'s: with the loop's step, common
+    subexpressions merged, the two share their work), then the multipliers by
+    back-substitution into the stationarity condition ``H Xdd + g = G' lam``: the joint
+    rows' multipliers are the residual on the coordinates they fix, the rolling rows' the
+    least-squares solution of the remaining rows (a consistent system: exact to rounding).
+
+    The QP, its solution and its multipliers are those of the platform frame
+    (:func:`gaussopt.model.bodies.platform_frame_state`): Z is the same scalar there, so
+    its minimiser is the world frame's rotated by -psi. The forces on the bodies' positions
+    and the joint rows' multipliers of the wheel centres (and of the payload) are vectors:
+    they are turned back to world components; the angles' and the rolling rows' are
+    scalars, the same in both.
 
     ``road``: the flat model's (grid, heights) or a road model's [piece]; ``rp`` (6,)."""
     z2, z3 = ca.DM.zeros(2), ca.DM.zeros(3)
     q, qd = x[0:NQ], x[NQ : 2 * NQ]
     N, F_b = model.loads(x, xr, p, *road, rp)[0:2]
-    H, g, G, _, _, Z0 = model.qp_slip(x, p, N, z2, s, z3, z3, rp)
-    # the rolling motions: qdot = Tq(q) w (eq. 4), Xdot = kinematics(q, Tq w)
-    w, rps = ca.SX.sym("w", 2), ca.SX.sym("rp", 6)
-    psi, l, r = q[2], p[PARAM_NAMES.index("l")], p[PARAM_NAMES.index("r")]
-    Tq = ca.horzcat(ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), 0.5 * r / l, 1, 0),
-                    ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), -0.5 * r / l, 0, 1))
-    qdot_w = ca.mtimes(Tq, w)
-    Xd_w = model.kinematics_rp(q, qdot_w, p, rps)[1]
-    Tb = ca.jacobian(Xd_w, w)
-    cw = ca.mtimes(ca.jacobian(Xd_w, q), qdot_w) + ca.mtimes(ca.jacobian(Xd_w, rps), ca.vertcat(rps[2:6], 0, 0))
-    Tb, cw = ca.substitute([Tb, cw], [w, rps], [qd[3:5], rp])
+    xB = platform_frame_state(x)
+    H, g, G, _, _, Z0 = model.qp_slip(xB, p, N, z2, s, z3, z3, rp)
+    Tb, cw = _null_kin(model)(xB[0:NQ], qd[3:5], p, rp)[0:2]
     wd = _solve2(ca.mtimes([Tb.T, H, Tb]), -ca.mtimes(Tb.T, ca.mtimes(H, cw) + g))
     Xdd = ca.mtimes(Tb, wd) + cw
     HX = ca.mtimes(H, Xdd)
     R = HX + g  # = G' lam, the stationarity condition (no wheel stuck: no Ef' lam_f)
     lam = _back_substituted(model, G, R)
     Z = Z0 + ca.dot(g, Xdd) + 0.5 * ca.dot(Xdd, HX)
-    out = {"N": N, "F_b": F_b, "lam": lam, "lam_f": z2, "Z": Z, "R": R,
-           "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
+    body_pairs = (0, 3, 7) + ((11,) if model.payload else ())
+    row_pairs = (0, 3) + ((9,) if model.payload else ())
+    out = {"N": N, "F_b": F_b, "lam": _to_world(lam, row_pairs, q[2]), "lam_f": z2, "Z": Z,
+           "R": _to_world(R, body_pairs, q[2]), "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
            "P": model.power_slip(x, U, p, N, z2, s, z3, z3, rp), "E": model.energy_rp(x, p, rp)}
     return out
+
+
+def _to_world(v, pairs, psi):
+    """v with the pairs (v[k], v[k + 1]), k in pairs, the platform-frame components of a
+    vector, turned to world components (the rotation by psi)."""
+    c, sn = ca.cos(psi), ca.sin(psi)
+    out = [v[k] for k in range(v.numel())]
+    for k in pairs:
+        out[k], out[k + 1] = c * v[k] - sn * v[k + 1], sn * v[k] + c * v[k + 1]
+    return ca.vertcat(*out)
+
+
+_NULL_KIN: dict[bool, ca.Function] = process_cache("loop.null_kin")
+
+
+def _null_kin(model: Model) -> ca.Function:
+    """The null-space kinematics of the model's step (:func:`gaussopt.model.bodies.null_space_kinematics`),
+    built once per payload kind."""
+    if model.payload not in _NULL_KIN:
+        _NULL_KIN[model.payload] = null_space_kinematics(model_symbols(model.payload))
+    return _NULL_KIN[model.payload]
 
 
 def _back_substituted(model: Model, G, res):
