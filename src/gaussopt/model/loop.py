@@ -589,6 +589,13 @@ def loop_step(model: Model, p=None, rows: bool = True) -> ca.Function:
         if not rows:
             raise ValueError("loop_step: the lean loop (rows=False) is for a flat model")
         return road_loop_step(model, p)
+    inputs, names, outs = _flat_outputs(model, p, rows)
+    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"])
+
+
+def _flat_outputs(model: Model, p, rows: bool):
+    """(inputs, names, outputs) of the flat :func:`loop_step`, its parameter tests fixed to
+    their values at p (if p is given)."""
     inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model, rows)
     if p is not None and tests:
         truth = np.array(tests_fn(p)).ravel()
@@ -596,4 +603,62 @@ def loop_step(model: Model, p=None, rows: bool = True) -> ca.Function:
             outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
         except ValueError:  # a call (the road's lookup) above a test: kept general
             pass
-    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"])
+    return inputs, names, outs
+
+
+def constant_parts(outs, c) -> list:
+    """The largest subexpressions of ``outs`` that depend on the constant vector ``c``
+    alone (c's entries and numbers, no other symbol), each used by an expression that does
+    not (or an output): what a loop over steps that share c computes once, not at every
+    step. Nodes that are c's entries or numbers themselves are not among them; the order is
+    that of a walk of the graph from its outputs."""
+    own = {c[k].element_hash() for k in range(c.numel())}
+    only_c: dict[int, bool] = {}
+    found: dict[int, ca.SX] = {}
+    todo = [o[k] for o in reversed(outs) for k in reversed(range(o.numel()))]
+    roots = list(todo)
+    while todo:  # post-order
+        e = todo.pop()
+        h = e.element_hash()
+        if h in only_c:
+            continue
+        if e.is_constant() or e.is_symbolic():
+            only_c[h] = e.is_constant() or h in own
+            continue
+        deps = [e.dep(j) for j in range(e.n_dep())]
+        pending = [d for d in deps if d.element_hash() not in only_c]
+        if pending:
+            todo.append(e)
+            todo.extend(reversed(pending))
+            continue
+        only_c[h] = all(only_c[d.element_hash()] for d in deps)
+        if not only_c[h]:
+            for d in deps:
+                if only_c[d.element_hash()] and not (d.is_constant() or d.is_symbolic()):
+                    found.setdefault(d.element_hash(), d)
+    for e in roots:
+        if only_c[e.element_hash()] and not (e.is_constant() or e.is_symbolic()):
+            found.setdefault(e.element_hash(), e)
+    return list(found.values())
+
+
+def hoisted_loop(model: Model, p, rows: bool = True, name: str = "loop_constants") -> tuple[ca.Function, ca.Function]:
+    """A flat model's :func:`loop_step` with the subexpressions of its constant vector c
+    alone (:func:`constant_parts`: the parameters' products and quotients, ...) taken out
+    of the step: ``(body, constants)``, with ``constants: c -> k`` computed once per
+    constant vector and ``body`` the step with the extended constant vector ``(c, k)`` in
+    place of c (the same inputs and outputs as :func:`loop_step` otherwise). The numbers
+    are the same, bit for bit: the same operations on the same values, only computed
+    elsewhere. A loop over steps (``mapaccum``) then reads k like c, by pointer. ``name``:
+    the name of ``constants``."""
+    inputs, names, outs = _flat_outputs(model, p, rows)
+    c = inputs[-1]
+    parts = constant_parts(outs, c)
+    k = ca.SX.sym("k", len(parts))
+    ck = ca.SX.sym("c", c.numel() + len(parts))
+    outs = _replace(outs, {e.element_hash(): k[j] for j, e in enumerate(parts)})
+    outs = ca.substitute(outs, [c, k], [ck[0 : c.numel()], ck[c.numel() :]])
+    out_names = ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"]
+    body = ca.Function("loop_step", inputs[:-1] + [ck], outs, names, out_names)
+    consts = ca.Function(name, [c], [ca.vertcat(*parts) if parts else ca.DM.zeros(0, 1)], ["c"], ["k"])
+    return body, consts

@@ -19,7 +19,7 @@ import numpy as np
 from ..model.cache import process_cache
 from ..model.compiled import compiled_by_source
 from ..model.graph import NPOWER, Model, ModelKind
-from ..model.loop import ACC_SIZE, LOOP_WINDOW, accumulate, loop_step, parameter_tests, row_batch_body
+from ..model.loop import ACC_SIZE, LOOP_WINDOW, accumulate, hoisted_loop, loop_step, parameter_tests, row_batch_body
 from ..problem.specs import VoltageSchedule
 
 ROW_BATCH = 512
@@ -61,11 +61,16 @@ class StepLoop:
 
     With ``road`` (a road model's loop), the last two inputs are the road window (``grid``
     (LOOP_WINDOW + 1,), ``pieces`` (PIECE LOOP_WINDOW,)), shared by all the steps: see
-    :meth:`run`. Without, the flat road's two-point table is part of ``c``."""
+    :meth:`run`. Without, the flat road's two-point table is part of ``c``. With
+    ``constants`` (a flat loop of :func:`gaussopt.model.loop.hoisted_loop`), the loop's
+    constant vector is ``c`` followed by ``constants(c)``, filled once per c."""
 
     def __init__(self, fn, payload: bool, road: bool = False, rows: ca.Function | None = None,
-                 short: ca.Function | None = None):
+                 short: ca.Function | None = None, constants: ca.Function | None = None):
         self.fn = fn
+        self.constants = constants
+        """c -> k (or None): the loop's constant vector is (c, k), k computed once per c
+        (:func:`gaussopt.model.loop.hoisted_loop`)."""
         self.buf, self.eval = fn.buffer()
         self.short = short
         """The same loop over SHORT steps (or None): :meth:`run` with ``n <= SHORT`` calls it."""
@@ -172,7 +177,10 @@ class StepLoop:
         else:
             key = b"".join((p.tobytes(), grid.tobytes(), heights.tobytes(), s.tobytes(), np.float64(h).tobytes()))
             if key != self._c:
-                self.c[:] = np.concatenate([p, grid, heights, s, [h]])
+                c = np.concatenate([p, grid, heights, s, [h]])
+                if self.constants is not None:
+                    c = np.concatenate([c, np.asarray(self.constants(c), dtype=float).ravel()])
+                self.c[:] = c
                 self._c = key
         self.x[:], self.xr[:], self.E[:] = x, xr, E
         buf, call = self._short if len(X) < CHUNK else (self.buf, self.eval)
@@ -260,10 +268,12 @@ def compiled_chunk(kind: ModelKind | Model, p: np.ndarray, model: Callable[[], M
     if key not in _CHUNKS:
         if lean:
             fns = _lean_chunk(kind, p, tests, model)
-            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, False, rows=fns["row_batch"])
+            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, False, rows=fns["row_batch"],
+                                    constants=fns["step_constants"])
         else:
             fns = _road_chunk(kind, p, tests, model) if kind.has_road else _flat_chunk(kind, p, tests, model)
-            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, kind.has_road, short=fns["step_short"])
+            _CHUNKS[key] = StepLoop(fns["step_chunk"], kind.payload, kind.has_road, short=fns["step_short"],
+                                    constants=fns.get("step_constants"))
     _CHUNKS[pkey] = _CHUNKS[key]
     return _CHUNKS[key]
 
@@ -272,30 +282,30 @@ def _lean_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[]
     """The lean loop over CHUNK steps and its row vectors over ROW_BATCH rows, one library."""
     def build():
         m = model()
-        body = loop_step(m, p, rows=False)
-        acc = body.mapaccum("step_chunk", CHUNK, [0, 1, 2, 3], [0, 1, 2, 3])
-        args = acc.mx_in()
+        body, consts = hoisted_loop(m, p, rows=False, name="step_constants")
         rows = row_batch_body(m, p).map("row_batch", "serial", ROW_BATCH, [], [])
-        return [ca.Function("step_chunk", args, acc.call(args), acc.name_in(), acc.name_out()), rows]
+        return [_mapped(body, "step_chunk", CHUNK, 4), rows, consts]
 
     text = f"kind {kind} chunk {CHUNK} rows {ROW_BATCH} tests {tests}"
-    return compiled_by_source(f"gaussopt_lean{kind.tag}", text, ["step_chunk", "row_batch"], build)
+    return compiled_by_source(f"gaussopt_lean{kind.tag}", text, ["step_chunk", "row_batch", "step_constants"], build)
 
 
 def _flat_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
     def build():
-        body = loop_step(model(), p)
-        out = []
-        for name, n in (("step_chunk", CHUNK), ("step_short", SHORT)):
-            # (mapaccum names a power of its base after the nesting: a wrapper of fixed name)
-            acc = body.mapaccum(name, n, [0, 1, 2], [0, 1, 2])
-            args = acc.mx_in()
-            out.append(ca.Function(name, args, acc.call(args), acc.name_in(), acc.name_out()))
-        return out
+        body, consts = hoisted_loop(model(), p, name="step_constants")
+        return [_mapped(body, "step_chunk", CHUNK, 3), _mapped(body, "step_short", SHORT, 3), consts]
 
     # CHUNK is in the text: a caller may set it (a benchmark of chunk sizes)
     return compiled_by_source(f"gaussopt_step{kind.tag}", f"kind {kind} chunk {CHUNK} short {SHORT} tests {tests}",
-                              ["step_chunk", "step_short"], build)
+                              ["step_chunk", "step_short", "step_constants"], build)
+
+
+def _mapped(body: ca.Function, name: str, n: int, n_acc: int) -> ca.Function:
+    """``body`` over n steps (``mapaccum``, its first n_acc inputs and outputs carried), named
+    ``name`` (mapaccum names a power of its base after the nesting: a wrapper of fixed name)."""
+    acc = body.mapaccum(name, n, list(range(n_acc)), list(range(n_acc)))
+    args = acc.mx_in()
+    return ca.Function(name, args, acc.call(args), acc.name_in(), acc.name_out())
 
 
 def _road_chunk(kind: ModelKind, p: np.ndarray, tests: tuple, model: Callable[[], Model]):
