@@ -56,4 +56,8 @@ def test_a_solver_assertion_in_a_fit_is_one_line_and_exit_3(tmp_path, capsys, mo
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("gaussopt: identify: the fit failed in the solver:"), err
     assert "Nonzero 16 is not-a-number" in err[0] and "isnan" in err[0]
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()  # nothing was written: the folder made for it is gone again
+    kept = tmp_path / "kept"  # a folder that was there before is the user's: it stays
+    kept.mkdir()
+    assert main(["identify", str(path), "--out", str(kept), "--quiet", "--no-plots"]) == 3
+    assert kept.is_dir()

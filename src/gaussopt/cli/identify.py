@@ -7,7 +7,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from .common import example_epilog, output_folder
+from .common import example_epilog, missing_folders, output_folder, remove_empty_folders
 from .common import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_UNTRUSTED, BadInput, Progress, StopOnSignal
 from .folders import write_report_of
 
@@ -87,6 +87,7 @@ def run(args) -> int:
         raise BadInput(f"{problem.source}: identify: missing: `identify` needs an identify section")
     try:
         log = Path(args.log) if args.log else default_log_path(problem)
+        made = missing_folders(output_folder(args.out, problem.name))
         out = prepare_output_dir(output_folder(args.out, problem.name))
         ResultFolder(out)  # a folder of its own, not the current one
     except (IdentifyError, OutputError) as exc:
@@ -104,8 +105,10 @@ def run(args) -> int:
                 print(f"  identifying: {measured.rows} rows of {log} (setting up the fit)", file=sys.stderr, flush=True)
             result = Identifier(problem, measured, progress=progress, should_stop=stop, isolate=True).solve()
         except (LogError, IdentifyError) as exc:
+            remove_empty_folders(made)  # refused: the folders made for it go again
             raise BadInput(str(exc)) from None
         except (RuntimeError, FloatingPointError) as exc:  # the solver's own assertion (a NaN, ...)
+            remove_empty_folders(made)  # nothing was written: no empty folder is left
             print(f"gaussopt: identify: the fit failed in the solver: {_one_line(exc)}", file=sys.stderr)
             return EXIT_FAILURE
         finally:
