@@ -45,7 +45,10 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-sys.path.insert(1, str(HERE.parent / "src"))
+try:
+    import gaussopt  # noqa: F401 (the one on the path: another checkout's to compare)
+except ImportError:  # running from a checkout without PYTHONPATH=src
+    sys.path.insert(1, str(HERE.parent / "src"))
 
 import bench_step as bs  # noqa: E402
 from gaussopt.model.bodies import (  # noqa: E402
@@ -53,6 +56,11 @@ from gaussopt.model.bodies import (  # noqa: E402
 )
 from gaussopt.model.graph import gauss_Z  # noqa: E402
 from gaussopt.model.integrator import rk4  # noqa: E402
+
+try:
+    from gaussopt.model.loop import with_constants_apart  # noqa: E402
+except ImportError:  # a library without it
+    with_constants_apart = None
 from gaussopt.problem import load_problem, resolve_problem  # noqa: E402
 from gaussopt.simulation.simulator import Simulator  # noqa: E402
 
@@ -148,11 +156,47 @@ def loop_body(step, cse=True):
                        ["x", "xr", "E", "U", "dU", "c"], ["x_next", "xr_next", "E_next"])
 
 
-def states_after(body, args, n):
-    """x, xr, E after each of n steps (rows: entries; columns: steps), by CasADi's VM."""
-    chunk = body.mapaccum("c", n, [0, 1, 2], [0, 1, 2])
+def states_after(body, args, n, carried=3):
+    """x, xr, E (and the body's other outputs) after each of n steps (rows: entries;
+    columns: steps), by CasADi's VM."""
+    chunk = body.mapaccum("c", n, list(range(carried)), list(range(carried)))
     out = chunk(*[args[k] for k in chunk.name_in()])
     return np.vstack([np.array(v) for v in out])
+
+
+HOISTED = "  library with the constants' own subexpressions once per c"
+
+
+def hoisted_body(body):
+    """``body`` (a :func:`loop_body`) with the subexpressions of its constant vector c alone
+    taken out (``gaussopt.model.loop.with_constants_apart``, as ``hoisted_loop`` does for
+    the simulator's loop): (body with c extended by k, c -> k)."""
+    ins = body.sx_in()
+    c = ins[body.index_in("c")]
+    ck, outs, parts = with_constants_apart(body.call(ins), c)
+    ins_k = [v if nm != "c" else ck for nm, v in zip(body.name_in(), ins)]
+    return (ca.Function("hoisted", ins_k, outs, body.name_in(), body.name_out()), ca.Function("k", [c], [parts]))
+
+
+def simulator_loops(model, p):
+    """The simulator's flat loop bodies, with and without the row vector, as it compiles
+    them (``hoisted_loop`` where the library has it, else ``loop_step``): label -> (body,
+    the constants Function of its extended c or None)."""
+    try:
+        from gaussopt.model.loop import hoisted_loop, loop_step
+    except ImportError:
+        try:
+            from gaussopt.model.loop import loop_step
+        except ImportError:
+            return {}
+        hoisted_loop = None
+    out = {}
+    for rows, label in ((True, "simulator's loop with the row vector"), (False, "simulator's lean loop (peaks)")):
+        if hoisted_loop is not None:
+            out[label] = hoisted_loop(model, p, rows=rows)
+        else:
+            out[label] = (loop_step(model, p, rows=rows), None)
+    return out
 
 
 def main(argv=None) -> int:
@@ -177,6 +221,12 @@ def main(argv=None) -> int:
     lib = "library: platform frame, H, g written out, shared 2x2 inverse"
     bodies["  library without casadi.cse"] = loop_body(variants[lib], cse=False)
     bodies["  library without the energies (dE = 0)"] = loop_body(library_step(m, energy=False))
+    extended = {}  # label -> the constants Function of a body whose c is extended by it
+    if with_constants_apart is not None:
+        bodies[HOISTED], extended[HOISTED] = hoisted_body(bodies[lib])
+    loops = simulator_loops(m, p)
+    bodies.update({k: v[0] for k, v in loops.items()})
+    extended.update({k: v[1] for k, v in loops.items() if v[1] is not None})
     kw = bs._point(sim, n)
     U = np.full((2, n), 12.0)
     U[1, n // 3 :] = 6.0
@@ -188,11 +238,16 @@ def main(argv=None) -> int:
                                                 [np.zeros(9), np.full((2, n), 12.0), bs.Eq14(sim.robot).p,
                                                  np.ones(2), bs.DT], fl.n_instructions(), None)}
     for i, (label, body) in enumerate(bodies.items()):
-        fn = bs.compile_chunk(body, n, f"variants_{i}", (0, 1, 2))[0]
+        carried = (0, 1, 2, 3) if "acc" in body.name_in() else (0, 1, 2)
+        fn = bs.compile_chunk(body, n, f"variants_{i}", carried)[0]
+        kw_i = dict(kw, E=np.zeros(6), acc=np.array([0.0, 0.0] + [-1.0] * 10 + [-1.0]))
+        if label in extended:  # c followed by the constants computed from it
+            kw_i["c"] = np.concatenate([kw["c"], np.array(extended[label](kw["c"])).ravel()])
+        run_i = dict(run, **{k: kw_i[k] for k in ("c", "acc")})
         rows_compared = slice(0, NX + 3) if "energies" in label else slice(None)  # x, xr (and E)
-        diff = float((np.abs(states_after(body, run, n) - ref).max(axis=1) / scale)[rows_compared].max())
-        calls[label] = (bs.Buffered(fn), [kw[k] if k != "E" else np.zeros(6) for k in fn.name_in()],
-                        body.n_instructions(), diff)
+        got = states_after(body, run_i, n, len(carried))[: ref.shape[0]]
+        diff = float((np.abs(got - ref).max(axis=1) / scale)[rows_compared].max())
+        calls[label] = (bs.Buffered(fn), [kw_i[k] for k in fn.name_in()], body.n_instructions(), diff)
     times = {k: [] for k in calls}
     for _ in range(rounds):
         for label, (call, a, _, _) in calls.items():

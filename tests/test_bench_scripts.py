@@ -116,3 +116,7 @@ def test_bench_step_variants_quick(tmp_path):
     for label in ("world frame, H and g written out", "platform frame, H and g by AD of eq. 5",
                   "platform frame, H and g written out", "  library without the energies (dE = 0)"):
         assert float(rows[label.strip()][1]) < 1e-12, label
+    hoisted = rows["library with the constants' own subexpressions once per c"]
+    assert hoisted[1] == "0.0e+00" and hoisted[0] < lib[0]  # the same bits, fewer operations per step
+    for label in ("simulator's loop with the row vector", "simulator's lean loop (peaks)"):
+        assert rows[label][1] == "0.0e+00", label

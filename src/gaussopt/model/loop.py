@@ -7,8 +7,12 @@ specialisation to a robot's parameter tests; the loop itself (:func:`accumulate`
 The row vector (:func:`row_layout`) holds what the reactions need at a row: the normal
 loads, the suspension force, the step QP's multipliers, Gauss's Z, the constraint forces,
 body velocities, powers and energies. On the fast path each step's first RK4 stage is at
-the row's state, and the loop returns the row from that stage's own QP data
-(:func:`rolling_row`).
+the row's state, and the loop returns the row from that stage's own QP data and solve, in
+the platform frame (:func:`rolling_row`).
+
+The subexpressions of the loop's constant vector alone (the parameters' products and
+quotients, the platform-frame mass matrix's inverse, ...) are computed once per vector and
+passed in with it (:func:`hoisted_loop`): the steps read them instead of recomputing them.
 
 The tests on the parameters alone (which masses are positive: the massless-coordinate
 branch of Gauss's Z, eq. 5) decide branches that do not depend on the state. Fixing them to
@@ -652,13 +656,19 @@ def hoisted_loop(model: Model, p, rows: bool = True, name: str = "loop_constants
     elsewhere. A loop over steps (``mapaccum``) then reads k like c, by pointer. ``name``:
     the name of ``constants``."""
     inputs, names, outs = _flat_outputs(model, p, rows)
-    c = inputs[-1]
-    parts = constant_parts(outs, c)
-    k = ca.SX.sym("k", len(parts))
-    ck = ca.SX.sym("c", c.numel() + len(parts))
-    outs = _replace(outs, {e.element_hash(): k[j] for j, e in enumerate(parts)})
-    outs = ca.substitute(outs, [c, k], [ck[0 : c.numel()], ck[c.numel() :]])
+    ck, outs, parts = with_constants_apart(outs, inputs[-1])
     out_names = ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"]
     body = ca.Function("loop_step", inputs[:-1] + [ck], outs, names, out_names)
-    consts = ca.Function(name, [c], [ca.vertcat(*parts) if parts else ca.DM.zeros(0, 1)], ["c"], ["k"])
+    consts = ca.Function(name, [inputs[-1]], [parts], ["c"], ["k"])
     return body, consts
+
+
+def with_constants_apart(outs, c):
+    """``outs`` with the parts of :func:`constant_parts` replaced by entries of an extended
+    constant vector ``(c, k)``: (its symbol, the new outputs, k as expressions of c)."""
+    parts = constant_parts(outs, c)
+    ck = ca.SX.sym("c", c.numel() + len(parts))
+    k = ca.SX.sym("k", len(parts))
+    outs = _replace(outs, {e.element_hash(): k[j] for j, e in enumerate(parts)})
+    outs = ca.substitute(outs, [c, k], [ck[0 : c.numel()], ck[c.numel() :]])
+    return ck, outs, ca.vertcat(*parts) if parts else ca.DM.zeros(0, 1)
