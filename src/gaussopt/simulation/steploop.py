@@ -70,7 +70,12 @@ class StepLoop:
         self.fn = fn
         self.constants = constants
         """c -> k (or None): the loop's constant vector is (c, k), k computed once per c
-        (:func:`gaussopt.model.loop.hoisted_loop`)."""
+        (:func:`gaussopt.model.loop.hoisted_loop`), through its buffers."""
+        if constants is not None:
+            self._k_in, self._k_out = np.zeros(constants.size1_in(0)), np.zeros(constants.size1_out(0))
+            self._k_buf, self._k_eval = constants.buffer()
+            self._k_buf.set_arg(0, memoryview(self._k_in))
+            self._k_buf.set_res(0, memoryview(self._k_out))
         self.buf, self.eval = fn.buffer()
         self.short = short
         """The same loop over SHORT steps (or None): :meth:`run` with ``n <= SHORT`` calls it."""
@@ -179,7 +184,9 @@ class StepLoop:
             if key != self._c:
                 c = np.concatenate([p, grid, heights, s, [h]])
                 if self.constants is not None:
-                    c = np.concatenate([c, np.asarray(self.constants(c), dtype=float).ravel()])
+                    self._k_in[:] = c
+                    self._k_eval()
+                    c = np.concatenate([c, self._k_out])
                 self.c[:] = c
                 self._c = key
         self.x[:], self.xr[:], self.E[:] = x, xr, E
