@@ -125,9 +125,9 @@ def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
         c1 = time.process_time()
         res = run_realisation_rows(problem, sim, change, "bench", realisation.BLOCK_ROWS)[0]
         c2 = time.process_time()
-        reactions = ensemble_columns(sim, res)
-        c3 = time.process_time()
         reducer = realisation.RunReducer(realisation.RunJob(pf, k, seed, t_band), problem, sim)
+        reactions = ensemble_columns(sim, res, getattr(reducer, "columns", realisation.ENSEMBLE_COLUMNS))
+        c3 = time.process_time()
         reducer.add(res, reactions)
         c4 = time.process_time()
         for name, a, b in (("set-up", c0, c1), ("stepping", c1, c2), ("row reactions", c2, c3), ("reduction", c3, c4)):

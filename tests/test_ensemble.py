@@ -492,6 +492,44 @@ def test_a_run_reduced_in_blocks_is_the_run_reduced_whole(problem_file, monkeypa
         assert np.isfinite(a.bands["N1"]).all()
 
 
+def test_blocks_handed_over_as_views_reduce_as_copies_do(problem_file, monkeypatch):
+    """A run without spectra hands its blocks to the reducer as views of the run's buffers
+    (reused for the next block); in blocks of 97 rows the outcome is that of copied blocks,
+    bit for bit."""
+    pf = rel.ProblemFile.read(problem_file)
+    t_band = red.band_times(1.0, 1e-3)
+    monkeypatch.setattr(rel, "BLOCK_ROWS", 97)
+    views = [rel.run_realisation(rel.RunJob(pf, k, jobs.realisation_seed(SEED, k), t_band)) for k in range(2)]
+    rows = rel.run_realisation_rows
+    monkeypatch.setattr(rel, "run_realisation_rows", lambda *a, **kw: rows(*a, **{**kw, "block_views": False}))
+    copies = [rel.run_realisation(rel.RunJob(pf, k, jobs.realisation_seed(SEED, k), t_band)) for k in range(2)]
+    for a, b in zip(views, copies):
+        assert a.success and (a.peaks, a.least, a.final) == (b.peaks, b.least, b.final)
+        assert (a.peak_from, a.peak_to, a.t_final, a.start) == (b.peak_from, b.peak_to, b.t_final, b.start)
+        for q in rel.BAND_QUANTITIES:
+            np.testing.assert_array_equal(a.bands[q], b.bands[q], err_msg=q)
+
+
+def test_the_reduced_row_reactions_are_the_full_ones(problem_file):
+    """The row reactions the reduction asks for (each alone, and the reduction's set) are
+    those of all of them, bit for bit, and those of reactions.csv to 1e-12 of each scale;
+    a name that is not an ensemble column is refused."""
+    from gaussopt.simulation.reactions import ENSEMBLE_COLUMNS, ensemble_columns, reaction_columns
+
+    sim, result = rel.simulate_realisation(load_problem(problem_file), 3)
+    whole, full = ensemble_columns(sim, result), reaction_columns(sim, result)
+    assert set(rel.REDUCED_COLUMNS) == {"F_lat", "R12", "M12", "N1", "N2", "F_susp"}
+    for names in [(q,) for q in ENSEMBLE_COLUMNS] + [rel.REDUCED_COLUMNS]:
+        got = ensemble_columns(sim, result, names)
+        assert list(got) == list(names)
+        for q in names:
+            np.testing.assert_array_equal(got[q], whole[q], err_msg=q)
+            want = np.hypot(full["R12_x"], full["R12_y"]) if q == "R12" else full[q]
+            assert_same_quantity(got[q], want, err_msg=q)
+    with pytest.raises(KeyError):
+        ensemble_columns(sim, result, ("F_lat", "Z"))
+
+
 def test_an_ensemble_that_cannot_fit_in_memory_is_refused(problem_file, tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["simulate", str(problem_file), "--runs", str(10**12), "--out", str(out)]) == 2

@@ -123,20 +123,36 @@ def _cross(a_x, a_y, b_x, b_y):
     return a_x * b_y - a_y * b_x
 
 
+def _resultant_force(lam):
+    """R12 in the world frame (eq. 19): the wheels' forces on the platform."""
+    return -(lam[0] + lam[3]), -(lam[1] + lam[4])
+
+
+def _resultant_moment(lam, c, sn, l):
+    """M12 (eq. 19): the moment about A of the wheels' forces on the platform, applied at
+    A + y_k e_y, and their yaw moments."""
+    ey_x, ey_y = -sn, c
+    return (
+        _cross(-l * ey_x, -l * ey_y, -lam[0], -lam[1])
+        + _cross(l * ey_x, l * ey_y, -lam[3], -lam[4])
+        - lam[2] - lam[5]
+    )
+
+
+def _lateral(result, N, lam, mu):
+    """F_lat: the lateral row's multiplier, or (a sliding lateral contact) the Coulomb force
+    against its slip (the third row of :func:`_contact_columns`' contact forces)."""
+    return np.where(result.slip[:, 2] > 0, -(mu * (N[0] + N[1])) * result.slip_sign[:, 2], lam[8])
+
+
 def _joint_columns(lam, psi, l) -> dict[str, np.ndarray]:
     """The platform's joint forces on the wheels and their resultant on the platform
     (eq. 19) from the joint rows' multipliers."""
     c, sn = np.cos(psi), np.sin(psi)
     f1x, f1y, tau1 = lam[0], lam[1], lam[2]
     f2x, f2y, tau2 = lam[3], lam[4], lam[5]
-    R12_wx, R12_wy = -(f1x + f2x), -(f1y + f2y)
-    # moments about A of the wheels' forces on the platform, applied at A + y_k e_y
-    ey_x, ey_y = -sn, c
-    M12 = (
-        _cross(-l * ey_x, -l * ey_y, -f1x, -f1y)
-        + _cross(l * ey_x, l * ey_y, -f2x, -f2y)
-        - tau1 - tau2
-    )
+    R12_wx, R12_wy = _resultant_force(lam)
+    M12 = _resultant_moment(lam, c, sn, l)
     R12_x, R12_y = _to_platform(c, sn, R12_wx, R12_wy)
     Rw1_x, Rw1_y = _to_platform(c, sn, f1x, f1y)
     Rw2_x, Rw2_y = _to_platform(c, sn, f2x, f2y)
@@ -250,18 +266,37 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     return _no_negative_zeros({k: out[k] for k in names})
 
 
-def ensemble_columns(sim, result) -> dict[str, np.ndarray]:
-    """:data:`ENSEMBLE_COLUMNS` at every row of a simulation: the formulas of
-    :func:`reaction_columns` on the same row vectors (the same numbers)."""
+def ensemble_columns(sim, result, names: tuple[str, ...] = ENSEMBLE_COLUMNS) -> dict[str, np.ndarray]:
+    """:data:`ENSEMBLE_COLUMNS` (or those of them in ``names``) at every row of a
+    simulation: the formulas of :func:`reaction_columns` on the same row vectors (the same
+    numbers), and only the fields and columns asked for."""
+    want = set(names)
+    unknown = want - set(ENSEMBLE_COLUMNS)
+    if unknown:
+        raise KeyError(f"ensemble_columns: not an ensemble column: {', '.join(sorted(unknown))}")
     rows = row_vectors(sim, result)
-    f = _fields(rows, _payload(sim, rows), ("lam", "N", "F_b"))
+    fields = (("lam",) if want & {"F_lat", "R12", "M12"} else ()) + \
+        (("N",) if want & {"F_lat", "N1", "N2", "N_casters"} else ()) + (("F_b",) if "F_susp" in want else ())
+    f = _fields(rows, _payload(sim, rows), fields)
     P = result.params.T
-    psi = result.x[:, 2]
-    joint = _joint_columns(f["lam"], psi, P[PARAM_NAMES.index("l")])
-    F_lat = _contact_columns(result, f["N"], f["lam"], P, psi)["F_lat"]
-    out = {"F_lat": F_lat, "R12": np.hypot(joint["R12_x"], joint["R12_y"]), "M12": joint["M12"],
-           "N1": f["N"][0], "N2": f["N"][1], "N_casters": _casters(f["N"], P), "F_susp": f["F_b"][0]}
-    return _no_negative_zeros(out)
+    out: dict[str, np.ndarray] = {}
+    if "F_lat" in want:
+        out["F_lat"] = _lateral(result, f["N"], f["lam"], P[PARAM_NAMES.index("mu")])
+    if want & {"R12", "M12"}:
+        psi = result.x[:, 2]
+        c, sn = np.cos(psi), np.sin(psi)
+        if "R12" in want:
+            out["R12"] = np.hypot(*_to_platform(c, sn, *_resultant_force(f["lam"])))
+        if "M12" in want:
+            out["M12"] = _resultant_moment(f["lam"], c, sn, P[PARAM_NAMES.index("l")])
+    for q, k in (("N1", 0), ("N2", 1)):
+        if q in want:
+            out[q] = f["N"][k]
+    if "N_casters" in want:
+        out["N_casters"] = _casters(f["N"], P)
+    if "F_susp" in want:
+        out["F_susp"] = f["F_b"][0]
+    return _no_negative_zeros({q: out[q] for q in ENSEMBLE_COLUMNS if q in out})
 
 
 DRIFT_BLOCK = 1024

@@ -237,13 +237,18 @@ BLOCK_ROWS = 8192
 that of one block, however long the run."""
 
 
+REDUCED_COLUMNS = tuple(q for q in ENSEMBLE_COLUMNS if q in BAND_QUANTITIES + PEAK_QUANTITIES + LEAST_QUANTITIES)
+"""The row reactions that the reduction reads (:func:`ensemble_columns` of these names)."""
+
+
 def _load_spectra(problem: Problem):
     """(a :class:`gaussopt.fatigue.LoadSpectra` of the problem's ``spectra`` section, whether
-    its reactions need the full :func:`reaction_columns`), or (None, False) without one.
-    The default reactions are those of a single run's ``reactions.csv``."""
+    its reactions need the full :func:`reaction_columns`, the :func:`ensemble_columns` a run
+    needs), or (None, False, :data:`REDUCED_COLUMNS`) without one. The default reactions
+    are those of a single run's ``reactions.csv``."""
     spec = problem.spectra
     if spec is None:
-        return None, False
+        return None, False, REDUCED_COLUMNS
     from ..fatigue import LoadSpectra, rounding_gates
     from .result import table_columns
 
@@ -251,7 +256,8 @@ def _load_spectra(problem: Problem):
     reactions = spec.reactions_for(road, table_columns(problem)[1])
     full = not set(reactions) <= set(ENSEMBLE_COLUMNS)
     gates = rounding_gates(sum(problem.robot.static_loads()), reactions)
-    return LoadSpectra(spec, reactions, psd=False, gates=gates), full
+    names = REDUCED_COLUMNS if full else tuple(q for q in ENSEMBLE_COLUMNS if q in REDUCED_COLUMNS or q in reactions)
+    return LoadSpectra(spec, reactions, psd=False, gates=gates), full, names
 
 
 def spectra_del_columns(problem: Problem) -> list[str]:
@@ -292,9 +298,10 @@ class RunReducer:
         self.tol = 1e-9 * problem.simulation.dt
         self.h0: float | None = None
         self.tail: tuple[np.ndarray, dict[str, np.ndarray]] | None = None
-        self.spectra, self.spectra_full = _load_spectra(problem)
+        self.spectra, self.spectra_full, self.columns = _load_spectra(problem)
         """The run's :class:`gaussopt.fatigue.LoadSpectra` (None without a ``spectra``
-        section), and whether it needs more than :func:`ensemble_columns`."""
+        section), whether it needs more than :func:`ensemble_columns`, and the
+        :func:`ensemble_columns` that the reduction and the spectra read."""
 
     def _disturbed(self, t: np.ndarray, series: dict[str, np.ndarray]) -> float | None:
         """Where the disturbance first acts, if it does in these rows (see
@@ -347,7 +354,7 @@ class RunReducer:
         if not len(block.t):
             return
         if reactions is None:
-            reactions = ensemble_columns(self.sim, block)
+            reactions = ensemble_columns(self.sim, block, self.columns)
         if self.spectra is not None:
             rows = reaction_columns(self.sim, block) if self.spectra_full else reactions
             self.spectra.feed({"t": block.t, **rows})
@@ -375,7 +382,7 @@ class RunReducer:
                     self.least[q] = min(self.least.get(q, math.inf), float(np.min(series[q][a:b])))
         self.final = {q: float(series[q][-1]) for q in FINAL_QUANTITIES}
         self.t_final = float(t[-1])
-        self.tail = (t[-1:], {q: v[-1:] for q, v in series.items()})
+        self.tail = (t[-1:].copy(), {q: v[-1:].copy() for q, v in series.items()})  # (a block may be a view)
 
     def outcome(self, out: RunOutcome, result) -> RunOutcome:
         """Fill ``out`` with the run's status (from its ``result``) and what was kept."""
@@ -408,9 +415,10 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None,
             problem = _problem(job.problem)
             sim, change = make_realisation(problem, job.seed)
             reducer = RunReducer(job, problem, sim)
+            # the reducer reads each block during its call: views (the spectra's counting, copies)
             result, shared = run_realisation_rows(problem, sim, change, (job.problem.path, job.problem.digest),
                                                   BLOCK_ROWS, share_start, should_stop=should_stop,
-                                                  on_block=reducer.add)
+                                                  on_block=reducer.add, block_views=reducer.spectra is None)
             out.start = "reused" if shared else "fallback"
             reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble

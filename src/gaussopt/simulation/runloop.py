@@ -40,7 +40,7 @@ class Run:
                  load_change: LoadChange | None = None, on_block: Callable[[SimulationResult], None] | None = None,
                  block_rows: int = 8192, should_stop: Callable[[], bool] | None = None,
                  controller: Callable[[float, np.ndarray, np.ndarray], VoltageSchedule] | None = None,
-                 control_steps: int = 0, rows_every: int = 0):
+                 control_steps: int = 0, rows_every: int = 0, block_views: bool = False):
         if controller is not None and control_steps < 1:
             raise ValueError("run: a controller needs control_steps >= 1")
         self.wall0 = time.perf_counter()
@@ -60,6 +60,9 @@ class Run:
         last (:meth:`fill_rows`); the peaks and the constraint drift of the rows the loop
         starts its steps from accumulated in the loop (:attr:`peaks`, :attr:`drift`)."""
         self.rows_every = max(int(rows_every), 1)
+        self.block_views = block_views or self.lean
+        """The blocks handed over are views of the rows' buffers, valid during the
+        ``on_block`` call (a lean loop's always are), not copies."""
         self.peaks = PeakTracker() if self.lean else None
         self.drift = 0.0
         self.x = np.array(x0, dtype=float)
@@ -113,7 +116,7 @@ class Run:
         def handed(count: int) -> None:
             self.fill_rows(count, True)
             # (a lean loop's blocks are views, read during the call: most rows are skipped)
-            on_block(rows.block(self.state, self.name, self.events, copy=not self.lean, n=count))
+            on_block(rows.block(self.state, self.name, self.events, copy=not self.block_views, n=count))
 
         rows.flush(handed, self.lean)
         if final and rows.n:

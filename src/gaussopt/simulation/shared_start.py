@@ -179,7 +179,7 @@ class ResumedRun(Run):
     its stretch (its rows, friction state, energies, events, step count), on the
     realisation's simulator. It takes the rest of the run as any run does."""
 
-    KEPT = frozenset({"state", "rows", "wall0", "on_block", "should_stop", "progress", "controller",
+    KEPT = frozenset({"state", "rows", "wall0", "on_block", "should_stop", "progress", "controller", "block_views",
                       "load_change", "pending_load"})
     """Attributes of the new run itself, not copied from the reference."""
 
