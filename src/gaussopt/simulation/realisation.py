@@ -336,12 +336,15 @@ class RunReducer:
         """The columns of ``block.columns()`` that the reduction reads, the same numbers:
         the final state's, the bands' and the peaks', and ``z`` (also on a flat road, where
         ``columns()`` leaves it out: a payload-only ensemble reports it, 0), with the road
-        state's ``s`` while the disturbance's start is still looked for."""
+        state's ``s`` while the disturbance's start is still looked for. Of x and y only the
+        last row (the final state's); the currents as they are (only their magnitudes are
+        read)."""
         x = block.x
         col = lambda j: x[:, j] + 0.0  # noqa: E731 - as columns(): no negative zeros
         psi = col(2)
         V = col(5) * np.cos(psi) + col(6) * np.sin(psi)
-        out = {"x": col(0), "y": col(1), "psi": psi, "V": V, "Omega": col(7), "i1": col(10), "i2": col(11)}
+        out = {"x": x[-1:, 0] + 0.0, "y": x[-1:, 1] + 0.0, "psi": psi, "V": V, "Omega": col(7),
+               "i1": x[:, 10], "i2": x[:, 11]}
         if block.xr is not None:  # (on a flat road the body stays at z = 0)
             out["z"] = block.xr[:, 0] + 0.0
             if block.road is not None and self.start is None:
