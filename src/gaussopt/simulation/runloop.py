@@ -33,7 +33,9 @@ STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1d
 
 class Run:
     """One run from the state ``x0`` (12,) (see :meth:`gaussopt.simulation.simulator.Simulator.run`
-    for the other arguments): :meth:`execute` steps it and returns its result."""
+    for the other arguments): :meth:`execute` steps it and returns its result.
+    ``block_views``: the blocks handed to ``on_block`` are views of the run's buffers, valid
+    during the call only (for a caller that reads each block there and keeps nothing of it)."""
 
     def __init__(self, sim, x0: np.ndarray, schedule: VoltageSchedule, duration: float, dt: float,
                  name: str = "run", progress: Callable[[float], None] | None = None,
