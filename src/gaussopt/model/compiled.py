@@ -24,7 +24,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import tempfile
 import time
 import warnings
@@ -182,6 +181,8 @@ def compiled(functions: list[ca.Function], name: str, target: Path | None = None
             warnings.warn("gaussopt: no C compiler found; using CasADi's virtual machine (slower)")
             _WARNED = True
         return originals
+    import subprocess  # (only to compile: a process that loads its libraries never needs it)
+
     try:
         with tempfile.TemporaryDirectory() as tmp:
             cg = ca.CodeGenerator(f"{name}.c", {"with_header": False})

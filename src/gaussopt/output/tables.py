@@ -89,12 +89,36 @@ def _pyarrow():
 
 
 def _parquet():
-    """pyarrow with its Parquet module (a tenth of a second more to import: only for
-    Parquet tables)."""
+    """pyarrow with its Parquet module (a tenth of a second more to import: for reading
+    Parquet tables; writing needs only :func:`_parquet_writer`)."""
     pa = _pyarrow()
     import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
 
     return pa
+
+
+def _parquet_writer(path: Path, schema: Any) -> Any:
+    """A Parquet writer of ``schema`` onto the file ``path``: pyarrow's compiled writer,
+    with the settings ``pyarrow.parquet.ParquetWriter`` gives it by default (format 2.6,
+    statistics, data pages 1.0, the Arrow schema stored) and :data:`PARQUET_COMPRESSION`,
+    float columns plain (:func:`_dictionary_columns`). The same bytes as that class writes,
+    without importing ``pyarrow.parquet`` (its file systems, S3 and TLS among them: 20 to
+    30 ms of start-up)."""
+    _pyarrow()
+    from pyarrow._parquet import ParquetWriter
+
+    return ParquetWriter(str(path), schema, use_dictionary=_dictionary_columns(schema),
+                         compression=PARQUET_COMPRESSION, version="2.6", write_statistics=True,
+                         use_deprecated_int96_timestamps=False, writer_engine_version="V2",
+                         data_page_version="1.0", use_compliant_nested_type=True, store_schema=True)
+
+
+def _write_parquet_block(writer: Any, schema: Any, table: Any) -> None:
+    """One row group of ``table`` (its schema must be ``schema``) through ``writer``."""
+    if not table.schema.equals(schema, check_metadata=False):
+        raise ValueError(f"Parquet table: expected the schema of the first block, got\n{table.schema}\n"
+                         f"against\n{schema}")
+    writer.write_table(table)
 
 
 def _dictionary_columns(schema: Any) -> list[str]:
@@ -110,7 +134,9 @@ def _dictionary_columns(schema: Any) -> list[str]:
 def import_writers(fmt: str = "csv") -> None:
     """Import what writing tables of format ``fmt`` needs (pyarrow takes 0.1 to 0.3 s to
     import: a run starts this in a thread of its own while it builds its model)."""
-    _parquet() if fmt == "parquet" else _pyarrow()
+    _pyarrow()
+    if fmt == "parquet":
+        import pyarrow._parquet  # noqa: F401  (the writer of :func:`_parquet_writer`)
 
 
 def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray], int]:
@@ -459,13 +485,13 @@ class ParquetStream(TableStream):
     def _open(self, schema: Any) -> None:
         # pyarrow writes the temporary file through a native file of its own (no GIL);
         # the stream's descriptor stays open on the same file for the fsync
-        self._writer = _parquet().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION,
-                                                        use_dictionary=_dictionary_columns(schema))
+        self._writer = _parquet_writer(self._tmp, schema)
+        self._schema = schema
 
     def _write_block(self, table: Any) -> None:
         if self._writer is None:
             self._open(table.schema)
-        self._writer.write_table(table)
+        _write_parquet_block(self._writer, self._schema, table)
         self.bytes_written = os.fstat(self._fd).st_size
 
     def _finish_file(self) -> None:
@@ -544,10 +570,12 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> P
         ``path``.
     """
     table = arrow_table(columns)
-    pa = _parquet()
     with atomic_path(path) as tmp:
-        pa.parquet.write_table(table, str(tmp), compression=PARQUET_COMPRESSION,
-                               use_dictionary=_dictionary_columns(table.schema))
+        writer = _parquet_writer(tmp, table.schema)
+        try:
+            writer.write_table(table)
+        finally:
+            writer.close()
     return Path(path)
 
 

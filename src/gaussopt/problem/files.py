@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import gc
 import re
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -138,10 +137,16 @@ def parse_yaml(text: str, src: str = "<text>") -> Any:
 
 
 def _problems_dir() -> Path:
-    """The package-data directory ``gaussopt/problems``."""
-    try:
-        res = resources.files("gaussopt") / "problems"
-        d = Path(str(res))
+    """The package-data directory ``gaussopt/problems``: beside the package's modules (as
+    ``importlib.resources`` finds it for a package on disk, without importing that: 10 ms
+    of start-up), else where ``importlib.resources`` says (a package in an archive)."""
+    here = Path(__file__).parent.parent / "problems"
+    if here.is_dir():
+        return here
+    from importlib import resources  # pragma: no cover - a package not on disk
+
+    try:  # pragma: no cover
+        d = Path(str(resources.files("gaussopt") / "problems"))
         if d.is_dir():
             return d
     except (ModuleNotFoundError, TypeError, ValueError):  # pragma: no cover

@@ -1,0 +1,126 @@
+"""What ``gaussopt simulate`` loads, and the Parquet writer that loads less.
+
+A command imports only what it uses: ``simulate --no-plots`` imports no matplotlib; a run
+that writes Parquet tables imports pyarrow's compiled writer but not ``pyarrow.parquet``
+(its file systems, S3 and TLS); a run whose compiled model is in the cache needs no
+``subprocess``; the shipped problems are found without ``importlib.resources``. Each
+command runs in a child interpreter (a fresh ``sys.modules``) through the package's
+``__main__`` and reports which of the watched modules it imported. The reference that the
+check can fail: reading a Parquet table back in the same child imports ``pyarrow.parquet``.
+
+The writer's reference: ``pyarrow.parquet``'s own writer with the same settings writes the
+same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from helpers import subprocess_env
+
+from gaussopt.output.tables import PARQUET_COMPRESSION, ParquetStream, arrow_table, write_parquet
+from gaussopt.problem import resolve_problem
+
+WATCHED = ("matplotlib", "pyarrow.parquet", "pyarrow.fs", "ssl", "subprocess", "importlib.resources")
+TIMEOUT_S = 300
+
+RUNNER = """
+import json, runpy, sys
+args = sys.argv[1:]
+read_back = args[0] == "--read-back"
+sys.argv = ["gaussopt"] + args[read_back:]
+code = 0
+try:
+    runpy.run_module("gaussopt", run_name="__main__")
+except SystemExit as exc:
+    code = exc.code
+if read_back:
+    from gaussopt.output.tables import read_table
+    read_table(sys.argv[sys.argv.index("--out") + 1], "trajectory")
+print(json.dumps({"code": code, "imported": [m for m in %r if m in sys.modules]}))
+""" % (WATCHED,)
+
+
+def run_cli(*args: str) -> dict:
+    """The exit code of ``gaussopt ARGS`` and the watched modules it imported."""
+    proc = subprocess.run([sys.executable, "-c", RUNNER, *args], capture_output=True, text=True,
+                          env=subprocess_env(), timeout=TIMEOUT_S)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def short_problem(tmp_path: Path) -> Path:
+    data = yaml.safe_load(resolve_problem("seed_turn").read_text(encoding="utf-8"))
+    data["simulation"]["duration"] = 0.05
+    path = tmp_path / "short.yaml"
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
+def test_simulate_no_plots_imports_only_what_it_uses(tmp_path, fmt):
+    problem = short_problem(tmp_path)
+    args = ["simulate", str(problem), "--no-plots", "--quiet", "--format", fmt]
+    run_cli(*args, "--out", str(tmp_path / "warm"))  # the compiled model in the cache
+    got = run_cli(*args, "--out", str(tmp_path / "out"))
+    assert got["code"] == 0
+    assert got["imported"] == []
+    assert (tmp_path / "out" / f"trajectory.{fmt}").is_file()
+
+
+def test_the_watch_sees_pyarrow_parquet_when_a_table_is_read(tmp_path):
+    problem = short_problem(tmp_path)
+    got = run_cli("--read-back", "simulate", str(problem), "--no-plots", "--quiet", "--format", "parquet",
+                  "--out", str(tmp_path / "out"))
+    assert got["code"] == 0
+    assert "pyarrow.parquet" in got["imported"]
+
+
+def _columns(rows: int, seed: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {"t": np.arange(rows) * 1e-3, "x": rng.normal(size=rows), "zero": np.zeros(rows),
+            "stuck": rng.random(rows) < 0.5, "count": np.arange(rows, dtype=np.int64) % 7}
+
+
+def test_write_parquet_writes_the_bytes_of_pyarrow_parquet(tmp_path):
+    import pyarrow.parquet as pq
+
+    cols = _columns(20_000, 1)
+    write_parquet(tmp_path / "ours.parquet", cols)
+    table = arrow_table(cols)
+    pq.write_table(table, tmp_path / "ref.parquet", compression=PARQUET_COMPRESSION,
+                   use_dictionary=["stuck", "count"])
+    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
+
+
+@pytest.mark.parametrize("background", [False, True])
+def test_a_parquet_stream_writes_the_bytes_of_pyarrow_parquet(tmp_path, background):
+    import pyarrow.parquet as pq
+
+    blocks = [_columns(n, k) for k, n in enumerate((8192, 8192, 1234))]
+    stream = ParquetStream(tmp_path / "ours.parquet", background=background)
+    for block in blocks:
+        stream.append(block)
+    stream.close()
+    schema = arrow_table(blocks[0]).schema
+    with pq.ParquetWriter(tmp_path / "ref.parquet", schema, compression=PARQUET_COMPRESSION,
+                          use_dictionary=["stuck", "count"]) as writer:
+        for block in blocks:
+            writer.write_table(arrow_table(block))
+    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
+
+
+def test_a_parquet_stream_refuses_a_block_of_other_types(tmp_path):
+    stream = ParquetStream(tmp_path / "t.parquet")
+    stream.append({"a": np.zeros(3)})
+    with pytest.raises(ValueError, match="schema"):
+        stream.append({"a": np.zeros(3, dtype=np.int64)})
+    stream.discard()
+    assert not (tmp_path / "t.parquet").exists()
