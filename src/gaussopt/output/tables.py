@@ -24,13 +24,17 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path, atomic_write, process_umask, write_error
+from .atomic import OutputError, atomic_path, process_umask, write_error
+from .table_text import (  # noqa: F401  (named here too: the writers of small tables)
+    FLOAT_FORMAT, cell, text_table, write_columns, write_rows, write_text_table,
+)
 
 __all__ = [
     "ADDRESS_SPACE_FOR_THREADS",
     "FLOAT_FORMAT",
     "MAX_PENDING_BLOCKS",
     "PARQUET_COMPRESSION",
+    "SPLIT_ROWS",
     "TABLE_FORMATS",
     "CsvStream",
     "ParquetStream",
@@ -49,11 +53,6 @@ __all__ = [
     "write_parquet",
     "write_text_table",
 ]
-
-FLOAT_FORMAT = "%.17g"
-"""printf format for a float that Python code writes as text (17 significant digits: it
-reads back as the same double). The tables are not written this way: pyarrow writes their
-floats in the shortest form that reads back exactly (:func:`write_csv`)."""
 
 TABLE_FORMATS = ("csv", "parquet")
 """Formats of the run tables: ``csv`` (text, the default) and ``parquet`` (columnar binary;
@@ -217,6 +216,13 @@ def _write_csv_rows(table: Any, file: Any) -> None:
         pa.csv.write_csv(_constant_as_text(table), file, pa.csv.WriteOptions(include_header=False, quoting_style="none"))
 
 
+def _csv_text(table: Any) -> Any:
+    """The rows of ``table`` as :func:`_write_csv_rows` writes them, in a buffer."""
+    out = _pyarrow().BufferOutputStream()
+    _write_csv_rows(table, out)
+    return out.getvalue()
+
+
 def _constant_as_text(table: Any) -> Any:
     """``table`` with each column whose cells all hold the same bits (a force that stays
     zero, a normal force on a flat road, a flag) replaced by its first cell's text as
@@ -240,6 +246,12 @@ def _constant_as_text(table: Any) -> Any:
         table = table.set_column(k, table.field(k).name, pa.repeat(pa.scalar(text, pa.string()), table.num_rows))
     return table
 
+
+SPLIT_ROWS = 2048
+"""A CSV stream that writes in the background formats a block of at least twice this many
+rows in two halves at once (its thread and a helper of its own: pyarrow formats without
+the GIL), and writes them in order: the same bytes, in about half the time where a core is
+free (the rows of a run's reactions take longer to format than the run takes to step)."""
 
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
@@ -451,14 +463,32 @@ class CsvStream(TableStream):
     def __init__(self, path: str | os.PathLike[str], background: bool = False):
         super().__init__(path, background)
         self._file = None
+        self._helper = None
+        if self._pool is not None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"format-{self.path.name}")
 
     def _write_block(self, table: Any) -> None:
         pa = _pyarrow()
         if self._file is None:
             self._file = pa.OSFile(str(self._tmp), "wb")
             self._file.write(_csv_header(table))
-        _write_csv_rows(table, self._file)
+        half = table.num_rows // 2
+        if self._helper is not None and half >= SPLIT_ROWS:
+            # the second half formatted by the helper meanwhile, then written after the first
+            later = self._helper.submit(_csv_text, table.slice(half))
+            _write_csv_rows(table.slice(0, half), self._file)
+            self._file.write(later.result())
+        else:
+            _write_csv_rows(table, self._file)
         self.bytes_written = self._file.tell()
+
+    def _shutdown(self) -> None:
+        super()._shutdown()
+        helper, self._helper = self._helper, None
+        if helper is not None:
+            helper.shutdown(wait=True)
 
     def _finish_file(self) -> None:
         if self._file is None and self._names is not None:  # (a stream of empty blocks)
@@ -766,53 +796,3 @@ def table_blocks(path: Path, columns: Sequence[str], rows: int = 65536,
             yield {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float, copy=False) for c in columns}
     except pa.ArrowInvalid as err:
         raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
-
-
-def cell(value: Any) -> str:
-    """A cell's text: a bool as ``0``/``1``, an integer or a string as it is, anything else
-    as a float (``%.17g``: ``nan``, ``inf`` for those)."""
-    if isinstance(value, (bool, np.bool_)):
-        return str(int(value))
-    if isinstance(value, (int, np.integer, str)):
-        return str(value)
-    return FLOAT_FORMAT % value
-
-
-def write_rows(path: str | os.PathLike[str], names: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
-    """Write a header line of ``names`` and then ``rows`` (each a sequence of cells in the
-    order of ``names``, see :func:`cell`) to a CSV file, atomically; return ``path``."""
-
-    def write(fh) -> None:
-        import csv  # (only for these small tables: 5 ms of start-up)
-
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(names)
-        for row in rows:
-            w.writerow([cell(v) for v in row])
-
-    return atomic_write(path, write)
-
-
-def write_columns(path: str | os.PathLike[str], columns: Mapping[str, Sequence[Any]]) -> Path:
-    """Write a table given as columns (name -> cells, all of one length) as
-    :func:`write_rows` does; return ``path``."""
-    names = list(columns)
-    return write_rows(path, names, zip(*(columns[k] for k in names)))
-
-
-def text_table(columns: Mapping[str, Any]) -> str:
-    """A table whose ``reaction`` column holds names, as CSV text: a header, then one line
-    per row, floats in the shortest form that reads back as the same double."""
-    names = list(columns)
-    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
-    lines = [",".join(names)]
-    for row in zip(*cols):
-        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
-    return "\n".join(lines) + "\n"
-
-
-def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
-    """Write :func:`text_table` to ``path``, atomically (no matplotlib: the load spectra's
-    tables are written by processes that draw no figure)."""
-    text = text_table(columns)
-    return atomic_write(path, lambda fh: fh.write(text))
