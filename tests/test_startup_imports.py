@@ -124,3 +124,37 @@ def test_a_parquet_stream_refuses_a_block_of_other_types(tmp_path):
         stream.append({"a": np.zeros(3, dtype=np.int64)})
     stream.discard()
     assert not (tmp_path / "t.parquet").exists()
+
+
+GC_RUNNER = """
+import gc, json, sys
+before = gc.get_stats()[0]["collections"]
+if sys.argv[1] == "console":
+    sys.argv = ["gaussopt", "--version"]
+    from gaussopt.__main__ import console
+    try:
+        console()
+    except SystemExit:
+        pass
+else:  # the reference: the same modules loaded with the collector on
+    import gaussopt.cli
+    from gaussopt.cli.main import preload
+    preload()
+print(json.dumps({"collections": gc.get_stats()[0]["collections"] - before, "enabled": gc.isenabled(),
+                  "frozen": gc.get_freeze_count()}))
+"""
+
+
+def _gc_child(mode: str) -> dict:
+    proc = subprocess.run([sys.executable, "-c", GC_RUNNER, mode], capture_output=True, text=True,
+                          env=subprocess_env(), timeout=TIMEOUT_S)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_the_console_loads_the_library_without_collections_and_then_collects_again():
+    got, reference = _gc_child("console"), _gc_child("reference")
+    assert reference["collections"] >= 20  # the loading makes enough objects to trigger them
+    assert got["collections"] <= 5  # (a few by the parsing after the loading)
+    assert got["enabled"] and got["frozen"] > 10_000
+    assert reference["frozen"] == 0

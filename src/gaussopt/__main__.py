@@ -6,6 +6,7 @@ command as any interruption does: one line, exit 130. It never lands inside a mo
 initialisation, where a compiled extension could turn it into an import error or leave the
 interpreter to end by the signal itself."""
 
+import gc
 import signal
 import sys
 
@@ -32,9 +33,13 @@ def _interrupted() -> None:
 def console() -> None:
     """Load the command modules and the library with the stop signals held back, SIGTERM
     raising KeyboardInterrupt as SIGINT does until the command sets its own handling, then
-    run the command line (:func:`gaussopt.cli.run`)."""
+    run the command line (:func:`gaussopt.cli.run`). The cyclic garbage collector is off
+    while they load (its 70 or so collections would find nothing: 10 to 20 ms), and what
+    they made is then frozen out of its reach (:func:`gc.freeze`)."""
     if _HOLD:
         signal.pthread_sigmask(signal.SIG_BLOCK, _STOP)
+    collecting = gc.isenabled()
+    gc.disable()  # the modules' objects live as long as the process: a collection finds nothing
     try:
         if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
             signal.signal(signal.SIGTERM, _interrupt)
@@ -42,6 +47,9 @@ def console() -> None:
         from gaussopt.cli.main import preload
 
         preload()
+        gc.freeze()  # ... and stays out of the collector's reach
+        if collecting:
+            gc.enable()
         if _HOLD and set(_STOP) & signal.sigpending():
             _interrupted()
         if _HOLD:
