@@ -31,8 +31,10 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from typing import Any
+
+from .frozen import frozen
 
 
 class ProblemError(ValueError):
@@ -223,7 +225,7 @@ EMPTY = _Marker("EMPTY")
 parsed as ``{}``."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Ctx:
     """Where a record is being built: the file, its key path and the raw mapping (for the
     messages of the checks across its fields)."""
@@ -274,7 +276,7 @@ class Node:
 _ADJECTIVE = {"positive": "positive", "nonnegative": "non-negative", "any": ""}
 
 
-@dataclass(frozen=True)
+@frozen
 class Number(Node):
     """A finite number of plausible magnitude (``|x| <= MAX_MAGNITUDE``): ``kind`` is
     ``positive`` (> 0), ``nonnegative`` (>= 0) or ``any``; ``meaning`` is the symbol and unit
@@ -337,7 +339,7 @@ def fields(node: Any, src: str, path: str, spec: dict[str, Number]) -> dict[str,
             for key, f in spec.items()}
 
 
-@dataclass(frozen=True)
+@frozen
 class Integer(Node):
     """An integer in [lo, hi] (bool rejected)."""
 
@@ -357,7 +359,7 @@ class Integer(Node):
         return self._described({"type": "integer", "minimum": self.lo, "maximum": self.hi})
 
 
-@dataclass(frozen=True)
+@frozen
 class Seed(Integer):
     """A non-negative integer seed of the random disturbances."""
 
@@ -366,7 +368,7 @@ class Seed(Integer):
     what: str = "a non-negative integer seed"
 
 
-@dataclass(frozen=True)
+@frozen
 class Choice(Node):
     """One of a few strings."""
 
@@ -385,7 +387,7 @@ class Choice(Node):
         return self._described({"type": "string", "enum": list(self.options)})
 
 
-@dataclass(frozen=True)
+@frozen
 class Text(Node):
     """A non-empty one-line string (stripped)."""
 
@@ -401,7 +403,7 @@ class Text(Node):
         return self._described({"type": "string", "minLength": 1, "pattern": "\\S"})
 
 
-@dataclass(frozen=True)
+@frozen
 class Pair(Node):
     """A list of two finite numbers, e.g. a point ``[x1, y1]``."""
 
@@ -420,7 +422,7 @@ class Pair(Node):
         return self._described(s, list(self.default) if isinstance(self.default, tuple) else None)
 
 
-@dataclass(frozen=True)
+@frozen
 class Numbers(Node):
     """A list of at least ``min_len`` finite numbers."""
 
@@ -438,7 +440,7 @@ class Numbers(Node):
         return self._described({"type": "array", "items": {"type": "number"}, "minItems": self.min_len})
 
 
-@dataclass(frozen=True)
+@frozen
 class Options(Node):
     """A free mapping of option names to numbers or strings, passed on as it is (IPOPT's
     options)."""
@@ -469,7 +471,7 @@ class Options(Node):
 Build = Callable[[dict[str, Any], Ctx], Any]
 
 
-@dataclass(frozen=True)
+@frozen
 class Record(Node):
     """A mapping of named nodes. Parsed in the order of ``fields``: unknown keys first, then
     missing required ones, then each value; ``build(values, ctx)`` turns the values into
@@ -506,7 +508,7 @@ class Record(Node):
         return self._described(s, {} if self.default is EMPTY else None)
 
 
-@dataclass(frozen=True)
+@frozen
 class ListOf(Node):
     """A non-empty list of items, built by ``build(items, ctx)`` (``ctx.node`` is the list)."""
 
@@ -526,7 +528,7 @@ class ListOf(Node):
         return self._described({"type": "array", "items": self.item.json_schema(), "minItems": 1})
 
 
-@dataclass(frozen=True)
+@frozen
 class Variant(Node):
     """A mapping whose ``key`` (``kind``) selects the record that validates it. Each
     variant's record lists ``key`` among its fields. ``infer(node)`` may name the kind when
@@ -580,7 +582,7 @@ class Variant(Node):
         return self._described(s)
 
 
-@dataclass(frozen=True)
+@frozen
 class Custom(Node):
     """A node with a hand-written ``parse_fn(value, src, path)`` and the JSON Schema that
     describes what it accepts."""

@@ -12,15 +12,16 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from typing import Any
 
 import numpy as np
 
+from .frozen import frozen
 from .robot import Robot
 
 
-@dataclass(frozen=True)
+@frozen
 class InitialState:
     """Initial state, SI units and radians."""
 
@@ -44,7 +45,7 @@ class InitialState:
     """phi2 [rad]: spin angle of wheel 2."""
 
 
-@dataclass(frozen=True)
+@frozen
 class VoltageSchedule:
     """Motor voltages through time, from knots ``(times[k], U1[k], U2[k])``.
 
@@ -116,7 +117,7 @@ class VoltageSchedule:
         return tuple(self.times[1:])
 
 
-@dataclass(frozen=True)
+@frozen
 class SimulationSettings:
     duration: float | None
     """Simulated time [s]. None only in a problem with a ``control`` section, whose run
@@ -125,7 +126,7 @@ class SimulationSettings:
     """Fixed output/integration step [s]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Problem:
     """One problem file, validated."""
 
@@ -166,7 +167,7 @@ ISO8608_N0 = 0.1
 """Reference spatial frequency [cycles/m]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class BumpsSpec:
     """Bumps of random height and spacing (the paper's case): raised-cosine bumps
     h = A (1 - cos(2 pi (s - s0) / w)) / 2 over s0 <= s <= s0 + w."""
@@ -187,7 +188,7 @@ class BumpsSpec:
     """Start of the first bump [m] (default: one mean spacing)."""
 
 
-@dataclass(frozen=True)
+@frozen
 class TableSpec:
     s: tuple[float, ...]
     """Distance travelled [m], strictly increasing."""
@@ -195,7 +196,7 @@ class TableSpec:
     """Road height [m]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Iso8608Spec:
     """A random profile with the displacement PSD Gd(n) = Gd(n0) (n / n0)^-2 of ISO 8608."""
 
@@ -211,7 +212,7 @@ class Iso8608Spec:
     """Spacing of the table [m]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class RoadSpec:
     stiffness: float
     """Suspension stiffness (eq. 17's c) [N/m]."""
@@ -220,7 +221,7 @@ class RoadSpec:
     profile: BumpsSpec | TableSpec | Iso8608Spec
 
 
-@dataclass(frozen=True)
+@frozen
 class PayloadSpec:
     mass: float
     """[kg]"""
@@ -234,7 +235,7 @@ class PayloadSpec:
     """The payload's own yaw inertia about its centre [kg m^2]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class MovingPayloadSpec:
     """A payload that moves on the platform along a prescribed path: a body of the QP whose
     position in the platform frame is r(t) (a rheonomic constraint). The path goes from
@@ -263,7 +264,7 @@ class MovingPayloadSpec:
         ])
 
 
-@dataclass(frozen=True)
+@frozen
 class Disturbances:
     road: RoadSpec | None = None
     payload: PayloadSpec | None = None
@@ -276,7 +277,7 @@ TARGET_KINDS = ("line", "circle", "figure_eight", "lane_change", "waypoints")
 TIMINGS = ("fixed", "free")
 
 
-@dataclass(frozen=True)
+@frozen
 class TargetSpec:
     """The ``target`` section: a planar path P(s), s in [0, 1], of the axle midpoint A, and
     a time law (see :mod:`gaussopt.optimal.targets`, which builds the path Functions)."""
@@ -324,7 +325,7 @@ HOLDS = ("linear", "zero_order")
 GUESSES = ("target", "simulation")
 
 
-@dataclass(frozen=True)
+@frozen
 class Weights:
     """Objective weights. J = tracking * int |p - p_ref|^2 dt + effort * int |U|^2 dt
     + energy * int (U1 i1 + U2 i2) dt + final_time * T."""
@@ -347,7 +348,7 @@ class Weights:
 FINAL_KEYS = ("x", "y", "psi", "V", "Omega", "i1", "i2")
 
 
-@dataclass(frozen=True)
+@frozen
 class OptimizeSettings:
     """The ``optimize`` section (see the README for each key)."""
 
@@ -450,7 +451,7 @@ OUTPUT_FORMATS = ("csv", "parquet")
 """Formats of the run tables (``output.format``)."""
 
 
-@dataclass(frozen=True)
+@frozen
 class OutputSpec:
     """The ``output`` section: how a run's ``trajectory`` and ``reactions`` tables are
     written."""
@@ -495,7 +496,7 @@ INITIAL_STATE_MODES = ("free", "given")
 LOG_HOLDS = ("zero_order", "linear")
 
 
-@dataclass(frozen=True)
+@frozen
 class IdentifySpec:
     """The ``identify`` section: which robot parameters a measured log is to identify,
     from which of its columns, weighted how (see the README for each key). The initial
@@ -548,7 +549,7 @@ NOISE_KEYS = ("x", "y", "psi", "V", "Omega", "i1", "i2")
 """The reduced state the controller reads, in order (units m, m, rad, m/s, rad/s, A, A)."""
 
 
-@dataclass(frozen=True)
+@frozen
 class ControlSpec:
     """The ``control`` section: a controller that re-plans from the measured state every
     ``period`` in the exact simulator (see the README, "Closed-loop tracking")."""
@@ -614,7 +615,7 @@ SPECTRA_DEFAULT_EXPONENTS = (3.0, 5.0, 10.0)
 """Wöhler (S-N) exponents M of the damage-equivalent loads by default."""
 
 
-@dataclass(frozen=True)
+@frozen
 class SpectraSpec:
     """The ``spectra`` section: load spectra of the constraint reactions (rainflow counting
     after ASTM E1049-85, damage-equivalent loads, range-mean matrices, PSDs).

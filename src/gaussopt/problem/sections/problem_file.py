@@ -5,10 +5,10 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..frozen import frozen
 from ..schema import ABSENT, Custom, Node, ProblemError, expected, mapping, missing
 from ..specs import InitialState, Problem
 from .control import CONTROL, check_control
@@ -22,7 +22,7 @@ from .spectra import SPECTRA, check_spectra
 from .target import TARGET
 
 
-@dataclass(frozen=True)
+@frozen
 class _Section:
     """A top-level section: its node (or a parser ``(node, src, path) -> value``)."""
 
