@@ -9,59 +9,49 @@ Nothing downstream re-checks user input.
 from __future__ import annotations
 
 import gc
-import re
+import hashlib
+import marshal
+import os
+import signal
+import sys
+import tempfile
+import threading
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from .limits import BoundedSafeLoader, InputTooLarge
-from .schema import MAX_FILE_BYTES, ProblemError, one_line, short_repr
+from .schema import MAX_FILE_BYTES, ProblemError, one_line
 from .sections import parse_problem
 from .specs import Problem
 
 
-# ---- YAML reading --------------------------------------------------------------------
+# ---- YAML reading ----------------------------------------------------------------------
 
 
-class _StrictSafeLoader(BoundedSafeLoader):
-    """A safe YAML loader that also rejects duplicate keys in a mapping (plain safe_load
-    silently keeps the last one, which would hide a mistyped file) and reads within the
-    bounds of :mod:`gaussopt.problem.limits` (aliases, nesting, integer length)."""
+def _yaml_loader() -> tuple[Any, type]:
+    """PyYAML and the loader of :func:`parse_yaml` (:class:`gaussopt.problem.limits.StrictSafeLoader`),
+    imported when a file is first parsed: a problem read before comes from the tree cache
+    (:func:`load_problem`) without them. In the main thread SIGINT and SIGTERM are held
+    back while they load (pending, not lost: acted on once they have loaded), as the
+    console entry holds them while the library loads."""
+    if "gaussopt.problem.limits" not in sys.modules and hasattr(signal, "pthread_sigmask") \
+            and threading.current_thread() is threading.main_thread():
+        held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
+        try:
+            from . import limits  # noqa: F401
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, held)
+    import yaml
 
+    from .limits import StrictSafeLoader
 
-def _construct_mapping_no_duplicates(loader: BoundedSafeLoader, node: yaml.MappingNode) -> Any:
-    seen: set[tuple[str, str]] = set()
-    for key_node, _ in node.value:
-        if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
-            ident = (key_node.tag, key_node.value)
-            if ident in seen:
-                raise yaml.constructor.ConstructorError(
-                    "while constructing a mapping", node.start_mark,
-                    f"found duplicate key {short_repr(key_node.value)}", key_node.start_mark,
-                )
-            seen.add(ident)
-    return loader.construct_yaml_map(node)
-
-
-_StrictSafeLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping_no_duplicates
-)
-
-
-# YAML 1.1 reads "1e-3" (no dot) as a string; accept it as a number, as YAML 1.2 does.
-_StrictSafeLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
+    return yaml, StrictSafeLoader
 
 
 _MAX_PROBLEM = 200
 """The longest description of a YAML error in a message [characters]."""
 
 
-def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
+def _yaml_error(src: str, err: Any) -> ProblemError:
     """One line: the first line of the YAML problem plus line and column."""
     mark = getattr(err, "problem_mark", None)
     problem = getattr(err, "problem", None)
@@ -69,6 +59,8 @@ def _yaml_error(src: str, err: yaml.YAMLError) -> ProblemError:
         lines = str(err).splitlines()
         problem = lines[0] if lines else "a syntax error"
     where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    from .limits import InputTooLarge
+
     kind = "" if isinstance(err, InputTooLarge) else "invalid YAML: "
     problem = problem if len(problem) <= _MAX_PROBLEM else problem[: _MAX_PROBLEM - 3] + "..."
     return ProblemError(one_line(f"{src}: {where}{kind}{problem}"))
@@ -106,7 +98,7 @@ def load_problem(path: str | Path) -> Problem:
     except OSError as err:
         reason = err.strerror or str(err)
         raise ProblemError(one_line(f"{src}: expected a readable file, got {reason}")) from None
-    return parse_problem(parse_yaml(text, src), src)
+    return parse_problem(_cached_tree(text, src), src)
 
 
 def parse_yaml(text: str, src: str = "<text>") -> Any:
@@ -118,10 +110,11 @@ def parse_yaml(text: str, src: str = "<text>") -> Any:
     ProblemError
         One line with the line and column of a syntax error.
     """
+    yaml, loader = _yaml_loader()
     collecting = gc.isenabled()
     gc.disable()  # the nodes are many and acyclic: the collector would only slow the load
     try:
-        return yaml.load(text, Loader=_StrictSafeLoader)  # noqa: S506 - a SafeLoader subclass
+        return yaml.load(text, Loader=loader)  # noqa: S506 - a SafeLoader subclass
     except yaml.YAMLError as err:
         raise _yaml_error(src, err) from None
     except RecursionError:
@@ -131,6 +124,90 @@ def parse_yaml(text: str, src: str = "<text>") -> Any:
     finally:
         if collecting:
             gc.enable()
+
+
+# ---- the trees of files read before ------------------------------------------------------
+
+TREE_CACHE_ENTRIES = 256
+"""The parsed trees the cache keeps (the most recently read; a tree is a few kB)."""
+
+
+def tree_cache_dir() -> Path:
+    """The folder of the parsed problem files: ``problems`` in the compile cache's folder
+    (``$GAUSSOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/gaussopt``, else ``~/.cache/gaussopt``,
+    as :func:`gaussopt.model.compiled.cache_dir`)."""
+    env = os.environ.get("GAUSSOPT_CACHE_DIR")
+    if env:
+        return Path(env) / "problems"
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "gaussopt" / "problems"
+
+
+def _reader_key() -> bytes:
+    """What decides the tree of a text besides the text: the source of this module and of
+    :mod:`.limits` (the loader), PyYAML's (the size and time of its ``__init__.py``, found
+    on ``sys.path`` as the import finds it) and the interpreter's version (marshal's format)."""
+    digest = hashlib.sha256(b"gaussopt problem tree\0" + sys.version.encode())
+    here = Path(__file__).parent
+    for name in ("files.py", "limits.py"):
+        digest.update((here / name).read_bytes())
+    for entry in sys.path:
+        init = os.path.join(entry or ".", "yaml", "__init__.py")
+        try:
+            info = os.stat(init)
+        except OSError:
+            continue
+        digest.update(f"{init}\0{info.st_size}\0{info.st_mtime_ns}".encode())
+        break
+    return digest.digest()
+
+
+def _cached_tree(text: str, src: str) -> Any:
+    """The tree of :func:`parse_yaml` for ``text``, from the tree cache when this text was
+    read before (keyed by its bytes and :func:`_reader_key`: the same tree, without
+    importing PyYAML), else parsed and then kept there (written whole: a temporary file
+    renamed; the least recently read beyond :data:`TREE_CACHE_ENTRIES` removed). A tree
+    that marshal cannot hold (a YAML timestamp), a folder that cannot be written and an
+    entry that cannot be read are parsed as if there were no cache. Errors are never kept:
+    a file that fails to parse fails each time with the same message."""
+    try:
+        folder = tree_cache_dir()
+        key = hashlib.sha256(_reader_key() + text.encode("utf-8")).hexdigest()[:32]
+        entry = folder / f"{key}.tree"
+        with open(entry, "rb") as fh:
+            tree = marshal.loads(fh.read())
+        os.utime(entry)
+        return tree
+    except (OSError, EOFError, ValueError, TypeError):
+        pass
+    tree = parse_yaml(text, src)
+    try:
+        data = marshal.dumps(tree)
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=folder)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, entry)
+        _prune_trees(folder)
+    except (OSError, ValueError):
+        pass
+    return tree
+
+
+def _prune_trees(folder: Path) -> None:
+    """Remove the least recently read trees beyond :data:`TREE_CACHE_ENTRIES`."""
+    entries = []
+    for item in os.scandir(folder):
+        if item.name.endswith(".tree"):
+            try:
+                entries.append((item.stat().st_mtime_ns, item.path))
+            except OSError:
+                continue
+    for _, path in sorted(entries, reverse=True)[TREE_CACHE_ENTRIES:]:
+        try:
+            os.unlink(path)
+        except OSError:
+            pass
 
 
 # ---- shipped problems ----------------------------------------------------------------

@@ -8,6 +8,7 @@ column where it was found.
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import yaml
@@ -15,6 +16,8 @@ from yaml.composer import Composer
 from yaml.constructor import SafeConstructor
 from yaml.events import AliasEvent
 from yaml.resolver import Resolver
+
+from .schema import short_repr
 
 MAX_EXPANDED_NODES = 1_000_000
 """The most nodes a document may hold once every alias is expanded (a file under the size
@@ -105,3 +108,38 @@ else:  # pragma: no cover - PyYAML built without libyaml
 
 
 BoundedSafeLoader.add_constructor("tag:yaml.org,2002:int", construct_bounded_int)
+
+
+class StrictSafeLoader(BoundedSafeLoader):
+    """A safe YAML loader that also rejects duplicate keys in a mapping (plain safe_load
+    silently keeps the last one, which would hide a mistyped file) and reads within the
+    bounds of this module (aliases, nesting, integer length); ``1e-3`` is a number, as in
+    YAML 1.2."""
+
+
+def _construct_mapping_no_duplicates(loader: BoundedSafeLoader, node: yaml.MappingNode) -> Any:
+    """A mapping whose keys are distinct (else a ConstructorError naming the second)."""
+    seen: set[tuple[str, str]] = set()
+    for key_node, _ in node.value:
+        if isinstance(key_node, yaml.ScalarNode) and key_node.tag != "tag:yaml.org,2002:merge":
+            ident = (key_node.tag, key_node.value)
+            if ident in seen:
+                raise yaml.constructor.ConstructorError(
+                    "while constructing a mapping", node.start_mark,
+                    f"found duplicate key {short_repr(key_node.value)}", key_node.start_mark,
+                )
+            seen.add(ident)
+    return loader.construct_yaml_map(node)
+
+
+StrictSafeLoader.add_constructor(
+    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping_no_duplicates
+)
+
+
+# YAML 1.1 reads "1e-3" (no dot) as a string; accept it as a number, as YAML 1.2 does.
+StrictSafeLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
