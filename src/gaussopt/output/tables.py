@@ -34,7 +34,6 @@ __all__ = [
     "FLOAT_FORMAT",
     "MAX_PENDING_BLOCKS",
     "PARQUET_COMPRESSION",
-    "SPLIT_ROWS",
     "TABLE_FORMATS",
     "CsvStream",
     "ParquetStream",
@@ -216,13 +215,6 @@ def _write_csv_rows(table: Any, file: Any) -> None:
         pa.csv.write_csv(_constant_as_text(table), file, pa.csv.WriteOptions(include_header=False, quoting_style="none"))
 
 
-def _csv_text(table: Any) -> Any:
-    """The rows of ``table`` as :func:`_write_csv_rows` writes them, in a buffer."""
-    out = _pyarrow().BufferOutputStream()
-    _write_csv_rows(table, out)
-    return out.getvalue()
-
-
 def _constant_as_text(table: Any) -> Any:
     """``table`` with each column whose cells all hold the same bits (a force that stays
     zero, a normal force on a flat road, a flag) replaced by its first cell's text as
@@ -246,12 +238,6 @@ def _constant_as_text(table: Any) -> Any:
         table = table.set_column(k, table.field(k).name, pa.repeat(pa.scalar(text, pa.string()), table.num_rows))
     return table
 
-
-SPLIT_ROWS = 2048
-"""A CSV stream that writes in the background formats a block of at least twice this many
-rows in two halves at once (its thread and a helper of its own: pyarrow formats without
-the GIL), and writes them in order: the same bytes, in about half the time where a core is
-free (the rows of a run's reactions take longer to format than the run takes to step)."""
 
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
@@ -463,32 +449,14 @@ class CsvStream(TableStream):
     def __init__(self, path: str | os.PathLike[str], background: bool = False):
         super().__init__(path, background)
         self._file = None
-        self._helper = None
-        if self._pool is not None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._helper = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"format-{self.path.name}")
 
     def _write_block(self, table: Any) -> None:
         pa = _pyarrow()
         if self._file is None:
             self._file = pa.OSFile(str(self._tmp), "wb")
             self._file.write(_csv_header(table))
-        half = table.num_rows // 2
-        if self._helper is not None and half >= SPLIT_ROWS:
-            # the second half formatted by the helper meanwhile, then written after the first
-            later = self._helper.submit(_csv_text, table.slice(half))
-            _write_csv_rows(table.slice(0, half), self._file)
-            self._file.write(later.result())
-        else:
-            _write_csv_rows(table, self._file)
+        _write_csv_rows(table, self._file)
         self.bytes_written = self._file.tell()
-
-    def _shutdown(self) -> None:
-        super()._shutdown()
-        helper, self._helper = self._helper, None
-        if helper is not None:
-            helper.shutdown(wait=True)
 
     def _finish_file(self) -> None:
         if self._file is None and self._names is not None:  # (a stream of empty blocks)

@@ -1,5 +1,5 @@
-"""A CSV stream writing in the background formats each large block in two halves at once
-and writes them in order: the bytes of pyarrow's CSV writer given the whole table.
+"""A CSV stream, in the background or not, writes the bytes of pyarrow's CSV writer given
+the whole table (blocks of any size, columns constant in part of a block).
 
 Reference: the header line, then ``pyarrow.csv.write_csv`` of the concatenated blocks' rows,
 and Python's float parsing of each cell.
@@ -13,7 +13,7 @@ import pytest
 import pyarrow as pa
 import pyarrow.csv
 
-from gaussopt.output.tables import SPLIT_ROWS, CsvStream, arrow_table
+from gaussopt.output.tables import CsvStream, arrow_table
 
 
 def _block(rows: int, seed: int) -> dict[str, np.ndarray]:
@@ -31,7 +31,7 @@ def _reference(blocks: list[dict[str, np.ndarray]]) -> bytes:
     return (",".join(whole) + "\n").encode() + out.getvalue().to_pybytes()
 
 
-@pytest.mark.parametrize("rows", [2 * SPLIT_ROWS - 1, 2 * SPLIT_ROWS, 8192, 8193])
+@pytest.mark.parametrize("rows", [1, 4095, 8192, 8193])
 def test_a_background_csv_stream_writes_the_bytes_of_the_whole_table(tmp_path, rows):
     blocks = [_block(rows, k) for k in range(3)] + [_block(17, 9)]
     stream = CsvStream(tmp_path / "t.csv", background=True)
@@ -46,11 +46,11 @@ def test_a_background_csv_stream_writes_the_bytes_of_the_whole_table(tmp_path, r
     assert (cells.view(np.uint64) == want.view(np.uint64)).all()
 
 
-def test_the_split_stream_and_the_unsplit_one_agree(tmp_path):
+def test_the_background_stream_and_the_plain_one_agree(tmp_path):
     blocks = [_block(8192, k) for k in range(2)]
-    for name, background in (("split.csv", True), ("plain.csv", False)):
+    for name, background in (("background.csv", True), ("plain.csv", False)):
         stream = CsvStream(tmp_path / name, background=background)
         for block in blocks:
             stream.append(block)
         stream.close()
-    assert (tmp_path / "split.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
+    assert (tmp_path / "background.csv").read_bytes() == (tmp_path / "plain.csv").read_bytes()
