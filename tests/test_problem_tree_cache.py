@@ -121,3 +121,13 @@ def test_a_second_process_reads_the_problem_without_pyyaml(tmp_path):
         runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
     assert runs[0]["yaml"] and not runs[1]["yaml"]
     assert runs[0]["repr"] == runs[1]["repr"]
+
+
+def test_without_the_readers_source_files_are_parsed_every_time(tmp_path, cache, monkeypatch):
+    def unreadable() -> bytes:
+        raise OSError("no source")
+
+    monkeypatch.setattr(files, "_reader_key", unreadable)
+    path = _problem_file(tmp_path)
+    assert load_problem(path).simulation.duration == 0.5
+    assert not cache.exists() or not list(cache.glob("*.tree"))

@@ -8,6 +8,7 @@ Nothing downstream re-checks user input.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import hashlib
 import marshal
@@ -170,8 +171,8 @@ def _cached_tree(text: str, src: str) -> Any:
     that marshal cannot hold (a YAML timestamp), a folder that cannot be written and an
     entry that cannot be read are parsed as if there were no cache. Errors are never kept:
     a file that fails to parse fails each time with the same message."""
+    folder, entry = tree_cache_dir(), None
     try:
-        folder = tree_cache_dir()
         key = hashlib.sha256(_reader_key() + text.encode("utf-8")).hexdigest()[:32]
         entry = folder / f"{key}.tree"
         with open(entry, "rb") as fh:
@@ -181,16 +182,22 @@ def _cached_tree(text: str, src: str) -> Any:
     except (OSError, EOFError, ValueError, TypeError):
         pass
     tree = parse_yaml(text, src)
+    if entry is None:  # the reader's source cannot be read: no key
+        return tree
     try:
         data = marshal.dumps(tree)
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(prefix=".", suffix=".tmp", dir=folder)
+    except (OSError, ValueError):
+        return tree
+    try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, entry)
         _prune_trees(folder)
-    except (OSError, ValueError):
-        pass
+    except OSError:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
     return tree
 
 
