@@ -100,6 +100,22 @@ def test_write_parquet_writes_the_bytes_of_pyarrow_parquet(tmp_path):
     assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
 
 
+def test_a_compiled_writer_of_other_arguments_falls_back_to_pyarrow_parquet(tmp_path, monkeypatch):
+    """A pyarrow whose compiled module has no such writer: the public writer, the same bytes."""
+    import sys
+    import types
+
+    import pyarrow.parquet as pq  # bound to the real compiled module, which it keeps
+
+    monkeypatch.setitem(sys.modules, "pyarrow._parquet", types.ModuleType("pyarrow._parquet"))
+    cols = _columns(5_000, 2)
+    write_parquet(tmp_path / "ours.parquet", cols)
+    monkeypatch.undo()
+    pq.write_table(arrow_table(cols), tmp_path / "ref.parquet", compression=PARQUET_COMPRESSION,
+                   use_dictionary=["stuck", "count"])
+    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
+
+
 @pytest.mark.parametrize("background", [False, True])
 def test_a_parquet_stream_writes_the_bytes_of_pyarrow_parquet(tmp_path, background):
     import pyarrow.parquet as pq

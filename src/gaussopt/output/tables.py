@@ -102,13 +102,19 @@ def _parquet_writer(path: Path, schema: Any) -> Any:
     float columns plain (:func:`_dictionary_columns`). The same bytes as that class writes,
     without importing ``pyarrow.parquet`` (its file systems, S3 and TLS among them: 20 to
     30 ms of start-up)."""
-    _pyarrow()
-    from pyarrow._parquet import ParquetWriter
+    pa = _pyarrow()
+    try:
+        from pyarrow._parquet import ParquetWriter
 
-    return ParquetWriter(str(path), schema, use_dictionary=_dictionary_columns(schema),
-                         compression=PARQUET_COMPRESSION, version="2.6", write_statistics=True,
-                         use_deprecated_int96_timestamps=False, writer_engine_version="V2",
-                         data_page_version="1.0", use_compliant_nested_type=True, store_schema=True)
+        return ParquetWriter(str(path), schema, use_dictionary=_dictionary_columns(schema),
+                             compression=PARQUET_COMPRESSION, version="2.6", write_statistics=True,
+                             use_deprecated_int96_timestamps=False, writer_engine_version="V2",
+                             data_page_version="1.0", use_compliant_nested_type=True, store_schema=True)
+    except (ImportError, TypeError):  # a pyarrow whose compiled writer takes other arguments
+        import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
+
+        return pa.parquet.ParquetWriter(str(path), schema, compression=PARQUET_COMPRESSION,
+                                        use_dictionary=_dictionary_columns(schema))
 
 
 def _write_parquet_block(writer: Any, schema: Any, table: Any) -> None:
