@@ -153,8 +153,10 @@ def test_counts_hold_no_counter_and_drop_their_bins_once_pooled():
 
 
 def test_counting_imports_no_scipy_signal_nor_stats():
-    """An ensemble's worker counts cycles without PSDs: importing the stage and counting
-    must not import scipy.signal or scipy.stats (about 1 s of CPU per worker)."""
+    """An ensemble's worker counts cycles without PSDs, and its parent pools them with the
+    DELs' distribution: importing the stage, counting and pooling must not import
+    scipy.signal, scipy.stats or scipy.special (about 1 s of CPU per worker, 0.3 s for
+    scipy.special)."""
     code = ("import sys, numpy as np\n"
             "from gaussopt.fatigue import LoadSpectra, PooledSpectra\n"
             "from gaussopt.problem.specs import SpectraSpec\n"
@@ -162,11 +164,29 @@ def test_counting_imports_no_scipy_signal_nor_stats():
             "acc = LoadSpectra(spec, ('N1',), psd=False)\n"
             "acc.feed({'t': np.arange(500) * 1e-3, 'N1': np.sin(np.arange(500) / 7.0)})\n"
             "pool = PooledSpectra(); pool.add(acc.finish()); pool.add(acc.finish()); pool.result(); pool.distribution()\n"
-            "print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))\n")
+            "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'scipy.special') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("p", [0.6, 0.9, 0.975, 0.995])
+def test_the_t_quantile_is_scipys(p):
+    """The t quantile of the DELs' confidence interval (series below SERIES_DF degrees of
+    freedom, Cornish-Fisher from there on) against scipy.special.stdtrit, to rounding."""
+    from scipy.special import stdtrit
+
+    from gaussopt.fatigue.student import SERIES_DF, t_quantile
+
+    dfs = list(range(1, 60)) + list(range(SERIES_DF - 60, SERIES_DF + 5)) + [2 * SERIES_DF, 10**4, 10**6, 10**8]
+    for df in dfs:
+        want = float(stdtrit(df, p))
+        assert t_quantile(p, df) == pytest.approx(want, rel=2e-13, abs=0.0), df
+    assert t_quantile(0.5, 7) == 0.0 and t_quantile(0.975, 1) == pytest.approx(12.706204736174705, rel=1e-13)
+    for bad in ((0.975, 0), (0.975, 2.5), (0.4, 3), (1.0, 3)):
+        with pytest.raises(ValueError):
+            t_quantile(*bad)
 
 
 def test_the_journal_holds_the_runs_dels_in_the_columns_of_runs_csv(tmp_path):

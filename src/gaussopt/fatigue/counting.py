@@ -55,6 +55,11 @@ class Cycles:
         return int(self.range.shape[0])
 
 
+def cycles_of(items: list[tuple]) -> Cycles:
+    """The package's items (range, mean, count, start, end) as :class:`Cycles`."""
+    return _cycles(items)
+
+
 def _cycles(items: list[tuple]) -> Cycles:
     if not items:
         return Cycles.empty()
@@ -121,22 +126,31 @@ class RainflowCounter:
         """The points the counting has left open (the standard's stack)."""
 
     def feed(self, block: np.ndarray) -> Cycles:
+        return _cycles(self.feed_items(block))
+
+    def feed_items(self, block: np.ndarray) -> list[tuple]:
+        """:meth:`feed`, the cycles as the package's items (range, mean, count, start,
+        end; the indices are into the points counted, not the samples)."""
         new = self.reversals.feed(block)
         if new.size == 0:
-            return Cycles.empty()
+            return []
         points = self.residue + new.tolist()
         items = list(rainflow.extract_cycles(points))
         tail = _open_tail(items, len(points) - 1)
         self.residue = [points[items[k][3]] for k in range(len(items) - tail, len(items))] + [points[-1]]
-        return _cycles(items[: len(items) - tail])
+        return items[: len(items) - tail]
 
     def finish(self) -> Cycles:
         """The cycles the end of the series closes: every range left is a half cycle."""
+        return _cycles(self.finish_items())
+
+    def finish_items(self) -> list[tuple]:
+        """:meth:`finish`, the cycles as the package's items (:meth:`feed_items`)."""
         points = self.residue + self.reversals.finish().tolist()
         self.residue = []
         if len(points) < 2:
-            return Cycles.empty()
-        return _cycles(list(rainflow.extract_cycles(points)))
+            return []
+        return list(rainflow.extract_cycles(points))
 
 
 def _open_tail(items: list[tuple], last: int) -> int:

@@ -17,6 +17,7 @@ import numpy as np
 
 from .loads import RunCounts, SpectraResult
 from .spectra import Binned, ReactionSpectrum
+from .student import t_quantile
 
 CONFIDENCE = 0.95
 """Level of the confidence interval of the mean DEL (Student's t over the runs)."""
@@ -25,7 +26,8 @@ PERCENTILES = (5, 50, 95)
 
 def del_distribution(values: Sequence[float]) -> dict[str, float | int]:
     """n, mean, p5, p50, p95 of the finite values, and the :data:`CONFIDENCE` interval of
-    their mean, mean -+ t s / sqrt(n) (``ci_low``, ``ci_high``; NaN with fewer than two)."""
+    their mean, mean -+ t s / sqrt(n) (``ci_low``, ``ci_high``; NaN with fewer than two;
+    t: :func:`gaussopt.fatigue.student.t_quantile`)."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     n = int(v.size)
@@ -33,9 +35,7 @@ def del_distribution(values: Sequence[float]) -> dict[str, float | int]:
     for p in PERCENTILES:
         out[f"p{p}"] = float(np.percentile(v, p)) if n else math.nan
     if n > 1:
-        from scipy.special import stdtrit  # Student's t quantile, as scipy.stats.t.ppf (lighter to import)
-
-        half = float(stdtrit(n - 1, 0.5 + CONFIDENCE / 2)) * float(v.std(ddof=1)) / math.sqrt(n)
+        half = t_quantile(0.5 + CONFIDENCE / 2, n - 1) * float(v.std(ddof=1)) / math.sqrt(n)
         out["ci_low"], out["ci_high"] = out["mean"] - half, out["mean"] + half
     else:
         out["ci_low"] = out["ci_high"] = math.nan

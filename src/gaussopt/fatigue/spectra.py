@@ -31,7 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .counting import Cycles, RainflowCounter
+from .counting import Cycles, RainflowCounter, cycles_of
+
+
+SMALL_BATCH = 256
+"""Cycles up to which they are binned and summed in plain Python rather than by numpy
+arrays (a run of a few seconds closes tens of cycles per reaction): the same numbers."""
 
 
 class RangeMeanHistogram:
@@ -51,6 +56,9 @@ class RangeMeanHistogram:
     def add(self, cycles: Cycles) -> None:
         if len(cycles) == 0:
             return
+        if len(cycles) <= SMALL_BATCH and self.width is not None:
+            self.add_values(cycles.range.tolist(), cycles.mean.tolist(), cycles.count.tolist())
+            return
         halves = np.rint(cycles.count * 2.0).astype(np.int64)
         if self.width is None:
             if not np.any(cycles.range > 0.0):
@@ -63,8 +71,36 @@ class RangeMeanHistogram:
         mi = np.floor(cycles.mean / self.width).astype(np.int64)
         self._put(ri, mi, halves)
 
+    def add_values(self, ranges: Sequence[float], means: Sequence[float], counts: Sequence[float]) -> None:
+        """:meth:`add` of a few cycles given as lists, in plain Python (below
+        :data:`SMALL_BATCH` cycles numpy's cost per call exceeds the work): the same cells,
+        the same width."""
+        if not ranges:
+            return
+        if self.width is None and not any(r > 0.0 for r in ranges):
+            self.add(Cycles(np.array(ranges, dtype=float), np.array(means, dtype=float),
+                            np.array(counts, dtype=float)))
+            return
+        r_max, m_lo, m_hi = max(ranges), min(means), max(means)
+        if self.width is None:
+            self._start_span(r_max, m_lo, m_hi)
+        self._fit_span(r_max, m_lo, m_hi)
+        w, sums = self.width, {}
+        for r, m, c in zip(ranges, means, counts):
+            key = (math.floor(r / w), math.floor(m / w))
+            sums[key] = sums.get(key, 0) + round(2.0 * c)
+        cells = self.cells
+        for key in sorted(sums):  # the order :meth:`_put` adds them in
+            if sums[key]:
+                cells[key] = cells.get(key, 0) + sums[key]
+
     def _start(self, cycles: Cycles) -> None:
-        span = max(float(np.max(cycles.range)), float(np.max(cycles.mean) - np.min(cycles.mean)))
+        self._start_span(float(np.max(cycles.range)), float(np.min(cycles.mean)), float(np.max(cycles.mean)))
+
+    def _start_span(self, r_max: float, m_lo: float, m_hi: float) -> None:
+        """The first width, from the first cycles of non-zero range: their largest range and
+        their least and largest means."""
+        span = max(r_max, m_hi - m_lo)
         self.width = math.ldexp(1.0, math.frexp(span / self.bins)[1] - 1)
         flat, self._flat = self._flat, {}
         if flat:
@@ -74,9 +110,11 @@ class RangeMeanHistogram:
                       np.array(list(flat.values()), dtype=np.int64))
 
     def _fit(self, cycles: Cycles) -> None:
-        """Double the width until the cells and the new cycles fit the bins."""
-        r_max = float(np.max(cycles.range))
-        m_lo, m_hi = float(np.min(cycles.mean)), float(np.max(cycles.mean))
+        self._fit_span(float(np.max(cycles.range)), float(np.min(cycles.mean)), float(np.max(cycles.mean)))
+
+    def _fit_span(self, r_max: float, m_lo: float, m_hi: float) -> None:
+        """Double the width until the cells and new cycles of these largest range and least
+        and largest means fit the bins."""
         if self.cells:
             m_lo_k = min(k for _, k in self.cells)
             m_hi_k = max(k for _, k in self.cells)
@@ -308,6 +346,17 @@ class DamageSum:
         for k, v in zip(binades.tolist(), sums.tolist()):
             self.by_binade[k] = self.by_binade.get(k, 0.0) + v
 
+    def add_pairs(self, pairs: Sequence[tuple[tuple[float, int], float]], powers: Sequence[float]) -> None:
+        """Add cycles given as ((m, e), n) with S = m 2^e, and m^M of each: the sums of
+        :meth:`add_split` (n m^M added per binade in the cycles' order, then to the
+        binades' sums in their order)."""
+        sums: dict[int, float] = {}
+        for ((_, e), n), p in zip(pairs, powers):
+            sums[e] = sums.get(e, 0.0) + n * p
+        own = self.by_binade
+        for k in sorted(sums):
+            own[k] = own.get(k, 0.0) + sums[k]
+
     def merge(self, other: "DamageSum") -> None:
         """Add the sums of ``other`` (of the same exponent)."""
         if other.exponent != self.exponent:
@@ -384,20 +433,34 @@ class ReactionSpectrum:
         self.samples = 0
         self._done = False
         self._held: list[Cycles] = []
+        self._items: list[tuple] = []
+        """The cycles held while they are few (:data:`SMALL_BATCH`), as the package's items."""
         self._held_n = 0
         self._ref: float | None = None
 
-    def _add(self, cycles: Cycles) -> None:
-        """Keep the cycles; they are binned and summed once :data:`HELD_CYCLES` are held,
-        and at the end (a run's few blocks are binned in one go)."""
-        if len(cycles) == 0:
+    def _add(self, items: list[tuple]) -> None:
+        """Keep the cycles (the package's items); they are binned and summed once
+        :data:`HELD_CYCLES` are held, and at the end (a run's few blocks are binned in one
+        go). While they are at most :data:`SMALL_BATCH` they are kept as items, then as
+        arrays."""
+        if not items:
             return
-        self._held.append(cycles)
-        self._held_n += len(cycles)
+        self._held_n += len(items)
+        if not self._held and self._held_n <= SMALL_BATCH:
+            self._items += items
+            return
+        if self._items:
+            self._held.append(cycles_of(self._items))
+            self._items = []
+        self._held.append(cycles_of(items))
         if self._held_n >= HELD_CYCLES:
             self._flush()
 
     def _flush(self) -> None:
+        if self._items:
+            items, self._items, self._held_n = self._items, [], 0
+            self._flush_values([it[0] for it in items], [it[1] for it in items], [it[2] for it in items])
+            return
         if not self._held:
             return
         held, self._held, self._held_n = self._held, [], 0
@@ -410,12 +473,24 @@ class ReactionSpectrum:
             d.add_split(*parts)
         self.cycles += float(np.sum(cycles.count))
 
+    def _flush_values(self, ranges: list[float], means: list[float], counts: list[float]) -> None:
+        """:meth:`_flush` of a few cycles as lists (:data:`SMALL_BATCH`): the same cells and
+        the same damage sums, bit for bit (the mantissas' powers by numpy, as :func:`split`
+        and :meth:`DamageSum.add_split` take them; the sums per binade in the same order)."""
+        self.histogram.add_values(ranges, means, counts)
+        pairs = [(math.frexp(r), c) for r, c in zip(ranges, counts) if r > 0.0]
+        if pairs:
+            mantissa = np.array([me[0] for me, _ in pairs])
+            for d in self.damage:
+                d.add_pairs(pairs, (mantissa ** d.exponent).tolist())
+        self.cycles += float(sum(counts))
+
     def feed(self, values: np.ndarray) -> None:
         values = np.asarray(values, dtype=float)
         self.samples += values.size
         if self.gate > 0.0:
             values = self._gated(values)
-        self._add(self.counter.feed(values))
+        self._add(self.counter.feed_items(values))
 
     def _gated(self, x: np.ndarray) -> np.ndarray:
         """The samples less the stretches of :data:`GATE_CHUNK` samples that stay within
@@ -449,7 +524,7 @@ class ReactionSpectrum:
 
     def finish(self) -> None:
         if not self._done:
-            self._add(self.counter.finish())
+            self._add(self.counter.finish_items())
             self._flush()
             self._done = True
 

@@ -69,9 +69,11 @@ class EnsembleResult:
         of the runs, and with spectra each run's DELs, ``del_REACTION_mM`` (NaN for a run
         without)."""
         cols = runs_columns(self.runs)
-        for name in self._del_columns():
-            cols[name] = [r.spectra_dels.get(name, math.nan) if r.spectra is not None else math.nan
-                          for r in self.runs]
+        names = self._del_columns()
+        if names:
+            dels = [r.spectra_dels for r in self.runs]  # once a run (not once a column)
+            for name in names:
+                cols[name] = [d.get(name, math.nan) for d in dels]
         return cols
 
     def _del_columns(self) -> list[str]:
