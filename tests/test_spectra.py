@@ -91,8 +91,8 @@ def series(kind: int, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.repeat(rng.integers(0, 3, size=n), rng.integers(1, 4, size=n)).astype(float)[:n]
 
 
-def streamed(x: np.ndarray, sizes) -> Cycles:
-    rc, parts, i = RainflowCounter(), [], 0
+def streamed(x: np.ndarray, sizes, defer: int | None = None) -> Cycles:
+    rc, parts, i = (RainflowCounter() if defer is None else RainflowCounter(defer)), [], 0
     for k in sizes:
         if i >= x.size:
             break
@@ -107,14 +107,17 @@ def streamed(x: np.ndarray, sizes) -> Cycles:
 # ---- counting --------------------------------------------------------------------------
 
 
-def test_streaming_equals_whole_series_exactly():
+@pytest.mark.parametrize("defer", [0, 1, 7, None])
+def test_streaming_equals_whole_series_exactly(defer):
     """Fed in blocks of 1 ... 40 samples, the counter gives exactly the cycles (range,
-    mean, count, in order) of rainflow.extract_cycles on the whole series."""
+    mean, count, in order) of rainflow.extract_cycles on the whole series, whether it
+    counts each block's reversals at once (defer 0, 1), a few blocks' or (the default)
+    all of them at the end."""
     rng = np.random.default_rng(20)
     for trial in range(600):
         x = series(trial % 4, int(rng.integers(0, 400)), rng)
         whole = count_cycles(x)
-        got = streamed(x, rng.integers(1, 41, size=x.size + 1))
+        got = streamed(x, rng.integers(1, 41, size=x.size + 1), defer)
         for f in ("range", "mean", "count"):
             assert np.array_equal(getattr(got, f), getattr(whole, f)), (trial, f)
 
@@ -149,6 +152,7 @@ def test_the_residue_stays_small():
     for i in range(0, x.size, 4096):
         rc.feed(x[i:i + 4096])
         most = max(most, len(rc.residue))
+        assert len(rc.waiting) < rc.defer
     assert most < 200, most
 
 

@@ -114,16 +114,27 @@ class ReversalStream:
         return np.array([self.pending])
 
 
+DEFER_POINTS = 2048
+"""Reversals a counter collects before it counts them after its residue: a run of a few
+seconds is counted once, at its end, rather than once a block and again at the end for
+the residue (the same cycles: counting in fewer blocks is counting the same series)."""
+
+
 class RainflowCounter:
     """ASTM E1049-85 rainflow counting of a series fed in blocks (see the module
-    docstring): :meth:`feed` returns the cycles a block closes, :meth:`finish` the half
-    cycles left at the end. Together they are exactly the cycles of
+    docstring): :meth:`feed` returns the cycles a block closes once :attr:`defer`
+    reversals have come since the last count (none before), :meth:`finish` the rest and
+    the half cycles left at the end. Together they are exactly the cycles of
     ``rainflow.extract_cycles(whole_series)``, in its order."""
 
-    def __init__(self) -> None:
+    def __init__(self, defer: int = DEFER_POINTS) -> None:
         self.reversals = ReversalStream()
         self.residue: list[float] = []
         """The points the counting has left open (the standard's stack)."""
+        self.defer = int(defer)
+        """Reversals collected before they are counted (0: each block's at once)."""
+        self.waiting: list[float] = []
+        """The reversals found since the last count, fewer than :attr:`defer`."""
 
     def feed(self, block: np.ndarray) -> Cycles:
         return _cycles(self.feed_items(block))
@@ -134,7 +145,10 @@ class RainflowCounter:
         new = self.reversals.feed(block)
         if new.size == 0:
             return []
-        points = self.residue + new.tolist()
+        self.waiting += new.tolist()
+        if len(self.waiting) < self.defer:
+            return []
+        points, self.waiting = self.residue + self.waiting, []
         items = list(rainflow.extract_cycles(points))
         tail = _open_tail(items, len(points) - 1)
         self.residue = [points[items[k][3]] for k in range(len(items) - tail, len(items))] + [points[-1]]
@@ -146,8 +160,8 @@ class RainflowCounter:
 
     def finish_items(self) -> list[tuple]:
         """:meth:`finish`, the cycles as the package's items (:meth:`feed_items`)."""
-        points = self.residue + self.reversals.finish().tolist()
-        self.residue = []
+        points = self.residue + self.waiting + self.reversals.finish().tolist()
+        self.residue, self.waiting = [], []
         if len(points) < 2:
             return []
         return list(rainflow.extract_cycles(points))

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..problem.specs import SpectraSpec
 from .psd import NPERSEG, WelchStream, welch_function
-from .spectra import GATE_REL, Binned, ReactionSpectrum, exceedance, exponent_key
+from .spectra import GATE_REL, Binned, ReactionSpectrum, chunk_bounds, exceedance, exponent_key
 
 UNITS = {"M12": "N m", "M_fr1": "N m", "M_fr2": "N m", "Mw1": "N m", "Mw2": "N m"}
 """Units of the reactions that are not forces [N] (the others are)."""
@@ -278,13 +278,16 @@ class LoadSpectra:
         self.rows += t.size
         self.t_last = float(t[-1])
         values = {r: reaction_values(r, columns)[cut] for r in self.reactions}
-        for r, v in values.items():
-            bad = ~np.isfinite(v)
-            if np.any(bad):
-                raise SpectraError(f"spectra.reactions: {r}: expected finite values, got "
-                                   f"{float(v[bad][0])!r} at t = {t[bad][0]:g} s")
-        for r, v in values.items():
-            self.spectra[r].feed(v)
+        block = np.stack(list(values.values()))  # (reactions, rows): one array call for all of them
+        if not np.isfinite(block).all():
+            for r, v in values.items():
+                bad = ~np.isfinite(v)
+                if np.any(bad):
+                    raise SpectraError(f"spectra.reactions: {r}: expected finite values, got "
+                                       f"{float(v[bad][0])!r} at t = {t[bad][0]:g} s")
+        lo, hi = chunk_bounds(block) if any(s.gate > 0.0 for s in self.spectra.values()) else (None, None)
+        for k, (r, v) in enumerate(values.items()):
+            self.spectra[r].feed(v, None if lo is None else (lo[k], hi[k]))
         if self.with_psd:
             self._psd(t, values)
 

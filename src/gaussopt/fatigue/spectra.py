@@ -412,6 +412,19 @@ HELD_CYCLES = 65536
 """Cycles a spectrum holds before it bins and sums them (bounded memory, few calls)."""
 
 
+def chunk_bounds(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the largest sample of each stretch of :data:`GATE_CHUNK` samples of
+    each row of ``x`` (rows, n), the last stretch filled up with the row's last sample:
+    (rows, stretches) each."""
+    rows, n = x.shape
+    k = GATE_CHUNK
+    m = -(-n // k)
+    if m * k != n:
+        x = np.concatenate([x, np.repeat(x[:, -1:], m * k - n, axis=1)], axis=1)
+    chunks = x.reshape(rows, m, k)
+    return chunks.min(axis=2), chunks.max(axis=2)
+
+
 @dataclass
 class ReactionSpectrum:
     """Everything counted for one reaction: the counter, the binned cycles and the damage
@@ -485,42 +498,47 @@ class ReactionSpectrum:
                 d.add_pairs(pairs, (mantissa ** d.exponent).tolist())
         self.cycles += float(sum(counts))
 
-    def feed(self, values: np.ndarray) -> None:
+    def feed(self, values: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Count a block of samples; ``bounds``: their :func:`chunk_bounds`, if at hand."""
         values = np.asarray(values, dtype=float)
         self.samples += values.size
         if self.gate > 0.0:
-            values = self._gated(values)
+            values = self._gated(values, bounds)
         self._add(self.counter.feed_items(values))
 
-    def _gated(self, x: np.ndarray) -> np.ndarray:
+    def _gated(self, x: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The samples less the stretches of :data:`GATE_CHUNK` samples that stay within
         ``gate`` of the last sample kept (rounding: they can only close cycles of range
-        below the gate, and move a larger cycle's extreme by less than it)."""
+        below the gate, and move a larger cycle's extreme by less than it). ``bounds``:
+        the stretches' least and largest samples (:func:`chunk_bounds`), if at hand."""
         n, k = x.size, GATE_CHUNK
         if n == 0:
             return x
         m = -(-n // k)
-        chunks = np.concatenate([x, np.full(m * k - n, x[-1])]).reshape(m, k)
-        lo, hi = chunks.min(axis=1), chunks.max(axis=1)
+        if bounds is None:
+            lo, hi = (b[0] for b in chunk_bounds(x[None, :]))
+        else:
+            lo, hi = bounds
         quiet = np.flatnonzero(hi - lo < self.gate)  # only these can be left out
         ref = self._ref
         self._ref = float(x[-1])
         if quiet.size == 0:
             return x
-        keep = np.ones(m, dtype=bool)
-        last = chunks[:, -1]
-        for j in quiet.tolist():
+        keep = [True] * m
+        last = x[np.minimum(np.arange(1, m + 1) * k, n) - 1].tolist()  # each stretch's last sample
+        lo_q, hi_q = lo[quiet].tolist(), hi[quiet].tolist()
+        for j, low, high in zip(quiet.tolist(), lo_q, hi_q):
             if j > 0 and keep[j - 1]:
-                ref = float(last[j - 1])
-            if ref is not None and max(hi[j], ref) - min(lo[j], ref) < self.gate:
+                ref = last[j - 1]
+            if ref is not None and max(high, ref) - min(low, ref) < self.gate:
                 keep[j] = False
             else:
-                ref = float(last[j])
+                ref = last[j]
         if not keep[-1]:
             self._ref = ref
-        if keep.all():
+        if all(keep):
             return x
-        return x[np.repeat(keep, k)[:n]]
+        return x[np.repeat(np.array(keep), k)[:n]]
 
     def finish(self) -> None:
         if not self._done:
