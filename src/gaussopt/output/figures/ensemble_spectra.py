@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .common import DPI, FIGSIZE, save_figure
-from .spectra import EXCEEDANCE_FIGURE, exceedance_figure, panel_grid, write_text_table
+from .spectra import EXCEEDANCE_FIGURE, TITLE_Y, exceedance_figure, panel_grid, write_text_table
 
 DEL_FIGURE = "spectra_del.png"
 """The distribution of the runs' DELs."""
@@ -38,7 +38,7 @@ def del_figure(distribution: Mapping[str, Mapping[str, Mapping[str, float]]],
             for p in ("p5", "p95"):
                 ax.axvline(d[p], color="k", ls="--", lw=0.8)
         unit = (units or {}).get(r, "")
-        ax.set_title(f"{r}: DEL, M = {m}", fontsize=9)
+        ax.set_title(f"{r}: DEL, M = {m}", fontsize=9, y=TITLE_Y)
         ax.set_xlabel(f"DEL [{unit}]" if unit else "DEL", fontsize=8)
         ax.set_ylabel("runs", fontsize=8)
         ax.tick_params(labelsize=7)

@@ -25,7 +25,7 @@ from ..json_file import write_json
 from ..tables import text_table, write_csv, write_text_table  # noqa: F401  (text_table: named here too)
 from .common import DPI, FIGSIZE, save_figure
 
-__all__ = ["EXCEEDANCE_FIGURE", "PSD_FIGURE", "ROAD_PSD_FIGURE", "exceedance_figure", "psd_figure",
+__all__ = ["EXCEEDANCE_FIGURE", "PSD_FIGURE", "ROAD_PSD_FIGURE", "TITLE_Y", "exceedance_figure", "psd_figure",
            "panel_grid", "road_psd_figure", "text_table", "write_spectra", "write_spectra_figures", "write_text_table"]
 
 EXCEEDANCE_FIGURE = "spectra_exceedance.png"
@@ -36,6 +36,10 @@ ROAD_PSD_FIGURE = "road_psd.png"
 GRID_MARGINS = {"left": 0.11, "right": 0.98, "bottom": 0.07, "top": 0.92, "hspace": 0.75, "wspace": 0.32}
 """Fixed margins of the per-reaction grids (constrained layout measures every tick label of
 the log axes on a first draw, most of a figure's time)."""
+TITLE_Y = 1.0
+"""Where the panels' titles sit, in axes units: given, matplotlib does not measure every
+tick label of a panel to place its title (a quarter of a figure's time), and the panels
+have no ticks on top, so it is where it would place them."""
 
 
 def _rows_of(columns: Mapping[str, Any], reaction: str) -> np.ndarray:
@@ -90,7 +94,7 @@ def exceedance_figure(columns: Mapping[str, Any], units: Mapping[str, str] | Non
         ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("cycles exceeding", fontsize=8)
         ax.set_ylabel(f"range [{units.get(name, 'N')}]", fontsize=8)
-        ax.set_title(name, fontsize=9)
+        ax.set_title(name, fontsize=9, y=TITLE_Y)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="both", alpha=0.3)
     fig.suptitle("Rainflow range exceedance (ASTM E1049-85)", fontsize=10)
@@ -116,7 +120,7 @@ def psd_figure(columns: Mapping[str, Any], units: Mapping[str, str] | None = Non
         unit = units.get(name, "N")
         ax.set_xlabel("f [Hz]", fontsize=8)
         ax.set_ylabel(f"PSD [{unit}^2/Hz]", fontsize=8)
-        ax.set_title(name, fontsize=9)
+        ax.set_title(name, fontsize=9, y=TITLE_Y)
         ax.tick_params(labelsize=7)
         ax.grid(True, which="both", alpha=0.3)
     fig.suptitle("Power spectral density of the reactions (Welch)", fontsize=10)
