@@ -152,6 +152,33 @@ def test_counts_hold_no_counter_and_drop_their_bins_once_pooled():
         PooledSpectra().add(kept)
 
 
+def test_a_pooled_run_keeps_its_dels_in_under_a_kilobyte():
+    """What the ensemble keeps of a pooled run (PooledSpectra.kept) gives the same runs.csv
+    columns, bit for bit, as the run's counts; the runs share one tuple of names; it takes
+    far less memory than the counts without their bins."""
+    import tracemalloc
+
+    from gaussopt.fatigue import RunDels, run_columns
+
+    rng = np.random.default_rng(4)
+    _, runs, _ = _runs(rng, 40, 64, reactions=("R12", "M12", "F_lat", "N1", "N2", "F_susp", "N_casters"))
+    pool = PooledSpectra()
+    sent = [pickle.dumps(r.counts()) for r in runs]
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    slim = [pickle.loads(b).without_counts() for b in sent]
+    mid = tracemalloc.get_traced_memory()[0]
+    kept = [pool.kept(pickle.loads(b)) for b in sent]
+    end = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert all(isinstance(k, RunDels) and k.columns is kept[0].columns for k in kept)
+    for k, r in zip(kept, runs):
+        want = run_columns(r)
+        assert list(run_columns(k)) == list(want) and list(run_columns(k).values()) == list(want.values())
+    assert (end - mid) < 0.3 * (mid - base) and (end - mid) / len(kept) < 1000, (end - mid, mid - base)
+    del slim
+
+
 def test_counting_imports_no_scipy_signal_nor_stats():
     """An ensemble's worker counts cycles without PSDs, and its parent pools them with the
     DELs' distribution: importing the stage, counting and pooling must not import

@@ -15,7 +15,7 @@ This stage imports numpy, scipy, rainflow and the problem layer only.
 
 from .counting import Cycles, RainflowCounter, ReversalStream, count_cycles
 from .loads import (
-    LoadSpectra, RunCounts, SpectraError, SpectraResult, Travelled, missing_columns, reaction_values,
+    LoadSpectra, RunCounts, RunDels, SpectraError, SpectraResult, Travelled, missing_columns, reaction_values,
     rounding_gates, source_columns, unit_of,
 )
 from .pool import POOL_BATCH, PooledSpectra, del_distribution, run_columns
@@ -26,7 +26,7 @@ from .spectra import Binned, DamageSum, RangeMeanHistogram, ReactionSpectrum, ex
 
 __all__ = [
     "Binned", "Cycles", "DamageSum", "POOL_BATCH", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
-    "ReactionSpectrum", "ReversalStream", "RoadProfile", "RunCounts", "SpectraError", "SpectraResult", "Travelled",
+    "ReactionSpectrum", "ReversalStream", "RoadProfile", "RunCounts", "RunDels", "SpectraError", "SpectraResult", "Travelled",
     "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
     "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "rounding_gates", "run_columns", "source_columns", "unit_of",
 ]

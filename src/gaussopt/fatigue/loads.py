@@ -116,6 +116,20 @@ class RunCounts:
         return replace(self, binned=None, damage=None, psd={})
 
 
+@dataclass(frozen=True)
+class RunDels:
+    """What an ensemble keeps of a run once it has pooled it (:meth:`gaussopt.fatigue.PooledSpectra.kept`):
+    its DELs as the ``runs.csv`` columns, under a kilobyte a run."""
+
+    columns: tuple[str, ...]
+    """``del_REACTION_mM``, one tuple shared by the runs."""
+    values: np.ndarray
+    """The DELs in the order of :attr:`columns` [the reactions' units]."""
+
+    def run_columns(self) -> dict[str, float]:
+        return dict(zip(self.columns, self.values.tolist()))
+
+
 @dataclass
 class SpectraResult:
     """The load spectra of a run's reactions (:meth:`LoadSpectra.finish`)."""

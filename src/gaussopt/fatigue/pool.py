@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .loads import RunCounts, SpectraResult
+from .loads import RunCounts, RunDels, SpectraResult
 from .spectra import Binned, ReactionSpectrum
 from .student import t_quantile
 
@@ -42,8 +42,10 @@ def del_distribution(values: Sequence[float]) -> dict[str, float | int]:
     return out
 
 
-def run_columns(result: SpectraResult | RunCounts) -> dict[str, float]:
+def run_columns(result: SpectraResult | RunCounts | RunDels) -> dict[str, float]:
     """A run's DELs as ``runs.csv`` columns: ``del_REACTION_mM`` (``del_F_susp_m3``)."""
+    if isinstance(result, RunDels):
+        return result.run_columns()
     return {f"del_{r}_m{m}": v for r in result.reactions for m, v in result.del_[r].items()}
 
 
@@ -71,6 +73,7 @@ class PooledSpectra:
         self._held = 0
         self._waiting: dict[int, RunCounts | SpectraResult | None] = {}
         self._next = 0
+        self._names: tuple[str, ...] = ()
 
     def offer(self, index: int, run: RunCounts | SpectraResult | None) -> None:
         """Take the spectra of run ``index`` (0, 1, ...; None for a run that has none or
@@ -132,6 +135,15 @@ class PooledSpectra:
                 self.pooled.spectra[r].histogram.merge_binned(parts)
                 parts.clear()
         self._held = 0
+
+    def kept(self, run: RunCounts | SpectraResult) -> RunDels:
+        """What to keep of a run once it is offered: its DELs as :class:`RunDels`, the
+        column names shared with the runs before."""
+        cols = run_columns(run)
+        names = tuple(cols)
+        if names != self._names:
+            self._names = names
+        return RunDels(self._names, np.fromiter(cols.values(), dtype=float, count=len(cols)))
 
     def drain(self) -> None:
         """Add the runs :meth:`offer` still holds (those after a run that never came), in

@@ -249,9 +249,10 @@ def _spectra_pool(problem: Problem):
 
 def _pool_run(pool, outcome: RunOutcome) -> None:
     """Offer a finished run's spectra to the pool (a failed run's as none; the pool adds
-    them in run order) and keep only their DELs in the outcome: the parent's memory does
-    not grow with the runs' bins."""
+    them in run order) and keep only their DELs in the outcome
+    (:class:`gaussopt.fatigue.RunDels`): the parent's memory does not grow with the runs'
+    bins."""
     spectra = outcome.spectra
     pool.offer(outcome.index, spectra if outcome.success else None)
     if spectra is not None:
-        outcome.spectra = spectra.without_counts()
+        outcome.spectra = pool.kept(spectra)

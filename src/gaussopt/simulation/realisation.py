@@ -164,7 +164,7 @@ class RunOutcome:
     """The run's load spectra as pooling needs them (:class:`gaussopt.fatigue.RunCounts`:
     its DELs, binned cycles and damage sums, no PSDs) with a ``spectra`` section, else None
     (also for a run that ended before ``spectra.from``). Once the ensemble has pooled the
-    run, only its DELs and totals are kept (:meth:`gaussopt.fatigue.RunCounts.without_counts`)."""
+    run, only its DELs are kept (:class:`gaussopt.fatigue.RunDels`)."""
 
     @property
     def spectra_dels(self) -> dict[str, float]:
