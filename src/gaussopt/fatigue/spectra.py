@@ -179,7 +179,10 @@ class RangeMeanHistogram:
 
     def binned(self) -> "Binned":
         """The binned cycles as arrays (:class:`Binned`): what pooling needs of a run."""
-        return Binned(self.width, np.stack(cell_arrays(self.cells)), dict(self._flat))
+        keys = list(self.cells)  # one array call: a run's few cells
+        cells = np.array([[k[0] for k in keys], [k[1] for k in keys], list(self.cells.values())],
+                         dtype=np.int64).reshape(3, len(keys))
+        return Binned(self.width, cells, dict(self._flat))
 
     @classmethod
     def from_binned(cls, bins: int, binned: "Binned") -> "RangeMeanHistogram":
