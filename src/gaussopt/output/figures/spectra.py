@@ -60,9 +60,8 @@ def panel_grid(n: int) -> tuple[Figure, np.ndarray]:
     nrows = (n + ncols - 1) // ncols
     fig = Figure(figsize=(FIGSIZE[0], max(FIGSIZE[1], 1.9 * nrows)), dpi=DPI)
     fig.subplots_adjust(**GRID_MARGINS)
-    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
-    for ax in axes[n:]:
-        ax.set_visible(False)
+    grid = fig.add_gridspec(nrows, ncols)  # only the panels drawn (an empty cell makes no axes)
+    axes = np.array([fig.add_subplot(grid[k // ncols, k % ncols]) for k in range(n)], dtype=object)
     return fig, axes
 
 
