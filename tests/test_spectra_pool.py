@@ -250,3 +250,75 @@ def test_the_journal_holds_the_runs_dels_in_the_columns_of_runs_csv(tmp_path):
         for name in names:
             r, m = name[4:].rsplit("_m", 1)
             assert float(row[name]) == pytest.approx(o.spectra.del_[r][m], rel=1e-15) and float(row[name]) > 0
+
+
+def _array_add(h: RangeMeanHistogram, c: Cycles) -> None:
+    """RangeMeanHistogram.add by its array path, whatever the number of cycles."""
+    from gaussopt.fatigue import spectra
+
+    keep, spectra.SMALL_BATCH = spectra.SMALL_BATCH, 0
+    try:
+        h.add(c)
+    finally:
+        spectra.SMALL_BATCH = keep
+
+
+def test_few_cycles_bin_and_sum_as_the_array_path_bit_for_bit():
+    """At most SMALL_BATCH cycles are binned and summed from lists; the cells, the width and
+    the damage sums by binade are exactly those of the array path, flush after flush, and
+    the cells are floor(S / w), floor(mean / w) of every cycle (an independent binning)."""
+    from gaussopt.fatigue.spectra import SMALL_BATCH, split
+
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        bins = int(rng.integers(2, 70))
+        small = ReactionSpectrum("N1", (3.0, 5.0, 10.0, 3.5), bins)
+        big = ReactionSpectrum("N1", (3.0, 5.0, 10.0, 3.5), bins)
+        every = []
+        for _ in range(int(rng.integers(1, 4))):  # a few flushes: the sums carry over
+            n = int(rng.integers(1, SMALL_BATCH + 1))
+            scale = float(2.0 ** rng.integers(-20, 20))
+            rngs = np.abs(rng.normal(size=n)) * scale * (rng.random(n) > 0.1)  # some ranges 0
+            c = Cycles(rngs, rng.normal(size=n) * scale, rng.choice([0.5, 1.0], size=n))
+            every.append(c)
+            small._flush_values(c.range.tolist(), c.mean.tolist(), c.count.tolist())
+            _array_add(big.histogram, c)
+            parts = split(c)
+            for d in big.damage:
+                d.add_split(*parts)
+            big.cycles += float(np.sum(c.count))
+        assert small.histogram.width == big.histogram.width, trial
+        assert small.histogram._flat == big.histogram._flat, trial
+        assert small.cycles == big.cycles
+        for d, e in zip(small.damage, big.damage):
+            assert d.by_binade == e.by_binade, trial  # exact, not approximate
+        if small.histogram.width is not None:
+            w = small.histogram.width
+            want: dict[tuple[int, int], int] = {}
+            for c in every:
+                for r, m, k in zip(c.range.tolist(), c.mean.tolist(), c.count.tolist()):
+                    key = (math.floor(r / w), math.floor(m / w))
+                    want[key] = want.get(key, 0) + int(2 * k)
+            assert small.histogram.cells == want == big.histogram.cells, trial
+
+
+def test_the_gate_from_stacked_bounds_is_the_gate_of_one_reaction():
+    """The hysteresis gate fed the stretch bounds of all the reactions at once keeps the
+    same samples as computing them for the reaction alone, block after block."""
+    from gaussopt.fatigue.spectra import GATE_CHUNK, chunk_bounds
+
+    rng = np.random.default_rng(12)
+    for trial in range(60):
+        n = int(rng.integers(1, 6 * GATE_CHUNK))
+        quiet = np.repeat(rng.normal(size=8), -(-n // 8))[:n] + 1e-15 * rng.normal(size=n)
+        loud = np.cumsum(rng.normal(size=n))
+        x = np.where(np.arange(n) % 300 < 150, quiet, loud) if trial % 2 else quiet
+        a, b = ReactionSpectrum("N1", (3.0,), 8, gate=1e-9), ReactionSpectrum("N1", (3.0,), 8, gate=1e-9)
+        for i in range(0, n, 200):
+            blk = x[i:i + 200]
+            lo, hi = chunk_bounds(np.stack([loud[i:i + 200], blk]))
+            m = -(-blk.size // GATE_CHUNK)  # the bounds by hand: the last stretch filled with its last sample
+            padded = np.concatenate([blk, np.full(m * GATE_CHUNK - blk.size, blk[-1])]).reshape(m, GATE_CHUNK)
+            assert np.array_equal(lo[1], padded.min(axis=1)) and np.array_equal(hi[1], padded.max(axis=1))
+            got = b._gated(blk, (lo[1], hi[1]))
+            assert np.array_equal(a._gated(blk), got), trial
