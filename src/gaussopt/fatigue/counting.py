@@ -15,13 +15,16 @@ How the residue is carried
   reversal only once the next different sample is known: it is held back until then.
 - :class:`RainflowCounter` gives :func:`rainflow.extract_cycles` the residue of the blocks
   before (the points the counting has not closed, whose ranges decrease strictly: tens of
-  points for a random walk of 200,000 samples) followed by the block's new reversals. The package counts what it can and then counts every point left as a half
-  cycle; those trailing half cycles are not kept, their points become the new residue.
+  points for a random walk of 200,000 samples) followed by the reversals found since (once
+  there are :data:`DEFER_POINTS` of them, else at the end). The package counts what it
+  can and then counts every point left as a half cycle; those trailing half cycles are
+  not kept, their points become the new residue.
   They are the last items of the package's output, each starting where the one before
   ends, with ranges that decrease strictly (the standard's stack: a range not smaller than
   the one before it would have been counted), which is how they are told apart from a half
   cycle the standard counted on the way.
-- :meth:`RainflowCounter.finish` counts the residue and the held-back last sample as the
+- :meth:`RainflowCounter.finish` counts the residue, the reversals waiting and the held-back
+  last sample as the
   package counts the end of a series: every range left is a half cycle.
 
 Half cycles count 0.5 and full cycles 1.0, as the package gives them and as the damage
