@@ -23,9 +23,9 @@ How the residue is carried
   ends, with ranges that decrease strictly (the standard's stack: a range not smaller than
   the one before it would have been counted), which is how they are told apart from a half
   cycle the standard counted on the way.
-- :meth:`RainflowCounter.finish` counts the residue, the reversals waiting and the held-back
-  last sample as the
-  package counts the end of a series: every range left is a half cycle.
+- :meth:`RainflowCounter.finish` counts the residue, the reversals waiting and the
+  held-back last sample as the package counts the end of a series: every range left is a
+  half cycle.
 
 Half cycles count 0.5 and full cycles 1.0, as the package gives them and as the damage
 sum of a damage-equivalent load takes them (sum n_i S_i^M with n_i in {0.5, 1}).
