@@ -121,8 +121,10 @@ class PooledSpectra:
         if counts.reactions != pool.reactions:
             raise ValueError(f"pooling spectra: expected the reactions {pool.reactions}, got {counts.reactions}")
         for r in counts.reactions:
+            if r not in counts.psd:  # (an ensemble's runs have none)
+                continue
             f, p = pool.psd[r]
-            q = counts.psd.get(r, (p[:0], p[:0]))
+            q = counts.psd[r]
             if q[1].shape == p.shape:  # the mean of the runs' PSDs (one grid)
                 pool.psd[r] = (f, p + (q[1] - p) / self.runs)
         pool.distance = None if pool.distance is None or counts.distance is None else pool.distance + counts.distance
