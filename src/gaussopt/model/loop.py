@@ -7,8 +7,12 @@ specialisation to a robot's parameter tests; the loop itself (:func:`accumulate`
 The row vector (:func:`row_layout`) holds what the reactions need at a row: the normal
 loads, the suspension force, the step QP's multipliers, Gauss's Z, the constraint forces,
 body velocities, powers and energies. On the fast path each step's first RK4 stage is at
-the row's state, and the loop returns the row from that stage's own QP data
-(:func:`rolling_row`).
+the row's state, and the loop returns the row from that stage's own QP data and solve, in
+the platform frame (:func:`rolling_row`).
+
+The subexpressions of the loop's constant vector alone (the parameters' products and
+quotients, the platform-frame mass matrix's inverse, ...) are computed once per vector and
+passed in with it (:func:`hoisted_loop`): the steps read them instead of recomputing them.
 
 The tests on the parameters alone (which masses are positive: the massless-coordinate
 branch of Gauss's Z, eq. 5) decide branches that do not depend on the state. Fixing them to
@@ -27,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from ..problem.robot import PARAM_NAMES
+from .bodies import model_symbols, null_space_kinematics, platform_frame_state
 from .cache import process_cache
 from .graph import JOINED, NB, NC, NP, NPOWER, NQ, NX, PIECE, Model
 from .road import road_step
@@ -82,8 +87,11 @@ def row_function(model: Model) -> ca.Function:
 
 
 def _solve2(A, b):
+    """A y = b (2 x 2) through A's inverse, written as the step's
+    (:attr:`gaussopt.model.Model.step_rolling`) so that common subexpressions merge."""
     det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat((A[1, 1] * b[0] - A[0, 1] * b[1]) / det, (A[0, 0] * b[1] - A[1, 0] * b[0]) / det)
+    i00, i01, i10, i11 = A[1, 1] / det, -A[0, 1] / det, -A[1, 0] / det, A[0, 0] / det
+    return ca.vertcat(i00 * b[0] + i01 * b[1], i10 * b[0] + i11 * b[1])
 
 
 def _consistent_solve(A, b):
@@ -126,39 +134,61 @@ def rolling_row(model: Model, x, xr, U, p, road: list, s, rp):
 
 def rolling_fields(model: Model, x, xr, U, p, road: list, s, rp) -> dict:
     """The fields of the row vector (:func:`row_layout`), by name, at a state where both
-    wheels roll and no contact slides, as SX expressions: the expressions of the fast path's first RK4 stage (the
-    normal loads, the step QP's data) and its null-space solve (the motions eq. 2 allows,
-    ``Xdot = Tb(q) w`` with ``w`` the spin rates), then the multipliers by back-substitution
-    into the stationarity condition ``H Xdd + g = G' lam``: the joint rows' multipliers are
-    the residual on the coordinates they fix, the rolling rows' the least-squares solution
-    of the remaining rows (a consistent system: exact to rounding). With the loop's step,
-    common subexpressions merged, the two share their work.
+    wheels roll and no contact slides, as SX expressions: the fast path's first RK4 stage
+    (the normal loads, the step QP in the platform frame and its null-space solve, the same
+    expressions as :attr:`gaussopt.model.Model.step_rolling`'s: with the loop's step, common
+    subexpressions merged, the two share their work), then the multipliers by
+    back-substitution into the stationarity condition ``H Xdd + g = G' lam``: the joint
+    rows' multipliers are the residual on the coordinates they fix, the rolling rows' the
+    least-squares solution of the remaining rows (a consistent system: exact to rounding).
+
+    The QP, its solution and its multipliers are those of the platform frame
+    (:func:`gaussopt.model.bodies.platform_frame_state`): Z is the same scalar there, so
+    its minimiser is the world frame's rotated by -psi. The forces on the bodies' positions
+    and the joint rows' multipliers of the wheel centres (and of the payload) are vectors:
+    they are turned back to world components; the angles' and the rolling rows' are
+    scalars, the same in both.
 
     ``road``: the flat model's (grid, heights) or a road model's [piece]; ``rp`` (6,)."""
     z2, z3 = ca.DM.zeros(2), ca.DM.zeros(3)
     q, qd = x[0:NQ], x[NQ : 2 * NQ]
     N, F_b = model.loads(x, xr, p, *road, rp)[0:2]
-    H, g, G, _, _, Z0 = model.qp_slip(x, p, N, z2, s, z3, z3, rp)
-    # the rolling motions: qdot = Tq(q) w (eq. 4), Xdot = kinematics(q, Tq w)
-    w, rps = ca.SX.sym("w", 2), ca.SX.sym("rp", 6)
-    psi, l, r = q[2], p[PARAM_NAMES.index("l")], p[PARAM_NAMES.index("r")]
-    Tq = ca.horzcat(ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), 0.5 * r / l, 1, 0),
-                    ca.vertcat(0.5 * r * ca.cos(psi), 0.5 * r * ca.sin(psi), -0.5 * r / l, 0, 1))
-    qdot_w = ca.mtimes(Tq, w)
-    Xd_w = model.kinematics_rp(q, qdot_w, p, rps)[1]
-    Tb = ca.jacobian(Xd_w, w)
-    cw = ca.mtimes(ca.jacobian(Xd_w, q), qdot_w) + ca.mtimes(ca.jacobian(Xd_w, rps), ca.vertcat(rps[2:6], 0, 0))
-    Tb, cw = ca.substitute([Tb, cw], [w, rps], [qd[3:5], rp])
+    xB = platform_frame_state(x)
+    H, g, G, _, _, Z0 = model.qp_slip(xB, p, N, z2, s, z3, z3, rp)
+    Tb, cw = _null_kin(model)(xB[0:NQ], qd[3:5], p, rp)[0:2]
     wd = _solve2(ca.mtimes([Tb.T, H, Tb]), -ca.mtimes(Tb.T, ca.mtimes(H, cw) + g))
     Xdd = ca.mtimes(Tb, wd) + cw
     HX = ca.mtimes(H, Xdd)
     R = HX + g  # = G' lam, the stationarity condition (no wheel stuck: no Ef' lam_f)
     lam = _back_substituted(model, G, R)
     Z = Z0 + ca.dot(g, Xdd) + 0.5 * ca.dot(Xdd, HX)
-    out = {"N": N, "F_b": F_b, "lam": lam, "lam_f": z2, "Z": Z, "R": R,
-           "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
+    body_pairs = (0, 3, 7) + ((11,) if model.payload else ())
+    row_pairs = (0, 3) + ((9,) if model.payload else ())
+    out = {"N": N, "F_b": F_b, "lam": _to_world(lam, row_pairs, q[2]), "lam_f": z2, "Z": Z,
+           "R": _to_world(R, body_pairs, q[2]), "Xdot": model.kinematics_rp(q, qd, p, rp)[1],
            "P": model.power_slip(x, U, p, N, z2, s, z3, z3, rp), "E": model.energy_rp(x, p, rp)}
     return out
+
+
+def _to_world(v, pairs, psi):
+    """v with the pairs (v[k], v[k + 1]), k in pairs, the platform-frame components of a
+    vector, turned to world components (the rotation by psi)."""
+    c, sn = ca.cos(psi), ca.sin(psi)
+    out = [v[k] for k in range(v.numel())]
+    for k in pairs:
+        out[k], out[k + 1] = c * v[k] - sn * v[k + 1], sn * v[k] + c * v[k + 1]
+    return ca.vertcat(*out)
+
+
+_NULL_KIN: dict[bool, ca.Function] = process_cache("loop.null_kin")
+
+
+def _null_kin(model: Model) -> ca.Function:
+    """The null-space kinematics of the model's step (:func:`gaussopt.model.bodies.null_space_kinematics`),
+    built once per payload kind."""
+    if model.payload not in _NULL_KIN:
+        _NULL_KIN[model.payload] = null_space_kinematics(model_symbols(model.payload))
+    return _NULL_KIN[model.payload]
 
 
 def _back_substituted(model: Model, G, res):
@@ -563,6 +593,13 @@ def loop_step(model: Model, p=None, rows: bool = True) -> ca.Function:
         if not rows:
             raise ValueError("loop_step: the lean loop (rows=False) is for a flat model")
         return road_loop_step(model, p)
+    inputs, names, outs = _flat_outputs(model, p, rows)
+    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"])
+
+
+def _flat_outputs(model: Model, p, rows: bool):
+    """(inputs, names, outputs) of the flat :func:`loop_step`, its parameter tests fixed to
+    their values at p (if p is given)."""
     inputs, names, outs, _, tests, tests_fn = _loop_graph_and_tests(model, rows)
     if p is not None and tests:
         truth = np.array(tests_fn(p)).ravel()
@@ -570,4 +607,68 @@ def loop_step(model: Model, p=None, rows: bool = True) -> ca.Function:
             outs = ca.cse(_replace(outs, {e.element_hash(): ca.SX(float(truth[k])) for k, e in enumerate(tests)}))
         except ValueError:  # a call (the road's lookup) above a test: kept general
             pass
-    return ca.Function("loop_step", inputs, outs, names, ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"])
+    return inputs, names, outs
+
+
+def constant_parts(outs, c) -> list:
+    """The largest subexpressions of ``outs`` that depend on the constant vector ``c``
+    alone (c's entries and numbers, no other symbol), each used by an expression that does
+    not (or an output): what a loop over steps that share c computes once, not at every
+    step. Nodes that are c's entries or numbers themselves are not among them; the order is
+    that of a walk of the graph from its outputs."""
+    own = {c[k].element_hash() for k in range(c.numel())}
+    only_c: dict[int, bool] = {}
+    found: dict[int, ca.SX] = {}
+    todo = [o[k] for o in reversed(outs) for k in reversed(range(o.numel()))]
+    roots = list(todo)
+    while todo:  # post-order
+        e = todo.pop()
+        h = e.element_hash()
+        if h in only_c:
+            continue
+        if e.is_constant() or e.is_symbolic():
+            only_c[h] = e.is_constant() or h in own
+            continue
+        deps = [e.dep(j) for j in range(e.n_dep())]
+        pending = [d for d in deps if d.element_hash() not in only_c]
+        if pending:
+            todo.append(e)
+            todo.extend(reversed(pending))
+            continue
+        only_c[h] = all(only_c[d.element_hash()] for d in deps)
+        if not only_c[h]:
+            for d in deps:
+                if only_c[d.element_hash()] and not (d.is_constant() or d.is_symbolic()):
+                    found.setdefault(d.element_hash(), d)
+    for e in roots:
+        if only_c[e.element_hash()] and not (e.is_constant() or e.is_symbolic()):
+            found.setdefault(e.element_hash(), e)
+    return list(found.values())
+
+
+def hoisted_loop(model: Model, p, rows: bool = True, name: str = "loop_constants") -> tuple[ca.Function, ca.Function]:
+    """A flat model's :func:`loop_step` with the subexpressions of its constant vector c
+    alone (:func:`constant_parts`: the parameters' products and quotients, ...) taken out
+    of the step: ``(body, constants)``, with ``constants: c -> k`` computed once per
+    constant vector and ``body`` the step with the extended constant vector ``(c, k)`` in
+    place of c (the same inputs and outputs as :func:`loop_step` otherwise). The numbers
+    are the same, bit for bit: the same operations on the same values, only computed
+    elsewhere. A loop over steps (``mapaccum``) then reads k like c, by pointer. ``name``:
+    the name of ``constants``."""
+    inputs, names, outs = _flat_outputs(model, p, rows)
+    ck, outs, parts = with_constants_apart(outs, inputs[-1])
+    out_names = ["x_next", "xr_next", "E_next", "row" if rows else "acc_next"]
+    body = ca.Function("loop_step", inputs[:-1] + [ck], outs, names, out_names)
+    consts = ca.Function(name, [inputs[-1]], [parts], ["c"], ["k"])
+    return body, consts
+
+
+def with_constants_apart(outs, c):
+    """``outs`` with the parts of :func:`constant_parts` replaced by entries of an extended
+    constant vector ``(c, k)``: (its symbol, the new outputs, k as expressions of c)."""
+    parts = constant_parts(outs, c)
+    ck = ca.SX.sym("c", c.numel() + len(parts))
+    k = ca.SX.sym("k", len(parts))
+    outs = _replace(outs, {e.element_hash(): k[j] for j, e in enumerate(parts)})
+    outs = ca.substitute(outs, [c, k], [ck[0 : c.numel()], ck[c.numel() :]])
+    return ck, outs, ca.vertcat(*parts) if parts else ca.DM.zeros(0, 1)

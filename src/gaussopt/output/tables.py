@@ -24,7 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from .atomic import OutputError, atomic_path, atomic_write, process_umask, write_error
+from .atomic import OutputError, atomic_path, process_umask, write_error
+from .table_text import (  # noqa: F401  (named here too: the writers of small tables)
+    FLOAT_FORMAT, cell, text_table, write_columns, write_rows, write_text_table,
+)
 
 __all__ = [
     "ADDRESS_SPACE_FOR_THREADS",
@@ -49,11 +52,6 @@ __all__ = [
     "write_parquet",
     "write_text_table",
 ]
-
-FLOAT_FORMAT = "%.17g"
-"""printf format for a float that Python code writes as text (17 significant digits: it
-reads back as the same double). The tables are not written this way: pyarrow writes their
-floats in the shortest form that reads back exactly (:func:`write_csv`)."""
 
 TABLE_FORMATS = ("csv", "parquet")
 """Formats of the run tables: ``csv`` (text, the default) and ``parquet`` (columnar binary;
@@ -89,12 +87,42 @@ def _pyarrow():
 
 
 def _parquet():
-    """pyarrow with its Parquet module (a tenth of a second more to import: only for
-    Parquet tables)."""
+    """pyarrow with its Parquet module (a tenth of a second more to import: for reading
+    Parquet tables; writing needs only :func:`_parquet_writer`)."""
     pa = _pyarrow()
     import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
 
     return pa
+
+
+def _parquet_writer(path: Path, schema: Any) -> Any:
+    """A Parquet writer of ``schema`` onto the file ``path``: pyarrow's compiled writer,
+    with the settings ``pyarrow.parquet.ParquetWriter`` gives it by default (format 2.6,
+    statistics, data pages 1.0, the Arrow schema stored) and :data:`PARQUET_COMPRESSION`,
+    float columns plain (:func:`_dictionary_columns`). The same bytes as that class writes,
+    without importing ``pyarrow.parquet`` (its file systems, S3 and TLS among them: 20 to
+    30 ms of start-up)."""
+    pa = _pyarrow()
+    try:
+        from pyarrow._parquet import ParquetWriter
+
+        return ParquetWriter(str(path), schema, use_dictionary=_dictionary_columns(schema),
+                             compression=PARQUET_COMPRESSION, version="2.6", write_statistics=True,
+                             use_deprecated_int96_timestamps=False, writer_engine_version="V2",
+                             data_page_version="1.0", use_compliant_nested_type=True, store_schema=True)
+    except (ImportError, TypeError):  # a pyarrow whose compiled writer takes other arguments
+        import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
+
+        return pa.parquet.ParquetWriter(str(path), schema, compression=PARQUET_COMPRESSION,
+                                        use_dictionary=_dictionary_columns(schema))
+
+
+def _write_parquet_block(writer: Any, schema: Any, table: Any) -> None:
+    """One row group of ``table`` (its schema must be ``schema``) through ``writer``."""
+    if not table.schema.equals(schema, check_metadata=False):
+        raise ValueError(f"Parquet table: expected the schema of the first block, got\n{table.schema}\n"
+                         f"against\n{schema}")
+    writer.write_table(table)
 
 
 def _dictionary_columns(schema: Any) -> list[str]:
@@ -110,7 +138,9 @@ def _dictionary_columns(schema: Any) -> list[str]:
 def import_writers(fmt: str = "csv") -> None:
     """Import what writing tables of format ``fmt`` needs (pyarrow takes 0.1 to 0.3 s to
     import: a run starts this in a thread of its own while it builds its model)."""
-    _parquet() if fmt == "parquet" else _pyarrow()
+    _pyarrow()
+    if fmt == "parquet":
+        import pyarrow._parquet  # noqa: F401  (the writer of :func:`_parquet_writer`)
 
 
 def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray], int]:
@@ -459,13 +489,13 @@ class ParquetStream(TableStream):
     def _open(self, schema: Any) -> None:
         # pyarrow writes the temporary file through a native file of its own (no GIL);
         # the stream's descriptor stays open on the same file for the fsync
-        self._writer = _parquet().parquet.ParquetWriter(str(self._tmp), schema, compression=PARQUET_COMPRESSION,
-                                                        use_dictionary=_dictionary_columns(schema))
+        self._writer = _parquet_writer(self._tmp, schema)
+        self._schema = schema
 
     def _write_block(self, table: Any) -> None:
         if self._writer is None:
             self._open(table.schema)
-        self._writer.write_table(table)
+        _write_parquet_block(self._writer, self._schema, table)
         self.bytes_written = os.fstat(self._fd).st_size
 
     def _finish_file(self) -> None:
@@ -544,10 +574,12 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> P
         ``path``.
     """
     table = arrow_table(columns)
-    pa = _parquet()
     with atomic_path(path) as tmp:
-        pa.parquet.write_table(table, str(tmp), compression=PARQUET_COMPRESSION,
-                               use_dictionary=_dictionary_columns(table.schema))
+        writer = _parquet_writer(tmp, table.schema)
+        try:
+            writer.write_table(table)
+        finally:
+            writer.close()
     return Path(path)
 
 
@@ -738,53 +770,3 @@ def table_blocks(path: Path, columns: Sequence[str], rows: int = 65536,
             yield {c: batch.column(c).to_numpy(zero_copy_only=False).astype(float, copy=False) for c in columns}
     except pa.ArrowInvalid as err:
         raise ValueError(f"{path}: {' '.join(str(err).split())}") from None
-
-
-def cell(value: Any) -> str:
-    """A cell's text: a bool as ``0``/``1``, an integer or a string as it is, anything else
-    as a float (``%.17g``: ``nan``, ``inf`` for those)."""
-    if isinstance(value, (bool, np.bool_)):
-        return str(int(value))
-    if isinstance(value, (int, np.integer, str)):
-        return str(value)
-    return FLOAT_FORMAT % value
-
-
-def write_rows(path: str | os.PathLike[str], names: Sequence[str], rows: Iterable[Sequence[Any]]) -> Path:
-    """Write a header line of ``names`` and then ``rows`` (each a sequence of cells in the
-    order of ``names``, see :func:`cell`) to a CSV file, atomically; return ``path``."""
-
-    def write(fh) -> None:
-        import csv  # (only for these small tables: 5 ms of start-up)
-
-        w = csv.writer(fh, lineterminator="\n")
-        w.writerow(names)
-        for row in rows:
-            w.writerow([cell(v) for v in row])
-
-    return atomic_write(path, write)
-
-
-def write_columns(path: str | os.PathLike[str], columns: Mapping[str, Sequence[Any]]) -> Path:
-    """Write a table given as columns (name -> cells, all of one length) as
-    :func:`write_rows` does; return ``path``."""
-    names = list(columns)
-    return write_rows(path, names, zip(*(columns[k] for k in names)))
-
-
-def text_table(columns: Mapping[str, Any]) -> str:
-    """A table whose ``reaction`` column holds names, as CSV text: a header, then one line
-    per row, floats in the shortest form that reads back as the same double."""
-    names = list(columns)
-    cols = [list(columns[n]) if n == "reaction" else np.asarray(columns[n], dtype=float).tolist() for n in names]
-    lines = [",".join(names)]
-    for row in zip(*cols):
-        lines.append(",".join(v if isinstance(v, str) else repr(v) for v in row))
-    return "\n".join(lines) + "\n"
-
-
-def write_text_table(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> Path:
-    """Write :func:`text_table` to ``path``, atomically (no matplotlib: the load spectra's
-    tables are written by processes that draw no figure)."""
-    text = text_table(columns)
-    return atomic_write(path, lambda fh: fh.write(text))

@@ -33,14 +33,16 @@ STATE_LABELS = ("x", "y", "psi", "phi1", "phi2", "xdot", "ydot", "Omega", "phi1d
 
 class Run:
     """One run from the state ``x0`` (12,) (see :meth:`gaussopt.simulation.simulator.Simulator.run`
-    for the other arguments): :meth:`execute` steps it and returns its result."""
+    for the other arguments): :meth:`execute` steps it and returns its result.
+    ``block_views``: the blocks handed to ``on_block`` are views of the run's buffers, valid
+    during the call only (for a caller that reads each block there and keeps nothing of it)."""
 
     def __init__(self, sim, x0: np.ndarray, schedule: VoltageSchedule, duration: float, dt: float,
                  name: str = "run", progress: Callable[[float], None] | None = None,
                  load_change: LoadChange | None = None, on_block: Callable[[SimulationResult], None] | None = None,
                  block_rows: int = 8192, should_stop: Callable[[], bool] | None = None,
                  controller: Callable[[float, np.ndarray, np.ndarray], VoltageSchedule] | None = None,
-                 control_steps: int = 0, rows_every: int = 0):
+                 control_steps: int = 0, rows_every: int = 0, block_views: bool = False):
         if controller is not None and control_steps < 1:
             raise ValueError("run: a controller needs control_steps >= 1")
         self.wall0 = time.perf_counter()
@@ -60,6 +62,9 @@ class Run:
         last (:meth:`fill_rows`); the peaks and the constraint drift of the rows the loop
         starts its steps from accumulated in the loop (:attr:`peaks`, :attr:`drift`)."""
         self.rows_every = max(int(rows_every), 1)
+        self.block_views = block_views or self.lean
+        """The blocks handed over are views of the rows' buffers, valid during the
+        ``on_block`` call (a lean loop's always are), not copies."""
         self.peaks = PeakTracker() if self.lean else None
         self.drift = 0.0
         self.x = np.array(x0, dtype=float)
@@ -113,7 +118,7 @@ class Run:
         def handed(count: int) -> None:
             self.fill_rows(count, True)
             # (a lean loop's blocks are views, read during the call: most rows are skipped)
-            on_block(rows.block(self.state, self.name, self.events, copy=not self.lean, n=count))
+            on_block(rows.block(self.state, self.name, self.events, copy=not self.block_views, n=count))
 
         rows.flush(handed, self.lean)
         if final and rows.n:
