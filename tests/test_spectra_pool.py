@@ -322,3 +322,59 @@ def test_the_gate_from_stacked_bounds_is_the_gate_of_one_reaction():
             assert np.array_equal(lo[1], padded.min(axis=1)) and np.array_equal(hi[1], padded.max(axis=1))
             got = b._gated(blk, (lo[1], hi[1]))
             assert np.array_equal(a._gated(blk), got), trial
+
+
+def test_the_spectra_keep_nothing_of_a_block():
+    """A run hands the spectra views of a buffer it then overwrites: counting them gives the
+    same counts as counting copies (LoadSpectra.feed keeps nothing of its columns)."""
+    rng = np.random.default_rng(13)
+    spec = SpectraSpec(reactions=("N1", "R12"), bins=16)
+    names = ("t", "N1", "R12_x", "R12_y")
+    n, k = 3000, 256
+    series = {"t": np.arange(n) * 1e-3, **{c: np.cumsum(rng.normal(size=n)) for c in names[1:]}}
+    views = LoadSpectra(spec, ("N1", "R12"), psd=True, gates={"N1": 1e-9, "R12": 1e-9})
+    copies = LoadSpectra(spec, ("N1", "R12"), psd=True, gates={"N1": 1e-9, "R12": 1e-9})
+    buffer = {c: np.empty(k) for c in names}
+    for i in range(0, n, k):
+        m = min(k, n - i)
+        for c in names:
+            buffer[c][:m] = series[c][i:i + m]
+        views.feed({c: buffer[c][:m] for c in names})
+        copies.feed({c: series[c][i:i + m].copy() for c in names})
+        for c in names:
+            buffer[c][:] = np.nan  # the buffer reused
+    a, b = views.finish(), copies.finish()
+    assert a.del_ == b.del_ and a.tables()["range_mean.csv"]["cycles"].tolist() == b.tables()["range_mean.csv"]["cycles"].tolist()
+    assert all(np.array_equal(a.psd[r][1], b.psd[r][1]) for r in a.reactions)
+
+
+def test_a_run_with_spectra_counts_views_of_its_blocks_as_copies(tmp_path, monkeypatch):
+    """An ensemble's run with spectra hands its blocks (of 97 rows here) to the reducer as
+    views of buffers reused for the next block: the run's counts are those of copied
+    blocks, bit for bit (default reactions, N_casters and M12 included)."""
+    import yaml
+
+    from gaussopt.problem import resolve_problem
+    from gaussopt.simulation import realisation as rel
+    from gaussopt.simulation.jobs import realisation_seed
+    from gaussopt.simulation.reduction import band_times
+
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = 1.0
+    raw["spectra"] = {"from": 0.2, "bins": 16}
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    pf, t = rel.ProblemFile.read(path), band_times(1.0, 1e-3)
+    monkeypatch.setattr(rel, "BLOCK_ROWS", 97)
+    views = [rel.run_realisation(rel.RunJob(pf, k, realisation_seed(3, k), t)) for k in range(2)]
+    rows = rel.run_realisation_rows
+    monkeypatch.setattr(rel, "run_realisation_rows", lambda *a, **kw: rows(*a, **{**kw, "block_views": False}))
+    copies = [rel.run_realisation(rel.RunJob(pf, k, realisation_seed(3, k), t)) for k in range(2)]
+    for a, b in zip(views, copies):
+        assert a.success and b.success and a.spectra is not None
+        sa, sb = a.spectra, b.spectra
+        assert sa.del_ == sb.del_ and sa.cycles == sb.cycles and sa.damage == sb.damage
+        for r in sa.reactions:
+            assert sa.binned[r].width == sb.binned[r].width
+            assert np.array_equal(sa.binned[r].cells, sb.binned[r].cells), r
+        assert any(v > 0 for d in sa.del_.values() for v in d.values())

@@ -277,7 +277,9 @@ class LoadSpectra:
         """The last time of any row fed, counted or not [s]."""
 
     def feed(self, columns: Mapping[str, np.ndarray]) -> None:
-        """Count a block of rows: ``columns`` holds ``t`` [s] and the source columns."""
+        """Count a block of rows: ``columns`` holds ``t`` [s] and the source columns. Nothing
+        of them is kept after the call (they may be views of a buffer that the caller
+        reuses)."""
         t = np.asarray(columns["t"], dtype=float)
         if t.size == 0:
             return

@@ -418,10 +418,11 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None,
             problem = _problem(job.problem)
             sim, change = make_realisation(problem, job.seed)
             reducer = RunReducer(job, problem, sim)
-            # the reducer reads each block during its call: views (the spectra's counting, copies)
+            # the reducer reads each block during its call and keeps nothing of it, nor do the
+            # spectra (LoadSpectra.feed copies what it keeps): views
             result, shared = run_realisation_rows(problem, sim, change, (job.problem.path, job.problem.digest),
                                                   BLOCK_ROWS, share_start, should_stop=should_stop,
-                                                  on_block=reducer.add, block_views=reducer.spectra is None)
+                                                  on_block=reducer.add, block_views=True)
             out.start = "reused" if shared else "fallback"
             reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
