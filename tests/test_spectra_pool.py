@@ -152,9 +152,38 @@ def test_counts_hold_no_counter_and_drop_their_bins_once_pooled():
         PooledSpectra().add(kept)
 
 
+def test_a_pooled_run_keeps_its_dels_in_under_a_kilobyte():
+    """What the ensemble keeps of a pooled run (PooledSpectra.kept) gives the same runs.csv
+    columns, bit for bit, as the run's counts; the runs share one tuple of names; it takes
+    far less memory than the counts without their bins."""
+    import tracemalloc
+
+    from gaussopt.fatigue import RunDels, run_columns
+
+    rng = np.random.default_rng(4)
+    _, runs, _ = _runs(rng, 40, 64, reactions=("R12", "M12", "F_lat", "N1", "N2", "F_susp", "N_casters"))
+    pool = PooledSpectra()
+    sent = [pickle.dumps(r.counts()) for r in runs]
+    tracemalloc.start()
+    base = tracemalloc.get_traced_memory()[0]
+    slim = [pickle.loads(b).without_counts() for b in sent]
+    mid = tracemalloc.get_traced_memory()[0]
+    kept = [pool.kept(pickle.loads(b)) for b in sent]
+    end = tracemalloc.get_traced_memory()[0]
+    tracemalloc.stop()
+    assert all(isinstance(k, RunDels) and k.columns is kept[0].columns for k in kept)
+    for k, r in zip(kept, runs):
+        want = run_columns(r)
+        assert list(run_columns(k)) == list(want) and list(run_columns(k).values()) == list(want.values())
+    assert (end - mid) < 0.3 * (mid - base) and (end - mid) / len(kept) < 1000, (end - mid, mid - base)
+    del slim
+
+
 def test_counting_imports_no_scipy_signal_nor_stats():
-    """An ensemble's worker counts cycles without PSDs: importing the stage and counting
-    must not import scipy.signal or scipy.stats (about 1 s of CPU per worker)."""
+    """An ensemble's worker counts cycles without PSDs, and its parent pools them with the
+    DELs' distribution: importing the stage, counting and pooling must not import
+    scipy.signal, scipy.stats or scipy.special (about 1 s of CPU per worker, 0.3 s for
+    scipy.special)."""
     code = ("import sys, numpy as np\n"
             "from gaussopt.fatigue import LoadSpectra, PooledSpectra\n"
             "from gaussopt.problem.specs import SpectraSpec\n"
@@ -162,11 +191,29 @@ def test_counting_imports_no_scipy_signal_nor_stats():
             "acc = LoadSpectra(spec, ('N1',), psd=False)\n"
             "acc.feed({'t': np.arange(500) * 1e-3, 'N1': np.sin(np.arange(500) / 7.0)})\n"
             "pool = PooledSpectra(); pool.add(acc.finish()); pool.add(acc.finish()); pool.result(); pool.distribution()\n"
-            "print(sorted(m for m in ('scipy.signal', 'scipy.stats') if m in sys.modules))\n")
+            "print(sorted(m for m in ('scipy.signal', 'scipy.stats', 'scipy.special') if m in sys.modules))\n")
     out = subprocess.run([sys.executable, "-c", code], env=subprocess_env(), capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.parametrize("p", [0.6, 0.9, 0.975, 0.995])
+def test_the_t_quantile_is_scipys(p):
+    """The t quantile of the DELs' confidence interval (series below SERIES_DF degrees of
+    freedom, Cornish-Fisher from there on) against scipy.special.stdtrit, to rounding."""
+    from scipy.special import stdtrit
+
+    from gaussopt.fatigue.student import SERIES_DF, t_quantile
+
+    dfs = list(range(1, 60)) + list(range(SERIES_DF - 60, SERIES_DF + 5)) + [2 * SERIES_DF, 10**4, 10**6, 10**8]
+    for df in dfs:
+        want = float(stdtrit(df, p))
+        assert t_quantile(p, df) == pytest.approx(want, rel=2e-13, abs=0.0), df
+    assert t_quantile(0.5, 7) == 0.0 and t_quantile(0.975, 1) == pytest.approx(12.706204736174705, rel=1e-13)
+    for bad in ((0.975, 0), (0.975, 2.5), (0.4, 3), (1.0, 3)):
+        with pytest.raises(ValueError):
+            t_quantile(*bad)
 
 
 def test_the_journal_holds_the_runs_dels_in_the_columns_of_runs_csv(tmp_path):
@@ -203,3 +250,131 @@ def test_the_journal_holds_the_runs_dels_in_the_columns_of_runs_csv(tmp_path):
         for name in names:
             r, m = name[4:].rsplit("_m", 1)
             assert float(row[name]) == pytest.approx(o.spectra.del_[r][m], rel=1e-15) and float(row[name]) > 0
+
+
+def _array_add(h: RangeMeanHistogram, c: Cycles) -> None:
+    """RangeMeanHistogram.add by its array path, whatever the number of cycles."""
+    from gaussopt.fatigue import spectra
+
+    keep, spectra.SMALL_BATCH = spectra.SMALL_BATCH, 0
+    try:
+        h.add(c)
+    finally:
+        spectra.SMALL_BATCH = keep
+
+
+def test_few_cycles_bin_and_sum_as_the_array_path_bit_for_bit():
+    """At most SMALL_BATCH cycles are binned and summed from lists; the cells, the width and
+    the damage sums by binade are exactly those of the array path, flush after flush, and
+    the cells are floor(S / w), floor(mean / w) of every cycle (an independent binning)."""
+    from gaussopt.fatigue.spectra import SMALL_BATCH, split
+
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        bins = int(rng.integers(2, 70))
+        small = ReactionSpectrum("N1", (3.0, 5.0, 10.0, 3.5), bins)
+        big = ReactionSpectrum("N1", (3.0, 5.0, 10.0, 3.5), bins)
+        every = []
+        for _ in range(int(rng.integers(1, 4))):  # a few flushes: the sums carry over
+            n = int(rng.integers(1, SMALL_BATCH + 1))
+            scale = float(2.0 ** rng.integers(-20, 20))
+            rngs = np.abs(rng.normal(size=n)) * scale * (rng.random(n) > 0.1)  # some ranges 0
+            c = Cycles(rngs, rng.normal(size=n) * scale, rng.choice([0.5, 1.0], size=n))
+            every.append(c)
+            small._flush_values(c.range.tolist(), c.mean.tolist(), c.count.tolist())
+            _array_add(big.histogram, c)
+            parts = split(c)
+            for d in big.damage:
+                d.add_split(*parts)
+            big.cycles += float(np.sum(c.count))
+        assert small.histogram.width == big.histogram.width, trial
+        assert small.histogram._flat == big.histogram._flat, trial
+        assert small.cycles == big.cycles
+        for d, e in zip(small.damage, big.damage):
+            assert d.by_binade == e.by_binade, trial  # exact, not approximate
+        if small.histogram.width is not None:
+            w = small.histogram.width
+            want: dict[tuple[int, int], int] = {}
+            for c in every:
+                for r, m, k in zip(c.range.tolist(), c.mean.tolist(), c.count.tolist()):
+                    key = (math.floor(r / w), math.floor(m / w))
+                    want[key] = want.get(key, 0) + int(2 * k)
+            assert small.histogram.cells == want == big.histogram.cells, trial
+
+
+def test_the_gate_from_stacked_bounds_is_the_gate_of_one_reaction():
+    """The hysteresis gate fed the stretch bounds of all the reactions at once keeps the
+    same samples as computing them for the reaction alone, block after block."""
+    from gaussopt.fatigue.spectra import GATE_CHUNK, chunk_bounds
+
+    rng = np.random.default_rng(12)
+    for trial in range(60):
+        n = int(rng.integers(1, 6 * GATE_CHUNK))
+        quiet = np.repeat(rng.normal(size=8), -(-n // 8))[:n] + 1e-15 * rng.normal(size=n)
+        loud = np.cumsum(rng.normal(size=n))
+        x = np.where(np.arange(n) % 300 < 150, quiet, loud) if trial % 2 else quiet
+        a, b = ReactionSpectrum("N1", (3.0,), 8, gate=1e-9), ReactionSpectrum("N1", (3.0,), 8, gate=1e-9)
+        for i in range(0, n, 200):
+            blk = x[i:i + 200]
+            lo, hi = chunk_bounds(np.stack([loud[i:i + 200], blk]))
+            m = -(-blk.size // GATE_CHUNK)  # the bounds by hand: the last stretch filled with its last sample
+            padded = np.concatenate([blk, np.full(m * GATE_CHUNK - blk.size, blk[-1])]).reshape(m, GATE_CHUNK)
+            assert np.array_equal(lo[1], padded.min(axis=1)) and np.array_equal(hi[1], padded.max(axis=1))
+            got = b._gated(blk, (lo[1], hi[1]))
+            assert np.array_equal(a._gated(blk), got), trial
+
+
+def test_the_spectra_keep_nothing_of_a_block():
+    """A run hands the spectra views of a buffer it then overwrites: counting them gives the
+    same counts as counting copies (LoadSpectra.feed keeps nothing of its columns)."""
+    rng = np.random.default_rng(13)
+    spec = SpectraSpec(reactions=("N1", "R12"), bins=16)
+    names = ("t", "N1", "R12_x", "R12_y")
+    n, k = 3000, 256
+    series = {"t": np.arange(n) * 1e-3, **{c: np.cumsum(rng.normal(size=n)) for c in names[1:]}}
+    views = LoadSpectra(spec, ("N1", "R12"), psd=True, gates={"N1": 1e-9, "R12": 1e-9})
+    copies = LoadSpectra(spec, ("N1", "R12"), psd=True, gates={"N1": 1e-9, "R12": 1e-9})
+    buffer = {c: np.empty(k) for c in names}
+    for i in range(0, n, k):
+        m = min(k, n - i)
+        for c in names:
+            buffer[c][:m] = series[c][i:i + m]
+        views.feed({c: buffer[c][:m] for c in names})
+        copies.feed({c: series[c][i:i + m].copy() for c in names})
+        for c in names:
+            buffer[c][:] = np.nan  # the buffer reused
+    a, b = views.finish(), copies.finish()
+    assert a.del_ == b.del_ and a.tables()["range_mean.csv"]["cycles"].tolist() == b.tables()["range_mean.csv"]["cycles"].tolist()
+    assert all(np.array_equal(a.psd[r][1], b.psd[r][1]) for r in a.reactions)
+
+
+def test_a_run_with_spectra_counts_views_of_its_blocks_as_copies(tmp_path, monkeypatch):
+    """An ensemble's run with spectra hands its blocks (of 97 rows here) to the reducer as
+    views of buffers reused for the next block: the run's counts are those of copied
+    blocks, bit for bit (default reactions, N_casters and M12 included)."""
+    import yaml
+
+    from gaussopt.problem import resolve_problem
+    from gaussopt.simulation import realisation as rel
+    from gaussopt.simulation.jobs import realisation_seed
+    from gaussopt.simulation.reduction import band_times
+
+    raw = yaml.safe_load(resolve_problem("rough_road").read_text(encoding="utf-8"))
+    raw["simulation"]["duration"] = 1.0
+    raw["spectra"] = {"from": 0.2, "bins": 16}
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw), encoding="utf-8")
+    pf, t = rel.ProblemFile.read(path), band_times(1.0, 1e-3)
+    monkeypatch.setattr(rel, "BLOCK_ROWS", 97)
+    views = [rel.run_realisation(rel.RunJob(pf, k, realisation_seed(3, k), t)) for k in range(2)]
+    rows = rel.run_realisation_rows
+    monkeypatch.setattr(rel, "run_realisation_rows", lambda *a, **kw: rows(*a, **{**kw, "block_views": False}))
+    copies = [rel.run_realisation(rel.RunJob(pf, k, realisation_seed(3, k), t)) for k in range(2)]
+    for a, b in zip(views, copies):
+        assert a.success and b.success and a.spectra is not None
+        sa, sb = a.spectra, b.spectra
+        assert sa.del_ == sb.del_ and sa.cycles == sb.cycles and sa.damage == sb.damage
+        for r in sa.reactions:
+            assert sa.binned[r].width == sb.binned[r].width
+            assert np.array_equal(sa.binned[r].cells, sb.binned[r].cells), r
+        assert any(v > 0 for d in sa.del_.values() for v in d.values())

@@ -15,14 +15,17 @@ How the residue is carried
   reversal only once the next different sample is known: it is held back until then.
 - :class:`RainflowCounter` gives :func:`rainflow.extract_cycles` the residue of the blocks
   before (the points the counting has not closed, whose ranges decrease strictly: tens of
-  points for a random walk of 200,000 samples) followed by the block's new reversals. The package counts what it can and then counts every point left as a half
-  cycle; those trailing half cycles are not kept, their points become the new residue.
+  points for a random walk of 200,000 samples) followed by the reversals found since (once
+  there are :data:`DEFER_POINTS` of them, else at the end). The package counts what it
+  can and then counts every point left as a half cycle; those trailing half cycles are
+  not kept, their points become the new residue.
   They are the last items of the package's output, each starting where the one before
   ends, with ranges that decrease strictly (the standard's stack: a range not smaller than
   the one before it would have been counted), which is how they are told apart from a half
   cycle the standard counted on the way.
-- :meth:`RainflowCounter.finish` counts the residue and the held-back last sample as the
-  package counts the end of a series: every range left is a half cycle.
+- :meth:`RainflowCounter.finish` counts the residue, the reversals waiting and the
+  held-back last sample as the package counts the end of a series: every range left is a
+  half cycle.
 
 Half cycles count 0.5 and full cycles 1.0, as the package gives them and as the damage
 sum of a damage-equivalent load takes them (sum n_i S_i^M with n_i in {0.5, 1}).
@@ -53,6 +56,11 @@ class Cycles:
 
     def __len__(self) -> int:
         return int(self.range.shape[0])
+
+
+def cycles_of(items: list[tuple]) -> Cycles:
+    """The package's items (range, mean, count, start, end) as :class:`Cycles`."""
+    return _cycles(items)
 
 
 def _cycles(items: list[tuple]) -> Cycles:
@@ -109,34 +117,57 @@ class ReversalStream:
         return np.array([self.pending])
 
 
+DEFER_POINTS = 2048
+"""Reversals a counter collects before it counts them after its residue: a run of a few
+seconds is counted once, at its end, rather than once a block and again at the end for
+the residue (the same cycles: counting in fewer blocks is counting the same series)."""
+
+
 class RainflowCounter:
     """ASTM E1049-85 rainflow counting of a series fed in blocks (see the module
-    docstring): :meth:`feed` returns the cycles a block closes, :meth:`finish` the half
-    cycles left at the end. Together they are exactly the cycles of
+    docstring): :meth:`feed` returns the cycles a block closes once :attr:`defer`
+    reversals have come since the last count (none before), :meth:`finish` the rest and
+    the half cycles left at the end. Together they are exactly the cycles of
     ``rainflow.extract_cycles(whole_series)``, in its order."""
 
-    def __init__(self) -> None:
+    def __init__(self, defer: int = DEFER_POINTS) -> None:
         self.reversals = ReversalStream()
         self.residue: list[float] = []
         """The points the counting has left open (the standard's stack)."""
+        self.defer = int(defer)
+        """Reversals collected before they are counted (0: each block's at once)."""
+        self.waiting: list[float] = []
+        """The reversals found since the last count, fewer than :attr:`defer`."""
 
     def feed(self, block: np.ndarray) -> Cycles:
+        return _cycles(self.feed_items(block))
+
+    def feed_items(self, block: np.ndarray) -> list[tuple]:
+        """:meth:`feed`, the cycles as the package's items (range, mean, count, start,
+        end; the indices are into the points counted, not the samples)."""
         new = self.reversals.feed(block)
         if new.size == 0:
-            return Cycles.empty()
-        points = self.residue + new.tolist()
+            return []
+        self.waiting += new.tolist()
+        if len(self.waiting) < self.defer:
+            return []
+        points, self.waiting = self.residue + self.waiting, []
         items = list(rainflow.extract_cycles(points))
         tail = _open_tail(items, len(points) - 1)
         self.residue = [points[items[k][3]] for k in range(len(items) - tail, len(items))] + [points[-1]]
-        return _cycles(items[: len(items) - tail])
+        return items[: len(items) - tail]
 
     def finish(self) -> Cycles:
         """The cycles the end of the series closes: every range left is a half cycle."""
-        points = self.residue + self.reversals.finish().tolist()
-        self.residue = []
+        return _cycles(self.finish_items())
+
+    def finish_items(self) -> list[tuple]:
+        """:meth:`finish`, the cycles as the package's items (:meth:`feed_items`)."""
+        points = self.residue + self.waiting + self.reversals.finish().tolist()
+        self.residue, self.waiting = [], []
         if len(points) < 2:
-            return Cycles.empty()
-        return _cycles(list(rainflow.extract_cycles(points)))
+            return []
+        return list(rainflow.extract_cycles(points))
 
 
 def _open_tail(items: list[tuple], last: int) -> int:

@@ -15,8 +15,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .loads import RunCounts, SpectraResult
+from .loads import RunCounts, RunDels, SpectraResult
 from .spectra import Binned, ReactionSpectrum
+from .student import t_quantile
 
 CONFIDENCE = 0.95
 """Level of the confidence interval of the mean DEL (Student's t over the runs)."""
@@ -25,7 +26,8 @@ PERCENTILES = (5, 50, 95)
 
 def del_distribution(values: Sequence[float]) -> dict[str, float | int]:
     """n, mean, p5, p50, p95 of the finite values, and the :data:`CONFIDENCE` interval of
-    their mean, mean -+ t s / sqrt(n) (``ci_low``, ``ci_high``; NaN with fewer than two)."""
+    their mean, mean -+ t s / sqrt(n) (``ci_low``, ``ci_high``; NaN with fewer than two;
+    t: :func:`gaussopt.fatigue.student.t_quantile`)."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     n = int(v.size)
@@ -33,17 +35,17 @@ def del_distribution(values: Sequence[float]) -> dict[str, float | int]:
     for p in PERCENTILES:
         out[f"p{p}"] = float(np.percentile(v, p)) if n else math.nan
     if n > 1:
-        from scipy.special import stdtrit  # Student's t quantile, as scipy.stats.t.ppf (lighter to import)
-
-        half = float(stdtrit(n - 1, 0.5 + CONFIDENCE / 2)) * float(v.std(ddof=1)) / math.sqrt(n)
+        half = t_quantile(0.5 + CONFIDENCE / 2, n - 1) * float(v.std(ddof=1)) / math.sqrt(n)
         out["ci_low"], out["ci_high"] = out["mean"] - half, out["mean"] + half
     else:
         out["ci_low"] = out["ci_high"] = math.nan
     return out
 
 
-def run_columns(result: SpectraResult | RunCounts) -> dict[str, float]:
+def run_columns(result: SpectraResult | RunCounts | RunDels) -> dict[str, float]:
     """A run's DELs as ``runs.csv`` columns: ``del_REACTION_mM`` (``del_F_susp_m3``)."""
+    if isinstance(result, RunDels):
+        return result.run_columns()
     return {f"del_{r}_m{m}": v for r in result.reactions for m, v in result.del_[r].items()}
 
 
@@ -71,6 +73,7 @@ class PooledSpectra:
         self._held = 0
         self._waiting: dict[int, RunCounts | SpectraResult | None] = {}
         self._next = 0
+        self._names: tuple[str, ...] = ()
 
     def offer(self, index: int, run: RunCounts | SpectraResult | None) -> None:
         """Take the spectra of run ``index`` (0, 1, ...; None for a run that has none or
@@ -118,8 +121,10 @@ class PooledSpectra:
         if counts.reactions != pool.reactions:
             raise ValueError(f"pooling spectra: expected the reactions {pool.reactions}, got {counts.reactions}")
         for r in counts.reactions:
+            if r not in counts.psd:  # (an ensemble's runs have none)
+                continue
             f, p = pool.psd[r]
-            q = counts.psd.get(r, (p[:0], p[:0]))
+            q = counts.psd[r]
             if q[1].shape == p.shape:  # the mean of the runs' PSDs (one grid)
                 pool.psd[r] = (f, p + (q[1] - p) / self.runs)
         pool.distance = None if pool.distance is None or counts.distance is None else pool.distance + counts.distance
@@ -132,6 +137,15 @@ class PooledSpectra:
                 self.pooled.spectra[r].histogram.merge_binned(parts)
                 parts.clear()
         self._held = 0
+
+    def kept(self, run: RunCounts | SpectraResult) -> RunDels:
+        """What to keep of a run once it is offered: its DELs as :class:`RunDels`, the
+        column names shared with the runs before."""
+        cols = run_columns(run)
+        names = tuple(cols)
+        if names != self._names:
+            self._names = names
+        return RunDels(self._names, np.fromiter(cols.values(), dtype=float, count=len(cols)))
 
     def drain(self) -> None:
         """Add the runs :meth:`offer` still holds (those after a run that never came), in

@@ -31,7 +31,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .counting import Cycles, RainflowCounter
+from .counting import Cycles, RainflowCounter, cycles_of
+
+
+SMALL_BATCH = 256
+"""Cycles up to which they are binned and summed in plain Python rather than by numpy
+arrays (a run of a few seconds closes tens of cycles per reaction): the same numbers."""
 
 
 class RangeMeanHistogram:
@@ -51,6 +56,9 @@ class RangeMeanHistogram:
     def add(self, cycles: Cycles) -> None:
         if len(cycles) == 0:
             return
+        if len(cycles) <= SMALL_BATCH and self.width is not None:
+            self.add_values(cycles.range.tolist(), cycles.mean.tolist(), cycles.count.tolist())
+            return
         halves = np.rint(cycles.count * 2.0).astype(np.int64)
         if self.width is None:
             if not np.any(cycles.range > 0.0):
@@ -63,8 +71,36 @@ class RangeMeanHistogram:
         mi = np.floor(cycles.mean / self.width).astype(np.int64)
         self._put(ri, mi, halves)
 
+    def add_values(self, ranges: Sequence[float], means: Sequence[float], counts: Sequence[float]) -> None:
+        """:meth:`add` of a few cycles given as lists, in plain Python (below
+        :data:`SMALL_BATCH` cycles numpy's cost per call exceeds the work): the same cells,
+        the same width."""
+        if not ranges:
+            return
+        if self.width is None and not any(r > 0.0 for r in ranges):
+            self.add(Cycles(np.array(ranges, dtype=float), np.array(means, dtype=float),
+                            np.array(counts, dtype=float)))
+            return
+        r_max, m_lo, m_hi = max(ranges), min(means), max(means)
+        if self.width is None:
+            self._start_span(r_max, m_lo, m_hi)
+        self._fit_span(r_max, m_lo, m_hi)
+        w, sums = self.width, {}
+        for r, m, c in zip(ranges, means, counts):
+            key = (math.floor(r / w), math.floor(m / w))
+            sums[key] = sums.get(key, 0) + round(2.0 * c)
+        cells = self.cells
+        for key in sorted(sums):  # the order :meth:`_put` adds them in
+            if sums[key]:
+                cells[key] = cells.get(key, 0) + sums[key]
+
     def _start(self, cycles: Cycles) -> None:
-        span = max(float(np.max(cycles.range)), float(np.max(cycles.mean) - np.min(cycles.mean)))
+        self._start_span(float(np.max(cycles.range)), float(np.min(cycles.mean)), float(np.max(cycles.mean)))
+
+    def _start_span(self, r_max: float, m_lo: float, m_hi: float) -> None:
+        """The first width, from the first cycles of non-zero range: their largest range and
+        their least and largest means."""
+        span = max(r_max, m_hi - m_lo)
         self.width = math.ldexp(1.0, math.frexp(span / self.bins)[1] - 1)
         flat, self._flat = self._flat, {}
         if flat:
@@ -74,9 +110,11 @@ class RangeMeanHistogram:
                       np.array(list(flat.values()), dtype=np.int64))
 
     def _fit(self, cycles: Cycles) -> None:
-        """Double the width until the cells and the new cycles fit the bins."""
-        r_max = float(np.max(cycles.range))
-        m_lo, m_hi = float(np.min(cycles.mean)), float(np.max(cycles.mean))
+        self._fit_span(float(np.max(cycles.range)), float(np.min(cycles.mean)), float(np.max(cycles.mean)))
+
+    def _fit_span(self, r_max: float, m_lo: float, m_hi: float) -> None:
+        """Double the width until the cells and new cycles of these largest range and least
+        and largest means fit the bins."""
         if self.cells:
             m_lo_k = min(k for _, k in self.cells)
             m_hi_k = max(k for _, k in self.cells)
@@ -141,7 +179,10 @@ class RangeMeanHistogram:
 
     def binned(self) -> "Binned":
         """The binned cycles as arrays (:class:`Binned`): what pooling needs of a run."""
-        return Binned(self.width, np.stack(cell_arrays(self.cells)), dict(self._flat))
+        keys = list(self.cells)  # one array call: a run's few cells
+        cells = np.array([[k[0] for k in keys], [k[1] for k in keys], list(self.cells.values())],
+                         dtype=np.int64).reshape(3, len(keys))
+        return Binned(self.width, cells, dict(self._flat))
 
     @classmethod
     def from_binned(cls, bins: int, binned: "Binned") -> "RangeMeanHistogram":
@@ -308,6 +349,17 @@ class DamageSum:
         for k, v in zip(binades.tolist(), sums.tolist()):
             self.by_binade[k] = self.by_binade.get(k, 0.0) + v
 
+    def add_pairs(self, pairs: Sequence[tuple[tuple[float, int], float]], powers: Sequence[float]) -> None:
+        """Add cycles given as ((m, e), n) with S = m 2^e, and m^M of each: the sums of
+        :meth:`add_split` (n m^M added per binade in the cycles' order, then to the
+        binades' sums in their order)."""
+        sums: dict[int, float] = {}
+        for ((_, e), n), p in zip(pairs, powers):
+            sums[e] = sums.get(e, 0.0) + n * p
+        own = self.by_binade
+        for k in sorted(sums):
+            own[k] = own.get(k, 0.0) + sums[k]
+
     def merge(self, other: "DamageSum") -> None:
         """Add the sums of ``other`` (of the same exponent)."""
         if other.exponent != self.exponent:
@@ -363,6 +415,19 @@ HELD_CYCLES = 65536
 """Cycles a spectrum holds before it bins and sums them (bounded memory, few calls)."""
 
 
+def chunk_bounds(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and the largest sample of each stretch of :data:`GATE_CHUNK` samples of
+    each row of ``x`` (rows, n), the last stretch filled up with the row's last sample:
+    (rows, stretches) each."""
+    rows, n = x.shape
+    k = GATE_CHUNK
+    m = -(-n // k)
+    if m * k != n:
+        x = np.concatenate([x, np.repeat(x[:, -1:], m * k - n, axis=1)], axis=1)
+    chunks = x.reshape(rows, m, k)
+    return chunks.min(axis=2), chunks.max(axis=2)
+
+
 @dataclass
 class ReactionSpectrum:
     """Everything counted for one reaction: the counter, the binned cycles and the damage
@@ -384,20 +449,34 @@ class ReactionSpectrum:
         self.samples = 0
         self._done = False
         self._held: list[Cycles] = []
+        self._items: list[tuple] = []
+        """The cycles held while they are few (:data:`SMALL_BATCH`), as the package's items."""
         self._held_n = 0
         self._ref: float | None = None
 
-    def _add(self, cycles: Cycles) -> None:
-        """Keep the cycles; they are binned and summed once :data:`HELD_CYCLES` are held,
-        and at the end (a run's few blocks are binned in one go)."""
-        if len(cycles) == 0:
+    def _add(self, items: list[tuple]) -> None:
+        """Keep the cycles (the package's items); they are binned and summed once
+        :data:`HELD_CYCLES` are held, and at the end (a run's few blocks are binned in one
+        go). While they are at most :data:`SMALL_BATCH` they are kept as items, then as
+        arrays."""
+        if not items:
             return
-        self._held.append(cycles)
-        self._held_n += len(cycles)
+        self._held_n += len(items)
+        if not self._held and self._held_n <= SMALL_BATCH:
+            self._items += items
+            return
+        if self._items:
+            self._held.append(cycles_of(self._items))
+            self._items = []
+        self._held.append(cycles_of(items))
         if self._held_n >= HELD_CYCLES:
             self._flush()
 
     def _flush(self) -> None:
+        if self._items:
+            items, self._items, self._held_n = self._items, [], 0
+            self._flush_values([it[0] for it in items], [it[1] for it in items], [it[2] for it in items])
+            return
         if not self._held:
             return
         held, self._held, self._held_n = self._held, [], 0
@@ -410,46 +489,63 @@ class ReactionSpectrum:
             d.add_split(*parts)
         self.cycles += float(np.sum(cycles.count))
 
-    def feed(self, values: np.ndarray) -> None:
+    def _flush_values(self, ranges: list[float], means: list[float], counts: list[float]) -> None:
+        """:meth:`_flush` of a few cycles as lists (:data:`SMALL_BATCH`): the same cells and
+        the same damage sums, bit for bit (the mantissas' powers by numpy, as :func:`split`
+        and :meth:`DamageSum.add_split` take them; the sums per binade in the same order)."""
+        self.histogram.add_values(ranges, means, counts)
+        pairs = [(math.frexp(r), c) for r, c in zip(ranges, counts) if r > 0.0]
+        if pairs:
+            mantissa = np.array([me[0] for me, _ in pairs])
+            for d in self.damage:
+                d.add_pairs(pairs, (mantissa ** d.exponent).tolist())
+        self.cycles += float(sum(counts))
+
+    def feed(self, values: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> None:
+        """Count a block of samples; ``bounds``: their :func:`chunk_bounds`, if at hand."""
         values = np.asarray(values, dtype=float)
         self.samples += values.size
         if self.gate > 0.0:
-            values = self._gated(values)
-        self._add(self.counter.feed(values))
+            values = self._gated(values, bounds)
+        self._add(self.counter.feed_items(values))
 
-    def _gated(self, x: np.ndarray) -> np.ndarray:
+    def _gated(self, x: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """The samples less the stretches of :data:`GATE_CHUNK` samples that stay within
         ``gate`` of the last sample kept (rounding: they can only close cycles of range
-        below the gate, and move a larger cycle's extreme by less than it)."""
+        below the gate, and move a larger cycle's extreme by less than it). ``bounds``:
+        the stretches' least and largest samples (:func:`chunk_bounds`), if at hand."""
         n, k = x.size, GATE_CHUNK
         if n == 0:
             return x
         m = -(-n // k)
-        chunks = np.concatenate([x, np.full(m * k - n, x[-1])]).reshape(m, k)
-        lo, hi = chunks.min(axis=1), chunks.max(axis=1)
+        if bounds is None:
+            lo, hi = (b[0] for b in chunk_bounds(x[None, :]))
+        else:
+            lo, hi = bounds
         quiet = np.flatnonzero(hi - lo < self.gate)  # only these can be left out
         ref = self._ref
         self._ref = float(x[-1])
         if quiet.size == 0:
             return x
-        keep = np.ones(m, dtype=bool)
-        last = chunks[:, -1]
-        for j in quiet.tolist():
+        keep = [True] * m
+        last = x[np.minimum(np.arange(1, m + 1) * k, n) - 1].tolist()  # each stretch's last sample
+        lo_q, hi_q = lo[quiet].tolist(), hi[quiet].tolist()
+        for j, low, high in zip(quiet.tolist(), lo_q, hi_q):
             if j > 0 and keep[j - 1]:
-                ref = float(last[j - 1])
-            if ref is not None and max(hi[j], ref) - min(lo[j], ref) < self.gate:
+                ref = last[j - 1]
+            if ref is not None and max(high, ref) - min(low, ref) < self.gate:
                 keep[j] = False
             else:
-                ref = float(last[j])
+                ref = last[j]
         if not keep[-1]:
             self._ref = ref
-        if keep.all():
+        if all(keep):
             return x
-        return x[np.repeat(keep, k)[:n]]
+        return x[np.repeat(np.array(keep), k)[:n]]
 
     def finish(self) -> None:
         if not self._done:
-            self._add(self.counter.finish())
+            self._add(self.counter.finish_items())
             self._flush()
             self._done = True
 

@@ -164,7 +164,7 @@ class RunOutcome:
     """The run's load spectra as pooling needs them (:class:`gaussopt.fatigue.RunCounts`:
     its DELs, binned cycles and damage sums, no PSDs) with a ``spectra`` section, else None
     (also for a run that ended before ``spectra.from``). Once the ensemble has pooled the
-    run, only its DELs and totals are kept (:meth:`gaussopt.fatigue.RunCounts.without_counts`)."""
+    run, only its DELs are kept (:class:`gaussopt.fatigue.RunDels`)."""
 
     @property
     def spectra_dels(self) -> dict[str, float]:
@@ -418,10 +418,11 @@ def run_realisation(job: RunJob, should_stop: Callable[[], bool] | None = None,
             problem = _problem(job.problem)
             sim, change = make_realisation(problem, job.seed)
             reducer = RunReducer(job, problem, sim)
-            # the reducer reads each block during its call: views (the spectra's counting, copies)
+            # the reducer reads each block during its call and keeps nothing of it, nor do the
+            # spectra (LoadSpectra.feed copies what it keeps): views
             result, shared = run_realisation_rows(problem, sim, change, (job.problem.path, job.problem.digest),
                                                   BLOCK_ROWS, share_start, should_stop=should_stop,
-                                                  on_block=reducer.add, block_views=reducer.spectra is None)
+                                                  on_block=reducer.add, block_views=True)
             out.start = "reused" if shared else "fallback"
             reducer.outcome(out, result)
     except Exception as exc:  # noqa: BLE001 - one broken run must not end the ensemble
