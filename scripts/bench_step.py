@@ -1169,6 +1169,9 @@ def section_profile(ctx, results):
             comp = time.perf_counter() - t0
             w, _ = timed(lambda: sim.run(InitialState(), sched, duration, DT), ctx.args.repeats)
             kw = _point(sim, n)
+            constants = getattr(sim._chunk, "constants", None)  # a hoisted loop reads c and its constants
+            if constants is not None:
+                kw["c"] = np.concatenate([kw["c"], np.asarray(constants(kw["c"])).ravel()])
             lib_fn = getattr(sim._chunk, "fn", sim._chunk)  # the Function behind the buffered caller
             lib_args = [kw[k] for k in lib_fn.name_in()]
             row = {"chunk": n, "compile_or_load_s": comp, "run_steps_per_s": nsteps / w,
