@@ -295,9 +295,14 @@ def test_a_signal_while_the_library_loads_is_one_clean_line(inputs, tmp_path, ho
     exit 130 and the one line, never inside a compiled module's initialisation (an import
     error, or the interpreter ended by the signal itself with -2, as CPython does under
     ``python -m`` after a KeyboardInterrupt ended a string ``exec`` such as a dataclass's)."""
+    data = yaml.safe_load(inputs["seed_turn"].read_text())
+    data["simulation"]["duration"] = 600.0  # seconds of work after the load, however fast the steps
+    long = tmp_path / "seed_turn_600s.yaml"
+    long.write_text(yaml.safe_dump(data, sort_keys=False))
     for delay in np.linspace(0.0, 0.6, 13):  # the later ones land in the run: the same one line
         out = tmp_path / f"out{delay:.2f}"
-        proc = subprocess.Popen([sys.executable, "-m", "gaussopt", *_command("simulate", inputs, out), "--no-plots"],
+        proc = subprocess.Popen([sys.executable, "-m", "gaussopt", "simulate", str(long), "--out", str(out),
+                                 "--no-plots"],
                                 env=subprocess_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                                 start_new_session=True)
         deadline = time.monotonic() + 60

@@ -1,15 +1,16 @@
-"""What ``gaussopt simulate`` loads, and the Parquet writer that loads less.
+"""What ``gaussopt simulate`` loads, and the Parquet writer's settings.
 
 A command imports only what it uses: ``simulate --no-plots`` imports no matplotlib; a run
-that writes Parquet tables imports pyarrow's compiled writer but not ``pyarrow.parquet``
-(its file systems, S3 and TLS); a run whose compiled model is in the cache needs no
-``subprocess``; the shipped problems are found without ``importlib.resources``. Each
-command runs in a child interpreter (a fresh ``sys.modules``) through the package's
-``__main__`` and reports which of the watched modules it imported. The reference that the
-check can fail: reading a Parquet table back in the same child imports ``pyarrow.parquet``.
+that writes CSV tables imports no ``pyarrow.parquet``; a run whose compiled model is in the
+cache needs no ``subprocess``; the shipped problems are found without
+``importlib.resources``. Each command runs in a child interpreter (a fresh ``sys.modules``)
+through the package's ``__main__`` and reports which of the watched modules it imported.
+The reference that the check can fail: a run that writes Parquet tables imports
+``pyarrow.parquet``.
 
-The writer's reference: ``pyarrow.parquet``'s own writer with the same settings writes the
-same bytes.
+The writer's reference: ``pyarrow.parquet``'s writer with the settings the tables are
+documented to use (the compression, dictionaries for the integer and flag columns only)
+writes the same bytes.
 """
 
 from __future__ import annotations
@@ -71,11 +72,12 @@ def test_simulate_no_plots_imports_only_what_it_uses(tmp_path, fmt):
     run_cli(*args, "--out", str(tmp_path / "warm"))  # the compiled model in the cache
     got = run_cli(*args, "--out", str(tmp_path / "out"))
     assert got["code"] == 0
-    assert got["imported"] == []
+    parquet = {"pyarrow.parquet", "pyarrow.fs", "ssl"} if fmt == "parquet" else set()  # its writer, and what it imports
+    assert set(got["imported"]) <= parquet, got["imported"]
     assert (tmp_path / "out" / f"trajectory.{fmt}").is_file()
 
 
-def test_the_watch_sees_pyarrow_parquet_when_a_table_is_read(tmp_path):
+def test_the_watch_sees_pyarrow_parquet_when_parquet_is_written(tmp_path):
     problem = short_problem(tmp_path)
     got = run_cli("--read-back", "simulate", str(problem), "--no-plots", "--quiet", "--format", "parquet",
                   "--out", str(tmp_path / "out"))
@@ -89,6 +91,12 @@ def _columns(rows: int, seed: int) -> dict[str, np.ndarray]:
             "stuck": rng.random(rows) < 0.5, "count": np.arange(rows, dtype=np.int64) % 7}
 
 
+def _digest(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
 def test_write_parquet_writes_the_bytes_of_pyarrow_parquet(tmp_path):
     import pyarrow.parquet as pq
 
@@ -97,23 +105,7 @@ def test_write_parquet_writes_the_bytes_of_pyarrow_parquet(tmp_path):
     table = arrow_table(cols)
     pq.write_table(table, tmp_path / "ref.parquet", compression=PARQUET_COMPRESSION,
                    use_dictionary=["stuck", "count"])
-    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
-
-
-def test_a_compiled_writer_of_other_arguments_falls_back_to_pyarrow_parquet(tmp_path, monkeypatch):
-    """A pyarrow whose compiled module has no such writer: the public writer, the same bytes."""
-    import sys
-    import types
-
-    import pyarrow.parquet as pq  # bound to the real compiled module, which it keeps
-
-    monkeypatch.setitem(sys.modules, "pyarrow._parquet", types.ModuleType("pyarrow._parquet"))
-    cols = _columns(5_000, 2)
-    write_parquet(tmp_path / "ours.parquet", cols)
-    monkeypatch.undo()
-    pq.write_table(arrow_table(cols), tmp_path / "ref.parquet", compression=PARQUET_COMPRESSION,
-                   use_dictionary=["stuck", "count"])
-    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
+    assert _digest(tmp_path / "ours.parquet") == _digest(tmp_path / "ref.parquet")  # (a digest: no diff of MBs)
 
 
 @pytest.mark.parametrize("background", [False, True])
@@ -130,7 +122,7 @@ def test_a_parquet_stream_writes_the_bytes_of_pyarrow_parquet(tmp_path, backgrou
                           use_dictionary=["stuck", "count"]) as writer:
         for block in blocks:
             writer.write_table(arrow_table(block))
-    assert (tmp_path / "ours.parquet").read_bytes() == (tmp_path / "ref.parquet").read_bytes()
+    assert _digest(tmp_path / "ours.parquet") == _digest(tmp_path / "ref.parquet")  # (a digest: no diff of MBs)
 
 
 def test_a_parquet_stream_refuses_a_block_of_other_types(tmp_path):

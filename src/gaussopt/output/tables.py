@@ -87,8 +87,8 @@ def _pyarrow():
 
 
 def _parquet():
-    """pyarrow with its Parquet module (a tenth of a second more to import: for reading
-    Parquet tables; writing needs only :func:`_parquet_writer`)."""
+    """pyarrow with its Parquet module (a tenth of a second more to import: only for
+    Parquet tables)."""
     pa = _pyarrow()
     import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
 
@@ -96,25 +96,11 @@ def _parquet():
 
 
 def _parquet_writer(path: Path, schema: Any) -> Any:
-    """A Parquet writer of ``schema`` onto the file ``path``: pyarrow's compiled writer,
-    with the settings ``pyarrow.parquet.ParquetWriter`` gives it by default (format 2.6,
-    statistics, data pages 1.0, the Arrow schema stored) and :data:`PARQUET_COMPRESSION`,
-    float columns plain (:func:`_dictionary_columns`). The same bytes as that class writes,
-    without importing ``pyarrow.parquet`` (its file systems, S3 and TLS among them: 20 to
-    30 ms of start-up)."""
-    pa = _pyarrow()
-    try:
-        from pyarrow._parquet import ParquetWriter
-
-        return ParquetWriter(str(path), schema, use_dictionary=_dictionary_columns(schema),
-                             compression=PARQUET_COMPRESSION, version="2.6", write_statistics=True,
-                             use_deprecated_int96_timestamps=False, writer_engine_version="V2",
-                             data_page_version="1.0", use_compliant_nested_type=True, store_schema=True)
-    except (ImportError, TypeError):  # a pyarrow whose compiled writer takes other arguments
-        import pyarrow.parquet  # noqa: F401  (loads the submodule onto pa)
-
-        return pa.parquet.ParquetWriter(str(path), schema, compression=PARQUET_COMPRESSION,
-                                        use_dictionary=_dictionary_columns(schema))
+    """A Parquet writer of ``schema`` onto the file ``path`` (``pyarrow.parquet``'s public
+    writer, its default settings), with :data:`PARQUET_COMPRESSION` and float columns
+    plain (:func:`_dictionary_columns`)."""
+    return _parquet().parquet.ParquetWriter(str(path), schema, compression=PARQUET_COMPRESSION,
+                                            use_dictionary=_dictionary_columns(schema))
 
 
 def _write_parquet_block(writer: Any, schema: Any, table: Any) -> None:
@@ -138,9 +124,7 @@ def _dictionary_columns(schema: Any) -> list[str]:
 def import_writers(fmt: str = "csv") -> None:
     """Import what writing tables of format ``fmt`` needs (pyarrow takes 0.1 to 0.3 s to
     import: a run starts this in a thread of its own while it builds its model)."""
-    _pyarrow()
-    if fmt == "parquet":
-        import pyarrow._parquet  # noqa: F401  (the writer of :func:`_parquet_writer`)
+    _parquet() if fmt == "parquet" else _pyarrow()
 
 
 def _csv_columns(columns: Mapping[str, Any]) -> tuple[list[str], list[np.ndarray], int]:
