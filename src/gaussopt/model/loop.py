@@ -330,30 +330,41 @@ def _fixed_tests(outs, psym, p) -> list:
 _TESTS = frozenset(getattr(ca, f"OP_{k}") for k in ("LT", "LE", "EQ", "NE", "NOT", "AND", "OR"))
 
 
-def _parameter_tests(outs, p) -> list:
-    """The comparisons in a graph that depend on the parameters p alone and decide
-    something that does not (e.g. ``mk > 0`` choosing a massless coordinate's branch of
-    Gauss's Z), in the order of a walk of the graph from its outputs."""
-    params = {p[k].element_hash() for k in range(p.numel())}
-    only_p: dict[int, bool] = {}
-    found: dict[int, ca.SX] = {}
+def _depends_only_on(outs, symbols) -> tuple[dict[int, bool], list[tuple[ca.SX, list[ca.SX]]]]:
+    """A walk of the graph of ``outs`` from its outputs, post-order: (for each node's hash,
+    whether it depends on the entries of ``symbols`` and numbers alone; the operation
+    nodes (neither numbers nor symbols), each with its operands, in the walk's order)."""
+    own = {symbols[k].element_hash() for k in range(symbols.numel())}
+    only: dict[int, bool] = {}
+    order: list[tuple[ca.SX, list[ca.SX]]] = []
     todo = [o[k] for o in reversed(outs) for k in reversed(range(o.numel()))]
-    while todo:  # post-order
+    while todo:
         e = todo.pop()
         h = e.element_hash()
-        if h in only_p:
+        if h in only:
             continue
         if e.is_constant() or e.is_symbolic():
-            only_p[h] = e.is_constant() or h in params
+            only[h] = e.is_constant() or h in own
             continue
         deps = [e.dep(j) for j in range(e.n_dep())]
-        pending = [d for d in deps if d.element_hash() not in only_p]
+        pending = [d for d in deps if d.element_hash() not in only]
         if pending:
             todo.append(e)
             todo.extend(reversed(pending))
             continue
-        only_p[h] = all(only_p[d.element_hash()] for d in deps)
-        if not (only_p[h] and e.op() in _TESTS):
+        only[h] = all(only[d.element_hash()] for d in deps)
+        order.append((e, deps))
+    return only, order
+
+
+def _parameter_tests(outs, p) -> list:
+    """The comparisons in a graph that depend on the parameters p alone and decide
+    something that does not (e.g. ``mk > 0`` choosing a massless coordinate's branch of
+    Gauss's Z), in the order of a walk of the graph from its outputs."""
+    only_p, order = _depends_only_on(outs, p)
+    found: dict[int, ca.SX] = {}
+    for e, deps in order:
+        if not (only_p[e.element_hash()] and e.op() in _TESTS):
             for d in deps:
                 if only_p[d.element_hash()] and not d.is_constant() and d.op() in _TESTS:
                     found.setdefault(d.element_hash(), d)
@@ -616,33 +627,17 @@ def constant_parts(outs, c) -> list:
     not (or an output): what a loop over steps that share c computes once, not at every
     step. Nodes that are c's entries or numbers themselves are not among them; the order is
     that of a walk of the graph from its outputs."""
-    own = {c[k].element_hash() for k in range(c.numel())}
-    only_c: dict[int, bool] = {}
+    only_c, order = _depends_only_on(outs, c)
     found: dict[int, ca.SX] = {}
-    todo = [o[k] for o in reversed(outs) for k in reversed(range(o.numel()))]
-    roots = list(todo)
-    while todo:  # post-order
-        e = todo.pop()
-        h = e.element_hash()
-        if h in only_c:
-            continue
-        if e.is_constant() or e.is_symbolic():
-            only_c[h] = e.is_constant() or h in own
-            continue
-        deps = [e.dep(j) for j in range(e.n_dep())]
-        pending = [d for d in deps if d.element_hash() not in only_c]
-        if pending:
-            todo.append(e)
-            todo.extend(reversed(pending))
-            continue
-        only_c[h] = all(only_c[d.element_hash()] for d in deps)
-        if not only_c[h]:
+    for e, deps in order:
+        if not only_c[e.element_hash()]:
             for d in deps:
                 if only_c[d.element_hash()] and not (d.is_constant() or d.is_symbolic()):
                     found.setdefault(d.element_hash(), d)
-    for e in roots:
-        if only_c[e.element_hash()] and not (e.is_constant() or e.is_symbolic()):
-            found.setdefault(e.element_hash(), e)
+    for o in reversed(outs):
+        for e in (o[k] for k in reversed(range(o.numel()))):
+            if only_c[e.element_hash()] and not (e.is_constant() or e.is_symbolic()):
+                found.setdefault(e.element_hash(), e)
     return list(found.values())
 
 
