@@ -1,5 +1,5 @@
-"""Helpers shared by the test modules: child-process environments, stderr lines, the
-installed console script, scans of /proc for the processes a command leaves behind, and the
+"""Helpers shared by the test modules: child-process environments, a command run in a child
+that reports what it imported, stderr lines, the installed console script, scans of /proc for the processes a command leaves behind, and the
 comparison of one quantity computed by two code paths.
 
 Import them as ``from helpers import subprocess_env`` (pytest puts this folder on
@@ -8,8 +8,10 @@ Import them as ``from helpers import subprocess_env`` (pytest puts this folder o
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
+import subprocess
 import sys
 from importlib import metadata
 from pathlib import Path
@@ -54,6 +56,49 @@ def subprocess_env(**extra: str) -> dict[str, str]:
     env.setdefault("OMP_NUM_THREADS", "1")
     env.update(extra)
     return env
+
+
+CLI_TIMEOUT_S = 300
+"""How long :func:`run_cli` waits for its child [s]."""
+
+_CLI_RUNNER = """
+import json, runpy, sys
+watched, then = json.loads(sys.argv[1]), sys.argv[2]
+sys.argv = ["gaussopt"] + sys.argv[3:]
+code = 0
+try:
+    runpy.run_module("gaussopt", run_name="__main__")
+except SystemExit as exc:
+    code = exc.code
+exec(then)
+print(json.dumps({"code": code, "imported": [m for m in watched if m in sys.modules]}))
+"""
+
+
+def run_cli(watched, *args: str, then: str = "") -> dict:
+    """Run ``gaussopt ARGS`` in a child interpreter (a fresh ``sys.modules``) through the
+    package's ``__main__`` and report what it imported.
+
+    Parameters
+    ----------
+    watched : sequence of str
+        The module names to look for in the child's ``sys.modules``.
+    *args : str
+        The command line after ``gaussopt``.
+    then : str, optional
+        Python code the child runs after the command and before it reports (``sys.argv``
+        is then the command's, ``gaussopt`` first).
+
+    Returns
+    -------
+    dict
+        ``code``: the command's exit code; ``imported``: the watched modules in the
+        child's ``sys.modules``, in the order of ``watched``.
+    """
+    proc = subprocess.run([sys.executable, "-c", _CLI_RUNNER, json.dumps(list(watched)), then, *args],
+                          capture_output=True, text=True, env=subprocess_env(), timeout=CLI_TIMEOUT_S)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def stderr_lines(text: str) -> list[str]:

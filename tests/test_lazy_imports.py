@@ -9,39 +9,16 @@ problem with a ``spectra`` section does import them (so the check can fail).
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
-from helpers import subprocess_env
+from helpers import run_cli
 
 from gaussopt.problem import resolve_problem
 
 WATCHED = ("gaussopt.fatigue", "scipy.signal")
-TIMEOUT_S = 300
-
-RUNNER = """
-import json, runpy, sys
-sys.argv = ["gaussopt"] + sys.argv[1:]
-code = 0
-try:
-    runpy.run_module("gaussopt", run_name="__main__")
-except SystemExit as exc:
-    code = exc.code
-print(json.dumps({"code": code, "imported": [m for m in %r if m in sys.modules]}))
-""" % (WATCHED,)
-
-
-def run_cli(*args: str) -> dict:
-    """The exit code of ``gaussopt ARGS`` and the watched modules it imported."""
-    proc = subprocess.run([sys.executable, "-c", RUNNER, *args], capture_output=True, text=True,
-                          env=subprocess_env(), timeout=TIMEOUT_S)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
 def short_identify(tmp_path: Path, spectra: bool) -> Path:
@@ -66,7 +43,7 @@ def short_identify(tmp_path: Path, spectra: bool) -> Path:
 @pytest.mark.parametrize("spectra", [False, True])
 def test_identify_imports_the_spectra_stage_only_with_a_spectra_section(tmp_path, spectra):
     problem = short_identify(tmp_path, spectra)
-    got = run_cli("identify", str(problem), "--no-plots", "--quiet", "--out", str(tmp_path / "out"))
+    got = run_cli(WATCHED, "identify", str(problem), "--no-plots", "--quiet", "--out", str(tmp_path / "out"))
     assert got["code"] == 0
     assert sorted(got["imported"]) == (sorted(WATCHED) if spectra else [])
 
@@ -76,7 +53,7 @@ def test_an_ensemble_without_spectra_does_not_import_the_spectra_stage(tmp_path)
     data["simulation"]["duration"] = 0.5
     problem = tmp_path / "short.yaml"
     problem.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
-    got = run_cli("simulate", str(problem), "--runs", "2", "--workers", "1", "--no-plots", "--quiet",
+    got = run_cli(WATCHED, "simulate", str(problem), "--runs", "2", "--workers", "1", "--no-plots", "--quiet",
                   "--out", str(tmp_path / "out"))
     assert got["code"] == 0
     assert got["imported"] == []

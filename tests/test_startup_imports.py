@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import subprocess_env
+from helpers import run_cli, subprocess_env
 
 from gaussopt.output.tables import PARQUET_COMPRESSION, ParquetStream, arrow_table, write_parquet
 from gaussopt.problem import resolve_problem
@@ -32,29 +32,10 @@ from gaussopt.problem import resolve_problem
 WATCHED = ("matplotlib", "pyarrow.parquet", "pyarrow.fs", "ssl", "subprocess", "importlib.resources")
 TIMEOUT_S = 300
 
-RUNNER = """
-import json, runpy, sys
-args = sys.argv[1:]
-read_back = args[0] == "--read-back"
-sys.argv = ["gaussopt"] + args[read_back:]
-code = 0
-try:
-    runpy.run_module("gaussopt", run_name="__main__")
-except SystemExit as exc:
-    code = exc.code
-if read_back:
-    from gaussopt.output.tables import read_table
-    read_table(sys.argv[sys.argv.index("--out") + 1], "trajectory")
-print(json.dumps({"code": code, "imported": [m for m in %r if m in sys.modules]}))
-""" % (WATCHED,)
-
-
-def run_cli(*args: str) -> dict:
-    """The exit code of ``gaussopt ARGS`` and the watched modules it imported."""
-    proc = subprocess.run([sys.executable, "-c", RUNNER, *args], capture_output=True, text=True,
-                          env=subprocess_env(), timeout=TIMEOUT_S)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+READ_BACK = """
+from gaussopt.output.tables import read_table
+read_table(sys.argv[sys.argv.index("--out") + 1], "trajectory")
+"""
 
 
 def short_problem(tmp_path: Path) -> Path:
@@ -69,8 +50,8 @@ def short_problem(tmp_path: Path) -> Path:
 def test_simulate_no_plots_imports_only_what_it_uses(tmp_path, fmt):
     problem = short_problem(tmp_path)
     args = ["simulate", str(problem), "--no-plots", "--quiet", "--format", fmt]
-    run_cli(*args, "--out", str(tmp_path / "warm"))  # the compiled model in the cache
-    got = run_cli(*args, "--out", str(tmp_path / "out"))
+    run_cli(WATCHED, *args, "--out", str(tmp_path / "warm"))  # the compiled model in the cache
+    got = run_cli(WATCHED, *args, "--out", str(tmp_path / "out"))
     assert got["code"] == 0
     parquet = {"pyarrow.parquet", "pyarrow.fs", "ssl"} if fmt == "parquet" else set()  # its writer, and what it imports
     assert set(got["imported"]) <= parquet, got["imported"]
@@ -79,8 +60,8 @@ def test_simulate_no_plots_imports_only_what_it_uses(tmp_path, fmt):
 
 def test_the_watch_sees_pyarrow_parquet_when_parquet_is_written(tmp_path):
     problem = short_problem(tmp_path)
-    got = run_cli("--read-back", "simulate", str(problem), "--no-plots", "--quiet", "--format", "parquet",
-                  "--out", str(tmp_path / "out"))
+    got = run_cli(WATCHED, "simulate", str(problem), "--no-plots", "--quiet", "--format", "parquet",
+                  "--out", str(tmp_path / "out"), then=READ_BACK)
     assert got["code"] == 0
     assert "pyarrow.parquet" in got["imported"]
 
