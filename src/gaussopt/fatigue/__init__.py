@@ -11,18 +11,26 @@ joints, the bearings and the caster mounts against fatigue needs.
 - :mod:`.pool`: an ensemble's pooled spectra and the distribution of its runs' DELs.
 
 This stage imports numpy, scipy, rainflow and the problem layer only.
+
+The names below are imported from their modules when first used (PEP 562): an ensemble's
+worker, which counts cycles (:mod:`.counting`, :mod:`.loads`), does not load the pooling
+(:mod:`.pool`, :mod:`.student`) nor the PSDs (:mod:`.psd`).
 """
 
-from .counting import Cycles, RainflowCounter, ReversalStream, count_cycles
-from .loads import (
-    LoadSpectra, RunCounts, RunDels, SpectraError, SpectraResult, Travelled, missing_columns, reaction_values,
-    rounding_gates, source_columns, unit_of,
-)
-from .pool import POOL_BATCH, PooledSpectra, del_distribution, run_columns
-from .psd import (
-    ISO8608_WAVINESS, RoadProfile, WelchStream, iso8608_band, iso8608_psd, road_class, road_psd_columns, road_step,
-)
-from .spectra import Binned, DamageSum, RangeMeanHistogram, ReactionSpectrum, exceedance, exponent_key
+from __future__ import annotations
+
+_HOMES = {
+    "Cycles": "counting", "RainflowCounter": "counting", "ReversalStream": "counting", "count_cycles": "counting",
+    "LoadSpectra": "loads", "RunCounts": "loads", "RunDels": "loads", "SpectraError": "loads",
+    "SpectraResult": "loads", "Travelled": "loads", "missing_columns": "loads", "reaction_values": "loads",
+    "rounding_gates": "loads", "source_columns": "loads", "unit_of": "loads",
+    "POOL_BATCH": "pool", "PooledSpectra": "pool", "del_distribution": "pool", "run_columns": "pool",
+    "ISO8608_WAVINESS": "psd", "RoadProfile": "psd", "WelchStream": "psd", "iso8608_band": "psd",
+    "iso8608_psd": "psd", "road_class": "psd", "road_psd_columns": "psd", "road_step": "psd",
+    "Binned": "spectra", "DamageSum": "spectra", "RangeMeanHistogram": "spectra", "ReactionSpectrum": "spectra",
+    "exceedance": "spectra", "exponent_key": "spectra",
+}
+"""Each public name and the module it comes from."""
 
 __all__ = [
     "Binned", "Cycles", "DamageSum", "POOL_BATCH", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
@@ -30,3 +38,26 @@ __all__ = [
     "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
     "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "rounding_gates", "run_columns", "source_columns", "unit_of",
 ]
+
+
+def __getattr__(name: str):
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module 'gaussopt.fatigue' has no attribute {name!r}")
+    if home == "counting":
+        from . import counting as module
+    elif home == "loads":
+        from . import loads as module
+    elif home == "pool":
+        from . import pool as module
+    elif home == "psd":
+        from . import psd as module
+    else:
+        from . import spectra as module
+    value = getattr(module, name)
+    globals()[name] = value  # once found, an ordinary attribute
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_HOMES))

@@ -7,7 +7,8 @@ blocks).
 source columns, :func:`source_columns`), leaves out the rows before ``spectra.from``, and
 feeds each reaction's samples to its counter (:class:`gaussopt.fatigue.spectra.ReactionSpectrum`)
 and its PSD (:class:`gaussopt.fatigue.psd.WelchStream`). Memory is bounded by a block,
-one Welch segment per reaction, the counters' residues and the bins.
+one Welch segment per reaction, the counters' residues and the bins. :mod:`.psd` is
+imported only by a :class:`LoadSpectra` that estimates PSDs.
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from ..problem.specs import SpectraSpec
-from .psd import NPERSEG, WelchStream, welch_function
 from .spectra import GATE_REL, Binned, ReactionSpectrum, chunk_bounds, exceedance, exponent_key
 
 UNITS = {"M12": "N m", "M_fr1": "N m", "M_fr2": "N m", "Mw1": "N m", "Mw2": "N m"}
@@ -245,8 +245,8 @@ class LoadSpectra:
         :meth:`SpectraSpec.reactions_for`).
     reactions : sequence of str
         The reactions to count, in order.
-    nperseg : int
-        Samples per Welch segment.
+    nperseg : int, optional
+        Samples per Welch segment; by default :data:`gaussopt.fatigue.psd.NPERSEG`.
     gates : mapping of str to float, optional
         Hysteresis gates per reaction [its unit] (:func:`rounding_gates`): stretches of
         rounding left out before counting; none: every sample is counted.
@@ -255,19 +255,24 @@ class LoadSpectra:
         :attr:`SpectraResult.psd` holds empty arrays).
     """
 
-    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int = NPERSEG, psd: bool = True,
+    def __init__(self, spec: SpectraSpec, reactions: Sequence[str], nperseg: int | None = None, psd: bool = True,
                  gates: Mapping[str, float] | None = None) -> None:
         self.spec = spec
         self.reactions = tuple(reactions)
-        self.nperseg = int(nperseg)
         self.with_psd = bool(psd)
+        self.nperseg: int | None = None
+        """Samples per Welch segment (None without PSDs)."""
         if self.with_psd:
+            from .psd import NPERSEG, welch_function
+
+            self.nperseg = NPERSEG if nperseg is None else int(nperseg)
             welch_function()  # imported now, before the first row (a signal then is the command's)
         gates = gates or {}
         self.spectra = {r: ReactionSpectrum(r, spec.wohler_exponents, spec.bins, float(gates.get(r, 0.0)))
                         for r in self.reactions}
-        self.welch: WelchStream | None = None
-        """One stream for all the reactions (a row each), from the second row on."""
+        self.welch: Any = None
+        """One :class:`gaussopt.fatigue.psd.WelchStream` for all the reactions (a row each), from
+        the second row on (None before, and without PSDs)."""
         self._head: list[np.ndarray] = []
         self._t0: float | None = None
         self.rows = 0
@@ -308,6 +313,8 @@ class LoadSpectra:
             self._psd(t, values)
 
     def _psd(self, t: np.ndarray, values: dict[str, np.ndarray]) -> None:
+        from .psd import WelchStream
+
         block = np.stack([values[r] for r in self.reactions])
         if self.welch is None:
             if self._t0 is None:
