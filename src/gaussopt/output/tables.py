@@ -267,9 +267,11 @@ class TableStream:
 
     With ``background``, the blocks are converted and written by one thread of their own,
     in order, while the caller goes on (pyarrow releases the GIL): :meth:`append` returns
-    at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. A write that
-    fails (a full disk) is raised by a later :meth:`append` or by :meth:`close`, as an
-    :class:`gaussopt.output.atomic.OutputError` naming the file.
+    at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. After each block
+    a third thread starts an fsync of what is written so far, so that the disk keeps up
+    with the run and :meth:`close` has only the last rows to make durable. A write or
+    fsync that fails (a full disk) is raised by a later :meth:`append` or by
+    :meth:`close`, as an :class:`gaussopt.output.atomic.OutputError` naming the file.
 
     Parameters
     ----------
@@ -294,6 +296,8 @@ class TableStream:
         self._pending: deque = deque()
         self._pool = None
         self._sealing = False
+        self._syncer = None
+        self._syncing = None
         if background and threads_allowed():
             from concurrent.futures import ThreadPoolExecutor
 
@@ -359,6 +363,25 @@ class TableStream:
 
     def _convert_and_write(self, names: list[str], arrays: list[np.ndarray]) -> None:
         self._write_block(_to_table(names, arrays))
+        self._sync_soon()
+
+    def _sync_soon(self) -> None:
+        """Start making the rows written so far durable (an fsync in a thread of its own,
+        unless one is still running), so that the fsync of :meth:`_seal` finds little left
+        to do: the disk works while the run computes, not after it. A failed fsync is
+        kept for :meth:`_synced` to raise."""
+        if self._syncing is None or self._syncing.done() and self._syncing.exception() is None:
+            if self._syncer is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._syncer = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"sync-{self.path.name}")
+            self._syncing = self._syncer.submit(os.fsync, self._fd)
+
+    def _synced(self) -> None:
+        """Wait for the fsync that :meth:`_sync_soon` started (its failure is raised)."""
+        syncing, self._syncing = self._syncing, None
+        if syncing is not None:
+            syncing.result()
 
     def _drain(self) -> None:
         while self._pending:
@@ -368,6 +391,7 @@ class TableStream:
         """End the file and make it durable (fsync)."""
         self._finish_file()
         self._release()
+        self._synced()
         os.fsync(self._fd)
 
     def seal_soon(self) -> None:
@@ -412,6 +436,8 @@ class TableStream:
             with contextlib.suppress(BaseException):
                 future.result()
         self._pending.clear()
+        with contextlib.suppress(BaseException):
+            self._synced()
         with contextlib.suppress(Exception):
             self._release()
         if self._fd is not None:
@@ -426,6 +452,9 @@ class TableStream:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self._syncer is not None:
+            self._syncer.shutdown(wait=True)
+            self._syncer = None
 
 
 class CsvStream(TableStream):
