@@ -167,3 +167,65 @@ def _hashable(value) -> bool:
     except TypeError:
         return False
     return True
+
+
+def _type_error(make) -> str:
+    with pytest.raises(TypeError) as err:
+        make()
+    return str(err.value)
+
+
+@pytest.mark.parametrize("call", [
+    lambda C: C(),                      # a required argument missing
+    lambda C: C(1.0, (2,), {}, 1.0, 9),  # too many positional arguments
+    lambda C: C(1.0, z=3),              # an unknown keyword
+    lambda C: C(1.0, a=2.0),            # a value twice
+    lambda C: C(b=(1,)),                # missing, with a keyword given
+])
+def test_bad_arguments_are_refused_with_dataclass_words(call):
+    ours, theirs = OURS[0], THEIRS[0]
+    assert _type_error(lambda: call(ours)) == _type_error(lambda: call(theirs))
+
+
+def test_several_missing_arguments_are_named_as_python_names_them():
+    @frozen
+    class Three:
+        a: int
+        b: int
+        c: int
+
+    @dataclass(frozen=True)
+    class RThree:
+        a: int
+        b: int
+        c: int
+
+    assert _type_error(lambda: Three()) == _type_error(lambda: RThree()).replace("RThree", "Three")
+    assert _type_error(lambda: Three(1)) == _type_error(lambda: RThree(1)).replace("RThree", "Three")
+
+
+def test_a_child_is_frozen_and_its_factories_give_fresh_values():
+    Base, Child, _, _ = OURS
+    x = Child(1.0)
+    assert type(x).__dataclass_params__.frozen and Base.__dataclass_params__.frozen
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        x.c = "y"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        object.__getattribute__(x, "__setattr__")("other", 1)  # the class itself: nothing new either
+    assert Base(1.0).tags is not Base(1.0).tags
+    assert dataclasses.replace(x, c="z").c == "z" and x.c == "x"
+    assert [f.name for f in dataclasses.fields(Child)] == ["a", "b", "tags", "weight", "c", "nested"]
+
+
+def test_a_class_without_a_docstring_gets_dataclass_text():
+    @frozen
+    class Plain:
+        a: float
+        b: tuple = (1, 2)
+
+    @dataclass(frozen=True)
+    class RPlain:
+        a: float
+        b: tuple = (1, 2)
+
+    assert Plain.__doc__ == RPlain.__doc__.replace("RPlain", "Plain")

@@ -48,10 +48,11 @@ instead (``v_e``, the sign of its slip velocity). The simulator decides the stat
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import casadi as ca
 
+from ..problem.frozen import frozen
 from ..problem.robot import PARAM_NAMES, static_loads
 
 NQ = 5
@@ -200,7 +201,7 @@ def applied_forces(q, qd, cur, P, N, sigma, s, nb=NB):
     return ca.vertcat(*F)
 
 
-@dataclass(frozen=True)
+@frozen
 class Symbols:
     """The symbolic inputs shared by the model's Functions (see
     :class:`gaussopt.model.graph.Model` for their meaning) and the parameters by name."""

@@ -17,10 +17,9 @@ as well.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 
+from ..problem.frozen import frozen
 from .bodies import (
     BODY_NAMES, CONTACT_NAMES, NB, NC, NP, NQ, NX, ROW_JOINT1, ROW_JOINT2, ROW_LAT, ROW_LONG, SPIN, STATE_NAMES,
     Symbols, body_positions, contact_bounds, generalized_functions, kinematics_functions, masses, model_symbols,
@@ -46,7 +45,7 @@ NPOWER = 6
 input, copper loss, road resistance, rolling friction, slip friction, the payload drive."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Model:
     """The symbolic model, compiled into named CasADi Functions (built once).
 
@@ -169,7 +168,7 @@ class Model:
         return ModelKind(self.road_points, self.payload, self.road_uniform)
 
 
-@dataclass(frozen=True)
+@frozen
 class ModelKind:
     """What a model is built for: :func:`build_model`'s arguments. Two models of one kind
     have the same Functions, so the kind (with the source that builds them, see

@@ -16,11 +16,10 @@ equality-constrained QP and agree to rounding.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import casadi as ca
 import numpy as np
 
+from ..problem.frozen import frozen
 from .calls import BufferedFunction, shared
 from .graph import Model, ModelKind
 from ..problem.robot import PARAM_NAMES
@@ -34,7 +33,7 @@ class QPError(RuntimeError):
     """The step QP could not be solved (its status is in the message)."""
 
 
-@dataclass(frozen=True)
+@frozen
 class QPSolution:
     """One solution of the step QP at a state."""
 

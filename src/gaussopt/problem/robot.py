@@ -9,12 +9,14 @@ and never hard-coded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
+from .frozen import frozen
 
-@dataclass(frozen=True)
+
+@frozen
 class Platform:
     """The platform (body 1) without its driving wheels."""
 
@@ -31,7 +33,7 @@ class Platform:
     nonzero once an off-centre payload is on board."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Wheels:
     """The two driving wheels (identical)."""
 
@@ -47,7 +49,7 @@ class Wheels:
     """Jz [kg m^2]: inertia of one wheel about the vertical axis through its centre."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Motors:
     """The two DC motors (identical), eq. 14-15."""
 
@@ -85,7 +87,7 @@ def motor_constant_from_datasheet(
     return (starting_torque - rated_torque) * rated_voltage / (rated_speed * starting_torque)
 
 
-@dataclass(frozen=True)
+@frozen
 class Robot:
     """The whole robot of the seed paper: platform, two driving wheels, two DC motors,
     two massless casters, road resistance and rolling friction."""

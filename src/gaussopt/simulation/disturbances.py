@@ -28,17 +28,18 @@ the same to step on.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from fractions import Fraction
 
 import numpy as np
 
+from ..problem.frozen import frozen
 from ..model.graph import FAR, PIECE
 from ..problem.robot import Robot, with_payload
 from ..problem.specs import BumpsSpec, Disturbances, ISO8608_GD0, ISO8608_N0, Iso8608Spec, RoadSpec
 
 
-@dataclass(frozen=True)
+@frozen
 class RoadWindow:
     """A window of a road's pieces: the model's road input (see
     :func:`gaussopt.model.graph.window_piece`). Its arrays are read-only: a window is
@@ -607,7 +608,7 @@ def make_road(spec: RoadSpec, rng: np.random.Generator) -> Road:
     return TableRoad(prof.s, prof.h)
 
 
-@dataclass(frozen=True)
+@frozen
 class LoadChange:
     """A payload that lands on the platform at time t (Fig. 4b)."""
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from ..problem.frozen import frozen
 from ..model.graph import ModelKind
 from ..output.atomic import OutputError, format_bytes
 from ..output.json_file import write_json
@@ -44,7 +45,7 @@ PAYLOAD_POSITION_COLUMNS = ("payload_x1", "payload_y1")
 """Added with a moving payload: its position on the platform [m]."""
 
 
-@dataclass(frozen=True)
+@frozen
 class Event:
     t: float
     """Time [s]."""
@@ -325,7 +326,7 @@ bytes and snappy hardly shrinks the changing columns of a 5 s run (the shipped r
 0.65 to 0.9 of the estimate); a long run with steady stretches compresses 2 to 3 times."""
 
 
-@dataclass(frozen=True)
+@frozen
 class OutputEstimate:
     """How big a run's tables will be (:func:`estimate_output`)."""
 
