@@ -287,3 +287,39 @@ def test_streamed_tracked_and_ensemble_reactions_agree(name):
     assert closed.success
     _assert_agree(reaction_columns(sim, closed), reaction_columns(sim, _states_only(closed)), sim.robot,
                   f"{name}, closed loop")
+
+
+def _eq18_reference(R, mass):
+    """eq. 18 written out here: 1/2 sum over the coordinates with mass of R_i^2 / m_i,
+    the sum taken over the stacked terms (each a contiguous row: numpy adds them first
+    to last)."""
+    terms = np.vstack([R[k] ** 2 / mass[k] if mass[k] > 0 else np.zeros(R.shape[1]) for k in range(len(mass))])
+    return 0.5 * np.sum(terms, axis=0)
+
+
+def test_eq18_columns_are_the_same_numbers_for_constant_and_changing_masses(seed_run):
+    """The table's eq. 18 columns, where a block's masses are constant (each coordinate's
+    term over its one mass) and where they change from row to row (a load change), against
+    the sums written out: bit for bit, and eq. 18 against the QP's own Z."""
+    from gaussopt.model.loop import row_layout
+    from gaussopt.problem.robot import PARAM_NAMES
+    from gaussopt.simulation.reactions import _constraint_columns, _coordinate_masses, _fields, row_vectors
+
+    problem, sim, res, rc = seed_run
+    rows = row_vectors(sim, res)
+    f = _fields(rows, False)
+    P = res.params.T.copy()
+    mass = _coordinate_masses(P, False)
+    R = np.ascontiguousarray(rows[:, row_layout(False)["R"]].T)  # (nb, n): each coordinate's rows in a line
+    want = _eq18_reference(R, mass[:, 0])
+    np.testing.assert_array_equal(rc["Z_eq18"], want)
+    np.testing.assert_allclose(rc["Z_eq18"], rc["Z"], rtol=EQ18_REL_TOL, atol=1e-12)
+    power = np.sum(R * np.ascontiguousarray(rows[:, row_layout(False)["Xdot"]].T), axis=0)
+    np.testing.assert_array_equal(rc["P_constraint"], power)
+    # the masses change along the block: the general path, the same formula row by row
+    changing = P.copy()
+    changing[PARAM_NAMES.index("m1")] *= np.linspace(1.0, 1.5, P.shape[1])
+    got = _constraint_columns(f, changing, False)
+    m = _coordinate_masses(changing, False)
+    want_rows = np.array([_eq18_reference(R[:, j : j + 1], m[:, j])[0] for j in range(0, R.shape[1], 97)])
+    np.testing.assert_allclose(got["Z_eq18"][::97], want_rows, rtol=1e-15, atol=0)

@@ -111,7 +111,7 @@ def _fields(rows: np.ndarray, payload: bool, names: tuple[str, ...] | None = Non
     layout = row_layout(payload)
     if names is not None:  # each field's rows contiguous, the others not copied
         return {k: np.ascontiguousarray(rows[:, layout[k]].T) for k in names}
-    T = np.ascontiguousarray(rows.T)  # (row_size, n): each field's rows contiguous
+    T = np.array(rows.T, order="C")  # (row_size, n), a copy: each field's rows contiguous
     return {k: T[sl] for k, sl in layout.items()}
 
 
@@ -145,10 +145,9 @@ def _lateral(result, N, lam, mu):
     return np.where(result.slip[:, 2] > 0, -(mu * (N[0] + N[1])) * result.slip_sign[:, 2], lam[8])
 
 
-def _joint_columns(lam, psi, l) -> dict[str, np.ndarray]:
+def _joint_columns(lam, c, sn, l) -> dict[str, np.ndarray]:
     """The platform's joint forces on the wheels and their resultant on the platform
-    (eq. 19) from the joint rows' multipliers."""
-    c, sn = np.cos(psi), np.sin(psi)
+    (eq. 19) from the joint rows' multipliers (``c, sn``: cos and sin of the heading)."""
     f1x, f1y, tau1 = lam[0], lam[1], lam[2]
     f2x, f2y, tau2 = lam[3], lam[4], lam[5]
     R12_wx, R12_wy = _resultant_force(lam)
@@ -160,16 +159,15 @@ def _joint_columns(lam, psi, l) -> dict[str, np.ndarray]:
             "Rw1_x": Rw1_x, "Rw1_y": Rw1_y, "Mw1": tau1, "Rw2_x": Rw2_x, "Rw2_y": Rw2_y, "Mw2": tau2}
 
 
-def _contact_columns(result, N, lam, P, psi) -> dict[str, np.ndarray]:
+def _contact_columns(result, N, lam, P, c, sn, loads) -> dict[str, np.ndarray]:
     """The ground's forces on the wheels: the multipliers of the rolling rows; a sliding
     contact (wheel slip) has no row, and the ground's force on it is the Coulomb force
-    against its slip."""
-    c, sn = np.cos(psi), np.sin(psi)
+    against its slip (``loads``: :func:`gaussopt.problem.robot.static_loads` of P)."""
     mu = P[PARAM_NAMES.index("mu")]
     cbound = mu * np.vstack([N[0], N[1], N[0] + N[1]])
     contact = np.where(result.slip.T > 0, -cbound * result.slip_sign.T, lam[6:9])
     F_trac1, F_trac2, F_lat = contact[0], contact[1], contact[2]
-    n1s, n2s, _ = static_loads(P)
+    n1s, n2s, _ = loads
     w1, w2 = n1s / (n1s + n2s), n2s / (n1s + n2s)  # the split rule of the lateral row
     F_lat1, F_lat2 = w1 * F_lat, w2 * F_lat
     return {"F_lat": F_lat, "F_lat1": F_lat1, "F_lat2": F_lat2, "F_trac1": F_trac1, "F_trac2": F_trac2,
@@ -177,33 +175,63 @@ def _contact_columns(result, N, lam, P, psi) -> dict[str, np.ndarray]:
             "Fg2_wx": c * F_trac2 - sn * F_lat2, "Fg2_wy": sn * F_trac2 + c * F_lat2}
 
 
+_MASS_ORDER = ("m1", "m1", "J1", "mk", "mk", "Jz", "Jy", "mk", "mk", "Jz", "Jy")
+"""The mass of each body coordinate (:data:`gaussopt.model.bodies.BODY_NAMES`), by name;
+with a moving payload ``mp, mp, Jp`` follow."""
+
+
+def _coordinate_masses(P, payload: bool) -> np.ndarray:
+    """The mass of each body coordinate at each row, (nb, n) from P (NP, n)."""
+    order = _MASS_ORDER + (("mp", "mp", "Jp") if payload else ())
+    return P[[PARAM_NAMES.index(k) for k in order]]
+
+
 def _constraint_columns(f: dict, P, payload: bool) -> dict[str, np.ndarray]:
     """Gauss's Z at the solution, eq. 18 from the total constraint forces on the body
-    coordinates (massless ones left out), its platform part, and the constraint power."""
+    coordinates (massless ones left out), its platform part, and the constraint power.
+
+    The sums over the coordinates are taken in their order, as ``np.sum(..., axis=0)``
+    takes them; where the masses are the same at every row of the block (no load change
+    in it), each coordinate's term divides by its one mass, and a massless coordinate's
+    term (zero) is left out: the same numbers with a fraction of the work."""
     R = f["R"]
-    im = {k: PARAM_NAMES.index(k) for k in ("m1", "J1", "mk", "Jz", "Jy", "mp", "Jp")}
-    order = ["m1", "m1", "J1", "mk", "mk", "Jz", "Jy", "mk", "mk", "Jz", "Jy"]
-    if payload:
-        order += ["mp", "mp", "Jp"]
-    mass = P[[im[k] for k in order]]  # (nb, n): the mass of each body coordinate
-    pos = mass > 0
-    Z_eq18 = 0.5 * np.sum(np.where(pos, R**2 / np.where(pos, mass, 1.0), 0.0), axis=0)
-    Z_platform = 0.5 * np.sum(R[:3] ** 2 / mass[:3], axis=0)
-    return {"Z": f["Z"].ravel(), "Z_eq18": Z_eq18, "Z_platform": Z_platform,
-            "P_constraint": np.sum(R * f["Xdot"], axis=0)}
+    mass = _coordinate_masses(P, payload)  # (nb, n)
+    if mass.shape[1] and (mass == mass[:, :1]).all():
+        m = mass[:, 0]
+        terms = [R[k] ** 2 / m[k] for k in range(len(m)) if m[k] > 0]
+        Z_eq18 = _in_order(terms, R.shape[1])
+        Z_platform = _in_order([R[k] ** 2 / m[k] for k in range(3)], R.shape[1])
+    else:
+        pos = mass > 0
+        Z_eq18 = np.sum(np.where(pos, R**2 / np.where(pos, mass, 1.0), 0.0), axis=0)
+        Z_platform = np.sum(R[:3] ** 2 / mass[:3], axis=0)
+    Xdot = f["Xdot"]
+    power = _in_order([R[k] * Xdot[k] for k in range(R.shape[0])], R.shape[1])
+    return {"Z": f["Z"].ravel(), "Z_eq18": 0.5 * Z_eq18, "Z_platform": 0.5 * Z_platform, "P_constraint": power}
 
 
-def _casters(N, P) -> np.ndarray:
+def _in_order(terms: list[np.ndarray], n: int) -> np.ndarray:
+    """The sum of the terms, added first to last (as ``np.sum(np.vstack(terms), axis=0)``
+    adds them); zeros for none."""
+    if not terms:
+        return np.zeros(n)
+    out = terms[0] + 0.0
+    for term in terms[1:]:
+        out += term
+    return out
+
+
+def _casters(N, loads) -> np.ndarray:
     """The casters' normal load [N]: their share follows the suspension force like the
-    wheels'."""
-    n1s, n2s, n_c = static_loads(P)
+    wheels' (``loads``: :func:`gaussopt.problem.robot.static_loads` of the parameters)."""
+    n1s, n2s, n_c = loads
     return n_c * (N[0] + N[1]) / (n1s + n2s)
 
 
-def _load_columns(result, f: dict, P) -> dict[str, np.ndarray]:
+def _load_columns(result, f: dict, P, loads) -> dict[str, np.ndarray]:
     """Normal loads, the casters' share and the friction moments (eq. 16)."""
     N = f["N"]
-    N_c = _casters(N, P)
+    N_c = _casters(N, loads)
     # friction moments (eq. 16): applied for a rolling wheel, the multiplier when stuck
     delta = P[PARAM_NAMES.index("delta")]
     M_fr = np.where(result.stuck.T > 0, f["lam_f"], -delta * N * result.sign.T)
@@ -223,9 +251,20 @@ def _budget_columns(result, f: dict, P) -> dict[str, np.ndarray]:
             "E_kin": energies[0], "E_mag": energies[1]}
 
 
-def _no_negative_zeros(out: dict) -> dict[str, np.ndarray]:
-    # (they are equal to 0, but read oddly)
-    return {k: (v + 0.0 if np.asarray(v).dtype.kind == "f" else v) for k, v in out.items()}
+def _no_negative_zeros(out: dict, own: frozenset[str] = frozenset()) -> dict[str, np.ndarray]:
+    """The columns with -0.0 made 0.0 (they are equal, but read oddly): in place for the
+    columns named in ``own`` (arrays made for this table alone), as new arrays for the
+    others."""
+    for k, v in out.items():
+        if np.asarray(v).dtype.kind == "f":
+            out[k] = np.add(v, 0.0, out=v) if k in own else v + 0.0
+    return out
+
+
+_OWN_COLUMNS = frozenset(REACTION_COLUMNS + ROAD_REACTION_COLUMNS + PAYLOAD_COLUMNS) - {
+    "t", "E_el", "E_cu", "E_road", "E_fric", "E_slip", "E_drive"}
+"""The columns of :func:`reaction_columns` that are arrays of its own (computed, or views
+of its copy of the row vectors), not views of the result's arrays."""
 
 
 def reaction_columns(sim, result) -> dict[str, np.ndarray]:
@@ -249,21 +288,24 @@ def reaction_columns(sim, result) -> dict[str, np.ndarray]:
     f = _fields(rows, payload)
     P = result.params.T
     psi = result.x[:, 2]
+    c, sn = np.cos(psi), np.sin(psi)
+    loads = static_loads(P)
     lam = f["lam"]
     out = {"t": result.t}
     out.update(_constraint_columns(f, P, payload))
-    out.update(_contact_columns(result, f["N"], lam, P, psi))
-    out.update(_joint_columns(lam, psi, P[PARAM_NAMES.index("l")]))
-    out.update(_load_columns(result, f, P))
+    out.update(_contact_columns(result, f["N"], lam, P, c, sn, loads))
+    out.update(_joint_columns(lam, c, sn, P[PARAM_NAMES.index("l")]))
+    out.update(_load_columns(result, f, P, loads))
     out.update(_budget_columns(result, f, P))
     out["F_susp"] = f["F_b"][0]
     if payload:
         # the platform's force on the moving payload (platform frame) and its power
-        fpx, fpy = _to_platform(np.cos(psi), np.sin(psi), lam[9], lam[10])
+        fpx, fpy = _to_platform(c, sn, lam[9], lam[10])
         out.update({"RP_x": fpx, "RP_y": fpy, "MP": lam[11], "P_drive": f["P"][5],
                     "E_drive": result.energy[:, 5]})
     names = REACTION_COLUMNS + (ROAD_REACTION_COLUMNS if _road(sim) else ()) + (PAYLOAD_COLUMNS if payload else ())
-    return _no_negative_zeros({k: out[k] for k in names})
+    # the fields are this table's own copy of the rows (_fields); t and the energies are the result's
+    return _no_negative_zeros({k: out[k] for k in names}, _OWN_COLUMNS)
 
 
 def ensemble_columns(sim, result, names: tuple[str, ...] = ENSEMBLE_COLUMNS) -> dict[str, np.ndarray]:
@@ -293,7 +335,7 @@ def ensemble_columns(sim, result, names: tuple[str, ...] = ENSEMBLE_COLUMNS) -> 
         if q in want:
             out[q] = f["N"][k]
     if "N_casters" in want:
-        out["N_casters"] = _casters(f["N"], P)
+        out["N_casters"] = _casters(f["N"], static_loads(P))
     if "F_susp" in want:
         out["F_susp"] = f["F_b"][0]
     return _no_negative_zeros({q: out[q] for q in ENSEMBLE_COLUMNS if q in out})
