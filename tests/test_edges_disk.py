@@ -52,15 +52,18 @@ def _check(err: str, out: Path, reason: str) -> None:
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG])
 def test_a_write_failure_during_the_run_is_not_an_interruption(tmp_path, monkeypatch, capsys, code):
     calls = {"n": 0}
-    original = CsvStream._write_block
 
-    def failing(self, table):
-        calls["n"] += 1
-        if calls["n"] >= 2:
-            raise OSError(code, os.strerror(code))
-        return original(self, table)
+    def failing_from_the_second(original):  # a block written whole or as formatted text
+        def failing(self, *block):
+            calls["n"] += 1
+            if calls["n"] >= 2:
+                raise OSError(code, os.strerror(code))
+            return original(self, *block)
 
-    monkeypatch.setattr(CsvStream, "_write_block", failing)
+        return failing
+
+    monkeypatch.setattr(CsvStream, "_write_block", failing_from_the_second(CsvStream._write_block))
+    monkeypatch.setattr(CsvStream, "_write_text", failing_from_the_second(CsvStream._write_text))
     out = tmp_path / "run"
     assert main(["simulate", str(_long_problem(tmp_path)), "--out", str(out), "--no-plots", "--quiet"]) == 3
     _check(capsys.readouterr().err, out, os.strerror(code))

@@ -304,7 +304,9 @@ class DiskBudget:
     """A disk that takes ``budget`` bytes of table data, then fails with ENOSPC: the block
     that crosses the budget is written (a real disk writes what fits) and its write fails.
     The CSV rows go from pyarrow's writer straight to the file, so the budget is counted
-    on the stream's own count of the bytes in its file."""
+    on the stream's own count of the bytes in its file. A CSV stream writes a block
+    either whole (``_write_block``) or as the text that the shared formatting threads
+    made of it (``_write_text``): both are wrapped."""
 
     def __init__(self, budget: int):
         self.budget = budget
@@ -312,9 +314,9 @@ class DiskBudget:
         self.failed = False
 
     def wrap(self, real):
-        def write_block(stream, table):
+        def write_block(stream, *block):
             before = stream.bytes_written
-            real(stream, table)
+            real(stream, *block)
             self.used += stream.bytes_written - before
             if self.used > self.budget:
                 self.failed = True
@@ -331,6 +333,7 @@ def test_full_disk_while_the_tables_are_written(tmp_path, monkeypatch, capsys, b
     the half-written tables removed, and summary.json saying the run failed."""
     disk = DiskBudget(budget)
     monkeypatch.setattr(tables.CsvStream, "_write_block", disk.wrap(tables.CsvStream._write_block))
+    monkeypatch.setattr(tables.CsvStream, "_write_text", disk.wrap(tables.CsvStream._write_text))
     out = tmp_path / "o"
     code = main(["simulate", "seed_turn", "--out", str(out), "--quiet"])
     err = [line for line in capsys.readouterr().err.splitlines() if line.strip()]

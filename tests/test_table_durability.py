@@ -75,3 +75,56 @@ def test_a_failing_fsync_loses_the_table_and_names_it(tmp_path, monkeypatch, cls
     stream.discard()
     assert (True in calls) and list(tmp_path.iterdir()) == []
     assert not [t for t in threading.enumerate() if t.name.startswith(("sync-", "write-"))]
+
+
+@pytest.mark.parametrize("pool", ["shared", "none"])
+def test_csv_blocks_formatted_side_by_side_are_the_bytes_of_one_table(tmp_path, monkeypatch, pool):
+    """Two streams in the background, their blocks formatted by the shared pool (or, with
+    one CPU, each in its stream's thread): the files are byte for byte what pyarrow's CSV
+    writer makes of the whole table at once, and every cell reads back as its double."""
+    if pool == "none":
+        monkeypatch.setattr(tables, "_FORMAT_POOL", [None, os.getpid()])
+    rng = np.random.default_rng(11)
+    special = np.array([0.0, -0.0, 5e-324, -2.2250738585072014e-308, 1e300, np.inf, -np.inf, np.nan, 0.1, 1e-7])
+    blocks = []
+    for k in range(7):
+        n = 1500 + 37 * k
+        x = rng.standard_normal(n) * 10.0 ** rng.integers(-300, 300, n)
+        x[: len(special)] = special
+        blocks.append({"t": np.arange(n) * 1e-3 + k, "x": x, "flag": (rng.random(n) < 0.5), "zero": np.zeros(n)})
+    streams = [CsvStream(tmp_path / f"{name}.csv", background=True) for name in ("a", "b")]
+    for block in blocks:
+        for s in streams:
+            s.append(block)
+    for s in streams:
+        s.close()
+    whole = {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]}
+    tables.write_csv(tmp_path / "ref.csv", whole)
+    ref = (tmp_path / "ref.csv").read_bytes()
+    assert (tmp_path / "a.csv").read_bytes() == ref and (tmp_path / "b.csv").read_bytes() == ref
+    back = [line.split(",")[1] for line in ref.decode().splitlines()[1:]]
+    got = np.array([float(v) for v in back])
+    same = (got.view(np.uint64) == whole["x"].view(np.uint64)) | (np.isnan(got) & np.isnan(whole["x"]))
+    assert same.all()
+
+
+def test_a_block_that_cannot_be_formatted_fails_its_stream_only(tmp_path, monkeypatch):
+    real = tables._csv_text
+
+    def failing(names, arrays):
+        if len(arrays[0]) == 999:
+            raise OSError(errno.ENOMEM, os.strerror(errno.ENOMEM))
+        return real(names, arrays)
+
+    monkeypatch.setattr(tables, "_csv_text", failing)
+    bad, good = CsvStream(tmp_path / "bad.csv", background=True), CsvStream(tmp_path / "good.csv", background=True)
+    good.append(_block(0))
+    with pytest.raises(OutputError, match="bad.csv: cannot write it"):
+        bad.append(_block(0))
+        bad.append({k: v[:999] for k, v in _block(1).items()})
+        bad.close()
+    bad.discard()
+    good.append(_block(1))
+    good.close()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["good.csv"]
+    assert len((tmp_path / "good.csv").read_text().splitlines()) == 2 * BLOCK + 1

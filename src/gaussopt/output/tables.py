@@ -229,6 +229,55 @@ def _constant_as_text(table: Any) -> Any:
     return table
 
 
+def _csv_text(names: list[str], arrays: list[np.ndarray]) -> Any:
+    """The rows of a block as CSV text (a pyarrow buffer, None for no rows), as
+    :func:`_write_csv_rows` writes them."""
+    table = _to_table(names, arrays)
+    if not table.num_rows:
+        return None
+    pa = _pyarrow()
+    # the longest a cell's text can be (-2.2250738585072014e-308, or an int64) and its
+    # separator: a buffer that never grows, whose untouched pages cost nothing
+    buf = pa.allocate_buffer(table.num_rows * (table.num_columns * CELL_BYTES + 1))
+    sink = pa.FixedSizeBufferWriter(buf)
+    _write_csv_rows(table, sink)
+    return buf.slice(0, sink.tell())
+
+
+CELL_BYTES = 25
+"""The most bytes a cell and its separator take in the CSV text: 24 for the longest
+double (``-2.2250738585072014e-308``) or int64 (``-9223372036854775808`` is 20)."""
+
+FORMAT_THREADS = 2
+"""Threads that format the CSV blocks of the streams writing in the background (shared by
+all the streams of the process; pyarrow formats with the GIL released). A 60 s run's two
+tables are 2.8 million doubles of text: in one thread the formatting of the larger one
+alone outlasts the run."""
+
+_FORMAT_POOL: list = []
+"""[the pool or None, the process it was made in]."""
+
+
+def _formatters() -> Any:
+    """The shared pool of :data:`FORMAT_THREADS` formatting threads (made on first use in
+    each process: a forked child has none of its parent's threads), or None where one CPU
+    is all there is (then each stream formats in its own thread)."""
+    if _FORMAT_POOL and _FORMAT_POOL[1] != os.getpid():
+        _FORMAT_POOL.clear()
+    if not _FORMAT_POOL:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # pragma: no cover - not on Linux
+            cpus = os.cpu_count() or 1
+        pool = None
+        if cpus >= 2:
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(max_workers=FORMAT_THREADS, thread_name_prefix="format-csv")
+        _FORMAT_POOL[:] = [pool, os.getpid()]
+    return _FORMAT_POOL[0]
+
+
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
 threads of their own: each thread that allocates reserves a 64 MB arena of address space
@@ -356,10 +405,14 @@ class TableStream:
         else:  # the conversion too happens in the stream's thread (numpy copies and pyarrow release the GIL)
             while self._pending and self._pending[0].done():
                 self._wait(self._pending.popleft())
-            self._pending.append(self._pool.submit(self._convert_and_write, names, arrays))
+            self._pending.append(self._submit(names, arrays))
             while len(self._pending) > MAX_PENDING_BLOCKS:
                 self._wait(self._pending.popleft())
         self.rows += nrows
+
+    def _submit(self, names: list[str], arrays: list[np.ndarray]) -> Any:
+        """Hand a block to the stream's thread; return the future of its writing."""
+        return self._pool.submit(self._convert_and_write, names, arrays)
 
     def _convert_and_write(self, names: list[str], arrays: list[np.ndarray]) -> None:
         self._write_block(_to_table(names, arrays))
@@ -476,6 +529,27 @@ class CsvStream(TableStream):
             self._file.write(_csv_header(table))
         _write_csv_rows(table, self._file)
         self.bytes_written = self._file.tell()
+
+    def _submit(self, names: list[str], arrays: list[np.ndarray]) -> Any:
+        """Format the block in the shared pool (:func:`_formatters`: blocks of this and
+        other streams are formatted side by side) and write its text in the stream's
+        thread, in order: the next block's formatting needs no wait for this one's."""
+        pool = _formatters()
+        if pool is None:
+            return super()._submit(names, arrays)
+        text = pool.submit(_csv_text, names, arrays)
+        return self._pool.submit(self._write_text, names, text)
+
+    def _write_text(self, names: list[str], text: Any) -> None:
+        data = text.result()
+        pa = _pyarrow()
+        if self._file is None:
+            self._file = pa.OSFile(str(self._tmp), "wb")
+            self._file.write((",".join(names) + "\n").encode("utf-8"))
+        if data is not None:
+            self._file.write(data)
+        self.bytes_written = self._file.tell()
+        self._sync_soon()
 
     def _finish_file(self) -> None:
         if self._file is None and self._names is not None:  # (a stream of empty blocks)
