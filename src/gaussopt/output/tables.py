@@ -513,8 +513,10 @@ class TableStream:
 class CsvStream(TableStream):
     """A CSV table written in blocks (:class:`TableStream`), in :func:`write_csv`'s format:
     the header comes from the first block. The rows are formatted by pyarrow's CSV writer
-    straight into the temporary file (through a native file of its own: no GIL, and no
-    intermediate buffer that grows by copies into fresh memory)."""
+    (no GIL): in the background by the shared formatting threads (:func:`_formatters`),
+    each block into a buffer sized for the longest text it can have (it never grows by
+    copies), then written to the temporary file in order by the stream's thread; else
+    straight into the temporary file through a native file of pyarrow's own."""
 
     suffix = ".csv"
 
