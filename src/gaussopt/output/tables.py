@@ -229,6 +229,55 @@ def _constant_as_text(table: Any) -> Any:
     return table
 
 
+def _csv_text(names: list[str], arrays: list[np.ndarray]) -> Any:
+    """The rows of a block as CSV text (a pyarrow buffer, None for no rows), as
+    :func:`_write_csv_rows` writes them."""
+    table = _to_table(names, arrays)
+    if not table.num_rows:
+        return None
+    pa = _pyarrow()
+    # the longest a cell's text can be (-2.2250738585072014e-308, or an int64) and its
+    # separator: a buffer that never grows, whose untouched pages cost nothing
+    buf = pa.allocate_buffer(table.num_rows * (table.num_columns * CELL_BYTES + 1))
+    sink = pa.FixedSizeBufferWriter(buf)
+    _write_csv_rows(table, sink)
+    return buf.slice(0, sink.tell())
+
+
+CELL_BYTES = 25
+"""The most bytes a cell and its separator take in the CSV text: 24 for the longest
+double (``-2.2250738585072014e-308``) or int64 (``-9223372036854775808`` is 20)."""
+
+FORMAT_THREADS = 2
+"""Threads that format the CSV blocks of the streams writing in the background (shared by
+all the streams of the process; pyarrow formats with the GIL released). A 60 s run's two
+tables are 2.8 million doubles of text: in one thread the formatting of the larger one
+alone outlasts the run."""
+
+_FORMAT_POOL: list = []
+"""[the pool or None, the process it was made in]."""
+
+
+def _formatters() -> Any:
+    """The shared pool of :data:`FORMAT_THREADS` formatting threads (made on first use in
+    each process: a forked child has none of its parent's threads), or None where one CPU
+    is all there is (then each stream formats in its own thread)."""
+    if _FORMAT_POOL and _FORMAT_POOL[1] != os.getpid():
+        _FORMAT_POOL.clear()
+    if not _FORMAT_POOL:
+        try:
+            cpus = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):  # pragma: no cover - not on Linux
+            cpus = os.cpu_count() or 1
+        pool = None
+        if cpus >= 2:
+            from concurrent.futures import ThreadPoolExecutor
+
+            pool = ThreadPoolExecutor(max_workers=FORMAT_THREADS, thread_name_prefix="format-csv")
+        _FORMAT_POOL[:] = [pool, os.getpid()]
+    return _FORMAT_POOL[0]
+
+
 ADDRESS_SPACE_FOR_THREADS = 4 * 2**30
 """Below this limit of the address space (``ulimit -v``) tables are written without
 threads of their own: each thread that allocates reserves a 64 MB arena of address space
@@ -267,9 +316,11 @@ class TableStream:
 
     With ``background``, the blocks are converted and written by one thread of their own,
     in order, while the caller goes on (pyarrow releases the GIL): :meth:`append` returns
-    at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. A write that
-    fails (a full disk) is raised by a later :meth:`append` or by :meth:`close`, as an
-    :class:`gaussopt.output.atomic.OutputError` naming the file.
+    at once unless :data:`MAX_PENDING_BLOCKS` blocks are already waiting. After each block
+    a third thread starts an fsync of what is written so far, so that the disk keeps up
+    with the run and :meth:`close` has only the last rows to make durable. A write or
+    fsync that fails (a full disk) is raised by a later :meth:`append` or by
+    :meth:`close`, as an :class:`gaussopt.output.atomic.OutputError` naming the file.
 
     Parameters
     ----------
@@ -294,6 +345,8 @@ class TableStream:
         self._pending: deque = deque()
         self._pool = None
         self._sealing = False
+        self._syncer = None
+        self._syncing = None
         if background and threads_allowed():
             from concurrent.futures import ThreadPoolExecutor
 
@@ -352,13 +405,36 @@ class TableStream:
         else:  # the conversion too happens in the stream's thread (numpy copies and pyarrow release the GIL)
             while self._pending and self._pending[0].done():
                 self._wait(self._pending.popleft())
-            self._pending.append(self._pool.submit(self._convert_and_write, names, arrays))
+            self._pending.append(self._submit(names, arrays))
             while len(self._pending) > MAX_PENDING_BLOCKS:
                 self._wait(self._pending.popleft())
         self.rows += nrows
 
+    def _submit(self, names: list[str], arrays: list[np.ndarray]) -> Any:
+        """Hand a block to the stream's thread; return the future of its writing."""
+        return self._pool.submit(self._convert_and_write, names, arrays)
+
     def _convert_and_write(self, names: list[str], arrays: list[np.ndarray]) -> None:
         self._write_block(_to_table(names, arrays))
+        self._sync_soon()
+
+    def _sync_soon(self) -> None:
+        """Start making the rows written so far durable (an fsync in a thread of its own,
+        unless one is still running), so that the fsync of :meth:`_seal` finds little left
+        to do: the disk works while the run computes, not after it. A failed fsync is
+        kept for :meth:`_synced` to raise."""
+        if self._syncing is None or self._syncing.done() and self._syncing.exception() is None:
+            if self._syncer is None:
+                from concurrent.futures import ThreadPoolExecutor
+
+                self._syncer = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"sync-{self.path.name}")
+            self._syncing = self._syncer.submit(os.fsync, self._fd)
+
+    def _synced(self) -> None:
+        """Wait for the fsync that :meth:`_sync_soon` started (its failure is raised)."""
+        syncing, self._syncing = self._syncing, None
+        if syncing is not None:
+            syncing.result()
 
     def _drain(self) -> None:
         while self._pending:
@@ -368,6 +444,7 @@ class TableStream:
         """End the file and make it durable (fsync)."""
         self._finish_file()
         self._release()
+        self._synced()
         os.fsync(self._fd)
 
     def seal_soon(self) -> None:
@@ -412,6 +489,8 @@ class TableStream:
             with contextlib.suppress(BaseException):
                 future.result()
         self._pending.clear()
+        with contextlib.suppress(BaseException):
+            self._synced()
         with contextlib.suppress(Exception):
             self._release()
         if self._fd is not None:
@@ -426,13 +505,18 @@ class TableStream:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
             self._pool = None
+        if self._syncer is not None:
+            self._syncer.shutdown(wait=True)
+            self._syncer = None
 
 
 class CsvStream(TableStream):
     """A CSV table written in blocks (:class:`TableStream`), in :func:`write_csv`'s format:
     the header comes from the first block. The rows are formatted by pyarrow's CSV writer
-    straight into the temporary file (through a native file of its own: no GIL, and no
-    intermediate buffer that grows by copies into fresh memory)."""
+    (no GIL): in the background by the shared formatting threads (:func:`_formatters`),
+    each block into a buffer sized for the longest text it can have (it never grows by
+    copies), then written to the temporary file in order by the stream's thread; else
+    straight into the temporary file through a native file of pyarrow's own."""
 
     suffix = ".csv"
 
@@ -447,6 +531,27 @@ class CsvStream(TableStream):
             self._file.write(_csv_header(table))
         _write_csv_rows(table, self._file)
         self.bytes_written = self._file.tell()
+
+    def _submit(self, names: list[str], arrays: list[np.ndarray]) -> Any:
+        """Format the block in the shared pool (:func:`_formatters`: blocks of this and
+        other streams are formatted side by side) and write its text in the stream's
+        thread, in order: the next block's formatting needs no wait for this one's."""
+        pool = _formatters()
+        if pool is None:
+            return super()._submit(names, arrays)
+        text = pool.submit(_csv_text, names, arrays)
+        return self._pool.submit(self._write_text, names, text)
+
+    def _write_text(self, names: list[str], text: Any) -> None:
+        data = text.result()
+        pa = _pyarrow()
+        if self._file is None:
+            self._file = pa.OSFile(str(self._tmp), "wb")
+            self._file.write((",".join(names) + "\n").encode("utf-8"))
+        if data is not None:
+            self._file.write(data)
+        self.bytes_written = self._file.tell()
+        self._sync_soon()
 
     def _finish_file(self) -> None:
         if self._file is None and self._names is not None:  # (a stream of empty blocks)
