@@ -111,10 +111,10 @@ def test_csv_blocks_formatted_side_by_side_are_the_bytes_of_one_table(tmp_path, 
 def test_a_block_that_cannot_be_formatted_fails_its_stream_only(tmp_path, monkeypatch):
     real = tables._csv_text
 
-    def failing(names, arrays):
+    def failing(names, arrays, *spare):
         if len(arrays[0]) == 999:
             raise OSError(errno.ENOMEM, os.strerror(errno.ENOMEM))
-        return real(names, arrays)
+        return real(names, arrays, *spare)
 
     monkeypatch.setattr(tables, "_csv_text", failing)
     bad, good = CsvStream(tmp_path / "bad.csv", background=True), CsvStream(tmp_path / "good.csv", background=True)
@@ -128,3 +128,32 @@ def test_a_block_that_cannot_be_formatted_fails_its_stream_only(tmp_path, monkey
     good.close()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["good.csv"]
     assert len((tmp_path / "good.csv").read_text().splitlines()) == 2 * BLOCK + 1
+
+
+def test_a_csv_stream_reuses_the_buffers_of_its_written_blocks(tmp_path, monkeypatch):
+    """Twenty equal blocks through the shared formatting threads: the stream's text buffers
+    are given back once written and taken again, so it allocates a few, not one a block;
+    the file is the same bytes as one table written at once."""
+    import pyarrow as pa
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=tables.FORMAT_THREADS)  # (the shared pool, whatever the CPUs)
+    monkeypatch.setattr(tables, "_FORMAT_POOL", [pool, os.getpid()])
+    made = []
+    real = pa.allocate_buffer
+
+    def allocate(size, *args, **kwargs):
+        made.append(size)
+        return real(size, *args, **kwargs)
+
+    monkeypatch.setattr(pa, "allocate_buffer", allocate)
+    stream = CsvStream(tmp_path / "r.csv", background=True)
+    blocks = [_block(k) for k in range(20)]
+    for block in blocks:
+        stream.append(block)
+    stream.close()
+    pool.shutdown()
+    assert 1 <= len(made) <= tables.MAX_PENDING_BLOCKS + tables.FORMAT_THREADS + 1, made
+    tables.write_csv(tmp_path / "ref.csv", {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]})
+    assert (tmp_path / "r.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()

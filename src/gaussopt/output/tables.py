@@ -229,19 +229,31 @@ def _constant_as_text(table: Any) -> Any:
     return table
 
 
-def _csv_text(names: list[str], arrays: list[np.ndarray]) -> Any:
-    """The rows of a block as CSV text (a pyarrow buffer, None for no rows), as
-    :func:`_write_csv_rows` writes them."""
+def _csv_text(names: list[str], arrays: list[np.ndarray], spare: deque | None = None) -> Any:
+    """The rows of a block as CSV text, as :func:`_write_csv_rows` writes them: (the
+    buffer it is in, its length), or None for no rows. The buffer holds the longest text
+    the block can have (it never grows by copies); one of ``spare`` (buffers given back
+    after their text was written) is taken if one is large enough, so that a stream's
+    blocks reuse memory whose pages are already mapped."""
     table = _to_table(names, arrays)
     if not table.num_rows:
         return None
     pa = _pyarrow()
-    # the longest a cell's text can be (-2.2250738585072014e-308, or an int64) and its
-    # separator: a buffer that never grows, whose untouched pages cost nothing
-    buf = pa.allocate_buffer(table.num_rows * (table.num_columns * CELL_BYTES + 1))
+    need = table.num_rows * (table.num_columns * CELL_BYTES + 1)
+    buf = None
+    while spare:
+        try:
+            candidate = spare.popleft()
+        except IndexError:  # (another thread took the last one)
+            break
+        if candidate.size >= need:
+            buf = candidate
+            break
+    if buf is None:
+        buf = pa.allocate_buffer(need)
     sink = pa.FixedSizeBufferWriter(buf)
     _write_csv_rows(table, sink)
-    return buf.slice(0, sink.tell())
+    return buf, sink.tell()
 
 
 CELL_BYTES = 25
@@ -523,6 +535,7 @@ class CsvStream(TableStream):
     def __init__(self, path: str | os.PathLike[str], background: bool = False):
         super().__init__(path, background)
         self._file = None
+        self._spare: deque = deque()  # buffers whose text is written (see _csv_text)
 
     def _write_block(self, table: Any) -> None:
         pa = _pyarrow()
@@ -539,17 +552,19 @@ class CsvStream(TableStream):
         pool = _formatters()
         if pool is None:
             return super()._submit(names, arrays)
-        text = pool.submit(_csv_text, names, arrays)
+        text = pool.submit(_csv_text, names, arrays, self._spare)
         return self._pool.submit(self._write_text, names, text)
 
     def _write_text(self, names: list[str], text: Any) -> None:
-        data = text.result()
+        done = text.result()
         pa = _pyarrow()
         if self._file is None:
             self._file = pa.OSFile(str(self._tmp), "wb")
             self._file.write((",".join(names) + "\n").encode("utf-8"))
-        if data is not None:
-            self._file.write(data)
+        if done is not None:
+            buf, n = done
+            self._file.write(buf.slice(0, n))
+            self._spare.append(buf)
         self.bytes_written = self._file.tell()
         self._sync_soon()
 
@@ -560,6 +575,7 @@ class CsvStream(TableStream):
 
     def _release(self) -> None:
         file, self._file = self._file, None
+        self._spare.clear()
         if file is not None:
             file.close()
 
