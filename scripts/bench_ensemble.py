@@ -15,6 +15,12 @@ What is timed:
 - ``stepping floor``: one process calling ``Simulator.run`` on one realisation after another
   (stepping only: no set-up, no reactions, nothing written); its steps/s times W is what W
   workers could reach if a run cost nothing but its steps;
+- ``ceiling``: what no code around the step could beat here: the compiled road loop alone
+  (the step loop of one realisation called on its road window, chunk after chunk: no
+  set-up, no events, no reactions, no reduction) in 1 and in W processes at once, their
+  summed steps/s; and the fixed cost of the command (``--runs W``: one run a worker). The
+  ceiling of W workers is the ensemble's steps over that fixed cost plus the steps at the
+  W processes' summed loop rate;
 - ``per run``: where a run's time goes in a worker (median over ``--profile-runs`` runs in
   this process): set-up of the realisation, stepping (from the shared start where the run
   may resume from it, :mod:`gaussopt.simulation.shared_start`), the row reactions, the
@@ -111,6 +117,49 @@ def stepping_floor(problem, seeds: list[int]) -> tuple[float, float]:
     return steps / wall, cpu / len(sims)
 
 
+def loop_rate(problem_path: str, seconds: float) -> float:
+    """Steps/s of the compiled road loop alone in this process: one realisation's step loop
+    called on its road window, CHUNK steps a call, for about ``seconds``."""
+    from gaussopt.model.graph import NPOWER
+    from gaussopt.model.loop import LOOP_WINDOW
+    from gaussopt.simulation.steploop import CHUNK
+
+    problem = load_problem(problem_path)
+    sim, change = realisation.make_realisation(problem, ensemble.realisation_seed(0, 0))
+    res = sim.run(problem.initial, problem.voltages, problem.simulation.duration, problem.simulation.dt,
+                  load_change=change)  # (loads the loop, and gives a state in motion)
+    loop = sim.loop_for(sim.robot, sim.p)
+    if sim.road is None:
+        raise SystemExit(f"{problem_path}: the ceiling is measured on a road problem")
+    win = sim.road.window(0.0, LOOP_WINDOW, 0.875)
+    k = len(res.t) // 2  # a state in motion, its road state at the window's start
+    x, xr = res.x[k].copy(), np.array([res.xr[k][0], res.xr[k][1], 0.5])
+    out = (np.zeros((CHUNK, 12)), np.zeros((CHUNK, 3)), np.zeros((CHUNK, NPOWER)), np.zeros((CHUNK, loop.nrow)))
+    loop.U[:] = 12.0
+    steps, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        loop.run(x, xr, np.zeros(NPOWER), sim.p, win.grid, win.pieces, np.ones(2), problem.simulation.dt, *out)
+        steps += CHUNK
+    return steps / (time.perf_counter() - t0)
+
+
+def ceiling(path: Path, runs: int, workers: int, steps_per_run: int, seed: int, tmp: Path,
+            plots: bool, repeats: int) -> dict:
+    """The compiled loop's rate in 1 and in ``workers`` processes at once, the fixed cost of
+    the command, and the ceiling they give (see the module's text)."""
+    def rates(n: int) -> list[float]:
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--loop-child", str(path)]
+        procs = [subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, text=True) for _ in range(n)]
+        return [float(p.communicate()[0].strip().splitlines()[-1]) for p in procs]
+
+    alone = max(rates(1)[0] for _ in range(2))
+    together = max(sum(rates(workers)) for _ in range(2))
+    fixed = min(command(str(path), workers, workers, seed, tmp / f"fixed-{k}", plots)[0] for k in range(repeats))
+    total = runs * steps_per_run
+    return {"loop_alone_steps_per_s": alone, "loop_together_steps_per_s": together, "fixed_s": fixed,
+            "ceiling_steps_per_s": total / (fixed + total / together)}
+
+
 def per_run_profile(problem, path: Path, seeds: list[int]) -> dict[str, float]:
     """Median CPU time [s] of each stage of a run in a worker (this process), the stages of
     :func:`gaussopt.simulation.realisation.run_realisation` called one by one (the run in one
@@ -179,6 +228,7 @@ def bench(problem_name: str = "rough_road", runs: int = 1000, workers: tuple[int
                 csvs.setdefault(w, (out / "ensemble.csv").read_bytes())
                 if baseline is not None:
                     base_rows.append(_timed(path, runs, w, seed, Path(tmp) / f"b{w}-{rep}", plots, rep, baseline))
+        top = ceiling(path, runs, max(workers), steps_per_run, seed, Path(tmp), plots, repeats)
     floor_rate, floor_cpu = stepping_floor(problem, seeds)
     profile = per_run_profile(problem, path, seeds)
     table = _summary(rows, workers, runs, steps_per_run)
@@ -197,6 +247,7 @@ def bench(problem_name: str = "rough_road", runs: int = 1000, workers: tuple[int
         "plots": plots, "rows": table, "samples": rows, "baseline": baseline, "baseline_rows": base_table,
         "baseline_samples": base_rows, "stepping_floor_steps_per_s": floor_rate,
         "stepping_floor_cpu_per_run_s": floor_cpu, "per_run_cpu_s": profile, "same_numbers": same,
+        "ceiling": top,
         "load_average": os.getloadavg(),
     }
 
@@ -215,7 +266,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="10 runs, one repeat: a smoke test of the script")
     ap.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     ap.add_argument("--quiet", action="store_true", help="(kept for compatibility; the script prints tables only)")
+    ap.add_argument("--loop-child", default=None, metavar="PROBLEM", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.loop_child:  # one process of the ceiling's measurement: print its loop rate
+        print(loop_rate(args.loop_child, 1.5))
+        return 0
     runs = 10 if args.quick else args.runs
     repeats = 1 if args.quick else args.repeats
     profile_runs = 5 if args.quick else args.profile_runs
@@ -247,6 +302,12 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(f"stepping floor (Simulator.run alone, one process): {data['stepping_floor_steps_per_s']:,.0f} steps/s, "
           f"{1e3 * data['stepping_floor_cpu_per_run_s']:.2f} ms CPU per run")
+    top = data["ceiling"]
+    w = max(workers)
+    print(f"ceiling: the compiled road loop alone {top['loop_alone_steps_per_s']:,.0f} steps/s in one process, "
+          f"{top['loop_together_steps_per_s']:,.0f} summed in {w} processes at once; the command's fixed cost "
+          f"(--runs {w}) {top['fixed_s']:.2f} s; so {runs} runs with {w} workers cannot beat "
+          f"{top['ceiling_steps_per_s']:,.0f} steps/s here, whatever the code around the step")
     print()
     print("| a run in a worker | CPU [ms] | share |")
     print("| --- | ---: | ---: |")
