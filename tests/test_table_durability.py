@@ -157,3 +157,40 @@ def test_a_csv_stream_reuses_the_buffers_of_its_written_blocks(tmp_path, monkeyp
     assert 1 <= len(made) <= tables.MAX_PENDING_BLOCKS + tables.FORMAT_THREADS + 1, made
     tables.write_csv(tmp_path / "ref.csv", {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]})
     assert (tmp_path / "r.csv").read_bytes() == (tmp_path / "ref.csv").read_bytes()
+
+
+@pytest.mark.parametrize("cell_bytes", [None, 4])
+def test_the_longest_cells_fit_their_block_buffer(tmp_path, monkeypatch, cell_bytes):
+    """Blocks of the longest texts pyarrow writes for a double (a negative number just
+    above 1e-6, written without an exponent: 25 characters) through the shared formatting
+    threads: the same bytes as the whole table written at once; and with a buffer sized too
+    small (``CELL_BYTES`` of 4), the block is formatted into a buffer that grows, with the
+    same bytes."""
+    import pyarrow as pa
+
+    if cell_bytes is not None:
+        monkeypatch.setattr(tables, "CELL_BYTES", cell_bytes)
+    grown = []
+    real_stream = pa.BufferOutputStream
+    monkeypatch.setattr(pa, "BufferOutputStream", lambda *a: grown.append(1) or real_stream(*a))
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(max_workers=tables.FORMAT_THREADS)
+    monkeypatch.setattr(tables, "_FORMAT_POOL", [pool, os.getpid()])
+    rng = np.random.default_rng(5)
+    blocks = []
+    for k in range(3):
+        cols = {f"c{j}": -(1.0 + rng.random(2000) * 8.0) * 1e-6 for j in range(6)}
+        blocks.append(cols)
+    longest = max(len(repr(v)) for v in blocks[0]["c0"])
+    stream = CsvStream(tmp_path / "r.csv", background=True)
+    for block in blocks:
+        stream.append(block)
+    stream.close()
+    pool.shutdown()
+    tables.write_csv(tmp_path / "ref.csv", {k: np.concatenate([b[k] for b in blocks]) for k in blocks[0]})
+    ref = (tmp_path / "ref.csv").read_bytes()
+    assert (tmp_path / "r.csv").read_bytes() == ref
+    widest = max(len(cell) for line in ref.decode().splitlines()[1:] for cell in line.split(","))
+    assert widest == 25 and longest >= 21, (widest, longest)
+    assert (len(grown) == 0) == (cell_bytes is None)  # the sized buffer held them; the small one did not

@@ -252,13 +252,21 @@ def _csv_text(names: list[str], arrays: list[np.ndarray], spare: deque | None = 
     if buf is None:
         buf = pa.allocate_buffer(need)
     sink = pa.FixedSizeBufferWriter(buf)
-    _write_csv_rows(table, sink)
+    try:
+        _write_csv_rows(table, sink)
+    except OSError:  # (longer text than CELL_BYTES allows: a buffer that grows instead)
+        grown = pa.BufferOutputStream()
+        _write_csv_rows(table, grown)
+        text = grown.getvalue()
+        return text, text.size
     return buf, sink.tell()
 
 
-CELL_BYTES = 25
-"""The most bytes a cell and its separator take in the CSV text: 24 for the longest
-double (``-2.2250738585072014e-308``) or int64 (``-9223372036854775808`` is 20)."""
+CELL_BYTES = 26
+"""The most bytes a cell and its separator take in the CSV text: 25 for the longest
+double (``-0.0000012345678901234567``: pyarrow writes a number from 1e-6 on without an
+exponent), 20 for an int64 (``-9223372036854775808``). A block whose text would not fit
+(it cannot happen with these formats) is formatted into a buffer that grows."""
 
 FORMAT_THREADS = 2
 """Threads that format the CSV blocks of the streams writing in the background (shared by
