@@ -32,12 +32,7 @@ _HOMES = {
 }
 """Each public name and the module it comes from."""
 
-__all__ = [
-    "Binned", "Cycles", "DamageSum", "POOL_BATCH", "ISO8608_WAVINESS", "LoadSpectra", "PooledSpectra", "RainflowCounter", "RangeMeanHistogram",
-    "ReactionSpectrum", "ReversalStream", "RoadProfile", "RunCounts", "RunDels", "SpectraError", "SpectraResult", "Travelled",
-    "WelchStream", "count_cycles", "del_distribution", "exceedance", "exponent_key", "iso8608_band", "iso8608_psd",
-    "missing_columns", "reaction_values", "road_class", "road_psd_columns", "road_step", "rounding_gates", "run_columns", "source_columns", "unit_of",
-]
+__all__ = sorted(_HOMES)
 
 
 def __getattr__(name: str):

@@ -33,6 +33,7 @@ from typing import Callable, Iterable, Iterator
 
 import casadi as ca
 
+from ..problem.files import cache_root
 from .cache import process_cache
 
 _WARNED = False
@@ -48,11 +49,9 @@ FALLBACK_FLAGS = ("-O2",)
 
 
 def cache_dir() -> Path:
-    env = os.environ.get("GAUSSOPT_CACHE_DIR")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "gaussopt"
+    """The folder of the compiled libraries: gaussopt's cache folder
+    (:func:`gaussopt.problem.files.cache_root`)."""
+    return cache_root()
 
 
 def _compiler() -> str | None:

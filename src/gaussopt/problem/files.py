@@ -133,15 +133,21 @@ TREE_CACHE_ENTRIES = 256
 """The parsed trees the cache keeps (the most recently read; a tree is a few kB)."""
 
 
-def tree_cache_dir() -> Path:
-    """The folder of the parsed problem files: ``problems`` in the compile cache's folder
-    (``$GAUSSOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/gaussopt``, else ``~/.cache/gaussopt``,
-    as :func:`gaussopt.model.compiled.cache_dir`)."""
+def cache_root() -> Path:
+    """gaussopt's cache folder: ``$GAUSSOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/gaussopt``,
+    else ``~/.cache/gaussopt``. It holds the compiled libraries
+    (:func:`gaussopt.model.compiled.cache_dir`) and the parsed problem files
+    (:func:`tree_cache_dir`)."""
     env = os.environ.get("GAUSSOPT_CACHE_DIR")
     if env:
-        return Path(env) / "problems"
+        return Path(env)
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "gaussopt" / "problems"
+    return Path(base) / "gaussopt"
+
+
+def tree_cache_dir() -> Path:
+    """The folder of the parsed problem files: ``problems`` in :func:`cache_root`."""
+    return cache_root() / "problems"
 
 
 def _reader_key() -> bytes:
